@@ -1,0 +1,38 @@
+# Bootstrap and everyday commands. Only Python 3.11 is needed on the machine.
+PYTHON ?= python3.11
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed
+
+.PHONY: venv test demo bench lint clean
+
+venv: $(STAMP)
+
+# torch is installed first at the pin the CPU wheel on these machines carries,
+# so that the [train] extra's loose range is already satisfied and pip fetches nothing big.
+$(STAMP): pyproject.toml
+	@command -v $(PYTHON) >/dev/null || { echo "need $(PYTHON) on PATH (or: make PYTHON=python3 ...)"; exit 1; }
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet torch==2.13.0
+	$(BIN)/python -m pip install --quiet -e '.[train,dev]'
+	touch $(STAMP)
+
+lint: venv
+	$(BIN)/ruff check .
+
+test: venv
+	$(BIN)/ruff check .
+	$(BIN)/python -m pytest tests -q
+
+demo: venv
+	$(BIN)/python -m supervisor.demo
+
+bench: venv
+	$(BIN)/python -m sim_bridge.bench
+	$(BIN)/python -m sim_bridge.endpoint_bench
+	$(BIN)/python -m supervisor.learning.bench
+	$(BIN)/python -m supervisor.bench
+
+clean:
+	rm -rf $(VENV) build *.egg-info .pytest_cache

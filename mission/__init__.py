@@ -1,0 +1,1 @@
+"""Missions as data: formats, validation, geodesy, leg planning and MAVLink mission transfer."""

@@ -1,0 +1,1 @@
+"""Training, tuning, export and evaluation of supervisory policies (the only torch/SB3 importer)."""
