@@ -7,7 +7,10 @@ import sys
 
 
 def build_parser() -> argparse.ArgumentParser:
-    return argparse.ArgumentParser(prog="sim-bridge", description="the bundled Tarot T-18 simulator speaking MAVLink like ArduPilot Copter")
+    return argparse.ArgumentParser(
+        prog="sim-bridge",
+        description="the bundled Tarot T-18 simulator speaking MAVLink like ArduPilot Copter",
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
