@@ -1,0 +1,254 @@
+"""N supervised legs on one batched simulator: the engine under the gymnasium env, the SB3 VecEnv and evaluation.
+
+Every vehicle i of one ``BatchSim(n)`` flies its own leg (start -> target). A policy action is taken at the
+leg's start and then every ``steps_u`` physics steps, through the shared contract (``supervisor.policy``):
+observation = ``build_observation(state, target)``, setpoint = ``setpoint_from_action(target, a)``, held in
+between. Termination (reached / tipped / out of bounds / timeout) is checked every physics step, so a fast
+vehicle cannot fly through the 0.635 m capture sphere between two actions; an RL step that ends inside its
+hold is closed at that instant (its time term is the time actually flown).
+
+The autopilot is never reset here: chaining legs (``begin`` on a vehicle that is flying) keeps every
+integrator, as a real ArduPilot does when the supervisor moves on to the next waypoint.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from sim_bridge.core import BatchSim
+from supervisor.learning.reward import (
+    Outcome,
+    RewardConfig,
+    StepTerms,
+    classify,
+    step_terms,
+    terminal_reward,
+    unit_vectors,
+)
+from supervisor.learning.wind import WindSpec
+from supervisor.policy import Contract, build_observation, setpoint_from_action
+
+# Training legs fly to a target this high (NED z = -50 m) so that a start anywhere in the box, and the
+# out-of-bounds margin below it, stay clear of the ground (z = 0). The policy only sees target-relative
+# positions, so the altitude is invisible to it.
+TRAINING_TARGET_NED_M = np.array([0.0, 0.0, -50.0])
+
+
+@dataclass(frozen=True)
+class EpisodeConfig:
+    """What a training/evaluation episode (one leg) is.
+
+    :param contract: the policy contract (box, scaling factor, steps_u, observation bounds)
+    :param reward: terminal conditions and rewards; its box must equal the contract's
+    :param wind: wind conditions drawn per episode
+    :param start_speed_mps: initial velocity uniform in +-this per axis (NED)
+    :param start_yaw_rad: initial yaw uniform in +-this (0: always facing north, as in the paper)
+    :param params: ArduPilot-named autopilot parameters overriding the simulator defaults
+    :param check_every: physics steps between termination checks (1 = every step; must divide steps_u)
+    """
+
+    contract: Contract = field(default_factory=Contract)
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    wind: WindSpec = field(default_factory=lambda: WindSpec.parse("0"))
+    start_speed_mps: float = 1.5
+    start_yaw_rad: float = 0.0
+    params: Mapping[str, float] = field(default_factory=dict)
+    check_every: int = 1
+
+    def __post_init__(self) -> None:
+        if not math.isclose(self.reward.bounding_box_m, self.contract.bounding_box_m):
+            raise ValueError(
+                f"reward box {self.reward.bounding_box_m} m != contract box {self.contract.bounding_box_m} m"
+            )
+        if self.check_every < 1 or self.contract.steps_u % self.check_every:
+            raise ValueError(f"check_every={self.check_every} must be >= 1 and divide steps_u={self.contract.steps_u}")
+        if not (math.isfinite(self.start_speed_mps) and self.start_speed_mps >= 0):
+            raise ValueError(f"start_speed_mps={self.start_speed_mps!r}: expected >= 0")
+
+    def with_(self, **kw: Any) -> EpisodeConfig:
+        from dataclasses import replace
+
+        return replace(self, **kw)
+
+
+@dataclass
+class StepResult:
+    """One RL step for the vehicles it concerned (arrays over those vehicles)."""
+
+    observation: np.ndarray  # (k, 12) float32: at the step's end, or at the episode's end inside it
+    reward: np.ndarray  # (k,)
+    outcome: np.ndarray  # (k,) Outcome values
+    terms: StepTerms
+    terminal: np.ndarray  # (k,) the terminal bonus/penalty included in reward
+
+
+def _as_mask(idx: Any, n: int) -> np.ndarray:
+    if idx is None:
+        return np.ones(n, dtype=bool)
+    mask = np.zeros(n, dtype=bool)
+    mask[idx] = True
+    return mask
+
+
+class LegBatch:
+    """N legs flown at once on one BatchSim.
+
+    :param n: number of vehicles
+    :param config: episode configuration
+    :param seed: seeds the simulator (turbulence) and nothing else; episode draws take an explicit rng
+    :param sim: an existing BatchSim of size n to drive (else one is built with config.params)
+    """
+
+    def __init__(self, n: int, config: EpisodeConfig, seed: int = 0, sim: BatchSim | None = None) -> None:
+        if n < 1:
+            raise ValueError(f"n={n}: need at least one vehicle")
+        self.n = n
+        self.config = config
+        self.sim = sim if sim is not None else BatchSim(n, params=dict(config.params), seed=seed)
+        if self.sim.n != n:
+            raise ValueError(f"simulator holds {self.sim.n} vehicles, expected {n}")
+        self.dt_s = float(self.sim.dt_s)
+        if not math.isclose(self.dt_s, config.contract.dt_s):
+            raise ValueError(f"simulator dt {self.dt_s} s differs from the contract's {config.contract.dt_s} s")
+        self.start_ned_m = np.zeros((n, 3))
+        self.target_ned_m = np.zeros((n, 3))
+        self.u_hat = np.zeros((n, 3))
+        self.elapsed_s = np.zeros(n)
+        self.hold_left = np.zeros(n, dtype=np.int64)
+        self.outcome = np.full(n, int(Outcome.RUNNING), dtype=np.int64)
+        self.episode_return = np.zeros(n)
+        self.episode_steps = np.zeros(n, dtype=np.int64)
+        self.last_action = np.zeros((n, 3))
+        self._boundary_pos = np.zeros((n, 3))
+        self._boundary_yaw = np.zeros(n)
+        self._boundary_elapsed = np.zeros(n)
+        self._end_pos = np.zeros((n, 3))
+        self._end_euler = np.zeros((n, 3))
+        self._end_obs = np.zeros((n, 12), dtype=np.float32)
+
+    # -- legs ----------------------------------------------------------------------------------------------
+    @property
+    def running(self) -> np.ndarray:
+        return self.outcome == Outcome.RUNNING
+
+    def begin(self, idx: Any, start_ned_m: np.ndarray, target_ned_m: np.ndarray) -> None:
+        """Start a new leg on the selected vehicles from their current state (the autopilot is untouched).
+        The first action is due at once."""
+        mask = _as_mask(idx, self.n)
+        self.start_ned_m[mask] = start_ned_m
+        self.target_ned_m[mask] = target_ned_m
+        self.u_hat[mask] = unit_vectors(self.start_ned_m[mask], self.target_ned_m[mask])
+        self.elapsed_s[mask] = 0.0
+        self.hold_left[mask] = 0
+        self.outcome[mask] = Outcome.RUNNING
+        self.episode_return[mask] = 0.0
+        self.episode_steps[mask] = 0
+        self._boundary_pos[mask] = self.sim.position_ned_m[mask]
+        self._boundary_yaw[mask] = self.sim.euler_rad[mask, 2]
+        self._boundary_elapsed[mask] = 0.0
+
+    def spawn_training(self, idx: Any, rng: np.random.Generator) -> None:
+        """Teleport the selected vehicles to a random training start (airborne, autopilot reset, as the paper's
+        episodes begin), draw their wind, and begin a leg to the training target."""
+        mask = _as_mask(idx, self.n)
+        k = int(mask.sum())
+        if k == 0:
+            return
+        cfg = self.config
+        half_box = cfg.contract.bounding_box_m / 2.0
+        offset = rng.uniform(-half_box, half_box, size=(k, 3))
+        velocity = rng.uniform(-cfg.start_speed_mps, cfg.start_speed_mps, size=(k, 3))
+        yaw = rng.uniform(-cfg.start_yaw_rad, cfg.start_yaw_rad, size=k) if cfg.start_yaw_rad > 0 else np.zeros(k)
+        force_n, heading_rad = cfg.wind.sample(rng, k)
+        where = np.flatnonzero(mask)
+        start = TRAINING_TARGET_NED_M + offset
+        self.sim.reset(where, position_ned_m=start, velocity_ned_mps=velocity, yaw_rad=yaw, airborne=True,
+                       reset_controller=True)
+        self.sim.set_wind(where, force_n=force_n, from_heading_rad=heading_rad)
+        if cfg.wind.gusts_rms_n > 0:
+            self.sim.set_turbulence(where, intensity=cfg.wind.gusts_rms_n)
+        self.begin(mask, start, np.broadcast_to(TRAINING_TARGET_NED_M, (k, 3)))
+
+    # -- policy interface --------------------------------------------------------------------------------
+    def observe(self, idx: Any = None) -> np.ndarray:
+        """Scaled observations (k, 12) float32 of the selected vehicles, relative to their leg targets."""
+        mask = _as_mask(idx, self.n)
+        s = self.sim
+        return build_observation(s.position_ned_m[mask], s.velocity_ned_mps[mask], s.euler_rad[mask],
+                                 s.rates_body_radps[mask], self.target_ned_m[mask], self.config.contract)
+
+    def apply(self, idx: Any, action: np.ndarray) -> None:
+        """Take an action on the selected vehicles: setpoint = target + box * scaling * a, held for steps_u."""
+        mask = _as_mask(idx, self.n)
+        if not mask.any():
+            return
+        a = np.clip(np.nan_to_num(np.asarray(action, float), nan=0.0), -1.0, 1.0)
+        a = np.broadcast_to(a, (int(mask.sum()), 3))
+        self.last_action[mask] = a
+        setpoint = setpoint_from_action(self.target_ned_m[mask], a, self.config.contract)
+        self.sim.set_target(np.flatnonzero(mask), position_ned_m=setpoint)
+        self.hold_left[mask] = self.config.contract.steps_u
+
+    # -- time ----------------------------------------------------------------------------------------------
+    def advance(self, n_steps: int = 1) -> np.ndarray:
+        """Step the physics n_steps and check the running legs; returns the mask of legs that ended now.
+        The state at a leg's end is kept (end position/attitude/observation) for closing its RL step."""
+        self.sim.step(n_steps)
+        run = self.running
+        self.elapsed_s[run] += n_steps * self.dt_s
+        self.hold_left[run] -= n_steps
+        if not run.any():
+            return run
+        s = self.sim
+        pos = s.position_ned_m
+        euler = s.euler_rad
+        out = classify(pos[run] - self.target_ned_m[run], euler[run], self.elapsed_s[run], self.config.reward)
+        ended = np.zeros(self.n, dtype=bool)
+        ended[run] = out != Outcome.RUNNING
+        if ended.any():
+            self.outcome[run] = out
+            self._end_pos[ended] = pos[ended]
+            self._end_euler[ended] = euler[ended]
+            self._end_obs[ended] = self.observe(ended)
+        return ended
+
+    def close_steps(self, idx: Any) -> StepResult:
+        """Close the current RL step of the selected vehicles: reward from the last boundary to now (or to
+        the leg's end), the terminal reward for legs that ended; then the boundary moves here."""
+        mask = _as_mask(idx, self.n)
+        ended = mask & ~self.running
+        pos_now = self.sim.position_ned_m
+        yaw_now = self.sim.euler_rad[:, 2]
+        pos1 = np.where(ended[:, None], self._end_pos, pos_now)[mask]
+        yaw1 = np.where(ended, self._end_euler[:, 2], yaw_now)[mask]
+        step_time = self.elapsed_s[mask] - self._boundary_elapsed[mask]
+        terms = step_terms(self._boundary_pos[mask], pos1, self._boundary_yaw[mask], yaw1, self.u_hat[mask],
+                           step_time, self.config.reward.motion_scale)
+        outcome = self.outcome[mask]
+        distance = np.linalg.norm(pos1 - self.target_ned_m[mask], axis=-1)
+        terminal = terminal_reward(outcome, distance, self.config.reward)
+        reward = terms.total + terminal
+        obs = np.where(ended[mask][:, None], self._end_obs[mask], self.observe(mask))
+        self.episode_return[mask] += reward
+        self.episode_steps[mask] += 1
+        self._boundary_pos[mask] = pos1
+        self._boundary_yaw[mask] = yaw1
+        self._boundary_elapsed[mask] = self.elapsed_s[mask]
+        return StepResult(obs.astype(np.float32), reward, outcome, terms, terminal)
+
+    def rl_step(self, action: np.ndarray) -> StepResult:
+        """One synchronous RL step for every running vehicle (the gym/VecEnv step): apply, hold steps_u
+        physics steps (stopping early only when every leg has ended), close."""
+        run = self.running
+        self.apply(run, np.asarray(action, float)[run])
+        chunk = self.config.check_every
+        for _ in range(self.config.contract.steps_u // chunk):
+            self.advance(chunk)
+            if not self.running.any():
+                break
+        return self.close_steps(run)

@@ -1,0 +1,76 @@
+"""Export a trained SB3 PPO model to the numpy policy file the daemon flies (``supervisor.policy``)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from supervisor.policy import OBSERVATION_SIZE, Contract, ContractError, NumpyPolicy, PolicyMetadata
+
+EXPORT_TOLERANCE = 1e-6
+
+
+def numpy_policy_from_model(model: Any, metadata: PolicyMetadata) -> NumpyPolicy:
+    """Copy the actor (mlp_extractor.policy_net + action_net) of an SB3 MlpPolicy into a NumpyPolicy.
+
+    Refuses policies whose inference numpy could not reproduce: observation normalisation, image or dict
+    features, or activations other than tanh / ReLU.
+    """
+    import torch
+    from stable_baselines3.common.torch_layers import FlattenExtractor
+
+    policy = model.policy
+    extractor = policy.features_extractor if policy.share_features_extractor else policy.pi_features_extractor
+    if not isinstance(extractor, FlattenExtractor) or policy.observation_space.shape != (OBSERVATION_SIZE,):
+        raise ContractError("only flat MLP policies over the 12 contract observations can be exported")
+    weights, biases, activations = [], [], set()
+    for layer in list(policy.mlp_extractor.policy_net) + [policy.action_net]:
+        if isinstance(layer, torch.nn.Linear):
+            weights.append(layer.weight.detach().cpu().double().numpy().copy())
+            biases.append(layer.bias.detach().cpu().double().numpy().copy())
+        elif isinstance(layer, torch.nn.Tanh):
+            activations.add("tanh")
+        elif isinstance(layer, torch.nn.ReLU):
+            activations.add("relu")
+        else:
+            raise ContractError(f"cannot export layer {type(layer).__name__}")
+    if len(activations) > 1:
+        raise ContractError(f"mixed activations {sorted(activations)} cannot be exported")
+    return NumpyPolicy(weights, biases, activations.pop() if activations else "tanh", metadata)
+
+
+def max_export_error(model: Any, policy: NumpyPolicy, n_samples: int = 2000, seed: int = 0) -> float:
+    """Largest |numpy action - SB3 deterministic action| over random observations in (and beyond) [-1, 1]."""
+    rng = np.random.default_rng(seed)
+    obs = rng.uniform(-1.2, 1.2, size=(n_samples, OBSERVATION_SIZE)).astype(np.float32)
+    sb3_action, _ = model.predict(obs, deterministic=True)
+    return float(np.max(np.abs(policy.act(obs) - np.asarray(sb3_action, dtype=np.float64))))
+
+
+def export(model_path: str | Path, output: str | Path) -> tuple[NumpyPolicy, float]:
+    """Export ``model_path`` (.zip from ``supervisor train``) to ``output`` (.npz) after checking that numpy
+    inference equals SB3's deterministic action to EXPORT_TOLERANCE. Returns the policy and that error."""
+    from supervisor.learning.train import load_model
+
+    model, meta = load_model(model_path)
+    metadata = PolicyMetadata(
+        contract=Contract.from_dict(meta["contract"]),
+        gains=dict(meta.get("gains") or {}),
+        wind=dict(meta.get("wind") or {}),
+        command=str(meta.get("command") or ""),
+        seed=meta.get("seed"),
+        extra={"settings": meta.get("settings", {}), "source": Path(model_path).name},
+    )
+    policy = numpy_policy_from_model(model, metadata)
+    error = max_export_error(model, policy)
+    if not error <= EXPORT_TOLERANCE:
+        raise ContractError(f"numpy inference differs from SB3 by {error:.3g} (> {EXPORT_TOLERANCE}); not exported")
+    output = Path(output)
+    if output.suffix != ".npz":
+        raise ValueError(f"{output}: policy files are .npz")
+    output.parent.mkdir(parents=True, exist_ok=True)
+    policy.save(output)
+    NumpyPolicy.load(output)  # what the daemon will do: fail here, not in flight
+    return policy, error

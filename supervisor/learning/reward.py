@@ -1,0 +1,172 @@
+"""The paper's reward (eqs. 1 and 2), as pure batched functions.
+
+Per RL step (one action held for ``steps_u`` physics steps):
+
+    r = -dt_step - (|psi_1| - |psi_0|) + 10 |dr| - 10 |dr x u_hat|
+
+* ``dt_step`` is the simulated time of that RL step in seconds (``steps_u * dt`` for a full step, less when
+  the episode ends inside the step), so the time terms of an episode add up to its flight time in seconds.
+  With the paper's scale (a good PID leg scores ~460-480 = +400 reached + 10 x distance - time) this is the
+  reading that fits: a per-physics-step penalty of 0.01 would make the time term vanish.
+* ``dr`` is the displacement over the step (m); the motion terms are in decimetres (x10). The advance term
+  is unsigned, as the paper found a signed one worse.
+* ``u_hat`` is the unit vector from the episode's (leg's) start to its target; the cross term penalises
+  motion perpendicular to that line.
+* yaw enters only through the turn term; it is never a tipping criterion (the paper's code counted it).
+
+Terminal (eq. 2), added on the step that ends the episode:
+reached (distance < 0.635 m, the arm length) +box*20; tipped (|roll| or |pitch| > 1.5*pi/12) or out of
+bounds (any |x_i - target_i| > 1.5*box/2) -box*20; timed out (t > 20 s) -10*distance (m).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import IntEnum
+
+import numpy as np
+
+MOTION_SCALE = 10.0  # metres -> decimetres for the advance and cross terms (the paper's scale)
+
+
+class Outcome(IntEnum):
+    """How an episode (a leg) stands after a step."""
+
+    RUNNING = 0
+    REACHED = 1
+    TIPPED = 2
+    OUT_OF_BOUNDS = 3
+    TIMEOUT = 4
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    """Episode-ending conditions and terminal rewards.
+
+    :param bounding_box_m: edge of the training box (m); scales the terminal bonus/penalty and the bounds
+    :param reach_radius_m: a waypoint counts as reached inside this distance (the T-18's arm length)
+    :param tip_limit_rad: |roll| or |pitch| beyond this ends the episode as tipped (1.5 x the tilt limit)
+    :param out_of_bounds_factor: |x_i - target_i| > factor * box / 2 on any axis ends the episode
+    :param timeout_s: episode length limit (simulated seconds)
+    :param motion_scale: factor on the advance and cross terms (10: decimetres)
+    """
+
+    bounding_box_m: float = 20.0
+    reach_radius_m: float = 0.635
+    tip_limit_rad: float = 1.5 * math.pi / 12
+    out_of_bounds_factor: float = 1.5
+    timeout_s: float = 20.0
+    motion_scale: float = MOTION_SCALE
+
+    def __post_init__(self) -> None:
+        for name in ("bounding_box_m", "reach_radius_m", "tip_limit_rad", "out_of_bounds_factor", "timeout_s"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"RewardConfig.{name}={value!r}: expected a finite value > 0")
+
+    @property
+    def terminal_bonus(self) -> float:
+        """+ for reached, - for tipped / out of bounds: box x 20."""
+        return self.bounding_box_m * 20.0
+
+    @property
+    def bound_m(self) -> float:
+        return self.out_of_bounds_factor * self.bounding_box_m / 2.0
+
+
+@dataclass(frozen=True)
+class StepTerms:
+    """The four per-step terms (each (n,) float64) and their sum."""
+
+    time: np.ndarray
+    turn: np.ndarray
+    advance: np.ndarray
+    cross: np.ndarray
+
+    @property
+    def total(self) -> np.ndarray:
+        return self.time + self.turn + self.advance + self.cross
+
+
+def unit_vectors(start_ned_m: np.ndarray, target_ned_m: np.ndarray) -> np.ndarray:
+    """u_hat = (target - start) / |target - start| per row; a zero-length leg gives the zero vector (no cross
+    penalty is defined for it)."""
+    d = np.asarray(target_ned_m, float) - np.asarray(start_ned_m, float)
+    norm = np.linalg.norm(d, axis=-1, keepdims=True)
+    return np.divide(d, norm, out=np.zeros_like(d), where=norm > 1e-9)
+
+
+def step_terms(position0_ned_m: np.ndarray, position1_ned_m: np.ndarray, yaw0_rad: np.ndarray,
+               yaw1_rad: np.ndarray, u_hat: np.ndarray, step_time_s: np.ndarray | float,
+               motion_scale: float = MOTION_SCALE) -> StepTerms:
+    """The per-step reward terms for a batch.
+
+    :param position0_ned_m: (n, 3) position at the start of the step
+    :param position1_ned_m: (n, 3) position at the end of the step (or at the episode's end inside it)
+    :param yaw0_rad: (n,) yaw at the start of the step, in [-pi, pi)
+    :param yaw1_rad: (n,) yaw at the end
+    :param u_hat: (n, 3) unit vector from the leg start to its target
+    :param step_time_s: simulated seconds of this step (scalar or (n,))
+    :param motion_scale: factor on the motion terms (10 = decimetres)
+    """
+    dr = np.asarray(position1_ned_m, float) - np.asarray(position0_ned_m, float)
+    n = dr.shape[0]
+    time = -np.broadcast_to(np.asarray(step_time_s, float), (n,)).astype(float)
+    turn = -(np.abs(np.asarray(yaw1_rad, float)) - np.abs(np.asarray(yaw0_rad, float)))
+    advance = motion_scale * np.linalg.norm(dr, axis=-1)
+    cross = -motion_scale * np.linalg.norm(np.cross(dr, np.asarray(u_hat, float)), axis=-1)
+    return StepTerms(time=time, turn=turn, advance=advance, cross=cross)
+
+
+def classify(position_error_ned_m: np.ndarray, euler_rad: np.ndarray, elapsed_s: np.ndarray,
+             config: RewardConfig) -> np.ndarray:
+    """Outcome per vehicle (int array of Outcome values). Precedence when several hold at once: tipped,
+    out of bounds, reached, timed out (a crash is never excused by being close).
+
+    :param position_error_ned_m: (n, 3) position minus the leg target
+    :param euler_rad: (n, 3) roll, pitch, yaw (yaw is ignored)
+    :param elapsed_s: (n,) simulated time since the episode began
+    """
+    err = np.asarray(position_error_ned_m, float)
+    euler = np.asarray(euler_rad, float)
+    elapsed = np.asarray(elapsed_s, float)
+    outcome = np.full(err.shape[0], int(Outcome.RUNNING), dtype=np.int64)
+    timed_out = elapsed > config.timeout_s - 1e-9
+    outcome[timed_out] = Outcome.TIMEOUT
+    reached = np.linalg.norm(err, axis=-1) < config.reach_radius_m
+    outcome[reached] = Outcome.REACHED
+    out = np.any(np.abs(err) > config.bound_m, axis=-1) | ~np.all(np.isfinite(err), axis=-1)
+    outcome[out] = Outcome.OUT_OF_BOUNDS
+    tipped = np.any(np.abs(euler[:, :2]) > config.tip_limit_rad, axis=-1) | ~np.all(np.isfinite(euler), axis=-1)
+    outcome[tipped] = Outcome.TIPPED
+    return outcome
+
+
+def terminal_reward(outcome: np.ndarray, distance_m: np.ndarray, config: RewardConfig) -> np.ndarray:
+    """Bonus/penalty of eq. 2 per vehicle (0 while running).
+
+    :param outcome: (n,) Outcome values
+    :param distance_m: (n,) distance to the target at the end (used on timeout)
+    """
+    outcome = np.asarray(outcome)
+    dist = np.nan_to_num(np.asarray(distance_m, float), nan=config.bound_m, posinf=config.bound_m)
+    r = np.zeros(outcome.shape[0])
+    r[outcome == Outcome.REACHED] = config.terminal_bonus
+    r[(outcome == Outcome.TIPPED) | (outcome == Outcome.OUT_OF_BOUNDS)] = -config.terminal_bonus
+    timeout = outcome == Outcome.TIMEOUT
+    r[timeout] = -config.motion_scale * dist[timeout]
+    return r
+
+
+def cross_track_error_m(position_ned_m: np.ndarray, start_ned_m: np.ndarray, target_ned_m: np.ndarray) -> np.ndarray:
+    """Distance (m) from each position to the infinite line through the leg's start and target, (...,)."""
+    p = np.asarray(position_ned_m, float) - np.asarray(start_ned_m, float)
+    u = unit_vectors(start_ned_m, target_ned_m)
+    along = np.sum(p * u, axis=-1, keepdims=True)
+    return np.linalg.norm(p - along * u, axis=-1)
+
+
+def kinematic_minimum_time_s(length_m: np.ndarray | float, v_max_mps: float, a_max_mpss: float) -> np.ndarray:
+    """The issue's yardstick per leg: L / v_max + v_max / a_max (accelerate from and brake to rest)."""
+    return np.asarray(length_m, float) / v_max_mps + v_max_mps / a_max_mpss

@@ -1,0 +1,188 @@
+"""PPO training of a supervisory policy on the batched environment (the paper's training phase).
+
+Defaults are the paper's best 5 N @ 90 deg run (Table 3): batch 128, learning rate 0.003, 3 epochs,
+a rollout of ~826 RL steps per update, scaling factor 0.12, steps_u 31; policy and value nets 2 x 128 tanh.
+The rollout size is the total over the batch of N parallel legs (n_steps per env = round(826 / N)), so
+one PPO update sees the same amount of experience whatever N is.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from supervisor.learning.batch import EpisodeConfig
+from supervisor.learning.reward import RewardConfig
+from supervisor.learning.wind import WindSpec
+from supervisor.policy import Contract
+
+METADATA_ATTR = "supervisor_metadata"  # saved inside the SB3 .zip (SB3 stores plain instance attributes)
+
+
+@dataclass
+class TrainSettings:
+    """Everything a training run depends on; stored in the model and in the exported policy.
+
+    :param wind: wind spec (see supervisor.learning.wind), e.g. "5@90" or "0"
+    :param gusts_rms_n: rms gust force (N), 0 = none
+    :param timesteps: total RL steps (over all parallel legs)
+    :param seed: seeds PPO (torch), the episode draws and the simulator
+    :param n_envs: legs flown in parallel on one batched simulator
+    :param rollout_steps: RL steps per PPO update, over all envs (paper: ~826)
+    :param batch_size: PPO minibatch (paper: 128)
+    :param learning_rate: Adam step (paper: 0.003)
+    :param n_epochs: PPO epochs per update (paper: 3)
+    :param gamma: discount (SB3 default 0.99)
+    :param gae_lambda: GAE lambda (SB3 default 0.95)
+    :param ent_coef: entropy bonus (SB3 default 0)
+    :param log_std_init: initial log std of the Gaussian policy (SB3 default 0)
+    :param bounding_box_m: training box edge (m)
+    :param scaling_factor: action scale: setpoint offset = box * scaling_factor * a
+    :param steps_u: physics steps per RL action (dt = 0.01 s)
+    :param params: ArduPilot-named autopilot parameters overriding the simulator defaults
+    :param net_width: hidden width (paper: 128), two layers, tanh
+    """
+
+    wind: str = "0"
+    gusts_rms_n: float = 0.0
+    timesteps: int = 200_000
+    seed: int = 0
+    n_envs: int = 16
+    rollout_steps: int = 826
+    batch_size: int = 128
+    learning_rate: float = 0.003
+    n_epochs: int = 3
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    ent_coef: float = 0.0
+    log_std_init: float = 0.0
+    bounding_box_m: float = 20.0
+    scaling_factor: float = 0.12
+    steps_u: int = 31
+    params: dict[str, float] = field(default_factory=dict)
+    net_width: int = 128
+
+    def __post_init__(self) -> None:
+        problems = []
+        for name in ("timesteps", "n_envs", "rollout_steps", "batch_size", "n_epochs", "steps_u", "net_width"):
+            if int(getattr(self, name)) < 1:
+                problems.append(f"{name}={getattr(self, name)!r} (expected >= 1)")
+        if not (math.isfinite(self.learning_rate) and self.learning_rate > 0):
+            problems.append(f"learning_rate={self.learning_rate!r} (expected > 0)")
+        if not 0 < self.gamma <= 1:
+            problems.append(f"gamma={self.gamma!r} (expected in (0, 1])")
+        if problems:
+            raise ValueError("invalid training settings: " + "; ".join(problems))
+        WindSpec.parse(self.wind, self.gusts_rms_n)  # raises on a bad spec
+
+    @property
+    def n_steps_per_env(self) -> int:
+        return max(2, round(self.rollout_steps / self.n_envs))
+
+    def contract(self) -> Contract:
+        return Contract.with_box(self.bounding_box_m, scaling_factor=self.scaling_factor, steps_u=self.steps_u)
+
+    def episode_config(self) -> EpisodeConfig:
+        return EpisodeConfig(contract=self.contract(), reward=RewardConfig(bounding_box_m=self.bounding_box_m),
+                             wind=WindSpec.parse(self.wind, self.gusts_rms_n), params=dict(self.params))
+
+
+def build_model(settings: TrainSettings, env: Any, tensorboard_log: str | None = None, verbose: int = 0) -> Any:
+    """A fresh SB3 PPO with the paper's architecture on ``env``."""
+    import torch
+    from stable_baselines3 import PPO
+
+    policy_kwargs = dict(
+        net_arch=dict(pi=[settings.net_width, settings.net_width], vf=[settings.net_width, settings.net_width]),
+        activation_fn=torch.nn.Tanh,
+        log_std_init=settings.log_std_init,
+    )
+    return PPO(
+        "MlpPolicy", env, learning_rate=settings.learning_rate, n_steps=settings.n_steps_per_env,
+        batch_size=settings.batch_size, n_epochs=settings.n_epochs, gamma=settings.gamma,
+        gae_lambda=settings.gae_lambda, ent_coef=settings.ent_coef, policy_kwargs=policy_kwargs,
+        seed=settings.seed, device="cpu", tensorboard_log=tensorboard_log, verbose=verbose,
+    )
+
+
+def model_metadata(settings: TrainSettings, gains: dict[str, float], command: str) -> dict[str, Any]:
+    return {
+        "settings": asdict(settings),
+        "contract": settings.contract().to_dict(),
+        "gains": {k: float(v) for k, v in gains.items()},
+        "wind": WindSpec.parse(settings.wind, settings.gusts_rms_n).to_dict(),
+        "command": command,
+        "seed": settings.seed,
+    }
+
+
+@dataclass
+class TrainResult:
+    model_path: Path
+    wall_s: float
+    timesteps: int
+    episodes: int
+    mean_return_last: float  # mean episode return over the last 100 training episodes
+    success_last: float  # fraction reached over the last 100 training episodes
+
+
+def train(settings: TrainSettings, output: str | Path, *, command: str = "", progress_bar: bool = False,
+          tensorboard_log: str | None = None, checkpoint_every: int = 0, verbose: int = 0) -> TrainResult:
+    """Train and save ``output`` (.zip). Checkpoints (every ``checkpoint_every`` RL steps, 0 = none) go to
+    ``<output stem>_checkpoints/``."""
+    import torch
+    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
+
+    from supervisor.learning.vec_env import BatchedWaypointVecEnv
+
+    torch.set_num_threads(1)  # small MLP: threads cost more than they give on a shared 2-core machine
+    output = Path(output)
+    if output.suffix != ".zip":
+        raise ValueError(f"{output}: the trained model is an SB3 .zip (export it to .npz with `supervisor export`)")
+    output.parent.mkdir(parents=True, exist_ok=True)
+    env = BatchedWaypointVecEnv(settings.n_envs, settings.episode_config(), seed=settings.seed)
+    model = build_model(settings, env, tensorboard_log=tensorboard_log, verbose=verbose)
+    callbacks = []
+    if checkpoint_every > 0:
+        callbacks.append(CheckpointCallback(max(1, checkpoint_every // settings.n_envs),
+                                            str(output.with_name(output.stem + "_checkpoints")), output.stem))
+    t0 = time.perf_counter()
+    model.learn(settings.timesteps, callback=CallbackList(callbacks), progress_bar=progress_bar)
+    wall = time.perf_counter() - t0
+    setattr(model, METADATA_ATTR, model_metadata(settings, env.legs.sim.params, command))
+    model.save(output)
+    returns = [ep["r"] for ep in model.ep_info_buffer] if model.ep_info_buffer else [math.nan]
+    successes = list(model.ep_success_buffer) if model.ep_success_buffer else [math.nan]
+    return TrainResult(output, wall, int(model.num_timesteps), env.episodes_done, float(np.mean(returns)),
+                       float(np.mean(successes)))
+
+
+def load_model(path: str | Path) -> tuple[Any, dict[str, Any]]:
+    """Load an SB3 .zip written by ``train`` and its metadata; raises ValueError with the reason."""
+    from stable_baselines3 import PPO
+
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"{path}: no such model file")
+    try:
+        model = PPO.load(path, device="cpu")
+    except Exception as exc:  # SB3 raises many kinds for a corrupt zip
+        raise ValueError(f"{path}: not a loadable SB3 PPO model ({type(exc).__name__}: {exc})") from None
+    meta = getattr(model, METADATA_ATTR, None)
+    if not isinstance(meta, dict):
+        raise ValueError(f"{path}: no training metadata inside (was it written by `supervisor train`?)")
+    return model, meta
+
+
+def settings_from_metadata(meta: dict[str, Any]) -> TrainSettings:
+    return TrainSettings(**meta["settings"])
+
+
+def dump_settings(settings: TrainSettings) -> str:
+    return json.dumps(asdict(settings), sort_keys=True)

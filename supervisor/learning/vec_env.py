@@ -1,0 +1,95 @@
+"""An SB3 VecEnv whose N environments are N vehicles of ONE BatchSim, stepped as one numpy batch.
+
+No subprocesses, no per-env Python loop over physics: one ``LegBatch.rl_step`` advances all N legs. Ended
+legs are re-spawned at once (SB3's auto-reset), their last observation in ``infos[i]["terminal_observation"]``
+and ``TimeLimit.truncated`` set on timeouts, as SB3's own VecEnvs do.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvObs, VecEnvStepReturn
+
+from supervisor.learning.batch import EpisodeConfig, LegBatch
+from supervisor.learning.env import action_space, observation_space, step_info
+from supervisor.learning.reward import Outcome
+
+
+class BatchedWaypointVecEnv(VecEnv):
+    """N training legs on one batched simulator.
+
+    :param n_envs: number of parallel legs (vehicles)
+    :param config: episode configuration shared by all of them
+    :param seed: seeds the episode draws (starts, velocities, winds) and the simulator's turbulence
+    """
+
+    def __init__(self, n_envs: int, config: EpisodeConfig | None = None, seed: int = 0) -> None:
+        super().__init__(n_envs, observation_space(), action_space())
+        self.config = config or EpisodeConfig()
+        self.legs = LegBatch(n_envs, self.config, seed=seed)
+        self._rng = np.random.default_rng(seed)
+        self._actions = np.zeros((n_envs, 3))
+        self.episodes_done = 0
+
+    def seed(self, seed: int | None = None) -> Sequence[int | None]:
+        self._rng = np.random.default_rng(seed)
+        return [seed] * self.num_envs
+
+    def reset(self) -> VecEnvObs:
+        if self._seeds[0] is not None:
+            self._rng = np.random.default_rng(self._seeds[0])
+        self._reset_seeds()
+        self._reset_options()
+        self.legs.spawn_training(None, self._rng)
+        return self.legs.observe()
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = np.asarray(actions, dtype=np.float64).reshape(self.num_envs, 3)
+
+    def step_wait(self) -> VecEnvStepReturn:
+        result = self.legs.rl_step(self._actions)
+        obs = result.observation.copy()
+        outcome = result.outcome
+        dones = outcome != Outcome.RUNNING
+        infos: list[dict[str, Any]] = []
+        for i in range(self.num_envs):
+            info = step_info(result, i)
+            if dones[i]:
+                info["terminal_observation"] = result.observation[i].copy()
+                info["TimeLimit.truncated"] = bool(outcome[i] == Outcome.TIMEOUT)
+                info["episode"] = {"r": float(self.legs.episode_return[i]), "l": int(self.legs.episode_steps[i]),
+                                   "t": float(self.legs.elapsed_s[i])}
+            infos.append(info)
+        if dones.any():
+            self.episodes_done += int(dones.sum())
+            self.legs.spawn_training(dones, self._rng)
+            obs[dones] = self.legs.observe(dones)
+        return obs, result.reward.astype(np.float32), dones, infos
+
+    def close(self) -> None:
+        pass
+
+    # -- SB3 plumbing: one object holds every env, so attribute access goes to it --------------------------
+    def _indices(self, indices: VecEnvIndices) -> list[int]:
+        if indices is None:
+            return list(range(self.num_envs))
+        if isinstance(indices, int):
+            return [indices]
+        return list(indices)
+
+    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
+        return [getattr(self, attr_name) for _ in self._indices(indices)]
+
+    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
+        setattr(self, attr_name, value)
+
+    def env_method(self, method_name: str, *method_args: Any, indices: VecEnvIndices = None,
+                   **method_kwargs: Any) -> list[Any]:
+        return [getattr(self, method_name)(*method_args, **method_kwargs) for _ in self._indices(indices)]
+
+    def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
+        return [False for _ in self._indices(indices)]
