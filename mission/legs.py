@@ -1,0 +1,211 @@
+"""Splitting a path into legs no longer than the bounding box: the paper's Algorithm 2, line 1.
+
+Each segment between consecutive path points of length L becomes n = ceil(L / box) legs of equal length
+L / n, so intermediate targets are evenly spaced and every original point is a leg target exactly (copied,
+not recomputed). A point equal to the previous one adds no leg. Pure functions, numpy inside.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from mission.model import ItemKind, Mission, Origin
+
+#: Default capture radius (m): the paper's "within a propeller arm span" of the target.
+DEFAULT_ACCEPTANCE_RADIUS_M = 0.635
+#: Relative slack when counting how many legs a segment needs, so L = k * box exactly gives k legs.
+_COUNT_SLACK = 1e-9
+
+
+@dataclass(frozen=True, eq=False)
+class Leg:
+    """One granular navigation problem: fly from ``start_ned_m`` to ``target_ned_m``.
+
+    :param index: position of the leg in the plan, from 0
+    :param start_ned_m: where the leg starts (NED, m), shape (3,)
+    :param target_ned_m: the leg's target (NED, m), shape (3,)
+    :param item_seq: MAVLink mission seq (or waypoint index, for :func:`plan_legs`) of the item the leg flies to
+    :param is_item_end: True when the target is that original item's position (the leg that completes it)
+    :param corridor_half_width_m: how far (m) from the segment start-target the vehicle may stray
+    :param acceptance_radius_m: radius (m) within which the target counts as reached
+    :param length_m: distance from start to target (m)
+    :param speed_mps: horizontal cruise speed on this leg (m/s)
+    :param hold_s: time to wait at the target once reached (s); only on item ends
+    """
+
+    index: int
+    start_ned_m: np.ndarray
+    target_ned_m: np.ndarray
+    item_seq: int
+    is_item_end: bool
+    corridor_half_width_m: float
+    acceptance_radius_m: float
+    length_m: float
+    speed_mps: float | None = None
+    hold_s: float = 0.0
+
+    @property
+    def direction_ned(self) -> np.ndarray:
+        """Unit vector from start to target (zeros for a zero-length leg)."""
+        d = self.target_ned_m - self.start_ned_m
+        return d / self.length_m if self.length_m > 0 else np.zeros(3)
+
+    def cross_track_m(self, position_ned_m: np.ndarray) -> float:
+        """Distance (m) from a position to the leg's segment (clamped to its ends)."""
+        p = np.asarray(position_ned_m, dtype=float) - self.start_ned_m
+        if self.length_m <= 0:
+            return float(np.linalg.norm(p))
+        t = float(np.clip(np.dot(p, self.direction_ned), 0.0, self.length_m))
+        return float(np.linalg.norm(p - t * self.direction_ned))
+
+    def in_corridor(self, position_ned_m: np.ndarray) -> bool:
+        """True when a position lies within the leg's corridor."""
+        return self.cross_track_m(position_ned_m) <= self.corridor_half_width_m
+
+    def reached(self, position_ned_m: np.ndarray) -> bool:
+        """True when a position is within the acceptance radius of the target."""
+        return float(np.linalg.norm(np.asarray(position_ned_m, dtype=float) - self.target_ned_m)) \
+            <= self.acceptance_radius_m
+
+
+def plan_legs(waypoints_ned_m: np.ndarray | Sequence[Sequence[float]], box_m: float = 20.0,
+              start_ned_m: np.ndarray | Sequence[float] | None = None, *,
+              item_seqs: Sequence[int] | None = None,
+              acceptance_radius_m: float = DEFAULT_ACCEPTANCE_RADIUS_M,
+              item_acceptance_radii_m: Sequence[float | None] | None = None,
+              corridor_half_width_m: float | None = None,
+              speeds_mps: Sequence[float | None] | None = None,
+              holds_s: Sequence[float] | None = None) -> list[Leg]:
+    """Split a path through waypoints into legs no longer than ``box_m``.
+
+    :param waypoints_ned_m: (N, 3) path points, NED metres
+    :param box_m: the bounding box (m): no leg is longer; > 0
+    :param start_ned_m: where the vehicle starts; None to start at the first waypoint (which then adds no leg)
+    :param item_seqs: the item seq of each waypoint (default: its index)
+    :param acceptance_radius_m: capture radius (m) of intermediate targets and of waypoints without their own
+    :param item_acceptance_radii_m: per-waypoint capture radius (m), None entries take the default
+    :param corridor_half_width_m: corridor half-width (m); default half the box, the paper's out-of-bounds margin
+    :param speeds_mps: per-waypoint cruise speed (m/s) for the legs flying to it, None entries keep the previous
+    :param holds_s: per-waypoint hold time (s) once reached
+    :raises ValueError: bad shapes, non-finite coordinates, non-positive box
+    """
+    points = np.asarray(waypoints_ned_m, dtype=float)
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise ValueError(f"waypoints_ned_m must have shape (N, 3), got {points.shape}")
+    if not (isinstance(box_m, int | float) and math.isfinite(box_m) and box_m > 0):
+        raise ValueError(f"box_m must be a finite number > 0, got {box_m!r}")
+    if not np.all(np.isfinite(points)):
+        raise ValueError("waypoints_ned_m contains NaN or infinite coordinates")
+    count = len(points)
+    seqs = list(range(count)) if item_seqs is None else [int(s) for s in item_seqs]
+    radii = [None] * count if item_acceptance_radii_m is None else list(item_acceptance_radii_m)
+    speeds = [None] * count if speeds_mps is None else list(speeds_mps)
+    holds = [0.0] * count if holds_s is None else [float(h) for h in holds_s]
+    for name, values in (("item_seqs", seqs), ("item_acceptance_radii_m", radii), ("speeds_mps", speeds),
+                         ("holds_s", holds)):
+        if len(values) != count:
+            raise ValueError(f"{name} has {len(values)} entries for {count} waypoints")
+    half_width = box_m / 2.0 if corridor_half_width_m is None else float(corridor_half_width_m)
+
+    if start_ned_m is not None:
+        start = np.asarray(start_ned_m, dtype=float).reshape(3)
+        if not np.all(np.isfinite(start)):
+            raise ValueError("start_ned_m contains NaN or infinite coordinates")
+        path = np.vstack([start, points])
+        first_target = 0
+    else:
+        if count == 0:
+            return []
+        path = points
+        first_target = 1
+    if len(path) < 2:
+        return []
+
+    seg = np.diff(path, axis=0)
+    seg_len = np.linalg.norm(seg, axis=1)
+    pieces = np.maximum(np.ceil(seg_len / box_m - _COUNT_SLACK), 1).astype(int)
+
+    legs: list[Leg] = []
+    speed: float | None = speeds[0] if first_target == 1 else None
+    for s in range(len(seg)):
+        wp_index = s + first_target
+        if speeds[wp_index] is not None:
+            speed = speeds[wp_index]
+        if seg_len[s] <= 0.0:
+            continue
+        a = path[s]
+        b = path[s + 1]
+        n = int(pieces[s])
+        fractions = np.arange(1, n + 1, dtype=float) / n
+        targets = a + fractions[:, None] * seg[s]
+        targets[-1] = b  # the original point, exactly
+        previous = a.copy()
+        for k in range(n):
+            end = k == n - 1
+            target = b.copy() if end else targets[k]
+            radius = radii[wp_index] if (end and radii[wp_index] is not None) else acceptance_radius_m
+            legs.append(Leg(index=len(legs), start_ned_m=previous, target_ned_m=target, item_seq=seqs[wp_index],
+                            is_item_end=end, corridor_half_width_m=half_width, acceptance_radius_m=float(radius),
+                            length_m=float(np.linalg.norm(target - previous)), speed_mps=speed,
+                            hold_s=holds[wp_index] if end else 0.0))
+            previous = target.copy()
+    return legs
+
+
+def mission_legs(mission: Mission, box_m: float | None = None, start_ned_m: np.ndarray | Sequence[float] | None = None,
+                 frame_origin: Origin | None = None, corridor_half_width_m: float | None = None) -> list[Leg]:
+    """The legs of a mission's flown path, each tagged with the MAVLink seq of its item.
+
+    The path is :meth:`Mission.path_ned_m`: take-off climbs over the start, RTL/LAND end it.
+
+    :param mission: the mission (local or global items; global ones need its origin)
+    :param box_m: longest leg (m); default the mission's ``settings.bounding_box_m``
+    :param start_ned_m: the vehicle's position in the same frame; None starts at the first path point
+    :param frame_origin: express legs about this point (e.g. the EKF origin) instead of the mission origin
+    :param corridor_half_width_m: corridor half-width (m); default half the box
+    """
+    from mission.mavlink_items import mavlink_seqs  # the one place that numbers items
+
+    settings = mission.settings
+    box = settings.bounding_box_m if box_m is None else box_m
+    path = mission.path_ned_m(frame_origin)
+    if not path:
+        return []
+    seq_of = mavlink_seqs(mission)
+    points = np.array([p for _, p in path], dtype=float)
+    if start_ned_m is not None and mission.items[path[0][0]].kind is ItemKind.TAKEOFF \
+            and not mission.items[path[0][0]].has_horizontal:
+        start = np.asarray(start_ned_m, dtype=float).reshape(3)
+        points[0, :2] = start[:2]  # take off straight up from where the vehicle stands
+    items = [mission.items[i] for i, _ in path]
+    speeds: list[float | None] = [item.speed_mps for item in items]
+    if speeds and speeds[0] is None:
+        speeds[0] = settings.speed_mps
+    return plan_legs(points, box, start_ned_m, item_seqs=[seq_of[i] for i, _ in path],
+                     acceptance_radius_m=settings.acceptance_radius_m,
+                     item_acceptance_radii_m=[item.acceptance_radius_m for item in items],
+                     corridor_half_width_m=corridor_half_width_m, speeds_mps=speeds,
+                     holds_s=[item.hold_s if item.kind in (ItemKind.WAYPOINT, ItemKind.LOITER_TIME) else 0.0
+                              for item in items])
+
+
+def total_length_m(legs: Sequence[Leg]) -> float:
+    """Sum of the legs' lengths (m)."""
+    return float(sum(leg.length_m for leg in legs))
+
+
+def estimated_time_s(legs: Sequence[Leg], default_speed_mps: float = 3.0) -> float:
+    """Flight time (s) at cruise speed along the legs plus holds; ignores acceleration (a lower bound).
+
+    :param legs: the legs
+    :param default_speed_mps: speed for legs that carry none (m/s), > 0
+    """
+    total = 0.0
+    for leg in legs:
+        speed = leg.speed_mps or default_speed_mps
+        total += leg.length_m / speed + leg.hold_s
+    return total

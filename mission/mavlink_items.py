@@ -1,0 +1,357 @@
+"""Mission <-> MAVLink mission items, as ArduPilot Copter stores and serves them.
+
+One place for the mapping, used by the transfer client, the simulator's mission server and the file formats
+that are MAVLink items in disguise (QGC ``.plan``, ``.waypoints``):
+
+- seq 0 is home: MAV_CMD_NAV_WAYPOINT, frame 0 (GLOBAL), z = home altitude AMSL.
+- Relative heights are sent in frame 6 (GLOBAL_RELATIVE_ALT_INT), AMSL in frame 5 (GLOBAL_INT); ArduPilot
+  answers downloads with 3 and 0, which read back the same. Terrain frames (10, 11) are refused: the
+  supervisor flies heights above home.
+- A waypoint's ``speed_mps`` becomes a MAV_CMD_DO_CHANGE_SPEED item right before it (that is how QGC and
+  Mission Planner plan speeds); on reading, a DO_CHANGE_SPEED merges into the next navigation item.
+- Latitude/longitude 0/0 on a take-off, land, loiter or waypoint means "where the vehicle is", as in
+  ArduPilot; such an item reads back with no horizontal position.
+- Yaw (param4) is not kept: ArduPilot Copter heads along the path by WP_YAW_BEHAVIOR and ignores it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+from mission.model import (
+    MAX_ITEMS,
+    AltFrame,
+    ItemKind,
+    Mission,
+    MissionError,
+    MissionItem,
+    MissionSettings,
+    Origin,
+)
+
+# MAV_CMD and MAV_FRAME numbers used here (common.xml).
+MAV_CMD_NAV_WAYPOINT = 16
+MAV_CMD_NAV_LOITER_UNLIM = 17
+MAV_CMD_NAV_LOITER_TURNS = 18
+MAV_CMD_NAV_LOITER_TIME = 19
+MAV_CMD_NAV_RETURN_TO_LAUNCH = 20
+MAV_CMD_NAV_LAND = 21
+MAV_CMD_NAV_TAKEOFF = 22
+MAV_CMD_DO_CHANGE_SPEED = 178
+
+MAV_FRAME_GLOBAL = 0
+MAV_FRAME_MISSION = 2
+MAV_FRAME_GLOBAL_RELATIVE_ALT = 3
+MAV_FRAME_GLOBAL_INT = 5
+MAV_FRAME_GLOBAL_RELATIVE_ALT_INT = 6
+MAV_FRAME_GLOBAL_TERRAIN_ALT = 10
+MAV_FRAME_GLOBAL_TERRAIN_ALT_INT = 11
+
+MAV_MISSION_TYPE_MISSION = 0
+
+KIND_TO_COMMAND = {
+    ItemKind.WAYPOINT: MAV_CMD_NAV_WAYPOINT,
+    ItemKind.LOITER_UNLIM: MAV_CMD_NAV_LOITER_UNLIM,
+    ItemKind.LOITER_TURNS: MAV_CMD_NAV_LOITER_TURNS,
+    ItemKind.LOITER_TIME: MAV_CMD_NAV_LOITER_TIME,
+    ItemKind.RTL: MAV_CMD_NAV_RETURN_TO_LAUNCH,
+    ItemKind.LAND: MAV_CMD_NAV_LAND,
+    ItemKind.TAKEOFF: MAV_CMD_NAV_TAKEOFF,
+}
+COMMAND_TO_KIND = {command: kind for kind, command in KIND_TO_COMMAND.items()}
+
+_ABSOLUTE_FRAMES = {MAV_FRAME_GLOBAL, MAV_FRAME_GLOBAL_INT}
+_RELATIVE_FRAMES = {MAV_FRAME_GLOBAL_RELATIVE_ALT, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT}
+_TERRAIN_FRAMES = {MAV_FRAME_GLOBAL_TERRAIN_ALT, MAV_FRAME_GLOBAL_TERRAIN_ALT_INT}
+
+
+@dataclass
+class MissionItemInt:
+    """Exactly the fields of MAVLink's MISSION_ITEM_INT (x, y = lat, lon in degE7 for global frames)."""
+
+    seq: int
+    frame: int
+    command: int
+    current: int
+    autocontinue: int
+    param1: float
+    param2: float
+    param3: float
+    param4: float
+    x: int
+    y: int
+    z: float
+    mission_type: int = MAV_MISSION_TYPE_MISSION
+
+    @classmethod
+    def from_message(cls, msg: object) -> MissionItemInt:
+        """From a pymavlink MISSION_ITEM_INT (or MISSION_ITEM, whose float lat/lon are scaled) message."""
+        x, y = msg.x, msg.y
+        if msg.get_type() == "MISSION_ITEM":
+            x, y = degrees_to_e7(x), degrees_to_e7(y)
+        return cls(seq=msg.seq, frame=msg.frame, command=msg.command, current=msg.current,
+                   autocontinue=msg.autocontinue, param1=msg.param1, param2=msg.param2, param3=msg.param3,
+                   param4=msg.param4, x=int(x), y=int(y), z=msg.z,
+                   mission_type=getattr(msg, "mission_type", MAV_MISSION_TYPE_MISSION))
+
+    def to_message(self, mav: object, target_system: int, target_component: int) -> object:
+        """A pymavlink MISSION_ITEM_INT message ready for ``mav.send``.
+
+        :param mav: a pymavlink ``MAVLink`` encoder (``connection.mav``)
+        """
+        return mav.mission_item_int_encode(target_system, target_component, self.seq, self.frame, self.command,
+                                           self.current, self.autocontinue, self.param1, self.param2,
+                                           self.param3, self.param4, self.x, self.y, self.z, self.mission_type)
+
+
+@dataclass
+class WireItem:
+    """A MAVLink mission item with x/y as float degrees: what ``.plan`` and ``.waypoints`` files hold."""
+
+    seq: int
+    frame: int
+    command: int
+    current: int
+    autocontinue: int
+    param1: float
+    param2: float
+    param3: float
+    param4: float
+    x: float
+    y: float
+    z: float
+
+
+def degrees_to_e7(value_deg: float) -> int:
+    """Degrees to MAVLink's int32 degE7, rounded to the nearest unit (1e-7 deg, ~1 cm)."""
+    return int(round(float(value_deg) * 1e7))
+
+
+def e7_to_degrees(value_e7: int) -> float:
+    """MAVLink's int32 degE7 to degrees."""
+    return int(value_e7) / 1e7
+
+
+def command_name(command: int) -> str:
+    """``MAV_CMD_...`` name of a command number (or ``command N`` if unknown)."""
+    try:
+        from pymavlink.dialects.v20 import common
+
+        entry = common.enums["MAV_CMD"].get(int(command))
+        if entry is not None and not entry.name.endswith("ENUM_END"):
+            return f"{entry.name} ({int(command)})"
+    except Exception:  # pragma: no cover - pymavlink without the dialect: fall back to the number
+        pass
+    return f"command {int(command)}"
+
+
+# --- model -> wire ---------------------------------------------------------------------------------------
+
+def mission_to_wire(mission: Mission, home: Origin | None = None, int_frames: bool = True) -> list[WireItem]:
+    """The mission as MAVLink items with float degrees, seq 0 = home.
+
+    :param mission: the mission
+    :param home: the vehicle's home; anchors local items when the mission has no origin, and fills seq 0
+    :param int_frames: use the *_INT frames (5, 6) as MISSION_ITEM_INT wants; False gives 0, 3 (files)
+    """
+    mission.validate()
+    anchor = mission.origin or home
+    home_item = home or mission.origin
+    if home_item is None:
+        if mission.has_local_items or any(i.alt_frame is AltFrame.AMSL and i.alt_m is not None
+                                          for i in mission.items):
+            raise MissionError("this local mission needs the vehicle's home (or a mission origin) to become lat/lon")
+        home_item = Origin(0.0, 0.0, 0.0)
+    relative = MAV_FRAME_GLOBAL_RELATIVE_ALT_INT if int_frames else MAV_FRAME_GLOBAL_RELATIVE_ALT
+    absolute = MAV_FRAME_GLOBAL_INT if int_frames else MAV_FRAME_GLOBAL
+    out = [WireItem(0, MAV_FRAME_GLOBAL, MAV_CMD_NAV_WAYPOINT, 0, 1, 0.0, 0.0, 0.0, 0.0,
+                    home_item.lat_deg, home_item.lon_deg, home_item.alt_amsl_m)]
+    for item in mission.items:
+        if item.speed_mps is not None:
+            # param1 1 = ground speed, param3 -1 = throttle unchanged (ArduPilot's convention)
+            out.append(WireItem(len(out), MAV_FRAME_MISSION, MAV_CMD_DO_CHANGE_SPEED, 0, 1, 1.0,
+                                float(item.speed_mps), -1.0, 0.0, 0.0, 0.0, 0.0))
+        if item.ned_m is not None:
+            item = item.as_global(anchor, AltFrame.RELATIVE)  # anchor is not None: checked above
+        lat = item.lat_deg if item.lat_deg is not None else 0.0
+        lon = item.lon_deg if item.lon_deg is not None else 0.0
+        alt = item.alt_m if item.alt_m is not None else 0.0
+        frame = absolute if item.alt_frame is AltFrame.AMSL else relative
+        p1 = p2 = p3 = 0.0
+        kind = item.kind
+        if kind is ItemKind.WAYPOINT:
+            p1 = item.hold_s
+            p2 = item.acceptance_radius_m or 0.0
+        elif kind is ItemKind.LOITER_TIME:
+            p1 = item.hold_s
+            p3 = item.loiter_radius_m or 0.0
+        elif kind is ItemKind.LOITER_TURNS:
+            p1 = float(item.turns or 0.0)
+            p3 = item.loiter_radius_m or 0.0
+        elif kind is ItemKind.LOITER_UNLIM:
+            p3 = item.loiter_radius_m or 0.0
+        elif kind is ItemKind.RTL:
+            frame, lat, lon, alt = relative, 0.0, 0.0, 0.0
+        out.append(WireItem(len(out), frame, KIND_TO_COMMAND[kind], 0, 1, float(p1), float(p2), float(p3), 0.0,
+                            float(lat), float(lon), float(alt)))
+    if len(out) > 1:
+        out[1].current = 1
+    else:
+        out[0].current = 1
+    return out
+
+
+def mission_to_mavlink(mission: Mission, home: Origin | None = None) -> list[MissionItemInt]:
+    """The mission as MISSION_ITEM_INT items for upload; seq 0 is home, as ArduPilot expects.
+
+    :param mission: the mission (validated here)
+    :param home: the vehicle's home; required when the mission has local items and no origin
+    :raises MissionError: the mission cannot be expressed (no anchor for local items, too long)
+    """
+    wire = mission_to_wire(mission, home=home, int_frames=True)
+    if len(wire) > MAX_ITEMS + 1:
+        raise MissionError(f"the mission needs {len(wire)} MAVLink items; at most {MAX_ITEMS + 1} are supported")
+    return [MissionItemInt(w.seq, w.frame, w.command, w.current, w.autocontinue, w.param1, w.param2, w.param3,
+                           w.param4, degrees_to_e7(w.x), degrees_to_e7(w.y), float(w.z)) for w in wire]
+
+
+# --- wire -> model ---------------------------------------------------------------------------------------
+
+def wire_to_mission(items: Sequence[WireItem], settings: MissionSettings | None = None,
+                    name: str | None = None, where: str = "seq") -> Mission:
+    """A mission from MAVLink-shaped items (float degrees); item seq 0 is home.
+
+    :param items: the items in seq order, starting with home
+    :param settings: mission settings to attach (defaults otherwise)
+    :param name: label for the mission
+    :param where: how to name an item's position in error messages ("seq", "line", "item")
+    :raises MissionError: unsupported commands or frames, seq gaps, bad values; the message names the item
+    """
+    if not items:
+        raise MissionError("no mission items (not even home)")
+    if len(items) > MAX_ITEMS + 1:
+        raise MissionError(f"{len(items)} mission items; at most {MAX_ITEMS + 1} are supported")
+    for index, item in enumerate(items):
+        if int(item.seq) != index:
+            raise MissionError(f"{where} {item.seq}: expected seq {index} (items must be numbered 0..n-1 in order)")
+    home = items[0]
+    origin: Origin | None = None
+    for value, what in ((home.x, "latitude"), (home.y, "longitude"), (home.z, "altitude")):
+        if not _finite(value):
+            raise MissionError(f"{where} 0 (home): {what} is not a finite number: {value}")
+    if home.frame in _TERRAIN_FRAMES:
+        raise MissionError(f"{where} 0 (home): terrain frames are not supported")
+    if not (home.x == 0 and home.y == 0):
+        try:
+            origin = Origin(float(home.x), float(home.y), float(home.z))
+        except MissionError as exc:
+            raise MissionError(f"{where} 0 (home): {exc}") from None
+    out: list[MissionItem] = []
+    pending_speed: tuple[int, float] | None = None
+    for item in items[1:]:
+        label = f"{where} {item.seq}"
+        command = int(item.command)
+        if command == MAV_CMD_DO_CHANGE_SPEED:
+            speed = float(item.param2)
+            if not _finite(speed) or speed <= 0:
+                raise MissionError(f"{label}: {command_name(command)} speed (param2) must be > 0, got {item.param2}")
+            pending_speed = (int(item.seq), speed)
+            continue
+        kind = COMMAND_TO_KIND.get(command)
+        if kind is None:
+            supported = ", ".join(command_name(c) for c in sorted(COMMAND_TO_KIND)) + ", " + command_name(
+                MAV_CMD_DO_CHANGE_SPEED)
+            raise MissionError(f"{label}: {command_name(command)} is not supported (supported: {supported})")
+        try:
+            model_item = _wire_item_to_model(item, kind)
+        except MissionError as exc:
+            raise MissionError(f"{label}: {exc}") from None
+        if pending_speed is not None:
+            model_item = dataclasses.replace(model_item, speed_mps=pending_speed[1])
+            pending_speed = None
+        out.append(model_item)
+    if pending_speed is not None:
+        raise MissionError(f"{where} {pending_speed[0]}: {command_name(MAV_CMD_DO_CHANGE_SPEED)} is not followed "
+                           "by a navigation item")
+    mission = Mission(items=out, origin=origin, settings=settings or MissionSettings(), name=name)
+    return mission
+
+
+def _wire_item_to_model(item: WireItem, kind: ItemKind) -> MissionItem:
+    frame = int(item.frame)
+    for value, what in ((item.param1, "param1"), (item.param2, "param2"), (item.param3, "param3"),
+                        (item.x, "x/latitude"), (item.y, "y/longitude"), (item.z, "z/altitude")):
+        if not _finite(value):
+            raise MissionError(f"{what} is not a finite number: {value}")
+    if kind is ItemKind.RTL:
+        return MissionItem(kind=kind)
+    if frame in _TERRAIN_FRAMES:
+        raise MissionError(f"frame {frame} (terrain-relative altitude) is not supported: give heights above home "
+                           "(frame 3/6) or AMSL (frame 0/5)")
+    if frame in _ABSOLUTE_FRAMES:
+        alt_frame = AltFrame.AMSL
+    elif frame in _RELATIVE_FRAMES:
+        alt_frame = AltFrame.RELATIVE
+    else:
+        raise MissionError(f"frame {frame} is not supported for {command_name(item.command)}: use 0/5 (AMSL) or "
+                           "3/6 (relative to home)")
+    lat, lon, alt = float(item.x), float(item.y), float(item.z)
+    horizontal = not (lat == 0.0 and lon == 0.0)
+    fields: dict[str, object] = {"kind": kind, "alt_m": alt, "alt_frame": alt_frame}
+    if horizontal:
+        fields.update(lat_deg=lat, lon_deg=lon)
+    if kind is ItemKind.WAYPOINT:
+        fields["hold_s"] = float(item.param1)
+        if float(item.param2) > 0:
+            fields["acceptance_radius_m"] = float(item.param2)
+    elif kind is ItemKind.LOITER_TIME:
+        fields["hold_s"] = float(item.param1)
+        if float(item.param3) != 0:
+            fields["loiter_radius_m"] = abs(float(item.param3))
+    elif kind is ItemKind.LOITER_TURNS:
+        fields["turns"] = float(item.param1)
+        if float(item.param3) != 0:
+            fields["loiter_radius_m"] = abs(float(item.param3))
+    elif kind is ItemKind.LOITER_UNLIM:
+        if float(item.param3) != 0:
+            fields["loiter_radius_m"] = abs(float(item.param3))
+    elif kind is ItemKind.LAND and not horizontal and alt == 0.0:
+        fields.pop("alt_m")  # land here: no altitude either
+    return MissionItem(**fields)
+
+
+def mavlink_to_mission(items: Sequence[MissionItemInt], settings: MissionSettings | None = None) -> Mission:
+    """A mission from MISSION_ITEM_INT items as downloaded (seq 0 = home becomes the origin).
+
+    :param items: the items, seq 0..n-1
+    :param settings: mission settings to attach (defaults otherwise)
+    :raises MissionError: unsupported commands or frames, seq gaps; the message names the seq
+    """
+    for item in items:
+        if int(getattr(item, "mission_type", 0)) != MAV_MISSION_TYPE_MISSION:
+            raise MissionError(f"seq {item.seq}: mission_type {item.mission_type} is not a flight mission")
+    wire = [WireItem(i.seq, i.frame, i.command, i.current, i.autocontinue, i.param1, i.param2, i.param3, i.param4,
+                     e7_to_degrees(i.x), e7_to_degrees(i.y), i.z) for i in items]
+    return wire_to_mission(wire, settings=settings)
+
+
+def _finite(value: object) -> bool:
+    try:
+        return math.isfinite(float(value))
+    except (TypeError, ValueError):
+        return False
+
+
+def mavlink_seqs(mission: Mission) -> list[int]:
+    """The MAVLink seq each model item gets on upload (home is 0; a speed change takes a seq before its item)."""
+    seqs: list[int] = []
+    seq = 1
+    for item in mission.items:
+        if item.speed_mps is not None:
+            seq += 1
+        seqs.append(seq)
+        seq += 1
+    return seqs

@@ -1,0 +1,366 @@
+"""The one mission model: an origin, an ordered list of items and mission-level settings.
+
+Frames, stated once:
+- A local position ``ned_m`` is (north, east, down) in metres about the mission origin. Its height,
+  ``-down``, is the height above home, exactly ArduPilot's relative altitude frame.
+- A global position is latitude/longitude (deg, WGS-84) plus ``alt_m`` in an explicit :class:`AltFrame`:
+  ``RELATIVE`` (above home, MAV_FRAME_GLOBAL_RELATIVE_ALT) or ``AMSL`` (MAV_FRAME_GLOBAL).
+- The origin is the vehicle's home: the anchor of the local frame and the reference of relative heights.
+  ``origin=None`` means a plain local frame that gets its anchor (the vehicle's home) only at upload.
+
+An item has either a local position, a global position, an altitude only (take-off: "climb here") or no
+position at all (RTL, land here, loiter here).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from enum import StrEnum
+
+import numpy as np
+
+from mission.geodesy import geodetic_to_ne_m, ne_to_geodetic_deg
+
+#: Longest mission a file or a vehicle transfer may hold. The wire limit is 65 535 (uint16 seq); ArduPilot
+#: stores ~700 items on a 16 KiB-FRAM board and a few thousand with BRD_SD_MISSION, and answers NO_SPACE
+#: beyond that. 10 000 leaves room for any real vehicle and keeps a hostile file from costing minutes.
+MAX_ITEMS = 10_000
+
+
+class MissionError(ValueError):
+    """A mission that is invalid or cannot be converted; the message says where and why."""
+
+
+class AltFrame(StrEnum):
+    """Reference of a global item's altitude."""
+
+    RELATIVE = "relative"  #: metres above home (MAV_FRAME_GLOBAL_RELATIVE_ALT)
+    AMSL = "amsl"  #: metres above mean sea level (MAV_FRAME_GLOBAL)
+
+
+class ItemKind(StrEnum):
+    """What an item asks the vehicle to do; the values are the names used in YAML files."""
+
+    WAYPOINT = "waypoint"  #: MAV_CMD_NAV_WAYPOINT (16)
+    LOITER_UNLIM = "loiter_unlim"  #: MAV_CMD_NAV_LOITER_UNLIM (17)
+    LOITER_TURNS = "loiter_turns"  #: MAV_CMD_NAV_LOITER_TURNS (18)
+    LOITER_TIME = "loiter_time"  #: MAV_CMD_NAV_LOITER_TIME (19)
+    RTL = "rtl"  #: MAV_CMD_NAV_RETURN_TO_LAUNCH (20)
+    LAND = "land"  #: MAV_CMD_NAV_LAND (21)
+    TAKEOFF = "takeoff"  #: MAV_CMD_NAV_TAKEOFF (22)
+
+
+#: Kinds whose position (when they have one) is a point of the flown path.
+PATH_KINDS = frozenset({ItemKind.WAYPOINT, ItemKind.LOITER_UNLIM, ItemKind.LOITER_TURNS, ItemKind.LOITER_TIME,
+                        ItemKind.TAKEOFF, ItemKind.LAND})
+#: Kinds that end the flown path: nothing after them is flown as a leg.
+END_KINDS = frozenset({ItemKind.RTL, ItemKind.LAND})
+
+
+@dataclass(frozen=True)
+class Origin:
+    """The anchor of the local frame: the vehicle's home.
+
+    :param lat_deg: latitude (deg, WGS-84), in [-90, 90]
+    :param lon_deg: longitude (deg, WGS-84), in [-180, 180]
+    :param alt_amsl_m: altitude above mean sea level (m)
+    """
+
+    lat_deg: float
+    lon_deg: float
+    alt_amsl_m: float
+
+    def __post_init__(self) -> None:
+        _check_lat_lon(self.lat_deg, self.lon_deg, "origin")
+        _check_finite(self.alt_amsl_m, "origin.alt_amsl_m")
+
+
+@dataclass(frozen=True)
+class MissionSettings:
+    """Mission-level settings.
+
+    :param bounding_box_m: longest leg (m); the paper's bounding box, 20 m
+    :param default_alt_m: height above home (m) for items that give none
+    :param speed_mps: horizontal cruise speed (m/s), ArduPilot's WPNAV_SPEED; the paper's 3 m/s
+    :param acceptance_radius_m: default radius (m) within which a leg target counts as reached;
+        0.635 m is the paper's "propeller arm span" capture radius
+    """
+
+    bounding_box_m: float = 20.0
+    default_alt_m: float = 10.0
+    speed_mps: float = 3.0
+    acceptance_radius_m: float = 0.635
+
+    def __post_init__(self) -> None:
+        for name in ("bounding_box_m", "speed_mps", "acceptance_radius_m"):
+            value = getattr(self, name)
+            _check_finite(value, f"settings.{name}")
+            if value <= 0:
+                raise MissionError(f"settings.{name} must be > 0, got {value}")
+        _check_finite(self.default_alt_m, "settings.default_alt_m")
+
+
+@dataclass(frozen=True)
+class MissionItem:
+    """One mission item.
+
+    :param kind: what the item does
+    :param ned_m: local position (north, east, down) in metres about the origin, or None
+    :param lat_deg: latitude (deg) of a global position, or None
+    :param lon_deg: longitude (deg) of a global position, or None
+    :param alt_m: altitude (m) in ``alt_frame`` of a global or altitude-only item, or None;
+        unused when ``ned_m`` is given (its height is ``-ned_m[2]``, relative to home)
+    :param alt_frame: reference of ``alt_m``
+    :param hold_s: time (s) to wait at the item (waypoint hold, loiter time), >= 0
+    :param acceptance_radius_m: radius (m) within which the item counts as reached, or None for the default
+    :param speed_mps: horizontal speed (m/s) from the previous item to this one, or None to keep the current
+    :param turns: number of turns of a LOITER_TURNS item, or None
+    :param loiter_radius_m: radius (m) of a loiter, or None
+    """
+
+    kind: ItemKind
+    ned_m: tuple[float, float, float] | None = None
+    lat_deg: float | None = None
+    lon_deg: float | None = None
+    alt_m: float | None = None
+    alt_frame: AltFrame = AltFrame.RELATIVE
+    hold_s: float = 0.0
+    acceptance_radius_m: float | None = None
+    speed_mps: float | None = None
+    turns: float | None = None
+    loiter_radius_m: float | None = None
+
+    def __post_init__(self) -> None:
+        kind = ItemKind(self.kind)
+        object.__setattr__(self, "kind", kind)
+        object.__setattr__(self, "alt_frame", AltFrame(self.alt_frame))
+        if self.ned_m is not None:
+            if len(self.ned_m) != 3:
+                raise MissionError(f"{kind.value}: ned_m needs 3 values (north, east, down), got {len(self.ned_m)}")
+            ned = tuple(float(v) for v in self.ned_m)
+            for axis, v in zip(("north", "east", "down"), ned, strict=True):
+                _check_finite(v, f"{kind.value}.ned_m {axis}")
+            object.__setattr__(self, "ned_m", ned)
+            if self.lat_deg is not None or self.lon_deg is not None:
+                raise MissionError(f"{kind.value}: give either a local position (ned_m) or lat/lon, not both")
+        if (self.lat_deg is None) != (self.lon_deg is None):
+            raise MissionError(f"{kind.value}: lat_deg and lon_deg come together")
+        if self.lat_deg is not None:
+            _check_lat_lon(self.lat_deg, self.lon_deg, kind.value)
+            if self.alt_m is None:
+                raise MissionError(f"{kind.value}: a global position needs alt_m")
+        for name in ("alt_m", "hold_s", "acceptance_radius_m", "speed_mps", "turns", "loiter_radius_m"):
+            value = getattr(self, name)
+            if value is not None:
+                _check_finite(value, f"{kind.value}.{name}")
+        for name in ("hold_s", "turns"):
+            value = getattr(self, name)
+            if value is not None and value < 0:
+                raise MissionError(f"{kind.value}.{name} must be >= 0, got {value}")
+        for name in ("acceptance_radius_m", "speed_mps", "loiter_radius_m"):
+            value = getattr(self, name)
+            if value is not None and value <= 0:
+                raise MissionError(f"{kind.value}.{name} must be > 0 (or left out), got {value}")
+
+    @property
+    def is_local(self) -> bool:
+        """True when the item's position is local NED."""
+        return self.ned_m is not None
+
+    @property
+    def is_global(self) -> bool:
+        """True when the item's position is latitude/longitude."""
+        return self.lat_deg is not None
+
+    @property
+    def has_horizontal(self) -> bool:
+        """True when the item has a horizontal position (local or global)."""
+        return self.ned_m is not None or self.lat_deg is not None
+
+    def height_above_home_m(self, origin: Origin | None) -> float | None:
+        """Height above home (m), or None if the item gives no altitude.
+
+        :param origin: the mission origin (home); needed only for AMSL altitudes
+        """
+        if self.ned_m is not None:
+            return -self.ned_m[2]
+        if self.alt_m is None:
+            return None
+        if self.alt_frame is AltFrame.RELATIVE:
+            return self.alt_m
+        if origin is None:
+            raise MissionError(f"{self.kind.value}: an AMSL altitude needs a mission origin to become a height")
+        return self.alt_m - origin.alt_amsl_m
+
+    def to_local_ned(self, origin: Origin | None, frame_origin: Origin | None = None) -> np.ndarray | None:
+        """The item's position as local NED (m), shape (3,), or None if it has no horizontal position.
+
+        :param origin: the mission origin (home), reference of relative heights and of local items
+        :param frame_origin: express the result about this point instead (e.g. the EKF origin); its north/east
+            anchor the frame and down is still minus the height above home minus (frame_origin - home) height
+        """
+        frame = frame_origin or origin
+        if self.ned_m is not None:
+            ned = np.array(self.ned_m, dtype=float)
+            if frame_origin is None or frame_origin == origin:
+                return ned
+            if origin is None:
+                raise MissionError("a local item cannot be moved to another frame without a mission origin")
+            lat, lon = ne_to_geodetic_deg(ned[0], ned[1], origin.lat_deg, origin.lon_deg, origin.alt_amsl_m)
+            n, e = geodetic_to_ne_m(lat, lon, frame.lat_deg, frame.lon_deg, frame.alt_amsl_m)
+            return np.array([n, e, ned[2] - (origin.alt_amsl_m - frame.alt_amsl_m)])
+        if self.lat_deg is None:
+            return None
+        if frame is None:
+            raise MissionError(f"{self.kind.value}: a lat/lon item needs a mission origin to become local NED")
+        n, e = geodetic_to_ne_m(self.lat_deg, self.lon_deg, frame.lat_deg, frame.lon_deg, frame.alt_amsl_m)
+        height_m = self.height_above_home_m(origin if origin is not None else frame)
+        home_alt = (origin or frame).alt_amsl_m
+        return np.array([n, e, -(height_m + home_alt - frame.alt_amsl_m)])
+
+    def as_local(self, origin: Origin | None) -> MissionItem:
+        """This item with its position (if global) re-expressed as local NED about ``origin``."""
+        if self.lat_deg is None:
+            if self.ned_m is None and self.alt_m is not None and self.alt_frame is AltFrame.AMSL:
+                return dataclasses.replace(self, alt_m=self.height_above_home_m(origin), alt_frame=AltFrame.RELATIVE)
+            return self
+        ned = self.to_local_ned(origin)
+        return dataclasses.replace(self, ned_m=tuple(float(v) for v in ned), lat_deg=None, lon_deg=None, alt_m=None,
+                                   alt_frame=AltFrame.RELATIVE)
+
+    def as_global(self, origin: Origin, alt_frame: AltFrame = AltFrame.RELATIVE) -> MissionItem:
+        """This item with its position (if local) re-expressed as lat/lon about ``origin``.
+
+        :param origin: the anchor of the local frame (home)
+        :param alt_frame: the altitude frame the converted item gets
+        """
+        if self.ned_m is None:
+            return self
+        lat, lon = ne_to_geodetic_deg(self.ned_m[0], self.ned_m[1], origin.lat_deg, origin.lon_deg,
+                                      origin.alt_amsl_m)
+        height = -self.ned_m[2]
+        alt = height if alt_frame is AltFrame.RELATIVE else height + origin.alt_amsl_m
+        return dataclasses.replace(self, ned_m=None, lat_deg=lat, lon_deg=lon, alt_m=alt, alt_frame=alt_frame)
+
+    @classmethod
+    def from_local_ned(cls, kind: ItemKind, ned_m: Sequence[float], **fields: object) -> MissionItem:
+        """An item at a local NED position (m).
+
+        :param kind: what the item does
+        :param ned_m: (north, east, down) in metres about the origin
+        :param fields: any other :class:`MissionItem` field (hold_s, acceptance_radius_m, speed_mps, ...)
+        """
+        return cls(kind=kind, ned_m=tuple(float(v) for v in ned_m), **fields)
+
+
+@dataclass
+class Mission:
+    """A mission: an optional origin, items in flight order, and settings.
+
+    :param items: the items, in order (seq 1.. on the vehicle; seq 0 is home)
+    :param origin: the vehicle's home anchoring the local frame, or None for a plain local frame
+    :param settings: mission-level settings
+    :param name: a label for humans
+    """
+
+    items: list[MissionItem]
+    origin: Origin | None = None
+    settings: MissionSettings = field(default_factory=MissionSettings)
+    name: str | None = None
+
+    def validate(self) -> None:
+        """Raise :class:`MissionError` naming the first problem: empty, too long, or unusable positions."""
+        if not self.items:
+            raise MissionError("the mission has no items")
+        if len(self.items) > MAX_ITEMS:
+            raise MissionError(f"the mission has {len(self.items)} items; at most {MAX_ITEMS} are supported")
+        for i, item in enumerate(self.items):
+            if not isinstance(item, MissionItem):
+                raise MissionError(f"item {i} is a {type(item).__name__}, not a MissionItem")
+            if self.origin is None and item.alt_frame is AltFrame.AMSL and item.alt_m is not None:
+                if item.lat_deg is None:
+                    raise MissionError(f"item {i} ({item.kind.value}): an AMSL altitude needs a mission origin")
+            if item.kind is ItemKind.LOITER_TURNS and item.turns is None:
+                raise MissionError(f"item {i} (loiter_turns) needs turns")
+
+    @property
+    def has_local_items(self) -> bool:
+        """True when some item is given in local NED (so an upload needs an anchor)."""
+        return any(item.ned_m is not None for item in self.items)
+
+    def to_local_ned(self, frame_origin: Origin | None = None) -> Mission:
+        """This mission with every global item re-expressed as local NED about its origin.
+
+        :param frame_origin: must be None or the mission origin; use :meth:`path_ned_m` for other frames
+        """
+        if frame_origin is not None and frame_origin != self.origin:
+            raise MissionError("to_local_ned keeps the mission origin; use path_ned_m(frame_origin=...) instead")
+        return dataclasses.replace(self, items=[item.as_local(self.origin) for item in self.items])
+
+    def from_local_ned(self, origin: Origin | None = None, alt_frame: AltFrame = AltFrame.RELATIVE) -> Mission:
+        """This mission with every local item re-expressed as lat/lon.
+
+        :param origin: anchor for the local items; defaults to the mission origin; becomes the mission origin
+        :param alt_frame: altitude frame of the converted items
+        """
+        anchor = origin or self.origin
+        if anchor is None:
+            if self.has_local_items:
+                raise MissionError("a local mission needs an origin (the vehicle's home) to become lat/lon")
+            return dataclasses.replace(self)
+        return dataclasses.replace(self, origin=anchor,
+                                   items=[item.as_global(anchor, alt_frame) for item in self.items])
+
+    to_global = from_local_ned
+
+    def path_ned_m(self, frame_origin: Origin | None = None) -> list[tuple[int, np.ndarray]]:
+        """The flown path as (item index, NED position) pairs, in order.
+
+        Take-off without a position climbs above the previous point (or above the frame origin if first);
+        the path ends with the first RTL or LAND item (a LAND with a position adds its point at the current
+        height); items without a horizontal position otherwise add nothing.
+
+        :param frame_origin: express positions about this point instead of the mission origin
+        """
+        points: list[tuple[int, np.ndarray]] = []
+        for index, item in enumerate(self.items):
+            if item.kind is ItemKind.RTL:
+                break
+            ned = item.to_local_ned(self.origin, frame_origin)
+            if item.kind is ItemKind.LAND:
+                if ned is not None:
+                    down = points[-1][1][2] if points else ned[2]
+                    points.append((index, np.array([ned[0], ned[1], down])))
+                break
+            if ned is None:
+                height = item.height_above_home_m(self.origin)
+                if item.kind is not ItemKind.TAKEOFF or height is None:
+                    continue
+                shift = 0.0
+                if frame_origin is not None and self.origin is not None:
+                    shift = self.origin.alt_amsl_m - frame_origin.alt_amsl_m
+                if points:
+                    ned = np.array([points[-1][1][0], points[-1][1][1], -height - shift])
+                else:
+                    ned = np.array([0.0, 0.0, -height - shift])
+            points.append((index, ned))
+        return points
+
+
+def _check_finite(value: object, what: str) -> None:
+    if isinstance(value, bool) or not isinstance(value, int | float | np.floating | np.integer):
+        raise MissionError(f"{what} must be a number, got {type(value).__name__} {value!r}")
+    if not math.isfinite(float(value)):
+        raise MissionError(f"{what} must be finite, got {value}")
+
+
+def _check_lat_lon(lat_deg: object, lon_deg: object, what: str) -> None:
+    _check_finite(lat_deg, f"{what} lat_deg")
+    _check_finite(lon_deg, f"{what} lon_deg")
+    if not -90.0 <= float(lat_deg) <= 90.0:
+        raise MissionError(f"{what}: latitude {lat_deg} deg is outside [-90, 90]")
+    if not -180.0 <= float(lon_deg) <= 180.0:
+        raise MissionError(f"{what}: longitude {lon_deg} deg is outside [-180, 180]")

@@ -1,0 +1,354 @@
+"""The MAVLink mission protocol, client side, as ArduPilot Copter speaks it (blocking, thread-friendly).
+
+Upload:   -> MISSION_COUNT; <- MISSION_REQUEST (ArduPilot) or MISSION_REQUEST_INT per seq;
+          -> MISSION_ITEM_INT; ... <- MISSION_ACK (ACCEPTED or an error, reported by name).
+Download: -> MISSION_REQUEST_LIST; <- MISSION_COUNT; -> MISSION_REQUEST_INT per seq; <- MISSION_ITEM_INT;
+          -> MISSION_ACK ACCEPTED (ours, last).
+Clear:    -> MISSION_CLEAR_ALL; <- MISSION_ACK.
+
+Losses are handled the way the protocol intends: every wait has a per-item timeout, after which the last
+message is sent again, up to ``retries`` times in a row, all within an overall deadline. ArduPilot re-asks
+for an item itself after 1 s and answers a duplicate item with INVALID_SEQUENCE, which is therefore not an
+error mid-transfer. If the final ACK is lost, ArduPilot answers the repeated last item with ERROR (it is no
+longer receiving): the outcome is then unknown, so the client downloads the mission and compares it with
+what it sent; only an identical mission counts as success. A failed upload always raises.
+
+The connection is anything with pymavlink's ``mav`` encoder (``conn.mav.send(msg)``, ``conn.mav.srcSystem``)
+and ``recv_match(type=[...], blocking=True, timeout=s)``, e.g. ``mavutil.mavlink_connection(...)``. The
+client must be the only reader of that connection while it runs (use it from a worker thread with its own
+connection, or pass an adapter that feeds it the mission messages).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Callable, Sequence
+
+from mission.mavlink_items import MissionItemInt, mavlink_to_mission, mission_to_mavlink
+from mission.model import Mission, MissionSettings, Origin
+
+logger = logging.getLogger(__name__)
+
+#: progress(phase, done, total): phase is "upload", "download", "verify" or "clear"
+ProgressCallback = Callable[[str, int, int], None]
+
+MAV_MISSION_ACCEPTED = 0
+MAV_MISSION_ERROR = 1
+MAV_MISSION_INVALID_SEQUENCE = 13
+MAV_MISSION_TYPE_MISSION = 0
+
+
+def mission_result_name(result: int) -> str:
+    """Name of a MAV_MISSION_RESULT value, e.g. 14 -> ``MAV_MISSION_DENIED``."""
+    try:
+        from pymavlink.dialects.v20 import common
+
+        entry = common.enums["MAV_MISSION_RESULT"].get(int(result))
+        if entry is not None and not entry.name.endswith("ENUM_END"):
+            return entry.name
+    except Exception:  # pragma: no cover - dialect missing
+        pass
+    return f"MAV_MISSION_RESULT {int(result)}"
+
+
+class MissionTransferError(RuntimeError):
+    """A mission transfer that failed; ``result`` is the vehicle's MAV_MISSION_RESULT if it sent one.
+
+    :param message: what failed, in one line
+    :param result: the MISSION_ACK type that caused it, or None (timeout, mismatch)
+    """
+
+    def __init__(self, message: str, result: int | None = None) -> None:
+        super().__init__(message)
+        self.result = result
+        self.result_name = mission_result_name(result) if result is not None else None
+
+
+class MissionClient:
+    """Upload, download and clear the flight mission of one vehicle over a pymavlink connection.
+
+    :param conn: a pymavlink connection (see the module docstring for what it must offer)
+    :param target_system: the vehicle's system id
+    :param target_component: the autopilot's component id (1 for ArduPilot)
+    :param item_timeout_s: how long (s) to wait for each answer before sending again; > 0
+    :param retries: how many times in a row a message is sent again before giving up; >= 0
+    :param deadline_s: overall limit (s) for one transfer; None = 10 s + 1 s per item
+    :param progress: default progress callback for every transfer
+    """
+
+    def __init__(self, conn: object, target_system: int = 1, target_component: int = 1,
+                 item_timeout_s: float = 1.5, retries: int = 5, deadline_s: float | None = None,
+                 progress: ProgressCallback | None = None) -> None:
+        if not (math.isfinite(item_timeout_s) and item_timeout_s > 0):
+            raise ValueError(f"item_timeout_s must be > 0, got {item_timeout_s}")
+        if retries < 0:
+            raise ValueError(f"retries must be >= 0, got {retries}")
+        if deadline_s is not None and not deadline_s > 0:
+            raise ValueError(f"deadline_s must be > 0 or None, got {deadline_s}")
+        self.conn = conn
+        self.target_system = int(target_system)
+        self.target_component = int(target_component)
+        self.item_timeout_s = float(item_timeout_s)
+        self.retries = int(retries)
+        self.deadline_s = deadline_s
+        self.progress = progress
+        #: True when the last upload's final ACK was lost and success was established by downloading
+        self.last_upload_verified_by_download = False
+
+    # --- public API ---------------------------------------------------------------------------------
+
+    def upload(self, mission: Mission, home: Origin | None = None, progress: ProgressCallback | None = None) -> None:
+        """Upload a mission (seq 0 = home, then its items).
+
+        :param mission: the mission; local items are anchored at its origin, else at ``home``
+        :param home: the vehicle's home (needed for a local mission without origin)
+        :param progress: progress callback for this transfer
+        :raises MissionTransferError: refused (result named), timed out or not verifiable
+        :raises mission.model.MissionError: the mission cannot be expressed as MAVLink items
+        """
+        self.upload_items(mission_to_mavlink(mission, home=home), progress=progress)
+
+    def upload_items(self, items: Sequence[MissionItemInt], progress: ProgressCallback | None = None) -> None:
+        """Upload MAVLink items as they are (seq 0..n-1, seq 0 home).
+
+        :param items: the items
+        :param progress: progress callback for this transfer
+        :raises MissionTransferError: refused (result named), timed out or not verifiable
+        """
+        items = list(items)
+        for index, item in enumerate(items):
+            if item.seq != index:
+                raise MissionTransferError(f"item {index} has seq {item.seq}; items must be numbered 0..n-1")
+        report = progress or self.progress
+        count = len(items)
+        deadline = self._deadline(count)
+        self.last_upload_verified_by_download = False
+        mav = self.conn.mav
+
+        def send_count() -> None:
+            mav.send(mav.mission_count_encode(self.target_system, self.target_component, count,
+                                              MAV_MISSION_TYPE_MISSION))
+
+        def send_item(seq: int) -> None:
+            mav.send(items[seq].to_message(mav, self.target_system, self.target_component))
+
+        resend: Callable[[], None] = send_count
+        send_count()
+        sent_final = count == 0
+        highest = -1
+        misses = 0
+        while True:
+            msg = self._recv(["MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK"], deadline)
+            if msg is None:
+                if time.monotonic() >= deadline:
+                    if sent_final:
+                        return self._verify_or_fail(items, report, "the overall deadline passed waiting for the "
+                                                    "final MISSION_ACK")
+                    raise MissionTransferError(f"upload failed: overall deadline of {self._deadline_s(count):.1f} s "
+                                               f"passed after {highest + 1}/{count} items")
+                misses += 1
+                if misses > self.retries:
+                    if sent_final:
+                        return self._verify_or_fail(items, report, "no MISSION_ACK after the last item")
+                    what = "MISSION_COUNT" if highest < 0 else f"item {highest}"
+                    raise MissionTransferError(f"upload failed: no answer from the vehicle after {what}, "
+                                               f"{self.retries + 1} tries of {self.item_timeout_s:g} s")
+                logger.debug("upload: no answer, sending again (%d/%d)", misses, self.retries)
+                resend()
+                continue
+            kind = msg.get_type()
+            if kind == "MISSION_ACK":
+                result = int(msg.type)
+                if result == MAV_MISSION_ACCEPTED:
+                    if sent_final:
+                        if report:
+                            report("upload", count, count)
+                        return None
+                    logger.debug("upload: ignoring an ACCEPTED ack before the last item (stale)")
+                    continue
+                if result == MAV_MISSION_INVALID_SEQUENCE and count > 0:
+                    logger.debug("upload: vehicle answered a duplicate item with INVALID_SEQUENCE")
+                    continue
+                if result == MAV_MISSION_ERROR and sent_final and highest == count - 1:
+                    return self._verify_or_fail(items, report, "the vehicle answered the repeated last item with "
+                                                "MAV_MISSION_ERROR (its ACK was probably lost)")
+                raise MissionTransferError(f"upload refused by the vehicle: {mission_result_name(result)} "
+                                           f"after {highest + 1}/{count} items", result)
+            seq = int(msg.seq)
+            if not 0 <= seq < count:
+                logger.warning("upload: vehicle asked for seq %d of a %d-item mission; ignored", seq, count)
+                continue
+            misses = 0
+            send_item(seq)
+            resend = lambda seq=seq: send_item(seq)  # noqa: E731 - the last thing sent is what to repeat
+            if seq > highest:
+                highest = seq
+                if report:
+                    report("upload", seq + 1, count)
+            if seq == count - 1:
+                sent_final = True
+
+    def download(self, progress: ProgressCallback | None = None, settings: MissionSettings | None = None) -> Mission:
+        """Download the vehicle's mission; seq 0 (home) becomes the mission origin.
+
+        :param progress: progress callback for this transfer
+        :param settings: mission settings to attach to the result
+        :raises MissionTransferError: refused (result named) or timed out
+        :raises mission.model.MissionError: the vehicle holds items this model does not support
+        """
+        return mavlink_to_mission(self.download_items(progress=progress), settings=settings)
+
+    def download_items(self, progress: ProgressCallback | None = None, phase: str = "download") -> list[MissionItemInt]:
+        """Download the vehicle's mission items as they are (seq 0 = home).
+
+        :param progress: progress callback for this transfer
+        :param phase: the phase name given to the progress callback
+        :raises MissionTransferError: refused (result named) or timed out
+        """
+        report = progress or self.progress
+        mav = self.conn.mav
+        deadline = self._deadline(0)
+
+        def send_list() -> None:
+            mav.send(mav.mission_request_list_encode(self.target_system, self.target_component,
+                                                     MAV_MISSION_TYPE_MISSION))
+
+        send_list()
+        count = self._await(["MISSION_COUNT"], deadline, send_list, "MISSION_COUNT", lambda m: True).count
+        deadline = max(deadline, time.monotonic() + self._deadline_s(count))
+        items: list[MissionItemInt] = []
+        for seq in range(count):
+            def send_request(seq: int = seq) -> None:
+                mav.send(mav.mission_request_int_encode(self.target_system, self.target_component, seq,
+                                                        MAV_MISSION_TYPE_MISSION))
+
+            send_request()
+            msg = self._await(["MISSION_ITEM_INT", "MISSION_ITEM"], deadline, send_request, f"item {seq}/{count}",
+                              lambda m, seq=seq: int(m.seq) == seq)
+            items.append(MissionItemInt.from_message(msg))
+            if report:
+                report(phase, seq + 1, count)
+        mav.send(mav.mission_ack_encode(self.target_system, self.target_component, MAV_MISSION_ACCEPTED,
+                                        MAV_MISSION_TYPE_MISSION))
+        if count == 0 and report:
+            report(phase, 0, 0)
+        return items
+
+    def clear(self, progress: ProgressCallback | None = None) -> None:
+        """Delete the vehicle's mission (MISSION_CLEAR_ALL).
+
+        :raises MissionTransferError: refused (result named) or timed out
+        """
+        report = progress or self.progress
+        mav = self.conn.mav
+
+        def send_clear() -> None:
+            mav.send(mav.mission_clear_all_encode(self.target_system, self.target_component, MAV_MISSION_TYPE_MISSION))
+
+        send_clear()
+        ack = self._await(["MISSION_ACK"], self._deadline(0), send_clear, "MISSION_ACK to MISSION_CLEAR_ALL",
+                          lambda m: True, acks_are_errors=False)
+        if int(ack.type) != MAV_MISSION_ACCEPTED:
+            raise MissionTransferError(f"clear refused by the vehicle: {mission_result_name(ack.type)}", int(ack.type))
+        if report:
+            report("clear", 1, 1)
+
+    # --- internals ----------------------------------------------------------------------------------
+
+    def _deadline_s(self, count: int) -> float:
+        return self.deadline_s if self.deadline_s is not None else 10.0 + 1.0 * count
+
+    def _deadline(self, count: int) -> float:
+        return time.monotonic() + self._deadline_s(count)
+
+    def _is_for_us(self, msg: object) -> bool:
+        if msg.get_srcSystem() != self.target_system:
+            return False
+        if self.target_component and msg.get_srcComponent() != self.target_component:
+            return False
+        own = getattr(self.conn.mav, "srcSystem", 0)
+        target = getattr(msg, "target_system", 0)
+        if target not in (0, own):
+            return False
+        return int(getattr(msg, "mission_type", MAV_MISSION_TYPE_MISSION)) == MAV_MISSION_TYPE_MISSION
+
+    def _recv(self, types: list[str], deadline: float) -> object | None:
+        """The next mission message of these types from the vehicle within one item timeout, or None."""
+        wait_until = min(deadline, time.monotonic() + self.item_timeout_s)
+        while True:
+            remaining = wait_until - time.monotonic()
+            if remaining <= 0:
+                return None
+            msg = self.conn.recv_match(type=types, blocking=True, timeout=remaining)
+            if msg is None:
+                continue
+            if self._is_for_us(msg):
+                return msg
+
+    def _await(self, types: list[str], deadline: float, resend: Callable[[], None], what: str,
+               accept: Callable[[object], bool], acks_are_errors: bool = True) -> object:
+        """Wait for a matching message, sending again on each item timeout; raise on errors and timeouts."""
+        misses = 0
+        wanted = list(types) + (["MISSION_ACK"] if acks_are_errors and "MISSION_ACK" not in types else [])
+        while True:
+            msg = self._recv(wanted, deadline)
+            if msg is None:
+                if time.monotonic() >= deadline:
+                    raise MissionTransferError(f"timed out waiting for {what}: overall deadline passed")
+                misses += 1
+                if misses > self.retries:
+                    raise MissionTransferError(f"no answer from the vehicle waiting for {what}, "
+                                               f"{self.retries + 1} tries of {self.item_timeout_s:g} s")
+                resend()
+                continue
+            if msg.get_type() == "MISSION_ACK" and "MISSION_ACK" not in types:
+                result = int(msg.type)
+                if result == MAV_MISSION_ACCEPTED:
+                    continue  # a stale ack of an earlier transfer
+                raise MissionTransferError(f"the vehicle refused ({mission_result_name(result)}) while we waited "
+                                           f"for {what}", result)
+            if accept(msg):
+                return msg
+
+    def _verify_or_fail(self, sent: Sequence[MissionItemInt], report: ProgressCallback | None, why: str) -> None:
+        logger.info("upload: %s; verifying by download", why)
+        try:
+            got = self.download_items(progress=report, phase="verify")
+        except MissionTransferError as exc:
+            raise MissionTransferError(f"upload not confirmed: {why}, and the verifying download failed: {exc}",
+                                       exc.result) from None
+        problem = compare_uploaded(sent, got)
+        if problem:
+            raise MissionTransferError(f"upload failed: {why}, and the vehicle's mission differs: {problem}")
+        self.last_upload_verified_by_download = True
+        logger.info("upload: confirmed by download (%d items)", len(got))
+
+
+_FRAME_AS_STORED = {5: 0, 6: 3, 11: 10}  # ArduPilot answers downloads with the non-INT frame numbers
+
+
+def compare_uploaded(sent: Sequence[MissionItemInt], got: Sequence[MissionItemInt]) -> str | None:
+    """Why a downloaded mission is not the uploaded one, or None if it is (home and yaw NaN/0 aside).
+
+    :param sent: the items uploaded
+    :param got: the items downloaded afterwards
+    """
+    if len(sent) != len(got):
+        return f"{len(got)} items on the vehicle, {len(sent)} sent"
+    for a, b in zip(sent[1:], got[1:], strict=True):
+        if a.command != b.command or _FRAME_AS_STORED.get(a.frame, a.frame) != _FRAME_AS_STORED.get(b.frame, b.frame):
+            return f"seq {a.seq}: command/frame {b.command}/{b.frame} on the vehicle, {a.command}/{a.frame} sent"
+        if a.x != b.x or a.y != b.y or not _close(a.z, b.z):
+            return f"seq {a.seq}: position differs"
+        for name in ("param1", "param2", "param3", "param4"):
+            if not _close(getattr(a, name), getattr(b, name)):
+                return f"seq {a.seq}: {name} {getattr(b, name)} on the vehicle, {getattr(a, name)} sent"
+    return None
+
+
+def _close(a: float, b: float) -> bool:
+    a = 0.0 if math.isnan(a) else float(a)
+    b = 0.0 if math.isnan(b) else float(b)
+    return abs(a - b) <= 1e-4 * max(1.0, abs(a))
