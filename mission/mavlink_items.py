@@ -101,10 +101,13 @@ class MissionItemInt:
         """A pymavlink MISSION_ITEM_INT message ready for ``mav.send``.
 
         :param mav: a pymavlink ``MAVLink`` encoder (``connection.mav``)
+        :raises ValueError: a mission_type other than 0 (flight missions only)
         """
+        if self.mission_type != MAV_MISSION_TYPE_MISSION:
+            raise ValueError(f"seq {self.seq}: only flight missions (mission_type 0) are sent, got {self.mission_type}")
         return mav.mission_item_int_encode(target_system, target_component, self.seq, self.frame, self.command,
                                            self.current, self.autocontinue, self.param1, self.param2,
-                                           self.param3, self.param4, self.x, self.y, self.z, self.mission_type)
+                                           self.param3, self.param4, self.x, self.y, self.z)
 
 
 @dataclass

@@ -13,10 +13,12 @@ error mid-transfer. If the final ACK is lost, ArduPilot answers the repeated las
 longer receiving): the outcome is then unknown, so the client downloads the mission and compares it with
 what it sent; only an identical mission counts as success. A failed upload always raises.
 
-The connection is anything with pymavlink's ``mav`` encoder (``conn.mav.send(msg)``, ``conn.mav.srcSystem``)
-and ``recv_match(type=[...], blocking=True, timeout=s)``, e.g. ``mavutil.mavlink_connection(...)``. The
-client must be the only reader of that connection while it runs (use it from a worker thread with its own
-connection, or pass an adapter that feeds it the mission messages).
+Messages are built without the MAVLink 2 ``mission_type`` extension (its default, 0 = flight mission),
+so MAVLink 1 and 2 dialect modules both work. The connection is anything with pymavlink's ``mav`` encoder
+(``conn.mav.send(msg)``, ``conn.mav.srcSystem``) and ``recv_match(type=[...], blocking=True, timeout=s)``,
+e.g. ``mavutil.mavlink_connection(...)``. The client must be the only reader of that connection while it
+runs (use it from a worker thread with its own connection, or pass an adapter that feeds it the mission
+messages).
 """
 
 from __future__ import annotations
@@ -128,8 +130,7 @@ class MissionClient:
         mav = self.conn.mav
 
         def send_count() -> None:
-            mav.send(mav.mission_count_encode(self.target_system, self.target_component, count,
-                                              MAV_MISSION_TYPE_MISSION))
+            mav.send(mav.mission_count_encode(self.target_system, self.target_component, count))
 
         def send_item(seq: int) -> None:
             mav.send(items[seq].to_message(mav, self.target_system, self.target_component))
@@ -212,8 +213,7 @@ class MissionClient:
         deadline = self._deadline(0)
 
         def send_list() -> None:
-            mav.send(mav.mission_request_list_encode(self.target_system, self.target_component,
-                                                     MAV_MISSION_TYPE_MISSION))
+            mav.send(mav.mission_request_list_encode(self.target_system, self.target_component))
 
         send_list()
         count = self._await(["MISSION_COUNT"], deadline, send_list, "MISSION_COUNT", lambda m: True).count
@@ -221,8 +221,7 @@ class MissionClient:
         items: list[MissionItemInt] = []
         for seq in range(count):
             def send_request(seq: int = seq) -> None:
-                mav.send(mav.mission_request_int_encode(self.target_system, self.target_component, seq,
-                                                        MAV_MISSION_TYPE_MISSION))
+                mav.send(mav.mission_request_int_encode(self.target_system, self.target_component, seq))
 
             send_request()
             msg = self._await(["MISSION_ITEM_INT", "MISSION_ITEM"], deadline, send_request, f"item {seq}/{count}",
@@ -230,8 +229,7 @@ class MissionClient:
             items.append(MissionItemInt.from_message(msg))
             if report:
                 report(phase, seq + 1, count)
-        mav.send(mav.mission_ack_encode(self.target_system, self.target_component, MAV_MISSION_ACCEPTED,
-                                        MAV_MISSION_TYPE_MISSION))
+        mav.send(mav.mission_ack_encode(self.target_system, self.target_component, MAV_MISSION_ACCEPTED))
         if count == 0 and report:
             report(phase, 0, 0)
         return items
@@ -245,7 +243,7 @@ class MissionClient:
         mav = self.conn.mav
 
         def send_clear() -> None:
-            mav.send(mav.mission_clear_all_encode(self.target_system, self.target_component, MAV_MISSION_TYPE_MISSION))
+            mav.send(mav.mission_clear_all_encode(self.target_system, self.target_component))
 
         send_clear()
         ack = self._await(["MISSION_ACK"], self._deadline(0), send_clear, "MISSION_ACK to MISSION_CLEAR_ALL",

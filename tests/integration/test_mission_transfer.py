@@ -1,0 +1,347 @@
+"""Mission transfer client against a scripted ArduPilot-like MAVLink peer over real loopback UDP sockets.
+
+The peer speaks the mission protocol the way ArduPilot Copter 4.6 does (MissionItemProtocol.cpp): it asks
+with MISSION_REQUEST (not _INT) on upload, re-asks after a timeout, answers a duplicate item with
+INVALID_SEQUENCE and an item outside an upload with ERROR, replaces seq 0 with its own home, and answers
+downloads with the non-INT frame numbers. A relay thread between client and peer drops packets.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+import socket
+import threading
+import time
+from pathlib import Path
+
+import pytest
+from pymavlink import mavutil
+
+from mission.mavlink_items import MissionItemInt, mission_to_mavlink
+from mission.model import ItemKind, Mission, MissionItem, Origin
+from mission.transfer import MissionClient, MissionTransferError
+
+HOME = Origin(-35.3632621, 149.1652374, 584.09)
+EXAMPLES = Path(__file__).resolve().parents[2] / "mission" / "examples"
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class ScriptedVehicle(threading.Thread):
+    """A minimal ArduPilot-like mission server on ``udpin:127.0.0.1:port`` (sysid 1, compid 1).
+
+    :param port: UDP port to listen on
+    :param resend_s: re-ask for the awaited item after this long (ArduPilot: 1 s)
+    :param cancel_s: cancel an upload after this long without an item (ArduPilot: 8 s)
+    :param max_items: answer NO_SPACE above this count
+    :param refuse_command: answer this command with MAV_MISSION_UNSUPPORTED
+    """
+
+    def __init__(self, port: int, resend_s: float = 0.25, cancel_s: float = 8.0, max_items: int = 700,
+                 refuse_command: int | None = None, silent: bool = False) -> None:
+        super().__init__(daemon=True)
+        self.conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=1, source_component=1,
+                                               dialect="ardupilotmega")
+        self.resend_s = resend_s
+        self.cancel_s = cancel_s
+        self.max_items = max_items
+        self.refuse_command = refuse_command
+        self.silent = silent
+        self.stored: list[MissionItemInt] = [self._home()]
+        self.receiving = False
+        self.buffer: list[MissionItemInt] = []
+        self.request_i = 0
+        self.count = 0
+        self.last_request = 0.0
+        self.last_receive = 0.0
+        self.dest: tuple[int, int] | None = None
+        self.stop = threading.Event()
+        self.acks_sent: list[int] = []
+
+    @staticmethod
+    def _home() -> MissionItemInt:
+        return MissionItemInt(0, 0, 16, 0, 1, 0.0, 0.0, 0.0, 0.0, round(HOME.lat_deg * 1e7),
+                              round(HOME.lon_deg * 1e7), HOME.alt_amsl_m)
+
+    def _ack(self, msg: object, result: int) -> None:
+        self.acks_sent.append(result)
+        self.conn.mav.mission_ack_send(msg.get_srcSystem(), msg.get_srcComponent(), result)
+
+    def _request(self) -> None:
+        self.conn.mav.mission_request_send(self.dest[0], self.dest[1], self.request_i)
+        self.last_request = time.monotonic()
+
+    def run(self) -> None:
+        last_heartbeat = 0.0
+        while not self.stop.is_set():
+            now = time.monotonic()
+            if now - last_heartbeat > 0.5:
+                self.conn.mav.heartbeat_send(14, 3, 0x51, 0, 3)  # udpin sends only once a client has spoken
+                last_heartbeat = now
+            if self.receiving:
+                if now - self.last_receive > self.cancel_s:
+                    self.receiving = False
+                    self.conn.mav.mission_ack_send(self.dest[0], self.dest[1], 15)
+                elif now - self.last_request > self.resend_s:
+                    self._request()
+            msg = self.conn.recv_match(blocking=True, timeout=0.02)
+            if msg is None or self.silent:
+                continue
+            self.handle(msg)
+
+    def handle(self, msg: object) -> None:
+        kind = msg.get_type()
+        if kind == "MISSION_COUNT":
+            src = (msg.get_srcSystem(), msg.get_srcComponent())
+            if self.receiving and src != self.dest:
+                self._ack(msg, 14)  # DENIED
+                return
+            if msg.count > self.max_items:
+                self._ack(msg, 4)  # NO_SPACE
+                return
+            self.dest = src
+            if msg.count == 0:
+                self.stored = [self._home()]
+                self._ack(msg, 0)
+                return
+            self.receiving = True
+            self.count = msg.count
+            self.request_i = 0
+            self.buffer = []
+            self.last_receive = time.monotonic()
+            self._request()
+        elif kind == "MISSION_ITEM_INT":
+            if not self.receiving:
+                self._ack(msg, 1)  # ERROR: not receiving
+                return
+            if msg.seq != self.request_i:
+                self._ack(msg, 13)  # INVALID_SEQUENCE
+                return
+            if self.refuse_command is not None and msg.command == self.refuse_command:
+                self.receiving = False
+                self._ack(msg, 3)  # UNSUPPORTED
+                return
+            self.buffer.append(MissionItemInt.from_message(msg))
+            self.last_receive = time.monotonic()
+            self.request_i += 1
+            if self.request_i >= self.count:
+                self.receiving = False
+                self.stored = [self._home()] + self.buffer[1:]  # ArduPilot keeps its own home in seq 0
+                self._ack(msg, 0)
+            else:
+                self._request()
+        elif kind == "MISSION_REQUEST_LIST":
+            if self.receiving:
+                self._ack(msg, 14)
+                return
+            self.conn.mav.mission_count_send(msg.get_srcSystem(), msg.get_srcComponent(), len(self.stored))
+        elif kind in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
+            if self.receiving:
+                self._ack(msg, 14)
+                return
+            if msg.seq >= len(self.stored):
+                self._ack(msg, 13)
+                return
+            item = self.stored[msg.seq]
+            frame = {5: 0, 6: 3, 11: 10}.get(item.frame, item.frame)
+            p4 = 0.0 if math.isnan(item.param4) else item.param4
+            self.conn.mav.mission_item_int_send(msg.get_srcSystem(), msg.get_srcComponent(), item.seq, frame,
+                                                item.command, 0, item.autocontinue, item.param1, item.param2,
+                                                item.param3, p4, item.x, item.y, item.z)
+        elif kind == "MISSION_CLEAR_ALL":
+            ok = not self.receiving
+            if ok:
+                self.stored = [self._home()]
+            self._ack(msg, 0 if ok else 1)
+
+    def close(self) -> None:
+        self.stop.set()
+        self.join(timeout=5)
+        self.conn.close()
+
+
+class LossyRelay(threading.Thread):
+    """Forward UDP datagrams between a client and ``upstream``, dropping a fraction of them (seeded).
+
+    :param upstream_port: the vehicle's UDP port on 127.0.0.1
+    :param drop: probability of dropping each datagram, either direction
+    :param seed: RNG seed
+    """
+
+    def __init__(self, upstream_port: int, drop: float = 0.2, seed: int = 1) -> None:
+        super().__init__(daemon=True)
+        self.rng = random.Random(seed)
+        self.drop = drop
+        self.client_side = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.client_side.bind(("127.0.0.1", 0))
+        self.port = self.client_side.getsockname()[1]
+        self.vehicle_side = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.vehicle_side.bind(("127.0.0.1", 0))
+        self.upstream = ("127.0.0.1", upstream_port)
+        self.client_addr: tuple[str, int] | None = None
+        self.stop = threading.Event()
+        self.forwarded = 0
+        self.dropped = 0
+
+    def run(self) -> None:
+        import selectors
+
+        sel = selectors.DefaultSelector()
+        sel.register(self.client_side, selectors.EVENT_READ)
+        sel.register(self.vehicle_side, selectors.EVENT_READ)
+        while not self.stop.is_set():
+            for key, _ in sel.select(timeout=0.05):
+                sock = key.fileobj
+                data, addr = sock.recvfrom(65536)
+                if sock is self.client_side:
+                    self.client_addr = addr
+                    out, dest = self.vehicle_side, self.upstream
+                else:
+                    if self.client_addr is None:
+                        continue
+                    out, dest = self.client_side, self.client_addr
+                if self.rng.random() < self.drop:
+                    self.dropped += 1
+                    continue
+                self.forwarded += 1
+                out.sendto(data, dest)
+        sel.close()
+
+    def close(self) -> None:
+        self.stop.set()
+        self.join(timeout=5)
+        self.client_side.close()
+        self.vehicle_side.close()
+
+
+def _client_connection(port: int) -> object:
+    return mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=255, source_component=190,
+                                      dialect="ardupilotmega")
+
+
+@pytest.fixture
+def vehicle():
+    peer = ScriptedVehicle(free_udp_port())
+    peer.start()
+    yield peer
+    peer.close()
+
+
+def _square() -> Mission:
+    points = [(10, 0, -10), (10, 10, -10), (0, 10, -10), (0, 0, -10)]
+    items = [MissionItem(ItemKind.TAKEOFF, alt_m=10.0)]
+    items += [MissionItem.from_local_ned(ItemKind.WAYPOINT, p, hold_s=1.0) for p in points]
+    items[2] = MissionItem.from_local_ned(ItemKind.WAYPOINT, points[1], speed_mps=2.0, acceptance_radius_m=1.5)
+    items.append(MissionItem(ItemKind.LAND))
+    return Mission(items=items)
+
+
+def _same_items(sent: list[MissionItemInt], got: list[MissionItemInt]) -> None:
+    assert len(sent) == len(got)
+    for a, b in zip(sent[1:], got[1:], strict=True):
+        assert (a.command, a.x, a.y) == (b.command, b.x, b.y)
+        assert {5: 0, 6: 3}.get(a.frame, a.frame) == {5: 0, 6: 3}.get(b.frame, b.frame)
+        assert a.z == pytest.approx(b.z)
+        assert (a.param1, a.param2, a.param3) == pytest.approx((b.param1, b.param2, b.param3))
+
+
+def test_upload_download_round_trip(vehicle: ScriptedVehicle) -> None:
+    conn = _client_connection(vehicle.conn.port.getsockname()[1])
+    try:
+        client = MissionClient(conn, item_timeout_s=0.5, retries=4, deadline_s=20)
+        progress: list[tuple[str, int, int]] = []
+        mission = _square()
+        client.upload(mission, home=HOME, progress=lambda *p: progress.append(p))
+        sent = mission_to_mavlink(mission, home=HOME)
+        assert progress[-1] == ("upload", len(sent), len(sent))
+        got_items = client.download_items()
+        _same_items(sent, got_items)
+        back = client.download()
+        assert (back.origin.lat_deg, back.origin.lon_deg) == (HOME.lat_deg, HOME.lon_deg)
+        assert back.origin.alt_amsl_m == pytest.approx(HOME.alt_amsl_m, abs=1e-4)  # z is a float32
+        assert [i.kind for i in back.items] == [i.kind for i in mission.items]
+        assert back.items[2].speed_mps == 2.0 and back.items[2].acceptance_radius_m == 1.5
+        local = back.to_local_ned()
+        for a, b in zip(mission.items, local.items, strict=True):
+            if a.ned_m is not None:
+                assert b.ned_m == pytest.approx(a.ned_m, abs=0.01)  # degE7 quantisation, ~1 cm
+        client.clear()
+        assert len(client.download_items()) == 1  # home only
+    finally:
+        conn.close()
+
+
+def test_upload_refused_is_reported_by_name() -> None:
+    peer = ScriptedVehicle(free_udp_port(), refuse_command=21)
+    peer.start()
+    conn = _client_connection(peer.conn.port.getsockname()[1])
+    try:
+        client = MissionClient(conn, item_timeout_s=0.5, retries=3, deadline_s=10)
+        with pytest.raises(MissionTransferError, match="MAV_MISSION_UNSUPPORTED") as info:
+            client.upload(_square(), home=HOME)
+        assert info.value.result == 3
+        assert len(client.download_items()) == 1  # nothing half-stored
+    finally:
+        conn.close()
+        peer.close()
+
+
+def test_no_space_is_reported_by_name() -> None:
+    peer = ScriptedVehicle(free_udp_port(), max_items=3)
+    peer.start()
+    conn = _client_connection(peer.conn.port.getsockname()[1])
+    try:
+        with pytest.raises(MissionTransferError, match="MAV_MISSION_NO_SPACE"):
+            MissionClient(conn, item_timeout_s=0.5, retries=3, deadline_s=10).upload(_square(), home=HOME)
+    finally:
+        conn.close()
+        peer.close()
+
+
+def test_silent_vehicle_fails_within_deadline() -> None:
+    peer = ScriptedVehicle(free_udp_port(), silent=True)
+    peer.start()
+    conn = _client_connection(peer.conn.port.getsockname()[1])
+    try:
+        client = MissionClient(conn, item_timeout_s=0.2, retries=2, deadline_s=5)
+        start = time.monotonic()
+        with pytest.raises(MissionTransferError, match="no answer"):
+            client.upload(_square(), home=HOME)
+        with pytest.raises(MissionTransferError, match="no answer"):
+            client.download()
+        with pytest.raises(MissionTransferError, match="no answer"):
+            client.clear()
+        assert time.monotonic() - start < 5.0
+    finally:
+        conn.close()
+        peer.close()
+
+
+def test_round_trip_through_lossy_relay() -> None:
+    """20 % of datagrams dropped each way (seeded): upload, download and clear still succeed in time."""
+    peer = ScriptedVehicle(free_udp_port(), resend_s=0.3)
+    peer.start()
+    relay = LossyRelay(peer.conn.port.getsockname()[1], drop=0.2, seed=7)
+    relay.start()
+    conn = _client_connection(relay.port)
+    try:
+        client = MissionClient(conn, item_timeout_s=0.4, retries=8, deadline_s=30)
+        mission = _square()
+        start = time.monotonic()
+        client.upload(mission, home=HOME)
+        sent = mission_to_mavlink(mission, home=HOME)
+        _same_items(sent, peer.stored)  # what the vehicle stored, not what the client believes
+        _same_items(sent, client.download_items())
+        client.clear()
+        elapsed = time.monotonic() - start
+        assert relay.dropped > 0
+        assert elapsed < 30
+    finally:
+        conn.close()
+        relay.close()
+        peer.close()
