@@ -1,0 +1,190 @@
+"""Ground-station mission files: QGroundControl ``.plan`` (JSON, read) and ``QGC WPL 110`` text (read/write).
+
+Both are MAVLink mission items in disguise, so both go through :func:`mission.mavlink_items.wire_to_mission`
+with float degrees (no degE7 rounding): reading then writing ``.waypoints`` keeps every number exactly.
+Only simple items are supported; QGC's complex items (survey, corridor scan, structure scan) are refused by
+name because their waypoints exist only after QGC expands them.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from typing import Any
+
+from mission.mavlink_items import WireItem, mission_to_wire, wire_to_mission
+from mission.model import MAX_ITEMS, Mission, MissionError, MissionSettings
+
+WPL_HEADER = "QGC WPL 110"
+
+
+# --- QGroundControl .plan ----------------------------------------------------------------------------------
+
+def _reject_constant(name: str) -> float:
+    raise ValueError(f"{name} is not a number JSON allows")
+
+
+def loads_plan(text: str, source: str = "<plan>") -> Mission:
+    """Read a QGroundControl ``.plan`` file (format version 1, mission version 2).
+
+    :param text: the JSON text
+    :param source: file name for error messages
+    :raises MissionError: naming the file, the item and what was expected
+    """
+    try:
+        data = json.loads(text, parse_constant=_reject_constant)
+    except json.JSONDecodeError as exc:
+        raise MissionError(f"{source}:{exc.lineno}:{exc.colno}: not valid JSON: {exc.msg}") from None
+    except ValueError as exc:
+        raise MissionError(f"{source}: not valid JSON: {exc}") from None
+    if not isinstance(data, dict) or data.get("fileType") != "Plan":
+        raise MissionError(f"{source}: not a QGroundControl plan (expected a JSON object with \"fileType\": \"Plan\")")
+    if data.get("version") != 1:
+        raise MissionError(f"{source}: plan file version {data.get('version')!r} is not supported (expected 1)")
+    mission = data.get("mission")
+    if not isinstance(mission, dict):
+        raise MissionError(f"{source}: mission: expected an object, got {type(mission).__name__}")
+    if mission.get("version") != 2:
+        raise MissionError(f"{source}: mission.version {mission.get('version')!r} is not supported (expected 2; "
+                           "re-save the plan with a current QGroundControl)")
+    home = mission.get("plannedHomePosition")
+    if not (isinstance(home, list) and len(home) == 3 and all(_is_number(v) for v in home)):
+        raise MissionError(f"{source}: mission.plannedHomePosition: expected [lat, lon, alt AMSL], got {home!r}")
+    raw_items = mission.get("items")
+    if not isinstance(raw_items, list):
+        raise MissionError(f"{source}: mission.items: expected a list, got {type(raw_items).__name__}")
+    if not raw_items:
+        raise MissionError(f"{source}: mission.items: the plan has no mission items")
+    if len(raw_items) > MAX_ITEMS:
+        raise MissionError(f"{source}: mission.items: {len(raw_items)} items; at most {MAX_ITEMS} are supported")
+    wire = [WireItem(0, 0, 16, 0, 1, 0.0, 0.0, 0.0, 0.0, float(home[0]), float(home[1]), float(home[2]))]
+    for index, raw in enumerate(raw_items):
+        where = f"{source}: mission.items[{index}]"
+        if not isinstance(raw, dict):
+            raise MissionError(f"{where}: expected an object, got {type(raw).__name__}")
+        kind = raw.get("type")
+        if kind == "ComplexItem":
+            name = raw.get("complexItemType", "unknown")
+            raise MissionError(f"{where}: complex item '{name}' is not supported; in QGroundControl, convert it "
+                               "to waypoints or export only simple items")
+        if kind != "SimpleItem":
+            raise MissionError(f"{where}: type {kind!r} is not supported (expected \"SimpleItem\")")
+        for key in ("command", "frame"):
+            if not (isinstance(raw.get(key), int) and not isinstance(raw.get(key), bool)):
+                raise MissionError(f"{where}.{key}: expected an integer, got {raw.get(key)!r}")
+        params = raw.get("params")
+        if not (isinstance(params, list) and len(params) == 7):
+            raise MissionError(f"{where}.params: expected a list of 7 numbers (null allowed), got {params!r}")
+        values: list[float] = []
+        for p_index, value in enumerate(params):
+            if value is None:
+                values.append(math.nan)
+            elif _is_number(value):
+                values.append(float(value))
+            else:
+                raise MissionError(f"{where}.params[{p_index}]: expected a number or null, got {value!r}")
+        auto = raw.get("autoContinue", True)
+        if not isinstance(auto, bool):
+            raise MissionError(f"{where}.autoContinue: expected true or false, got {auto!r}")
+        for p_index in (4, 5, 6):
+            if math.isnan(values[p_index]):
+                values[p_index] = 0.0  # QGC writes null coordinates for commands without a position
+        wire.append(WireItem(len(wire), raw["frame"], raw["command"], 0, int(auto), values[0], values[1], values[2],
+                             values[3], values[4], values[5], values[6]))
+    settings = MissionSettings()
+    hover = mission.get("hoverSpeed")
+    if _is_number(hover) and hover > 0:
+        settings = MissionSettings(speed_mps=float(hover))
+    return wire_to_mission(wire, settings=settings, where=f"{source}: mission item seq")
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+
+
+# --- QGC WPL 110 -------------------------------------------------------------------------------------------
+
+def loads_waypoints(text: str, source: str = "<waypoints>") -> Mission:
+    """Read a ``QGC WPL 110`` file (Mission Planner / QGC ``.waypoints``); item 0 is home.
+
+    :param text: the file's text
+    :param source: file name for error messages
+    :raises MissionError: naming the file, the line and what was expected
+    """
+    lines = text.splitlines()
+    if not lines or lines[0].strip() != WPL_HEADER:
+        first = lines[0].strip()[:40] if lines else ""
+        raise MissionError(f"{source}:1: expected the header '{WPL_HEADER}', got {first!r}")
+    wire: list[WireItem] = []
+    for number, line in enumerate(lines[1:], start=2):
+        if not line.strip():
+            continue
+        if len(wire) > MAX_ITEMS:
+            raise MissionError(f"{source}:{number}: more than {MAX_ITEMS + 1} items; at most {MAX_ITEMS} "
+                               "(plus home) are supported")
+        fields = line.split("\t") if "\t" in line else line.split()
+        fields = [f.strip() for f in fields]
+        if len(fields) != 12:
+            raise MissionError(f"{source}:{number}: expected 12 tab-separated fields (index, current, frame, "
+                               f"command, param1-4, lat, lon, alt, autocontinue), got {len(fields)}")
+        try:
+            ints = [int(fields[i]) for i in (0, 1, 2, 3, 11)]
+        except ValueError:
+            bad = next(f for i, f in enumerate(fields) if i in (0, 1, 2, 3, 11) and not _is_int(f))
+            raise MissionError(f"{source}:{number}: expected an integer, got {bad!r}") from None
+        floats: list[float] = []
+        for i in range(4, 11):
+            try:
+                value = float(fields[i])
+            except ValueError:
+                raise MissionError(f"{source}:{number}: field {i + 1}: expected a number, got {fields[i]!r}") from None
+            floats.append(value)
+        index, current, frame, command, auto = ints
+        if index != len(wire):
+            raise MissionError(f"{source}:{number}: item index {index}, expected {len(wire)} (items must be "
+                               "numbered 0, 1, 2, ... in order)")
+        wire.append(WireItem(index, frame, command, current, auto, *floats))
+    if not wire:
+        raise MissionError(f"{source}: no items after the header (expected at least home and one item)")
+    if len(wire) == 1:
+        raise MissionError(f"{source}: only the home item; the mission has no items")
+    return wire_to_mission(wire, where=f"{source}: item")
+
+
+def _is_int(text: str) -> bool:
+    try:
+        int(text)
+    except ValueError:
+        return False
+    return True
+
+
+def _fmt(value: float) -> str:
+    value = float(value)
+    if math.isnan(value):
+        return "0"
+    if value.is_integer() and abs(value) < 1e15:
+        return str(int(value))
+    text = repr(value)
+    if "e" in text or "E" in text:
+        text = f"{value:.20f}".rstrip("0")
+    return text
+
+
+def dumps_waypoints(mission: Mission) -> str:
+    """The mission as ``QGC WPL 110`` text; needs lat/lon, so a local mission needs an origin.
+
+    Numbers are written with full precision, so reading the file back gives the same items. Mission settings
+    and the name have no place in this format and are not written.
+    """
+    if mission.origin is None and mission.has_local_items:
+        raise MissionError("a .waypoints file holds lat/lon: give the local mission an origin first "
+                           "(e.g. mission convert --origin LAT,LON,ALT_AMSL)")
+    wire = mission_to_wire(mission, int_frames=False)
+    lines = [WPL_HEADER]
+    for w in wire:
+        current = 1 if w.seq == 0 else 0  # Mission Planner marks home as current
+        fields = [str(w.seq), str(current), str(w.frame), str(w.command), _fmt(w.param1), _fmt(w.param2),
+                  _fmt(w.param3), _fmt(w.param4), _fmt(w.x), _fmt(w.y), _fmt(w.z), str(w.autocontinue)]
+        lines.append("\t".join(fields))
+    return "\n".join(lines) + "\n"
