@@ -1,19 +1,184 @@
-"""Command line of `supervisor`: the companion-computer daemon and its tools."""
+"""Command line of `supervisor`: the companion-computer daemon, its control CLI and the research tools.
+
+    supervisor run [--config FILE] [--no-policy]      the daemon (systemd runs this)
+    supervisor status|fly|abort|land [--json]          talk to a running daemon over its control socket
+    supervisor plot LOG -o flight.png                  draw a flight log
+    supervisor train|tune|export|evaluate ...          research tools (supervisor.learning; need torch)
+
+Each handler imports what it needs when it runs, so `supervisor status` stays light and `supervisor run`
+never imports torch, stable-baselines3, gymnasium, numba or sim_bridge.
+"""
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
+from typing import Any
+
+DEFAULT_CONFIG = "/etc/rl-supervisor/config.yaml"
+
+
+def _load_config(args: argparse.Namespace) -> Any:
+    from supervisor.config import load
+
+    cfg = load(args.config)
+    if getattr(args, "connect", None):
+        cfg.link["url"] = args.connect
+    if getattr(args, "socket", None):
+        cfg.control["socket"] = args.socket
+    if getattr(args, "policy", None):
+        cfg.policy["path"] = args.policy
+    if getattr(args, "flight_dir", None):
+        cfg.log["flight_dir"] = args.flight_dir
+    return cfg
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from supervisor.config import ConfigError
+    from supervisor.daemon import run
+    from supervisor.link import LinkError, parse_url
+
+    try:
+        cfg = _load_config(args)
+        parse_url(cfg.link["url"])
+    except (ConfigError, LinkError) as exc:
+        print(f"supervisor: {exc}", file=sys.stderr)
+        return 2
+    try:
+        return run(cfg, no_policy=args.no_policy)
+    except OSError as exc:
+        print(f"supervisor: {exc}", file=sys.stderr)
+        return 2
+
+
+def _socket_path(args: argparse.Namespace) -> str:
+    if args.socket:
+        return args.socket
+    from supervisor.config import ConfigError, load
+
+    try:
+        return str(load(args.config).control["socket"])
+    except ConfigError as exc:
+        if args.config == DEFAULT_CONFIG and "no such configuration file" in str(exc):
+            from supervisor.config import SCHEMA
+
+            return str(SCHEMA["control"]["socket"].default)
+        raise
+
+
+def _format_status(st: dict[str, Any]) -> str:
+    link_age = "never" if st.get("link_age_s") is None else f"{st['link_age_s']:.1f} s"
+    lines = [
+        f"state       {st['state']}",
+        f"leg         {st['leg']}/{st['legs']}",
+        f"mode        {st['mode']}{' (armed)' if st.get('armed') else ''}",
+        f"link age    {link_age}",
+        f"policy      {st.get('policy')}",
+        f"last error  {st.get('last_error') or '-'}",
+        f"last flight {st.get('last_outcome') or '-'}",
+    ]
+    if st.get("flight_log"):
+        lines.append(f"flight log  {st['flight_log']}")
+    link = st.get("link") or {}
+    if link:
+        lines.append(f"link        {link.get('url')}: {link.get('rx_messages')} msgs in, {link.get('rx_bad')} bad, "
+                     f"{link.get('rx_rejected_unsigned')} unsigned refused, {link.get('reconnects')} reconnects")
+    return "\n".join(lines)
+
+
+def cmd_control(args: argparse.Namespace) -> int:
+    from supervisor.config import ConfigError
+    from supervisor.control import ControlError, request
+
+    try:
+        path = _socket_path(args)
+        fields: dict[str, Any] = {}
+        if args.command == "fly" and args.no_policy:
+            fields["no_policy"] = True
+        reply = request(path, args.command, **fields)
+    except (ControlError, ConfigError) as exc:
+        print(f"supervisor {args.command}: {exc}", file=sys.stderr)
+        return 2
+    if args.json:
+        print(json.dumps(reply, indent=2, sort_keys=True))
+    elif not reply.get("ok"):
+        pass
+    elif args.command == "status":
+        print(_format_status(reply["status"]))
+    else:
+        print(reply.get("message", "ok"))
+    if not reply.get("ok"):
+        print(f"supervisor {args.command}: {reply.get('error', 'failed')}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    from supervisor.plot import plot_flight
+
+    try:
+        summary = plot_flight(args.log, args.output)
+    except (OSError, ValueError) as exc:
+        print(f"supervisor plot: {exc}", file=sys.stderr)
+        return 2
+    print(f"wrote {args.output}: {summary}")
+    return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
-    return argparse.ArgumentParser(prog="supervisor", description="the companion-computer daemon and its tools")
+    parser = argparse.ArgumentParser(prog="supervisor", description="the companion-computer daemon and its tools")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    run = sub.add_parser("run", help="run the daemon (flies the autopilot's mission on `supervisor fly`)")
+    run.add_argument("--config", default=DEFAULT_CONFIG, help=f"YAML configuration (default {DEFAULT_CONFIG})")
+    run.add_argument("--no-policy", action="store_true", help="fly the plain legs (PID-only baseline)")
+    run.add_argument("--connect", help="override link.url, e.g. udpout:127.0.0.1:14550 or /dev/ttyAMA0:921600")
+    run.add_argument("--policy", help="override policy.path")
+    run.add_argument("--socket", help="override control.socket")
+    run.add_argument("--flight-dir", help="override log.flight_dir")
+    run.set_defaults(func=cmd_run)
+
+    helps = {"status": "state, leg i/n, link age, mode, last error", "fly": "start flying the autopilot's mission",
+             "abort": "stop commanding now and ask for BRAKE (flight.abort_mode)",
+             "land": "stop commanding and switch to LAND"}
+    for name, text in helps.items():
+        p = sub.add_parser(name, help=text)
+        p.add_argument("--config", default=DEFAULT_CONFIG, help="configuration that names the control socket")
+        p.add_argument("--socket", help="control socket path (overrides the configuration)")
+        p.add_argument("--json", action="store_true", help="print the daemon's reply as JSON")
+        if name == "fly":
+            p.add_argument("--no-policy", action="store_true", help="this flight without the policy")
+        p.set_defaults(func=cmd_control)
+
+    plot = sub.add_parser("plot", help="plot a flight log: track vs legs, cross-track error, setpoint offsets")
+    plot.add_argument("log", help="a flight log (.jsonl) written by the daemon")
+    plot.add_argument("-o", "--output", default="flight.png", help="image file to write (default flight.png)")
+    plot.set_defaults(func=cmd_plot)
+
+    try:
+        from supervisor.learning.cli import register
+    except ImportError as exc:
+        missing = str(exc)
+
+        def unavailable(_args: argparse.Namespace) -> int:
+            print(f"supervisor: the learning tools are unavailable ({missing})", file=sys.stderr)
+            return 2
+
+        for name in ("train", "tune", "export", "evaluate"):
+            sub.add_parser(name, help=f"(unavailable: {missing})").set_defaults(func=unavailable)
+    else:
+        register(sub)
+    return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    build_parser().parse_args(argv)
-    print("supervisor: not built yet", file=sys.stderr)
-    return 2
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help(sys.stderr)
+        return 2
+    return int(args.func(args) or 0)
 
 
 if __name__ == "__main__":

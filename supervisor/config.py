@@ -1,0 +1,230 @@
+"""The daemon's configuration: a YAML file, validated on load with errors naming file, field and expectation.
+
+Every key has a default (see ``SCHEMA`` and the README section "Flying with the supervisor"), so an empty
+file is valid. Angles and the like are given in the units their names carry; nothing here is in degrees.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+DEFAULT_CONFIG_PATH = Path("/etc/rl-supervisor/config.yaml")
+
+
+class ConfigError(ValueError):
+    """A configuration file that cannot be used; the message names the file, the field and what was expected."""
+
+
+@dataclass(frozen=True)
+class Key:
+    """One configuration key: default, a check, and the words used when the check fails."""
+
+    default: Any
+    check: Callable[[Any], bool]
+    expected: str
+    doc: str
+
+
+def _positive(v: Any) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) and v > 0
+
+
+def _nonneg(v: Any) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) and v >= 0
+
+
+def _int_range(lo: int, hi: int) -> Callable[[Any], bool]:
+    return lambda v: isinstance(v, int) and not isinstance(v, bool) and lo <= v <= hi
+
+
+def _one_of(*choices: str) -> Callable[[Any], bool]:
+    return lambda v: v in choices
+
+
+def _opt_str(v: Any) -> bool:
+    return v is None or (isinstance(v, str) and v != "")
+
+
+def _str(v: Any) -> bool:
+    return isinstance(v, str) and v != ""
+
+
+def _bool(v: Any) -> bool:
+    return isinstance(v, bool)
+
+
+def _opt_positive(v: Any) -> bool:
+    return v is None or _positive(v)
+
+
+SCHEMA: dict[str, dict[str, Key]] = {
+    "link": {
+        "url": Key("udpout:127.0.0.1:14550", _str, "a MAVLink URL (udpin:HOST:PORT, udpout:HOST:PORT, "
+                   "tcp:HOST:PORT or a serial DEVICE:BAUD)", "how to reach the autopilot"),
+        "sysid": Key(1, _int_range(1, 255), "an integer 1..255",
+                     "our MAVLink system id (a companion normally shares the autopilot's)"),
+        "target_system": Key(1, _int_range(1, 255), "an integer 1..255", "the autopilot's system id"),
+        "target_component": Key(1, _int_range(0, 255), "an integer 0..255", "the autopilot's component id"),
+        "heartbeat_timeout_s": Key(3.0, _positive, "a number > 0",
+                                   "no autopilot HEARTBEAT for this long (wall clock) = link lost"),
+        "reconnect_after_s": Key(5.0, _positive, "a number > 0",
+                                 "silence after which the transport is closed and reopened"),
+        "reconnect_max_backoff_s": Key(5.0, _positive, "a number > 0", "longest pause between reconnect tries"),
+        "signing_key_file": Key(None, _opt_str, "null or a path",
+                                "MAVLink 2 signing key (32 raw bytes or 64 hex digits, file mode 0600); "
+                                "when set, unsigned packets are refused"),
+        "telemetry_rate_hz": Key(20.0, _positive, "a number > 0",
+                                 "rate asked for LOCAL_POSITION_NED and ATTITUDE (MAV_CMD_SET_MESSAGE_INTERVAL)"),
+    },
+    "policy": {
+        "path": Key(None, _opt_str, "null or a path to an exported .npz policy", "null flies the plain legs"),
+        "bounding_box_m": Key(20.0, _positive, "a number > 0", "the contract's bounding box the policy must have"),
+        "scaling_factor": Key(0.12, _positive, "a number in (0, 1]", "the contract's scaling factor"),
+        "steps_u": Key(31, _int_range(1, 100000), "an integer >= 1",
+                       "physics steps (0.01 s) per action: the setpoint period is steps_u * 0.01 s"),
+        "gain_mismatch": Key("warn", _one_of("warn", "refuse"), "'warn' or 'refuse'",
+                             "what preflight does when the autopilot's gains differ from the trained ones"),
+        "gain_tolerance": Key(0.01, _nonneg, "a number >= 0", "relative difference counted as a gain mismatch"),
+    },
+    "flight": {
+        "takeoff": Key(False, _bool, "true or false", "arm and take off in GUIDED when the vehicle is landed"),
+        "takeoff_alt_m": Key(10.0, _positive, "a number > 0", "take-off altitude above home"),
+        "end_action": Key("loiter", _one_of("loiter", "land", "rtl"), "'loiter', 'land' or 'rtl'",
+                          "what the vehicle does after the last leg"),
+        "on_link_return": Key("brake", _one_of("brake", "loiter"), "'brake' or 'loiter'",
+                              "mode asked for when a lost link comes back (commanding never resumes by itself)"),
+        "abort_mode": Key("brake", _one_of("brake", "loiter"), "'brake' or 'loiter'", "mode asked for on abort"),
+        "on_corridor_breach": Key("brake", _one_of("brake", "loiter"), "'brake' or 'loiter'",
+                                  "mode asked for when the vehicle leaves the corridor around its leg"),
+        "corridor_half_width_m": Key(None, _opt_positive, "null or a number > 0",
+                                     "override of the legs' corridor half width"),
+        "acceptance_radius_m": Key(None, _opt_positive, "null or a number > 0",
+                                   "override of the legs' acceptance radius"),
+        "max_offset_rate_mps": Key(10.0, _positive, "a number > 0",
+                                   "fastest change of the policy's setpoint offset (the guard's rate limit)"),
+        "telemetry_timeout_s": Key(0.5, _positive, "a number > 0",
+                                   "LOCAL_POSITION_NED or ATTITUDE older than this (wall clock) = link lost"),
+        "command_timeout_s": Key(0.5, _positive, "a number > 0", "deadline for each COMMAND_ACK"),
+        "command_retries": Key(3, _int_range(0, 10), "an integer 0..10", "resends of a safe command without ACK"),
+        "preflight_timeout_s": Key(15.0, _positive, "a number > 0",
+                                   "how long preflight waits for telemetry, the mission and the parameters"),
+        "takeoff_timeout_s": Key(60.0, _positive, "a number > 0", "autopilot seconds to reach take-off altitude"),
+        "hold_yaw": Key(True, _bool, "true or false",
+                        "send the yaw at flight start with every setpoint (type_mask 0x09F8) instead of "
+                        "leaving yaw to the autopilot (0x0DF8)"),
+        "leg_timeout_s": Key(120.0, _positive, "a number > 0",
+                             "autopilot seconds one leg may take before the flight is aborted"),
+    },
+    "control": {
+        "socket": Key("/run/rl-supervisor/control.sock", _str, "a path", "the local control socket (mode 0660)"),
+    },
+    "log": {
+        "flight_dir": Key("/var/lib/rl-supervisor/flights", _str, "a path", "one JSON-lines flight log per flight"),
+        "level": Key("info", _one_of("debug", "info", "warning", "error"), "debug, info, warning or error",
+                     "log level of the daemon's stdout log (journald)"),
+        "telemetry_every": Key(1, _int_range(1, 1000), "an integer >= 1",
+                               "write every n-th LOCAL_POSITION_NED to the flight log"),
+    },
+}
+
+
+@dataclass
+class Config:
+    """The validated configuration: ``cfg.section[key]`` with every default filled in."""
+
+    source: str = "<defaults>"
+    sections: dict[str, dict[str, Any]] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        for name, keys in SCHEMA.items():
+            merged = {k: spec.default for k, spec in keys.items()}
+            merged.update(self.sections.get(name, {}))
+            self.sections[name] = merged
+
+    @property
+    def link(self) -> dict[str, Any]:
+        return self.sections["link"]
+
+    @property
+    def policy(self) -> dict[str, Any]:
+        return self.sections["policy"]
+
+    @property
+    def flight(self) -> dict[str, Any]:
+        return self.sections["flight"]
+
+    @property
+    def control(self) -> dict[str, Any]:
+        return self.sections["control"]
+
+    @property
+    def log(self) -> dict[str, Any]:
+        return self.sections["log"]
+
+    def to_dict(self) -> dict[str, dict[str, Any]]:
+        return {k: dict(v) for k, v in self.sections.items()}
+
+
+def validate(data: Any, source: str = "<config>") -> Config:
+    """Check a parsed YAML document against ``SCHEMA``.
+
+    :param data: the document (a mapping of sections, or None for an empty file).
+    :param source: the file name used in error messages.
+    :raises ConfigError: for the first problem found, naming ``source``, the field and what was expected.
+    """
+    if data is None:
+        data = {}
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"{source}: top level: expected a mapping of sections {sorted(SCHEMA)}, "
+                          f"got {type(data).__name__}")
+    sections: dict[str, dict[str, Any]] = {}
+    for name, body in data.items():
+        if name not in SCHEMA:
+            raise ConfigError(f"{source}: {name}: unknown section (expected one of {sorted(SCHEMA)})")
+        if body is None:
+            body = {}
+        if not isinstance(body, Mapping):
+            raise ConfigError(f"{source}: {name}: expected a mapping of keys, got {type(body).__name__}")
+        out: dict[str, Any] = {}
+        for key, value in body.items():
+            spec = SCHEMA[name].get(key)
+            if spec is None:
+                raise ConfigError(f"{source}: {name}.{key}: unknown key (expected one of {sorted(SCHEMA[name])})")
+            if isinstance(value, int) and not isinstance(value, bool) and isinstance(spec.default, float):
+                value = float(value)
+            if not spec.check(value):
+                raise ConfigError(f"{source}: {name}.{key}: expected {spec.expected}, got {value!r}")
+            out[key] = value
+        sections[name] = out
+    scaling = sections.get("policy", {}).get("scaling_factor", SCHEMA["policy"]["scaling_factor"].default)
+    if scaling > 1:
+        raise ConfigError(f"{source}: policy.scaling_factor: expected a number in (0, 1], got {scaling!r}")
+    return Config(source=source, sections=sections)
+
+
+def load(path: str | Path = DEFAULT_CONFIG_PATH) -> Config:
+    """Read and validate a YAML configuration file.
+
+    :param path: the file; a missing default file is an error too (the message says so).
+    :raises ConfigError: unreadable file, YAML syntax error or invalid content.
+    """
+    import yaml
+
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such configuration file") from None
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read ({exc.strerror})") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" line {mark.line + 1}" if mark is not None else ""
+        raise ConfigError(f"{path}:{where}: not valid YAML ({getattr(exc, 'problem', exc)})") from None
+    return validate(data, str(path))

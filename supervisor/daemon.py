@@ -1,0 +1,240 @@
+"""`supervisor run`: wires link, telemetry, vehicle, executor, control socket and sd_notify into one asyncio
+process. Logs go to stdout (journald). SIGTERM/SIGINT stop commanding, log, and exit 0.
+
+Imports only numpy, pymavlink, yaml and this project's daemon modules — never torch, SB3, gymnasium,
+numba or sim_bridge (a test checks ``sys.modules``).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import signal
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from supervisor.config import Config
+from supervisor.control import ControlServer
+from supervisor.executor import Executor, load_policy
+from supervisor.link import MavLink, load_signing_key
+from supervisor.notify import Notifier
+from supervisor.policy import Contract, NumpyPolicy
+from supervisor.telemetry import Telemetry
+from supervisor.vehicle import CommandError, Vehicle
+
+log = logging.getLogger("supervisor.daemon")
+
+
+class StartupError(RuntimeError):
+    """The daemon cannot start (bad policy, key, socket...); the message is the one line the CLI prints."""
+
+
+def setup_logging(level: str = "info") -> None:
+    """Plain lines on stdout; journald adds the time stamp, so we add only a relative one when on a TTY."""
+    fmt = "%(levelname)s %(name)s: %(message)s"
+    if sys.stdout.isatty():
+        fmt = "%(asctime)s " + fmt
+    logging.basicConfig(level=getattr(logging, level.upper()), format=fmt, stream=sys.stdout, force=True)
+
+
+class Daemon:
+    """:param config: the validated configuration.
+    :param no_policy: fly the plain legs even when a policy is configured.
+    :param notifier: sd_notify sender (default: from the environment)."""
+
+    def __init__(self, config: Config, no_policy: bool = False, notifier: Notifier | None = None) -> None:
+        self.config = config
+        self.no_policy = no_policy
+        self.notifier = notifier or Notifier()
+        self.policy: NumpyPolicy | None = None
+        self.contract = Contract.with_box(config.policy["bounding_box_m"],
+                                          scaling_factor=config.policy["scaling_factor"],
+                                          steps_u=config.policy["steps_u"])
+        self._stop = asyncio.Event()
+        self._stop_reason = ""
+        self._tasks: list[asyncio.Task[Any]] = []
+        self._streams_requested_at = 0.0
+        self._streams_ok = False
+        self.started_at = time.monotonic()
+
+    # -- start-up checks that refuse with a clear message --------------------------------------------------
+    def load_static(self) -> None:
+        """Policy and signing key: problems here stop the daemon before it touches the link."""
+        from supervisor.policy import ContractError
+
+        path = self.config.policy["path"]
+        if path and not self.no_policy:
+            try:
+                self.policy = load_policy(path, self.config)
+            except ContractError as exc:
+                raise StartupError(f"policy refused: {exc}") from None
+            self.contract = self.policy.contract
+            log.info("policy %s loaded: box %.1f m, scaling %.3f, f_RL %.2f Hz, trained gains %s",
+                     path, self.contract.bounding_box_m, self.contract.scaling_factor,
+                     1.0 / self.contract.action_period_s, sorted(self.policy.metadata.gains) or "none recorded")
+        elif path:
+            log.info("policy %s ignored (--no-policy): flying the plain legs", path)
+        else:
+            log.info("no policy configured: flying the plain legs (PID-only baseline)")
+        self.signing_key = None
+        key_file = self.config.link["signing_key_file"]
+        if key_file:
+            from supervisor.link import LinkError
+
+            try:
+                self.signing_key = load_signing_key(key_file)
+            except LinkError as exc:
+                raise StartupError(f"signing refused: {exc}") from None
+
+    # -- run ------------------------------------------------------------------------------------------------
+    async def run(self) -> int:
+        self.load_static()
+        loop = asyncio.get_running_loop()
+        lcfg = self.config.link
+        self.telemetry = Telemetry(target_system=lcfg["target_system"], target_component=lcfg["target_component"])
+        self.link = MavLink(lcfg["url"], source_system=lcfg["sysid"], signing_key=self.signing_key,
+                            reconnect_after_s=lcfg["reconnect_after_s"],
+                            max_backoff_s=lcfg["reconnect_max_backoff_s"])
+        fcfg = self.config.flight
+        self.vehicle = Vehicle(self.link, self.telemetry, command_timeout_s=fcfg["command_timeout_s"],
+                               command_retries=fcfg["command_retries"])
+        self.executor = Executor(self.config, self.vehicle, None if self.no_policy else self.policy, self.contract,
+                                 mission_loader=self.download_mission, on_state=self.notifier.status)
+        self.control = ControlServer(self.config.control["socket"], self.handle_request)
+        try:
+            await self.control.start()
+        except (OSError, RuntimeError) as exc:
+            raise StartupError(f"control socket {self.config.control['socket']}: {exc}") from None
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            loop.add_signal_handler(sig, self.request_stop, sig.name)
+        self.link.start(self.vehicle.dispatch, loop)
+        log.info("supervisor running: link %s (sysid %d, compid %d%s), control %s", lcfg["url"], lcfg["sysid"],
+                 self.link.source_component, ", signed" if self.signing_key else "",
+                 self.config.control["socket"])
+        self._tasks = [loop.create_task(self._heartbeat_loop(), name="heartbeat"),
+                       loop.create_task(self._streams_loop(), name="streams"),
+                       loop.create_task(self._watchdog_loop(), name="watchdog")]
+        self.ready_after_s = time.monotonic() - self.started_at
+        self.notifier.ready("waiting for the autopilot")
+        print(f"supervisor ready after {self.ready_after_s:.3f} s", flush=True)
+        await self._stop.wait()
+        await self._shutdown()
+        return 0
+
+    def request_stop(self, reason: str = "stop requested") -> None:
+        if not self._stop.is_set():
+            log.info("%s: stopping", reason)
+            self._stop_reason = reason
+            self._stop.set()
+
+    async def _shutdown(self) -> None:
+        self.notifier.stopping()
+        await self.executor.shutdown(self._stop_reason or "stop")
+        for task in self._tasks:
+            task.cancel()
+        await asyncio.gather(*self._tasks, return_exceptions=True)
+        await self.control.close()
+        self.link.close()
+        self.notifier.close()
+        log.info("supervisor stopped (%s); commanding stopped, %d setpoints sent in total",
+                 self._stop_reason or "stop", self.vehicle.setpoints_sent)
+
+    # -- background loops -----------------------------------------------------------------------------------
+    async def _heartbeat_loop(self) -> None:
+        while True:
+            self.vehicle.send_heartbeat()
+            await asyncio.sleep(1.0)
+
+    async def _streams_loop(self) -> None:
+        """Ask for the message rates the daemon needs whenever the autopilot (re)appears, and check the ACKs."""
+        t = self.telemetry
+        rate = self.config.link["telemetry_rate_hz"]
+        hb_timeout = self.config.link["heartbeat_timeout_s"]
+        seen_alive = False
+        while True:
+            alive = t.heartbeat_fresh(hb_timeout)
+            need = alive and (not seen_alive or not self._streams_ok
+                              or (not t.state_fresh(2.0) and time.monotonic() - self._streams_requested_at > 5.0))
+            seen_alive = alive
+            if need:
+                self._streams_requested_at = time.monotonic()
+                try:
+                    for name, hz in (("LOCAL_POSITION_NED", rate), ("ATTITUDE", rate),
+                                     ("EXTENDED_SYS_STATE", 2.0), ("HOME_POSITION", 0.5)):
+                        await self.vehicle.set_message_interval(name, hz)
+                    self._streams_ok = True
+                    log.info("message rates set: LOCAL_POSITION_NED and ATTITUDE at %.0f Hz", rate)
+                except CommandError as exc:
+                    self._streams_ok = False
+                    log.warning("message rates: %s (retrying)", exc)
+                    await asyncio.sleep(2.0)
+            await asyncio.sleep(0.25)
+
+    async def _watchdog_loop(self) -> None:
+        interval = self.notifier.watchdog_interval_s or 5.0
+        last_status = ""
+        while True:
+            # the loop itself answering is what the watchdog proves; a hung loop stops these pings
+            self.notifier.watchdog()
+            st = self.executor.status()
+            line = (f"{st['state']} leg {st['leg']}/{st['legs']}, mode {st['mode']}, "
+                    f"link {'ok' if st['link_age_s'] is not None and st['link_age_s'] < 3 else 'down'}")
+            if line != last_status:
+                self.notifier.status(line)
+                last_status = line
+            await asyncio.sleep(min(interval, 1.0))
+
+    # -- mission --------------------------------------------------------------------------------------------
+    async def download_mission(self) -> Any:
+        """The autopilot's mission via the mission package's transfer client, run in a worker thread."""
+        from mission.transfer import MissionClient
+
+        conn = self.vehicle.mission_connection()
+        try:
+            client = MissionClient(conn, target_system=self.telemetry.target_system,
+                                   target_component=self.telemetry.target_component, item_timeout_s=0.5,
+                                   retries=5)
+            mission = await asyncio.to_thread(client.download)
+        finally:
+            self.vehicle.drop_mission_connection(conn)
+        log.info("mission downloaded: %d items", len(mission.items))
+        return mission
+
+    # -- control socket -------------------------------------------------------------------------------------
+    async def handle_request(self, request: dict[str, Any]) -> dict[str, Any]:
+        cmd = request["cmd"]
+        ex = self.executor
+        if cmd == "status":
+            st = ex.status()
+            st["link"] = {"url": self.link.url, "connected": self.link.stats.connected,
+                          "rx_messages": self.link.stats.rx_messages, "rx_bad": self.link.stats.rx_bad,
+                          "rx_rejected_unsigned": self.link.stats.rx_rejected_unsigned,
+                          "reconnects": max(self.link.stats.connects - 1, 0),
+                          "last_error": self.link.stats.last_error, "streams_ok": self._streams_ok}
+            st["events"] = list(ex.events[-5:])
+            return {"ok": True, "status": st}
+        if cmd == "fly":
+            try:
+                return {"ok": True, "message": ex.request_fly(no_policy=bool(request.get("no_policy")))}
+            except RuntimeError as exc:
+                return {"ok": False, "error": str(exc)}
+        if cmd == "abort":
+            return {"ok": True, "message": await ex.request_abort(str(request.get("reason") or "operator abort"))}
+        if cmd == "land":
+            return {"ok": True, "message": await ex.request_land()}
+        return {"ok": False, "error": f"unknown command {cmd!r} (expected status, fly, abort or land)"}
+
+
+def run(config: Config, no_policy: bool = False) -> int:
+    """Run the daemon until SIGTERM/SIGINT. Returns the process exit code."""
+    setup_logging(config.log["level"])
+    Path(config.log["flight_dir"]).mkdir(parents=True, exist_ok=True)
+    daemon = Daemon(config, no_policy=no_policy)
+    try:
+        return asyncio.run(daemon.run())
+    except StartupError as exc:
+        log.error("%s", exc)
+        print(f"supervisor: {exc}", file=sys.stderr)
+        return 2

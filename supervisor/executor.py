@@ -1,0 +1,596 @@
+"""The flight executor: an explicit state machine that flies the autopilot's mission leg by leg in GUIDED.
+
+    IDLE → PREFLIGHT → [TAKEOFF, when configured and landed] → FLYING (legs) → ENDING (loiter/land/RTL) → IDLE
+    any state → abort → IDLE;   FLYING with stale telemetry → LINK_LOST → (link back: BRAKE/LOITER) → IDLE
+
+Setpoints are paced by the autopilot's clock (``time_boot_ms`` of LOCAL_POSITION_NED), so a simulator at a
+speed-up is flown correctly, while staleness is judged on the wall clock. Every setpoint passes
+``guard.guard_setpoint``. The executor never fights the pilot: a mode change away from GUIDED that it did
+not ask for stops all commanding at once, and nothing resumes on its own.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import dataclasses
+import logging
+import math
+import time
+from collections.abc import Awaitable, Callable
+from enum import StrEnum
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from supervisor.config import Config
+from supervisor.flightlog import FlightLog
+from supervisor.guard import GuardLimits, guard_setpoint
+from supervisor.policy import Contract, NumpyPolicy, build_observation, setpoint_from_action
+from supervisor.telemetry import COPTER_MODES, Telemetry, mode_name
+from supervisor.vehicle import CommandError, Vehicle
+
+log = logging.getLogger("supervisor.executor")
+
+GUIDED = COPTER_MODES["GUIDED"]
+
+
+class State(StrEnum):
+    IDLE = "idle"
+    PREFLIGHT = "preflight"
+    TAKEOFF = "takeoff"
+    FLYING = "flying"
+    ENDING = "ending"
+    LINK_LOST = "link_lost"
+    ABORTING = "aborting"
+
+
+class FlightStop(Exception):
+    """Ends a flight early; ``reason`` is what `supervisor status` reports as the last error."""
+
+    def __init__(self, reason: str, kind: str = "error") -> None:
+        super().__init__(reason)
+        self.reason = reason
+        self.kind = kind
+
+
+class PreflightError(FlightStop):
+    pass
+
+
+class LinkLost(FlightStop):
+    pass
+
+
+class PilotOverride(FlightStop):
+    pass
+
+
+class CorridorBreach(FlightStop):
+    pass
+
+
+class Executor:
+    """Flies flights on request.
+
+    :param config: the validated configuration.
+    :param vehicle: the vehicle API (commands, setpoints).
+    :param policy: the loaded policy, or None for the PID-only baseline.
+    :param contract: the contract setpoints follow (the policy's, or the configuration's without one).
+    :param mission_loader: ``async () -> Mission`` (downloads the mission from the autopilot).
+    :param on_state: called with a status line whenever the state changes (sd_notify STATUS).
+    """
+
+    def __init__(self, config: Config, vehicle: Vehicle, policy: NumpyPolicy | None, contract: Contract,
+                 mission_loader: Callable[[], Awaitable[Any]] | None = None,
+                 on_state: Callable[[str], None] | None = None) -> None:
+        self.config = config
+        self.flight_cfg = config.flight
+        self.vehicle = vehicle
+        self.telemetry: Telemetry = vehicle.telemetry
+        self.policy = policy
+        self.contract = contract
+        self.mission_loader = mission_loader
+        self.on_state = on_state
+        self.state = State.IDLE
+        self.legs: list[Any] = []
+        self.leg_index = -1
+        self.last_error = ""
+        self.last_outcome = ""
+        self.flights = 0
+        self.events: list[str] = []
+        self.flight_log: FlightLog | None = None
+        self.use_policy = policy is not None
+        self._commanding = False
+        self._expected_modes: set[int] = set()
+        self._task: asyncio.Task[None] | None = None
+        self._stop_reason: FlightStop | None = None
+        self._position_event = asyncio.Event()
+        self._heartbeat_event = asyncio.Event()
+        self._telemetry_count = 0
+        self.latencies_us: list[float] = []
+        self.inference_us: list[float] = []
+        vehicle.add_listener(self.on_message)
+
+    # -- inputs from the link --------------------------------------------------------------------------
+    def on_message(self, msg: Any, t_rx: float) -> None:
+        kind = msg.get_type()
+        if kind == "LOCAL_POSITION_NED":
+            self._position_event.set()
+            if self.flight_log is not None and self.state in (State.FLYING, State.TAKEOFF):
+                self._telemetry_count += 1
+                if self._telemetry_count % self.config.log["telemetry_every"] == 0:
+                    t = self.telemetry
+                    self.flight_log.write("telemetry", t.position_boot_ms / 1000.0, leg=self.leg_index,
+                                          position_ned_m=t.position_ned_m, velocity_ned_mps=t.velocity_ned_mps,
+                                          euler_rad=t.euler_rad, rates_body_radps=t.rates_body_radps,
+                                          mode=mode_name(t.mode))
+        elif kind == "HEARTBEAT":
+            self._heartbeat_event.set()
+            mode = self.telemetry.mode
+            if self._commanding and mode != GUIDED and mode not in self._expected_modes:
+                # never fight the pilot: stop before anything else runs on this loop
+                self._commanding = False
+                self._stop(PilotOverride(f"pilot override: mode changed to {mode_name(mode)} "
+                                         f"during leg {self.leg_index + 1}/{len(self.legs)}", kind="override"))
+
+    def _stop(self, reason: FlightStop) -> None:
+        if self._stop_reason is None:
+            self._stop_reason = reason
+        if self._task is not None and not self._task.done():
+            self._task.cancel()
+
+    # -- operator requests -------------------------------------------------------------------------------
+    def request_fly(self, no_policy: bool = False) -> str:
+        """Start a flight. :raises RuntimeError: when one is already running (the message says which state)."""
+        if self._task is not None and not self._task.done():
+            raise RuntimeError(f"cannot fly: a flight is in progress (state {self.state})")
+        self._stop_reason = None
+        self.use_policy = self.policy is not None and not no_policy
+        self._task = asyncio.get_running_loop().create_task(self._flight(), name="flight")
+        return "flight started" + ("" if self.use_policy else " (plain legs, no policy)")
+
+    async def request_abort(self, reason: str = "operator abort") -> str:
+        """Stop commanding at once and ask for the configured abort mode (BRAKE by default)."""
+        was = self.state
+        self._commanding = False
+        if self._task is not None and not self._task.done():
+            self._stop(FlightStop(reason, kind="abort"))
+            await asyncio.wait([self._task], timeout=5.0)
+        mode = self.flight_cfg["abort_mode"].upper()
+        if self.telemetry.mode == GUIDED and was != State.IDLE:
+            await self._set_mode_logged(mode, why=reason)
+            return f"aborted ({reason}); asked for {mode}"
+        return f"aborted ({reason}); mode left as {mode_name(self.telemetry.mode)}"
+
+    async def request_land(self) -> str:
+        """Stop commanding and switch to LAND."""
+        self._commanding = False
+        if self._task is not None and not self._task.done():
+            self._stop(FlightStop("operator requested LAND", kind="abort"))
+            await asyncio.wait([self._task], timeout=5.0)
+        await self._set_mode_logged("LAND", why="operator requested LAND")
+        return "LAND requested"
+
+    async def shutdown(self, reason: str = "SIGTERM") -> None:
+        """Stop commanding (no mode change: the autopilot holds the last position target) and end the flight."""
+        self._commanding = False
+        if self._task is not None and not self._task.done():
+            self._stop(FlightStop(f"daemon stopping ({reason}): commanding stopped", kind="shutdown"))
+            await asyncio.wait([self._task], timeout=5.0)
+
+    # -- status ------------------------------------------------------------------------------------------
+    def status(self) -> dict[str, Any]:
+        t = self.telemetry
+        hb_age = t.age_s(t.heartbeat_rx)
+        return {
+            "state": str(self.state),
+            "leg": self.leg_index + 1 if self.leg_index >= 0 else 0,
+            "legs": len(self.legs),
+            "link_age_s": None if math.isinf(hb_age) else round(hb_age, 3),
+            "position_age_s": None if math.isinf(t.age_s(t.position_rx)) else round(t.age_s(t.position_rx), 3),
+            "mode": mode_name(t.mode),
+            "armed": t.armed,
+            "policy": "on" if self.use_policy else "off",
+            "last_error": self.last_error,
+            "last_outcome": self.last_outcome,
+            "flights": self.flights,
+            "setpoints_sent": self.vehicle.setpoints_sent,
+            "flight_log": str(self.flight_log.path) if self.flight_log is not None else None,
+        }
+
+    def _set_state(self, state: State, detail: str = "") -> None:
+        self.state = state
+        line = f"{state}" + (f": {detail}" if detail else "")
+        log.info("state %s", line)
+        self._event("state", state=str(state), detail=detail)
+        if self.on_state is not None:
+            self.on_state(line)
+
+    def _event(self, what: str, **fields: Any) -> None:
+        if self.flight_log is not None:
+            self.flight_log.write("event", self.telemetry.boot_ms / 1000.0, event=what, **fields)
+
+    def _report(self, text: str, level: int = logging.WARNING) -> None:
+        log.log(level, "%s", text)
+        self.events.append(text)
+        del self.events[:-20]
+        self._event("report", text=text)
+
+    # -- the flight ----------------------------------------------------------------------------------------
+    async def _flight(self) -> None:
+        self.flights += 1
+        self.legs, self.leg_index, self.last_error, self.last_outcome = [], -1, "", ""
+        self.latencies_us.clear()
+        self.inference_us.clear()
+        try:
+            self.flight_log = FlightLog(self.config.log["flight_dir"])
+        except OSError as exc:
+            self.last_error = f"cannot write flight log in {self.config.log['flight_dir']}: {exc}"
+            log.error("%s", self.last_error)
+            self.flight_log = None
+            return
+        log.info("flight %d: log %s", self.flights, self.flight_log.path)
+        outcome = "completed"
+        try:
+            self._set_state(State.PREFLIGHT)
+            await self._preflight()
+            if self.telemetry.landed:
+                if not self.flight_cfg["takeoff"]:
+                    raise PreflightError("vehicle is on the ground and flight.takeoff is false")
+                self._set_state(State.TAKEOFF, f"{self.flight_cfg['takeoff_alt_m']:.1f} m")
+                await self._takeoff()
+            elif self.telemetry.mode != GUIDED:
+                await self._set_mode_checked("GUIDED")
+            self._yaw_hold_rad = float(self.telemetry.euler_rad[2]) if self.flight_cfg["hold_yaw"] else None
+            self._set_state(State.FLYING, f"{len(self.legs)} legs, policy {'on' if self.use_policy else 'off'}")
+            await self._fly_legs()
+            self._commanding = False
+            self._set_state(State.ENDING)
+            await self._end_action()
+        except asyncio.CancelledError:
+            self._commanding = False
+            stop = self._stop_reason or FlightStop("flight cancelled", kind="abort")
+            outcome = stop.kind
+            self.last_error = stop.reason
+            self._report(stop.reason)
+        except LinkLost as exc:
+            self._commanding = False
+            outcome = "link_lost"
+            self.last_error = exc.reason
+            self._report(exc.reason)
+            await self._after_link_loss()
+        except FlightStop as exc:
+            self._commanding = False
+            outcome = exc.kind if exc.kind != "error" else type(exc).__name__
+            self.last_error = exc.reason
+            self._report(exc.reason)
+            if isinstance(exc, CorridorBreach) and self.telemetry.mode == GUIDED:
+                await self._set_mode_logged(self.flight_cfg["on_corridor_breach"].upper(), why="corridor breach")
+        except CommandError as exc:
+            self._commanding = False
+            outcome = "command_failed"
+            self.last_error = str(exc)
+            self._report(str(exc))
+        except Exception as exc:  # a bug must not leave the vehicle commanded: stop and report
+            self._commanding = False
+            outcome = "internal_error"
+            self.last_error = f"internal error: {type(exc).__name__}: {exc}"
+            log.exception("flight failed")
+            self._report(self.last_error, logging.ERROR)
+        finally:
+            self._commanding = False
+            self.last_outcome = outcome
+            summary = self.summary()
+            self._set_state(State.IDLE, f"last flight {outcome}" + (f": {self.last_error}" if self.last_error else ""))
+            if self.flight_log is not None:
+                self.flight_log.write("end", self.telemetry.boot_ms / 1000.0, outcome=outcome,
+                                      error=self.last_error, summary=summary)
+                self.flight_log.close()
+            log.info("flight %d ended: %s %s", self.flights, outcome, summary)
+
+    def summary(self) -> dict[str, Any]:
+        lat = np.array(self.latencies_us) if self.latencies_us else np.array([np.nan])
+        return {"legs_flown": max(self.leg_index, 0) if self.last_outcome != "completed" else len(self.legs),
+                "legs": len(self.legs), "setpoints": len(self.latencies_us),
+                "latency_p50_us": float(np.nanpercentile(lat, 50)) if self.latencies_us else None,
+                "latency_p99_us": float(np.nanpercentile(lat, 99)) if self.latencies_us else None}
+
+    # -- preflight -----------------------------------------------------------------------------------------
+    async def _wait_until(self, predicate: Callable[[], bool], what: str, deadline: float) -> None:
+        while not predicate():
+            if time.monotonic() >= deadline:
+                raise PreflightError(f"preflight: {what} not available within "
+                                     f"{self.flight_cfg['preflight_timeout_s']:.1f} s")
+            await asyncio.sleep(0.02)
+
+    async def _preflight(self) -> None:
+        from mission.legs import mission_legs
+        from mission.model import Origin
+
+        cfg = self.flight_cfg
+        deadline = time.monotonic() + cfg["preflight_timeout_s"]
+        t = self.telemetry
+        hb_timeout = self.config.link["heartbeat_timeout_s"]
+        await self._wait_until(lambda: t.heartbeat_fresh(hb_timeout), "link (autopilot HEARTBEAT)", deadline)
+        await self._wait_until(lambda: t.state_fresh(cfg["telemetry_timeout_s"]),
+                               "position estimate (LOCAL_POSITION_NED and ATTITUDE)", deadline)
+        if t.home_ned_m is None:
+            try:
+                await self.vehicle.request_message("HOME_POSITION")
+            except CommandError as exc:
+                log.warning("HOME_POSITION request: %s", exc)
+            await self._wait_until(lambda: t.home_ned_m is not None, "HOME_POSITION", deadline)
+        # the mission, from the autopilot
+        if self.mission_loader is None:
+            raise PreflightError("preflight: no mission source configured")
+        try:
+            mission = await asyncio.wait_for(self.mission_loader(), max(deadline - time.monotonic(), 1.0))
+        except TimeoutError:
+            raise PreflightError("preflight: mission download timed out") from None
+        except Exception as exc:
+            raise PreflightError(f"preflight: mission download failed: {exc}") from None
+        if mission is None or not mission.items:
+            raise PreflightError("preflight: the autopilot holds no mission (upload one with `mission upload`)")
+        lat, lon, alt = t.home_lat_lon_alt
+        home = Origin(lat, lon, alt)
+        home_ned = np.asarray(t.home_ned_m, float)
+        start = t.position_ned_m - home_ned
+        try:
+            legs = mission_legs(mission, box_m=self.contract.bounding_box_m, start_ned_m=start, frame_origin=home,
+                                corridor_half_width_m=cfg["corridor_half_width_m"])
+        except Exception as exc:
+            raise PreflightError(f"preflight: mission not usable: {exc}") from None
+        if not legs:
+            raise PreflightError("preflight: the mission has no positions to fly")
+        radius = cfg["acceptance_radius_m"]
+        legs = [dataclasses.replace(leg, start_ned_m=np.asarray(leg.start_ned_m, float) + home_ned,
+                                    target_ned_m=np.asarray(leg.target_ned_m, float) + home_ned,
+                                    acceptance_radius_m=leg.acceptance_radius_m if radius is None else radius)
+                for leg in legs]
+        for leg in legs:
+            if not (np.all(np.isfinite(leg.start_ned_m)) and np.all(np.isfinite(leg.target_ned_m))):
+                raise PreflightError(f"preflight: leg {leg.index} has non-finite coordinates")
+        self.legs = legs
+        self._mission = mission
+        if self.flight_log is not None:
+            self.flight_log.write("start", t.boot_ms / 1000.0, policy=self.use_policy,
+                                  contract=self.contract.to_dict(),
+                                  legs=[{"index": lg.index, "start_ned_m": lg.start_ned_m,
+                                         "target_ned_m": lg.target_ned_m, "item_seq": lg.item_seq,
+                                         "is_item_end": lg.is_item_end,
+                                         "corridor_half_width_m": lg.corridor_half_width_m,
+                                         "acceptance_radius_m": lg.acceptance_radius_m} for lg in legs],
+                                  position_ned_m=t.position_ned_m, home_ned_m=home_ned)
+        # the policy's contract and gains
+        if self.use_policy:
+            assert self.policy is not None
+            mismatch = contract_mismatch(self.policy.contract, self.config)
+            if mismatch:
+                raise PreflightError(f"preflight: policy contract does not match the configuration: {mismatch}")
+            await self._check_gains()
+
+    async def _check_gains(self) -> None:
+        assert self.policy is not None
+        trained = self.policy.metadata.gains
+        if not trained:
+            self._report("preflight: the policy file records no trained gains; cannot compare", logging.INFO)
+            return
+        tol = self.config.policy["gain_tolerance"]
+        diffs = []
+        for name, value in sorted(trained.items()):
+            try:
+                live = await self.vehicle.read_param(name)
+            except CommandError as exc:
+                diffs.append(f"{name}: unreadable ({exc})")
+                continue
+            if abs(live - value) > tol * max(abs(value), 1e-6):
+                diffs.append(f"{name}={live:g} (trained {value:g})")
+        if diffs:
+            text = "autopilot gains differ from the policy's trained gains: " + ", ".join(diffs)
+            if self.config.policy["gain_mismatch"] == "refuse":
+                raise PreflightError("preflight: " + text)
+            self._report("preflight warning: " + text)
+
+    # -- take-off ------------------------------------------------------------------------------------------
+    async def _takeoff(self) -> None:
+        t = self.telemetry
+        alt = self.flight_cfg["takeoff_alt_m"]
+        await self._set_mode_checked("GUIDED")
+        self._commanding = True  # from here a pilot's mode change is an override
+        await self.vehicle.arm()
+        await self.vehicle.takeoff(alt)
+        start_boot = t.position_boot_ms
+        home_z = float(t.home_ned_m[2]) if t.home_ned_m is not None else 0.0
+        while True:
+            await self._next_position()
+            if -(t.position_ned_m[2] - home_z) >= 0.95 * alt:
+                self._event("takeoff_done", altitude_m=-(t.position_ned_m[2] - home_z))
+                return
+            if t.position_boot_ms - start_boot > self.flight_cfg["takeoff_timeout_s"] * 1000:
+                raise FlightStop(f"take-off did not reach {alt:.1f} m within "
+                                 f"{self.flight_cfg['takeoff_timeout_s']:.0f} s")
+
+    # -- legs ------------------------------------------------------------------------------------------------
+    async def _next_position(self) -> None:
+        """Wait for a fresh LOCAL_POSITION_NED; stale telemetry (wall clock) is a lost link."""
+        timeout_s = self.flight_cfg["telemetry_timeout_s"]
+        self._position_event.clear()
+        try:
+            await asyncio.wait_for(self._position_event.wait(), timeout_s)
+        except TimeoutError:
+            raise LinkLost(f"link lost: no LOCAL_POSITION_NED for {timeout_s:.2f} s during leg "
+                           f"{self.leg_index + 1}/{len(self.legs)}; commanding stopped", kind="link_lost") from None
+        t = self.telemetry
+        if not t.state_fresh(timeout_s):
+            raise LinkLost(f"link lost: ATTITUDE older than {timeout_s:.2f} s; commanding stopped", kind="link_lost")
+        if not t.heartbeat_fresh(self.config.link["heartbeat_timeout_s"]):
+            raise LinkLost("link lost: no autopilot HEARTBEAT; commanding stopped", kind="link_lost")
+        if self._commanding and t.mode != GUIDED:
+            raise PilotOverride(f"pilot override: mode is {mode_name(t.mode)}", kind="override")
+
+    async def _fly_legs(self) -> None:
+        t = self.telemetry
+        period_ms = self.contract.action_period_s * 1000.0
+        limits_for = self._guard_limits
+        self._commanding = True
+        for leg in self.legs:
+            self.leg_index = leg.index
+            self._event("leg", leg=leg.index, target_ned_m=leg.target_ned_m)
+            limits = limits_for(leg)
+            prev_offset: np.ndarray | None = None
+            last_sp_boot: int | None = None
+            next_due_ms = -math.inf
+            leg_start_boot = t.position_boot_ms
+            reached_boot: int | None = None
+            first = True
+            while True:
+                if not first:
+                    await self._next_position()
+                first = False
+                boot = t.position_boot_ms
+                pos = t.position_ned_m
+                if reached_boot is None and leg.reached(pos):
+                    reached_boot = boot
+                    self._event("leg_reached", leg=leg.index, position_ned_m=pos)
+                if reached_boot is not None and boot - reached_boot >= leg.hold_s * 1000.0:
+                    break
+                if boot - leg_start_boot > self.flight_cfg["leg_timeout_s"] * 1000.0:
+                    raise FlightStop(f"leg {leg.index + 1}/{len(self.legs)} not reached within "
+                                     f"{self.flight_cfg['leg_timeout_s']:.0f} s (autopilot time)")
+                if boot < next_due_ms:
+                    continue
+                next_due_ms = max(next_due_ms + period_ms, boot + period_ms * 0.5) \
+                    if math.isfinite(next_due_ms) else boot + period_ms
+                dt_s = 0.0 if last_sp_boot is None else (boot - last_sp_boot) / 1000.0
+                prev_offset = self._command(leg, limits, prev_offset, dt_s, boot)
+                last_sp_boot = boot
+
+    def _guard_limits(self, leg: Any) -> GuardLimits:
+        return GuardLimits(max_offset_m=self.contract.max_offset_m,
+                           max_offset_rate_mps=self.flight_cfg["max_offset_rate_mps"],
+                           corridor_half_width_m=float(leg.corridor_half_width_m))
+
+    def _command(self, leg: Any, limits: GuardLimits, prev_offset: np.ndarray | None, dt_s: float,
+                 boot: int) -> np.ndarray | None:
+        """One setpoint: observation → policy → guard → SET_POSITION_TARGET_LOCAL_NED. Returns the offset."""
+        t = self.telemetry
+        target = leg.target_ned_m
+        obs = action = None
+        events: list[str] = []
+        candidate = target
+        if self.use_policy:
+            assert self.policy is not None
+            try:
+                t0 = time.perf_counter()
+                obs = build_observation(t.position_ned_m, t.velocity_ned_mps, t.euler_rad, t.rates_body_radps,
+                                        target, self.contract)
+                action = self.policy.act(obs)
+                self.inference_us.append((time.perf_counter() - t0) * 1e6)
+                if not (np.all(np.isfinite(obs)) and np.all(np.isfinite(action))):
+                    raise ValueError(f"non-finite {'observation' if not np.all(np.isfinite(obs)) else 'action'}")
+                candidate = setpoint_from_action(target, action, self.contract)
+            except Exception as exc:
+                events.append(f"policy failed ({type(exc).__name__}: {exc}): flying the plain leg target")
+                candidate = target
+        verdict = guard_setpoint(candidate, leg.start_ned_m, target, t.position_ned_m, prev_offset, dt_s, limits)
+        events.extend(verdict.events)
+        for text in events:
+            self._report(text, logging.WARNING)
+        if verdict.brake:
+            raise CorridorBreach(verdict.events[0], kind="corridor_breach")
+        if verdict.setpoint_ned_m is None:
+            return prev_offset
+        if not (self._commanding and t.mode == GUIDED):
+            return prev_offset
+        self.vehicle.send_position_target(verdict.setpoint_ned_m, self._yaw_hold_rad, boot)
+        latency_us = (time.monotonic() - t.position_rx) * 1e6
+        self.latencies_us.append(latency_us)
+        if self.flight_log is not None:
+            self.flight_log.write("setpoint", boot / 1000.0, leg=leg.index, observation=obs, action=action,
+                                  offset_ned_m=verdict.offset_ned_m, setpoint_ned_m=verdict.setpoint_ned_m,
+                                  target_ned_m=target, position_ned_m=t.position_ned_m,
+                                  cross_track_m=leg.cross_track_m(t.position_ned_m),
+                                  guarded=bool(verdict.events), latency_us=round(latency_us, 1))
+        return verdict.offset_ned_m
+
+    # -- endings ---------------------------------------------------------------------------------------------
+    async def _end_action(self) -> None:
+        from mission.model import ItemKind
+
+        last = self._mission.items[-1].kind if getattr(self, "_mission", None) is not None else None
+        if last is ItemKind.LAND:
+            mode = "LAND"
+        elif last is ItemKind.RTL:
+            mode = "RTL"
+        else:
+            mode = {"loiter": "LOITER", "land": "LAND", "rtl": "RTL"}[self.flight_cfg["end_action"]]
+        self._expected_modes.add(COPTER_MODES[mode])
+        try:
+            await self._set_mode_checked(mode)
+        finally:
+            self._expected_modes.discard(COPTER_MODES[mode])
+        self._event("end_action", mode=mode)
+
+    async def _after_link_loss(self) -> None:
+        """Wait for the link to come back, then ask for BRAKE/LOITER — unless the pilot already took over."""
+        self._set_state(State.LINK_LOST, self.last_error)
+        t = self.telemetry
+        timeout_s = self.flight_cfg["telemetry_timeout_s"]
+        hb_timeout = self.config.link["heartbeat_timeout_s"]
+        # fresh heartbeat AND fresh position: the vehicle is talking to us again
+        while not (t.heartbeat_fresh(hb_timeout) and t.state_fresh(timeout_s)):
+            await asyncio.sleep(0.02)
+        self._heartbeat_event.clear()
+        try:
+            await asyncio.wait_for(self._heartbeat_event.wait(), hb_timeout)
+        except TimeoutError:
+            pass
+        if t.mode != GUIDED:
+            self._report(f"link back; vehicle in {mode_name(t.mode)} (not GUIDED): left alone", logging.INFO)
+            return
+        mode = self.flight_cfg["on_link_return"].upper()
+        await self._set_mode_logged(mode, why="link back after loss")
+        self.last_error += f"; link back, asked for {mode}"
+
+    async def _set_mode_checked(self, mode: str) -> None:
+        self._expected_modes.add(COPTER_MODES[mode])
+        try:
+            await self.vehicle.set_mode(mode)
+        finally:
+            self._expected_modes.discard(COPTER_MODES[mode])
+        self._event("mode_set", mode=mode)
+
+    async def _set_mode_logged(self, mode: str, why: str) -> None:
+        try:
+            await self.vehicle.set_mode(mode)
+            self._report(f"{why}: asked for {mode} (accepted)", logging.INFO)
+        except CommandError as exc:
+            self._report(f"{why}: asking for {mode} failed: {exc}", logging.ERROR)
+
+
+def contract_mismatch(contract: Contract, config: Config) -> str:
+    """Differences between a policy's contract and what the configuration expects ('' when they agree)."""
+    expected = config.policy
+    diffs = []
+    if not math.isclose(contract.bounding_box_m, expected["bounding_box_m"], rel_tol=1e-9):
+        diffs.append(f"bounding_box_m {contract.bounding_box_m:g} (config {expected['bounding_box_m']:g})")
+    if not math.isclose(contract.scaling_factor, expected["scaling_factor"], rel_tol=1e-9):
+        diffs.append(f"scaling_factor {contract.scaling_factor:g} (config {expected['scaling_factor']:g})")
+    if contract.steps_u != expected["steps_u"]:
+        diffs.append(f"steps_u {contract.steps_u} (config {expected['steps_u']})")
+    return "; ".join(diffs)
+
+
+def load_policy(path: str | Path, config: Config) -> NumpyPolicy:
+    """Load a policy file and check its contract against the configuration.
+
+    :raises ContractError: unreadable/corrupt file, unknown contract, or a contract unlike the config's.
+    """
+    from supervisor.policy import ContractError
+
+    policy = NumpyPolicy.load(path)
+    mismatch = contract_mismatch(policy.contract, config)
+    if mismatch:
+        raise ContractError(f"{path}: policy contract does not match the configuration: {mismatch}")
+    return policy

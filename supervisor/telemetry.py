@@ -1,0 +1,152 @@
+"""The latest vehicle state, each part stamped with when it arrived (wall clock) and the autopilot's clock.
+
+Only messages from the autopilot (target system and component) update it: a GCS's or another companion's
+HEARTBEAT must never be mistaken for the vehicle's mode. Anything older than its deadline is stale, and
+stale telemetry means a lost link (the executor stops commanding).
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+# ArduPilot Copter mode numbers (custom_mode), DESIGN.md section 5.
+COPTER_MODES = {
+    "STABILIZE": 0, "ACRO": 1, "ALT_HOLD": 2, "AUTO": 3, "GUIDED": 4, "LOITER": 5, "RTL": 6, "CIRCLE": 7,
+    "LAND": 9, "DRIFT": 11, "SPORT": 13, "FLIP": 14, "AUTOTUNE": 15, "POSHOLD": 16, "BRAKE": 17,
+    "THROW": 18, "AVOID_ADSB": 19, "GUIDED_NOGPS": 20, "SMART_RTL": 21,
+}  # fmt: skip
+MODE_NAMES = {v: k for k, v in COPTER_MODES.items()}
+MAV_MODE_FLAG_SAFETY_ARMED = 0x80
+MAV_LANDED_STATE_ON_GROUND = 1
+MAV_LANDED_STATE_IN_AIR = 2
+_NON_VEHICLE_TYPES = {6, 18, 26, 27}  # GCS, ONBOARD_CONTROLLER, GIMBAL, ADSB: never the autopilot
+
+
+def mode_name(mode: int | None) -> str:
+    if mode is None:
+        return "unknown"
+    return MODE_NAMES.get(mode, f"mode {mode}")
+
+
+@dataclass
+class StatusText:
+    rx_wall: float
+    severity: int
+    text: str
+
+
+@dataclass
+class Telemetry:
+    """Latest state. ``*_rx`` are time.monotonic() of arrival (0 = never); ``*_boot_ms`` autopilot time.
+
+    :param target_system: the autopilot's system id.
+    :param target_component: the autopilot's component id.
+    """
+
+    target_system: int = 1
+    target_component: int = 1
+    position_ned_m: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    velocity_ned_mps: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    position_boot_ms: int = 0
+    position_rx: float = 0.0
+    euler_rad: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    rates_body_radps: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    attitude_boot_ms: int = 0
+    attitude_rx: float = 0.0
+    mode: int | None = None
+    armed: bool = False
+    system_status: int = 0
+    heartbeat_rx: float = 0.0
+    landed_state: int = 0
+    landed_rx: float = 0.0
+    home_lat_lon_alt: tuple[float, float, float] | None = None  # degrees, degrees, m AMSL
+    home_ned_m: np.ndarray | None = None  # home in the local frame (HOME_POSITION x, y, z)
+    home_rx: float = 0.0
+    boot_ms: int = 0  # the latest autopilot time seen in any message
+    statustexts: collections.deque[StatusText] = field(default_factory=lambda: collections.deque(maxlen=50))
+    counts: collections.Counter[str] = field(default_factory=collections.Counter)
+
+    def is_from_autopilot(self, msg: Any) -> bool:
+        return msg.get_srcSystem() == self.target_system and msg.get_srcComponent() == self.target_component
+
+    def update(self, msg: Any, t_rx: float) -> bool:
+        """Fold one message in. Returns True when it came from the autopilot and was used."""
+        if not self.is_from_autopilot(msg):
+            return False
+        kind = msg.get_type()
+        boot_ms = getattr(msg, "time_boot_ms", None)
+        if boot_ms is not None and boot_ms > self.boot_ms:
+            self.boot_ms = int(boot_ms)
+        if kind == "LOCAL_POSITION_NED":
+            self.position_ned_m = np.array([msg.x, msg.y, msg.z], dtype=np.float64)
+            self.velocity_ned_mps = np.array([msg.vx, msg.vy, msg.vz], dtype=np.float64)
+            self.position_boot_ms = int(msg.time_boot_ms)
+            self.position_rx = t_rx
+        elif kind == "ATTITUDE":
+            self.euler_rad = np.array([msg.roll, msg.pitch, msg.yaw], dtype=np.float64)
+            self.rates_body_radps = np.array([msg.rollspeed, msg.pitchspeed, msg.yawspeed], dtype=np.float64)
+            self.attitude_boot_ms = int(msg.time_boot_ms)
+            self.attitude_rx = t_rx
+        elif kind == "HEARTBEAT":
+            if msg.type in _NON_VEHICLE_TYPES:
+                return False
+            self.mode = int(msg.custom_mode)
+            self.armed = bool(msg.base_mode & MAV_MODE_FLAG_SAFETY_ARMED)
+            self.system_status = int(msg.system_status)
+            self.heartbeat_rx = t_rx
+        elif kind == "EXTENDED_SYS_STATE":
+            self.landed_state = int(msg.landed_state)
+            self.landed_rx = t_rx
+        elif kind == "HOME_POSITION":
+            self.home_lat_lon_alt = (msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)
+            self.home_ned_m = np.array([msg.x, msg.y, msg.z], dtype=np.float64)
+            self.home_rx = t_rx
+        elif kind == "STATUSTEXT":
+            self.statustexts.append(StatusText(t_rx, int(msg.severity), str(msg.text)))
+        else:
+            return False
+        self.counts[kind] += 1
+        return True
+
+    # freshness (wall clock) ----------------------------------------------------------------------------
+    @staticmethod
+    def age_s(rx: float, now: float | None = None) -> float:
+        if rx == 0.0:
+            return math.inf
+        return (time.monotonic() if now is None else now) - rx
+
+    def heartbeat_fresh(self, timeout_s: float, now: float | None = None) -> bool:
+        return self.age_s(self.heartbeat_rx, now) <= timeout_s
+
+    def state_fresh(self, timeout_s: float, now: float | None = None) -> bool:
+        """Position and attitude both younger than ``timeout_s``: enough to build an observation."""
+        return self.age_s(self.position_rx, now) <= timeout_s and self.age_s(self.attitude_rx, now) <= timeout_s
+
+    @property
+    def landed(self) -> bool:
+        """On the ground per EXTENDED_SYS_STATE, or (without it) disarmed."""
+        if self.landed_rx:
+            return self.landed_state == MAV_LANDED_STATE_ON_GROUND or not self.armed
+        return not self.armed
+
+    def snapshot(self) -> dict[str, Any]:
+        """A JSON-friendly view for the status command and the flight log."""
+        def arr(a: np.ndarray | None) -> list[float] | None:
+            return None if a is None else [round(float(v), 4) for v in a]
+
+        return {
+            "boot_s": self.boot_ms / 1000.0,
+            "position_ned_m": arr(self.position_ned_m),
+            "velocity_ned_mps": arr(self.velocity_ned_mps),
+            "euler_rad": arr(self.euler_rad),
+            "rates_body_radps": arr(self.rates_body_radps),
+            "mode": mode_name(self.mode),
+            "armed": self.armed,
+            "landed_state": self.landed_state,
+        }

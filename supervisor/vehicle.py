@@ -1,0 +1,238 @@
+"""The vehicle API over a MavLink, in asyncio: commands with checked COMMAND_ACKs, parameters, message
+rates, our HEARTBEAT, setpoints, and a thread-side connection for the mission package's transfer client.
+
+Transport lives in link.py; state in telemetry.py; what to fly in executor.py.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import math
+import queue
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from supervisor.link import MavLink, mavlink2
+from supervisor.telemetry import COPTER_MODES, Telemetry
+
+log = logging.getLogger("supervisor.vehicle")
+
+MAV_RESULT_NAMES = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED", 4: "FAILED",
+                    5: "IN_PROGRESS", 6: "CANCELLED"}
+MAV_CMD_NAMES = {176: "DO_SET_MODE", 400: "COMPONENT_ARM_DISARM", 22: "NAV_TAKEOFF", 511: "SET_MESSAGE_INTERVAL",
+                 512: "REQUEST_MESSAGE", 21: "NAV_LAND", 20: "NAV_RETURN_TO_LAUNCH"}
+# position only, yaw held: bits 3-8 (velocity, acceleration), 9 (force) and 11 (yaw rate) set, 10 (yaw) clear.
+# ArduPilot accepts 0x0DF8 as "position" (DESIGN.md section 5) and reads the yaw field when bit 10 is clear.
+TYPE_MASK_POSITION_YAW = 0x09F8
+TYPE_MASK_POSITION = 0x0DF8
+MAV_FRAME_LOCAL_NED = 1
+MSG_ID = {"LOCAL_POSITION_NED": 32, "ATTITUDE": 30, "EXTENDED_SYS_STATE": 245, "HOME_POSITION": 242,
+          "HEARTBEAT": 0, "GLOBAL_POSITION_INT": 33}
+_MISSION_TYPES = {"MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_REQUEST", "MISSION_REQUEST_INT",
+                  "MISSION_ACK", "MISSION_CURRENT", "MISSION_ITEM_REACHED"}
+
+
+class CommandError(RuntimeError):
+    """A command the autopilot refused or never acknowledged (the message names command and result)."""
+
+
+def command_name(cmd: int) -> str:
+    return MAV_CMD_NAMES.get(cmd, str(cmd))
+
+
+class ThreadConnection:
+    """Looks enough like a pymavlink mavutil connection for ``mission.transfer.MissionClient``, used from a
+    worker thread: ``.mav`` encodes with its own sequence numbers/signing link id and queues on the link;
+    ``recv_match`` reads the mission-protocol messages the event loop forwards."""
+
+    def __init__(self, link: MavLink, target_system: int, target_component: int) -> None:
+        self.mav = link.make_encoder()
+        self.target_system = target_system
+        self.target_component = target_component
+        self.source_system = link.source_system
+        self.source_component = link.source_component
+        self._queue: queue.Queue[Any] = queue.Queue()
+
+    def feed(self, msg: Any) -> None:
+        self._queue.put(msg)
+
+    def recv_match(self, condition: Any = None, type: Any = None, blocking: bool = False,  # noqa: A002
+                   timeout: float | None = None) -> Any:
+        types = {type} if isinstance(type, str) else set(type) if type else None
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while True:
+            if blocking:
+                remaining = None if deadline is None else deadline - time.monotonic()
+                if remaining is not None and remaining <= 0:
+                    return None
+                try:
+                    msg = self._queue.get(timeout=remaining)
+                except queue.Empty:
+                    return None
+            else:
+                try:
+                    msg = self._queue.get_nowait()
+                except queue.Empty:
+                    return None
+            if types is not None and msg.get_type() not in types:
+                continue
+            if condition is not None and not mavlink_condition(condition, msg):
+                continue
+            return msg
+
+    def recv_msg(self) -> Any:
+        return self.recv_match(blocking=False)
+
+
+def mavlink_condition(condition: str, msg: Any) -> bool:
+    """pymavlink-style string conditions ('MISSION_ACK.type==0') are not supported; callables are."""
+    if callable(condition):
+        return bool(condition(msg))
+    raise ValueError(f"unsupported recv_match condition {condition!r}")
+
+
+class Vehicle:
+    """The autopilot, seen from the event loop.
+
+    :param link: the MAVLink link (started by ``start``).
+    :param telemetry: the state this updates.
+    :param command_timeout_s: deadline per COMMAND_ACK.
+    :param command_retries: resends when no ACK arrives (only for commands safe to repeat).
+    """
+
+    def __init__(self, link: MavLink, telemetry: Telemetry, command_timeout_s: float = 0.5,
+                 command_retries: int = 3) -> None:
+        self.link = link
+        self.telemetry = telemetry
+        self.target_system = telemetry.target_system
+        self.target_component = telemetry.target_component
+        self.command_timeout_s = command_timeout_s
+        self.command_retries = command_retries
+        self._ack_waiters: dict[int, list[asyncio.Future[Any]]] = {}
+        self._param_waiters: dict[str, list[asyncio.Future[float]]] = {}
+        self._listeners: list[Callable[[Any, float], None]] = []
+        self._mission_conns: list[ThreadConnection] = []
+        self.setpoints_sent = 0
+
+    def add_listener(self, fn: Callable[[Any, float], None]) -> None:
+        """``fn(msg, t_rx)`` for every autopilot message, after telemetry was updated."""
+        self._listeners.append(fn)
+
+    # receiving -----------------------------------------------------------------------------------------
+    def dispatch(self, msgs: list[Any], t_rx: float) -> None:
+        """Called on the event loop with each batch the link decoded."""
+        for msg in msgs:
+            if not self.telemetry.is_from_autopilot(msg):
+                continue
+            self.telemetry.update(msg, t_rx)
+            kind = msg.get_type()
+            if kind == "COMMAND_ACK":
+                for fut in self._ack_waiters.pop(int(msg.command), []):
+                    if not fut.done():
+                        fut.set_result(msg)
+            elif kind == "PARAM_VALUE":
+                name = msg.param_id.rstrip("\0") if isinstance(msg.param_id, str) else str(msg.param_id)
+                for fut in self._param_waiters.pop(name, []):
+                    if not fut.done():
+                        fut.set_result(float(msg.param_value))
+            elif kind in _MISSION_TYPES:
+                for conn in self._mission_conns:
+                    conn.feed(msg)
+            for fn in self._listeners:
+                fn(msg, t_rx)
+
+    # commands ------------------------------------------------------------------------------------------
+    async def command_long(self, command: int, *params: float, retries: int | None = None,
+                           timeout_s: float | None = None) -> int:
+        """Send COMMAND_LONG and wait for its COMMAND_ACK; resend up to ``retries`` times without one.
+
+        :returns: MAV_RESULT_ACCEPTED (0); any other result raises.
+        :raises CommandError: refused (naming the result and the latest STATUSTEXT) or never acknowledged.
+        """
+        p = list(params) + [0.0] * (7 - len(params))
+        retries = self.command_retries if retries is None else retries
+        timeout_s = self.command_timeout_s if timeout_s is None else timeout_s
+        loop = asyncio.get_running_loop()
+        sent_at = time.monotonic()
+        for attempt in range(retries + 1):
+            fut: asyncio.Future[Any] = loop.create_future()
+            self._ack_waiters.setdefault(command, []).append(fut)
+            self.link.send(mavlink2.MAVLink_command_long_message(
+                self.target_system, self.target_component, command, attempt, *p))
+            try:
+                ack = await asyncio.wait_for(fut, timeout_s)
+            except TimeoutError:
+                continue
+            result = int(ack.result)
+            if result == 0:
+                return 0
+            if result == 5:  # IN_PROGRESS: a final ACK follows
+                continue
+            reason = self._latest_statustext(since=sent_at)
+            raise CommandError(f"{command_name(command)} refused: {MAV_RESULT_NAMES.get(result, result)}"
+                               + (f" ({reason})" if reason else ""))
+        raise CommandError(f"{command_name(command)}: no COMMAND_ACK within {timeout_s:.2f} s "
+                           f"after {retries + 1} tries")
+
+    def _latest_statustext(self, since: float) -> str:
+        texts = [s.text for s in self.telemetry.statustexts if s.rx_wall >= since]
+        return texts[-1] if texts else ""
+
+    async def set_mode(self, mode: str) -> None:
+        """MAV_CMD_DO_SET_MODE with CUSTOM_MODE_ENABLED (ArduPilot acks it; SET_MODE gets no ACK)."""
+        await self.command_long(176, 1, COPTER_MODES[mode])
+
+    async def arm(self) -> None:
+        await self.command_long(400, 1)
+
+    async def takeoff(self, altitude_m: float) -> None:
+        """NAV_TAKEOFF in GUIDED: param7 = altitude above home. Repeating it is harmless (same target)."""
+        await self.command_long(22, 0, 0, 0, math.nan, 0, 0, altitude_m)
+
+    async def set_message_interval(self, message: str, rate_hz: float) -> None:
+        await self.command_long(511, MSG_ID[message], 1e6 / rate_hz)
+
+    async def request_message(self, message: str) -> None:
+        await self.command_long(512, MSG_ID[message])
+
+    async def read_param(self, name: str, timeout_s: float = 1.0, retries: int = 2) -> float:
+        """PARAM_REQUEST_READ by name; :raises CommandError: when no PARAM_VALUE answers."""
+        loop = asyncio.get_running_loop()
+        for _ in range(retries + 1):
+            fut: asyncio.Future[float] = loop.create_future()
+            self._param_waiters.setdefault(name, []).append(fut)
+            self.link.send(mavlink2.MAVLink_param_request_read_message(
+                self.target_system, self.target_component, name.encode("ascii"), -1))
+            try:
+                return await asyncio.wait_for(fut, timeout_s)
+            except TimeoutError:
+                continue
+        raise CommandError(f"parameter {name}: no PARAM_VALUE within {timeout_s:.1f} s after {retries + 1} tries")
+
+    # streaming -----------------------------------------------------------------------------------------
+    def send_heartbeat(self) -> None:
+        self.link.send(mavlink2.MAVLink_heartbeat_message(
+            mavlink2.MAV_TYPE_ONBOARD_CONTROLLER, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0,
+            mavlink2.MAV_STATE_ACTIVE, 3))
+
+    def send_position_target(self, position_ned_m: np.ndarray, yaw_rad: float | None, boot_ms: int) -> None:
+        """SET_POSITION_TARGET_LOCAL_NED, frame LOCAL_NED, position only (with yaw held when given)."""
+        mask = TYPE_MASK_POSITION if yaw_rad is None else TYPE_MASK_POSITION_YAW
+        x, y, z = (float(v) for v in position_ned_m)
+        self.link.send(mavlink2.MAVLink_set_position_target_local_ned_message(
+            boot_ms & 0xFFFFFFFF, self.target_system, self.target_component, MAV_FRAME_LOCAL_NED, mask,
+            x, y, z, 0, 0, 0, 0, 0, 0, 0.0 if yaw_rad is None else float(yaw_rad), 0))
+        self.setpoints_sent += 1
+
+    def mission_connection(self) -> ThreadConnection:
+        conn = ThreadConnection(self.link, self.target_system, self.target_component)
+        self._mission_conns.append(conn)
+        return conn
+
+    def drop_mission_connection(self, conn: ThreadConnection) -> None:
+        if conn in self._mission_conns:
+            self._mission_conns.remove(conn)

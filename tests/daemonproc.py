@@ -1,0 +1,138 @@
+"""A real `supervisor run` process for tests: writes its YAML config, waits for its ready line, talks to it
+through the real control socket, and on exit sends SIGTERM and checks a clean exit 0 within a deadline."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+READY_PREFIX = "supervisor ready"
+
+
+def square_mission_items(side_m: float = 10.0, alt_m: float = 10.0, home: tuple[float, float, float] | None = None,
+                         takeoff: bool = False) -> list[Any]:
+    """The paper's square as MISSION_ITEM_INT items (seq 0 = home), built with the mission package."""
+    from mission.mavlink_items import mission_to_mavlink
+    from mission.model import ItemKind, Mission, MissionItem, Origin
+
+    origin = Origin(*(home or (47.397742, 8.545594, 488.0)))
+    items = [MissionItem(ItemKind.TAKEOFF, alt_m=alt_m)] if takeoff else []
+    for n, e in ((side_m, 0.0), (side_m, side_m), (0.0, side_m), (0.0, 0.0)):
+        items.append(MissionItem(ItemKind.WAYPOINT, ned_m=(n, e, -alt_m)))
+    return mission_to_mavlink(Mission(items=items, origin=origin), home=origin)
+
+
+class DaemonProc:
+    """:param config: configuration sections (dicts) merged over test defaults (socket, flight dir in tmp).
+    :param args: extra `supervisor run` arguments, e.g. ``["--no-policy"]``."""
+
+    def __init__(self, config: dict[str, dict[str, Any]], args: list[str] | None = None,
+                 workdir: str | Path | None = None, ready_timeout_s: float = 10.0) -> None:
+        self._tmp = None
+        if workdir is None:
+            self._tmp = tempfile.TemporaryDirectory(prefix="rlsup-")
+            workdir = self._tmp.name
+        self.workdir = Path(workdir)
+        self.socket = str(self.workdir / "control.sock")
+        self.flight_dir = self.workdir / "flights"
+        merged: dict[str, dict[str, Any]] = {"control": {"socket": self.socket},
+                                             "log": {"flight_dir": str(self.flight_dir), "level": "info"}}
+        for section, body in config.items():
+            merged.setdefault(section, {}).update(body)
+        self.config_path = self.workdir / "config.yaml"
+        self.config_path.write_text(yaml.safe_dump(merged))
+        self.args = args or []
+        self.ready_timeout_s = ready_timeout_s
+        self.lines: list[str] = []
+        self.proc: subprocess.Popen[str] | None = None
+        self.returncode: int | None = None
+
+    def start(self) -> DaemonProc:
+        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "supervisor.cli", "run", "--config", str(self.config_path), *self.args],
+            cwd=REPO_ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
+        self._ready = threading.Event()
+        threading.Thread(target=self._pump, daemon=True).start()
+        if not self._ready.wait(self.ready_timeout_s):
+            self.stop(check=False)
+            raise AssertionError(f"supervisor not ready within {self.ready_timeout_s} s:\n{self.log_tail()}")
+        return self
+
+    def _pump(self) -> None:
+        assert self.proc is not None and self.proc.stdout is not None
+        for line in self.proc.stdout:
+            self.lines.append(line.rstrip("\n"))
+            if line.startswith(READY_PREFIX):
+                self._ready.set()
+        self._ready.set()
+
+    def log_tail(self, n: int = 60) -> str:
+        return "\n".join(self.lines[-n:])
+
+    def has_line(self, text: str) -> bool:
+        return any(text in line for line in self.lines)
+
+    def control(self, cmd: str, **fields: Any) -> dict[str, Any]:
+        from supervisor.control import request
+
+        return request(self.socket, cmd, **fields)
+
+    def status(self) -> dict[str, Any]:
+        return self.control("status")["status"]
+
+    def wait_status(self, predicate: Any, timeout_s: float, what: str) -> dict[str, Any]:
+        deadline = time.monotonic() + timeout_s
+        st: dict[str, Any] = {}
+        while time.monotonic() < deadline:
+            st = self.status()
+            if predicate(st):
+                return st
+            time.sleep(0.05)
+        raise AssertionError(f"timed out after {timeout_s} s waiting for {what}; last status {st}\n{self.log_tail()}")
+
+    def flight_logs(self) -> list[Path]:
+        return sorted(self.flight_dir.glob("*.jsonl"))
+
+    def stop(self, check: bool = True, timeout_s: float = 10.0) -> int:
+        if self.proc is None:
+            return 0
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+        try:
+            self.returncode = self.proc.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.returncode = self.proc.wait(5)
+            if check:
+                raise AssertionError(f"supervisor did not exit within {timeout_s} s of SIGTERM\n"
+                                     f"{self.log_tail()}") from None
+        if check and self.returncode != 0:
+            raise AssertionError(f"supervisor exited {self.returncode} after SIGTERM\n{self.log_tail()}")
+        return self.returncode
+
+    def __enter__(self) -> DaemonProc:
+        return self.start()
+
+    def __exit__(self, exc_type: Any, *exc: Any) -> None:
+        try:
+            self.stop(check=exc_type is None)
+        finally:
+            if self._tmp is not None:
+                self._tmp.cleanup()
+
+
+def run_cli(*args: str, timeout_s: float = 30.0) -> subprocess.CompletedProcess[str]:
+    """`python -m supervisor.cli ARGS` to completion."""
+    return subprocess.run([sys.executable, "-m", "supervisor.cli", *args], cwd=REPO_ROOT, capture_output=True,
+                          text=True, timeout=timeout_s)
