@@ -27,6 +27,8 @@ class BatchedWaypointVecEnv(VecEnv):
     :param seed: seeds the episode draws (starts, velocities, winds) and the simulator's turbulence
     """
 
+    render_mode = None  # nothing to render; declared so SB3 does not warn
+
     def __init__(self, n_envs: int, config: EpisodeConfig | None = None, seed: int = 0) -> None:
         super().__init__(n_envs, observation_space(), action_space())
         self.config = config or EpisodeConfig()

@@ -1,0 +1,218 @@
+"""`supervisor train | tune | export | evaluate`: registered into the `supervisor` command.
+
+Only argparse is imported at module level, so `supervisor run` never pays for (or depends on) torch, SB3,
+gymnasium or the simulator; each handler imports what it needs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+
+
+def _command_line(args: argparse.Namespace | None = None) -> str:
+    """The command as typed (stored in every trained model and policy file)."""
+    argv = getattr(args, "argv", None)
+    if argv is None:
+        argv = sys.argv[1:]
+    return "supervisor " + " ".join(shlex.quote(a) for a in argv)
+
+
+def _gains(text_items: list[str] | None) -> dict[str, float]:
+    out: dict[str, float] = {}
+    for item in text_items or []:
+        name, sep, value = item.partition("=")
+        try:
+            if not sep:
+                raise ValueError
+            out[name.strip()] = float(value)
+        except ValueError:
+            raise SystemExit(f"supervisor: --param {item!r}: expected NAME=VALUE, e.g. PSC_VELXY_P=2.0") from None
+    return out
+
+
+def _add_ppo_args(p: argparse.ArgumentParser) -> None:
+    from_defaults = "(default %(default)s)"
+    p.add_argument("--wind", default="0", help="wind spec F@HEADING_DEG, ranges LO-HI, alternatives a,b "
+                   "(e.g. 5@90, 0-5@0-360, none) " + from_defaults)
+    p.add_argument("--gusts", type=float, default=0.0, help="rms gust force, N " + from_defaults)
+    p.add_argument("--seed", type=int, default=0, help=from_defaults)
+    p.add_argument("--n-envs", type=int, default=16, help="legs flown in parallel on one batched simulator "
+                   + from_defaults)
+    p.add_argument("--n-steps", type=int, default=826, help="RL steps per PPO update, over all envs " + from_defaults)
+    p.add_argument("--batch-size", type=int, default=128, help=from_defaults)
+    p.add_argument("--learning-rate", type=float, default=0.003, help=from_defaults)
+    p.add_argument("--epochs", type=int, default=3, help=from_defaults)
+    p.add_argument("--gamma", type=float, default=0.99, help=from_defaults)
+    p.add_argument("--ent-coef", type=float, default=0.0, help=from_defaults)
+    p.add_argument("--log-std-init", type=float, default=0.0, help="initial log std of the action noise "
+                   + from_defaults)
+    p.add_argument("--box", type=float, default=20.0, help="bounding box edge, m " + from_defaults)
+    p.add_argument("--scaling-factor", type=float, default=0.12, help=from_defaults)
+    p.add_argument("--steps-u", type=int, default=31, help="physics steps (10 ms) per action " + from_defaults)
+    p.add_argument("--param", action="append", metavar="NAME=VALUE",
+                   help="autopilot parameter override (ArduPilot name and units), repeatable")
+    p.add_argument("--params-file", help="autopilot parameters from an ArduPilot .parm file")
+
+
+def _settings(args: argparse.Namespace, timesteps: int) -> object:
+    from supervisor.learning.train import TrainSettings
+
+    params = {}
+    if args.params_file:
+        from sim_bridge.params import read_parm
+
+        params.update(read_parm(args.params_file))
+    params.update(_gains(args.param))
+    return TrainSettings(wind=args.wind, gusts_rms_n=args.gusts, timesteps=timesteps, seed=args.seed,
+                         n_envs=args.n_envs, rollout_steps=args.n_steps, batch_size=args.batch_size,
+                         learning_rate=args.learning_rate, n_epochs=args.epochs, gamma=args.gamma,
+                         ent_coef=args.ent_coef, log_std_init=args.log_std_init, bounding_box_m=args.box,
+                         scaling_factor=args.scaling_factor, steps_u=args.steps_u, params=params)
+
+
+def _cmd_train(args: argparse.Namespace) -> int:
+    from supervisor.learning.train import train
+
+    settings = _settings(args, args.timesteps)
+    result = train(settings, args.output, command=_command_line(args), progress_bar=not args.no_progress,
+                   tensorboard_log=args.tensorboard, checkpoint_every=args.checkpoint_every)
+    print(f"trained {result.timesteps} RL steps ({result.episodes} episodes) in {result.wall_s:.1f} s "
+          f"({result.timesteps / result.wall_s:.0f} steps/s); last 100 episodes: mean return "
+          f"{result.mean_return_last:.1f}, reached {100 * result.success_last:.0f} %; saved {result.model_path}")
+    if args.export:
+        from supervisor.learning.export import export
+
+        _, err = export(result.model_path, args.export)
+        print(f"exported {args.export} (numpy vs SB3 max difference {err:.2e})")
+    return 0
+
+
+def _cmd_export(args: argparse.Namespace) -> int:
+    from supervisor.learning.export import export
+
+    policy, err = export(args.model, args.output)
+    print(f"exported {args.output}: {len(policy.weights)} layers, contract box {policy.contract.bounding_box_m} m, "
+          f"scaling {policy.contract.scaling_factor}, steps_u {policy.contract.steps_u}; "
+          f"numpy vs SB3 max difference {err:.2e}")
+    return 0
+
+
+def _cmd_evaluate(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from supervisor.learning import evaluate as ev
+    from supervisor.learning.wind import WindSpec
+
+    controllers = [ev.controller_from_policy(p) for p in args.policy or []]
+    if args.baseline == "pid":
+        if controllers:
+            base = ev.pid_controller(controllers[0].contract, controllers[0].params)
+        else:
+            from supervisor.policy import Contract
+
+            base = ev.pid_controller(Contract(), {})
+        controllers.insert(0, base)
+    if not controllers:
+        raise SystemExit("supervisor evaluate: nothing to evaluate (give --policy and/or --baseline pid)")
+    scenarios = args.scenario or list(ev.SCENARIOS)
+    wind = WindSpec.parse(args.wind)
+    if not wind.is_fixed:
+        raise SystemExit(f"supervisor evaluate: --wind {args.wind!r} must be one fixed F@HEADING")
+    alt = wind.alternatives[0]
+    conds = ev.build_conditions(scenarios, controllers[0].contract.bounding_box_m, args.seed,
+                                wind=(alt.force_n[0], alt.from_heading_deg[0]), single_n=args.single_legs,
+                                square_starts=args.square_starts, sweep_starts=args.sweep_starts)
+    result = ev.evaluate(controllers, conds, seed=args.seed, progress=lambda s: print(s, flush=True))
+    out = Path(args.output)
+    figures = {}
+    if not args.no_figures:
+        fig_dir = Path(args.figures) if args.figures else out.parent / "figures"
+        import os
+
+        figures = ev.write_figures(result, fig_dir, os.path.relpath(fig_dir, out.parent))
+    text = ev.markdown_report(result, _command_line(args), figures)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(text)
+    print("\n".join(ev.headline(result)))
+    print(f"wrote {out} ({result.wall_s:.1f} s)")
+    return 0
+
+
+def _cmd_tune(args: argparse.Namespace) -> int:
+    from supervisor.learning.tune import tune
+
+    return tune(args, _settings(args, args.timesteps), command=_command_line(args))
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add train, tune, export and evaluate to the `supervisor` command's subparsers."""
+    p = subparsers.add_parser("train", help="train a supervisory policy with PPO on the batched simulator",
+                              description="Train PPO (2x128 tanh) on the paper's waypoint task; defaults are the "
+                              "paper's best 5 N @ 90 deg settings.")
+    _add_ppo_args(p)
+    p.add_argument("--timesteps", type=int, default=200_000, help="RL steps in total (default %(default)s)")
+    p.add_argument("-o", "--output", required=True, help="model file (.zip)")
+    p.add_argument("--export", metavar="NPZ", help="also export the policy to this .npz")
+    p.add_argument("--tensorboard", metavar="DIR", help="write TensorBoard logs here")
+    p.add_argument("--checkpoint-every", type=int, default=0, metavar="STEPS",
+                   help="save a checkpoint every this many RL steps (0 = never)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_train)
+
+    p = subparsers.add_parser("tune", help="Optuna search over PPO settings, scaling factor, steps_u and gains",
+                              description="Each trial trains a policy and scores it by mean total reward over "
+                              "held-out evaluation legs; pruned trials stop early.")
+    _add_ppo_args(p)
+    p.add_argument("--trials", type=int, default=20, help="(default %(default)s)")
+    p.add_argument("--timesteps", type=int, default=60_000, help="RL steps per trial (default %(default)s)")
+    p.add_argument("--storage", default="sqlite:///tune.db", help="Optuna RDB storage URL, e.g. sqlite:///tune.db "
+                   "or postgresql://user@127.0.0.1/db (default %(default)s)")
+    p.add_argument("--study", default="rl-supervisor", help="study name (default %(default)s)")
+    p.add_argument("--eval-episodes", type=int, default=10, help="held-out legs per evaluation, >= 10 "
+                   "(default %(default)s)")
+    p.add_argument("--tune-gains", action="store_true", help="also search the autopilot's PSC_* gains")
+    p.add_argument("--out-dir", default="tune-out", help="best settings YAML and .parm go here "
+                   "(default %(default)s)")
+    p.set_defaults(func=_cmd_tune)
+
+    p = subparsers.add_parser("export", help="export a trained .zip to the numpy .npz policy the daemon flies")
+    p.add_argument("model", help="SB3 model .zip written by `supervisor train`")
+    p.add_argument("-o", "--output", required=True, help="policy file (.npz)")
+    p.set_defaults(func=_cmd_export)
+
+    p = subparsers.add_parser("evaluate", help="the paper's experiments: RL beside PID-only on identical seeds")
+    p.add_argument("--policy", action="append", metavar="NPZ", help="policy file, repeatable")
+    p.add_argument("--baseline", choices=["pid", "none"], default="pid",
+                   help="PID-only baseline (action 0, same gains) (default %(default)s)")
+    p.add_argument("--scenario", action="append", choices=["single", "square", "sweep", "langley"],
+                   help="repeatable; default all")
+    p.add_argument("--wind", default="5@90", help="wind of the single-leg scenario, F@HEADING_DEG "
+                   "(default %(default)s)")
+    p.add_argument("--seed", type=int, default=0, help="(default %(default)s)")
+    p.add_argument("--single-legs", type=int, default=30, help="(default %(default)s)")
+    p.add_argument("--square-starts", type=int, default=10, help="random starts per heading (default %(default)s)")
+    p.add_argument("--sweep-starts", type=int, default=5, help="random starts per sweep point (default %(default)s)")
+    p.add_argument("-o", "--output", default="docs/results.md", help="markdown report (default %(default)s)")
+    p.add_argument("--figures", help="directory for PNGs (default: figures/ beside the report)")
+    p.add_argument("--no-figures", action="store_true")
+    p.set_defaults(func=_cmd_evaluate)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Standalone entry (python -m supervisor.learning.cli ...), for use before the daemon CLI wires us in."""
+    parser = argparse.ArgumentParser(prog="supervisor")
+    sub = parser.add_subparsers(dest="command", required=True)
+    register(sub)
+    args = parser.parse_args(argv)
+    args.argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        return int(args.func(args) or 0)
+    except (ValueError, OSError) as exc:
+        print(f"supervisor {args.command}: {exc}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

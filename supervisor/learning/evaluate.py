@@ -1,0 +1,399 @@
+"""The paper's experiments, PID-only beside the learned supervisor on identical seeds, all batched.
+
+Scenarios (``--scenario``, several allowed, default all):
+
+* ``single``  - 30 training-distribution legs (random start in the box, random velocity, to the centre),
+  without wind and in the evaluation wind (default 5 N from 90 deg); the paper's reward density plot.
+* ``square``  - the square of ``mission/examples/square.yaml`` under 5 N from 8 headings (0..315 deg),
+  10 random starts each; the paper's polar plot.
+* ``sweep``   - the square under 0..10 N from 0/90/180/270 deg, 5 starts each; the degradation curve.
+* ``langley`` - the NASA Langley path (``mission/examples/langley.yaml``) without wind, with 5 N from 0 deg,
+  and with 5 N from 0 deg switched on halfway through the flight's kinematic minimum time.
+
+Runs of a square/Langley flight start airborne at the first path point plus a random offset (uniform in
++-box/4 per axis, never below 2 m) with a random velocity (+-1.5 m/s per axis); every controller flies
+the same starts. Metrics per run: the paper's total reward (sum over legs), waypoints reached, mean and max
+cross-track error (distance to the current leg's start->target line, every physics step), and flight time
+against the kinematic minimum sum over legs of (L / v_max + v_max / a_max).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from supervisor.learning.batch import TRAINING_TARGET_NED_M, EpisodeConfig
+from supervisor.learning.fly import Controller, LegSpec, RunResult, RunSpec, WindChange, fly, pid_only
+from supervisor.learning.reward import RewardConfig
+from supervisor.policy import Contract, NumpyPolicy
+
+SCENARIOS = ("single", "square", "sweep", "langley")
+EXAMPLES_DIR = Path(__file__).resolve().parents[2] / "mission" / "examples"
+SQUARE_HEADINGS_DEG = tuple(range(0, 360, 45))
+SWEEP_HEADINGS_DEG = (0, 90, 180, 270)
+SWEEP_FORCES_N = (0.0, 2.0, 4.0, 5.0, 6.0, 8.0, 10.0)
+
+
+@dataclass
+class NamedController:
+    name: str
+    act: Controller
+    contract: Contract
+    params: dict[str, float] = field(default_factory=dict)
+
+
+def controller_from_policy(path: str | Path) -> NamedController:
+    policy = NumpyPolicy.load(path)
+    return NamedController(Path(path).stem, policy.act, policy.contract, dict(policy.metadata.gains))
+
+
+def mission_path_ned_m(path: str | Path) -> np.ndarray:
+    """The flown path (N, 3) of a mission file, in the mission's local NED frame (via the mission package)."""
+    from mission.formats import load_mission  # the mission package's file loader
+
+    mission = load_mission(path)
+    return np.array([p for _, p in mission.path_ned_m()], dtype=float)
+
+
+def _legs(path_ned_m: np.ndarray, box_m: float, start_ned_m: np.ndarray) -> list[LegSpec]:
+    from mission.legs import plan_legs
+
+    return [LegSpec(leg.start_ned_m, leg.target_ned_m, leg.is_item_end)
+            for leg in plan_legs(path_ned_m, box_m, start_ned_m)]
+
+
+def path_runs(path_ned_m: np.ndarray, box_m: float, winds: Sequence[tuple[float, float]], starts_per_wind: int,
+              rng: np.random.Generator, label: str, changes: Sequence[Sequence[WindChange]] | None = None,
+              offset_m: float | None = None) -> list[RunSpec]:
+    """Runs of one path under each (force_n, from_heading_deg), each from its own random start."""
+    half = box_m / 4 if offset_m is None else offset_m
+    runs = []
+    for w, (force, heading_deg) in enumerate(winds):
+        for k in range(starts_per_wind):
+            start = path_ned_m[0] + rng.uniform(-half, half, 3)
+            start[2] = min(start[2], -2.0)
+            velocity = rng.uniform(-1.5, 1.5, 3)
+            runs.append(RunSpec(_legs(path_ned_m, box_m, start), start, velocity, force, math.radians(heading_deg),
+                                wind_changes=changes[w] if changes else (),
+                                label=f"{label} {force:g}N@{heading_deg:g} #{k}"))
+    return runs
+
+
+def single_leg_runs(n: int, box_m: float, force_n: float, heading_deg: float,
+                    rng: np.random.Generator) -> list[RunSpec]:
+    """Training-distribution legs: start uniform in the box around the target, velocity +-1.5 m/s."""
+    runs = []
+    for k in range(n):
+        start = TRAINING_TARGET_NED_M + rng.uniform(-box_m / 2, box_m / 2, 3)
+        runs.append(RunSpec([LegSpec(start, TRAINING_TARGET_NED_M.copy())], start, rng.uniform(-1.5, 1.5, 3),
+                            force_n, math.radians(heading_deg), label=f"leg {force_n:g}N@{heading_deg:g} #{k}"))
+    return runs
+
+
+@dataclass
+class Condition:
+    """A set of runs flown by every controller: scenario, condition label, the runs, and grouping keys."""
+
+    scenario: str
+    label: str
+    runs: list[RunSpec]
+    force_n: float = 0.0
+    heading_deg: float = 0.0
+
+
+def build_conditions(scenarios: Sequence[str], box_m: float, seed: int, wind: tuple[float, float] = (5.0, 90.0),
+                     single_n: int = 30, square_starts: int = 10, sweep_starts: int = 5,
+                     sweep_forces_n: Sequence[float] = SWEEP_FORCES_N) -> list[Condition]:
+    """Every condition of the chosen scenarios, with their random starts drawn from ``seed``."""
+    rng = np.random.default_rng(seed)
+    conds: list[Condition] = []
+    if "single" in scenarios:
+        conds.append(Condition("single", "no wind", single_leg_runs(single_n, box_m, 0.0, 0.0, rng)))
+        conds.append(Condition("single", f"{wind[0]:g} N from {wind[1]:g} deg",
+                               single_leg_runs(single_n, box_m, wind[0], wind[1], rng), *wind))
+    if "square" in scenarios or "sweep" in scenarios:
+        square = mission_path_ned_m(EXAMPLES_DIR / "square.yaml")
+    if "square" in scenarios:
+        conds.append(Condition("square", "no wind", path_runs(square, box_m, [(0.0, 0.0)], square_starts, rng, "sq")))
+        for h in SQUARE_HEADINGS_DEG:
+            conds.append(Condition("square", f"5 N from {h} deg",
+                                   path_runs(square, box_m, [(5.0, h)], square_starts, rng, "sq"), 5.0, h))
+    if "sweep" in scenarios:
+        for h in SWEEP_HEADINGS_DEG:
+            for f in sweep_forces_n:
+                conds.append(Condition("sweep", f"{f:g} N from {h} deg",
+                                       path_runs(square, box_m, [(f, h)], sweep_starts, rng, "sweep"), f, h))
+    if "langley" in scenarios:
+        path = mission_path_ned_m(EXAMPLES_DIR / "langley.yaml")
+        total_len = float(np.sum(np.linalg.norm(np.diff(path, axis=0), axis=1)))
+        switch_s = 0.5 * total_len / 3.0
+        for label, force, heading, changes in (
+                ("no wind", 0.0, 0.0, None),
+                ("5 N from 0 deg", 5.0, 0.0, None),
+                (f"5 N from 0 deg from t = {switch_s:.0f} s", 0.0, 0.0, [[WindChange(switch_s, 5.0, 0.0)]])):
+            conds.append(Condition("langley", label,
+                                   path_runs(path, box_m, [(force, heading)], 1, rng, "langley", changes, 0.5),
+                                   5.0 if changes else force, heading))
+    return conds
+
+
+@dataclass
+class Evaluation:
+    controllers: list[str]
+    conditions: list[Condition]
+    results: dict[tuple[int, str], list[RunResult]]  # (condition index, controller) -> runs
+    wall_s: float
+    seed: int
+
+
+def evaluate(controllers: Sequence[NamedController], conditions: Sequence[Condition], seed: int = 0,
+             progress: Callable[[str], None] | None = None) -> Evaluation:
+    """Fly every condition with every controller; all runs of one (scenario, controller) in one batch."""
+    if not controllers:
+        raise ValueError("nothing to evaluate: give at least one controller")
+    contract = controllers[0].contract
+    for c in controllers[1:]:
+        if c.contract.to_dict() != contract.to_dict():
+            raise ValueError(f"controller {c.name} has a different contract than {controllers[0].name}")
+    config = EpisodeConfig(contract=contract, reward=RewardConfig(bounding_box_m=contract.bounding_box_m))
+    t0 = time.perf_counter()
+    results: dict[tuple[int, str], list[RunResult]] = {}
+    by_scenario: dict[str, list[int]] = {}
+    for i, cond in enumerate(conditions):
+        by_scenario.setdefault(cond.scenario, []).append(i)
+    for scenario, idxs in by_scenario.items():
+        runs = [r for i in idxs for r in conditions[i].runs]
+        for ctl in controllers:
+            cfg = config.with_(params=dict(ctl.params))
+            t1 = time.perf_counter()
+            flown = fly(runs, ctl.act, cfg, seed=seed)
+            if progress:
+                progress(f"{scenario:8s} {ctl.name:14s} {len(runs):4d} runs in {time.perf_counter() - t1:6.1f} s")
+            k = 0
+            for i in idxs:
+                results[(i, ctl.name)] = flown[k:k + len(conditions[i].runs)]
+                k += len(conditions[i].runs)
+    return Evaluation([c.name for c in controllers], list(conditions), results, time.perf_counter() - t0, seed)
+
+
+# --- summaries ----------------------------------------------------------------------------------------
+
+
+@dataclass
+class Summary:
+    n: int
+    reward_mean: float
+    reward_std: float
+    completed: float  # fraction of runs reaching every leg
+    waypoints: str  # "reached/total" summed over runs
+    xte_mean_m: float
+    xte_max_m: float
+    time_ratio: float
+    failures: int
+
+
+def summarise(runs: Sequence[RunResult]) -> Summary:
+    rewards = np.array([r.total_reward for r in runs])
+    return Summary(
+        n=len(runs), reward_mean=float(rewards.mean()), reward_std=float(rewards.std()),
+        completed=float(np.mean([r.completed for r in runs])),
+        waypoints=f"{sum(r.waypoints_reached for r in runs)}/{sum(r.n_waypoints for r in runs)}",
+        xte_mean_m=float(np.mean([r.mean_xte_m for r in runs])), xte_max_m=float(np.max([r.max_xte_m for r in runs])),
+        time_ratio=float(np.mean([r.time_ratio for r in runs if r.completed])) if any(r.completed for r in runs)
+        else float("nan"),
+        failures=sum(bool(r.failure) for r in runs))
+
+
+def pooled(ev: Evaluation, scenario: str, controller: str, pred: Callable[[Condition], bool] = lambda c: True
+           ) -> list[RunResult]:
+    return [r for i, c in enumerate(ev.conditions) if c.scenario == scenario and pred(c)
+            for r in ev.results[(i, controller)]]
+
+
+def _row(name: str, label: str, s: Summary) -> str:
+    return (f"| {label} | {name} | {s.reward_mean:.1f} ± {s.reward_std:.1f} | {s.waypoints} "
+            f"| {100 * s.completed:.0f} % | {s.xte_mean_m:.3f} | {s.xte_max_m:.2f} | {s.time_ratio:.2f} "
+            f"| {s.failures} |")
+
+
+TABLE_HEAD = ("| condition | controller | total reward (mean ± sd) | waypoints reached | runs complete "
+              "| mean XTE (m) | max XTE (m) | time / kinematic min | tipped/out |\n"
+              "|---|---|---|---|---|---|---|---|---|")
+
+
+def markdown_report(ev: Evaluation, command: str, figures: dict[str, str]) -> str:
+    """The results page: headline verdicts first, then one table per scenario, then the figures."""
+    lines = ["# Results: learned supervisor vs PID-only", "",
+             f"Generated by `{command}` (seed {ev.seed}; {ev.wall_s:.0f} s wall for every run below). "
+             "PID-only is the same autopilot with action 0 (setpoint = leg target); every controller flies the "
+             "same starts and winds. XTE = cross-track error to the current leg's start-target line, sampled "
+             "every 10 ms physics step. Time is compared to the kinematic minimum sum(L / v_max + v_max / a_max).",
+             ""]
+    lines += headline(ev)
+    titles = {"single": "Single legs (the training task)", "square": "Square path, 5 N from 8 headings",
+              "sweep": "Square path, wind magnitude sweep", "langley": "NASA Langley path"}
+    for scenario in SCENARIOS:
+        idxs = [i for i, c in enumerate(ev.conditions) if c.scenario == scenario]
+        if not idxs:
+            continue
+        lines += [f"## {titles[scenario]}", "", TABLE_HEAD]
+        for i in idxs:
+            for name in ev.controllers:
+                lines.append(_row(name, ev.conditions[i].label, summarise(ev.results[(i, name)])))
+        if scenario == "square":
+            for name in ev.controllers:
+                lines.append(_row(name, "**all 8 headings**",
+                                  summarise(pooled(ev, "square", name, lambda c: c.force_n > 0))))
+        lines.append("")
+    if figures:
+        lines += ["## Figures", ""]
+        for caption, rel in figures.items():
+            lines += [f"**{caption}**", "", f"![{caption}]({rel})", ""]
+    return "\n".join(lines) + "\n"
+
+
+def headline(ev: Evaluation) -> list[str]:
+    """The issue's goals, checked against the numbers: under wind RL reaches every waypoint with <= 50 % of
+    PID-only's mean XTE; without wind RL is within 2 % of PID-only."""
+    out = ["## Verdict", ""]
+    rl = [c for c in ev.controllers if c != "pid"]
+    if "pid" not in ev.controllers or not rl:
+        return out + ["(no PID-only baseline or no policy in this evaluation)", ""]
+    for scenario, wind_pred, calm_pred in (
+            ("square", lambda c: c.force_n > 0, lambda c: c.force_n == 0),
+            ("single", lambda c: c.force_n > 0, lambda c: c.force_n == 0)):
+        pid_w = pooled(ev, scenario, "pid", wind_pred)
+        if not pid_w:
+            continue
+        pid_c = pooled(ev, scenario, "pid", calm_pred)
+        sw, sc = summarise(pid_w), summarise(pid_c) if pid_c else None
+        for name in rl:
+            rw = summarise(pooled(ev, scenario, name, wind_pred))
+            ratio = rw.xte_mean_m / sw.xte_mean_m if sw.xte_mean_m > 0 else float("nan")
+            all_wp = rw.completed == 1.0
+            ok = all_wp and ratio <= 0.5
+            out.append(f"- **{scenario}, in wind, `{name}`**: mean XTE {rw.xte_mean_m:.3f} m vs PID-only "
+                       f"{sw.xte_mean_m:.3f} m (ratio {ratio:.2f}, goal <= 0.50); every waypoint reached in "
+                       f"{100 * rw.completed:.0f} % of runs (PID-only {100 * sw.completed:.0f} %); reward "
+                       f"{rw.reward_mean:.1f} vs {sw.reward_mean:.1f}. Goal {'MET' if ok else 'NOT met'}.")
+            if sc is not None:
+                rc = summarise(pooled(ev, scenario, name, calm_pred))
+                rel = (rc.reward_mean - sc.reward_mean) / abs(sc.reward_mean) if sc.reward_mean else float("nan")
+                ok_c = rel >= -0.02
+                out.append(f"- **{scenario}, no wind, `{name}`**: reward {rc.reward_mean:.1f} vs PID-only "
+                           f"{sc.reward_mean:.1f} ({100 * rel:+.1f} %, goal >= -2 %); mean XTE {rc.xte_mean_m:.3f} "
+                           f"vs {sc.xte_mean_m:.3f} m. Goal {'MET' if ok_c else 'NOT met'}.")
+    out.append("")
+    return out
+
+
+# --- figures --------------------------------------------------------------------------------------------
+
+
+def write_figures(ev: Evaluation, out_dir: str | Path, rel_prefix: str = "figures") -> dict[str, str]:
+    """Track overlays, polar plot of reward by heading, degradation curve, reward density. Returns
+    {caption: relative path}."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    figs: dict[str, str] = {}
+    colours = {name: f"C{k}" for k, name in enumerate(ev.controllers)}
+
+    def save(fig: object, name: str, caption: str) -> None:
+        fig.tight_layout()
+        fig.savefig(out_dir / name, dpi=110)
+        plt.close(fig)
+        figs[caption] = f"{rel_prefix}/{name}"
+
+    sq = [(i, c) for i, c in enumerate(ev.conditions) if c.scenario == "square" and c.heading_deg in (0, 90)
+          and c.force_n > 0]
+    if sq:
+        fig, axes = plt.subplots(1, len(sq), figsize=(5 * len(sq), 5))
+        for ax, (i, c) in zip(np.atleast_1d(axes), sq, strict=True):
+            for name in ev.controllers:
+                r = ev.results[(i, name)][0]
+                if len(r.track_ned_m):
+                    ax.plot(r.track_ned_m[:, 1], r.track_ned_m[:, 0], color=colours[name], label=name, lw=1.2)
+            run = c.runs[0]
+            pts = np.array([leg.target_ned_m for leg in run.legs])
+            ax.plot(pts[:, 1], pts[:, 0], "kx", ms=8)
+            ax.set_title(f"square, {c.label}")
+            ax.set_xlabel("east (m)")
+            ax.set_ylabel("north (m)")
+            ax.set_aspect("equal")
+            ax.legend()
+        save(fig, "tracks_square.png", "Square tracks (first start) under 5 N from 0 and 90 deg; x = leg targets")
+    lg = [(i, c) for i, c in enumerate(ev.conditions) if c.scenario == "langley"]
+    if lg:
+        fig, axes = plt.subplots(1, len(lg), figsize=(5.5 * len(lg), 5.5))
+        for ax, (i, c) in zip(np.atleast_1d(axes), lg, strict=True):
+            for name in ev.controllers:
+                r = ev.results[(i, name)][0]
+                if len(r.track_ned_m):
+                    ax.plot(r.track_ned_m[:, 1], r.track_ned_m[:, 0], color=colours[name], lw=1.0,
+                            label=f"{name} ({r.waypoints_reached}/{r.n_waypoints} wp)")
+            pts = np.array([leg.target_ned_m for leg in c.runs[0].legs if leg.is_item_end])
+            ax.plot(pts[:, 1], pts[:, 0], "kx", ms=7)
+            ax.set_title(f"Langley, {c.label}", fontsize=9)
+            ax.set_xlabel("east (m)")
+            ax.set_ylabel("north (m)")
+            ax.set_aspect("equal")
+            ax.legend(fontsize=8)
+        save(fig, "tracks_langley.png", "Langley path tracks")
+    polar = [(i, c) for i, c in enumerate(ev.conditions) if c.scenario == "square" and c.force_n > 0]
+    if polar:
+        fig = plt.figure(figsize=(5.5, 5.5))
+        ax = fig.add_subplot(projection="polar")
+        ax.set_theta_zero_location("N")
+        ax.set_theta_direction(-1)
+        th = np.radians([c.heading_deg for _, c in polar] + [polar[0][1].heading_deg])
+        for name in ev.controllers:
+            vals = [np.mean([r.total_reward for r in ev.results[(i, name)]]) for i, _ in polar]
+            ax.plot(th, vals + vals[:1], "o-", color=colours[name], label=name)
+        ax.set_title("square: mean total reward by wind heading (5 N)")
+        ax.legend(loc="lower right", fontsize=8)
+        save(fig, "polar_square.png", "Mean square reward by the heading the 5 N wind comes from")
+    sweep = [(i, c) for i, c in enumerate(ev.conditions) if c.scenario == "sweep"]
+    if sweep:
+        fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
+        for h, style in zip(SWEEP_HEADINGS_DEG, ("-", "--", ":", "-."), strict=True):
+            pts = sorted((c.force_n, i) for i, c in sweep if c.heading_deg == h)
+            forces = [f for f, _ in pts]
+            for name in ev.controllers:
+                axes[0].plot(forces, [np.mean([r.total_reward for r in ev.results[(i, name)]]) for _, i in pts],
+                             style, color=colours[name], label=f"{name} {h} deg")
+                axes[1].plot(forces, [np.mean([r.mean_xte_m for r in ev.results[(i, name)]]) for _, i in pts],
+                             style, color=colours[name], label=f"{name} {h} deg")
+        axes[0].set_xlabel("wind force (N)")
+        axes[0].set_ylabel("mean total reward (square)")
+        axes[1].set_xlabel("wind force (N)")
+        axes[1].set_ylabel("mean cross-track error (m)")
+        axes[1].legend(fontsize=7, ncol=2)
+        save(fig, "degradation.png", "Degradation with wind magnitude (square, 4 headings)")
+    single = [(i, c) for i, c in enumerate(ev.conditions) if c.scenario == "single"]
+    if single:
+        fig, axes = plt.subplots(1, len(single), figsize=(5.5 * len(single), 4))
+        for ax, (i, c) in zip(np.atleast_1d(axes), single, strict=True):
+            allr = np.concatenate([[r.total_reward for r in ev.results[(i, n)]] for n in ev.controllers])
+            bins = np.linspace(allr.min() - 1, allr.max() + 1, 30)
+            for name in ev.controllers:
+                ax.hist([r.total_reward for r in ev.results[(i, name)]], bins=bins, alpha=0.5, density=True,
+                        color=colours[name], label=name)
+            ax.set_title(f"single legs, {c.label}")
+            ax.set_xlabel("episode reward")
+            ax.legend()
+        save(fig, "reward_density.png", "Reward density over single training-distribution legs")
+    return figs
+
+
+def pid_controller(contract: Contract, params: dict[str, float]) -> NamedController:
+    return NamedController("pid", pid_only, contract, dict(params))

@@ -1,0 +1,186 @@
+"""Batched multi-leg flights: many runs (each a chain of legs) flown at once under one controller.
+
+This is the paper's operating phase (Algorithm 3) on the batched simulator: each run starts airborne at a
+given state, flies its legs in order with the policy supervising, and moves on to the next leg without
+touching the autopilot (integrators kept). A leg that times out counts as a missed target and the run moves
+on; a tipped or out-of-bounds leg ends the run. Per-run metrics are accumulated every physics step.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from supervisor.learning.batch import EpisodeConfig, LegBatch
+from supervisor.learning.reward import Outcome, cross_track_error_m, kinematic_minimum_time_s
+
+Controller = Callable[[np.ndarray], np.ndarray]  # scaled observations (k, 12) -> actions (k, 3) in [-1, 1]
+
+
+def pid_only(observation: np.ndarray) -> np.ndarray:
+    """The baseline: action 0, i.e. the setpoint is the leg target itself (plain waypoint following)."""
+    return np.zeros((observation.shape[0], 3))
+
+
+@dataclass(frozen=True)
+class LegSpec:
+    start_ned_m: np.ndarray
+    target_ned_m: np.ndarray
+    is_item_end: bool = True
+
+    @property
+    def length_m(self) -> float:
+        return float(np.linalg.norm(self.target_ned_m - self.start_ned_m))
+
+
+@dataclass(frozen=True)
+class WindChange:
+    """Set the wind of a run at a simulated time (s since the run began)."""
+
+    time_s: float
+    force_n: float
+    from_heading_rad: float
+
+
+@dataclass
+class RunSpec:
+    """One flight: initial state, legs, wind (and optional later changes)."""
+
+    legs: Sequence[LegSpec]
+    position_ned_m: np.ndarray
+    velocity_ned_mps: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    force_n: float = 0.0
+    from_heading_rad: float = 0.0
+    wind_changes: Sequence[WindChange] = ()
+    label: str = ""
+
+
+@dataclass
+class RunResult:
+    label: str
+    total_reward: float
+    legs_reached: int
+    n_legs: int
+    waypoints_reached: int
+    n_waypoints: int
+    completed: bool  # every leg reached
+    failure: str  # "" or the outcome that ended the run early ("tipped", "out_of_bounds")
+    mean_xte_m: float
+    max_xte_m: float
+    time_s: float
+    kinematic_min_s: float
+    track_ned_m: np.ndarray  # (k, 3) positions, decimated
+    leg_rewards: list[float]
+
+    @property
+    def time_ratio(self) -> float:
+        return self.time_s / self.kinematic_min_s if self.kinematic_min_s > 0 else float("nan")
+
+
+def fly(runs: Sequence[RunSpec], controller: Controller, config: EpisodeConfig, *, seed: int = 0,
+        v_max_mps: float | None = None, a_max_mpss: float | None = None, track_every: int = 10,
+        max_time_s: float | None = None) -> list[RunResult]:
+    """Fly every run at once on one BatchSim; returns one result per run (same order).
+
+    :param runs: the flights
+    :param controller: observation batch -> action batch (a NumpyPolicy's ``act`` or ``pid_only``)
+    :param config: contract, reward and autopilot parameters (its wind is unused: each run has its own)
+    :param seed: simulator seed
+    :param v_max_mps: speed for the kinematic minimum (default WPNAV_SPEED of the simulator)
+    :param a_max_mpss: acceleration for the kinematic minimum (default WPNAV_ACCEL)
+    :param track_every: keep every k-th physics step of each track
+    :param max_time_s: hard stop (default: every leg timing out, plus one second)
+    """
+    n = len(runs)
+    batch = LegBatch(n, config, seed=seed)
+    sim = batch.sim
+    params = sim.params
+    v_max = v_max_mps if v_max_mps is not None else params.get("WPNAV_SPEED", 300.0) / 100.0
+    a_max = a_max_mpss if a_max_mpss is not None else params.get("WPNAV_ACCEL", 250.0) / 100.0
+    sim.reset(None, position_ned_m=np.array([r.position_ned_m for r in runs], float),
+              velocity_ned_mps=np.array([r.velocity_ned_mps for r in runs], float), yaw_rad=0.0, airborne=True,
+              reset_controller=True)
+    sim.set_wind(None, force_n=np.array([r.force_n for r in runs], float),
+                 from_heading_rad=np.array([r.from_heading_rad for r in runs], float))
+    leg_k = np.zeros(n, dtype=np.int64)
+    n_legs = np.array([len(r.legs) for r in runs])
+    if np.any(n_legs == 0):
+        raise ValueError("every run needs at least one leg")
+    batch.begin(None, np.array([r.legs[0].start_ned_m for r in runs]), np.array([r.legs[0].target_ned_m for r in runs]))
+    active = np.ones(n, dtype=bool)
+    total = np.zeros(n)
+    legs_reached = np.zeros(n, dtype=np.int64)
+    wps_reached = np.zeros(n, dtype=np.int64)
+    xte_sum = np.zeros(n)
+    xte_max = np.zeros(n)
+    xte_count = np.zeros(n)
+    flight_time = np.zeros(n)
+    failure = [""] * n
+    leg_rewards: list[list[float]] = [[] for _ in range(n)]
+    tracks: list[list[np.ndarray]] = [[] for _ in range(n)]
+    pending = [sorted(r.wind_changes, key=lambda c: c.time_s) for r in runs]
+    any_pending = any(pending)
+    t0 = sim.time_s
+    dt = batch.dt_s
+    limit = max_time_s if max_time_s is not None else float(n_legs.max()) * (config.reward.timeout_s + 0.5) + 1.0
+    step = 0
+    while active.any():
+        need = active & batch.running & (batch.hold_left <= 0)
+        if need.any():
+            open_step = need & (batch.elapsed_s > batch._boundary_elapsed + 1e-12)
+            if open_step.any():
+                total[open_step] += batch.close_steps(open_step).reward
+            batch.apply(need, controller(batch.observe(need)))
+        if any_pending:
+            now = sim.time_s - t0
+            for i in range(n):
+                while pending[i] and pending[i][0].time_s <= now + 1e-9:
+                    change = pending[i].pop(0)
+                    sim.set_wind(i, force_n=change.force_n, from_heading_rad=change.from_heading_rad)
+            any_pending = any(pending)
+        was_running = active & batch.running
+        ended = batch.advance(1)
+        step += 1
+        flight_time[was_running] += dt
+        pos = sim.position_ned_m
+        xte = cross_track_error_m(pos[was_running], batch.start_ned_m[was_running], batch.target_ned_m[was_running])
+        xte_sum[was_running] += xte
+        xte_count[was_running] += 1
+        xte_max[was_running] = np.maximum(xte_max[was_running], xte)
+        if step % track_every == 0:
+            for i in np.flatnonzero(active):
+                tracks[i].append(pos[i].copy())
+        if ended.any():
+            closed = batch.close_steps(ended)
+            total[ended] += closed.reward
+            for j, i in enumerate(np.flatnonzero(ended)):
+                leg_rewards[i].append(float(batch.episode_return[i]))
+                outcome = Outcome(int(closed.outcome[j]))
+                leg = runs[i].legs[leg_k[i]]
+                if outcome == Outcome.REACHED:
+                    legs_reached[i] += 1
+                    wps_reached[i] += int(leg.is_item_end)
+                if outcome in (Outcome.TIPPED, Outcome.OUT_OF_BOUNDS):
+                    failure[i] = outcome.name.lower()
+                    active[i] = False
+                elif leg_k[i] + 1 < n_legs[i]:
+                    leg_k[i] += 1
+                    nxt = runs[i].legs[leg_k[i]]
+                    batch.begin(i, nxt.start_ned_m, nxt.target_ned_m)
+                else:
+                    active[i] = False
+        if sim.time_s - t0 > limit:
+            break
+    results = []
+    for i, r in enumerate(runs):
+        kin = float(np.sum([kinematic_minimum_time_s(leg.length_m, v_max, a_max) for leg in r.legs]))
+        n_wp = int(sum(leg.is_item_end for leg in r.legs))
+        results.append(RunResult(
+            label=r.label, total_reward=float(total[i]), legs_reached=int(legs_reached[i]), n_legs=int(n_legs[i]),
+            waypoints_reached=int(wps_reached[i]), n_waypoints=n_wp, completed=bool(legs_reached[i] == n_legs[i]),
+            failure=failure[i], mean_xte_m=float(xte_sum[i] / max(xte_count[i], 1)), max_xte_m=float(xte_max[i]),
+            time_s=float(flight_time[i]), kinematic_min_s=kin,
+            track_ned_m=np.array(tracks[i]) if tracks[i] else np.zeros((0, 3)), leg_rewards=leg_rewards[i]))
+    return results

@@ -1,0 +1,137 @@
+"""Optuna search over PPO settings, the contract's scaling factor and steps_u, and optionally autopilot gains.
+
+Objective: the mean total reward over held-out evaluation legs (>= 10; starts drawn from a seed no training
+run uses, winds from the training spec), measured after each quarter of a trial's training so the median
+pruner can stop poor trials early. Any Optuna RDB storage URL works, so several machines can share a study.
+Writes the best settings as YAML and the best autopilot gains as an ArduPilot .parm, and prints the
+parameter importances (the paper's Fig. 4).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from dataclasses import asdict, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from supervisor.learning.train import TrainSettings
+
+HELD_OUT_SEED_OFFSET = 1_000_003  # evaluation starts never coincide with training draws
+# Gains searched with --tune-gains: (ArduPilot name, low, high), log-uniform, in ArduPilot units.
+GAIN_SPACE = (
+    ("PSC_POSXY_P", 0.5, 2.0),
+    ("PSC_VELXY_P", 1.0, 4.0),
+    ("PSC_VELXY_I", 0.2, 2.0),
+    ("PSC_VELXY_D", 0.05, 1.0),
+)
+
+
+def sample_settings(trial: Any, base: TrainSettings, tune_gains: bool) -> TrainSettings:
+    """The search space (the paper's Table 3 ranges, trimmed to what trains in minutes)."""
+    params = dict(base.params)
+    if tune_gains:
+        for name, lo, hi in GAIN_SPACE:
+            params[name] = trial.suggest_float(name, lo, hi, log=True)
+    return replace(
+        base,
+        learning_rate=trial.suggest_float("learning_rate", 1e-4, 1e-2, log=True),
+        batch_size=trial.suggest_categorical("batch_size", [64, 128, 256]),
+        n_epochs=trial.suggest_int("n_epochs", 1, 5),
+        rollout_steps=trial.suggest_int("rollout_steps", 256, 4096, log=True),
+        scaling_factor=trial.suggest_float("scaling_factor", 0.05, 0.5),
+        steps_u=trial.suggest_int("steps_u", 5, 50),
+        params=params,
+    )
+
+
+def evaluate_model(model: Any, settings: TrainSettings, n_episodes: int, seed: int) -> float:
+    """Mean total reward of the model's deterministic policy over held-out single legs."""
+    from supervisor.learning.evaluate import single_leg_runs
+    from supervisor.learning.fly import fly
+
+    cfg = settings.episode_config()
+    rng = np.random.default_rng(seed + HELD_OUT_SEED_OFFSET)
+    forces, headings = cfg.wind.sample(rng, n_episodes)
+    runs = []
+    for f, h in zip(forces, headings, strict=True):
+        runs += single_leg_runs(1, settings.bounding_box_m, float(f), math.degrees(h), rng)
+
+    def act(obs: np.ndarray) -> np.ndarray:
+        return np.asarray(model.predict(obs.astype(np.float32), deterministic=True)[0], dtype=float)
+
+    results = fly(runs, act, cfg, seed=seed + HELD_OUT_SEED_OFFSET)
+    return float(np.mean([r.total_reward for r in results]))
+
+
+def run_trial(trial: Any, base: TrainSettings, tune_gains: bool, eval_episodes: int, chunks: int = 4) -> float:
+    import optuna
+    import torch
+
+    from supervisor.learning.train import build_model
+    from supervisor.learning.vec_env import BatchedWaypointVecEnv
+
+    torch.set_num_threads(1)
+    settings = sample_settings(trial, base, tune_gains)
+    env = BatchedWaypointVecEnv(settings.n_envs, settings.episode_config(), seed=settings.seed + trial.number)
+    model = build_model(replace(settings, seed=settings.seed + trial.number), env)
+    per_chunk = max(settings.timesteps // chunks, 1)
+    score = -math.inf
+    for k in range(chunks):
+        model.learn(per_chunk, reset_num_timesteps=(k == 0))
+        score = evaluate_model(model, settings, eval_episodes, settings.seed)
+        trial.report(score, k)
+        if trial.should_prune():
+            raise optuna.TrialPruned()
+    return score
+
+
+def tune(args: argparse.Namespace, base: TrainSettings, command: str = "") -> int:
+    """Run (or continue) the study named ``args.study`` in ``args.storage``; writes best.yaml and best.parm."""
+    import optuna
+    import yaml
+
+    from sim_bridge.params import default_params, write_parm
+
+    if args.eval_episodes < 10:
+        raise ValueError(f"--eval-episodes {args.eval_episodes}: the objective needs at least 10 held-out legs")
+    if args.trials < 1:
+        raise ValueError(f"--trials {args.trials}: expected >= 1")
+    study = optuna.create_study(study_name=args.study, storage=args.storage, load_if_exists=True,
+                                direction="maximize", sampler=optuna.samplers.TPESampler(seed=base.seed),
+                                pruner=optuna.pruners.MedianPruner(n_startup_trials=3, n_warmup_steps=1))
+    study.optimize(lambda t: run_trial(t, base, args.tune_gains, args.eval_episodes), n_trials=args.trials,
+                   show_progress_bar=False)
+    complete = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
+    if not complete:
+        raise ValueError("no trial completed (all pruned or failed); nothing to write")
+    best = study.best_trial
+    out = Path(args.out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    gains = {name: best.params[name] for name, _, _ in GAIN_SPACE if name in best.params}
+    best_settings = {k: v for k, v in best.params.items() if k not in gains}
+    doc = {"study": args.study, "storage": args.storage, "best_trial": best.number, "objective": best.value,
+           "objective_is": f"mean total reward over {args.eval_episodes} held-out legs",
+           "settings": {**asdict(replace(base, params={})), **best_settings}, "gains": gains, "command": command}
+    (out / "best.yaml").write_text(yaml.safe_dump(doc, sort_keys=False))
+    params = default_params()
+    params.update(base.params)
+    params.update(gains)
+    write_parm(out / "best.parm", params, header=[f"best of study {args.study} (trial {best.number}, "
+                                                   f"objective {best.value:.1f})", command])
+    print(f"{len(complete)} complete / {len(study.trials)} trials; best #{best.number}: {best.value:.1f}")
+    for k, v in best.params.items():
+        print(f"  {k:16s} {v}")
+    if len(complete) >= 2:
+        try:
+            importances = optuna.importance.get_param_importances(study)
+        except (RuntimeError, ValueError) as exc:
+            print(f"parameter importances unavailable: {exc}")
+        else:
+            print("parameter importances (fANOVA):")
+            for k, v in importances.items():
+                print(f"  {k:16s} {v:.3f} {'#' * int(round(40 * v))}")
+    print(f"wrote {out / 'best.yaml'} and {out / 'best.parm'}")
+    return 0

@@ -1,0 +1,82 @@
+"""A real (short) PPO run through the command line, its export, and a seeded evaluation, end to end."""
+
+import json
+
+import numpy as np
+import pytest
+
+from supervisor.learning import cli
+from supervisor.learning.evaluate import build_conditions, controller_from_policy, evaluate, pid_controller
+from supervisor.learning.export import max_export_error
+from supervisor.learning.train import load_model
+from supervisor.policy import NumpyPolicy, build_observation
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    out = tmp_path_factory.mktemp("train")
+    model = out / "tiny.zip"
+    npz = out / "tiny.npz"
+    rc = cli.main(["train", "--wind", "5@90", "--timesteps", "3000", "--seed", "3", "--n-envs", "8",
+                   "--n-steps", "512", "--no-progress", "--checkpoint-every", "1600", "-o", str(model),
+                   "--export", str(npz)])
+    assert rc == 0
+    return model, npz
+
+
+def test_train_writes_model_checkpoint_and_policy(trained):
+    model, npz = trained
+    assert model.is_file() and npz.is_file()
+    assert list((model.parent / "tiny_checkpoints").glob("*.zip"))
+    policy = NumpyPolicy.load(npz)
+    meta = policy.metadata
+    assert meta.seed == 3
+    assert "--wind 5@90" in meta.command and "train" in meta.command
+    assert meta.wind["alternatives"] == [{"force_n": [5.0, 5.0], "from_heading_deg": [90.0, 90.0]}]
+    assert meta.contract.scaling_factor == 0.12 and meta.contract.steps_u == 31
+    assert "PSC_VELXY_P" in meta.gains and "ATC_RAT_RLL_P" in meta.gains
+    json.dumps(meta.extra)
+
+
+def test_numpy_inference_equals_sb3_deterministic(trained):
+    model_path, npz = trained
+    model, _ = load_model(model_path)
+    policy = NumpyPolicy.load(npz)
+    assert max_export_error(model, policy, n_samples=5000, seed=9) <= 1e-6
+    # and on observations the simulator really produces
+    rng = np.random.default_rng(0)
+    obs = build_observation(rng.normal(0, 5, (200, 3)), rng.normal(0, 2, (200, 3)), rng.normal(0, 0.2, (200, 3)),
+                            rng.normal(0, 0.3, (200, 3)), np.zeros(3), policy.contract)
+    sb3, _ = model.predict(obs, deterministic=True)
+    np.testing.assert_allclose(policy.act(obs), sb3, atol=1e-6, rtol=0)
+
+
+def test_export_command_rejects_garbage(tmp_path):
+    bad = tmp_path / "bad.zip"
+    bad.write_bytes(b"not a zip")
+    assert cli.main(["export", str(bad), "-o", str(tmp_path / "x.npz")]) == 1
+
+
+def test_evaluation_is_deterministic_with_a_seed(trained):
+    _, npz = trained
+    rl = controller_from_policy(npz)
+    ctls = [pid_controller(rl.contract, rl.params), rl]
+    a = evaluate(ctls, build_conditions(["single", "square"], 20.0, seed=5, single_n=4, square_starts=1), seed=5)
+    b = evaluate(ctls, build_conditions(["single", "square"], 20.0, seed=5, single_n=4, square_starts=1), seed=5)
+    assert a.results.keys() == b.results.keys()
+    for key in a.results:
+        assert [r.total_reward for r in a.results[key]] == [r.total_reward for r in b.results[key]]
+        assert [r.mean_xte_m for r in a.results[key]] == [r.mean_xte_m for r in b.results[key]]
+    c = evaluate(ctls, build_conditions(["single"], 20.0, seed=6, single_n=4), seed=6)
+    assert [r.total_reward for r in c.results[(0, "pid")]] != [r.total_reward for r in a.results[(0, "pid")]]
+
+
+def test_evaluate_command_writes_report(trained, tmp_path):
+    _, npz = trained
+    out = tmp_path / "results.md"
+    rc = cli.main(["evaluate", "--policy", str(npz), "--scenario", "single", "--single-legs", "4",
+                   "-o", str(out)])
+    assert rc == 0
+    text = out.read_text()
+    assert "| no wind | pid |" in text and "| no wind | tiny |" in text
+    assert (tmp_path / "figures" / "reward_density.png").is_file()

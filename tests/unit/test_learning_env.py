@@ -1,0 +1,117 @@
+"""The gymnasium env, the batched VecEnv and the leg engine on the real batched simulator."""
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.utils.env_checker import check_env
+
+from supervisor.learning.batch import TRAINING_TARGET_NED_M, EpisodeConfig, LegBatch
+from supervisor.learning.env import ENV_ID, WaypointEnv
+from supervisor.learning.fly import LegSpec, RunSpec, fly, pid_only
+from supervisor.learning.reward import Outcome
+from supervisor.learning.vec_env import BatchedWaypointVecEnv
+from supervisor.learning.wind import WindSpec
+
+
+def test_check_env_passes():
+    check_env(WaypointEnv(), skip_render_check=True)
+
+
+def test_registered_id_makes_the_env():
+    env = gym.make(ENV_ID)
+    obs, _ = env.reset(seed=3)
+    assert obs.shape == (12,) and obs.dtype == np.float32
+    env.close()
+
+
+def test_pid_only_episode_reaches_with_the_papers_scale():
+    env = WaypointEnv()
+    total, steps = 0.0, 0
+    env.reset(seed=7)
+    while True:
+        _, r, terminated, truncated, info = env.step(np.zeros(3, dtype=np.float32))
+        total += r
+        steps += 1
+        if terminated or truncated:
+            break
+    assert info["outcome"] == "reached"
+    # +400 reached + 10 x distance flown - seconds flown - cross penalties
+    assert 400 < total < 400 + 10 * np.sqrt(3) * 10
+    assert steps < 20 / 0.31 + 1
+
+
+def test_same_seed_same_episode():
+    def run(seed):
+        env = WaypointEnv(EpisodeConfig(wind=WindSpec.parse("0-5@0-360")))
+        obs, _ = env.reset(seed=seed)
+        rewards = []
+        for k in range(5):
+            obs, r, te, tr, _ = env.step(np.full(3, 0.3 * (-1) ** k, dtype=np.float32))
+            rewards.append(r)
+            if te or tr:
+                break
+        return obs, rewards
+
+    o1, r1 = run(11)
+    o2, r2 = run(11)
+    np.testing.assert_array_equal(o1, o2)
+    assert r1 == r2
+    assert not np.array_equal(o1, run(12)[0])
+
+
+def test_vec_env_auto_resets_with_terminal_observation():
+    venv = BatchedWaypointVecEnv(6, seed=1)
+    obs = venv.reset()
+    assert obs.shape == (6, 12)
+    finished = []
+    for _ in range(200):
+        obs, rewards, dones, infos = venv.step(np.zeros((6, 3), dtype=np.float32))
+        assert rewards.shape == (6,) and np.all(np.isfinite(rewards))
+        for i in np.flatnonzero(dones):
+            assert infos[i]["terminal_observation"].shape == (12,)
+            assert "episode" in infos[i]
+            # after the auto-reset the returned observation is the new episode's first one
+            assert not np.array_equal(obs[i], infos[i]["terminal_observation"])
+            finished.append(infos[i]["outcome"])
+        if len(finished) >= 12:
+            break
+    assert len(finished) >= 12
+    assert finished.count("reached") >= 10  # the PID-only baseline flies this task
+
+
+def test_chained_legs_keep_the_autopilot_state():
+    """Beginning a leg on a flying vehicle must not reset it: position, velocity continue seamlessly."""
+    legs = LegBatch(1, EpisodeConfig(), seed=0)
+    legs.spawn_training(0, np.random.default_rng(0))
+    for _ in range(5):
+        legs.rl_step(np.zeros((1, 3)))
+    v_before = legs.sim.velocity_ned_mps.copy()
+    p_before = legs.sim.position_ned_m.copy()
+    legs.begin(0, p_before[0], TRAINING_TARGET_NED_M + np.array([5.0, 0, 0]))
+    np.testing.assert_array_equal(legs.sim.velocity_ned_mps, v_before)
+    legs.advance(1)
+    assert np.linalg.norm(legs.sim.position_ned_m - p_before) < 0.1  # one 10 ms step, no teleport
+
+
+def test_fly_square_pid_only_reaches_every_leg_and_is_deterministic():
+    z = -20.0
+    square = np.array([[0, 0, z], [10, 0, z], [10, 10, z], [0, 10, z], [0, 0, z]], float)
+    runs = []
+    for k, heading in enumerate((0.0, np.pi / 2)):
+        start = square[0] + np.array([1.0, -1.0, 0.5]) * (k + 1)
+        pts = np.vstack([start, square])
+        legs = [LegSpec(pts[i], pts[i + 1]) for i in range(len(pts) - 1)]
+        runs.append(RunSpec(legs, start, np.zeros(3), 5.0, heading))
+    a = fly(runs, pid_only, EpisodeConfig(), seed=0)
+    b = fly(runs, pid_only, EpisodeConfig(), seed=0)
+    for ra, rb in zip(a, b, strict=True):
+        assert ra.completed and ra.legs_reached == 5
+        assert ra.total_reward == rb.total_reward and ra.mean_xte_m == rb.mean_xte_m
+        assert 0 < ra.mean_xte_m < 2.0
+        assert len(ra.leg_rewards) == 5
+
+
+def test_outcome_enum_names_in_infos():
+    env = WaypointEnv()
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(np.zeros(3, dtype=np.float32))
+    assert info["outcome"] in {o.name.lower() for o in Outcome}
