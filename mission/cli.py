@@ -1,19 +1,391 @@
-"""Command line of `mission`: mission files, legs and MAVLink mission transfer."""
+"""Command line of `mission`: mission files, legs and MAVLink mission transfer.
+
+Every subcommand exits 0 on success and 1 with one line ``mission: error: ...`` on stderr on failure
+(2 for usage errors); ``--json`` prints one JSON object on stdout instead of text.
+"""
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import json
+import math
 import sys
+from collections.abc import Callable
+from typing import Any
+
+from mission.model import Mission, MissionError, Origin
+
+EXIT_OK = 0
+EXIT_FAILED = 1
+
+
+class CliError(Exception):
+    """A failure to report in one line."""
+
+
+# --- helpers -------------------------------------------------------------------------------------------------
+
+def _origin_arg(text: str) -> Origin:
+    try:
+        lat, lon, alt = (float(v) for v in text.split(","))
+        return Origin(lat, lon, alt)
+    except (ValueError, MissionError) as exc:
+        raise argparse.ArgumentTypeError(f"expected LAT_DEG,LON_DEG,ALT_AMSL_M, got {text!r} ({exc})") from None
+
+
+def _positive(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}")
+    return value
+
+
+def _load(path: str, fmt: str | None = None) -> Mission:
+    from mission.formats import load_mission
+
+    return load_mission(path, fmt)
+
+
+def _legs(mission: Mission, box_m: float | None = None) -> list:
+    from mission.legs import mission_legs
+
+    return mission_legs(mission, box_m=box_m)
+
+
+def _emit(args: argparse.Namespace, payload: dict[str, Any], text: str) -> None:
+    if args.json:
+        print(json.dumps(payload, allow_nan=False))
+    else:
+        print(text)
+
+
+def _item_row(index: int, seq: int, item: Any) -> dict[str, Any]:
+    row: dict[str, Any] = {"index": index, "seq": seq, "type": item.kind.value}
+    if item.ned_m is not None:
+        row.update(north_m=item.ned_m[0], east_m=item.ned_m[1], alt_m=-item.ned_m[2], alt_frame="relative")
+    else:
+        if item.lat_deg is not None:
+            row.update(lat_deg=item.lat_deg, lon_deg=item.lon_deg)
+        if item.alt_m is not None:
+            row.update(alt_m=item.alt_m, alt_frame=item.alt_frame.value)
+    for name in ("hold_s", "acceptance_radius_m", "speed_mps", "turns", "loiter_radius_m"):
+        value = getattr(item, name)
+        if value:
+            row[name] = value
+    return row
+
+
+def _leg_row(leg: Any) -> dict[str, Any]:
+    return {"index": leg.index, "item_seq": leg.item_seq, "is_item_end": leg.is_item_end,
+            "start_ned_m": [round(float(v), 4) for v in leg.start_ned_m],
+            "target_ned_m": [round(float(v), 4) for v in leg.target_ned_m], "length_m": round(leg.length_m, 4),
+            "speed_mps": leg.speed_mps, "acceptance_radius_m": leg.acceptance_radius_m,
+            "corridor_half_width_m": leg.corridor_half_width_m}
+
+
+def _summary(mission: Mission, box_m: float | None, speed_mps: float | None) -> dict[str, Any]:
+    from mission.legs import estimated_time_s, total_length_m
+    from mission.mavlink_items import mavlink_seqs
+
+    legs = _legs(mission, box_m)
+    speed = speed_mps or mission.settings.speed_mps
+    if speed_mps:
+        legs = [dataclasses.replace(leg, speed_mps=speed_mps) for leg in legs]
+    seqs = mavlink_seqs(mission)
+    return {
+        "name": mission.name,
+        "origin": dataclasses.asdict(mission.origin) if mission.origin else None,
+        "settings": dataclasses.asdict(mission.settings),
+        "items": [_item_row(i, seqs[i], item) for i, item in enumerate(mission.items)],
+        "legs": [_leg_row(leg) for leg in legs],
+        "item_count": len(mission.items),
+        "leg_count": len(legs),
+        "total_length_m": round(total_length_m(legs), 3),
+        "estimated_time_s": round(estimated_time_s(legs, speed), 1),
+        "speed_mps": speed,
+        "bounding_box_m": box_m or mission.settings.bounding_box_m,
+    }
+
+
+def _fmt_pos(row: dict[str, Any]) -> str:
+    if "north_m" in row:
+        return f"N {row['north_m']:9.3f}  E {row['east_m']:9.3f}  alt {row['alt_m']:7.2f} rel"
+    parts = []
+    if "lat_deg" in row:
+        parts.append(f"{row['lat_deg']:.7f}, {row['lon_deg']:.7f}")
+    if "alt_m" in row:
+        parts.append(f"alt {row['alt_m']:.2f} {'rel' if row['alt_frame'] == 'relative' else 'AMSL'}")
+    return "  ".join(parts) or "(here)"
+
+
+# --- subcommands ---------------------------------------------------------------------------------------------
+
+def cmd_validate(args: argparse.Namespace) -> int:
+    mission = _load(args.file, args.format)
+    summary = _summary(mission, args.box, None)
+    _emit(args, {"ok": True, "file": args.file, "item_count": summary["item_count"],
+                 "leg_count": summary["leg_count"], "total_length_m": summary["total_length_m"]},
+          f"{args.file}: ok: {summary['item_count']} items, {summary['leg_count']} legs, "
+          f"{summary['total_length_m']:.1f} m")
+    return EXIT_OK
+
+
+def cmd_show(args: argparse.Namespace) -> int:
+    mission = _load(args.file, args.format)
+    s = _summary(mission, args.box, args.speed)
+    if args.json:
+        print(json.dumps(s, allow_nan=False))
+        return EXIT_OK
+    out = [f"mission {mission.name or args.file}"]
+    if mission.origin:
+        o = mission.origin
+        out.append(f"origin (home): {o.lat_deg:.7f}, {o.lon_deg:.7f}, {o.alt_amsl_m:.2f} m AMSL")
+    else:
+        out.append("origin: none (local frame, anchored at the vehicle's home on upload)")
+    out.append("")
+    out.append(f"{'#':>4} {'seq':>4}  {'type':<13} {'position':<52} {'hold s':>6} {'radius m':>8} {'speed':>6}")
+    for row in s["items"]:
+        out.append(f"{row['index']:>4} {row['seq']:>4}  {row['type']:<13} {_fmt_pos(row):<52} "
+                   f"{row.get('hold_s', 0):>6g} {row.get('acceptance_radius_m', '-')!s:>8} "
+                   f"{row.get('speed_mps', '-')!s:>6}")
+    out.append("")
+    out.append(f"legs (bounding box {s['bounding_box_m']:g} m):")
+    out.append(f"{'leg':>4} {'seq':>4} {'end':>3}  {'start N/E/D m':<28} {'target N/E/D m':<28} {'length m':>8}")
+    for leg in s["legs"]:
+        start = " ".join(f"{v:8.2f}" for v in leg["start_ned_m"])
+        target = " ".join(f"{v:8.2f}" for v in leg["target_ned_m"])
+        out.append(f"{leg['index']:>4} {leg['item_seq']:>4} {'*' if leg['is_item_end'] else '':>3}  {start:<28} "
+                   f"{target:<28} {leg['length_m']:>8.2f}")
+    minutes, seconds = divmod(s["estimated_time_s"], 60)
+    out.append("")
+    out.append(f"total {s['total_length_m']:.1f} m in {s['leg_count']} legs; estimated {int(minutes)} min "
+               f"{seconds:.0f} s at {s['speed_mps']:g} m/s (WPNAV_SPEED, no acceleration, plus holds)")
+    print("\n".join(out))
+    return EXIT_OK
+
+
+def cmd_convert(args: argparse.Namespace) -> int:
+    from mission.formats import format_of, save_mission
+
+    mission = _load(args.input, args.format)
+    if args.origin is not None:
+        if mission.origin is not None and mission.has_local_items is False and not args.force_origin:
+            raise CliError(f"{args.input} already has lat/lon items and origin; --origin would not move them "
+                           "(use --force-origin to re-anchor the origin anyway)")
+        mission = dataclasses.replace(mission, origin=args.origin)
+    if args.local:
+        mission = mission.to_local_ned()
+    out_format = args.to or format_of(args.output)
+    save_mission(mission, args.output, out_format)
+    _emit(args, {"ok": True, "input": args.input, "output": args.output, "format": out_format,
+                 "item_count": len(mission.items)},
+          f"{args.input} -> {args.output} ({out_format}, {len(mission.items)} items)")
+    return EXIT_OK
+
+
+def _progress_printer(args: argparse.Namespace) -> Callable[[str, int, int], None]:
+    tty = sys.stderr.isatty()
+    last = {"shown": -1}
+
+    def report(phase: str, done: int, total: int) -> None:
+        if args.json or args.quiet:
+            return
+        if tty:
+            end = "\n" if done == total else ""
+            print(f"\r{phase}: {done}/{total} items", end=end, file=sys.stderr, flush=True)
+        elif done == total or done - last["shown"] >= max(1, total // 10):
+            print(f"{phase}: {done}/{total} items", file=sys.stderr, flush=True)
+            last["shown"] = done
+
+    return report
+
+
+def _client(args: argparse.Namespace) -> tuple[Any, Any]:
+    from mission.link import open_link
+    from mission.transfer import MissionClient
+
+    link = open_link(args.connect, source_system=args.source_system, source_component=args.source_component,
+                     target_system=args.target_system, heartbeat_timeout_s=args.heartbeat_timeout)
+    client = MissionClient(link.conn, link.target_system, link.target_component, item_timeout_s=args.item_timeout,
+                           retries=args.retries, deadline_s=args.deadline, progress=_progress_printer(args))
+    return link, client
+
+
+def cmd_upload(args: argparse.Namespace) -> int:
+    mission = _load(args.file, args.format)
+    _legs(mission)  # refuse a mission that cannot be planned before touching the vehicle
+    link, client = _client(args)
+    try:
+        home = args.origin
+        anchor = "mission origin" if mission.origin else None
+        if home is None and mission.origin is None and mission.has_local_items:
+            home = link.home(timeout_s=args.heartbeat_timeout)
+            if home is None:
+                raise CliError("the vehicle reports no home (HOME_POSITION) or EKF origin (GPS_GLOBAL_ORIGIN) yet, "
+                               "so this local mission cannot be placed; wait for a GPS fix or pass --origin")
+            anchor = "vehicle home"
+        elif home is not None:
+            anchor = "--origin"
+        if home is None and mission.origin is None:
+            home = link.home(timeout_s=1.0)
+        from mission.mavlink_items import mission_to_mavlink
+
+        items = mission_to_mavlink(mission, home=home)
+        client.upload_items(items)
+    finally:
+        link.close()
+    verified = " (final ACK lost; confirmed by download)" if client.last_upload_verified_by_download else ""
+    _emit(args, {"ok": True, "file": args.file, "items_sent": len(items), "anchor": anchor,
+                 "verified_by_download": client.last_upload_verified_by_download},
+          f"uploaded {args.file}: {len(items)} items (home + {len(items) - 1}) to system {link.target_system}"
+          + (f", local frame anchored at the {anchor}" if anchor and mission.has_local_items else "") + verified)
+    return EXIT_OK
+
+
+def cmd_download(args: argparse.Namespace) -> int:
+    from mission.formats import format_of, save_mission
+
+    out_format = args.to or format_of(args.output)
+    link, client = _client(args)
+    try:
+        mission = client.download()
+    finally:
+        link.close()
+    if args.local:
+        mission = mission.to_local_ned()
+    save_mission(mission, args.output, out_format)
+    _emit(args, {"ok": True, "output": args.output, "format": out_format, "item_count": len(mission.items),
+                 "origin": dataclasses.asdict(mission.origin) if mission.origin else None},
+          f"downloaded {len(mission.items)} items (plus home) from system {link.target_system} -> {args.output}")
+    return EXIT_OK
+
+
+def cmd_clear(args: argparse.Namespace) -> int:
+    link, client = _client(args)
+    try:
+        client.clear()
+    finally:
+        link.close()
+    _emit(args, {"ok": True, "cleared": True}, f"cleared the mission of system {link.target_system}")
+    return EXIT_OK
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    from mission.plot import plot_mission
+
+    mission = _load(args.file, args.format)
+    legs = _legs(mission, args.box)
+    plot_mission(mission, legs, args.output, title=mission.name or args.file)
+    _emit(args, {"ok": True, "file": args.file, "output": args.output, "leg_count": len(legs)},
+          f"{args.file}: plotted {len(legs)} legs -> {args.output}")
+    return EXIT_OK
+
+
+# --- parser --------------------------------------------------------------------------------------------------
+
+def _add_link_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--connect", required=True, metavar="URL",
+                   help="vehicle connection as MAVProxy spells it: tcp:127.0.0.1:5760, udpin:127.0.0.1:14550, "
+                        "udpout:127.0.0.1:14550, /dev/ttyACM0,115200")
+    p.add_argument("--target-system", type=int, default=None, metavar="ID",
+                   help="the vehicle's system id (default: the first autopilot heard)")
+    p.add_argument("--source-system", type=int, default=255, metavar="ID", help="our system id (default 255)")
+    p.add_argument("--source-component", type=int, default=190, metavar="ID", help="our component id (default 190)")
+    p.add_argument("--heartbeat-timeout", type=_positive, default=10.0, metavar="S",
+                   help="seconds to wait for the vehicle's HEARTBEAT (default 10)")
+    p.add_argument("--item-timeout", type=_positive, default=1.5, metavar="S",
+                   help="seconds to wait for each answer before sending again (default 1.5)")
+    p.add_argument("--retries", type=int, default=5, metavar="N", help="resends in a row before giving up (default 5)")
+    p.add_argument("--deadline", type=_positive, default=None, metavar="S",
+                   help="overall limit for the transfer in seconds (default 10 + 1 per item)")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    return argparse.ArgumentParser(prog="mission", description="mission files, legs and MAVLink mission transfer")
+    parser = argparse.ArgumentParser(
+        prog="mission", description="Mission files (YAML, QGC .plan, .waypoints), bounding-box legs and MAVLink "
+                                    "mission transfer to ArduPilot.")
+    parser.add_argument("--json", action="store_true", help="print one JSON object on stdout (for scripts)")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    def add(name: str, help_text: str, func: Callable[[argparse.Namespace], int]) -> argparse.ArgumentParser:
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        p.add_argument("--json", action="store_true", default=argparse.SUPPRESS,
+                       help="print one JSON object on stdout (for scripts)")
+        p.set_defaults(func=func)
+        return p
+
+    fmt_help = "input format: yaml, plan or waypoints (default: from the extension)"
+    p = add("validate", "check a mission file and plan its legs", cmd_validate)
+    p.add_argument("file", help="mission file (.yaml, .plan, .waypoints)")
+    p.add_argument("--format", choices=["yaml", "plan", "waypoints"], help=fmt_help)
+    p.add_argument("--box", type=_positive, help="bounding box in m (default: the mission's, 20)")
+
+    p = add("show", "print the items and legs, lengths and the estimated flight time", cmd_show)
+    p.add_argument("file", help="mission file")
+    p.add_argument("--format", choices=["yaml", "plan", "waypoints"], help=fmt_help)
+    p.add_argument("--box", type=_positive, help="bounding box in m (default: the mission's, 20)")
+    p.add_argument("--speed", type=_positive, help="cruise speed in m/s for the estimate (default: the mission's)")
+
+    p = add("convert", "convert between formats (writes atomically)", cmd_convert)
+    p.add_argument("input", help="mission file to read")
+    p.add_argument("output", help="file to write (.yaml or .waypoints)")
+    p.add_argument("--format", choices=["yaml", "plan", "waypoints"], help=fmt_help)
+    p.add_argument("--to", choices=["yaml", "waypoints"], help="output format (default: from the extension)")
+    p.add_argument("--origin", type=_origin_arg, metavar="LAT,LON,ALT",
+                   help="anchor a local mission at this home (deg, deg, m AMSL), e.g. for .waypoints")
+    p.add_argument("--force-origin", action="store_true", help="replace an existing origin")
+    p.add_argument("--local", action="store_true", help="write positions as local north/east/alt about the origin")
+
+    p = add("upload", "upload a mission to the vehicle", cmd_upload)
+    p.add_argument("file", help="mission file")
+    p.add_argument("--format", choices=["yaml", "plan", "waypoints"], help=fmt_help)
+    p.add_argument("--origin", type=_origin_arg, metavar="LAT,LON,ALT",
+                   help="anchor a local mission here instead of the vehicle's home")
+    _add_link_options(p)
+
+    p = add("download", "download the vehicle's mission to a file (written atomically)", cmd_download)
+    p.add_argument("-o", "--output", required=True, metavar="FILE", help="file to write (.yaml or .waypoints)")
+    p.add_argument("--to", choices=["yaml", "waypoints"], help="output format (default: from the extension)")
+    p.add_argument("--local", action="store_true", help="write positions as local north/east/alt about home")
+    _add_link_options(p)
+
+    p = add("clear", "delete the vehicle's mission", cmd_clear)
+    _add_link_options(p)
+
+    p = add("plot", "draw the top view and altitude profile with the legs marked (PNG)", cmd_plot)
+    p.add_argument("file", help="mission file")
+    p.add_argument("-o", "--output", required=True, metavar="PNG", help="image to write")
+    p.add_argument("--format", choices=["yaml", "plan", "waypoints"], help=fmt_help)
+    p.add_argument("--box", type=_positive, help="bounding box in m (default: the mission's, 20)")
+    return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    build_parser().parse_args(argv)
-    print("mission: not built yet", file=sys.stderr)
-    return 2
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    from mission.link import LinkError
+    from mission.transfer import MissionTransferError
+
+    try:
+        return args.func(args)
+    except (CliError, MissionError, MissionTransferError, LinkError) as exc:
+        message = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+    except KeyboardInterrupt:
+        message = "interrupted"
+    except BrokenPipeError:  # output piped into `head`: not an error of ours
+        sys.stderr.close()
+        return EXIT_OK
+    except Exception as exc:  # a bug: still one line, with the type so it can be reported
+        message = f"internal error ({type(exc).__name__}): {exc}"
+    if getattr(args, "json", False):
+        print(json.dumps({"ok": False, "error": message}))
+    print(f"mission: error: {message}", file=sys.stderr)
+    return EXIT_FAILED
 
 
 if __name__ == "__main__":
