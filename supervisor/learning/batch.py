@@ -26,6 +26,7 @@ from supervisor.learning.reward import (
     RewardConfig,
     StepTerms,
     classify,
+    segment_distance_m,
     step_terms,
     terminal_reward,
     unit_vectors,
@@ -130,6 +131,8 @@ class LegBatch:
         self._end_pos = np.zeros((n, 3))
         self._end_euler = np.zeros((n, 3))
         self._end_obs = np.zeros((n, 12), dtype=np.float32)
+        # False: the paper's per-axis box bound (training). True: a corridor around each leg (chained legs)
+        self.corridor_bounds = False
 
     # -- legs ----------------------------------------------------------------------------------------------
     @property
@@ -207,7 +210,10 @@ class LegBatch:
         s = self.sim
         pos = s.position_ned_m
         euler = s.euler_rad
-        out = classify(pos[run] - self.target_ned_m[run], euler[run], self.elapsed_s[run], self.config.reward)
+        corridor = segment_distance_m(pos[run], self.start_ned_m[run], self.target_ned_m[run]) \
+            if self.corridor_bounds else None
+        out = classify(pos[run] - self.target_ned_m[run], euler[run], self.elapsed_s[run], self.config.reward,
+                       corridor)
         ended = np.zeros(self.n, dtype=bool)
         ended[run] = out != Outcome.RUNNING
         if ended.any():

@@ -61,7 +61,8 @@ def export(model_path: str | Path, output: str | Path) -> tuple[NumpyPolicy, flo
         wind=dict(meta.get("wind") or {}),
         command=str(meta.get("command") or ""),
         seed=meta.get("seed"),
-        extra={"settings": meta.get("settings", {}), "source": Path(model_path).name},
+        extra={"settings": meta.get("settings", {}), "source": Path(model_path).name,
+               "train_wall_s": meta.get("train_wall_s"), "train_timesteps": meta.get("train_timesteps")},
     )
     policy = numpy_policy_from_model(model, metadata)
     error = max_export_error(model, policy)

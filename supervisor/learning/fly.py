@@ -3,7 +3,9 @@
 This is the paper's operating phase (Algorithm 3) on the batched simulator: each run starts airborne at a
 given state, flies its legs in order with the policy supervising, and moves on to the next leg without
 touching the autopilot (integrators kept). A leg that times out counts as a missed target and the run moves
-on; a tipped or out-of-bounds leg ends the run. Per-run metrics are accumulated every physics step.
+on; a tipped or out-of-bounds leg ends the run. Out of bounds here means leaving the corridor of
+half-width 1.5 * box / 2 around the leg (a leg may be a whole box long, beyond the per-axis training bound).
+Per-run metrics are accumulated every physics step.
 """
 
 from __future__ import annotations
@@ -95,6 +97,7 @@ def fly(runs: Sequence[RunSpec], controller: Controller, config: EpisodeConfig, 
     """
     n = len(runs)
     batch = LegBatch(n, config, seed=seed)
+    batch.corridor_bounds = True  # legs of a path may be a full box long: bound the corridor, not the box
     sim = batch.sim
     params = sim.params
     v_max = v_max_mps if v_max_mps is not None else params.get("WPNAV_SPEED", 300.0) / 100.0

@@ -120,13 +120,17 @@ def step_terms(position0_ned_m: np.ndarray, position1_ned_m: np.ndarray, yaw0_ra
 
 
 def classify(position_error_ned_m: np.ndarray, euler_rad: np.ndarray, elapsed_s: np.ndarray,
-             config: RewardConfig) -> np.ndarray:
+             config: RewardConfig, corridor_distance_m: np.ndarray | None = None) -> np.ndarray:
     """Outcome per vehicle (int array of Outcome values). Precedence when several hold at once: tipped,
     out of bounds, reached, timed out (a crash is never excused by being close).
 
     :param position_error_ned_m: (n, 3) position minus the leg target
     :param euler_rad: (n, 3) roll, pitch, yaw (yaw is ignored)
     :param elapsed_s: (n,) simulated time since the episode began
+    :param corridor_distance_m: (n,) distance to the leg's start-target segment. Given (chained legs of a
+        longer path, which may be up to a box long and so start beyond the per-axis bound), out of bounds
+        means leaving the corridor of half-width 1.5 * box / 2 around the segment; None (training, as the
+        paper) means any |x_i - target_i| > 1.5 * box / 2.
     """
     err = np.asarray(position_error_ned_m, float)
     euler = np.asarray(euler_rad, float)
@@ -136,7 +140,11 @@ def classify(position_error_ned_m: np.ndarray, euler_rad: np.ndarray, elapsed_s:
     outcome[timed_out] = Outcome.TIMEOUT
     reached = np.linalg.norm(err, axis=-1) < config.reach_radius_m
     outcome[reached] = Outcome.REACHED
-    out = np.any(np.abs(err) > config.bound_m, axis=-1) | ~np.all(np.isfinite(err), axis=-1)
+    if corridor_distance_m is None:
+        out = np.any(np.abs(err) > config.bound_m, axis=-1)
+    else:
+        out = ~(np.asarray(corridor_distance_m, float) <= config.bound_m)
+    out |= ~np.all(np.isfinite(err), axis=-1)
     outcome[out] = Outcome.OUT_OF_BOUNDS
     tipped = np.any(np.abs(euler[:, :2]) > config.tip_limit_rad, axis=-1) | ~np.all(np.isfinite(euler), axis=-1)
     outcome[tipped] = Outcome.TIPPED
@@ -165,6 +173,16 @@ def cross_track_error_m(position_ned_m: np.ndarray, start_ned_m: np.ndarray, tar
     u = unit_vectors(start_ned_m, target_ned_m)
     along = np.sum(p * u, axis=-1, keepdims=True)
     return np.linalg.norm(p - along * u, axis=-1)
+
+
+def segment_distance_m(position_ned_m: np.ndarray, start_ned_m: np.ndarray, target_ned_m: np.ndarray) -> np.ndarray:
+    """Distance (m) from each position to the segment start-target (clamped to its ends), (...,)."""
+    p = np.asarray(position_ned_m, float) - np.asarray(start_ned_m, float)
+    d = np.asarray(target_ned_m, float) - np.asarray(start_ned_m, float)
+    length2 = np.sum(d * d, axis=-1, keepdims=True)
+    t = np.clip(np.divide(np.sum(p * d, axis=-1, keepdims=True), length2, out=np.zeros_like(length2),
+                          where=length2 > 0), 0.0, 1.0)
+    return np.linalg.norm(p - t * d, axis=-1)
 
 
 def kinematic_minimum_time_s(length_m: np.ndarray | float, v_max_mps: float, a_max_mpss: float) -> np.ndarray:

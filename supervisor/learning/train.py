@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import math
 import time
+import warnings
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -103,6 +104,14 @@ def build_model(settings: TrainSettings, env: Any, tensorboard_log: str | None =
         activation_fn=torch.nn.Tanh,
         log_std_init=settings.log_std_init,
     )
+    with warnings.catch_warnings():
+        # a rollout that is not a multiple of the minibatch only makes the last minibatch smaller
+        warnings.filterwarnings("ignore", message=".*mini-batch size.*")
+        return _ppo(PPO, settings, env, policy_kwargs, tensorboard_log, verbose)
+
+
+def _ppo(PPO: Any, settings: TrainSettings, env: Any, policy_kwargs: dict, tensorboard_log: str | None,
+         verbose: int) -> Any:
     return PPO(
         "MlpPolicy", env, learning_rate=settings.learning_rate, n_steps=settings.n_steps_per_env,
         batch_size=settings.batch_size, n_epochs=settings.n_epochs, gamma=settings.gamma,
@@ -155,7 +164,10 @@ def train(settings: TrainSettings, output: str | Path, *, command: str = "", pro
     t0 = time.perf_counter()
     model.learn(settings.timesteps, callback=CallbackList(callbacks), progress_bar=progress_bar)
     wall = time.perf_counter() - t0
-    setattr(model, METADATA_ATTR, model_metadata(settings, env.legs.sim.params, command))
+    meta = model_metadata(settings, env.legs.sim.params, command)
+    meta["train_wall_s"] = wall
+    meta["train_timesteps"] = int(model.num_timesteps)
+    setattr(model, METADATA_ATTR, meta)
     model.save(output)
     returns = [ep["r"] for ep in model.ep_info_buffer] if model.ep_info_buffer else [math.nan]
     successes = list(model.ep_success_buffer) if model.ep_success_buffer else [math.nan]

@@ -116,3 +116,18 @@ def test_wind_spec():
     for bad in ("", "5", "5@east", "-1@0", "5-3@0"):
         with pytest.raises(ValueError):
             WindSpec.parse(bad)
+
+
+def test_corridor_bounds_for_chained_legs():
+    from supervisor.learning.reward import segment_distance_m
+
+    start, target = np.array([[18.0, 0, 0]]), np.zeros((1, 3))
+    # 18 m from the target along x: beyond the per-axis training bound, inside the leg's corridor
+    assert classify(start - target, np.zeros((1, 3)), np.zeros(1), CFG)[0] == Outcome.OUT_OF_BOUNDS
+    d = segment_distance_m(start, start, target)
+    assert classify(start - target, np.zeros((1, 3)), np.zeros(1), CFG, d)[0] == Outcome.RUNNING
+    off = np.array([[9.0, 15.5, 0]])
+    np.testing.assert_allclose(segment_distance_m(off, start, target), [15.5])
+    np.testing.assert_allclose(segment_distance_m(np.array([[-2.0, 0, 0]]), start, target), [2.0])
+    assert classify(off - target, np.zeros((1, 3)), np.zeros(1), CFG, segment_distance_m(off, start, target))[0] \
+        == Outcome.OUT_OF_BOUNDS

@@ -1,0 +1,133 @@
+"""Benchmark of the learning stack: `python -m supervisor.learning.bench [--quick] [--train-wind]`.
+
+Prints, measured in this process on this machine:
+* environment throughput, RL steps/s and physics (vehicle) steps/s: the single gymnasium env, and the
+  batched VecEnv at several N, with the ratio to the single env;
+* PPO throughput (RL steps/s of model.learn on the batched VecEnv) and the share of time PPO's own update
+  takes against stepping the environment alone;
+* the wall-clock of training the shipped wind policy: as recorded in supervisor/policies/wind_5n_90.npz
+  when it was trained, and re-measured with --train-wind (same command, takes minutes).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+POLICY_DIR = Path(__file__).resolve().parents[1] / "policies"
+
+
+def _rate(fn, min_s: float) -> tuple[float, int]:
+    """Calls fn() until min_s seconds have passed; returns (calls per second, calls)."""
+    fn()  # warm-up (numba dispatch, caches)
+    n, t0 = 0, time.perf_counter()
+    while True:
+        fn()
+        n += 1
+        dt = time.perf_counter() - t0
+        if dt >= min_s:
+            return n / dt, n
+
+
+def bench_single(min_s: float) -> float:
+    from supervisor.learning.env import WaypointEnv
+
+    env = WaypointEnv()
+    env.reset(seed=0)
+    zero = np.zeros(3, dtype=np.float32)
+
+    def step() -> None:
+        _, _, te, tr, _ = env.step(zero)
+        if te or tr:
+            env.reset()
+
+    rate, _ = _rate(step, min_s)
+    return rate
+
+
+def bench_batched(n_envs: int, min_s: float) -> float:
+    from supervisor.learning.vec_env import BatchedWaypointVecEnv
+
+    venv = BatchedWaypointVecEnv(n_envs, seed=0)
+    venv.reset()
+    zero = np.zeros((n_envs, 3), dtype=np.float32)
+    rate, _ = _rate(lambda: venv.step(zero), min_s)
+    return rate * n_envs
+
+
+def bench_ppo(timesteps: int, n_envs: int) -> float:
+    import torch
+
+    from supervisor.learning.train import TrainSettings, build_model
+    from supervisor.learning.vec_env import BatchedWaypointVecEnv
+
+    torch.set_num_threads(1)
+    settings = TrainSettings(wind="5@90", timesteps=timesteps, n_envs=n_envs, seed=0)
+    env = BatchedWaypointVecEnv(n_envs, settings.episode_config(), seed=0)
+    model = build_model(settings, env)
+    model.learn(2 * settings.rollout_steps)  # warm-up
+    t0 = time.perf_counter()
+    model.learn(timesteps, reset_num_timesteps=False)
+    return timesteps / (time.perf_counter() - t0)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m supervisor.learning.bench", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--quick", action="store_true", help="shorter measurements (noisier)")
+    parser.add_argument("--train-wind", action="store_true",
+                        help="re-run the shipped wind policy's training command and time it (minutes)")
+    args = parser.parse_args(argv)
+    min_s = 1.0 if args.quick else 3.0
+    from supervisor.policy import Contract
+
+    steps_u = Contract().steps_u
+    print(f"learning benchmark (steps_u = {steps_u} physics steps of 10 ms per RL step; 1 process)")
+    single = bench_single(min_s)
+    print(f"  single gymnasium env      : {single:9.0f} RL steps/s  {single * steps_u:11.0f} physics steps/s   1.0x")
+    for n in (16, 64, 256):
+        rate = bench_batched(n, min_s)
+        print(f"  batched VecEnv N = {n:<4d}   : {rate:9.0f} RL steps/s  {rate * steps_u:11.0f} physics steps/s "
+              f"{rate / single:5.1f}x")
+    env16 = bench_batched(16, min_s)
+    ppo = bench_ppo(8_000 if args.quick else 25_000, 16)
+    print(f"  PPO learn, N = 16         : {ppo:9.0f} RL steps/s  (env alone {env16:.0f}/s: PPO updates take "
+          f"{100 * (1 - ppo / env16):.0f} % of training time)")
+    wind = POLICY_DIR / "wind_5n_90.npz"
+    if wind.is_file():
+        from supervisor.policy import NumpyPolicy
+
+        meta = NumpyPolicy.load(wind).metadata
+        wall = meta.extra.get("train_wall_s")
+        steps = meta.extra.get("train_timesteps")
+        if wall:
+            print(f"  shipped wind policy       : trained {steps} RL steps in {wall:.0f} s wall "
+                  f"({wall / 60:.1f} min; goal <= 5 min) by `{meta.command}`")
+        if args.train_wind:
+            import shlex
+            import tempfile
+
+            from supervisor.learning import cli
+
+            cmd = shlex.split(meta.command)[1:]
+            with tempfile.TemporaryDirectory() as tmp:
+                out = cmd.index("-o") + 1 if "-o" in cmd else cmd.index("--output") + 1
+                cmd[out] = str(Path(tmp) / "wind.zip")
+                if "--export" in cmd:
+                    k = cmd.index("--export")
+                    del cmd[k:k + 2]
+                cmd.append("--no-progress")
+                t0 = time.perf_counter()
+                cli.main(cmd)
+                print(f"  re-trained now            : {time.perf_counter() - t0:.0f} s wall")
+    else:
+        print(f"  shipped wind policy       : {wind} not found")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
