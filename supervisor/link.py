@@ -469,12 +469,13 @@ class MavLink:
             data = transport.read()
             if not data:
                 break
-            if transport.datagram:
-                # one datagram is one unit: a garbage datagram must not leave half a frame for the next
+            msgs = self._rx.parse_buffer(data) or []
+            if transport.datagram and self._rx.buf_len() > 0:
+                # one datagram is one unit: a truncated frame must not swallow the start of the next datagram
+                self.stats.rx_bad += 1
                 self._rx.buf = bytearray()
                 self._rx.buf_index = 0
                 self._rx.expected_length = mavlink2.HEADER_LEN_V1 + 2
-            msgs = self._rx.parse_buffer(data) or []
             for m in msgs:
                 if m.get_type() == "BAD_DATA":
                     reason = getattr(m, "reason", "")

@@ -1,0 +1,72 @@
+"""Configuration: defaults, and errors that name the file, the field and what was expected."""
+
+from __future__ import annotations
+
+import pytest
+
+from supervisor.config import SCHEMA, ConfigError, load, validate
+
+
+def test_empty_file_gives_every_default(tmp_path):
+    path = tmp_path / "c.yaml"
+    path.write_text("")
+    cfg = load(path)
+    for section, keys in SCHEMA.items():
+        for key, spec in keys.items():
+            assert cfg.sections[section][key] == spec.default
+
+
+def test_values_override_defaults_and_ints_become_floats(tmp_path):
+    path = tmp_path / "c.yaml"
+    path.write_text("link:\n  url: tcp:127.0.0.1:5760\n  telemetry_rate_hz: 50\nflight:\n  end_action: land\n")
+    cfg = load(path)
+    assert cfg.link["url"] == "tcp:127.0.0.1:5760"
+    assert cfg.link["telemetry_rate_hz"] == 50.0 and isinstance(cfg.link["telemetry_rate_hz"], float)
+    assert cfg.flight["end_action"] == "land"
+    assert cfg.flight["abort_mode"] == "brake"
+
+
+@pytest.mark.parametrize("text, fragment", [
+    ("linky: {}\n", "linky: unknown section"),
+    ("link:\n  speed: 3\n", "link.speed: unknown key"),
+    ("link:\n  sysid: 300\n", "link.sysid: expected an integer 1..255, got 300"),
+    ("link:\n  sysid: true\n", "link.sysid: expected an integer 1..255, got True"),
+    ("flight:\n  end_action: hover\n", "flight.end_action: expected 'loiter', 'land' or 'rtl', got 'hover'"),
+    ("flight:\n  telemetry_timeout_s: -1\n", "flight.telemetry_timeout_s: expected a number > 0, got -1"),
+    ("flight:\n  telemetry_timeout_s: .nan\n", "flight.telemetry_timeout_s: expected a number > 0"),
+    ("policy:\n  scaling_factor: 2\n", "policy.scaling_factor: expected a number in (0, 1]"),
+    ("flight: 3\n", "flight: expected a mapping of keys"),
+    ("- 1\n- 2\n", "top level: expected a mapping"),
+])  # fmt: skip
+def test_errors_name_file_field_and_expectation(tmp_path, text, fragment):
+    path = tmp_path / "bad.yaml"
+    path.write_text(text)
+    with pytest.raises(ConfigError) as err:
+        load(path)
+    assert str(err.value).startswith(str(path))
+    assert fragment in str(err.value)
+
+
+def test_yaml_syntax_error_names_the_line(tmp_path):
+    path = tmp_path / "bad.yaml"
+    path.write_text("link:\n  url: [unclosed\n")
+    with pytest.raises(ConfigError, match=r"bad.yaml: line \d+: not valid YAML"):
+        load(path)
+
+
+def test_missing_file(tmp_path):
+    with pytest.raises(ConfigError, match="no such configuration file"):
+        load(tmp_path / "nope.yaml")
+
+
+def test_example_config_is_valid():
+    from pathlib import Path
+
+    example = Path(__file__).resolve().parents[2] / "deploy" / "config.example.yaml"
+    cfg = load(example)
+    assert cfg.link["url"].startswith("/dev/") or ":" in cfg.link["url"]
+
+
+def test_validate_accepts_none_sections():
+    cfg = validate({"link": None}, "x")
+    assert cfg.link["sysid"] == 1

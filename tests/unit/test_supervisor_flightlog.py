@@ -1,0 +1,75 @@
+"""Flight log round trip, a torn last line, the summary and the plot."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from supervisor.flightlog import FlightLog, read_log
+from supervisor.plot import plot_flight, summarize
+
+
+def _write_flight(directory):
+    log = FlightLog(directory, name="f")
+    legs = [{"index": 0, "start_ned_m": [0, 0, -10], "target_ned_m": [10, 0, -10], "item_seq": 1,
+             "is_item_end": True, "corridor_half_width_m": 10, "acceptance_radius_m": 0.6},
+            {"index": 1, "start_ned_m": [10, 0, -10], "target_ned_m": [10, 10, -10], "item_seq": 2,
+             "is_item_end": True, "corridor_half_width_m": 10, "acceptance_radius_m": 0.6}]
+    log.write("start", 0.0, legs=legs, policy=True)
+    for i in range(21):
+        leg = 0 if i <= 10 else 1
+        pos = np.array([i, 0.3, -10.0]) if leg == 0 else np.array([10.0, i - 10, -10.0])
+        log.write("telemetry", i * 0.5, leg=leg, position_ned_m=pos, velocity_ned_mps=np.zeros(3))
+        log.write("setpoint", i * 0.5, leg=leg, offset_ned_m=np.array([0.1, -0.2, np.nan]),
+                  setpoint_ned_m=pos + 1, observation=None, action=None)
+        if i in (10, 20):
+            log.write("event", i * 0.5, event="leg_reached", leg=leg)
+    log.write("end", 10.0, outcome="completed", error="")
+    log.close()
+    return log.path
+
+
+def test_roundtrip_and_summary(tmp_path):
+    path = _write_flight(tmp_path)
+    records = read_log(path)
+    assert records[0]["kind"] == "start" and records[-1]["kind"] == "end"
+    assert records[2]["offset_ned_m"][2] is None  # NaN is written as null, the file stays JSON
+    s = summarize(records)
+    assert s["waypoints_reached"] == 2 and s["waypoints"] == 2 and s["outcome"] == "completed"
+    assert s["cross_track_max_m"] == pytest.approx(0.3)
+    assert s["flight_time_s"] == pytest.approx(10.0)
+
+
+def test_torn_last_line_is_skipped_but_a_torn_middle_is_an_error(tmp_path):
+    path = _write_flight(tmp_path)
+    text = path.read_text()
+    path.write_text(text + '{"t": 1, "kind": "tel')
+    assert read_log(path)[-1]["kind"] == "end"
+    lines = text.splitlines()
+    lines[3] = lines[3][:10]
+    path.write_text("\n".join(lines))
+    with pytest.raises(ValueError, match="line 4 is not JSON"):
+        read_log(path)
+
+
+def test_plot_writes_a_png(tmp_path):
+    path = _write_flight(tmp_path)
+    out = tmp_path / "flight.png"
+    summary = plot_flight(path, out)
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert summary["waypoints_reached"] == 2
+
+
+def test_plot_refuses_a_log_without_legs(tmp_path):
+    log = FlightLog(tmp_path, name="empty")
+    log.write("event", None, event="state")
+    log.close()
+    with pytest.raises(ValueError, match="no 'start' record"):
+        plot_flight(log.path, tmp_path / "x.png")
+
+
+def test_names_never_collide(tmp_path):
+    a, b = FlightLog(tmp_path, name="same"), FlightLog(tmp_path, name="same")
+    assert a.path != b.path
+    a.close()
+    b.close()
