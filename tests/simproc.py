@@ -320,11 +320,13 @@ class SimBridge:
         source_component: int = 190,
         timeout_s: float = 10.0,
         send_heartbeat: bool = True,
+        mav_type: int = 6,
     ) -> Any:
         """A pymavlink connection to endpoint ``i`` that has already seen the vehicle's HEARTBEAT.
 
-        :param send_heartbeat: send our own GCS HEARTBEAT while waiting (needed for the sim to learn the
+        :param send_heartbeat: send our own HEARTBEAT while waiting (needed for the sim to learn the
             address of a udpout client; also what a GCS does).
+        :param mav_type: the MAV_TYPE of those heartbeats: 6 GCS, 18 ONBOARD_CONTROLLER for a companion.
         :raises SimBridgeError: when no vehicle HEARTBEAT arrives within ``timeout_s``.
         """
         mavutil = _mavutil()
@@ -340,7 +342,7 @@ class SimBridge:
         nudged = False
         while time.monotonic() < deadline:
             if send_heartbeat and time.monotonic() >= next_hb:
-                send_gcs_heartbeat(conn)
+                send_gcs_heartbeat(conn, mav_type)
                 next_hb = time.monotonic() + 0.5
             if self.lockstep and not nudged and time.monotonic() - start > 1.0:
                 # frozen simulated time may mean no HEARTBEAT is due: a zero-length step changes no state
@@ -363,10 +365,10 @@ class SimBridge:
         return advance(conn, sim_s, timeout_s)
 
 
-def send_gcs_heartbeat(conn: Any) -> None:
-    """One HEARTBEAT as a ground station sends it (type GCS, autopilot INVALID)."""
+def send_gcs_heartbeat(conn: Any, mav_type: int = 6) -> None:
+    """One HEARTBEAT as a ground station (type 6 GCS) or companion (18) sends it, autopilot INVALID."""
     mavutil = _mavutil()
-    conn.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_GCS, mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+    conn.mav.heartbeat_send(mav_type, mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
 
 
 def command_long(

@@ -1,0 +1,872 @@
+"""Every behaviour issue 3 lists, one test each, with pymavlink as the client over real loopback sockets.
+
+Expected behaviour is ArduPilot Copter 4.6's (ArduCopter/GCS_Mavlink.cpp, mode_guided.cpp, takeoff.cpp,
+libraries/GCS_MAVLink/MissionItemProtocol.cpp, AP_Arming) and DESIGN.md section 5; where the reference
+recording shows it, the recording is the authority. Flight tests run sim-bridge in lock-step so they
+take a fraction of their simulated duration and are deterministic.
+"""
+
+from __future__ import annotations
+
+import math
+import socket
+import struct
+import time
+from typing import Any
+
+import pytest
+
+from tests.interop.mavdriver import (
+    AUTO,
+    BRAKE,
+    GUIDED,
+    LAND,
+    LANDED_ON_GROUND,
+    LOITER,
+    MASK_ACCEL,
+    MASK_POS_VEL,
+    MASK_POSITION,
+    MASK_VELOCITY,
+    MAV_RESULT_ACCEPTED,
+    MAV_RESULT_DENIED,
+    MAV_RESULT_FAILED,
+    MAV_RESULT_UNSUPPORTED,
+    RTL,
+    SAFETY_ARMED,
+    STABILIZE,
+    Driver,
+    horizontal_distance_m,
+    speed_mps,
+)
+from tests.simproc import SimBridge, _mavutil, recv_match_deadline
+
+GUIDED_ENABLED_MODES = {AUTO, GUIDED, LOITER, RTL, 16, BRAKE}  # GCS_MAVLINK_Copter::base_mode()
+MAV_MISSION_ACCEPTED, MAV_MISSION_DENIED, MAV_MISSION_OPERATION_CANCELLED = 0, 14, 24
+MAV_FRAME_GLOBAL, MAV_FRAME_GLOBAL_RELATIVE_ALT = 0, 3
+MAV_FRAME_GLOBAL_INT, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT = 5, 6
+M_PER_DEG_LAT = 111_320.0
+
+
+def mavlink() -> Any:
+    return _mavutil().mavlink
+
+
+# --- fixtures ---------------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def ground():
+    """A lock-step vehicle that stays on the ground (protocol, parameter, mode and arming tests)."""
+    with SimBridge(lockstep=True, seed=2) as sim:
+        drv = Driver(sim, sim.connect())
+        drv.request_standard_streams()
+        yield drv
+
+
+class Flight:
+    """A lock-step vehicle for flight tests; ``hover()`` brings it back to a known GUIDED hover."""
+
+    def __init__(self, sim: SimBridge, drv: Driver) -> None:
+        self.sim = sim
+        self.drv = drv
+
+    def hover(self, at: tuple[float, float, float] = (0.0, 0.0, -10.0), yaw_rad: float | None = None) -> Any:
+        drv = self.drv
+        if not drv.armed() or drv.landed_state() == LANDED_ON_GROUND:
+            if drv.mode() != GUIDED:
+                assert drv.set_mode(GUIDED).result == MAV_RESULT_ACCEPTED
+            drv.arm_when_ready()
+            drv.takeoff(-at[2])
+        if drv.mode() != GUIDED:
+            ack = drv.set_mode(GUIDED)
+            assert ack.result == MAV_RESULT_ACCEPTED, f"GUIDED refused in flight: {ack}"
+        if yaw_rad is None:
+            drv.local_target(1, MASK_POSITION, pos=at)
+        else:
+            drv.local_target(1, MASK_POSITION & ~0x0400, pos=at, yaw=yaw_rad)  # yaw bit cleared: yaw used
+        drv.run_until(lambda: (p := drv.position()) is not None and math.dist((p.x, p.y, p.z), at) < 0.3,
+                      60.0, f"hovering at {at}")
+        return drv.wait_settled()
+
+    def home(self) -> Any:
+        home = self.drv.last("HOME_POSITION")
+        assert home is not None, "no HOME_POSITION (requested at 1 Hz)"
+        return home
+
+
+@pytest.fixture(scope="module")
+def flight():
+    with SimBridge(listen=["tcp", "udpin"], lockstep=True, seed=3) as sim:
+        drv = Driver(sim, sim.connect(0))
+        drv.request_standard_streams()
+        yield Flight(sim, drv)
+
+
+def wait_mode(drv: Driver, mode: int, max_sim_s: float = 3.0) -> Any:
+    return drv.wait("HEARTBEAT", lambda m: m.get_srcComponent() == 1 and m.custom_mode == mode, max_sim_s=max_sim_s,
+                    what=f"a HEARTBEAT with custom_mode {mode}").msg
+
+
+def ensure_position_estimate(drv: Driver) -> Any:
+    return drv.run_until(drv.position, 90.0, "LOCAL_POSITION_NED (the EKF position estimate)")
+
+
+def wait_other(drv: Driver, other: Any, mtype: str, condition=None, max_sim_s: float = 3.0, what: str = "") -> Any:
+    """A message on a second connection ``other`` while ``drv`` keeps lock-step time moving."""
+    end = drv.t_s + max_sim_s
+    while True:
+        msg = other.recv_match(type=mtype, blocking=True, timeout=0.05)
+        while msg is not None:
+            if condition is None or condition(msg):
+                return msg
+            msg = other.recv_match(type=mtype, blocking=False)
+        if drv.t_s >= end:
+            raise AssertionError(f"no {what or mtype} on the second connection within {max_sim_s} simulated s"
+                                 f"\n--- sim-bridge stderr (tail) ---\n{drv.sim.log_tail()}")
+        drv.step()
+
+
+# --- HEARTBEAT, streams, messages ---------------------------------------------------------------------------
+def test_heartbeat_fields_on_the_ground(ground):
+    drv = ground
+    drv.run_for(3.0)
+    hbs = [r for r in drv.find("HEARTBEAT") if r.msg.get_srcComponent() == 1]
+    assert len(hbs) >= 3
+    for r in hbs:
+        m = r.msg
+        assert (m.get_srcSystem(), m.type, m.autopilot, m.mavlink_version) == (1, 14, 3, 3), m
+        assert m.base_mode & 0x51 == 0x51 and not m.base_mode & SAFETY_ARMED, m
+        assert m.system_status == 3, f"on the ground, disarmed: system_status {m.system_status}, expected STANDBY 3"
+    gaps = [b.t_s - a.t_s for a, b in zip(hbs, hbs[1:], strict=False)]
+    assert all(0.5 <= g <= 1.5 for g in gaps[1:]), f"HEARTBEAT spacing in simulated s: {gaps}"
+
+
+@pytest.fixture(scope="module")
+def fresh():
+    """A lock-step vehicle nobody has asked for any stream yet."""
+    with SimBridge(lockstep=True, seed=4) as sim:
+        yield Driver(sim, sim.connect())
+
+
+def test_streams_are_off_until_requested(fresh):
+    drv = fresh
+    drv.run_for(4.0)
+    streamed = {r.type for r in drv.log} - {"HEARTBEAT", "STATUSTEXT", "PARAM_VALUE", "TIMESYNC"}
+    assert not streamed, f"sent without being asked: {sorted(streamed)}"
+
+
+def test_request_data_stream_groups(fresh):
+    """REQUEST_DATA_STREAM groups as ArduPilot's GCS_MAVLINK streams (POSITION, EXTRA1, EXTRA2, EXTRA3)."""
+    drv = fresh
+    groups = {6: {"GLOBAL_POSITION_INT"}, 10: {"ATTITUDE"}, 11: {"VFR_HUD"}, 12: {"BATTERY_STATUS"}}
+    for stream_id in groups:
+        drv.conn.mav.request_data_stream_send(1, 1, stream_id, 4, 1)
+    drv.run_for(0.5)
+    cursor = drv.mark()
+    drv.run_for(5.0)
+    counts = {t: len(drv.find(t, since=cursor)) for names in groups.values() for t in names}
+    for t, n in counts.items():
+        assert 14 <= n <= 26, f"{t}: {n} messages in 5 simulated s after REQUEST_DATA_STREAM at 4 Hz"
+    for stream_id in groups:
+        drv.conn.mav.request_data_stream_send(1, 1, stream_id, 0, 0)  # stop
+    drv.run_for(1.0)
+    cursor = drv.mark()
+    drv.run_for(3.0)
+    still = {t for names in groups.values() for t in names if drv.find(t, since=cursor)}
+    assert not still, f"still streaming after REQUEST_DATA_STREAM start_stop=0: {still}"
+
+
+def test_set_message_interval_exact_rate_and_disable(ground):
+    drv = ground
+    assert drv.set_interval(30, 25.0).result == MAV_RESULT_ACCEPTED
+    drv.run_for(0.5)
+    cursor = drv.mark()
+    drv.run_for(4.0)
+    stamps = [r.msg.time_boot_ms for r in drv.find("ATTITUDE", since=cursor)]
+    assert 90 <= len(stamps) <= 110, f"{len(stamps)} ATTITUDE in 4 simulated s at 25 Hz"
+    ack = drv.command(511, [30, -1])  # -1 disables
+    assert ack.result == MAV_RESULT_ACCEPTED
+    drv.run_for(0.3)
+    cursor = drv.mark()
+    drv.run_for(2.0)
+    assert not drv.find("ATTITUDE", since=cursor), "ATTITUDE still streamed after interval -1"
+    assert drv.set_interval(30, 10.0).result == MAV_RESULT_ACCEPTED
+
+
+def test_timestamps_are_simulated_time(ground):
+    drv = ground
+    drv.run_for(1.0)
+    att = drv.last("ATTITUDE")
+    assert att is not None
+    # lock-step: the vehicle's clock is the simulated time we advanced (plus whatever it ran before us)
+    assert att.time_boot_ms / 1000 == pytest.approx(drv.t_s, abs=1.0), (att.time_boot_ms, drv.t_s)
+    before = att.time_boot_ms
+    drv.run_for(2.0)
+    assert drv.last("ATTITUDE").time_boot_ms - before == pytest.approx(2000, abs=150)
+    ack = drv.command(512, [2])  # REQUEST_MESSAGE SYSTEM_TIME
+    assert ack.result == MAV_RESULT_ACCEPTED
+    st = drv.wait("SYSTEM_TIME", since=0, max_sim_s=1.0).msg
+    assert st.time_boot_ms / 1000 == pytest.approx(drv.t_s, abs=1.0)
+
+
+def test_request_message_and_autopilot_capabilities(ground):
+    drv = ground
+    for command, params in ((512, [148]), (520, [1])):
+        cursor = drv.mark()
+        ack = drv.command(command, params)
+        assert ack.result == MAV_RESULT_ACCEPTED, f"command {command} answered {ack.result}"
+        av = drv.wait("AUTOPILOT_VERSION", since=cursor, max_sim_s=1.0).msg
+        assert av.capabilities & 4, f"AUTOPILOT_VERSION.capabilities {av.capabilities:#x} lacks MISSION_INT (4)"
+    ensure_position_estimate(drv)
+    for msg_id, name in ((242, "HOME_POSITION"), (49, "GPS_GLOBAL_ORIGIN")):
+        cursor = drv.mark()
+        ack = drv.command(512, [msg_id])
+        assert ack.result == MAV_RESULT_ACCEPTED, f"REQUEST_MESSAGE {name} answered {ack.result}"
+        drv.wait(name, since=cursor, max_sim_s=1.0, what=f"{name} after REQUEST_MESSAGE")
+
+
+def test_sys_status_sensor_bits(ground):
+    drv = ground
+    ensure_position_estimate(drv)
+    drv.run_for(1.5)
+    ss = drv.last("SYS_STATUS")
+    assert ss is not None
+    for bit, name in ((1, "gyro"), (2, "accel"), (4, "mag"), (32, "GPS"), (1 << 28, "PREARM_CHECK")):
+        assert ss.onboard_control_sensors_present & bit, f"SYS_STATUS: {name} not present"
+        assert ss.onboard_control_sensors_enabled & bit, f"SYS_STATUS: {name} not enabled"
+    for bit, name in ((1, "gyro"), (2, "accel"), (4, "mag"), (32, "GPS")):
+        assert ss.onboard_control_sensors_health & bit, f"SYS_STATUS: {name} not healthy"
+
+
+def test_unknown_commands_are_unsupported(ground):
+    drv = ground
+    assert drv.command(31999).result == MAV_RESULT_UNSUPPORTED
+    assert drv.command_int(31999, 0).result == MAV_RESULT_UNSUPPORTED
+
+
+# --- parameters ---------------------------------------------------------------------------------------------
+def test_param_read_by_name_and_index_and_set(ground):
+    drv = ground
+    by_name = drv.param_read("DISARM_DELAY")
+    original_speed = drv.param_read("WPNAV_SPEED").param_value
+    assert by_name.param_value == pytest.approx(10.0)
+    cursor = drv.mark()
+    drv.conn.mav.param_request_read_send(1, 1, b"", 0)
+    by_index = drv.wait("PARAM_VALUE", since=cursor, max_sim_s=1.0, what="PARAM_VALUE for index 0").msg
+    assert by_index.param_index == 0 and by_index.param_count == by_name.param_count
+    echo = drv.param_set("WPNAV_SPEED", 250.0)
+    assert echo.param_value == pytest.approx(250.0)
+    assert drv.param_read("WPNAV_SPEED").param_value == pytest.approx(250.0)
+    # unknown names and NaN values are ignored as ArduPilot ignores them (no PARAM_VALUE, nothing changes)
+    cursor = drv.mark()
+    drv.conn.mav.param_set_send(1, 1, b"NO_SUCH_PARAM", 1.0, 9)
+    drv.conn.mav.param_set_send(1, 1, b"WPNAV_SPEED", float("nan"), 9)
+    drv.run_for(1.0)
+    assert not drv.find("PARAM_VALUE", lambda m: m.param_id == "NO_SUCH_PARAM", since=cursor)
+    assert drv.param_read("WPNAV_SPEED").param_value == pytest.approx(250.0)
+    drv.param_set("WPNAV_SPEED", original_speed)
+
+
+def test_param_list_over_a_second_connection_is_complete(ground):
+    drv = ground
+    cursor = drv.mark()
+    drv.conn.mav.param_request_list_send(1, 1)
+    first = drv.wait("PARAM_VALUE", lambda m: m.param_index != 65535, since=cursor, max_sim_s=2.0).msg
+    count = first.param_count
+    drv.run_until(lambda: len({r.msg.param_index for r in drv.find("PARAM_VALUE", since=cursor)}) >= count,
+                  20.0, f"{count} PARAM_VALUEs")
+    names = {r.msg.param_id for r in drv.find("PARAM_VALUE", since=cursor)}
+    for needed in ("GUID_TIMEOUT", "DISARM_DELAY", "FS_GCS_ENABLE", "FS_GCS_TIMEOUT", "SYSID_MYGCS",
+                   "SIM_WIND_SPD", "SIM_WIND_DIR", "SIM_WIND_TURB", "PSC_POSXY_P", "ATC_RAT_RLL_P", "RTL_ALT"):
+        assert needed in names, f"{needed} missing from the parameter list"
+
+
+def test_cli_wind_flag_is_visible_as_sim_wind_params():
+    with SimBridge(lockstep=True, seed=6, wind="5@90") as sim:
+        drv = Driver(sim, sim.connect())
+        assert drv.param_read("SIM_WIND_DIR").param_value == pytest.approx(90.0)
+        assert drv.param_read("SIM_WIND_SPD").param_value > 0
+
+
+# --- modes and arming ---------------------------------------------------------------------------------------
+def test_modes_on_the_ground_heartbeat_follows(ground):
+    drv = ground
+    ensure_position_estimate(drv)
+    for mode in (GUIDED, LOITER, BRAKE, RTL, LAND, STABILIZE):
+        ack = drv.set_mode(mode)
+        assert ack.result == MAV_RESULT_ACCEPTED, f"DO_SET_MODE {mode} on the ground answered {ack.result}"
+        hb = wait_mode(drv, mode)
+        expected = 0x51 | (0x08 if mode in GUIDED_ENABLED_MODES else 0)
+        assert hb.base_mode == expected, f"mode {mode}: base_mode {hb.base_mode:#x}, ArduPilot {expected:#x}"
+
+
+def test_unknown_mode_and_auto_without_mission_fail(ground):
+    drv = ground
+    assert drv.set_mode(99).result == MAV_RESULT_FAILED
+    # ModeAuto::init refuses without a mission (num_commands() <= 1, i.e. home only)
+    drv.conn.mav.mission_clear_all_send(1, 1, 0)
+    drv.wait("MISSION_ACK", max_sim_s=1.0, what="MISSION_ACK of MISSION_CLEAR_ALL")
+    assert drv.set_mode(AUTO).result == MAV_RESULT_FAILED
+    assert drv.mode() != AUTO
+
+
+def test_set_mode_message_changes_mode(ground):
+    drv = ground
+    drv.conn.mav.set_mode_send(1, 1, GUIDED)  # base_mode CUSTOM_MODE_ENABLED, custom_mode GUIDED
+    wait_mode(drv, GUIDED)
+    drv.conn.mav.set_mode_send(1, 1, STABILIZE)
+    wait_mode(drv, STABILIZE)
+
+
+def test_arming_refused_in_modes_that_are_not_armable(ground):
+    drv = ground
+    ensure_position_estimate(drv)
+    for mode, name in ((BRAKE, "BRAKE"), (LAND, "LAND"), (RTL, "RTL")):
+        assert drv.set_mode(mode).result == MAV_RESULT_ACCEPTED
+        cursor = drv.mark()
+        ack = drv.arm()
+        assert ack.result == MAV_RESULT_FAILED, f"arming in {name} answered {ack.result}"
+        drv.run_for(0.2)
+        texts = [(sev, text) for _, sev, text in drv.texts(since=cursor)]
+        assert (2, f"Arm: {name} mode not armable") in texts, f"refusal texts in {name}: {texts}"
+        assert not drv.armed()
+    assert drv.set_mode(STABILIZE).result == MAV_RESULT_ACCEPTED
+
+
+def test_force_arm_and_disarm_values(ground):
+    drv = ground
+    assert drv.set_mode(STABILIZE).result == MAV_RESULT_ACCEPTED
+    ack = drv.arm(force=True)
+    assert ack.result == MAV_RESULT_ACCEPTED, f"force arm (2989) answered {ack.result}"
+    drv.run_until(drv.armed, 2.0, "HEARTBEAT showing SAFETY_ARMED")
+    ack = drv.disarm(force=True)
+    assert ack.result == MAV_RESULT_ACCEPTED, f"force disarm (21196) answered {ack.result}"
+    drv.run_until(lambda: not drv.armed(), 2.0, "HEARTBEAT without SAFETY_ARMED")
+
+
+def test_auto_disarm_after_disarm_delay(ground):
+    drv = ground
+    ensure_position_estimate(drv)
+    assert drv.param_set("DISARM_DELAY", 3, param_type=2).param_value == pytest.approx(3)
+    try:
+        assert drv.set_mode(GUIDED).result == MAV_RESULT_ACCEPTED
+        drv.arm_when_ready()
+        armed_at = drv.t_s
+        drv.run_until(lambda: not drv.armed(), 10.0, "auto-disarm on the ground after DISARM_DELAY 3 s")
+        assert 2.5 <= drv.t_s - armed_at <= 4.5, f"disarmed {drv.t_s - armed_at:.1f} s after arming, DISARM_DELAY 3"
+        assert any(text == "Disarming motors" for _, _, text in drv.texts())
+    finally:
+        drv.param_set("DISARM_DELAY", 10, param_type=2)
+
+
+# --- take-off -----------------------------------------------------------------------------------------------
+def test_takeoff_denied_and_failed_cases(flight):
+    drv = flight.drv
+    if drv.armed():
+        pytest.fail("flight fixture must start on the ground for this test (it is the first flight test)")
+    assert drv.set_mode(GUIDED).result == MAV_RESULT_ACCEPTED
+    assert drv.command(22, [0, 0, 0, 0, 0, 0, 10]).result == MAV_RESULT_FAILED, "takeoff while disarmed"
+    drv.arm_when_ready()
+    assert drv.command(22, [0, 0, 0, 0, 0, 0, 0]).result == MAV_RESULT_FAILED, "takeoff to 0 m (not above)"
+    # COMMAND_INT NAV_TAKEOFF must be in MAV_FRAME_GLOBAL_RELATIVE_ALT (3); other frames are DENIED
+    assert drv.command_int(22, MAV_FRAME_GLOBAL, z=10).result == MAV_RESULT_DENIED
+    assert drv.command_int(22, MAV_FRAME_GLOBAL_RELATIVE_ALT, z=8).result == MAV_RESULT_ACCEPTED
+    drv.run_until(lambda: (p := drv.position()) is not None and -p.z > 7.6, 40.0, "COMMAND_INT take-off to 8 m")
+    assert drv.command(22, [0, 0, 0, 0, 0, 0, 15]).result == MAV_RESULT_FAILED, "takeoff while flying"
+
+
+# --- GUIDED targets -----------------------------------------------------------------------------------------
+def body_goal(drv: Driver, start: Any, forward_m: float, right_m: float, down_m: float = 0.0) -> tuple:
+    """Where a BODY_* offset (forward, right, down) from ``start`` lands, rotated by the yaw now."""
+    yaw = drv.last("ATTITUDE").yaw
+    return (start.x + forward_m * math.cos(yaw) - right_m * math.sin(yaw),
+            start.y + forward_m * math.sin(yaw) + right_m * math.cos(yaw), start.z + down_m)
+
+
+def test_local_ned_frames_and_body_rotation(flight):
+    drv = flight.drv
+    flight.hover((0, 0, -10), yaw_rad=math.pi / 2)  # face east
+    drv.run_until(lambda: abs(drv.last("ATTITUDE").yaw - math.pi / 2) < 0.05, 20.0, "yaw 90 deg")
+    start = drv.wait_settled()
+    goal = body_goal(drv, start, 5, 0)
+    assert goal[1] - start.y == pytest.approx(5, abs=0.3)  # forward is east when facing east
+    drv.local_target(9, MASK_POSITION, pos=(5, 0, 0))  # BODY_OFFSET_NED: 5 m forward
+    drv.run_until(lambda: math.dist(((p := drv.position()).x, p.y, p.z), goal) < 0.4, 20.0, f"BODY_OFFSET to {goal}")
+    start = drv.wait_settled()
+    drv.local_target(7, MASK_POSITION, pos=(3, 0, -2))  # LOCAL_OFFSET_NED: offset in NED, not rotated
+    goal = (start.x + 3, start.y, start.z - 2)
+    drv.run_until(lambda: math.dist(((p := drv.position()).x, p.y, p.z), goal) < 0.4, 20.0, f"LOCAL_OFFSET to {goal}")
+    start = drv.wait_settled()
+    goal = body_goal(drv, start, 0, -4)
+    drv.local_target(8, MASK_POSITION, pos=(0, -4, 0))  # BODY_NED: offset from here, rotated (4 m left)
+    drv.run_until(lambda: math.dist(((p := drv.position()).x, p.y, p.z), goal) < 0.4, 20.0, f"BODY_NED to {goal}")
+    pt = drv.last("POSITION_TARGET_LOCAL_NED")
+    assert pt.coordinate_frame == 1 and (pt.x, pt.y) == pytest.approx(goal[:2], abs=0.3)
+
+
+def test_position_targets_persist(flight):
+    drv = flight.drv
+    flight.hover((0, 0, -10))
+    drv.local_target(1, MASK_POSITION, pos=(6, -3, -9))
+    drv.run_for(20.0)  # far beyond GUID_TIMEOUT: a position target does not expire
+    p = drv.wait_settled()
+    assert math.dist((p.x, p.y, p.z), (6, -3, -9)) < 0.3
+
+
+def test_velocity_target_times_out_after_guid_timeout_param(flight):
+    drv = flight.drv
+    flight.hover((0, 0, -10))
+    assert drv.param_set("GUID_TIMEOUT", 1.5).param_value == pytest.approx(1.5)
+    try:
+        drv.local_target(1, MASK_VELOCITY, vel=(0, 1.5, 0))
+        sent = drv.t_s
+        drv.run_until(lambda: (pt := drv.last("POSITION_TARGET_LOCAL_NED")) is not None and pt.vy > 1.4, 1.0,
+                      "velocity target 1.5 m/s east reported")
+        drv.run_until(lambda: abs(drv.last("POSITION_TARGET_LOCAL_NED").vy) < 1e-3, 5.0, "velocity target expiring")
+        assert 1.2 <= drv.t_s - sent <= 2.1, f"velocity target expired after {drv.t_s - sent:.2f} s, GUID_TIMEOUT 1.5"
+        stop = drv.wait_settled(max_sim_s=10.0)
+        drv.run_for(5.0)
+        assert horizontal_distance_m(drv.position(), (stop.x, stop.y)) < 0.5, "drifted after braking"
+    finally:
+        drv.param_set("GUID_TIMEOUT", 3.0)
+
+
+@pytest.mark.parametrize(
+    ("mask", "kwargs", "what"),
+    [
+        (MASK_POS_VEL, {"pos": (8, 4, -10), "vel": (0, 0, 0)}, "position + velocity"),
+        (0x0C00, {"pos": (8, 4, -10), "vel": (0, 0, 0), "acc": (0, 0, 0)}, "position + velocity + acceleration"),
+    ],
+)
+def test_accepted_position_masks_reach_the_target(flight, mask, kwargs, what):
+    drv = flight.drv
+    flight.hover((0, 0, -10))
+    drv.local_target(1, mask, **kwargs)
+    drv.run_until(lambda: math.dist(((p := drv.position()).x, p.y, p.z), (8, 4, -10)) < 0.5, 30.0, f"{what} target")
+
+
+def test_acceleration_target_accelerates_then_times_out(flight):
+    drv = flight.drv
+    flight.hover((0, 0, -10))
+    drv.local_target(1, MASK_ACCEL, acc=(1.0, 0, 0))
+    drv.run_for(1.5)
+    p = drv.position()
+    assert p.vx > 0.5, f"acceleration target 1 m/s² north: vx {p.vx:.2f} m/s after 1.5 s"
+    drv.run_for(3.0)  # GUID_TIMEOUT passes: the vehicle brakes
+    drv.wait_settled(max_sim_s=15.0)
+
+
+@pytest.mark.parametrize(
+    ("frame", "mask", "kwargs", "what"),
+    [
+        (2, MASK_POSITION, {"pos": (0, 0, -10)}, "unsupported frame MAV_FRAME_MISSION"),
+        (0, MASK_POSITION, {"pos": (0, 0, -10)}, "unsupported frame MAV_FRAME_GLOBAL"),
+        (1, 0x0FFF, {}, "mask ignoring everything"),
+        (1, MASK_VELOCITY, {"vel": (float("nan"), 0, 0)}, "NaN velocity"),
+        (1, MASK_VELOCITY, {"vel": (2000.0, 0, 0)}, "absurd velocity (> 1000 m/s)"),
+        (1, MASK_ACCEL | 0x0200, {"acc": (1, 0, 0)}, "force bit with acceleration used"),
+    ],
+)
+def test_invalid_target_stops_the_vehicle(flight, frame, mask, kwargs, what):
+    drv = flight.drv
+    flight.hover((0, 0, -10))
+    drv.local_target(1, MASK_VELOCITY, vel=(2, 0, 0))
+    drv.run_until(lambda: drv.position().vx > 1.5, 5.0, "moving north at 2 m/s")
+    drv.local_target(frame, mask, **kwargs)
+    bad_at = drv.t_s
+    drv.run_until(lambda: speed_mps(drv.position()) < 0.3, 5.0, f"stopping after a target with {what}")
+    assert drv.t_s - bad_at < 2.6, f"took {drv.t_s - bad_at:.1f} s to stop: ArduPilot stops at once (not GUID_TIMEOUT)"
+    stop = drv.wait_settled()
+    drv.run_for(3.0)
+    assert horizontal_distance_m(drv.position(), (stop.x, stop.y)) < 0.5, "did not hold position after stopping"
+
+
+def test_targets_are_ignored_outside_guided(flight):
+    drv = flight.drv
+    here = flight.hover((0, 0, -10))
+    assert drv.set_mode(LOITER).result == MAV_RESULT_ACCEPTED
+    drv.local_target(1, MASK_POSITION, pos=(30, 30, -20))
+    drv.local_target(1, MASK_VELOCITY, vel=(3, 0, 0))
+    drv.run_for(5.0)
+    p = drv.position()
+    assert math.dist((p.x, p.y, p.z), (here.x, here.y, here.z)) < 0.5, "moved on a target sent in LOITER"
+    assert drv.set_mode(GUIDED).result == MAV_RESULT_ACCEPTED
+
+
+def test_global_int_targets_relative_and_amsl_altitudes(flight):
+    drv = flight.drv
+    flight.hover((0, 0, -10))
+    home = flight.home()
+    lat = home.latitude + int(10 / M_PER_DEG_LAT * 1e7)
+    drv.global_target(MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, MASK_POSITION, lat, home.longitude, 12.0)
+    drv.run_until(lambda: math.dist(((p := drv.position()).x, p.y, p.z), (10, 0, -12)) < 0.5, 30.0,
+                  "frame 6 target 10 m north at 12 m above home")
+    drv.global_target(MAV_FRAME_GLOBAL_INT, MASK_POSITION, home.latitude, home.longitude, home.altitude / 1000 + 8)
+    drv.run_until(lambda: math.dist(((p := drv.position()).x, p.y, p.z), (0, 0, -8)) < 0.5, 30.0,
+                  "frame 5 target over home at AMSL home + 8 m")
+    drv.global_target(MAV_FRAME_GLOBAL_RELATIVE_ALT, MASK_POSITION, lat, home.longitude, 9.0)  # frame 3 = 6
+    drv.run_until(lambda: math.dist(((p := drv.position()).x, p.y, p.z), (10, 0, -9)) < 0.5, 30.0,
+                  "frame 3 target 10 m north at 9 m above home")
+
+
+def test_do_reposition_flies_there_and_bad_coordinates_are_denied(flight):
+    drv = flight.drv
+    flight.hover((0, 0, -10))
+    home = flight.home()
+    lat = home.latitude + int(-8 / M_PER_DEG_LAT * 1e7)
+    ack = drv.command_int(192, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, params=[-1, 1, 0, float("nan")], x=lat,
+                          y=home.longitude, z=10.0)
+    assert ack.result == MAV_RESULT_ACCEPTED, f"DO_REPOSITION answered {ack.result}"
+    drv.run_until(lambda: math.dist(((p := drv.position()).x, p.y, p.z), (-8, 0, -10)) < 0.5, 30.0,
+                  "DO_REPOSITION 8 m south")
+    bad = drv.command_int(192, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, params=[-1, 1, 0, float("nan")], x=int(95e7),
+                          y=home.longitude, z=10.0)
+    assert bad.result == MAV_RESULT_DENIED, f"DO_REPOSITION to latitude 95 deg answered {bad.result}"
+
+
+# --- modes in flight ----------------------------------------------------------------------------------------
+@pytest.mark.parametrize("mode", [BRAKE, LOITER])
+def test_brake_and_loiter_hold_position(flight, mode):
+    drv = flight.drv
+    flight.hover((0, 0, -10))
+    drv.local_target(1, MASK_VELOCITY, vel=(2, 0, 0))
+    drv.run_until(lambda: drv.position().vx > 1.5, 5.0, "moving north at 2 m/s")
+    assert drv.set_mode(mode).result == MAV_RESULT_ACCEPTED
+    hb = wait_mode(drv, mode)
+    assert hb.base_mode == 0xD9
+    stop = drv.wait_settled(max_sim_s=10.0)
+    drv.run_for(6.0)  # longer than GUID_TIMEOUT: the hold is the mode's, not the old target's
+    p = drv.position()
+    assert math.dist((p.x, p.y, p.z), (stop.x, stop.y, stop.z)) < 0.5, f"{mode} drifted from its hold point"
+    assert drv.set_mode(GUIDED).result == MAV_RESULT_ACCEPTED
+
+
+def test_rtl_climbs_returns_and_lands(flight):
+    drv = flight.drv
+    flight.hover((15, 5, -8))
+    rtl_alt_m = drv.param_read("RTL_ALT").param_value / 100
+    assert drv.set_mode(RTL).result == MAV_RESULT_ACCEPTED
+    assert wait_mode(drv, RTL).base_mode == 0xD9
+    max_alt = [0.0]
+
+    def landed_and_disarmed() -> bool:
+        max_alt[0] = max(max_alt[0], -drv.position().z)
+        return not drv.armed()
+
+    drv.run_until(landed_and_disarmed, 120.0, "RTL: return, land and disarm")
+    p = drv.position()
+    assert max_alt[0] >= rtl_alt_m - 0.5, f"RTL climbed only to {max_alt[0]:.1f} m (RTL_ALT {rtl_alt_m:.1f} m)"
+    assert horizontal_distance_m(p, (0, 0)) < 1.0, f"RTL landed {horizontal_distance_m(p, (0, 0)):.1f} m from home"
+    drv.run_for(1.5)
+    assert drv.heartbeat().system_status == 3 and drv.landed_state() == LANDED_ON_GROUND
+
+
+def test_nav_land_command_descends_and_disarms_on_touchdown(flight):
+    drv = flight.drv
+    flight.hover((3, 3, -6))
+    ack = drv.command(21, [0, 0, 0, float("nan"), 0, 0, 0])
+    assert ack.result == MAV_RESULT_ACCEPTED
+    assert wait_mode(drv, LAND).base_mode == 0xD1
+    drv.run_until(lambda: not drv.armed(), 60.0, "LAND: touchdown and disarm")
+    assert horizontal_distance_m(drv.position(), (3, 3)) < 1.0, "LAND drifted sideways"
+    assert -drv.position().z < 0.3
+
+
+def upload_mission(drv: Driver, items: list[tuple[int, int, int, int, int, float]]) -> Any:
+    """Upload (seq, frame, command, lat_e7, lon_e7, alt) items; returns the final MISSION_ACK."""
+    cursor = drv.mark()
+    drv.conn.mav.mission_count_send(1, 1, len(items), 0)
+    while True:
+        r = drv.wait(["MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK"], since=cursor, max_sim_s=3.0,
+                     what="mission upload request or ACK")
+        cursor = drv.log.index(r) + 1
+        if r.type == "MISSION_ACK":
+            return r.msg
+        seq, frame, command, lat, lon, alt = items[r.msg.seq]
+        drv.conn.mav.mission_item_int_send(1, 1, seq, frame, command, 0, 1, 0, 0, 0, float("nan"), lat, lon, alt, 0)
+
+
+def test_auto_flies_the_stored_mission(flight):
+    drv = flight.drv
+    flight.hover((0, 0, -10))
+    home = flight.home()
+
+    def at(north_m: float, east_m: float) -> tuple[int, int]:
+        return (home.latitude + int(north_m / M_PER_DEG_LAT * 1e7),
+                home.longitude + int(east_m / (M_PER_DEG_LAT * math.cos(math.radians(home.latitude / 1e7))) * 1e7))
+
+    wps = [(10, 0), (10, 10), (0, 10)]
+    items = [(0, 0, 16, home.latitude, home.longitude, 0.0)]
+    items += [(i + 1, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, 16, *at(n, e), 10.0) for i, (n, e) in enumerate(wps)]
+    ack = upload_mission(drv, items)
+    assert ack.type == MAV_MISSION_ACCEPTED
+    assert drv.set_mode(AUTO).result == MAV_RESULT_ACCEPTED
+    visited = []
+
+    def progress() -> bool:
+        p = drv.position()
+        nxt = len(visited)
+        if nxt < len(wps) and horizontal_distance_m(p, wps[nxt]) < 1.0:
+            visited.append(drv.t_s)
+        return len(visited) == len(wps)
+
+    drv.run_until(progress, 90.0, f"AUTO visiting {wps} in order (visited {visited})")
+    assert drv.mode() == AUTO
+    assert drv.set_mode(GUIDED).result == MAV_RESULT_ACCEPTED
+
+
+# --- mission protocol details -------------------------------------------------------------------------------
+def test_mission_upload_rerequests_then_cancels_on_silence(ground):
+    drv = ground
+    cursor = drv.mark()
+    drv.conn.mav.mission_count_send(1, 1, 3, 0)
+    first = drv.wait(["MISSION_REQUEST", "MISSION_REQUEST_INT"], since=cursor, max_sim_s=1.0).msg
+    assert first.get_type() == "MISSION_REQUEST" and first.seq == 0
+    drv.run_for(2.5)  # no answer: ArduPilot re-asks every second
+    again = drv.find(["MISSION_REQUEST"], lambda m: m.seq == 0, since=cursor)
+    assert len(again) >= 2, f"{len(again)} MISSION_REQUEST seq 0 in 2.5 s of silence (ArduPilot re-asks after 1 s)"
+    ack = drv.wait("MISSION_ACK", since=cursor, max_sim_s=8.0, what="upload cancelled after 8 s of silence").msg
+    assert ack.type == MAV_MISSION_OPERATION_CANCELLED, f"MISSION_ACK type {ack.type} on upload timeout"
+
+
+def test_second_client_upload_is_denied_and_count_zero_clears(flight):
+    drv = flight.drv
+    sim = flight.sim
+    other = sim.connect(1, source_system=254, source_component=190)
+    try:
+        cursor = drv.mark()
+        drv.conn.mav.mission_count_send(1, 1, 2, 0)
+        drv.wait("MISSION_REQUEST", since=cursor, max_sim_s=1.0)
+        other.mav.mission_count_send(1, 1, 2, 0)
+        ack = wait_other(drv, other, "MISSION_ACK", what="MISSION_ACK for the second client's upload")
+        assert ack.type == MAV_MISSION_DENIED, f"concurrent upload from a second client answered {ack.type}"
+        home = flight.home()
+        for seq in range(2):
+            drv.conn.mav.mission_item_int_send(1, 1, seq, 0, 16, 0, 1, 0, 0, 0, 0, home.latitude, home.longitude,
+                                               10.0, 0)
+            drv.pump(0.1)
+        drv.wait("MISSION_ACK", since=cursor, max_sim_s=2.0)
+        cursor = drv.mark()
+        drv.conn.mav.mission_count_send(1, 1, 0, 0)
+        assert drv.wait("MISSION_ACK", since=cursor, max_sim_s=1.0).msg.type == MAV_MISSION_ACCEPTED
+        cursor = drv.mark()
+        drv.conn.mav.mission_request_list_send(1, 1, 0)
+        count = drv.wait("MISSION_COUNT", since=cursor, max_sim_s=1.0).msg
+        assert count.count <= 1, f"after MISSION_COUNT 0 the vehicle still holds {count.count} items"
+    finally:
+        other.close()
+
+
+def test_mission_item_float_upload_and_set_current(ground):
+    drv = ground
+    ensure_position_estimate(drv)
+    home = drv.last("HOME_POSITION")
+    assert home is not None
+    cursor = drv.mark()
+    drv.conn.mav.mission_count_send(1, 1, 3, 0)
+    while True:
+        r = drv.wait(["MISSION_REQUEST", "MISSION_ACK"], since=cursor, max_sim_s=3.0)
+        cursor = drv.log.index(r) + 1
+        if r.type == "MISSION_ACK":
+            assert r.msg.type == MAV_MISSION_ACCEPTED
+            break
+        # MISSION_ITEM (float lat/lon in degrees), as older GCSs send
+        drv.conn.mav.mission_item_send(1, 1, r.msg.seq, 0 if r.msg.seq == 0 else 3, 16, 0, 1, 0, 0, 0, 0,
+                                       home.latitude / 1e7 + 1e-4 * r.msg.seq, home.longitude / 1e7, 10.0, 0)
+    assert drv.command(224, [2]).result == MAV_RESULT_ACCEPTED, "DO_SET_MISSION_CURRENT 2"
+    assert drv.command(224, [7]).result == MAV_RESULT_FAILED, "DO_SET_MISSION_CURRENT beyond the mission"
+    cursor = drv.mark()
+    drv.conn.mav.mission_request_list_send(1, 1, 0)
+    assert drv.wait("MISSION_COUNT", since=cursor, max_sim_s=1.0).msg.count == 3
+    drv.conn.mav.mission_request_int_send(1, 1, 1, 0)
+    item = drv.wait("MISSION_ITEM_INT", lambda m: m.seq == 1, since=cursor, max_sim_s=1.0).msg
+    assert item.x == pytest.approx(home.latitude + 1000, abs=2) and item.frame == 3
+    drv.conn.mav.mission_ack_send(1, 1, 0, 0)
+
+
+# --- GCS failsafe -------------------------------------------------------------------------------------------
+def test_gcs_failsafe_watches_only_sysid_mygcs(flight):
+    drv = flight.drv
+    flight.hover((0, 0, -10))
+    companion = flight.sim.connect(1, source_system=1, source_component=191, mav_type=18)
+    mav = mavlink()
+
+    def companion_heartbeat() -> None:
+        companion.mav.heartbeat_send(mav.MAV_TYPE_ONBOARD_CONTROLLER, mav.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+        while companion.recv_match(blocking=False) is not None:
+            pass
+
+    try:
+        drv.param_set("FS_GCS_TIMEOUT", 5.0)
+        drv.param_set("SYSID_MYGCS", 77, param_type=4)  # a GCS that was never seen: no failsafe
+        drv.param_set("FS_GCS_ENABLE", 1, param_type=2)  # 1 = RTL
+        drv.gcs_heartbeat = False
+        for _ in range(16):
+            companion_heartbeat()
+            drv.run_for(0.5)
+        assert drv.mode() == GUIDED, "GCS failsafe triggered for a SYSID_MYGCS that was never seen"
+        drv.param_set("SYSID_MYGCS", 255, param_type=4)
+        for _ in range(4):  # our GCS (sysid 255) is now seen ...
+            drv.send_heartbeat()
+            companion_heartbeat()
+            drv.run_for(0.5)
+        last_gcs_hb = drv.t_s
+        while drv.mode() != RTL and drv.t_s - last_gcs_hb < 9.0:  # ... then goes silent; the companion does not
+            companion_heartbeat()
+            drv.run_for(0.25)
+        assert drv.mode() == RTL, "no GCS failsafe 9 s after the last SYSID_MYGCS heartbeat (FS_GCS_TIMEOUT 5 s)"
+        assert 4.5 <= drv.t_s - last_gcs_hb <= 6.5, f"failsafe after {drv.t_s - last_gcs_hb:.1f} s, expected ~5 s"
+        drv.run_for(1.2)
+        assert drv.heartbeat().system_status == 5, "HEARTBEAT not CRITICAL during the GCS failsafe"
+    finally:
+        drv.gcs_heartbeat = True
+        drv.send_heartbeat()
+        drv.param_set("FS_GCS_ENABLE", 0, param_type=2)
+        companion.close()
+    drv.run_for(1.5)
+    assert drv.heartbeat().system_status != 5, "still CRITICAL after GCS heartbeats resumed"
+
+
+# --- wind ---------------------------------------------------------------------------------------------------
+def mean_attitude(drv: Driver, sim_s: float) -> tuple[float, float]:
+    cursor = drv.mark()
+    drv.run_for(sim_s)
+    atts = [r.msg for r in drv.find("ATTITUDE", since=cursor)]
+    return sum(a.roll for a in atts) / len(atts), sum(a.pitch for a in atts) / len(atts)
+
+
+def test_sim_wind_params_change_wind_mid_flight(flight):
+    drv = flight.drv
+    flight.hover((0, 0, -10), yaw_rad=0.0)
+    calm_roll, calm_pitch = mean_attitude(drv, 3.0)
+    try:
+        drv.param_set("SIM_WIND_DIR", 0.0)  # wind FROM the north pushes south: lean north (nose down)
+        drv.param_set("SIM_WIND_SPD", 8.0)
+        drv.run_for(6.0)
+        _, pitch_n = mean_attitude(drv, 3.0)
+        assert pitch_n < calm_pitch - 0.01, f"no lean into a north wind: pitch {pitch_n:.3f} vs calm {calm_pitch:.3f}"
+        drv.param_set("SIM_WIND_DIR", 90.0)  # from the east: lean east (roll right)
+        drv.run_for(6.0)
+        roll_e, _ = mean_attitude(drv, 3.0)
+        assert roll_e > calm_roll + 0.01, f"no lean into an east wind: roll {roll_e:.3f} vs calm {calm_roll:.3f}"
+        p = drv.position()
+        assert horizontal_distance_m(p, (0, 0)) < 1.5, "the position controller did not hold against the wind"
+    finally:
+        drv.param_set("SIM_WIND_SPD", 0.0)
+
+
+# --- transports ---------------------------------------------------------------------------------------------
+def test_multiple_listen_endpoints_see_the_same_vehicle():
+    with SimBridge(listen=["tcp", "udpin", "udpout"], lockstep=True, seed=7) as sim:
+        conns = [sim.connect(i, source_system=250 + i) for i in range(3)]
+        drv = Driver(sim, conns[0])
+        assert drv.set_mode(GUIDED).result == MAV_RESULT_ACCEPTED
+        drv.run_for(2.0)
+        for i, conn in enumerate(conns[1:], start=1):
+            hb = wait_other(drv, conn, "HEARTBEAT", lambda m: m.custom_mode == GUIDED, what="a GUIDED HEARTBEAT")
+            assert hb.get_srcSystem() == 1, f"endpoint {sim.endpoints[i]}"
+        # a parameter set through one endpoint is what the others read
+        conns[2].mav.param_set_send(1, 1, b"WPNAV_SPEED", 222.0, 9)
+        wait_other(drv, conns[2], "PARAM_VALUE", lambda m: m.param_id == "WPNAV_SPEED", what="PARAM_SET echo")
+        assert drv.param_read("WPNAV_SPEED").param_value == pytest.approx(222.0)
+        conns[1].mav.param_request_read_send(1, 1, b"WPNAV_SPEED", -1)
+        pv = wait_other(drv, conns[1], "PARAM_VALUE", lambda m: m.param_id == "WPNAV_SPEED", what="PARAM_VALUE")
+        assert pv.param_value == pytest.approx(222.0)
+
+
+def test_tcp_server_accepts_reconnecting_clients():
+    with SimBridge(speedup=5) as sim:
+        for attempt in range(3):
+            conn = sim.connect(source_system=255)
+            conn.mav.param_request_read_send(1, 1, b"GUID_TIMEOUT", -1)
+            pv = recv_match_deadline(conn, "PARAM_VALUE", 5.0, condition=lambda m: m.param_id == "GUID_TIMEOUT")
+            assert pv.param_value == pytest.approx(3.0), f"connection {attempt}"
+            conn.close()
+        assert sim.alive()
+
+
+# --- bad input ----------------------------------------------------------------------------------------------
+def frame_bytes(msg: Any) -> bytes:
+    mav = mavlink().MAVLink(None, srcSystem=255, srcComponent=190)
+    mav.robust_parsing = True
+    return msg.pack(mav)
+
+
+def unknown_id_frame(msg_id: int = 50000, payload: bytes = b"\x01\x02\x03\x04") -> bytes:
+    header = struct.pack("<BBBBBBBHB", 0xFD, len(payload), 0, 0, 7, 255, 190, msg_id & 0xFFFF, msg_id >> 16)
+    crc = mavlink().x25crc(header[1:] + payload)
+    return header + payload + struct.pack("<H", crc.crc)
+
+
+def bad_datagrams(kind: str) -> list[bytes]:
+    mav = mavlink()
+    good = frame_bytes(mav.MAVLink_param_request_read_message(1, 1, b"GUID_TIMEOUT", -1))
+    if kind == "garbage":
+        return [bytes((i * 37 + 11) % 256 for i in range(n)) for n in (1, 7, 64, 280, 1400)]
+    if kind == "truncated":
+        return [good[:n] for n in range(1, len(good))]
+    if kind == "wrong_crc":
+        return [good[:-1] + bytes([good[-1] ^ 0xFF]), good[:-2] + b"\x00\x00"]
+    if kind == "unknown_id":
+        return [unknown_id_frame(50000), unknown_id_frame(0xFFFFFF), unknown_id_frame(12345, b"")]
+    raise ValueError(kind)
+
+
+@pytest.fixture(scope="module")
+def rugged():
+    with SimBridge(listen=["tcp", "udpin"], speedup=5, seed=8) as sim:
+        yield sim
+
+
+def still_answers(sim: SimBridge, conn: Any) -> None:
+    conn.mav.param_request_read_send(1, 1, b"GUID_TIMEOUT", -1)
+    recv_match_deadline(conn, "PARAM_VALUE", 5.0, condition=lambda m: m.param_id == "GUID_TIMEOUT")
+    assert sim.alive()
+
+
+@pytest.mark.parametrize("kind", ["garbage", "truncated", "wrong_crc", "unknown_id"])
+def test_bad_datagrams_are_survived(rugged, kind):
+    sim = rugged
+    conn = sim.connect(0)
+    host, port = sim.endpoints[1].split(":")[1:]
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as udp:
+        for data in bad_datagrams(kind):
+            udp.sendto(data, (host, int(port)))
+    raw_tcp = socket.create_connection(("127.0.0.1", int(sim.endpoints[0].split(":")[2])), timeout=5)
+    try:
+        for data in bad_datagrams(kind):
+            raw_tcp.sendall(data)
+    finally:
+        raw_tcp.close()
+    # a wrong-CRC copy of a request must not be acted on as if it were valid ... and the link still works
+    still_answers(sim, conn)
+    conn.close()
+
+
+def test_flood_keeps_vehicle_answering_and_physics_running(rugged):
+    sim = rugged
+    conn = sim.connect(0)
+    conn.mav.command_long_send(1, 1, 511, 0, 30, 1e5, 0, 0, 0, 0, 0)  # ATTITUDE at 10 Hz simulated
+    recv_match_deadline(conn, "COMMAND_ACK", 5.0, condition=lambda m: m.command == 511)
+    t0_boot = recv_match_deadline(conn, "ATTITUDE", 5.0).time_boot_ms
+    t0_wall = time.monotonic()
+    host, port = sim.endpoints[1].split(":")[1:]
+    mav = mavlink()
+    hb = frame_bytes(mav.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3))
+    junk = bytes(range(256))
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as udp:
+        flood_until = time.monotonic() + 2.0
+        sent = 0
+        while time.monotonic() < flood_until:
+            for _ in range(200):
+                udp.sendto(hb if sent % 2 else junk, (host, int(port)))
+                sent += 1
+            while conn.recv_match(blocking=False) is not None:  # keep our own link drained
+                pass
+    att = recv_match_deadline(conn, "ATTITUDE", 5.0)
+    wall = time.monotonic() - t0_wall
+    sim_advance_s = (att.time_boot_ms - t0_boot) / 1000
+    assert sent > 2000
+    assert sim_advance_s > 0.5 * 5 * wall, (
+        f"physics stalled under a flood of {sent} datagrams: {sim_advance_s:.1f} simulated s in {wall:.1f} wall s "
+        "at --speedup 5")
+    still_answers(sim, conn)
+    conn.close()
