@@ -2,7 +2,7 @@
 
 Each segment between consecutive path points of length L becomes n = ceil(L / box) legs of equal length
 L / n, so intermediate targets are evenly spaced and every original point is a leg target exactly (copied,
-not recomputed). A point equal to the previous one adds no leg. Pure functions, numpy inside.
+not recomputed). A point within MIN_LEG_M (1 um) of the previous target adds no leg. Pure functions, numpy inside.
 """
 
 from __future__ import annotations
@@ -17,6 +17,8 @@ from mission.model import ItemKind, Mission, Origin
 
 #: Default capture radius (m): the paper's "within a propeller arm span" of the target.
 DEFAULT_ACCEPTANCE_RADIUS_M = 0.635
+#: A point closer than this (m) to the previous target adds no leg.
+MIN_LEG_M = 1e-6
 #: Relative slack when counting how many legs a segment needs, so L = k * box exactly gives k legs.
 _COUNT_SLACK = 1e-9
 
@@ -125,34 +127,29 @@ def plan_legs(waypoints_ned_m: np.ndarray | Sequence[Sequence[float]], box_m: fl
     if len(path) < 2:
         return []
 
-    seg = np.diff(path, axis=0)
-    seg_len = np.linalg.norm(seg, axis=1)
-    pieces = np.maximum(np.ceil(seg_len / box_m - _COUNT_SLACK), 1).astype(int)
-
     legs: list[Leg] = []
     speed: float | None = speeds[0] if first_target == 1 else None
-    for s in range(len(seg)):
+    previous = path[0].copy()
+    for s in range(len(path) - 1):
         wp_index = s + first_target
         if speeds[wp_index] is not None:
             speed = speeds[wp_index]
-        if seg_len[s] <= 0.0:
-            continue
-        a = path[s]
         b = path[s + 1]
-        n = int(pieces[s])
-        fractions = np.arange(1, n + 1, dtype=float) / n
-        targets = a + fractions[:, None] * seg[s]
-        targets[-1] = b  # the original point, exactly
-        previous = a.copy()
-        for k in range(n):
-            end = k == n - 1
-            target = b.copy() if end else targets[k]
+        seg = b - previous
+        length = float(np.linalg.norm(seg))
+        if length <= MIN_LEG_M:
+            continue  # the same point again: no leg, and the next leg starts from the last target
+        n = max(int(math.ceil(length / box_m - _COUNT_SLACK)), 1)
+        start = previous
+        for k in range(1, n + 1):
+            end = k == n
+            target = b.copy() if end else start + (k / n) * seg  # the original point is copied, not recomputed
             radius = radii[wp_index] if (end and radii[wp_index] is not None) else acceptance_radius_m
             legs.append(Leg(index=len(legs), start_ned_m=previous, target_ned_m=target, item_seq=seqs[wp_index],
                             is_item_end=end, corridor_half_width_m=half_width, acceptance_radius_m=float(radius),
                             length_m=float(np.linalg.norm(target - previous)), speed_mps=speed,
                             hold_s=holds[wp_index] if end else 0.0))
-            previous = target.copy()
+            previous = target
     return legs
 
 

@@ -1,0 +1,141 @@
+"""Legs (the paper's Algorithm 2): properties over random paths, and the shipped example missions."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+from mission.formats import load_mission
+from mission.legs import MIN_LEG_M, estimated_time_s, mission_legs, plan_legs, total_length_m
+from mission.mavlink_items import mavlink_seqs
+from mission.model import ItemKind, Mission, MissionItem
+
+EXAMPLES = Path(__file__).resolve().parents[2] / "mission" / "examples"
+LANGLEY_XYH = [(0, 0, 30), (164.015, -0.019, 30), (165.642, 111.535, 30), (127.334, 165.736, 30),
+               (-187.282, 170.332, 45), (-192.031, 106.307, 45), (115.899, 100.864, 30), (114.819, 26.809, 30),
+               (-21.460, 32.605, 30)]
+
+coordinates = st.floats(-100, 100, allow_nan=False, allow_infinity=False)
+paths = arrays(np.float64, st.tuples(st.integers(1, 12), st.just(3)), elements=coordinates)
+boxes = st.floats(1.0, 60.0)
+
+
+def _distinct_points(points: np.ndarray) -> list[int]:
+    """Indices of the points that differ from the previous kept one (those that end a leg)."""
+    kept = [0]
+    for i in range(1, len(points)):
+        if np.linalg.norm(points[i] - points[kept[-1]]) > MIN_LEG_M:
+            kept.append(i)
+    return kept[1:]
+
+
+@settings(max_examples=200, deadline=None)
+@given(paths, boxes, st.booleans())
+def test_leg_properties(points: np.ndarray, box_m: float, with_start: bool) -> None:
+    start = np.array([1.0, -2.0, -3.0]) if with_start else None
+    legs = plan_legs(points, box_m, start)
+    full = np.vstack([start, points]) if with_start else points
+    offset = 1 if with_start else 0  # full[i] is waypoint i - offset
+
+    # no leg longer than the box
+    assert all(leg.length_m <= box_m * (1 + 1e-9) for leg in legs)
+    # legs chain: each starts where the previous ended, the first at the start
+    for a, b in zip(legs, legs[1:], strict=False):
+        assert np.array_equal(a.target_ned_m, b.start_ned_m)
+    if legs:
+        assert np.array_equal(legs[0].start_ned_m, full[0])
+    # every original point is a leg target exactly, in order, flagged as the item's end
+    ends = [leg for leg in legs if leg.is_item_end]
+    expected = _distinct_points(full)
+    assert len(ends) == len(expected)
+    for leg, i in zip(ends, expected, strict=True):
+        assert np.array_equal(leg.target_ned_m, full[i])  # bit for bit
+        assert leg.item_seq == i - offset
+    # total length preserved
+    kept = full[[0] + expected]
+    segments = float(np.sum(np.linalg.norm(np.diff(kept, axis=0), axis=1))) if len(kept) > 1 else 0.0
+    assert total_length_m(legs) == pytest.approx(segments, rel=1e-9, abs=1e-9)
+    # evenly spaced: within one original segment, every leg has the same length, and as few legs as possible
+    for j, i in enumerate(expected):
+        seg = [leg for leg in legs if leg.item_seq == i - offset]
+        length = float(np.linalg.norm(full[i] - kept[j]))
+        assert len(seg) == max(1, math.ceil(length / box_m - 1e-9))
+        assert all(leg.length_m == pytest.approx(length / len(seg), rel=1e-9, abs=1e-9) for leg in seg)
+        for leg in seg:  # intermediate targets lie on the segment
+            assert leg.cross_track_m(leg.target_ned_m) == pytest.approx(0.0, abs=1e-9)
+    assert [leg.index for leg in legs] == list(range(len(legs)))
+
+
+def test_exact_multiple_of_the_box_gives_that_many_legs() -> None:
+    legs = plan_legs([[0, 0, 0], [60, 0, 0]], 20.0)
+    assert [leg.length_m for leg in legs] == [20.0, 20.0, 20.0]
+    np.testing.assert_array_equal(legs[0].target_ned_m, [20, 0, 0])
+    assert [leg.is_item_end for leg in legs] == [False, False, True]
+
+
+def test_corridor_acceptance_and_reached() -> None:
+    (leg,) = plan_legs([[0, 0, -10], [10, 0, -10]], 20.0, acceptance_radius_m=0.5)
+    assert leg.corridor_half_width_m == 10.0  # half the box by default
+    assert leg.acceptance_radius_m == 0.5
+    assert leg.in_corridor([5, 9.9, -10]) and not leg.in_corridor([5, 10.1, -10])
+    assert leg.reached([10.3, 0.3, -10]) and not leg.reached([9, 0, -10])
+    np.testing.assert_allclose(leg.direction_ned, [1, 0, 0])
+
+
+@pytest.mark.parametrize("bad", [[[0, 0]], [[0, 0, math.nan]], [[0, 0, math.inf]]])
+def test_bad_paths_are_refused(bad: list) -> None:
+    with pytest.raises(ValueError):
+        plan_legs(bad, 20.0)
+
+
+@pytest.mark.parametrize("box", [0.0, -1.0, math.nan])
+def test_bad_box_is_refused(box: float) -> None:
+    with pytest.raises(ValueError, match="box_m"):
+        plan_legs([[0, 0, 0], [1, 0, 0]], box)
+
+
+def test_square_example_matches_the_paper() -> None:
+    mission = load_mission(EXAMPLES / "square.yaml")
+    legs = mission_legs(mission, start_ned_m=[0, 0, 0])
+    # take-off climb from the ground, then the paper's four 10 m sides at 10 m
+    assert [round(leg.length_m, 9) for leg in legs] == [10.0, 10.0, 10.0, 10.0, 10.0]
+    targets = [leg.target_ned_m.tolist() for leg in legs]
+    assert targets == [[0, 0, -10], [10, 0, -10], [10, 10, -10], [0, 10, -10], [0, 0, -10]]
+    assert [leg.item_seq for leg in legs] == [1, 2, 3, 4, 5]  # MAVLink seq (0 is home)
+
+
+def test_langley_example_holds_the_paper_path() -> None:
+    mission = load_mission(EXAMPLES / "langley.yaml")
+    waypoints = [item for item in mission.items if item.kind is ItemKind.WAYPOINT]
+    assert [(w.ned_m[0], w.ned_m[1], -w.ned_m[2]) for w in waypoints] == LANGLEY_XYH
+    legs = mission_legs(mission)
+    assert max(leg.length_m for leg in legs) <= 20.0
+    xyh = np.array(LANGLEY_XYH, dtype=float)
+    ned = np.column_stack([xyh[:, 0], xyh[:, 1], -xyh[:, 2]])
+    assert total_length_m(legs) == pytest.approx(np.sum(np.linalg.norm(np.diff(ned, axis=0), axis=1)))
+    ends = [leg.target_ned_m for leg in legs if leg.is_item_end]
+    np.testing.assert_array_equal(np.array(ends), ned[1:])
+    assert len(legs) == 66
+    assert estimated_time_s(legs) == pytest.approx(total_length_m(legs) / 3.0)
+
+
+def test_mission_legs_carry_item_settings_and_seqs() -> None:
+    mission = Mission(items=[
+        MissionItem.from_local_ned(ItemKind.WAYPOINT, (0, 0, -10)),
+        MissionItem.from_local_ned(ItemKind.WAYPOINT, (30, 0, -10), speed_mps=2.0, acceptance_radius_m=1.5,
+                                   hold_s=4.0),
+        MissionItem(ItemKind.RTL),
+    ])
+    legs = mission_legs(mission)
+    assert mavlink_seqs(mission) == [1, 3, 4]  # a DO_CHANGE_SPEED takes seq 2
+    assert [leg.item_seq for leg in legs] == [3, 3]
+    assert [leg.speed_mps for leg in legs] == [2.0, 2.0]
+    assert [leg.acceptance_radius_m for leg in legs] == [0.635, 1.5]
+    assert [leg.hold_s for leg in legs] == [0.0, 4.0]
+    assert estimated_time_s(legs) == pytest.approx(30 / 2.0 + 4.0)
