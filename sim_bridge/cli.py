@@ -1,22 +1,177 @@
-"""Command line of `sim-bridge`: the bundled Tarot T-18 simulator speaking MAVLink like ArduPilot Copter."""
+"""Command line of `sim-bridge`: the bundled Tarot T-18 simulator speaking MAVLink like ArduPilot Copter.
+
+    sim-bridge --listen tcp:127.0.0.1:5760 [--listen udpout:127.0.0.1:14550 ...] [--wind 5@90] [--gusts 0.5]
+               [--speedup 10 | --lockstep] [--seed 1] [--params my.parm] [--home LAT,LON,ALT] [--sysid 1]
+    sim-bridge plot-step ...      (the simulator's step-response plot, see `sim-bridge plot-step --help`)
+
+Prints ``sim-bridge ready <urls>`` on stderr once every socket is bound; exits 0 on SIGINT/SIGTERM, 2 on bad
+arguments, 1 when a socket cannot be opened.
+"""
 
 from __future__ import annotations
 
 import argparse
+import logging
+import math
 import sys
+
+DEFAULT_LISTEN = "tcp:127.0.0.1:5760"
+
+
+class _SimTimeFormatter(logging.Formatter):
+    """``sim-bridge [t=  12.34 s] message``: every log line carries simulated time."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.sim = None
+
+    def format(self, record: logging.LogRecord) -> str:
+        t = f"[t={self.sim.time_s:8.2f} s] " if self.sim is not None else ""
+        text = f"sim-bridge {t}{record.levelname.lower() + ': ' if record.levelno >= logging.WARNING else ''}" \
+               f"{record.getMessage()}"
+        if record.exc_info:
+            text += "\n" + self.formatException(record.exc_info)
+        return text
+
+
+def _wind(text: str) -> tuple[float, float]:
+    force, sep, heading = text.partition("@")
+    try:
+        f, h = float(force), float(heading) if sep else 0.0
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--wind {text!r}: expected FORCE_N@FROM_HEADING_DEG, e.g. 5@90") from None
+    if not (math.isfinite(f) and math.isfinite(h)) or f < 0:
+        raise argparse.ArgumentTypeError(f"--wind {text!r}: force must be >= 0 N and the heading finite")
+    return f, h
+
+
+def _home(text: str) -> tuple[float, float, float]:
+    parts = text.split(",")
+    try:
+        lat, lon, alt = (float(p) for p in parts)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--home {text!r}: expected LAT_DEG,LON_DEG,ALT_AMSL_M") from None
+    if not (abs(lat) <= 90 and abs(lon) <= 180 and math.isfinite(alt)):
+        raise argparse.ArgumentTypeError(f"--home {text!r}: latitude within +-90, longitude within +-180 deg")
+    return lat, lon, alt
+
+
+def _positive(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (math.isfinite(v) and v > 0):
+        raise argparse.ArgumentTypeError(f"{text!r} must be a positive number")
+    return v
+
+
+def _non_negative(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (math.isfinite(v) and v >= 0):
+        raise argparse.ArgumentTypeError(f"{text!r} must be >= 0")
+    return v
 
 
 def build_parser() -> argparse.ArgumentParser:
-    return argparse.ArgumentParser(
+    p = argparse.ArgumentParser(
         prog="sim-bridge",
-        description="the bundled Tarot T-18 simulator speaking MAVLink like ArduPilot Copter",
+        description="The bundled Tarot T-18 simulator speaking MAVLink 2 like ArduPilot Copter 4.6 (use it like "
+                    "SITL). Also: `sim-bridge plot-step --help`.",
     )
+    p.add_argument("--listen", action="append", metavar="URL",
+                   help=f"endpoint as MAVProxy spells it: tcp:HOST:PORT (server, clients may reconnect), "
+                        f"udpin:HOST:PORT (listen), udpout:HOST:PORT (send there); repeatable, all endpoints see "
+                        f"the same vehicle (default {DEFAULT_LISTEN})")
+    p.add_argument("--wind", type=_wind, metavar="F@HEADING_DEG",
+                   help="constant wind force in newtons coming FROM a heading in degrees clockwise from north, "
+                        "e.g. 5@90 (sets SIM_WIND_FORCE and SIM_WIND_DIR)")
+    p.add_argument("--gusts", type=_non_negative, metavar="RMS_N",
+                   help="Dryden gusts on top of the wind, rms force in newtons (sets SIM_WIND_TURB)")
+    timing = p.add_mutually_exclusive_group()
+    timing.add_argument("--speedup", type=_positive, default=1.0, metavar="X",
+                        help="simulated time runs X times wall time (default 1)")
+    timing.add_argument("--lockstep", action="store_true",
+                        help="simulated time advances only on COMMAND_LONG MAV_CMD_USER_1 (31010), "
+                             "param1 = seconds to simulate")
+    p.add_argument("--seed", type=int, default=0, help="seed of the gust generator (default 0)")
+    p.add_argument("--params", metavar="FILE.parm",
+                   help="ArduPilot .parm file (NAME,VALUE lines) applied at start: gains, limits, SIM_WIND_*, ...")
+    p.add_argument("--home", type=_home, metavar="LAT,LON,ALT",
+                   help="start location in degrees and metres AMSL (default ArduPilot SITL's "
+                        "-35.363262,149.165237,584)")
+    p.add_argument("--sysid", type=int, default=None, metavar="N", help="MAVLink system id (default 1)")
+    p.add_argument("-v", "--verbose", action="store_true", help="also log debug lines (every STATUSTEXT)")
+    return p
 
 
 def main(argv: list[str] | None = None) -> int:
-    build_parser().parse_args(argv)
-    print("sim-bridge: not built yet", file=sys.stderr)
-    return 2
+    args_list = list(sys.argv[1:] if argv is None else argv)
+    if args_list and args_list[0] == "plot-step":
+        from sim_bridge.plots import plot_step_main
+
+        return int(plot_step_main(args_list[1:]) or 0)
+    args = build_parser().parse_args(args_list)
+
+    from sim_bridge import params as core_params
+    from sim_bridge.core import BatchSim
+    from sim_bridge.endpoint.geo import GeoOrigin
+    from sim_bridge.endpoint.params import ParamError
+    from sim_bridge.endpoint.server import DEFAULT_HOME, Server
+
+    formatter = _SimTimeFormatter()
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(formatter)
+    logger = logging.getLogger("sim_bridge")
+    logger.handlers[:] = [handler]
+    logger.setLevel(logging.DEBUG if args.verbose else logging.INFO)
+    logger.propagate = False
+
+    overrides: dict[str, float] = {}
+    if args.params:
+        try:
+            overrides.update(core_params.parse_parm(open(args.params).read(), args.params))
+        except (OSError, ValueError) as exc:
+            print(f"sim-bridge: cannot read --params {args.params}: {exc}", file=sys.stderr)
+            return 2
+    if args.wind is not None:
+        overrides["SIM_WIND_FORCE"], overrides["SIM_WIND_DIR"] = args.wind
+    if args.gusts is not None:
+        overrides["SIM_WIND_TURB"] = args.gusts
+    if args.sysid is not None:
+        overrides["SYSID_THISMAV"] = float(args.sysid)
+    home = GeoOrigin.from_degrees(*args.home) if args.home else DEFAULT_HOME
+
+    sim = BatchSim(1, seed=args.seed)
+    formatter.sim = sim
+    try:
+        server = Server(sim, args.listen or [DEFAULT_LISTEN], speedup=args.speedup, lockstep=args.lockstep,
+                        home=home, param_overrides=overrides)
+    except ParamError as exc:
+        print(f"sim-bridge: bad parameters{' in ' + args.params if args.params else ''}: {exc}", file=sys.stderr)
+        return 2
+    except ValueError as exc:
+        print(f"sim-bridge: {exc}", file=sys.stderr)
+        return 2
+    try:
+        urls = server.open()
+    except ValueError as exc:
+        print(f"sim-bridge: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"sim-bridge: {exc.strerror or exc}", file=sys.stderr)
+        return 1
+    try:
+        server.install_signal_handlers()
+        print(f"sim-bridge ready {' '.join(urls)}", file=sys.stderr, flush=True)
+        server.run()
+    finally:
+        server.close()
+    logger.info("stopped")
+    return 0
 
 
 if __name__ == "__main__":

@@ -1,0 +1,318 @@
+"""The vehicle side of MAVLink's mission protocol, as ArduPilot's MissionItemProtocol runs it.
+
+Upload: MISSION_COUNT -> we ask MISSION_REQUEST (not _INT, as ArduPilot 4.6 does) for each seq -> the client
+answers MISSION_ITEM_INT (or the deprecated MISSION_ITEM) -> MISSION_ACK. Unanswered requests are repeated
+after 1 s and the transfer is cancelled (MISSION_ACK OPERATION_CANCELLED) after 8 s of silence; a second
+client starting an upload meanwhile is DENIED, and downloads are DENIED while an upload runs. COUNT 0 clears.
+Download: MISSION_REQUEST_LIST -> MISSION_COUNT -> MISSION_REQUEST_INT per seq -> MISSION_ITEM_INT. Seq 0 is
+always the current home (frame 0, z AMSL); frames are stored as ArduPilot stores them (5 -> 0, 6 -> 3,
+11 -> 10) and NaN parameters read back as 0.
+
+Deviations, on purpose: transfer timeouts run on wall time (plus simulated time in lock-step), because they
+are about link latency and a speed-up must not make a slow client time out; a repeated copy of the item just
+accepted (a client answering our re-request late) is ignored instead of answered with INVALID_SEQUENCE.
+Only mission_type 0 is stored: fence and rally downloads answer an empty list, their uploads UNSUPPORTED.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from mission.mavlink_items import MissionItemInt
+from sim_bridge.endpoint.geo import check_latlng
+from sim_bridge.endpoint.vehicle import SEV_INFO, SEV_WARNING, Vehicle
+
+log = logging.getLogger("sim_bridge.endpoint")
+
+REQUEST_RETRY_S = 1.0
+UPLOAD_TIMEOUT_S = 8.0
+MAX_ITEMS = 700  # ArduPilot's default storage on SITL holds ~700 items
+
+_STORED_FRAME = {mavlink.MAV_FRAME_GLOBAL_INT: mavlink.MAV_FRAME_GLOBAL,
+                 mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT: mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+                 mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT: mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT}
+_GLOBAL_FRAMES = frozenset({0, 3, 10})
+_ACCEPTED_FRAMES = frozenset({0, 2, 3, 5, 6, 10, 11})
+
+Send = Callable[[Any, Any], None]  # (channel, message)
+StatusText = Callable[[int, str], None]
+
+
+class TransferClock:
+    """Elapsed time for transfer timeouts: wall seconds, or the larger of wall and simulated in lock-step.
+
+    :param sim_time: returns simulated seconds
+    :param lockstep: whether simulated time only moves on request
+    """
+
+    def __init__(self, sim_time: Callable[[], float], lockstep: bool) -> None:
+        self.sim_time = sim_time
+        self.lockstep = lockstep
+
+    def stamp(self) -> tuple[float, float]:
+        return time.monotonic(), self.sim_time()
+
+    def elapsed(self, stamp: tuple[float, float]) -> float:
+        wall = time.monotonic() - stamp[0]
+        return max(wall, self.sim_time() - stamp[1]) if self.lockstep else wall
+
+
+@dataclass
+class _Upload:
+    channel: Any
+    sysid: int
+    compid: int
+    count: int
+    next_seq: int
+    items: list[MissionItemInt]
+    last_receive: tuple[float, float]
+    last_request: tuple[float, float]
+
+
+class MissionServer:
+    """Mission storage and the transfer state machine.
+
+    :param vehicle: gets the stored items (AUTO flies them) and provides home for seq 0
+    :param send: sends one message on one channel
+    :param statustext: sends a STATUSTEXT to every channel
+    :param clock: timeout clock
+    """
+
+    def __init__(self, vehicle: Vehicle, send: Send, statustext: StatusText, clock: TransferClock) -> None:
+        self.vehicle = vehicle
+        self.send = send
+        self.statustext = statustext
+        self.clock = clock
+        self.items: list[MissionItemInt] = []  # seq 0 is a placeholder: home is served live
+        self.upload: _Upload | None = None
+        self._warned_item = False
+        self._warned_request = False
+
+    # -- helpers -----------------------------------------------------------------------------------------
+    def _ack(self, channel: Any, msg: Any, result: int, mission_type: int = 0) -> None:
+        self.send(channel, mavlink.MAVLink_mission_ack_message(msg.get_srcSystem(), msg.get_srcComponent(),
+                                                               result, mission_type))
+
+    def _request(self, up: _Upload) -> None:
+        self.send(up.channel, mavlink.MAVLink_mission_request_message(up.sysid, up.compid, up.next_seq, 0))
+        up.last_request = self.clock.stamp()
+
+    def _busy_for(self, msg: Any) -> bool:
+        up = self.upload
+        return up is not None and (msg.get_srcSystem() != up.sysid or msg.get_srcComponent() != up.compid)
+
+    def home_item(self) -> MissionItemInt:
+        v = self.vehicle
+        if v.home is not None:
+            lat, lon, alt = v.home.lat_e7, v.home.lon_e7, v.home.alt_amsl_m
+        else:
+            lat, lon, alt = 0, 0, 0.0
+        return MissionItemInt(seq=0, frame=mavlink.MAV_FRAME_GLOBAL, command=mavlink.MAV_CMD_NAV_WAYPOINT,
+                              current=0, autocontinue=1, param1=0.0, param2=0.0, param3=0.0, param4=0.0,
+                              x=lat, y=lon, z=alt, mission_type=0)
+
+    def item_count(self) -> int:
+        return max(len(self.items), 1)
+
+    def stored_item(self, seq: int) -> MissionItemInt:
+        if seq == 0:
+            return self.home_item()
+        return self.items[seq]
+
+    # -- upload -------------------------------------------------------------------------------------------
+    def handle_count(self, channel: Any, msg: Any) -> None:
+        mission_type = getattr(msg, "mission_type", 0)
+        if mission_type != 0:
+            self._ack(channel, msg, mavlink.MAV_MISSION_UNSUPPORTED, mission_type)
+            return
+        if self._busy_for(msg):
+            log.info("mission upload from sysid %d refused: another upload (sysid %d) in progress",
+                     msg.get_srcSystem(), self.upload.sysid if self.upload else -1)
+            self._ack(channel, msg, mavlink.MAV_MISSION_DENIED)
+            return
+        self.upload = None
+        if msg.count > MAX_ITEMS:
+            self._ack(channel, msg, mavlink.MAV_MISSION_NO_SPACE)
+            self.statustext(SEV_WARNING, f"Only {MAX_ITEMS} items are supported")
+            return
+        if msg.count == 0:
+            self.items = []
+            self.vehicle.mission.set_items([])
+            self._ack(channel, msg, mavlink.MAV_MISSION_ACCEPTED)
+            log.info("mission cleared (MISSION_COUNT 0 from sysid %d)", msg.get_srcSystem())
+            return
+        now = self.clock.stamp()
+        self.upload = _Upload(channel, msg.get_srcSystem(), msg.get_srcComponent(), int(msg.count), 0, [], now, now)
+        log.info("mission upload of %d items from sysid %d started", msg.count, msg.get_srcSystem())
+        self._request(self.upload)
+
+    def handle_item(self, channel: Any, msg: Any, is_int: bool) -> None:
+        mission_type = getattr(msg, "mission_type", 0)
+        up = self.upload
+        if mission_type != 0:
+            self._ack(channel, msg, mavlink.MAV_MISSION_UNSUPPORTED, mission_type)
+            return
+        if up is None:
+            log.info("MISSION_ITEM seq %d from sysid %d outside an upload, ignored", msg.seq, msg.get_srcSystem())
+            return
+        if msg.get_srcSystem() != up.sysid or msg.get_srcComponent() != up.compid:
+            self._ack(channel, msg, mavlink.MAV_MISSION_DENIED)
+            return
+        if msg.seq == up.next_seq - 1:
+            return  # late answer to a re-request of the item just stored
+        if msg.seq != up.next_seq:
+            self._ack(channel, msg, mavlink.MAV_MISSION_INVALID_SEQUENCE)
+            return
+        if not is_int and not self._warned_item:
+            self._warned_item = True
+            self.statustext(SEV_WARNING, "got MISSION_ITEM; GCS should send MISSION_ITEM_INT")
+        item, result = self._convert(msg, is_int)
+        if result != mavlink.MAV_MISSION_ACCEPTED:
+            log.info("mission upload aborted: item %d refused (MAV_MISSION_RESULT %d)", msg.seq, result)
+            self._ack(channel, msg, result)
+            self.upload = None
+            return
+        assert item is not None
+        up.items.append(item)
+        up.next_seq += 1
+        up.last_receive = self.clock.stamp()
+        if up.next_seq >= up.count:
+            self._complete(up, msg)
+        else:
+            self._request(up)
+
+    def _convert(self, msg: Any, is_int: bool) -> tuple[MissionItemInt | None, int]:
+        frame = int(msg.frame)
+        if frame not in _ACCEPTED_FRAMES:
+            return None, mavlink.MAV_MISSION_UNSUPPORTED_FRAME
+        if is_int:
+            x, y = int(msg.x), int(msg.y)
+        else:
+            if not (math.isfinite(msg.x) and math.isfinite(msg.y)):
+                return None, mavlink.MAV_MISSION_INVALID_PARAM5_X
+            x, y = int(round(msg.x * 1e7)), int(round(msg.y * 1e7))
+        frame = _STORED_FRAME.get(frame, frame)
+        if frame in _GLOBAL_FRAMES and not check_latlng(x, y):
+            return None, mavlink.MAV_MISSION_INVALID_PARAM5_X if abs(x) > 90e7 else mavlink.MAV_MISSION_INVALID_PARAM6_Y
+        z = float(msg.z)
+        if not math.isfinite(z):
+            return None, mavlink.MAV_MISSION_INVALID_PARAM7
+
+        def finite(p: float) -> float:
+            return float(p) if math.isfinite(p) else 0.0
+
+        return MissionItemInt(seq=int(msg.seq), frame=frame, command=int(msg.command), current=0,
+                              autocontinue=int(msg.autocontinue), param1=finite(msg.param1),
+                              param2=finite(msg.param2), param3=finite(msg.param3), param4=finite(msg.param4),
+                              x=x, y=y, z=z, mission_type=0), mavlink.MAV_MISSION_ACCEPTED
+
+    def _complete(self, up: _Upload, msg: Any) -> None:
+        self.upload = None
+        self.items = up.items
+        self.vehicle.mission.set_items(self.items)
+        self._ack(up.channel, msg, mavlink.MAV_MISSION_ACCEPTED)
+        self.statustext(SEV_INFO, "Flight plan received")
+        log.info("mission upload complete: %d items (seq 0 = home) from sysid %d", len(self.items), up.sysid)
+        self._log_summary()
+
+    def _log_summary(self) -> None:
+        """Read the mission back through the mission model, so an operator sees what AUTO will fly."""
+        try:
+            from mission.mavlink_items import mavlink_to_mission
+
+            parsed = mavlink_to_mission(self.items)
+            log.info("mission: %d items in the mission model", len(parsed.items))
+        except Exception as exc:  # noqa: BLE001 - the model is stricter than ArduPilot; report, keep the items
+            log.warning("mission stored as uploaded, but the mission model does not accept it: %s", exc)
+
+    def handle_clear_all(self, channel: Any, msg: Any) -> None:
+        mission_type = getattr(msg, "mission_type", 0)
+        if mission_type != 0:
+            self._ack(channel, msg, mavlink.MAV_MISSION_ACCEPTED, mission_type)
+            return
+        if self.upload is not None:
+            self._ack(channel, msg, mavlink.MAV_MISSION_ERROR)
+            return
+        self.items = []
+        self.vehicle.mission.set_items([])
+        self._ack(channel, msg, mavlink.MAV_MISSION_ACCEPTED)
+        log.info("mission cleared (MISSION_CLEAR_ALL from sysid %d)", msg.get_srcSystem())
+
+    # -- download -----------------------------------------------------------------------------------------
+    def handle_request_list(self, channel: Any, msg: Any) -> None:
+        mission_type = getattr(msg, "mission_type", 0)
+        if mission_type != 0:
+            self.send(channel, mavlink.MAVLink_mission_count_message(msg.get_srcSystem(), msg.get_srcComponent(), 0,
+                                                                     mission_type))
+            return
+        if self.upload is not None:
+            self._ack(channel, msg, mavlink.MAV_MISSION_DENIED)
+            return
+        self.send(channel, mavlink.MAVLink_mission_count_message(msg.get_srcSystem(), msg.get_srcComponent(),
+                                                                 self.item_count(), 0))
+
+    def handle_request(self, channel: Any, msg: Any, is_int: bool) -> None:
+        mission_type = getattr(msg, "mission_type", 0)
+        if mission_type != 0:
+            self._ack(channel, msg, mavlink.MAV_MISSION_INVALID_SEQUENCE, mission_type)
+            return
+        if is_int and self.upload is not None:
+            self._ack(channel, msg, mavlink.MAV_MISSION_DENIED)
+            return
+        if not 0 <= msg.seq < self.item_count():
+            if is_int:
+                self.send(channel, mavlink.MAVLink_mission_count_message(
+                    msg.get_srcSystem(), msg.get_srcComponent(), self.item_count(), 0))
+            self._ack(channel, msg, mavlink.MAV_MISSION_INVALID_SEQUENCE)
+            return
+        item = self.stored_item(msg.seq)
+        current = 1 if msg.seq == self.vehicle.mission.current_seq and msg.seq > 0 else 0
+        tgt_sys, tgt_comp = msg.get_srcSystem(), msg.get_srcComponent()
+        if is_int:
+            self.send(channel, mavlink.MAVLink_mission_item_int_message(
+                tgt_sys, tgt_comp, item.seq, item.frame, item.command, current, item.autocontinue, item.param1,
+                item.param2, item.param3, item.param4, item.x, item.y, item.z, 0))
+        else:
+            if not self._warned_request:
+                self._warned_request = True
+                self.statustext(SEV_WARNING, "got MISSION_REQUEST; use MISSION_REQUEST_INT!")
+            global_frame = item.frame in _GLOBAL_FRAMES
+            self.send(channel, mavlink.MAVLink_mission_item_message(
+                tgt_sys, tgt_comp, item.seq, item.frame, item.command, current, item.autocontinue, item.param1,
+                item.param2, item.param3, item.param4, item.x * 1e-7 if global_frame else float(item.x),
+                item.y * 1e-7 if global_frame else float(item.y), item.z, 0))
+
+    def handle_set_current(self, channel: Any, msg: Any) -> None:
+        if not self.vehicle.mission.set_current(int(msg.seq)):
+            self.statustext(SEV_WARNING, f"Mission set current {msg.seq} failed")
+
+    def handle_ack(self, channel: Any, msg: Any) -> None:
+        """The client's final ACK of a download: nothing to do (ArduPilot keeps no download state)."""
+
+    # -- timers -------------------------------------------------------------------------------------------
+    def update(self) -> None:
+        up = self.upload
+        if up is None:
+            return
+        if self.clock.elapsed(up.last_receive) > UPLOAD_TIMEOUT_S:
+            log.warning("mission upload from sysid %d cancelled: no item for %.0f s (got %d of %d)", up.sysid,
+                        UPLOAD_TIMEOUT_S, up.next_seq, up.count)
+            self.send(up.channel, mavlink.MAVLink_mission_ack_message(up.sysid, up.compid,
+                                                                      mavlink.MAV_MISSION_OPERATION_CANCELLED, 0))
+            self.upload = None
+            return
+        if self.clock.elapsed(up.last_request) > REQUEST_RETRY_S:
+            self._request(up)
+
+    def forget_channel(self, channel: Any) -> None:
+        """A client went away: an upload it was running can no longer finish."""
+        if self.upload is not None and self.upload.channel is channel:
+            log.info("mission upload from sysid %d abandoned: its link closed", self.upload.sysid)
+            self.upload = None

@@ -1,0 +1,714 @@
+"""The endpoint process: sockets, the time loop, and MAVLink dispatch to the vehicle, parameter and mission layers.
+
+One thread, one ``selectors`` loop. Simulated time advances in chunks of physics steps that end at the next
+due event (a telemetry message of some link, the vehicle's 20 Hz logic tick, the 1 Hz HEARTBEAT), so the
+streams run at exactly the requested simulated rates whatever the speed-up. Between chunks the sockets are
+polled without waiting, so input is never starved and no client can stall the physics.
+
+Time control:
+- real time (speed-up 1) or ``speedup`` X: simulated time follows X times wall time; if the machine cannot
+  keep up, the simulation runs as fast as it can and says so once;
+- ``lockstep``: simulated time moves only on COMMAND_LONG MAV_CMD_USER_1 (31010), param1 = seconds to
+  simulate; the COMMAND_ACK ACCEPTED follows the telemetry of that interval.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import selectors
+import signal
+import socket
+import time
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from typing import Any
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from sim_bridge.endpoint import telemetry
+from sim_bridge.endpoint.codec import Channel
+from sim_bridge.endpoint.geo import GeoOrigin
+from sim_bridge.endpoint.mission_server import MissionServer, TransferClock
+from sim_bridge.endpoint.params import WIND_PARAMS, ParamError, ParamTable
+from sim_bridge.endpoint.transport import Endpoint, Peer, TcpServerEndpoint, UdpOutEndpoint, open_endpoint
+from sim_bridge.endpoint.vehicle import (
+    ACCEPTED,
+    DENIED,
+    FAILED,
+    FORCE_ARM_MAGIC,
+    FORCE_DISARM_MAGIC,
+    SEV_INFO,
+    SEV_WARNING,
+    UNSUPPORTED,
+    BootSchedule,
+    Mode,
+    Vehicle,
+    VehicleEvents,
+)
+
+log = logging.getLogger("sim_bridge.endpoint")
+
+MAV_CMD_USER_1 = 31010
+VEHICLE_TICK_S = 0.05
+HEARTBEAT_PERIOD_S = 1.0
+TIMESYNC_PERIOD_S = 10.0
+MAX_LOCKSTEP_ADVANCE_S = 3600.0
+MAX_REALTIME_LAG_S = 1.0  # wall seconds of backlog after which real-time mode drops the backlog
+STATUSTEXT_LEN = 50
+DEFAULT_HOME = GeoOrigin.from_degrees(-35.363262, 149.165237, 584.0)  # ArduPilot SITL's CMAC
+
+# location-bearing commands whose COMMAND_LONG form carries degrees in param5/6 (relative altitude)
+_LOCATION_COMMANDS = frozenset({mavlink.MAV_CMD_DO_REPOSITION, mavlink.MAV_CMD_NAV_TAKEOFF,
+                                mavlink.MAV_CMD_DO_SET_HOME})
+
+
+@dataclass
+class _Stream:
+    interval_s: float
+    next_due_s: float
+
+
+@dataclass
+class LinkState:
+    """Per-channel state: the codec and this link's message rates (ArduPilot's rates are per link)."""
+
+    channel: Channel
+    streams: dict[int, _Stream] = field(default_factory=dict)
+
+
+@dataclass
+class Command:
+    """A COMMAND_LONG or COMMAND_INT in one shape (x/y as degrees * 1e7 when the command has a location)."""
+
+    command: int
+    params: tuple[float, float, float, float, float, float, float]
+    frame: int
+    is_int: bool
+
+    @property
+    def p(self) -> tuple[float, ...]:
+        return self.params
+
+
+class Server:
+    """The sim-bridge endpoint.
+
+    :param sim: a ``BatchSim`` with n = 1 (the physics)
+    :param listen: listen URLs (``tcp:…``, ``udpin:…``, ``udpout:…``)
+    :param speedup: simulated seconds per wall second (ignored in lock-step)
+    :param lockstep: advance only on MAV_CMD_USER_1
+    :param home: start location (EKF origin and home once the EKF is ready)
+    :param param_overrides: parameter values applied at start (core and endpoint names)
+    :param boot: start-up milestone times
+    """
+
+    def __init__(self, sim: Any, listen: Iterable[str], *, speedup: float = 1.0, lockstep: bool = False,
+                 home: GeoOrigin = DEFAULT_HOME, param_overrides: dict[str, float] | None = None,
+                 boot: BootSchedule | None = None) -> None:
+        if not lockstep and not (math.isfinite(speedup) and speedup > 0):
+            raise ValueError(f"speedup must be a positive number, got {speedup!r}")
+        self.sim = sim
+        self.listen_urls = list(listen)
+        if not self.listen_urls:
+            raise ValueError("at least one --listen URL is needed")
+        self.speedup = float(speedup)
+        self.lockstep = lockstep
+        self.dt_s = float(sim.dt_s)
+        self.links: dict[int, LinkState] = {}
+        self.endpoints: list[Endpoint] = []
+        self.selector = selectors.DefaultSelector()
+        self._stopping = False
+        self._statustext_id = 0
+        self._ready = False  # parameter callbacks act only once construction is done
+        self.params = ParamTable(sim, on_change=self._param_changed)
+        self.vehicle = Vehicle(sim, self.params, home, VehicleEvents(self.statustext, self._broadcast_named), boot)
+        self.mission = MissionServer(self.vehicle, self._send, self.statustext,
+                                     TransferClock(lambda: self.sim.time_s, lockstep))
+        if param_overrides:
+            self.params.set_many(param_overrides)
+        self._apply_wind(log_it=bool(param_overrides and WIND_PARAMS & set(param_overrides)))
+        self._ready = True
+        self._steps = int(round(sim.time_s / self.dt_s))
+        self._next_tick_s = 0.0
+        self._next_heartbeat_s = 0.0
+        self._next_timesync_s = TIMESYNC_PERIOD_S
+        self._build_cache: dict[int, Any] = {}
+        self._cache_time_s = -1.0
+        self._wake_r: socket.socket | None = None
+        self._wake_w: socket.socket | None = None
+        self._lag_warned = False
+        self._after_ack: Any = None  # a reply that must follow the COMMAND_ACK (REQUEST_MESSAGE ...)
+        self._handlers = {
+            "HEARTBEAT": self._on_heartbeat,
+            "COMMAND_LONG": self._on_command_long,
+            "COMMAND_INT": self._on_command_int,
+            "SET_MODE": self._on_set_mode,
+            "SET_POSITION_TARGET_LOCAL_NED": self._on_target_local,
+            "SET_POSITION_TARGET_GLOBAL_INT": self._on_target_global,
+            "REQUEST_DATA_STREAM": self._on_request_data_stream,
+            "PARAM_REQUEST_LIST": self._on_param_request_list,
+            "PARAM_REQUEST_READ": self._on_param_request_read,
+            "PARAM_SET": self._on_param_set,
+            "MISSION_COUNT": lambda ls, m: self.mission.handle_count(ls, m),
+            "MISSION_ITEM_INT": lambda ls, m: self.mission.handle_item(ls, m, True),
+            "MISSION_ITEM": lambda ls, m: self.mission.handle_item(ls, m, False),
+            "MISSION_REQUEST_LIST": lambda ls, m: self.mission.handle_request_list(ls, m),
+            "MISSION_REQUEST_INT": lambda ls, m: self.mission.handle_request(ls, m, True),
+            "MISSION_REQUEST": lambda ls, m: self.mission.handle_request(ls, m, False),
+            "MISSION_CLEAR_ALL": lambda ls, m: self.mission.handle_clear_all(ls, m),
+            "MISSION_SET_CURRENT": lambda ls, m: self.mission.handle_set_current(ls, m),
+            "MISSION_ACK": lambda ls, m: self.mission.handle_ack(ls, m),
+            "TIMESYNC": self._on_timesync,
+        }
+
+    # -- identity ------------------------------------------------------------------------------------------
+    @property
+    def sysid(self) -> int:
+        return int(self.params.get("SYSID_THISMAV"))
+
+    def _for_us(self, target_system: int, target_component: int | None = None) -> bool:
+        if target_system not in (0, self.sysid):
+            return False
+        return target_component is None or target_component in (0, 1)
+
+    # -- sockets ---------------------------------------------------------------------------------------------
+    def open(self) -> list[str]:
+        """Bind every listen URL; returns the bound URLs (for the ready line).
+
+        :raises ValueError: malformed URL; :raises OSError: an address cannot be bound
+        """
+        try:
+            for url in self.listen_urls:
+                ep = open_endpoint(url, self.selector, self._on_connect, self._on_data, self._on_disconnect)
+                self.endpoints.append(ep)
+        except (OSError, ValueError):
+            self.close()
+            raise
+        self._wake_r, self._wake_w = socket.socketpair()
+        self._wake_r.setblocking(False)
+        self._wake_w.setblocking(False)
+        self.selector.register(self._wake_r, selectors.EVENT_READ, None)
+        self.vehicle.boot_messages()
+        for ep in self.endpoints:
+            if isinstance(ep, UdpOutEndpoint):
+                ep.start()
+        return [ep.bound_url() for ep in self.endpoints]
+
+    def close(self) -> None:
+        for ep in self.endpoints:
+            try:
+                ep.close()
+            except OSError:
+                pass
+        self.endpoints.clear()
+        for s in (self._wake_r, self._wake_w):
+            if s is not None:
+                s.close()
+        self._wake_r = self._wake_w = None
+        self.selector.close()
+
+    def install_signal_handlers(self) -> None:
+        """SIGINT/SIGTERM stop the loop cleanly (the wake-up socket interrupts a waiting select)."""
+        assert self._wake_w is not None
+        signal.set_wakeup_fd(self._wake_w.fileno(), warn_on_full_buffer=False)
+
+        def stop(signum: int, _frame: Any) -> None:
+            log.info("received %s: stopping", signal.Signals(signum).name)
+            self._stopping = True
+
+        signal.signal(signal.SIGTERM, stop)
+        signal.signal(signal.SIGINT, stop)
+
+    def stop(self) -> None:
+        """Ask the loop to return (thread-safe enough: a flag and a wake-up byte)."""
+        self._stopping = True
+        if self._wake_w is not None:
+            try:
+                self._wake_w.send(b"x")
+            except OSError:
+                pass
+
+    def _on_connect(self, peer: Peer) -> None:
+        ls = LinkState(Channel(peer, self.sysid))
+        self.links[id(peer)] = ls
+        # a HEARTBEAT right away, so a client sees the vehicle even while lock-stepped time stands still
+        ls.channel.send(telemetry.heartbeat(self.vehicle))
+
+    def _on_disconnect(self, peer: Peer) -> None:
+        ls = self.links.pop(id(peer), None)
+        if ls is not None:
+            self.mission.forget_channel(ls)
+
+    def _on_data(self, peer: Peer, data: bytes) -> None:
+        ls = self.links.get(id(peer))
+        if ls is None:
+            return
+        for msg in ls.channel.decode(data):
+            self._dispatch(ls, msg)
+
+    def _poll(self, timeout_s: float) -> None:
+        for key, events in self.selector.select(timeout=max(timeout_s, 0.0)):
+            if key.data is None:
+                try:
+                    while key.fileobj.recv(64):  # type: ignore[union-attr]
+                        pass
+                except (BlockingIOError, InterruptedError, OSError):
+                    pass
+                continue
+            endpoint, _peer = key.data
+            try:
+                endpoint.handle(key, events)
+            except Exception:  # noqa: BLE001 - one client's bad input must not take the vehicle down
+                log.exception("error while handling input on %s (ignored)", endpoint.url)
+
+    def _flush(self) -> None:
+        """Push TCP backlogs out between physics chunks (lock-step advances do not poll the selector)."""
+        for ep in self.endpoints:
+            if isinstance(ep, TcpServerEndpoint):
+                for peer in ep.peers:
+                    if peer.wants_write:
+                        peer.flush()
+
+    # -- sending -----------------------------------------------------------------------------------------------
+    def _send(self, ls: LinkState, msg: Any) -> None:
+        ls.channel.send(msg)
+
+    def _send_all(self, msg: Any) -> None:
+        for ls in list(self.links.values()):
+            ls.channel.send(msg)
+
+    def statustext(self, severity: int, text: str) -> None:
+        """STATUSTEXT to every link (MAVLink 2 chunking for texts over 50 characters)."""
+        log.debug("STATUSTEXT %d %s", severity, text)
+        data = text.encode("utf-8", errors="replace")
+        if len(data) <= STATUSTEXT_LEN:
+            self._send_all(mavlink.MAVLink_statustext_message(severity, data, 0, 0))
+            return
+        self._statustext_id = self._statustext_id % 65535 + 1
+        chunks = [data[i:i + STATUSTEXT_LEN] for i in range(0, len(data), STATUSTEXT_LEN)]
+        for seq, chunk in enumerate(chunks):
+            self._send_all(mavlink.MAVLink_statustext_message(severity, chunk, self._statustext_id, seq))
+
+    def _broadcast_named(self, what: str) -> None:
+        if what.startswith("MISSION_ITEM_REACHED:"):
+            self._send_all(mavlink.MAVLink_mission_item_reached_message(int(what.split(":", 1)[1])))
+            return
+        builder = {"HOME_POSITION": telemetry.home_position, "GPS_GLOBAL_ORIGIN": telemetry.gps_global_origin,
+                   "MISSION_CURRENT": telemetry.mission_current}[what]
+        msg = builder(self.vehicle)
+        if msg is not None:
+            self._send_all(msg)
+
+    def _ack(self, ls: LinkState, msg: Any, command: int, result: int) -> None:
+        ls.channel.send(mavlink.MAVLink_command_ack_message(command, result, 0, 0, msg.get_srcSystem(),
+                                                            msg.get_srcComponent()))
+
+    # -- parameters and wind ------------------------------------------------------------------------------------
+    def _param_changed(self, name: str, value: float) -> None:
+        if not self._ready:
+            return
+        if name in WIND_PARAMS:
+            self._apply_wind(log_it=True)
+        if name == "SYSID_THISMAV":
+            for ls in self.links.values():
+                ls.channel.set_system_id(int(value))
+
+    def _apply_wind(self, log_it: bool) -> None:
+        p = self.params
+        force_n, speed_mps = p.get("SIM_WIND_FORCE"), p.get("SIM_WIND_SPD")
+        heading = math.radians(p.get("SIM_WIND_DIR"))
+        turb = p.get("SIM_WIND_TURB")
+        if force_n > 0:
+            self.sim.set_wind_speed(0, speed_mps=0.0, from_heading_rad=heading)
+            self.sim.set_wind(0, force_n=force_n, from_heading_rad=heading)
+            what = f"{force_n:g} N"
+        else:
+            self.sim.set_wind(0, force_n=0.0, from_heading_rad=heading)
+            self.sim.set_wind_speed(0, speed_mps=speed_mps, from_heading_rad=heading)
+            what = f"{speed_mps:g} m/s"
+        self.sim.set_turbulence(0, intensity=turb)
+        if log_it:
+            log.info("wind: %s from %g deg, gusts %g rms", what, p.get("SIM_WIND_DIR"), turb)
+
+    def _param_value(self, name: str, index: int) -> Any:
+        return mavlink.MAVLink_param_value_message(name.encode(), self.params.get(name),
+                                                   self.params.param_type(name), len(self.params), index)
+
+    def _on_param_request_list(self, ls: LinkState, msg: Any) -> None:
+        if not self._for_us(msg.target_system):
+            return
+        log.info("parameter list requested by sysid %d (%d parameters)", msg.get_srcSystem(), len(self.params))
+        for i, name in enumerate(self.params.names):
+            ls.channel.send(self._param_value(name, i))
+
+    def _on_param_request_read(self, ls: LinkState, msg: Any) -> None:
+        if not self._for_us(msg.target_system):
+            return
+        if msg.param_index >= 0:
+            if msg.param_index >= len(self.params):
+                log.info("PARAM_REQUEST_READ index %d out of range (%d parameters)", msg.param_index,
+                         len(self.params))
+                return
+            ls.channel.send(self._param_value(self.params.names[msg.param_index], msg.param_index))
+            return
+        name = _param_name(msg.param_id)
+        if name not in self.params:
+            log.info("PARAM_REQUEST_READ for unknown parameter %r", name)
+            return
+        ls.channel.send(self._param_value(name, 65535))
+
+    def _on_param_set(self, ls: LinkState, msg: Any) -> None:
+        if not self._for_us(msg.target_system):
+            return
+        name = _param_name(msg.param_id)
+        if name not in self.params:
+            log.info("PARAM_SET of unknown parameter %r ignored", name)
+            self.statustext(SEV_WARNING, f"Param {name} unknown")
+            return
+        try:
+            old = self.params.get(name)
+            new = self.params.set(name, msg.param_value)
+            if new != old:
+                log.info("parameter %s = %g (was %g, set by sysid %d)", name, new, old, msg.get_srcSystem())
+        except ParamError as exc:
+            log.warning("PARAM_SET refused: %s", exc)
+            self.statustext(SEV_WARNING, f"Param {name}: value refused")
+        # ArduPilot answers with the stored value on every link (unchanged when refused)
+        self._send_all(self._param_value(name, 65535))
+
+    # -- message dispatch ---------------------------------------------------------------------------------------
+    def _dispatch(self, ls: LinkState, msg: Any) -> None:
+        if msg.get_srcSystem() == self.sysid and msg.get_srcComponent() == 1:
+            return  # our own messages echoed back (a broadcast UDP setup)
+        handler = self._handlers.get(msg.get_type())
+        if handler is None:
+            return
+        try:
+            handler(ls, msg)
+        except Exception:  # noqa: BLE001 - a malformed but CRC-valid message must not stop the vehicle
+            log.exception("error while handling %s from sysid %d (ignored)", msg.get_type(), msg.get_srcSystem())
+
+    def _on_heartbeat(self, ls: LinkState, msg: Any) -> None:
+        self.vehicle.heartbeat_from(msg.get_srcSystem())
+
+    def _on_timesync(self, ls: LinkState, msg: Any) -> None:
+        if msg.tc1 == 0:
+            ls.channel.send(mavlink.MAVLink_timesync_message(int(round(self.sim.time_s * 1e9)), msg.ts1))
+
+    def _on_set_mode(self, ls: LinkState, msg: Any) -> None:
+        if not self._for_us(msg.target_system):
+            return
+        if msg.base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            self.vehicle.set_mode(int(msg.custom_mode), f"SET_MODE from sysid {msg.get_srcSystem()}")
+        else:
+            log.info("SET_MODE without MAV_MODE_FLAG_CUSTOM_MODE_ENABLED ignored (base_mode %d)", msg.base_mode)
+
+    def _on_target_local(self, ls: LinkState, msg: Any) -> None:
+        if not self._for_us(msg.target_system, msg.target_component):
+            return
+        self.vehicle.set_position_target_local(
+            msg.coordinate_frame, msg.type_mask, (msg.x, msg.y, msg.z), (msg.vx, msg.vy, msg.vz),
+            (msg.afx, msg.afy, msg.afz), msg.yaw, msg.yaw_rate)
+
+    def _on_target_global(self, ls: LinkState, msg: Any) -> None:
+        if not self._for_us(msg.target_system, msg.target_component):
+            return
+        self.vehicle.set_position_target_global(
+            msg.coordinate_frame, msg.type_mask, msg.lat_int, msg.lon_int, msg.alt, (msg.vx, msg.vy, msg.vz),
+            (msg.afx, msg.afy, msg.afz), msg.yaw, msg.yaw_rate)
+
+    def _on_request_data_stream(self, ls: LinkState, msg: Any) -> None:
+        if not self._for_us(msg.target_system):
+            return
+        rate_hz = float(msg.req_message_rate) if msg.start_stop else 0.0
+        if msg.req_stream_id == mavlink.MAV_DATA_STREAM_ALL:
+            groups = list(telemetry.STREAM_GROUPS.values())
+        elif msg.req_stream_id in telemetry.STREAM_GROUPS:
+            groups = [telemetry.STREAM_GROUPS[msg.req_stream_id]]
+        else:
+            log.info("REQUEST_DATA_STREAM for unknown stream %d ignored", msg.req_stream_id)
+            return
+        for group in groups:
+            for msg_id in group:
+                self._set_interval(ls, msg_id, 1.0 / rate_hz if rate_hz > 0 else None)
+
+    def _set_interval(self, ls: LinkState, msg_id: int, interval_s: float | None) -> None:
+        if interval_s is None:
+            ls.streams.pop(msg_id, None)
+            return
+        interval_s = max(interval_s, self.dt_s)
+        now = self.sim.time_s
+        old = ls.streams.get(msg_id)
+        ls.streams[msg_id] = _Stream(interval_s, now + interval_s if old is None else min(old.next_due_s,
+                                                                                          now + interval_s))
+
+    # -- commands ---------------------------------------------------------------------------------------------------
+    def _on_command_long(self, ls: LinkState, msg: Any) -> None:
+        if not self._for_us(msg.target_system, msg.target_component):
+            return
+        p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
+        if msg.command in _LOCATION_COMMANDS:
+            # degrees in param5/6 -> degE7 as COMMAND_INT carries them; altitude relative to home
+            lat = p[4] * 1e7 if math.isfinite(p[4]) else p[4]
+            lon = p[5] * 1e7 if math.isfinite(p[5]) else p[5]
+            p = (p[0], p[1], p[2], p[3], lat, lon, p[6])
+        self._command(ls, msg, Command(msg.command, p, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT, False))
+
+    def _on_command_int(self, ls: LinkState, msg: Any) -> None:
+        if not self._for_us(msg.target_system, msg.target_component):
+            return
+        p = (msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x), float(msg.y), msg.z)
+        self._command(ls, msg, Command(msg.command, p, msg.frame, True))
+
+    def _command(self, ls: LinkState, msg: Any, cmd: Command) -> None:
+        handler = _COMMANDS.get(cmd.command)
+        if handler is None:
+            log.info("command %d from sysid %d not supported", cmd.command, msg.get_srcSystem())
+            self._ack(ls, msg, cmd.command, UNSUPPORTED)
+            return
+        if cmd.command == MAV_CMD_USER_1:
+            self._cmd_lockstep(ls, msg, cmd)  # acks itself, after simulating
+            return
+        result = handler(self, ls, msg, cmd)
+        self._ack(ls, msg, cmd.command, result)
+        post = self._after_ack
+        if post is not None:
+            self._after_ack = None
+            post()
+
+    def _cmd_arm_disarm(self, ls: LinkState, msg: Any, cmd: Command) -> int:
+        p1, p2 = cmd.p[0], cmd.p[1]
+        if p1 == 1.0:
+            return self.vehicle.arm(force=p2 == FORCE_ARM_MAGIC)
+        if p1 == 0.0:
+            return self.vehicle.disarm(force=p2 == FORCE_DISARM_MAGIC)
+        return UNSUPPORTED
+
+    def _cmd_set_mode(self, ls: LinkState, msg: Any, cmd: Command) -> int:
+        if not math.isfinite(cmd.p[0]) or not math.isfinite(cmd.p[1]):
+            return DENIED
+        if int(cmd.p[0]) & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            ok = self.vehicle.set_mode(int(cmd.p[1]), f"DO_SET_MODE from sysid {msg.get_srcSystem()}")
+            return ACCEPTED if ok else FAILED
+        return DENIED
+
+    def _cmd_takeoff(self, ls: LinkState, msg: Any, cmd: Command) -> int:
+        if cmd.is_int and cmd.frame not in (mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+                                            mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT):
+            return DENIED
+        return self.vehicle.takeoff(float(cmd.p[6]))
+
+    def _cmd_land(self, ls: LinkState, msg: Any, cmd: Command) -> int:
+        return self.vehicle.land_command()
+
+    def _cmd_rtl(self, ls: LinkState, msg: Any, cmd: Command) -> int:
+        return ACCEPTED if self.vehicle.set_mode(Mode.RTL) else FAILED
+
+    def _cmd_loiter_unlim(self, ls: LinkState, msg: Any, cmd: Command) -> int:
+        return ACCEPTED if self.vehicle.set_mode(Mode.LOITER) else FAILED
+
+    def _cmd_reposition(self, ls: LinkState, msg: Any, cmd: Command) -> int:
+        flags = int(cmd.p[1]) if math.isfinite(cmd.p[1]) else 0
+        change_mode = bool(flags & mavlink.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE)
+        lat, lon = cmd.p[4], cmd.p[5]
+        if not (math.isfinite(lat) and math.isfinite(lon)):
+            return DENIED
+        return self.vehicle.reposition(lat, lon, float(cmd.p[6]), cmd.frame, change_mode)
+
+    def _cmd_set_home(self, ls: LinkState, msg: Any, cmd: Command) -> int:
+        if cmd.p[0] == 1.0:
+            return self.vehicle.set_home(True)
+        if cmd.frame not in (mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_FRAME_GLOBAL_INT) and cmd.is_int:
+            return DENIED
+        lat, lon, alt = cmd.p[4], cmd.p[5], cmd.p[6]
+        if not all(math.isfinite(v) for v in (lat, lon, alt)):
+            return DENIED
+        return self.vehicle.set_home(False, lat, lon, alt)
+
+    def _cmd_mission_start(self, ls: LinkState, msg: Any, cmd: Command) -> int:
+        if self.vehicle.armed and self.vehicle.set_mode(Mode.AUTO):
+            if not self.vehicle.mission.active:
+                self.vehicle.mission.start()
+            return ACCEPTED
+        return FAILED
+
+    def _cmd_set_mission_current(self, ls: LinkState, msg: Any, cmd: Command) -> int:
+        if not math.isfinite(cmd.p[0]):
+            return DENIED
+        return ACCEPTED if self.vehicle.mission.set_current(int(cmd.p[0])) else FAILED
+
+    def _cmd_set_message_interval(self, ls: LinkState, msg: Any, cmd: Command) -> int:
+        msg_id, interval_us = cmd.p[0], cmd.p[1]
+        if not (math.isfinite(msg_id) and math.isfinite(interval_us)):
+            return DENIED
+        msg_id = int(msg_id)
+        if msg_id not in telemetry.BUILDERS or msg_id == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
+            self.statustext(SEV_INFO, f"No ap_message for mavlink id ({msg_id})")
+            return DENIED
+        if interval_us < 0 or interval_us == 0:
+            # -1 disables; 0 restores the default rate, which is "off" for every stream here
+            self._set_interval(ls, msg_id, None)
+        else:
+            self._set_interval(ls, msg_id, interval_us * 1e-6)
+        return ACCEPTED
+
+    def _cmd_get_message_interval(self, ls: LinkState, msg: Any, cmd: Command) -> int:
+        msg_id = int(cmd.p[0]) if math.isfinite(cmd.p[0]) else -1
+        if msg_id not in telemetry.BUILDERS:
+            return DENIED
+        if msg_id == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
+            interval_us = int(HEARTBEAT_PERIOD_S * 1e6)
+        else:
+            stream = ls.streams.get(msg_id)
+            interval_us = -1 if stream is None else int(round(stream.interval_s * 1e6))
+        self._after_ack = lambda: ls.channel.send(mavlink.MAVLink_message_interval_message(msg_id, interval_us))
+        return ACCEPTED
+
+    def _cmd_request_message(self, ls: LinkState, msg: Any, cmd: Command) -> int:
+        msg_id = int(cmd.p[0]) if math.isfinite(cmd.p[0]) else -1
+        builder = telemetry.BUILDERS.get(msg_id)
+        if builder is None:
+            return FAILED
+        built = builder(self.vehicle)
+        if built is not None:
+            self._after_ack = lambda: ls.channel.send(built)
+        return ACCEPTED
+
+    def _cmd_autopilot_capabilities(self, ls: LinkState, msg: Any, cmd: Command) -> int:
+        built = telemetry.autopilot_version(self.vehicle)
+        self._after_ack = lambda: ls.channel.send(built)
+        return ACCEPTED
+
+    def _cmd_lockstep(self, ls: LinkState, msg: Any, cmd: Command) -> None:
+        seconds = cmd.p[0]
+        if not self.lockstep:
+            log.info("MAV_CMD_USER_1 (lock-step advance) refused: sim-bridge runs without --lockstep")
+            self._ack(ls, msg, cmd.command, UNSUPPORTED)
+            return
+        if not math.isfinite(seconds) or seconds < 0 or seconds > MAX_LOCKSTEP_ADVANCE_S:
+            log.warning("lock-step advance of %r s refused (0..%g s)", seconds, MAX_LOCKSTEP_ADVANCE_S)
+            self._ack(ls, msg, cmd.command, DENIED)
+            return
+        self._run_until(self._steps + int(round(seconds / self.dt_s)))
+        self._ack(ls, msg, cmd.command, ACCEPTED if not self._stopping else FAILED)
+
+    # -- time ---------------------------------------------------------------------------------------------------------
+    def _next_event_s(self) -> float:
+        t = min(self._next_tick_s, self._next_heartbeat_s, self._next_timesync_s)
+        for ls in self.links.values():
+            for s in ls.streams.values():
+                if s.next_due_s < t:
+                    t = s.next_due_s
+        return t
+
+    def _run_until(self, target_steps: int, poll_io: bool = False) -> None:
+        """Simulate up to step ``target_steps``, sending telemetry as it falls due."""
+        eps = 1e-9
+        while self._steps < target_steps and not self._stopping:
+            now_s = self._steps * self.dt_s
+            self._service_events(now_s)
+            next_s = self._next_event_s()
+            k = max(1, int(math.ceil((next_s - now_s) / self.dt_s - eps)))
+            k = min(k, target_steps - self._steps)
+            self.sim.step(k)
+            self._steps += k
+            if poll_io:
+                self._poll(0.0)
+            else:
+                self._flush()
+        if not self._stopping:
+            self._service_events(self._steps * self.dt_s)
+
+    def _service_events(self, now_s: float) -> None:
+        eps = 1e-9
+        v = self.vehicle
+        if now_s + eps >= self._next_tick_s:
+            v.update()
+            self.mission.update()
+            self._next_tick_s = now_s + VEHICLE_TICK_S
+        if now_s + eps >= self._next_heartbeat_s:
+            self._send_all(telemetry.heartbeat(v))
+            self._next_heartbeat_s += HEARTBEAT_PERIOD_S
+            if self._next_heartbeat_s <= now_s:
+                self._next_heartbeat_s = now_s + HEARTBEAT_PERIOD_S
+        if now_s + eps >= self._next_timesync_s:
+            self._send_all(telemetry.timesync_request(v))
+            self._next_timesync_s = now_s + TIMESYNC_PERIOD_S
+        cache: dict[int, Any] = {}
+        for ls in list(self.links.values()):
+            for msg_id, s in ls.streams.items():
+                if now_s + eps < s.next_due_s:
+                    continue
+                s.next_due_s += s.interval_s
+                if s.next_due_s <= now_s:
+                    s.next_due_s = now_s + s.interval_s
+                if msg_id not in cache:
+                    cache[msg_id] = telemetry.BUILDERS[msg_id](v)
+                built = cache[msg_id]
+                if built is not None:
+                    ls.channel.send(built)
+
+    def run(self) -> None:
+        """Serve until stop() or a signal."""
+        if self.lockstep:
+            log.info("lock-step: simulated time advances only on MAV_CMD_USER_1 (param1 = seconds)")
+            self._service_events(self._steps * self.dt_s)
+            while not self._stopping:
+                self._poll(0.5)
+                self.mission.update()
+                for ep in self.endpoints:
+                    ep.housekeeping()
+            return
+        log.info("running at %gx real time", self.speedup)
+        wall0 = time.monotonic()
+        steps0 = self._steps
+        last_housekeeping = wall0
+        while not self._stopping:
+            now = time.monotonic()
+            target = steps0 + int((now - wall0) * self.speedup / self.dt_s)
+            behind_steps = target - self._steps
+            if behind_steps > 0:
+                if behind_steps * self.dt_s > MAX_REALTIME_LAG_S * self.speedup:
+                    if not self._lag_warned:
+                        log.warning("cannot keep up with %gx real time; running as fast as possible", self.speedup)
+                        self._lag_warned = True
+                    wall0, steps0 = now, self._steps
+                    target = self._steps + 1
+                # bounded chunk, so sockets are polled at least every few milliseconds of wall time
+                chunk_end = min(target, self._steps + max(1, int(0.005 * self.speedup / self.dt_s) + 1))
+                self._run_until(chunk_end)
+                self._poll(0.0)
+            else:
+                wait_s = ((self._steps + 1 - steps0) * self.dt_s / self.speedup) - (now - wall0)
+                self._poll(min(max(wait_s, 0.0), 0.05))
+            if now - last_housekeeping > 1.0:
+                last_housekeeping = now
+                for ep in self.endpoints:
+                    ep.housekeeping()
+                self.mission.update()
+
+
+def _param_name(raw: Any) -> str:
+    if isinstance(raw, bytes):
+        raw = raw.decode("ascii", errors="replace")
+    return str(raw).split("\x00", 1)[0].strip()
+
+
+_COMMANDS = {
+    mavlink.MAV_CMD_COMPONENT_ARM_DISARM: Server._cmd_arm_disarm,
+    mavlink.MAV_CMD_DO_SET_MODE: Server._cmd_set_mode,
+    mavlink.MAV_CMD_NAV_TAKEOFF: Server._cmd_takeoff,
+    mavlink.MAV_CMD_NAV_LAND: Server._cmd_land,
+    mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH: Server._cmd_rtl,
+    mavlink.MAV_CMD_NAV_LOITER_UNLIM: Server._cmd_loiter_unlim,
+    mavlink.MAV_CMD_DO_REPOSITION: Server._cmd_reposition,
+    mavlink.MAV_CMD_DO_SET_HOME: Server._cmd_set_home,
+    mavlink.MAV_CMD_MISSION_START: Server._cmd_mission_start,
+    mavlink.MAV_CMD_DO_SET_MISSION_CURRENT: Server._cmd_set_mission_current,
+    mavlink.MAV_CMD_SET_MESSAGE_INTERVAL: Server._cmd_set_message_interval,
+    mavlink.MAV_CMD_GET_MESSAGE_INTERVAL: Server._cmd_get_message_interval,
+    mavlink.MAV_CMD_REQUEST_MESSAGE: Server._cmd_request_message,
+    mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: Server._cmd_autopilot_capabilities,
+    MAV_CMD_USER_1: Server._cmd_lockstep,
+}

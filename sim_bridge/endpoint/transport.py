@@ -1,0 +1,398 @@
+"""Byte transports of the endpoint: a TCP server with reconnecting clients, udpin and udpout.
+
+Everything is non-blocking and driven by one ``selectors`` loop owned by the server, so a slow or vanished
+client can never stall the physics: TCP output is buffered per client and a client whose buffer passes
+``MAX_TCP_BACKLOG_BYTES`` has whole messages dropped (counted and logged) instead of blocking; UDP sends
+that would block are dropped the same way. No MAVLink here: a :class:`Peer` moves bytes, the codec layer
+(``codec.py``) turns them into messages.
+
+URLs are spelled as MAVProxy spells them: ``tcp:HOST:PORT`` (we are the server), ``udpin:HOST:PORT`` (we
+listen; replies go to whoever sent to us) and ``udpout:HOST:PORT`` (we send there; replies on the same
+socket are accepted).
+"""
+
+from __future__ import annotations
+
+import errno
+import logging
+import selectors
+import socket
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+log = logging.getLogger("sim_bridge.endpoint")
+
+MAX_TCP_BACKLOG_BYTES = 1 << 20  # per TCP client; beyond it whole messages are dropped
+MAX_UDPIN_PEERS = 8  # distinct remote addresses remembered per udpin endpoint
+UDPIN_PEER_IDLE_S = 60.0  # wall seconds of silence after which a udpin peer is forgotten
+READ_CHUNK_BYTES = 65536
+
+SCHEMES = ("tcp", "udpin", "udpout")
+
+
+@dataclass(frozen=True)
+class EndpointUrl:
+    """A parsed listen URL.
+
+    :param scheme: "tcp" (server), "udpin" or "udpout"
+    :param host: IPv4 address or host name
+    :param port: port number
+    """
+
+    scheme: str
+    host: str
+    port: int
+
+    def __str__(self) -> str:
+        return f"{self.scheme}:{self.host}:{self.port}"
+
+
+def parse_url(url: str) -> EndpointUrl:
+    """Parse ``tcp:HOST:PORT``, ``udpin:HOST:PORT`` or ``udpout:HOST:PORT``.
+
+    :raises ValueError: naming the URL and what is wrong with it
+    """
+    parts = url.split(":")
+    if len(parts) != 3:
+        raise ValueError(f"listen URL {url!r}: expected SCHEME:HOST:PORT with SCHEME one of {', '.join(SCHEMES)}")
+    scheme, host, port_text = parts
+    if scheme not in SCHEMES:
+        raise ValueError(f"listen URL {url!r}: unknown scheme {scheme!r}, expected one of {', '.join(SCHEMES)}")
+    if not host:
+        raise ValueError(f"listen URL {url!r}: empty host")
+    try:
+        port = int(port_text)
+    except ValueError:
+        raise ValueError(f"listen URL {url!r}: port {port_text!r} is not a number") from None
+    if not 0 < port < 65536:
+        raise ValueError(f"listen URL {url!r}: port {port} outside 1..65535")
+    return EndpointUrl(scheme, host, port)
+
+
+class Peer:
+    """One remote party: the unit that gets its own MAVLink channel (parser, sequence numbers, streams).
+
+    :param name: for log lines, e.g. ``tcp:127.0.0.1:5760 client 127.0.0.1:40312``
+    """
+
+    def __init__(self, name: str) -> None:
+        self.name = name
+        self.closed = False
+        self.dropped_messages = 0
+        self._drop_logged = False
+
+    def send(self, data: bytes) -> None:
+        """Queue or send one encoded message (never blocks)."""
+        raise NotImplementedError
+
+    def _note_drop(self, why: str) -> None:
+        self.dropped_messages += 1
+        if not self._drop_logged:
+            log.warning("%s: dropping outgoing messages (%s); counting further drops silently", self.name, why)
+            self._drop_logged = True
+
+
+class TcpPeer(Peer):
+    """A connected TCP client with an output buffer."""
+
+    def __init__(self, name: str, sock: socket.socket, on_writable_change: Callable[[TcpPeer], None]) -> None:
+        super().__init__(name)
+        self.sock = sock
+        self._out = bytearray()
+        self._on_writable_change = on_writable_change
+
+    @property
+    def wants_write(self) -> bool:
+        return bool(self._out)
+
+    def send(self, data: bytes) -> None:
+        if self.closed:
+            return
+        if len(self._out) + len(data) > MAX_TCP_BACKLOG_BYTES:
+            self._note_drop(f"client not reading, {len(self._out)} bytes backlog")
+            return
+        had_backlog = bool(self._out)
+        self._out += data
+        if not had_backlog:
+            self.flush()
+
+    def flush(self) -> None:
+        """Write as much of the backlog as the socket takes now."""
+        if self.closed or not self._out:
+            return
+        try:
+            sent = self.sock.send(self._out)
+        except (BlockingIOError, InterruptedError):
+            sent = 0
+        except OSError as exc:
+            self.close(f"send failed: {exc}")
+            return
+        del self._out[:sent]
+        self._on_writable_change(self)
+
+    def close(self, why: str) -> None:
+        if self.closed:
+            return
+        self.closed = True
+        log.info("client disconnected: %s (%s)", self.name, why)
+        try:
+            self.sock.close()
+        except OSError:
+            pass
+
+
+class UdpPeer(Peer):
+    """A remote UDP address reached through a shared socket."""
+
+    def __init__(self, name: str, sock: socket.socket, addr: tuple[str, int]) -> None:
+        super().__init__(name)
+        self.sock = sock
+        self.addr = addr
+        self.last_heard_wall_s = time.monotonic()
+
+    def send(self, data: bytes) -> None:
+        if self.closed:
+            return
+        try:
+            self.sock.sendto(data, self.addr)
+        except (BlockingIOError, InterruptedError):
+            self._note_drop("socket buffer full")
+        except OSError as exc:
+            # ECONNREFUSED after an ICMP port-unreachable: nobody listens there (yet); keep trying quietly
+            if exc.errno not in (errno.ECONNREFUSED, errno.EHOSTUNREACH, errno.ENETUNREACH):
+                self._note_drop(f"sendto failed: {exc}")
+
+
+# callbacks the server gives the endpoints
+OnConnect = Callable[[Peer], None]
+OnData = Callable[[Peer, bytes], None]
+OnDisconnect = Callable[[Peer], None]
+
+
+class Endpoint:
+    """A bound socket (or listening TCP socket) registered with the selector."""
+
+    def __init__(self, url: EndpointUrl, selector: selectors.BaseSelector, on_connect: OnConnect,
+                 on_data: OnData, on_disconnect: OnDisconnect) -> None:
+        self.url = url
+        self.selector = selector
+        self.on_connect = on_connect
+        self.on_data = on_data
+        self.on_disconnect = on_disconnect
+
+    def bound_url(self) -> str:
+        raise NotImplementedError
+
+    def handle(self, key: selectors.SelectorKey, events: int) -> None:
+        raise NotImplementedError
+
+    def housekeeping(self) -> None:
+        """Periodic duties (forgetting idle UDP peers)."""
+
+    def close(self) -> None:
+        raise NotImplementedError
+
+
+class TcpServerEndpoint(Endpoint):
+    """``tcp:HOST:PORT``: accepts any number of clients, each a :class:`TcpPeer`; clients may reconnect."""
+
+    def __init__(self, *args: object, **kwargs: object) -> None:
+        super().__init__(*args, **kwargs)  # type: ignore[arg-type]
+        self.listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        self.listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        self.listener.bind((self.url.host, self.url.port))
+        self.listener.listen(8)
+        self.listener.setblocking(False)
+        self.selector.register(self.listener, selectors.EVENT_READ, (self, None))
+        self.peers: list[TcpPeer] = []
+        self._count = 0
+
+    def bound_url(self) -> str:
+        host, port = self.listener.getsockname()[:2]
+        return f"tcp:{host}:{port}"
+
+    def _update_interest(self, peer: TcpPeer) -> None:
+        if peer.closed:
+            return
+        events = selectors.EVENT_READ | (selectors.EVENT_WRITE if peer.wants_write else 0)
+        try:
+            self.selector.modify(peer.sock, events, (self, peer))
+        except (KeyError, ValueError):
+            pass
+
+    def handle(self, key: selectors.SelectorKey, events: int) -> None:
+        peer = key.data[1]
+        if peer is None:
+            self._accept()
+            return
+        if events & selectors.EVENT_WRITE:
+            peer.flush()
+        if events & selectors.EVENT_READ and not peer.closed:
+            try:
+                data = peer.sock.recv(READ_CHUNK_BYTES)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError as exc:
+                self._drop(peer, f"receive failed: {exc}")
+                return
+            if not data:
+                self._drop(peer, "closed by client")
+                return
+            self.on_data(peer, data)
+        if peer.closed:
+            self._drop(peer, "connection lost")
+
+    def _accept(self) -> None:
+        while True:
+            try:
+                sock, addr = self.listener.accept()
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError as exc:
+                log.warning("%s: accept failed: %s", self.url, exc)
+                return
+            sock.setblocking(False)
+            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            self._count += 1
+            peer = TcpPeer(f"{self.bound_url()} client#{self._count} {addr[0]}:{addr[1]}", sock,
+                           self._update_interest)
+            self.peers.append(peer)
+            self.selector.register(sock, selectors.EVENT_READ, (self, peer))
+            log.info("client connected: %s", peer.name)
+            self.on_connect(peer)
+
+    def _drop(self, peer: TcpPeer, why: str) -> None:
+        try:
+            self.selector.unregister(peer.sock)
+        except (KeyError, ValueError):
+            pass
+        peer.close(why)
+        if peer in self.peers:
+            self.peers.remove(peer)
+            self.on_disconnect(peer)
+
+    def close(self) -> None:
+        for peer in list(self.peers):
+            self._drop(peer, "sim-bridge stopping")
+        try:
+            self.selector.unregister(self.listener)
+        except (KeyError, ValueError):
+            pass
+        self.listener.close()
+
+
+class UdpInEndpoint(Endpoint):
+    """``udpin:HOST:PORT``: listens; every distinct sender address becomes a :class:`UdpPeer`."""
+
+    def __init__(self, *args: object, **kwargs: object) -> None:
+        super().__init__(*args, **kwargs)  # type: ignore[arg-type]
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind((self.url.host, self.url.port))
+        self.sock.setblocking(False)
+        self.selector.register(self.sock, selectors.EVENT_READ, (self, None))
+        self.peers: dict[tuple[str, int], UdpPeer] = {}
+
+    def bound_url(self) -> str:
+        host, port = self.sock.getsockname()[:2]
+        return f"udpin:{host}:{port}"
+
+    def handle(self, key: selectors.SelectorKey, events: int) -> None:
+        for _ in range(64):  # bounded, so a flood cannot monopolise the loop
+            try:
+                data, addr = self.sock.recvfrom(READ_CHUNK_BYTES)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError as exc:
+                # a previous sendto's ICMP error surfaces here on Linux; not fatal
+                if exc.errno != errno.ECONNREFUSED:
+                    log.warning("%s: receive failed: %s", self.bound_url(), exc)
+                return
+            addr = (addr[0], addr[1])
+            peer = self.peers.get(addr)
+            if peer is None:
+                if len(self.peers) >= MAX_UDPIN_PEERS:
+                    oldest = min(self.peers.values(), key=lambda p: p.last_heard_wall_s)
+                    self._forget(oldest, "too many peers, forgetting the longest silent")
+                peer = UdpPeer(f"{self.bound_url()} peer {addr[0]}:{addr[1]}", self.sock, addr)
+                self.peers[addr] = peer
+                log.info("client connected: %s", peer.name)
+                self.on_connect(peer)
+            peer.last_heard_wall_s = time.monotonic()
+            self.on_data(peer, data)
+
+    def _forget(self, peer: UdpPeer, why: str) -> None:
+        self.peers.pop(peer.addr, None)
+        peer.closed = True
+        log.info("client disconnected: %s (%s)", peer.name, why)
+        self.on_disconnect(peer)
+
+    def housekeeping(self) -> None:
+        now = time.monotonic()
+        for peer in list(self.peers.values()):
+            if now - peer.last_heard_wall_s > UDPIN_PEER_IDLE_S:
+                self._forget(peer, f"silent for {UDPIN_PEER_IDLE_S:.0f} s")
+
+    def close(self) -> None:
+        try:
+            self.selector.unregister(self.sock)
+        except (KeyError, ValueError):
+            pass
+        self.sock.close()
+
+
+class UdpOutEndpoint(Endpoint):
+    """``udpout:HOST:PORT``: sends to that address from an ephemeral port; whatever arrives is accepted."""
+
+    def __init__(self, *args: object, **kwargs: object) -> None:
+        super().__init__(*args, **kwargs)  # type: ignore[arg-type]
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind((self.url.host, 0))
+        self.sock.setblocking(False)
+        self.selector.register(self.sock, selectors.EVENT_READ, (self, None))
+        self.peer = UdpPeer(f"{self.url} (sending)", self.sock, (self.url.host, self.url.port))
+        self._announced = False
+
+    def bound_url(self) -> str:
+        return str(self.url)
+
+    def start(self) -> None:
+        """The peer exists from the start: we talk first."""
+        self.on_connect(self.peer)
+
+    def handle(self, key: selectors.SelectorKey, events: int) -> None:
+        for _ in range(64):
+            try:
+                data, _addr = self.sock.recvfrom(READ_CHUNK_BYTES)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError as exc:
+                if exc.errno != errno.ECONNREFUSED:
+                    log.warning("%s: receive failed: %s", self.url, exc)
+                return
+            if not self._announced:
+                log.info("client connected: %s (first datagram received)", self.peer.name)
+                self._announced = True
+            self.on_data(self.peer, data)
+
+    def close(self) -> None:
+        try:
+            self.selector.unregister(self.sock)
+        except (KeyError, ValueError):
+            pass
+        self.sock.close()
+
+
+def open_endpoint(url: str, selector: selectors.BaseSelector, on_connect: OnConnect, on_data: OnData,
+                  on_disconnect: OnDisconnect) -> Endpoint:
+    """Bind the socket for one listen URL.
+
+    :raises ValueError: malformed URL
+    :raises OSError: the address cannot be bound (message names the URL)
+    """
+    parsed = parse_url(url)
+    cls = {"tcp": TcpServerEndpoint, "udpin": UdpInEndpoint, "udpout": UdpOutEndpoint}[parsed.scheme]
+    try:
+        return cls(parsed, selector, on_connect, on_data, on_disconnect)
+    except OSError as exc:
+        raise OSError(exc.errno, f"cannot open {url}: {exc.strerror}") from None

@@ -1,0 +1,1077 @@
+"""The vehicle layer: ArduPilot Copter's flight modes, arming, GUIDED targets and failsafes over one BatchSim.
+
+No MAVLink framing here: the protocol layer (``server.py``) decodes messages and calls these methods, which
+answer with MAV_RESULT codes and report what ArduPilot would say through :class:`VehicleEvents`
+(STATUSTEXT lines for the clients, log lines for the operator). Behaviour follows ArduCopter 4.6
+(mode_guided.cpp, mode_land.cpp, mode_rtl.cpp, AP_Arming_Copter.cpp, events.cpp) as far as a simulator
+without RC input can: where a detail is simplified, the docstring says so.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from enum import Enum, IntEnum
+from typing import Any
+
+import numpy as np
+
+from sim_bridge.endpoint.geo import GeoOrigin, check_latlng
+from sim_bridge.endpoint.params import ParamTable
+
+log = logging.getLogger("sim_bridge.endpoint")
+
+# MAV_RESULT
+ACCEPTED, TEMPORARILY_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
+# MAV_SEVERITY
+SEV_CRITICAL, SEV_WARNING, SEV_INFO = 2, 4, 6
+# MAV_LANDED_STATE
+LANDED_ON_GROUND, LANDED_IN_AIR, LANDED_TAKEOFF, LANDED_LANDING = 1, 2, 3, 4
+
+FORCE_ARM_MAGIC = 2989.0
+FORCE_DISARM_MAGIC = 21196.0
+
+# position_target type_mask bits (common.xml POSITION_TARGET_TYPEMASK)
+MASK_POS = 0x007
+MASK_VEL = 0x038
+MASK_ACC = 0x1C0
+MASK_FORCE = 0x200
+MASK_YAW = 0x400
+MASK_YAW_RATE = 0x800
+
+MAV_FRAME_GLOBAL = 0
+MAV_FRAME_LOCAL_NED = 1
+MAV_FRAME_GLOBAL_RELATIVE_ALT = 3
+MAV_FRAME_GLOBAL_INT = 5
+MAV_FRAME_GLOBAL_RELATIVE_ALT_INT = 6
+MAV_FRAME_LOCAL_OFFSET_NED = 7
+MAV_FRAME_BODY_NED = 8
+MAV_FRAME_BODY_OFFSET_NED = 9
+MAV_FRAME_GLOBAL_TERRAIN_ALT = 10
+MAV_FRAME_GLOBAL_TERRAIN_ALT_INT = 11
+
+ABSURD_LIMIT = 1000.0  # ArduPilot's sane_vel_or_acc_vector bound (m/s, m/s/s)
+ABSURD_POSITION_M = 1.0e6  # a local target farther than this is garbage, not a destination
+
+TAKEOFF_DONE_TOLERANCE_M = 0.2
+RTL_CLIMB_TOLERANCE_M = 0.3
+RTL_HOME_STOPPED_MPS = 0.3
+
+
+class Mode(IntEnum):
+    """ArduCopter custom_mode numbers (the simulated ones are listed in SIMULATED_MODES)."""
+
+    STABILIZE = 0
+    ACRO = 1
+    ALT_HOLD = 2
+    AUTO = 3
+    GUIDED = 4
+    LOITER = 5
+    RTL = 6
+    CIRCLE = 7
+    LAND = 9
+    DRIFT = 11
+    SPORT = 13
+    FLIP = 14
+    AUTOTUNE = 15
+    POSHOLD = 16
+    BRAKE = 17
+    THROW = 18
+    AVOID_ADSB = 19
+    GUIDED_NOGPS = 20
+    SMART_RTL = 21
+    FLOWHOLD = 22
+    FOLLOW = 23
+    ZIGZAG = 24
+    SYSTEMID = 25
+    AUTOROTATE = 26
+    AUTO_RTL = 27
+    TURTLE = 28
+
+
+SIMULATED_MODES = frozenset({Mode.STABILIZE, Mode.AUTO, Mode.GUIDED, Mode.LOITER, Mode.RTL, Mode.LAND, Mode.BRAKE})
+# HEARTBEAT base_mode gets MAV_MODE_FLAG_GUIDED_ENABLED in these (ArduCopter GCS_Mavlink.cpp)
+GUIDED_FLAG_MODES = frozenset({Mode.AUTO, Mode.RTL, Mode.LOITER, Mode.AVOID_ADSB, Mode.GUIDED, Mode.CIRCLE,
+                               Mode.POSHOLD, Mode.BRAKE, Mode.SMART_RTL, Mode.FOLLOW, Mode.ZIGZAG, Mode.AUTO_RTL})
+REQUIRES_GPS = frozenset({Mode.AUTO, Mode.GUIDED, Mode.LOITER, Mode.RTL, Mode.BRAKE, Mode.CIRCLE, Mode.POSHOLD,
+                          Mode.DRIFT, Mode.SMART_RTL, Mode.FOLLOW, Mode.ZIGZAG, Mode.AUTO_RTL})
+NOT_ARMABLE = frozenset({Mode.AUTO, Mode.RTL, Mode.LAND, Mode.BRAKE, Mode.SMART_RTL, Mode.AVOID_ADSB,
+                         Mode.AUTO_RTL, Mode.CIRCLE})
+
+
+def mode_name(number: int) -> str:
+    try:
+        return Mode(number).name
+    except ValueError:
+        return f"MODE{number}"
+
+
+class GuidedSubmode(Enum):
+    """ModeGuided::SubMode, as POSITION_TARGET_LOCAL_NED reports it."""
+
+    TAKEOFF = "takeoff"
+    POS = "pos"
+    POSVELACCEL = "posvelaccel"
+    VELACCEL = "velaccel"
+    ACCEL = "accel"
+
+
+# the type_mask POSITION_TARGET_LOCAL_NED reports per submode (ArduCopter send_position_target_local_ned)
+SUBMODE_REPORT_MASK = {
+    GuidedSubmode.TAKEOFF: 0x0DF8,
+    GuidedSubmode.POS: 0x0DF8,
+    GuidedSubmode.POSVELACCEL: 0x0C00,
+    GuidedSubmode.VELACCEL: 0x0C07,
+    GuidedSubmode.ACCEL: 0x0C3F,
+}
+
+
+@dataclass
+class BootSchedule:
+    """Simulated seconds after start at which SITL's start-up milestones happen (compressed, same order).
+
+    :param gps_lock_s: GPS detected and 3D fix
+    :param origin_s: EKF origin set (and home with it): LOCAL_POSITION_NED / HOME_POSITION start
+    :param position_ok_s: EKF uses GPS: position estimate good, arming in GPS modes allowed
+    """
+
+    gps_lock_s: float = 0.5
+    origin_s: float = 1.5
+    position_ok_s: float = 2.5
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.gps_lock_s <= self.origin_s <= self.position_ok_s:
+            raise ValueError(f"boot schedule must be ordered gps_lock <= origin <= position_ok, got {self}")
+
+
+@dataclass
+class GuidedTarget:
+    """What GUIDED is tracking (NED about the EKF origin, SI)."""
+
+    submode: GuidedSubmode = GuidedSubmode.VELACCEL
+    position_ned_m: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    velocity_ned_mps: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    accel_ned_mpss: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    yaw_rad: float | None = None
+    yaw_rate_radps: float | None = None
+    updated_s: float = 0.0
+    timed_out: bool = False
+
+
+class VehicleEvents:
+    """Where the vehicle's words go: STATUSTEXT to every client, a log line for the operator.
+
+    :param statustext: called with (severity, text) for each STATUSTEXT
+    :param broadcast: called with a message name ("HOME_POSITION", "GPS_GLOBAL_ORIGIN", "MISSION_CURRENT",
+        "MISSION_ITEM_REACHED:<seq>") that should go to every client now
+    """
+
+    def __init__(self, statustext: Callable[[int, str], None], broadcast: Callable[[str], None]) -> None:
+        self.statustext = statustext
+        self.broadcast = broadcast
+
+
+class Vehicle:
+    """ArduPilot Copter behaviour around ``sim`` (a ``BatchSim`` with n = 1).
+
+    :param sim: the physics and cascade
+    :param params: the parameter table (read live: GUID_TIMEOUT, DISARM_DELAY, FS_GCS_* ...)
+    :param home: where the vehicle stands at start (becomes EKF origin and home once the EKF is ready)
+    :param events: sink for STATUSTEXT and broadcasts
+    :param boot: start-up milestone times
+    """
+
+    def __init__(self, sim: Any, params: ParamTable, home: GeoOrigin, events: VehicleEvents,
+                 boot: BootSchedule | None = None) -> None:
+        if sim.n != 1:
+            raise ValueError(f"the MAVLink endpoint drives one vehicle, got a BatchSim with n={sim.n}")
+        self.sim = sim
+        self.params = params
+        self.start_location = home
+        self.events = events
+        self.boot = boot or BootSchedule()
+        self.mode: int = Mode.STABILIZE
+        self.origin: GeoOrigin | None = None
+        self.home: GeoOrigin | None = None
+        self.home_ned_m = np.zeros(3)
+        self.gps_fix = False
+        self.position_ok = False
+        self.guided = GuidedTarget()
+        self.takeoff_target_ned_m: np.ndarray | None = None
+        self.wp_target_ned_m: np.ndarray | None = None  # for POSITION_TARGET_GLOBAL_INT
+        self.landing = False
+        self.landing_xy_ned_m: np.ndarray | None = None
+        self.failsafe_gcs = False
+        self.gcs_last_seen_s: float | None = None
+        self._landed_since_s: float | None = None
+        self._rtl: _RtlState | None = None
+        self.mission = _MissionRunner(self)
+        self.armed_since_s: float | None = None
+
+    # -- state -------------------------------------------------------------------------------------------
+    @property
+    def time_s(self) -> float:
+        return float(self.sim.time_s)
+
+    @property
+    def armed(self) -> bool:
+        return bool(self.sim.armed[0])
+
+    @property
+    def landed(self) -> bool:
+        return bool(self.sim.landed[0])
+
+    @property
+    def position_ned_m(self) -> np.ndarray:
+        return np.asarray(self.sim.position_ned_m[0], dtype=float)
+
+    @property
+    def velocity_ned_mps(self) -> np.ndarray:
+        return np.asarray(self.sim.velocity_ned_mps[0], dtype=float)
+
+    @property
+    def yaw_rad(self) -> float:
+        return float(self.sim.euler_rad[0][2])
+
+    def altitude_above_home_m(self) -> float:
+        return float(self.home_ned_m[2] - self.position_ned_m[2])
+
+    def base_mode(self) -> int:
+        flags = 0x51  # CUSTOM_MODE_ENABLED | STABILIZE_ENABLED | MANUAL_INPUT_ENABLED
+        if self.mode in GUIDED_FLAG_MODES:
+            flags |= 0x08
+        if self.armed:
+            flags |= 0x80
+        return flags
+
+    def system_status(self) -> int:
+        if self.failsafe_gcs:
+            return 5  # MAV_STATE_CRITICAL
+        return 3 if self.landed else 4  # STANDBY / ACTIVE
+
+    def landed_state(self) -> int:
+        if self.landed and not self._taking_off():
+            return LANDED_ON_GROUND
+        if self._is_landing():
+            return LANDED_LANDING
+        if self._taking_off():
+            return LANDED_TAKEOFF
+        return LANDED_IN_AIR
+
+    def _taking_off(self) -> bool:
+        if not self.armed:
+            return False
+        if self.mode == Mode.GUIDED and self.guided.submode == GuidedSubmode.TAKEOFF:
+            return self.takeoff_target_ned_m is not None
+        return self.mode == Mode.AUTO and self.mission.is_taking_off()
+
+    def _is_landing(self) -> bool:
+        if self.mode == Mode.LAND:
+            return True
+        if self.mode == Mode.RTL and self._rtl is not None:
+            return self._rtl.phase == "land"
+        return self.mode == Mode.AUTO and self.mission.is_landing()
+
+    def say(self, severity: int, text: str) -> None:
+        self.events.statustext(severity, text)
+
+    # -- coordinates ---------------------------------------------------------------------------------------
+    def ned_from_global(self, lat_e7: float, lon_e7: float, alt_m: float, frame: int) -> np.ndarray | None:
+        """NED (about the EKF origin) of a global position; None when the frame is not a global frame.
+
+        Terrain frames use the flat simulated ground at home altitude (SITL's terrain would differ).
+        """
+        if self.origin is None:
+            return None
+        north, east = self.origin.ne_from_latlon(lat_e7, lon_e7)
+        if frame in (MAV_FRAME_GLOBAL, MAV_FRAME_GLOBAL_INT):
+            down = -(alt_m - self.origin.alt_amsl_m)
+        elif frame in (MAV_FRAME_GLOBAL_RELATIVE_ALT, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                       MAV_FRAME_GLOBAL_TERRAIN_ALT, MAV_FRAME_GLOBAL_TERRAIN_ALT_INT):
+            down = self.home_ned_m[2] - alt_m
+        else:
+            return None
+        return np.array([north, east, down])
+
+    def global_from_ned(self, ned_m: np.ndarray) -> tuple[int, int, float]:
+        """(lat_e7, lon_e7, alt_amsl_m) of a NED point; needs the origin."""
+        assert self.origin is not None
+        lat, lon = self.origin.latlon_from_ne(float(ned_m[0]), float(ned_m[1]))
+        return lat, lon, self.origin.alt_amsl_m - float(ned_m[2])
+
+    # -- start-up -----------------------------------------------------------------------------------------
+    def boot_messages(self) -> None:
+        """STATUSTEXTs of t = 0."""
+        self.say(SEV_INFO, "ArduPilot Ready")
+        self.say(SEV_INFO, "sim-bridge: Tarot T-18 octorotor, Copter 4.6 behaviour")
+        self.say(SEV_INFO, "Frame: OCTA/X")
+
+    def _boot_update(self) -> None:
+        t = self.time_s
+        if not self.gps_fix and t >= self.boot.gps_lock_s:
+            self.gps_fix = True
+            self.say(SEV_INFO, "GPS 1: detected u-blox")
+        if self.origin is None and t >= self.boot.origin_s:
+            self.origin = self.start_location
+            self.say(SEV_INFO, "EKF3 IMU0 origin set")
+            self._set_home_here(announce=False)
+            self.say(SEV_INFO, f"Field Elevation Set: {self.origin.alt_amsl_m:.0f}m")
+            log.info("EKF origin set at %.7f, %.7f, %.1f m AMSL", self.origin.lat_e7 * 1e-7,
+                     self.origin.lon_e7 * 1e-7, self.origin.alt_amsl_m)
+            self.events.broadcast("GPS_GLOBAL_ORIGIN")
+            self.events.broadcast("HOME_POSITION")
+        if not self.position_ok and self.origin is not None and t >= self.boot.position_ok_s:
+            self.position_ok = True
+            self.say(SEV_INFO, "EKF3 IMU0 is using GPS")
+            log.info("position estimate ready: arming allowed")
+
+    def _set_home_here(self, announce: bool = True) -> None:
+        pos = self.position_ned_m.copy()
+        pos[2] = min(pos[2], 0.0) if self.landed else pos[2]
+        self.home_ned_m = pos
+        lat, lon, alt = self.global_from_ned(pos)
+        self.home = GeoOrigin(lat, lon, alt)
+        if announce:
+            self.events.broadcast("HOME_POSITION")
+
+    def set_home(self, use_current: bool, lat_e7: float = 0, lon_e7: float = 0, alt_amsl_m: float = 0) -> int:
+        """MAV_CMD_DO_SET_HOME."""
+        if self.origin is None:
+            return FAILED
+        if use_current:
+            self._set_home_here()
+            return ACCEPTED
+        if not check_latlng(lat_e7, lon_e7) or (lat_e7 == 0 and lon_e7 == 0):
+            return FAILED
+        ned = self.ned_from_global(lat_e7, lon_e7, alt_amsl_m, MAV_FRAME_GLOBAL)
+        assert ned is not None
+        self.home_ned_m = ned
+        self.home = GeoOrigin(int(lat_e7), int(lon_e7), float(alt_amsl_m))
+        self.events.broadcast("HOME_POSITION")
+        log.info("home set by command to %.7f, %.7f, %.1f m AMSL", lat_e7 * 1e-7, lon_e7 * 1e-7, alt_amsl_m)
+        return ACCEPTED
+
+    # -- arming ---------------------------------------------------------------------------------------------
+    def arm(self, force: bool) -> int:
+        """MAV_CMD_COMPONENT_ARM_DISARM param1 = 1 (AP_Arming_Copter::arm)."""
+        if self.armed:
+            return ACCEPTED
+        mode = self.mode
+        if not force and self.home is None:
+            return self._arm_failed("AHRS: waiting for home")
+        if mode in REQUIRES_GPS and not self.position_ok:
+            # mandatory check: runs even when forced
+            return self._arm_failed("Need Position Estimate")
+        if not force and mode in NOT_ARMABLE:
+            return self._arm_failed(f"{mode_name(mode)} mode not armable")
+        if not self.landed:
+            return self._arm_failed("vehicle not landed")
+        if self.origin is not None:
+            self._set_home_here()
+            self.events.broadcast("GPS_GLOBAL_ORIGIN")
+        self.sim.arm(0)
+        self.armed_since_s = self.time_s
+        self._landed_since_s = self.time_s
+        self.say(SEV_INFO, "Arming motors")
+        log.info("armed in %s%s", mode_name(mode), " (forced)" if force else "")
+        if mode == Mode.GUIDED:
+            self.guided = GuidedTarget(updated_s=self.time_s)
+        return ACCEPTED
+
+    def _arm_failed(self, reason: str) -> int:
+        self.say(SEV_CRITICAL, f"Arm: {reason}")
+        log.info("arming refused: %s", reason)
+        return FAILED
+
+    def disarm(self, force: bool, reason: str = "command") -> int:
+        """MAV_CMD_COMPONENT_ARM_DISARM param1 = 0: refused in flight unless forced (21196)."""
+        if not self.armed:
+            return ACCEPTED
+        if not force and not self.landed:
+            log.info("disarm refused: vehicle is flying (force with param2 = 21196)")
+            return FAILED
+        self._do_disarm(reason if not force else "forced by command")
+        return ACCEPTED
+
+    def _do_disarm(self, reason: str) -> None:
+        self.sim.disarm(0)
+        self.takeoff_target_ned_m = None
+        self.landing = False
+        self._rtl = None
+        self.armed_since_s = None
+        self.say(SEV_INFO, "Disarming motors")
+        log.info("disarmed (%s)", reason)
+
+    # -- modes ------------------------------------------------------------------------------------------------
+    def set_mode(self, number: int, reason: str = "GCS command") -> bool:
+        """Copter::set_mode: True when the vehicle is now in that mode."""
+        if number == self.mode:
+            return True
+        try:
+            mode = Mode(number)
+        except ValueError:
+            self.say(SEV_WARNING, f"No such mode {number}")
+            log.info("mode change to %d refused: no such mode", number)
+            return False
+        if mode not in SIMULATED_MODES:
+            self.say(SEV_WARNING, f"Mode change to {mode.name} failed: not simulated")
+            log.info("mode change to %s refused: not simulated by sim-bridge", mode.name)
+            return False
+        if self.armed and mode in REQUIRES_GPS and not self.position_ok:
+            self.say(SEV_WARNING, f"Mode change to {mode.name} failed: requires position")
+            return False
+        if mode == Mode.AUTO and not self.mission.can_start():
+            self.say(SEV_CRITICAL, "Auto: Missing Takeoff Cmd")
+            self.say(SEV_WARNING, "Mode change to AUTO failed: init failed")
+            return False
+        previous = self.mode
+        self.mode = mode
+        self._enter_mode(mode)
+        log.info("mode %s -> %s (%s)", mode_name(previous), mode.name, reason)
+        return True
+
+    def _flying(self) -> bool:
+        return self.armed and not self.landed
+
+    def _enter_mode(self, mode: Mode) -> None:
+        self.takeoff_target_ned_m = None
+        self.wp_target_ned_m = None
+        self.landing = False
+        self.landing_xy_ned_m = None
+        self._rtl = None
+        self.mission.active = False
+        if mode == Mode.GUIDED:
+            self.guided = GuidedTarget(updated_s=self.time_s)
+            if self._flying():
+                self.sim.brake(0)
+        elif mode in (Mode.LOITER, Mode.BRAKE):
+            if self._flying():
+                self.sim.brake(0)
+        elif mode == Mode.LAND:
+            self.landing = True
+            self._land_here()
+        elif mode == Mode.RTL:
+            self._rtl = _RtlState(self)
+        elif mode == Mode.AUTO:
+            self.mission.start()
+        elif mode == Mode.STABILIZE:
+            # no pilot sticks in the simulator: throttle at minimum with level attitude is approximated by a
+            # steady descent at LAND_SPEED (real ArduPilot would sink faster)
+            if self._flying():
+                self._descend_here(self.params.get("LAND_SPEED") * 0.01)
+
+    def _land_here(self, xy_ned_m: np.ndarray | None = None) -> None:
+        if not self._flying():
+            return
+        xy = self.position_ned_m[:2].copy() if xy_ned_m is None else xy_ned_m
+        self.landing_xy_ned_m = xy
+        self.sim.set_target(0, position_ned_m=np.array([xy[0], xy[1], np.nan]),
+                            velocity_ned_mps=np.array([0.0, 0.0, self._land_speed_mps()]), yaw_rad=self.yaw_rad)
+
+    def _descend_here(self, speed_mps: float) -> None:
+        pos = self.position_ned_m
+        self.sim.set_target(0, position_ned_m=np.array([pos[0], pos[1], np.nan]),
+                            velocity_ned_mps=np.array([0.0, 0.0, speed_mps]), yaw_rad=self.yaw_rad)
+
+    def _land_speed_mps(self) -> float:
+        if self.altitude_above_home_m() > self.params.get("LAND_ALT_LOW") * 0.01:
+            return self.params.get("WPNAV_SPEED_DN") * 0.01
+        return self.params.get("LAND_SPEED") * 0.01
+
+    # -- take-off, land, reposition -------------------------------------------------------------------------------
+    def takeoff(self, alt_above_home_m: float) -> int:
+        """MAV_CMD_NAV_TAKEOFF in GUIDED (Mode::do_user_takeoff): FAILED unless armed, landed and climbing."""
+        if self.mode not in (Mode.GUIDED, Mode.LOITER):
+            log.info("takeoff refused: mode %s has no user takeoff", mode_name(self.mode))
+            return FAILED
+        if not self.armed:
+            log.info("takeoff refused: disarmed")
+            return FAILED
+        if not self.landed:
+            log.info("takeoff refused: already flying")
+            return FAILED
+        if not math.isfinite(alt_above_home_m) or alt_above_home_m <= self.altitude_above_home_m():
+            log.info("takeoff refused: target altitude %.2f m not above the vehicle", alt_above_home_m)
+            return FAILED
+        pos = self.position_ned_m
+        target = np.array([pos[0], pos[1], self.home_ned_m[2] - alt_above_home_m])
+        self.takeoff_target_ned_m = target
+        if self.mode == Mode.GUIDED:
+            self.guided = GuidedTarget(submode=GuidedSubmode.TAKEOFF, position_ned_m=target.copy(),
+                                       updated_s=self.time_s)
+        self.sim.set_target(0, position_ned_m=target, yaw_rad=self.yaw_rad)
+        self.wp_target_ned_m = target.copy()
+        log.info("takeoff to %.1f m above home", alt_above_home_m)
+        return ACCEPTED
+
+    def land_command(self) -> int:
+        """MAV_CMD_NAV_LAND: switch to LAND."""
+        return ACCEPTED if self.set_mode(Mode.LAND) else FAILED
+
+    def reposition(self, lat_e7: float, lon_e7: float, alt_m: float, frame: int, change_mode: bool) -> int:
+        """MAV_CMD_DO_REPOSITION (COMMAND_INT): fly there in GUIDED."""
+        if self.mode != Mode.GUIDED and not change_mode:
+            return DENIED
+        if not check_latlng(lat_e7, lon_e7):
+            return DENIED
+        if frame not in (MAV_FRAME_GLOBAL, MAV_FRAME_GLOBAL_INT, MAV_FRAME_GLOBAL_RELATIVE_ALT,
+                         MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, MAV_FRAME_GLOBAL_TERRAIN_ALT,
+                         MAV_FRAME_GLOBAL_TERRAIN_ALT_INT):
+            return DENIED
+        if not math.isfinite(alt_m):
+            alt_m = self.altitude_above_home_m() if frame in (MAV_FRAME_GLOBAL_RELATIVE_ALT,
+                                                              MAV_FRAME_GLOBAL_RELATIVE_ALT_INT) \
+                else self.global_from_ned(self.position_ned_m)[2] if self.origin is not None else 0.0
+        target = self.ned_from_global(lat_e7, lon_e7, alt_m, frame)
+        if target is None:
+            return FAILED
+        if self.mode != Mode.GUIDED and not self.set_mode(Mode.GUIDED):
+            return FAILED
+        self._guided_set(GuidedSubmode.POS, position=target)
+        return ACCEPTED
+
+    # -- GUIDED targets ------------------------------------------------------------------------------------------
+    def guided_stop(self, why: str) -> None:
+        """ModeGuided::init(true): zero velocity target, i.e. stop and hold (logged)."""
+        log.warning("GUIDED target refused (%s): stopping", why)
+        self.guided = GuidedTarget(submode=GuidedSubmode.VELACCEL, updated_s=self.time_s)
+        self.takeoff_target_ned_m = None
+        self.wp_target_ned_m = None
+        if self._flying():
+            self.sim.brake(0)
+
+    def set_position_target_local(self, frame: int, type_mask: int, pos: tuple[float, float, float],
+                                  vel: tuple[float, float, float], acc: tuple[float, float, float],
+                                  yaw: float, yaw_rate: float) -> None:
+        """SET_POSITION_TARGET_LOCAL_NED, decoded as ArduCopter's handler decodes it."""
+        if self.mode != Mode.GUIDED:
+            return
+        if frame not in (MAV_FRAME_LOCAL_NED, MAV_FRAME_LOCAL_OFFSET_NED, MAV_FRAME_BODY_NED,
+                         MAV_FRAME_BODY_OFFSET_NED):
+            self.guided_stop(f"unsupported frame {frame}")
+            return
+        pos_ignore = bool(type_mask & MASK_POS)
+        vel_ignore = bool(type_mask & MASK_VEL)
+        acc_ignore = bool(type_mask & MASK_ACC)
+        if type_mask & MASK_FORCE and not acc_ignore:
+            self.guided_stop(f"force targets unsupported (type_mask 0x{type_mask:04X})")
+            return
+        body = frame in (MAV_FRAME_BODY_NED, MAV_FRAME_BODY_OFFSET_NED)
+        yaw_now = self.yaw_rad
+        c, s = math.cos(yaw_now), math.sin(yaw_now)
+
+        def rotate(v: np.ndarray) -> np.ndarray:
+            return np.array([v[0] * c - v[1] * s, v[0] * s + v[1] * c, v[2]]) if body else v
+
+        position = velocity = accel = None
+        if not pos_ignore:
+            p = np.array(pos, dtype=float)
+            if not np.all(np.isfinite(p)) or np.any(np.abs(p) > ABSURD_POSITION_M):
+                self.guided_stop(f"position {pos} not usable")
+                return
+            p = rotate(p)
+            if frame != MAV_FRAME_LOCAL_NED:
+                p = p + self.position_ned_m
+            position = p
+        if not vel_ignore:
+            v = np.array(vel, dtype=float)
+            if not np.all(np.isfinite(v)) or np.any(np.abs(v) > ABSURD_LIMIT):
+                self.guided_stop(f"velocity {vel} not usable")
+                return
+            velocity = rotate(v)
+        if not acc_ignore:
+            a = np.array(acc, dtype=float)
+            if not np.all(np.isfinite(a)) or np.any(np.abs(a) > ABSURD_LIMIT):
+                self.guided_stop(f"acceleration {acc} not usable")
+                return
+            accel = rotate(a)
+        yaw_target = self._yaw_target(type_mask, yaw, yaw_rate, relative=body)
+        if yaw_target is None:
+            return
+        self._guided_dispatch(type_mask, position, velocity, accel, *yaw_target)
+
+    def set_position_target_global(self, frame: int, type_mask: int, lat_e7: int, lon_e7: int, alt_m: float,
+                                   vel: tuple[float, float, float], acc: tuple[float, float, float],
+                                   yaw: float, yaw_rate: float) -> None:
+        """SET_POSITION_TARGET_GLOBAL_INT, decoded as ArduCopter's handler decodes it."""
+        if self.mode != Mode.GUIDED:
+            return
+        pos_ignore = bool(type_mask & MASK_POS)
+        vel_ignore = bool(type_mask & MASK_VEL)
+        acc_ignore = bool(type_mask & MASK_ACC)
+        if type_mask & MASK_FORCE and not acc_ignore:
+            self.guided_stop(f"force targets unsupported (type_mask 0x{type_mask:04X})")
+            return
+        position = velocity = accel = None
+        if not pos_ignore:
+            if not check_latlng(lat_e7, lon_e7):
+                self.guided_stop(f"latitude/longitude {lat_e7}, {lon_e7} invalid")
+                return
+            if not math.isfinite(alt_m):
+                self.guided_stop(f"altitude {alt_m} not usable")
+                return
+            position = self.ned_from_global(lat_e7, lon_e7, alt_m, frame)
+            if position is None:
+                self.guided_stop(f"unsupported frame {frame}")
+                return
+            if not vel_ignore and frame in (MAV_FRAME_GLOBAL_TERRAIN_ALT, MAV_FRAME_GLOBAL_TERRAIN_ALT_INT):
+                self.guided_stop("position+velocity above terrain unsupported")
+                return
+        if not vel_ignore:
+            v = np.array(vel, dtype=float)
+            if not np.all(np.isfinite(v)) or np.any(np.abs(v) > ABSURD_LIMIT):
+                self.guided_stop(f"velocity {vel} not usable")
+                return
+            velocity = v
+        if not acc_ignore:
+            a = np.array(acc, dtype=float)
+            if not np.all(np.isfinite(a)) or np.any(np.abs(a) > ABSURD_LIMIT):
+                self.guided_stop(f"acceleration {acc} not usable")
+                return
+            accel = a
+        yaw_target = self._yaw_target(type_mask, yaw, yaw_rate, relative=False)
+        if yaw_target is None:
+            return
+        self._guided_dispatch(type_mask, position, velocity, accel, *yaw_target)
+
+    def _yaw_target(self, type_mask: int, yaw: float, yaw_rate: float,
+                    relative: bool) -> tuple[float | None, float | None] | None:
+        yaw_rad = yaw_rate_radps = None
+        if not type_mask & MASK_YAW:
+            if not math.isfinite(yaw):
+                self.guided_stop(f"yaw {yaw} not usable")
+                return None
+            yaw_rad = yaw + (self.yaw_rad if relative else 0.0)
+        if not type_mask & MASK_YAW_RATE:
+            if not math.isfinite(yaw_rate) or abs(yaw_rate) > ABSURD_LIMIT:
+                self.guided_stop(f"yaw rate {yaw_rate} not usable")
+                return None
+            yaw_rate_radps = yaw_rate
+        return yaw_rad, yaw_rate_radps
+
+    def _guided_dispatch(self, type_mask: int, position: np.ndarray | None, velocity: np.ndarray | None,
+                         accel: np.ndarray | None, yaw_rad: float | None, yaw_rate_radps: float | None) -> None:
+        if position is not None and velocity is not None:
+            self._guided_set(GuidedSubmode.POSVELACCEL, position, velocity, accel, yaw_rad, yaw_rate_radps)
+        elif position is None and velocity is not None:
+            self._guided_set(GuidedSubmode.VELACCEL, None, velocity, accel, yaw_rad, yaw_rate_radps)
+        elif position is None and velocity is None and accel is not None:
+            self._guided_set(GuidedSubmode.ACCEL, None, None, accel, yaw_rad, yaw_rate_radps)
+        elif position is not None and velocity is None and accel is None:
+            self._guided_set(GuidedSubmode.POS, position, None, None, yaw_rad, yaw_rate_radps)
+        else:
+            self.guided_stop(f"unsupported type_mask 0x{type_mask:04X}")
+
+    def _guided_set(self, submode: GuidedSubmode, position: np.ndarray | None = None,
+                    velocity: np.ndarray | None = None, accel: np.ndarray | None = None,
+                    yaw_rad: float | None = None, yaw_rate_radps: float | None = None) -> None:
+        zero = np.zeros(3)
+        self.guided = GuidedTarget(
+            submode=submode,
+            position_ned_m=zero.copy() if position is None else position,
+            velocity_ned_mps=zero.copy() if velocity is None else velocity,
+            accel_ned_mpss=zero.copy() if accel is None else accel,
+            yaw_rad=yaw_rad, yaw_rate_radps=yaw_rate_radps, updated_s=self.time_s)
+        self.takeoff_target_ned_m = None
+        self.wp_target_ned_m = position.copy() if submode == GuidedSubmode.POS and position is not None else None
+        self._apply_guided()
+
+    def _apply_guided(self) -> None:
+        """Hand the GUIDED target to the cascade, unless on the ground (ArduPilot ignores targets there)."""
+        if not self._flying():
+            return
+        g = self.guided
+        yaw_kw: dict[str, float] = {}
+        if g.yaw_rate_radps is not None:
+            yaw_kw["yaw_rate_radps"] = g.yaw_rate_radps
+        elif g.yaw_rad is not None:
+            yaw_kw["yaw_rad"] = g.yaw_rad
+        if g.submode == GuidedSubmode.POS:
+            self.sim.set_target(0, position_ned_m=g.position_ned_m, **yaw_kw)
+        elif g.submode == GuidedSubmode.POSVELACCEL:
+            self.sim.set_target(0, position_ned_m=g.position_ned_m, velocity_ned_mps=g.velocity_ned_mps,
+                                accel_ned_mpss=g.accel_ned_mpss, **yaw_kw)
+        elif g.submode == GuidedSubmode.VELACCEL:
+            self.sim.set_target(0, velocity_ned_mps=g.velocity_ned_mps, accel_ned_mpss=g.accel_ned_mpss, **yaw_kw)
+        elif g.submode == GuidedSubmode.ACCEL:
+            self.sim.set_target(0, accel_ned_mpss=g.accel_ned_mpss, **yaw_kw)
+
+    def _guided_update(self) -> None:
+        g = self.guided
+        if g.submode == GuidedSubmode.TAKEOFF:
+            target = self.takeoff_target_ned_m
+            if target is not None and abs(self.position_ned_m[2] - target[2]) < TAKEOFF_DONE_TOLERANCE_M:
+                log.info("takeoff complete at %.1f m above home", self.altitude_above_home_m())
+                self.takeoff_target_ned_m = None
+            return
+        if g.timed_out or g.submode == GuidedSubmode.POS:
+            if g.submode == GuidedSubmode.POS and g.yaw_rate_radps is not None and not g.timed_out \
+                    and self.time_s - g.updated_s > self.params.get("GUID_TIMEOUT"):
+                g.timed_out = True
+                g.yaw_rate_radps = None
+                g.yaw_rad = self.yaw_rad
+                self._apply_guided()
+            return
+        if self.time_s - g.updated_s > self.params.get("GUID_TIMEOUT"):
+            g.timed_out = True
+            log.info("GUIDED %s target not refreshed for GUID_TIMEOUT %.1f s: braking", g.submode.value,
+                     self.params.get("GUID_TIMEOUT"))
+            g.velocity_ned_mps = np.zeros(3)
+            g.accel_ned_mpss = np.zeros(3)
+            if g.yaw_rate_radps is not None:
+                g.yaw_rate_radps = None
+            if not self._flying():
+                return
+            if g.submode == GuidedSubmode.POSVELACCEL:
+                self.sim.set_target(0, position_ned_m=g.position_ned_m, yaw_rad=self.yaw_rad)
+            else:
+                self.sim.brake(0)
+
+    # -- GCS failsafe -------------------------------------------------------------------------------------------
+    def heartbeat_from(self, sysid: int) -> None:
+        """A HEARTBEAT arrived from ``sysid`` (any component, any link)."""
+        if sysid == int(self.params.get("SYSID_MYGCS")):
+            self.gcs_last_seen_s = self.time_s
+
+    def _failsafe_update(self) -> None:
+        enable = int(self.params.get("FS_GCS_ENABLE"))
+        if enable == 0 or self.gcs_last_seen_s is None:
+            if self.failsafe_gcs and enable == 0:
+                self.failsafe_gcs = False
+            return
+        silent_s = self.time_s - self.gcs_last_seen_s
+        timeout_s = self.params.get("FS_GCS_TIMEOUT")
+        if silent_s < timeout_s and self.failsafe_gcs:
+            self.failsafe_gcs = False
+            self.say(SEV_WARNING, "GCS Failsafe Cleared")
+            log.info("GCS failsafe cleared")
+        elif silent_s > timeout_s and not self.failsafe_gcs:
+            self.failsafe_gcs = True
+            self._failsafe_gcs_on(enable, silent_s)
+
+    def _failsafe_gcs_on(self, enable: int, silent_s: float) -> None:
+        log.warning("GCS failsafe: no HEARTBEAT from sysid %d for %.1f s (FS_GCS_ENABLE=%d)",
+                    int(self.params.get("SYSID_MYGCS")), silent_s, enable)
+        if not self.armed:
+            self.say(SEV_WARNING, "GCS Failsafe")
+            return
+        if self.landed:
+            self.say(SEV_WARNING, "GCS Failsafe - Disarming")
+            self._do_disarm("GCS failsafe on the ground")
+            return
+        self.say(SEV_WARNING, "GCS Failsafe")
+        if enable in (1, 2, 3, 6):
+            if enable == 3:
+                self.say(SEV_WARNING, "SmartRTL Unavailable, Trying RTL Mode")
+            if enable == 6:
+                self.say(SEV_WARNING, "Trying RTL Mode")
+            if not self.set_mode(Mode.RTL, "GCS failsafe"):
+                self.set_mode(Mode.LAND, "GCS failsafe")
+        elif enable == 4:
+            self.say(SEV_WARNING, "SmartRTL Unavailable, Using Land Mode")
+            self.set_mode(Mode.LAND, "GCS failsafe")
+        elif enable == 5:
+            self.set_mode(Mode.LAND, "GCS failsafe")
+        elif enable == 7:
+            if not self.set_mode(Mode.BRAKE, "GCS failsafe"):
+                self.set_mode(Mode.LAND, "GCS failsafe")
+
+    # -- the periodic update ---------------------------------------------------------------------------------
+    def update(self) -> None:
+        """Run the mode logic once; called by the server every few physics steps."""
+        self._boot_update()
+        self._failsafe_update()
+        if self.armed:
+            if self.mode == Mode.GUIDED:
+                self._guided_update()
+            elif self.mode == Mode.LAND:
+                self._land_update()
+            elif self.mode == Mode.RTL and self._rtl is not None:
+                self._rtl.update()
+            elif self.mode == Mode.AUTO:
+                self.mission.update()
+        self._auto_disarm_update()
+
+    def _land_update(self) -> None:
+        if self.landed:
+            log.info("landed")
+            self._do_disarm("landed in LAND")
+            return
+        xy = self.landing_xy_ned_m if self.landing_xy_ned_m is not None else self.position_ned_m[:2]
+        self.sim.set_target(0, position_ned_m=np.array([xy[0], xy[1], np.nan]),
+                            velocity_ned_mps=np.array([0.0, 0.0, self._land_speed_mps()]))
+
+    def _target_is_reached_z(self, target: np.ndarray | None) -> bool:
+        return target is not None and abs(self.position_ned_m[2] - target[2]) < TAKEOFF_DONE_TOLERANCE_M
+
+    def _auto_disarm_update(self) -> None:
+        if not self.armed or not self.landed or self._taking_off():
+            self._landed_since_s = None if not self.armed or not self.landed else self._landed_since_s
+            if self.armed and self.landed and self._taking_off():
+                self._landed_since_s = None
+            return
+        delay = self.params.get("DISARM_DELAY")
+        if delay <= 0:
+            return
+        if self._landed_since_s is None:
+            self._landed_since_s = self.time_s
+        elif self.time_s - self._landed_since_s >= delay:
+            self._do_disarm(f"landed for DISARM_DELAY {delay:.0f} s")
+
+
+class _RtlState:
+    """ModeRTL's phases: climb to RTL_ALT, return, loiter RTL_LOIT_TIME above home, land."""
+
+    def __init__(self, v: Vehicle) -> None:
+        self.v = v
+        self.phase = "climb"
+        self.phase_started_s = v.time_s
+        self.return_down_m = 0.0
+        if not v._flying():
+            self.phase = "land"
+            return
+        rtl_alt_m = v.params.get("RTL_ALT") * 0.01
+        return_alt_m = max(rtl_alt_m, v.altitude_above_home_m())
+        self.return_down_m = float(v.home_ned_m[2] - return_alt_m)
+        pos = v.position_ned_m
+        self._target(np.array([pos[0], pos[1], self.return_down_m]))
+
+    def _target(self, ned: np.ndarray) -> None:
+        self.v.wp_target_ned_m = ned.copy()
+        self.v.sim.set_target(0, position_ned_m=ned)
+
+    def _enter(self, phase: str) -> None:
+        self.phase = phase
+        self.phase_started_s = self.v.time_s
+        log.info("RTL: %s", phase)
+
+    def update(self) -> None:
+        v = self.v
+        pos = v.position_ned_m
+        if self.phase == "climb":
+            if abs(pos[2] - self.return_down_m) < RTL_CLIMB_TOLERANCE_M:
+                self._enter("return")
+                self._target(np.array([v.home_ned_m[0], v.home_ned_m[1], self.return_down_m]))
+        elif self.phase == "return":
+            dist = float(np.hypot(*(pos[:2] - v.home_ned_m[:2])))
+            speed = float(np.hypot(*v.velocity_ned_mps[:2]))
+            if dist < v.params.get("WPNAV_RADIUS") * 0.01 and speed < RTL_HOME_STOPPED_MPS:
+                self._enter("loiter")
+        elif self.phase == "loiter":
+            if v.time_s - self.phase_started_s >= v.params.get("RTL_LOIT_TIME") * 0.001:
+                self._enter("land")
+                v.wp_target_ned_m = None
+        elif self.phase == "land":
+            if v.landed:
+                log.info("landed")
+                v._do_disarm("landed in RTL")
+                return
+            v.sim.set_target(0, position_ned_m=np.array([v.home_ned_m[0], v.home_ned_m[1], np.nan]),
+                             velocity_ned_mps=np.array([0.0, 0.0, v._land_speed_mps()]))
+
+
+# mission commands the runner flies
+CMD_WAYPOINT, CMD_LOITER_UNLIM, CMD_LOITER_TURNS, CMD_LOITER_TIME = 16, 17, 18, 19
+CMD_RTL, CMD_LAND, CMD_TAKEOFF = 20, 21, 22
+NAV_COMMANDS = frozenset({CMD_WAYPOINT, CMD_LOITER_UNLIM, CMD_LOITER_TURNS, CMD_LOITER_TIME, CMD_RTL, CMD_LAND,
+                          CMD_TAKEOFF})
+
+
+class _MissionRunner:
+    """AUTO: flies the stored mission items (seq 0 = home) one navigation command at a time.
+
+    Simplified: DO_* commands are skipped with a log line (DO_CHANGE_SPEED included: the speed stays
+    WPNAV_SPEED); LOITER_TURNS holds position for as many seconds as turns instead of circling.
+    """
+
+    def __init__(self, v: Vehicle) -> None:
+        self.v = v
+        self.items: list[Any] = []
+        self.current_seq = 0
+        self.active = False
+        self._target_ned: np.ndarray | None = None
+        self._reached_s: float | None = None
+        self._phase = ""
+        self._rtl: _RtlState | None = None
+
+    def set_items(self, items: list[Any]) -> None:
+        self.items = list(items)
+        self.current_seq = 1 if len(self.items) > 1 else 0
+        self.active = False
+        if self.v.mode == Mode.AUTO:
+            self.start()
+        self.v.events.broadcast("MISSION_CURRENT")
+
+    def set_current(self, seq: int) -> bool:
+        if not 0 <= seq < max(len(self.items), 1):
+            return False
+        self.current_seq = seq
+        if self.v.mode == Mode.AUTO:
+            self.start()
+        self.v.events.broadcast("MISSION_CURRENT")
+        return True
+
+    def first_nav(self) -> Any | None:
+        for item in self.items[1:]:
+            if item.command in NAV_COMMANDS:
+                return item
+        return None
+
+    def can_start(self) -> bool:
+        """ModeAuto::init: armed on the ground needs a mission starting with a take-off."""
+        if self.v.armed and self.v.landed:
+            first = self.first_nav()
+            return first is not None and first.command == CMD_TAKEOFF
+        return True
+
+    def is_taking_off(self) -> bool:
+        return self.active and self._phase == "takeoff"
+
+    def is_landing(self) -> bool:
+        return self.active and (self._phase == "land" or (self._rtl is not None and self._rtl.phase == "land"))
+
+    def start(self) -> None:
+        if self.current_seq < 1:
+            self.current_seq = 1
+        self.active = True
+        self._begin(self.current_seq)
+
+    def _item_target(self, item: Any, keep_alt: bool = False) -> np.ndarray | None:
+        v = self.v
+        pos = v.position_ned_m
+        if item.x == 0 and item.y == 0:
+            north, east = pos[0], pos[1]
+        else:
+            ned = v.ned_from_global(item.x, item.y, item.z, item.frame)
+            if ned is None:
+                return None
+            north, east = ned[0], ned[1]
+        if keep_alt:
+            down = pos[2]
+        else:
+            ned_z = v.ned_from_global(v.origin.lat_e7, v.origin.lon_e7, item.z, item.frame) \
+                if v.origin is not None else None
+            if ned_z is None:
+                return None
+            down = ned_z[2]
+            if item.z == 0 and item.frame != MAV_FRAME_GLOBAL and item.frame != MAV_FRAME_GLOBAL_INT \
+                    and item.command != CMD_TAKEOFF:
+                down = pos[2]  # ArduPilot: altitude 0 means "keep the current altitude"
+        return np.array([north, east, down])
+
+    def _begin(self, seq: int) -> None:
+        v = self.v
+        while seq < len(self.items) and self.items[seq].command not in NAV_COMMANDS:
+            log.info("AUTO: mission item %d (command %d) not simulated, skipped", seq, self.items[seq].command)
+            seq += 1
+        if seq >= len(self.items):
+            self._complete()
+            return
+        self.current_seq = seq
+        v.events.broadcast("MISSION_CURRENT")
+        item = self.items[seq]
+        self._reached_s = None
+        self._rtl = None
+        cmd = item.command
+        if cmd == CMD_TAKEOFF:
+            target = self._item_target(item)
+            if target is None:
+                return self._skip_bad(item)
+            if not v._flying() and not v.armed:
+                return
+            target[0], target[1] = v.position_ned_m[0], v.position_ned_m[1]
+            if target[2] >= v.position_ned_m[2]:  # already above: done
+                self._phase = "takeoff"
+                self._target_ned = v.position_ned_m.copy()
+            else:
+                self._phase = "takeoff"
+                self._target_ned = target
+            v.wp_target_ned_m = self._target_ned.copy()
+            v.sim.set_target(0, position_ned_m=self._target_ned, yaw_rad=v.yaw_rad)
+        elif cmd in (CMD_WAYPOINT, CMD_LOITER_TIME, CMD_LOITER_UNLIM, CMD_LOITER_TURNS):
+            target = self._item_target(item)
+            if target is None:
+                return self._skip_bad(item)
+            self._phase = "fly"
+            self._target_ned = target
+            v.wp_target_ned_m = target.copy()
+            v.sim.set_target(0, position_ned_m=target)
+        elif cmd == CMD_LAND:
+            self._phase = "land_approach"
+            target = self._item_target(item, keep_alt=True)
+            if target is None:
+                return self._skip_bad(item)
+            self._target_ned = target
+            v.wp_target_ned_m = target.copy()
+            v.sim.set_target(0, position_ned_m=target)
+        elif cmd == CMD_RTL:
+            self._phase = "rtl"
+            self._rtl = _RtlState(v)
+
+    def _skip_bad(self, item: Any) -> None:
+        self.v.say(SEV_WARNING, f"Mission item {item.seq} has an unusable position, skipped")
+        self._advance()
+
+    def _reached(self) -> None:
+        seq = self.current_seq
+        self.v.events.broadcast(f"MISSION_ITEM_REACHED:{seq}")
+        self.v.say(SEV_INFO, f"Reached command #{seq}")
+        self._advance()
+
+    def _advance(self) -> None:
+        if self.current_seq + 1 >= len(self.items):
+            self._complete()
+        else:
+            self._begin(self.current_seq + 1)
+
+    def _complete(self) -> None:
+        v = self.v
+        self.active = False
+        self._phase = ""
+        v.wp_target_ned_m = None
+        v.say(SEV_INFO, "Mission complete")
+        log.info("AUTO: mission complete")
+        if v._flying():
+            v.sim.brake(0)
+
+    def update(self) -> None:
+        v = self.v
+        if not self.active:
+            return
+        item = self.items[self.current_seq] if self.current_seq < len(self.items) else None
+        if item is None:
+            return
+        pos = v.position_ned_m
+        if self._phase == "takeoff":
+            if v._target_is_reached_z(self._target_ned):
+                self._reached()
+        elif self._phase == "fly":
+            radius_m = item.param2 if item.command == CMD_WAYPOINT and item.param2 > 0 \
+                else v.params.get("WPNAV_RADIUS") * 0.01
+            if self._reached_s is None:
+                if float(np.linalg.norm(pos - self._target_ned)) <= radius_m:
+                    self._reached_s = v.time_s
+            if self._reached_s is not None:
+                if item.command == CMD_LOITER_UNLIM:
+                    return
+                hold_s = item.param1 if item.command in (CMD_WAYPOINT, CMD_LOITER_TIME, CMD_LOITER_TURNS) else 0.0
+                if v.time_s - self._reached_s >= max(hold_s, 0.0):
+                    self._reached()
+        elif self._phase == "land_approach":
+            if float(np.hypot(*(pos[:2] - self._target_ned[:2]))) < 0.5:
+                self._phase = "land"
+                v.wp_target_ned_m = None
+        elif self._phase == "land":
+            if v.landed:
+                log.info("landed")
+                v._do_disarm("landed by mission")
+                self.v.events.broadcast(f"MISSION_ITEM_REACHED:{self.current_seq}")
+                self.active = False
+                return
+            v.sim.set_target(0, position_ned_m=np.array([self._target_ned[0], self._target_ned[1], np.nan]),
+                             velocity_ned_mps=np.array([0.0, 0.0, v._land_speed_mps()]))
+        elif self._phase == "rtl" and self._rtl is not None:
+            self._rtl.update()
+
