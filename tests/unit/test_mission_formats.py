@@ -1,0 +1,270 @@
+"""Mission formats: MAVLink item mapping, YAML, QGC .plan and QGC WPL 110, on real-world-shaped files."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mission.formats import dumps_mission, load_mission, loads_mission, save_mission
+from mission.geodesy import meridian_radius_m
+from mission.mavlink_items import (
+    MissionItemInt,
+    WireItem,
+    mavlink_seqs,
+    mavlink_to_mission,
+    mission_to_mavlink,
+    wire_to_mission,
+)
+from mission.model import AltFrame, ItemKind, Mission, MissionError, MissionItem, MissionSettings, Origin
+
+DATA = Path(__file__).parent / "data" / "mission"
+EXAMPLES = Path(__file__).resolve().parents[2] / "mission" / "examples"
+HOME = Origin(-35.3632621, 149.1652374, 584.09)
+
+
+def full_mission() -> Mission:
+    """Every kind and every optional field the model holds, local and global, relative and AMSL."""
+    return Mission(
+        name="all fields",
+        origin=HOME,
+        settings=MissionSettings(bounding_box_m=15.0, default_alt_m=12.0, speed_mps=2.5, acceptance_radius_m=0.8),
+        items=[
+            MissionItem(ItemKind.TAKEOFF, alt_m=12.0),
+            MissionItem.from_local_ned(ItemKind.WAYPOINT, (10.5, -3.25, -12.0), hold_s=2.0, acceptance_radius_m=1.5),
+            MissionItem(ItemKind.WAYPOINT, lat_deg=-35.36317, lon_deg=149.16531, alt_m=15.0, speed_mps=4.0),
+            MissionItem(ItemKind.WAYPOINT, lat_deg=-35.36310, lon_deg=149.16540, alt_m=600.5,
+                        alt_frame=AltFrame.AMSL),
+            MissionItem(ItemKind.LOITER_TIME, lat_deg=-35.3631, lon_deg=149.1655, alt_m=15.0, hold_s=5.0,
+                        loiter_radius_m=3.0),
+            MissionItem(ItemKind.LOITER_TURNS, ned_m=(0.0, 20.0, -15.0), turns=2.0, loiter_radius_m=5.0),
+            MissionItem(ItemKind.LOITER_UNLIM, alt_m=15.0),
+            MissionItem(ItemKind.LAND, lat_deg=-35.3632, lon_deg=149.1652, alt_m=0.0),
+            MissionItem(ItemKind.RTL),
+        ],
+    )
+
+
+# --- MAVLink mapping -------------------------------------------------------------------------------------
+
+def test_mission_to_mavlink_follows_ardupilot() -> None:
+    mission = full_mission()
+    items = mission_to_mavlink(mission)
+    assert [i.seq for i in items] == list(range(len(items)))
+    home = items[0]
+    assert (home.frame, home.command, home.x, home.y, home.z) == (0, 16, -353632621, 1491652374, 584.09)
+    assert sum(i.current for i in items) == 1 and items[1].current == 1
+    by_command = {i.command for i in items}
+    assert {16, 17, 18, 19, 20, 21, 22, 178} == by_command
+    speed = items[3]
+    assert (speed.command, speed.param1, speed.param2, speed.param3) == (178, 1.0, 4.0, -1.0)
+    assert items[4].frame == 6  # the waypoint after it, relative to home
+    assert items[5].frame == 5 and items[5].z == 600.5  # AMSL
+    assert items[2].param1 == 2.0 and items[2].param2 == 1.5  # hold, acceptance radius
+    assert [items[s].seq for s in mavlink_seqs(mission)] == mavlink_seqs(mission)
+    assert [items[s].command for s in mavlink_seqs(mission)] == [22, 16, 16, 16, 19, 18, 17, 21, 20]
+
+
+def test_mavlink_round_trip_keeps_the_model_within_degE7() -> None:
+    mission = full_mission()
+    back = mavlink_to_mission(mission_to_mavlink(mission))
+    local = mission.to_local_ned()
+    back_local = back.to_local_ned()
+    for a, b in zip(local.items, back_local.items, strict=True):
+        assert a.kind == b.kind
+        if a.ned_m is not None:
+            np.testing.assert_allclose(b.ned_m, a.ned_m, atol=0.012)  # 1e-7 deg is ~1.1 cm
+        for name in ("hold_s", "acceptance_radius_m", "speed_mps", "turns", "loiter_radius_m", "alt_m"):
+            assert getattr(a, name) == getattr(b, name)
+
+
+def test_local_mission_needs_a_home_to_upload() -> None:
+    mission = Mission(items=[MissionItem.from_local_ned(ItemKind.WAYPOINT, (10, 0, -10))])
+    with pytest.raises(MissionError, match="needs the vehicle's home"):
+        mission_to_mavlink(mission)
+    items = mission_to_mavlink(mission, home=HOME)
+    assert items[1].frame == 6 and items[1].z == 10.0
+    north_deg = math.degrees(10.0 / meridian_radius_m(math.radians(HOME.lat_deg)))
+    assert items[1].x == round((HOME.lat_deg + north_deg) * 1e7)
+    assert items[1].y == round(HOME.lon_deg * 1e7)
+
+
+def test_ardupilot_sitl_download_reads_back() -> None:
+    """The items a real ArduPilot SITL sent in the reference session (frames 0 and 3, home AMSL)."""
+    lines = [json.loads(line) for line in (DATA / "ardupilot_sitl_mission_session.jsonl").read_text().splitlines()]
+    downloaded = [m["msg"] for m in lines if m["dir"] == "in" and m["msg"]["mavpackettype"] == "MISSION_ITEM_INT"]
+    items = [MissionItemInt(**{k: v for k, v in m.items() if k not in ("mavpackettype", "target_system",
+                                                                      "target_component")}) for m in downloaded]
+    mission = mavlink_to_mission(items)
+    assert (mission.origin.lat_deg, mission.origin.lon_deg) == (-35.3632621, 149.1652374)
+    assert mission.origin.alt_amsl_m == pytest.approx(584.08, abs=1e-3)
+    assert [i.kind for i in mission.items] == [ItemKind.WAYPOINT] * 4
+    local = np.array([p for _, p in mission.path_ned_m()])
+    # the uploaded square: 1e-5 deg north (~11.1 m) and 1e-5 deg east (~9.1 m) at 10 m
+    np.testing.assert_allclose(local[:, 2], -10.0)
+    assert local[0, 0] == pytest.approx(11.09, abs=0.02)
+    assert local[1, 1] == pytest.approx(9.08, abs=0.02)
+    uploaded = [m["msg"] for m in lines if m["dir"] == "out" and m["msg"]["mavpackettype"] == "MISSION_ITEM_INT"]
+    ours = mission_to_mavlink(mission)
+    for mine, theirs in zip(ours[1:], uploaded[1:], strict=True):  # what a GCS sent: frame 6, same x/y/z
+        assert (mine.frame, mine.command, mine.x, mine.y, mine.z) == (theirs["frame"], theirs["command"],
+                                                                      theirs["x"], theirs["y"], theirs["z"])
+
+
+@pytest.mark.parametrize(
+    ("frame", "command", "message"),
+    [
+        (10, 16, "terrain-relative altitude\\) is not supported"),
+        (11, 16, "terrain-relative"),
+        (1, 16, "frame 1 is not supported"),
+        (3, 183, "MAV_CMD_DO_SET_SERVO \\(183\\) is not supported"),
+        (3, 177, "MAV_CMD_DO_JUMP \\(177\\) is not supported"),
+    ],
+)
+def test_unsupported_items_are_named(frame: int, command: int, message: str) -> None:
+    wire = [WireItem(0, 0, 16, 0, 1, 0, 0, 0, 0, HOME.lat_deg, HOME.lon_deg, HOME.alt_amsl_m),
+            WireItem(1, frame, command, 0, 1, 0, 0, 0, 0, -35.36, 149.16, 10.0)]
+    with pytest.raises(MissionError, match=message):
+        wire_to_mission(wire)
+
+
+def test_zero_lat_lon_means_here_and_speed_merges() -> None:
+    wire = [WireItem(0, 0, 16, 0, 1, 0, 0, 0, 0, HOME.lat_deg, HOME.lon_deg, HOME.alt_amsl_m),
+            WireItem(1, 3, 22, 0, 1, 0, 0, 0, 0, 0.0, 0.0, 20.0),
+            WireItem(2, 2, 178, 0, 1, 1, 3.5, -1, 0, 0, 0, 0),
+            WireItem(3, 3, 16, 0, 1, 0, 0, 0, 0, -35.36, 149.16, 20.0),
+            WireItem(4, 3, 21, 0, 1, 0, 0, 0, 0, 0.0, 0.0, 0.0)]
+    mission = wire_to_mission(wire)
+    takeoff, waypoint, land = mission.items
+    assert not takeoff.has_horizontal and takeoff.alt_m == 20.0
+    assert waypoint.speed_mps == 3.5
+    assert land.alt_m is None and not land.has_horizontal
+    with pytest.raises(MissionError, match="not followed by a navigation item"):
+        wire_to_mission(wire[:3])
+    with pytest.raises(MissionError, match="expected seq 1"):
+        wire_to_mission([wire[0], dataclasses.replace(wire[1], seq=5)])
+
+
+# --- YAML ------------------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("name", ["square.yaml", "langley.yaml"])
+def test_examples_round_trip_exactly(name: str, tmp_path: Path) -> None:
+    mission = load_mission(EXAMPLES / name)
+    save_mission(mission, tmp_path / name)
+    assert load_mission(tmp_path / name) == mission
+
+
+def test_yaml_round_trip_loses_nothing(tmp_path: Path) -> None:
+    mission = full_mission()
+    save_mission(mission, tmp_path / "m.yaml")
+    assert load_mission(tmp_path / "m.yaml") == mission
+    text = (tmp_path / "m.yaml").read_text()
+    assert "alt_frame: amsl" in text and "north_m: 10.5" in text
+
+
+def test_yaml_defaults_apply() -> None:
+    text = """
+version: 1
+settings: {default_alt_m: 7}
+items:
+  - {type: takeoff}
+  - {type: waypoint, north_m: 1, east_m: 2}
+  - {type: land}
+"""
+    mission = loads_mission(text, "d.yaml")
+    assert mission.items[0].alt_m == 7 and mission.items[1].ned_m == (1.0, 2.0, -7.0)
+    assert mission.items[2].alt_m is None
+
+
+# --- QGC .plan -------------------------------------------------------------------------------------------
+
+def test_qgc_plan_with_all_simple_fields() -> None:
+    mission = load_mission(DATA / "qgc_simple.plan")
+    assert mission.origin == HOME
+    assert mission.settings.speed_mps == 5.0  # hoverSpeed
+    kinds = [i.kind for i in mission.items]
+    assert kinds == [ItemKind.TAKEOFF, ItemKind.WAYPOINT, ItemKind.WAYPOINT, ItemKind.LOITER_TIME, ItemKind.RTL]
+    takeoff, wp1, wp2, loiter, _ = mission.items
+    assert takeoff.lat_deg == -35.36326208 and takeoff.alt_m == 15
+    assert wp1.speed_mps == 4.0  # the DO_CHANGE_SPEED before it
+    assert (wp2.hold_s, wp2.acceptance_radius_m, wp2.alt_m) == (2.0, 1.5, 20.0)
+    assert loiter.alt_frame is AltFrame.AMSL and loiter.alt_m == 604.5 and loiter.hold_s == 10.0
+
+
+def test_qgc_plan_complex_item_is_refused_by_name() -> None:
+    plan = json.loads((DATA / "qgc_simple.plan").read_text())
+    plan["mission"]["items"].insert(2, {"type": "ComplexItem", "complexItemType": "survey", "version": 5,
+                                        "TransectStyleComplexItem": {}, "polygon": [[0, 0], [0, 1], [1, 1]]})
+    with pytest.raises(MissionError, match=r"mission.items\[2\]: complex item 'survey' is not supported"):
+        loads_mission(json.dumps(plan), "survey.plan")
+
+
+def test_qgc_plan_to_waypoints_to_yaml_keeps_items(tmp_path: Path) -> None:
+    mission = load_mission(DATA / "qgc_simple.plan")
+    save_mission(mission, tmp_path / "a.waypoints")
+    again = load_mission(tmp_path / "a.waypoints")
+    assert again.items == mission.items and again.origin == mission.origin
+    save_mission(again, tmp_path / "a.yaml")
+    assert load_mission(tmp_path / "a.yaml").items == mission.items
+
+
+# --- QGC WPL 110 -----------------------------------------------------------------------------------------
+
+def test_mission_planner_waypoints_file() -> None:
+    mission = load_mission(DATA / "mission_planner.waypoints")  # CRLF, 6/8 decimals, home marked current
+    assert mission.origin == Origin(-35.363262, 149.165237, 584.09)
+    kinds = [i.kind for i in mission.items]
+    assert kinds == [ItemKind.TAKEOFF, ItemKind.WAYPOINT, ItemKind.WAYPOINT, ItemKind.LOITER_UNLIM, ItemKind.LAND]
+    assert mission.items[2].speed_mps == 5.0 and mission.items[2].hold_s == 3.0
+    assert mission.items[2].acceptance_radius_m == 2.0
+    assert mission.items[4].alt_m == 0.0 and mission.items[4].lat_deg == -35.3632621
+
+
+def test_waypoints_round_trip_is_exact(tmp_path: Path) -> None:
+    mission = load_mission(DATA / "mission_planner.waypoints")
+    text = dumps_mission(mission, "waypoints")
+    assert text.splitlines()[0] == "QGC WPL 110"
+    assert all(len(line.split("\t")) == 12 for line in text.splitlines()[1:])
+    back = loads_mission(text, "b.waypoints")
+    assert back.items == mission.items and back.origin == mission.origin
+    assert dumps_mission(back, "waypoints") == text
+
+
+def test_full_mission_through_waypoints_keeps_every_number() -> None:
+    mission = full_mission()
+    back = loads_mission(dumps_mission(mission, "waypoints"), "f.waypoints")
+    assert back.origin == mission.origin
+    for a, b in zip(mission.items, back.items, strict=True):
+        if a.ned_m is not None:  # local items come back as lat/lon, at the same place to well below a mm
+            np.testing.assert_allclose(b.to_local_ned(back.origin), a.ned_m, atol=1e-6)
+            assert dataclasses.replace(b, lat_deg=None, lon_deg=None, alt_m=None, ned_m=a.ned_m) == a
+        else:
+            assert a == b
+
+
+def test_waypoints_writer_needs_lat_lon() -> None:
+    with pytest.raises(MissionError, match="give the local mission an origin"):
+        dumps_mission(load_mission(EXAMPLES / "square.yaml"), "waypoints")
+
+
+def test_atomic_write_leaves_no_partial_file(tmp_path: Path) -> None:
+    target = tmp_path / "out.waypoints"
+    target.write_text("previous content\n")
+    with pytest.raises(MissionError):
+        save_mission(load_mission(EXAMPLES / "square.yaml"), target)  # fails before anything is written
+    assert target.read_text() == "previous content\n"
+    assert [p.name for p in tmp_path.iterdir()] == ["out.waypoints"]
+    with pytest.raises(MissionError, match="cannot write"):
+        save_mission(full_mission(), tmp_path / "missing-dir" / "x.yaml")
+
+
+def test_nan_params_in_plan_are_yaw_only() -> None:
+    plan = json.loads((DATA / "qgc_simple.plan").read_text())
+    plan["mission"]["items"][2]["params"][0] = None  # hold time null: not a number we can fly
+    with pytest.raises(MissionError, match="param1 is not a finite number"):
+        loads_mission(json.dumps(plan), "n.plan")
+    assert math.isnan(float("nan"))
