@@ -146,6 +146,20 @@ def _cmd_tune(args: argparse.Namespace) -> int:
     return tune(args, _settings(args, args.timesteps), command=_command_line(args))
 
 
+def _guarded(handler):  # type: ignore[no-untyped-def]
+    """Bad input (a missing or corrupt file, an invalid setting) ends with a one-line reason and exit 1."""
+
+    def run(args: argparse.Namespace) -> int:
+        try:
+            return int(handler(args) or 0)
+        except (ValueError, OSError) as exc:  # ContractError is a ValueError
+            print(f"supervisor {handler.__name__.removeprefix('_cmd_')}: {exc}", file=sys.stderr)
+            return 1
+
+    run.__name__ = handler.__name__
+    return run
+
+
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add train, tune, export and evaluate to the `supervisor` command's subparsers."""
     p = subparsers.add_parser("train", help="train a supervisory policy with PPO on the batched simulator",
@@ -159,7 +173,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--checkpoint-every", type=int, default=0, metavar="STEPS",
                    help="save a checkpoint every this many RL steps (0 = never)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.set_defaults(func=_cmd_train)
+    p.set_defaults(func=_guarded(_cmd_train))
 
     p = subparsers.add_parser("tune", help="Optuna search over PPO settings, scaling factor, steps_u and gains",
                               description="Each trial trains a policy and scores it by mean total reward over "
@@ -175,12 +189,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--tune-gains", action="store_true", help="also search the autopilot's PSC_* gains")
     p.add_argument("--out-dir", default="tune-out", help="best settings YAML and .parm go here "
                    "(default %(default)s)")
-    p.set_defaults(func=_cmd_tune)
+    p.set_defaults(func=_guarded(_cmd_tune))
 
     p = subparsers.add_parser("export", help="export a trained .zip to the numpy .npz policy the daemon flies")
     p.add_argument("model", help="SB3 model .zip written by `supervisor train`")
     p.add_argument("-o", "--output", required=True, help="policy file (.npz)")
-    p.set_defaults(func=_cmd_export)
+    p.set_defaults(func=_guarded(_cmd_export))
 
     p = subparsers.add_parser("evaluate", help="the paper's experiments: RL beside PID-only on identical seeds")
     p.add_argument("--policy", action="append", metavar="NPZ", help="policy file, repeatable")
@@ -197,7 +211,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("-o", "--output", default="docs/results.md", help="markdown report (default %(default)s)")
     p.add_argument("--figures", help="directory for PNGs (default: figures/ beside the report)")
     p.add_argument("--no-figures", action="store_true")
-    p.set_defaults(func=_cmd_evaluate)
+    p.set_defaults(func=_guarded(_cmd_evaluate))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -207,11 +221,7 @@ def main(argv: list[str] | None = None) -> int:
     register(sub)
     args = parser.parse_args(argv)
     args.argv = list(sys.argv[1:] if argv is None else argv)
-    try:
-        return int(args.func(args) or 0)
-    except (ValueError, OSError) as exc:
-        print(f"supervisor {args.command}: {exc}", file=sys.stderr)
-        return 1
+    return int(args.func(args) or 0)
 
 
 if __name__ == "__main__":
