@@ -67,6 +67,7 @@ def airframe_vector(airframe: dict[str, object] = TAROT_T18) -> np.ndarray:
         airframe["mass_kg"], ixx, iyy, izz, airframe["gravity_mpss"], airframe["k_thrust_ns2"],
         airframe["k_drag_nms2"], airframe["rotor_speed_max_radps"], airframe["motor_time_constant_s"],
         dl[0], dl[1], dl[2], dq[0], dq[1], dq[2], airframe["angular_drag_nms_per_rad"],
+        1.0 / airframe["mass_kg"], 1.0 / ixx, 1.0 / iyy, 1.0 / izz,
     ], dtype=np.float64)
 
 

@@ -23,7 +23,17 @@ import numpy as np
 from numba import njit
 
 from sim_bridge.params import PARAM_INDEX
-from sim_bridge.physics import LIMIT_RP, LIMIT_THR_HIGH, LIMIT_THR_LOW, LIMIT_YAW, allocate, euler_to_quat
+from sim_bridge.physics import (
+    LIMIT_RP,
+    LIMIT_THR_HIGH,
+    LIMIT_THR_LOW,
+    LIMIT_YAW,
+    X_POS,
+    X_QUAT,
+    X_RATE,
+    X_VEL,
+    allocate,
+)
 
 # ---- parameter vector indices (SI values) ----
 P_PSC_POSXY_P = PARAM_INDEX["PSC_POSXY_P"]
@@ -81,6 +91,16 @@ P_MOT_THST_HOVER = PARAM_INDEX["MOT_THST_HOVER"]
 P_MOT_SPIN_ARM = PARAM_INDEX["MOT_SPIN_ARM"]
 P_MOT_SPIN_MIN = PARAM_INDEX["MOT_SPIN_MIN"]
 
+# ---- derived constants appended to the parameter vector (see derived_constants) ----
+D_BASE = len(PARAM_INDEX)
+D_A_VXY_E = D_BASE  # low-pass coefficients at the loop's own period
+D_A_VXY_D = D_BASE + 1
+D_A_AZ_E = D_BASE + 2
+D_A_RLL_D = D_BASE + 3
+D_A_PIT_D = D_BASE + 4
+D_A_YAW_E = D_BASE + 5
+N_DERIVED = 6
+
 # ---- controller state row ----
 C_POS_T = 0  # (3) shaped position target, m NED (ArduPilot _pos_target)
 C_VEL_D = 3  # (3) shaped desired velocity (_vel_desired)
@@ -131,7 +151,7 @@ _ANGLE_BOOST_MIN_COS = 0.5  # ArduPilot caps the tilt compensation of the thrott
 # Pure shaping maths (stateless, dt explicit)
 # =====================================================================================================
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def sqrt_controller(error: float, p: float, second_ord_lim: float, dt: float) -> float:
     """ArduPilot's sqrt_controller: linear (error*p) while |error| <= lim/p^2, else
     sign * sqrt(2 lim (|error| - lim/(2p^2))); with p = 0, sign * sqrt(2 lim |error|); with lim <= 0 plain
@@ -155,7 +175,7 @@ def sqrt_controller(error: float, p: float, second_ord_lim: float, dt: float) ->
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def sqrt_controller_xy(ex: float, ey: float, p: float, second_ord_lim: float, dt: float) -> tuple[float, float]:
     """sqrt_controller applied to the length of a 2-D error, direction kept."""
     length = math.sqrt(ex * ex + ey * ey)
@@ -165,7 +185,7 @@ def sqrt_controller_xy(ex: float, ey: float, p: float, second_ord_lim: float, dt
     return ex * out / length, ey * out / length
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def inv_sqrt_controller(output: float, p: float, d_max: float) -> float:
     """The error at which sqrt_controller(error, p, d_max) returns ``output`` (ArduPilot's inverse)."""
     if d_max > 0.0 and p == 0.0:
@@ -182,14 +202,14 @@ def inv_sqrt_controller(output: float, p: float, d_max: float) -> float:
     return stop if output > 0.0 else -stop
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def stopping_distance(velocity: float, p: float, accel_max: float) -> float:
     """Distance the sqrt-controller deceleration path needs from ``velocity``: v/p if v < a/p, else
     a/(2p^2) + v^2/(2a) (signed like velocity)."""
     return inv_sqrt_controller(velocity, p, accel_max)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def shape_accel(accel_input: float, accel: float, jerk_max: float, dt: float) -> float:
     """Move accel towards accel_input by at most jerk_max*dt; returns the new accel."""
     if dt <= 0.0:
@@ -199,7 +219,7 @@ def shape_accel(accel_input: float, accel: float, jerk_max: float, dt: float) ->
     return accel + min(step, max(-step, d))
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def shape_vel_accel(vel_input: float, accel_input: float, vel: float, accel: float, accel_min: float,
                     accel_max: float, jerk_max: float, dt: float, limit_total: bool) -> float:
     """Jerk-limited acceleration that takes vel to vel_input (1-D); returns the new accel."""
@@ -212,7 +232,7 @@ def shape_vel_accel(vel_input: float, accel_input: float, vel: float, accel: flo
     return shape_accel(accel_target, accel, jerk_max, dt)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def shape_pos_vel_accel(pos_input: float, vel_input: float, accel_input: float, pos: float, vel: float,
                         accel: float, vel_min: float, vel_max: float, accel_min: float, accel_max: float,
                         jerk_max: float, dt: float, limit_total: bool) -> float:
@@ -232,7 +252,7 @@ def shape_pos_vel_accel(pos_input: float, vel_input: float, accel_input: float, 
     return shape_vel_accel(vel_target, accel_input, vel, accel, accel_min, accel_max, jerk_max, dt, limit_total)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def shape_vel_accel_xy(vix: float, viy: float, aix: float, aiy: float, vx: float, vy: float, ax: float,
                        ay: float, accel_max: float, jerk_max: float, dt: float,
                        limit_total: bool) -> tuple[float, float]:
@@ -262,7 +282,7 @@ def shape_vel_accel_xy(vix: float, viy: float, aix: float, aiy: float, vx: float
     return ax + dx, ay + dy
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def shape_pos_vel_accel_xy(pix: float, piy: float, vix: float, viy: float, aix: float, aiy: float, px: float,
                            py: float, vx: float, vy: float, ax: float, ay: float, vel_max: float,
                            accel_max: float, jerk_max: float, dt: float, limit_total: bool) -> tuple[float, float]:
@@ -279,13 +299,13 @@ def shape_pos_vel_accel_xy(pix: float, piy: float, vix: float, viy: float, aix: 
     return shape_vel_accel_xy(tx, ty, aix, aiy, vx, vy, ax, ay, accel_max, jerk_max, dt, limit_total)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def update_pos_vel_accel(pos: float, vel: float, accel: float, dt: float) -> tuple[float, float]:
     """Advance a kinematic state by dt at constant acceleration; returns (pos, vel)."""
     return pos + vel * dt + 0.5 * accel * dt * dt, vel + accel * dt
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def limit_accel_xy(vx: float, vy: float, ax: float, ay: float, accel_max: float) -> tuple[float, float, bool]:
     """Limit |a| to accel_max keeping the cross-track part first (ArduPilot's limit_accel_xy).
     Returns (ax, ay, limited)."""
@@ -308,7 +328,7 @@ def limit_accel_xy(vx: float, vy: float, ax: float, ay: float, accel_max: float)
     return cx + ux * a_dir, cy + uy * a_dir, True
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def accel_to_lean_angles(ax_ned: float, ay_ned: float, yaw: float, g: float) -> tuple[float, float]:
     """Horizontal NED acceleration -> (roll, pitch) at the given heading (ArduPilot's accel_to_lean_angles)."""
     cy, sy = math.cos(yaw), math.sin(yaw)
@@ -319,7 +339,7 @@ def accel_to_lean_angles(ax_ned: float, ay_ned: float, yaw: float, g: float) -> 
     return roll, pitch
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def lowpass_alpha(cutoff_hz: float, dt: float) -> float:
     """First-order low-pass coefficient (1 = no filtering when cutoff_hz <= 0)."""
     if cutoff_hz <= 0.0:
@@ -328,13 +348,34 @@ def lowpass_alpha(cutoff_hz: float, dt: float) -> float:
     return dt / (dt + rc)
 
 
-@njit(cache=True)
+def derived_constants(p_si: np.ndarray, dt_pos: float, dt_att: float) -> np.ndarray:
+    """The parameter vector with the derived constants the loops use appended (filter coefficients at each
+    loop's period), so the compiled loops do not recompute them every step.
+
+    :param p_si: parameters in SI, params.PARAM_NAMES order
+    :param dt_pos: position/velocity loop period, s
+    :param dt_att: attitude/rate loop period, s
+    """
+    out = np.empty(D_BASE + N_DERIVED)
+    out[:D_BASE] = p_si
+    out[D_A_VXY_E] = lowpass_alpha(p_si[P_PSC_VELXY_FLTE], dt_pos)
+    out[D_A_VXY_D] = lowpass_alpha(p_si[P_PSC_VELXY_FLTD], dt_pos)
+    out[D_A_AZ_E] = lowpass_alpha(p_si[P_PSC_ACCZ_FLTE], dt_att)
+    out[D_A_RLL_D] = lowpass_alpha(p_si[P_ATC_RAT_RLL_FLTD], dt_att)
+    out[D_A_PIT_D] = lowpass_alpha(p_si[P_ATC_RAT_PIT_FLTD], dt_att)
+    out[D_A_YAW_E] = lowpass_alpha(p_si[P_ATC_RAT_YAW_FLTE], dt_att)
+    return out
+
+
+@njit(cache=True, error_model="numpy")
 def wrap_pi(a: float) -> float:
     """Angle wrapped to [-pi, pi)."""
+    if -math.pi <= a < math.pi:
+        return a
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _limit_length(x: float, y: float, max_len: float) -> tuple[float, float]:
     n = math.sqrt(x * x + y * y)
     if max_len > 0.0 and n > max_len:
@@ -346,16 +387,19 @@ def _limit_length(x: float, y: float, max_len: float) -> tuple[float, float]:
 # Stateful cascade (one vehicle's rows)
 # =====================================================================================================
 
-@njit(cache=True)
-def controller_reset(c: np.ndarray, pos: np.ndarray, vel: np.ndarray, roll: float, pitch: float, yaw: float,
+@njit(cache=True, error_model="numpy")
+def controller_reset(c: np.ndarray, s: np.ndarray, roll: float, pitch: float, yaw: float,
                      throttle: float) -> None:
-    """Zero integrators and filters; start the shaped trajectory at the vehicle's position and velocity."""
+    """Zero integrators and filters; start the shaped trajectory at the vehicle's position and velocity.
+
+    :param s: the vehicle's physics state row (physics.X_*)
+    """
     for k in range(NC):
         c[k] = 0.0
     for k in range(3):
-        c[C_POS_T + k] = pos[k]
-        c[C_VEL_D + k] = vel[k]
-        c[C_VEL_T + k] = vel[k]
+        c[C_POS_T + k] = s[X_POS + k]
+        c[C_VEL_D + k] = s[X_VEL + k]
+        c[C_VEL_T + k] = s[X_VEL + k]
     c[C_ROLL_D] = roll
     c[C_PITCH_D] = pitch
     c[C_YAW_D] = yaw
@@ -367,16 +411,15 @@ def controller_reset(c: np.ndarray, pos: np.ndarray, vel: np.ndarray, roll: floa
     c[C_FIRST_POS] = 1.0
 
 
-@njit(cache=True)
-def position_update(c: np.ndarray, t: np.ndarray, pos: np.ndarray, vel: np.ndarray, yaw: float,
-                    p: np.ndarray, g: float, dt: float) -> None:
+@njit(cache=True, error_model="numpy")
+def position_update(c: np.ndarray, t: np.ndarray, s: np.ndarray, yaw: float, p: np.ndarray, g: float,
+                    dt: float) -> None:
     """One run of the position/velocity loops (AC_PosControl update_xy_controller + update_z_controller),
     preceded by the kinematic shaping of the GUIDED target (input_pos_xyz / input_vel_accel).
 
     :param c: controller state row (updated)
     :param t: target row (a position target with a velocity is advanced along it, as GUIDED does)
-    :param pos: vehicle position NED, m
-    :param vel: vehicle velocity NED, m/s
+    :param s: the vehicle's physics state row (position NED m, velocity NED m/s, ...; physics.X_*)
     :param yaw: vehicle heading, rad
     :param p: parameter vector, SI
     :param g: gravity, m/s^2
@@ -426,26 +469,26 @@ def position_update(c: np.ndarray, t: np.ndarray, pos: np.ndarray, vel: np.ndarr
 
     # ---- horizontal position P (sqrt controller; error capped where the correction reaches vmax) ----
     kp = p[P_PSC_POSXY_P]
-    ex = c[C_POS_T] - pos[0]
-    ey = c[C_POS_T + 1] - pos[1]
+    ex = c[C_POS_T] - s[X_POS]
+    ey = c[C_POS_T + 1] - s[X_POS + 1]
     err_max = inv_sqrt_controller(vmax, kp, amax)
     en = math.sqrt(ex * ex + ey * ey)
     if err_max > 0.0 and en > err_max:
         ex *= err_max / en
         ey *= err_max / en
-        c[C_POS_T] = pos[0] + ex  # ArduPilot moves the target with the clipped error
-        c[C_POS_T + 1] = pos[1] + ey
+        c[C_POS_T] = s[X_POS] + ex  # ArduPilot moves the target with the clipped error
+        c[C_POS_T + 1] = s[X_POS + 1] + ey
     cvx, cvy = sqrt_controller_xy(ex, ey, kp, amax, dt)
     c[C_VEL_T] = cvx + c[C_VEL_D]
     c[C_VEL_T + 1] = cvy + c[C_VEL_D + 1]
 
     # ---- horizontal velocity PID (AC_PID_2D) with a real integrator, anti-windup and IMAX ----
-    a_e = lowpass_alpha(p[P_PSC_VELXY_FLTE], dt)
-    a_d = lowpass_alpha(p[P_PSC_VELXY_FLTD], dt)
+    a_e = p[D_A_VXY_E]
+    a_d = p[D_A_VXY_D]
     first = c[C_FIRST_POS] != 0.0
     c[C_FIRST_POS] = 0.0
     for k in range(2):
-        err = c[C_VEL_T + k] - vel[k]
+        err = c[C_VEL_T + k] - s[X_VEL + k]
         if first:
             c[C_VXY_E + k] = err
             c[C_VXY_DRV + k] = 0.0
@@ -496,14 +539,14 @@ def position_update(c: np.ndarray, t: np.ndarray, pos: np.ndarray, vel: np.ndarr
         c[C_ACC_D + 2] = shape_vel_accel(vz, t[T_ACC + 2], c[C_VEL_D + 2], c[C_ACC_D + 2], -az_max, az_max,
                                          jerk_z, dt, False)
     kpz = p[P_PSC_POSZ_P]
-    ez = c[C_POS_T + 2] - pos[2]
+    ez = c[C_POS_T + 2] - s[X_POS + 2]
     ez_lo = -inv_sqrt_controller(v_up, kpz, az_max)
     ez_hi = inv_sqrt_controller(v_dn, kpz, az_max)
     if ez < ez_lo or ez > ez_hi:
         ez = min(ez_hi, max(ez_lo, ez))
-        c[C_POS_T + 2] = pos[2] + ez
+        c[C_POS_T + 2] = s[X_POS + 2] + ez
     c[C_VEL_T + 2] = sqrt_controller(ez, kpz, az_max, dt) + c[C_VEL_D + 2]
-    evz = c[C_VEL_T + 2] - vel[2]
+    evz = c[C_VEL_T + 2] - s[X_VEL + 2]
     thr_lim = c[C_MIX_FLAGS]
     # NED: a negative acceleration (up) needs more thrust; stop integrating into a throttle limit
     dvi = evz * p[P_PSC_VELZ_I] * dt
@@ -514,18 +557,18 @@ def position_update(c: np.ndarray, t: np.ndarray, pos: np.ndarray, vel: np.ndarr
     c[C_ACC_T + 2] = p[P_PSC_VELZ_P] * evz + c[C_VZ_I] + c[C_ACC_D + 2]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _rate_pid(c: np.ndarray, k: int, target: float, meas: float, kp: float, ki: float, kd: float, imax: float,
-              flte: float, fltd: float, limited: bool, first: bool, dt: float) -> float:
+              alpha_e: float, alpha_d: float, limited: bool, first: bool, dt: float) -> float:
     """AC_PID for one body axis; integrator frozen while the mixer is limited unless it would shrink."""
     err = target - meas
     if first:
         c[C_RATE_E + k] = err
         c[C_RATE_DRV + k] = 0.0
     else:
-        e_new = c[C_RATE_E + k] + lowpass_alpha(flte, dt) * (err - c[C_RATE_E + k])
+        e_new = c[C_RATE_E + k] + alpha_e * (err - c[C_RATE_E + k])
         drv = (e_new - c[C_RATE_E + k]) / dt
-        c[C_RATE_DRV + k] += lowpass_alpha(fltd, dt) * (drv - c[C_RATE_DRV + k])
+        c[C_RATE_DRV + k] += alpha_d * (drv - c[C_RATE_DRV + k])
         c[C_RATE_E + k] = e_new
     e = c[C_RATE_E + k]
     i = c[C_RATE_I + k]
@@ -535,18 +578,15 @@ def _rate_pid(c: np.ndarray, k: int, target: float, meas: float, kp: float, ki: 
     return kp * e + i + kd * c[C_RATE_DRV + k]
 
 
-@njit(cache=True)
-def attitude_update(c: np.ndarray, t: np.ndarray, quat: np.ndarray, rates: np.ndarray, roll: float,
-                    pitch: float, accel_z_ned: float, p: np.ndarray, dt: float, thrust_max_n: float,
+@njit(cache=True, error_model="numpy")
+def attitude_update(c: np.ndarray, t: np.ndarray, s: np.ndarray, accel_z_ned: float, p: np.ndarray, dt: float,
+                    thrust_max_n: float,
                     tau_scale: np.ndarray, mix: np.ndarray, f_min: float, f_max: float, k_thrust: float,
                     omega_out: np.ndarray) -> None:
     """One run of the inner loops: vertical-acceleration PID -> throttle, attitude input shaping, attitude P
     (sqrt controller) -> body-rate targets, rate PID -> roll/pitch/yaw outputs, motor mix -> rotor speeds.
 
-    :param quat: vehicle attitude (w, x, y, z)
-    :param rates: body rates p, q, r
-    :param roll: vehicle roll (for the tilt throttle boost)
-    :param pitch: vehicle pitch
+    :param s: the vehicle's physics state row (attitude quaternion, body rates; physics.X_*)
     :param accel_z_ned: measured kinematic vertical acceleration, NED, m/s^2
     :param thrust_max_n: total thrust at full throttle
     :param tau_scale: (3,) body torque (N m) of a full (1.0) roll / pitch / yaw output
@@ -565,7 +605,7 @@ def attitude_update(c: np.ndarray, t: np.ndarray, quat: np.ndarray, rates: np.nd
         c[C_AZ_ELAST] = err_up
     else:
         c[C_AZ_ELAST] = c[C_AZ_E]
-        c[C_AZ_E] += lowpass_alpha(p[P_PSC_ACCZ_FLTE], dt) * (err_up - c[C_AZ_E])
+        c[C_AZ_E] += p[D_A_AZ_E] * (err_up - c[C_AZ_E])
     e = c[C_AZ_E]
     di = e * p[P_PSC_ACCZ_I] * dt
     if not (((flags & LIMIT_THR_HIGH) != 0 and di > 0.0) or ((flags & LIMIT_THR_LOW) != 0 and di < 0.0)):
@@ -574,7 +614,8 @@ def attitude_update(c: np.ndarray, t: np.ndarray, quat: np.ndarray, rates: np.nd
            + p[P_PSC_ACCZ_D] * (e - c[C_AZ_ELAST]) / dt)
     thr = min(1.0, max(0.0, thr))
     c[C_THR] = thr
-    cos_tilt = max(_ANGLE_BOOST_MIN_COS, math.cos(roll) * math.cos(pitch))
+    q1, q2 = s[X_QUAT + 1], s[X_QUAT + 2]
+    cos_tilt = max(_ANGLE_BOOST_MIN_COS, 1.0 - 2.0 * (q1 * q1 + q2 * q2))  # body z . earth z = cos(roll)cos(pitch)
     thr_boost = min(1.0, thr / cos_tilt)
 
     # ---- yaw target ----
@@ -614,8 +655,15 @@ def attitude_update(c: np.ndarray, t: np.ndarray, quat: np.ndarray, rates: np.nd
             c[C_ATT_T + k] = desired
 
     # ---- attitude error (quaternion, body frame) -> rate targets through the sqrt controller ----
-    tw, tx, ty, tz = euler_to_quat(c[C_ATT_T], c[C_ATT_T + 1], c[C_ATT_T + 2])
-    qw, qx, qy, qz = quat[0], -quat[1], -quat[2], -quat[3]  # conjugate of the measured attitude
+    # target quaternion from the target Euler angles (half-angle sines/cosines reused for the feed-forward)
+    cr2, sr2 = math.cos(0.5 * c[C_ATT_T]), math.sin(0.5 * c[C_ATT_T])
+    cp2, sp2 = math.cos(0.5 * c[C_ATT_T + 1]), math.sin(0.5 * c[C_ATT_T + 1])
+    cy2, sy2 = math.cos(0.5 * c[C_ATT_T + 2]), math.sin(0.5 * c[C_ATT_T + 2])
+    tw = cr2 * cp2 * cy2 + sr2 * sp2 * sy2
+    tx = sr2 * cp2 * cy2 - cr2 * sp2 * sy2
+    ty = cr2 * sp2 * cy2 + sr2 * cp2 * sy2
+    tz = cr2 * cp2 * sy2 - sr2 * sp2 * cy2
+    qw, qx, qy, qz = s[X_QUAT], -s[X_QUAT + 1], -s[X_QUAT + 2], -s[X_QUAT + 3]  # conjugate of the measured one
     ew = qw * tw - qx * tx - qy * ty - qz * tz
     ex = qw * tx + qx * tw + qy * tz - qz * ty
     ey = qw * ty - qx * tz + qy * tw + qz * tx
@@ -627,8 +675,8 @@ def attitude_update(c: np.ndarray, t: np.ndarray, quat: np.ndarray, rates: np.nd
     scale = ang / vn if vn > 1e-12 else 2.0
     err_b0, err_b1, err_b2 = ex * scale, ey * scale, ez * scale
     # Euler-rate feed-forward turned into body rates at the target attitude
-    sr, cr = math.sin(c[C_ATT_T]), math.cos(c[C_ATT_T])
-    sp, cp = math.sin(c[C_ATT_T + 1]), math.cos(c[C_ATT_T + 1])
+    sr, cr = 2.0 * sr2 * cr2, cr2 * cr2 - sr2 * sr2
+    sp, cp = 2.0 * sp2 * cp2, cp2 * cp2 - sp2 * sp2
     rd0, rd1, rd2 = c[C_ATT_RT], c[C_ATT_RT + 1], c[C_ATT_RT + 2]
     ff0 = rd0 - sp * rd2
     ff1 = cr * rd1 + sr * cp * rd2
@@ -651,12 +699,12 @@ def attitude_update(c: np.ndarray, t: np.ndarray, quat: np.ndarray, rates: np.nd
     # ---- body-rate PIDs ----
     lim_rp = (flags & LIMIT_RP) != 0
     lim_y = (flags & LIMIT_YAW) != 0
-    out_r = _rate_pid(c, 0, c[C_RATE_T], rates[0], p[P_ATC_RAT_RLL_P], p[P_ATC_RAT_RLL_I], p[P_ATC_RAT_RLL_D],
-                      p[P_ATC_RAT_RLL_IMAX], 0.0, p[P_ATC_RAT_RLL_FLTD], lim_rp, first, dt)
-    out_p = _rate_pid(c, 1, c[C_RATE_T + 1], rates[1], p[P_ATC_RAT_PIT_P], p[P_ATC_RAT_PIT_I],
-                      p[P_ATC_RAT_PIT_D], p[P_ATC_RAT_PIT_IMAX], 0.0, p[P_ATC_RAT_PIT_FLTD], lim_rp, first, dt)
-    out_y = _rate_pid(c, 2, c[C_RATE_T + 2], rates[2], p[P_ATC_RAT_YAW_P], p[P_ATC_RAT_YAW_I], 0.0,
-                      p[P_ATC_RAT_YAW_IMAX], p[P_ATC_RAT_YAW_FLTE], 0.0, lim_y, first, dt)
+    out_r = _rate_pid(c, 0, c[C_RATE_T], s[X_RATE], p[P_ATC_RAT_RLL_P], p[P_ATC_RAT_RLL_I], p[P_ATC_RAT_RLL_D],
+                      p[P_ATC_RAT_RLL_IMAX], 1.0, p[D_A_RLL_D], lim_rp, first, dt)
+    out_p = _rate_pid(c, 1, c[C_RATE_T + 1], s[X_RATE + 1], p[P_ATC_RAT_PIT_P], p[P_ATC_RAT_PIT_I],
+                      p[P_ATC_RAT_PIT_D], p[P_ATC_RAT_PIT_IMAX], 1.0, p[D_A_PIT_D], lim_rp, first, dt)
+    out_y = _rate_pid(c, 2, c[C_RATE_T + 2], s[X_RATE + 2], p[P_ATC_RAT_YAW_P], p[P_ATC_RAT_YAW_I], 0.0,
+                      p[P_ATC_RAT_YAW_IMAX], p[D_A_YAW_E], 1.0, lim_y, first, dt)
     c[C_OUT] = out_r
     c[C_OUT + 1] = out_p
     c[C_OUT + 2] = out_y

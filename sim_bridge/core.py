@@ -35,6 +35,7 @@ from sim_bridge.autopilot import (
     T_YAW_RATE,
     attitude_update,
     controller_reset,
+    derived_constants,
     position_update,
 )
 from sim_bridge.physics import (
@@ -42,6 +43,7 @@ from sim_bridge.physics import (
     AF_WMAX,
     N_ROTORS,
     NX,
+    RK4_WORK,
     X_POS,
     X_QUAT,
     X_RATE,
@@ -79,14 +81,14 @@ LAND_DETECTOR_TRIGGER_S = 1.0  # ArduPilot LAND_DETECTOR_TRIGGER_SEC
 TAKEOFF_MIN_CLIMB_M = 0.05  # a landed vehicle lifts off once its target is this far above it
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _wants_takeoff(t: np.ndarray, z: float) -> bool:
     if not math.isnan(t[T_POS + 2]):
         return t[T_POS + 2] < z - TAKEOFF_MIN_CLIMB_M
     return t[T_VEL + 2] < -TAKEOFF_MIN_CLIMB_M
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _step_kernel(n_steps: int, x: np.ndarray, ctrl: np.ndarray, tgt: np.ndarray, flags: np.ndarray,
                  wind: np.ndarray, keys: np.ndarray, counters: np.ndarray, rotor_cmd: np.ndarray,
                  accel: np.ndarray, wind_force: np.ndarray, p: np.ndarray, af: np.ndarray, geom: np.ndarray,
@@ -94,8 +96,7 @@ def _step_kernel(n_steps: int, x: np.ndarray, ctrl: np.ndarray, tgt: np.ndarray,
                  att_div: int, pos_div: int, motor_lag: bool, body_drag: bool, ground: bool, dt: float) -> None:
     """Advance every vehicle by n_steps: wind, cascade at its rates, RK4 physics, ground contact, land detector.
     Vehicles are independent (outer loop), so a batch computes exactly what single runs compute."""
-    work = np.empty((6, NX))
-    r = np.empty((3, 3))
+    work = np.empty(RK4_WORK)
     f_ext = np.empty(3)
     air = np.empty(3)
     g = af[4]
@@ -108,32 +109,33 @@ def _step_kernel(n_steps: int, x: np.ndarray, ctrl: np.ndarray, tgt: np.ndarray,
         c = ctrl[i]
         t = tgt[i]
         cmd = rotor_cmd[i]
+        w = wind[i]
+        key = keys[i]
+        counter = counters[i]
         for _ in range(n_steps):
-            counters[i] = wind_sample(wind[i], keys[i], counters[i], dt, f_ext, air)
+            counter = wind_sample(w, key, counter, dt, f_ext, air)
             if flags[i, F_ARMED] != 0:
                 if flags[i, F_LANDED] != 0 and _wants_takeoff(t, s[X_POS + 2]):
                     flags[i, F_LANDED] = 0
                     flags[i, F_LAND_COUNT] = 0
                     flags[i, F_TICK] = 0
                     _, _, yaw = quat_to_euler(s[X_QUAT], s[X_QUAT + 1], s[X_QUAT + 2], s[X_QUAT + 3])
-                    controller_reset(c, s[X_POS:X_POS + 3], s[X_VEL:X_VEL + 3], 0.0, 0.0, yaw, hover)
+                    controller_reset(c, s, 0.0, 0.0, yaw, hover)
                 if flags[i, F_LANDED] != 0:
                     # spun up at idle on the ground; the controller rests at the vehicle's state
                     w_idle = w_idle_frac * af[AF_WMAX]
                     for j in range(N_ROTORS):
                         cmd[j] = w_idle
                     _, _, yaw = quat_to_euler(s[X_QUAT], s[X_QUAT + 1], s[X_QUAT + 2], s[X_QUAT + 3])
-                    controller_reset(c, s[X_POS:X_POS + 3], s[X_VEL:X_VEL + 3], 0.0, 0.0, yaw, 0.0)
+                    controller_reset(c, s, 0.0, 0.0, yaw, 0.0)
                 else:
                     tick = flags[i, F_TICK]
                     if tick % att_div == 0:
-                        roll, pitch, yaw = quat_to_euler(s[X_QUAT], s[X_QUAT + 1], s[X_QUAT + 2], s[X_QUAT + 3])
                         if (tick // att_div) % pos_div == 0:
-                            position_update(c, t, s[X_POS:X_POS + 3], s[X_VEL:X_VEL + 3], yaw, p, g,
-                                            dt * att_div * pos_div)
-                        attitude_update(c, t, s[X_QUAT:X_QUAT + 4], s[X_RATE:X_RATE + 3], roll, pitch,
-                                        accel[i, 2], p, dt * att_div, thrust_max_n, tau_scale, mix, f_min,
-                                        f_max, kt, cmd)
+                            _, _, yaw = quat_to_euler(s[X_QUAT], s[X_QUAT + 1], s[X_QUAT + 2], s[X_QUAT + 3])
+                            position_update(c, t, s, yaw, p, g, dt * att_div * pos_div)
+                        attitude_update(c, t, s, accel[i, 2], p, dt * att_div, thrust_max_n, tau_scale, mix,
+                                        f_min, f_max, kt, cmd)
                     flags[i, F_TICK] = tick + 1
             else:
                 for j in range(N_ROTORS):
@@ -141,7 +143,7 @@ def _step_kernel(n_steps: int, x: np.ndarray, ctrl: np.ndarray, tgt: np.ndarray,
             v0 = s[X_VEL]
             v1 = s[X_VEL + 1]
             v2 = s[X_VEL + 2]
-            rk4_step(s, cmd, f_ext, air, af, geom, motor_lag, body_drag, dt, work, r)
+            rk4_step(s, cmd, f_ext, air, af, geom, motor_lag, body_drag, dt, work)
             contact = False
             if ground:
                 contact = ground_contact(s)
@@ -162,6 +164,7 @@ def _step_kernel(n_steps: int, x: np.ndarray, ctrl: np.ndarray, tgt: np.ndarray,
                     flags[i, F_LAND_COUNT] = 0
             elif flags[i, F_ARMED] == 0:
                 flags[i, F_LANDED] = 1 if (contact or s[X_POS + 2] >= 0.0) else 0
+        counters[i] = counter
 
 
 def _as_rows(value: np.ndarray | float, k: int, width: int, what: str) -> np.ndarray:
@@ -203,7 +206,7 @@ class BatchSim:
         if params:
             self._values.update(_params.validate(params))
         _params.check_consistency(self._values, self.dt_s)
-        self._p = np.array(_params.to_si(self._values))
+        self._update_p()
         af = _airframe.TAROT_T18
         self._af = _airframe.airframe_vector(af)
         self._geom = np.ascontiguousarray(_airframe.rotor_geometry(af))
@@ -230,8 +233,7 @@ class BatchSim:
         self._accel = np.zeros((self.n, 3))
         self._wind_force = np.zeros((self.n, 3))
         for i in range(self.n):
-            controller_reset(self._ctrl[i], self._x[i, X_POS:X_POS + 3], self._x[i, X_VEL:X_VEL + 3], 0.0, 0.0,
-                             0.0, 0.0)
+            controller_reset(self._ctrl[i], self._x[i], 0.0, 0.0, 0.0, 0.0)
 
     # -- configuration --------------------------------------------------------------------------------
     @property
@@ -247,7 +249,13 @@ class BatchSim:
         merged.update(checked)
         _params.check_consistency(merged, self.dt_s)
         self._values = merged
-        self._p = np.array(_params.to_si(self._values))
+        self._update_p()
+
+    def _update_p(self) -> None:
+        self._att_div = int(round(1.0 / (self.dt_s * self._values["SIM_ATT_RATE_HZ"])))
+        self._pos_div = int(round(self._values["SIM_ATT_RATE_HZ"] / self._values["SIM_POS_RATE_HZ"]))
+        dt_att = self.dt_s * self._att_div
+        self._p = derived_constants(np.array(_params.to_si(self._values)), dt_att * self._pos_div, dt_att)
 
     @property
     def time_s(self) -> float:
@@ -335,8 +343,7 @@ class BatchSim:
                 self._flags[i, F_LANDED] = 1
                 self._flags[i, F_CONTACT] = 1
             if reset_controller or not airborne:
-                controller_reset(self._ctrl[i], pos[row], vel[row], 0.0, 0.0, float(yaw[row]),
-                                 hover if airborne else 0.0)
+                controller_reset(self._ctrl[i], self._x[i], 0.0, 0.0, float(yaw[row]), hover if airborne else 0.0)
             else:
                 self._ctrl[i, C_POS_T:C_POS_T + 3] += shift
 
@@ -353,7 +360,7 @@ class BatchSim:
             self._tgt[i, T_VEL:T_ACC + 3] = 0.0
             self._tgt[i, T_YAW] = np.nan
             self._tgt[i, T_YAW_RATE] = np.nan
-            controller_reset(self._ctrl[i], pos, self._x[i, X_VEL:X_VEL + 3], 0.0, 0.0, self._yaw_of(i),
+            controller_reset(self._ctrl[i], self._x[i], 0.0, 0.0, self._yaw_of(i),
                              0.0 if self._flags[i, F_LANDED] else self._p[P_MOT_THST_HOVER])
 
     def disarm(self, idx: IndexLike = None) -> None:
@@ -361,8 +368,7 @@ class BatchSim:
         for i in self._select(idx):
             self._flags[i, F_ARMED] = 0
             self._rotor_cmd[i] = 0.0
-            controller_reset(self._ctrl[i], self._x[i, X_POS:X_POS + 3], self._x[i, X_VEL:X_VEL + 3], 0.0, 0.0,
-                             self._yaw_of(i), 0.0)
+            controller_reset(self._ctrl[i], self._x[i], 0.0, 0.0, self._yaw_of(i), 0.0)
 
     def set_target(self, idx: IndexLike = None, *, position_ned_m: np.ndarray | None = None,
                    velocity_ned_mps: np.ndarray | None = None, accel_ned_mpss: np.ndarray | None = None,
@@ -472,8 +478,8 @@ class BatchSim:
             raise ValueError(f"n_steps must be an integer >= 0, got {n_steps!r}")
         if n_steps == 0:
             return
-        att_div = int(round(1.0 / (self.dt_s * self._values["SIM_ATT_RATE_HZ"])))
-        pos_div = int(round(self._values["SIM_ATT_RATE_HZ"] / self._values["SIM_POS_RATE_HZ"]))
+        att_div = self._att_div
+        pos_div = self._pos_div
         f_min = float(self._af[AF_KT] * (self._p[_params.PARAM_INDEX["MOT_SPIN_MIN"]] * self._af[AF_WMAX]) ** 2)
         o = self.options
         _step_kernel(int(n_steps), self._x, self._ctrl, self._tgt, self._flags, self._wind, self._keys,

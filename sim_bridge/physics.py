@@ -23,6 +23,8 @@ X_RATE = 10
 X_ROTOR = 13
 N_ROTORS = 8
 NX = X_ROTOR + N_ROTORS
+N_RK = X_ROTOR  # the rigid-body part of the state integrated by RK4 (rotor speeds are solved exactly)
+RK4_WORK = 5 * N_RK  # scratch size rk4_step needs
 
 # airframe vector layout (see airframe.airframe_vector)
 AF_MASS = 0
@@ -37,7 +39,9 @@ AF_MOTOR_TC = 8
 AF_DRAG_LIN = 9  # 3 values, body axes
 AF_DRAG_QUAD = 12  # 3 values
 AF_ANG_DRAG = 15
-N_AF = 16
+AF_INV_MASS = 16  # 1 / mass (derived: the hot path multiplies instead of dividing)
+AF_INV_I = 17  # (3) 1 / Ixx, 1 / Iyy, 1 / Izz (derived)
+N_AF = 20
 
 # mixer limit flags (bitmask returned by allocate)
 LIMIT_RP = 1
@@ -46,7 +50,7 @@ LIMIT_THR_LOW = 4
 LIMIT_THR_HIGH = 8
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def quat_to_dcm(q: np.ndarray, r: np.ndarray) -> None:
     """Fill r (3x3) with the body->NED rotation of unit quaternion q (w, x, y, z)."""
     w, x, y, z = q[0], q[1], q[2], q[3]
@@ -61,7 +65,7 @@ def quat_to_dcm(q: np.ndarray, r: np.ndarray) -> None:
     r[2, 2] = 1.0 - 2.0 * (x * x + y * y)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def quat_to_euler(q0: float, q1: float, q2: float, q3: float) -> tuple[float, float, float]:
     """ZYX Euler angles (roll, pitch, yaw) of a unit quaternion; yaw in [-pi, pi]."""
     roll = math.atan2(2.0 * (q0 * q1 + q2 * q3), 1.0 - 2.0 * (q1 * q1 + q2 * q2))
@@ -72,7 +76,7 @@ def quat_to_euler(q0: float, q1: float, q2: float, q3: float) -> tuple[float, fl
     return roll, pitch, yaw
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def euler_to_quat(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
     """Unit quaternion (w, x, y, z) of ZYX Euler angles."""
     cr, sr = math.cos(0.5 * roll), math.sin(0.5 * roll)
@@ -82,108 +86,136 @@ def euler_to_quat(roll: float, pitch: float, yaw: float) -> tuple[float, float, 
             cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)
 
 
-@njit(cache=True)
-def derivative(s: np.ndarray, rotor_cmd: np.ndarray, force_ext_ned: np.ndarray, wind_vel_ned: np.ndarray,
-               af: np.ndarray, geom: np.ndarray, motor_lag: bool, body_drag: bool, r: np.ndarray,
-               ds: np.ndarray) -> None:
-    """Time derivative ds of physics state s.
+@njit(cache=True, error_model="numpy")
+def rotor_wrench(s: np.ndarray, cmd: np.ndarray, lag: float, geom: np.ndarray, kt: float,
+                 kd: float) -> tuple[float, float, float, float]:
+    """Total thrust (N, along -z body) and body torques (N m) of rotors at speeds cmd + (w0 - cmd) * lag,
+    w0 = s[X_ROTOR:] the rotor speeds at the start of the step.
 
-    :param s: state row (NX)
-    :param rotor_cmd: commanded rotor speeds (rad/s); the actual speeds are s[X_ROTOR:]
-    :param force_ext_ned: external force (wind), N, NED
-    :param wind_vel_ned: air velocity over ground (m/s, NED) the drag acts against
-    :param af: airframe vector
-    :param geom: (8, 3) rotor x, y (m, FRD) and yaw-torque sign
-    :param r: 3x3 scratch for the rotation matrix
-    :param ds: output (NX)
+    A rotor's thrust kt w^2 acts along -z at (x_j, y_j, 0): torque r x F = (-y_j f, x_j f, 0); its reaction
+    torque about +z is sign_j kd w^2.
     """
-    quat_to_dcm(s[X_QUAT:X_QUAT + 4], r)
-    kt = af[AF_KT]
-    kd = af[AF_KD]
     thrust = 0.0
     tx = 0.0
     ty = 0.0
     tz = 0.0
     for j in range(N_ROTORS):
-        w = s[X_ROTOR + j]
-        f = kt * w * w
+        w = cmd[j] + (s[X_ROTOR + j] - cmd[j]) * lag
+        w2 = w * w
+        f = kt * w2
         thrust += f
-        # thrust acts along -z at (x_j, y_j, 0): torque = r x F = (-y_j f, x_j f, 0)
         tx -= geom[j, 1] * f
         ty += geom[j, 0] * f
-        tz += geom[j, 2] * kd * w * w
-        if motor_lag:
-            ds[X_ROTOR + j] = (rotor_cmd[j] - w) / af[AF_MOTOR_TC]
-        else:
-            ds[X_ROTOR + j] = 0.0
-    # forces in the body frame: thrust along -z, drag against the relative air
+        tz += geom[j, 2] * w2
+    return thrust, tx, ty, tz * kd
+
+
+@njit(cache=True, error_model="numpy")
+def derivative(s: np.ndarray, so: int, thrust: float, tx: float, ty: float, tz: float, force_ext_ned: np.ndarray,
+               wind_vel_ned: np.ndarray, af: np.ndarray, body_drag: bool, ds: np.ndarray, do: int) -> None:
+    """Time derivative of the rigid-body state s[so:so+N_RK] under the rotor wrench (thrust, tx, ty, tz),
+    written to ds[do:do+N_RK] (offsets instead of views keep the compiled hot path allocation-free).
+
+    :param force_ext_ned: external force (wind), N, NED
+    :param wind_vel_ned: air velocity over ground (m/s, NED) the drag acts against
+    :param af: airframe vector
+    """
+    w, x, y, z = s[so + X_QUAT], s[so + X_QUAT + 1], s[so + X_QUAT + 2], s[so + X_QUAT + 3]
+    p, q, rr = s[so + X_RATE], s[so + X_RATE + 1], s[so + X_RATE + 2]
+    vx, vy, vz = s[so + X_VEL], s[so + X_VEL + 1], s[so + X_VEL + 2]
+    r00 = 1.0 - 2.0 * (y * y + z * z)
+    r01 = 2.0 * (x * y - w * z)
+    r02 = 2.0 * (x * z + w * y)
+    r10 = 2.0 * (x * y + w * z)
+    r11 = 1.0 - 2.0 * (x * x + z * z)
+    r12 = 2.0 * (y * z - w * x)
+    r20 = 2.0 * (x * z - w * y)
+    r21 = 2.0 * (y * z + w * x)
+    r22 = 1.0 - 2.0 * (x * x + y * y)
     fbx = 0.0
     fby = 0.0
     fbz = -thrust
     if body_drag:
-        ax = s[X_VEL] - wind_vel_ned[0]
-        ay = s[X_VEL + 1] - wind_vel_ned[1]
-        az = s[X_VEL + 2] - wind_vel_ned[2]
-        ub = r[0, 0] * ax + r[1, 0] * ay + r[2, 0] * az
-        vb = r[0, 1] * ax + r[1, 1] * ay + r[2, 1] * az
-        wb = r[0, 2] * ax + r[1, 2] * ay + r[2, 2] * az
+        ax = vx - wind_vel_ned[0]
+        ay = vy - wind_vel_ned[1]
+        az = vz - wind_vel_ned[2]
+        ub = r00 * ax + r10 * ay + r20 * az
+        vb = r01 * ax + r11 * ay + r21 * az
+        wb = r02 * ax + r12 * ay + r22 * az
         fbx -= af[AF_DRAG_LIN] * ub + af[AF_DRAG_QUAD] * abs(ub) * ub
         fby -= af[AF_DRAG_LIN + 1] * vb + af[AF_DRAG_QUAD + 1] * abs(vb) * vb
         fbz -= af[AF_DRAG_LIN + 2] * wb + af[AF_DRAG_QUAD + 2] * abs(wb) * wb
-    inv_m = 1.0 / af[AF_MASS]
-    for k in range(3):
-        ds[X_POS + k] = s[X_VEL + k]
-        ds[X_VEL + k] = (r[k, 0] * fbx + r[k, 1] * fby + r[k, 2] * fbz + force_ext_ned[k]) * inv_m
-    ds[X_VEL + 2] += af[AF_G]
+    inv_m = af[AF_INV_MASS]
+    ds[do + X_POS] = vx
+    ds[do + X_POS + 1] = vy
+    ds[do + X_POS + 2] = vz
+    ds[do + X_VEL] = (r00 * fbx + r01 * fby + r02 * fbz + force_ext_ned[0]) * inv_m
+    ds[do + X_VEL + 1] = (r10 * fbx + r11 * fby + r12 * fbz + force_ext_ned[1]) * inv_m
+    ds[do + X_VEL + 2] = (r20 * fbx + r21 * fby + r22 * fbz + force_ext_ned[2]) * inv_m + af[AF_G]
     # quaternion kinematics: qdot = 0.5 q (x) (0, omega)
-    qw, qx, qy, qz = s[X_QUAT], s[X_QUAT + 1], s[X_QUAT + 2], s[X_QUAT + 3]
-    p, q, rr = s[X_RATE], s[X_RATE + 1], s[X_RATE + 2]
-    ds[X_QUAT] = 0.5 * (-qx * p - qy * q - qz * rr)
-    ds[X_QUAT + 1] = 0.5 * (qw * p + qy * rr - qz * q)
-    ds[X_QUAT + 2] = 0.5 * (qw * q - qx * rr + qz * p)
-    ds[X_QUAT + 3] = 0.5 * (qw * rr + qx * q - qy * p)
+    ds[do + X_QUAT] = 0.5 * (-x * p - y * q - z * rr)
+    ds[do + X_QUAT + 1] = 0.5 * (w * p + y * rr - z * q)
+    ds[do + X_QUAT + 2] = 0.5 * (w * q - x * rr + z * p)
+    ds[do + X_QUAT + 3] = 0.5 * (w * rr + x * q - y * p)
     # Euler's equations, diagonal inertia
     ixx, iyy, izz = af[AF_IXX], af[AF_IYY], af[AF_IZZ]
     cd = af[AF_ANG_DRAG]
-    ds[X_RATE] = (tx - (izz - iyy) * q * rr - cd * p) / ixx
-    ds[X_RATE + 1] = (ty - (ixx - izz) * p * rr - cd * q) / iyy
-    ds[X_RATE + 2] = (tz - (iyy - ixx) * p * q - cd * rr) / izz
+    ds[do + X_RATE] = (tx - (izz - iyy) * q * rr - cd * p) * af[AF_INV_I]
+    ds[do + X_RATE + 1] = (ty - (ixx - izz) * p * rr - cd * q) * af[AF_INV_I + 1]
+    ds[do + X_RATE + 2] = (tz - (iyy - ixx) * p * q - cd * rr) * af[AF_INV_I + 2]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def rk4_step(s: np.ndarray, rotor_cmd: np.ndarray, force_ext_ned: np.ndarray, wind_vel_ned: np.ndarray,
              af: np.ndarray, geom: np.ndarray, motor_lag: bool, body_drag: bool, dt: float,
-             work: np.ndarray, r: np.ndarray) -> None:
-    """Advance s in place by one RK4 step of dt (inputs held over the step); renormalise the quaternion.
+             work: np.ndarray) -> None:
+    """Advance s in place by one step of dt with the inputs held: rigid body by classic RK4 (float64), rotor
+    speeds by the exact solution of the first-order lag (w = cmd + (w0 - cmd) exp(-t/tau)), evaluated at
+    each RK4 stage time; then the quaternion is renormalised.
 
-    :param work: (6, NX) scratch
+    :param work: flat scratch of at least 5 * N_RK values
     """
-    if not motor_lag:
-        for j in range(N_ROTORS):
-            s[X_ROTOR + j] = rotor_cmd[j]
-    k1 = work[0]
-    k2 = work[1]
-    k3 = work[2]
-    k4 = work[3]
-    tmp = work[4]
-    derivative(s, rotor_cmd, force_ext_ned, wind_vel_ned, af, geom, motor_lag, body_drag, r, k1)
-    for m in range(NX):
-        tmp[m] = s[m] + 0.5 * dt * k1[m]
-    derivative(tmp, rotor_cmd, force_ext_ned, wind_vel_ned, af, geom, motor_lag, body_drag, r, k2)
-    for m in range(NX):
-        tmp[m] = s[m] + 0.5 * dt * k2[m]
-    derivative(tmp, rotor_cmd, force_ext_ned, wind_vel_ned, af, geom, motor_lag, body_drag, r, k3)
-    for m in range(NX):
-        tmp[m] = s[m] + dt * k3[m]
-    derivative(tmp, rotor_cmd, force_ext_ned, wind_vel_ned, af, geom, motor_lag, body_drag, r, k4)
-    for m in range(NX):
-        s[m] += dt / 6.0 * (k1[m] + 2.0 * k2[m] + 2.0 * k3[m] + k4[m])
-    norm = math.sqrt(s[X_QUAT] ** 2 + s[X_QUAT + 1] ** 2 + s[X_QUAT + 2] ** 2 + s[X_QUAT + 3] ** 2)
+    kt = af[AF_KT]
+    kd = af[AF_KD]
+    if motor_lag:
+        e_half = math.exp(-0.5 * dt / af[AF_MOTOR_TC])
+        e_full = e_half * e_half
+        t1, x1, y1, z1 = rotor_wrench(s, rotor_cmd, 1.0, geom, kt, kd)
+        t2, x2, y2, z2 = rotor_wrench(s, rotor_cmd, e_half, geom, kt, kd)
+        t4, x4, y4, z4 = rotor_wrench(s, rotor_cmd, e_full, geom, kt, kd)
+    else:
+        e_full = 0.0
+        t1, x1, y1, z1 = rotor_wrench(s, rotor_cmd, 0.0, geom, kt, kd)
+        t2, x2, y2, z2 = t1, x1, y1, z1
+        t4, x4, y4, z4 = t1, x1, y1, z1
+    k1 = 0
+    k2 = N_RK
+    k3 = 2 * N_RK
+    k4 = 3 * N_RK
+    tmp = 4 * N_RK
+    h = 0.5 * dt
+    derivative(s, 0, t1, x1, y1, z1, force_ext_ned, wind_vel_ned, af, body_drag, work, k1)
+    for m in range(N_RK):
+        work[tmp + m] = s[m] + h * work[k1 + m]
+    derivative(work, tmp, t2, x2, y2, z2, force_ext_ned, wind_vel_ned, af, body_drag, work, k2)
+    for m in range(N_RK):
+        work[tmp + m] = s[m] + h * work[k2 + m]
+    derivative(work, tmp, t2, x2, y2, z2, force_ext_ned, wind_vel_ned, af, body_drag, work, k3)
+    for m in range(N_RK):
+        work[tmp + m] = s[m] + dt * work[k3 + m]
+    derivative(work, tmp, t4, x4, y4, z4, force_ext_ned, wind_vel_ned, af, body_drag, work, k4)
+    sixth = dt / 6.0
+    for m in range(N_RK):
+        s[m] += sixth * (work[k1 + m] + 2.0 * work[k2 + m] + 2.0 * work[k3 + m] + work[k4 + m])
+    qw, qx, qy, qz = s[X_QUAT], s[X_QUAT + 1], s[X_QUAT + 2], s[X_QUAT + 3]
+    inv_norm = 1.0 / math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
     for m in range(4):
-        s[X_QUAT + m] /= norm
+        s[X_QUAT + m] *= inv_norm
+    for j in range(N_ROTORS):
+        s[X_ROTOR + j] = rotor_cmd[j] + (s[X_ROTOR + j] - rotor_cmd[j]) * e_full
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def ground_contact(s: np.ndarray) -> bool:
     """Keep the vehicle on or above z = 0. Returns True when it is resting on the ground after the step.
 
@@ -204,7 +236,7 @@ def ground_contact(s: np.ndarray) -> bool:
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def allocate(thrust_n: float, tau_x: float, tau_y: float, tau_z: float, mix: np.ndarray, f_min: float,
              f_max: float, k_thrust: float, omega_out: np.ndarray) -> int:
     """Rotor speeds for [thrust, tau_x, tau_y, tau_z], saturating as ArduPilot's mixer does.

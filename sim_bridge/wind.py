@@ -63,23 +63,23 @@ def vehicle_key(seed: int, index: int) -> np.uint64:
     return np.uint64(np.random.SeedSequence([int(seed), int(index)]).generate_state(1, dtype=np.uint64)[0])
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _splitmix64(z: np.uint64) -> np.uint64:
     z = (z ^ (z >> _S30)) * _MIX1
     z = (z ^ (z >> _S27)) * _MIX2
     return z ^ (z >> _S31)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _uniform(key: np.uint64, counter: np.uint64) -> float:
     """Uniform in (0, 1) from (key, counter)."""
     z = _splitmix64(key + counter * _GOLDEN)
     return (float(z >> _S11) + 0.5) * _TWO53_INV
 
 
-@njit(cache=True)
-def gust_step(gust: np.ndarray, key: np.uint64, counter: np.uint64, dt: float) -> None:
-    """Advance the three unit-variance gust processes by dt (draw number ``counter`` of this key)."""
+@njit(cache=True, error_model="numpy")
+def gust_step(gust: np.ndarray, off: int, key: np.uint64, counter: np.uint64, dt: float) -> None:
+    """Advance the three unit-variance gust processes gust[off:off+3] by dt (draw ``counter`` of this key)."""
     base = counter * np.uint64(4)
     u1 = _uniform(key, base)
     u2 = _uniform(key, base + np.uint64(1))
@@ -94,10 +94,10 @@ def gust_step(gust: np.ndarray, key: np.uint64, counter: np.uint64, dt: float) -
         tau = GUST_TIME_CONSTANT_S[k]
         a = math.exp(-dt / tau)
         n = n0 if k == 0 else (n1 if k == 1 else n2)
-        gust[k] = a * gust[k] + math.sqrt(1.0 - a * a) * n
+        gust[off + k] = a * gust[off + k] + math.sqrt(1.0 - a * a) * n
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def wind_sample(w: np.ndarray, key: np.uint64, counter: np.uint64, dt: float, force_out: np.ndarray,
                 air_out: np.ndarray) -> np.uint64:
     """Mean wind plus gusts for the next step of dt; returns the advanced counter.
@@ -108,7 +108,7 @@ def wind_sample(w: np.ndarray, key: np.uint64, counter: np.uint64, dt: float, fo
     """
     turb = w[W_TURB]
     if turb > 0.0:
-        gust_step(w[W_GUST:W_GUST + 3], key, counter, dt)
+        gust_step(w, W_GUST, key, counter, dt)
         counter = counter + np.uint64(1)
     for k in range(3):
         force_out[k] = w[W_FORCE + k]
