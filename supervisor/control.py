@@ -64,7 +64,8 @@ class ControlServer:
 
     async def _serve(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
         try:
-            line = await asyncio.wait_for(reader.readline(), 5.0)
+            async with asyncio.timeout(5.0):
+                line = await reader.readline()
             try:
                 request = json.loads(line.decode("utf-8") or "null")
                 if not isinstance(request, dict) or not isinstance(request.get("cmd"), str):

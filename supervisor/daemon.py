@@ -132,9 +132,11 @@ class Daemon:
     async def _shutdown(self) -> None:
         self.notifier.stopping()
         await self.executor.shutdown(self._stop_reason or "stop")
-        for task in self._tasks:
-            task.cancel()
-        await asyncio.gather(*self._tasks, return_exceptions=True)
+        pending = set(self._tasks)
+        while pending:  # cancel until they are gone (a cancel racing a completion can be absorbed)
+            for task in pending:
+                task.cancel()
+            _, pending = await asyncio.wait(pending, timeout=0.5)
         await self.control.close()
         self.link.close()
         self.notifier.close()

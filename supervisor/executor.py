@@ -154,9 +154,7 @@ class Executor:
         """Stop commanding at once and ask for the configured abort mode (BRAKE by default)."""
         was = self.state
         self._commanding = False
-        if self._task is not None and not self._task.done():
-            self._stop(FlightStop(reason, kind="abort"))
-            await asyncio.wait([self._task], timeout=5.0)
+        await self._end_flight(FlightStop(reason, kind="abort"))
         mode = self.flight_cfg["abort_mode"].upper()
         if self.telemetry.mode == GUIDED and was != State.IDLE:
             await self._set_mode_logged(mode, why=reason)
@@ -166,18 +164,21 @@ class Executor:
     async def request_land(self) -> str:
         """Stop commanding and switch to LAND."""
         self._commanding = False
-        if self._task is not None and not self._task.done():
-            self._stop(FlightStop("operator requested LAND", kind="abort"))
-            await asyncio.wait([self._task], timeout=5.0)
+        await self._end_flight(FlightStop("operator requested LAND", kind="abort"))
         await self._set_mode_logged("LAND", why="operator requested LAND")
         return "LAND requested"
 
     async def shutdown(self, reason: str = "SIGTERM") -> None:
         """Stop commanding (no mode change: the autopilot holds the last position target) and end the flight."""
         self._commanding = False
-        if self._task is not None and not self._task.done():
-            self._stop(FlightStop(f"daemon stopping ({reason}): commanding stopped", kind="shutdown"))
-            await asyncio.wait([self._task], timeout=5.0)
+        await self._end_flight(FlightStop(f"daemon stopping ({reason}): commanding stopped", kind="shutdown"))
+
+    async def _end_flight(self, reason: FlightStop, timeout_s: float = 5.0) -> None:
+        """Cancel the flight task and wait for it (cancelling again if a cancel was absorbed)."""
+        deadline = time.monotonic() + timeout_s
+        while self._task is not None and not self._task.done() and time.monotonic() < deadline:
+            self._stop(reason)
+            await asyncio.wait([self._task], timeout=0.2)
 
     # -- status ------------------------------------------------------------------------------------------
     def status(self) -> dict[str, Any]:
@@ -325,7 +326,8 @@ class Executor:
         if self.mission_loader is None:
             raise PreflightError("preflight: no mission source configured")
         try:
-            mission = await asyncio.wait_for(self.mission_loader(), max(deadline - time.monotonic(), 1.0))
+            async with asyncio.timeout(max(deadline - time.monotonic(), 1.0)):
+                mission = await self.mission_loader()
         except TimeoutError:
             raise PreflightError("preflight: mission download timed out") from None
         except Exception as exc:
@@ -355,6 +357,7 @@ class Executor:
         self._mission = mission
         if self.flight_log is not None:
             self.flight_log.write("start", t.boot_ms / 1000.0, policy=self.use_policy,
+                                  monotonic_t0=self.flight_log.monotonic_t0,
                                   contract=self.contract.to_dict(),
                                   legs=[{"index": lg.index, "start_ned_m": lg.start_ned_m,
                                          "target_ned_m": lg.target_ned_m, "item_seq": lg.item_seq,
@@ -417,7 +420,8 @@ class Executor:
         timeout_s = self.flight_cfg["telemetry_timeout_s"]
         self._position_event.clear()
         try:
-            await asyncio.wait_for(self._position_event.wait(), timeout_s)
+            async with asyncio.timeout(timeout_s):
+                await self._position_event.wait()
         except TimeoutError:
             raise LinkLost(f"link lost: no LOCAL_POSITION_NED for {timeout_s:.2f} s during leg "
                            f"{self.leg_index + 1}/{len(self.legs)}; commanding stopped", kind="link_lost") from None
@@ -543,7 +547,8 @@ class Executor:
             await asyncio.sleep(0.02)
         self._heartbeat_event.clear()
         try:
-            await asyncio.wait_for(self._heartbeat_event.wait(), hb_timeout)
+            async with asyncio.timeout(hb_timeout):
+                await self._heartbeat_event.wait()
         except TimeoutError:
             pass
         if t.mode != GUIDED:

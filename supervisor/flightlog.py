@@ -48,6 +48,8 @@ class FlightLog:
         self.path = path
         self._fh = open(path, "w", encoding="utf-8")  # noqa: SIM115 - lives as long as the flight
         self._t0 = time.monotonic()
+        #: time.monotonic() at t = 0 (CLOCK_MONOTONIC is system-wide: other processes can line up with it)
+        self.monotonic_t0 = self._t0
 
     def write(self, kind: str, boot_s: float | None = None, **fields: Any) -> None:
         if self._fh.closed:

@@ -164,7 +164,8 @@ class Vehicle:
             self.link.send(mavlink2.MAVLink_command_long_message(
                 self.target_system, self.target_component, command, attempt, *p))
             try:
-                ack = await asyncio.wait_for(fut, timeout_s)
+                async with asyncio.timeout(timeout_s):
+                    ack = await fut
             except TimeoutError:
                 continue
             result = int(ack.result)
@@ -208,7 +209,8 @@ class Vehicle:
             self.link.send(mavlink2.MAVLink_param_request_read_message(
                 self.target_system, self.target_component, name.encode("ascii"), -1))
             try:
-                return await asyncio.wait_for(fut, timeout_s)
+                async with asyncio.timeout(timeout_s):
+                    return await fut
             except TimeoutError:
                 continue
         raise CommandError(f"parameter {name}: no PARAM_VALUE within {timeout_s:.1f} s after {retries + 1} tries")

@@ -8,6 +8,7 @@ does (DESIGN.md section 5), and records everything it receives, so tests can scr
 
 from __future__ import annotations
 
+import math
 import os
 import socket
 import threading
@@ -45,6 +46,7 @@ class AutopilotPeer:
     params: dict[str, float] = field(default_factory=dict)
     command_results: dict[int, int] = field(default_factory=dict)  # command -> MAV_RESULT (None = no ACK)
     home: tuple[float, float, float] = (47.397742, 8.545594, 488.0)
+    attitude_nan: bool = False
 
     def __post_init__(self) -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -67,6 +69,7 @@ class AutopilotPeer:
         self.rates_hz: dict[int, float] = {}
         self.blackout_until = 0.0
         self.bad_packets = 0
+        self.heartbeats_sent: list[tuple[float, int]] = []  # (wall, mode) of each HEARTBEAT we sent
         self._stop = threading.Event()
         self._lock = threading.Lock()
         self._t0 = time.monotonic()
@@ -93,6 +96,20 @@ class AutopilotPeer:
     def set_mode(self, mode: int) -> None:
         with self._lock:
             self.mode = mode
+
+    def teleport(self, position_ned_m: Any) -> None:
+        with self._lock:
+            self.position_ned_m = np.asarray(position_ned_m, float)
+            self.target_ned_m = self.position_ned_m.copy()
+
+    def send_unsigned(self, msg: Any) -> None:
+        """A packet from our sysid/compid but without a signature (a spoofer's)."""
+        if self.peer is not None:
+            self.sock.sendto(msg.pack(mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)), self.peer)
+
+    def send_garbage(self, data: bytes) -> None:
+        if self.peer is not None:
+            self.sock.sendto(data, self.peer)
 
     def blackout(self, seconds: float) -> None:
         """Drop everything in both directions for ``seconds``."""
@@ -135,6 +152,7 @@ class AutopilotPeer:
                 last_hb = now
                 base = 0x51 | 0x08 | (0x80 if self.armed else 0)
                 self.mav.heartbeat_send(2, 3, base, self.mode, 4, 3)
+                self.heartbeats_sent.append((now, self.mode))
             for msg_id, hz in list(self.rates_hz.items()):
                 if now >= next_send.get(msg_id, 0.0):
                     next_send[msg_id] = now + 1.0 / hz
@@ -146,7 +164,8 @@ class AutopilotPeer:
         if msg_id == 32:
             self.mav.local_position_ned_send(t, p[0], p[1], p[2], velocity[0], velocity[1], velocity[2])
         elif msg_id == 30:
-            self.mav.attitude_send(t, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+            roll = math.nan if self.attitude_nan else 0.0
+            self.mav.attitude_send(t, roll, 0.0, 0.0, 0.0, 0.0, 0.0)
         elif msg_id == 245:
             self.mav.extended_sys_state_send(0, 2 if self.armed else 1)
         elif msg_id == 242:

@@ -1,0 +1,293 @@
+"""The real `supervisor run` process against a scripted autopilot peer over loopback UDP.
+
+The peer (tests/unit/supervisor_peer.py) makes exact situations cheap: a command without ACK, a mode change
+at a known instant, a 5 s blackout, a spoofed unsigned packet, NaN attitude. The same behaviours are
+checked against the real simulator in test_daemon_sim.py.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from supervisor.flightlog import read_log
+from supervisor.link import mavlink2
+from supervisor.policy import Contract, NumpyPolicy, PolicyMetadata
+from tests.daemonproc import DaemonProc, run_cli, square_mission_items
+from tests.unit.supervisor_peer import BRAKE, GUIDED, LOITER, AutopilotPeer
+
+FAST = {"flight": {"telemetry_timeout_s": 0.5, "preflight_timeout_s": 8.0}}
+KEY = bytes(range(100, 132))
+
+
+def make_policy(path: Path, contract: Contract | None = None, gains: dict[str, float] | None = None,
+                seed: int = 0) -> Path:
+    rng = np.random.default_rng(seed)
+    weights = [rng.normal(0, 0.3, (16, 12)), rng.normal(0, 0.3, (3, 16))]
+    biases = [np.zeros(16), np.zeros(3)]
+    meta = PolicyMetadata(contract=contract or Contract(), gains=gains or {}, command="test", seed=seed)
+    NumpyPolicy(weights, biases, "tanh", meta).save(path)
+    return path
+
+
+def config(peer: AutopilotPeer, **sections: dict) -> dict:
+    out = {"link": {"url": peer.url_for_daemon}, "flight": dict(FAST["flight"])}
+    for name, body in sections.items():
+        out.setdefault(name, {}).update(body)
+    return out
+
+
+def wait_for(pred, timeout_s: float, what: str):
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        value = pred()
+        if value:
+            return value
+        time.sleep(0.02)
+    raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
+
+
+def fly(d: DaemonProc, **fields) -> dict:
+    d.wait_status(lambda s: s["position_age_s"] is not None, 10, "telemetry at the daemon")
+    reply = d.control("fly", **fields)
+    assert reply["ok"], reply
+    return reply
+
+
+def setpoints_after(peer: AutopilotPeer, t: float) -> int:
+    return sum(1 for r in peer.of_type("SET_POSITION_TARGET_LOCAL_NED") if r.wall > t)
+
+
+def mode_requests(peer: AutopilotPeer) -> list[int]:
+    return [int(r.msg.param2) for r in peer.of_type("COMMAND_LONG") if r.msg.command == 176]
+
+
+def test_square_with_policy_completes_and_logs_everything(tmp_path):
+    policy = make_policy(tmp_path / "p.npz", gains={"PSC_POSXY_P": 1.0})
+    with AutopilotPeer(mission_items=square_mission_items(side_m=4.0), speed_mps=6.0,
+                       params={"PSC_POSXY_P": 1.5}) as peer:
+        with DaemonProc(config(peer, policy={"path": str(policy)}), workdir=tmp_path) as d:
+            fly(d)
+            st = d.wait_status(lambda s: s["state"] == "idle" and s["flights"] == 1, 40, "flight end")
+            assert st["last_outcome"] == "completed", st
+            assert st["legs"] == 4 and st["leg"] == 4
+            assert d.has_line("gains differ") and d.has_line("PSC_POSXY_P=1.5 (trained 1)")
+            logs = d.flight_logs()
+        sps = peer.of_type("SET_POSITION_TARGET_LOCAL_NED")
+        assert sps and all(r.msg.coordinate_frame == 1 and r.msg.type_mask == 0x09F8 for r in sps)
+        assert all(r.mode == GUIDED for r in sps)
+        assert mode_requests(peer)[-1] == LOITER  # the end action
+        hb = [r.msg for r in peer.of_type("HEARTBEAT")]
+        assert hb and hb[0].type == 18 and hb[0].autopilot == 8 and hb[0].get_srcComponent() == 191
+        intervals = {int(r.msg.param1): r.msg.param2 for r in peer.of_type("COMMAND_LONG") if r.msg.command == 511}
+        assert intervals[32] == pytest.approx(50_000) and intervals[30] == pytest.approx(50_000)
+    records = read_log(logs[0])
+    kinds = {r["kind"] for r in records}
+    assert {"start", "telemetry", "setpoint", "event", "end"} <= kinds
+    setpoints = [r for r in records if r["kind"] == "setpoint"]
+    reach = Contract().max_offset_m
+    for r in setpoints:
+        assert len(r["observation"]) == 12 and len(r["action"]) == 3
+        assert np.all(np.abs(np.array(r["offset_ned_m"])) <= reach + 1e-6)
+    # paced by the autopilot clock at f_RL (0.31 s), not by telemetry arrivals (0.05 s)
+    gaps = np.diff([r["boot_s"] for r in setpoints if r["leg"] == setpoints[0]["leg"]])
+    if len(gaps):
+        assert np.median(gaps) == pytest.approx(0.31, abs=0.06)
+    out = tmp_path / "flight.png"
+    res = run_cli("plot", str(logs[0]), "-o", str(out))
+    assert res.returncode == 0, res.stderr
+    assert out.stat().st_size > 10_000
+
+
+def test_pilot_override_stops_commanding_at_once(tmp_path):
+    with AutopilotPeer(mission_items=square_mission_items(side_m=30.0), speed_mps=3.0) as peer:
+        with DaemonProc(config(peer), args=["--no-policy"], workdir=tmp_path) as d:
+            fly(d)
+            d.wait_status(lambda s: s["state"] == "flying", 10, "flying")
+            wait_for(lambda: len(peer.of_type("SET_POSITION_TARGET_LOCAL_NED")) >= 3, 5, "setpoints")
+            peer.set_mode(LOITER)  # the pilot's switch; the daemon sees it with the next HEARTBEAT (1 Hz)
+            st = d.wait_status(lambda s: s["state"] == "idle", 5, "the daemon to stand down")
+            assert "pilot override: mode changed to LOITER" in st["last_error"]
+            time.sleep(1.0)
+        # after the first HEARTBEAT that carried LOITER went out (+ loopback transit), nothing more may arrive
+        first_loiter_hb = next(t for t, mode in peer.heartbeats_sent if mode == LOITER)
+        assert setpoints_after(peer, first_loiter_hb + 0.02) == 0
+        assert BRAKE not in mode_requests(peer) and GUIDED not in mode_requests(peer)[1:]  # never fights back
+
+
+def test_link_blackout_stops_and_brakes_on_return_without_resuming(tmp_path):
+    with AutopilotPeer(mission_items=square_mission_items(side_m=30.0), speed_mps=3.0) as peer:
+        with DaemonProc(config(peer), args=["--no-policy"], workdir=tmp_path) as d:
+            fly(d)
+            d.wait_status(lambda s: s["state"] == "flying", 10, "flying")
+            wait_for(lambda: len(peer.of_type("SET_POSITION_TARGET_LOCAL_NED")) >= 3, 5, "setpoints")
+            peer.blackout(5.0)
+            start = time.monotonic()
+            st = d.wait_status(lambda s: s["state"] == "link_lost", 3, "link_lost")
+            assert "no LOCAL_POSITION_NED for 0.50 s" in st["last_error"]
+            st = d.wait_status(lambda s: s["state"] == "idle", 12, "stand down after the link returns")
+            assert "asked for BRAKE" in st["last_error"]
+            returned = start + 5.0
+            time.sleep(1.0)
+            logs = d.flight_logs()
+        assert BRAKE in mode_requests(peer)
+        assert setpoints_after(peer, returned) == 0, "commanding resumed after the link came back"
+    records = read_log(logs[0])
+    t0 = next(r for r in records if r["kind"] == "start")["monotonic_t0"]
+    last_sp = max(r["t"] for r in records if r["kind"] == "setpoint") + t0
+    assert last_sp - start <= 0.5 + 0.1, "kept commanding longer than one telemetry deadline"
+
+
+def test_sigterm_mid_flight_exits_zero_and_stops_commanding(tmp_path):
+    with AutopilotPeer(mission_items=square_mission_items(side_m=30.0)) as peer:
+        d = DaemonProc(config(peer), args=["--no-policy"], workdir=tmp_path).start()
+        try:
+            fly(d)
+            wait_for(lambda: len(peer.of_type("SET_POSITION_TARGET_LOCAL_NED")) >= 3, 10, "setpoints")
+        finally:
+            assert d.stop(check=False) == 0, d.log_tail()
+        stopped = time.monotonic()
+        assert d.has_line("SIGTERM: stopping") and d.has_line("commanding stopped")
+        time.sleep(0.5)
+        assert setpoints_after(peer, stopped) == 0
+        end = read_log(d.flight_logs()[0])[-1]
+        assert end["kind"] == "end" and end["outcome"] == "shutdown"
+
+
+@pytest.mark.parametrize("make, fragment", [
+    (lambda p: p.write_bytes(b"PK\x03\x04 definitely not a zip"), "unreadable policy file"),
+    (lambda p: make_policy(p, contract=Contract.with_box(10.0)), "bounding_box_m 10 (config 20)"),
+    (lambda p: make_policy(p, contract=Contract(steps_u=10)), "steps_u 10 (config 31)"),
+    (lambda p: None, "no such policy file"),
+])  # fmt: skip
+def test_bad_policy_files_are_refused_at_start(tmp_path, make, fragment):
+    path = tmp_path / "policy.npz"
+    make(path)
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text(json.dumps({"link": {"url": "udpout:127.0.0.1:9"}, "policy": {"path": str(path)},
+                               "control": {"socket": str(tmp_path / "s")},
+                               "log": {"flight_dir": str(tmp_path / "f")}}))
+    res = run_cli("run", "--config", str(cfg))
+    assert res.returncode == 2
+    assert "policy refused" in res.stderr and fragment in res.stderr, res.stderr
+
+
+def test_wrong_contract_version_is_refused(tmp_path):
+    path = make_policy(tmp_path / "p.npz")
+    import zipfile
+
+    with zipfile.ZipFile(path) as z:
+        meta = json.loads(np.load(path)["metadata"].item())
+        arrays = {n[:-4]: np.load(path)[n[:-4]] for n in z.namelist()}
+    meta["contract"]["version"] = 99
+    arrays["metadata"] = np.array(json.dumps(meta))
+    np.savez(path, **arrays)
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text(json.dumps({"policy": {"path": str(path)}, "control": {"socket": str(tmp_path / "s")},
+                               "log": {"flight_dir": str(tmp_path / "f")}}))
+    res = run_cli("run", "--config", str(cfg))
+    assert res.returncode == 2 and "contract version 99" in res.stderr, res.stderr
+
+
+def test_signing_on_unsigned_packets_are_ignored(tmp_path):
+    key = tmp_path / "k"
+    key.write_bytes(KEY)
+    key.chmod(0o600)
+    with AutopilotPeer(mission_items=square_mission_items(side_m=30.0), signing_key=KEY) as peer:
+        with DaemonProc(config(peer, link={"signing_key_file": str(key)}), args=["--no-policy"], workdir=tmp_path) as d:
+            fly(d)
+            d.wait_status(lambda s: s["state"] == "flying", 10, "flying")
+            # a spoofer with the autopilot's ids, unsigned: LOITER heartbeats and a disarm-looking mode
+            for _ in range(5):
+                peer.send_unsigned(mavlink2.MAVLink_heartbeat_message(2, 3, 0x51, LOITER, 4, 3))
+            st = d.wait_status(lambda s: s["link"]["rx_rejected_unsigned"] >= 5, 3, "unsigned packets refused")
+            time.sleep(0.5)
+            st = d.status()
+            assert st["state"] == "flying" and st["mode"] == "GUIDED", st
+            d.control("abort")
+        assert all(r.msg.get_signed() if hasattr(r.msg, "get_signed") else True for r in peer.received)
+
+
+def test_signing_key_with_loose_mode_is_refused(tmp_path):
+    key = tmp_path / "k"
+    key.write_bytes(KEY)
+    key.chmod(0o644)
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text(json.dumps({"link": {"signing_key_file": str(key)}, "control": {"socket": str(tmp_path / "s")},
+                               "log": {"flight_dir": str(tmp_path / "f")}}))
+    res = run_cli("run", "--config", str(cfg))
+    assert res.returncode == 2 and "mode 0644; expected 0600" in res.stderr, res.stderr
+
+
+def test_unacknowledged_and_refused_commands_are_reported(tmp_path):
+    with AutopilotPeer(mission_items=square_mission_items(), mode=LOITER, command_results={176: None}) as peer:
+        with DaemonProc(config(peer), args=["--no-policy"], workdir=tmp_path) as d:
+            fly(d)
+            st = d.wait_status(lambda s: s["state"] == "idle" and s["flights"] == 1, 15, "flight refused")
+            assert "DO_SET_MODE: no COMMAND_ACK within 0.50 s after 4 tries" in st["last_error"], st
+        assert len(mode_requests(peer)) == 4
+        peer.command_results[176] = 4
+        with DaemonProc(config(peer), args=["--no-policy"], workdir=tmp_path) as d:
+            fly(d)
+            st = d.wait_status(lambda s: s["state"] == "idle" and s["flights"] == 1, 15, "flight refused")
+            assert "DO_SET_MODE refused: FAILED" in st["last_error"], st
+        assert not peer.of_type("SET_POSITION_TARGET_LOCAL_NED")
+
+
+def test_gain_mismatch_refuse(tmp_path):
+    policy = make_policy(tmp_path / "p.npz", gains={"PSC_VELXY_P": 2.0, "ATC_RAT_RLL_P": 0.135})
+    with AutopilotPeer(mission_items=square_mission_items(), params={"PSC_VELXY_P": 2.5}) as peer:
+        with DaemonProc(config(peer, policy={"path": str(policy), "gain_mismatch": "refuse"}), workdir=tmp_path) as d:
+            fly(d)
+            st = d.wait_status(lambda s: s["state"] == "idle" and s["flights"] == 1, 15, "preflight refusal")
+        assert "PSC_VELXY_P=2.5 (trained 2)" in st["last_error"]
+        assert "ATC_RAT_RLL_P: unreadable" in st["last_error"]
+        assert not peer.of_type("SET_POSITION_TARGET_LOCAL_NED")
+
+
+def test_nan_observation_falls_back_to_plain_targets_and_garbage_is_survived(tmp_path):
+    policy = make_policy(tmp_path / "p.npz")
+    with AutopilotPeer(mission_items=square_mission_items(side_m=4.0), speed_mps=6.0, attitude_nan=True) as peer:
+        with DaemonProc(config(peer, policy={"path": str(policy)}), workdir=tmp_path) as d:
+            fly(d)
+            for i in range(50):
+                peer.send_garbage(bytes((i * 37 + k) % 256 for k in range(60)))
+            st = d.wait_status(lambda s: s["state"] == "idle" and s["flights"] == 1, 40, "flight end")
+            assert st["last_outcome"] == "completed", st
+            assert st["link"]["rx_bad"] > 0
+            assert d.has_line("policy failed") and d.has_line("flying the plain leg target")
+            records = read_log(d.flight_logs()[0])
+    targets = [(r["setpoint_ned_m"], r["target_ned_m"]) for r in records if r["kind"] == "setpoint"]
+    assert targets and all(np.allclose(a, b) for a, b in targets)
+
+
+def test_corridor_breach_brakes(tmp_path):
+    with AutopilotPeer(mission_items=square_mission_items(side_m=30.0)) as peer:
+        with DaemonProc(config(peer), args=["--no-policy"], workdir=tmp_path) as d:
+            fly(d)
+            d.wait_status(lambda s: s["state"] == "flying", 10, "flying")
+            wait_for(lambda: len(peer.of_type("SET_POSITION_TARGET_LOCAL_NED")) >= 2, 5, "setpoints")
+            peer.teleport([5.0, 40.0, -10.0])
+            st = d.wait_status(lambda s: s["state"] == "idle", 5, "stand down")
+            assert "corridor breach" in st["last_error"]
+        assert mode_requests(peer)[-1] == BRAKE
+
+
+def test_control_cli_status_json_and_text(tmp_path):
+    with AutopilotPeer(mission_items=square_mission_items()) as peer:
+        with DaemonProc(config(peer), args=["--no-policy"], workdir=tmp_path) as d:
+            d.wait_status(lambda s: s["link_age_s"] is not None, 10, "link")
+            res = run_cli("status", "--socket", d.socket, "--json")
+            assert res.returncode == 0, res.stderr
+            st = json.loads(res.stdout)["status"]
+            assert st["state"] == "idle" and st["mode"] == "GUIDED"
+            res = run_cli("status", "--socket", d.socket)
+            assert "state       idle" in res.stdout and "link age" in res.stdout
+            res = run_cli("abort", "--socket", d.socket)
+            assert res.returncode == 0 and "aborted" in res.stdout
+    res = run_cli("status", "--socket", str(tmp_path / "nothing.sock"))
+    assert res.returncode == 2 and "no control socket" in res.stderr
