@@ -60,8 +60,7 @@ def decode_text(data: bytes, source: str) -> str:
     if len(data) > MAX_FILE_BYTES:
         raise MissionError(f"{source}: file is {len(data)} bytes; mission files over {MAX_FILE_BYTES} bytes are "
                            "refused")
-    if data.startswith((b"\xff\xfe", b"\xfe\xff")) or (len(data) >= 4 and (data[1::2][:8].count(0) >= 3
-                                                                           or data[0::2][:8].count(0) >= 3)):
+    if data.startswith((b"\xff\xfe", b"\xfe\xff")) or _looks_utf16(data):
         raise MissionError(f"{source}: file is UTF-16 encoded; save it as UTF-8")
     if data.startswith(b"\xef\xbb\xbf"):
         data = data[3:]
@@ -79,6 +78,17 @@ def decode_text(data: bytes, source: str) -> str:
     if controls:
         raise MissionError(f"{source}: binary data (control character {controls[0]!r}), not a mission text file")
     return text
+
+
+def _looks_utf16(data: bytes) -> bool:
+    """UTF-16 without BOM: printable ASCII in every other byte and NUL in the others."""
+    head = data[:64]
+    if len(head) < 8:
+        return False
+    for text, zeros in ((head[0::2], head[1::2]), (head[1::2], head[0::2])):
+        if all(b == 0 for b in zeros) and all(32 <= b < 127 or b in (9, 10, 13) for b in text):
+            return True
+    return False
 
 
 def _looks_latin1(data: bytes) -> bool:

@@ -120,8 +120,8 @@ def loads_waypoints(text: str, source: str = "<waypoints>") -> Mission:
         if not line.strip():
             continue
         if len(wire) > MAX_ITEMS:
-            raise MissionError(f"{source}:{number}: more than {MAX_ITEMS + 1} items; at most {MAX_ITEMS} "
-                               "(plus home) are supported")
+            raise MissionError(f"{source}:{number}: more than {MAX_ITEMS} items after home; at most {MAX_ITEMS} "
+                               "are supported (ArduPilot's mission storage is finite)")
         fields = line.split("\t") if "\t" in line else line.split()
         fields = [f.strip() for f in fields]
         if len(fields) != 12:

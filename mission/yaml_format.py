@@ -42,9 +42,9 @@ from mission.model import (
 )
 
 FORMAT_VERSION = 1
-#: A YAML document with more nodes than this is refused before it is turned into Python objects
-#: (alias bombs, absurd files): a 10 000-item mission needs ~ 130 000.
-MAX_NODES = 400_000
+#: A YAML document with more nodes (keys and values, aliases counted in full) than this is refused while
+#: it is being read (alias bombs, absurd files): a 10 000-item mission with every field needs ~ 250 000.
+MAX_NODES = 300_000
 
 _NUMBER = {"type": "number"}
 _ITEM_PROPERTIES: dict[str, Any] = {
@@ -141,39 +141,98 @@ def _dotted(path: _Path) -> str:
     return out or "(top level)"
 
 
-def _to_python(node: yaml.Node, source: str, marks: _Marks) -> Any:
+_STANDARD_SCALAR_TAGS = {f"tag:yaml.org,2002:{t}" for t in ("str", "int", "float", "bool", "null", "timestamp")}
+
+
+def _parse_events(text: str, source: str, marks: _Marks) -> tuple[bool, Any]:
+    """Build Python values straight from the YAML event stream, recording marks, with a node budget.
+
+    Working on events (not yaml.compose) lets a hostile or absurd file be refused after MAX_NODES nodes
+    instead of after building millions of node objects. Only the standard tags are accepted.
+    Returns (found_a_document, value).
+    """
+    resolver = yaml.resolver.Resolver()
     constructor = SafeConstructor()
+    events = yaml.parse(text, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))
+    anchors: dict[str, tuple[Any, int]] = {}
     budget = [MAX_NODES]
 
-    def convert(n: yaml.Node, path: _Path, depth: int) -> Any:
-        budget[0] -= 1
+    def at(event: yaml.Event) -> str:
+        return f"{source}:{event.start_mark.line + 1}:{event.start_mark.column + 1}"
+
+    def spend(count: int) -> None:
+        budget[0] -= count
         if budget[0] < 0:
             raise MissionError(f"{source}: the YAML document has more than {MAX_NODES} nodes; refusing it")
-        if depth > 20:
-            raise MissionError(f"{source}:{n.start_mark.line + 1}: nesting deeper than 20 levels")
-        marks.values[path] = (n.start_mark.line + 1, n.start_mark.column + 1)
-        if isinstance(n, yaml.MappingNode):
-            out: dict[str, Any] = {}
-            for key_node, value_node in n.value:
-                if not isinstance(key_node, yaml.ScalarNode):
-                    raise MissionError(f"{source}:{key_node.start_mark.line + 1}:{key_node.start_mark.column + 1}: "
-                                       "mapping keys must be plain words")
-                key = key_node.value
-                if key in out:
-                    raise MissionError(f"{source}:{key_node.start_mark.line + 1}:{key_node.start_mark.column + 1}: "
-                                       f"{_dotted(path + (key,))}: duplicate key '{key}'")
-                marks.keys[path + (key,)] = (key_node.start_mark.line + 1, key_node.start_mark.column + 1)
-                out[key] = convert(value_node, path + (key,), depth + 1)
-            return out
-        if isinstance(n, yaml.SequenceNode):
-            return [convert(child, path + (i,), depth + 1) for i, child in enumerate(n.value)]
-        try:
-            return constructor.construct_object(n)
-        except (ConstructorError, ValueError, OverflowError) as exc:
-            raise MissionError(f"{source}:{n.start_mark.line + 1}:{n.start_mark.column + 1}: {_dotted(path)}: "
-                               f"cannot read value {n.value!r}: {exc}") from None
 
-    return convert(node, (), 0)
+    def node(event: yaml.Event, path: _Path, depth: int) -> tuple[Any, int]:
+        if depth > 20:
+            raise MissionError(f"{at(event)}: nesting deeper than 20 levels")
+        marks.values[path] = (event.start_mark.line + 1, event.start_mark.column + 1)
+        if isinstance(event, yaml.AliasEvent):
+            if event.anchor not in anchors:
+                raise MissionError(f"{at(event)}: {_dotted(path)}: unknown alias *{event.anchor}")
+            value, count = anchors[event.anchor]
+            spend(count)
+            return value, count
+        spend(1)
+        count = 1
+        if isinstance(event, yaml.ScalarEvent):
+            tag = event.tag
+            if tag is None or tag == "!":
+                tag = resolver.resolve(yaml.ScalarNode, event.value, event.implicit)
+            if tag not in _STANDARD_SCALAR_TAGS:
+                raise MissionError(f"{at(event)}: {_dotted(path)}: unsupported YAML tag {tag}")
+            scalar = yaml.ScalarNode(tag, event.value, event.start_mark, event.end_mark, event.style)
+            try:
+                value = constructor.construct_object(scalar)
+            except (ConstructorError, ValueError, OverflowError) as exc:
+                reason = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+                raise MissionError(f"{at(event)}: {_dotted(path)}: cannot read value {event.value!r}: "
+                                   f"{reason}") from None
+        elif isinstance(event, yaml.SequenceStartEvent):
+            if event.tag not in (None, "!", "tag:yaml.org,2002:seq"):
+                raise MissionError(f"{at(event)}: {_dotted(path)}: unsupported YAML tag {event.tag}")
+            value = []
+            while not isinstance(child := next(events), yaml.SequenceEndEvent):
+                if path == ("items",) and len(value) >= MAX_ITEMS:
+                    raise MissionError(f"{at(child)}: items: more than {MAX_ITEMS} items; at most {MAX_ITEMS} are "
+                                       "supported (ArduPilot's mission storage is finite)")
+                item, n = node(child, path + (len(value),), depth + 1)
+                value.append(item)
+                count += n
+        elif isinstance(event, yaml.MappingStartEvent):
+            if event.tag not in (None, "!", "tag:yaml.org,2002:map"):
+                raise MissionError(f"{at(event)}: {_dotted(path)}: unsupported YAML tag {event.tag}")
+            value = {}
+            while not isinstance(key_event := next(events), yaml.MappingEndEvent):
+                if not isinstance(key_event, yaml.ScalarEvent):
+                    raise MissionError(f"{at(key_event)}: {_dotted(path)}: mapping keys must be plain words")
+                key = key_event.value
+                key_path = path + (key,)
+                if key in value:
+                    raise MissionError(f"{at(key_event)}: {_dotted(key_path)}: duplicate key '{key}'")
+                marks.keys[key_path] = (key_event.start_mark.line + 1, key_event.start_mark.column + 1)
+                spend(1)
+                item, n = node(next(events), key_path, depth + 1)
+                value[key] = item
+                count += n + 1
+        else:
+            raise MissionError(f"{at(event)}: unexpected YAML event {type(event).__name__}")
+        anchor = getattr(event, "anchor", None)
+        if anchor:
+            anchors[anchor] = (value, count)
+        return value, count
+
+    found = False
+    result: Any = None
+    for event in events:
+        if isinstance(event, yaml.DocumentStartEvent):
+            if found:
+                raise MissionError(f"{at(event)}: more than one YAML document; a mission file holds one")
+            found = True
+            result, _ = node(next(events), (), 0)
+    return found, result
 
 
 def _describe(value: Any) -> str:
@@ -249,18 +308,17 @@ def loads_yaml(text: str, source: str = "<yaml>") -> Mission:
     :param source: file name for error messages
     :raises MissionError: with ``file:line:column: field: what was expected``
     """
+    marks = _Marks()
     try:
-        node = yaml.compose(text, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))
+        found, data = _parse_events(text, source, marks)
     except yaml.MarkedYAMLError as exc:
         mark = exc.problem_mark or exc.context_mark
         where = f"{source}:{mark.line + 1}:{mark.column + 1}" if mark else source
         raise MissionError(f"{where}: not valid YAML: {exc.problem or exc.context}") from None
     except yaml.YAMLError as exc:
         raise MissionError(f"{source}: not valid YAML: {str(exc).splitlines()[0]}") from None
-    if node is None:
+    if not found:
         raise MissionError(f"{source}: the file is empty (expected a mission with 'version' and 'items')")
-    marks = _Marks()
-    data = _to_python(node, source, marks)
     if not isinstance(data, dict):
         raise MissionError(f"{_where(source, marks, ())}: expected a mapping with 'version' and 'items', "
                            f"got {_describe(data)}")
