@@ -559,11 +559,20 @@ class Executor:
         self.last_error += f"; link back, asked for {mode}"
 
     async def _set_mode_checked(self, mode: str) -> None:
-        self._expected_modes.add(COPTER_MODES[mode])
+        """DO_SET_MODE with its ACK checked, then wait for a HEARTBEAT that shows the new mode (the ACK
+        comes first; until the heartbeat agrees, the old mode would read as a pilot's override)."""
+        number = COPTER_MODES[mode]
+        self._expected_modes.add(number)
         try:
             await self.vehicle.set_mode(mode)
+            deadline = time.monotonic() + self.config.link["heartbeat_timeout_s"]
+            while self.telemetry.mode != number:
+                if time.monotonic() > deadline:
+                    raise FlightStop(f"{mode} acknowledged but the autopilot's HEARTBEAT still shows "
+                                     f"{mode_name(self.telemetry.mode)}")
+                await asyncio.sleep(0.01)
         finally:
-            self._expected_modes.discard(COPTER_MODES[mode])
+            self._expected_modes.discard(number)
         self._event("mode_set", mode=mode)
 
     async def _set_mode_logged(self, mode: str, why: str) -> None:
