@@ -149,7 +149,8 @@ def fresh():
 def test_streams_are_off_until_requested(fresh):
     drv = fresh
     drv.run_for(4.0)
-    streamed = {r.type for r in drv.log} - {"HEARTBEAT", "STATUSTEXT", "PARAM_VALUE", "TIMESYNC"}
+    events = {"HEARTBEAT", "STATUSTEXT", "PARAM_VALUE", "TIMESYNC", "GPS_GLOBAL_ORIGIN", "HOME_POSITION"}
+    streamed = {r.type for r in drv.log} - events
     assert not streamed, f"sent without being asked: {sorted(streamed)}"
 
 

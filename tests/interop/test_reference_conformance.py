@@ -93,7 +93,9 @@ def distinct_in_order(values: list[Any]) -> list[Any]:
 class Session:
     """The reference session against one lock-step sim-bridge; phases run on demand, in order, once."""
 
-    PHASES = ("connect", "requests", "params", "guided_arm", "takeoff", "local_target", "body_offset",
+    # The recording's order, except that the parameter download (which needs no state) moves after take-off:
+    # sim-bridge compresses SITL's 41 s start-up, so arming must be tried early to meet the refusal window.
+    PHASES = ("connect", "requests", "guided_arm", "takeoff", "params", "local_target", "body_offset",
               "velocity", "unsupported_frame", "unknown_command", "mission", "land")
 
     def __init__(self, sim: SimBridge, reference_rows: list[dict[str, Any]]) -> None:
@@ -136,25 +138,26 @@ class Session:
         conn = self.sim.connect(source_system=GCS_SYSID, source_component=GCS_COMPID)
         self.drv = Driver(self.sim, conn)
         self.marks["connect"], self.times["connect"] = 0, 0.0
-        self.drv.run_for(3.0)  # the recording asks for nothing during its first 3 s
+        self.drv.run_for(1.0)  # the recording asks for nothing during its first 3 s (of a 41 s start-up)
 
     def _requests(self) -> None:
         drv = self.drv
         assert drv is not None
+        cursor = drv.mark()
         self.data["version_ack"] = drv.command(512, [148])
-        self.data["autopilot_version"] = drv.wait("AUTOPILOT_VERSION", max_sim_s=2.0).msg
+        self.data["autopilot_version"] = drv.wait("AUTOPILOT_VERSION", since=cursor, max_sim_s=2.0).msg
         self.data["interval_requests"] = []
         for req in ref_out(self.ref, "COMMAND_LONG"):
             if req["command"] == 511:
                 ack = drv.command(511, [req["param1"], req["param2"]])
                 self.data["interval_requests"].append((int(req["param1"]), req["param2"], ack))
-        self.times["rates_from"] = drv.t_s
-        drv.run_for(5.0)
-        self.times["rates_to"] = drv.t_s
 
     def _params(self) -> None:
         drv = self.drv
         assert drv is not None
+        self.times["rates_from"] = drv.t_s
+        drv.run_for(5.0)  # hovering: the requested streams' rates
+        self.times["rates_to"] = drv.t_s
         self.data["read_guid"] = drv.param_read("GUID_TIMEOUT")
         self.data["read_posxy"] = drv.param_read("PSC_POSXY_P")
         cursor = drv.mark()
@@ -174,8 +177,7 @@ class Session:
         drv = self.drv
         assert drv is not None
         self.data["guided_ack"] = drv.set_mode(GUIDED)
-        drv.run_for(1.2)
-        self.data["arm_acks"] = drv.arm_when_ready(max_sim_s=90.0)
+        self.data["arm_acks"] = drv.arm_when_ready(max_sim_s=90.0)  # once a (simulated) second, as recorded
         self.times["armed"] = drv.t_s
 
     def _takeoff(self) -> None:
@@ -312,25 +314,27 @@ def test_reference_recording_is_present_and_complete(reference):
 
 
 def test_heartbeat_identity_and_rate(session, reference):
-    drv = session.require("connect")
-    hbs = vehicle_heartbeats(session.between("connect", "requests"))
-    assert hbs, "no vehicle HEARTBEAT in the first 3 simulated seconds"
+    drv = session.require("land")
+    hbs = vehicle_heartbeats(drv.log)
     ref_hb = ref_in(reference, "HEARTBEAT")[0]
     for e in hbs:
         m = e.msg
         assert (m.get_srcSystem(), m.get_srcComponent()) == (1, 1)
         assert (m.type, m.autopilot, m.mavlink_version) == (ref_hb["type"], ref_hb["autopilot"],
                                                             ref_hb["mavlink_version"]), m
-    # 1 Hz in simulated time, as ArduPilot's 1 Hz heartbeat
-    assert 2 <= len(hbs) <= 4, f"{len(hbs)} HEARTBEATs in {drv.t_s:.1f} simulated s (expected ~1 Hz)"
+    # 1 Hz in simulated time, as ArduPilot's 1 Hz heartbeat (117 in the recording's 113 s)
+    rate = len(hbs) / drv.t_s
+    assert 0.85 <= rate <= 1.15, f"{len(hbs)} HEARTBEATs in {drv.t_s:.1f} simulated s (expected ~1 Hz)"
 
 
 def test_streams_are_off_until_requested(session, reference):
     session.require("connect")
     unrequested = Counter(e.type for e in session.between("connect", "requests"))
+    assert session.between("connect", "requests"), "nothing at all received before the first request"
     # what ArduPilot sent before the first request: HEARTBEAT, STATUSTEXT, PARAM_VALUE (calibration saves)
-    # (and TIMESYNC, which ArduPilot sends on its own every 10 s)
-    allowed = {"HEARTBEAT", "STATUSTEXT", "PARAM_VALUE", "TIMESYNC"}
+    # and the event messages ArduPilot sends unasked: TIMESYNC every 10 s, GPS_GLOBAL_ORIGIN and HOME_POSITION
+    # when the EKF origin / home are set (both at 19.92 s in the recording)
+    allowed = {"HEARTBEAT", "STATUSTEXT", "PARAM_VALUE", "TIMESYNC", "GPS_GLOBAL_ORIGIN", "HOME_POSITION"}
     extra = {t: n for t, n in unrequested.items() if t not in allowed}
     assert not extra, f"sim-bridge streamed {extra} before any stream was requested (ArduPilot sends none)"
 
@@ -366,10 +370,10 @@ def test_set_message_interval_is_acked_and_rates_match(session, reference):
 
 def test_rates_in_flight_match_the_recording(session, reference):
     """Once flying in GUIDED, every requested message arrives at its requested rate, as in the recording."""
-    drv = session.require("local_target")
-    t0 = session.times["local_target_sent"]
-    window = [e for e in drv.log if t0 < e.t_s <= drv.t_s]
-    span = drv.t_s - t0
+    drv = session.require("body_offset")
+    t0, t1 = session.times["local_target_sent"], session.times["body_offset"]
+    window = [e for e in drv.log if t0 < e.t_s <= t1]
+    span = t1 - t0
     ref_rows = [r for r in reference if r["dir"] == "in" and 50 <= r["wall_s"] < 80]
     ref_rates = {t: n / 30.0 for t, n in Counter(r["msg"]["mavpackettype"] for r in ref_rows).items()}
     for mtype in ("ATTITUDE", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "SYS_STATUS", "EXTENDED_SYS_STATE",
@@ -384,7 +388,9 @@ def test_message_set_matches_the_recording(session, reference):
     ours = {e.type for e in drv.log}
     theirs = {m["mavpackettype"] for m in ref_in(reference)}
     assert not theirs - ours, f"ArduPilot sent {sorted(theirs - ours)} in this session, sim-bridge never did"
-    assert not ours - theirs, f"sim-bridge sent {sorted(ours - theirs)}, which ArduPilot did not in this session"
+    extra = {t: [round(e.t_s, 1) for e in drv.log if e.type == t][:5] for t in ours - theirs}
+    phases = {name: round(t, 1) for name, t in session.times.items()}
+    assert not extra, f"sim-bridge sent {extra} (type: first times), which ArduPilot did not; phases {phases}"
 
 
 def test_command_acks_name_the_command_and_address_the_sender(session):
@@ -492,9 +498,14 @@ def test_position_estimate_appears_in_the_order_ardupilot_reports_it(session, re
     for mtype in ("GPS_GLOBAL_ORIGIN", "HOME_POSITION", "LOCAL_POSITION_NED"):
         assert mtype in first and first[mtype] <= armed_t, f"{mtype} not received before arming was accepted"
     assert first["HOME_POSITION"] >= first["GPS_GLOBAL_ORIGIN"] - 1e-6, "HOME_POSITION before the EKF origin"
-    assert first["LOCAL_POSITION_NED"] >= first["GPS_GLOBAL_ORIGIN"] - 1e-6, "LOCAL_POSITION_NED before origin"
-    first_refusal = session.between("guided_arm", "takeoff")[0].t_s
-    assert first["LOCAL_POSITION_NED"] > first_refusal, "LOCAL_POSITION_NED already there when arming was refused"
+    # recording: origin set at 19.9 s, LOCAL_POSITION_NED only from 41.5 s ("EKF3 IMU0 is using GPS"), while
+    # arming said "Need Position Estimate" in between: no local position while there is no position estimate
+    no_estimate = [e.t_s for e in session.between("guided_arm", "takeoff") if e.type == "STATUSTEXT"
+                   and e.msg.text == "Arm: Need Position Estimate"]
+    assert no_estimate, "no 'Arm: Need Position Estimate' refusal to compare with"
+    assert first["LOCAL_POSITION_NED"] > no_estimate[-1], (
+        f"LOCAL_POSITION_NED from t={first['LOCAL_POSITION_NED']:.1f} s, but arming still refused with "
+        f"'Need Position Estimate' at t={no_estimate[-1]:.1f} s")
 
 
 def test_statustext_wording_and_severity(session, reference):
