@@ -255,6 +255,8 @@ def cmd_download(args: argparse.Namespace) -> int:
         mission = client.download()
     finally:
         link.close()
+    if not mission.items:
+        raise CliError(f"system {link.target_system} has no mission (only home); nothing written")
     if args.local:
         mission = mission.to_local_ned()
     save_mission(mission, args.output, out_format)
