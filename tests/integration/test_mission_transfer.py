@@ -8,11 +8,13 @@ downloads with the non-INT frame numbers. A relay thread between client and peer
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import random
 import socket
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -43,7 +45,7 @@ class ScriptedVehicle(threading.Thread):
     """
 
     def __init__(self, port: int, resend_s: float = 0.25, cancel_s: float = 8.0, max_items: int = 700,
-                 refuse_command: int | None = None, silent: bool = False) -> None:
+                 refuse_command: int | None = None, silent: bool = False, corrupt_last: bool = False) -> None:
         super().__init__(daemon=True)
         self.conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=1, source_component=1,
                                                dialect="ardupilotmega")
@@ -52,6 +54,7 @@ class ScriptedVehicle(threading.Thread):
         self.max_items = max_items
         self.refuse_command = refuse_command
         self.silent = silent
+        self.corrupt_last = corrupt_last  # store the last item with a wrong altitude (a faulty vehicle)
         self.stored: list[MissionItemInt] = [self._home()]
         self.receiving = False
         self.buffer: list[MissionItemInt] = []
@@ -132,6 +135,8 @@ class ScriptedVehicle(threading.Thread):
             if self.request_i >= self.count:
                 self.receiving = False
                 self.stored = [self._home()] + self.buffer[1:]  # ArduPilot keeps its own home in seq 0
+                if self.corrupt_last:
+                    self.stored[-1] = dataclasses.replace(self.stored[-1], z=self.stored[-1].z + 5.0)
                 self._ack(msg, 0)
             else:
                 self._request()
@@ -173,10 +178,12 @@ class LossyRelay(threading.Thread):
     :param seed: RNG seed
     """
 
-    def __init__(self, upstream_port: int, drop: float = 0.2, seed: int = 1) -> None:
+    def __init__(self, upstream_port: int, drop: float = 0.2, seed: int = 1,
+                 drop_if: Callable[[bytes, str], bool] | None = None) -> None:
         super().__init__(daemon=True)
         self.rng = random.Random(seed)
         self.drop = drop
+        self.drop_if = drop_if  # (datagram, "to_vehicle" | "to_client") -> drop it
         self.client_side = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.client_side.bind(("127.0.0.1", 0))
         self.port = self.client_side.getsockname()[1]
@@ -205,7 +212,8 @@ class LossyRelay(threading.Thread):
                     if self.client_addr is None:
                         continue
                     out, dest = self.client_side, self.client_addr
-                if self.rng.random() < self.drop:
+                direction = "to_vehicle" if sock is self.client_side else "to_client"
+                if self.rng.random() < self.drop or (self.drop_if is not None and self.drop_if(data, direction)):
                     self.dropped += 1
                     continue
                 self.forwarded += 1
@@ -341,6 +349,52 @@ def test_round_trip_through_lossy_relay() -> None:
         elapsed = time.monotonic() - start
         assert relay.dropped > 0
         assert elapsed < 30
+    finally:
+        conn.close()
+        relay.close()
+        peer.close()
+
+
+def _msgid(datagram: bytes) -> int | None:
+    if datagram[:1] == b"\xfd" and len(datagram) >= 10:
+        return datagram[7] | datagram[8] << 8 | datagram[9] << 16
+    if datagram[:1] == b"\xfe" and len(datagram) >= 6:
+        return datagram[5]
+    return None
+
+
+class _DropFirstAck:
+    """Drop the first MISSION_ACK (id 47) the vehicle sends: the upload's final ACK."""
+
+    def __init__(self) -> None:
+        self.dropped = 0
+
+    def __call__(self, datagram: bytes, direction: str) -> bool:
+        if direction == "to_client" and _msgid(datagram) == 47 and self.dropped == 0:
+            self.dropped += 1
+            return True
+        return False
+
+
+@pytest.mark.parametrize("corrupt", [False, True], ids=["vehicle-stored-it", "vehicle-stored-garbage"])
+def test_lost_final_ack_is_settled_by_download(corrupt: bool) -> None:
+    """The final ACK is lost: the repeated last item gets ERROR; only a verifying download decides."""
+    peer = ScriptedVehicle(free_udp_port(), corrupt_last=corrupt)
+    peer.start()
+    drop = _DropFirstAck()
+    relay = LossyRelay(peer.conn.port.getsockname()[1], drop=0.0, drop_if=drop)
+    relay.start()
+    conn = _client_connection(relay.port)
+    try:
+        client = MissionClient(conn, item_timeout_s=0.3, retries=3, deadline_s=15)
+        if corrupt:
+            with pytest.raises(MissionTransferError, match="the vehicle's mission differs: seq 7: position differs"):
+                client.upload(_square(), home=HOME)
+        else:
+            client.upload(_square(), home=HOME)
+            assert client.last_upload_verified_by_download
+        assert drop.dropped == 1
+        assert 1 in peer.acks_sent  # MAV_MISSION_ERROR to the repeated item, as ArduPilot answers
     finally:
         conn.close()
         relay.close()
