@@ -31,7 +31,7 @@ WRITABLE = ("yaml", "waypoints")
 
 
 def format_of(path: str | os.PathLike[str], text: str | None = None) -> str:
-    """The format of a file, from its extension, else from its first bytes.
+    """The format of a file, from its extension, else from an unambiguous header (WPL, QGC plan).
 
     :param path: the file name
     :param text: its text, to sniff when the extension says nothing
@@ -46,8 +46,6 @@ def format_of(path: str | os.PathLike[str], text: str | None = None) -> str:
             return "waypoints"
         if head.startswith("{") and '"fileType"' in head[:4096]:
             return "plan"
-        if "version:" in head[:4096] or "items:" in head[:4096]:
-            return "yaml"
     raise MissionError(f"{path}: unknown mission file type '{ext or '(none)'}' (use .yaml, .plan or .waypoints)")
 
 

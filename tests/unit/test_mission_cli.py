@@ -1,0 +1,116 @@
+"""The `mission` CLI on files: exit codes, one-line errors, --json, --help everywhere (no vehicle needed)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from mission.cli import main
+from mission.formats import load_mission
+
+REPO = Path(__file__).resolve().parents[2]
+SQUARE = str(REPO / "mission" / "examples" / "square.yaml")
+LANGLEY = str(REPO / "mission" / "examples" / "langley.yaml")
+PLAN = str(Path(__file__).parent / "data" / "mission" / "qgc_simple.plan")
+
+
+def run(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:
+    code = main(list(argv))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+@pytest.mark.parametrize("command", ["validate", "show", "convert", "upload", "download", "clear", "plot"])
+def test_help_everywhere(command: str, capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as info:
+        main([command, "--help"])
+    assert info.value.code == 0
+    assert f"usage: mission {command}" in capsys.readouterr().out
+
+
+def test_validate_and_json(capsys: pytest.CaptureFixture[str]) -> None:
+    code, out, _ = run(capsys, "validate", LANGLEY)
+    assert code == 0 and "10 items, 66 legs, 1240.0 m" in out
+    code, out, _ = run(capsys, "--json", "validate", PLAN)
+    assert code == 0 and json.loads(out)["ok"] is True
+
+
+def test_show_table_and_estimate(capsys: pytest.CaptureFixture[str]) -> None:
+    code, out, _ = run(capsys, "show", SQUARE)
+    assert code == 0
+    assert "total 40.0 m in 4 legs; estimated 0 min 13 s at 3 m/s" in out
+    code, out, _ = run(capsys, "show", LANGLEY, "--json", "--speed", "2", "--box", "10")
+    data = json.loads(out)
+    assert data["leg_count"] > 66 and max(leg["length_m"] for leg in data["legs"]) <= 10.0
+    assert data["estimated_time_s"] == pytest.approx(data["total_length_m"] / 2.0, abs=0.1)
+    assert data["items"][1] == {"index": 1, "seq": 2, "type": "waypoint", "north_m": 0.0, "east_m": 0.0,
+                                "alt_m": 30.0, "alt_frame": "relative"}
+
+
+def test_convert_round_trip(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    wpl = tmp_path / "sq.waypoints"
+    code, _, err = run(capsys, "convert", SQUARE, str(wpl))
+    assert code == 1 and "give the local mission an origin" in err and not wpl.exists()
+    code, _, err = run(capsys, "convert", SQUARE, str(wpl), "--origin=-35.3632621,149.1652374,584.09")
+    assert code == 0, err
+    back = tmp_path / "back.yaml"
+    assert run(capsys, "convert", str(wpl), str(back), "--local")[0] == 0
+    original, again = load_mission(SQUARE), load_mission(back)
+    for a, b in zip(original.items, again.items, strict=True):
+        if a.ned_m is not None:
+            assert b.ned_m == pytest.approx(a.ned_m, abs=1e-6)
+    code, _, err = run(capsys, "convert", SQUARE, str(tmp_path / "x.plan"))
+    assert code == 1 and "writing QGroundControl .plan files is not supported" in err
+
+
+def test_plot_writes_a_png(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    png = tmp_path / "langley.png"
+    code, out, _ = run(capsys, "plot", LANGLEY, "-o", str(png))
+    assert code == 0 and "66 legs" in out
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert [p.name for p in tmp_path.iterdir()] == ["langley.png"]  # no temporary left behind
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["validate", "/nonexistent.yaml"], "mission: error: /nonexistent.yaml: cannot read: No such file"),
+        (["show", __file__], "unknown mission file type '.py'"),
+        (["upload", SQUARE, "--connect", "bogus://x"], "connection URL 'bogus://x' not understood"),
+    ],
+)
+def test_failures_are_one_line(argv: list[str], message: str, capsys: pytest.CaptureFixture[str]) -> None:
+    code, out, err = run(capsys, *argv)
+    assert code == 1 and out == ""
+    assert err.count("\n") == 1 and message in err
+
+
+def test_json_failure(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("version: 1\nitems:\n  - {type: waypoint, north_m: x, east_m: 0}\n")
+    code, out, err = run(capsys, "--json", "validate", str(bad))
+    assert code == 1
+    assert json.loads(out) == {"ok": False, "error": f"{bad}:3:31: items[0].north_m: expected a number, got text 'x'"}
+
+
+def test_no_vehicle_fails_within_the_heartbeat_deadline(capsys: pytest.CaptureFixture[str]) -> None:
+    import socket
+
+    with socket.socket() as s:  # a closed loopback port: connection refused
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    code, _, err = run(capsys, "clear", "--connect", f"udpout:127.0.0.1:{port}", "--heartbeat-timeout", "0.5")
+    assert code == 1 and "no HEARTBEAT from a vehicle on udpout:127.0.0.1:" in err
+
+
+def test_real_process_prints_no_traceback(tmp_path: Path) -> None:
+    junk = tmp_path / "junk.yaml"
+    junk.write_bytes(bytes(range(256)))
+    proc = subprocess.run([sys.executable, "-m", "mission.cli", "validate", str(junk)], capture_output=True,
+                          text=True, timeout=60, cwd=REPO)
+    assert proc.returncode == 1
+    assert proc.stderr == f"mission: error: {junk}: binary data (NUL bytes), not a mission text file\n"
