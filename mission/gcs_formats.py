@@ -117,8 +117,8 @@ def loads_waypoints(text: str, source: str = "<waypoints>") -> Mission:
         raise MissionError(f"{source}:1: expected the header '{WPL_HEADER}', got {first!r}")
     wire: list[WireItem] = []
     for number, line in enumerate(lines[1:], start=2):
-        if not line.strip():
-            continue
+        if not line.strip() or line.lstrip().startswith("#"):
+            continue  # blank lines and MAVProxy's "# comment" lines
         if len(wire) > MAX_ITEMS:
             raise MissionError(f"{source}:{number}: more than {MAX_ITEMS} items after home; at most {MAX_ITEMS} "
                                "are supported (ArduPilot's mission storage is finite)")

@@ -6,6 +6,8 @@ URLs as MAVProxy spells them: ``tcp:HOST:PORT`` (connect), ``tcpin:HOST:PORT`` (
 
 from __future__ import annotations
 
+import contextlib
+import io
 import os
 import time
 from dataclasses import dataclass
@@ -88,9 +90,12 @@ def open_link(url: str, source_system: int = 255, source_component: int = 190, t
     os.environ.setdefault("MAVLINK20", "1")
     from pymavlink import mavutil
 
+    chatter = io.StringIO()
     try:
-        conn = mavutil.mavlink_connection(url, source_system=source_system, source_component=source_component,
-                                          autoreconnect=False, dialect="ardupilotmega")
+        # pymavlink prints its TCP connect retries to stdout; keep our one-line contract
+        with contextlib.redirect_stdout(chatter):
+            conn = mavutil.mavlink_connection(url, source_system=source_system, source_component=source_component,
+                                              autoreconnect=False, dialect="ardupilotmega", retries=1)
     except (OSError, ValueError) as exc:
         raise LinkError(f"cannot open {url}: {getattr(exc, 'strerror', None) or exc}") from None
     link = VehicleLink(conn, target_system or 0, 1)

@@ -268,3 +268,43 @@ def test_nan_params_in_plan_are_yaw_only() -> None:
     with pytest.raises(MissionError, match="param1 is not a finite number"):
         loads_mission(json.dumps(plan), "n.plan")
     assert math.isnan(float("nan"))
+
+
+# --- a third-party reader/writer of the same format: pymavlink's mavwp (what MAVProxy's wp module uses) ----
+
+def test_pymavlink_mavwp_reads_what_we_write(tmp_path: Path) -> None:
+    from pymavlink import mavwp
+
+    mission = load_mission(DATA / "qgc_simple.plan")
+    path = tmp_path / "ours.waypoints"
+    save_mission(mission, path)
+    loader = mavwp.MAVWPLoader()
+    assert loader.load(str(path)) == len(mission_to_mavlink(mission))
+    ours = [w for w in mission_to_mavlink(mission)]
+    for mine, theirs in zip(ours, (loader.wp(i) for i in range(loader.count())), strict=True):
+        assert (theirs.seq, theirs.command) == (mine.seq, mine.command)
+        assert {5: 0, 6: 3}.get(mine.frame, mine.frame) == theirs.frame
+        assert theirs.x == pytest.approx(mine.x / 1e7, abs=1e-7) and theirs.y == pytest.approx(mine.y / 1e7, abs=1e-7)
+        assert theirs.z == pytest.approx(mine.z)
+
+
+def test_we_read_what_pymavlink_mavwp_writes(tmp_path: Path) -> None:
+    from pymavlink import mavwp
+    from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+    loader = mavwp.MAVWPLoader()
+    rows = [(0, 0, 16, 0, 0, HOME.lat_deg, HOME.lon_deg, HOME.alt_amsl_m), (1, 3, 22, 0, 0, 0, 0, 15.0),
+            (2, 3, 16, 2.0, 1.0, -35.3629, 149.1653, 15.0), (3, 3, 19, 5.0, 0, -35.3628, 149.1659, 20.0),
+            (4, 3, 20, 0, 0, 0, 0, 0)]
+    for seq, frame, command, p1, p2, x, y, z in rows:
+        loader.add(mavlink.MAVLink_mission_item_message(1, 1, seq, frame, command, 0, 1, p1, p2, 0, 0, x, y, z))
+    path = tmp_path / "mavproxy.waypoints"
+    loader.save(str(path))  # "%f" formatting: 6 decimals, as MAVProxy's `wp save` writes
+    mission = load_mission(path)
+    assert [i.kind for i in mission.items] == [ItemKind.TAKEOFF, ItemKind.WAYPOINT, ItemKind.LOITER_TIME,
+                                               ItemKind.RTL]
+    assert mission.origin == Origin(round(HOME.lat_deg, 6), round(HOME.lon_deg, 6), 584.09)
+    assert mission.items[1].hold_s == 2.0 and mission.items[1].acceptance_radius_m == 1.0
+    assert mission.items[2].hold_s == 5.0 and mission.items[2].lat_deg == -35.3628
+    text = path.read_text().replace("QGC WPL 110\n", "QGC WPL 110\n# saved by MAVProxy\n")
+    assert loads_mission(text, "c.waypoints").items == mission.items  # comment lines are skipped
