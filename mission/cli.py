@@ -216,24 +216,27 @@ def _client(args: argparse.Namespace) -> tuple[Any, Any]:
 
 
 def cmd_upload(args: argparse.Namespace) -> int:
+    from mission.mavlink_items import mission_to_mavlink
+
     mission = _load(args.file, args.format)
     _legs(mission)  # refuse a mission that cannot be planned before touching the vehicle
+    anchor: str | None = None
+    if args.origin is not None:
+        if not mission.has_local_items:
+            raise CliError("--origin anchors local (north_m/east_m) items, and this mission has none")
+        mission = dataclasses.replace(mission, origin=args.origin)
+        anchor = "--origin"
+    elif mission.has_local_items and mission.origin is not None:
+        anchor = "mission origin"
     link, client = _client(args)
     try:
-        home = args.origin
-        anchor = "mission origin" if mission.origin else None
-        if home is None and mission.origin is None and mission.has_local_items:
+        home = None
+        if mission.has_local_items and mission.origin is None:
             home = link.home(timeout_s=args.heartbeat_timeout)
             if home is None:
                 raise CliError("the vehicle reports no home (HOME_POSITION) or EKF origin (GPS_GLOBAL_ORIGIN) yet, "
                                "so this local mission cannot be placed; wait for a GPS fix or pass --origin")
             anchor = "vehicle home"
-        elif home is not None:
-            anchor = "--origin"
-        if home is None and mission.origin is None:
-            home = link.home(timeout_s=1.0)
-        from mission.mavlink_items import mission_to_mavlink
-
         items = mission_to_mavlink(mission, home=home)
         client.upload_items(items)
     finally:
@@ -242,7 +245,7 @@ def cmd_upload(args: argparse.Namespace) -> int:
     _emit(args, {"ok": True, "file": args.file, "items_sent": len(items), "anchor": anchor,
                  "verified_by_download": client.last_upload_verified_by_download},
           f"uploaded {args.file}: {len(items)} items (home + {len(items) - 1}) to system {link.target_system}"
-          + (f", local frame anchored at the {anchor}" if anchor and mission.has_local_items else "") + verified)
+          + (f", local frame anchored at the {anchor}" if anchor else "") + verified)
     return EXIT_OK
 
 
