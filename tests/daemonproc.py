@@ -136,3 +136,98 @@ def run_cli(*args: str, timeout_s: float = 30.0) -> subprocess.CompletedProcess[
     """`python -m supervisor.cli ARGS` to completion."""
     return subprocess.run([sys.executable, "-m", "supervisor.cli", *args], cwd=REPO_ROOT, capture_output=True,
                           text=True, timeout=timeout_s)
+
+
+class UdpRelay:
+    """A loopback UDP relay between the daemon and sim-bridge that the test controls: it counts what passes
+    (decoded per datagram), can drop everything for a while (a blackout), and can inject datagrams.
+
+    The daemon connects with ``udpout:127.0.0.1:<relay.port>``; the relay forwards to ``upstream_port``
+    (a sim-bridge ``udpin`` endpoint).
+    """
+
+    def __init__(self, upstream_port: int) -> None:
+        import socket
+
+        from supervisor.link import mavlink2
+
+        self._mavlink2 = mavlink2
+        self.down = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.down.bind(("127.0.0.1", 0))
+        self.down.settimeout(0.05)
+        self.port = self.down.getsockname()[1]
+        self.up = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.up.bind(("127.0.0.1", 0))
+        self.up.settimeout(0.05)
+        self.upstream = ("127.0.0.1", upstream_port)
+        self.daemon_addr: tuple[str, int] | None = None
+        self.drop_until = 0.0
+        self.to_sim: list[tuple[float, Any]] = []  # (wall, message) forwarded daemon -> sim
+        self.to_daemon: list[tuple[float, Any]] = []  # (wall, message) forwarded sim -> daemon
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._threads = [threading.Thread(target=self._pump, args=(self.down, True), daemon=True),
+                         threading.Thread(target=self._pump, args=(self.up, False), daemon=True)]
+
+    @property
+    def url_for_daemon(self) -> str:
+        return f"udpout:127.0.0.1:{self.port}"
+
+    def __enter__(self) -> UdpRelay:
+        for t in self._threads:
+            t.start()
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self._stop.set()
+        for t in self._threads:
+            t.join(2.0)
+        self.down.close()
+        self.up.close()
+
+    def blackout(self, seconds: float) -> float:
+        """Drop everything both ways for ``seconds``; returns the monotonic time it ends."""
+        self.drop_until = time.monotonic() + seconds
+        return self.drop_until
+
+    def inject_to_daemon(self, data: bytes) -> None:
+        if self.daemon_addr is not None:
+            self.down.sendto(data, self.daemon_addr)
+
+    def _pump(self, sock: Any, from_daemon: bool) -> None:
+        codec = self._mavlink2.MAVLink(None)
+        codec.robust_parsing = True
+        while not self._stop.is_set():
+            try:
+                data, addr = sock.recvfrom(65535)
+            except TimeoutError:
+                continue
+            except OSError:
+                return
+            now = time.monotonic()
+            if from_daemon:
+                self.daemon_addr = addr
+            if now < self.drop_until:
+                continue
+            codec.buf, codec.buf_index = bytearray(), 0
+            msgs = [m for m in (codec.parse_buffer(data) or []) if m.get_type() != "BAD_DATA"]
+            with self._lock:
+                (self.to_sim if from_daemon else self.to_daemon).extend((now, m) for m in msgs)
+            if from_daemon:
+                self.up.sendto(data, self.upstream)
+            elif self.daemon_addr is not None:
+                self.down.sendto(data, self.daemon_addr)
+
+    def sent_to_sim(self, kind: str, after: float = 0.0) -> list[tuple[float, Any]]:
+        with self._lock:
+            return [(t, m) for t, m in self.to_sim if m.get_type() == kind and t > after]
+
+    def first_to_daemon(self, predicate: Any) -> float | None:
+        with self._lock:
+            return next((t for t, m in self.to_daemon if predicate(m)), None)
+
+
+def mission_upload(path: str | Path, url: str, timeout_s: float = 60.0) -> subprocess.CompletedProcess[str]:
+    """The real `mission upload FILE --connect URL` CLI."""
+    return subprocess.run([sys.executable, "-m", "mission.cli", "upload", str(path), "--connect", url],
+                          cwd=REPO_ROOT, capture_output=True, text=True, timeout=timeout_s)

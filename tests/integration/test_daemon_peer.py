@@ -1,8 +1,8 @@
 """The real `supervisor run` process against a scripted autopilot peer over loopback UDP.
 
 The peer (tests/unit/supervisor_peer.py) makes exact situations cheap: a command without ACK, a mode change
-at a known instant, a 5 s blackout, a spoofed unsigned packet, NaN attitude. The same behaviours are
-checked against the real simulator in test_daemon_sim.py.
+at a known instant, a 5 s blackout, a spoofed unsigned packet, NaN attitude. Pilot override, link
+blackout, garbage and SIGTERM are checked against the real simulator in test_daemon_sim.py.
 """
 
 from __future__ import annotations
@@ -103,61 +103,6 @@ def test_square_with_policy_completes_and_logs_everything(tmp_path):
     assert out.stat().st_size > 10_000
 
 
-def test_pilot_override_stops_commanding_at_once(tmp_path):
-    with AutopilotPeer(mission_items=square_mission_items(side_m=30.0), speed_mps=3.0) as peer:
-        with DaemonProc(config(peer), args=["--no-policy"], workdir=tmp_path) as d:
-            fly(d)
-            d.wait_status(lambda s: s["state"] == "flying", 10, "flying")
-            wait_for(lambda: len(peer.of_type("SET_POSITION_TARGET_LOCAL_NED")) >= 3, 5, "setpoints")
-            peer.set_mode(LOITER)  # the pilot's switch; the daemon sees it with the next HEARTBEAT (1 Hz)
-            st = d.wait_status(lambda s: s["state"] == "idle", 5, "the daemon to stand down")
-            assert "pilot override: mode changed to LOITER" in st["last_error"]
-            time.sleep(1.0)
-        # after the first HEARTBEAT that carried LOITER went out (+ loopback transit), nothing more may arrive
-        first_loiter_hb = next(t for t, mode in peer.heartbeats_sent if mode == LOITER)
-        assert setpoints_after(peer, first_loiter_hb + 0.02) == 0
-        assert BRAKE not in mode_requests(peer) and GUIDED not in mode_requests(peer)[1:]  # never fights back
-
-
-def test_link_blackout_stops_and_brakes_on_return_without_resuming(tmp_path):
-    with AutopilotPeer(mission_items=square_mission_items(side_m=30.0), speed_mps=3.0) as peer:
-        with DaemonProc(config(peer), args=["--no-policy"], workdir=tmp_path) as d:
-            fly(d)
-            d.wait_status(lambda s: s["state"] == "flying", 10, "flying")
-            wait_for(lambda: len(peer.of_type("SET_POSITION_TARGET_LOCAL_NED")) >= 3, 5, "setpoints")
-            peer.blackout(5.0)
-            start = time.monotonic()
-            st = d.wait_status(lambda s: s["state"] == "link_lost", 3, "link_lost")
-            assert "no LOCAL_POSITION_NED for 0.50 s" in st["last_error"]
-            st = d.wait_status(lambda s: s["state"] == "idle", 12, "stand down after the link returns")
-            assert "asked for BRAKE" in st["last_error"]
-            returned = start + 5.0
-            time.sleep(1.0)
-            logs = d.flight_logs()
-        assert BRAKE in mode_requests(peer)
-        assert setpoints_after(peer, returned) == 0, "commanding resumed after the link came back"
-    records = read_log(logs[0])
-    t0 = next(r for r in records if r["kind"] == "start")["monotonic_t0"]
-    last_sp = max(r["t"] for r in records if r["kind"] == "setpoint") + t0
-    assert last_sp - start <= 0.5 + 0.1, "kept commanding longer than one telemetry deadline"
-
-
-def test_sigterm_mid_flight_exits_zero_and_stops_commanding(tmp_path):
-    with AutopilotPeer(mission_items=square_mission_items(side_m=30.0)) as peer:
-        d = DaemonProc(config(peer), args=["--no-policy"], workdir=tmp_path).start()
-        try:
-            fly(d)
-            wait_for(lambda: len(peer.of_type("SET_POSITION_TARGET_LOCAL_NED")) >= 3, 10, "setpoints")
-        finally:
-            assert d.stop(check=False) == 0, d.log_tail()
-        stopped = time.monotonic()
-        assert d.has_line("SIGTERM: stopping") and d.has_line("commanding stopped")
-        time.sleep(0.5)
-        assert setpoints_after(peer, stopped) == 0
-        end = read_log(d.flight_logs()[0])[-1]
-        assert end["kind"] == "end" and end["outcome"] == "shutdown"
-
-
 @pytest.mark.parametrize("make, fragment", [
     (lambda p: p.write_bytes(b"PK\x03\x04 definitely not a zip"), "unreadable policy file"),
     (lambda p: make_policy(p, contract=Contract.with_box(10.0)), "bounding_box_m 10 (config 20)"),
@@ -209,7 +154,8 @@ def test_signing_on_unsigned_packets_are_ignored(tmp_path):
             st = d.status()
             assert st["state"] == "flying" and st["mode"] == "GUIDED", st
             d.control("abort")
-        assert all(r.msg.get_signed() if hasattr(r.msg, "get_signed") else True for r in peer.received)
+        # the peer refuses unsigned input, so everything it accepted from the daemon was signed with the key
+        assert peer.received and peer.bad_packets == 0
 
 
 def test_signing_key_with_loose_mode_is_refused(tmp_path):

@@ -1,0 +1,156 @@
+"""End to end with real processes over loopback: sim-bridge + `supervisor run` + `mission upload` +
+`supervisor fly`, with a UDP relay under the test's control between the daemon and the simulator."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import pytest
+
+from supervisor.flightlog import read_log
+from supervisor.plot import summarize
+from tests.daemonproc import DaemonProc, UdpRelay, mission_upload, run_cli
+from tests.simproc import SimBridge
+
+REPO = Path(__file__).resolve().parents[2]
+SQUARE = REPO / "mission" / "examples" / "square.yaml"
+LANGLEY = REPO / "mission" / "examples" / "langley.yaml"
+SHIPPED_POLICY = REPO / "supervisor" / "policies" / "wind_5n_90.npz"
+GUIDED, LOITER, BRAKE = 4, 5, 17
+
+
+def _port(url: str) -> int:
+    return int(url.rsplit(":", 1)[1])
+
+
+def start_flight(sim: SimBridge, mission: Path, d: DaemonProc, *fly_args: str) -> None:
+    res = mission_upload(mission, sim.client_url(1))
+    assert res.returncode == 0, res.stderr
+    d.wait_status(lambda s: s["position_age_s"] is not None, 20, "telemetry at the daemon")
+    res = run_cli("fly", "--socket", d.socket, *fly_args)
+    assert res.returncode == 0, res.stderr + res.stdout
+
+
+def finished(d: DaemonProc, timeout_s: float) -> dict:
+    return d.wait_status(lambda s: s["state"] == "idle" and s["flights"] >= 1, timeout_s, "the flight to end")
+
+
+def flight_summary(d: DaemonProc) -> dict:
+    return summarize(read_log(d.flight_logs()[-1]))
+
+
+def daemon_config(url: str, **flight) -> dict:
+    return {"link": {"url": url}, "flight": {"takeoff": True, "telemetry_timeout_s": 0.5, **flight}}
+
+
+@pytest.mark.parametrize("policy", ["none", "shipped"])
+def test_square_in_wind_end_to_end(tmp_path, policy):
+    if policy == "shipped" and not SHIPPED_POLICY.exists():
+        pytest.skip(f"{SHIPPED_POLICY.name} not shipped yet (supervisor/policies/)")
+    cfg = daemon_config("")
+    args = ["--no-policy"] if policy == "none" else []
+    if policy == "shipped":
+        cfg["policy"] = {"path": str(SHIPPED_POLICY)}
+    with SimBridge(listen=["udpin", "tcp"], speedup=10.0, wind="5@90", seed=1) as sim:
+        cfg["link"]["url"] = sim.client_url(0)
+        with DaemonProc(cfg, args=args, workdir=tmp_path) as d:
+            start_flight(sim, SQUARE, d)
+            st = finished(d, 60)
+            assert st["last_outcome"] == "completed", st
+            s = flight_summary(d)
+    assert s["waypoints_reached"] == s["waypoints"] == 5  # take-off point + the four corners
+    assert s["cross_track_mean_m"] < 0.5, s
+    assert s["cross_track_max_m"] < 2.0, s
+    assert st["mode"] == "LOITER"  # the configured end action
+
+
+def test_langley_path_at_speedup(tmp_path):
+    with SimBridge(listen=["udpin", "tcp"], speedup=50.0, seed=2) as sim:
+        with DaemonProc(daemon_config(sim.client_url(0), leg_timeout_s=60.0), args=["--no-policy"],
+                        workdir=tmp_path) as d:
+            start_flight(sim, LANGLEY, d)
+            st = finished(d, 90)
+            assert st["last_outcome"] == "completed", st
+            s = flight_summary(d)
+    assert s["waypoints_reached"] == s["waypoints"] and s["legs"] > 60, s
+    assert s["cross_track_mean_m"] < 0.5, s
+
+
+def test_pilot_override_from_a_second_client(tmp_path):
+    with SimBridge(listen=["udpin", "tcp"], speedup=10.0, seed=3) as sim:
+        with UdpRelay(_port(sim.client_url(0))) as relay, \
+                DaemonProc(daemon_config(relay.url_for_daemon), args=["--no-policy"], workdir=tmp_path) as d:
+            start_flight(sim, SQUARE, d)
+            d.wait_status(lambda s: s["state"] == "flying" and s["leg"] >= 2, 30, "flying leg 2")
+            gcs = sim.connect(1)
+            gcs.mav.command_long_send(1, 1, 176, 0, 1, LOITER, 0, 0, 0, 0, 0)  # the pilot takes over
+            st = d.wait_status(lambda s: s["state"] == "idle", 10, "the daemon to stand down")
+            assert "pilot override: mode changed to LOITER" in st["last_error"], st
+            seen = relay.first_to_daemon(lambda m: m.get_type() == "HEARTBEAT" and m.custom_mode == LOITER
+                                         and m.get_srcComponent() == 1)
+            assert seen is not None
+            time.sleep(1.0)
+            after = relay.sent_to_sim("SET_POSITION_TARGET_LOCAL_NED", after=seen + 0.02)
+            assert after == [], f"{len(after)} setpoints after the pilot's LOITER was seen"
+            modes = [int(m.param2) for _, m in relay.sent_to_sim("COMMAND_LONG") if m.command == 176]
+            assert modes[-1] == GUIDED and BRAKE not in modes  # only the initial GUIDED: never fights back
+            assert d.status()["mode"] == "LOITER"
+
+
+def test_link_blackout_stops_and_brakes_on_return(tmp_path):
+    with SimBridge(listen=["udpin", "tcp"], speedup=4.0, seed=4) as sim:
+        with UdpRelay(_port(sim.client_url(0))) as relay, \
+                DaemonProc(daemon_config(relay.url_for_daemon), args=["--no-policy"], workdir=tmp_path) as d:
+            start_flight(sim, SQUARE, d)
+            d.wait_status(lambda s: s["state"] == "flying", 40, "flying")
+            began = time.monotonic()
+            ends = relay.blackout(5.0)
+            st = d.wait_status(lambda s: s["state"] == "link_lost", 3, "link_lost")
+            assert "no LOCAL_POSITION_NED for 0.50 s" in st["last_error"]
+            st = d.wait_status(lambda s: s["state"] == "idle", 15, "stand down after the link returns")
+            assert "asked for BRAKE" in st["last_error"], st
+            time.sleep(1.0)
+            assert relay.sent_to_sim("SET_POSITION_TARGET_LOCAL_NED", after=ends) == []
+            brakes = [t for t, m in relay.sent_to_sim("COMMAND_LONG") if m.command == 176 and m.param2 == BRAKE]
+            assert brakes and brakes[0] >= ends
+            assert d.status()["mode"] == "BRAKE"
+            records = read_log(d.flight_logs()[-1])
+    t0 = next(r for r in records if r["kind"] == "start")["monotonic_t0"]
+    last_setpoint = max(r["t"] for r in records if r["kind"] == "setpoint") + t0
+    assert last_setpoint - began <= 0.5 + 0.1, "commanded for longer than one telemetry deadline into the blackout"
+
+
+def test_garbage_datagrams_mid_flight_are_survived(tmp_path):
+    import random
+
+    rng = random.Random(7)
+    with SimBridge(listen=["udpin", "tcp"], speedup=10.0, seed=5) as sim:
+        with UdpRelay(_port(sim.client_url(0))) as relay, \
+                DaemonProc(daemon_config(relay.url_for_daemon), args=["--no-policy"], workdir=tmp_path) as d:
+            start_flight(sim, SQUARE, d)
+            d.wait_status(lambda s: s["state"] == "flying", 30, "flying")
+            for i in range(200):
+                n = rng.randint(1, 300)
+                junk = bytes(rng.getrandbits(8) for _ in range(n))
+                relay.inject_to_daemon((b"\xfd" if i % 3 == 0 else b"") + junk)
+            st = finished(d, 60)
+            assert st["last_outcome"] == "completed", st
+            assert st["link"]["rx_bad"] > 0
+
+
+def test_sigterm_mid_flight(tmp_path):
+    with SimBridge(listen=["udpin", "tcp"], speedup=5.0, seed=6) as sim:
+        with UdpRelay(_port(sim.client_url(0))) as relay:
+            d = DaemonProc(daemon_config(relay.url_for_daemon), args=["--no-policy"], workdir=tmp_path).start()
+            try:
+                start_flight(sim, SQUARE, d)
+                d.wait_status(lambda s: s["state"] == "flying", 30, "flying")
+            finally:
+                code = d.stop(check=False)
+            stopped = time.monotonic()
+            assert code == 0, d.log_tail()
+            time.sleep(0.5)
+            assert relay.sent_to_sim("SET_POSITION_TARGET_LOCAL_NED", after=stopped) == []
+    assert d.has_line("SIGTERM: stopping")
+    assert read_log(d.flight_logs()[-1])[-1]["outcome"] == "shutdown"
