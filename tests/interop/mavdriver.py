@@ -66,6 +66,7 @@ class Driver:
         self.t_s = 0.0
         self.log: list[Received] = []
         self._next_hb_s = 0.0
+        self.last_heartbeat_s: float | None = None  # simulated time our last GCS HEARTBEAT went out
 
     # --- time and reception ------------------------------------------------------------------------------
     def _record(self, msgs: Iterable[Any]) -> None:
@@ -108,6 +109,7 @@ class Driver:
 
     def send_heartbeat(self) -> None:
         self.conn.mav.heartbeat_send(self.mavlink.MAV_TYPE_GCS, self.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+        self.last_heartbeat_s = self.t_s
 
     def mark(self) -> int:
         """A cursor into the log: pass it as ``since`` to look only at later messages."""

@@ -12,6 +12,7 @@ import math
 import socket
 import struct
 import time
+from collections.abc import Callable
 from typing import Any
 
 import pytest
@@ -38,10 +39,10 @@ from tests.interop.mavdriver import (
     horizontal_distance_m,
     speed_mps,
 )
-from tests.simproc import SimBridge, _mavutil, recv_match_deadline
+from tests.simproc import SimBridge, _mavutil, command_long, recv_match_deadline
 
 GUIDED_ENABLED_MODES = {AUTO, GUIDED, LOITER, RTL, 16, BRAKE}  # GCS_MAVLINK_Copter::base_mode()
-MAV_MISSION_ACCEPTED, MAV_MISSION_DENIED, MAV_MISSION_OPERATION_CANCELLED = 0, 14, 24
+MAV_MISSION_ACCEPTED, MAV_MISSION_DENIED, MAV_MISSION_OPERATION_CANCELLED = 0, 14, 15
 MAV_FRAME_GLOBAL, MAV_FRAME_GLOBAL_RELATIVE_ALT = 0, 3
 MAV_FRAME_GLOBAL_INT, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT = 5, 6
 M_PER_DEG_LAT = 111_320.0
@@ -283,8 +284,9 @@ def test_param_list_over_a_second_connection_is_complete(ground):
 def test_cli_wind_flag_is_visible_as_sim_wind_params():
     with SimBridge(lockstep=True, seed=6, wind="5@90") as sim:
         drv = Driver(sim, sim.connect())
+        # --wind is a force (N) from a heading; sim-bridge serves it as SIM_WIND_FORCE beside SITL's SIM_WIND_*
         assert drv.param_read("SIM_WIND_DIR").param_value == pytest.approx(90.0)
-        assert drv.param_read("SIM_WIND_SPD").param_value > 0
+        assert drv.param_read("SIM_WIND_FORCE").param_value == pytest.approx(5.0)
 
 
 # --- modes and arming ---------------------------------------------------------------------------------------
@@ -351,6 +353,7 @@ def test_auto_disarm_after_disarm_delay(ground):
         assert drv.set_mode(GUIDED).result == MAV_RESULT_ACCEPTED
         drv.arm_when_ready()
         armed_at = drv.t_s
+        drv.run_until(drv.armed, 2.0, "a HEARTBEAT showing the vehicle armed")
         drv.run_until(lambda: not drv.armed(), 10.0, "auto-disarm on the ground after DISARM_DELAY 3 s")
         assert 2.5 <= drv.t_s - armed_at <= 4.5, f"disarmed {drv.t_s - armed_at:.1f} s after arming, DISARM_DELAY 3"
         assert any(text == "Disarming motors" for _, _, text in drv.texts())
@@ -447,10 +450,11 @@ def test_accepted_position_masks_reach_the_target(flight, mask, kwargs, what):
 def test_acceleration_target_accelerates_then_times_out(flight):
     drv = flight.drv
     flight.hover((0, 0, -10))
+    cursor = drv.mark()
     drv.local_target(1, MASK_ACCEL, acc=(1.0, 0, 0))
-    drv.run_for(1.5)
-    p = drv.position()
-    assert p.vx > 0.5, f"acceleration target 1 m/s² north: vx {p.vx:.2f} m/s after 1.5 s"
+    drv.run_for(2.9)  # within GUID_TIMEOUT (3 s)
+    vx = [r.msg.vx for r in drv.find("LOCAL_POSITION_NED", since=cursor)]
+    assert max(vx) > 1.0, f"acceleration target 1 m/s² north for 2.9 s: peak vx only {max(vx):.2f} m/s"
     drv.run_for(3.0)  # GUID_TIMEOUT passes: the vehicle brakes
     drv.wait_settled(max_sim_s=15.0)
 
@@ -498,13 +502,14 @@ def test_global_int_targets_relative_and_amsl_altitudes(flight):
     home = flight.home()
     lat = home.latitude + int(10 / M_PER_DEG_LAT * 1e7)
     drv.global_target(MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, MASK_POSITION, lat, home.longitude, 12.0)
-    drv.run_until(lambda: math.dist(((p := drv.position()).x, p.y, p.z), (10, 0, -12)) < 0.5, 30.0,
+    hx, hy, hz = home.x, home.y, home.z  # home in the local frame (it moves to where the vehicle last armed)
+    drv.run_until(lambda: math.dist(((p := drv.position()).x, p.y, p.z), (hx + 10, hy, hz - 12)) < 0.5, 30.0,
                   "frame 6 target 10 m north at 12 m above home")
     drv.global_target(MAV_FRAME_GLOBAL_INT, MASK_POSITION, home.latitude, home.longitude, home.altitude / 1000 + 8)
-    drv.run_until(lambda: math.dist(((p := drv.position()).x, p.y, p.z), (0, 0, -8)) < 0.5, 30.0,
+    drv.run_until(lambda: math.dist(((p := drv.position()).x, p.y, p.z), (hx, hy, hz - 8)) < 0.5, 30.0,
                   "frame 5 target over home at AMSL home + 8 m")
     drv.global_target(MAV_FRAME_GLOBAL_RELATIVE_ALT, MASK_POSITION, lat, home.longitude, 9.0)  # frame 3 = 6
-    drv.run_until(lambda: math.dist(((p := drv.position()).x, p.y, p.z), (10, 0, -9)) < 0.5, 30.0,
+    drv.run_until(lambda: math.dist(((p := drv.position()).x, p.y, p.z), (hx + 10, hy, hz - 9)) < 0.5, 30.0,
                   "frame 3 target 10 m north at 9 m above home")
 
 
@@ -516,8 +521,8 @@ def test_do_reposition_flies_there_and_bad_coordinates_are_denied(flight):
     ack = drv.command_int(192, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, params=[-1, 1, 0, float("nan")], x=lat,
                           y=home.longitude, z=10.0)
     assert ack.result == MAV_RESULT_ACCEPTED, f"DO_REPOSITION answered {ack.result}"
-    drv.run_until(lambda: math.dist(((p := drv.position()).x, p.y, p.z), (-8, 0, -10)) < 0.5, 30.0,
-                  "DO_REPOSITION 8 m south")
+    drv.run_until(lambda: math.dist(((p := drv.position()).x, p.y, p.z), (home.x - 8, home.y, home.z - 10)) < 0.5,
+                  30.0, "DO_REPOSITION 8 m south of home, 10 m up")
     bad = drv.command_int(192, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, params=[-1, 1, 0, float("nan")], x=int(95e7),
                           y=home.longitude, z=10.0)
     assert bad.result == MAV_RESULT_DENIED, f"DO_REPOSITION to latitude 95 deg answered {bad.result}"
@@ -555,7 +560,9 @@ def test_rtl_climbs_returns_and_lands(flight):
     drv.run_until(landed_and_disarmed, 120.0, "RTL: return, land and disarm")
     p = drv.position()
     assert max_alt[0] >= rtl_alt_m - 0.5, f"RTL climbed only to {max_alt[0]:.1f} m (RTL_ALT {rtl_alt_m:.1f} m)"
-    assert horizontal_distance_m(p, (0, 0)) < 1.0, f"RTL landed {horizontal_distance_m(p, (0, 0)):.1f} m from home"
+    home = flight.home()
+    miss_m = horizontal_distance_m(p, (home.x, home.y))
+    assert miss_m < 1.0, f"RTL landed {miss_m:.1f} m from home"
     drv.run_for(1.5)
     assert drv.heartbeat().system_status == 3 and drv.landed_state() == LANDED_ON_GROUND
 
@@ -588,7 +595,7 @@ def upload_mission(drv: Driver, items: list[tuple[int, int, int, int, int, float
 def test_auto_flies_the_stored_mission(flight):
     drv = flight.drv
     flight.hover((0, 0, -10))
-    home = flight.home()
+    home = flight.home()  # home moves to wherever the vehicle last armed; waypoints are relative to it
 
     def at(north_m: float, east_m: float) -> tuple[int, int]:
         return (home.latitude + int(north_m / M_PER_DEG_LAT * 1e7),
@@ -600,16 +607,18 @@ def test_auto_flies_the_stored_mission(flight):
     ack = upload_mission(drv, items)
     assert ack.type == MAV_MISSION_ACCEPTED
     assert drv.set_mode(AUTO).result == MAV_RESULT_ACCEPTED
+    local_wps = [(home.x + n, home.y + e) for n, e in wps]
+    radii = [2.0, 2.0, 1.0]  # WPNAV_RADIUS (2 m) lets AUTO round the corners; the last one is reached
     visited = []
 
     def progress() -> bool:
         p = drv.position()
         nxt = len(visited)
-        if nxt < len(wps) and horizontal_distance_m(p, wps[nxt]) < 1.0:
+        if nxt < len(wps) and horizontal_distance_m(p, local_wps[nxt]) < radii[nxt]:
             visited.append(drv.t_s)
         return len(visited) == len(wps)
 
-    drv.run_until(progress, 90.0, f"AUTO visiting {wps} in order (visited {visited})")
+    drv.run_until(progress, 90.0, f"AUTO visiting {local_wps} in order (visited {visited})")
     assert drv.mode() == AUTO
     assert drv.set_mode(GUIDED).result == MAV_RESULT_ACCEPTED
 
@@ -679,38 +688,40 @@ def test_mission_item_float_upload_and_set_current(ground):
     assert drv.wait("MISSION_COUNT", since=cursor, max_sim_s=1.0).msg.count == 3
     drv.conn.mav.mission_request_int_send(1, 1, 1, 0)
     item = drv.wait("MISSION_ITEM_INT", lambda m: m.seq == 1, since=cursor, max_sim_s=1.0).msg
-    assert item.x == pytest.approx(home.latitude + 1000, abs=2) and item.frame == 3
+    # float32 degrees carry ~4e-6 deg (40 in 1e-7 units) at 35 deg latitude
+    assert item.x == pytest.approx(home.latitude + 1000, abs=40) and item.frame == 3
     drv.conn.mav.mission_ack_send(1, 1, 0, 0)
 
 
 # --- GCS failsafe -------------------------------------------------------------------------------------------
-def test_gcs_failsafe_watches_only_sysid_mygcs(flight):
-    drv = flight.drv
-    flight.hover((0, 0, -10))
-    companion = flight.sim.connect(1, source_system=1, source_component=191, mav_type=18)
+def companion_link(sim: SimBridge, endpoint: int) -> tuple[Any, Callable[[], None]]:
+    """A companion computer's connection (sysid 1, compid 191, type ONBOARD_CONTROLLER) and its heartbeat."""
+    companion = sim.connect(endpoint, source_system=1, source_component=191, mav_type=18)
     mav = mavlink()
 
-    def companion_heartbeat() -> None:
+    def heartbeat() -> None:
         companion.mav.heartbeat_send(mav.MAV_TYPE_ONBOARD_CONTROLLER, mav.MAV_AUTOPILOT_INVALID, 0, 0, 0)
-        while companion.recv_match(blocking=False) is not None:
+        while companion.recv_match(blocking=False) is not None:  # keep its socket drained
             pass
 
+    return companion, heartbeat
+
+
+def test_gcs_failsafe_watches_only_sysid_mygcs(flight):
+    """FS_GCS_ENABLE 1 (RTL): SYSID_MYGCS (255) heartbeats stop, a companion's continue → RTL after ~5 s."""
+    drv = flight.drv
+    flight.hover((0, 0, -10))
+    companion, companion_heartbeat = companion_link(flight.sim, 1)
     try:
+        assert drv.param_read("SYSID_MYGCS").param_value == 255
         drv.param_set("FS_GCS_TIMEOUT", 5.0)
-        drv.param_set("SYSID_MYGCS", 77, param_type=4)  # a GCS that was never seen: no failsafe
-        drv.param_set("FS_GCS_ENABLE", 1, param_type=2)  # 1 = RTL
+        drv.param_set("FS_GCS_ENABLE", 1, param_type=2)
+        for _ in range(4):
+            companion_heartbeat()
+            drv.run_for(0.5)  # our own GCS heartbeats still go out here
         drv.gcs_heartbeat = False
-        for _ in range(16):
-            companion_heartbeat()
-            drv.run_for(0.5)
-        assert drv.mode() == GUIDED, "GCS failsafe triggered for a SYSID_MYGCS that was never seen"
-        drv.param_set("SYSID_MYGCS", 255, param_type=4)
-        for _ in range(4):  # our GCS (sysid 255) is now seen ...
-            drv.send_heartbeat()
-            companion_heartbeat()
-            drv.run_for(0.5)
-        last_gcs_hb = drv.t_s
-        while drv.mode() != RTL and drv.t_s - last_gcs_hb < 9.0:  # ... then goes silent; the companion does not
+        last_gcs_hb = drv.last_heartbeat_s
+        while drv.mode() != RTL and drv.t_s - last_gcs_hb < 9.0:  # the GCS goes silent; the companion does not
             companion_heartbeat()
             drv.run_for(0.25)
         assert drv.mode() == RTL, "no GCS failsafe 9 s after the last SYSID_MYGCS heartbeat (FS_GCS_TIMEOUT 5 s)"
@@ -724,6 +735,26 @@ def test_gcs_failsafe_watches_only_sysid_mygcs(flight):
         companion.close()
     drv.run_for(1.5)
     assert drv.heartbeat().system_status != 5, "still CRITICAL after GCS heartbeats resumed"
+
+
+def test_gcs_failsafe_needs_sysid_mygcs_to_have_been_seen():
+    """Copter::failsafe_gcs_check returns while no HEARTBEAT from SYSID_MYGCS was ever received."""
+    with SimBridge(listen=["tcp", "udpin"], lockstep=True, seed=9) as sim:
+        drv = Driver(sim, sim.connect(0, source_system=250))  # a GCS that is not SYSID_MYGCS (255)
+        companion, companion_heartbeat = companion_link(sim, 1)
+        try:
+            drv.request_standard_streams()
+            drv.param_set("FS_GCS_ENABLE", 1, param_type=2)
+            assert drv.set_mode(GUIDED).result == MAV_RESULT_ACCEPTED
+            drv.arm_when_ready()
+            drv.takeoff(5.0)
+            for _ in range(20):
+                companion_heartbeat()
+                drv.run_for(0.5)
+            assert drv.mode() == GUIDED, "GCS failsafe triggered although sysid 255 (SYSID_MYGCS) was never seen"
+            assert drv.heartbeat().system_status == 4
+        finally:
+            companion.close()
 
 
 # --- wind ---------------------------------------------------------------------------------------------------
@@ -756,21 +787,27 @@ def test_sim_wind_params_change_wind_mid_flight(flight):
 
 # --- transports ---------------------------------------------------------------------------------------------
 def test_multiple_listen_endpoints_see_the_same_vehicle():
-    with SimBridge(listen=["tcp", "udpin", "udpout"], lockstep=True, seed=7) as sim:
+    with SimBridge(listen=["tcp", "udpin", "udpout"], speedup=5, seed=7) as sim:
         conns = [sim.connect(i, source_system=250 + i) for i in range(3)]
-        drv = Driver(sim, conns[0])
-        assert drv.set_mode(GUIDED).result == MAV_RESULT_ACCEPTED
-        drv.run_for(2.0)
+        ack = command_long(conns[0], 176, [1, GUIDED])
+        assert ack.result == MAV_RESULT_ACCEPTED
         for i, conn in enumerate(conns[1:], start=1):
-            hb = wait_other(drv, conn, "HEARTBEAT", lambda m: m.custom_mode == GUIDED, what="a GUIDED HEARTBEAT")
+            hb = recv_match_deadline(conn, "HEARTBEAT", 5.0, condition=lambda m: m.custom_mode == GUIDED)
             assert hb.get_srcSystem() == 1, f"endpoint {sim.endpoints[i]}"
         # a parameter set through one endpoint is what the others read
         conns[2].mav.param_set_send(1, 1, b"WPNAV_SPEED", 222.0, 9)
-        wait_other(drv, conns[2], "PARAM_VALUE", lambda m: m.param_id == "WPNAV_SPEED", what="PARAM_SET echo")
-        assert drv.param_read("WPNAV_SPEED").param_value == pytest.approx(222.0)
-        conns[1].mav.param_request_read_send(1, 1, b"WPNAV_SPEED", -1)
-        pv = wait_other(drv, conns[1], "PARAM_VALUE", lambda m: m.param_id == "WPNAV_SPEED", what="PARAM_VALUE")
-        assert pv.param_value == pytest.approx(222.0)
+        recv_match_deadline(conns[2], "PARAM_VALUE", 5.0, condition=lambda m: m.param_id == "WPNAV_SPEED")
+        for conn in conns[:2]:
+            conn.mav.param_request_read_send(1, 1, b"WPNAV_SPEED", -1)
+            pv = recv_match_deadline(conn, "PARAM_VALUE", 5.0,
+                                     condition=lambda m: m.param_id == "WPNAV_SPEED" and m.param_index == 65535)
+            assert pv.param_value == pytest.approx(222.0)
+        # the vehicle clock is one clock: every endpoint reports the same simulated time
+        stamps = []
+        for conn in conns:
+            command_long(conn, 512, [2])  # REQUEST_MESSAGE SYSTEM_TIME
+            stamps.append(recv_match_deadline(conn, "SYSTEM_TIME", 5.0).time_boot_ms)
+        assert max(stamps) - min(stamps) < 5000, f"endpoints disagree on time_boot_ms: {stamps}"
 
 
 def test_tcp_server_accepts_reconnecting_clients():
