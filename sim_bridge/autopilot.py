@@ -438,10 +438,29 @@ def position_update(c: np.ndarray, t: np.ndarray, s: np.ndarray, yaw: float, p: 
         if not math.isnan(t[T_POS + k]):
             t[T_POS + k], t[T_VEL + k] = update_pos_vel_accel(t[T_POS + k], t[T_VEL + k], t[T_ACC + k], dt)
 
-    # advance the shaped trajectory (ArduPilot: update_pos_vel_accel before shaping); a limited axis
-    # (acceleration saturated in the direction it pushes) stops integrating, as ArduPilot's limit vector does
-    for k in range(3):
-        c[C_POS_T + k], c[C_VEL_D + k] = update_pos_vel_accel(c[C_POS_T + k], c[C_VEL_D + k], c[C_ACC_D + k], dt)
+    # advance the shaped trajectory (ArduPilot: update_pos_vel_accel_xy before shaping). While the last
+    # acceleration was limited (tilt), the trajectory does not run further ahead in the limited direction:
+    # it waits for the vehicle instead of building up an error that would be caught up with an overshoot.
+    lx = c[C_VXY_LIM]
+    ly = c[C_VXY_LIM + 1]
+    dpx = c[C_VEL_D] * dt + 0.5 * c[C_ACC_D] * dt * dt
+    dpy = c[C_VEL_D + 1] * dt + 0.5 * c[C_ACC_D + 1] * dt * dt
+    dvx = c[C_ACC_D] * dt
+    dvy = c[C_ACC_D + 1] * dt
+    if lx != 0.0 or ly != 0.0:
+        pex = c[C_POS_T] - s[X_POS]
+        pey = c[C_POS_T + 1] - s[X_POS + 1]
+        if dpx * lx + dpy * ly > 0.0 and pex * lx + pey * ly > 0.0:
+            dpx = 0.0
+            dpy = 0.0
+        if dvx * lx + dvy * ly > 0.0 and c[C_VXY_E] * lx + c[C_VXY_E + 1] * ly > 0.0:
+            dvx = 0.0
+            dvy = 0.0
+    c[C_POS_T] += dpx
+    c[C_POS_T + 1] += dpy
+    c[C_VEL_D] += dvx
+    c[C_VEL_D + 1] += dvy
+    c[C_POS_T + 2], c[C_VEL_D + 2] = update_pos_vel_accel(c[C_POS_T + 2], c[C_VEL_D + 2], c[C_ACC_D + 2], dt)
 
     # ---- horizontal shaping ----
     have_x = not math.isnan(t[T_POS])
