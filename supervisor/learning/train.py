@@ -48,6 +48,7 @@ class TrainSettings:
     :param steps_u: physics steps per RL action (dt = 0.01 s)
     :param params: ArduPilot-named autopilot parameters overriding the simulator defaults
     :param net_width: hidden width (paper: 128), two layers, tanh
+    :param start_speed_mps: initial velocity of an episode uniform in +-this per axis (paper: 1.5)
     """
 
     wind: str = "0"
@@ -68,6 +69,7 @@ class TrainSettings:
     steps_u: int = 31
     params: dict[str, float] = field(default_factory=dict)
     net_width: int = 128
+    start_speed_mps: float = 1.5
 
     def __post_init__(self) -> None:
         problems = []
@@ -91,7 +93,8 @@ class TrainSettings:
 
     def episode_config(self) -> EpisodeConfig:
         return EpisodeConfig(contract=self.contract(), reward=RewardConfig(bounding_box_m=self.bounding_box_m),
-                             wind=WindSpec.parse(self.wind, self.gusts_rms_n), params=dict(self.params))
+                             wind=WindSpec.parse(self.wind, self.gusts_rms_n), params=dict(self.params),
+                             start_speed_mps=self.start_speed_mps)
 
 
 def build_model(settings: TrainSettings, env: Any, tensorboard_log: str | None = None, verbose: int = 0) -> Any:

@@ -40,7 +40,9 @@ def sample_settings(trial: Any, base: TrainSettings, tune_gains: bool) -> TrainS
         learning_rate=trial.suggest_float("learning_rate", 1e-4, 1e-2, log=True),
         batch_size=trial.suggest_categorical("batch_size", [64, 128, 256]),
         n_epochs=trial.suggest_int("n_epochs", 1, 5),
-        rollout_steps=trial.suggest_int("rollout_steps", 256, 4096, log=True),
+        # a rollout longer than the whole trial would train on one update only
+        rollout_steps=trial.suggest_int("rollout_steps", min(256, max(base.timesteps // 2, 32)),
+                                        max(min(4096, base.timesteps), 64), log=True),
         scaling_factor=trial.suggest_float("scaling_factor", 0.05, 0.5),
         steps_u=trial.suggest_int("steps_u", 5, 50),
         params=params,
@@ -130,7 +132,7 @@ def tune(args: argparse.Namespace, base: TrainSettings, command: str = "") -> in
         except (RuntimeError, ValueError) as exc:
             print(f"parameter importances unavailable: {exc}")
         else:
-            print("parameter importances (fANOVA):")
+            print("parameter importances (optuna.importance default evaluator; the paper's Fig. 4):")
             for k, v in importances.items():
                 print(f"  {k:16s} {v:.3f} {'#' * int(round(40 * v))}")
     print(f"wrote {out / 'best.yaml'} and {out / 'best.parm'}")

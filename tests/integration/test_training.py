@@ -1,6 +1,7 @@
 """A real (short) PPO run through the command line, its export, and a seeded evaluation, end to end."""
 
 import json
+import math
 
 import numpy as np
 import pytest
@@ -80,3 +81,25 @@ def test_evaluate_command_writes_report(trained, tmp_path):
     text = out.read_text()
     assert "| no wind | pid |" in text and "| no wind | tiny |" in text
     assert (tmp_path / "figures" / "reward_density.png").is_file()
+
+
+def test_tune_runs_a_study_and_writes_best_settings_and_parm(tmp_path, capsys):
+    import yaml
+
+    from sim_bridge.params import read_parm
+
+    db = tmp_path / "study.db"
+    out = tmp_path / "best"
+    rc = cli.main(["tune", "--trials", "2", "--timesteps", "600", "--n-envs", "4", "--storage", f"sqlite:///{db}",
+                   "--study", "ci", "--tune-gains", "--out-dir", str(out)])
+    assert rc == 0
+    doc = yaml.safe_load((out / "best.yaml").read_text())
+    assert doc["objective_is"].startswith("mean total reward over 10 held-out legs")
+    assert math.isfinite(doc["objective"]) and 0 < doc["settings"]["scaling_factor"] <= 0.5
+    parm = read_parm(out / "best.parm")
+    assert parm["PSC_VELXY_P"] == pytest.approx(doc["gains"]["PSC_VELXY_P"], rel=1e-6)
+    assert "parameter importances" in capsys.readouterr().out
+    # the same storage continues the study
+    assert cli.main(["tune", "--trials", "1", "--timesteps", "600", "--n-envs", "4", "--storage", f"sqlite:///{db}",
+                     "--study", "ci", "--out-dir", str(out)]) == 0
+    assert "/ 3 trials" in capsys.readouterr().out
