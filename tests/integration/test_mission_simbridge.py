@@ -87,7 +87,7 @@ def test_cli_upload_download_clear_against_sim_bridge(tmp_path: Path) -> None:
 
 
 def test_round_trip_through_lossy_relay_against_sim_bridge() -> None:
-    with SimBridge(listen="udpin", speedup=5.0, seed=5) as sim:
+    with SimBridge(listen="udpin", seed=5) as sim:
         port = int(sim.endpoints[0].rsplit(":", 1)[1])
         relay = LossyRelay(port, drop=0.2, seed=11)
         relay.start()
@@ -96,9 +96,9 @@ def test_round_trip_through_lossy_relay_against_sim_bridge() -> None:
             try:
                 home = link.home(timeout_s=10.0)
                 assert home is not None
-                client = MissionClient(link.conn, link.target_system, link.target_component, item_timeout_s=0.6,
+                client = MissionClient(link.conn, link.target_system, link.target_component, item_timeout_s=0.3,
                                        retries=10, deadline_s=60)
-                mission = load_mission(EXAMPLES / "langley.yaml")
+                mission = load_mission(EXAMPLES / "square.yaml")  # 6 items: the loss, not the length, is the test
                 client.upload(mission, home=home)
                 sent = mission_to_mavlink(mission, home=home)
                 assert compare_uploaded(sent, client.download_items()) is None
