@@ -28,8 +28,8 @@ class Leg:
     """One granular navigation problem: fly from ``start_ned_m`` to ``target_ned_m``.
 
     :param index: position of the leg in the plan, from 0
-    :param start_ned_m: where the leg starts (NED, m), shape (3,)
-    :param target_ned_m: the leg's target (NED, m), shape (3,)
+    :param start_ned_m: where the leg starts (NED, m), shape (3,), read-only
+    :param target_ned_m: the leg's target (NED, m), shape (3,), read-only (it is the next leg's start)
     :param item_seq: MAVLink mission seq (or waypoint index, for :func:`plan_legs`) of the item the leg flies to
     :param is_item_end: True when the target is that original item's position (the leg that completes it)
     :param corridor_half_width_m: how far (m) from the segment start-target the vehicle may stray
@@ -130,6 +130,7 @@ def plan_legs(waypoints_ned_m: np.ndarray | Sequence[Sequence[float]], box_m: fl
     legs: list[Leg] = []
     speed: float | None = speeds[0] if first_target == 1 else None
     previous = path[0].copy()
+    previous.setflags(write=False)
     for s in range(len(path) - 1):
         wp_index = s + first_target
         if speeds[wp_index] is not None:
@@ -144,6 +145,7 @@ def plan_legs(waypoints_ned_m: np.ndarray | Sequence[Sequence[float]], box_m: fl
         for k in range(1, n + 1):
             end = k == n
             target = b.copy() if end else start + (k / n) * seg  # the original point is copied, not recomputed
+            target.setflags(write=False)  # shared as the next leg's start: read-only so neither can drift
             radius = radii[wp_index] if (end and radii[wp_index] is not None) else acceptance_radius_m
             legs.append(Leg(index=len(legs), start_ned_m=previous, target_ned_m=target, item_seq=seqs[wp_index],
                             is_item_end=end, corridor_half_width_m=half_width, acceptance_radius_m=float(radius),

@@ -9,9 +9,12 @@ downloads with the non-INT frame numbers. A relay thread between client and peer
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import random
 import socket
+import subprocess
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -45,7 +48,8 @@ class ScriptedVehicle(threading.Thread):
     """
 
     def __init__(self, port: int, resend_s: float = 0.25, cancel_s: float = 8.0, max_items: int = 700,
-                 refuse_command: int | None = None, silent: bool = False, corrupt_last: bool = False) -> None:
+                 refuse_command: int | None = None, silent: bool = False, corrupt_last: bool = False,
+                 mute_after: int | None = None) -> None:
         super().__init__(daemon=True)
         self.conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=1, source_component=1,
                                                dialect="ardupilotmega")
@@ -55,6 +59,8 @@ class ScriptedVehicle(threading.Thread):
         self.refuse_command = refuse_command
         self.silent = silent
         self.corrupt_last = corrupt_last  # store the last item with a wrong altitude (a faulty vehicle)
+        self.mute_after = mute_after  # stop answering mission messages after this many (a link that dies)
+        self.mission_messages = 0
         self.stored: list[MissionItemInt] = [self._home()]
         self.receiving = False
         self.buffer: list[MissionItemInt] = []
@@ -95,6 +101,11 @@ class ScriptedVehicle(threading.Thread):
             msg = self.conn.recv_match(blocking=True, timeout=0.02)
             if msg is None or self.silent:
                 continue
+            if msg.get_type().startswith("MISSION_"):
+                self.mission_messages += 1
+                if self.mute_after is not None and self.mission_messages > self.mute_after:
+                    self.receiving = False
+                    continue
             self.handle(msg)
 
     def handle(self, msg: object) -> None:
@@ -398,4 +409,47 @@ def test_lost_final_ack_is_settled_by_download(corrupt: bool) -> None:
     finally:
         conn.close()
         relay.close()
+        peer.close()
+
+
+def _run_cli(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "mission.cli", *args], capture_output=True, text=True, timeout=60,
+                          cwd=Path(__file__).resolve().parents[2])
+
+
+def test_cli_interrupted_download_leaves_no_file(tmp_path: Path) -> None:
+    peer = ScriptedVehicle(free_udp_port())
+    peer.start()
+    try:
+        port = peer.conn.port.getsockname()[1]
+        url = f"udpout:127.0.0.1:{port}"
+        fast = ("--item-timeout", "0.2", "--retries", "2", "--heartbeat-timeout", "5")
+        up = _run_cli("upload", str(EXAMPLES / "langley.yaml"), "--connect", url, "--origin=-35.36,149.16,600", *fast)
+        assert up.returncode == 0, up.stderr
+        target = tmp_path / "vehicle.yaml"
+        target.write_text("the operator's previous file\n")
+        peer.mute_after = peer.mission_messages + 5  # the link dies in the middle of the download
+        down = _run_cli("download", "--connect", url, "-o", str(target), *fast)
+        assert down.returncode == 1
+        errors = [line for line in down.stderr.splitlines() if line.startswith("mission: error:")]
+        assert len(errors) == 1 and "no answer from the vehicle waiting for item" in errors[0]
+        assert "Traceback" not in down.stderr
+        assert target.read_text() == "the operator's previous file\n"
+        assert [p.name for p in tmp_path.iterdir()] == ["vehicle.yaml"]  # no temporary left behind
+    finally:
+        peer.close()
+
+
+def test_cli_interrupted_upload_is_reported_as_failed() -> None:
+    peer = ScriptedVehicle(free_udp_port(), mute_after=4)
+    peer.start()
+    try:
+        url = f"udpout:127.0.0.1:{peer.conn.port.getsockname()[1]}"
+        up = _run_cli("--json", "upload", str(EXAMPLES / "langley.yaml"), "--connect", url,
+                      "--origin=-35.36,149.16,600", "--item-timeout", "0.2", "--retries", "2")
+        assert up.returncode == 1
+        result = json.loads(up.stdout)
+        assert result["ok"] is False and result["error"].startswith("upload failed: no answer from the vehicle")
+        assert len(peer.stored) == 1  # the vehicle kept nothing of it
+    finally:
         peer.close()

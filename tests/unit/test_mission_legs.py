@@ -72,6 +72,13 @@ def test_leg_properties(points: np.ndarray, box_m: float, with_start: bool) -> N
     assert [leg.index for leg in legs] == list(range(len(legs)))
 
 
+def test_leg_points_are_read_only() -> None:
+    legs = plan_legs([[0, 0, 0], [30, 0, 0]], 20.0)
+    with pytest.raises(ValueError):
+        legs[0].target_ned_m[0] = 99.0  # it is also legs[1].start_ned_m
+    assert legs[1].start_ned_m is legs[0].target_ned_m
+
+
 def test_exact_multiple_of_the_box_gives_that_many_legs() -> None:
     legs = plan_legs([[0, 0, 0], [60, 0, 0]], 20.0)
     assert [leg.length_m for leg in legs] == [20.0, 20.0, 20.0]
