@@ -10,6 +10,7 @@ wall-clock deadline; sim-bridge runs with --speedup so the flight takes seconds.
 from __future__ import annotations
 
 import concurrent.futures
+import json
 import math
 from collections.abc import Callable
 from typing import Any
@@ -17,6 +18,7 @@ from typing import Any
 import pytest
 from mavsdk import Autopilot, ComponentType, Configuration, Mavsdk  # a dev dependency: missing = failure
 from mavsdk.plugins.action import Action
+from mavsdk.plugins.mavlink_direct import MavlinkDirect, MavlinkMessage
 from mavsdk.plugins.mission_raw import MissionItem, MissionRaw
 from mavsdk.plugins.telemetry import FlightMode, Telemetry
 
@@ -76,7 +78,16 @@ def test_connects_and_sees_an_ardupilot_multicopter(client):
 
 
 def test_telemetry_rates_are_accepted(client):
+    """MAVSDK's set_rate_* send SET_MESSAGE_INTERVAL and raise unless ACCEPTED. SYS_STATUS (which MAVSDK's
+    health and is_armable come from) has no setter: ArduPilot's streams are off until asked, so ask for it
+    with a raw COMMAND_LONG through MavlinkDirect, as a MAVSDK user of ArduPilot must."""
     tel = client.telemetry
+    fields = {"target_system": 1, "target_component": 1, "command": 511, "confirmation": 0, "param1": 1,
+              "param2": 1e6, "param3": 0, "param4": 0, "param5": 0, "param6": 0, "param7": 0}
+    request = MavlinkMessage(message_name="COMMAND_LONG", system_id=245, component_id=190, target_system_id=1,
+                             target_component_id=1, fields_json=json.dumps(fields))
+    ack = within(lambda: MavlinkDirect(client.system).send_command(request), 10.0, "MavlinkDirect COMMAND_LONG 511")
+    assert ack.message_name == "COMMAND_ACK" and json.loads(ack.fields_json)["result"] == 0, ack.fields_json
     for name, setter in (("position", tel.set_rate_position), ("attitude", tel.set_rate_attitude_euler),
                          ("in_air", tel.set_rate_in_air), ("landed_state", tel.set_rate_landed_state),
                          ("home", tel.set_rate_home)):
@@ -85,7 +96,7 @@ def test_telemetry_rates_are_accepted(client):
 
 def test_telemetry_position_attitude_armed_flight_mode(client):
     tel = client.telemetry
-    client.wait(lambda: tel.health().is_global_position_ok and tel.health().is_home_position_ok, 60.0,
+    client.wait(lambda: tel.health().is_global_position_ok and tel.health().is_home_position_ok, 30.0,
                 "MAVSDK health: global position and home OK")
     home = tel.home()
     def near_home() -> Any:
@@ -105,7 +116,7 @@ def test_telemetry_position_attitude_armed_flight_mode(client):
 
 
 def test_health_turns_armable(client):
-    client.wait(lambda: client.telemetry.health().is_armable, 60.0, "MAVSDK health.is_armable (SYS_STATUS prearm bit)")
+    client.wait(lambda: client.telemetry.health().is_armable, 30.0, "MAVSDK health.is_armable (SYS_STATUS prearm bit)")
 
 
 def test_arm_and_takeoff(client):
