@@ -72,8 +72,8 @@ ENDPOINT_PARAMS: tuple[EndpointParam, ...] = (
 _ENDPOINT_SPECS = {p.name: p for p in ENDPOINT_PARAMS}
 
 # ArduPilot's declared types for core parameters that are not floats there
-_CORE_TYPES = {"ANGLE_MAX": MAV_PARAM_TYPE_INT16, "DISARM_DELAY": MAV_PARAM_TYPE_INT16,
-               "ATC_RATE_FF_ENAB": MAV_PARAM_TYPE_INT8}
+_CORE_TYPES = {"ANGLE_MAX": MAV_PARAM_TYPE_INT16, "DISARM_DELAY": MAV_PARAM_TYPE_INT8,
+               "LAND_SPEED": MAV_PARAM_TYPE_INT16, "ATC_RATE_FF_ENAB": MAV_PARAM_TYPE_INT8}
 
 WIND_PARAMS = frozenset({"SIM_WIND_SPD", "SIM_WIND_DIR", "SIM_WIND_TURB", "SIM_WIND_FORCE"})
 

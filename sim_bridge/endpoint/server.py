@@ -294,7 +294,8 @@ class Server:
         if what.startswith("MISSION_ITEM_REACHED:"):
             self._send_all(mavlink.MAVLink_mission_item_reached_message(int(what.split(":", 1)[1])))
             return
-        builder = {"HOME_POSITION": telemetry.home_position, "GPS_GLOBAL_ORIGIN": telemetry.gps_global_origin,
+        builder = {"HEARTBEAT": telemetry.heartbeat, "HOME_POSITION": telemetry.home_position,
+                   "GPS_GLOBAL_ORIGIN": telemetry.gps_global_origin,
                    "MISSION_CURRENT": telemetry.mission_current}[what]
         msg = builder(self.vehicle)
         if msg is not None:
@@ -649,6 +650,15 @@ class Server:
                 if built is not None:
                     ls.channel.send(built)
 
+    def _announce_to_silent_udpout(self) -> None:
+        """Lock-step only: a udpout peer that has not spoken yet may have missed our first HEARTBEAT and
+        cannot reach us before it hears one; repeat it (about twice a wall second) until it answers."""
+        for ep in self.endpoints:
+            if isinstance(ep, UdpOutEndpoint) and not ep.heard:
+                ls = self.links.get(id(ep.peer))
+                if ls is not None:
+                    ls.channel.send(telemetry.heartbeat(self.vehicle))
+
     def run(self) -> None:
         """Serve until stop() or a signal."""
         if self.lockstep:
@@ -659,6 +669,7 @@ class Server:
                 self.mission.update()
                 for ep in self.endpoints:
                     ep.housekeeping()
+                self._announce_to_silent_udpout()
             return
         log.info("running at %gx real time", self.speedup)
         wall0 = time.monotonic()

@@ -92,7 +92,8 @@ def global_position_int(v: Vehicle) -> Any:
 
 
 def local_position_ned(v: Vehicle) -> Any | None:
-    if v.origin is None:
+    # ArduPilot sends it once the EKF has a relative position (it uses GPS), not already at origin set
+    if v.origin is None or not v.position_ok:
         return None
     pos, vel = v.position_ned_m, v.velocity_ned_mps
     return mavlink.MAVLink_local_position_ned_message(time_boot_ms(v), pos[0], pos[1], pos[2],

@@ -351,7 +351,7 @@ class UdpOutEndpoint(Endpoint):
         self.sock.setblocking(False)
         self.selector.register(self.sock, selectors.EVENT_READ, (self, None))
         self.peer = UdpPeer(f"{self.url} (sending)", self.sock, (self.url.host, self.url.port))
-        self._announced = False
+        self.heard = False
 
     def bound_url(self) -> str:
         return str(self.url)
@@ -370,9 +370,9 @@ class UdpOutEndpoint(Endpoint):
                 if exc.errno != errno.ECONNREFUSED:
                     log.warning("%s: receive failed: %s", self.url, exc)
                 return
-            if not self._announced:
+            if not self.heard:
                 log.info("client connected: %s (first datagram received)", self.peer.name)
-                self._announced = True
+                self.heard = True
             self.on_data(self.peer, data)
 
     def close(self) -> None:

@@ -158,6 +158,7 @@ class GuidedTarget:
     yaw_rate_radps: float | None = None
     updated_s: float = 0.0
     timed_out: bool = False
+    integrated_s: float = 0.0  # acceleration targets: the velocity target is integrated up to here
 
 
 class VehicleEvents:
@@ -204,7 +205,7 @@ class Vehicle:
         self.landing = False
         self.landing_xy_ned_m: np.ndarray | None = None
         self.failsafe_gcs = False
-        self.gcs_last_seen_s: float | None = None
+        self.heartbeat_seen_s: dict[int, float] = {}  # last HEARTBEAT time per source sysid
         self._landed_since_s: float | None = None
         self._rtl: _RtlState | None = None
         self.mission = _MissionRunner(self)
@@ -377,7 +378,7 @@ class Vehicle:
         self.say(SEV_INFO, "Arming motors")
         log.info("armed in %s%s", mode_name(mode), " (forced)" if force else "")
         if mode == Mode.GUIDED:
-            self.guided = GuidedTarget(updated_s=self.time_s)
+            self.guided = GuidedTarget(updated_s=self.time_s, timed_out=True)
         return ACCEPTED
 
     def _arm_failed(self, reason: str) -> int:
@@ -422,14 +423,17 @@ class Vehicle:
         if self.armed and mode in REQUIRES_GPS and not self.position_ok:
             self.say(SEV_WARNING, f"Mode change to {mode.name} failed: requires position")
             return False
-        if mode == Mode.AUTO and not self.mission.can_start():
-            self.say(SEV_CRITICAL, "Auto: Missing Takeoff Cmd")
-            self.say(SEV_WARNING, "Mode change to AUTO failed: init failed")
-            return False
+        if mode == Mode.AUTO:
+            why = self.mission.refusal()
+            if why is not None:
+                self.say(SEV_WARNING, f"Mode change to AUTO failed: {why}")
+                log.info("mode change to AUTO refused: %s", why)
+                return False
         previous = self.mode
         self.mode = mode
         self._enter_mode(mode)
         log.info("mode %s -> %s (%s)", mode_name(previous), mode.name, reason)
+        self.events.broadcast("HEARTBEAT")  # ArduPilot announces a new mode at once
         return True
 
     def _flying(self) -> bool:
@@ -443,7 +447,7 @@ class Vehicle:
         self._rtl = None
         self.mission.active = False
         if mode == Mode.GUIDED:
-            self.guided = GuidedTarget(updated_s=self.time_s)
+            self.guided = GuidedTarget(updated_s=self.time_s, timed_out=True)  # a stop: nothing to expire
             if self._flying():
                 self.sim.brake(0)
         elif mode in (Mode.LOITER, Mode.BRAKE):
@@ -536,7 +540,7 @@ class Vehicle:
     def guided_stop(self, why: str) -> None:
         """ModeGuided::init(true): zero velocity target, i.e. stop and hold (logged)."""
         log.warning("GUIDED target refused (%s): stopping", why)
-        self.guided = GuidedTarget(submode=GuidedSubmode.VELACCEL, updated_s=self.time_s)
+        self.guided = GuidedTarget(submode=GuidedSubmode.VELACCEL, updated_s=self.time_s, timed_out=True)
         self.takeoff_target_ned_m = None
         self.wp_target_ned_m = None
         if self._flying():
@@ -673,7 +677,7 @@ class Vehicle:
             position_ned_m=zero.copy() if position is None else position,
             velocity_ned_mps=zero.copy() if velocity is None else velocity,
             accel_ned_mpss=zero.copy() if accel is None else accel,
-            yaw_rad=yaw_rad, yaw_rate_radps=yaw_rate_radps, updated_s=self.time_s)
+            yaw_rad=yaw_rad, yaw_rate_radps=yaw_rate_radps, updated_s=self.time_s, integrated_s=self.time_s)
         self.takeoff_target_ned_m = None
         self.wp_target_ned_m = position.copy() if submode == GuidedSubmode.POS and position is not None else None
         self._apply_guided()
@@ -696,7 +700,7 @@ class Vehicle:
         elif g.submode == GuidedSubmode.VELACCEL:
             self.sim.set_target(0, velocity_ned_mps=g.velocity_ned_mps, accel_ned_mpss=g.accel_ned_mpss, **yaw_kw)
         elif g.submode == GuidedSubmode.ACCEL:
-            self.sim.set_target(0, accel_ned_mpss=g.accel_ned_mpss, **yaw_kw)
+            self.sim.set_target(0, velocity_ned_mps=g.velocity_ned_mps, accel_ned_mpss=g.accel_ned_mpss, **yaw_kw)
 
     def _guided_update(self) -> None:
         g = self.guided
@@ -714,7 +718,10 @@ class Vehicle:
                 g.yaw_rad = self.yaw_rad
                 self._apply_guided()
             return
-        if self.time_s - g.updated_s > self.params.get("GUID_TIMEOUT"):
+        if self.time_s - g.updated_s <= self.params.get("GUID_TIMEOUT"):
+            self._integrate_accel(g)
+            return
+        if not g.timed_out:
             g.timed_out = True
             log.info("GUIDED %s target not refreshed for GUID_TIMEOUT %.1f s: braking", g.submode.value,
                      self.params.get("GUID_TIMEOUT"))
@@ -729,19 +736,40 @@ class Vehicle:
             else:
                 self.sim.brake(0)
 
+    def _integrate_accel(self, g: GuidedTarget) -> None:
+        """ArduPilot's input_accel / input_vel_accel move the velocity target along the acceleration;
+        the cascade here takes the velocity target, so the integration happens at each vehicle tick."""
+        dt = self.time_s - g.integrated_s
+        g.integrated_s = self.time_s
+        if g.submode not in (GuidedSubmode.ACCEL, GuidedSubmode.VELACCEL) or not np.any(g.accel_ned_mpss) \
+                or dt <= 0 or not self._flying():
+            return
+        v = g.velocity_ned_mps + g.accel_ned_mpss * dt
+        speed_xy = float(np.hypot(v[0], v[1]))
+        limit_xy = self.params.get("WPNAV_SPEED") * 0.01
+        if speed_xy > limit_xy:
+            v[:2] *= limit_xy / speed_xy
+        v[2] = min(max(v[2], -self.params.get("WPNAV_SPEED_UP") * 0.01), self.params.get("WPNAV_SPEED_DN") * 0.01)
+        g.velocity_ned_mps = v
+        self._apply_guided()
+
     # -- GCS failsafe -------------------------------------------------------------------------------------------
     def heartbeat_from(self, sysid: int) -> None:
-        """A HEARTBEAT arrived from ``sysid`` (any component, any link)."""
-        if sysid == int(self.params.get("SYSID_MYGCS")):
-            self.gcs_last_seen_s = self.time_s
+        """A HEARTBEAT arrived from ``sysid`` (any component, any link).
+
+        Kept per sysid, so the failsafe watches whichever SYSID_MYGCS names now and stays quiet for a
+        SYSID_MYGCS never heard (ArduPilot keeps one time stamp; it differs only if SYSID_MYGCS changes)."""
+        self.heartbeat_seen_s[sysid] = self.time_s
 
     def _failsafe_update(self) -> None:
         enable = int(self.params.get("FS_GCS_ENABLE"))
-        if enable == 0 or self.gcs_last_seen_s is None:
-            if self.failsafe_gcs and enable == 0:
+        last_seen_s = self.heartbeat_seen_s.get(int(self.params.get("SYSID_MYGCS")))
+        if enable == 0 or last_seen_s is None:
+            if self.failsafe_gcs:
                 self.failsafe_gcs = False
+                log.info("GCS failsafe off (FS_GCS_ENABLE 0 or SYSID_MYGCS changed)")
             return
-        silent_s = self.time_s - self.gcs_last_seen_s
+        silent_s = self.time_s - last_seen_s
         timeout_s = self.params.get("FS_GCS_TIMEOUT")
         if silent_s < timeout_s and self.failsafe_gcs:
             self.failsafe_gcs = False
@@ -902,7 +930,6 @@ class _MissionRunner:
         self.active = False
         if self.v.mode == Mode.AUTO:
             self.start()
-        self.v.events.broadcast("MISSION_CURRENT")
 
     def set_current(self, seq: int) -> bool:
         if not 0 <= seq < max(len(self.items), 1):
@@ -919,12 +946,18 @@ class _MissionRunner:
                 return item
         return None
 
-    def can_start(self) -> bool:
-        """ModeAuto::init: armed on the ground needs a mission starting with a take-off."""
-        if self.v.armed and self.v.landed:
+    def refusal(self) -> str | None:
+        """ModeAuto::init's checks (they apply only when armed, as Copter::set_mode skips them disarmed)."""
+        if not self.v.armed:
+            return None
+        if len(self.items) <= 1:
+            return "init failed"
+        if self.v.landed:
             first = self.first_nav()
-            return first is not None and first.command == CMD_TAKEOFF
-        return True
+            if first is None or first.command != CMD_TAKEOFF:
+                self.v.say(SEV_CRITICAL, "Auto: Missing Takeoff Cmd")
+                return "init failed"
+        return None
 
     def is_taking_off(self) -> bool:
         return self.active and self._phase == "takeoff"
