@@ -304,11 +304,18 @@ def test_modes_on_the_ground_heartbeat_follows(ground):
 def test_unknown_mode_and_auto_without_mission_fail(ground):
     drv = ground
     assert drv.set_mode(99).result == MAV_RESULT_FAILED
-    # ModeAuto::init refuses without a mission (num_commands() <= 1, i.e. home only)
+    # ModeAuto::init refuses without a mission (num_commands() <= 1, i.e. home only); Copter::set_mode runs
+    # that check only when armed (ignore_checks = !motors->armed()), so arm first (GUIDED) and disarm after
     drv.conn.mav.mission_clear_all_send(1, 1, 0)
     drv.wait("MISSION_ACK", max_sim_s=1.0, what="MISSION_ACK of MISSION_CLEAR_ALL")
-    assert drv.set_mode(AUTO).result == MAV_RESULT_FAILED
-    assert drv.mode() != AUTO
+    ensure_position_estimate(drv)
+    assert drv.set_mode(GUIDED).result == MAV_RESULT_ACCEPTED
+    drv.arm_when_ready()
+    try:
+        assert drv.set_mode(AUTO).result == MAV_RESULT_FAILED
+        assert drv.mode() != AUTO
+    finally:
+        drv.disarm()
 
 
 def test_set_mode_message_changes_mode(ground):
