@@ -193,11 +193,14 @@ def test_mavproxy_exits_on_command(setup):
     sim, _, mp = setup
     mp.send("set requireexit True")
     mp.send("exit")
+    assert mp.proc.stdin is not None
+    mp.proc.stdin.close()  # MAVProxy's stdin reader blocks in input() until EOF, even after 'exit'
     try:
         code = mp.proc.wait(timeout=20)
     except subprocess.TimeoutExpired:
         pytest.fail(f"MAVProxy still running 20 s after 'exit'\n{mp.output[-2000:]}")
     # MAVProxy 1.8 ends its main loop with sys.exit(1) whatever the reason; a traceback would be a failure
     assert "Traceback" not in mp.output, mp.output[-3000:]
+    assert "Unloading module" in mp.output, "MAVProxy did not shut its modules down"
     assert code in (0, 1), f"MAVProxy exit code {code}"
     assert sim.alive(), "sim-bridge died when MAVProxy disconnected"
