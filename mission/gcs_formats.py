@@ -165,10 +165,7 @@ def _fmt(value: float) -> str:
         return "0"
     if value.is_integer() and abs(value) < 1e15:
         return str(int(value))
-    text = repr(value)
-    if "e" in text or "E" in text:
-        text = f"{value:.20f}".rstrip("0")
-    return text
+    return repr(value)  # shortest text that reads back to the same double (exponent form when tiny)
 
 
 def dumps_waypoints(mission: Mission) -> str:

@@ -11,6 +11,7 @@ that are MAVLink items in disguise (QGC ``.plan``, ``.waypoints``):
   Mission Planner plan speeds); on reading, a DO_CHANGE_SPEED merges into the next navigation item.
 - Latitude/longitude 0/0 on a take-off, land, loiter or waypoint means "where the vehicle is", as in
   ArduPilot; such an item reads back with no horizontal position.
+- Home (seq 0) at latitude/longitude 0/0 reads as "no origin": ArduPilot sends zeros before it has a home.
 - Yaw (param4) is not kept: ArduPilot Copter heads along the path by WP_YAW_BEHAVIOR and ignores it.
 """
 
@@ -321,9 +322,7 @@ def _wire_item_to_model(item: WireItem, kind: ItemKind) -> MissionItem:
     elif kind is ItemKind.LOITER_UNLIM:
         if float(item.param3) != 0:
             fields["loiter_radius_m"] = abs(float(item.param3))
-    elif kind is ItemKind.LAND and not horizontal and alt == 0.0:
-        fields.pop("alt_m")  # land here: no altitude either
-    return MissionItem(**fields)
+    return MissionItem(**fields)  # (a land/loiter "here" at altitude 0 becomes "no altitude" in the model)
 
 
 def mavlink_to_mission(items: Sequence[MissionItemInt], settings: MissionSettings | None = None) -> Mission:

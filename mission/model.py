@@ -56,6 +56,8 @@ class ItemKind(StrEnum):
 #: Kinds whose position (when they have one) is a point of the flown path.
 PATH_KINDS = frozenset({ItemKind.WAYPOINT, ItemKind.LOITER_UNLIM, ItemKind.LOITER_TURNS, ItemKind.LOITER_TIME,
                         ItemKind.TAKEOFF, ItemKind.LAND})
+#: Kinds for which "no position" means "where the vehicle is, at its current height".
+HERE_ALT_KINDS = frozenset({ItemKind.LAND, ItemKind.LOITER_UNLIM, ItemKind.LOITER_TURNS, ItemKind.LOITER_TIME})
 #: Kinds that end the flown path: nothing after them is flown as a leg.
 END_KINDS = frozenset({ItemKind.RTL, ItemKind.LAND})
 
@@ -164,6 +166,14 @@ class MissionItem:
             value = getattr(self, name)
             if value is not None and value <= 0:
                 raise MissionError(f"{kind.value}.{name} must be > 0 (or left out), got {value}")
+        horizontal = self.ned_m is not None or self.lat_deg is not None
+        if kind is ItemKind.RTL and (horizontal or self.alt_m is not None):
+            raise MissionError("rtl takes no position or altitude (ArduPilot's RTL_ALT decides)")
+        if kind in (ItemKind.TAKEOFF, ItemKind.WAYPOINT) and not horizontal and self.alt_m is None:
+            raise MissionError(f"{kind.value} needs a position or at least alt_m")
+        if kind in HERE_ALT_KINDS and not horizontal and self.alt_m == 0.0:
+            # ArduPilot reads altitude 0 on a land/loiter "here" as "the current altitude": the same as none
+            object.__setattr__(self, "alt_m", None)
 
     @property
     def is_local(self) -> bool:

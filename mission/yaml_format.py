@@ -390,10 +390,6 @@ def _build_item(raw: dict[str, Any], settings: MissionSettings) -> MissionItem:
             raise MissionError("a lat/lon position needs alt_m")
         return MissionItem(kind=kind, lat_deg=float(raw["lat_deg"]), lon_deg=float(raw["lon_deg"]),
                            alt_m=float(alt), alt_frame=frame, **common)
-    if kind is ItemKind.WAYPOINT and alt is None:
-        raise MissionError("a waypoint needs a position (north_m/east_m or lat_deg/lon_deg) or at least alt_m")
-    if kind is ItemKind.RTL and alt is not None:
-        raise MissionError("rtl takes no position or altitude (ArduPilot's RTL_ALT decides)")
     return MissionItem(kind=kind, alt_m=None if alt is None else float(alt), alt_frame=frame, **common)
 
 

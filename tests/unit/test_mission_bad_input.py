@@ -66,7 +66,10 @@ YAML_CASES = [
     ("both positions", "version: 1\nitems:\n  - {type: waypoint, north_m: 1, east_m: 1, lat_deg: 1, lon_deg: 1}\n",
      "give either north_m/east_m or lat_deg/lon_deg, not both"),
     ("waypoint without a position", "version: 1\nitems:\n  - {type: waypoint, alt_m: null}\n",
-     "a waypoint needs a position"),
+     "b.yaml:3:5: items[0]: waypoint needs a position or at least alt_m"),
+    ("rtl with an altitude", "version: 1\nitems:\n  - {type: rtl, alt_m: 30}\n", "rtl takes no position or altitude"),
+    ("takeoff without altitude", "version: 1\nitems:\n  - {type: takeoff, alt_m: null}\n",
+     "takeoff needs a position or at least alt_m"),
     ("loiter_turns without turns", "version: 1\nitems:\n  - {type: loiter_turns}\n", "(loiter_turns) needs turns"),
     ("a date", "version: 1\nname: 2024-01-01\nitems: [{type: rtl}]\n", "name: expected a string or null"),
     ("alias bomb", "a: &a [1,1,1,1,1,1,1,1,1]\nb: &b [*a,*a,*a,*a,*a,*a,*a,*a,*a]\nc: &c [*b,*b,*b,*b,*b,*b,*b,*b,*b]\n"

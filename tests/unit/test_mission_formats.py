@@ -308,3 +308,70 @@ def test_we_read_what_pymavlink_mavwp_writes(tmp_path: Path) -> None:
     assert mission.items[2].hold_s == 5.0 and mission.items[2].lat_deg == -35.3628
     text = path.read_text().replace("QGC WPL 110\n", "QGC WPL 110\n# saved by MAVProxy\n")
     assert loads_mission(text, "c.waypoints").items == mission.items  # comment lines are skipped
+
+
+# --- property: any mission the model holds survives every writer ------------------------------------------
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+_finite = st.floats(-1e4, 1e4, allow_nan=False, allow_infinity=False)
+_positive = st.floats(0.01, 1e3, allow_nan=False, allow_infinity=False)
+_optional_positive = st.none() | _positive
+
+
+@st.composite
+def _items(draw: st.DrawFn, global_only: bool) -> MissionItem:
+    kind = draw(st.sampled_from(list(ItemKind)))
+    fields: dict = {"kind": kind}
+    if kind is not ItemKind.RTL:
+        where = draw(st.sampled_from(["global", "alt"] if global_only else ["local", "global", "alt", "none"]))
+        if where == "none" and kind in (ItemKind.TAKEOFF, ItemKind.WAYPOINT):
+            where = "alt"
+        if where == "local":
+            fields["ned_m"] = (draw(_finite), draw(_finite), draw(_finite))
+        elif where == "global":
+            fields.update(lat_deg=draw(st.floats(-89, 89).filter(lambda v: v != 0)), lon_deg=draw(st.floats(-179, 179)),
+                          alt_m=draw(_finite), alt_frame=draw(st.sampled_from(list(AltFrame))))
+        elif where == "alt":
+            fields.update(alt_m=draw(_finite.filter(lambda v: v != 0)), alt_frame=draw(st.sampled_from(list(AltFrame))))
+    if kind in (ItemKind.WAYPOINT, ItemKind.LOITER_TIME):
+        fields["hold_s"] = draw(st.floats(0, 1e3))
+    if kind is ItemKind.WAYPOINT:
+        fields["acceptance_radius_m"] = draw(_optional_positive)
+    if kind in (ItemKind.LOITER_TIME, ItemKind.LOITER_TURNS, ItemKind.LOITER_UNLIM):
+        fields["loiter_radius_m"] = draw(_optional_positive)
+    if kind is ItemKind.LOITER_TURNS:
+        fields["turns"] = draw(st.floats(0, 100))
+    fields["speed_mps"] = draw(_optional_positive)
+    return MissionItem(**fields)
+
+
+@st.composite
+def _missions(draw: st.DrawFn, global_only: bool = False) -> Mission:
+    # (home at exactly 0/0 reads back as "no home yet", which is what ArduPilot's zeros mean)
+    origin = Origin(draw(st.floats(-80, 80).filter(lambda v: v != 0)), draw(st.floats(-179, 179)),
+                    draw(st.floats(-100, 3000)))
+    name = draw(st.none() | st.text(max_size=30))
+    box = draw(_positive)
+    items = draw(st.lists(_items(global_only), min_size=1, max_size=8))
+    return Mission(items=items, origin=origin, name=name,
+                   settings=MissionSettings(bounding_box_m=box, default_alt_m=draw(_finite), speed_mps=draw(_positive),
+                                            acceptance_radius_m=draw(_positive)))
+
+
+@settings(max_examples=120, deadline=None)
+@given(_missions())
+def test_any_mission_survives_yaml(mission: Mission) -> None:
+    from mission.yaml_format import dumps_yaml, loads_yaml
+
+    assert loads_yaml(dumps_yaml(mission), "p.yaml") == mission
+
+
+@settings(max_examples=120, deadline=None)
+@given(_missions(global_only=True))
+def test_any_global_mission_survives_waypoints(mission: Mission) -> None:
+    from mission.gcs_formats import dumps_waypoints, loads_waypoints
+
+    back = loads_waypoints(dumps_waypoints(mission), "p.waypoints")
+    assert back.items == mission.items and back.origin == mission.origin
