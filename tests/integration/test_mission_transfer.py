@@ -453,3 +453,32 @@ def test_cli_interrupted_upload_is_reported_as_failed() -> None:
         assert len(peer.stored) == 1  # the vehicle kept nothing of it
     finally:
         peer.close()
+
+
+def test_upload_while_another_client_uploads_is_denied_by_name(vehicle: ScriptedVehicle) -> None:
+    port = vehicle.conn.port.getsockname()[1]
+    other = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=254, source_component=190,
+                                       dialect="ardupilotmega")
+    conn = _client_connection(port)
+    try:
+        other.mav.mission_count_send(1, 1, 5)  # another GCS starts an upload and then goes quiet
+        deadline = time.monotonic() + 5
+        while not vehicle.receiving and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert vehicle.receiving
+        with pytest.raises(MissionTransferError, match="upload refused by the vehicle: MAV_MISSION_DENIED") as info:
+            MissionClient(conn, item_timeout_s=0.5, retries=2, deadline_s=5).upload(_square(), home=HOME)
+        assert info.value.result_name == "MAV_MISSION_DENIED"
+        with pytest.raises(MissionTransferError, match="MAV_MISSION_DENIED"):
+            MissionClient(conn, item_timeout_s=0.5, retries=2, deadline_s=5).download()
+    finally:
+        other.close()
+        conn.close()
+
+
+def test_legacy_mission_item_answers_are_scaled() -> None:
+    from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+    msg = mavlink.MAVLink_mission_item_message(255, 190, 3, 3, 16, 0, 1, 2.0, 1.0, 0, 0, -35.3632621, 149.1652374, 10)
+    item = MissionItemInt.from_message(msg)
+    assert (item.x, item.y, item.z, item.param1) == (-353632621, 1491652374, 10.0, 2.0)
