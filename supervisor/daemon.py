@@ -91,6 +91,8 @@ class Daemon:
     # -- run ------------------------------------------------------------------------------------------------
     async def run(self) -> int:
         self.load_static()
+        # the I/O thread hands each datagram to this loop; a short GIL switch interval bounds that hand-over
+        sys.setswitchinterval(0.0005)
         loop = asyncio.get_running_loop()
         lcfg = self.config.link
         self.telemetry = Telemetry(target_system=lcfg["target_system"], target_component=lcfg["target_component"])

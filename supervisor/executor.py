@@ -108,6 +108,7 @@ class Executor:
         self._position_event = asyncio.Event()
         self._heartbeat_event = asyncio.Event()
         self._telemetry_count = 0
+        self._position_seen = False
         self.latencies_us: list[float] = []
         self.inference_us: list[float] = []
         vehicle.add_listener(self.on_message)
@@ -117,14 +118,6 @@ class Executor:
         kind = msg.get_type()
         if kind == "LOCAL_POSITION_NED":
             self._position_event.set()
-            if self.flight_log is not None and self.state in (State.FLYING, State.TAKEOFF):
-                self._telemetry_count += 1
-                if self._telemetry_count % self.config.log["telemetry_every"] == 0:
-                    t = self.telemetry
-                    self.flight_log.write("telemetry", t.position_boot_ms / 1000.0, leg=self.leg_index,
-                                          position_ned_m=t.position_ned_m, velocity_ned_mps=t.velocity_ned_mps,
-                                          euler_rad=t.euler_rad, rates_body_radps=t.rates_body_radps,
-                                          mode=mode_name(t.mode))
         elif kind == "HEARTBEAT":
             self._heartbeat_event.set()
             mode = self.telemetry.mode
@@ -224,6 +217,7 @@ class Executor:
         self.legs, self.leg_index, self.last_error, self.last_outcome = [], -1, "", ""
         self.latencies_us.clear()
         self.inference_us.clear()
+        self._position_seen = False
         try:
             self.flight_log = FlightLog(self.config.log["flight_dir"])
         except OSError as exc:
@@ -415,8 +409,23 @@ class Executor:
                                  f"{self.flight_cfg['takeoff_timeout_s']:.0f} s")
 
     # -- legs ------------------------------------------------------------------------------------------------
+    def _log_telemetry(self) -> None:
+        """The flight log's telemetry record, written after the setpoint went out (off the latency path)."""
+        if self.flight_log is None:
+            return
+        self._telemetry_count += 1
+        if self._telemetry_count % self.config.log["telemetry_every"]:
+            return
+        t = self.telemetry
+        self.flight_log.write("telemetry", t.position_boot_ms / 1000.0, leg=self.leg_index,
+                              position_ned_m=t.position_ned_m, velocity_ned_mps=t.velocity_ned_mps,
+                              euler_rad=t.euler_rad, rates_body_radps=t.rates_body_radps, mode=mode_name(t.mode))
+
     async def _next_position(self) -> None:
         """Wait for a fresh LOCAL_POSITION_NED; stale telemetry (wall clock) is a lost link."""
+        if self._position_seen:
+            self._log_telemetry()
+        self._position_seen = True
         timeout_s = self.flight_cfg["telemetry_timeout_s"]
         self._position_event.clear()
         try:
@@ -478,6 +487,7 @@ class Executor:
     def _command(self, leg: Any, limits: GuardLimits, prev_offset: np.ndarray | None, dt_s: float,
                  boot: int) -> np.ndarray | None:
         """One setpoint: observation → policy → guard → SET_POSITION_TARGET_LOCAL_NED. Returns the offset."""
+        t_start = time.perf_counter()
         t = self.telemetry
         target = leg.target_ned_m
         obs = action = None
@@ -508,6 +518,7 @@ class Executor:
         if not (self._commanding and t.mode == GUIDED):
             return prev_offset
         self.vehicle.send_position_target(verdict.setpoint_ned_m, self._yaw_hold_rad, boot)
+        compute_us = (time.perf_counter() - t_start) * 1e6
         latency_us = (time.monotonic() - t.position_rx) * 1e6
         self.latencies_us.append(latency_us)
         if self.flight_log is not None:
@@ -515,7 +526,8 @@ class Executor:
                                   offset_ned_m=verdict.offset_ned_m, setpoint_ned_m=verdict.setpoint_ned_m,
                                   target_ned_m=target, position_ned_m=t.position_ned_m,
                                   cross_track_m=leg.cross_track_m(t.position_ned_m),
-                                  guarded=bool(verdict.events), latency_us=round(latency_us, 1))
+                                  guarded=bool(verdict.events), latency_us=round(latency_us, 1),
+                                  compute_us=round(compute_us, 1))
         return verdict.offset_ned_m
 
     # -- endings ---------------------------------------------------------------------------------------------

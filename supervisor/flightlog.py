@@ -19,6 +19,8 @@ import numpy as np
 
 def _jsonable(value: Any) -> Any:
     if isinstance(value, np.ndarray):
+        if value.dtype.kind == "f" and np.all(np.isfinite(value)):
+            return np.round(value.astype(np.float64), 6).tolist()  # the common case, without recursion
         return [_jsonable(v) for v in value.tolist()]
     if isinstance(value, float | np.floating):
         f = float(value)

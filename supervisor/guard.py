@@ -8,6 +8,7 @@ corridor. It is pure (no I/O, no clock), so it is tested exhaustively on its own
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -35,22 +36,31 @@ class GuardVerdict:
     events: list[str] = field(default_factory=list)
 
 
+def _closest_on_segment(p: tuple[float, ...], a: tuple[float, ...], b: tuple[float, ...]) -> tuple[float, ...]:
+    # plain floats: numpy's per-call overhead dominates for 3-vectors, and this runs at every setpoint
+    ab = (b[0] - a[0], b[1] - a[1], b[2] - a[2])
+    denom = ab[0] * ab[0] + ab[1] * ab[1] + ab[2] * ab[2]
+    if denom == 0.0:
+        return a
+    t = ((p[0] - a[0]) * ab[0] + (p[1] - a[1]) * ab[1] + (p[2] - a[2]) * ab[2]) / denom
+    t = min(max(t, 0.0), 1.0)
+    return (a[0] + t * ab[0], a[1] + t * ab[1], a[2] + t * ab[2])
+
+
+def _dist(p: tuple[float, ...], q: tuple[float, ...]) -> float:
+    return math.sqrt((p[0] - q[0]) ** 2 + (p[1] - q[1]) ** 2 + (p[2] - q[2]) ** 2)
+
+
+def _vec(x: np.ndarray) -> tuple[float, ...]:
+    if isinstance(x, np.ndarray) and x.ndim == 1:
+        return tuple(x.astype(float, copy=False).tolist())
+    return tuple(float(v) for v in np.asarray(x, float).reshape(-1))
+
+
 def distance_to_segment_m(point_ned_m: np.ndarray, start_ned_m: np.ndarray, end_ned_m: np.ndarray) -> float:
     """Shortest distance from a point to the segment start→end (3-D)."""
-    p = np.asarray(point_ned_m, float)
-    a = np.asarray(start_ned_m, float)
-    b = np.asarray(end_ned_m, float)
-    ab = b - a
-    denom = float(ab @ ab)
-    t = 0.0 if denom == 0.0 else min(max(float((p - a) @ ab) / denom, 0.0), 1.0)
-    return float(np.linalg.norm(p - (a + t * ab)))
-
-
-def _closest_on_segment(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    ab = b - a
-    denom = float(ab @ ab)
-    t = 0.0 if denom == 0.0 else min(max(float((p - a) @ ab) / denom, 0.0), 1.0)
-    return a + t * ab
+    p, a, b = _vec(point_ned_m), _vec(start_ned_m), _vec(end_ned_m)
+    return _dist(p, _closest_on_segment(p, a, b))
 
 
 def guard_setpoint(
@@ -73,42 +83,40 @@ def guard_setpoint(
     :param dt_s: autopilot seconds since that previous setpoint (>= 0).
     :param limits: the limits; see ``GuardLimits``.
     """
-    start = np.asarray(leg_start_ned_m, float)
-    target = np.asarray(leg_target_ned_m, float)
-    vehicle = np.asarray(vehicle_ned_m, float)
+    start, target, vehicle = _vec(leg_start_ned_m), _vec(leg_target_ned_m), _vec(vehicle_ned_m)
     zero = np.zeros(3)
-    if not np.all(np.isfinite(vehicle)):
+    if not all(math.isfinite(v) for v in vehicle):
         return GuardVerdict(None, zero, events=["no finite vehicle position: nothing sent"])
-    off_leg_m = distance_to_segment_m(vehicle, start, target)
+    off_leg_m = _dist(vehicle, _closest_on_segment(vehicle, start, target))
     if off_leg_m > limits.corridor_half_width_m:
         return GuardVerdict(None, zero, brake=True, events=[
             f"corridor breach: vehicle {off_leg_m:.2f} m from its leg (limit {limits.corridor_half_width_m:.2f} m)"])
     events: list[str] = []
     fallback = False
-    candidate = np.asarray(candidate_ned_m, float)
-    if candidate.shape != (3,) or not np.all(np.isfinite(candidate)):
+    candidate = _vec(candidate_ned_m)
+    if len(candidate) != 3 or not all(math.isfinite(v) for v in candidate):
         events.append("non-finite setpoint from the policy: flying the plain leg target")
-        candidate = target.copy()
+        candidate = target
         fallback = True
-    offset = candidate - target
     reach = limits.max_offset_m
-    clipped = np.clip(offset, -reach, reach)
-    if np.any(np.abs(clipped - offset) > 1e-9):
-        events.append(f"offset {np.round(offset, 3).tolist()} m clipped to the policy's reach ±{reach:.2f} m")
-    offset = clipped
+    raw = [c - t for c, t in zip(candidate, target, strict=True)]
+    offset = [min(max(o, -reach), reach) for o in raw]
+    if any(abs(o - r) > 1e-9 for o, r in zip(offset, raw, strict=True)):
+        events.append(f"offset {[round(r, 3) for r in raw]} m clipped to the policy's reach ±{reach:.2f} m")
     if previous_offset_ned_m is not None:
-        prev = np.asarray(previous_offset_ned_m, float)
+        prev = _vec(previous_offset_ned_m)
         max_step = limits.max_offset_rate_mps * max(dt_s, 0.0)
-        step = offset - prev
-        step_norm = float(np.linalg.norm(step))
+        step = [o - p for o, p in zip(offset, prev, strict=True)]
+        step_norm = math.sqrt(sum(d * d for d in step))
         if step_norm > max_step:
-            offset = prev + step * (max_step / step_norm)
+            offset = [p + d * (max_step / step_norm) for p, d in zip(prev, step, strict=True)]
             events.append(f"offset change {step_norm:.2f} m rate-limited to {max_step:.2f} m")
-    setpoint = target + offset
+    setpoint = tuple(t + o for t, o in zip(target, offset, strict=True))
     nearest = _closest_on_segment(setpoint, start, target)
-    out_m = float(np.linalg.norm(setpoint - nearest))
+    out_m = _dist(setpoint, nearest)
     if out_m > limits.corridor_half_width_m:
-        setpoint = nearest + (setpoint - nearest) * (limits.corridor_half_width_m / out_m)
-        offset = setpoint - target
+        k = limits.corridor_half_width_m / out_m
+        setpoint = tuple(n + (s - n) * k for s, n in zip(setpoint, nearest, strict=True))
+        offset = [s - t for s, t in zip(setpoint, target, strict=True)]
         events.append(f"setpoint pulled into the corridor ({out_m:.2f} m > {limits.corridor_half_width_m:.2f} m)")
-    return GuardVerdict(setpoint, offset, fallback=fallback, events=events)
+    return GuardVerdict(np.array(setpoint), np.array(offset), fallback=fallback, events=events)

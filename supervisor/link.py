@@ -325,6 +325,7 @@ class MavLink:
         self._sink: MessageSink | None = None
         self._loop: Any = None
         self._next_link_id = 1
+        self._live_datagram: Transport | None = None  # the open UDP transport, written to directly
 
     # codec ---------------------------------------------------------------------------------------------
     def _tx_sink(self) -> _TxBuffer:
@@ -352,6 +353,18 @@ class MavLink:
         self.mav.send(msg)
 
     def _enqueue(self, data: bytes) -> None:
+        transport = self._live_datagram
+        if transport is not None:
+            # UDP: a non-blocking sendto straight from the caller saves a thread hop (and a GIL hand-over);
+            # it never blocks, and the queue below keeps order only matters for stream transports
+            try:
+                with self._tx_lock:
+                    transport.write(data)
+                self.stats.tx_messages += 1
+                return
+            except OSError:
+                self.stats.tx_dropped += 1
+                return
         with self._tx_lock:
             if len(self._tx_queue) == self._tx_queue.maxlen:
                 self.stats.tx_dropped += 1
@@ -411,6 +424,9 @@ class MavLink:
                 continue
             self.stats.connected = True
             self.stats.connects += 1
+            if transport.datagram:
+                self._flush(transport, final=True)
+                self._live_datagram = transport
             log.info("link: %s open (connection %d)", self.endpoint, self.stats.connects)
             opened = time.monotonic()
             try:
@@ -422,6 +438,7 @@ class MavLink:
                 self._stop.wait(backoff_s)
                 backoff_s = min(backoff_s * 2, self.max_backoff_s)
             finally:
+                self._live_datagram = None
                 self.stats.connected = False
                 self._flush(transport, final=True)
                 transport.close()
