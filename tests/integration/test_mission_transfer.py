@@ -49,7 +49,7 @@ class ScriptedVehicle(threading.Thread):
 
     def __init__(self, port: int, resend_s: float = 0.25, cancel_s: float = 8.0, max_items: int = 700,
                  refuse_command: int | None = None, silent: bool = False, corrupt_last: bool = False,
-                 mute_after: int | None = None) -> None:
+                 mute_after: int | None = None, request_int: bool = False) -> None:
         super().__init__(daemon=True)
         self.conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=1, source_component=1,
                                                dialect="ardupilotmega")
@@ -61,6 +61,7 @@ class ScriptedVehicle(threading.Thread):
         self.corrupt_last = corrupt_last  # store the last item with a wrong altitude (a faulty vehicle)
         self.mute_after = mute_after  # stop answering mission messages after this many (a link that dies)
         self.mission_messages = 0
+        self.request_int = request_int  # ask with MISSION_REQUEST_INT (PX4, newer firmware) instead of ArduPilot's
         self.stored: list[MissionItemInt] = [self._home()]
         self.receiving = False
         self.buffer: list[MissionItemInt] = []
@@ -82,7 +83,8 @@ class ScriptedVehicle(threading.Thread):
         self.conn.mav.mission_ack_send(msg.get_srcSystem(), msg.get_srcComponent(), result)
 
     def _request(self) -> None:
-        self.conn.mav.mission_request_send(self.dest[0], self.dest[1], self.request_i)
+        send = self.conn.mav.mission_request_int_send if self.request_int else self.conn.mav.mission_request_send
+        send(self.dest[0], self.dest[1], self.request_i)
         self.last_request = time.monotonic()
 
     def run(self) -> None:
@@ -243,9 +245,9 @@ def _client_connection(port: int) -> object:
                                       dialect="ardupilotmega")
 
 
-@pytest.fixture
-def vehicle():
-    peer = ScriptedVehicle(free_udp_port())
+@pytest.fixture(params=["MISSION_REQUEST", "MISSION_REQUEST_INT"])
+def vehicle(request: pytest.FixtureRequest):
+    peer = ScriptedVehicle(free_udp_port(), request_int=request.param == "MISSION_REQUEST_INT")
     peer.start()
     yield peer
     peer.close()

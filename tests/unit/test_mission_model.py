@@ -132,3 +132,14 @@ def test_path_takeoff_climbs_and_land_ends() -> None:
     assert [i for i, _ in path] == [0, 1, 2]
     np.testing.assert_allclose(path[0][1], [0, 0, -10])
     np.testing.assert_allclose(path[2][1], [10, 10, -10])  # land: fly over at the current height, then descend
+
+
+def test_every_mission_result_has_its_name() -> None:
+    from mission.transfer import MissionTransferError, mission_result_name
+
+    names = [mission_result_name(r) for r in range(16)]
+    assert names[0] == "MAV_MISSION_ACCEPTED" and names[4] == "MAV_MISSION_NO_SPACE"
+    assert names[13] == "MAV_MISSION_INVALID_SEQUENCE" and names[15] == "MAV_MISSION_OPERATION_CANCELLED"
+    assert all(n.startswith("MAV_MISSION_") for n in names) and len(set(names)) == 16
+    assert mission_result_name(99) == "MAV_MISSION_RESULT 99"
+    assert MissionTransferError("x", 14).result_name == "MAV_MISSION_DENIED"
