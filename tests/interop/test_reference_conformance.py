@@ -410,8 +410,11 @@ def test_param_read_replies(session, reference):
         assert pv.param_id == name
         assert pv.param_index == 65535, f"{name}: PARAM_REQUEST_READ answered with index {pv.param_index}"
         assert pv.param_type == ref[name]["param_type"], f"{name}: type {pv.param_type}"
-        assert pv.param_value == pytest.approx(ref[name]["param_value"]), name
         assert pv.param_count == session.data["param_list"][0].param_count
+        listed = {m.param_id: m.param_value for m in session.data["param_list"]}
+        assert pv.param_value == pytest.approx(listed[name]), f"{name}: read and list disagree"
+    # GUID_TIMEOUT is protocol behaviour (3 s, as ArduPilot); gains such as PSC_POSXY_P are the simulator's tuning
+    assert session.data["read_guid"].param_value == pytest.approx(ref["GUID_TIMEOUT"]["param_value"])
 
 
 def test_param_list_indexing(session, reference):
