@@ -142,38 +142,42 @@ class TimingRelay:
         self.setpoints = 0
         self.positions = 0
         self._stop = threading.Event()
-        self._threads = [threading.Thread(target=self._pump, args=(True,), daemon=True),
-                         threading.Thread(target=self._pump, args=(False,), daemon=True)]
+        self._threads = [threading.Thread(target=self._pump, daemon=True)]
         for t in self._threads:
             t.start()
 
-    def _pump(self, from_daemon: bool) -> None:
-        sock = self.down if from_daemon else self.up
+    def _pump(self) -> None:
+        """One thread, select() over both sockets: no GIL hand-overs inside the relay distort the figure."""
+        import select
+
         codec = self._mavlink2.MAVLink(None)
         codec.robust_parsing = True
         while not self._stop.is_set():
-            try:
-                data, addr = sock.recvfrom(65535)
-            except (TimeoutError, OSError):
-                continue
-            now = time.perf_counter()
-            if from_daemon:
-                self.daemon = addr
-                self.up.sendto(data, self.upstream)
-            elif self.daemon is not None:
-                self.down.sendto(data, self.daemon)
+            readable, _, _ = select.select([self.down, self.up], [], [], 0.05)
+            for sock in readable:
+                try:
+                    data, addr = sock.recvfrom(65535)
+                except OSError:
+                    continue
                 now = time.perf_counter()
-            codec.buf, codec.buf_index = bytearray(), 0
-            for m in codec.parse_buffer(data) or []:
-                kind = m.get_type()
-                if not from_daemon and kind == "LOCAL_POSITION_NED":
-                    self.last_position_t = now
-                    self.positions += 1
-                elif from_daemon and kind == "SET_POSITION_TARGET_LOCAL_NED":
-                    self.setpoints += 1
-                    if self.last_position_t is not None:
-                        self.latencies_us.append((now - self.last_position_t) * 1e6)
-                        self.last_position_t = None
+                from_daemon = sock is self.down
+                if from_daemon:
+                    self.daemon = addr
+                    self.up.sendto(data, self.upstream)
+                elif self.daemon is not None:
+                    self.down.sendto(data, self.daemon)
+                    now = time.perf_counter()
+                codec.buf, codec.buf_index = bytearray(), 0
+                for m in codec.parse_buffer(data) or []:
+                    kind = m.get_type()
+                    if not from_daemon and kind == "LOCAL_POSITION_NED":
+                        self.last_position_t = now
+                        self.positions += 1
+                    elif from_daemon and kind == "SET_POSITION_TARGET_LOCAL_NED":
+                        self.setpoints += 1
+                        if self.last_position_t is not None:
+                            self.latencies_us.append((now - self.last_position_t) * 1e6)
+                            self.last_position_t = None
 
     def echo_baseline_us(self, n: int = 500) -> list[float]:
         """Round trip relay -> echo thread -> relay over loopback: what the relay itself costs."""
@@ -343,21 +347,24 @@ def main() -> int:
     print(f"cold start to READY=1: median {start['ready_s']:.3f} s (max {start['ready_max_s']:.3f} s); baseline "
           f"`python -c pass` {start['python_pass_s']:.3f} s   goal <= 1.5 s: "
           f"{'met' if start['ready_max_s'] <= 1.5 else 'NOT met'}", flush=True)
-    lat = fly_and_measure(speedup=5.0, steps_u=1, window_s=10.0, label="latency")
+    sys.setswitchinterval(0.0005)
+    lat = fly_and_measure(speedup=1.0, steps_u=1, window_s=10.0, label="latency", telemetry_hz=50.0)
     sample = np.array(lat["latencies_us"])
     echo = np.array(lat["echo_us"])
     p50, p99 = np.percentile(sample, [50, 99]) if len(sample) else (np.nan, np.nan)
     e50, e99 = np.percentile(echo, [50, 99])
     print(f"telemetry -> setpoint latency (LOCAL_POSITION_NED out of the relay to SET_POSITION_TARGET back, "
           f"n={len(sample)}, {lat['setpoint_rate_hz']:.0f} setpoints/s): p50 {p50 / 1000:.3f} ms, p99 "
-          f"{p99 / 1000:.3f} ms; baseline bare UDP echo round trip p50 {e50 / 1000:.3f} ms, p99 {e99 / 1000:.3f} ms"
+          f"{p99 / 1000:.3f} ms (50 Hz telemetry, a setpoint on each); baseline bare UDP echo round trip "
+          f"p50 {e50 / 1000:.3f} ms, p99 {e99 / 1000:.3f} ms"
           f"   goal p99 <= 2 ms: {'met' if p99 <= 2000 else 'NOT met'}", flush=True)
     inside = np.array(lat["inside_us"])
     if len(inside):
         i50, i99 = np.percentile(inside, [50, 99])
-        print(f"  of which inside the daemon (I/O thread receipt to send, from its flight log, n={len(inside)}): "
-              f"p50 {i50 / 1000:.3f} ms, p99 {i99 / 1000:.3f} ms; telemetry arrived at "
-              f"{lat['position_rate_hz']:.0f} Hz", flush=True)
+        c50, c99 = np.percentile(np.array(lat["compute_us"]), [50, 99])
+        print(f"  inside the daemon (from its flight log, n={len(inside)}): I/O-thread receipt to send p50 "
+              f"{i50 / 1000:.3f} ms, p99 {i99 / 1000:.3f} ms; of which observation+policy+guard+encode p50 "
+              f"{c50 / 1000:.3f} ms, p99 {c99 / 1000:.3f} ms", flush=True)
     cpu = fly_and_measure(speedup=1.0, steps_u=10, window_s=10.0, label="cpu")
     print(f"CPU while flying at {cpu['setpoint_rate_hz']:.1f} Hz setpoints (20 Hz telemetry, real time): "
           f"{cpu['cpu_flying'] * 100:.1f} % of one core; baseline the same daemon idle {cpu['cpu_idle'] * 100:.1f} %",
