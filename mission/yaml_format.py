@@ -322,17 +322,33 @@ def loads_yaml(text: str, source: str = "<yaml>") -> Mission:
     if not isinstance(data, dict):
         raise MissionError(f"{_where(source, marks, ())}: expected a mapping with 'version' and 'items', "
                            f"got {_describe(data)}")
-    error = jsonschema.exceptions.best_match(_VALIDATOR.iter_errors(data), key=_error_order)
-    if error is not None:
-        raise MissionError(_schema_message(error, source, marks))
+    errors = list(_VALIDATOR.iter_errors(data))
+    if errors:
+        # the first problem in file order (what someone fixing the file top-down wants), most relevant first
+        first = min(errors, key=lambda e: (_error_mark(e, marks), _irrelevance(e)))
+        raise MissionError(_schema_message(first, source, marks))
     _check_finite(data, (), source, marks)
     return _build(data, source, marks)
 
 
-def _error_order(error: jsonschema.ValidationError) -> tuple:
-    # earliest place in the file first, then jsonschema's own relevance
-    path = tuple(error.absolute_path)
-    return (-len(path),) + jsonschema.exceptions.relevance(error)
+def _error_mark(error: jsonschema.ValidationError, marks: _Marks) -> tuple[int, int]:
+    """Where in the file an error is (the same place its message names)."""
+    path: _Path = tuple(error.absolute_path)
+    if error.validator == "additionalProperties" and isinstance(error.instance, dict):
+        extra = sorted(set(error.instance) - set(error.schema.get("properties", {})))
+        if extra:
+            return marks.at(path + (extra[0],), key=True) or (0, 0)
+    if error.validator == "dependentRequired" and isinstance(error.instance, dict):
+        keys = [k for k in error.validator_value if k in error.instance]
+        if keys:
+            return marks.at(path + (keys[0],), key=True) or (0, 0)
+    return marks.at(path) or (0, 0)
+
+
+def _irrelevance(error: jsonschema.ValidationError) -> int:
+    # at one place, a wrong type says more than the bounds that follow from it
+    order = ["type", "enum", "const", "required", "additionalProperties", "dependentRequired"]
+    return order.index(error.validator) if error.validator in order else len(order)
 
 
 def _build(data: dict[str, Any], source: str, marks: _Marks) -> Mission:

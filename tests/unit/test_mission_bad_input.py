@@ -257,3 +257,16 @@ def test_fuzz_yaml_structures(top: dict, items: list) -> None:
     doc.setdefault("version", 1)
     doc["items"] = items
     _only_mission_errors(yaml.safe_dump(doc), "f.yaml")
+
+
+def test_the_first_problem_in_file_order_is_reported() -> None:
+    text = ("version: 1\nitems:\n  - {type: waypoint, north_m: 1, east_m: 2}\n"
+            "  - {type: waypoint, north_m: x, east_m: 2}\n  - {type: waypoint, lat_deg: 99, lon_deg: 2}\nbogus: 1\n")
+    expected = ["b.yaml:4:31: items[1].north_m: expected a number, got text 'x'",
+                "b.yaml:5:31: items[2].lat_deg: expected a number <= 90, got number 99",
+                "b.yaml:6:1: bogus: unknown field"]
+    for message in expected:  # fix one problem after the other, as an operator would
+        with pytest.raises(MissionError) as info:
+            loads_mission(text, "b.yaml")
+        assert str(info.value).startswith(message)
+        text = text.replace("north_m: x", "north_m: 3") if "north_m" in message else text.replace("99", "9")
