@@ -51,6 +51,10 @@ class EpisodeConfig:
     :param start_yaw_rad: initial yaw uniform in +-this (0: always facing north, as in the paper)
     :param params: ArduPilot-named autopilot parameters overriding the simulator defaults
     :param check_every: physics steps between termination checks (1 = every step; must divide steps_u)
+    :param keep_autopilot_state: False (the paper): every episode starts with the autopilot's integrators
+        and filters zeroed. True: the teleport to the next start keeps them, so a policy trains against an
+        autopilot that has already trimmed out the wind, as in a mission's later legs and in real flight
+        (a vehicle hovers in the wind before its mission starts).
     """
 
     contract: Contract = field(default_factory=Contract)
@@ -60,6 +64,7 @@ class EpisodeConfig:
     start_yaw_rad: float = 0.0
     params: Mapping[str, float] = field(default_factory=dict)
     check_every: int = 1
+    keep_autopilot_state: bool = False
 
     def __post_init__(self) -> None:
         if not math.isclose(self.reward.bounding_box_m, self.contract.bounding_box_m):
@@ -133,6 +138,7 @@ class LegBatch:
         self._end_obs = np.zeros((n, 12), dtype=np.float32)
         # False: the paper's per-axis box bound (training). True: a corridor around each leg (chained legs)
         self.corridor_bounds = False
+        self._spawned = np.zeros(n, dtype=bool)  # a vehicle's first spawn always starts from a zeroed autopilot
 
     # -- legs ----------------------------------------------------------------------------------------------
     @property
@@ -156,8 +162,9 @@ class LegBatch:
         self._boundary_elapsed[mask] = 0.0
 
     def spawn_training(self, idx: Any, rng: np.random.Generator) -> None:
-        """Teleport the selected vehicles to a random training start (airborne, autopilot reset, as the paper's
-        episodes begin), draw their wind, and begin a leg to the training target."""
+        """Teleport the selected vehicles to a random training start (airborne; the autopilot reset as the
+        paper's episodes begin, unless config.keep_autopilot_state), draw their wind, and begin a leg to the
+        training target."""
         mask = _as_mask(idx, self.n)
         k = int(mask.sum())
         if k == 0:
@@ -171,7 +178,8 @@ class LegBatch:
         where = np.flatnonzero(mask)
         start = TRAINING_TARGET_NED_M + offset
         self.sim.reset(where, position_ned_m=start, velocity_ned_mps=velocity, yaw_rad=yaw, airborne=True,
-                       reset_controller=True)
+                       reset_controller=not (cfg.keep_autopilot_state and self._spawned[where].all()))
+        self._spawned[where] = True
         self.sim.set_wind(where, force_n=force_n, from_heading_rad=heading_rad)
         if cfg.wind.gusts_rms_n > 0:
             self.sim.set_turbulence(where, intensity=cfg.wind.gusts_rms_n)

@@ -53,6 +53,8 @@ def _add_ppo_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--steps-u", type=int, default=31, help="physics steps (10 ms) per action " + from_defaults)
     p.add_argument("--start-speed", type=float, default=1.5, help="episode start velocity uniform in +-this per "
                    "axis, m/s " + from_defaults)
+    p.add_argument("--keep-autopilot-state", action="store_true", help="start each episode with the autopilot's "
+                   "integrators as the previous episode left them (trimmed for the wind), not zeroed (the paper)")
     p.add_argument("--param", action="append", metavar="NAME=VALUE",
                    help="autopilot parameter override (ArduPilot name and units), repeatable")
     p.add_argument("--params-file", help="autopilot parameters from an ArduPilot .parm file")
@@ -72,7 +74,7 @@ def _settings(args: argparse.Namespace, timesteps: int) -> object:
                          learning_rate=args.learning_rate, n_epochs=args.epochs, gamma=args.gamma,
                          ent_coef=args.ent_coef, log_std_init=args.log_std_init, bounding_box_m=args.box,
                          scaling_factor=args.scaling_factor, steps_u=args.steps_u, params=params,
-                         start_speed_mps=args.start_speed)
+                         start_speed_mps=args.start_speed, keep_autopilot_state=args.keep_autopilot_state)
 
 
 def _cmd_train(args: argparse.Namespace) -> int:

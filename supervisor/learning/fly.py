@@ -83,7 +83,7 @@ class RunResult:
 
 def fly(runs: Sequence[RunSpec], controller: Controller, config: EpisodeConfig, *, seed: int = 0,
         v_max_mps: float | None = None, a_max_mpss: float | None = None, track_every: int = 10,
-        max_time_s: float | None = None) -> list[RunResult]:
+        max_time_s: float | None = None, settle_s: float = 8.0) -> list[RunResult]:
     """Fly every run at once on one BatchSim; returns one result per run (same order).
 
     :param runs: the flights
@@ -94,6 +94,9 @@ def fly(runs: Sequence[RunSpec], controller: Controller, config: EpisodeConfig, 
     :param a_max_mpss: acceleration for the kinematic minimum (default WPNAV_ACCEL)
     :param track_every: keep every k-th physics step of each track
     :param max_time_s: hard stop (default: every leg timing out, plus one second)
+    :param settle_s: before the run, every vehicle hovers this long at its start in its initial wind, then is
+        put back to its start state with the autopilot state kept: the integrators have trimmed out the wind,
+        as for a real vehicle that took off and hovered before its mission (0: start from a zeroed autopilot)
     """
     n = len(runs)
     batch = LegBatch(n, config, seed=seed)
@@ -102,11 +105,16 @@ def fly(runs: Sequence[RunSpec], controller: Controller, config: EpisodeConfig, 
     params = sim.params
     v_max = v_max_mps if v_max_mps is not None else params.get("WPNAV_SPEED", 300.0) / 100.0
     a_max = a_max_mpss if a_max_mpss is not None else params.get("WPNAV_ACCEL", 250.0) / 100.0
-    sim.reset(None, position_ned_m=np.array([r.position_ned_m for r in runs], float),
-              velocity_ned_mps=np.array([r.velocity_ned_mps for r in runs], float), yaw_rad=0.0, airborne=True,
-              reset_controller=True)
+    start_pos = np.array([r.position_ned_m for r in runs], float)
     sim.set_wind(None, force_n=np.array([r.force_n for r in runs], float),
                  from_heading_rad=np.array([r.from_heading_rad for r in runs], float))
+    if settle_s > 0:
+        sim.reset(None, position_ned_m=start_pos, velocity_ned_mps=np.zeros((n, 3)), yaw_rad=0.0, airborne=True,
+                  reset_controller=True)
+        sim.set_target(None, position_ned_m=start_pos)
+        sim.step(int(round(settle_s / sim.dt_s)))
+    sim.reset(None, position_ned_m=start_pos, velocity_ned_mps=np.array([r.velocity_ned_mps for r in runs], float),
+              yaw_rad=0.0, airborne=True, reset_controller=settle_s <= 0)
     leg_k = np.zeros(n, dtype=np.int64)
     n_legs = np.array([len(r.legs) for r in runs])
     if np.any(n_legs == 0):

@@ -49,6 +49,8 @@ class TrainSettings:
     :param params: ArduPilot-named autopilot parameters overriding the simulator defaults
     :param net_width: hidden width (paper: 128), two layers, tanh
     :param start_speed_mps: initial velocity of an episode uniform in +-this per axis (paper: 1.5)
+    :param keep_autopilot_state: episodes start with the autopilot's integrators as the last episode left
+        them (trimmed for the wind) instead of zeroed (the paper); see EpisodeConfig
     """
 
     wind: str = "0"
@@ -70,6 +72,7 @@ class TrainSettings:
     params: dict[str, float] = field(default_factory=dict)
     net_width: int = 128
     start_speed_mps: float = 1.5
+    keep_autopilot_state: bool = False
 
     def __post_init__(self) -> None:
         problems = []
@@ -94,7 +97,7 @@ class TrainSettings:
     def episode_config(self) -> EpisodeConfig:
         return EpisodeConfig(contract=self.contract(), reward=RewardConfig(bounding_box_m=self.bounding_box_m),
                              wind=WindSpec.parse(self.wind, self.gusts_rms_n), params=dict(self.params),
-                             start_speed_mps=self.start_speed_mps)
+                             start_speed_mps=self.start_speed_mps, keep_autopilot_state=self.keep_autopilot_state)
 
 
 def build_model(settings: TrainSettings, env: Any, tensorboard_log: str | None = None, verbose: int = 0) -> Any:

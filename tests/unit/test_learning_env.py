@@ -115,3 +115,20 @@ def test_outcome_enum_names_in_infos():
     env.reset(seed=0)
     _, _, _, _, info = env.step(np.zeros(3, dtype=np.float32))
     assert info["outcome"] in {o.name.lower() for o in Outcome}
+
+
+def test_keep_autopilot_state_starts_episodes_trimmed_for_the_wind():
+    """In 5 N of wind, a zeroed integrator lets the vehicle sag downwind at the start; a kept one does not."""
+    drift = {}
+    for keep in (False, True):
+        cfg = EpisodeConfig(wind=WindSpec.parse("5@90"), start_speed_mps=0.0, keep_autopilot_state=keep)
+        legs = LegBatch(1, cfg, seed=0)
+        legs.spawn_training(0, np.random.default_rng(0))
+        for _ in range(40):  # fly the first episode long enough for the integrator to trim the wind
+            legs.rl_step(np.zeros((1, 3)))
+        legs.spawn_training(0, np.random.default_rng(1))
+        start = legs.sim.position_ned_m[0].copy()
+        legs.sim.set_target(0, position_ned_m=start)  # hold the start point for 2 s
+        legs.advance(200)
+        drift[keep] = float(np.linalg.norm(legs.sim.position_ned_m[0, :2] - start[:2]))
+    assert drift[True] < 0.5 * drift[False], drift
