@@ -9,6 +9,7 @@ take a fraction of their simulated duration and are deterministic.
 from __future__ import annotations
 
 import math
+import signal
 import socket
 import struct
 import time
@@ -39,7 +40,7 @@ from tests.interop.mavdriver import (
     horizontal_distance_m,
     speed_mps,
 )
-from tests.simproc import SimBridge, _mavutil, command_long, recv_match_deadline
+from tests.simproc import SimBridge, _mavutil, command_long, recv_match_deadline, wait_for
 
 GUIDED_ENABLED_MODES = {AUTO, GUIDED, LOITER, RTL, 16, BRAKE}  # GCS_MAVLINK_Copter::base_mode()
 MAV_MISSION_ACCEPTED, MAV_MISSION_DENIED, MAV_MISSION_OPERATION_CANCELLED = 0, 14, 15
@@ -238,6 +239,53 @@ def test_sys_status_sensor_bits(ground):
         assert ss.onboard_control_sensors_health & bit, f"SYS_STATUS: {name} not healthy"
 
 
+MESSAGE_CHECKS = {
+    # id: (name, check on the message once the position estimate exists)
+    1: ("SYS_STATUS", lambda m: m.onboard_control_sensors_present & 1),
+    2: ("SYSTEM_TIME", lambda m: m.time_boot_ms > 0),
+    24: ("GPS_RAW_INT", lambda m: m.fix_type >= 3 and m.satellites_visible >= 8 and m.lat != 0),
+    30: ("ATTITUDE", lambda m: all(math.isfinite(v) for v in (m.roll, m.pitch, m.yaw))),
+    32: ("LOCAL_POSITION_NED", lambda m: abs(m.z) < 1.0),
+    33: ("GLOBAL_POSITION_INT", lambda m: m.lat != 0 and abs(m.relative_alt) < 1000 and m.hdg <= 36000),
+    49: ("GPS_GLOBAL_ORIGIN", lambda m: m.latitude != 0),
+    74: ("VFR_HUD", lambda m: 0 <= m.heading <= 360 and math.isfinite(m.alt)),
+    147: ("BATTERY_STATUS", lambda m: m.voltages[0] > 0 and 0 <= m.battery_remaining <= 100),
+    168: ("WIND", lambda m: math.isfinite(m.direction) and m.speed >= 0),
+    193: ("EKF_STATUS_REPORT", lambda m: m.flags & 0x01 and m.flags & 0x02 and m.flags & 0x10),  # att, vel, pos abs
+    242: ("HOME_POSITION", lambda m: m.latitude != 0),
+    245: ("EXTENDED_SYS_STATE", lambda m: m.landed_state == LANDED_ON_GROUND),
+}
+
+
+@pytest.mark.parametrize("msg_id", sorted(MESSAGE_CHECKS))
+def test_every_listed_message_can_be_requested(ground, msg_id):
+    drv = ground
+    name, check = MESSAGE_CHECKS[msg_id]
+    ensure_position_estimate(drv)
+    ack = drv.set_interval(msg_id, 4.0)
+    assert ack.result == MAV_RESULT_ACCEPTED, f"SET_MESSAGE_INTERVAL {name} at 4 Hz answered {ack.result}"
+    cursor = drv.mark()
+    drv.run_for(2.0)
+    got = [r.msg for r in drv.find(name, since=cursor)]
+    assert len(got) >= 6, f"{len(got)} {name} in 2 simulated s at 4 Hz"
+    assert check(got[-1]), f"implausible {name}: {got[-1]}"
+    cursor = drv.mark()
+    drv.conn.mav.command_long_send(1, 1, 512, 0, msg_id, 0, 0, 0, 0, 0, 0)  # REQUEST_MESSAGE: one more at once
+    drv.wait("COMMAND_ACK", lambda m: m.command == 512, since=cursor, max_sim_s=1.0)
+    assert drv.find(name, since=cursor), f"REQUEST_MESSAGE {name}: no message came with the ACK's step"
+
+
+def test_timesync_is_answered(ground):
+    """GCS_MAVLINK::handle_timesync: a request (tc1 = 0) is answered with tc1 = our clock, ts1 echoed."""
+    drv = ground
+    cursor = drv.mark()
+    drv.conn.mav.timesync_send(0, 123456789)
+    reply = drv.wait("TIMESYNC", lambda m: m.ts1 == 123456789, since=cursor, max_sim_s=1.0,
+                     what="TIMESYNC answering ours").msg
+    assert reply.tc1 != 0
+    assert reply.tc1 / 1e9 == pytest.approx(drv.t_s, abs=1.5), "TIMESYNC tc1 is not the vehicle's (simulated) clock"
+
+
 def test_unknown_commands_are_unsupported(ground):
     drv = ground
     assert drv.command(31999).result == MAV_RESULT_UNSUPPORTED
@@ -384,6 +432,16 @@ def test_takeoff_denied_and_failed_cases(flight):
     assert drv.command(22, [0, 0, 0, 0, 0, 0, 15]).result == MAV_RESULT_FAILED, "takeoff while flying"
 
 
+def test_plain_disarm_is_refused_in_flight(flight):
+    """AP_Arming_Copter::disarm: a GCS disarm without the 21196 force value is refused while not landed."""
+    drv = flight.drv
+    flight.hover((0, 0, -10))
+    ack = drv.disarm()
+    assert ack.result == MAV_RESULT_FAILED, f"disarm in flight answered {ack.result}"
+    drv.run_for(1.5)
+    assert drv.armed() and -drv.position().z > 9
+
+
 # --- GUIDED targets -----------------------------------------------------------------------------------------
 def body_goal(drv: Driver, start: Any, forward_m: float, right_m: float, down_m: float = 0.0) -> tuple:
     """Where a BODY_* offset (forward, right, down) from ``start`` lands, rotated by the yaw now."""
@@ -420,6 +478,20 @@ def test_position_targets_persist(flight):
     drv.run_for(20.0)  # far beyond GUID_TIMEOUT: a position target does not expire
     p = drv.wait_settled()
     assert math.dist((p.x, p.y, p.z), (6, -3, -9)) < 0.3
+
+
+def test_velocity_target_with_yaw_rate(flight):
+    drv = flight.drv
+    flight.hover((0, 0, -10), yaw_rad=0.0)
+    drv.run_until(lambda: abs(drv.last("ATTITUDE").yaw) < 0.05, 20.0, "yaw 0")
+    mask = MASK_VELOCITY & ~0x0800  # velocity + yaw rate (yaw still ignored)
+    yaw0 = drv.last("ATTITUDE").yaw
+    for _ in range(10):  # stream it at 5 Hz for 2 s, as a companion does
+        drv.local_target(1, mask, vel=(0, 0, 0), yaw_rate=0.3)
+        drv.run_for(0.2)
+    turned = math.remainder(drv.last("ATTITUDE").yaw - yaw0, math.tau)
+    assert 0.3 <= turned <= 0.75, f"yaw turned {turned:.2f} rad in 2 s at a commanded 0.3 rad/s"
+    drv.wait_settled(max_sim_s=10.0)
 
 
 def test_velocity_target_times_out_after_guid_timeout_param(flight):
@@ -518,6 +590,9 @@ def test_global_int_targets_relative_and_amsl_altitudes(flight):
     drv.global_target(MAV_FRAME_GLOBAL_RELATIVE_ALT, MASK_POSITION, lat, home.longitude, 9.0)  # frame 3 = 6
     drv.run_until(lambda: math.dist(((p := drv.position()).x, p.y, p.z), (hx + 10, hy, hz - 9)) < 0.5, 30.0,
                   "frame 3 target 10 m north at 9 m above home")
+    drv.global_target(MAV_FRAME_GLOBAL, MASK_POSITION, home.latitude, home.longitude, home.altitude / 1000 + 11)
+    drv.run_until(lambda: math.dist(((p := drv.position()).x, p.y, p.z), (hx, hy, hz - 11)) < 0.5, 30.0,
+                  "frame 0 target over home at AMSL home + 11 m")
 
 
 def test_do_reposition_flies_there_and_bad_coordinates_are_denied(flight):
@@ -826,6 +901,23 @@ def test_tcp_server_accepts_reconnecting_clients():
             assert pv.param_value == pytest.approx(3.0), f"connection {attempt}"
             conn.close()
         assert sim.alive()
+
+
+def test_sigint_stops_cleanly_and_events_are_logged():
+    sim = SimBridge(speedup=5, seed=12)
+    sim.start()
+    try:
+        conn = sim.connect()
+        assert command_long(conn, 176, [1, GUIDED]).result == MAV_RESULT_ACCEPTED
+        wait_for(lambda: "GUIDED" in sim.log_text().split("ready", 1)[1], 5.0, "a log line about the mode change")
+        sim.proc.send_signal(signal.SIGINT)
+        code = sim.proc.wait(timeout=10)
+        assert code == 0, f"exit code {code} after SIGINT\n{sim.log_tail()}"
+        lines = [ln for ln in sim.log_text().splitlines() if ln.strip()]
+        assert "Traceback" not in sim.log_text(), sim.log_tail()
+        assert len(lines) < 200, f"{len(lines)} log lines for a few seconds: not one line per notable event"
+    finally:
+        sim.stop()
 
 
 # --- bad input ----------------------------------------------------------------------------------------------

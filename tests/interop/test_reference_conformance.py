@@ -402,6 +402,18 @@ def test_command_acks_name_the_command_and_address_the_sender(session):
         assert (ack.target_system, ack.target_component) == (GCS_SYSID, GCS_COMPID), ack
 
 
+def test_command_ack_results_match_the_recording(session, reference):
+    """Every command of the session, with its result, in order (repeats of the same pair collapsed)."""
+    drv = session.require("land")
+    ours = distinct_in_order([(m.command, m.result) for m in msgs(drv.log, "COMMAND_ACK")])
+    theirs = distinct_in_order([(m["command"], m["result"]) for m in ref_in(reference, "COMMAND_ACK")])
+    assert ours == theirs, f"(command, result) sequence {ours}, ArduPilot {theirs}"
+    # exactly one ACK per command sent (clients retry on a missing ACK and mis-count on a doubled one)
+    counts = Counter(m.command for m in msgs(drv.log, "COMMAND_ACK"))
+    expected = {512: 1, 511: 8, 176: 2, 400: len(session.data["arm_acks"]), 22: 1, 31999: 1}
+    assert dict(counts) == expected, f"ACKs per command {dict(counts)}, commands sent {expected}"
+
+
 def test_param_read_replies(session, reference):
     session.require("params")
     ref = {m["param_id"]: m for m in ref_in(reference, "PARAM_VALUE") if m["param_index"] == 65535}
