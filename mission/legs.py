@@ -131,27 +131,34 @@ def plan_legs(waypoints_ned_m: np.ndarray | Sequence[Sequence[float]], box_m: fl
     speed: float | None = speeds[0] if first_target == 1 else None
     previous = path[0].copy()
     previous.setflags(write=False)
+    new_leg = Leg  # local name: this loop runs once per leg
+    acceptance_m = float(acceptance_radius_m)
     for s in range(len(path) - 1):
         wp_index = s + first_target
         if speeds[wp_index] is not None:
             speed = speeds[wp_index]
         b = path[s + 1]
         seg = b - previous
-        length = float(np.linalg.norm(seg))
+        length = math.sqrt(float(seg @ seg))
         if length <= MIN_LEG_M:
             continue  # the same point again: no leg, and the next leg starts from the last target
         n = max(int(math.ceil(length / box_m - _COUNT_SLACK)), 1)
-        start = previous
-        for k in range(1, n + 1):
-            end = k == n
-            target = b.copy() if end else start + (k / n) * seg  # the original point is copied, not recomputed
-            target.setflags(write=False)  # shared as the next leg's start: read-only so neither can drift
-            radius = radii[wp_index] if (end and radii[wp_index] is not None) else acceptance_radius_m
-            legs.append(Leg(index=len(legs), start_ned_m=previous, target_ned_m=target, item_seq=seqs[wp_index],
-                            is_item_end=end, corridor_half_width_m=half_width, acceptance_radius_m=float(radius),
-                            length_m=float(np.linalg.norm(target - previous)), speed_mps=speed,
-                            hold_s=holds[wp_index] if end else 0.0))
+        # all targets of the segment in one operation; the last row is the original point, copied exactly
+        targets = previous + (np.arange(1, n + 1, dtype=float) / n)[:, None] * seg
+        targets[-1] = b
+        targets.setflags(write=False)  # each row is also the next leg's start: read-only so neither can drift
+        seq = seqs[wp_index]
+        piece_m = length / n
+        for k in range(n - 1):
+            target = targets[k]
+            legs.append(new_leg(len(legs), previous, target, seq, False, half_width, acceptance_m, piece_m,
+                                speed, 0.0))
             previous = target
+        target = targets[n - 1]
+        radius = radii[wp_index] if radii[wp_index] is not None else acceptance_radius_m
+        legs.append(new_leg(len(legs), previous, target, seq, True, half_width, float(radius), piece_m, speed,
+                            holds[wp_index]))
+        previous = target
     return legs
 
 
