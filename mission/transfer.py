@@ -279,7 +279,10 @@ class MissionClient:
             remaining = wait_until - time.monotonic()
             if remaining <= 0:
                 return None
-            msg = self.conn.recv_match(type=types, blocking=True, timeout=remaining)
+            try:
+                msg = self.conn.recv_match(type=types, blocking=True, timeout=remaining)
+            except OSError as exc:  # the socket or serial port went away under us
+                raise MissionTransferError(f"link lost: {exc.strerror or exc}") from None
             if msg is None:
                 continue
             if self._is_for_us(msg):
