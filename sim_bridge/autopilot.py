@@ -35,6 +35,11 @@ from sim_bridge.physics import (
     allocate,
 )
 
+# numba's cache of the functions below is keyed on this file only; they also compile in code and constants of
+# these files, whose digest is kept here so that editing them invalidates the cache (checked by the tests).
+KERNEL_SOURCE_FILES = ("physics.py", "params.py")
+KERNEL_SOURCES_SHA256 = "44c44aa61ffbb4604496b80dc52c70fee057d8305711e1515b69ae737cdba72c"
+
 # ---- parameter vector indices (SI values) ----
 P_PSC_POSXY_P = PARAM_INDEX["PSC_POSXY_P"]
 P_PSC_VELXY_P = PARAM_INDEX["PSC_VELXY_P"]

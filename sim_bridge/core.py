@@ -69,13 +69,32 @@ class SimOptions:
     dt_s: float = 0.01  # physics step (RK4, float64, no state rounding)
 
 
+# numba keys the on-disk cache of a compiled function on its own source file only, but the kernel below also
+# carries the compiled code of these files; their digest is written here so that editing any of them changes
+# this file and so invalidates the cached kernel (tests/unit/test_sim_core.py checks the digest is current).
+KERNEL_SOURCE_FILES = ("physics.py", "autopilot.py", "wind.py", "params.py")
+KERNEL_SOURCES_SHA256 = "def0ea93df567a01b2337b43c9a29d30d0eb83dfa52ee0c89d151d1d889fd4ed"
+
+
+def sources_digest(files: tuple[str, ...]) -> str:
+    """sha256 over the bytes of the named files of this package, in order."""
+    import hashlib
+    from pathlib import Path
+
+    h = hashlib.sha256()
+    for name in files:
+        h.update((Path(__file__).with_name(name)).read_bytes())
+    return h.hexdigest()
+
+
 # per-vehicle integer flags
 F_ARMED = 0
 F_LANDED = 1
 F_CONTACT = 2
 F_LAND_COUNT = 3  # physics steps the land detector's condition has held
 F_TICK = 4  # physics steps since the controller was (re)started: phases the loop rates
-NF = 5
+F_OPEN_LOOP = 5  # 1: rotors follow rotor_override (a motor test / cross-check), the cascade is bypassed
+NF = 6
 
 LAND_DETECTOR_TRIGGER_S = 1.0  # ArduPilot LAND_DETECTOR_TRIGGER_SEC
 TAKEOFF_MIN_CLIMB_M = 0.05  # a landed vehicle lifts off once its target is this far above it
@@ -91,7 +110,8 @@ def _wants_takeoff(t: np.ndarray, z: float) -> bool:
 @njit(cache=True, error_model="numpy")
 def _step_kernel(n_steps: int, x: np.ndarray, ctrl: np.ndarray, tgt: np.ndarray, flags: np.ndarray,
                  wind: np.ndarray, keys: np.ndarray, counters: np.ndarray, rotor_cmd: np.ndarray,
-                 accel: np.ndarray, wind_force: np.ndarray, p: np.ndarray, af: np.ndarray, geom: np.ndarray,
+                 rotor_override: np.ndarray, accel: np.ndarray, wind_force: np.ndarray, p: np.ndarray,
+                 af: np.ndarray, geom: np.ndarray,
                  mix: np.ndarray, tau_scale: np.ndarray, thrust_max_n: float, f_min: float, f_max: float,
                  att_div: int, pos_div: int, motor_lag: bool, body_drag: bool, ground: bool, dt: float) -> None:
     """Advance every vehicle by n_steps: wind, cascade at its rates, RK4 physics, ground contact, land detector.
@@ -114,7 +134,10 @@ def _step_kernel(n_steps: int, x: np.ndarray, ctrl: np.ndarray, tgt: np.ndarray,
         counter = counters[i]
         for _ in range(n_steps):
             counter = wind_sample(w, key, counter, dt, f_ext, air)
-            if flags[i, F_ARMED] != 0:
+            if flags[i, F_OPEN_LOOP] != 0:
+                for j in range(N_ROTORS):
+                    cmd[j] = rotor_override[i, j]
+            elif flags[i, F_ARMED] != 0:
                 if flags[i, F_LANDED] != 0 and _wants_takeoff(t, s[X_POS + 2]):
                     flags[i, F_LANDED] = 0
                     flags[i, F_LAND_COUNT] = 0
@@ -143,10 +166,15 @@ def _step_kernel(n_steps: int, x: np.ndarray, ctrl: np.ndarray, tgt: np.ndarray,
             v0 = s[X_VEL]
             v1 = s[X_VEL + 1]
             v2 = s[X_VEL + 2]
+            px = s[X_POS]
+            py = s[X_POS + 1]
             rk4_step(s, cmd, f_ext, air, af, geom, motor_lag, body_drag, dt, work)
             contact = False
             if ground:
                 contact = ground_contact(s)
+                if contact and flags[i, F_CONTACT] != 0:  # resting: static friction holds it where it was
+                    s[X_POS] = px
+                    s[X_POS + 1] = py
             flags[i, F_CONTACT] = 1 if contact else 0
             accel[i, 0] = (s[X_VEL] - v0) / dt
             accel[i, 1] = (s[X_VEL + 1] - v1) / dt
@@ -154,7 +182,9 @@ def _step_kernel(n_steps: int, x: np.ndarray, ctrl: np.ndarray, tgt: np.ndarray,
             for k in range(3):
                 wind_force[i, k] = f_ext[k]
             # land detector: resting on the ground with throttle below hover for LAND_DETECTOR_TRIGGER_S
-            if flags[i, F_ARMED] != 0 and flags[i, F_LANDED] == 0:
+            if flags[i, F_OPEN_LOOP] != 0:
+                flags[i, F_LANDED] = 1 if contact else 0
+            elif flags[i, F_ARMED] != 0 and flags[i, F_LANDED] == 0:
                 if contact and c[C_THR] < hover:
                     flags[i, F_LAND_COUNT] += 1
                     if flags[i, F_LAND_COUNT] >= land_steps:
@@ -185,6 +215,8 @@ class BatchSim:
         The same set applies to all vehicles (set_params changes it for all).
     :param seed: seeds the turbulence generators (vehicle i uses a stream derived from (seed, i)).
     :param options: physics switches.
+    :param stream_offset: vehicle i's turbulence stream is derived from (seed, stream_offset + i), so a batch
+        can be split into smaller batches (or single runs) that reproduce it bit for bit.
 
     Every vehicle starts disarmed, landed at the origin, yaw 0, controller state zero.
     """
@@ -193,7 +225,7 @@ class BatchSim:
     dt_s: float
 
     def __init__(self, n: int = 1, params: Mapping[str, float] | None = None, *, seed: int = 0,
-                 options: SimOptions | None = None) -> None:
+                 options: SimOptions | None = None, stream_offset: int = 0) -> None:
         if not isinstance(n, int | np.integer) or n < 1:
             raise ValueError(f"n must be an integer >= 1, got {n!r}")
         self.options = options if options is not None else SimOptions()
@@ -227,7 +259,11 @@ class BatchSim:
         self._flags[:, F_LANDED] = 1
         self._flags[:, F_CONTACT] = 1
         self._wind = np.zeros((self.n, NW))
-        self._keys = np.array([vehicle_key(self.seed, i) for i in range(self.n)], dtype=np.uint64)
+        if not isinstance(stream_offset, int | np.integer) or stream_offset < 0:
+            raise ValueError(f"stream_offset must be an integer >= 0, got {stream_offset!r}")
+        self._keys = np.array([vehicle_key(self.seed, int(stream_offset) + i) for i in range(self.n)],
+                              dtype=np.uint64)
+        self._rotor_override = np.zeros((self.n, N_ROTORS))
         self._counters = np.zeros(self.n, dtype=np.uint64)
         self._rotor_cmd = np.zeros((self.n, N_ROTORS))
         self._accel = np.zeros((self.n, 3))
@@ -331,6 +367,7 @@ class BatchSim:
             self._tgt[i, T_YAW_RATE] = np.nan
             self._flags[i, F_LAND_COUNT] = 0
             self._flags[i, F_TICK] = 0
+            self._flags[i, F_OPEN_LOOP] = 0
             if airborne:
                 self._x[i, X_ROTOR:X_ROTOR + N_ROTORS] = w_hover
                 self._rotor_cmd[i] = w_hover
@@ -367,8 +404,27 @@ class BatchSim:
         """Stop motors at once (rotor speed command 0); controller state is reset."""
         for i in self._select(idx):
             self._flags[i, F_ARMED] = 0
+            self._flags[i, F_OPEN_LOOP] = 0
             self._rotor_cmd[i] = 0.0
             controller_reset(self._ctrl[i], self._x[i], 0.0, 0.0, self._yaw_of(i), 0.0)
+
+    def command_rotors(self, idx: IndexLike = None, rotor_speed_radps: np.ndarray | None = None) -> None:
+        """Open loop (a motor test): selected vehicles' rotors are commanded these speeds (rad/s, shape (8,) or
+        (k, 8), clipped to 0..max) instead of the cascade's, until called again with None, which hands them
+        back to the autopilot with its controller reset at the current state."""
+        sel = self._select(idx)
+        if rotor_speed_radps is None:
+            for i in sel:
+                self._flags[i, F_OPEN_LOOP] = 0
+                self._flags[i, F_TICK] = 0
+                controller_reset(self._ctrl[i], self._x[i], 0.0, 0.0, self._yaw_of(i),
+                                 self._p[P_MOT_THST_HOVER] if self._flags[i, F_ARMED] else 0.0)
+            return
+        w = _as_rows(rotor_speed_radps, sel.size, N_ROTORS, "rotor_speed_radps")
+        if not np.all(np.isfinite(w)):
+            raise ValueError(f"command_rotors: rotor speeds must be finite, got {w!r}")
+        self._rotor_override[sel] = np.clip(w, 0.0, self._af[AF_WMAX])
+        self._flags[sel, F_OPEN_LOOP] = 1
 
     def set_target(self, idx: IndexLike = None, *, position_ned_m: np.ndarray | None = None,
                    velocity_ned_mps: np.ndarray | None = None, accel_ned_mpss: np.ndarray | None = None,
@@ -483,7 +539,8 @@ class BatchSim:
         f_min = float(self._af[AF_KT] * (self._p[_params.PARAM_INDEX["MOT_SPIN_MIN"]] * self._af[AF_WMAX]) ** 2)
         o = self.options
         _step_kernel(int(n_steps), self._x, self._ctrl, self._tgt, self._flags, self._wind, self._keys,
-                     self._counters, self._rotor_cmd, self._accel, self._wind_force, self._p, self._af, self._geom,
+                     self._counters, self._rotor_cmd, self._rotor_override, self._accel, self._wind_force, self._p,
+                     self._af, self._geom,
                      self._mix, self._tau_scale, self._thrust_max, f_min, self._f_max, att_div, pos_div,
                      bool(o.motor_lag), bool(o.body_drag), bool(o.ground_contact), self.dt_s)
         self._steps += int(n_steps)
@@ -583,8 +640,8 @@ class BatchSim:
         r[:, 2, 2] = 1 - 2 * (x * x + y * y)
         return r
 
-    _STATE_FIELDS = ("_x", "_ctrl", "_tgt", "_flags", "_wind", "_keys", "_counters", "_rotor_cmd", "_accel",
-                     "_wind_force")
+    _STATE_FIELDS = ("_x", "_ctrl", "_tgt", "_flags", "_wind", "_keys", "_counters", "_rotor_cmd",
+                     "_rotor_override", "_accel", "_wind_force")
 
     def snapshot(self) -> dict[str, np.ndarray]:
         """Every piece of state (physics, controller, wind generators, time) as copies; restore() takes it."""

@@ -5,8 +5,10 @@
 * the paper's square path (10 m, capture radius 0.635 m, WPNAV_SPEED 3 m/s, WPNAV_ACCEL 2.5 m/s^2) in still
   air and in 5 N from 8 headings, and scores its distance to what real ArduPilot Copter SITL does on the same
   task (DESIGN.md: mean cross-track 0.20 m, max 0.55 m, time 0.98 x the kinematic minimum, peak 3.0 m/s);
-* hard constraints: a 10 m position step overshoots < 5 % and settles inside 0.2 m; in a 5 N wind from any
-  of 8 headings the hover point is held within 0.1 m after settling; every square flight completes;
+* hard constraints: a 10 m position step overshoots < 5 % and settles inside 0.2 m; a velocity demand of
+  10 m/s (held at WPNAV_SPEED) overshoots < 3 % and cruises without oscillation (rms speed error < 0.005 m/s
+  after 5 s); in a 5 N wind from any of 8 headings the hover point is held within 0.1 m after settling;
+  every square flight completes;
 
 and prints the best candidates; ``--write`` stores the winner, together with the fixed inner-loop choices
 (``INNER_LOOP``, from the yaw and rate step responses documented there), as ``default.parm``.
@@ -53,6 +55,8 @@ class Evaluation:
     square: dict[str, float]
     step_overshoot_pct: float
     step_settle_s: float
+    vel_overshoot_pct: float
+    vel_rms_mps: float
     wind_hold_max_m: float
     completed: int
     score: float
@@ -71,6 +75,21 @@ def step_response(params: Mapping[str, float] | None = None, step_m: float = 10.
     outside = np.flatnonzero(np.abs(x - step_m) > 0.2)
     settle = (outside[-1] + 1) * sim.dt_s if outside.size else 0.0
     return 100.0 * max(0.0, x.max() - step_m) / step_m, float(settle)
+
+
+def velocity_step(params: Mapping[str, float] | None = None) -> tuple[float, float]:
+    """Hover, then a 10 m/s velocity demand north (held at WPNAV_SPEED): (speed overshoot %, rms speed error
+    between 5 s and 15 s, m/s)."""
+    sim = BatchSim(1, params)
+    sim.reset(position_ned_m=[0.0, 0.0, -10.0], airborne=True)
+    sim.set_target(velocity_ned_mps=[10.0, 0.0, 0.0])
+    vmax = sim.params["WPNAV_SPEED"] * 0.01
+    v = []
+    for _ in range(1500):
+        sim.step(1)
+        v.append(float(np.linalg.norm(sim.velocity_ned_mps[0, :2])))
+    speed = np.array(v)
+    return 100.0 * max(0.0, speed.max() - vmax) / vmax, float(np.sqrt(np.mean((speed[500:] - vmax) ** 2)))
 
 
 def wind_hold(params: Mapping[str, float] | None = None, force_n: float = 5.0, settle_s: float = 20.0,
@@ -98,12 +117,14 @@ def evaluate(params: Mapping[str, float]) -> Evaluation:
     square = {"mean_xtrack_m": float(np.nanmean(m.mean_xtrack_m)), "max_xtrack_m": float(np.nanmax(m.max_xtrack_m)),
               "time_ratio": float(np.nanmean(m.time_ratio)), "peak_speed_mps": float(np.nanmax(m.peak_speed_mps))}
     overshoot, settle = step_response(params)
+    v_over, v_rms = velocity_step(params)
     hold = wind_hold(params)
     completed = int(m.completed.sum())
     score = sum(abs(square[k] - v) / v for k, v in ARDUPILOT_SQUARE.items())
-    if overshoot >= 5.0 or hold > 0.1 or completed < len(forces) or settle > 15.0:
+    if (overshoot >= 5.0 or settle > 15.0 or v_over >= 3.0 or v_rms >= 0.005 or hold > 0.1
+            or completed < len(forces)):
         score = math.inf
-    return Evaluation(dict(params), square, overshoot, settle, hold, completed, score)
+    return Evaluation(dict(params), square, overshoot, settle, v_over, v_rms, hold, completed, score)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -126,13 +147,14 @@ def main(argv: list[str] | None = None) -> int:
     print("ArduPilot SITL reference:", ", ".join(f"{k} {v}" for k, v in ARDUPILOT_SQUARE.items()))
     hdr = " ".join(f"{n[4:]:>9}" for n in names)
     print(f"{hdr} {'mean xt':>8} {'max xt':>7} {'t/kmin':>7} {'peak':>5} {'step%':>6} {'settle':>6} "
-          f"{'hold m':>7} {'done':>4} {'score':>6}")
+          f"{'vel%':>5} {'vel rms':>7} {'hold m':>7} {'done':>4} {'score':>6}")
     for e in results[: args.top]:
         vals = " ".join(f"{e.params[n]:9g}" for n in names)
         sq = e.square
         print(f"{vals} {sq['mean_xtrack_m']:8.3f} {sq['max_xtrack_m']:7.3f} {sq['time_ratio']:7.3f} "
               f"{sq['peak_speed_mps']:5.2f} {e.step_overshoot_pct:6.2f} {e.step_settle_s:6.2f} "
-              f"{e.wind_hold_max_m:7.3f} {e.completed:4d} {e.score:6.3f}")
+              f"{e.vel_overshoot_pct:5.2f} {e.vel_rms_mps:7.4f} {e.wind_hold_max_m:7.3f} {e.completed:4d} "
+              f"{e.score:6.3f}")
     best = results[0]
     if not math.isfinite(best.score):
         print("no candidate met the hard constraints", file=sys.stderr)

@@ -80,7 +80,7 @@ def _uniform(key: np.uint64, counter: np.uint64) -> float:
 @njit(cache=True, error_model="numpy")
 def gust_step(gust: np.ndarray, off: int, key: np.uint64, counter: np.uint64, dt: float) -> None:
     """Advance the three unit-variance gust processes gust[off:off+3] by dt (draw ``counter`` of this key)."""
-    base = counter * np.uint64(4)
+    base = np.uint64(counter) * np.uint64(4)  # stay in uint64 (mixed int64/uint64 arithmetic would be float)
     u1 = _uniform(key, base)
     u2 = _uniform(key, base + np.uint64(1))
     u3 = _uniform(key, base + np.uint64(2))
@@ -107,6 +107,7 @@ def wind_sample(w: np.ndarray, key: np.uint64, counter: np.uint64, dt: float, fo
     :param air_out: (3,) air velocity, m/s, NED (written)
     """
     turb = w[W_TURB]
+    counter = np.uint64(counter)
     if turb > 0.0:
         gust_step(w, W_GUST, key, counter, dt)
         counter = counter + np.uint64(1)
@@ -201,7 +202,8 @@ class DrydenGusts:
         :param position_ned_m: vehicle position (unused: frozen-turbulence advection is not modelled)
         """
         while self._t_s + 0.5 * self._dt_s <= t_s:
-            self._counter = wind_sample(self._row, self._key, self._counter, self._dt_s, self._force, self._air)
+            self._counter = np.uint64(wind_sample(self._row, self._key, self._counter, self._dt_s, self._force,
+                                                  self._air))
             self._t_s += self._dt_s
         return WindSample(self._force.copy(), self._air.copy())
 
