@@ -130,10 +130,10 @@ class MissionClient:
         mav = self.conn.mav
 
         def send_count() -> None:
-            mav.send(mav.mission_count_encode(self.target_system, self.target_component, count))
+            self._send(mav.mission_count_encode(self.target_system, self.target_component, count))
 
         def send_item(seq: int) -> None:
-            mav.send(items[seq].to_message(mav, self.target_system, self.target_component))
+            self._send(items[seq].to_message(mav, self.target_system, self.target_component))
 
         resend: Callable[[], None] = send_count
         send_count()
@@ -213,7 +213,7 @@ class MissionClient:
         deadline = self._deadline(0)
 
         def send_list() -> None:
-            mav.send(mav.mission_request_list_encode(self.target_system, self.target_component))
+            self._send(mav.mission_request_list_encode(self.target_system, self.target_component))
 
         send_list()
         count = self._await(["MISSION_COUNT"], deadline, send_list, "MISSION_COUNT", lambda m: True).count
@@ -221,7 +221,7 @@ class MissionClient:
         items: list[MissionItemInt] = []
         for seq in range(count):
             def send_request(seq: int = seq) -> None:
-                mav.send(mav.mission_request_int_encode(self.target_system, self.target_component, seq))
+                self._send(mav.mission_request_int_encode(self.target_system, self.target_component, seq))
 
             send_request()
             msg = self._await(["MISSION_ITEM_INT", "MISSION_ITEM"], deadline, send_request, f"item {seq}/{count}",
@@ -229,7 +229,7 @@ class MissionClient:
             items.append(MissionItemInt.from_message(msg))
             if report:
                 report(phase, seq + 1, count)
-        mav.send(mav.mission_ack_encode(self.target_system, self.target_component, MAV_MISSION_ACCEPTED))
+        self._send(mav.mission_ack_encode(self.target_system, self.target_component, MAV_MISSION_ACCEPTED))
         if count == 0 and report:
             report(phase, 0, 0)
         return items
@@ -243,7 +243,7 @@ class MissionClient:
         mav = self.conn.mav
 
         def send_clear() -> None:
-            mav.send(mav.mission_clear_all_encode(self.target_system, self.target_component))
+            self._send(mav.mission_clear_all_encode(self.target_system, self.target_component))
 
         send_clear()
         ack = self._await(["MISSION_ACK"], self._deadline(0), send_clear, "MISSION_ACK to MISSION_CLEAR_ALL",
@@ -254,6 +254,12 @@ class MissionClient:
             report("clear", 1, 1)
 
     # --- internals ----------------------------------------------------------------------------------
+
+    def _send(self, msg: object) -> None:
+        try:
+            self.conn.mav.send(msg)
+        except OSError as exc:  # e.g. a TCP peer that closed the connection
+            raise MissionTransferError(f"link lost: {exc.strerror or exc}") from None
 
     def _deadline_s(self, count: int) -> float:
         return self.deadline_s if self.deadline_s is not None else 10.0 + 1.0 * count

@@ -143,3 +143,27 @@ def test_every_mission_result_has_its_name() -> None:
     assert all(n.startswith("MAV_MISSION_") for n in names) and len(set(names)) == 16
     assert mission_result_name(99) == "MAV_MISSION_RESULT 99"
     assert MissionTransferError("x", 14).result_name == "MAV_MISSION_DENIED"
+
+
+def test_a_dead_link_is_a_transfer_error() -> None:
+    """A socket that fails under the client (tiny inline fake: only the failure is simulated)."""
+    from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+    from mission.transfer import MissionClient, MissionTransferError
+
+    class DeadLink:
+        def __init__(self, fail_on_send: bool) -> None:
+            self.fail_on_send = fail_on_send
+            self.mav = mavlink.MAVLink(self, srcSystem=255, srcComponent=190)
+
+        def write(self, data: bytes) -> None:
+            if self.fail_on_send:
+                raise BrokenPipeError(32, "Broken pipe")
+
+        def recv_match(self, **kwargs: object) -> None:
+            raise ConnectionResetError(104, "Connection reset by peer")
+
+    with pytest.raises(MissionTransferError, match="link lost: Broken pipe"):
+        MissionClient(DeadLink(True)).clear()
+    with pytest.raises(MissionTransferError, match="link lost: Connection reset by peer"):
+        MissionClient(DeadLink(False)).download()
