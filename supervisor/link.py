@@ -326,6 +326,9 @@ class MavLink:
         self._loop: Any = None
         self._next_link_id = 1
         self._live_datagram: Transport | None = None  # the open UDP transport, written to directly
+        self._in_loop = False
+        self._loop_transport: Transport | None = None
+        self._loop_handle: Any = None
 
     # codec ---------------------------------------------------------------------------------------------
     def _tx_sink(self) -> _TxBuffer:
@@ -376,16 +379,86 @@ class MavLink:
 
     # lifecycle -----------------------------------------------------------------------------------------
     def start(self, sink: MessageSink, loop: Any | None = None) -> None:
-        """Start the I/O thread; ``sink(messages, t_rx_monotonic)`` is called on ``loop`` (if given) via
-        call_soon_threadsafe, else directly in the I/O thread."""
+        """Start receiving; ``sink(messages, t_rx_monotonic)`` gets every decoded batch.
+
+        With a ``loop``, UDP links are read by the loop itself (``add_reader`` on the non-blocking socket: no
+        thread hand-over on the latency path) and other links by the I/O thread, which hands batches over
+        with ``call_soon_threadsafe``. Without a loop, everything runs in the I/O thread and ``sink`` is
+        called there.
+        """
         self._sink = sink
         self._loop = loop
+        if loop is not None and self.endpoint.kind in ("udpin", "udpout"):
+            self._in_loop = True
+            self._loop_backoff_s = 0.2
+            self._open_in_loop()
+            return
         self._thread = threading.Thread(target=self._run, name=f"mavlink-{self.endpoint.kind}", daemon=True)
         self._thread.start()
 
+    # UDP read by the event loop --------------------------------------------------------------------------
+    def _open_in_loop(self) -> None:
+        self._loop_handle = None
+        if self._stop.is_set():
+            return
+        transport = make_transport(self.endpoint)
+        try:
+            transport.open()  # non-blocking: socket() + bind()
+        except OSError as exc:
+            self.stats.last_error = f"cannot open {self.endpoint}: {exc}"
+            log.warning("link: %s; retrying in %.1f s", self.stats.last_error, self._loop_backoff_s)
+            self._loop_handle = self._loop.call_later(self._loop_backoff_s, self._open_in_loop)
+            self._loop_backoff_s = min(self._loop_backoff_s * 2, self.max_backoff_s)
+            return
+        self._loop_transport = transport
+        self.stats.connected = True
+        self.stats.connects += 1
+        log.info("link: %s open (connection %d)", self.endpoint, self.stats.connects)
+        self._flush(transport, final=True)
+        self._live_datagram = transport
+        self._opened_at = time.monotonic()
+        self._loop.add_reader(transport.fileno(), self._on_readable, transport)
+        self._loop_handle = self._loop.call_later(0.2, self._watch_silence, transport)
+
+    def _on_readable(self, transport: Transport) -> None:
+        try:
+            self._read(transport)
+            self._loop_backoff_s = 0.2
+        except OSError as exc:
+            self._reopen_in_loop(transport, f"{self.endpoint}: {exc}")
+
+    def _watch_silence(self, transport: Transport) -> None:
+        last = max(self.stats.last_rx_wall, self._opened_at)
+        if time.monotonic() - last > self.reconnect_after_s:
+            self._reopen_in_loop(transport, f"{self.endpoint}: silent for {self.reconnect_after_s:.1f} s")
+        else:
+            self._loop_handle = self._loop.call_later(0.2, self._watch_silence, transport)
+
+    def _reopen_in_loop(self, transport: Transport, why: str) -> None:
+        self.stats.last_error = why
+        log.warning("link: %s; reopening", why)
+        self._close_loop_transport(transport)
+        self._loop_handle = self._loop.call_later(self._loop_backoff_s, self._open_in_loop)
+        self._loop_backoff_s = min(self._loop_backoff_s * 2, self.max_backoff_s)
+
+    def _close_loop_transport(self, transport: Transport) -> None:
+        try:
+            self._loop.remove_reader(transport.fileno())
+        except (OSError, ValueError, AssertionError):
+            pass
+        self._live_datagram = None
+        self.stats.connected = False
+        transport.close()
+        self._loop_transport = None
+
     def close(self, timeout_s: float = 2.0) -> None:
-        """Stop the I/O thread, flush what is queued, close the transport."""
+        """Stop receiving, flush what is queued, close the transport (call from the loop in loop mode)."""
         self._stop.set()
+        if self._in_loop:
+            if self._loop_handle is not None:
+                self._loop_handle.cancel()
+            if self._loop_transport is not None:
+                self._close_loop_transport(self._loop_transport)
         try:
             os.write(self._wake_w, b"\0")
         except OSError:
@@ -402,7 +475,9 @@ class MavLink:
     def _deliver(self, msgs: list[Any], t_rx: float) -> None:
         if self._sink is None:
             return
-        if self._loop is not None:
+        if self._in_loop:
+            self._sink(msgs, t_rx)
+        elif self._loop is not None:
             try:
                 self._loop.call_soon_threadsafe(self._sink, msgs, t_rx)
             except RuntimeError:  # loop closed during shutdown

@@ -206,3 +206,31 @@ def test_send_never_blocks_the_caller():
         wait_for(lambda: link.stats.tx_dropped > 0, 2.0, "drops counted")
     finally:
         link.close()
+
+
+def test_udp_read_by_the_event_loop_and_reopened_after_silence():
+    import asyncio
+
+    peer = Peer()
+
+    async def main():
+        loop = asyncio.get_running_loop()
+        link = MavLink(f"udpout:127.0.0.1:{peer.port}", reconnect_after_s=0.3)
+        got = []
+        link.start(lambda msgs, t: got.append((threading.current_thread().name, msgs)), loop)
+        link.send(mavlink2.MAVLink_heartbeat_message(18, 8, 0, 0, 4, 3))
+        await loop.run_in_executor(None, peer.recv)
+        peer.send(peer.heartbeat())
+        for _ in range(100):
+            if got:
+                break
+            await asyncio.sleep(0.01)
+        assert got and got[0][0] == threading.main_thread().name  # delivered on the loop, no hand-over
+        for _ in range(200):
+            if link.stats.connects >= 2:
+                break
+            await asyncio.sleep(0.01)
+        assert link.stats.connects >= 2 and "silent" in link.stats.last_error
+        link.close()
+
+    asyncio.run(main())
