@@ -50,10 +50,19 @@ def _load(path: str, fmt: str | None = None) -> Mission:
     return load_mission(path, fmt)
 
 
+def _display_anchor(mission: Mission) -> Origin | None:
+    """For a lat/lon mission without origin (relative heights need none): the first item's place, so legs can
+    be shown; uploading it needs no anchor at all."""
+    if mission.origin is not None or mission.has_local_items:
+        return None
+    first = next((item for item in mission.items if item.lat_deg is not None), None)
+    return None if first is None else Origin(first.lat_deg, first.lon_deg, 0.0)
+
+
 def _legs(mission: Mission, box_m: float | None = None) -> list:
     from mission.legs import mission_legs
 
-    return mission_legs(mission, box_m=box_m)
+    return mission_legs(mission, box_m=box_m, frame_origin=_display_anchor(mission))
 
 
 def _emit(args: argparse.Namespace, payload: dict[str, Any], text: str) -> None:
@@ -144,6 +153,8 @@ def cmd_show(args: argparse.Namespace) -> int:
     if mission.origin:
         o = mission.origin
         out.append(f"origin (home): {o.lat_deg:.7f}, {o.lon_deg:.7f}, {o.alt_amsl_m:.2f} m AMSL")
+    elif _display_anchor(mission) is not None:
+        out.append("origin: none (lat/lon items, heights above home); legs shown about the first lat/lon item")
     else:
         out.append("origin: none (local frame, anchored at the vehicle's home on upload)")
     out.append("")

@@ -209,8 +209,9 @@ class MissionItem:
         """The item's position as local NED (m), shape (3,), or None if it has no horizontal position.
 
         :param origin: the mission origin (home), reference of relative heights and of local items
-        :param frame_origin: express the result about this point instead (e.g. the EKF origin); its north/east
-            anchor the frame and down is still minus the height above home minus (frame_origin - home) height
+        :param frame_origin: express the result about this point instead (e.g. the EKF origin): north/east from
+            it, down = -(AMSL altitude of the item - AMSL altitude of frame_origin); relative heights still
+            count from ``origin`` (home), or from ``frame_origin`` when the mission has no origin
         """
         frame = frame_origin or origin
         if self.ned_m is not None:

@@ -114,3 +114,12 @@ def test_real_process_prints_no_traceback(tmp_path: Path) -> None:
                           text=True, timeout=60, cwd=REPO)
     assert proc.returncode == 1
     assert proc.stderr == f"mission: error: {junk}: binary data (NUL bytes), not a mission text file\n"
+
+
+def test_lat_lon_mission_without_origin_is_shown_and_valid(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = tmp_path / "g.yaml"
+    path.write_text("version: 1\nitems:\n  - {type: waypoint, lat_deg: -35.3632, lon_deg: 149.1652, alt_m: 10}\n"
+                    "  - {type: waypoint, lat_deg: -35.3630, lon_deg: 149.1652, alt_m: 10}\n")
+    code, out, _ = run(capsys, "show", str(path))
+    assert code == 0 and "legs shown about the first lat/lon item" in out
+    assert "total 22.2 m in 2 legs" in out  # 2e-4 deg of latitude
