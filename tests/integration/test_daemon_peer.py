@@ -237,3 +237,41 @@ def test_control_cli_status_json_and_text(tmp_path):
             assert res.returncode == 0 and "aborted" in res.stdout
     res = run_cli("status", "--socket", str(tmp_path / "nothing.sock"))
     assert res.returncode == 2 and "no control socket" in res.stderr
+
+
+def test_sd_notify_ready_status_watchdog_and_stopping(tmp_path):
+    import os
+    import socket
+
+    notify = str(tmp_path / "notify.sock")
+    with socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM) as ns, AutopilotPeer() as peer:
+        ns.bind(notify)
+        ns.settimeout(5.0)
+        old = {k: os.environ.get(k) for k in ("NOTIFY_SOCKET", "WATCHDOG_USEC")}
+        os.environ.update(NOTIFY_SOCKET=notify, WATCHDOG_USEC="1000000")
+        try:
+            d = DaemonProc(config(peer), args=["--no-policy"], workdir=tmp_path).start()
+        finally:
+            for k, v in old.items():
+                if v is None:
+                    os.environ.pop(k, None)
+                else:
+                    os.environ[k] = v
+        got: list[bytes] = []
+        deadline = time.monotonic() + 5
+        while time.monotonic() < deadline and not (any(m.startswith(b"READY=1") for m in got)
+                                                     and sum(m == b"WATCHDOG=1" for m in got) >= 2
+                                                     and any(b"link ok" in m for m in got)):
+            got.append(ns.recv(4096))
+        assert any(m.startswith(b"READY=1") for m in got), got
+        assert sum(m == b"WATCHDOG=1" for m in got) >= 2, got
+        assert any(m.startswith(b"STATUS=idle leg 0/0, mode GUIDED, link ok") for m in got), got
+        assert d.stop() == 0
+        rest = []
+        ns.settimeout(0.5)
+        try:
+            while True:
+                rest.append(ns.recv(4096))
+        except TimeoutError:
+            pass
+        assert b"STOPPING=1" in rest, rest

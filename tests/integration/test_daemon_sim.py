@@ -67,7 +67,8 @@ def test_square_in_wind_end_to_end(tmp_path, policy):
 
 def test_langley_path_at_speedup(tmp_path):
     with SimBridge(listen=["udpin", "tcp"], speedup=50.0, seed=2) as sim:
-        with DaemonProc(daemon_config(sim.client_url(0), leg_timeout_s=60.0), args=["--no-policy"],
+        # the daemon on TCP this time, sharing the simulator's TCP server with `mission upload`
+        with DaemonProc(daemon_config(sim.client_url(1), leg_timeout_s=60.0), args=["--no-policy"],
                         workdir=tmp_path) as d:
             start_flight(sim, LANGLEY, d)
             st = finished(d, 90)
