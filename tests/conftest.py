@@ -1,0 +1,26 @@
+"""Suite-wide set-up: compile the simulator's numba kernels once, in this process, before any test starts.
+
+numba caches compiled kernels next to the sources (``cache=True``). On a fresh checkout the first user
+compiles them, which takes tens of seconds; doing it here means every `sim-bridge` subprocess a test starts
+loads them from the cache instead of racing its ready-line deadline with a cold compile.
+"""
+
+from __future__ import annotations
+
+import time
+
+
+def pytest_sessionstart(session) -> None:  # noqa: ARG001 - pytest hook signature
+    started = time.monotonic()
+    from sim_bridge.core import BatchSim
+
+    sim = BatchSim(2, seed=0)
+    sim.arm()
+    sim.step(2)
+    try:  # the endpoint may compile kernels of its own
+        import sim_bridge.endpoint  # noqa: F401
+    except ImportError:
+        pass
+    elapsed = time.monotonic() - started
+    if elapsed > 2.0:
+        print(f"\nconftest: simulator kernels compiled in {elapsed:.1f} s (cached for the rest of the run)")
