@@ -275,3 +275,23 @@ def test_sd_notify_ready_status_watchdog_and_stopping(tmp_path):
         except TimeoutError:
             pass
         assert b"STOPPING=1" in rest, rest
+
+
+def test_land_request_second_fly_refused_and_landed_without_takeoff(tmp_path):
+    with AutopilotPeer(mission_items=square_mission_items(side_m=30.0)) as peer:
+        with DaemonProc(config(peer), args=["--no-policy"], workdir=tmp_path) as d:
+            fly(d)
+            d.wait_status(lambda s: s["state"] == "flying", 10, "flying")
+            again = d.control("fly")
+            assert again["ok"] is False and "a flight is in progress (state flying)" in again["error"]
+            res = run_cli("land", "--socket", d.socket)
+            assert res.returncode == 0 and "LAND requested" in res.stdout, res.stderr
+            st = d.wait_status(lambda s: s["state"] == "idle", 5, "idle after LAND")
+            assert "operator requested LAND" in st["last_error"]
+        assert mode_requests(peer)[-1] == 9
+    with AutopilotPeer(mission_items=square_mission_items(), armed=False) as peer:
+        with DaemonProc(config(peer), args=["--no-policy"], workdir=tmp_path) as d:
+            fly(d)
+            st = d.wait_status(lambda s: s["state"] == "idle" and s["flights"] == 1, 10, "refusal")
+            assert "vehicle is on the ground and flight.takeoff is false" in st["last_error"]
+        assert not peer.of_type("SET_POSITION_TARGET_LOCAL_NED")

@@ -234,3 +234,29 @@ def test_udp_read_by_the_event_loop_and_reopened_after_silence():
         link.close()
 
     asyncio.run(main())
+
+
+def test_serial_link_over_a_pty_and_reopen_after_the_port_goes_away():
+    import pty
+
+    master, slave = pty.openpty()
+    import tty
+
+    tty.setraw(slave)
+    path = os.ttyname(slave)
+    link = MavLink(f"{path}:115200", reconnect_after_s=0.3, max_backoff_s=0.2)
+    got = _start(link)
+    mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+    try:
+        wait_for(lambda: link.stats.connected, 2.0, "the serial port open")
+        os.write(master, mavlink2.MAVLink_heartbeat_message(2, 3, 0x51, 4, 4, 3).pack(mav))
+        wait_for(lambda: len(got) == 1, 2.0, "a heartbeat over the serial port")
+        link.send(mavlink2.MAVLink_heartbeat_message(18, 8, 0, 0, 4, 3))
+        wait_for(lambda: link.stats.tx_messages >= 1, 2.0, "a write to the serial port")
+        data = os.read(master, 1024)
+        assert mavlink2.MAVLink(None).parse_buffer(data)[0].get_srcComponent() == 191
+        wait_for(lambda: link.stats.connects >= 2, 3.0, "a reopen after silence")
+    finally:
+        link.close()
+        os.close(master)
+        os.close(slave)
