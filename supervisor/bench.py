@@ -243,7 +243,7 @@ def fly_and_measure(speedup: float, steps_u: int, window_s: float, label: str,
                  "--speedup", str(speedup), "--seed", "1"])
     relay = daemon = None
     try:
-        sim.wait_ready()
+        sim.wait_ready(180.0)  # a fresh checkout compiles the simulator kernels first
         relay = TimingRelay(udp)
         sock = str(work / "control.sock")
         cfg = {"link": {"url": f"udpout:{LOOPBACK}:{relay.port}", "telemetry_rate_hz": telemetry_hz},

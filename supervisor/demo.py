@@ -97,7 +97,7 @@ def fly_once(label: str, policy: Path | None, out_dir: Path, speedup: float, win
                               "--seed", "1"])
     daemon = None
     try:
-        sim.wait_line("sim-bridge ready", 30)
+        sim.wait_line("sim-bridge ready", 180)  # a fresh checkout compiles the simulator kernels first
         config = {"link": {"url": f"udpout:{LOOPBACK}:{udp_port}"},
                   "policy": {"path": str(policy) if policy else None},
                   "flight": {"takeoff": True, "end_action": "loiter"},
