@@ -164,7 +164,7 @@ class SimBridge:
         seed: int = 0,
         wind: str | None = None,
         ready_timeout_s: float = 30.0,
-        stop_timeout_s: float = 10.0,
+        stop_timeout_s: float = 20.0,
     ) -> None:
         if speedup is not None and lockstep:
             raise ValueError("choose speedup or lockstep, not both")
@@ -318,12 +318,13 @@ class SimBridge:
         i: int = 0,
         source_system: int = 255,
         source_component: int = 190,
-        timeout_s: float = 10.0,
+        timeout_s: float = 30.0,
         send_heartbeat: bool = True,
         mav_type: int = 6,
     ) -> Any:
         """A pymavlink connection to endpoint ``i`` that has already seen the vehicle's HEARTBEAT.
 
+        :param timeout_s: generous, because a cold numba cache compiles the physics on the first steps.
         :param send_heartbeat: send our own HEARTBEAT while waiting (needed for the sim to learn the
             address of a udpout client; also what a GCS does).
         :param mav_type: the MAV_TYPE of those heartbeats: 6 GCS, 18 ONBOARD_CONTROLLER for a companion.

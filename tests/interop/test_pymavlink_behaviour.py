@@ -892,15 +892,25 @@ def test_multiple_listen_endpoints_see_the_same_vehicle():
         assert max(stamps) - min(stamps) < 5000, f"endpoints disagree on time_boot_ms: {stamps}"
 
 
-def test_tcp_server_accepts_reconnecting_clients():
+@pytest.mark.parametrize("how", ["graceful", "reset"])
+def test_tcp_server_accepts_reconnecting_clients(how):
+    """A GCS that closes its socket, or crashes (RST while telemetry is in flight), can connect again at once."""
     with SimBridge(speedup=5) as sim:
-        for attempt in range(3):
+        # whether sim-bridge notices a reset while reading or while sending depends on timing, so crash often
+        for attempt in range(4 if how == "graceful" else 10):
             conn = sim.connect(source_system=255)
             conn.mav.param_request_read_send(1, 1, b"GUID_TIMEOUT", -1)
             pv = recv_match_deadline(conn, "PARAM_VALUE", 5.0, condition=lambda m: m.param_id == "GUID_TIMEOUT")
             assert pv.param_value == pytest.approx(3.0), f"connection {attempt}"
+            if how == "reset":
+                for msg_id in (30, 32, 33, 24):  # ATTITUDE, positions, GPS at 50 Hz simulated each
+                    assert command_long(conn, 511, [msg_id, 2e4]).result == MAV_RESULT_ACCEPTED
+                recv_match_deadline(conn, "ATTITUDE", 5.0)
+                time.sleep(0.2)  # unread telemetry piles up in our receive buffer ...
+                conn.port.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))  # ... RST
             conn.close()
         assert sim.alive()
+        assert "Traceback" not in sim.log_text(), sim.log_tail()
 
 
 def test_sigint_stops_cleanly_and_events_are_logged():
@@ -933,9 +943,12 @@ def unknown_id_frame(msg_id: int = 50000, payload: bytes = b"\x01\x02\x03\x04") 
     return header + payload + struct.pack("<H", crc.crc)
 
 
+POISON_VALUE = 123.0  # what a corrupted PARAM_SET would write into WPNAV_SPEED if it were acted on
+
+
 def bad_datagrams(kind: str) -> list[bytes]:
     mav = mavlink()
-    good = frame_bytes(mav.MAVLink_param_request_read_message(1, 1, b"GUID_TIMEOUT", -1))
+    good = frame_bytes(mav.MAVLink_param_set_message(1, 1, b"WPNAV_SPEED", POISON_VALUE, 9))
     if kind == "garbage":
         return [bytes((i * 37 + 11) % 256 for i in range(n)) for n in (1, 7, 64, 280, 1400)]
     if kind == "truncated":
@@ -973,9 +986,24 @@ def test_bad_datagrams_are_survived(rugged, kind):
             raw_tcp.sendall(data)
     finally:
         raw_tcp.close()
-    # a wrong-CRC copy of a request must not be acted on as if it were valid ... and the link still works
     still_answers(sim, conn)
+    # no corrupted or partial copy of the PARAM_SET was acted on
+    before = read_param(conn, "WPNAV_SPEED")
+    assert before != pytest.approx(POISON_VALUE), f"a {kind} PARAM_SET frame was accepted as valid"
+    # control: the same path with the intact frame does set it (so the check above can fail)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as udp:
+        udp.sendto(frame_bytes(mavlink().MAVLink_param_set_message(1, 1, b"WPNAV_SPEED", POISON_VALUE, 9)),
+                   (host, int(port)))
+    wait_for(lambda: read_param(conn, "WPNAV_SPEED") == pytest.approx(POISON_VALUE), 5.0,
+             "the intact PARAM_SET datagram to take effect")
+    conn.mav.param_set_send(1, 1, b"WPNAV_SPEED", before, 9)
+    wait_for(lambda: read_param(conn, "WPNAV_SPEED") == pytest.approx(before), 5.0, "WPNAV_SPEED restored")
     conn.close()
+
+
+def read_param(conn: Any, name: str) -> float:
+    conn.mav.param_request_read_send(1, 1, name.encode(), -1)
+    return recv_match_deadline(conn, "PARAM_VALUE", 5.0, condition=lambda m: m.param_id == name).param_value
 
 
 def test_flood_keeps_vehicle_answering_and_physics_running(rugged):
