@@ -200,8 +200,13 @@ class Vehicle:
     async def request_message(self, message: str) -> None:
         await self.command_long(512, MSG_ID[message])
 
-    async def read_param(self, name: str, timeout_s: float = 1.0, retries: int = 2) -> float:
-        """PARAM_REQUEST_READ by name; :raises CommandError: when no PARAM_VALUE answers."""
+    async def read_param(self, name: str, timeout_s: float | None = None, retries: int | None = None) -> float:
+        """PARAM_REQUEST_READ by name (deadline and resends as for commands).
+
+        :raises CommandError: when no PARAM_VALUE answers (an unknown name gets no answer from ArduPilot).
+        """
+        timeout_s = self.command_timeout_s if timeout_s is None else timeout_s
+        retries = min(self.command_retries, 2) if retries is None else retries
         loop = asyncio.get_running_loop()
         for _ in range(retries + 1):
             fut: asyncio.Future[float] = loop.create_future()
@@ -213,7 +218,7 @@ class Vehicle:
                     return await fut
             except TimeoutError:
                 continue
-        raise CommandError(f"parameter {name}: no PARAM_VALUE within {timeout_s:.1f} s after {retries + 1} tries")
+        raise CommandError(f"parameter {name}: no PARAM_VALUE within {timeout_s:.2f} s after {retries + 1} tries")
 
     # streaming -----------------------------------------------------------------------------------------
     def send_heartbeat(self) -> None:
