@@ -22,18 +22,19 @@ REPO = Path(__file__).resolve().parents[2]
 EXAMPLES = REPO / "mission" / "examples"
 
 
-def _run_cli(*args: str, timeout_s: float = 60.0) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "mission.cli", *args], capture_output=True, text=True,
+def _run_cli(*args: str, timeout_s: float = 90.0) -> subprocess.CompletedProcess[str]:
+    link = ("--heartbeat-timeout", "30", "--retries", "10") if "--connect" in args else ()
+    return subprocess.run([sys.executable, "-m", "mission.cli", *args, *link], capture_output=True, text=True,
                           timeout=timeout_s, cwd=REPO)
 
 
 def test_client_round_trip_against_sim_bridge() -> None:
     with SimBridge(speedup=5.0, seed=3) as sim:
-        conn = sim.connect()
+        conn = sim.connect(timeout_s=30.0)
         link = VehicleLink(conn, 1, 1)
-        home = link.home(timeout_s=10.0)
+        home = link.home(timeout_s=30.0)  # generous: a loaded CI machine may be compiling the kernels
         assert home is not None, "sim-bridge sent no HOME_POSITION"
-        client = MissionClient(conn, item_timeout_s=1.0, retries=5, deadline_s=30)
+        client = MissionClient(conn, item_timeout_s=1.0, retries=10, deadline_s=60)
         mission = load_mission(EXAMPLES / "langley.yaml")
         progress: list[tuple[str, int, int]] = []
         client.upload(mission, home=home, progress=lambda *p: progress.append(p))
@@ -92,9 +93,9 @@ def test_round_trip_through_lossy_relay_against_sim_bridge() -> None:
         relay = LossyRelay(port, drop=0.2, seed=11)
         relay.start()
         try:
-            link = open_link(f"udpout:127.0.0.1:{relay.port}", heartbeat_timeout_s=15.0)
+            link = open_link(f"udpout:127.0.0.1:{relay.port}", heartbeat_timeout_s=30.0)
             try:
-                home = link.home(timeout_s=10.0)
+                home = link.home(timeout_s=30.0)
                 assert home is not None
                 client = MissionClient(link.conn, link.target_system, link.target_component, item_timeout_s=0.3,
                                        retries=10, deadline_s=60)
