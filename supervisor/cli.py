@@ -31,6 +31,8 @@ def _load_config(args: argparse.Namespace) -> Any:
         cfg.policy["path"] = args.policy
     if getattr(args, "flight_dir", None):
         cfg.log["flight_dir"] = args.flight_dir
+    if getattr(args, "takeoff", False):
+        cfg.flight["takeoff"] = True
     return cfg
 
 
@@ -137,6 +139,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--policy", help="override policy.path")
     run.add_argument("--socket", help="override control.socket")
     run.add_argument("--flight-dir", help="override log.flight_dir")
+    run.add_argument("--takeoff", action="store_true", help="set flight.takeoff: arm and take off when landed")
     run.set_defaults(func=cmd_run)
 
     helps = {"status": "state, leg i/n, link age, mode, last error", "fly": "start flying the autopilot's mission",

@@ -59,7 +59,12 @@ def test_square_in_wind_end_to_end(tmp_path, policy):
             st = finished(d, 60)
             assert st["last_outcome"] == "completed", st
             s = flight_summary(d)
+            records = read_log(d.flight_logs()[-1])
     assert s["waypoints_reached"] == s["waypoints"] == 5  # take-off point + the four corners
+    # at 10x the setpoints are still 0.31 s apart on the autopilot's clock (f_RL), not on the wall clock
+    sp = [r for r in records if r["kind"] == "setpoint"]
+    gaps = [b["boot_s"] - a["boot_s"] for a, b in zip(sp, sp[1:], strict=False) if a["leg"] == b["leg"]]
+    assert gaps and abs(sorted(gaps)[len(gaps) // 2] - 0.31) < 0.06, gaps
     assert s["cross_track_mean_m"] < 0.5, s
     assert s["cross_track_max_m"] < 2.0, s
     assert st["mode"] == "LOITER"  # the configured end action
