@@ -38,7 +38,7 @@ from sim_bridge.physics import (
 # numba's cache of the functions below is keyed on this file only; they also compile in code and constants of
 # these files, whose digest is kept here so that editing them invalidates the cache (checked by the tests).
 KERNEL_SOURCE_FILES = ("physics.py", "params.py")
-KERNEL_SOURCES_SHA256 = "44c44aa61ffbb4604496b80dc52c70fee057d8305711e1515b69ae737cdba72c"
+KERNEL_SOURCES_SHA256 = "315553cb440364c74b316d3672c9cdff7155e3534bebf0dc2121ea2900ad83ce"
 
 # ---- parameter vector indices (SI values) ----
 P_PSC_POSXY_P = PARAM_INDEX["PSC_POSXY_P"]
@@ -156,7 +156,7 @@ _ANGLE_BOOST_MIN_COS = 0.5  # ArduPilot caps the tilt compensation of the thrott
 # Pure shaping maths (stateless, dt explicit)
 # =====================================================================================================
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def sqrt_controller(error: float, p: float, second_ord_lim: float, dt: float) -> float:
     """ArduPilot's sqrt_controller: linear (error*p) while |error| <= lim/p^2, else
     sign * sqrt(2 lim (|error| - lim/(2p^2))); with p = 0, sign * sqrt(2 lim |error|); with lim <= 0 plain
@@ -372,7 +372,7 @@ def derived_constants(p_si: np.ndarray, dt_pos: float, dt_att: float) -> np.ndar
     return out
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def wrap_pi(a: float) -> float:
     """Angle wrapped to [-pi, pi)."""
     if -math.pi <= a < math.pi:
@@ -581,7 +581,7 @@ def position_update(c: np.ndarray, t: np.ndarray, s: np.ndarray, yaw: float, p: 
     c[C_ACC_T + 2] = p[P_PSC_VELZ_P] * evz + c[C_VZ_I] + c[C_ACC_D + 2]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _rate_pid(c: np.ndarray, k: int, target: float, meas: float, kp: float, ki: float, kd: float, imax: float,
               alpha_e: float, alpha_d: float, limited: bool, first: bool, dt: float) -> float:
     """AC_PID for one body axis; integrator frozen while the mixer is limited unless it would shrink."""

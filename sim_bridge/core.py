@@ -73,7 +73,7 @@ class SimOptions:
 # carries the compiled code of these files; their digest is written here so that editing any of them changes
 # this file and so invalidates the cached kernel (tests/unit/test_sim_core.py checks the digest is current).
 KERNEL_SOURCE_FILES = ("physics.py", "autopilot.py", "wind.py", "params.py")
-KERNEL_SOURCES_SHA256 = "def0ea93df567a01b2337b43c9a29d30d0eb83dfa52ee0c89d151d1d889fd4ed"
+KERNEL_SOURCES_SHA256 = "12f30822c63f383c5835f9ae247896c95df75e635c0de967258b3a63d17a88eb"
 
 
 def sources_digest(files: tuple[str, ...]) -> str:

@@ -86,7 +86,7 @@ def euler_to_quat(roll: float, pitch: float, yaw: float) -> tuple[float, float, 
             cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def rotor_wrench(s: np.ndarray, cmd: np.ndarray, lag: float, geom: np.ndarray, kt: float,
                  kd: float) -> tuple[float, float, float, float]:
     """Total thrust (N, along -z body) and body torques (N m) of rotors at speeds cmd + (w0 - cmd) * lag,
@@ -110,7 +110,7 @@ def rotor_wrench(s: np.ndarray, cmd: np.ndarray, lag: float, geom: np.ndarray, k
     return thrust, tx, ty, tz * kd
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def derivative(s: np.ndarray, so: int, thrust: float, tx: float, ty: float, tz: float, force_ext_ned: np.ndarray,
                wind_vel_ned: np.ndarray, af: np.ndarray, body_drag: bool, ds: np.ndarray, do: int) -> None:
     """Time derivative of the rigid-body state s[so:so+N_RK] under the rotor wrench (thrust, tx, ty, tz),
