@@ -104,6 +104,7 @@ class Daemon:
                                command_retries=fcfg["command_retries"])
         self.executor = Executor(self.config, self.vehicle, None if self.no_policy else self.policy, self.contract,
                                  mission_loader=self.download_mission, on_state=self.notifier.status)
+        self.vehicle.add_listener(self._log_statustext)
         self.control = ControlServer(self.config.control["socket"], self.handle_request)
         try:
             await self.control.start()
@@ -124,6 +125,12 @@ class Daemon:
         await self._stop.wait()
         await self._shutdown()
         return 0
+
+    @staticmethod
+    def _log_statustext(msg: Any, _t_rx: float) -> None:
+        if msg.get_type() == "STATUSTEXT":
+            level = logging.WARNING if msg.severity <= 4 else logging.INFO
+            log.log(level, "autopilot: %s", msg.text)
 
     def request_stop(self, reason: str = "stop requested") -> None:
         if not self._stop.is_set():

@@ -395,8 +395,13 @@ class Executor:
         alt = self.flight_cfg["takeoff_alt_m"]
         await self._set_mode_checked("GUIDED")
         self._commanding = True  # from here a pilot's mode change is an override
-        await self.vehicle.arm()
-        await self.vehicle.takeoff(alt)
+        await self.vehicle.arm()  # resending ARM is safe: an armed vehicle accepts it again
+        try:
+            await self.vehicle.takeoff(alt)
+        except CommandError as exc:
+            if "no COMMAND_ACK" not in str(exc):
+                raise
+            self._report(f"{exc}; watching the altitude instead")
         start_boot = t.position_boot_ms
         home_z = float(t.home_ned_m[2]) if t.home_ned_m is not None else 0.0
         while True:

@@ -191,8 +191,10 @@ class Vehicle:
         await self.command_long(400, 1)
 
     async def takeoff(self, altitude_m: float) -> None:
-        """NAV_TAKEOFF in GUIDED: param7 = altitude above home. Repeating it is harmless (same target)."""
-        await self.command_long(22, 0, 0, 0, math.nan, 0, 0, altitude_m)
+        """NAV_TAKEOFF in GUIDED: param7 = altitude above home. Sent once: a resend after a lost ACK would be
+        refused ("not landed") by a vehicle that is already climbing, so the caller watches the altitude."""
+        await self.command_long(22, 0, 0, 0, math.nan, 0, 0, altitude_m, retries=0,
+                                timeout_s=2 * self.command_timeout_s)
 
     async def set_message_interval(self, message: str, rate_hz: float) -> None:
         await self.command_long(511, MSG_ID[message], 1e6 / rate_hz)
