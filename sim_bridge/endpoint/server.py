@@ -31,7 +31,7 @@ from sim_bridge.endpoint.codec import Channel
 from sim_bridge.endpoint.geo import GeoOrigin
 from sim_bridge.endpoint.mission_server import MissionServer, TransferClock
 from sim_bridge.endpoint.params import WIND_PARAMS, ParamError, ParamTable
-from sim_bridge.endpoint.transport import Endpoint, Peer, TcpServerEndpoint, UdpOutEndpoint, open_endpoint
+from sim_bridge.endpoint.transport import Endpoint, Peer, UdpOutEndpoint, open_endpoint
 from sim_bridge.endpoint.vehicle import (
     ACCEPTED,
     DENIED,
@@ -54,6 +54,7 @@ VEHICLE_TICK_S = 0.05
 HEARTBEAT_PERIOD_S = 1.0
 TIMESYNC_PERIOD_S = 10.0
 MAX_LOCKSTEP_ADVANCE_S = 3600.0
+LOCKSTEP_FLUSH_BYTES = 16384  # during a lock-step advance, output leaves in batches of about this size
 MAX_REALTIME_LAG_S = 1.0  # wall seconds of backlog after which real-time mode drops the backlog
 STATUSTEXT_LEN = 50
 DEFAULT_HOME = GeoOrigin.from_degrees(-35.363262, 149.165237, 584.0)  # ArduPilot SITL's CMAC
@@ -178,6 +179,7 @@ class Server:
 
         :raises ValueError: malformed URL; :raises OSError: an address cannot be bound
         """
+        self._warm_up()
         try:
             for url in self.listen_urls:
                 ep = open_endpoint(url, self.selector, self._on_connect, self._on_data, self._on_disconnect)
@@ -193,7 +195,15 @@ class Server:
         for ep in self.endpoints:
             if isinstance(ep, UdpOutEndpoint):
                 ep.start()
+        self._flush()
         return [ep.bound_url() for ep in self.endpoints]
+
+    def _warm_up(self) -> None:
+        """Run the compiled physics kernel once (and undo it), so that a numba (re)compilation happens before
+        the sockets exist and never freezes a connected client."""
+        snap = self.sim.snapshot()
+        self.sim.step(1)
+        self.sim.restore(snap)
 
     def close(self) -> None:
         for ep in self.endpoints:
@@ -261,14 +271,15 @@ class Server:
                 endpoint.handle(key, events)
             except Exception:  # noqa: BLE001 - one client's bad input must not take the vehicle down
                 log.exception("error while handling input on %s (ignored)", endpoint.url)
+        self._flush()
 
-    def _flush(self) -> None:
-        """Push TCP backlogs out between physics chunks (lock-step advances do not poll the selector)."""
+    def _flush(self, min_bytes: int = 0) -> None:
+        """Write every peer's queued output of at least ``min_bytes`` (after each physics chunk in real time,
+        after handling input, and in lock-step at the end of an advance or when much has piled up)."""
         for ep in self.endpoints:
-            if isinstance(ep, TcpServerEndpoint):
-                for peer in ep.peers:
-                    if peer.wants_write:
-                        peer.flush()
+            for peer in ep.all_peers():
+                if peer.pending_bytes > min_bytes or (min_bytes == 0 and peer.pending_bytes):
+                    peer.flush()
 
     # -- sending -----------------------------------------------------------------------------------------------
     def _send(self, ls: LinkState, msg: Any) -> None:
@@ -617,9 +628,10 @@ class Server:
             if poll_io:
                 self._poll(0.0)
             else:
-                self._flush()
+                self._flush(LOCKSTEP_FLUSH_BYTES if self.lockstep else 0)
         if not self._stopping:
             self._service_events(self._steps * self.dt_s)
+        self._flush()
 
     def _service_events(self, now_s: float) -> None:
         eps = 1e-9
@@ -658,6 +670,7 @@ class Server:
                 ls = self.links.get(id(ep.peer))
                 if ls is not None:
                     ls.channel.send(telemetry.heartbeat(self.vehicle))
+                    ep.peer.flush()
 
     def run(self) -> None:
         """Serve until stop() or a signal."""

@@ -71,8 +71,8 @@ def sys_status(v: Vehicle) -> Any:
 
 
 def attitude(v: Vehicle) -> Any:
-    roll, pitch, yaw = (float(x) for x in v.sim.euler_rad[0])
-    p, q, r = (float(x) for x in v.sim.rates_body_radps[0])
+    roll, pitch, yaw = (float(x) for x in v.euler_rad)
+    p, q, r = (float(x) for x in v.rates_body_radps)
     return mavlink.MAVLink_attitude_message(time_boot_ms(v), roll, pitch, yaw, p, q, r)
 
 

@@ -3,7 +3,11 @@
 Everything is non-blocking and driven by one ``selectors`` loop owned by the server, so a slow or vanished
 client can never stall the physics: TCP output is buffered per client and a client whose buffer passes
 ``MAX_TCP_BACKLOG_BYTES`` has whole messages dropped (counted and logged) instead of blocking; UDP sends
-that would block are dropped the same way. No MAVLink here: a :class:`Peer` moves bytes, the codec layer
+that would block are dropped the same way. Output is queued and written by :meth:`Peer.flush`, which the
+server calls once per physics chunk and after handling input: one system call per batch instead of one per
+message (on loopback each send wakes the client, which costs far more than the send).
+
+No MAVLink here: a :class:`Peer` moves bytes, the codec layer
 (``codec.py``) turns them into messages.
 
 URLs are spelled as MAVProxy spells them: ``tcp:HOST:PORT`` (we are the server), ``udpin:HOST:PORT`` (we
@@ -27,6 +31,7 @@ MAX_TCP_BACKLOG_BYTES = 1 << 20  # per TCP client; beyond it whole messages are 
 MAX_UDPIN_PEERS = 8  # distinct remote addresses remembered per udpin endpoint
 UDPIN_PEER_IDLE_S = 60.0  # wall seconds of silence after which a udpin peer is forgotten
 READ_CHUNK_BYTES = 65536
+UDP_DATAGRAM_BYTES = 1400  # fits one Ethernet frame, should a user point a udpout at a real network
 
 SCHEMES = ("tcp", "udpin", "udpout")
 
@@ -83,7 +88,16 @@ class Peer:
         self._drop_logged = False
 
     def send(self, data: bytes) -> None:
-        """Queue or send one encoded message (never blocks)."""
+        """Queue one encoded message (never blocks); :meth:`flush` writes the queue."""
+        raise NotImplementedError
+
+    def flush(self) -> None:
+        """Write what is queued, as far as the socket takes it now."""
+        raise NotImplementedError
+
+    @property
+    def pending_bytes(self) -> int:
+        """Bytes queued and not yet written."""
         raise NotImplementedError
 
     def _note_drop(self, why: str) -> None:
@@ -96,15 +110,22 @@ class Peer:
 class TcpPeer(Peer):
     """A connected TCP client with an output buffer."""
 
-    def __init__(self, name: str, sock: socket.socket, on_writable_change: Callable[[TcpPeer], None]) -> None:
+    def __init__(self, name: str, sock: socket.socket, on_writable_change: Callable[[TcpPeer], None],
+                 on_close: Callable[[TcpPeer], None]) -> None:
         super().__init__(name)
         self.sock = sock
         self._out = bytearray()
         self._on_writable_change = on_writable_change
+        self._on_close = on_close
+        self.write_interest = False  # whether the selector watches this socket for writability
 
     @property
     def wants_write(self) -> bool:
         return bool(self._out)
+
+    @property
+    def pending_bytes(self) -> int:
+        return len(self._out)
 
     def send(self, data: bytes) -> None:
         if self.closed:
@@ -112,10 +133,7 @@ class TcpPeer(Peer):
         if len(self._out) + len(data) > MAX_TCP_BACKLOG_BYTES:
             self._note_drop(f"client not reading, {len(self._out)} bytes backlog")
             return
-        had_backlog = bool(self._out)
         self._out += data
-        if not had_backlog:
-            self.flush()
 
     def flush(self) -> None:
         """Write as much of the backlog as the socket takes now."""
@@ -129,12 +147,16 @@ class TcpPeer(Peer):
             self.close(f"send failed: {exc}")
             return
         del self._out[:sent]
-        self._on_writable_change(self)
+        if bool(self._out) != self.write_interest:
+            self._on_writable_change(self)
 
     def close(self, why: str) -> None:
+        """Forget the client: unregister its socket (while its descriptor is still ours), then close it."""
         if self.closed:
             return
         self.closed = True
+        self._out.clear()
+        self._on_close(self)
         log.info("client disconnected: %s (%s)", self.name, why)
         try:
             self.sock.close()
@@ -143,19 +165,43 @@ class TcpPeer(Peer):
 
 
 class UdpPeer(Peer):
-    """A remote UDP address reached through a shared socket."""
+    """A remote UDP address reached through a shared socket; queued messages leave packed into datagrams of
+    at most ``UDP_DATAGRAM_BYTES`` (MAVLink parsers take several messages per datagram)."""
 
     def __init__(self, name: str, sock: socket.socket, addr: tuple[str, int]) -> None:
         super().__init__(name)
         self.sock = sock
         self.addr = addr
         self.last_heard_wall_s = time.monotonic()
+        self._queue: list[bytes] = []
+        self._queued_bytes = 0
+
+    @property
+    def pending_bytes(self) -> int:
+        return self._queued_bytes
 
     def send(self, data: bytes) -> None:
-        if self.closed:
+        if not self.closed:
+            self._queue.append(data)
+            self._queued_bytes += len(data)
+
+    def flush(self) -> None:
+        if not self._queue:
             return
+        queue, self._queue = self._queue, []
+        self._queued_bytes = 0
+        datagram = bytearray()
+        for data in queue:
+            if datagram and len(datagram) + len(data) > UDP_DATAGRAM_BYTES:
+                self._sendto(bytes(datagram))
+                datagram.clear()
+            datagram += data
+        if datagram:
+            self._sendto(bytes(datagram))
+
+    def _sendto(self, datagram: bytes) -> None:
         try:
-            self.sock.sendto(data, self.addr)
+            self.sock.sendto(datagram, self.addr)
         except (BlockingIOError, InterruptedError):
             self._note_drop("socket buffer full")
         except OSError as exc:
@@ -190,6 +236,10 @@ class Endpoint:
     def housekeeping(self) -> None:
         """Periodic duties (forgetting idle UDP peers)."""
 
+    def all_peers(self) -> list[Peer]:
+        """Every peer currently reachable through this endpoint."""
+        raise NotImplementedError
+
     def close(self) -> None:
         raise NotImplementedError
 
@@ -212,10 +262,14 @@ class TcpServerEndpoint(Endpoint):
         host, port = self.listener.getsockname()[:2]
         return f"tcp:{host}:{port}"
 
+    def all_peers(self) -> list[Peer]:
+        return list(self.peers)
+
     def _update_interest(self, peer: TcpPeer) -> None:
         if peer.closed:
             return
-        events = selectors.EVENT_READ | (selectors.EVENT_WRITE if peer.wants_write else 0)
+        peer.write_interest = peer.wants_write
+        events = selectors.EVENT_READ | (selectors.EVENT_WRITE if peer.write_interest else 0)
         try:
             self.selector.modify(peer.sock, events, (self, peer))
         except (KeyError, ValueError):
@@ -240,8 +294,6 @@ class TcpServerEndpoint(Endpoint):
                 self._drop(peer, "closed by client")
                 return
             self.on_data(peer, data)
-        if peer.closed:
-            self._drop(peer, "connection lost")
 
     def _accept(self) -> None:
         while True:
@@ -256,18 +308,21 @@ class TcpServerEndpoint(Endpoint):
             sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
             self._count += 1
             peer = TcpPeer(f"{self.bound_url()} client#{self._count} {addr[0]}:{addr[1]}", sock,
-                           self._update_interest)
+                           self._update_interest, self._forget)
             self.peers.append(peer)
             self.selector.register(sock, selectors.EVENT_READ, (self, peer))
             log.info("client connected: %s", peer.name)
             self.on_connect(peer)
 
     def _drop(self, peer: TcpPeer, why: str) -> None:
+        peer.close(why)
+
+    def _forget(self, peer: TcpPeer) -> None:
+        """TcpPeer.close's callback: runs before the socket is closed, so its descriptor cannot be reused yet."""
         try:
             self.selector.unregister(peer.sock)
         except (KeyError, ValueError):
             pass
-        peer.close(why)
         if peer in self.peers:
             self.peers.remove(peer)
             self.on_disconnect(peer)
@@ -296,6 +351,9 @@ class UdpInEndpoint(Endpoint):
     def bound_url(self) -> str:
         host, port = self.sock.getsockname()[:2]
         return f"udpin:{host}:{port}"
+
+    def all_peers(self) -> list[Peer]:
+        return list(self.peers.values())
 
     def handle(self, key: selectors.SelectorKey, events: int) -> None:
         for _ in range(64):  # bounded, so a flood cannot monopolise the loop
@@ -355,6 +413,9 @@ class UdpOutEndpoint(Endpoint):
 
     def bound_url(self) -> str:
         return str(self.url)
+
+    def all_peers(self) -> list[Peer]:
+        return [self.peer]
 
     def start(self) -> None:
         """The peer exists from the start: we talk first."""

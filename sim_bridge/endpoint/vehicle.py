@@ -210,6 +210,8 @@ class Vehicle:
         self._rtl: _RtlState | None = None
         self.mission = _MissionRunner(self)
         self.armed_since_s: float | None = None
+        self._kin_time_s = -1.0
+        self._kin: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] = (np.zeros(3),) * 4
 
     # -- state -------------------------------------------------------------------------------------------
     @property
@@ -224,17 +226,37 @@ class Vehicle:
     def landed(self) -> bool:
         return bool(self.sim.landed[0])
 
+    def _kinematics(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Position, velocity, Euler angles, body rates of vehicle 0, read once per simulated instant."""
+        t = self.sim.time_s
+        if self._kin_time_s != t:
+            self._kin = (np.asarray(self.sim.position_ned_m[0], dtype=float),
+                         np.asarray(self.sim.velocity_ned_mps[0], dtype=float),
+                         np.asarray(self.sim.euler_rad[0], dtype=float),
+                         np.asarray(self.sim.rates_body_radps[0], dtype=float))
+            self._kin_time_s = t
+        return self._kin
+
     @property
     def position_ned_m(self) -> np.ndarray:
-        return np.asarray(self.sim.position_ned_m[0], dtype=float)
+        return self._kinematics()[0].copy()
 
     @property
     def velocity_ned_mps(self) -> np.ndarray:
-        return np.asarray(self.sim.velocity_ned_mps[0], dtype=float)
+        return self._kinematics()[1].copy()
+
+    @property
+    def euler_rad(self) -> np.ndarray:
+        """roll, pitch, yaw"""
+        return self._kinematics()[2].copy()
+
+    @property
+    def rates_body_radps(self) -> np.ndarray:
+        return self._kinematics()[3].copy()
 
     @property
     def yaw_rad(self) -> float:
-        return float(self.sim.euler_rad[0][2])
+        return float(self._kinematics()[2][2])
 
     def altitude_above_home_m(self) -> float:
         return float(self.home_ned_m[2] - self.position_ned_m[2])
