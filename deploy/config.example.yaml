@@ -32,7 +32,7 @@ flight:
   on_corridor_breach: brake         # brake | loiter
   corridor_half_width_m: null       # null = the legs' own (half the bounding box)
   acceptance_radius_m: null         # null = the mission's (0.635 m by default)
-  max_offset_rate_mps: 10.0         # guard: fastest change of the policy offset
+  max_offset_rate_mps: 30.0         # guard: fastest change of the policy offset (30 never binds at f_RL 3.2 Hz)
   telemetry_timeout_s: 0.5          # position/attitude older than this = link lost
   command_timeout_s: 0.5            # per COMMAND_ACK
   command_retries: 3

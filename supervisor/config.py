@@ -104,8 +104,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
                                      "override of the legs' corridor half width"),
         "acceptance_radius_m": Key(None, _opt_positive, "null or a number > 0",
                                    "override of the legs' acceptance radius"),
-        "max_offset_rate_mps": Key(10.0, _positive, "a number > 0",
-                                   "fastest change of the policy's setpoint offset (the guard's rate limit)"),
+        "max_offset_rate_mps": Key(30.0, _positive, "a number > 0",
+                                   "fastest change of the policy's setpoint offset (the guard's rate limit); the "
+                                   "default lets a trained policy jump corner to corner of its reach in one "
+                                   "action, as in training; lower it to smooth a policy"),
         "telemetry_timeout_s": Key(0.5, _positive, "a number > 0",
                                    "LOCAL_POSITION_NED or ATTITUDE older than this (wall clock) = link lost"),
         "command_timeout_s": Key(0.5, _positive, "a number > 0", "deadline for each COMMAND_ACK"),

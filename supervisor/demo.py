@@ -146,6 +146,7 @@ def fly_once(label: str, policy: Path | None, out_dir: Path, speedup: float, win
         summary["log"] = str(log_copy)
         if st["last_outcome"] != "completed":
             summary["error"] = st["last_error"]
+        summary["reports"] = list(st.get("events") or [])
         return summary
     finally:
         if daemon is not None:
@@ -154,6 +155,8 @@ def fly_once(label: str, policy: Path | None, out_dir: Path, speedup: float, win
 
 
 def _print_summary(label: str, s: dict[str, Any]) -> None:
+    for text in s.get("reports", []):
+        print(f"[{label}] daemon reported: {text[:300]}", flush=True)
     ct = "-" if s["cross_track_mean_m"] is None else f"{s['cross_track_mean_m']:.3f} m mean, " \
                                                      f"{s['cross_track_max_m']:.3f} m max"
     print(f"[{label}] {s['outcome']}: waypoints reached {s['waypoints_reached']}/{s['waypoints']}, "
