@@ -33,6 +33,7 @@ bench: venv
 	$(BIN)/python -m sim_bridge.endpoint_bench
 	$(BIN)/python -m supervisor.learning.bench
 	$(BIN)/python -m supervisor.bench
+	$(BIN)/python -m mission.bench
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache
