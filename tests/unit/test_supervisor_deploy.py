@@ -1,0 +1,62 @@
+"""Deployment files: the systemd unit's required settings (and systemd's own verdict when it is installed),
+and install.sh in --dry-run mode."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+from pathlib import Path
+
+import pytest
+
+DEPLOY = Path(__file__).resolve().parents[2] / "deploy"
+
+
+def _unit() -> dict[str, list[str]]:
+    settings: dict[str, list[str]] = {}
+    for line in (DEPLOY / "rl-supervisor.service").read_text().splitlines():
+        if "=" in line and not line.startswith("#"):
+            key, _, value = line.partition("=")
+            settings.setdefault(key.strip(), []).append(value.strip())
+    return settings
+
+
+def test_unit_has_notify_watchdog_restart_and_hardening():
+    u = _unit()
+    assert u["Type"] == ["notify"]
+    assert int(u["WatchdogSec"][0]) > 0
+    assert u["Restart"] == ["on-failure"]
+    assert u["User"] == ["rl-supervisor"]
+    assert u["ProtectSystem"] == ["strict"]
+    assert u["NoNewPrivileges"] == ["yes"]
+    assert u["RuntimeDirectory"] == ["rl-supervisor"]  # /run/rl-supervisor holds the control socket
+    assert "supervisor run --config /etc/rl-supervisor/config.yaml" in u["ExecStart"][0]
+
+
+def test_systemd_accepts_the_unit(tmp_path):
+    if shutil.which("systemd-analyze") is None:
+        pytest.skip("systemd-analyze not installed on this machine")
+    unit = tmp_path / "rl-supervisor.service"
+    unit.write_text((DEPLOY / "rl-supervisor.service").read_text().replace(
+        "/opt/rl-supervisor/venv/bin/supervisor", "/bin/true"))
+    res = subprocess.run(["systemd-analyze", "verify", str(unit)], capture_output=True, text=True, timeout=60)
+    problems = [line for line in res.stderr.splitlines() if "rl-supervisor.service" in line]
+    assert res.returncode == 0 and not problems, res.stderr
+
+
+def test_install_script_dry_run():
+    res = subprocess.run(["bash", str(DEPLOY / "install.sh"), "--dry-run", "--serial", "/dev/ttyS0", "--baud", "57600"],
+                         capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0, res.stderr
+    out = res.stdout
+    assert "+ useradd --system" in out or "rl-supervisor" in out
+    assert "/opt/rl-supervisor/venv/bin/pip install" in out
+    assert "Device = /dev/ttyS0" in out and "Baud = 57600" in out
+    assert "Address = 127.0.0.1" in out and "Port = 14550" in out
+    assert "+ systemctl enable --now rl-supervisor.service" in out
+
+
+def test_install_script_refuses_unknown_options():
+    res = subprocess.run(["bash", str(DEPLOY / "install.sh"), "--frobnicate"], capture_output=True, text=True,
+                         timeout=60)
+    assert res.returncode == 2 and "unknown option --frobnicate" in res.stderr
