@@ -8,6 +8,7 @@ numba or sim_bridge (a test checks ``sys.modules``).
 from __future__ import annotations
 
 import asyncio
+import gc
 import logging
 import signal
 import sys
@@ -119,6 +120,9 @@ class Daemon:
         self._tasks = [loop.create_task(self._heartbeat_loop(), name="heartbeat"),
                        loop.create_task(self._streams_loop(), name="streams"),
                        loop.create_task(self._watchdog_loop(), name="watchdog")]
+        # everything built so far lives as long as the daemon: keep the cyclic GC from rescanning it mid-flight
+        gc.collect()
+        gc.freeze()
         self.ready_after_s = time.monotonic() - self.started_at
         self.notifier.ready("waiting for the autopilot")
         print(f"supervisor ready after {self.ready_after_s:.3f} s", flush=True)
