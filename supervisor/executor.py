@@ -467,6 +467,9 @@ class Executor:
                     await self._next_position()
                 first = False
                 boot = t.position_boot_ms
+                if last_sp_boot is not None and boot < last_sp_boot:
+                    raise FlightStop(f"the autopilot's clock went back from {last_sp_boot} to {boot} ms "
+                                     "(a reboot?): commanding stopped")
                 pos = t.position_ned_m
                 if reached_boot is None and leg.reached(pos):
                     reached_boot = boot
