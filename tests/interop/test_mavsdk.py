@@ -147,6 +147,23 @@ def test_goto_location(client):
     client.wait(arrived, 40.0, "arriving within 1 m of the goto target 10 m north, 6 m up")
 
 
+def test_hold(client):
+    """MAVSDK's hold() on ArduPilot selects a position-holding mode (LOITER/BRAKE), reported back as HOLD."""
+    tel = client.telemetry
+    within(client.action.hold, 15.0, "action.hold()")
+    client.wait(lambda: tel.flight_mode() == FlightMode.HOLD, 5.0, "flight mode HOLD")
+    start = tel.position()
+
+    def drift_m() -> float:
+        p = tel.position()
+        return math.hypot((p.latitude_deg - start.latitude_deg) * M_PER_DEG_LAT,
+                          (p.longitude_deg - start.longitude_deg) * M_PER_DEG_LAT
+                          * math.cos(math.radians(start.latitude_deg)))
+
+    with pytest.raises(AssertionError, match="timed out"):  # it must stay put for 2 s wall (10 s simulated)
+        client.wait(lambda: drift_m() > 1.0, 2.0, "drifting more than 1 m while holding")
+
+
 def mission_items(home: Any) -> list[MissionItem]:
     lat0, lon0 = int(round(home.latitude_deg * 1e7)), int(round(home.longitude_deg * 1e7))
     items = [MissionItem(seq=0, frame=0, command=16, current=0, autocontinue=1, x=lat0, y=lon0, z=0.0)]

@@ -304,6 +304,9 @@ def test_param_read_by_name_and_index_and_set(ground):
     assert by_index.param_index == 0 and by_index.param_count == by_name.param_count
     echo = drv.param_set("WPNAV_SPEED", 250.0)
     assert echo.param_value == pytest.approx(250.0)
+    # the echo carries the parameter's own type (DISARM_DELAY is INT8), whatever type the client sent
+    typed = drv.param_set("DISARM_DELAY", 10.0, param_type=9)
+    assert (typed.param_type, typed.param_value) == (2, pytest.approx(10.0)), typed
     assert drv.param_read("WPNAV_SPEED").param_value == pytest.approx(250.0)
     # unknown names and NaN values are ignored as ArduPilot ignores them (no PARAM_VALUE, nothing changes)
     cursor = drv.mark()
@@ -660,6 +663,23 @@ def test_nav_land_command_descends_and_disarms_on_touchdown(flight):
     assert -drv.position().z < 0.3
 
 
+def test_home_is_reset_where_the_vehicle_arms(flight):
+    """Copter sets home at arming: after landing away from home and arming there, HOME_POSITION moves."""
+    drv = flight.drv
+    flight.hover((0, 0, -10))  # airborne, wherever home is now; then land away from it
+    home = flight.home()
+    flight.hover((home.x + 4, home.y - 3, home.z - 5))
+    assert drv.set_mode(LAND).result == MAV_RESULT_ACCEPTED
+    drv.run_until(lambda: not drv.armed(), 60.0, "LAND: touchdown and disarm")
+    landed = drv.position()
+    assert horizontal_distance_m(landed, (flight.home().x, flight.home().y)) > 2.0, "landed too close to home"
+    flight.hover((landed.x, landed.y, -8))
+    drv.run_for(1.5)
+    home = flight.home()
+    assert horizontal_distance_m(landed, (home.x, home.y)) < 0.3, (
+        f"HOME_POSITION ({home.x:.2f}, {home.y:.2f}) not where the vehicle armed ({landed.x:.2f}, {landed.y:.2f})")
+
+
 def upload_mission(drv: Driver, items: list[tuple[int, int, int, int, int, float]]) -> Any:
     """Upload (seq, frame, command, lat_e7, lon_e7, alt) items; returns the final MISSION_ACK."""
     cursor = drv.mark()
@@ -772,6 +792,10 @@ def test_mission_item_float_upload_and_set_current(ground):
     item = drv.wait("MISSION_ITEM_INT", lambda m: m.seq == 1, since=cursor, max_sim_s=1.0).msg
     # float32 degrees carry ~4e-6 deg (40 in 1e-7 units) at 35 deg latitude
     assert item.x == pytest.approx(home.latitude + 1000, abs=40) and item.frame == 3
+    drv.conn.mav.mission_request_send(1, 1, 2, 0)  # the float request, as older GCSs ask: MISSION_ITEM back
+    flt = drv.wait("MISSION_ITEM", lambda m: m.seq == 2, since=cursor, max_sim_s=1.0,
+                   what="MISSION_ITEM answering MISSION_REQUEST").msg
+    assert flt.x == pytest.approx(home.latitude / 1e7 + 2e-4, abs=1e-5) and flt.frame == 3
     drv.conn.mav.mission_ack_send(1, 1, 0, 0)
 
 
