@@ -363,7 +363,7 @@ def main() -> int:
         i50, i99 = np.percentile(inside, [50, 99])
         c50, c99 = np.percentile(np.array(lat["compute_us"]), [50, 99])
         print(f"  inside the daemon (from its flight log, n={len(inside)}): socket read to send p50 "
-              f"{i50 / 1000:.3f} ms, p99 {i99 / 1000:.3f} ms; of which observation+policy+guard+encode p50 "
+              f"{i50 / 1000:.3f} ms, p99 {i99 / 1000:.3f} ms; of which observation+policy+guard+encode+sendto p50 "
               f"{c50 / 1000:.3f} ms, p99 {c99 / 1000:.3f} ms", flush=True)
     cpu = fly_and_measure(speedup=1.0, steps_u=10, window_s=10.0, label="cpu")
     print(f"CPU while flying at {cpu['setpoint_rate_hz']:.1f} Hz setpoints (20 Hz telemetry, real time): "
