@@ -138,6 +138,8 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 
         figures = ev.write_figures(result, fig_dir, os.path.relpath(fig_dir, out.parent))
     text = ev.markdown_report(result, _command_line(args), figures)
+    if args.notes:
+        text += "\n" + Path(args.notes).read_text()
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(text)
     print("\n".join(ev.headline(result)))
@@ -216,6 +218,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("-o", "--output", default="docs/results.md", help="markdown report (default %(default)s)")
     p.add_argument("--figures", help="directory for PNGs (default: figures/ beside the report)")
     p.add_argument("--no-figures", action="store_true")
+    p.add_argument("--notes", metavar="MD", help="markdown appended to the report (e.g. the analysis of the "
+                   "numbers; supervisor/learning/results_notes.md for the shipped results)")
     p.set_defaults(func=_guarded(_cmd_evaluate))
 
 
