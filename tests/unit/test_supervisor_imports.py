@@ -18,6 +18,13 @@ import supervisor.guard, supervisor.control, supervisor.notify, supervisor.fligh
 import mission.transfer, mission.legs, mission.model
 parser = cli.build_parser()
 args = parser.parse_args(["run", "--config", "/nonexistent.yaml"])
+# what preflight runs: a downloaded mission turned into legs about the vehicle's home
+from mission.legs import mission_legs
+from mission.model import ItemKind, Mission, MissionItem, Origin
+home = Origin(47.0, 8.0, 500.0)
+m = Mission(items=[MissionItem(ItemKind.TAKEOFF, alt_m=10), MissionItem(ItemKind.WAYPOINT, ned_m=(30, 0, -10))],
+            origin=home)
+assert mission_legs(m, box_m=20.0, start_ned_m=[0, 0, 0], frame_origin=home)
 print(json.dumps(sorted(m.split(".")[0] for m in sys.modules)))
 """
 
