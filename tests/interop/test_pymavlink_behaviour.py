@@ -292,6 +292,56 @@ def test_unknown_commands_are_unsupported(ground):
     assert drv.command_int(31999, 0).result == MAV_RESULT_UNSUPPORTED
 
 
+def test_messages_for_another_system_are_ignored_broadcasts_are_not(ground):
+    """MAVLink routing (GCS_MAVLINK::packetReceived → routing.check_and_forward): a command for sysid 42 is
+    not ours (no ACK, no effect); target_system 0 / target_component 0 are broadcasts and are handled."""
+    drv = ground
+    cursor = drv.mark()
+    drv.conn.mav.command_long_send(42, 1, 31999, 0, 0, 0, 0, 0, 0, 0, 0)
+    drv.conn.mav.param_set_send(42, 1, b"WPNAV_SPEED", 111.0, 9)
+    drv.run_for(1.0)
+    assert not drv.find("COMMAND_ACK", lambda m: m.command == 31999, since=cursor), "answered a command for sysid 42"
+    assert drv.param_read("WPNAV_SPEED").param_value != pytest.approx(111.0), "applied a PARAM_SET for sysid 42"
+    assert drv.command(31999, target_component=0).result == MAV_RESULT_UNSUPPORTED  # component broadcast
+    cursor = drv.mark()
+    drv.conn.mav.command_long_send(0, 0, 31999, 0, 0, 0, 0, 0, 0, 0, 0)  # system broadcast
+    drv.wait("COMMAND_ACK", lambda m: m.command == 31999, since=cursor, max_sim_s=1.0, what="ACK of a broadcast")
+
+
+def test_get_message_interval(ground):
+    drv = ground
+    assert drv.set_interval(30, 8.0).result == MAV_RESULT_ACCEPTED
+    cursor = drv.mark()
+    assert drv.command(510, [30]).result == MAV_RESULT_ACCEPTED
+    mi = drv.wait("MESSAGE_INTERVAL", lambda m: m.message_id == 30, since=cursor, max_sim_s=1.0).msg
+    assert mi.interval_us == pytest.approx(125000, rel=0.05)
+    assert drv.set_interval(30, 10.0).result == MAV_RESULT_ACCEPTED
+
+
+def test_repeated_commands_are_answered_each_time(ground):
+    """Clients retry when an ACK is lost: arming an armed vehicle or disarming a disarmed one is ACCEPTED."""
+    drv = ground
+    assert drv.set_mode(STABILIZE).result == MAV_RESULT_ACCEPTED
+    assert drv.disarm().result == MAV_RESULT_ACCEPTED  # already disarmed
+    assert drv.arm(force=True).result == MAV_RESULT_ACCEPTED
+    assert drv.arm(force=True).result == MAV_RESULT_ACCEPTED  # already armed
+    assert drv.disarm().result == MAV_RESULT_ACCEPTED
+    drv.run_until(lambda: not drv.armed(), 2.0, "disarmed")
+
+
+@pytest.mark.parametrize("mission_type", [1, 2])
+def test_fence_and_rally_lists_are_answered(ground, mission_type):
+    """GCSs (QGC, MAVProxy) also download the fence (1) and rally points (2); ArduPilot answers an empty one
+    with MISSION_COUNT 0 of that type."""
+    drv = ground
+    cursor = drv.mark()
+    drv.conn.mav.mission_request_list_send(1, 1, mission_type)
+    reply = drv.wait(["MISSION_COUNT", "MISSION_ACK"], since=cursor, max_sim_s=1.0,
+                     what=f"an answer to MISSION_REQUEST_LIST type {mission_type}").msg
+    assert reply.get_type() == "MISSION_COUNT", f"answered {reply}"
+    assert (reply.count, reply.mission_type) == (0, mission_type)
+
+
 # --- parameters ---------------------------------------------------------------------------------------------
 def test_param_read_by_name_and_index_and_set(ground):
     drv = ground
