@@ -38,7 +38,7 @@ from sim_bridge.physics import (
 # numba's cache of the functions below is keyed on this file only; they also compile in code and constants of
 # these files, whose digest is kept here so that editing them invalidates the cache (checked by the tests).
 KERNEL_SOURCE_FILES = ("physics.py", "params.py")
-KERNEL_SOURCES_SHA256 = "315553cb440364c74b316d3672c9cdff7155e3534bebf0dc2121ea2900ad83ce"
+KERNEL_SOURCES_SHA256 = "4874f8c3eebae56092f432b1a519a452edbbadefe00e0077faf453e69f4204f4"
 
 # ---- parameter vector indices (SI values) ----
 P_PSC_POSXY_P = PARAM_INDEX["PSC_POSXY_P"]
@@ -134,7 +134,8 @@ C_OUT = 49  # (4) roll, pitch, yaw outputs (fraction of full differential), boos
 C_MIX_FLAGS = 53  # motor-limit flags of the last mix
 C_FIRST = 54  # 1 right after a reset: the inner-loop filters start from their input
 C_FIRST_POS = 55  # the same for the position/velocity loop
-NC = 56
+C_ATT_SC = 56  # (6) sin, cos of half of each attitude-target angle, advanced incrementally (see attitude_update)
+NC = 62
 
 # ---- target row ----
 T_POS = 0  # (3) commanded position, NaN on velocity-controlled axes
@@ -604,7 +605,7 @@ def _rate_pid(c: np.ndarray, k: int, target: float, meas: float, kp: float, ki: 
 
 @njit(cache=True, error_model="numpy")
 def attitude_update(c: np.ndarray, t: np.ndarray, s: np.ndarray, accel_z_ned: float, p: np.ndarray, dt: float,
-                    thrust_max_n: float,
+                    refresh: bool, thrust_max_n: float,
                     tau_scale: np.ndarray, mix: np.ndarray, f_min: float, f_max: float, k_thrust: float,
                     omega_out: np.ndarray) -> None:
     """One run of the inner loops: vertical-acceleration PID -> throttle, attitude input shaping, attitude P
@@ -612,6 +613,7 @@ def attitude_update(c: np.ndarray, t: np.ndarray, s: np.ndarray, accel_z_ned: fl
 
     :param s: the vehicle's physics state row (attitude quaternion, body rates; physics.X_*)
     :param accel_z_ned: measured kinematic vertical acceleration, NED, m/s^2
+    :param refresh: recompute the attitude target's trigonometry from scratch (the position loop ran)
     :param thrust_max_n: total thrust at full throttle
     :param tau_scale: (3,) body torque (N m) of a full (1.0) roll / pitch / yaw output
     :param mix: (8, 4) allocation matrix
@@ -673,16 +675,33 @@ def attitude_update(c: np.ndarray, t: np.ndarray, s: np.ndarray, accel_z_ned: fl
                 step = acc_max * dt
                 rate = min(c[C_ATT_RT + k] + step, max(c[C_ATT_RT + k] - step, rate))
             c[C_ATT_RT + k] = rate
-            c[C_ATT_T + k] = wrap_pi(c[C_ATT_T + k] + rate * dt)
+            raw = c[C_ATT_T + k] + rate * dt
+            c[C_ATT_T + k] = wrap_pi(raw)
+            # sin/cos of the half angle: rotated by the small increment (Taylor terms to d^7: exact in double
+            # for |d| <= 0.01), recomputed from scratch on every position-loop tick, after a wrap or a reset
+            d = 0.5 * rate * dt
+            if first or refresh or raw != c[C_ATT_T + k] or abs(d) > 0.01:
+                c[C_ATT_SC + 2 * k] = math.sin(0.5 * c[C_ATT_T + k])
+                c[C_ATT_SC + 2 * k + 1] = math.cos(0.5 * c[C_ATT_T + k])
+            elif d != 0.0:
+                d2 = d * d
+                sd = d * (1.0 - d2 / 6.0 * (1.0 - d2 / 20.0 * (1.0 - d2 / 42.0)))
+                cd = 1.0 - d2 / 2.0 * (1.0 - d2 / 12.0 * (1.0 - d2 / 30.0 * (1.0 - d2 / 56.0)))
+                sh = c[C_ATT_SC + 2 * k]
+                ch = c[C_ATT_SC + 2 * k + 1]
+                c[C_ATT_SC + 2 * k] = sh * cd + ch * sd
+                c[C_ATT_SC + 2 * k + 1] = ch * cd - sh * sd
         else:
             c[C_ATT_RT + k] = 0.0
             c[C_ATT_T + k] = desired
+            c[C_ATT_SC + 2 * k] = math.sin(0.5 * desired)
+            c[C_ATT_SC + 2 * k + 1] = math.cos(0.5 * desired)
 
     # ---- attitude error (quaternion, body frame) -> rate targets through the sqrt controller ----
     # target quaternion from the target Euler angles (half-angle sines/cosines reused for the feed-forward)
-    cr2, sr2 = math.cos(0.5 * c[C_ATT_T]), math.sin(0.5 * c[C_ATT_T])
-    cp2, sp2 = math.cos(0.5 * c[C_ATT_T + 1]), math.sin(0.5 * c[C_ATT_T + 1])
-    cy2, sy2 = math.cos(0.5 * c[C_ATT_T + 2]), math.sin(0.5 * c[C_ATT_T + 2])
+    sr2, cr2 = c[C_ATT_SC], c[C_ATT_SC + 1]
+    sp2, cp2 = c[C_ATT_SC + 2], c[C_ATT_SC + 3]
+    sy2, cy2 = c[C_ATT_SC + 4], c[C_ATT_SC + 5]
     tw = cr2 * cp2 * cy2 + sr2 * sp2 * sy2
     tx = sr2 * cp2 * cy2 - cr2 * sp2 * sy2
     ty = cr2 * sp2 * cy2 + sr2 * cp2 * sy2
@@ -695,8 +714,14 @@ def attitude_update(c: np.ndarray, t: np.ndarray, s: np.ndarray, accel_z_ned: fl
     if ew < 0.0:
         ew, ex, ey, ez = -ew, -ex, -ey, -ez
     vn = math.sqrt(ex * ex + ey * ey + ez * ez)
-    ang = 2.0 * math.atan2(vn, ew)
-    scale = ang / vn if vn > 1e-12 else 2.0
+    # rotation vector = axis * 2 atan2(vn, ew); for errors below ~5.7 deg (t < 0.05) by the atan series,
+    # whose first omitted term t^13 / 13 is below double precision
+    t_half = vn / ew
+    if t_half < 0.05:
+        t2 = t_half * t_half
+        scale = 2.0 / ew * (1.0 - t2 * (1.0 / 3.0 - t2 * (0.2 - t2 * (1.0 / 7.0 - t2 * (1.0 / 9.0 - t2 / 11.0)))))
+    else:
+        scale = 2.0 * math.atan2(vn, ew) / vn
     err_b0, err_b1, err_b2 = ex * scale, ey * scale, ez * scale
     # Euler-rate feed-forward turned into body rates at the target attitude
     sr, cr = 2.0 * sr2 * cr2, cr2 * cr2 - sr2 * sr2

@@ -73,7 +73,7 @@ class SimOptions:
 # carries the compiled code of these files; their digest is written here so that editing any of them changes
 # this file and so invalidates the cached kernel (tests/unit/test_sim_core.py checks the digest is current).
 KERNEL_SOURCE_FILES = ("physics.py", "autopilot.py", "wind.py", "params.py")
-KERNEL_SOURCES_SHA256 = "12f30822c63f383c5835f9ae247896c95df75e635c0de967258b3a63d17a88eb"
+KERNEL_SOURCES_SHA256 = "46ba2fc65df286b1f9ed748f36743362e26a05c233af96822e90548c9b211119"
 
 
 def sources_digest(files: tuple[str, ...]) -> str:
@@ -154,11 +154,12 @@ def _step_kernel(n_steps: int, x: np.ndarray, ctrl: np.ndarray, tgt: np.ndarray,
                 else:
                     tick = flags[i, F_TICK]
                     if tick % att_div == 0:
-                        if (tick // att_div) % pos_div == 0:
+                        pos_tick = (tick // att_div) % pos_div == 0
+                        if pos_tick:
                             _, _, yaw = quat_to_euler(s[X_QUAT], s[X_QUAT + 1], s[X_QUAT + 2], s[X_QUAT + 3])
                             position_update(c, t, s, yaw, p, g, dt * att_div * pos_div)
-                        attitude_update(c, t, s, accel[i, 2], p, dt * att_div, thrust_max_n, tau_scale, mix,
-                                        f_min, f_max, kt, cmd)
+                        attitude_update(c, t, s, accel[i, 2], p, dt * att_div, pos_tick, thrust_max_n, tau_scale,
+                                        mix, f_min, f_max, kt, cmd)
                     flags[i, F_TICK] = tick + 1
             else:
                 for j in range(N_ROTORS):

@@ -283,10 +283,11 @@ def allocate(thrust_n: float, tau_x: float, tau_y: float, tau_z: float, mix: np.
             yaw_scale = min(yaw_scale, max(0.0, (f_min - f) / y))
     if yaw_scale < 1.0:
         flags |= LIMIT_YAW
+    inv_kt = 1.0 / k_thrust
     for j in range(N_ROTORS):
         f = base + rp_scale * (mix[j, 1] * tau_x + mix[j, 2] * tau_y) + yaw_scale * mix[j, 3] * tau_z
         f = min(f_max, max(f_min, f))
-        omega_out[j] = math.sqrt(f / k_thrust)
+        omega_out[j] = math.sqrt(f * inv_kt)
     return flags
 
 
