@@ -166,13 +166,15 @@ class Vehicle:
             try:
                 async with asyncio.timeout(timeout_s):
                     ack = await fut
+                    while int(ack.result) == 5:  # IN_PROGRESS: wait (without resending) for the final ACK
+                        fut = loop.create_future()
+                        self._ack_waiters.setdefault(command, []).append(fut)
+                        ack = await fut
             except TimeoutError:
                 continue
             result = int(ack.result)
             if result == 0:
                 return 0
-            if result == 5:  # IN_PROGRESS: a final ACK follows
-                continue
             reason = self._latest_statustext(since=sent_at)
             raise CommandError(f"{command_name(command)} refused: {MAV_RESULT_NAMES.get(result, result)}"
                                + (f" ({reason})" if reason else ""))
