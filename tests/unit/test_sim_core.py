@@ -215,3 +215,42 @@ def test_kernel_source_digests_are_current() -> None:
     assert autopilot.KERNEL_SOURCES_SHA256 == want, msg.format("autopilot.py", want)
     want = core.sources_digest(core.KERNEL_SOURCE_FILES)
     assert core.KERNEL_SOURCES_SHA256 == want, msg.format("core.py", want)
+
+
+def test_position_with_velocity_feed_forward_moves_the_target() -> None:
+    # GUIDED pos+vel: the target itself advances at the given velocity; the vehicle follows it at that speed
+    # (by hand: after 6 s at 1 m/s east from y = 0 the target is at y = 6 m)
+    sim = BatchSim(1)
+    sim.reset(position_ned_m=[0.0, 0.0, -10.0], airborne=True)
+    sim.set_target(position_ned_m=[0.0, 0.0, -10.0], velocity_ned_mps=[0.0, 1.0, 0.0])
+    sim.step(600)
+    assert sim.target_position_ned_m[0, 1] == pytest.approx(6.0, abs=1e-9)
+    assert sim.velocity_ned_mps[0, 1] == pytest.approx(1.0, abs=0.02)
+    assert abs(sim.position_ned_m[0, 1] - 6.0) < 0.3
+
+
+def test_acceleration_only_target_accelerates() -> None:
+    # accel only: feed-forward acceleration with a zero velocity target; the shaped velocity is what the
+    # acceleration makes of it, so the vehicle moves in the acceleration's direction
+    sim = BatchSim(1)
+    sim.reset(position_ned_m=[0.0, 0.0, -10.0], airborne=True)
+    sim.set_target(accel_ned_mpss=[0.5, 0.0, 0.0])
+    sim.step(100)
+    assert sim.velocity_ned_mps[0, 0] > 0.05
+    assert np.all(sim.target_velocity_ned_mps[0] == 0.0)
+
+
+def test_command_rotors_open_loop_and_back() -> None:
+    # by hand: 8 rotors at 400 rad/s give 8 * 9.8419e-5 * 400^2 = 125.98 N against 104.57 N of weight:
+    # (125.98 - 104.57) / 10.66 = 2.008 m/s^2 up (no drag at the start, level)
+    from sim_bridge.core import SimOptions
+
+    sim = BatchSim(1, options=SimOptions(motor_lag=False))
+    sim.reset(position_ned_m=[0.0, 0.0, -10.0], airborne=True)
+    sim.command_rotors(rotor_speed_radps=np.full(8, 400.0))
+    sim.step(1)
+    assert sim.accel_ned_mpss[0, 2] == pytest.approx(-(8 * 9.8419e-5 * 400.0**2 - 10.66 * 9.81) / 10.66, rel=1e-3)
+    sim.command_rotors(rotor_speed_radps=None)  # back to the autopilot, holding where it is now
+    sim.set_target(position_ned_m=[0.0, 0.0, -10.0])
+    sim.step(1500)
+    assert sim.position_ned_m[0, 2] == pytest.approx(-10.0, abs=0.05)
