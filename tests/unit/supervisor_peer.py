@@ -44,7 +44,8 @@ class AutopilotPeer:
     armed: bool = True
     position_ned_m: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, -10.0]))
     params: dict[str, float] = field(default_factory=dict)
-    command_results: dict[int, int] = field(default_factory=dict)  # command -> MAV_RESULT (None = no ACK)
+    command_results: dict[int, Any] = field(default_factory=dict)  # command -> MAV_RESULT, list, None = no ACK
+    refusal_texts: dict[int, str] = field(default_factory=dict)  # command -> STATUSTEXT sent with a refusal
     home: tuple[float, float, float] = (47.397742, 8.545594, 488.0)
     attitude_nan: bool = False
 
@@ -186,8 +187,12 @@ class AutopilotPeer:
             cmd = int(m.command)
             if cmd in self.command_results:
                 result = self.command_results[cmd]
-                if result is not None:
-                    self._ack(cmd, result)
+                for r in result if isinstance(result, list) else [result]:
+                    if r is None:
+                        continue
+                    if r not in (0, 5) and cmd in self.refusal_texts:
+                        self.mav.statustext_send(4, self.refusal_texts[cmd].encode())
+                    self._ack(cmd, r)
                 return
             if cmd == 176:
                 self.set_mode(int(m.param2))

@@ -1,0 +1,72 @@
+"""The vehicle API against the scripted peer over real loopback UDP: ACK handling, retries, parameters."""
+
+from __future__ import annotations
+
+import asyncio
+
+import pytest
+
+from supervisor.link import MavLink
+from supervisor.telemetry import Telemetry
+from supervisor.vehicle import CommandError, Vehicle
+from tests.unit.supervisor_peer import AutopilotPeer
+
+
+def run_with_vehicle(peer: AutopilotPeer, body, timeout_s: float = 0.2, retries: int = 2):
+    async def main():
+        loop = asyncio.get_running_loop()
+        link = MavLink(peer.url_for_daemon)
+        vehicle = Vehicle(link, Telemetry(), command_timeout_s=timeout_s, command_retries=retries)
+        link.start(vehicle.dispatch, loop)
+        vehicle.send_heartbeat()  # the peer answers whoever spoke last
+        try:
+            for _ in range(300):
+                if vehicle.telemetry.heartbeat_rx:
+                    break
+                await asyncio.sleep(0.01)
+            return await body(vehicle)
+        finally:
+            link.close()
+
+    return asyncio.run(main())
+
+
+def test_accepted_in_progress_then_accepted_and_refused_with_reason():
+    with AutopilotPeer(command_results={400: [5, 0], 22: 4}, refusal_texts={22: "Takeoff: not landed"}) as peer:
+        async def body(v):
+            assert await v.command_long(400, 1) == 0
+            with pytest.raises(CommandError, match=r"NAV_TAKEOFF refused: FAILED \(Takeoff: not landed\)"):
+                await v.takeoff(10.0)
+            await v.set_mode("LOITER")
+        run_with_vehicle(peer, body)
+        arms = [r for r in peer.of_type("COMMAND_LONG") if r.msg.command == 400]
+        assert len(arms) == 1  # IN_PROGRESS is waited out, not resent
+        assert peer.mode == 5
+
+
+def test_no_ack_is_retried_with_confirmation_counting_up():
+    with AutopilotPeer(command_results={176: None}) as peer:
+        async def body(v):
+            with pytest.raises(CommandError, match="DO_SET_MODE: no COMMAND_ACK within 0.20 s after 3 tries"):
+                await v.set_mode("BRAKE")
+        run_with_vehicle(peer, body)
+        sent = [r.msg for r in peer.of_type("COMMAND_LONG") if r.msg.command == 176]
+        assert [m.confirmation for m in sent] == [0, 1, 2]
+
+
+def test_takeoff_is_sent_once():
+    with AutopilotPeer(command_results={22: None}) as peer:
+        async def body(v):
+            with pytest.raises(CommandError, match="no COMMAND_ACK"):
+                await v.takeoff(10.0)
+        run_with_vehicle(peer, body)
+        assert len([r for r in peer.of_type("COMMAND_LONG") if r.msg.command == 22]) == 1
+
+
+def test_read_param_and_unknown_param():
+    with AutopilotPeer(params={"PSC_POSXY_P": 1.25}) as peer:
+        async def body(v):
+            assert await v.read_param("PSC_POSXY_P") == pytest.approx(1.25)
+            with pytest.raises(CommandError, match="parameter NOPE: no PARAM_VALUE"):
+                await v.read_param("NOPE")
+        run_with_vehicle(peer, body)
