@@ -1,0 +1,53 @@
+"""Telemetry state: only the autopilot's messages count; freshness on the wall clock."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from supervisor.link import mavlink2
+from supervisor.telemetry import Telemetry, mode_name
+
+
+def _from(msg, sysid: int, compid: int):
+    codec = mavlink2.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+    return mavlink2.MAVLink(None).parse_buffer(msg.pack(codec))[0]
+
+
+def test_only_the_autopilots_heartbeat_sets_mode_and_armed():
+    t = Telemetry()
+    assert t.update(_from(mavlink2.MAVLink_heartbeat_message(2, 3, 0xD9, 4, 4, 3), 1, 1), 10.0)
+    assert t.mode == 4 and t.armed and mode_name(t.mode) == "GUIDED"
+    # a GCS (sysid 255), another component of the vehicle, and a GCS-typed heartbeat from sysid 1 are ignored
+    assert not t.update(_from(mavlink2.MAVLink_heartbeat_message(6, 8, 0, 5, 4, 3), 255, 190), 11.0)
+    assert not t.update(_from(mavlink2.MAVLink_heartbeat_message(2, 3, 0x51, 5, 4, 3), 1, 191), 11.0)
+    assert not t.update(_from(mavlink2.MAVLink_heartbeat_message(6, 8, 0, 5, 4, 3), 1, 1), 11.0)
+    assert t.mode == 4 and t.heartbeat_rx == 10.0
+
+
+def test_position_attitude_home_and_freshness():
+    t = Telemetry()
+    assert not t.state_fresh(0.5, now=0.0)
+    t.update(_from(mavlink2.MAVLink_local_position_ned_message(1500, 1, 2, -10, 0.5, 0, 0), 1, 1), 100.0)
+    t.update(_from(mavlink2.MAVLink_attitude_message(1510, 0.1, -0.1, 3.0, 0.01, 0.02, 0.03), 1, 1), 100.1)
+    np.testing.assert_allclose(t.position_ned_m, [1, 2, -10])
+    np.testing.assert_allclose(t.euler_rad, [0.1, -0.1, 3.0], rtol=1e-6)
+    assert t.position_boot_ms == 1500 and t.boot_ms == 1510
+    assert t.state_fresh(0.5, now=100.4) and not t.state_fresh(0.5, now=100.7)
+    assert math.isinf(Telemetry.age_s(0.0))
+    home = mavlink2.MAVLink_home_position_message(473977420, 85455940, 488000, 0.5, -0.5, 0.0, [1, 0, 0, 0], 0, 0, 0)
+    t.update(_from(home, 1, 1), 101.0)
+    assert t.home_lat_lon_alt == (47.397742, 8.545594, 488.0)
+    np.testing.assert_allclose(t.home_ned_m, [0.5, -0.5, 0.0])
+
+
+def test_landed_state_and_statustext():
+    t = Telemetry()
+    assert t.landed  # disarmed, nothing else known
+    t.update(_from(mavlink2.MAVLink_heartbeat_message(2, 3, 0xD9, 4, 4, 3), 1, 1), 1.0)
+    assert not t.landed
+    t.update(_from(mavlink2.MAVLink_extended_sys_state_message(0, 1), 1, 1), 1.0)
+    assert t.landed  # armed but on the ground
+    t.update(_from(mavlink2.MAVLink_statustext_message(4, b"Arm: Need Position Estimate"), 1, 1), 2.0)
+    assert t.statustexts[-1].text == "Arm: Need Position Estimate"
