@@ -39,6 +39,7 @@ class MAVProxy:
     """A MAVProxy process with stdin for commands and its stdout collected by a reader thread."""
 
     def __init__(self, master_url: str, workdir: str) -> None:
+        self.workdir = Path(workdir)
         env = dict(os.environ, PYTHONUNBUFFERED="1", HOME=workdir)
         env.pop("DISPLAY", None)
         self.cmd = [sys.executable, mavproxy_path(), f"--master={master_url}", "--no-state",
@@ -166,6 +167,38 @@ def test_mavproxy_param_set_reaches_the_vehicle(setup):
             return
         time.sleep(0.2)
     pytest.fail(f"WPNAV_SPEED is {pv.param_value} after MAVProxy's 'param set WPNAV_SPEED 275'\n{mp.output[-2000:]}")
+
+
+def test_mavproxy_mission_load_and_save(setup):
+    sim, probe, mp = setup
+    probe.mav.command_long_send(1, 1, 512, 0, 242, 0, 0, 0, 0, 0, 0)  # REQUEST_MESSAGE HOME_POSITION
+    home = recv_match_deadline(probe, "HOME_POSITION", 10.0)
+    lat0, lon0, alt0 = home.latitude / 1e7, home.longitude / 1e7, home.altitude / 1000
+    rows = [(0, 1, 0, 16, lat0, lon0, alt0)]
+    rows += [(i, 0, 3, 16, lat0 + dn * 1e-4, lon0 + de * 1e-4, 10.0 + i)
+             for i, (dn, de) in enumerate([(1, 0), (1, 1), (0, 1)], start=1)]
+    workdir = mp.workdir
+    plan = workdir / "square.waypoints"
+    plan.write_text("QGC WPL 110\n" + "".join(
+        f"{seq}\t{cur}\t{frame}\t{cmd}\t0\t0\t0\t0\t{lat:.7f}\t{lon:.7f}\t{alt:.2f}\t1\n"
+        for seq, cur, frame, cmd, lat, lon, alt in rows))
+    pos = mp.send(f"wp load {plan}")
+    mp.expect(r"Sent all 4 waypoints", 30.0, since=pos)
+    probe.mav.mission_request_list_send(1, 1, 0)
+    count = recv_match_deadline(probe, "MISSION_COUNT", 10.0)
+    assert count.count == 4, f"the vehicle holds {count.count} items after MAVProxy's upload of 4"
+    probe.mav.mission_ack_send(1, 1, 0, 0)
+    saved = workdir / "saved.waypoints"
+    pos = mp.send(f"wp save {saved}")
+    mp.expect(r"Saved 4 waypoints to", 30.0, since=pos)
+    lines = saved.read_text().splitlines()
+    assert lines[0].startswith("QGC WPL 110"), lines[:2]
+    back = [ln.split("\t") for ln in lines[1:]]
+    for (seq, _, frame, cmd, lat, lon, alt), got in zip(rows[1:], back[1:], strict=True):
+        assert int(got[0]) == seq and int(got[2]) == frame and int(got[3]) == cmd, got
+        assert float(got[8]) == pytest.approx(lat, abs=1e-6) and float(got[9]) == pytest.approx(lon, abs=1e-6)
+        assert float(got[10]) == pytest.approx(alt, abs=0.01)
+    assert int(back[0][2]) == 0 and float(back[0][10]) == pytest.approx(alt0, abs=0.5), "home must be AMSL"
 
 
 def test_mavproxy_mode_change(setup):
