@@ -20,6 +20,7 @@ from mavsdk import Autopilot, ComponentType, Configuration, Mavsdk  # a dev depe
 from mavsdk.plugins.action import Action
 from mavsdk.plugins.mavlink_direct import MavlinkDirect, MavlinkMessage
 from mavsdk.plugins.mission_raw import MissionItem, MissionRaw
+from mavsdk.plugins.param import Param
 from mavsdk.plugins.telemetry import FlightMode, Telemetry
 
 from tests.simproc import SimBridge, wait_for
@@ -92,6 +93,18 @@ def test_telemetry_rates_are_accepted(client):
                          ("in_air", tel.set_rate_in_air), ("landed_state", tel.set_rate_landed_state),
                          ("home", tel.set_rate_home)):
         within(lambda s=setter: s(5.0), 10.0, f"telemetry.set_rate_{name}(5)")  # raises unless ACCEPTED
+
+
+def test_param_plugin_reads_and_writes_typed_parameters(client):
+    """MAVSDK's param plugin checks types: floats are REAL32, DISARM_DELAY an integer (INT8 in ArduPilot)."""
+    param = Param(client.system)
+    assert within(lambda: param.get_param_float("GUID_TIMEOUT"), 15.0, "get_param_float(GUID_TIMEOUT)") == 3.0
+    assert within(lambda: param.get_param_int("DISARM_DELAY"), 15.0, "get_param_int(DISARM_DELAY)") == 10
+    within(lambda: param.set_param_float("WPNAV_SPEED", 280.0), 15.0, "set_param_float(WPNAV_SPEED)")
+    assert within(lambda: param.get_param_float("WPNAV_SPEED"), 15.0, "get_param_float(WPNAV_SPEED)") == 280.0
+    everything = within(param.get_all_params, 60.0, "get_all_params()")
+    names = {p.name for p in everything.float_params} | {p.name for p in everything.int_params}
+    assert {"GUID_TIMEOUT", "DISARM_DELAY", "SYSID_MYGCS", "SIM_WIND_DIR"} <= names
 
 
 def test_telemetry_position_attitude_armed_flight_mode(client):
