@@ -529,6 +529,12 @@ def test_statustext_wording_and_severity(session, reference):
     for wanted in ((6, "Arming motors"), (6, "Disarming motors"), (6, "Flight plan received")):
         assert wanted in {(m["severity"], m["text"]) for m in ref_in(reference, "STATUSTEXT")}
         assert wanted in ours, f"STATUSTEXT {wanted} (severity, text) as ArduPilot sends it is missing"
+    # every text both send carries ArduPilot's severity
+    theirs = {m["text"]: m["severity"] for m in ref_in(reference, "STATUSTEXT")}
+    wrong = {text: (sev, theirs[text]) for sev, text in ours if text in theirs and sev != theirs[text]}
+    assert not wrong, f"STATUSTEXT severities (ours, ArduPilot's) differ: {wrong}"
+    common = {text for _, text in ours} & set(theirs)
+    assert len(common) >= 5, f"only {sorted(common)} of ArduPilot's texts appear"
 
 
 def test_takeoff_and_landing_landed_states(session, reference):
