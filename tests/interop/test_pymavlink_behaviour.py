@@ -390,6 +390,42 @@ def test_cli_wind_flag_is_visible_as_sim_wind_params():
         assert drv.param_read("SIM_WIND_FORCE").param_value == pytest.approx(5.0)
 
 
+def test_cli_home_sysid_and_params_file(tmp_path):
+    parm = tmp_path / "site.parm"
+    parm.write_text("# a Mission Planner style parameter file\nWPNAV_SPEED 444\nGUID_TIMEOUT,2.5\n")
+    with SimBridge("--home", "47.3977419,8.5455938,488.0", "--sysid", "7", "--params", str(parm),
+                   lockstep=True, seed=13) as sim:
+        drv = Driver(sim, sim.connect())
+        assert drv.heartbeat().get_srcSystem() == 7
+        assert drv.param_read("WPNAV_SPEED").param_value == pytest.approx(444.0)
+        assert drv.param_read("GUID_TIMEOUT").param_value == pytest.approx(2.5)
+        assert drv.param_read("SYSID_THISMAV").param_value == 7
+        assert drv.set_interval(242, 2.0).result == MAV_RESULT_ACCEPTED
+        home = drv.run_until(lambda: drv.last("HOME_POSITION"), 60.0, "HOME_POSITION")
+        assert (home.latitude, home.longitude) == (pytest.approx(473977419, abs=2), pytest.approx(85455938, abs=2))
+        assert home.altitude == pytest.approx(488000, abs=100)
+        assert drv.command(31999).result == MAV_RESULT_UNSUPPORTED  # commands to sysid 7 are answered
+        cursor = drv.mark()
+        drv.conn.mav.command_long_send(1, 1, 31999, 0, 0, 0, 0, 0, 0, 0, 0)  # ... and to sysid 1 are not ours
+        drv.run_for(1.0)
+        assert not drv.find("COMMAND_ACK", lambda m: m.command == 31999, since=cursor)
+
+
+def test_real_time_without_speedup_or_lockstep():
+    with SimBridge(seed=14) as sim:
+        conn = sim.connect()
+        assert command_long(conn, 511, [30, 1e5]).result == MAV_RESULT_ACCEPTED
+        first = recv_match_deadline(conn, "ATTITUDE", 5.0)
+        t0 = time.monotonic()
+        wait_for(lambda: time.monotonic() - t0 > 2.0, 3.0, "2 s of wall time")  # let real time pass
+        while conn.recv_match(blocking=False) is not None:
+            pass
+        last = recv_match_deadline(conn, "ATTITUDE", 5.0)
+        wall_s = time.monotonic() - t0
+        sim_s = (last.time_boot_ms - first.time_boot_ms) / 1000
+        assert sim_s == pytest.approx(wall_s, abs=0.4), f"{sim_s:.2f} simulated s in {wall_s:.2f} wall s"
+
+
 # --- modes and arming ---------------------------------------------------------------------------------------
 def test_modes_on_the_ground_heartbeat_follows(ground):
     drv = ground
