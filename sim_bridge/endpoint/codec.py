@@ -25,10 +25,13 @@ class Channel:
     :param peer: the byte transport
     :param system_id: our MAVLink system id (SYSID_THISMAV)
     :param component_id: our component id (1, the autopilot)
+    :param datagrams: the peer delivers datagrams (UDP): a frame never spans two, so whatever a datagram
+        leaves unfinished is dropped instead of swallowing the start of the next one
     """
 
-    def __init__(self, peer: Peer, system_id: int, component_id: int = 1) -> None:
+    def __init__(self, peer: Peer, system_id: int, component_id: int = 1, datagrams: bool = False) -> None:
         self.peer = peer
+        self.datagrams = datagrams
         self.mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
         self.mav.robust_parsing = True
         self.bad_packets = 0
@@ -48,10 +51,11 @@ class Channel:
             msgs = self.mav.parse_buffer(data) or []
         except Exception as exc:  # noqa: BLE001 - pymavlink raises assorted types on malformed input
             self._bad(f"parser error: {exc}")
-            # the parser may be left mid-frame: start clean rather than resynchronise on garbage
-            self.mav.buf = bytearray()
-            self.mav.buf_index = 0
+            self._reset_parser()  # the parser may be left mid-frame: start clean
             return out
+        if self.datagrams and self.mav.buf_len() > 0:
+            self._bad(f"{self.mav.buf_len()} bytes of an unfinished frame at the end of a datagram")
+            self._reset_parser()
         for msg in msgs:
             if msg.get_type() in ("BAD_DATA", "UNKNOWN") or msg.get_msgId() < 0:
                 self._bad(getattr(msg, "reason", msg.get_type()))
@@ -60,13 +64,20 @@ class Channel:
             out.append(msg)
         return out
 
+    def _reset_parser(self) -> None:
+        self.mav.buf = bytearray()
+        self.mav.buf_index = 0
+        self.mav.expected_length = mavlink.HEADER_LEN_V1 + 2
+        self.mav.have_prefix_error = False
+
     def _bad(self, reason: str) -> None:
         self.bad_packets += 1
         if self.bad_packets == 1 or self.bad_packets % BAD_DATA_LOG_EVERY == 0:
             log.warning("%s: ignored malformed MAVLink data (%s); %d so far", self.name, reason, self.bad_packets)
 
     def send(self, msg: Any) -> None:
-        """Encode with this channel's sequence number and hand to the transport."""
+        """Encode with this channel's sequence number (then advance it) and hand to the transport."""
         if self.peer.closed:
             return
         self.peer.send(msg.pack(self.mav))
+        self.mav.seq = (self.mav.seq + 1) % 256

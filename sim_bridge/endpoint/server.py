@@ -31,7 +31,7 @@ from sim_bridge.endpoint.codec import Channel
 from sim_bridge.endpoint.geo import GeoOrigin
 from sim_bridge.endpoint.mission_server import MissionServer, TransferClock
 from sim_bridge.endpoint.params import WIND_PARAMS, ParamError, ParamTable
-from sim_bridge.endpoint.transport import Endpoint, Peer, UdpOutEndpoint, open_endpoint
+from sim_bridge.endpoint.transport import Endpoint, Peer, UdpOutEndpoint, UdpPeer, open_endpoint
 from sim_bridge.endpoint.vehicle import (
     ACCEPTED,
     DENIED,
@@ -240,7 +240,7 @@ class Server:
                 pass
 
     def _on_connect(self, peer: Peer) -> None:
-        ls = LinkState(Channel(peer, self.sysid))
+        ls = LinkState(Channel(peer, self.sysid, datagrams=isinstance(peer, UdpPeer)))
         self.links[id(peer)] = ls
         # a HEARTBEAT right away, so a client sees the vehicle even while lock-stepped time stands still
         ls.channel.send(telemetry.heartbeat(self.vehicle))

@@ -1,0 +1,245 @@
+"""The endpoint's layers without sockets: URL parsing, geodesy, codec robustness, the parameter table and the
+vehicle layer's GUIDED decoding and arming rules over a real BatchSim (the process as a whole is tested in
+tests/integration/test_sim_bridge_flight.py and tests/interop)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from sim_bridge.core import BatchSim
+from sim_bridge.endpoint.codec import Channel
+from sim_bridge.endpoint.geo import LATLON_TO_M, GeoOrigin, check_latlng
+from sim_bridge.endpoint.params import MAV_PARAM_TYPE_INT8, MAV_PARAM_TYPE_REAL32, ParamError, ParamTable
+from sim_bridge.endpoint.transport import Peer, parse_url
+from sim_bridge.endpoint.vehicle import (
+    ACCEPTED,
+    FAILED,
+    BootSchedule,
+    GuidedSubmode,
+    Mode,
+    Vehicle,
+    VehicleEvents,
+)
+
+HOME = GeoOrigin.from_degrees(-35.363262, 149.165237, 584.0)
+
+
+# --- URLs -----------------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("url", ["tcp:127.0.0.1:5760", "udpin:127.0.0.1:14550", "udpout:127.0.0.1:14550"])
+def test_urls_as_mavproxy_spells_them(url: str) -> None:
+    assert str(parse_url(url)) == url
+
+
+@pytest.mark.parametrize(("url", "why"), [("tcp:127.0.0.1", "SCHEME:HOST:PORT"), ("serial:x:1", "unknown scheme"),
+                                          ("tcp::5760", "empty host"), ("tcp:127.0.0.1:http", "not a number"),
+                                          ("udpin:127.0.0.1:70000", "outside")])
+def test_bad_urls_are_named(url: str, why: str) -> None:
+    with pytest.raises(ValueError, match=why) as err:
+        parse_url(url)
+    assert url in str(err.value)
+
+
+# --- geodesy --------------------------------------------------------------------------------------------------
+def test_flat_earth_matches_ardupilot_and_round_trips() -> None:
+    assert LATLON_TO_M == pytest.approx(0.011131884502145034, rel=1e-12)  # ArduPilot's constant
+    lat, lon = HOME.latlon_from_ne(100.0, -50.0)
+    north, east = HOME.ne_from_latlon(lat, lon)
+    assert (north, east) == pytest.approx((100.0, -50.0), abs=0.01)  # 1e-7 deg rounding: ~1 cm
+    assert HOME.ne_from_latlon(HOME.lat_e7 + 1000, HOME.lon_e7)[0] == pytest.approx(11.13, abs=0.01)
+    assert check_latlng(90e7, -180e7) and not check_latlng(90e7 + 1, 0) and not check_latlng(0, 180e7 + 1)
+
+
+# --- codec ------------------------------------------------------------------------------------------------------
+class _Sink(Peer):
+    def __init__(self) -> None:
+        super().__init__("test sink")
+        self.sent: list[bytes] = []
+
+    def send(self, data: bytes) -> None:
+        self.sent.append(data)
+
+    def flush(self) -> None:
+        pass
+
+    @property
+    def pending_bytes(self) -> int:
+        return 0
+
+
+def _frame(msg: object) -> bytes:
+    mav = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+    return msg.pack(mav)  # type: ignore[attr-defined]
+
+
+def test_codec_skips_garbage_truncation_and_bad_crc_then_parses() -> None:
+    ch = Channel(_Sink(), system_id=1, datagrams=True)  # per datagram, as from UDP
+    good = _frame(mavlink.MAVLink_param_request_read_message(1, 1, b"GUID_TIMEOUT", -1))
+    bad_crc = good[:-1] + bytes([good[-1] ^ 0xFF])
+    assert ch.decode(bytes(range(256)) * 3) == []
+    assert ch.decode(bad_crc) == []
+    assert ch.decode(good[:7]) == []  # a truncated datagram: dropped, not glued to the next one
+    assert [m.get_type() for m in ch.decode(good + good)] == ["PARAM_REQUEST_READ", "PARAM_REQUEST_READ"]
+    assert ch.bad_packets >= 3
+
+
+def test_codec_on_a_stream_completes_frames_split_across_reads() -> None:
+    ch = Channel(_Sink(), system_id=1)  # TCP: a frame may arrive in pieces
+    good = _frame(mavlink.MAVLink_param_request_read_message(1, 1, b"GUID_TIMEOUT", -1))
+    assert ch.decode(good[:7]) == []
+    assert [m.get_type() for m in ch.decode(good[7:] + good)] == ["PARAM_REQUEST_READ", "PARAM_REQUEST_READ"]
+    assert ch.bad_packets == 0
+
+
+def test_codec_encodes_with_our_ids_and_its_own_sequence() -> None:
+    sink = _Sink()
+    ch = Channel(sink, system_id=7)
+    for _ in range(2):
+        ch.send(mavlink.MAVLink_heartbeat_message(14, 3, 0x51, 0, 3, 3))
+    parser = mavlink.MAVLink(None)
+    first, second = (parser.parse_char(b) for b in sink.sent)
+    assert (first.get_srcSystem(), first.get_srcComponent()) == (7, 1)
+    assert (first.get_seq(), second.get_seq()) == (0, 1)
+
+
+# --- parameters ---------------------------------------------------------------------------------------------------
+def test_param_table_serves_core_and_endpoint_parameters_in_one_order() -> None:
+    sim = BatchSim(1)
+    table = ParamTable(sim)
+    assert table.names == sorted(table.names) and len(table) == len(set(table.names))
+    for name in ("PSC_POSXY_P", "ATC_RAT_RLL_P", "DISARM_DELAY", "GUID_TIMEOUT", "FS_GCS_ENABLE", "SYSID_MYGCS",
+                 "SIM_WIND_SPD", "SIM_WIND_DIR", "SIM_WIND_TURB", "SIM_WIND_FORCE"):
+        assert name in table, name
+        assert len(name) <= 16
+    assert table.get("GUID_TIMEOUT") == 3.0 and table.get("FS_GCS_TIMEOUT") == 5.0
+    assert table.param_type("FS_GCS_ENABLE") == MAV_PARAM_TYPE_INT8
+    assert table.param_type("PSC_POSXY_P") == MAV_PARAM_TYPE_REAL32
+    assert table.set("FS_GCS_ENABLE", 1.4) == 1.0  # integer parameters are stored rounded
+    table.set("WPNAV_SPEED", 250.0)
+    assert sim.params["WPNAV_SPEED"] == 250.0  # core parameters live in the simulator
+
+
+@pytest.mark.parametrize(("name", "value", "why"), [("NO_SUCH_PARAM", 1.0, "unknown parameter"),
+                                                     ("GUID_TIMEOUT", 99.0, "outside"),
+                                                     ("GUID_TIMEOUT", math.nan, "not finite"),
+                                                     ("WPNAV_SPEED", 1e9, "WPNAV_SPEED")])
+def test_param_table_refuses_bad_sets_and_keeps_the_value(name: str, value: float, why: str) -> None:
+    table = ParamTable(BatchSim(1))
+    before = table.values()
+    with pytest.raises(ParamError, match=why):
+        table.set(name, value)
+    assert table.values() == before
+
+
+# --- vehicle layer -------------------------------------------------------------------------------------------------
+class _Recorder:
+    def __init__(self) -> None:
+        self.texts: list[tuple[int, str]] = []
+        self.broadcasts: list[str] = []
+
+
+def _vehicle() -> tuple[Vehicle, _Recorder]:
+    sim = BatchSim(1)
+    rec = _Recorder()
+    events = VehicleEvents(lambda sev, text: rec.texts.append((sev, text)), rec.broadcasts.append)
+    v = Vehicle(sim, ParamTable(sim), HOME, events, BootSchedule(0.0, 0.1, 0.2))
+    return v, rec
+
+
+def _run(v: Vehicle, seconds: float) -> None:
+    for _ in range(int(round(seconds / 0.05))):
+        v.sim.step(5)
+        v.update()
+
+
+def _hovering() -> tuple[Vehicle, _Recorder]:
+    v, rec = _vehicle()
+    _run(v, 0.3)
+    assert v.set_mode(Mode.GUIDED)
+    assert v.arm(force=False) == ACCEPTED
+    assert v.takeoff(5.0) == ACCEPTED
+    _run(v, 8.0)
+    assert abs(v.altitude_above_home_m() - 5.0) < 0.3
+    return v, rec
+
+
+def test_arming_waits_for_home_then_position_and_refuses_unarmable_modes() -> None:
+    v, rec = _vehicle()
+    assert v.set_mode(Mode.GUIDED)  # disarmed: any mode is accepted, as Copter::set_mode does
+    assert v.arm(force=False) == FAILED and rec.texts[-1] == (2, "Arm: AHRS: waiting for home")
+    _run(v, 0.15)
+    assert v.arm(force=True) == FAILED and rec.texts[-1] == (2, "Arm: Need Position Estimate")  # mandatory
+    _run(v, 0.2)
+    assert v.set_mode(Mode.BRAKE)
+    assert v.arm(force=False) == FAILED and rec.texts[-1] == (2, "Arm: BRAKE mode not armable")
+    assert v.set_mode(Mode.GUIDED) and v.arm(force=False) == ACCEPTED and rec.texts[-1] == (6, "Arming motors")
+    assert v.base_mode() == 0xD9
+
+
+@pytest.mark.parametrize(("mask", "submode"), [(0x0DF8, GuidedSubmode.POS), (0x0DC7, GuidedSubmode.VELACCEL),
+                                               (0x0C3F, GuidedSubmode.ACCEL), (0x0DC0, GuidedSubmode.POSVELACCEL),
+                                               (0x0C00, GuidedSubmode.POSVELACCEL), (0x09F8, GuidedSubmode.POS),
+                                               (0x05C7, GuidedSubmode.VELACCEL)])
+def test_type_masks_select_the_guided_submode_as_arducopter(mask: int, submode: GuidedSubmode) -> None:
+    v, _ = _vehicle()
+    v.set_mode(Mode.GUIDED)
+    v.set_position_target_local(1, mask, (1.0, 2.0, -3.0), (0.5, 0.0, 0.0), (0.1, 0.0, 0.0), 0.3, 0.1)
+    assert v.guided.submode == submode
+    assert (v.guided.yaw_rad is None) == bool(mask & 0x400)
+    assert (v.guided.yaw_rate_radps is None) == bool(mask & 0x800)
+
+
+@pytest.mark.parametrize(("frame", "mask", "pos", "vel"), [(2, 0x0DF8, (1, 0, 0), (0, 0, 0)),
+                                                            (1, 0x0FFF, (0, 0, 0), (0, 0, 0)),
+                                                            (1, 0x0DF8, (math.nan, 0, 0), (0, 0, 0)),
+                                                            (1, 0x0DC7, (0, 0, 0), (1001.0, 0, 0)),
+                                                            (1, 0x0E3F, (0, 0, 0), (0, 0, 0))])
+def test_unusable_targets_stop_and_are_logged(frame: int, mask: int, pos: tuple, vel: tuple,
+                                              caplog: pytest.LogCaptureFixture) -> None:
+    v, _ = _vehicle()
+    v.set_mode(Mode.GUIDED)
+    v.set_position_target_local(1, 0x0DF8, (5.0, 0.0, -5.0), (0, 0, 0), (0, 0, 0), 0.0, 0.0)
+    v.set_position_target_local(frame, mask, pos, vel, (1.0, 0, 0), 0.0, 0.0)
+    assert v.guided.submode == GuidedSubmode.VELACCEL and not np.any(v.guided.velocity_ned_mps)
+    assert "GUIDED target refused" in caplog.text
+
+
+def test_targets_outside_guided_are_ignored() -> None:
+    v, _ = _vehicle()
+    v.set_mode(Mode.LOITER)
+    v.set_position_target_local(1, 0x0DF8, (5.0, 0.0, -5.0), (0, 0, 0), (0, 0, 0), 0.0, 0.0)
+    assert v.guided.submode == GuidedSubmode.VELACCEL and not np.any(v.guided.position_ned_m)
+
+
+def test_body_offset_target_is_rotated_by_yaw() -> None:
+    v, _ = _hovering()
+    v.set_position_target_local(1, 0x0DF8 & ~0x400, tuple(v.position_ned_m), (0, 0, 0), (0, 0, 0), math.pi / 2, 0)
+    _run(v, 6.0)
+    assert v.yaw_rad == pytest.approx(math.pi / 2, abs=0.05)
+    start = v.position_ned_m
+    v.set_position_target_local(9, 0x0DF8, (4.0, 0.0, 0.0), (0, 0, 0), (0, 0, 0), 0.0, 0.0)
+    goal = v.guided.position_ned_m
+    assert goal[0] == pytest.approx(start[0], abs=0.3) and goal[1] == pytest.approx(start[1] + 4.0, abs=0.3)
+
+
+def test_velocity_target_expires_after_guid_timeout_and_position_target_persists() -> None:
+    v, _ = _hovering()
+    v.params.set("GUID_TIMEOUT", 1.0)
+    v.set_position_target_local(1, 0x0DC7, (0, 0, 0), (1.0, 0.0, 0.0), (0, 0, 0), 0.0, 0.0)
+    _run(v, 0.8)
+    assert v.guided.velocity_ned_mps[0] == 1.0 and not v.guided.timed_out
+    _run(v, 0.4)
+    assert v.guided.timed_out and not np.any(v.guided.velocity_ned_mps)
+    v.set_position_target_local(1, 0x0DF8, (2.0, 1.0, -5.0), (0, 0, 0), (0, 0, 0), 0.0, 0.0)
+    _run(v, 12.0)
+    assert np.linalg.norm(v.position_ned_m - np.array([2.0, 1.0, -5.0])) < 0.3
+
+
+def test_land_descends_and_disarms_on_touchdown() -> None:
+    v, rec = _hovering()
+    assert v.land_command() == ACCEPTED
+    _run(v, 25.0)
+    assert not v.armed and v.landed and (6, "Disarming motors") in rec.texts
