@@ -82,12 +82,13 @@ def bench_inference(n: int = 20000) -> dict[str, float]:
 
 
 class Child:
-    def __init__(self, args: list[str], env: dict[str, str] | None = None) -> None:
+    def __init__(self, args: list[str], env: dict[str, str] | None = None, nice: int = 0) -> None:
         self.lines: list[str] = []
         self.ready = threading.Event()
         self.proc = subprocess.Popen([sys.executable, *args], cwd=REPO, stdout=subprocess.PIPE,
                                      stderr=subprocess.STDOUT, text=True,
-                                     env=dict(os.environ, PYTHONUNBUFFERED="1", **(env or {})))
+                                     env=dict(os.environ, PYTHONUNBUFFERED="1", **(env or {})),
+                                     preexec_fn=(lambda: os.nice(nice)) if nice else None)
         threading.Thread(target=self._pump, daemon=True).start()
 
     def _pump(self) -> None:
@@ -234,7 +235,7 @@ def _wait(pred: Any, timeout_s: float, what: str) -> None:
 
 
 def fly_and_measure(speedup: float, steps_u: int, window_s: float, label: str,
-                    telemetry_hz: float = 20.0) -> dict[str, Any]:
+                    telemetry_hz: float = 20.0, nice: int = 0) -> dict[str, Any]:
     """Start sim-bridge + relay + daemon with a bench policy, fly the square, measure during ``window_s``."""
     work = Path(tempfile.mkdtemp(prefix="rlsup-bench-"))
     policy = make_bench_policy(work / "policy.npz", steps_u)
@@ -251,7 +252,7 @@ def fly_and_measure(speedup: float, steps_u: int, window_s: float, label: str,
                "flight": {"takeoff": True, "leg_timeout_s": 600.0},
                "control": {"socket": sock}, "log": {"flight_dir": str(work / "flights"), "level": "warning"}}
         (work / "c.yaml").write_text(json.dumps(cfg))
-        daemon = Child(["-m", "supervisor.cli", "run", "--config", str(work / "c.yaml")])
+        daemon = Child(["-m", "supervisor.cli", "run", "--config", str(work / "c.yaml")], nice=nice)
         daemon.wait_ready()
         deadline = time.monotonic() + 60
         while True:  # the simulated vehicle has a home only once its position estimate is ready
@@ -358,6 +359,11 @@ def main() -> int:
           f"{p99 / 1000:.3f} ms (50 Hz telemetry, a setpoint on each); baseline bare UDP echo round trip "
           f"p50 {e50 / 1000:.3f} ms, p99 {e99 / 1000:.3f} ms"
           f"   goal p99 <= 2 ms: {'met' if p99 <= 2000 else 'NOT met'}", flush=True)
+    if os.geteuid() == 0:  # the systemd unit runs the daemon at Nice=-10; measure that too when we may
+        niced = fly_and_measure(speedup=1.0, steps_u=1, window_s=10.0, label="latency", telemetry_hz=50.0, nice=-10)
+        n50, n99 = np.percentile(np.array(niced["latencies_us"]), [50, 99])
+        print(f"  with the unit's Nice=-10: p50 {n50 / 1000:.3f} ms, p99 {n99 / 1000:.3f} ms   goal p99 <= 2 ms: "
+              f"{'met' if n99 <= 2000 else 'NOT met'}", flush=True)
     inside = np.array(lat["inside_us"])
     if len(inside):
         i50, i99 = np.percentile(inside, [50, 99])
