@@ -62,7 +62,7 @@ def _socket_path(args: argparse.Namespace) -> str:
     try:
         return str(load(args.config).control["socket"])
     except ConfigError as exc:
-        if args.config == DEFAULT_CONFIG and "no such configuration file" in str(exc):
+        if args.config == DEFAULT_CONFIG and ("no such configuration file" in str(exc) or "cannot read" in str(exc)):
             from supervisor.config import SCHEMA
 
             return str(SCHEMA["control"]["socket"].default)
