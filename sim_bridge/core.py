@@ -73,7 +73,7 @@ class SimOptions:
 # carries the compiled code of these files; their digest is written here so that editing any of them changes
 # this file and so invalidates the cached kernel (tests/unit/test_sim_core.py checks the digest is current).
 KERNEL_SOURCE_FILES = ("physics.py", "autopilot.py", "wind.py", "params.py")
-KERNEL_SOURCES_SHA256 = "46ba2fc65df286b1f9ed748f36743362e26a05c233af96822e90548c9b211119"
+KERNEL_SOURCES_SHA256 = "c0e774c568c2e4976b2d4cb6d6e3289d5d90f23b67a64e8bb4ed69b1f318a2a8"
 
 
 def sources_digest(files: tuple[str, ...]) -> str:

@@ -6,9 +6,10 @@ towards h + pi, so its force and its air velocity point along -(cos h, sin h, 0)
 Turbulence ("Dryden-type"): each NED axis is a first-order Gauss-Markov process, the shaping filter of
 the Dryden longitudinal spectrum  Phi(w) = sigma^2 (2L / (pi V)) / (1 + (L w / V)^2), discretised exactly at the
 physics step:  g[k+1] = a g[k] + sqrt(1 - a^2) n[k],  a = exp(-dt / tau),  tau = L / V,  n ~ N(0, 1).
-Correlation times: GUST_TIME_CONSTANT_S (horizontal 2 s, vertical 1 s: scale lengths of 10 m / 5 m at a
-reference air speed of 5 m/s, typical of MIL-F-8785C at low altitude); the vertical rms is
-GUST_VERTICAL_RATIO (0.5) of the horizontal (sigma_w / sigma_u at ~10 m). The rms (``intensity``) is a force
+Correlation times: GUST_TIME_CONSTANT_S, 2 s horizontal and 1 s vertical — a choice for gusts that a
+position controller has to fight, shorter than MIL-F-8785C's low-altitude scale lengths would give (at 10 m:
+L_w ~ 10 m, L_u ~ 67 m: 2 s vertical, 13 s horizontal at 5 m/s); the vertical rms is GUST_VERTICAL_RATIO (0.5) of the
+horizontal (the standard's sigma_w / sigma_u near 10 m). The rms (``intensity``) is a force
 in N, or a speed in m/s when the wind is given as speed (then the drag model makes the force).
 
 Random numbers come from a counter-based generator inside the compiled code (SplitMix64 of
