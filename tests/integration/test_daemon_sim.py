@@ -127,6 +127,9 @@ def test_link_blackout_stops_and_brakes_on_return(tmp_path):
     t0 = next(r for r in records if r["kind"] == "start")["monotonic_t0"]
     last_setpoint = max(r["t"] for r in records if r["kind"] == "setpoint") + t0
     assert last_setpoint - began <= 0.5 + 0.1, "commanded for longer than one telemetry deadline into the blackout"
+    declared = next(r["t"] + t0 for r in records if r["kind"] == "event" and r.get("event") == "report"
+                    and r["text"].startswith("link lost"))
+    assert 0.3 <= declared - began <= 0.5 + 0.25, f"link loss declared {declared - began:.2f} s into the blackout"
 
 
 def test_garbage_datagrams_mid_flight_are_survived(tmp_path):
