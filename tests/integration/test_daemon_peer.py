@@ -20,7 +20,7 @@ from supervisor.policy import Contract, NumpyPolicy, PolicyMetadata
 from tests.daemonproc import DaemonProc, run_cli, square_mission_items
 from tests.unit.supervisor_peer import BRAKE, GUIDED, LOITER, AutopilotPeer
 
-FAST = {"flight": {"telemetry_timeout_s": 0.5, "preflight_timeout_s": 8.0}}
+FAST = {"flight": {"telemetry_timeout_s": 1.0, "preflight_timeout_s": 8.0}}
 KEY = bytes(range(100, 132))
 
 

@@ -41,7 +41,8 @@ def flight_summary(d: DaemonProc) -> dict:
 
 
 def daemon_config(url: str, **flight) -> dict:
-    return {"link": {"url": url}, "flight": {"takeoff": True, "telemetry_timeout_s": 0.5, **flight}}
+    # 1 s of silence = lost link, so a busy CI machine does not fake one; the blackout test uses 0.5 s
+    return {"link": {"url": url}, "flight": {"takeoff": True, "telemetry_timeout_s": 1.0, **flight}}
 
 
 @pytest.mark.parametrize("policy", ["none", "shipped"])
@@ -109,7 +110,8 @@ def test_pilot_override_from_a_second_client(tmp_path):
 def test_link_blackout_stops_and_brakes_on_return(tmp_path):
     with SimBridge(listen=["udpin", "tcp"], speedup=4.0, seed=4) as sim:
         with UdpRelay(_port(sim.client_url(0))) as relay, \
-                DaemonProc(daemon_config(relay.url_for_daemon), args=["--no-policy"], workdir=tmp_path) as d:
+                DaemonProc(daemon_config(relay.url_for_daemon, telemetry_timeout_s=0.5), args=["--no-policy"],
+                           workdir=tmp_path) as d:
             start_flight(sim, SQUARE, d)
             d.wait_status(lambda s: s["state"] == "flying", 40, "flying")
             began = time.monotonic()
