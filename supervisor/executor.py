@@ -450,12 +450,11 @@ class Executor:
     async def _fly_legs(self) -> None:
         t = self.telemetry
         period_ms = self.contract.action_period_s * 1000.0
-        limits_for = self._guard_limits
         self._commanding = True
         for leg in self.legs:
             self.leg_index = leg.index
             self._event("leg", leg=leg.index, target_ned_m=leg.target_ned_m)
-            limits = limits_for(leg)
+            limits = self._guard_limits(leg)
             prev_offset: np.ndarray | None = None
             last_sp_boot: int | None = None
             next_due_ms = -math.inf
@@ -481,6 +480,8 @@ class Executor:
                                      f"{self.flight_cfg['leg_timeout_s']:.0f} s (autopilot time)")
                 if boot < next_due_ms:
                     continue
+                # f_RL on the autopilot's clock: the next action is due one period after this one was due
+                # (not after it was taken), so telemetry jitter does not slow the average rate
                 next_due_ms = max(next_due_ms + period_ms, boot + period_ms * 0.5) \
                     if math.isfinite(next_due_ms) else boot + period_ms
                 dt_s = 0.0 if last_sp_boot is None else (boot - last_sp_boot) / 1000.0
