@@ -54,7 +54,7 @@ from sim_bridge.physics import (
     quat_to_euler,
     rk4_step,
 )
-from sim_bridge.wind import NW, W_AIR_VEL, W_FORCE, W_TURB, W_TURB_SPEED, heading_vector, vehicle_key, wind_sample
+from sim_bridge.wind import NW, W_AIR_VEL, W_FORCE, W_TURB, W_TURB_SPEED, heading_vectors, vehicle_key, wind_sample
 
 IndexLike = None | int | slice | np.ndarray
 
@@ -73,7 +73,7 @@ class SimOptions:
 # carries the compiled code of these files; their digest is written here so that editing any of them changes
 # this file and so invalidates the cached kernel (tests/unit/test_sim_core.py checks the digest is current).
 KERNEL_SOURCE_FILES = ("physics.py", "autopilot.py", "wind.py", "params.py")
-KERNEL_SOURCES_SHA256 = "c0e774c568c2e4976b2d4cb6d6e3289d5d90f23b67a64e8bb4ed69b1f318a2a8"
+KERNEL_SOURCES_SHA256 = "4dd27ad72a9bf0dddaeaf63a1a85eb74f5da8a222dea11fedc914d82ce5445d8"
 
 
 def sources_digest(files: tuple[str, ...]) -> str:
@@ -196,6 +196,13 @@ def _step_kernel(n_steps: int, x: np.ndarray, ctrl: np.ndarray, tgt: np.ndarray,
             elif flags[i, F_ARMED] == 0:
                 flags[i, F_LANDED] = 1 if (contact or s[X_POS + 2] >= 0.0) else 0
         counters[i] = counter
+
+
+@njit(cache=True, error_model="numpy")
+def _reset_controllers(ctrl: np.ndarray, x: np.ndarray, sel: np.ndarray, yaw: np.ndarray, throttle: float) -> None:
+    for row in range(sel.size):
+        i = sel[row]
+        controller_reset(ctrl[i], x[i], 0.0, 0.0, yaw[row], throttle)
 
 
 def _as_rows(value: np.ndarray | float, k: int, width: int, what: str) -> np.ndarray:
@@ -344,7 +351,7 @@ class BatchSim:
         pos = self._x[sel, X_POS:X_POS + 3].copy() if position_ned_m is None else \
             _as_rows(position_ned_m, k, 3, "position_ned_m").copy()
         vel = np.zeros((k, 3)) if velocity_ned_mps is None else _as_rows(velocity_ned_mps, k, 3, "velocity_ned_mps")
-        yaw = np.array([self._yaw_of(i) for i in sel]) if yaw_rad is None else _as_rows(yaw_rad, k, 1, "yaw_rad")
+        yaw = self.euler_rad[sel, 2] if yaw_rad is None else _as_rows(yaw_rad, k, 1, "yaw_rad")
         for name, arr in (("position_ned_m", pos), ("velocity_ned_mps", vel), ("yaw_rad", yaw)):
             if not np.all(np.isfinite(arr)):
                 raise ValueError(f"reset: {name} must be finite, got {arr!r}")
@@ -352,38 +359,32 @@ class BatchSim:
             pos[:, 2] = 0.0
             vel = np.zeros((k, 3))
         w_hover = _airframe.hover_rotor_speed_radps()
-        hover = self._p[P_MOT_THST_HOVER]
-        for row, i in enumerate(sel):
-            shift = pos[row] - self._x[i, X_POS:X_POS + 3]
-            self._x[i, :] = 0.0
-            self._x[i, X_POS:X_POS + 3] = pos[row]
-            self._x[i, X_VEL:X_VEL + 3] = vel[row]
-            self._x[i, X_QUAT] = math.cos(0.5 * yaw[row])
-            self._x[i, X_QUAT + 3] = math.sin(0.5 * yaw[row])
-            self._accel[i] = 0.0
-            self._tgt[i, T_POS:T_POS + 3] = pos[row]
-            self._tgt[i, T_VEL:T_VEL + 3] = 0.0
-            self._tgt[i, T_ACC:T_ACC + 3] = 0.0
-            self._tgt[i, T_YAW] = np.nan
-            self._tgt[i, T_YAW_RATE] = np.nan
-            self._flags[i, F_LAND_COUNT] = 0
-            self._flags[i, F_TICK] = 0
-            self._flags[i, F_OPEN_LOOP] = 0
-            if airborne:
-                self._x[i, X_ROTOR:X_ROTOR + N_ROTORS] = w_hover
-                self._rotor_cmd[i] = w_hover
-                self._flags[i, F_ARMED] = 1
-                self._flags[i, F_LANDED] = 0
-                self._flags[i, F_CONTACT] = 0
-            else:
-                self._rotor_cmd[i] = 0.0
-                self._flags[i, F_ARMED] = 0
-                self._flags[i, F_LANDED] = 1
-                self._flags[i, F_CONTACT] = 1
-            if reset_controller or not airborne:
-                controller_reset(self._ctrl[i], self._x[i], 0.0, 0.0, float(yaw[row]), hover if airborne else 0.0)
-            else:
-                self._ctrl[i, C_POS_T:C_POS_T + 3] += shift
+        hover = float(self._p[P_MOT_THST_HOVER])
+        shift = pos - self._x[sel, X_POS:X_POS + 3]
+        self._x[sel] = 0.0
+        self._x[sel, X_POS:X_POS + 3] = pos
+        self._x[sel, X_VEL:X_VEL + 3] = vel
+        self._x[sel, X_QUAT] = np.cos(0.5 * yaw)
+        self._x[sel, X_QUAT + 3] = np.sin(0.5 * yaw)
+        self._accel[sel] = 0.0
+        self._tgt[sel, T_POS:T_POS + 3] = pos
+        self._tgt[sel, T_VEL:T_ACC + 3] = 0.0
+        self._tgt[sel, T_YAW] = np.nan
+        self._tgt[sel, T_YAW_RATE] = np.nan
+        self._flags[sel, F_LAND_COUNT] = 0
+        self._flags[sel, F_TICK] = 0
+        self._flags[sel, F_OPEN_LOOP] = 0
+        self._flags[sel, F_ARMED] = 1 if airborne else 0
+        self._flags[sel, F_LANDED] = 0 if airborne else 1
+        self._flags[sel, F_CONTACT] = 0 if airborne else 1
+        w = w_hover if airborne else 0.0
+        self._x[sel, X_ROTOR:X_ROTOR + N_ROTORS] = w
+        self._rotor_cmd[sel] = w
+        if reset_controller or not airborne:
+            _reset_controllers(self._ctrl, self._x, sel.astype(np.int64), np.ascontiguousarray(yaw, dtype=np.float64),
+                               hover if airborne else 0.0)
+        else:
+            self._ctrl[sel, C_POS_T:C_POS_T + 3] += shift
 
     def arm(self, idx: IndexLike = None) -> None:
         """Spin up motors (idle) for selected vehicles; they stay landed until a target lifts them."""
@@ -499,8 +500,7 @@ class BatchSim:
         h = _as_rows(from_heading_rad, sel.size, 1, "from_heading_rad")
         if not (np.all(np.isfinite(f)) and np.all(f >= 0.0) and np.all(np.isfinite(h))):
             raise ValueError(f"set_wind: force_n must be finite and >= 0 and the heading finite, got {f!r}, {h!r}")
-        for row, i in enumerate(sel):
-            self._wind[i, W_FORCE:W_FORCE + 3] = f[row] * heading_vector(float(h[row]))
+        self._wind[sel, W_FORCE:W_FORCE + 3] = f[:, None] * heading_vectors(h)
 
     def set_wind_speed(self, idx: IndexLike = None, *, speed_mps: np.ndarray | float = 0.0,
                        from_heading_rad: np.ndarray | float = 0.0) -> None:
@@ -514,9 +514,8 @@ class BatchSim:
         if not self.options.body_drag and np.any(v > 0.0):
             raise ValueError("set_wind_speed needs SimOptions(body_drag=True): without drag air speed makes no "
                              "force")
-        for row, i in enumerate(sel):
-            self._wind[i, W_AIR_VEL:W_AIR_VEL + 3] = v[row] * heading_vector(float(h[row]))
-            self._wind[i, W_TURB_SPEED] = 1.0 if v[row] > 0.0 else 0.0
+        self._wind[sel, W_AIR_VEL:W_AIR_VEL + 3] = v[:, None] * heading_vectors(h)
+        self._wind[sel, W_TURB_SPEED] = np.where(v > 0.0, 1.0, 0.0)
 
     def set_turbulence(self, idx: IndexLike = None, *, intensity: np.ndarray | float = 0.0) -> None:
         """Seeded Dryden-type gusts on top of the mean wind (intensity: rms force in N, or rms speed in m/s

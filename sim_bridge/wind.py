@@ -54,9 +54,15 @@ class WindSample(NamedTuple):
     air_velocity_ned_mps: np.ndarray  # (3,) air velocity over ground, m/s (drag acts against v - this)
 
 
+def heading_vectors(from_heading_rad: np.ndarray) -> np.ndarray:
+    """(k, 3) unit NED vectors winds FROM ``from_heading_rad`` (k,) blow along: -(cos h, sin h, 0)."""
+    h = np.asarray(from_heading_rad, dtype=np.float64).reshape(-1)
+    return np.stack([-np.cos(h), -np.sin(h), np.zeros_like(h)], axis=1)
+
+
 def heading_vector(from_heading_rad: float) -> np.ndarray:
     """Unit NED vector a wind FROM ``from_heading_rad`` blows along: -(cos h, sin h, 0)."""
-    return -np.array([math.cos(from_heading_rad), math.sin(from_heading_rad), 0.0])
+    return heading_vectors(np.array([from_heading_rad]))[0]
 
 
 def vehicle_key(seed: int, index: int) -> np.uint64:
