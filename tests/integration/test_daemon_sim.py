@@ -167,3 +167,22 @@ def test_sigterm_mid_flight(tmp_path):
             assert relay.sent_to_sim("SET_POSITION_TARGET_LOCAL_NED", after=stopped) == []
     assert d.has_line("SIGTERM: stopping")
     assert read_log(d.flight_logs()[-1])[-1]["outcome"] == "shutdown"
+
+
+def test_autopilot_restart_link_and_streams_come_back(tmp_path):
+    from tests.simproc import free_port
+
+    url = f"udpin:127.0.0.1:{free_port('udp')}"
+    cfg = daemon_config("udpout:" + url.split(":", 1)[1])
+    cfg["link"]["reconnect_after_s"] = 1.0
+    with DaemonProc(cfg, args=["--no-policy"], workdir=tmp_path) as d:
+        with SimBridge(listen=[url], speedup=5.0, seed=7):
+            d.wait_status(lambda s: s["position_age_s"] is not None and s["position_age_s"] < 0.5, 20, "telemetry")
+        # the autopilot is gone (a reboot, a pulled cable): the link is reported down, then it comes back
+        d.wait_status(lambda s: s["link_age_s"] is not None and s["link_age_s"] > 1.5, 10, "the link to age")
+        with SimBridge(listen=[url], speedup=5.0, seed=8):
+            # a fresh autopilot streams nothing until asked: fresh telemetry proves the rates were asked again
+            st = d.wait_status(lambda s: s["position_age_s"] is not None and s["position_age_s"] < 0.5, 20,
+                               "telemetry from the restarted autopilot")
+            assert st["link"]["reconnects"] >= 1 and st["link"]["streams_ok"], st
+    assert d.has_line("message rates set") and sum("message rates set" in line for line in d.lines) >= 2
