@@ -193,3 +193,22 @@ def test_allocation_keeps_roll_and_thrust_before_yaw() -> None:
     flags = allocate(200.0, 200.0, 0.0, 0.0, mix, f_min, f_max, KT, out)
     assert flags & LIMIT_RP
     assert np.isclose(KT * out.max() ** 2, f_max) and np.isclose(KT * out.min() ** 2, f_min)
+
+
+def test_random_targets_and_winds_in_the_box_are_all_reached() -> None:
+    # 64 seeded scenarios: start anywhere in the paper's 20 m box with up to 1 m/s, target anywhere in it,
+    # wind 0-5 N from anywhere. By hand: the longest diagonal of a 20 m box, 34.6 m, takes at most
+    # ~34.6 / 2.5 (vertical speed) + margins < 25 s; after 40 s every vehicle must hold its target within 0.1 m.
+    rng = np.random.default_rng(1234)
+    n = 64
+    start = rng.uniform(-10, 10, (n, 3)) + [0.0, 0.0, -20.0]
+    target = rng.uniform(-10, 10, (n, 3)) + [0.0, 0.0, -20.0]
+    sim = BatchSim(n, seed=7)
+    sim.reset(position_ned_m=start, velocity_ned_mps=rng.uniform(-1, 1, (n, 3)), yaw_rad=rng.uniform(-3, 3, n),
+              airborne=True)
+    sim.set_wind(force_n=rng.uniform(0, 5, n), from_heading_rad=rng.uniform(0, 2 * math.pi, n))
+    sim.set_target(position_ned_m=target)
+    sim.step(4000)
+    err = np.linalg.norm(sim.position_ned_m - target, axis=1)
+    assert np.all(np.isfinite(sim.position_ned_m)) and err.max() < 0.1, err.max()
+    assert np.degrees(np.abs(sim.euler_rad[:, :2])).max() < 15.0
