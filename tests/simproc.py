@@ -282,8 +282,8 @@ class SimBridge:
             self.returncode = self.proc.returncode
             if self.returncode != 0:
                 raise SimBridgeError(
-                    f"sim-bridge exited with code {self.returncode} (expected a clean 0 on SIGTERM)\n"
-                    f"--- sim-bridge stderr (tail) ---\n{self.log_tail()}"
+                    f"sim-bridge exited with code {self.returncode} (expected a clean 0 on SIGTERM); log "
+                    f"{self.log_path}\n--- sim-bridge stderr (tail) ---\n{self.log_tail()}"
                 )
             return self.returncode
         finally:
@@ -300,13 +300,20 @@ class SimBridge:
 
     def __exit__(self, exc_type: Any, exc: Any, tb: Any) -> None:
         if exc_type is not None:
-            # the test already failed: stop, but do not mask its error with a shutdown complaint
+            # the test already failed: stop, but do not mask its error with a shutdown complaint; keep the log
             try:
                 self.stop()
             except SimBridgeError as err:
                 sys.stderr.write(f"(while handling a test failure) {err}\n")
+            sys.stderr.write(f"sim-bridge log kept at {self.log_path}\n")
             return
-        self.stop()
+        self.stop()  # raises (and keeps the log) unless the process exited cleanly
+        self.discard_log()
+
+    def discard_log(self) -> None:
+        """Delete the process log (after a clean run; failing runs keep theirs for inspection)."""
+        if self.log_path is not None:
+            self.log_path.unlink(missing_ok=True)
 
     # --- clients ---------------------------------------------------------------------------------------
     def client_url(self, i: int = 0) -> str:

@@ -23,6 +23,8 @@ import pytest
 
 from tests.simproc import SimBridge, recv_match_deadline
 
+pytestmark = pytest.mark.slow  # ~15 s: MAVProxy tries MAVFTP for the parameters before it falls back
+
 MODULES = ("log,signing,wp,rally,fence,ftp,param,relay,tuneopt,arm,mode,calibration,rc,auxopt,misc,cmdlong,"
            "battery,output,adsb,layout")  # MAVProxy's defaults minus terrain (internet tile downloads)
 

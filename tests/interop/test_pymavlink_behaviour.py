@@ -275,6 +275,19 @@ def test_every_listed_message_can_be_requested(ground, msg_id):
     assert drv.find(name, since=cursor), f"REQUEST_MESSAGE {name}: no message came with the ACK's step"
 
 
+def test_interval_for_a_message_the_vehicle_cannot_send_is_denied(ground):
+    """GCS_MAVLINK::set_mavlink_message_id_interval: no ap_message for the id → DENIED, with a STATUSTEXT
+    "No ap_message for mavlink id (N)" (ALTITUDE, 141, is one ArduPilot Copter cannot schedule)."""
+    drv = ground
+    cursor = drv.mark()
+    ack = drv.command(511, [141, 1e5])
+    assert ack.result == MAV_RESULT_DENIED, f"SET_MESSAGE_INTERVAL(141) answered {ack.result}"
+    drv.run_for(0.3)
+    texts = [(sev, text) for _, sev, text in drv.texts(since=cursor)]
+    assert (6, "No ap_message for mavlink id (141)") in texts, texts
+    assert not drv.find("ALTITUDE", since=cursor)
+
+
 def test_timesync_is_answered(ground):
     """GCS_MAVLINK::handle_timesync: a request (tc1 = 0) is answered with tc1 = our clock, ts1 echoed."""
     drv = ground
