@@ -284,10 +284,13 @@ def headline(ev: Evaluation) -> list[str]:
             if sc is not None:
                 rc = summarise(pooled(ev, scenario, name, calm_pred))
                 rel = (rc.reward_mean - sc.reward_mean) / abs(sc.reward_mean) if sc.reward_mean else float("nan")
+                xte_rel = rc.xte_mean_m / sc.xte_mean_m - 1 if sc.xte_mean_m > 0 else float("nan")
                 ok_c = rel >= -0.02
+                ok_x = xte_rel <= 0.02
                 out.append(f"- **{scenario}, no wind, `{name}`**: reward {rc.reward_mean:.1f} vs PID-only "
-                           f"{sc.reward_mean:.1f} ({100 * rel:+.1f} %, goal >= -2 %); mean XTE {rc.xte_mean_m:.3f} "
-                           f"vs {sc.xte_mean_m:.3f} m. Goal {'MET' if ok_c else 'NOT met'}.")
+                           f"{sc.reward_mean:.1f} ({100 * rel:+.1f} %): within 2 % {'YES' if ok_c else 'NO'}; "
+                           f"mean XTE {rc.xte_mean_m:.3f} vs {sc.xte_mean_m:.3f} m ({100 * xte_rel:+.0f} %): "
+                           f"within 2 % {'YES' if ok_x else 'NO'}.")
     out.append("")
     return out
 
