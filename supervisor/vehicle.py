@@ -112,7 +112,9 @@ class Vehicle:
         self.target_component = telemetry.target_component
         self.command_timeout_s = command_timeout_s
         self.command_retries = command_retries
-        self._ack_waiters: dict[int, list[asyncio.Future[Any]]] = {}
+        # command -> queues of the calls waiting for its ACKs (a queue, not a future: an IN_PROGRESS and the
+        # final ACK can arrive in one batch, before the waiting call runs again)
+        self._ack_waiters: dict[int, list[asyncio.Queue[Any]]] = {}
         self._param_waiters: dict[str, list[asyncio.Future[float]]] = {}
         self._listeners: list[Callable[[Any, float], None]] = []
         self._mission_conns: list[ThreadConnection] = []
@@ -131,9 +133,8 @@ class Vehicle:
             self.telemetry.update(msg, t_rx)
             kind = msg.get_type()
             if kind == "COMMAND_ACK":
-                for fut in self._ack_waiters.pop(int(msg.command), []):
-                    if not fut.done():
-                        fut.set_result(msg)
+                for waiting in self._ack_waiters.get(int(msg.command), []):
+                    waiting.put_nowait(msg)
             elif kind == "PARAM_VALUE":
                 name = msg.param_id.rstrip("\0") if isinstance(msg.param_id, str) else str(msg.param_id)
                 for fut in self._param_waiters.pop(name, []):
@@ -156,28 +157,28 @@ class Vehicle:
         p = list(params) + [0.0] * (7 - len(params))
         retries = self.command_retries if retries is None else retries
         timeout_s = self.command_timeout_s if timeout_s is None else timeout_s
-        loop = asyncio.get_running_loop()
         sent_at = time.monotonic()
-        for attempt in range(retries + 1):
-            fut: asyncio.Future[Any] = loop.create_future()
-            self._ack_waiters.setdefault(command, []).append(fut)
-            self.link.send(mavlink2.MAVLink_command_long_message(
-                self.target_system, self.target_component, command, attempt, *p))
-            try:
-                async with asyncio.timeout(timeout_s):
-                    ack = await fut
-                    while int(ack.result) == 5:  # IN_PROGRESS: wait (without resending) for the final ACK
-                        fut = loop.create_future()
-                        self._ack_waiters.setdefault(command, []).append(fut)
-                        ack = await fut
-            except TimeoutError:
-                continue
-            result = int(ack.result)
-            if result == 0:
-                return 0
-            reason = self._latest_statustext(since=sent_at)
-            raise CommandError(f"{command_name(command)} refused: {MAV_RESULT_NAMES.get(result, result)}"
-                               + (f" ({reason})" if reason else ""))
+        acks: asyncio.Queue[Any] = asyncio.Queue()
+        self._ack_waiters.setdefault(command, []).append(acks)
+        try:
+            for attempt in range(retries + 1):
+                self.link.send(mavlink2.MAVLink_command_long_message(
+                    self.target_system, self.target_component, command, attempt, *p))
+                try:
+                    async with asyncio.timeout(timeout_s):
+                        ack = await acks.get()
+                        while int(ack.result) == 5:  # IN_PROGRESS: wait (without resending) for the final ACK
+                            ack = await acks.get()
+                except TimeoutError:
+                    continue
+                result = int(ack.result)
+                if result == 0:
+                    return 0
+                reason = self._latest_statustext(since=sent_at)
+                raise CommandError(f"{command_name(command)} refused: {MAV_RESULT_NAMES.get(result, result)}"
+                                   + (f" ({reason})" if reason else ""))
+        finally:
+            self._ack_waiters[command].remove(acks)
         raise CommandError(f"{command_name(command)}: no COMMAND_ACK within {timeout_s:.2f} s "
                            f"after {retries + 1} tries")
 
