@@ -73,7 +73,7 @@ class SimOptions:
 # carries the compiled code of these files; their digest is written here so that editing any of them changes
 # this file and so invalidates the cached kernel (tests/unit/test_sim_core.py checks the digest is current).
 KERNEL_SOURCE_FILES = ("physics.py", "autopilot.py", "wind.py", "params.py")
-KERNEL_SOURCES_SHA256 = "4dd27ad72a9bf0dddaeaf63a1a85eb74f5da8a222dea11fedc914d82ce5445d8"
+KERNEL_SOURCES_SHA256 = "06c595fc0e88801099b78680457fd7bf2de4de37ce970b8620c1977f52b7d2dc"
 
 
 def sources_digest(files: tuple[str, ...]) -> str:

@@ -1,6 +1,7 @@
 """Every parameter of the simulated autopilot, named and scaled as ArduPilot Copter names and scales it.
 
-Each entry: ArduPilot name, ArduPilot's default, ArduPilot's units, the factor that turns the ArduPilot value
+Each entry: ArduPilot name, ArduPilot's default (Copter 4.6, checked against the parameter table of the
+recorded SITL session in ../shared/reference), ArduPilot's units, the factor that turns the ArduPilot value
 into SI (the compiled cascade only ever sees SI: radians, m, m/s, throttle fractions), a description and the
 accepted range. Where the paper's limits differ from Copter's defaults (ANGLE_MAX 15 deg, WPNAV_SPEED 3 m/s,
 position/velocity loops at 10 Hz) the paper wins, noted on the line. Names that ArduPilot does not have carry
@@ -94,8 +95,8 @@ _SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("ATC_RAT_PIT_D", 0.0036, "", 1.0, "pitch rate derivative gain", 0.0, 0.1),
     ParamSpec("ATC_RAT_PIT_IMAX", 0.5, "", 1.0, "pitch rate integrator limit (output fraction)", 0.0, 1.0),
     ParamSpec("ATC_RAT_PIT_FLTD", 20.0, "Hz", 1.0, "pitch rate derivative filter (0 = off)", 0.0, 100.0),
-    ParamSpec("ATC_RAT_YAW_P", 0.18, "", 1.0, "yaw rate error -> yaw output", 0.0, 2.5),
-    ParamSpec("ATC_RAT_YAW_I", 0.018, "", 1.0, "yaw rate integrator gain", 0.0, 1.0),
+    ParamSpec("ATC_RAT_YAW_P", 0.3, "", 1.0, "yaw rate error -> yaw output", 0.0, 2.5),
+    ParamSpec("ATC_RAT_YAW_I", 0.02, "", 1.0, "yaw rate integrator gain", 0.0, 1.0),
     ParamSpec("ATC_RAT_YAW_IMAX", 0.5, "", 1.0, "yaw rate integrator limit (output fraction)", 0.0, 1.0),
     ParamSpec("ATC_RAT_YAW_FLTE", 2.5, "Hz", 1.0, "yaw rate error filter (0 = off)", 0.0, 100.0),
     # --- limits ---

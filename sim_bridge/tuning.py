@@ -33,10 +33,11 @@ ARDUPILOT_SQUARE = {"mean_xtrack_m": 0.20, "max_xtrack_m": 0.55, "time_ratio": 0
 
 # Inner loops. Roll/pitch: Copter's rate defaults (P = I 0.135, D 0.0036) already give < 0.35 deg rms attitude
 # tracking error on this airframe because the mixer normalises outputs to half the rotor range, as
-# ArduPilot's does; they stay. Yaw: Copter's ATC_RAT_YAW_P 0.18 is far too soft for an octorotor whose yaw
-# authority comes from k_D only (full yaw output = 3.6 N m on I_zz 0.42 kg m^2): a 90 deg heading step
-# oscillated for > 6 s. A grid of 90 deg heading steps over P {0.5, 1, 1.5, 2} (I = P / 10, as ArduPilot
-# advises) x ATC_RAT_YAW_FLTE {0, 2.5, 10} Hz: the 2.5 Hz error filter (a noise filter for real gyros) costs
+# ArduPilot's does; they stay. Yaw: Copter's ATC_RAT_YAW_P 0.3 / I 0.02 / FLTE 2.5 Hz is too soft for an
+# octorotor whose yaw authority comes from k_D only (full yaw output = 3.6 N m on I_zz 0.42 kg m^2): a 90 deg
+# heading step overshoots 12.9 deg and needs 4.7 s to stay within 2 deg (older Copters' 0.18: 32.7 deg,
+# 9.5 s). A grid of 90 deg heading steps over P {0.5, 1, 1.5, 2} (I = P / 10, as ArduPilot advises) x
+# ATC_RAT_YAW_FLTE {0, 2.5, 10} Hz: the 2.5 Hz error filter (a noise filter for real gyros) costs
 # 64 ms of lag and keeps a 0.35-1.4 deg rms wobble going; P 1.5 with a 10 Hz filter overshoots 3.7 deg and is
 # inside 0.5 deg after 2.0 s (rms 0.013 deg afterwards).
 INNER_LOOP = {"ATC_RAT_YAW_P": 1.5, "ATC_RAT_YAW_I": 0.15, "ATC_RAT_YAW_FLTE": 10.0}
