@@ -468,6 +468,16 @@ def test_unknown_mode_and_auto_without_mission_fail(ground):
         drv.disarm()
 
 
+def test_do_set_mode_without_custom_mode_flag_is_denied(ground):
+    """GCS_MAVLINK::_set_mode_common only takes custom modes: base_mode without CUSTOM_MODE_ENABLED → DENIED."""
+    drv = ground
+    before = drv.mode()
+    ack = drv.command(176, [0, GUIDED if before != GUIDED else LOITER])
+    assert ack.result == MAV_RESULT_DENIED, f"DO_SET_MODE with param1 0 answered {ack.result}"
+    drv.run_for(1.2)
+    assert drv.mode() == before
+
+
 def test_set_mode_message_changes_mode(ground):
     drv = ground
     drv.conn.mav.set_mode_send(1, 1, GUIDED)  # base_mode CUSTOM_MODE_ENABLED, custom_mode GUIDED
@@ -710,6 +720,18 @@ def test_do_reposition_flies_there_and_bad_coordinates_are_denied(flight):
     bad = drv.command_int(192, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, params=[-1, 1, 0, float("nan")], x=int(95e7),
                           y=home.longitude, z=10.0)
     assert bad.result == MAV_RESULT_DENIED, f"DO_REPOSITION to latitude 95 deg answered {bad.result}"
+    # outside GUIDED it needs MAV_DO_REPOSITION_FLAGS_CHANGE_MODE (param2 bit 0), which switches to GUIDED
+    assert drv.set_mode(LOITER).result == MAV_RESULT_ACCEPTED
+    no_flag = drv.command_int(192, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, params=[-1, 0, 0, float("nan")], x=home.latitude,
+                              y=home.longitude, z=10.0)
+    assert no_flag.result == MAV_RESULT_DENIED, f"DO_REPOSITION in LOITER without the flag answered {no_flag.result}"
+    assert drv.mode() == LOITER
+    flagged = drv.command_int(192, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, params=[-1, 1, 0, float("nan")], x=home.latitude,
+                              y=home.longitude, z=10.0)
+    assert flagged.result == MAV_RESULT_ACCEPTED
+    wait_mode(drv, GUIDED)
+    drv.run_until(lambda: math.dist(((p := drv.position()).x, p.y, p.z), (home.x, home.y, home.z - 10)) < 0.5,
+                  30.0, "DO_REPOSITION from LOITER back over home")
 
 
 # --- modes in flight ----------------------------------------------------------------------------------------
