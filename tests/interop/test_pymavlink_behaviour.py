@@ -860,6 +860,41 @@ def test_mission_upload_rerequests_then_cancels_on_silence(ground):
     assert ack.type == MAV_MISSION_OPERATION_CANCELLED, f"MISSION_ACK type {ack.type} on upload timeout"
 
 
+def test_mission_item_out_of_sequence_is_refused_and_the_upload_goes_on(ground):
+    """MissionItemProtocol::handle_mission_item: an item that is not the requested seq is answered with
+    MISSION_ACK INVALID_SEQUENCE (13) and ignored; the transfer continues and can still complete."""
+    drv = ground
+    ensure_position_estimate(drv)
+    home = drv.last("HOME_POSITION")
+    items = [(0, 0, home.latitude, home.longitude, 0.0)] + [
+        (i, 3, home.latitude + 900 * i, home.longitude, 10.0) for i in (1, 2)]
+    cursor = start = drv.mark()
+    drv.conn.mav.mission_count_send(1, 1, 3, 0)
+    sent_wrong = False
+    while True:
+        r = drv.wait(["MISSION_REQUEST", "MISSION_ACK"], since=cursor, max_sim_s=3.0)
+        cursor = drv.log.index(r) + 1
+        if r.type == "MISSION_ACK":
+            if r.msg.type == 13 and sent_wrong:
+                continue  # the refusal of the out-of-sequence item; the vehicle asks again
+            break
+        seq = r.msg.seq
+        if seq == 1 and not sent_wrong:
+            seq, sent_wrong = 2, True  # answer the request for 1 with item 2
+        _, frame, lat, lon, alt = items[seq]
+        drv.conn.mav.mission_item_int_send(1, 1, seq, frame, 16, 0, 1, 0, 0, 0, 0, lat, lon, alt, 0)
+    acks = [x.msg.type for x in drv.find("MISSION_ACK", since=start)]
+    assert 13 in acks, f"no INVALID_SEQUENCE for the out-of-sequence item (MISSION_ACKs {acks})"
+    assert r.msg.type == MAV_MISSION_ACCEPTED, f"upload ended with MISSION_ACK {r.msg.type}"
+    cursor = drv.mark()
+    drv.conn.mav.mission_request_list_send(1, 1, 0)
+    assert drv.wait("MISSION_COUNT", since=cursor, max_sim_s=1.0).msg.count == 3
+    drv.conn.mav.mission_request_int_send(1, 1, 2, 0)
+    item = drv.wait("MISSION_ITEM_INT", lambda m: m.seq == 2, since=cursor, max_sim_s=1.0).msg
+    assert item.x == items[2][2]
+    drv.conn.mav.mission_ack_send(1, 1, 0, 0)
+
+
 def test_second_client_upload_is_denied_and_count_zero_clears(flight):
     drv = flight.drv
     sim = flight.sim
