@@ -193,8 +193,10 @@ def main(argv: list[str] | None = None) -> int:
     if "policy" in results:
         a, b = results["policy"], results["no-policy"]
         if a["cross_track_mean_m"] and b["cross_track_mean_m"]:
+            ratio = a["cross_track_mean_m"] / b["cross_track_mean_m"]
             print(f"mean cross-track error: policy {a['cross_track_mean_m']:.3f} m vs PID-only "
-                  f"{b['cross_track_mean_m']:.3f} m ({b['cross_track_mean_m'] / a['cross_track_mean_m']:.2f}x)")
+                  f"{b['cross_track_mean_m']:.3f} m (policy / PID-only = {ratio:.2f}; below 1 means the policy "
+                  "helped)")
     print(f"demo finished in {time.monotonic() - started:.1f} s; plots in {out}/")
     return 0 if all(r["outcome"] == "completed" for r in results.values()) else 1
 
