@@ -675,6 +675,34 @@ def test_invalid_target_stops_the_vehicle(flight, frame, mask, kwargs, what):
     assert horizontal_distance_m(drv.position(), (stop.x, stop.y)) < 0.5, "did not hold position after stopping"
 
 
+def test_telemetry_units_agree_across_messages(flight):
+    """GLOBAL_POSITION_INT (mm, cm/s, cdeg), VFR_HUD (m AMSL, m/s, deg), ATTITUDE (rad) and
+    LOCAL_POSITION_NED (m, m/s) describe the same moving vehicle consistently."""
+    drv = flight.drv
+    flight.hover((0, 0, -10))
+    assert drv.set_interval(74, 10.0).result == MAV_RESULT_ACCEPTED  # VFR_HUD
+    home = flight.home()
+    drv.local_target(1, MASK_VELOCITY, vel=(1.2, 0.9, -0.4))
+    drv.run_for(2.0)
+    lpn, gpi = drv.last("LOCAL_POSITION_NED"), drv.last("GLOBAL_POSITION_INT")
+    hud, att = drv.last("VFR_HUD"), drv.last("ATTITUDE")
+    try:
+        assert abs(lpn.time_boot_ms - gpi.time_boot_ms) <= 100
+        assert (gpi.vx / 100, gpi.vy / 100, gpi.vz / 100) == pytest.approx((lpn.vx, lpn.vy, lpn.vz), abs=0.15)
+        assert gpi.relative_alt / 1000 == pytest.approx(home.z - lpn.z, abs=0.3), "relative_alt: mm above home"
+        assert gpi.alt / 1000 == pytest.approx(home.altitude / 1000 - (lpn.z - home.z), abs=0.3)
+        north_m = (gpi.lat - home.latitude) * 1e-7 * M_PER_DEG_LAT
+        assert north_m == pytest.approx(lpn.x - home.x, abs=0.3)
+        assert hud.alt == pytest.approx(gpi.alt / 1000, abs=0.3), "VFR_HUD.alt is AMSL metres in Copter 4.x"
+        assert hud.groundspeed == pytest.approx(math.hypot(lpn.vx, lpn.vy), abs=0.15)
+        assert hud.climb == pytest.approx(-lpn.vz, abs=0.15)
+        yaw_deg = math.degrees(att.yaw) % 360
+        assert min(abs(gpi.hdg / 100 - yaw_deg), 360 - abs(gpi.hdg / 100 - yaw_deg)) < 2.0
+        assert min(abs(hud.heading - yaw_deg), 360 - abs(hud.heading - yaw_deg)) < 2.0
+    finally:
+        drv.wait_settled(max_sim_s=15.0)
+
+
 def test_targets_are_ignored_outside_guided(flight):
     drv = flight.drv
     here = flight.hover((0, 0, -10))
