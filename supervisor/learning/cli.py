@@ -81,6 +81,11 @@ def _cmd_train(args: argparse.Namespace) -> int:
     from supervisor.learning.train import train
 
     settings = _settings(args, args.timesteps)
+    if args.tensorboard:
+        import importlib.util
+
+        if importlib.util.find_spec("tensorboard") is None:
+            raise ValueError("--tensorboard needs the tensorboard package (pip install tensorboard)")
     result = train(settings, args.output, command=_command_line(args), progress_bar=not args.no_progress,
                    tensorboard_log=args.tensorboard, checkpoint_every=args.checkpoint_every)
     print(f"trained {result.timesteps} RL steps ({result.episodes} episodes) in {result.wall_s:.1f} s "
