@@ -258,15 +258,18 @@ def test_sd_notify_ready_status_watchdog_and_stopping(tmp_path):
                 else:
                     os.environ[k] = v
         got: list[bytes] = []
-        deadline = time.monotonic() + 5
-        while time.monotonic() < deadline and not (any(m.startswith(b"READY=1") for m in got)
-                                                     and sum(m == b"WATCHDOG=1" for m in got) >= 2
-                                                     and any(b"link ok" in m for m in got)):
-            got.append(ns.recv(4096))
+        try:
+            deadline = time.monotonic() + 5
+            while time.monotonic() < deadline and not (any(m.startswith(b"READY=1") for m in got)
+                                                         and sum(m == b"WATCHDOG=1" for m in got) >= 2
+                                                         and any(b"link ok" in m for m in got)):
+                got.append(ns.recv(4096))
+        finally:
+            code = d.stop(check=False)  # never leave the daemon running, whatever failed above
+        assert code == 0, d.log_tail()
         assert any(m.startswith(b"READY=1") for m in got), got
         assert sum(m == b"WATCHDOG=1" for m in got) >= 2, got
         assert any(m.startswith(b"STATUS=idle leg 0/0, mode GUIDED, link ok") for m in got), got
-        assert d.stop() == 0
         rest = []
         ns.settimeout(0.5)
         try:
