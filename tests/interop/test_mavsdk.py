@@ -165,6 +165,12 @@ def test_hold(client):
     tel = client.telemetry
     within(client.action.hold, 15.0, "action.hold()")
     client.wait(lambda: tel.flight_mode() == FlightMode.HOLD, 5.0, "flight mode HOLD")
+
+    def still() -> bool:
+        v = tel.velocity_ned()
+        return math.sqrt(v.north_m_s**2 + v.east_m_s**2 + v.down_m_s**2) < 0.2
+
+    client.wait(still, 10.0, "coming to rest in HOLD")  # it may have arrived from the goto still moving
     start = tel.position()
 
     def drift_m() -> float:
