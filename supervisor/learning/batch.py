@@ -218,10 +218,15 @@ class LegBatch:
         s = self.sim
         pos = s.position_ned_m
         euler = s.euler_rad
+        all_run = bool(run.all())
+        err = pos - self.target_ned_m if all_run else pos[run] - self.target_ned_m[run]
+        elapsed = self.elapsed_s if all_run else self.elapsed_s[run]
+        cfg = self.config.reward
+        if not self.corridor_bounds and not self._may_end(err, euler if all_run else euler[run], elapsed, cfg):
+            return np.zeros(self.n, dtype=bool)  # the common case, decided with a few reductions
         corridor = segment_distance_m(pos[run], self.start_ned_m[run], self.target_ned_m[run]) \
             if self.corridor_bounds else None
-        out = classify(pos[run] - self.target_ned_m[run], euler[run], self.elapsed_s[run], self.config.reward,
-                       corridor)
+        out = classify(err, euler[run], elapsed, cfg, corridor)
         ended = np.zeros(self.n, dtype=bool)
         ended[run] = out != Outcome.RUNNING
         if ended.any():
@@ -230,6 +235,15 @@ class LegBatch:
             self._end_euler[ended] = euler[ended]
             self._end_obs[ended] = self.observe(ended)
         return ended
+
+    @staticmethod
+    def _may_end(err: np.ndarray, euler: np.ndarray, elapsed: np.ndarray, cfg: RewardConfig) -> bool:
+        """A cheap necessary condition for classify() to end any leg (per-axis bounds only); False means
+        every leg keeps running, so the full classification can be skipped."""
+        return bool(np.einsum("ij,ij->i", err, err).min() < cfg.reach_radius_m ** 2
+                    or np.abs(err).max() > cfg.bound_m or np.abs(euler[:, :2]).max() > cfg.tip_limit_rad
+                    or elapsed.max() > cfg.timeout_s - 1e-9 or not np.isfinite(err).all()
+                    or not np.isfinite(euler[:, :2]).all())
 
     def close_steps(self, idx: Any) -> StepResult:
         """Close the current RL step of the selected vehicles: reward from the last boundary to now (or to
