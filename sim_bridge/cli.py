@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import logging
 import math
+import signal
 import sys
 
 DEFAULT_LISTEN = "tcp:127.0.0.1:5760"
@@ -116,6 +117,15 @@ def main(argv: list[str] | None = None) -> int:
         return int(plot_step_main(args_list[1:]) or 0)
     args = build_parser().parse_args(args_list)
 
+    # a stop request during start-up (imports, kernel compilation) must still end with exit code 0
+    early_stop: list[int] = []
+
+    def stop_early(signum: int, _frame: object) -> None:
+        early_stop.append(signum)
+
+    signal.signal(signal.SIGTERM, stop_early)
+    signal.signal(signal.SIGINT, stop_early)
+
     from sim_bridge import params as core_params
     from sim_bridge.core import BatchSim
     from sim_bridge.endpoint.geo import GeoOrigin
@@ -167,7 +177,10 @@ def main(argv: list[str] | None = None) -> int:
     try:
         server.install_signal_handlers()
         print(f"sim-bridge ready {' '.join(urls)}", file=sys.stderr, flush=True)
-        server.run()
+        if early_stop:
+            logger.info("received %s during start-up: stopping", signal.Signals(early_stop[0]).name)
+        else:
+            server.run()
     finally:
         server.close()
     logger.info("stopped")
