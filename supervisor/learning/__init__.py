@@ -1,9 +1,1 @@
 """Training, tuning, export and evaluation of supervisory policies (the only torch/SB3 importer)."""
-
-import sys
-
-# The legacy `gym` package (installed as a dependency of a dev tool) prints a deprecation banner when
-# stable-baselines3 probes for it. SB3 needs only gymnasium; unless legacy gym is already loaded, hide it
-# from that probe (SB3 treats the ImportError as "not installed").
-if "gym" not in sys.modules:
-    sys.modules["gym"] = None  # type: ignore[assignment]

@@ -7,12 +7,13 @@ gymnasium or the simulator; each handler imports what it needs.
 from __future__ import annotations
 
 import argparse
-import shlex
-import sys
 
 
 def _command_line(args: argparse.Namespace | None = None) -> str:
     """The command as typed (stored in every trained model and policy file)."""
+    import shlex
+    import sys
+
     argv = getattr(args, "argv", None)
     if argv is None:
         argv = sys.argv[1:]
@@ -162,6 +163,8 @@ def _guarded(handler):  # type: ignore[no-untyped-def]
     """Bad input (a missing or corrupt file, an invalid setting) ends with a one-line reason and exit 1."""
 
     def run(args: argparse.Namespace) -> int:
+        import sys
+
         try:
             return int(handler(args) or 0)
         except (ValueError, OSError) as exc:  # ContractError is a ValueError
@@ -230,6 +233,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     """Standalone entry (python -m supervisor.learning.cli ...), for use before the daemon CLI wires us in."""
+    import sys
+
     parser = argparse.ArgumentParser(prog="supervisor")
     sub = parser.add_subparsers(dest="command", required=True)
     register(sub)
@@ -239,4 +244,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    raise SystemExit(main())

@@ -19,6 +19,10 @@ def numpy_policy_from_model(model: Any, metadata: PolicyMetadata) -> NumpyPolicy
     features, or activations other than tanh / ReLU.
     """
     import torch
+
+    from supervisor.learning.sb3compat import hide_legacy_gym
+
+    hide_legacy_gym()
     from stable_baselines3.common.torch_layers import FlattenExtractor
 
     policy = model.policy

@@ -103,6 +103,10 @@ class TrainSettings:
 def build_model(settings: TrainSettings, env: Any, tensorboard_log: str | None = None, verbose: int = 0) -> Any:
     """A fresh SB3 PPO with the paper's architecture on ``env``."""
     import torch
+
+    from supervisor.learning.sb3compat import hide_legacy_gym
+
+    hide_legacy_gym()
     from stable_baselines3 import PPO
 
     policy_kwargs = dict(
@@ -152,6 +156,10 @@ def train(settings: TrainSettings, output: str | Path, *, command: str = "", pro
     """Train and save ``output`` (.zip). Checkpoints (every ``checkpoint_every`` RL steps, 0 = none) go to
     ``<output stem>_checkpoints/``."""
     import torch
+
+    from supervisor.learning.sb3compat import hide_legacy_gym
+
+    hide_legacy_gym()
     from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
 
     from supervisor.learning.vec_env import BatchedWaypointVecEnv
@@ -183,6 +191,9 @@ def train(settings: TrainSettings, output: str | Path, *, command: str = "", pro
 
 def load_model(path: str | Path) -> tuple[Any, dict[str, Any]]:
     """Load an SB3 .zip written by ``train`` and its metadata; raises ValueError with the reason."""
+    from supervisor.learning.sb3compat import hide_legacy_gym
+
+    hide_legacy_gym()
     from stable_baselines3 import PPO
 
     path = Path(path)

@@ -12,11 +12,19 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
 from supervisor.learning.batch import EpisodeConfig, LegBatch
 from supervisor.learning.env import action_space, observation_space, step_info
 from supervisor.learning.reward import Outcome
+from supervisor.learning.sb3compat import hide_legacy_gym
+
+hide_legacy_gym()  # before stable_baselines3 is imported
+from stable_baselines3.common.vec_env.base_vec_env import (  # noqa: E402
+    VecEnv,
+    VecEnvIndices,
+    VecEnvObs,
+    VecEnvStepReturn,
+)
 
 
 class BatchedWaypointVecEnv(VecEnv):
