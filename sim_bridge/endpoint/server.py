@@ -19,6 +19,7 @@ import math
 import selectors
 import signal
 import socket
+import struct
 import time
 from collections.abc import Iterable
 from dataclasses import dataclass, field
@@ -58,6 +59,11 @@ LOCKSTEP_FLUSH_BYTES = 16384  # during a lock-step advance, output leaves in bat
 MAX_REALTIME_LAG_S = 1.0  # wall seconds of backlog after which real-time mode drops the backlog
 STATUSTEXT_LEN = 50
 DEFAULT_HOME = GeoOrigin.from_degrees(-35.363262, 149.165237, 584.0)  # ArduPilot SITL's CMAC
+
+# MAVFTP opcodes and errors (mavlink.io/en/services/ftp.html)
+_FTP_TERMINATE_SESSION, _FTP_RESET_SESSIONS, _FTP_OPEN_FILE_RO = 1, 2, 4
+_FTP_ACK, _FTP_NAK = 128, 129
+_FTP_ERR_UNKNOWN_COMMAND, _FTP_ERR_FILE_NOT_FOUND = 7, 10
 
 # location-bearing commands whose COMMAND_LONG form carries degrees in param5/6 (relative altitude)
 _LOCATION_COMMANDS = frozenset({mavlink.MAV_CMD_DO_REPOSITION, mavlink.MAV_CMD_NAV_TAKEOFF,
@@ -161,6 +167,7 @@ class Server:
             "MISSION_SET_CURRENT": lambda ls, m: self.mission.handle_set_current(ls, m),
             "MISSION_ACK": lambda ls, m: self.mission.handle_ack(ls, m),
             "TIMESYNC": self._on_timesync,
+            "FILE_TRANSFER_PROTOCOL": self._on_ftp,
         }
 
     # -- identity ------------------------------------------------------------------------------------------
@@ -403,6 +410,25 @@ class Server:
 
     def _on_heartbeat(self, ls: LinkState, msg: Any) -> None:
         self.vehicle.heartbeat_from(msg.get_srcSystem())
+
+    def _on_ftp(self, ls: LinkState, msg: Any) -> None:
+        """MAVFTP is not served: every request gets a NAK at once (FileNotFound for opens, as for a missing
+        @PARAM/param.pck), so MAVProxy and QGC fall back to PARAM_REQUEST_LIST without waiting for timeouts."""
+        if not self._for_us(msg.target_system, msg.target_component):
+            return
+        payload = bytes(msg.payload)
+        if len(payload) < 12:
+            return
+        seq, session, opcode = struct.unpack_from("<HBB", payload)
+        if opcode in (_FTP_TERMINATE_SESSION, _FTP_RESET_SESSIONS):
+            reply_op, data = _FTP_ACK, b""
+        else:
+            reply_op = _FTP_NAK
+            data = bytes([_FTP_ERR_FILE_NOT_FOUND if opcode == _FTP_OPEN_FILE_RO else _FTP_ERR_UNKNOWN_COMMAND])
+        header = struct.pack("<HBBBBBBI", (seq + 1) & 0xFFFF, session, reply_op, len(data), opcode, 0, 0, 0)
+        body = (header + data).ljust(251, b"\0")
+        ls.channel.send(mavlink.MAVLink_file_transfer_protocol_message(0, msg.get_srcSystem(),
+                                                                       msg.get_srcComponent(), list(body)))
 
     def _on_timesync(self, ls: LinkState, msg: Any) -> None:
         if msg.tc1 == 0:
