@@ -546,6 +546,9 @@ class Server:
     def _cmd_loiter_unlim(self, ls: LinkState, msg: Any, cmd: Command) -> int:
         return ACCEPTED if self.vehicle.set_mode(Mode.LOITER) else FAILED
 
+    def _cmd_condition_yaw(self, ls: LinkState, msg: Any, cmd: Command) -> int:
+        return self.vehicle.condition_yaw(cmd.p[0], cmd.p[1], cmd.p[2], cmd.p[3])
+
     def _cmd_reposition(self, ls: LinkState, msg: Any, cmd: Command) -> int:
         flags = int(cmd.p[1]) if math.isfinite(cmd.p[1]) else 0
         change_mode = bool(flags & mavlink.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE)
@@ -753,6 +756,7 @@ _COMMANDS = {
     mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH: Server._cmd_rtl,
     mavlink.MAV_CMD_NAV_LOITER_UNLIM: Server._cmd_loiter_unlim,
     mavlink.MAV_CMD_DO_REPOSITION: Server._cmd_reposition,
+    mavlink.MAV_CMD_CONDITION_YAW: Server._cmd_condition_yaw,
     mavlink.MAV_CMD_DO_SET_HOME: Server._cmd_set_home,
     mavlink.MAV_CMD_MISSION_START: Server._cmd_mission_start,
     mavlink.MAV_CMD_DO_SET_MISSION_CURRENT: Server._cmd_set_mission_current,

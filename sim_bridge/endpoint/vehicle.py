@@ -159,6 +159,7 @@ class GuidedTarget:
     updated_s: float = 0.0
     timed_out: bool = False
     integrated_s: float = 0.0  # acceleration targets: the velocity target is integrated up to here
+    applied: bool = False  # handed to the cascade (not while the vehicle was still on the ground)
 
 
 class VehicleEvents:
@@ -558,6 +559,24 @@ class Vehicle:
         self._guided_set(GuidedSubmode.POS, position=target)
         return ACCEPTED
 
+    def condition_yaw(self, angle_deg: float, rate_dps: float, direction: float, relative: float) -> int:
+        """MAV_CMD_CONDITION_YAW in GUIDED/AUTO: turn to a heading (absolute, or relative in ``direction``).
+        The turn rate is the attitude controller's (param2 is not honoured)."""
+        if not (math.isfinite(angle_deg) and 0.0 <= angle_deg <= 360.0 and relative in (0.0, 1.0)):
+            return FAILED
+        if self.mode not in (Mode.GUIDED, Mode.AUTO) or not self._flying():
+            return FAILED
+        if relative == 1.0:
+            yaw = self.yaw_rad + math.radians(angle_deg) * (-1.0 if direction < 0 else 1.0)
+        else:
+            yaw = math.radians(angle_deg)
+        yaw = (yaw + math.pi) % (2 * math.pi) - math.pi
+        if self.mode == Mode.GUIDED:
+            self.guided.yaw_rad, self.guided.yaw_rate_radps = yaw, None
+        self.sim.set_target(0, yaw_rad=yaw)
+        log.info("yaw to %.0f deg (CONDITION_YAW)", math.degrees(yaw) % 360.0)
+        return ACCEPTED
+
     # -- GUIDED targets ------------------------------------------------------------------------------------------
     def guided_stop(self, why: str) -> None:
         """ModeGuided::init(true): zero velocity target, i.e. stop and hold (logged)."""
@@ -709,6 +728,7 @@ class Vehicle:
         if not self._flying():
             return
         g = self.guided
+        g.applied = True
         yaw_kw: dict[str, float] = {}
         if g.yaw_rate_radps is not None:
             yaw_kw["yaw_rate_radps"] = g.yaw_rate_radps
@@ -726,6 +746,8 @@ class Vehicle:
 
     def _guided_update(self) -> None:
         g = self.guided
+        if not g.applied and not g.timed_out and g.submode != GuidedSubmode.TAKEOFF and self._flying():
+            self._apply_guided()  # a target that arrived during the take-off's first instants on the ground
         if g.submode == GuidedSubmode.TAKEOFF:
             target = self.takeoff_target_ned_m
             if target is not None and abs(self.position_ned_m[2] - target[2]) < TAKEOFF_DONE_TOLERANCE_M:
@@ -857,10 +879,9 @@ class Vehicle:
         return target is not None and abs(self.position_ned_m[2] - target[2]) < TAKEOFF_DONE_TOLERANCE_M
 
     def _auto_disarm_update(self) -> None:
+        """Copter::auto_disarm_check: armed, landed and not taking off for DISARM_DELAY s -> disarm."""
         if not self.armed or not self.landed or self._taking_off():
-            self._landed_since_s = None if not self.armed or not self.landed else self._landed_since_s
-            if self.armed and self.landed and self._taking_off():
-                self._landed_since_s = None
+            self._landed_since_s = None
             return
         delay = self.params.get("DISARM_DELAY")
         if delay <= 0:

@@ -243,3 +243,11 @@ def test_land_descends_and_disarms_on_touchdown() -> None:
     assert v.land_command() == ACCEPTED
     _run(v, 25.0)
     assert not v.armed and v.landed and (6, "Disarming motors") in rec.texts
+
+
+def test_condition_yaw_turns_in_guided() -> None:
+    v, _ = _hovering()
+    assert v.condition_yaw(90.0, 0.0, 1.0, 0.0) == ACCEPTED
+    _run(v, 6.0)
+    assert v.yaw_rad == pytest.approx(math.pi / 2, abs=0.05)
+    assert v.condition_yaw(400.0, 0.0, 1.0, 0.0) == FAILED
