@@ -358,6 +358,7 @@ class Server:
         if not self._for_us(msg.target_system):
             return
         log.info("parameter list requested by sysid %d (%d parameters)", msg.get_srcSystem(), len(self.params))
+        self.vehicle.banner()
         for i, name in enumerate(self.params.names):
             ls.channel.send(self._param_value(name, i))
 
@@ -555,7 +556,7 @@ class Server:
         lat, lon = cmd.p[4], cmd.p[5]
         if not (math.isfinite(lat) and math.isfinite(lon)):
             return DENIED
-        return self.vehicle.reposition(lat, lon, float(cmd.p[6]), cmd.frame, change_mode)
+        return self.vehicle.reposition(lat, lon, float(cmd.p[6]), cmd.frame, change_mode, float(cmd.p[3]))
 
     def _cmd_set_home(self, ls: LinkState, msg: Any, cmd: Command) -> int:
         if cmd.p[0] == 1.0:

@@ -329,8 +329,11 @@ class Vehicle:
     def boot_messages(self) -> None:
         """STATUSTEXTs of t = 0."""
         self.say(SEV_INFO, "ArduPilot Ready")
-        self.say(SEV_INFO, "sim-bridge: Tarot T-18 octorotor, Copter 4.6 behaviour")
-        self.say(SEV_INFO, "Frame: OCTA/X")
+
+    def banner(self) -> None:
+        """GCS_MAVLINK::send_banner, which ArduPilot sends when a GCS asks for the parameter list."""
+        self.say(SEV_INFO, "ArduCopter V4.6.0-dev (sim-bridge)")
+        self.say(SEV_INFO, "Frame: OCTA/X (Tarot T-18, simulated)")
 
     def _boot_update(self) -> None:
         t = self.time_s
@@ -352,8 +355,7 @@ class Vehicle:
             log.info("position estimate ready: arming allowed")
 
     def _set_home_here(self, announce: bool = True) -> None:
-        pos = self.position_ned_m.copy()
-        pos[2] = min(pos[2], 0.0) if self.landed else pos[2]
+        pos = self.position_ned_m
         self.home_ned_m = pos
         lat, lon, alt = self.global_from_ned(pos)
         self.home = GeoOrigin(lat, lon, alt)
@@ -537,8 +539,10 @@ class Vehicle:
         """MAV_CMD_NAV_LAND: switch to LAND."""
         return ACCEPTED if self.set_mode(Mode.LAND) else FAILED
 
-    def reposition(self, lat_e7: float, lon_e7: float, alt_m: float, frame: int, change_mode: bool) -> int:
-        """MAV_CMD_DO_REPOSITION (COMMAND_INT): fly there in GUIDED."""
+    def reposition(self, lat_e7: float, lon_e7: float, alt_m: float, frame: int, change_mode: bool,
+                   yaw_deg: float = math.nan) -> int:
+        """MAV_CMD_DO_REPOSITION (COMMAND_INT): fly there in GUIDED (altitude NaN: keep the current one;
+        yaw NaN: keep the heading)."""
         if self.mode != Mode.GUIDED and not change_mode:
             return DENIED
         if not check_latlng(lat_e7, lon_e7):
@@ -547,16 +551,15 @@ class Vehicle:
                          MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, MAV_FRAME_GLOBAL_TERRAIN_ALT,
                          MAV_FRAME_GLOBAL_TERRAIN_ALT_INT):
             return DENIED
-        if not math.isfinite(alt_m):
-            alt_m = self.altitude_above_home_m() if frame in (MAV_FRAME_GLOBAL_RELATIVE_ALT,
-                                                              MAV_FRAME_GLOBAL_RELATIVE_ALT_INT) \
-                else self.global_from_ned(self.position_ned_m)[2] if self.origin is not None else 0.0
-        target = self.ned_from_global(lat_e7, lon_e7, alt_m, frame)
+        target = self.ned_from_global(lat_e7, lon_e7, alt_m if math.isfinite(alt_m) else 0.0, frame)
         if target is None:
             return FAILED
+        if not math.isfinite(alt_m):
+            target[2] = self.position_ned_m[2]
         if self.mode != Mode.GUIDED and not self.set_mode(Mode.GUIDED):
             return FAILED
-        self._guided_set(GuidedSubmode.POS, position=target)
+        yaw = math.radians(yaw_deg) if math.isfinite(yaw_deg) else None
+        self._guided_set(GuidedSubmode.POS, position=target, yaw_rad=yaw)
         return ACCEPTED
 
     def condition_yaw(self, angle_deg: float, rate_dps: float, direction: float, relative: float) -> int:
