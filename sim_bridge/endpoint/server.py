@@ -56,6 +56,7 @@ HEARTBEAT_PERIOD_S = 1.0
 TIMESYNC_PERIOD_S = 10.0
 MAX_LOCKSTEP_ADVANCE_S = 3600.0
 LOCKSTEP_FLUSH_BYTES = 16384  # during a lock-step advance, output leaves in batches of about this size
+MAX_CHUNK_STEPS = 20  # physics steps between two socket polls in real-time / speed-up mode
 MAX_REALTIME_LAG_S = 1.0  # wall seconds of backlog after which real-time mode drops the backlog
 STATUSTEXT_LEN = 50
 DEFAULT_HOME = GeoOrigin.from_degrees(-35.363262, 149.165237, 584.0)  # ArduPilot SITL's CMAC
@@ -728,9 +729,11 @@ class Server:
                         log.warning("cannot keep up with %gx real time; running as fast as possible", self.speedup)
                         self._lag_warned = True
                     wall0, steps0 = now, self._steps
-                    target = self._steps + 1
-                # bounded chunk, so sockets are polled at least every few milliseconds of wall time
-                chunk_end = min(target, self._steps + max(1, int(0.005 * self.speedup / self.dt_s) + 1))
+                    target = self._steps + MAX_CHUNK_STEPS
+                # bounded chunk: about 5 ms of wall time at the nominal speed-up, never more than
+                # MAX_CHUNK_STEPS, so the sockets are polled often whatever the speed-up
+                chunk = min(MAX_CHUNK_STEPS, max(1, int(0.005 * self.speedup / self.dt_s) + 1))
+                chunk_end = min(target, self._steps + chunk)
                 self._run_until(chunk_end)
                 self._poll(0.0)
             else:
