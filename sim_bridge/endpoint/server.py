@@ -96,6 +96,7 @@ class Command:
 
     @property
     def p(self) -> tuple[float, ...]:
+        """Shorthand: ``cmd.p[0]`` is param1."""
         return self.params
 
 
@@ -141,8 +142,6 @@ class Server:
         self._next_tick_s = 0.0
         self._next_heartbeat_s = 0.0
         self._next_timesync_s = TIMESYNC_PERIOD_S
-        self._build_cache: dict[int, Any] = {}
-        self._cache_time_s = -1.0
         self._wake_r: socket.socket | None = None
         self._wake_w: socket.socket | None = None
         self._lag_warned = False
@@ -645,7 +644,7 @@ class Server:
                     t = s.next_due_s
         return t
 
-    def _run_until(self, target_steps: int, poll_io: bool = False) -> None:
+    def _run_until(self, target_steps: int) -> None:
         """Simulate up to step ``target_steps``, sending telemetry as it falls due."""
         eps = 1e-9
         while self._steps < target_steps and not self._stopping:
@@ -656,10 +655,7 @@ class Server:
             k = min(k, target_steps - self._steps)
             self.sim.step(k)
             self._steps += k
-            if poll_io:
-                self._poll(0.0)
-            else:
-                self._flush(LOCKSTEP_FLUSH_BYTES if self.lockstep else 0)
+            self._flush(LOCKSTEP_FLUSH_BYTES if self.lockstep else 0)
         if not self._stopping:
             self._service_events(self._steps * self.dt_s)
         self._flush()

@@ -203,14 +203,12 @@ class Vehicle:
         self.guided = GuidedTarget()
         self.takeoff_target_ned_m: np.ndarray | None = None
         self.wp_target_ned_m: np.ndarray | None = None  # for POSITION_TARGET_GLOBAL_INT
-        self.landing = False
         self.landing_xy_ned_m: np.ndarray | None = None
         self.failsafe_gcs = False
         self.heartbeat_seen_s: dict[int, float] = {}  # last HEARTBEAT time per source sysid
         self._landed_since_s: float | None = None
         self._rtl: _RtlState | None = None
         self.mission = _MissionRunner(self)
-        self.armed_since_s: float | None = None
         self._kin_time_s = -1.0
         self._kin: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] = (np.zeros(3),) * 4
 
@@ -398,7 +396,6 @@ class Vehicle:
             self._set_home_here()
             self.events.broadcast("GPS_GLOBAL_ORIGIN")
         self.sim.arm(0)
-        self.armed_since_s = self.time_s
         self._landed_since_s = self.time_s
         self.say(SEV_INFO, "Arming motors")
         log.info("armed in %s%s", mode_name(mode), " (forced)" if force else "")
@@ -424,9 +421,7 @@ class Vehicle:
     def _do_disarm(self, reason: str) -> None:
         self.sim.disarm(0)
         self.takeoff_target_ned_m = None
-        self.landing = False
         self._rtl = None
-        self.armed_since_s = None
         self.say(SEV_INFO, "Disarming motors")
         log.info("disarmed (%s)", reason)
 
@@ -467,7 +462,6 @@ class Vehicle:
     def _enter_mode(self, mode: Mode) -> None:
         self.takeoff_target_ned_m = None
         self.wp_target_ned_m = None
-        self.landing = False
         self.landing_xy_ned_m = None
         self._rtl = None
         self.mission.active = False
@@ -479,7 +473,6 @@ class Vehicle:
             if self._flying():
                 self.sim.brake(0)
         elif mode == Mode.LAND:
-            self.landing = True
             self._land_here()
         elif mode == Mode.RTL:
             self._rtl = _RtlState(self)
