@@ -132,3 +132,17 @@ def test_keep_autopilot_state_starts_episodes_trimmed_for_the_wind():
         legs.advance(200)
         drift[keep] = float(np.linalg.norm(legs.sim.position_ned_m[0, :2] - start[:2]))
     assert drift[True] < 0.5 * drift[False], drift
+
+
+def test_episode_wind_and_gusts_reach_the_simulator():
+    for gusts in (0.0, 2.0):
+        legs = LegBatch(4, EpisodeConfig(wind=WindSpec.parse("5@90", gusts)), seed=0)
+        legs.spawn_training(None, np.random.default_rng(0))
+        forces = []
+        for _ in range(50):
+            legs.advance(1)
+            forces.append(legs.sim.wind_force_ned_n.copy())
+        forces = np.array(forces)
+        # 5 N from the east pushes west (-y)
+        assert abs(forces[:, :, 1].mean() + 5.0) < (1.5 if gusts else 1e-9)
+        assert (forces[:, :, :2].std(axis=0).mean() > 0.1) == (gusts > 0)
