@@ -236,6 +236,10 @@ class LegBatch:
             self._end_obs[ended] = self.observe(ended)
         return ended
 
+    def step_open(self) -> np.ndarray:
+        """Mask of vehicles whose current RL step has simulated time in it (so closing it means something)."""
+        return self.elapsed_s > self._boundary_elapsed + 1e-12
+
     @staticmethod
     def _may_end(err: np.ndarray, euler: np.ndarray, elapsed: np.ndarray, cfg: RewardConfig) -> bool:
         """A cheap necessary condition for classify() to end any leg (per-axis bounds only); False means

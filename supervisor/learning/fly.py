@@ -140,7 +140,7 @@ def fly(runs: Sequence[RunSpec], controller: Controller, config: EpisodeConfig, 
     while active.any():
         need = active & batch.running & (batch.hold_left <= 0)
         if need.any():
-            open_step = need & (batch.elapsed_s > batch._boundary_elapsed + 1e-12)
+            open_step = need & batch.step_open()
             if open_step.any():
                 total[open_step] += batch.close_steps(open_step).reward
             batch.apply(need, controller(batch.observe(need)))
