@@ -157,18 +157,27 @@ class Server:
             "PARAM_REQUEST_LIST": self._on_param_request_list,
             "PARAM_REQUEST_READ": self._on_param_request_read,
             "PARAM_SET": self._on_param_set,
-            "MISSION_COUNT": lambda ls, m: self.mission.handle_count(ls, m),
-            "MISSION_ITEM_INT": lambda ls, m: self.mission.handle_item(ls, m, True),
-            "MISSION_ITEM": lambda ls, m: self.mission.handle_item(ls, m, False),
-            "MISSION_REQUEST_LIST": lambda ls, m: self.mission.handle_request_list(ls, m),
-            "MISSION_REQUEST_INT": lambda ls, m: self.mission.handle_request(ls, m, True),
-            "MISSION_REQUEST": lambda ls, m: self.mission.handle_request(ls, m, False),
-            "MISSION_CLEAR_ALL": lambda ls, m: self.mission.handle_clear_all(ls, m),
-            "MISSION_SET_CURRENT": lambda ls, m: self.mission.handle_set_current(ls, m),
-            "MISSION_ACK": lambda ls, m: self.mission.handle_ack(ls, m),
+            "MISSION_COUNT": self._mission_handler(self.mission.handle_count),
+            "MISSION_ITEM_INT": self._mission_handler(lambda ls, m: self.mission.handle_item(ls, m, True)),
+            "MISSION_ITEM": self._mission_handler(lambda ls, m: self.mission.handle_item(ls, m, False)),
+            "MISSION_REQUEST_LIST": self._mission_handler(self.mission.handle_request_list),
+            "MISSION_REQUEST_INT": self._mission_handler(lambda ls, m: self.mission.handle_request(ls, m, True)),
+            "MISSION_REQUEST": self._mission_handler(lambda ls, m: self.mission.handle_request(ls, m, False)),
+            "MISSION_CLEAR_ALL": self._mission_handler(self.mission.handle_clear_all),
+            "MISSION_SET_CURRENT": self._mission_handler(self.mission.handle_set_current),
+            "MISSION_ACK": self._mission_handler(self.mission.handle_ack),
             "TIMESYNC": self._on_timesync,
             "FILE_TRANSFER_PROTOCOL": self._on_ftp,
         }
+
+    def _mission_handler(self, handler: Any) -> Any:
+        """Mission messages addressed to another system or component are not ours to answer."""
+
+        def for_us_only(ls: LinkState, msg: Any) -> None:
+            if self._for_us(msg.target_system, msg.target_component):
+                handler(ls, msg)
+
+        return for_us_only
 
     # -- identity ------------------------------------------------------------------------------------------
     @property
