@@ -15,7 +15,6 @@ from typing import Any
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from sim_bridge.airframe import TAROT_T18
 from sim_bridge.endpoint.vehicle import SUBMODE_REPORT_MASK, GuidedSubmode, Mode, Vehicle
 
 # SYS_STATUS sensor bits as ArduPilot SITL Copter reports them (reference session): present / enabled /
@@ -30,8 +29,6 @@ _GPS_BIT = 0x20
 # SYSTEM_TIME's unix time is simulated too: a fixed epoch (2026-01-01T00:00:00Z) plus simulated time, so
 # lock-step runs stay bit-identical
 SIM_EPOCH_UNIX_S = 1767225600
-
-_ROTOR_MAX_RADPS = float(TAROT_T18["rotor_speed_max_radps"])
 
 BATTERY_VOLTAGE_MV = 25200
 BATTERY_CELLS = 6
@@ -61,7 +58,7 @@ def heartbeat(v: Vehicle) -> Any:
 def sys_status(v: Vehicle) -> Any:
     if not v.gps_fix:
         health = _HEALTH_NO_GPS
-        present = _SENSORS_PRESENT & ~_GPS_BIT | 0x0F
+        present = _SENSORS_PRESENT & ~_GPS_BIT
     elif not v.position_ok:
         health, present = _HEALTH_GPS, _SENSORS_PRESENT
     else:
@@ -121,9 +118,8 @@ def vfr_hud(v: Vehicle) -> Any:
     vel = v.velocity_ned_mps
     ground = float(math.hypot(vel[0], vel[1]))
     alt = v.global_from_ned(v.position_ned_m)[2] if v.origin is not None else 0.0
-    # throttle as the thrust fraction of full rotor speed (thrust ~ rotor speed squared)
-    rotor = np.asarray(v.sim.rotor_speed_radps[0], dtype=float)
-    throttle = int(round(100.0 * float(np.mean((rotor / _ROTOR_MAX_RADPS) ** 2)))) if v.armed else 0
+    # throttle: the collective thrust command as a fraction of full thrust, as ArduPilot reports it
+    throttle = int(round(100.0 * float(v.sim.throttle[0]))) if v.armed else 0
     return mavlink.MAVLink_vfr_hud_message(ground, ground, _heading_cdeg(v) // 100, max(0, min(100, throttle)),
                                            alt, -vel[2])
 
