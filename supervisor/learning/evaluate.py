@@ -109,26 +109,34 @@ class Condition:
 def build_conditions(scenarios: Sequence[str], box_m: float, seed: int, wind: tuple[float, float] = (5.0, 90.0),
                      single_n: int = 30, square_starts: int = 10, sweep_starts: int = 5,
                      sweep_forces_n: Sequence[float] = SWEEP_FORCES_N) -> list[Condition]:
-    """Every condition of the chosen scenarios, with their random starts drawn from ``seed``."""
-    rng = np.random.default_rng(seed)
+    """Every condition of the chosen scenarios, with their random starts drawn from ``seed``. Each scenario
+    draws from its own stream, so a subset (``--scenario square``) flies exactly the runs of the full set."""
+
+    def stream(name: str) -> np.random.Generator:
+        return np.random.default_rng([seed, SCENARIOS.index(name)])
+
     conds: list[Condition] = []
     if "single" in scenarios:
+        rng = stream("single")
         conds.append(Condition("single", "no wind", single_leg_runs(single_n, box_m, 0.0, 0.0, rng)))
         conds.append(Condition("single", f"{wind[0]:g} N from {wind[1]:g} deg",
                                single_leg_runs(single_n, box_m, wind[0], wind[1], rng), *wind))
     if "square" in scenarios or "sweep" in scenarios:
         square = mission_path_ned_m(EXAMPLES_DIR / "square.yaml")
     if "square" in scenarios:
+        rng = stream("square")
         conds.append(Condition("square", "no wind", path_runs(square, box_m, [(0.0, 0.0)], square_starts, rng, "sq")))
         for h in SQUARE_HEADINGS_DEG:
             conds.append(Condition("square", f"5 N from {h} deg",
                                    path_runs(square, box_m, [(5.0, h)], square_starts, rng, "sq"), 5.0, h))
     if "sweep" in scenarios:
+        rng = stream("sweep")
         for h in SWEEP_HEADINGS_DEG:
             for f in sweep_forces_n:
                 conds.append(Condition("sweep", f"{f:g} N from {h} deg",
                                        path_runs(square, box_m, [(f, h)], sweep_starts, rng, "sweep"), f, h))
     if "langley" in scenarios:
+        rng = stream("langley")
         path = mission_path_ned_m(EXAMPLES_DIR / "langley.yaml")
         total_len = float(np.sum(np.linalg.norm(np.diff(path, axis=0), axis=1)))
         switch_s = 0.5 * total_len / 3.0
