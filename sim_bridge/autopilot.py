@@ -417,6 +417,20 @@ def controller_reset(c: np.ndarray, s: np.ndarray, roll: float, pitch: float, ya
     c[C_FIRST_POS] = 1.0
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _filter_error(c: np.ndarray, i_err: int, i_drv: int, err: float, alpha_e: float, alpha_d: float, first: bool,
+                  dt: float) -> None:
+    """AC_PID's input stage: low-pass the error (FLTE) and its derivative (FLTD) in c[i_err], c[i_drv]."""
+    if first:
+        c[i_err] = err
+        c[i_drv] = 0.0
+    else:
+        e_new = c[i_err] + alpha_e * (err - c[i_err])
+        drv = (e_new - c[i_err]) / dt
+        c[i_drv] += alpha_d * (drv - c[i_drv])
+        c[i_err] = e_new
+
+
 @njit(cache=True, error_model="numpy")
 def position_update(c: np.ndarray, t: np.ndarray, s: np.ndarray, yaw: float, p: np.ndarray, g: float,
                     dt: float) -> None:
@@ -513,15 +527,7 @@ def position_update(c: np.ndarray, t: np.ndarray, s: np.ndarray, yaw: float, p: 
     first = c[C_FIRST_POS] != 0.0
     c[C_FIRST_POS] = 0.0
     for k in range(2):
-        err = c[C_VEL_T + k] - s[X_VEL + k]
-        if first:
-            c[C_VXY_E + k] = err
-            c[C_VXY_DRV + k] = 0.0
-        else:
-            e_new = c[C_VXY_E + k] + a_e * (err - c[C_VXY_E + k])
-            drv = (e_new - c[C_VXY_E + k]) / dt
-            c[C_VXY_DRV + k] += a_d * (drv - c[C_VXY_DRV + k])
-            c[C_VXY_E + k] = e_new
+        _filter_error(c, C_VXY_E + k, C_VXY_DRV + k, c[C_VEL_T + k] - s[X_VEL + k], a_e, a_d, first, dt)
     di0 = c[C_VXY_E] * p[P_PSC_VELXY_I] * dt
     di1 = c[C_VXY_E + 1] * p[P_PSC_VELXY_I] * dt
     # do not let the integrator grow in the direction the output is limited in
@@ -586,15 +592,7 @@ def position_update(c: np.ndarray, t: np.ndarray, s: np.ndarray, yaw: float, p: 
 def _rate_pid(c: np.ndarray, k: int, target: float, meas: float, kp: float, ki: float, kd: float, imax: float,
               alpha_e: float, alpha_d: float, limited: bool, first: bool, dt: float) -> float:
     """AC_PID for one body axis; integrator frozen while the mixer is limited unless it would shrink."""
-    err = target - meas
-    if first:
-        c[C_RATE_E + k] = err
-        c[C_RATE_DRV + k] = 0.0
-    else:
-        e_new = c[C_RATE_E + k] + alpha_e * (err - c[C_RATE_E + k])
-        drv = (e_new - c[C_RATE_E + k]) / dt
-        c[C_RATE_DRV + k] += alpha_d * (drv - c[C_RATE_DRV + k])
-        c[C_RATE_E + k] = e_new
+    _filter_error(c, C_RATE_E + k, C_RATE_DRV + k, target - meas, alpha_e, alpha_d, first, dt)
     e = c[C_RATE_E + k]
     i = c[C_RATE_I + k]
     if not limited or (i > 0.0 and e < 0.0) or (i < 0.0 and e > 0.0):

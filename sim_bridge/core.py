@@ -73,7 +73,7 @@ class SimOptions:
 # carries the compiled code of these files; their digest is written here so that editing any of them changes
 # this file and so invalidates the cached kernel (tests/unit/test_sim_core.py checks the digest is current).
 KERNEL_SOURCE_FILES = ("physics.py", "autopilot.py", "wind.py", "params.py")
-KERNEL_SOURCES_SHA256 = "06c595fc0e88801099b78680457fd7bf2de4de37ce970b8620c1977f52b7d2dc"
+KERNEL_SOURCES_SHA256 = "9407cf3e5ecb82e7e8ca032996a005a982fa2948e69a236d9924932a1bf5ee35"
 
 
 def sources_digest(files: tuple[str, ...]) -> str:
