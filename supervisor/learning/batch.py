@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -26,6 +26,7 @@ from supervisor.learning.reward import (
     RewardConfig,
     StepTerms,
     classify,
+    cross_track_error_m,
     segment_distance_m,
     step_terms,
     terminal_reward,
@@ -38,6 +39,10 @@ from supervisor.policy import Contract, build_observation, setpoint_from_action
 # out-of-bounds margin below it, stay clear of the ground (z = 0). The policy only sees target-relative
 # positions, so the altitude is invisible to it.
 TRAINING_TARGET_NED_M = np.array([0.0, 0.0, -50.0])
+
+START_KINDS = ("box", "corner", "mixed", "chain")  # EpisodeConfig.start
+# corner starts: the leg's length as a fraction of the box (the square's 10 m sides are 0.5 of the 20 m box)
+CORNER_LENGTH_FRACTION = (0.25, 0.6)
 
 
 @dataclass(frozen=True)
@@ -55,6 +60,17 @@ class EpisodeConfig:
         and filters zeroed. True: the teleport to the next start keeps them, so a policy trains against an
         autopilot that has already trimmed out the wind, as in a mission's later legs and in real flight
         (a vehicle hovers in the wind before its mission starts).
+    :param start: the start distribution. "box" (the paper): position uniform in +-box/2 per axis around
+        the target, velocity uniform in +-start_speed_mps per axis. "corner" (chained legs of a flat path):
+        the leg is horizontal, from a virtual previous waypoint 0.25-0.6 box away in a random direction; the
+        vehicle has just captured that waypoint (inside the capture sphere, on the side it came from),
+        flying along the previous leg, which meets the new one at a turn angle uniform in +-max_turn_deg,
+        at a speed uniform in [0, 2 * start_speed_mps]. "mixed": each episode draws box or corner with
+        probability 1/2. "chain": an episode is chain_legs legs of a random flat path, the first from a
+        corner start; reaching a leg's target (its +box*20 bonus paid) begins the next leg from there, turned
+        by up to max_turn_deg, without ending the episode, so arriving fast pays for the next leg's overshoot.
+    :param max_turn_deg: corner and chain starts: the largest turn between the previous leg and the new one
+    :param chain_legs: legs per episode with start="chain" (4: the square's)
     """
 
     contract: Contract = field(default_factory=Contract)
@@ -65,8 +81,17 @@ class EpisodeConfig:
     params: Mapping[str, float] = field(default_factory=dict)
     check_every: int = 1
     keep_autopilot_state: bool = False
+    start: str = "box"
+    max_turn_deg: float = 180.0
+    chain_legs: int = 4
 
     def __post_init__(self) -> None:
+        if self.chain_legs < 1:
+            raise ValueError(f"chain_legs={self.chain_legs!r}: expected >= 1")
+        if self.start not in START_KINDS:
+            raise ValueError(f"start={self.start!r}: expected one of {', '.join(START_KINDS)}")
+        if not (math.isfinite(self.max_turn_deg) and 0 <= self.max_turn_deg <= 180):
+            raise ValueError(f"max_turn_deg={self.max_turn_deg!r}: expected 0..180")
         if not math.isclose(self.reward.bounding_box_m, self.contract.bounding_box_m):
             raise ValueError(
                 f"reward box {self.reward.bounding_box_m} m != contract box {self.contract.bounding_box_m} m"
@@ -77,9 +102,28 @@ class EpisodeConfig:
             raise ValueError(f"start_speed_mps={self.start_speed_mps!r}: expected >= 0")
 
     def with_(self, **kw: Any) -> EpisodeConfig:
-        from dataclasses import replace
-
         return replace(self, **kw)
+
+
+def corner_starts(rng: np.random.Generator, k: int, box_m: float, start_speed_mps: float,
+                  max_turn_deg: float = 180.0, reach_radius_m: float = 0.635) -> tuple[np.ndarray, ...]:
+    """k "corner" starts (EpisodeConfig.start) for legs to TRAINING_TARGET_NED_M: the leg's start (the
+    previous waypoint), the vehicle's position (just captured it) and velocity (along the previous leg),
+    each (k, 3). Horizontal: no vertical offset or velocity."""
+    length = box_m * rng.uniform(*CORNER_LENGTH_FRACTION, size=k)
+    bearing = rng.uniform(-math.pi, math.pi, size=k)  # direction of the new leg
+    turn = np.radians(rng.uniform(-max_turn_deg, max_turn_deg, size=k))
+    prev = bearing - turn  # direction the vehicle was flying on the previous leg
+    leg_dir = np.stack([np.cos(bearing), np.sin(bearing), np.zeros(k)], axis=-1)
+    prev_dir = np.stack([np.cos(prev), np.sin(prev), np.zeros(k)], axis=-1)
+    leg_start = TRAINING_TARGET_NED_M - length[:, None] * leg_dir
+    # captured: inside the sphere, on the side it came from (behind the waypoint along the previous leg)
+    lateral = np.stack([-prev_dir[:, 1], prev_dir[:, 0], np.zeros(k)], axis=-1)
+    back = rng.uniform(0.0, 1.0, size=k) * reach_radius_m
+    side = rng.uniform(-0.5, 0.5, size=k) * np.sqrt(np.maximum(reach_radius_m ** 2 - back ** 2, 0.0))
+    position = leg_start - back[:, None] * prev_dir + side[:, None] * lateral
+    speed = rng.uniform(0.0, 2.0 * start_speed_mps, size=k)
+    return leg_start, position, speed[:, None] * prev_dir
 
 
 @dataclass
@@ -139,6 +183,7 @@ class LegBatch:
         # False: the paper's per-axis box bound (training). True: a corridor around each leg (chained legs)
         self.corridor_bounds = False
         self._spawned = np.zeros(n, dtype=bool)  # a vehicle's first spawn always starts from a zeroed autopilot
+        self.chain_left = np.zeros(n, dtype=np.int64)  # start="chain": legs still to come in the episode
 
     # -- legs ----------------------------------------------------------------------------------------------
     @property
@@ -176,14 +221,38 @@ class LegBatch:
         yaw = rng.uniform(-cfg.start_yaw_rad, cfg.start_yaw_rad, size=k) if cfg.start_yaw_rad > 0 else np.zeros(k)
         force_n, heading_rad = cfg.wind.sample(rng, k)
         where = np.flatnonzero(mask)
-        start = TRAINING_TARGET_NED_M + offset
-        self.sim.reset(where, position_ned_m=start, velocity_ned_mps=velocity, yaw_rad=yaw, airborne=True,
+        leg_start = TRAINING_TARGET_NED_M + offset
+        position = leg_start.copy()
+        if cfg.start != "box":
+            corner = rng.random(k) < 0.5 if cfg.start == "mixed" else np.ones(k, dtype=bool)
+            leg_start[corner], position[corner], velocity[corner] = corner_starts(
+                rng, int(corner.sum()), cfg.contract.bounding_box_m, cfg.start_speed_mps, cfg.max_turn_deg)
+        self.sim.reset(where, position_ned_m=position, velocity_ned_mps=velocity, yaw_rad=yaw, airborne=True,
                        reset_controller=not (cfg.keep_autopilot_state and self._spawned[where].all()))
         self._spawned[where] = True
         self.sim.set_wind(where, force_n=force_n, from_heading_rad=heading_rad)
         if cfg.wind.gusts_rms_n > 0:
             self.sim.set_turbulence(where, intensity=cfg.wind.gusts_rms_n)
-        self.begin(mask, start, np.broadcast_to(TRAINING_TARGET_NED_M, (k, 3)))
+        self.begin(mask, leg_start, np.broadcast_to(TRAINING_TARGET_NED_M, (k, 3)))
+        self.chain_left[mask] = cfg.chain_legs - 1 if cfg.start == "chain" else 0
+
+    def continue_chain(self, ended: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """start="chain": of the vehicles whose leg just ``ended``, those that reached it with legs to come begin
+        the next one (from the reached target, turned by up to max_turn_deg, 0.25-0.6 box long, horizontal)
+        with the vehicle as it is. Returns the mask of vehicles that continued (their episode goes on)."""
+        go = np.asarray(ended, bool) & (self.outcome == Outcome.REACHED) & (self.chain_left > 0)
+        k = int(go.sum())
+        if k == 0:
+            return go
+        cfg = self.config
+        prev = np.arctan2(self.u_hat[go, 1], self.u_hat[go, 0])
+        bearing = prev + np.radians(rng.uniform(-cfg.max_turn_deg, cfg.max_turn_deg, size=k))
+        length = cfg.contract.bounding_box_m * rng.uniform(*CORNER_LENGTH_FRACTION, size=k)
+        start = self.target_ned_m[go].copy()
+        target = start + length[:, None] * np.stack([np.cos(bearing), np.sin(bearing), np.zeros(k)], axis=-1)
+        self.begin(go, start, target)
+        self.chain_left[go] -= 1
+        return go
 
     # -- policy interface --------------------------------------------------------------------------------
     def observe(self, idx: Any = None) -> np.ndarray:
@@ -260,7 +329,10 @@ class LegBatch:
         yaw1 = np.where(ended, self._end_euler[:, 2], yaw_now)[mask]
         step_time = self.elapsed_s[mask] - self._boundary_elapsed[mask]
         terms = step_terms(self._boundary_pos[mask], pos1, self._boundary_yaw[mask], yaw1, self.u_hat[mask],
-                           step_time, self.config.reward.motion_scale)
+                           step_time, self.config.reward.motion_scale, self.config.reward.cross_weight)
+        if self.config.reward.xte_weight > 0:
+            xte = cross_track_error_m(pos1, self.start_ned_m[mask], self.target_ned_m[mask])
+            terms = replace(terms, xte=-self.config.reward.xte_weight * xte * step_time)
         outcome = self.outcome[mask]
         distance = np.linalg.norm(pos1 - self.target_ned_m[mask], axis=-1)
         terminal = terminal_reward(outcome, distance, self.config.reward)

@@ -56,6 +56,15 @@ def _add_ppo_args(p: argparse.ArgumentParser) -> None:
                    "axis, m/s " + from_defaults)
     p.add_argument("--keep-autopilot-state", action="store_true", help="start each episode with the autopilot's "
                    "integrators as the previous episode left them (trimmed for the wind), not zeroed (the paper)")
+    p.add_argument("--start", choices=["box", "corner", "mixed", "chain"], default="box",
+                   help="episode start distribution: box = the paper's (anywhere in the box, random velocity); "
+                   "corner = horizontal legs starting at a just-captured previous waypoint, flying along the "
+                   "previous leg; mixed = either with probability 1/2; chain = 4 such legs per episode, the "
+                   "next begun where the last was reached " + from_defaults)
+    p.add_argument("--cross-weight", type=float, default=1.0, help="factor on the reward's cross-track term "
+                   "(1 = the paper's) " + from_defaults)
+    p.add_argument("--xte-weight", type=float, default=0.0, help="not in the paper: penalty per metre of "
+                   "distance from the leg's line per second flown (0 = off) " + from_defaults)
     p.add_argument("--param", action="append", metavar="NAME=VALUE",
                    help="autopilot parameter override (ArduPilot name and units), repeatable")
     p.add_argument("--params-file", help="autopilot parameters from an ArduPilot .parm file")
@@ -75,7 +84,8 @@ def _settings(args: argparse.Namespace, timesteps: int) -> object:
                          learning_rate=args.learning_rate, n_epochs=args.epochs, gamma=args.gamma,
                          ent_coef=args.ent_coef, log_std_init=args.log_std_init, bounding_box_m=args.box,
                          scaling_factor=args.scaling_factor, steps_u=args.steps_u, params=params,
-                         start_speed_mps=args.start_speed, keep_autopilot_state=args.keep_autopilot_state)
+                         start_speed_mps=args.start_speed, keep_autopilot_state=args.keep_autopilot_state,
+                         start=args.start, cross_weight=args.cross_weight, xte_weight=args.xte_weight)
 
 
 def _cmd_train(args: argparse.Namespace) -> int:

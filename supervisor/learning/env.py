@@ -36,6 +36,7 @@ def step_info(result: Any, i: int) -> dict[str, Any]:
         "reward_turn": float(result.terms.turn[i]),
         "reward_advance": float(result.terms.advance[i]),
         "reward_cross": float(result.terms.cross[i]),
+        "reward_xte": float(np.broadcast_to(result.terms.xte, result.terms.cross.shape)[i]),
         "reward_terminal": float(result.terminal[i]),
     }
 
@@ -75,7 +76,11 @@ class WaypointEnv(gym.Env):
         outcome = int(result.outcome[0])
         terminated = outcome in (Outcome.REACHED, Outcome.TIPPED, Outcome.OUT_OF_BOUNDS)
         truncated = outcome == Outcome.TIMEOUT
-        return result.observation[0], float(result.reward[0]), terminated, truncated, step_info(result, 0)
+        obs = result.observation[0]
+        if terminated and self.config.start == "chain" and self.legs.continue_chain(np.ones(1, bool),
+                                                                                    self.np_random)[0]:
+            terminated, obs = False, self.legs.observe(0)[0]  # the next leg of the chain begins here
+        return obs, float(result.reward[0]), terminated, truncated, step_info(result, 0)
 
 
 def register_env() -> None:

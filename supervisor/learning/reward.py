@@ -50,6 +50,10 @@ class RewardConfig:
     :param out_of_bounds_factor: |x_i - target_i| > factor * box / 2 on any axis ends the episode
     :param timeout_s: episode length limit (simulated seconds)
     :param motion_scale: factor on the advance and cross terms (10: decimetres)
+    :param cross_weight: extra factor on the cross term only (1: the paper's reward)
+    :param xte_weight: not in the paper (0 = off): a per-step penalty of xte_weight x (distance from the
+        leg's start-target line at the step's end, m) x (seconds of the step), so holding a parallel line
+        costs reward (the paper's cross term only charges motion across the line, not the offset)
     """
 
     bounding_box_m: float = 20.0
@@ -58,8 +62,14 @@ class RewardConfig:
     out_of_bounds_factor: float = 1.5
     timeout_s: float = 20.0
     motion_scale: float = MOTION_SCALE
+    cross_weight: float = 1.0
+    xte_weight: float = 0.0
 
     def __post_init__(self) -> None:
+        if not (math.isfinite(self.xte_weight) and self.xte_weight >= 0):
+            raise ValueError(f"RewardConfig.xte_weight={self.xte_weight!r}: expected a finite value >= 0")
+        if not (math.isfinite(self.cross_weight) and self.cross_weight >= 0):
+            raise ValueError(f"RewardConfig.cross_weight={self.cross_weight!r}: expected a finite value >= 0")
         for name in ("bounding_box_m", "reach_radius_m", "tip_limit_rad", "out_of_bounds_factor", "timeout_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
@@ -77,16 +87,17 @@ class RewardConfig:
 
 @dataclass(frozen=True)
 class StepTerms:
-    """The four per-step terms (each (n,) float64) and their sum."""
+    """The four per-step terms of the paper (each (n,) float64), the optional offset penalty and their sum."""
 
     time: np.ndarray
     turn: np.ndarray
     advance: np.ndarray
     cross: np.ndarray
+    xte: np.ndarray | float = 0.0  # RewardConfig.xte_weight's term (0 unless enabled)
 
     @property
     def total(self) -> np.ndarray:
-        return self.time + self.turn + self.advance + self.cross
+        return self.time + self.turn + self.advance + self.cross + self.xte
 
 
 def unit_vectors(start_ned_m: np.ndarray, target_ned_m: np.ndarray) -> np.ndarray:
@@ -99,7 +110,7 @@ def unit_vectors(start_ned_m: np.ndarray, target_ned_m: np.ndarray) -> np.ndarra
 
 def step_terms(position0_ned_m: np.ndarray, position1_ned_m: np.ndarray, yaw0_rad: np.ndarray,
                yaw1_rad: np.ndarray, u_hat: np.ndarray, step_time_s: np.ndarray | float,
-               motion_scale: float = MOTION_SCALE) -> StepTerms:
+               motion_scale: float = MOTION_SCALE, cross_weight: float = 1.0) -> StepTerms:
     """The per-step reward terms for a batch.
 
     :param position0_ned_m: (n, 3) position at the start of the step
@@ -109,13 +120,14 @@ def step_terms(position0_ned_m: np.ndarray, position1_ned_m: np.ndarray, yaw0_ra
     :param u_hat: (n, 3) unit vector from the leg start to its target
     :param step_time_s: simulated seconds of this step (scalar or (n,))
     :param motion_scale: factor on the motion terms (10 = decimetres)
+    :param cross_weight: extra factor on the cross term (1 = the paper's)
     """
     dr = np.asarray(position1_ned_m, float) - np.asarray(position0_ned_m, float)
     n = dr.shape[0]
     time = -np.broadcast_to(np.asarray(step_time_s, float), (n,)).astype(float)
     turn = -(np.abs(np.asarray(yaw1_rad, float)) - np.abs(np.asarray(yaw0_rad, float)))
     advance = motion_scale * np.linalg.norm(dr, axis=-1)
-    cross = -motion_scale * np.linalg.norm(np.cross(dr, np.asarray(u_hat, float)), axis=-1)
+    cross = -cross_weight * motion_scale * np.linalg.norm(np.cross(dr, np.asarray(u_hat, float)), axis=-1)
     return StepTerms(time=time, turn=turn, advance=advance, cross=cross)
 
 

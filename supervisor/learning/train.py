@@ -51,6 +51,9 @@ class TrainSettings:
     :param start_speed_mps: initial velocity of an episode uniform in +-this per axis (paper: 1.5)
     :param keep_autopilot_state: episodes start with the autopilot's integrators as the last episode left
         them (trimmed for the wind) instead of zeroed (the paper); see EpisodeConfig
+    :param start: episode start distribution, "box" (the paper), "corner" or "mixed"; see EpisodeConfig
+    :param cross_weight: factor on the reward's cross-track term (1: the paper's)
+    :param xte_weight: weight of the cross-track offset penalty (0: off, the paper's); see RewardConfig
     """
 
     wind: str = "0"
@@ -73,6 +76,9 @@ class TrainSettings:
     net_width: int = 128
     start_speed_mps: float = 1.5
     keep_autopilot_state: bool = False
+    start: str = "box"
+    cross_weight: float = 1.0
+    xte_weight: float = 0.0
 
     def __post_init__(self) -> None:
         problems = []
@@ -95,9 +101,12 @@ class TrainSettings:
         return Contract.with_box(self.bounding_box_m, scaling_factor=self.scaling_factor, steps_u=self.steps_u)
 
     def episode_config(self) -> EpisodeConfig:
-        return EpisodeConfig(contract=self.contract(), reward=RewardConfig(bounding_box_m=self.bounding_box_m),
+        reward = RewardConfig(bounding_box_m=self.bounding_box_m, cross_weight=self.cross_weight,
+                              xte_weight=self.xte_weight)
+        return EpisodeConfig(contract=self.contract(), reward=reward,
                              wind=WindSpec.parse(self.wind, self.gusts_rms_n), params=dict(self.params),
-                             start_speed_mps=self.start_speed_mps, keep_autopilot_state=self.keep_autopilot_state)
+                             start_speed_mps=self.start_speed_mps, keep_autopilot_state=self.keep_autopilot_state,
+                             start=self.start)
 
 
 def build_model(settings: TrainSettings, env: Any, tensorboard_log: str | None = None, verbose: int = 0) -> Any:

@@ -44,6 +44,9 @@ class BatchedWaypointVecEnv(VecEnv):
         self._rng = np.random.default_rng(seed)
         self._actions = np.zeros((n_envs, 3))
         self.episodes_done = 0
+        self._return = np.zeros(n_envs)  # over every leg of an episode (start="chain" has several)
+        self._steps = np.zeros(n_envs, dtype=np.int64)
+        self._time = np.zeros(n_envs)
 
     def seed(self, seed: int | None = None) -> Sequence[int | None]:
         self._rng = np.random.default_rng(seed)
@@ -55,6 +58,9 @@ class BatchedWaypointVecEnv(VecEnv):
         self._reset_seeds()
         self._reset_options()
         self.legs.spawn_training(None, self._rng)
+        self._return[:] = 0.0
+        self._steps[:] = 0
+        self._time[:] = 0.0
         return self.legs.observe()
 
     def step_async(self, actions: np.ndarray) -> None:
@@ -65,17 +71,27 @@ class BatchedWaypointVecEnv(VecEnv):
         obs = result.observation.copy()
         outcome = result.outcome
         dones = outcome != Outcome.RUNNING
+        self._return += result.reward
+        self._steps += 1
+        self._time[dones] += self.legs.elapsed_s[dones]  # elapsed_s restarts per leg: add each leg's as it ends
+        if dones.any() and self.config.start == "chain":
+            more = self.legs.continue_chain(dones, self._rng)
+            if more.any():
+                obs[more] = self.legs.observe(more)
+                dones = dones & ~more
         infos: list[dict[str, Any]] = []
         for i in range(self.num_envs):
             info = step_info(result, i)
             if dones[i]:
                 info["terminal_observation"] = result.observation[i].copy()
                 info["TimeLimit.truncated"] = bool(outcome[i] == Outcome.TIMEOUT)
-                info["episode"] = {"r": float(self.legs.episode_return[i]), "l": int(self.legs.episode_steps[i]),
-                                   "t": float(self.legs.elapsed_s[i])}
+                info["episode"] = {"r": float(self._return[i]), "l": int(self._steps[i]), "t": float(self._time[i])}
             infos.append(info)
         if dones.any():
             self.episodes_done += int(dones.sum())
+            self._return[dones] = 0.0
+            self._steps[dones] = 0
+            self._time[dones] = 0.0
             self.legs.spawn_training(dones, self._rng)
             obs[dones] = self.legs.observe(dones)
         return obs, result.reward.astype(np.float32), dones, infos

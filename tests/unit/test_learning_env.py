@@ -2,6 +2,7 @@
 
 import gymnasium as gym
 import numpy as np
+import pytest
 from gymnasium.utils.env_checker import check_env
 
 from supervisor.learning.batch import TRAINING_TARGET_NED_M, EpisodeConfig, LegBatch
@@ -146,3 +147,100 @@ def test_episode_wind_and_gusts_reach_the_simulator():
         # 5 N from the east pushes west (-y)
         assert abs(forces[:, :, 1].mean() + 5.0) < (1.5 if gusts else 1e-9)
         assert (forces[:, :, :2].std(axis=0).mean() > 0.1) == (gusts > 0)
+
+
+def test_corner_starts_are_horizontal_legs_from_a_just_captured_waypoint():
+    from supervisor.learning.batch import corner_starts
+
+    rng = np.random.default_rng(0)
+    leg_start, position, velocity = corner_starts(rng, 500, 20.0, 1.5, max_turn_deg=90.0)
+    leg = TRAINING_TARGET_NED_M - leg_start
+    length = np.linalg.norm(leg, axis=1)
+    assert np.all((length >= 5.0 - 1e-9) & (length <= 12.0 + 1e-9))
+    np.testing.assert_allclose(leg[:, 2], 0.0)  # horizontal legs, no climb
+    np.testing.assert_allclose(velocity[:, 2], 0.0)
+    assert np.all(np.linalg.norm(position - leg_start, axis=1) < 0.635)  # inside the capture sphere
+    speed = np.linalg.norm(velocity, axis=1)
+    assert speed.max() <= 3.0 and speed.mean() > 1.0
+    moving = speed > 0.1
+    cos_turn = np.sum(velocity[moving] * leg[moving], axis=1) / (speed[moving] * length[moving])
+    assert cos_turn.min() > -1e-9  # previous leg at most 90 deg off the new one
+    assert cos_turn.max() > 0.99 and np.percentile(cos_turn, 10) < 0.3  # ... and spread over 0..90
+    behind = np.sum((position - leg_start)[moving] * velocity[moving], axis=1)
+    assert np.all(behind <= 1e-9)  # on the side it came from
+
+
+def test_corner_and_mixed_episodes_start_as_configured():
+    for start in ("corner", "mixed"):
+        cfg = EpisodeConfig(start=start, wind=WindSpec.parse("5@90"), keep_autopilot_state=True)
+        legs = LegBatch(64, cfg, seed=0)
+        legs.spawn_training(None, np.random.default_rng(3))
+        flat = np.isclose(legs.start_ned_m[:, 2], TRAINING_TARGET_NED_M[2])
+        near = np.linalg.norm(legs.sim.position_ned_m - legs.start_ned_m, axis=1) < 0.635
+        if start == "corner":
+            assert flat.all() and near.all()
+        else:
+            assert 10 < flat.sum() < 54
+        # the leg line the reward's cross term uses runs from the previous waypoint, not the vehicle
+        np.testing.assert_allclose(np.linalg.norm(legs.u_hat, axis=1), 1.0)
+    for bad in ({"start": "square"}, {"max_turn_deg": 200.0}):
+        with pytest.raises(ValueError):
+            EpisodeConfig(**bad)
+
+
+def test_pid_only_flies_corner_episodes():
+    venv = BatchedWaypointVecEnv(8, EpisodeConfig(start="corner", keep_autopilot_state=True), seed=2)
+    venv.reset()
+    outcomes = []
+    for _ in range(300):
+        _, _, dones, infos = venv.step(np.zeros((8, 3), dtype=np.float32))
+        outcomes += [infos[i]["outcome"] for i in np.flatnonzero(dones)]
+    assert len(outcomes) >= 20 and outcomes.count("reached") == len(outcomes)
+
+
+def test_xte_weight_charges_the_distance_from_the_leg_line():
+    from supervisor.learning.reward import RewardConfig, cross_track_error_m
+
+    for weight in (0.0, 2.0):
+        cfg = EpisodeConfig(reward=RewardConfig(xte_weight=weight), start="corner")
+        legs = LegBatch(4, cfg, seed=0)
+        legs.spawn_training(None, np.random.default_rng(0))
+        result = legs.rl_step(np.zeros((4, 3)))
+        xte = cross_track_error_m(legs.sim.position_ned_m, legs.start_ned_m, legs.target_ned_m)
+        np.testing.assert_allclose(result.terms.xte, -weight * xte * 0.31, atol=1e-12)
+        paper = result.terms.time + result.terms.turn + result.terms.advance + result.terms.cross
+        np.testing.assert_allclose(result.reward, paper + result.terms.xte)
+
+
+def test_chain_episodes_fly_several_legs_before_done():
+    cfg = EpisodeConfig(start="chain", chain_legs=3, keep_autopilot_state=True)
+    venv = BatchedWaypointVecEnv(4, cfg, seed=0)
+    venv.reset()
+    legs_seen = [1] * 4
+    finished = []
+    for _ in range(400):
+        before = venv.legs.target_ned_m.copy()
+        _, rewards, dones, infos = venv.step(np.zeros((4, 3), dtype=np.float32))
+        for i in range(4):
+            if not dones[i] and infos[i]["outcome"] == "reached":
+                legs_seen[i] += 1  # a leg reached inside the episode: the next one starts from its target
+                np.testing.assert_allclose(venv.legs.start_ned_m[i], before[i])
+                assert rewards[i] > 390  # the reach bonus is paid for every leg
+            if dones[i]:
+                finished.append((legs_seen[i], infos[i]["outcome"], infos[i]["episode"]["l"]))
+                legs_seen[i] = 1
+        if len(finished) >= 6:
+            break
+    assert len(finished) >= 6
+    assert all(n == 3 and outcome == "reached" for n, outcome, _ in finished), finished
+    assert all(steps > 3 * 5 for _, _, steps in finished)
+    # the gymnasium env chains the same way
+    env = WaypointEnv(cfg)
+    env.reset(seed=1)
+    reached = 0
+    for _ in range(400):
+        _, _, terminated, truncated, info = env.step(np.zeros(3, dtype=np.float32))
+        reached += info["outcome"] == "reached"
+        if terminated or truncated:
+            break
+    assert terminated and reached == 3

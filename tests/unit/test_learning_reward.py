@@ -131,3 +131,14 @@ def test_corridor_bounds_for_chained_legs():
     np.testing.assert_allclose(segment_distance_m(np.array([[-2.0, 0, 0]]), start, target), [2.0])
     assert classify(off - target, np.zeros((1, 3)), np.zeros(1), CFG, segment_distance_m(off, start, target))[0] \
         == Outcome.OUT_OF_BOUNDS
+
+
+def test_cross_weight_scales_only_the_cross_term():
+    u = unit_vectors(np.array([[10.0, 0, 0]]), np.zeros((1, 3)))
+    p0, p1 = np.array([[5.0, 0, 0]]), np.array([[2.0, 4.0, 0]])
+    t1 = step_terms(p0, p1, np.zeros(1), np.zeros(1), u, 0.31)
+    t2 = step_terms(p0, p1, np.zeros(1), np.zeros(1), u, 0.31, cross_weight=2.5)
+    np.testing.assert_allclose(t2.cross, 2.5 * t1.cross)
+    np.testing.assert_allclose([t2.time, t2.advance, t2.turn], [t1.time, t1.advance, t1.turn])
+    with pytest.raises(ValueError):
+        RewardConfig(cross_weight=-1.0)
