@@ -38,13 +38,15 @@ def _free_port(kind: int) -> int:
 
 
 def make_bench_policy(path: Path, steps_u: int) -> Path:
-    from supervisor.policy import Contract, NumpyPolicy, PolicyMetadata
+    from supervisor.config import validate
+    from supervisor.policy import NumpyPolicy, PolicyMetadata
 
     rng = np.random.default_rng(0)
     sizes = [12, 64, 64, 3]  # SB3 MlpPolicy's default actor
     weights = [rng.normal(0, 0.05, (sizes[i + 1], sizes[i])) for i in range(3)]
     biases = [np.zeros(sizes[i + 1]) for i in range(3)]
-    NumpyPolicy(weights, biases, "tanh", PolicyMetadata(contract=Contract(steps_u=steps_u), command="bench")).save(path)
+    NumpyPolicy(weights, biases, "tanh", PolicyMetadata(contract=validate({"policy": {"steps_u": steps_u}}).contract(),
+                                                            command="bench")).save(path)
     return path
 
 

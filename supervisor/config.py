@@ -10,7 +10,10 @@ import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from supervisor.policy import Contract
 
 DEFAULT_CONFIG_PATH = Path("/etc/rl-supervisor/config.yaml")
 
@@ -83,7 +86,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
     "policy": {
         "path": Key(None, _opt_str, "null or a path to an exported .npz policy", "null flies the plain legs"),
         "bounding_box_m": Key(20.0, _positive, "a number > 0", "the contract's bounding box the policy must have"),
-        "scaling_factor": Key(0.12, _positive, "a number in (0, 1]", "the contract's scaling factor"),
+        "scaling_factor": Key(0.015, _positive, "a number in (0, 1]",
+                              "the contract's scaling factor (the shipped policies' 0.015; the paper's 0.12)"),
         "steps_u": Key(31, _int_range(1, 100000), "an integer >= 1",
                        "physics steps (0.01 s) per action: the setpoint period is steps_u * 0.01 s"),
         "gain_mismatch": Key("warn", _one_of("warn", "refuse"), "'warn' or 'refuse'",
@@ -169,6 +173,13 @@ class Config:
 
     def to_dict(self) -> dict[str, dict[str, Any]]:
         return {k: dict(v) for k, v in self.sections.items()}
+
+    def contract(self) -> Contract:
+        """The policy contract this configuration expects (a loaded policy must carry the same)."""
+        from supervisor.policy import Contract
+
+        p = self.policy
+        return Contract.with_box(p["bounding_box_m"], scaling_factor=p["scaling_factor"], steps_u=p["steps_u"])
 
 
 def validate(data: Any, source: str = "<config>") -> Config:

@@ -21,7 +21,7 @@ from supervisor.control import ControlServer
 from supervisor.executor import Executor, load_policy
 from supervisor.link import MavLink, load_signing_key
 from supervisor.notify import Notifier
-from supervisor.policy import Contract, NumpyPolicy
+from supervisor.policy import NumpyPolicy
 from supervisor.telemetry import Telemetry
 from supervisor.vehicle import CommandError, Vehicle
 
@@ -50,9 +50,7 @@ class Daemon:
         self.no_policy = no_policy
         self.notifier = notifier or Notifier()
         self.policy: NumpyPolicy | None = None
-        self.contract = Contract.with_box(config.policy["bounding_box_m"],
-                                          scaling_factor=config.policy["scaling_factor"],
-                                          steps_u=config.policy["steps_u"])
+        self.contract = config.contract()
         self._stop = asyncio.Event()
         self._stop_reason = ""
         self._tasks: list[asyncio.Task[Any]] = []

@@ -7,6 +7,7 @@ blackout, garbage and SIGTERM are checked against the real simulator in test_dae
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
 from pathlib import Path
@@ -14,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from supervisor.config import validate
 from supervisor.flightlog import read_log
 from supervisor.link import mavlink2
 from supervisor.policy import Contract, NumpyPolicy, PolicyMetadata
@@ -22,6 +24,7 @@ from tests.unit.supervisor_peer import BRAKE, GUIDED, LOITER, AutopilotPeer
 
 FAST = {"flight": {"telemetry_timeout_s": 1.0, "preflight_timeout_s": 8.0}}
 KEY = bytes(range(100, 132))
+CONFIGURED = validate({}).contract()  # the contract the daemon expects with the default configuration
 
 
 def make_policy(path: Path, contract: Contract | None = None, gains: dict[str, float] | None = None,
@@ -29,7 +32,7 @@ def make_policy(path: Path, contract: Contract | None = None, gains: dict[str, f
     rng = np.random.default_rng(seed)
     weights = [rng.normal(0, 0.3, (16, 12)), rng.normal(0, 0.3, (3, 16))]
     biases = [np.zeros(16), np.zeros(3)]
-    meta = PolicyMetadata(contract=contract or Contract(), gains=gains or {}, command="test", seed=seed)
+    meta = PolicyMetadata(contract=contract or CONFIGURED, gains=gains or {}, command="test", seed=seed)
     NumpyPolicy(weights, biases, "tanh", meta).save(path)
     return path
 
@@ -89,7 +92,7 @@ def test_square_with_policy_completes_and_logs_everything(tmp_path):
     kinds = {r["kind"] for r in records}
     assert {"start", "telemetry", "setpoint", "event", "end"} <= kinds
     setpoints = [r for r in records if r["kind"] == "setpoint"]
-    reach = Contract().max_offset_m
+    reach = CONFIGURED.max_offset_m
     for r in setpoints:
         assert len(r["observation"]) == 12 and len(r["action"]) == 3
         assert np.all(np.abs(np.array(r["offset_ned_m"])) <= reach + 1e-6)
@@ -105,8 +108,9 @@ def test_square_with_policy_completes_and_logs_everything(tmp_path):
 
 @pytest.mark.parametrize("make, fragment", [
     (lambda p: p.write_bytes(b"PK\x03\x04 definitely not a zip"), "unreadable policy file"),
-    (lambda p: make_policy(p, contract=Contract.with_box(10.0)), "bounding_box_m 10 (config 20)"),
-    (lambda p: make_policy(p, contract=Contract(steps_u=10)), "steps_u 10 (config 31)"),
+    (lambda p: make_policy(p, contract=Contract.with_box(10.0, scaling_factor=CONFIGURED.scaling_factor)),
+     "bounding_box_m 10 (config 20)"),
+    (lambda p: make_policy(p, contract=dataclasses.replace(CONFIGURED, steps_u=10)), "steps_u 10 (config 31)"),
     (lambda p: None, "no such policy file"),
 ])  # fmt: skip
 def test_bad_policy_files_are_refused_at_start(tmp_path, make, fragment):
