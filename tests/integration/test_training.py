@@ -20,7 +20,7 @@ def trained(tmp_path_factory):
     npz = out / "tiny.npz"
     rc = cli.main(["train", "--wind", "5@90", "--timesteps", "3000", "--seed", "3", "--n-envs", "8",
                    "--n-steps", "512", "--no-progress", "--checkpoint-every", "1600", "-o", str(model),
-                   "--export", str(npz)])
+                   "--export", str(npz), "--tensorboard", str(out / "tb")])
     assert rc == 0
     return model, npz
 
@@ -29,6 +29,8 @@ def test_train_writes_model_checkpoint_and_policy(trained):
     model, npz = trained
     assert model.is_file() and npz.is_file()
     assert list((model.parent / "tiny_checkpoints").glob("*.zip"))
+    events = list((model.parent / "tb").rglob("events.out.tfevents.*"))
+    assert events and max(e.stat().st_size for e in events) > 100, events
     policy = NumpyPolicy.load(npz)
     meta = policy.metadata
     assert meta.seed == 3
