@@ -135,8 +135,12 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 
             base = ev.pid_controller(Contract(), {})
         controllers.insert(0, base)
+    for name in args.reference or []:
+        box = controllers[0].contract.bounding_box_m if controllers else 20.0
+        params = controllers[0].params if controllers else {}
+        controllers.append(ev.reference_named(name, box, params, args.reference_scaling))
     if not controllers:
-        raise SystemExit("supervisor evaluate: nothing to evaluate (give --policy and/or --baseline pid)")
+        raise SystemExit("supervisor evaluate: nothing to evaluate (give --policy, --reference and/or --baseline pid)")
     scenarios = args.scenario or list(ev.SCENARIOS)
     wind = WindSpec.parse(args.wind)
     if not wind.is_fixed:
@@ -225,6 +229,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--policy", action="append", metavar="NPZ", help="policy file, repeatable")
     p.add_argument("--baseline", choices=["pid", "none"], default="pid",
                    help="PID-only baseline (action 0, same gains) (default %(default)s)")
+    p.add_argument("--reference", action="append", choices=["carrot", "line"],
+                   help="also fly a hand-written reference supervisor (supervisor/learning/reference.py): carrot "
+                   "(sees only the policy's observation) or line (also knows the leg's line); repeatable")
+    p.add_argument("--reference-scaling", type=float, metavar="F",
+                   help="the references' contract scaling factor (default the paper's 0.12)")
     p.add_argument("--scenario", action="append", choices=["single", "square", "sweep", "langley"],
                    help="repeatable; default all")
     p.add_argument("--wind", default="5@90", help="wind of the single-leg scenario, F@HEADING_DEG "

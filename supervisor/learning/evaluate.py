@@ -37,6 +37,7 @@ EXAMPLES_DIR = Path(__file__).resolve().parents[2] / "mission" / "examples"
 SQUARE_HEADINGS_DEG = tuple(range(0, 360, 45))
 SWEEP_HEADINGS_DEG = (0, 90, 180, 270)
 SWEEP_FORCES_N = (0.0, 2.0, 4.0, 5.0, 6.0, 8.0, 10.0)
+REFERENCE_PREFIX = "ref-"
 
 
 @dataclass
@@ -157,6 +158,7 @@ class Evaluation:
     results: dict[tuple[int, str], list[RunResult]]  # (condition index, controller) -> runs
     wall_s: float
     seed: int
+    scaling_factors: dict[str, float] = field(default_factory=dict)  # controller -> its contract's
 
 
 def evaluate(controllers: Sequence[NamedController], conditions: Sequence[Condition], seed: int = 0,
@@ -164,11 +166,17 @@ def evaluate(controllers: Sequence[NamedController], conditions: Sequence[Condit
     """Fly every condition with every controller; all runs of one (scenario, controller) in one batch."""
     if not controllers:
         raise ValueError("nothing to evaluate: give at least one controller")
-    contract = controllers[0].contract
+    # controllers may differ in scaling factor or steps_u (each flies its own contract) but not in the box:
+    # the box sizes the scenarios' starts and the reward
+    box_m = controllers[0].contract.bounding_box_m
     for c in controllers[1:]:
-        if c.contract.to_dict() != contract.to_dict():
-            raise ValueError(f"controller {c.name} has a different contract than {controllers[0].name}")
-    config = EpisodeConfig(contract=contract, reward=RewardConfig(bounding_box_m=contract.bounding_box_m))
+        if not math.isclose(c.contract.bounding_box_m, box_m):
+            raise ValueError(f"controller {c.name} has a {c.contract.bounding_box_m} m bounding box, "
+                             f"{controllers[0].name} {box_m} m: evaluate them separately")
+    names = [c.name for c in controllers]
+    if len(set(names)) != len(names):
+        raise ValueError(f"controller names must differ (got {', '.join(names)})")
+    reward = RewardConfig(bounding_box_m=box_m)
     t0 = time.perf_counter()
     results: dict[tuple[int, str], list[RunResult]] = {}
     by_scenario: dict[str, list[int]] = {}
@@ -177,7 +185,7 @@ def evaluate(controllers: Sequence[NamedController], conditions: Sequence[Condit
     for scenario, idxs in by_scenario.items():
         runs = [r for i in idxs for r in conditions[i].runs]
         for ctl in controllers:
-            cfg = config.with_(params=dict(ctl.params))
+            cfg = EpisodeConfig(contract=ctl.contract, reward=reward, params=dict(ctl.params))
             t1 = time.perf_counter()
             flown = fly(runs, ctl.act, cfg, seed=seed)
             if progress:
@@ -186,7 +194,8 @@ def evaluate(controllers: Sequence[NamedController], conditions: Sequence[Condit
             for i in idxs:
                 results[(i, ctl.name)] = flown[k:k + len(conditions[i].runs)]
                 k += len(conditions[i].runs)
-    return Evaluation([c.name for c in controllers], list(conditions), results, time.perf_counter() - t0, seed)
+    return Evaluation([c.name for c in controllers], list(conditions), results, time.perf_counter() - t0, seed,
+                      {c.name: c.contract.scaling_factor for c in controllers})
 
 
 # --- summaries ----------------------------------------------------------------------------------------
@@ -242,6 +251,11 @@ def markdown_report(ev: Evaluation, command: str, figures: dict[str, str]) -> st
              "same starts and winds. XTE = cross-track error to the current leg's start-target line, sampled "
              "every 10 ms physics step. Time is compared to the kinematic minimum sum(L / v_max + v_max / a_max).",
              ""]
+    listed = ", ".join(f"`{n}` (scaling factor {ev.scaling_factors[n]:g})" for n in ev.controllers)
+    lines += [f"Controllers: {listed}."
+              + (" `ref-*` are hand-written reference supervisors (supervisor/learning/reference.py), not learned "
+                 "policies: `ref-carrot` sees only the policy's observation, `ref-line` also knows the leg's line."
+                 if any(n.startswith(REFERENCE_PREFIX) for n in ev.controllers) else ""), ""]
     lines += headline(ev)
     titles = {"single": "Single legs (the training task)", "square": "Square path, 5 N from 8 headings",
               "sweep": "Square path, wind magnitude sweep", "langley": "NASA Langley path"}
@@ -288,7 +302,10 @@ def headline(ev: Evaluation) -> list[str]:
             out.append(f"- **{scenario}, in wind, `{name}`**: mean XTE {rw.xte_mean_m:.3f} m vs PID-only "
                        f"{sw.xte_mean_m:.3f} m (ratio {ratio:.2f}, goal <= 0.50); every waypoint reached in "
                        f"{100 * rw.completed:.0f} % of runs (PID-only {100 * sw.completed:.0f} %); reward "
-                       f"{rw.reward_mean:.1f} vs {sw.reward_mean:.1f}. Goal {'MET' if ok else 'NOT met'}.")
+                       f"{rw.reward_mean:.1f} vs {sw.reward_mean:.1f}, time {rw.time_ratio:.2f} vs "
+                       f"{sw.time_ratio:.2f} of the kinematic minimum. "
+                       + (f"Hand-written reference ({'below' if ok else 'above'} the goal line)."
+                          if name.startswith(REFERENCE_PREFIX) else f"Goal {'MET' if ok else 'NOT met'}."))
             if sc is not None:
                 rc = summarise(pooled(ev, scenario, name, calm_pred))
                 rel = (rc.reward_mean - sc.reward_mean) / abs(sc.reward_mean) if sc.reward_mean else float("nan")
@@ -408,3 +425,14 @@ def write_figures(ev: Evaluation, out_dir: str | Path, rel_prefix: str = "figure
 
 def pid_controller(contract: Contract, params: dict[str, float]) -> NamedController:
     return NamedController("pid", pid_only, contract, dict(params))
+
+
+def reference_named(name: str, box_m: float, params: dict[str, float],
+                    scaling_factor: float | None = None) -> NamedController:
+    """A hand-written reference supervisor (supervisor.learning.reference) with the paper's contract
+    (scaling factor 0.12 unless given) for the box, on the given autopilot gains; named ``ref-NAME``."""
+    from supervisor.learning.reference import reference_controller
+
+    kw = {} if scaling_factor is None else {"scaling_factor": scaling_factor}
+    contract = Contract.with_box(box_m, **kw)
+    return NamedController(f"{REFERENCE_PREFIX}{name}", reference_controller(name, contract), contract, dict(params))

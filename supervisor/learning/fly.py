@@ -87,7 +87,9 @@ def fly(runs: Sequence[RunSpec], controller: Controller, config: EpisodeConfig, 
     """Fly every run at once on one BatchSim; returns one result per run (same order).
 
     :param runs: the flights
-    :param controller: observation batch -> action batch (a NumpyPolicy's ``act`` or ``pid_only``)
+    :param controller: observation batch -> action batch (a NumpyPolicy's ``act`` or ``pid_only``); one with
+        ``needs_leg = True`` is also given the legs' start and target and the vehicles' NED position and
+        velocity (the line-aware reference of supervisor.learning.reference)
     :param config: contract, reward and autopilot parameters (its wind is unused: each run has its own)
     :param seed: simulator seed
     :param v_max_mps: speed for the kinematic minimum (default WPNAV_SPEED of the simulator)
@@ -137,13 +139,20 @@ def fly(runs: Sequence[RunSpec], controller: Controller, config: EpisodeConfig, 
     dt = batch.dt_s
     limit = max_time_s if max_time_s is not None else float(n_legs.max()) * (config.reward.timeout_s + 0.5) + 1.0
     step = 0
+    leg_aware = bool(getattr(controller, "needs_leg", False))  # a reference oracle (supervisor.learning.reference)
     while active.any():
         need = active & batch.running & (batch.hold_left <= 0)
         if need.any():
             open_step = need & batch.step_open()
             if open_step.any():
                 total[open_step] += batch.close_steps(open_step).reward
-            batch.apply(need, controller(batch.observe(need)))
+            observation = batch.observe(need)
+            if leg_aware:
+                action = controller(observation, batch.start_ned_m[need], batch.target_ned_m[need],
+                                    sim.position_ned_m[need], sim.velocity_ned_mps[need])
+            else:
+                action = controller(observation)
+            batch.apply(need, action)
         if any_pending:
             now = sim.time_s - t0
             for i in range(n):

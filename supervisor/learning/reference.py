@@ -1,0 +1,96 @@
+"""Hand-written reference supervisors: what a setpoint-shifting controller can do, for comparison with RL.
+
+They are not learned and not shipped for flight; `supervisor evaluate --reference NAME` flies them beside
+PID-only and the policies, so a results page shows how far a learned policy is from a simple design.
+
+* ``carrot`` sees exactly what a policy sees (the contract's 12 scaled observations) and shifts the
+  setpoint from the leg target back towards the vehicle, to a point ``lookahead_m`` ahead of it on the
+  straight line to the target, minus a damping term on the velocity across that line. It is a function of
+  the observation alone, so a policy network could represent it.
+* ``line`` (an oracle) also knows the leg's start, i.e. the line it is meant to hold, which the contract's
+  observation does not carry: it puts the setpoint on that line ``lookahead_m`` ahead of the vehicle's
+  projection, plus a proportional-derivative pull towards the line. It bounds what the contract's
+  observation leaves out.
+
+Both act through the contract's action (setpoint = target + box * scaling_factor * a, a clipped to
+[-1, 1]), so they are as limited in reach as a policy with the same contract.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from supervisor.policy import Contract, rotation_body_to_ned
+
+REFERENCES = ("carrot", "line")
+
+
+def decode_observation(observation: np.ndarray, contract: Contract) -> tuple[np.ndarray, np.ndarray]:
+    """Position minus target (NED, m) and NED velocity (m/s) from scaled observations (k, 12), as far as the
+    contract's clipping bounds keep them."""
+    lo = np.asarray(contract.obs_low)
+    hi = np.asarray(contract.obs_high)
+    raw = lo + (np.asarray(observation, np.float64) + 1.0) * 0.5 * (hi - lo)
+    velocity_ned = np.einsum("...ij,...j->...i", rotation_body_to_ned(raw[..., 6:9]), raw[..., 3:6])
+    return raw[..., 0:3], velocity_ned
+
+
+def _across(v: np.ndarray, unit: np.ndarray) -> np.ndarray:
+    return v - np.sum(v * unit, axis=-1, keepdims=True) * unit
+
+
+def _to_action(offset_m: np.ndarray, contract: Contract) -> np.ndarray:
+    return np.clip(offset_m / contract.max_offset_m, -1.0, 1.0)
+
+
+@dataclass(frozen=True)
+class Carrot:
+    """Observation-only reference (see the module docstring). Defaults: best of a grid on the square in 5 N
+    (lookahead 1-5 m, damping 0-1.5 s) with the paper's scaling factor 0.12."""
+
+    contract: Contract
+    lookahead_m: float = 2.0
+    damping_s: float = 0.5
+
+    def __call__(self, observation: np.ndarray) -> np.ndarray:
+        rel, velocity = decode_observation(observation, self.contract)
+        dist = np.linalg.norm(rel, axis=-1, keepdims=True)
+        to_target = -rel / np.maximum(dist, 1e-9)
+        # the point lookahead_m ahead of the vehicle on its straight line to the target, as an offset
+        offset = rel * (np.maximum(dist - self.lookahead_m, 0.0) / np.maximum(dist, 1e-9))
+        offset -= self.damping_s * _across(velocity, to_target)
+        return _to_action(offset, self.contract)
+
+
+@dataclass(frozen=True)
+class LineOracle:
+    """Reference that knows the leg's line (see the module docstring); flown by ``fly`` with the leg state."""
+
+    contract: Contract
+    lookahead_m: float = 2.0
+    cross_gain: float = 0.75  # m of setpoint shift per m off the line
+    damping_s: float = 0.4  # m of setpoint shift per m/s across the line
+    needs_leg = True  # fly() passes start, target, position and velocity (NED)
+
+    def __call__(self, observation: np.ndarray, start_ned_m: np.ndarray, target_ned_m: np.ndarray,
+                 position_ned_m: np.ndarray, velocity_ned_mps: np.ndarray) -> np.ndarray:
+        leg = target_ned_m - start_ned_m
+        length = np.linalg.norm(leg, axis=-1, keepdims=True)
+        unit = leg / np.maximum(length, 1e-9)
+        from_start = position_ned_m - start_ned_m
+        along = np.sum(from_start * unit, axis=-1, keepdims=True)
+        # setpoint on the line lookahead_m beyond the vehicle's projection (never beyond the target) ...
+        offset = -np.maximum(length - along - self.lookahead_m, 0.0) * unit
+        # ... pulled across the line against the vehicle's offset and its velocity across it
+        offset -= self.cross_gain * _across(from_start, unit) + self.damping_s * _across(velocity_ned_mps, unit)
+        return _to_action(offset, self.contract)
+
+
+def reference_controller(name: str, contract: Contract):  # noqa: ANN201 - Carrot | LineOracle
+    if name == "carrot":
+        return Carrot(contract)
+    if name == "line":
+        return LineOracle(contract)
+    raise ValueError(f"unknown reference controller {name!r} (expected one of {', '.join(REFERENCES)})")

@@ -1,0 +1,98 @@
+"""The hand-written reference supervisors: the carrot reads only the policy's observation, the line oracle
+the leg, and both are flown by evaluate beside PID-only (with their own contract, same box)."""
+
+import numpy as np
+import pytest
+
+from supervisor.learning import cli
+from supervisor.learning.evaluate import (
+    EXAMPLES_DIR,
+    build_conditions,
+    evaluate,
+    mission_path_ned_m,
+    path_runs,
+    pid_controller,
+    reference_named,
+)
+from supervisor.learning.reference import Carrot, LineOracle, decode_observation, reference_controller
+from supervisor.policy import Contract, build_observation
+
+
+def test_decode_observation_recovers_the_state_within_the_bounds():
+    rng = np.random.default_rng(0)
+    contract = Contract()
+    pos = rng.uniform(-15, 15, (50, 3))
+    target = rng.uniform(-3, 3, (50, 3))
+    vel = rng.uniform(-2, 2, (50, 3))
+    euler = np.column_stack([rng.uniform(-0.2, 0.2, 50), rng.uniform(-0.2, 0.2, 50), rng.uniform(-3, 3, 50)])
+    obs = build_observation(pos, vel, euler, rng.normal(0, 0.1, (50, 3)), target, contract)
+    rel, v_ned = decode_observation(obs, contract)
+    np.testing.assert_allclose(rel, pos - target, atol=1e-4)  # float32 observations
+    np.testing.assert_allclose(v_ned, vel, atol=1e-4)
+
+
+def test_carrot_pulls_the_setpoint_to_lookahead_ahead_on_the_line_to_the_target():
+    contract = Contract()  # max offset 2.4 m
+    carrot = Carrot(contract, lookahead_m=2.0, damping_s=0.0)
+    zeros = np.zeros((1, 3))
+
+    def act(pos, vel=zeros):
+        return carrot(build_observation(pos, vel, zeros, zeros, zeros, contract))[0]
+
+    # 3 m north of the target: the setpoint 2 m ahead of the vehicle, i.e. 1 m north of the target
+    np.testing.assert_allclose(act(np.array([[3.0, 0, 0]])) * contract.max_offset_m, [1.0, 0, 0], atol=1e-3)
+    # inside the lookahead: the target itself
+    np.testing.assert_allclose(act(np.array([[0.0, 1.5, 0]])), [0, 0, 0], atol=1e-6)
+    # far away: clipped to the contract's reach
+    np.testing.assert_allclose(act(np.array([[15.0, 0, 0]])), [1.0, 0, 0])
+    # damping: moving east while the target is south shifts the setpoint west
+    damped = Carrot(contract, lookahead_m=2.0, damping_s=0.5)
+    a = damped(build_observation(np.array([[3.0, 0, 0]]), np.array([[0, 1.0, 0]]), zeros, zeros, zeros, contract))
+    np.testing.assert_allclose(a[0] * contract.max_offset_m, [1.0, -0.5, 0], atol=1e-3)
+
+
+def test_line_oracle_aims_at_the_line_ahead_of_the_projection():
+    contract = Contract()
+    oracle = LineOracle(contract, lookahead_m=2.0, cross_gain=0.5, damping_s=0.0)
+    start, target = np.array([[0.0, 0, 0]]), np.array([[10.0, 0, 0]])
+    # 1 m east of the line, 7 m along it: setpoint at 9 m along (1 m short of the target), pulled 0.5 m west
+    a = oracle(None, start, target, np.array([[7.0, 1.0, 0]]), np.zeros((1, 3)))
+    np.testing.assert_allclose(a[0] * contract.max_offset_m, [-1.0, -0.5, 0], atol=1e-9)
+    with pytest.raises(ValueError, match="unknown reference"):
+        reference_controller("nope", contract)
+
+
+def test_references_fly_beside_pid_with_their_own_contract_and_cut_cross_track_error():
+    """On a few square runs in 5 N both references keep closer to the path than PID-only, which flies the
+    shipped policies' 0.015 contract; every waypoint is reached."""
+    square = mission_path_ned_m(EXAMPLES_DIR / "square.yaml")
+    rng = np.random.default_rng(4)
+    from supervisor.learning.evaluate import Condition
+
+    conds = [Condition("square", "5 N from 45 deg", path_runs(square, 20.0, [(5.0, 45.0)], 3, rng, "sq"), 5.0, 45.0)]
+    ctls = [pid_controller(Contract(scaling_factor=0.015), {}), reference_named("carrot", 20.0, {}),
+            reference_named("line", 20.0, {})]
+    ev = evaluate(ctls, conds, seed=0)
+    assert ev.scaling_factors == {"pid": 0.015, "ref-carrot": 0.12, "ref-line": 0.12}
+    xte = {name: np.mean([r.mean_xte_m for r in ev.results[(0, name)]]) for name in ev.controllers}
+    for name in ("ref-carrot", "ref-line"):
+        assert all(r.completed for r in ev.results[(0, name)]), name
+        assert xte[name] < 0.8 * xte["pid"], xte
+
+
+def test_evaluate_refuses_different_boxes_and_duplicate_names():
+    conds = build_conditions(["single"], 20.0, seed=0, single_n=1)
+    with pytest.raises(ValueError, match="bounding box"):
+        evaluate([pid_controller(Contract(), {}), reference_named("carrot", 10.0, {})], conds)
+    with pytest.raises(ValueError, match="names must differ"):
+        evaluate([pid_controller(Contract(), {}), pid_controller(Contract(), {})], conds)
+
+
+def test_evaluate_command_flies_references(tmp_path):
+    out = tmp_path / "r.md"
+    rc = cli.main(["evaluate", "--reference", "carrot", "--scenario", "single", "--single-legs", "2",
+                   "--no-figures", "-o", str(out)])
+    assert rc == 0
+    text = out.read_text()
+    assert "| no wind | ref-carrot |" in text and "Hand-written reference" in text
+    assert "`ref-carrot` (scaling factor 0.12)" in text
