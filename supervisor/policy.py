@@ -178,6 +178,13 @@ def scale_observation(raw: np.ndarray, contract: Contract) -> np.ndarray:
     return (2.0 * (clipped - lo) / (hi - lo) - 1.0).astype(np.float32)
 
 
+def unscale_observation(observation: np.ndarray, contract: Contract) -> np.ndarray:
+    """The inverse of scale_observation: raw values (..., 12), as far as the clipping bounds kept them."""
+    lo = np.asarray(contract.obs_low)
+    hi = np.asarray(contract.obs_high)
+    return lo + (np.asarray(observation, np.float64) + 1.0) * 0.5 * (hi - lo)
+
+
 def build_observation(
     position_ned_m: np.ndarray,
     velocity_ned_mps: np.ndarray,

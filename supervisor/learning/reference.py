@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from supervisor.policy import Contract, rotation_body_to_ned
+from supervisor.policy import Contract, rotation_body_to_ned, unscale_observation
 
 REFERENCES = ("carrot", "line")
 
@@ -30,9 +30,7 @@ REFERENCES = ("carrot", "line")
 def decode_observation(observation: np.ndarray, contract: Contract) -> tuple[np.ndarray, np.ndarray]:
     """Position minus target (NED, m) and NED velocity (m/s) from scaled observations (k, 12), as far as the
     contract's clipping bounds keep them."""
-    lo = np.asarray(contract.obs_low)
-    hi = np.asarray(contract.obs_high)
-    raw = lo + (np.asarray(observation, np.float64) + 1.0) * 0.5 * (hi - lo)
+    raw = unscale_observation(observation, contract)
     velocity_ned = np.einsum("...ij,...j->...i", rotation_body_to_ned(raw[..., 6:9]), raw[..., 3:6])
     return raw[..., 0:3], velocity_ned
 
@@ -88,7 +86,7 @@ class LineOracle:
         return _to_action(offset, self.contract)
 
 
-def reference_controller(name: str, contract: Contract):  # noqa: ANN201 - Carrot | LineOracle
+def reference_controller(name: str, contract: Contract) -> Carrot | LineOracle:
     if name == "carrot":
         return Carrot(contract)
     if name == "line":
