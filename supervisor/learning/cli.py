@@ -106,7 +106,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
         from supervisor.learning.export import export
 
         _, err = export(result.model_path, args.export)
-        print(f"exported {args.export} (numpy vs SB3 max difference {err:.2e})")
+        print(f"exported {args.export} (numpy vs SB3 (float64) max difference {err:.2e})")
     return 0
 
 
@@ -116,7 +116,7 @@ def _cmd_export(args: argparse.Namespace) -> int:
     policy, err = export(args.model, args.output)
     print(f"exported {args.output}: {len(policy.weights)} layers, contract box {policy.contract.bounding_box_m} m, "
           f"scaling {policy.contract.scaling_factor}, steps_u {policy.contract.steps_u}; "
-          f"numpy vs SB3 max difference {err:.2e}")
+          f"numpy vs SB3 (float64) max difference {err:.2e}")
     return 0
 
 

@@ -45,17 +45,38 @@ def numpy_policy_from_model(model: Any, metadata: PolicyMetadata) -> NumpyPolicy
     return NumpyPolicy(weights, biases, activations.pop() if activations else "tanh", metadata)
 
 
-def max_export_error(model: Any, policy: NumpyPolicy, n_samples: int = 2000, seed: int = 0) -> float:
-    """Largest |numpy action - SB3 deterministic action| over random observations in (and beyond) [-1, 1]."""
+def max_export_error(model: Any, policy: NumpyPolicy, n_samples: int = 2000, seed: int = 0,
+                     sb3_precision: str = "float64") -> float:
+    """Largest |numpy action - SB3 deterministic action| over random observations in (and beyond) [-1, 1].
+
+    By default SB3's policy is evaluated in float64 (on a copy), so the figure measures the export itself.
+    SB3's own float32 actions carry rounding of up to ~1e-6 for policies with larger weights (seen on
+    behaviour-cloned ones), which is no export error; ``sb3_precision="float32"`` compares with those.
+    """
+    import copy
+
+    import torch
+
     rng = np.random.default_rng(seed)
     obs = rng.uniform(-1.2, 1.2, size=(n_samples, OBSERVATION_SIZE)).astype(np.float32)
-    sb3_action, _ = model.predict(obs, deterministic=True)
+    if sb3_precision == "float32":
+        sb3_action, _ = model.predict(obs, deterministic=True)
+    elif sb3_precision == "float64":
+        # predict()'s deterministic path for a flat Box policy (SB3 casts observations to float32 on the way,
+        # hence by hand): the mean action of the actor, clipped to the action space
+        actor = copy.deepcopy(model.policy).double()
+        with torch.no_grad():
+            mean = actor.action_net(actor.mlp_extractor.forward_actor(torch.as_tensor(obs, dtype=torch.float64)))
+        sb3_action = np.clip(mean.numpy(), model.action_space.low, model.action_space.high)
+    else:
+        raise ValueError(f"sb3_precision={sb3_precision!r}: expected 'float32' or 'float64'")
     return float(np.max(np.abs(policy.act(obs) - np.asarray(sb3_action, dtype=np.float64))))
 
 
 def export(model_path: str | Path, output: str | Path) -> tuple[NumpyPolicy, float]:
     """Export ``model_path`` (.zip from ``supervisor train``) to ``output`` (.npz) after checking that numpy
-    inference equals SB3's deterministic action to EXPORT_TOLERANCE. Returns the policy and that error."""
+    inference equals SB3's deterministic action (its actor evaluated in float64, see max_export_error) to
+    EXPORT_TOLERANCE. Returns the policy and that error."""
     from supervisor.learning.train import load_model
 
     model, meta = load_model(model_path)

@@ -8,7 +8,7 @@ import pytest
 
 from supervisor.learning import cli
 from supervisor.learning.evaluate import build_conditions, controller_from_policy, evaluate, pid_controller
-from supervisor.learning.export import max_export_error
+from supervisor.learning.export import max_export_error, numpy_policy_from_model
 from supervisor.learning.train import load_model
 from supervisor.policy import NumpyPolicy, build_observation
 
@@ -52,6 +52,18 @@ def test_numpy_inference_equals_sb3_deterministic(trained):
                             rng.normal(0, 0.3, (200, 3)), np.zeros(3), policy.contract)
     sb3, _ = model.predict(obs, deterministic=True)
     np.testing.assert_allclose(policy.act(obs), sb3, atol=1e-6, rtol=0)
+
+
+def test_export_check_measures_the_copy_not_float32_rounding(trained):
+    model_path, npz = trained
+    model, _ = load_model(model_path)
+    policy = numpy_policy_from_model(model, NumpyPolicy.load(npz).metadata)
+    assert max_export_error(model, policy) <= 1e-12  # SB3's actor in float64: only the copy is measured
+    assert max_export_error(model, policy, sb3_precision="float32") <= 1e-6
+    policy.weights[-1][0, :] += 1e-5  # a copy that is off by little is still caught
+    assert max_export_error(model, policy) > 1e-6
+    with pytest.raises(ValueError, match="sb3_precision"):
+        max_export_error(model, policy, sb3_precision="half")
 
 
 def test_export_command_rejects_garbage(tmp_path):
