@@ -105,6 +105,11 @@ class EpisodeConfig:
         return replace(self, **kw)
 
 
+def _horizontal(bearing_rad: np.ndarray) -> np.ndarray:
+    """Unit vectors (k, 3) in the horizontal plane, bearing measured from north towards east."""
+    return np.stack([np.cos(bearing_rad), np.sin(bearing_rad), np.zeros_like(bearing_rad)], axis=-1)
+
+
 def corner_starts(rng: np.random.Generator, k: int, box_m: float, start_speed_mps: float,
                   max_turn_deg: float = 180.0, reach_radius_m: float = 0.635) -> tuple[np.ndarray, ...]:
     """k "corner" starts (EpisodeConfig.start) for legs to TRAINING_TARGET_NED_M: the leg's start (the
@@ -114,8 +119,8 @@ def corner_starts(rng: np.random.Generator, k: int, box_m: float, start_speed_mp
     bearing = rng.uniform(-math.pi, math.pi, size=k)  # direction of the new leg
     turn = np.radians(rng.uniform(-max_turn_deg, max_turn_deg, size=k))
     prev = bearing - turn  # direction the vehicle was flying on the previous leg
-    leg_dir = np.stack([np.cos(bearing), np.sin(bearing), np.zeros(k)], axis=-1)
-    prev_dir = np.stack([np.cos(prev), np.sin(prev), np.zeros(k)], axis=-1)
+    leg_dir = _horizontal(bearing)
+    prev_dir = _horizontal(prev)
     leg_start = TRAINING_TARGET_NED_M - length[:, None] * leg_dir
     # captured: inside the sphere, on the side it came from (behind the waypoint along the previous leg)
     lateral = np.stack([-prev_dir[:, 1], prev_dir[:, 0], np.zeros(k)], axis=-1)
@@ -249,7 +254,7 @@ class LegBatch:
         bearing = prev + np.radians(rng.uniform(-cfg.max_turn_deg, cfg.max_turn_deg, size=k))
         length = cfg.contract.bounding_box_m * rng.uniform(*CORNER_LENGTH_FRACTION, size=k)
         start = self.target_ned_m[go].copy()
-        target = start + length[:, None] * np.stack([np.cos(bearing), np.sin(bearing), np.zeros(k)], axis=-1)
+        target = start + length[:, None] * _horizontal(bearing)
         self.begin(go, start, target)
         self.chain_left[go] -= 1
         return go

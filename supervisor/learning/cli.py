@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import argparse
 
+from supervisor.learning.reference import REFERENCES  # numpy only: cheap at CLI start-up
+
 
 def _command_line(args: argparse.Namespace | None = None) -> str:
     """The command as typed (stored in every trained model and policy file)."""
@@ -125,18 +127,17 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 
     from supervisor.learning import evaluate as ev
     from supervisor.learning.wind import WindSpec
+    from supervisor.policy import Contract
 
     controllers = [ev.controller_from_policy(p) for p in args.policy or []]
     if args.baseline == "pid":
         if controllers:
             base = ev.pid_controller(controllers[0].contract, controllers[0].params)
         else:
-            from supervisor.policy import Contract
-
             base = ev.pid_controller(Contract(), {})
         controllers.insert(0, base)
     for name in args.reference or []:
-        box = controllers[0].contract.bounding_box_m if controllers else 20.0
+        box = controllers[0].contract.bounding_box_m if controllers else Contract().bounding_box_m
         params = controllers[0].params if controllers else {}
         controllers.append(ev.reference_named(name, box, params, args.reference_scaling))
     if not controllers:
@@ -229,7 +230,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--policy", action="append", metavar="NPZ", help="policy file, repeatable")
     p.add_argument("--baseline", choices=["pid", "none"], default="pid",
                    help="PID-only baseline (action 0, same gains) (default %(default)s)")
-    p.add_argument("--reference", action="append", choices=["carrot", "line"],
+    p.add_argument("--reference", action="append", choices=REFERENCES,
                    help="also fly a hand-written reference supervisor (supervisor/learning/reference.py): carrot "
                    "(sees only the policy's observation) or line (also knows the leg's line); repeatable")
     p.add_argument("--reference-scaling", type=float, metavar="F",

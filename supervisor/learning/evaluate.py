@@ -158,7 +158,7 @@ class Evaluation:
     results: dict[tuple[int, str], list[RunResult]]  # (condition index, controller) -> runs
     wall_s: float
     seed: int
-    scaling_factors: dict[str, float] = field(default_factory=dict)  # controller -> its contract's
+    scaling_factors: dict[str, float]  # controller -> its contract's scaling factor
 
 
 def evaluate(controllers: Sequence[NamedController], conditions: Sequence[Condition], seed: int = 0,

@@ -51,7 +51,7 @@ class TrainSettings:
     :param start_speed_mps: initial velocity of an episode uniform in +-this per axis (paper: 1.5)
     :param keep_autopilot_state: episodes start with the autopilot's integrators as the last episode left
         them (trimmed for the wind) instead of zeroed (the paper); see EpisodeConfig
-    :param start: episode start distribution, "box" (the paper), "corner" or "mixed"; see EpisodeConfig
+    :param start: episode start distribution, "box" (the paper), "corner", "mixed" or "chain"; see EpisodeConfig
     :param cross_weight: factor on the reward's cross-track term (1: the paper's)
     :param xte_weight: weight of the cross-track offset penalty (0: off, the paper's); see RewardConfig
     """
