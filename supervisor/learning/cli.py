@@ -149,7 +149,8 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     alt = wind.alternatives[0]
     conds = ev.build_conditions(scenarios, controllers[0].contract.bounding_box_m, args.seed,
                                 wind=(alt.force_n[0], alt.from_heading_deg[0]), single_n=args.single_legs,
-                                square_starts=args.square_starts, sweep_starts=args.sweep_starts)
+                                square_starts=args.square_starts, sweep_starts=args.sweep_starts,
+                                rotated_starts=args.rotated_starts)
     result = ev.evaluate(controllers, conds, seed=args.seed, progress=lambda s: print(s, flush=True))
     out = Path(args.output)
     figures = {}
@@ -235,7 +236,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    "(sees only the policy's observation) or line (also knows the leg's line); repeatable")
     p.add_argument("--reference-scaling", type=float, metavar="F",
                    help="the references' contract scaling factor (default the paper's 0.12)")
-    p.add_argument("--scenario", action="append", choices=["single", "square", "sweep", "langley"],
+    p.add_argument("--scenario", action="append", choices=["single", "square", "sweep", "langley", "rotated"],
                    help="repeatable; default all")
     p.add_argument("--wind", default="5@90", help="wind of the single-leg scenario, F@HEADING_DEG "
                    "(default %(default)s)")
@@ -243,6 +244,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--single-legs", type=int, default=30, help="(default %(default)s)")
     p.add_argument("--square-starts", type=int, default=10, help="random starts per heading (default %(default)s)")
     p.add_argument("--sweep-starts", type=int, default=5, help="random starts per sweep point (default %(default)s)")
+    p.add_argument("--rotated-starts", type=int, default=5,
+                   help="random starts per heading of the rotated square (default %(default)s)")
     p.add_argument("-o", "--output", default="docs/results.md", help="markdown report (default %(default)s)")
     p.add_argument("--figures", help="directory for PNGs (default: figures/ beside the report)")
     p.add_argument("--no-figures", action="store_true")

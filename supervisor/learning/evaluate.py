@@ -32,9 +32,12 @@ from supervisor.learning.fly import Controller, LegSpec, RunResult, RunSpec, Win
 from supervisor.learning.reward import RewardConfig
 from supervisor.policy import Contract, NumpyPolicy
 
-SCENARIOS = ("single", "square", "sweep", "langley")
+SCENARIOS = ("single", "square", "sweep", "langley", "rotated")
 EXAMPLES_DIR = Path(__file__).resolve().parents[2] / "mission" / "examples"
 SQUARE_HEADINGS_DEG = tuple(range(0, 360, 45))
+# the "rotated" scenario: the square turned about its first corner, so that no leg runs along a N/E axis or a
+# diagonal (the paper's square does, which hides anything that depends on the bearing, e.g. per-axis clipping)
+ROTATED_SQUARE_DEG = 30.0
 SWEEP_HEADINGS_DEG = (0, 90, 180, 270)
 SWEEP_FORCES_N = (0.0, 2.0, 4.0, 5.0, 6.0, 8.0, 10.0)
 REFERENCE_PREFIX = "ref-"
@@ -107,8 +110,15 @@ class Condition:
     heading_deg: float = 0.0
 
 
+def rotated_about_first(path_ned_m: np.ndarray, angle_rad: float) -> np.ndarray:
+    """The path turned by angle_rad (clockwise seen from above, i.e. from north towards east) about its first point."""
+    c, s = math.cos(angle_rad), math.sin(angle_rad)
+    rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    return path_ned_m[0] + (path_ned_m - path_ned_m[0]) @ rot.T
+
+
 def build_conditions(scenarios: Sequence[str], box_m: float, seed: int, wind: tuple[float, float] = (5.0, 90.0),
-                     single_n: int = 30, square_starts: int = 10, sweep_starts: int = 5,
+                     single_n: int = 30, square_starts: int = 10, sweep_starts: int = 5, rotated_starts: int = 5,
                      sweep_forces_n: Sequence[float] = SWEEP_FORCES_N) -> list[Condition]:
     """Every condition of the chosen scenarios, with their random starts drawn from ``seed``. Each scenario
     draws from its own stream, so a subset (``--scenario square``) flies exactly the runs of the full set."""
@@ -122,7 +132,7 @@ def build_conditions(scenarios: Sequence[str], box_m: float, seed: int, wind: tu
         conds.append(Condition("single", "no wind", single_leg_runs(single_n, box_m, 0.0, 0.0, rng)))
         conds.append(Condition("single", f"{wind[0]:g} N from {wind[1]:g} deg",
                                single_leg_runs(single_n, box_m, wind[0], wind[1], rng), *wind))
-    if "square" in scenarios or "sweep" in scenarios:
+    if "square" in scenarios or "sweep" in scenarios or "rotated" in scenarios:
         square = mission_path_ned_m(EXAMPLES_DIR / "square.yaml")
     if "square" in scenarios:
         rng = stream("square")
@@ -148,6 +158,14 @@ def build_conditions(scenarios: Sequence[str], box_m: float, seed: int, wind: tu
             conds.append(Condition("langley", label,
                                    path_runs(path, box_m, [(force, heading)], 1, rng, "langley", changes, 0.5),
                                    5.0 if changes else force, heading))
+    if "rotated" in scenarios:
+        rng = stream("rotated")
+        turned = rotated_about_first(square, math.radians(ROTATED_SQUARE_DEG))
+        calm = path_runs(turned, box_m, [(0.0, 0.0)], rotated_starts, rng, "rot")
+        conds.append(Condition("rotated", "no wind", calm))
+        for h in SQUARE_HEADINGS_DEG:
+            conds.append(Condition("rotated", f"5 N from {h} deg",
+                                   path_runs(turned, box_m, [(5.0, h)], rotated_starts, rng, "rot"), 5.0, h))
     return conds
 
 
@@ -258,7 +276,9 @@ def markdown_report(ev: Evaluation, command: str, figures: dict[str, str]) -> st
                  if any(n.startswith(REFERENCE_PREFIX) for n in ev.controllers) else ""), ""]
     lines += headline(ev)
     titles = {"single": "Single legs (the training task)", "square": "Square path, 5 N from 8 headings",
-              "sweep": "Square path, wind magnitude sweep", "langley": "NASA Langley path"}
+              "sweep": "Square path, wind magnitude sweep", "langley": "NASA Langley path",
+              "rotated": f"Square path turned by {ROTATED_SQUARE_DEG:g} deg (no leg along an axis), "
+                         "5 N from 8 headings"}
     for scenario in SCENARIOS:
         idxs = [i for i, c in enumerate(ev.conditions) if c.scenario == scenario]
         if not idxs:
@@ -267,10 +287,10 @@ def markdown_report(ev: Evaluation, command: str, figures: dict[str, str]) -> st
         for i in idxs:
             for name in ev.controllers:
                 lines.append(_row(name, ev.conditions[i].label, summarise(ev.results[(i, name)])))
-        if scenario == "square":
+        if scenario in ("square", "rotated"):
             for name in ev.controllers:
                 lines.append(_row(name, "**all 8 headings**",
-                                  summarise(pooled(ev, "square", name, lambda c: c.force_n > 0))))
+                                  summarise(pooled(ev, scenario, name, lambda c: c.force_n > 0))))
         lines.append("")
     if figures:
         lines += ["## Figures", ""]
@@ -288,6 +308,7 @@ def headline(ev: Evaluation) -> list[str]:
         return out + ["(no PID-only baseline or no policy in this evaluation)", ""]
     for scenario, wind_pred, calm_pred in (
             ("square", lambda c: c.force_n > 0, lambda c: c.force_n == 0),
+            ("rotated", lambda c: c.force_n > 0, lambda c: c.force_n == 0),
             ("single", lambda c: c.force_n > 0, lambda c: c.force_n == 0)):
         pid_w = pooled(ev, scenario, "pid", wind_pred)
         if not pid_w:

@@ -12,8 +12,11 @@ PID-only and the policies, so a results page shows how far a learned policy is f
   projection, plus a proportional-derivative pull towards the line. It bounds what the contract's
   observation leaves out.
 
-Both act through the contract's action (setpoint = target + box * scaling_factor * a, a clipped to
-[-1, 1]), so they are as limited in reach as a policy with the same contract.
+Both act through the contract's action (setpoint = target + box * scaling_factor * a, a in [-1, 1]^3), so
+they are as limited in reach as a policy with the same contract. An offset beyond that reach is shortened as a
+whole vector, not clipped per axis: per-axis clipping bends the setpoint off the leg's bearing whenever the
+leg is not along an axis or a diagonal (the paper's square is, so it hides this: clipped per axis, the
+carrot flew the square rotated by 30 deg at 2.8x PID-only's cross-track error instead of 0.5x).
 """
 
 from __future__ import annotations
@@ -40,17 +43,20 @@ def _across(v: np.ndarray, unit: np.ndarray) -> np.ndarray:
 
 
 def _to_action(offset_m: np.ndarray, contract: Contract) -> np.ndarray:
-    return np.clip(offset_m / contract.max_offset_m, -1.0, 1.0)
+    """Offsets (k, 3) in m -> actions in the cube [-1, 1]^3, shortened as vectors so their direction holds."""
+    a = offset_m / contract.max_offset_m
+    return a / np.maximum(1.0, np.max(np.abs(a), axis=-1, keepdims=True))
 
 
 @dataclass(frozen=True)
 class Carrot:
-    """Observation-only reference (see the module docstring). Defaults: best of a grid on the square in 5 N
-    (lookahead 1-5 m, damping 0-1.5 s) with the paper's scaling factor 0.12."""
+    """Observation-only reference (see the module docstring). Defaults: the best damping of a grid on the square
+    and the rotated square in 5 N (lookahead 1.5-3 m, damping 0.3-0.7 s) with the paper's scaling factor 0.12,
+    at the lookahead that costs ~15 % more time than PID-only (1.5 m: 0.05 m less error, 25 % more time)."""
 
     contract: Contract
     lookahead_m: float = 2.0
-    damping_s: float = 0.5
+    damping_s: float = 0.7
 
     def __call__(self, observation: np.ndarray) -> np.ndarray:
         rel, velocity = decode_observation(observation, self.contract)
@@ -64,12 +70,13 @@ class Carrot:
 
 @dataclass(frozen=True)
 class LineOracle:
-    """Reference that knows the leg's line (see the module docstring); flown by ``fly`` with the leg state."""
+    """Reference that knows the leg's line (see the module docstring); flown by ``fly`` with the leg state.
+    Defaults: best of a grid like the carrot's (lookahead 2-3 m, cross gain 0.5-1, damping 0.4-0.7 s)."""
 
     contract: Contract
     lookahead_m: float = 2.0
-    cross_gain: float = 0.75  # m of setpoint shift per m off the line
-    damping_s: float = 0.4  # m of setpoint shift per m/s across the line
+    cross_gain: float = 1.0  # m of setpoint shift per m off the line
+    damping_s: float = 0.7  # m of setpoint shift per m/s across the line
     needs_leg = True  # fly() passes start, target, position and velocity (NED)
 
     def __call__(self, observation: np.ndarray, start_ned_m: np.ndarray, target_ned_m: np.ndarray,

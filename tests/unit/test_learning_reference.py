@@ -13,6 +13,7 @@ from supervisor.learning.evaluate import (
     path_runs,
     pid_controller,
     reference_named,
+    rotated_about_first,
 )
 from supervisor.learning.reference import Carrot, LineOracle, decode_observation, reference_controller
 from supervisor.policy import Contract, build_observation
@@ -43,8 +44,11 @@ def test_carrot_pulls_the_setpoint_to_lookahead_ahead_on_the_line_to_the_target(
     np.testing.assert_allclose(act(np.array([[3.0, 0, 0]])) * contract.max_offset_m, [1.0, 0, 0], atol=1e-3)
     # inside the lookahead: the target itself
     np.testing.assert_allclose(act(np.array([[0.0, 1.5, 0]])), [0, 0, 0], atol=1e-6)
-    # far away: clipped to the contract's reach
+    # far away: shortened to the contract's reach
     np.testing.assert_allclose(act(np.array([[15.0, 0, 0]])), [1.0, 0, 0])
+    # ... as a vector, keeping the bearing (per-axis clipping would give [1, 1, 0] here, i.e. 45 deg)
+    a = act(np.array([[12.0, 4.0, 0]]))
+    np.testing.assert_allclose(a, [1.0, 1.0 / 3.0, 0], atol=1e-4)
     # damping: moving east while the target is south shifts the setpoint west
     damped = Carrot(contract, lookahead_m=2.0, damping_s=0.5)
     a = damped(build_observation(np.array([[3.0, 0, 0]]), np.array([[0, 1.0, 0]]), zeros, zeros, zeros, contract))
@@ -96,3 +100,42 @@ def test_evaluate_command_flies_references(tmp_path):
     text = out.read_text()
     assert "| no wind | ref-carrot |" in text and "Hand-written reference" in text
     assert "`ref-carrot` (scaling factor 0.12)" in text
+
+
+def test_rotated_square_turns_the_paper_square_about_its_first_corner():
+    square = mission_path_ned_m(EXAMPLES_DIR / "square.yaml")
+    turned = rotated_about_first(square, np.radians(30.0))
+    np.testing.assert_allclose(turned[0], square[0])
+    np.testing.assert_allclose(np.linalg.norm(np.diff(turned, axis=0), axis=1), 10.0)
+    # first side: 10 m north turned 30 deg towards east
+    np.testing.assert_allclose(turned[1] - turned[0], [10 * np.cos(np.radians(30)), 10 * np.sin(np.radians(30)), 0])
+    conds = build_conditions(["rotated"], 20.0, seed=0)
+    assert [c.label for c in conds][:2] == ["no wind", "5 N from 0 deg"] and len(conds) == 9
+    assert all(len(c.runs) == 5 for c in conds)
+    # a scenario draws from its own stream: adding "rotated" leaves the square's starts as they were
+    alone = build_conditions(["square"], 20.0, seed=0)
+    both = build_conditions(["square", "rotated"], 20.0, seed=0)
+    np.testing.assert_array_equal(alone[3].runs[2].position_ned_m, both[3].runs[2].position_ned_m)
+
+
+def test_references_keep_their_advantage_off_the_axes():
+    """Off the N/E axes (square turned by 30 deg) the carrot still beats PID-only: its offset is shortened
+    as a vector, so the setpoint stays on the bearing to the target."""
+    conds = [c for c in build_conditions(["rotated"], 20.0, seed=0, rotated_starts=2) if c.heading_deg in (0, 90)
+             and c.force_n > 0]
+    ev = evaluate([pid_controller(Contract(), {}), reference_named("carrot", 20.0, {})], conds, seed=0)
+    xte = {n: np.mean([r.mean_xte_m for i in range(len(conds)) for r in ev.results[(i, n)]]) for n in ev.controllers}
+    assert all(r.completed for i in range(len(conds)) for r in ev.results[(i, "ref-carrot")])
+    assert xte["ref-carrot"] < 0.75 * xte["pid"], xte
+
+
+def test_evaluate_command_offers_every_scenario():
+    import argparse
+
+    parser = argparse.ArgumentParser()
+    cli.register(parser.add_subparsers())
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    scenario = next(a for a in sub.choices["evaluate"]._actions if a.dest == "scenario")
+    from supervisor.learning.evaluate import SCENARIOS
+
+    assert tuple(scenario.choices) == SCENARIOS
