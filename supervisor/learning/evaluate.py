@@ -363,9 +363,11 @@ def write_figures(ev: Evaluation, out_dir: str | Path, rel_prefix: str = "figure
         plt.close(fig)
         figs[caption] = f"{rel_prefix}/{name}"
 
-    sq = [(i, c) for i, c in enumerate(ev.conditions) if c.scenario == "square" and c.heading_deg in (0, 90)
-          and c.force_n > 0]
-    if sq:
+    for scenario, title in (("square", "square"), ("rotated", f"square turned {ROTATED_SQUARE_DEG:g} deg")):
+        sq = [(i, c) for i, c in enumerate(ev.conditions) if c.scenario == scenario and c.heading_deg in (0, 90)
+              and c.force_n > 0]
+        if not sq:
+            continue
         fig, axes = plt.subplots(1, len(sq), figsize=(5 * len(sq), 5))
         for ax, (i, c) in zip(np.atleast_1d(axes), sq, strict=True):
             for name in ev.controllers:
@@ -375,12 +377,13 @@ def write_figures(ev: Evaluation, out_dir: str | Path, rel_prefix: str = "figure
             run = c.runs[0]
             pts = np.array([leg.target_ned_m for leg in run.legs])
             ax.plot(pts[:, 1], pts[:, 0], "kx", ms=8)
-            ax.set_title(f"square, {c.label}")
+            ax.set_title(f"{title}, {c.label}")
             ax.set_xlabel("east (m)")
             ax.set_ylabel("north (m)")
             ax.set_aspect("equal")
             ax.legend()
-        save(fig, "tracks_square.png", "Square tracks (first start) under 5 N from 0 and 90 deg; x = leg targets")
+        save(fig, f"tracks_{scenario}.png",
+             f"{title[0].upper() + title[1:]} tracks (first start) under 5 N from 0 and 90 deg; x = leg targets")
     lg = [(i, c) for i, c in enumerate(ev.conditions) if c.scenario == "langley"]
     if lg:
         fig, axes = plt.subplots(1, len(lg), figsize=(5.5 * len(lg), 5.5))
