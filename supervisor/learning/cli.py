@@ -1,4 +1,4 @@
-"""`supervisor train | tune | export | evaluate`: registered into the `supervisor` command.
+"""`supervisor train | evolve | tune | export | evaluate`: registered into the `supervisor` command.
 
 Only argparse is imported at module level, so `supervisor run` never pays for (or depends on) torch, SB3,
 gymnasium or the simulator; each handler imports what it needs.
@@ -112,6 +112,36 @@ def _cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_evolve(args: argparse.Namespace) -> int:
+    from supervisor.learning.evolve import EvolveSettings, evolve
+
+    params = {}
+    if args.params_file:
+        from sim_bridge.params import read_parm
+
+        params.update(read_parm(args.params_file))
+    params.update(_gains(args.param))
+    settings = EvolveSettings(iterations=args.iterations, population=args.population, sigma=args.sigma,
+                              learning_rate=args.learning_rate, paths_per_candidate=args.paths, seed=args.seed,
+                              wind=args.wind, bounding_box_m=args.box, scaling_factor=args.scaling_factor,
+                              steps_u=args.steps_u, params=params, max_turn_deg=args.max_turn,
+                              xte_weight=args.xte_weight, time_weight=args.time_weight)
+
+    def progress(it: int, fitness: float, xte: float) -> None:
+        if not args.no_progress and (it == 1 or it % 10 == 0 or it == settings.iterations):
+            print(f"iteration {it}/{settings.iterations}: fitness {fitness:.2f}, mean XTE {xte:.3f} m", flush=True)
+
+    result = evolve(settings, args.output, command=_command_line(args), progress=progress)
+    print(f"evolved {result.iterations} iterations in {result.wall_s:.1f} s; fitness {result.fitness[0]:.2f} -> "
+          f"{result.fitness[-1]:.2f} (on each iteration's own paths); saved {result.model_path}")
+    if args.export:
+        from supervisor.learning.export import export
+
+        _, err = export(result.model_path, args.export)
+        print(f"exported {args.export} (numpy vs SB3 (float64) max difference {err:.2e})")
+    return 0
+
+
 def _cmd_export(args: argparse.Namespace) -> int:
     from supervisor.learning.export import export
 
@@ -192,7 +222,7 @@ def _guarded(handler):  # type: ignore[no-untyped-def]
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    """Add train, tune, export and evaluate to the `supervisor` command's subparsers."""
+    """Add train, evolve, tune, export and evaluate to the `supervisor` command's subparsers."""
     p = subparsers.add_parser("train", help="train a supervisory policy with PPO on the batched simulator",
                               description="Train PPO (2x128 tanh) on the paper's waypoint task; defaults are the "
                               "paper's best 5 N @ 90 deg settings.")
@@ -205,6 +235,33 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="save a checkpoint every this many RL steps (0 = never)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_guarded(_cmd_train))
+
+    p = subparsers.add_parser(
+        "evolve", help="train a policy by evolution strategies on random multi-leg paths (deterministic)",
+        description="OpenAI-ES over the actor's weights (the PPO actor's 2x128 tanh MLP): every candidate flies "
+        "the same random paths deterministically; fitness = -xte_weight * mean XTE - time_weight * (time / "
+        "kinematic minimum - 1) - 50 per missed leg. Writes an SB3 .zip like `train` (export it the same way).")
+    d = "(default %(default)s)"
+    p.add_argument("--iterations", type=int, default=150, help=d)
+    p.add_argument("--population", type=int, default=24, help="candidates per iteration, even " + d)
+    p.add_argument("--sigma", type=float, default=0.01, help="weight perturbation std " + d)
+    p.add_argument("--learning-rate", type=float, default=0.005, help="Adam step on the weights " + d)
+    p.add_argument("--paths", type=int, default=32, help="paths every candidate flies per iteration " + d)
+    p.add_argument("--seed", type=int, default=0, help=d)
+    p.add_argument("--wind", default="0-7@0-360", help="wind spec per path " + d)
+    p.add_argument("--box", type=float, default=20.0, help="bounding box edge (longest leg), m " + d)
+    p.add_argument("--scaling-factor", type=float, default=0.12, help=d)
+    p.add_argument("--steps-u", type=int, default=31, help="physics steps (10 ms) per action " + d)
+    p.add_argument("--max-turn", type=float, default=150.0, help="largest turn between legs, deg " + d)
+    p.add_argument("--xte-weight", type=float, default=100.0, help="fitness per metre of mean XTE " + d)
+    p.add_argument("--time-weight", type=float, default=20.0, help="fitness per unit of time / kinematic min " + d)
+    p.add_argument("--param", action="append", metavar="NAME=VALUE",
+                   help="autopilot parameter override (ArduPilot name and units), repeatable")
+    p.add_argument("--params-file", help="autopilot parameters from an ArduPilot .parm file")
+    p.add_argument("-o", "--output", required=True, help="model file (.zip)")
+    p.add_argument("--export", metavar="NPZ", help="also export the policy to this .npz")
+    p.add_argument("--no-progress", action="store_true", help="no progress lines")
+    p.set_defaults(func=_guarded(_cmd_evolve))
 
     p = subparsers.add_parser("tune", help="Optuna search over PPO settings, scaling factor, steps_u and gains",
                               description="Each trial trains a policy and scores it by mean total reward over "

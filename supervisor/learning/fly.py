@@ -89,7 +89,8 @@ def fly(runs: Sequence[RunSpec], controller: Controller, config: EpisodeConfig, 
     :param runs: the flights
     :param controller: observation batch -> action batch (a NumpyPolicy's ``act`` or ``pid_only``); one with
         ``needs_leg = True`` is also given the legs' start and target and the vehicles' NED position and
-        velocity (the line-aware reference of supervisor.learning.reference)
+        velocity (the line-aware reference of supervisor.learning.reference), one with ``needs_index = True``
+        the indices of the runs the observations belong to (a population of candidates, supervisor.learning.evolve)
     :param config: contract, reward and autopilot parameters (its wind is unused: each run has its own)
     :param seed: simulator seed
     :param v_max_mps: speed for the kinematic minimum (default WPNAV_SPEED of the simulator)
@@ -140,6 +141,7 @@ def fly(runs: Sequence[RunSpec], controller: Controller, config: EpisodeConfig, 
     limit = max_time_s if max_time_s is not None else float(n_legs.max()) * (config.reward.timeout_s + 0.5) + 1.0
     step = 0
     leg_aware = bool(getattr(controller, "needs_leg", False))  # a reference oracle (supervisor.learning.reference)
+    index_aware = bool(getattr(controller, "needs_index", False))  # many candidates at once (learning.evolve)
     while active.any():
         need = active & batch.running & (batch.hold_left <= 0)
         if need.any():
@@ -150,6 +152,8 @@ def fly(runs: Sequence[RunSpec], controller: Controller, config: EpisodeConfig, 
             if leg_aware:
                 action = controller(observation, batch.start_ned_m[need], batch.target_ned_m[need],
                                     sim.position_ned_m[need], sim.velocity_ned_mps[need])
+            elif index_aware:
+                action = controller(observation, np.flatnonzero(need))
             else:
                 action = controller(observation)
             batch.apply(need, action)

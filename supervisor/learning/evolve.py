@@ -1,0 +1,305 @@
+"""Evolution strategies on the deterministic policy, flown on random multi-leg paths (`supervisor evolve`).
+
+PPO (train.py) maximises the return of its *noisy* policy, and here the exploration noise costs more reward
+than separates a good path follower from action 0, so the deterministic policy that flies drifts away from
+the good one (results notes). OpenAI-ES (Salimans et al. 2017, "Evolution strategies as a scalable alternative
+to reinforcement learning") perturbs the actor's weights instead and scores every perturbed copy by flying it
+deterministically, as the daemon will. All candidates of an iteration fly the same paths, starts and winds
+(common random numbers), so their differences carry no episode-to-episode noise. The fitness is what a path
+follower is judged by: the mean cross-track error, the time against the kinematic minimum, the legs missed.
+
+Paths are random, never the evaluation's: ``legs_per_path`` horizontal legs of 0.25-1 box at random bearings
+(turns up to ``max_turn_deg``), a first leg from a random start near the first waypoint, each path in its own
+wind drawn from ``wind``, the autopilot trimmed by a hover first, legs chained without resetting it (fly()).
+
+The output is an ordinary SB3 PPO model file with the actor's weights replaced (the value net is untrained
+and unused), so `supervisor export`, `evaluate` and the daemon treat it like any trained policy.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from supervisor.learning.batch import EpisodeConfig
+from supervisor.learning.fly import LegSpec, RunResult, RunSpec, fly
+from supervisor.learning.reward import RewardConfig
+from supervisor.learning.wind import WindSpec
+from supervisor.policy import Contract
+
+PATH_ALTITUDE_NED_M = -30.0  # paths fly this high: clear of the ground with the corridor's margin
+
+
+@dataclass
+class EvolveSettings:
+    """Everything an ES run depends on; stored in the model and in the exported policy.
+
+    :param iterations: ES updates
+    :param population: candidates per iteration, in antithetic pairs (theta + sigma*eps, theta - sigma*eps)
+    :param sigma: standard deviation of the weight perturbations
+    :param learning_rate: Adam step on the weights
+    :param weight_decay: L2 pull of the weights towards 0 per step (OpenAI-ES's regulariser)
+    :param paths_per_candidate: paths every candidate flies per iteration (the same ones for all)
+    :param seed: seeds the initial weights (as PPO's), the perturbations and the paths
+    :param wind: wind spec per path (see supervisor.learning.wind), e.g. "0-7@0-360"
+    :param bounding_box_m: box edge (m): the contract's box and the longest leg
+    :param scaling_factor: action scale: setpoint offset = box * scaling_factor * a
+    :param steps_u: physics steps per action (dt = 0.01 s)
+    :param net_width: hidden width, two tanh layers (the PPO actor's architecture)
+    :param params: ArduPilot-named autopilot parameters overriding the simulator defaults
+    :param legs_per_path: legs after the first (start -> first waypoint) leg
+    :param max_turn_deg: largest turn between consecutive legs
+    :param xte_weight: fitness points lost per metre of mean cross-track error
+    :param time_weight: fitness points lost per unit of (flight time / kinematic minimum - 1)
+    :param miss_penalty: fitness points lost per leg not reached
+    """
+
+    iterations: int = 150
+    population: int = 24
+    sigma: float = 0.01
+    learning_rate: float = 0.005
+    weight_decay: float = 0.005
+    paths_per_candidate: int = 32
+    seed: int = 0
+    wind: str = "0-7@0-360"
+    bounding_box_m: float = 20.0
+    scaling_factor: float = 0.12
+    steps_u: int = 31
+    net_width: int = 128
+    params: dict[str, float] = field(default_factory=dict)
+    legs_per_path: int = 4
+    max_turn_deg: float = 150.0
+    xte_weight: float = 100.0
+    time_weight: float = 20.0
+    miss_penalty: float = 50.0
+
+    def __post_init__(self) -> None:
+        problems = []
+        for name in ("iterations", "paths_per_candidate", "steps_u", "net_width", "legs_per_path"):
+            if int(getattr(self, name)) < 1:
+                problems.append(f"{name}={getattr(self, name)!r} (expected >= 1)")
+        if self.population < 2 or self.population % 2:
+            problems.append(f"population={self.population!r} (expected an even number >= 2: antithetic pairs)")
+        for name in ("sigma", "learning_rate"):
+            if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
+                problems.append(f"{name}={getattr(self, name)!r} (expected > 0)")
+        if not 0 <= self.max_turn_deg <= 180:
+            problems.append(f"max_turn_deg={self.max_turn_deg!r} (expected 0..180)")
+        if problems:
+            raise ValueError("invalid evolve settings: " + "; ".join(problems))
+        WindSpec.parse(self.wind)  # raises on a bad spec
+        self.contract()  # raises ContractError on a bad box / scaling / steps_u
+
+    def contract(self) -> Contract:
+        return Contract.with_box(self.bounding_box_m, scaling_factor=self.scaling_factor, steps_u=self.steps_u)
+
+    def episode_config(self) -> EpisodeConfig:
+        return EpisodeConfig(contract=self.contract(), reward=RewardConfig(bounding_box_m=self.bounding_box_m),
+                             wind=WindSpec.parse(self.wind), params=dict(self.params))
+
+
+def random_paths(rng: np.random.Generator, n: int, settings: EvolveSettings) -> list[RunSpec]:
+    """n random flights (see the module docstring), each with its own wind."""
+    box = settings.bounding_box_m
+    force, heading = WindSpec.parse(settings.wind).sample(rng, n)
+    runs = []
+    for k in range(n):
+        bearing = rng.uniform(-math.pi, math.pi)
+        points = [np.array([0.0, 0.0, PATH_ALTITUDE_NED_M])]
+        for _ in range(settings.legs_per_path):
+            step = rng.uniform(0.25, 1.0) * box * np.array([math.cos(bearing), math.sin(bearing), 0.0])
+            points.append(points[-1] + step)
+            bearing += math.radians(rng.uniform(-settings.max_turn_deg, settings.max_turn_deg))
+        start = points[0] + np.array([*rng.uniform(-3.0, 3.0, 2), rng.uniform(-1.0, 1.0)])
+        velocity = rng.uniform(-1.5, 1.5, 3) * np.array([1.0, 1.0, 0.3])
+        legs = [LegSpec(start, points[0])] + [LegSpec(points[j], points[j + 1]) for j in range(len(points) - 1)]
+        runs.append(RunSpec(legs, start, velocity, float(force[k]), float(heading[k]), label=f"path #{k}"))
+    return runs
+
+
+def path_fitness(result: RunResult, settings: EvolveSettings) -> float:
+    """Higher is better: - xte_weight * mean XTE - time_weight * (time / kinematic min - 1) - miss_penalty * missed
+    legs (a run that did not complete pays time_weight * 1 for its time)."""
+    over_time = result.time_ratio - 1.0 if result.completed else 1.0
+    missed = result.n_legs - result.legs_reached
+    return -settings.xte_weight * result.mean_xte_m - settings.time_weight * over_time - settings.miss_penalty * missed
+
+
+class ActorPopulation:
+    """K copies of the actor MLP with different weights, evaluated in numpy: fly() gives it the vehicle indices
+    (needs_index), and vehicle i belongs to candidate i // runs_per_candidate."""
+
+    needs_index = True
+
+    def __init__(self, flat_weights: np.ndarray, shapes: list[tuple[int, int]], runs_per_candidate: int) -> None:
+        self.layers = unpack(np.atleast_2d(flat_weights), shapes)
+        self.runs_per_candidate = runs_per_candidate
+
+    def __call__(self, observation: np.ndarray, index: np.ndarray) -> np.ndarray:
+        candidate = index // self.runs_per_candidate
+        out = np.empty((len(index), self.layers[-1][0].shape[1]))
+        for k in np.unique(candidate):
+            rows = candidate == k
+            x = np.asarray(observation[rows], np.float64)
+            for j, (w, b) in enumerate(self.layers):
+                x = x @ w[k].T + b[k]
+                if j < len(self.layers) - 1:
+                    x = np.tanh(x)
+            out[rows] = np.clip(x, -1.0, 1.0)
+        return out
+
+
+def unpack(flat: np.ndarray, shapes: list[tuple[int, int]]) -> list[tuple[np.ndarray, np.ndarray]]:
+    """(K, D) flat weights -> per layer (W (K, out, in), b (K, out)); shapes are (out, in) per layer."""
+    layers, k = [], 0
+    for n_out, n_in in shapes:
+        w = flat[:, k:k + n_out * n_in].reshape(-1, n_out, n_in)
+        k += n_out * n_in
+        layers.append((w, flat[:, k:k + n_out]))
+        k += n_out
+    if k != flat.shape[1]:
+        raise ValueError(f"{flat.shape[1]} weights for layers {shapes} (expected {k})")
+    return layers
+
+
+def population_fitness(candidates: np.ndarray, shapes: list[tuple[int, int]], runs: list[RunSpec],
+                       settings: EvolveSettings, config: EpisodeConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Every candidate flies every run (one batch); returns (mean fitness, mean XTE) per candidate."""
+    k = candidates.shape[0]
+    results = fly(list(runs) * k, ActorPopulation(candidates, shapes, len(runs)), config, seed=settings.seed)
+    fitness = np.array([path_fitness(r, settings) for r in results]).reshape(k, len(runs))
+    xte = np.array([r.mean_xte_m for r in results]).reshape(k, len(runs))
+    return fitness.mean(axis=1), xte.mean(axis=1)
+
+
+def _actor_layers(model: Any) -> list[Any]:
+    import torch
+
+    policy = model.policy
+    return [m for m in policy.mlp_extractor.policy_net if isinstance(m, torch.nn.Linear)] + [policy.action_net]
+
+
+def get_actor_weights(model: Any) -> tuple[np.ndarray, list[tuple[int, int]]]:
+    layers = _actor_layers(model)
+    flat = np.concatenate([np.concatenate([m.weight.detach().double().numpy().ravel(),
+                                           m.bias.detach().double().numpy()]) for m in layers])
+    return flat, [tuple(m.weight.shape) for m in layers]
+
+
+def set_actor_weights(model: Any, flat: np.ndarray) -> None:
+    import torch
+
+    layers = _actor_layers(model)
+    for m, (w, b) in zip(layers, unpack(flat[None], [tuple(m.weight.shape) for m in layers]), strict=True):
+        with torch.no_grad():
+            m.weight.copy_(torch.as_tensor(w[0], dtype=m.weight.dtype))
+            m.bias.copy_(torch.as_tensor(b[0], dtype=m.bias.dtype))
+
+
+def centred_ranks(fitness: np.ndarray) -> np.ndarray:
+    """Each value's rank among all, scaled to [-0.5, 0.5] (ties keep their order): ES's fitness shaping,
+    which makes the update blind to the fitness's scale and to outliers."""
+    ranks = np.empty(len(fitness))
+    ranks[np.argsort(fitness, kind="stable")] = np.arange(len(fitness))
+    return ranks / max(len(fitness) - 1, 1) - 0.5
+
+
+def es_gradient(eps: np.ndarray, fitness_plus: np.ndarray, fitness_minus: np.ndarray, sigma: float) -> np.ndarray:
+    """Antithetic ES estimate of the gradient of the expected fitness at theta, from the fitness of
+    theta + sigma * eps_i and theta - sigma * eps_i (eps (n, D)), on centred ranks."""
+    ranks = centred_ranks(np.concatenate([fitness_plus, fitness_minus]))
+    n = len(eps)
+    return ((ranks[:n] - ranks[n:])[:, None] * eps).sum(axis=0) / (2 * n * sigma)
+
+
+@dataclass
+class Adam:
+    """Adam ascent on a parameter vector (ES's optimiser), with L2 weight decay."""
+
+    learning_rate: float
+    weight_decay: float = 0.0
+    beta1: float = 0.9
+    beta2: float = 0.999
+    _m: np.ndarray | None = None
+    _v: np.ndarray | None = None
+    _t: int = 0
+
+    def ascend(self, theta: np.ndarray, gradient: np.ndarray) -> np.ndarray:
+        step = -gradient + self.weight_decay * theta  # Adam minimises
+        if self._m is None:
+            self._m, self._v = np.zeros_like(theta), np.zeros_like(theta)
+        self._t += 1
+        self._m = self.beta1 * self._m + (1 - self.beta1) * step
+        self._v = self.beta2 * self._v + (1 - self.beta2) * step * step
+        m_hat = self._m / (1 - self.beta1 ** self._t)
+        v_hat = self._v / (1 - self.beta2 ** self._t)
+        return theta - self.learning_rate * m_hat / (np.sqrt(v_hat) + 1e-8)
+
+
+@dataclass
+class EvolveResult:
+    model_path: Path
+    wall_s: float
+    iterations: int
+    fitness: list[float]  # F(theta) per iteration, on that iteration's paths
+    xte_m: list[float]  # mean XTE of theta per iteration
+
+
+def evolve(settings: EvolveSettings, output: str | Path, *, command: str = "",
+           progress: Callable[[int, float, float], None] | None = None) -> EvolveResult:
+    """Run ES and save ``output`` (.zip, an SB3 PPO model holding the evolved actor and the metadata)."""
+    import torch
+
+    from supervisor.learning.train import METADATA_ATTR, TrainSettings, build_model
+    from supervisor.learning.vec_env import BatchedWaypointVecEnv
+
+    torch.set_num_threads(1)
+    output = Path(output)
+    if output.suffix != ".zip":
+        raise ValueError(f"{output}: the model is an SB3 .zip (export it to .npz with `supervisor export`)")
+    output.parent.mkdir(parents=True, exist_ok=True)
+    config = settings.episode_config()
+    env = BatchedWaypointVecEnv(1, config, seed=settings.seed)
+    # the same initial actor as PPO's with this seed and width (SB3's orthogonal init, output gain 0.01)
+    model = build_model(TrainSettings(seed=settings.seed, net_width=settings.net_width,
+                                      bounding_box_m=settings.bounding_box_m, scaling_factor=settings.scaling_factor,
+                                      steps_u=settings.steps_u), env)
+    theta, shapes = get_actor_weights(model)
+    rng = np.random.default_rng([settings.seed, 1])
+    adam = Adam(settings.learning_rate, settings.weight_decay)
+    half = settings.population // 2
+    history_f, history_x = [], []
+    t0 = time.perf_counter()
+    for it in range(1, settings.iterations + 1):
+        eps = rng.standard_normal((half, theta.size))
+        candidates = np.concatenate([theta + settings.sigma * eps, theta - settings.sigma * eps, theta[None]])
+        runs = random_paths(np.random.default_rng([settings.seed, 2, it]), settings.paths_per_candidate, settings)
+        fitness, xte = population_fitness(candidates, shapes, runs, settings, config)
+        theta = adam.ascend(theta, es_gradient(eps, fitness[:half], fitness[half:-1], settings.sigma))
+        history_f.append(float(fitness[-1]))
+        history_x.append(float(xte[-1]))
+        if progress:
+            progress(it, float(fitness[-1]), float(xte[-1]))
+    wall = time.perf_counter() - t0
+    set_actor_weights(model, theta)
+    meta = {
+        "algorithm": "es",
+        "settings": asdict(settings),
+        "contract": settings.contract().to_dict(),
+        "gains": {k: float(v) for k, v in env.legs.sim.params.items()},
+        "wind": WindSpec.parse(settings.wind).to_dict(),
+        "command": command,
+        "seed": settings.seed,
+        "train_wall_s": wall,
+        "train_timesteps": None,
+        "fitness_history": history_f,
+    }
+    setattr(model, METADATA_ATTR, meta)
+    model.save(output)
+    return EvolveResult(output, wall, settings.iterations, history_f, history_x)

@@ -1,0 +1,93 @@
+"""`supervisor evolve`: ES over the actor's weights, every candidate flying the same random paths.
+
+Real parts: the batched simulator flies every candidate, the model is a real SB3 PPO file, the export check is
+the one `supervisor export` runs."""
+
+import numpy as np
+import pytest
+
+from supervisor.learning import cli
+from supervisor.learning.evolve import (
+    Adam,
+    EvolveSettings,
+    centred_ranks,
+    es_gradient,
+    evolve,
+    path_fitness,
+    population_fitness,
+    random_paths,
+)
+from supervisor.learning.fly import fly, pid_only
+from supervisor.policy import NumpyPolicy
+
+SHAPES = [(8, 12), (8, 8), (3, 8)]  # a small actor: 12 -> 8 -> 8 -> 3
+N_WEIGHTS = sum(o * i + o for o, i in SHAPES)
+
+
+def test_centred_ranks_and_the_es_gradient_climb_a_known_objective():
+    np.testing.assert_allclose(centred_ranks(np.array([3.0, -1.0, 10.0])), [0.0, -0.5, 0.5])
+    rng = np.random.default_rng(0)
+    target = rng.normal(size=20)
+    theta = np.zeros(20)
+    adam = Adam(learning_rate=0.05)
+    for _ in range(300):
+        eps = rng.standard_normal((10, 20))
+        f = lambda th: -np.sum((th - target) ** 2, axis=-1)  # noqa: E731
+        theta = adam.ascend(theta, es_gradient(eps, f(theta + 0.1 * eps), f(theta - 0.1 * eps), 0.1))
+    assert np.linalg.norm(theta - target) < 0.1 * np.linalg.norm(target)
+
+
+def test_settings_refuse_what_es_cannot_use():
+    with pytest.raises(ValueError, match="antithetic"):
+        EvolveSettings(population=5)
+    with pytest.raises(ValueError, match="sigma"):
+        EvolveSettings(sigma=0.0)
+    with pytest.raises(ValueError):
+        EvolveSettings(wind="lots")
+
+
+def test_random_paths_are_chained_legs_no_longer_than_the_box():
+    settings = EvolveSettings()
+    runs = random_paths(np.random.default_rng(3), 20, settings)
+    again = random_paths(np.random.default_rng(3), 20, settings)
+    for run, same in zip(runs, again, strict=True):
+        np.testing.assert_array_equal(run.position_ned_m, same.position_ned_m)
+        assert len(run.legs) == settings.legs_per_path + 1
+        for a, b in zip(run.legs, run.legs[1:], strict=False):
+            np.testing.assert_array_equal(a.target_ned_m, b.start_ned_m)
+        assert all(leg.length_m <= settings.bounding_box_m + 1e-9 for leg in run.legs[1:])
+        assert 0 <= run.force_n <= 7
+
+
+def test_every_candidate_flies_the_same_paths():
+    """Common random numbers: identical candidates score identically, and an actor whose weights are all zero
+    (action 0) scores exactly what PID-only scores on the same paths."""
+    settings = EvolveSettings(paths_per_candidate=3, seed=2)
+    config = settings.episode_config()
+    runs = random_paths(np.random.default_rng(5), 3, settings)
+    rng = np.random.default_rng(1)
+    some = rng.normal(0, 0.3, N_WEIGHTS)
+    candidates = np.stack([some, np.zeros(N_WEIGHTS), some])
+    fitness, xte = population_fitness(candidates, SHAPES, runs, settings, config)
+    assert fitness[0] == fitness[2] and xte[0] == xte[2]
+    pid = [path_fitness(r, settings) for r in fly(runs, pid_only, config, seed=settings.seed)]
+    assert fitness[1] == pytest.approx(np.mean(pid), abs=1e-12)
+    assert fitness[0] != fitness[1]
+
+
+def test_evolve_command_writes_a_policy_the_daemon_can_fly(tmp_path):
+    model, npz = tmp_path / "es.zip", tmp_path / "es.npz"
+    rc = cli.main(["evolve", "--iterations", "2", "--population", "4", "--paths", "3", "--seed", "4",
+                   "-o", str(model), "--export", str(npz), "--no-progress"])
+    assert rc == 0
+    policy = NumpyPolicy.load(npz)
+    assert policy.metadata.command.startswith("supervisor evolve --iterations 2")
+    assert policy.metadata.seed == 4 and policy.metadata.extra["settings"]["population"] == 4
+    assert policy.contract.scaling_factor == 0.12
+    # the same seed gives the same weights
+    again = evolve(EvolveSettings(iterations=2, population=4, paths_per_candidate=3, seed=4), tmp_path / "b.zip")
+    from supervisor.learning.export import export
+
+    twin, _ = export(again.model_path, tmp_path / "b.npz")
+    for w, v in zip(policy.weights, twin.weights, strict=True):
+        np.testing.assert_array_equal(w, v)
