@@ -3,6 +3,8 @@
 Real parts: the batched simulator flies every candidate, the model is a real SB3 PPO file, the export check is
 the one `supervisor export` runs."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -91,3 +93,29 @@ def test_evolve_command_writes_a_policy_the_daemon_can_fly(tmp_path):
     twin, _ = export(again.model_path, tmp_path / "b.npz")
     for w, v in zip(policy.weights, twin.weights, strict=True):
         np.testing.assert_array_equal(w, v)
+
+
+POLICIES = Path(__file__).resolve().parents[2] / "supervisor" / "policies"
+
+
+def test_every_shipped_policy_names_the_command_and_seed_that_made_it():
+    files = sorted(POLICIES.glob("*.npz"))
+    assert {f.stem for f in files} >= {"nominal", "wind_5n_90", "evolved"}
+    for f in files:
+        meta = NumpyPolicy.load(f).metadata
+        assert meta.command.startswith(("supervisor train ", "supervisor evolve ")), (f.name, meta.command)
+        assert f"--seed {meta.seed}" in meta.command, f.name
+
+
+def test_shipped_evolved_policy_beats_pid_only_off_the_axes():
+    """The square turned by 30 deg in 5 N (paths `evolve` never flew): every waypoint, less cross-track error."""
+    from supervisor.learning.evaluate import build_conditions, controller_from_policy, evaluate, pid_controller
+
+    evolved = controller_from_policy(POLICIES / "evolved.npz")
+    conds = [c for c in build_conditions(["rotated"], 20.0, seed=0, rotated_starts=2)
+             if c.force_n > 0 and c.heading_deg in (0, 90, 180)]
+    ev = evaluate([pid_controller(evolved.contract, evolved.params), evolved], conds, seed=0)
+    runs = {n: [r for i in range(len(conds)) for r in ev.results[(i, n)]] for n in ev.controllers}
+    assert all(r.completed for r in runs["evolved"])
+    xte = {n: np.mean([r.mean_xte_m for r in rs]) for n, rs in runs.items()}
+    assert xte["evolved"] < 0.85 * xte["pid"], xte
