@@ -72,15 +72,21 @@ def _add_ppo_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--params-file", help="autopilot parameters from an ArduPilot .parm file")
 
 
-def _settings(args: argparse.Namespace, timesteps: int) -> object:
-    from supervisor.learning.train import TrainSettings
-
-    params = {}
+def _autopilot_params(args: argparse.Namespace) -> dict[str, float]:
+    """--params-file, then the --param overrides on top."""
+    params: dict[str, float] = {}
     if args.params_file:
         from sim_bridge.params import read_parm
 
         params.update(read_parm(args.params_file))
     params.update(_gains(args.param))
+    return params
+
+
+def _settings(args: argparse.Namespace, timesteps: int) -> object:
+    from supervisor.learning.train import TrainSettings
+
+    params = _autopilot_params(args)
     return TrainSettings(wind=args.wind, gusts_rms_n=args.gusts, timesteps=timesteps, seed=args.seed,
                          n_envs=args.n_envs, rollout_steps=args.n_steps, batch_size=args.batch_size,
                          learning_rate=args.learning_rate, n_epochs=args.epochs, gamma=args.gamma,
@@ -115,12 +121,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
 def _cmd_evolve(args: argparse.Namespace) -> int:
     from supervisor.learning.evolve import EvolveSettings, evolve
 
-    params = {}
-    if args.params_file:
-        from sim_bridge.params import read_parm
-
-        params.update(read_parm(args.params_file))
-    params.update(_gains(args.param))
+    params = _autopilot_params(args)
     settings = EvolveSettings(iterations=args.iterations, population=args.population, sigma=args.sigma,
                               learning_rate=args.learning_rate, paths_per_candidate=args.paths, seed=args.seed,
                               wind=args.wind, bounding_box_m=args.box, scaling_factor=args.scaling_factor,

@@ -119,3 +119,16 @@ def test_shipped_evolved_policy_beats_pid_only_off_the_axes():
     assert all(r.completed for r in runs["evolved"])
     xte = {n: np.mean([r.mean_xte_m for r in rs]) for n, rs in runs.items()}
     assert xte["evolved"] < 0.85 * xte["pid"], xte
+
+
+def test_evolve_flies_the_autopilot_gains_it_is_given(tmp_path):
+    parm = tmp_path / "gains.parm"
+    parm.write_text("PSC_VELXY_P 2.5\nPSC_POSXY_P 1.0\n")
+    rc = cli.main(["evolve", "--iterations", "1", "--population", "2", "--paths", "1", "--params-file", str(parm),
+                   "--param", "PSC_POSXY_P=1.5", "-o", str(tmp_path / "g.zip"), "--export", str(tmp_path / "g.npz"),
+                   "--no-progress"])
+    assert rc == 0
+    gains = NumpyPolicy.load(tmp_path / "g.npz").metadata.gains
+    assert gains["PSC_VELXY_P"] == 2.5 and gains["PSC_POSXY_P"] == 1.5  # --param overrides the file
+    with pytest.raises(SystemExit, match="NAME=VALUE"):
+        cli.main(["evolve", "--param", "PSC_POSXY_P", "-o", str(tmp_path / "h.zip")])
