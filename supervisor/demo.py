@@ -1,6 +1,6 @@
 """`make demo` / `python -m supervisor.demo`: the whole product on one machine, over loopback.
 
-For each run (the shipped wind policy, then the PID-only baseline with ``--no-policy``): start `sim-bridge`
+For each run (the shipped `evolved` policy, then the PID-only baseline with ``--no-policy``): start `sim-bridge`
 with 5 N wind from the east at a speed-up, start `supervisor run`, upload the square mission with
 `mission upload`, start the flight with `supervisor fly`, wait for it to finish, print a summary and write
 the flight plot. Real processes and real sockets, exactly as an operator would run them.
@@ -23,7 +23,7 @@ from typing import Any
 
 REPO = Path(__file__).resolve().parent.parent
 SQUARE = REPO / "mission" / "examples" / "square.yaml"
-POLICY = Path(__file__).resolve().parent / "policies" / "wind_5n_90.npz"
+POLICY = Path(__file__).resolve().parent / "policies" / "evolved.npz"
 LOOPBACK = "127.0.0.1"
 
 
@@ -98,8 +98,16 @@ def fly_once(label: str, policy: Path | None, out_dir: Path, speedup: float, win
     daemon = None
     try:
         sim.wait_line("sim-bridge ready", 180)  # a fresh checkout compiles the simulator kernels first
+        policy_cfg: dict[str, Any] = {"path": str(policy) if policy else None}
+        if policy:
+            # fly the policy with the contract it was trained with (the daemon refuses any other)
+            from supervisor.policy import NumpyPolicy
+
+            contract = NumpyPolicy.load(policy).contract
+            policy_cfg.update(bounding_box_m=contract.bounding_box_m, scaling_factor=contract.scaling_factor,
+                              steps_u=contract.steps_u)
         config = {"link": {"url": f"udpout:{LOOPBACK}:{udp_port}"},
-                  "policy": {"path": str(policy) if policy else None},
+                  "policy": policy_cfg,
                   "flight": {"takeoff": True, "end_action": "loiter"},
                   "control": {"socket": str(work / "control.sock")},
                   "log": {"flight_dir": str(work / "flights"), "level": "warning"}}
@@ -170,7 +178,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--output", default="demo-output", help="directory for plots and logs (default %(default)s)")
     parser.add_argument("--speedup", type=float, default=10.0, help="simulator speed-up (default %(default)s)")
     parser.add_argument("--wind", default="5@90", help="wind FORCE_N@FROM_HEADING_DEG (default %(default)s)")
-    parser.add_argument("--policy", default=str(POLICY), help="policy file (default the shipped wind_5n_90.npz)")
+    parser.add_argument("--policy", default=str(POLICY),
+                        help="policy file, flown with the contract it holds (default the shipped evolved.npz)")
     args = parser.parse_args(argv)
     out = Path(args.output)
     started = time.monotonic()
