@@ -31,7 +31,7 @@ from supervisor.learning.batch import EpisodeConfig
 from supervisor.learning.fly import LegSpec, RunResult, RunSpec, fly
 from supervisor.learning.reward import RewardConfig
 from supervisor.learning.wind import WindSpec
-from supervisor.policy import Contract
+from supervisor.policy import ACTION_SIZE, Contract, NumpyPolicy, PolicyMetadata
 
 PATH_ALTITUDE_NED_M = -30.0  # paths fly this high: clear of the ground with the corridor's margin
 
@@ -132,26 +132,25 @@ def path_fitness(result: RunResult, settings: EvolveSettings) -> float:
 
 
 class ActorPopulation:
-    """K copies of the actor MLP with different weights, evaluated in numpy: fly() gives it the vehicle indices
-    (needs_index), and vehicle i belongs to candidate i // runs_per_candidate."""
+    """K copies of the actor MLP with different weights, each the daemon's own numpy inference (NumpyPolicy):
+    fly() gives it the vehicle indices (needs_index), and vehicle i belongs to candidate i // runs_per_candidate."""
 
     needs_index = True
 
-    def __init__(self, flat_weights: np.ndarray, shapes: list[tuple[int, int]], runs_per_candidate: int) -> None:
-        self.layers = unpack(np.atleast_2d(flat_weights), shapes)
+    def __init__(self, flat_weights: np.ndarray, shapes: list[tuple[int, int]], runs_per_candidate: int,
+                 contract: Contract) -> None:
+        layers = unpack(np.atleast_2d(flat_weights), shapes)
+        metadata = PolicyMetadata(contract=contract)
+        self.policies = [NumpyPolicy([w[k] for w, _ in layers], [b[k] for _, b in layers], "tanh", metadata)
+                         for k in range(len(layers[0][0]))]
         self.runs_per_candidate = runs_per_candidate
 
     def __call__(self, observation: np.ndarray, index: np.ndarray) -> np.ndarray:
         candidate = index // self.runs_per_candidate
-        out = np.empty((len(index), self.layers[-1][0].shape[1]))
+        out = np.empty((len(index), ACTION_SIZE))
         for k in np.unique(candidate):
             rows = candidate == k
-            x = np.asarray(observation[rows], np.float64)
-            for j, (w, b) in enumerate(self.layers):
-                x = x @ w[k].T + b[k]
-                if j < len(self.layers) - 1:
-                    x = np.tanh(x)
-            out[rows] = np.clip(x, -1.0, 1.0)
+            out[rows] = self.policies[k].act(observation[rows])
         return out
 
 
@@ -172,7 +171,8 @@ def population_fitness(candidates: np.ndarray, shapes: list[tuple[int, int]], ru
                        settings: EvolveSettings, config: EpisodeConfig) -> tuple[np.ndarray, np.ndarray]:
     """Every candidate flies every run (one batch); returns (mean fitness, mean XTE) per candidate."""
     k = candidates.shape[0]
-    results = fly(list(runs) * k, ActorPopulation(candidates, shapes, len(runs)), config, seed=settings.seed)
+    population = ActorPopulation(candidates, shapes, len(runs), config.contract)
+    results = fly(list(runs) * k, population, config, seed=settings.seed)
     fitness = np.array([path_fitness(r, settings) for r in results]).reshape(k, len(runs))
     xte = np.array([r.mean_xte_m for r in results]).reshape(k, len(runs))
     return fitness.mean(axis=1), xte.mean(axis=1)
