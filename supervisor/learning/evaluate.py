@@ -134,12 +134,16 @@ def build_conditions(scenarios: Sequence[str], box_m: float, seed: int, wind: tu
                                single_leg_runs(single_n, box_m, wind[0], wind[1], rng), *wind))
     if "square" in scenarios or "sweep" in scenarios or "rotated" in scenarios:
         square = mission_path_ned_m(EXAMPLES_DIR / "square.yaml")
-    if "square" in scenarios:
-        rng = stream("square")
-        conds.append(Condition("square", "no wind", path_runs(square, box_m, [(0.0, 0.0)], square_starts, rng, "sq")))
+    for name, turn_deg, starts, tag in (("square", 0.0, square_starts, "sq"),
+                                        ("rotated", ROTATED_SQUARE_DEG, rotated_starts, "rot")):
+        if name not in scenarios:
+            continue
+        rng = stream(name)
+        path = rotated_about_first(square, math.radians(turn_deg))
+        conds.append(Condition(name, "no wind", path_runs(path, box_m, [(0.0, 0.0)], starts, rng, tag)))
         for h in SQUARE_HEADINGS_DEG:
-            conds.append(Condition("square", f"5 N from {h} deg",
-                                   path_runs(square, box_m, [(5.0, h)], square_starts, rng, "sq"), 5.0, h))
+            conds.append(Condition(name, f"5 N from {h} deg", path_runs(path, box_m, [(5.0, h)], starts, rng, tag),
+                                   5.0, h))
     if "sweep" in scenarios:
         rng = stream("sweep")
         for h in SWEEP_HEADINGS_DEG:
@@ -158,14 +162,6 @@ def build_conditions(scenarios: Sequence[str], box_m: float, seed: int, wind: tu
             conds.append(Condition("langley", label,
                                    path_runs(path, box_m, [(force, heading)], 1, rng, "langley", changes, 0.5),
                                    5.0 if changes else force, heading))
-    if "rotated" in scenarios:
-        rng = stream("rotated")
-        turned = rotated_about_first(square, math.radians(ROTATED_SQUARE_DEG))
-        calm = path_runs(turned, box_m, [(0.0, 0.0)], rotated_starts, rng, "rot")
-        conds.append(Condition("rotated", "no wind", calm))
-        for h in SQUARE_HEADINGS_DEG:
-            conds.append(Condition("rotated", f"5 N from {h} deg",
-                                   path_runs(turned, box_m, [(5.0, h)], rotated_starts, rng, "rot"), 5.0, h))
     return conds
 
 
