@@ -167,6 +167,10 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         else:
             base = ev.pid_controller(Contract(), {})
         controllers.insert(0, base)
+        for k, speed in enumerate(args.slow_baseline or [], start=1):
+            controllers.insert(k, ev.pid_controller(base.contract, base.params, speed))
+    elif args.slow_baseline:
+        raise SystemExit("supervisor evaluate: --slow-baseline needs --baseline pid")
     for name in args.reference or []:
         box = controllers[0].contract.bounding_box_m if controllers else Contract().bounding_box_m
         params = controllers[0].params if controllers else {}
@@ -289,6 +293,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--policy", action="append", metavar="NPZ", help="policy file, repeatable")
     p.add_argument("--baseline", choices=["pid", "none"], default="pid",
                    help="PID-only baseline (action 0, same gains) (default %(default)s)")
+    p.add_argument("--slow-baseline", action="append", type=float, metavar="M/S",
+                   help="also fly PID-only with WPNAV_SPEED lowered to this speed (repeatable): what flying slower "
+                   "alone buys, beside a policy that trades time for cross-track error")
     p.add_argument("--reference", action="append", choices=REFERENCES,
                    help="also fly a hand-written reference supervisor (supervisor/learning/reference.py): carrot "
                    "(sees only the policy's observation) or line (also knows the leg's line); repeatable")

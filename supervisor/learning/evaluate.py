@@ -41,6 +41,13 @@ ROTATED_SQUARE_DEG = 30.0
 SWEEP_HEADINGS_DEG = (0, 90, 180, 270)
 SWEEP_FORCES_N = (0.0, 2.0, 4.0, 5.0, 6.0, 8.0, 10.0)
 REFERENCE_PREFIX = "ref-"
+SLOW_PID_PREFIX = "pid@"  # PID-only flown at a lower WPNAV_SPEED: what slowing down alone buys
+CAPTURE_TRANSIENT_M = 1.0  # fly()'s capture transient: the first metre of every leg after a waypoint
+
+
+def is_baseline(name: str) -> bool:
+    """PID-only, a slowed PID-only or a hand-written reference: compared with, not judged by the goal."""
+    return name == "pid" or name.startswith((SLOW_PID_PREFIX, REFERENCE_PREFIX))
 
 
 @dataclass
@@ -191,6 +198,12 @@ def evaluate(controllers: Sequence[NamedController], conditions: Sequence[Condit
     if len(set(names)) != len(names):
         raise ValueError(f"controller names must differ (got {', '.join(names)})")
     reward = RewardConfig(bounding_box_m=box_m)
+    # one yardstick for every controller's time: the kinematic minimum at the first controller's speed and
+    # acceleration limits (a slowed baseline is slower against it, not "as fast" against its own)
+    from sim_bridge.params import default_params
+
+    limits = {**default_params(), **controllers[0].params}
+    v_max, a_max = limits["WPNAV_SPEED"] / 100.0, limits["WPNAV_ACCEL"] / 100.0
     t0 = time.perf_counter()
     results: dict[tuple[int, str], list[RunResult]] = {}
     by_scenario: dict[str, list[int]] = {}
@@ -201,7 +214,8 @@ def evaluate(controllers: Sequence[NamedController], conditions: Sequence[Condit
         for ctl in controllers:
             cfg = EpisodeConfig(contract=ctl.contract, reward=reward, params=dict(ctl.params))
             t1 = time.perf_counter()
-            flown = fly(runs, ctl.act, cfg, seed=seed)
+            flown = fly(runs, ctl.act, cfg, seed=seed, v_max_mps=v_max, a_max_mpss=a_max,
+                        capture_transient_m=CAPTURE_TRANSIENT_M)
             if progress:
                 progress(f"{scenario:8s} {ctl.name:14s} {len(runs):4d} runs in {time.perf_counter() - t1:6.1f} s")
             k = 0
@@ -226,6 +240,8 @@ class Summary:
     xte_max_m: float
     time_ratio: float
     failures: int
+    capture_xte_m: float  # the part of xte_mean_m accumulated in capture transients
+    capture_time_fraction: float
 
 
 def summarise(runs: Sequence[RunResult]) -> Summary:
@@ -237,7 +253,9 @@ def summarise(runs: Sequence[RunResult]) -> Summary:
         xte_mean_m=float(np.mean([r.mean_xte_m for r in runs])), xte_max_m=float(np.max([r.max_xte_m for r in runs])),
         time_ratio=float(np.mean([r.time_ratio for r in runs if r.completed])) if any(r.completed for r in runs)
         else float("nan"),
-        failures=sum(bool(r.failure) for r in runs))
+        failures=sum(bool(r.failure) for r in runs),
+        capture_xte_m=float(np.mean([r.capture_xte_m for r in runs])),
+        capture_time_fraction=float(np.mean([r.capture_time_fraction for r in runs])))
 
 
 def pooled(ev: Evaluation, scenario: str, controller: str, pred: Callable[[Condition], bool] = lambda c: True
@@ -269,7 +287,10 @@ def markdown_report(ev: Evaluation, command: str, figures: dict[str, str]) -> st
     lines += [f"Controllers: {listed}."
               + (" `ref-*` are hand-written reference supervisors (supervisor/learning/reference.py), not learned "
                  "policies: `ref-carrot` sees only the policy's observation, `ref-line` also knows the leg's line."
-                 if any(n.startswith(REFERENCE_PREFIX) for n in ev.controllers) else ""), ""]
+                 if any(n.startswith(REFERENCE_PREFIX) for n in ev.controllers) else "")
+              + (f" `{SLOW_PID_PREFIX}V` is PID-only flown with WPNAV_SPEED lowered to V m/s (its time is against "
+                 "the same kinematic minimum as everyone's): what flying slower buys without a supervisor."
+                 if any(n.startswith(SLOW_PID_PREFIX) for n in ev.controllers) else ""), ""]
     lines += headline(ev)
     titles = {"single": "Single legs (the training task)", "square": "Square path, 5 N from 8 headings",
               "sweep": "Square path, wind magnitude sweep", "langley": "NASA Langley path",
@@ -288,11 +309,30 @@ def markdown_report(ev: Evaluation, command: str, figures: dict[str, str]) -> st
                 lines.append(_row(name, "**all 8 headings**",
                                   summarise(pooled(ev, scenario, name, lambda c: c.force_n > 0))))
         lines.append("")
+        if scenario in ("square", "rotated"):
+            lines += capture_table(ev, scenario)
     if figures:
         lines += ["## Figures", ""]
         for caption, rel in figures.items():
             lines += [f"**{caption}**", "", f"![{caption}]({rel})", ""]
     return "\n".join(lines) + "\n"
+
+
+def capture_table(ev: Evaluation, scenario: str) -> list[str]:
+    """Where the mean XTE of a path in wind comes from: the capture transients (the first metre of every leg
+    after a waypoint, where the vehicle starts up to the capture radius off the new line) and the rest."""
+    wind = pooled(ev, scenario, "pid", lambda c: c.force_n > 0) if "pid" in ev.controllers else []
+    half = 0.5 * summarise(wind).xte_mean_m if wind else float("nan")
+    lines = [f"Where the error is (all 8 headings): the mean XTE split into the capture transients (the first "
+             f"{CAPTURE_TRANSIENT_M:g} m of every leg after a waypoint) and the rest of the flight. The goal line, "
+             f"half of PID-only's mean, is {half:.3f} m.", "",
+             "| controller | mean XTE (m) | of it in capture transients (m) | elsewhere (m) "
+             "| flight time in capture transients | time / kinematic min |", "|---|---|---|---|---|---|"]
+    for name in ev.controllers:
+        s = summarise(pooled(ev, scenario, name, lambda c: c.force_n > 0))
+        lines.append(f"| {name} | {s.xte_mean_m:.3f} | {s.capture_xte_m:.3f} | {s.xte_mean_m - s.capture_xte_m:.3f} "
+                     f"| {100 * s.capture_time_fraction:.0f} % | {s.time_ratio:.2f} |")
+    return lines + [""]
 
 
 def headline(ev: Evaluation) -> list[str]:
@@ -321,8 +361,8 @@ def headline(ev: Evaluation) -> list[str]:
                        f"{100 * rw.completed:.0f} % of runs (PID-only {100 * sw.completed:.0f} %); reward "
                        f"{rw.reward_mean:.1f} vs {sw.reward_mean:.1f}, time {rw.time_ratio:.2f} vs "
                        f"{sw.time_ratio:.2f} of the kinematic minimum. "
-                       + (f"Hand-written reference ({'below' if ok else 'above'} the goal line)."
-                          if name.startswith(REFERENCE_PREFIX) else f"Goal {'MET' if ok else 'NOT met'}."))
+                       + (f"{_baseline_kind(name)} ({'below' if ok else 'above'} the goal line)."
+                          if is_baseline(name) else f"Goal {'MET' if ok else 'NOT met'}."))
             if sc is not None:
                 rc = summarise(pooled(ev, scenario, name, calm_pred))
                 rel = (rc.reward_mean - sc.reward_mean) / abs(sc.reward_mean) if sc.reward_mean else float("nan")
@@ -413,20 +453,22 @@ def write_figures(ev: Evaluation, out_dir: str | Path, rel_prefix: str = "figure
     sweep = [(i, c) for i, c in enumerate(ev.conditions) if c.scenario == "sweep"]
     if sweep:
         fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
-        for h, style in zip(SWEEP_HEADINGS_DEG, ("-", "--", ":", "-."), strict=True):
-            pts = sorted((c.force_n, i) for i, c in sweep if c.heading_deg == h)
-            forces = [f for f, _ in pts]
+        forces = sorted({c.force_n for _, c in sweep})
+        # one line per controller, the mean over the wind headings, shaded between the best and worst heading
+        for ax, metric in ((axes[0], lambda r: r.total_reward), (axes[1], lambda r: r.mean_xte_m)):
             for name in ev.controllers:
-                axes[0].plot(forces, [np.mean([r.total_reward for r in ev.results[(i, name)]]) for _, i in pts],
-                             style, color=colours[name], label=f"{name} {h} deg")
-                axes[1].plot(forces, [np.mean([r.mean_xte_m for r in ev.results[(i, name)]]) for _, i in pts],
-                             style, color=colours[name], label=f"{name} {h} deg")
+                per = np.array([[np.mean([metric(r) for r in ev.results[(i, name)]])
+                                 for f in forces for i, c in sweep if c.heading_deg == h and c.force_n == f]
+                                for h in SWEEP_HEADINGS_DEG])  # (headings, forces)
+                ax.plot(forces, per.mean(axis=0), "o-", ms=3, color=colours[name], label=name)
+                ax.fill_between(forces, per.min(axis=0), per.max(axis=0), color=colours[name], alpha=0.12)
         axes[0].set_xlabel("wind force (N)")
         axes[0].set_ylabel("mean total reward (square)")
         axes[1].set_xlabel("wind force (N)")
         axes[1].set_ylabel("mean cross-track error (m)")
-        axes[1].legend(fontsize=7, ncol=2)
-        save(fig, "degradation.png", "Degradation with wind magnitude (square, 4 headings)")
+        axes[1].legend(fontsize=7)
+        save(fig, "degradation.png", "Degradation with wind magnitude (square; mean over the winds from "
+                                      "0/90/180/270 deg, shaded from the best to the worst heading)")
     single = [(i, c) for i, c in enumerate(ev.conditions) if c.scenario == "single"]
     if single:
         fig, axes = plt.subplots(1, len(single), figsize=(5.5 * len(single), 4))
@@ -443,8 +485,22 @@ def write_figures(ev: Evaluation, out_dir: str | Path, rel_prefix: str = "figure
     return figs
 
 
-def pid_controller(contract: Contract, params: dict[str, float]) -> NamedController:
-    return NamedController("pid", pid_only, contract, dict(params))
+def _baseline_kind(name: str) -> str:
+    return "Hand-written reference" if name.startswith(REFERENCE_PREFIX) else "Slowed PID-only baseline"
+
+
+def pid_controller(contract: Contract, params: dict[str, float], speed_mps: float | None = None) -> NamedController:
+    """PID-only (action 0) on the given gains; with ``speed_mps``, flown with WPNAV_SPEED lowered to it and named
+    ``pid@SPEED``."""
+    if speed_mps is None:
+        return NamedController("pid", pid_only, contract, dict(params))
+    if not (math.isfinite(speed_mps) and speed_mps > 0):
+        raise ValueError(f"slowed baseline speed {speed_mps!r} m/s (expected > 0)")
+    from sim_bridge.params import validate
+
+    slowed = {**params, "WPNAV_SPEED": 100.0 * speed_mps}
+    validate({"WPNAV_SPEED": slowed["WPNAV_SPEED"]})  # raises with ArduPilot's range on a speed out of it
+    return NamedController(f"{SLOW_PID_PREFIX}{speed_mps:g}", pid_only, contract, slowed)
 
 
 def reference_named(name: str, box_m: float, params: dict[str, float],

@@ -71,6 +71,8 @@ class RunResult:
     failure: str  # "" or the outcome that ended the run early ("tipped", "out_of_bounds")
     mean_xte_m: float
     max_xte_m: float
+    capture_xte_m: float  # the part of mean_xte_m accumulated in capture transients (fly()'s capture_transient_m)
+    capture_time_fraction: float  # the share of the flight time spent in them
     time_s: float
     kinematic_min_s: float
     track_ned_m: np.ndarray  # (k, 3) positions, decimated
@@ -83,7 +85,8 @@ class RunResult:
 
 def fly(runs: Sequence[RunSpec], controller: Controller, config: EpisodeConfig, *, seed: int = 0,
         v_max_mps: float | None = None, a_max_mpss: float | None = None, track_every: int = 10,
-        max_time_s: float | None = None, settle_s: float = 8.0) -> list[RunResult]:
+        max_time_s: float | None = None, settle_s: float = 8.0,
+        capture_transient_m: float = 1.0) -> list[RunResult]:
     """Fly every run at once on one BatchSim; returns one result per run (same order).
 
     :param runs: the flights
@@ -100,6 +103,11 @@ def fly(runs: Sequence[RunSpec], controller: Controller, config: EpisodeConfig, 
     :param settle_s: before the run, every vehicle hovers this long at its start in its initial wind, then is
         put back to its start state with the autopilot state kept: the integrators have trimmed out the wind,
         as for a real vehicle that took off and hovered before its mission (0: start from a zeroed autopilot)
+    :param capture_transient_m: a leg that begins at a waypoint the vehicle has just flown to (every leg but a
+        run's first) is in its capture transient until the vehicle has first come this far along it; the
+        cross-track error sampled there is also reported apart (``capture_xte_m``). The vehicle switches legs
+        on entering the capture radius, i.e. up to that radius off the new leg's line on a 90 deg turn, and no
+        supervisor that sees only the current leg can start the turn earlier.
     """
     n = len(runs)
     batch = LegBatch(n, config, seed=seed)
@@ -130,6 +138,9 @@ def fly(runs: Sequence[RunSpec], controller: Controller, config: EpisodeConfig, 
     xte_sum = np.zeros(n)
     xte_max = np.zeros(n)
     xte_count = np.zeros(n)
+    capture_sum = np.zeros(n)
+    capture_count = np.zeros(n)
+    in_capture = np.zeros(n, dtype=bool)  # the current leg began at a waypoint and its transient is not over
     flight_time = np.zeros(n)
     failure = [""] * n
     leg_rewards: list[list[float]] = [[] for _ in range(n)]
@@ -173,6 +184,10 @@ def fly(runs: Sequence[RunSpec], controller: Controller, config: EpisodeConfig, 
         xte_sum[was_running] += xte
         xte_count[was_running] += 1
         xte_max[was_running] = np.maximum(xte_max[was_running], xte)
+        along = np.sum((pos[was_running] - batch.start_ned_m[was_running]) * batch.u_hat[was_running], axis=-1)
+        in_capture[was_running] &= along < capture_transient_m  # over once the vehicle got that far along
+        capture_sum[was_running] += np.where(in_capture[was_running], xte, 0.0)
+        capture_count[was_running] += in_capture[was_running]
         if step % track_every == 0:
             for i in np.flatnonzero(active):
                 tracks[i].append(pos[i].copy())
@@ -193,6 +208,7 @@ def fly(runs: Sequence[RunSpec], controller: Controller, config: EpisodeConfig, 
                     leg_k[i] += 1
                     nxt = runs[i].legs[leg_k[i]]
                     batch.begin(i, nxt.start_ned_m, nxt.target_ned_m)
+                    in_capture[i] = True
                 else:
                     active[i] = False
         if sim.time_s - t0 > limit:
@@ -205,6 +221,8 @@ def fly(runs: Sequence[RunSpec], controller: Controller, config: EpisodeConfig, 
             label=r.label, total_reward=float(total[i]), legs_reached=int(legs_reached[i]), n_legs=int(n_legs[i]),
             waypoints_reached=int(wps_reached[i]), n_waypoints=n_wp, completed=bool(legs_reached[i] == n_legs[i]),
             failure=failure[i], mean_xte_m=float(xte_sum[i] / max(xte_count[i], 1)), max_xte_m=float(xte_max[i]),
+            capture_xte_m=float(capture_sum[i] / max(xte_count[i], 1)),
+            capture_time_fraction=float(capture_count[i] / max(xte_count[i], 1)),
             time_s=float(flight_time[i]), kinematic_min_s=kin,
             track_ned_m=np.array(tracks[i]) if tracks[i] else np.zeros((0, 3)), leg_rewards=leg_rewards[i]))
     return results

@@ -1,0 +1,82 @@
+"""evaluate's yardsticks beside PID-only: the slowed PID-only baseline (what flying slower alone buys) and the
+split of the mean cross-track error into capture transients and the rest of the flight."""
+
+import numpy as np
+import pytest
+
+from supervisor.learning import cli
+from supervisor.learning.batch import EpisodeConfig
+from supervisor.learning.evaluate import (
+    EXAMPLES_DIR,
+    Condition,
+    build_conditions,
+    evaluate,
+    headline,
+    markdown_report,
+    mission_path_ned_m,
+    path_runs,
+    pid_controller,
+)
+from supervisor.learning.fly import fly, pid_only
+from supervisor.learning.reward import RewardConfig
+from supervisor.policy import Contract
+
+
+def _square_runs(n: int = 2, seed: int = 3):
+    square = mission_path_ned_m(EXAMPLES_DIR / "square.yaml")
+    return path_runs(square, 20.0, [(5.0, 90.0)], n, np.random.default_rng(seed), "sq")
+
+
+def test_capture_transient_is_a_part_of_the_mean_error_after_each_waypoint():
+    cfg = EpisodeConfig(contract=Contract(), reward=RewardConfig(bounding_box_m=20.0))
+    runs = _square_runs()
+    by_length = {m: fly(runs, pid_only, cfg, seed=0, capture_transient_m=m) for m in (0.0, 1.0, 3.0, 1e9)}
+    for r0, r1, r3, rall in zip(*by_length.values(), strict=True):
+        # the flight itself does not depend on how it is accounted
+        assert r0.mean_xte_m == r1.mean_xte_m == r3.mean_xte_m == rall.mean_xte_m
+        # the transient lasts until the vehicle first gets that far along the new leg (0 m: while it is
+        # still behind the waypoint it captured)
+        assert 0.0 <= r0.capture_xte_m < r1.capture_xte_m < r3.capture_xte_m < rall.capture_xte_m < r1.mean_xte_m
+        assert 0.0 <= r0.capture_time_fraction < r1.capture_time_fraction < r3.capture_time_fraction
+        assert r3.capture_time_fraction < rall.capture_time_fraction < 1.0
+        # (rall < 1: the first leg, from the random start, never counts: it does not begin at a waypoint)
+    # a single leg has no waypoint before it
+    single = build_conditions(["single"], 20.0, seed=0, single_n=3)[1].runs
+    assert all(r.capture_xte_m == 0.0 for r in fly(single, pid_only, cfg, seed=0))
+
+
+def test_slowed_baseline_flies_slower_against_the_same_kinematic_minimum():
+    conds = [Condition("square", "5 N from 90 deg", _square_runs(), 5.0, 90.0)]
+    base = pid_controller(Contract(), {})
+    slow = pid_controller(base.contract, base.params, 2.0)
+    assert slow.name == "pid@2" and slow.params["WPNAV_SPEED"] == 200.0 and "WPNAV_SPEED" not in base.params
+    ev = evaluate([base, slow], conds, seed=0)
+    fast_runs, slow_runs = ev.results[(0, "pid")], ev.results[(0, "pid@2")]
+    for f, s in zip(fast_runs, slow_runs, strict=True):
+        assert s.kinematic_min_s == f.kinematic_min_s  # one yardstick: the first controller's limits
+        assert s.completed and s.time_s > 1.15 * f.time_s
+    assert np.mean([r.mean_xte_m for r in slow_runs]) < np.mean([r.mean_xte_m for r in fast_runs])
+    verdict = "\n".join(headline(ev))
+    assert "`pid@2`**" in verdict and "Slowed PID-only baseline" in verdict and "Goal" not in verdict
+    report = markdown_report(ev, "test", {})
+    assert "Where the error is" in report and "| pid@2 |" in report
+
+
+@pytest.mark.parametrize("speed", [0.0, -1.0, float("nan"), 0.05, 100.0])
+def test_slowed_baseline_refuses_impossible_speeds(speed):
+    with pytest.raises(ValueError, match="speed|WPNAV_SPEED"):
+        pid_controller(Contract(), {}, speed)
+
+
+def test_evaluate_command_adds_slowed_baselines(tmp_path, capsys):
+    out = tmp_path / "r.md"
+    rc = cli.main(["evaluate", "--slow-baseline", "2.5", "--reference", "carrot", "--scenario", "single",
+                   "--single-legs", "2", "--no-figures", "-o", str(out)])
+    assert rc == 0
+    text = out.read_text()
+    assert "| no wind | pid@2.5 |" in text and "`pid@V` is PID-only flown with WPNAV_SPEED lowered" in text
+    assert cli.main(["evaluate", "--slow-baseline", "0.01", "--scenario", "single", "-o", str(out)]) == 1
+    assert "WPNAV_SPEED" in capsys.readouterr().err
+    with pytest.raises(SystemExit, match="needs --baseline pid"):
+        cli.main(["evaluate", "--baseline", "none", "--slow-baseline", "2", "--reference", "carrot",
+                  "--scenario", "single", "-o", str(out)])
