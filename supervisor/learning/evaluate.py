@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from sim_bridge.params import default_params, validate
 from supervisor.learning.batch import TRAINING_TARGET_NED_M, EpisodeConfig
 from supervisor.learning.fly import Controller, LegSpec, RunResult, RunSpec, WindChange, fly, pid_only
 from supervisor.learning.reward import RewardConfig
@@ -200,8 +201,6 @@ def evaluate(controllers: Sequence[NamedController], conditions: Sequence[Condit
     reward = RewardConfig(bounding_box_m=box_m)
     # one yardstick for every controller's time: the kinematic minimum at the first controller's speed and
     # acceleration limits (a slowed baseline is slower against it, not "as fast" against its own)
-    from sim_bridge.params import default_params
-
     limits = {**default_params(), **controllers[0].params}
     v_max, a_max = limits["WPNAV_SPEED"] / 100.0, limits["WPNAV_ACCEL"] / 100.0
     t0 = time.perf_counter()
@@ -496,8 +495,6 @@ def pid_controller(contract: Contract, params: dict[str, float], speed_mps: floa
         return NamedController("pid", pid_only, contract, dict(params))
     if not (math.isfinite(speed_mps) and speed_mps > 0):
         raise ValueError(f"slowed baseline speed {speed_mps!r} m/s (expected > 0)")
-    from sim_bridge.params import validate
-
     slowed = {**params, "WPNAV_SPEED": 100.0 * speed_mps}
     validate({"WPNAV_SPEED": slowed["WPNAV_SPEED"]})  # raises with ArduPilot's range on a speed out of it
     return NamedController(f"{SLOW_PID_PREFIX}{speed_mps:g}", pid_only, contract, slowed)
