@@ -67,6 +67,11 @@ def _add_ppo_args(p: argparse.ArgumentParser) -> None:
                    "(1 = the paper's) " + from_defaults)
     p.add_argument("--xte-weight", type=float, default=0.0, help="not in the paper: penalty per metre of "
                    "distance from the leg's line per second flown (0 = off) " + from_defaults)
+    _add_autopilot_args(p)
+
+
+def _add_autopilot_args(p: argparse.ArgumentParser) -> None:
+    """--param / --params-file (read back by _autopilot_params)."""
     p.add_argument("--param", action="append", metavar="NAME=VALUE",
                    help="autopilot parameter override (ArduPilot name and units), repeatable")
     p.add_argument("--params-file", help="autopilot parameters from an ArduPilot .parm file")
@@ -96,6 +101,15 @@ def _settings(args: argparse.Namespace, timesteps: int) -> object:
                          start=args.start, cross_weight=args.cross_weight, xte_weight=args.xte_weight)
 
 
+def _export_if_asked(model_path: object, npz: str | None) -> None:
+    """--export NPZ of train and evolve: check and write the numpy policy beside the model."""
+    if npz:
+        from supervisor.learning.export import export
+
+        _, err = export(model_path, npz)
+        print(f"exported {npz} (numpy vs SB3 (float64) max difference {err:.2e})")
+
+
 def _cmd_train(args: argparse.Namespace) -> int:
     from supervisor.learning.train import train
 
@@ -110,11 +124,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
     print(f"trained {result.timesteps} RL steps ({result.episodes} episodes) in {result.wall_s:.1f} s "
           f"({result.timesteps / result.wall_s:.0f} steps/s); last 100 episodes: mean return "
           f"{result.mean_return_last:.1f}, reached {100 * result.success_last:.0f} %; saved {result.model_path}")
-    if args.export:
-        from supervisor.learning.export import export
-
-        _, err = export(result.model_path, args.export)
-        print(f"exported {args.export} (numpy vs SB3 (float64) max difference {err:.2e})")
+    _export_if_asked(result.model_path, args.export)
     return 0
 
 
@@ -135,11 +145,7 @@ def _cmd_evolve(args: argparse.Namespace) -> int:
     result = evolve(settings, args.output, command=_command_line(args), progress=progress)
     print(f"evolved {result.iterations} iterations in {result.wall_s:.1f} s; fitness {result.fitness[0]:.2f} -> "
           f"{result.fitness[-1]:.2f} (on each iteration's own paths); saved {result.model_path}")
-    if args.export:
-        from supervisor.learning.export import export
-
-        _, err = export(result.model_path, args.export)
-        print(f"exported {args.export} (numpy vs SB3 (float64) max difference {err:.2e})")
+    _export_if_asked(result.model_path, args.export)
     return 0
 
 
@@ -260,9 +266,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--max-turn", type=float, default=150.0, help="largest turn between legs, deg " + d)
     p.add_argument("--xte-weight", type=float, default=100.0, help="fitness per metre of mean XTE " + d)
     p.add_argument("--time-weight", type=float, default=20.0, help="fitness per unit of time / kinematic min " + d)
-    p.add_argument("--param", action="append", metavar="NAME=VALUE",
-                   help="autopilot parameter override (ArduPilot name and units), repeatable")
-    p.add_argument("--params-file", help="autopilot parameters from an ArduPilot .parm file")
+    _add_autopilot_args(p)
     p.add_argument("-o", "--output", required=True, help="model file (.zip)")
     p.add_argument("--export", metavar="NPZ", help="also export the policy to this .npz")
     p.add_argument("--no-progress", action="store_true", help="no progress lines")
