@@ -376,6 +376,23 @@ def headline(ev: Evaluation) -> list[str]:
     return out
 
 
+def tradeoff(ev: Evaluation, scenario: str) -> dict[str, tuple[float, float]]:
+    """{controller: (flight time / kinematic minimum, mean XTE / PID-only's mean XTE)} over a path's wind
+    conditions: where each controller sits on the error-for-time trade-off (PID-only at (t, 1))."""
+    def in_wind(c: Condition) -> bool:
+        return c.force_n > 0
+
+    pid_runs = pooled(ev, scenario, "pid", in_wind) if "pid" in ev.controllers else []
+    base_xte_m = summarise(pid_runs).xte_mean_m if pid_runs else 0.0
+    if not base_xte_m > 0:
+        return {}
+    out = {}
+    for name in ev.controllers:
+        s = summarise(pooled(ev, scenario, name, in_wind))
+        out[name] = (s.time_ratio, s.xte_mean_m / base_xte_m)
+    return out
+
+
 # --- figures --------------------------------------------------------------------------------------------
 
 
@@ -419,6 +436,24 @@ def write_figures(ev: Evaluation, out_dir: str | Path, rel_prefix: str = "figure
             ax.legend()
         save(fig, f"tracks_{scenario}.png",
              f"{title[0].upper() + title[1:]} tracks (first start) under 5 N from 0 and 90 deg; x = leg targets")
+    panels = [(sc, tradeoff(ev, sc)) for sc in ("square", "rotated")]
+    panels = [(sc, pts) for sc, pts in panels if pts]
+    if panels:
+        fig, axes = plt.subplots(1, len(panels), figsize=(5.5 * len(panels), 4.5), squeeze=False)
+        for ax, (scenario, pts) in zip(axes[0], panels, strict=True):
+            # PID-only at its own and at lowered speeds: what slowing down alone buys
+            pid_line = sorted(v for n, v in pts.items() if n == "pid" or n.startswith(SLOW_PID_PREFIX))
+            ax.plot(*zip(*pid_line, strict=True), "k--", lw=1, zorder=1, label="PID-only, slowed")
+            for name, (t, x) in pts.items():
+                ax.plot(t, x, "o", color=colours[name], ms=7, zorder=2)
+                ax.annotate(name, (t, x), textcoords="offset points", xytext=(5, 4), fontsize=8)
+            ax.axhline(0.5, color="C3", lw=1, ls=":", label="goal: 0.5 x PID-only")
+            ax.set_xlabel("flight time / kinematic minimum")
+            ax.set_ylabel("mean XTE / PID-only's")
+            ax.set_title(f"{scenario}, 5 N from 8 headings", fontsize=10)
+            ax.legend(fontsize=8, loc="upper right")
+        save(fig, "tradeoff.png", "Error for time: mean cross-track error (relative to PID-only) against flight "
+                                  "time, square paths in wind; the dashed line is PID-only flown slower")
     lg = [(i, c) for i, c in enumerate(ev.conditions) if c.scenario == "langley"]
     if lg:
         fig, axes = plt.subplots(1, len(lg), figsize=(5.5 * len(lg), 5.5))

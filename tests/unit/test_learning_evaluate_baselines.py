@@ -16,6 +16,8 @@ from supervisor.learning.evaluate import (
     mission_path_ned_m,
     path_runs,
     pid_controller,
+    tradeoff,
+    write_figures,
 )
 from supervisor.learning.fly import fly, pid_only
 from supervisor.learning.reward import RewardConfig
@@ -80,3 +82,17 @@ def test_evaluate_command_adds_slowed_baselines(tmp_path, capsys):
     with pytest.raises(SystemExit, match="needs --baseline pid"):
         cli.main(["evaluate", "--baseline", "none", "--slow-baseline", "2", "--reference", "carrot",
                   "--scenario", "single", "-o", str(out)])
+
+
+def test_tradeoff_places_pid_at_one_and_the_slowed_baseline_slower_and_lower(tmp_path):
+    conds = [Condition("square", "5 N from 90 deg", _square_runs(), 5.0, 90.0),
+             Condition("square", "no wind", _square_runs(), 0.0, 0.0)]
+    base = pid_controller(Contract(), {})
+    ev = evaluate([base, pid_controller(base.contract, base.params, 2.0)], conds, seed=0)
+    pts = tradeoff(ev, "square")
+    assert set(pts) == {"pid", "pid@2"} and pts["pid"][1] == 1.0
+    assert pts["pid@2"][0] > pts["pid"][0] and pts["pid@2"][1] < 1.0
+    assert tradeoff(ev, "rotated") == {}  # a scenario not flown has no points (and no panel)
+    figs = write_figures(ev, tmp_path)
+    assert any(rel.endswith("tradeoff.png") for rel in figs.values())
+    assert (tmp_path / "tradeoff.png").stat().st_size > 0
