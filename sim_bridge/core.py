@@ -620,6 +620,12 @@ class BatchSim:
         return self._wind_force.copy()
 
     @property
+    def target_attitude_rad(self) -> np.ndarray:
+        """(n, 3) the attitude controller's (shaped) target roll, pitch, yaw."""
+        from sim_bridge.autopilot import C_ATT_T
+        return self._ctrl[:, C_ATT_T:C_ATT_T + 3].copy()
+
+    @property
     def throttle(self) -> np.ndarray:
         """(n,) collective thrust command as a fraction of the maximum (after tilt boost)."""
         from sim_bridge.autopilot import C_OUT

@@ -273,11 +273,16 @@ class MissionServer:
             self._ack(channel, msg, mavlink.MAV_MISSION_INVALID_SEQUENCE)
             return
         item = self.stored_item(msg.seq)
-        current = 1 if msg.seq == self.vehicle.mission.current_seq and msg.seq > 0 else 0
+        # MissionItemProtocol_Waypoints::get_item: current = (cmd.id == mission.get_current_nav_cmd().index),
+        # i.e. ArduPilot compares the item's MAV_CMD number with the seq of the running navigation command:
+        # 0 everywhere until a mission has run (as in the reference recording), and afterwards 1 on whichever
+        # items' command number happens to equal that seq. Mirrored as is; autocontinue always reads back 1.
+        nav_index = self.vehicle.mission.nav_index
+        current = 1 if nav_index is not None and item.command == nav_index else 0
         tgt_sys, tgt_comp = msg.get_srcSystem(), msg.get_srcComponent()
         if is_int:
             self.send(channel, mavlink.MAVLink_mission_item_int_message(
-                tgt_sys, tgt_comp, item.seq, item.frame, item.command, current, item.autocontinue, item.param1,
+                tgt_sys, tgt_comp, item.seq, item.frame, item.command, current, 1, item.param1,
                 item.param2, item.param3, item.param4, item.x, item.y, item.z, 0))
         else:
             if not self._warned_request:
@@ -285,7 +290,7 @@ class MissionServer:
                 self.statustext(SEV_WARNING, "got MISSION_REQUEST; use MISSION_REQUEST_INT!")
             global_frame = item.frame in _GLOBAL_FRAMES
             self.send(channel, mavlink.MAVLink_mission_item_message(
-                tgt_sys, tgt_comp, item.seq, item.frame, item.command, current, item.autocontinue, item.param1,
+                tgt_sys, tgt_comp, item.seq, item.frame, item.command, current, 1, item.param1,
                 item.param2, item.param3, item.param4, item.x * 1e-7 if global_frame else float(item.x),
                 item.y * 1e-7 if global_frame else float(item.y), item.z, 0))
 

@@ -59,6 +59,7 @@ LOCKSTEP_FLUSH_BYTES = 16384  # during a lock-step advance, output leaves in bat
 MAX_CHUNK_STEPS = 20  # physics steps between two socket polls in real-time / speed-up mode
 MAX_REALTIME_LAG_S = 1.0  # wall seconds of backlog after which real-time mode drops the backlog
 STATUSTEXT_LEN = 50
+SCHED_LOOP_PERIOD_US = 2500  # ArduCopter's main loop, SCHED_LOOP_RATE 400 Hz (caps message rates at 320 Hz)
 DEFAULT_HOME = GeoOrigin.from_degrees(-35.363262, 149.165237, 584.0)  # ArduPilot SITL's CMAC
 
 # MAVFTP opcodes and errors (mavlink.io/en/services/ftp.html)
@@ -542,8 +543,10 @@ class Server:
         return DENIED
 
     def _cmd_takeoff(self, ls: LinkState, msg: Any, cmd: Command) -> int:
-        if cmd.is_int and cmd.frame not in (mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT,
-                                            mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT):
+        # GCS_MAVLINK_Copter::handle_MAV_CMD_NAV_TAKEOFF: DENIED unless the frame is exactly
+        # MAV_FRAME_GLOBAL_RELATIVE_ALT (3), not even its _INT twin (6); COMMAND_LONG is given frame 3
+        # (mav_frame_for_command_long)
+        if cmd.is_int and cmd.frame != mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT:
             return DENIED
         return self.vehicle.takeoff(float(cmd.p[6]))
 
@@ -565,7 +568,7 @@ class Server:
         lat, lon = cmd.p[4], cmd.p[5]
         if not (math.isfinite(lat) and math.isfinite(lon)):
             return DENIED
-        return self.vehicle.reposition(lat, lon, float(cmd.p[6]), cmd.frame, change_mode, float(cmd.p[3]))
+        return self.vehicle.reposition(lat, lon, float(cmd.p[6]), cmd.frame, change_mode)  # param4 yaw: ignored
 
     def _cmd_set_home(self, ls: LinkState, msg: Any, cmd: Command) -> int:
         if cmd.p[0] == 1.0:
@@ -578,11 +581,16 @@ class Server:
         return self.vehicle.set_home(False, lat, lon, alt)
 
     def _cmd_mission_start(self, ls: LinkState, msg: Any, cmd: Command) -> int:
-        if self.vehicle.armed and self.vehicle.set_mode(Mode.AUTO):
-            if not self.vehicle.mission.active:
-                self.vehicle.mission.start()
-            return ACCEPTED
-        return FAILED
+        """GCS_MAVLINK_Copter::handle_MAV_CMD_MISSION_START: first/last item (param1/2) other than 0 → DENIED;
+        then set_mode(AUTO), which is allowed disarmed as for DO_SET_MODE (ModeAuto::init's checks run only
+        when armed) → ACCEPTED and the mission starts unless already running; a refused mode change → FAILED."""
+        if cmd.p[0] != 0.0 or cmd.p[1] != 0.0:
+            return DENIED
+        if not self.vehicle.set_mode(Mode.AUTO, f"MISSION_START from sysid {msg.get_srcSystem()}"):
+            return FAILED
+        if not self.vehicle.mission.active:
+            self.vehicle.mission.start()
+        return ACCEPTED
 
     def _cmd_set_mission_current(self, ls: LinkState, msg: Any, cmd: Command) -> int:
         if not math.isfinite(cmd.p[0]):
@@ -590,18 +598,37 @@ class Server:
         return ACCEPTED if self.vehicle.mission.set_current(int(cmd.p[0])) else FAILED
 
     def _cmd_set_message_interval(self, ls: LinkState, msg: Any, cmd: Command) -> int:
-        msg_id, interval_us = cmd.p[0], cmd.p[1]
-        if not (math.isfinite(msg_id) and math.isfinite(interval_us)):
+        """GCS_MAVLINK::handle_command_set_message_interval / set_message_interval (GCS_Common.cpp).
+
+        param3 (response target) non-zero → DENIED; an id with no ap_message → DENIED with SITL's STATUSTEXT;
+        interval (int32 µs): 0 → the default rate (no stream has one here: off), -1 → off, other negative →
+        DENIED, < 1000 → 1 ms, > 60 s → 60 s, else whole milliseconds; a rate above 0.8 × SCHED_LOOP_RATE
+        (400 Hz: intervals under 3 ms) → DENIED with "Requested rate ... too fast"."""
+        msg_id, interval_f = cmd.p[0], cmd.p[1]
+        if not (math.isfinite(msg_id) and math.isfinite(interval_f)):
+            return DENIED
+        if cmd.p[2] != 0.0:
             return DENIED
         msg_id = int(msg_id)
         if msg_id not in telemetry.BUILDERS or msg_id == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
             self.statustext(SEV_INFO, f"No ap_message for mavlink id ({msg_id})")
             return DENIED
-        if interval_us < 0 or interval_us == 0:
-            # -1 disables; 0 restores the default rate, which is "off" for every stream here
+        interval_us = int(max(min(interval_f, 2**31 - 1), -(2**31)))  # C's (int32_t) cast, saturated
+        if interval_us == 0 or interval_us == -1:
             self._set_interval(ls, msg_id, None)
+            return ACCEPTED
+        if interval_us < 0:
+            return DENIED
+        if interval_us < 1000:
+            interval_ms = 1
+        elif interval_us > 60_000_000:
+            interval_ms = 60_000
         else:
-            self._set_interval(ls, msg_id, interval_us * 1e-6)
+            interval_ms = interval_us // 1000
+        if interval_ms * 800 < SCHED_LOOP_PERIOD_US:  # GCS_MAVLINK::cap_message_interval
+            self.statustext(SEV_INFO, f"Requested rate for message ID {msg_id} too fast. Increase SCHED_LOOP_RATE")
+            return DENIED
+        self._set_interval(ls, msg_id, interval_ms * 1e-3)
         return ACCEPTED
 
     def _cmd_get_message_interval(self, ls: LinkState, msg: Any, cmd: Command) -> int:

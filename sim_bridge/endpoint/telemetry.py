@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from sim_bridge.endpoint.vehicle import SUBMODE_REPORT_MASK, GuidedSubmode, Mode, Vehicle
+from sim_bridge.endpoint.vehicle import MISSION_MODES, SUBMODE_REPORT_MASK, GuidedSubmode, Mode, Vehicle
 
 # SYS_STATUS sensor bits as ArduPilot SITL Copter reports them (reference session): present / enabled /
 # health before GPS, with GPS but no position estimate, and ready to arm (PREARM_CHECK 1<<28 healthy)
@@ -34,7 +34,9 @@ BATTERY_VOLTAGE_MV = 25200
 BATTERY_CELLS = 6
 
 AUTOPILOT_CAPABILITIES = 0xFBEF  # what ArduPilot 4.6 advertises (MISSION_INT, PARAM_FLOAT, COMMAND_INT, ...)
-FLIGHT_SW_VERSION = 0x0406FF00  # 4.6.255 "dev" in ArduPilot's encoding (major, minor, patch, type)
+# GCS_MAVLINK::send_autopilot_version: major<<24 | minor<<16 | patch<<8 | FIRMWARE_VERSION_TYPE; 4.6.0-dev is
+# type DEV = 0, so 0x04060000 (67502080), as the reference recording shows
+FLIGHT_SW_VERSION = 0x04060000
 
 # EKF_STATUS_REPORT flags (EKF_STATUS_FLAGS)
 _EKF_ATTITUDE_ONLY = 0x0001 | 0x0004 | 0x0010 | 0x0080  # attitude, vert vel, vert pos abs, const pos mode
@@ -191,9 +193,71 @@ def system_time(v: Vehicle) -> Any:
 
 
 def mission_current(v: Vehicle) -> Any:
-    items = len(v.mission.items)
-    state = 1 if items <= 1 else (3 if v.mission.active else 2)  # NO_MISSION / ACTIVE / NOT_STARTED
-    return mavlink.MAVLink_mission_current_message(v.mission.current_seq, max(items - 1, 0), state)
+    """GCS_MAVLINK::send_mission_current: total excludes home; mission_state from GCS_MAVLINK::mission_state
+    (NO_MISSION without items, ACTIVE running, COMPLETE after the last item, else NOT_STARTED); mission_mode
+    1 in a mode that runs the mission (Mode::requires_mission(): AUTO), else 0."""
+    m = v.mission
+    items = len(m.items)
+    if items <= 1:
+        state = mavlink.MISSION_STATE_NO_MISSION
+    elif m.complete:
+        state = mavlink.MISSION_STATE_COMPLETE
+    elif m.active:
+        state = mavlink.MISSION_STATE_ACTIVE
+    else:
+        state = mavlink.MISSION_STATE_NOT_STARTED
+    mission_mode = 1 if v.mode in MISSION_MODES else 0
+    return mavlink.MAVLink_mission_current_message(m.current_seq, max(items - 1, 0), state, mission_mode)
+
+
+def attitude_quaternion(v: Vehicle) -> Any:
+    """GCS_MAVLINK::send_attitude_quaternion: body-to-NED quaternion (w, x, y, z), body rates, no offset."""
+    w, x, y, z = (float(c) for c in v.sim.quaternion[0])
+    p, q, r = (float(c) for c in v.rates_body_radps)
+    return mavlink.MAVLink_attitude_quaternion_message(time_boot_ms(v), w, x, y, z, p, q, r, [0.0, 0.0, 0.0, 0.0])
+
+
+def nav_controller_output(v: Vehicle) -> Any:
+    """GCS_MAVLINK_Copter::send_nav_controller_output: the attitude controller's target roll/pitch (deg) and
+    yaw as nav_bearing (deg), bearing (deg) and distance (m) to the waypoint of modes that have one (0 in
+    the others, as Mode::wp_bearing()/wp_distance() default to), altitude error (m, target above the vehicle
+    positive; 0 while the vertical axis is velocity-controlled). xtrack_error: 0 (no path-line tracking here)."""
+    roll, pitch, yaw = (math.degrees(float(a)) for a in v.sim.target_attitude_rad[0])
+    pos = v.position_ned_m
+    wp = v.wp_target_ned_m if v.armed else None
+    bearing, dist = 0, 0
+    if wp is not None:
+        dn, de = float(wp[0] - pos[0]), float(wp[1] - pos[1])
+        dist = min(int(math.hypot(dn, de)), 65535)
+        bearing = int(round(math.degrees(math.atan2(de, dn)))) % 360 if dist > 0 else 0
+    target_down = float(v.sim.target_position_ned_m[0][2]) if v.armed else math.nan
+    alt_error = float(pos[2] - target_down) if math.isfinite(target_down) else 0.0
+    nav_bearing = int(round(yaw))
+    nav_bearing = nav_bearing - 360 if nav_bearing > 180 else nav_bearing
+    return mavlink.MAVLink_nav_controller_output_message(roll, pitch, nav_bearing, bearing, dist, alt_error, 0.0, 0.0)
+
+
+def vibration(v: Vehicle) -> Any:
+    """VIBRATION (GCS_MAVLINK::send_vibration): the simulated airframe is a rigid body with ideal rotors and no
+    IMU noise, so there is no vibration to report: levels 0 m/s/s and no accelerometer clipping (labelled,
+    like the battery)."""
+    return mavlink.MAVLink_vibration_message(time_usec(v), 0.0, 0.0, 0.0, 0, 0, 0)
+
+
+PWM_MIN_US, PWM_MAX_US = 1000, 2000  # MOT_PWM_MIN/MAX as SITL uses them
+
+
+def servo_output_raw(v: Vehicle) -> Any:
+    """SERVO_OUTPUT_RAW (port 0): servo1..8 are the eight motors in the simulator's rotor order (not
+    ArduPilot's OCTA motor numbering), PWM linear in the commanded rotor speed (1000 µs stopped, 2000 µs at
+    the maximum speed); servo9..16 are not outputs here (0, as ArduPilot reports unused channels)."""
+    from sim_bridge.airframe import TAROT_T18
+
+    w_max = float(TAROT_T18["rotor_speed_max_radps"])
+    cmd = v.sim.rotor_command_radps[0]
+    pwm = [int(round(PWM_MIN_US + (PWM_MAX_US - PWM_MIN_US) * min(max(float(w) / w_max, 0.0), 1.0)))
+           for w in cmd[:8]]
+    return mavlink.MAVLink_servo_output_raw_message(time_usec(v) & 0xFFFFFFFF, 0, *pwm, *([0] * 8))
 
 
 def timesync_request(v: Vehicle) -> Any:
@@ -228,6 +292,10 @@ BUILDERS: dict[int, Builder] = {
     mavlink.MAVLINK_MSG_ID_SYSTEM_TIME: system_time,
     mavlink.MAVLINK_MSG_ID_MISSION_CURRENT: mission_current,
     mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION: autopilot_version,
+    mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: attitude_quaternion,
+    mavlink.MAVLINK_MSG_ID_NAV_CONTROLLER_OUTPUT: nav_controller_output,
+    mavlink.MAVLINK_MSG_ID_VIBRATION: vibration,
+    mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: servo_output_raw,
 }
 
 # REQUEST_DATA_STREAM groups (ArduCopter GCS_Mavlink.cpp STREAM_*_msgs), restricted to what is simulated
@@ -235,8 +303,9 @@ STREAM_GROUPS: dict[int, tuple[int, ...]] = {
     mavlink.MAV_DATA_STREAM_RAW_SENSORS: (),
     mavlink.MAV_DATA_STREAM_EXTENDED_STATUS: (mavlink.MAVLINK_MSG_ID_SYS_STATUS, mavlink.MAVLINK_MSG_ID_MISSION_CURRENT,
                                               mavlink.MAVLINK_MSG_ID_GPS_RAW_INT,
+                                              mavlink.MAVLINK_MSG_ID_NAV_CONTROLLER_OUTPUT,
                                               mavlink.MAVLINK_MSG_ID_POSITION_TARGET_GLOBAL_INT),
-    mavlink.MAV_DATA_STREAM_RC_CHANNELS: (),
+    mavlink.MAV_DATA_STREAM_RC_CHANNELS: (mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW,),
     mavlink.MAV_DATA_STREAM_RAW_CONTROLLER: (),
     mavlink.MAV_DATA_STREAM_POSITION: (mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
                                        mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED),
@@ -244,5 +313,6 @@ STREAM_GROUPS: dict[int, tuple[int, ...]] = {
     mavlink.MAV_DATA_STREAM_EXTRA2: (mavlink.MAVLINK_MSG_ID_VFR_HUD,),
     mavlink.MAV_DATA_STREAM_EXTRA3: (mavlink.MAVLINK_MSG_ID_WIND, mavlink.MAVLINK_MSG_ID_SYSTEM_TIME,
                                      mavlink.MAVLINK_MSG_ID_BATTERY_STATUS,
-                                     mavlink.MAVLINK_MSG_ID_EKF_STATUS_REPORT),
+                                     mavlink.MAVLINK_MSG_ID_EKF_STATUS_REPORT,
+                                     mavlink.MAVLINK_MSG_ID_VIBRATION),
 }

@@ -91,7 +91,12 @@ class Mode(IntEnum):
     TURTLE = 28
 
 
-SIMULATED_MODES = frozenset({Mode.STABILIZE, Mode.AUTO, Mode.GUIDED, Mode.LOITER, Mode.RTL, Mode.LAND, Mode.BRAKE})
+SIMULATED_MODES = frozenset({Mode.STABILIZE, Mode.AUTO, Mode.GUIDED, Mode.LOITER, Mode.RTL, Mode.LAND, Mode.BRAKE,
+                             Mode.POSHOLD})
+# modes that hold position with the sticks centred; without RC input POSHOLD behaves as LOITER does
+POSITION_HOLD_MODES = frozenset({Mode.LOITER, Mode.POSHOLD})
+# modes that run the mission (Mode::requires_mission(), MISSION_CURRENT.mission_mode = 1)
+MISSION_MODES = frozenset({Mode.AUTO})
 # HEARTBEAT base_mode gets MAV_MODE_FLAG_GUIDED_ENABLED in these (ArduCopter GCS_Mavlink.cpp)
 GUIDED_FLAG_MODES = frozenset({Mode.AUTO, Mode.RTL, Mode.LOITER, Mode.AVOID_ADSB, Mode.GUIDED, Mode.CIRCLE,
                                Mode.POSHOLD, Mode.BRAKE, Mode.SMART_RTL, Mode.FOLLOW, Mode.ZIGZAG, Mode.AUTO_RTL})
@@ -469,7 +474,7 @@ class Vehicle:
             self.guided = GuidedTarget(updated_s=self.time_s, timed_out=True)  # a stop: nothing to expire
             if self._flying():
                 self.sim.brake(0)
-        elif mode in (Mode.LOITER, Mode.BRAKE):
+        elif mode in POSITION_HOLD_MODES or mode == Mode.BRAKE:
             if self._flying():
                 self.sim.brake(0)
         elif mode == Mode.LAND:
@@ -505,7 +510,7 @@ class Vehicle:
     # -- take-off, land, reposition -------------------------------------------------------------------------------
     def takeoff(self, alt_above_home_m: float) -> int:
         """MAV_CMD_NAV_TAKEOFF in GUIDED (Mode::do_user_takeoff): FAILED unless armed, landed and climbing."""
-        if self.mode not in (Mode.GUIDED, Mode.LOITER):
+        if self.mode not in (Mode.GUIDED, Mode.LOITER, Mode.POSHOLD):
             log.info("takeoff refused: mode %s has no user takeoff", mode_name(self.mode))
             return FAILED
         if not self.armed:
@@ -532,10 +537,12 @@ class Vehicle:
         """MAV_CMD_NAV_LAND: switch to LAND."""
         return ACCEPTED if self.set_mode(Mode.LAND) else FAILED
 
-    def reposition(self, lat_e7: float, lon_e7: float, alt_m: float, frame: int, change_mode: bool,
-                   yaw_deg: float = math.nan) -> int:
-        """MAV_CMD_DO_REPOSITION (COMMAND_INT): fly there in GUIDED (altitude NaN: keep the current one;
-        yaw NaN: keep the heading)."""
+    def reposition(self, lat_e7: float, lon_e7: float, alt_m: float, frame: int, change_mode: bool) -> int:
+        """MAV_CMD_DO_REPOSITION as GCS_MAVLINK_Copter::handle_command_int_do_reposition: DENIED outside GUIDED
+        without the CHANGE_MODE flag, for an invalid lat/lon or frame, and for a location Location::sanitize
+        would change (lat = lon = 0, or altitude 0 in a relative/terrain frame: "here" is not a target);
+        then ModeGuided::set_destination(..., use_yaw=false): param4 (yaw) is ignored, the heading is kept.
+        Altitude NaN keeps the current altitude (a sim-bridge choice: ArduPilot's int cast is undefined)."""
         if self.mode != Mode.GUIDED and not change_mode:
             return DENIED
         if not check_latlng(lat_e7, lon_e7):
@@ -544,6 +551,10 @@ class Vehicle:
                          MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, MAV_FRAME_GLOBAL_TERRAIN_ALT,
                          MAV_FRAME_GLOBAL_TERRAIN_ALT_INT):
             return DENIED
+        relative = frame not in (MAV_FRAME_GLOBAL, MAV_FRAME_GLOBAL_INT)
+        if (int(lat_e7) == 0 and int(lon_e7) == 0) or (relative and math.isfinite(alt_m) and int(alt_m * 100) == 0):
+            log.info("DO_REPOSITION refused: location needs sanitizing (lat/lon 0 or relative altitude 0)")
+            return DENIED
         target = self.ned_from_global(lat_e7, lon_e7, alt_m if math.isfinite(alt_m) else 0.0, frame)
         if target is None:
             return FAILED
@@ -551,17 +562,19 @@ class Vehicle:
             target[2] = self.position_ned_m[2]
         if self.mode != Mode.GUIDED and not self.set_mode(Mode.GUIDED):
             return FAILED
-        yaw = math.radians(yaw_deg) if math.isfinite(yaw_deg) else None
-        self._guided_set(GuidedSubmode.POS, position=target, yaw_rad=yaw)
+        self._guided_set(GuidedSubmode.POS, position=target)
         return ACCEPTED
 
     def condition_yaw(self, angle_deg: float, rate_dps: float, direction: float, relative: float) -> int:
-        """MAV_CMD_CONDITION_YAW in GUIDED/AUTO: turn to a heading (absolute, or relative in ``direction``).
-        The turn rate is the attitude controller's (param2 is not honoured)."""
+        """MAV_CMD_CONDITION_YAW as GCS_MAVLINK_Copter::handle_MAV_CMD_CONDITION_YAW: only the parameters are
+        checked (angle 0..360, param4 0 or 1, else FAILED) and it is ACCEPTED in any mode, as ArduPilot hands
+        it to the mode's auto_yaw whatever the mode; the vehicle turns only where yaw is under auto control
+        (GUIDED, AUTO, flying). The turn rate is the attitude controller's (param2 is not honoured)."""
         if not (math.isfinite(angle_deg) and 0.0 <= angle_deg <= 360.0 and relative in (0.0, 1.0)):
             return FAILED
         if self.mode not in (Mode.GUIDED, Mode.AUTO) or not self._flying():
-            return FAILED
+            log.info("CONDITION_YAW accepted in %s (no auto yaw here: heading unchanged)", mode_name(self.mode))
+            return ACCEPTED
         if relative == 1.0:
             yaw = self.yaw_rad + math.radians(angle_deg) * (-1.0 if direction < 0 else 1.0)
         else:
@@ -958,6 +971,10 @@ class _MissionRunner:
         self.items: list[Any] = []
         self.current_seq = 0
         self.active = False
+        self.complete = False  # AP_Mission MISSION_COMPLETE: the last item was done (until restarted)
+        # AP_Mission::get_current_nav_cmd().index: seq of the navigation command last started, None (ArduPilot's
+        # AP_MISSION_CMD_INDEX_NONE) until a mission runs or after it is cleared
+        self.nav_index: int | None = None
         self._target_ned: np.ndarray | None = None
         self._reached_s: float | None = None
         self._phase = ""
@@ -967,6 +984,9 @@ class _MissionRunner:
         self.items = list(items)
         self.current_seq = 1 if len(self.items) > 1 else 0
         self.active = False
+        self.complete = False
+        if len(self.items) <= 1:
+            self.nav_index = None  # AP_Mission::clear() resets the mission
         if self.v.mode == Mode.AUTO:
             self.start()
 
@@ -1008,6 +1028,7 @@ class _MissionRunner:
         if self.current_seq < 1:
             self.current_seq = 1
         self.active = True
+        self.complete = False
         self._begin(self.current_seq)
 
     def _item_target(self, item: Any, keep_alt: bool = False) -> np.ndarray | None:
@@ -1042,6 +1063,7 @@ class _MissionRunner:
             self._complete()
             return
         self.current_seq = seq
+        self.nav_index = seq
         v.events.broadcast("MISSION_CURRENT")
         item = self.items[seq]
         self._reached_s = None
@@ -1101,6 +1123,7 @@ class _MissionRunner:
     def _complete(self) -> None:
         v = self.v
         self.active = False
+        self.complete = True
         self._phase = ""
         v.wp_target_ned_m = None
         v.say(SEV_INFO, "Mission complete")
@@ -1141,6 +1164,7 @@ class _MissionRunner:
                 v._do_disarm("landed by mission")
                 self.v.events.broadcast(f"MISSION_ITEM_REACHED:{self.current_seq}")
                 self.active = False
+                self.complete = self.current_seq + 1 >= len(self.items)
                 return
             v.sim.set_target(0, position_ned_m=np.array([self._target_ned[0], self._target_ned[1], np.nan]),
                              velocity_ned_mps=np.array([0.0, 0.0, v._land_speed_mps()]))
