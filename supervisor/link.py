@@ -16,6 +16,7 @@ Nothing here knows about vehicles, modes or missions (see telemetry.py / executo
 from __future__ import annotations
 
 import collections
+import importlib.util
 import logging
 import os
 import select
@@ -156,15 +157,19 @@ class UdpTransport(Transport):
 class TcpTransport(Transport):
     """A TCP client (ArduPilot SITL and sim-bridge serve TCP)."""
 
+    MAX_BACKLOG_BYTES = 1 << 16  # a peer that stopped reading: reconnect rather than queue without end
+
     def __init__(self, endpoint: Endpoint) -> None:
         self.endpoint = endpoint
         self.sock: socket.socket | None = None
+        self._pending = bytearray()
 
     def open(self) -> None:
         sock = socket.create_connection((self.endpoint.host, self.endpoint.port), timeout=2.0)
         sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         sock.setblocking(False)
         self.sock = sock
+        self._pending = bytearray()
 
     def fileno(self) -> int:
         assert self.sock is not None
@@ -181,8 +186,17 @@ class TcpTransport(Transport):
         return data
 
     def write(self, data: bytes) -> None:
+        """Send what the socket takes now and keep the rest for the next write: a stream must never lose the
+        tail of a frame (the peer would misparse everything after it)."""
         assert self.sock is not None
-        self.sock.sendall(data)
+        self._pending += data
+        try:
+            sent = self.sock.send(self._pending)
+        except (BlockingIOError, InterruptedError):
+            sent = 0
+        del self._pending[:sent]
+        if len(self._pending) > self.MAX_BACKLOG_BYTES:
+            raise ConnectionResetError(f"TCP peer not reading ({len(self._pending)} bytes waiting)")
 
     def close(self) -> None:
         if self.sock is not None:
@@ -198,7 +212,7 @@ class SerialTransport(Transport):
         self.port: Any = None
 
     def open(self) -> None:
-        import serial  # pyserial, a pymavlink dependency; imported only for serial links
+        import serial  # pyserial (a dependency of ours); imported only for serial links
 
         self.port = serial.Serial(self.endpoint.device, self.endpoint.baud, timeout=0, write_timeout=0.5)
 
@@ -306,6 +320,8 @@ class MavLink:
                  signing_key: bytes | None = None, reconnect_after_s: float = 5.0,
                  max_backoff_s: float = 5.0) -> None:
         self.endpoint = parse_url(url)
+        if self.endpoint.kind == "serial" and importlib.util.find_spec("serial") is None:
+            raise LinkError(f"link {url!r} is a serial port, which needs pyserial (pip install pyserial)")
         self.url = url
         self.source_system = source_system
         self.source_component = source_component
@@ -347,8 +363,8 @@ class MavLink:
 
     def make_encoder(self) -> Any:
         """A second encoder (own sequence numbers and signing link id) for use from another thread."""
-        link_id = self._next_link_id
-        self._next_link_id += 1
+        link_id = self._next_link_id  # 1..255 in turn (0 is the main encoder's); a signing link id is a byte
+        self._next_link_id = self._next_link_id % 255 + 1
         return self._make_codec(self._tx_sink(), link_id=link_id, sign=True)
 
     def send(self, msg: Any) -> None:
@@ -491,8 +507,8 @@ class MavLink:
             transport = make_transport(self.endpoint)
             try:
                 transport.open()
-            except OSError as exc:
-                self.stats.last_error = f"cannot open {self.endpoint}: {exc}"
+            except Exception as exc:  # OSError, or a driver's own error: log it and retry, never die silently
+                self.stats.last_error = f"cannot open {self.endpoint}: {type(exc).__name__}: {exc}"
                 log.warning("link: %s; retrying in %.1f s", self.stats.last_error, backoff_s)
                 self._stop.wait(backoff_s)
                 backoff_s = min(backoff_s * 2, self.max_backoff_s)
@@ -507,9 +523,12 @@ class MavLink:
             try:
                 self._pump(transport, opened)
                 backoff_s = 0.2
-            except OSError as exc:
-                self.stats.last_error = f"{self.endpoint}: {exc}"
-                log.warning("link: %s; reconnecting in %.1f s", self.stats.last_error, backoff_s)
+            except Exception as exc:  # an OSError is the usual; anything else is logged whole, then reconnect
+                self.stats.last_error = f"{self.endpoint}: {type(exc).__name__}: {exc}"
+                if isinstance(exc, OSError):
+                    log.warning("link: %s; reconnecting in %.1f s", self.stats.last_error, backoff_s)
+                else:
+                    log.exception("link: unexpected error; reconnecting in %.1f s", backoff_s)
                 self._stop.wait(backoff_s)
                 backoff_s = min(backoff_s * 2, self.max_backoff_s)
             finally:

@@ -260,3 +260,66 @@ def test_serial_link_over_a_pty_and_reopen_after_the_port_goes_away():
         link.close()
         os.close(master)
         os.close(slave)
+
+
+def test_signing_link_ids_stay_a_byte_over_many_encoders():
+    """Each mission download takes a fresh encoder; the 256th must still sign (a link id is one byte)."""
+    link = MavLink("udpout:127.0.0.1:9", signing_key=KEY)
+    ids = []
+    for _ in range(600):
+        enc = link.make_encoder()
+        ids.append(enc.signing.link_id)
+        enc.heartbeat_send(18, 8, 0, 0, 4, 3)  # encoding (and signing) must work for every one
+    assert min(ids) == 1 and max(ids) == 255 and ids[:3] == [1, 2, 3] and ids[255] == 1
+    link.close()
+
+
+def test_serial_link_without_pyserial_is_refused_at_construction(monkeypatch):
+    import importlib.util
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "serial" else real(name, *a))
+    with pytest.raises(LinkError, match="needs pyserial"):
+        MavLink("/dev/ttyAMA0:921600")
+
+
+def test_tcp_write_keeps_the_tail_of_a_frame_the_socket_did_not_take():
+    from supervisor.link import Endpoint, TcpTransport
+
+    server = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    server.bind(("127.0.0.1", 0))
+    server.listen(1)
+    tr = TcpTransport(Endpoint(kind="tcp", host="127.0.0.1", port=server.getsockname()[1]))
+    tr.open()
+    conn, _ = server.accept()
+    try:
+        conn.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+        tr.sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 4096)
+        frame = bytes(range(256)) * 4  # 1 KiB, written until the socket buffers are full (nobody reads)
+        written = 0
+        with pytest.raises(ConnectionResetError, match="not reading"):
+            for _ in range(10_000):
+                tr.write(frame)
+                written += len(frame)
+        # everything the socket took plus what is pending is exactly what was written, in order
+        conn.setblocking(True)
+        conn.settimeout(1.0)
+        pending = bytes(tr._pending)
+        got = bytearray()
+        try:
+            while True:
+                chunk = conn.recv(1 << 16)
+                if not chunk:
+                    break
+                got += chunk
+                if len(got) + len(pending) >= written + len(frame):
+                    break
+        except TimeoutError:
+            pass
+        stream = bytes(got) + pending
+        assert len(stream) == written + len(frame)
+        assert stream == frame * (len(stream) // len(frame))
+    finally:
+        tr.close()
+        conn.close()
+        server.close()
