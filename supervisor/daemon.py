@@ -19,7 +19,7 @@ from typing import Any
 from supervisor.config import Config
 from supervisor.control import ControlServer
 from supervisor.executor import Executor, load_policy
-from supervisor.link import MavLink, load_signing_key
+from supervisor.link import LinkError, MavLink, load_signing_key
 from supervisor.notify import Notifier
 from supervisor.policy import NumpyPolicy
 from supervisor.telemetry import Telemetry
@@ -80,8 +80,6 @@ class Daemon:
         self.signing_key = None
         key_file = self.config.link["signing_key_file"]
         if key_file:
-            from supervisor.link import LinkError
-
             try:
                 self.signing_key = load_signing_key(key_file)
             except LinkError as exc:
@@ -95,9 +93,12 @@ class Daemon:
         loop = asyncio.get_running_loop()
         lcfg = self.config.link
         self.telemetry = Telemetry(target_system=lcfg["target_system"], target_component=lcfg["target_component"])
-        self.link = MavLink(lcfg["url"], source_system=lcfg["sysid"], signing_key=self.signing_key,
-                            reconnect_after_s=lcfg["reconnect_after_s"],
-                            max_backoff_s=lcfg["reconnect_max_backoff_s"])
+        try:
+            self.link = MavLink(lcfg["url"], source_system=lcfg["sysid"], signing_key=self.signing_key,
+                                reconnect_after_s=lcfg["reconnect_after_s"],
+                                max_backoff_s=lcfg["reconnect_max_backoff_s"])
+        except LinkError as exc:
+            raise StartupError(f"link refused: {exc}") from None
         fcfg = self.config.flight
         self.vehicle = Vehicle(self.link, self.telemetry, command_timeout_s=fcfg["command_timeout_s"],
                                command_retries=fcfg["command_retries"])
@@ -233,10 +234,13 @@ class Daemon:
                 return {"ok": True, "message": ex.request_fly(no_policy=bool(request.get("no_policy")))}
             except RuntimeError as exc:
                 return {"ok": False, "error": str(exc)}
-        if cmd == "abort":
-            return {"ok": True, "message": await ex.request_abort(str(request.get("reason") or "operator abort"))}
-        if cmd == "land":
-            return {"ok": True, "message": await ex.request_land()}
+        try:
+            if cmd == "abort":
+                return {"ok": True, "message": await ex.request_abort(str(request.get("reason") or "operator abort"))}
+            if cmd == "land":
+                return {"ok": True, "message": await ex.request_land()}
+        except CommandError as exc:  # the autopilot refused (or never acknowledged) the mode asked for
+            return {"ok": False, "error": str(exc)}
         return {"ok": False, "error": f"unknown command {cmd!r} (expected status, fly, abort or land)"}
 
 

@@ -150,16 +150,21 @@ class Executor:
         await self._end_flight(FlightStop(reason, kind="abort"))
         mode = self.flight_cfg["abort_mode"].upper()
         if self.telemetry.mode == GUIDED and was != State.IDLE:
-            await self._set_mode_logged(mode, why=reason)
-            return f"aborted ({reason}); asked for {mode}"
+            error = await self._set_mode_logged(mode, why=reason)
+            if error:
+                raise CommandError(f"aborted ({reason}): commanding stopped, but {mode} was refused: {error}; "
+                                   f"the vehicle is in {mode_name(self.telemetry.mode)}")
+            return f"aborted ({reason}); {mode} accepted"
         return f"aborted ({reason}); mode left as {mode_name(self.telemetry.mode)}"
 
     async def request_land(self) -> str:
-        """Stop commanding and switch to LAND."""
+        """Stop commanding and switch to LAND. :raises CommandError: when the autopilot refuses LAND."""
         self._commanding = False
         await self._end_flight(FlightStop("operator requested LAND", kind="abort"))
-        await self._set_mode_logged("LAND", why="operator requested LAND")
-        return "LAND requested"
+        error = await self._set_mode_logged("LAND", why="operator requested LAND")
+        if error:
+            raise CommandError(f"LAND refused: {error}; the vehicle is in {mode_name(self.telemetry.mode)}")
+        return "LAND accepted"
 
     async def shutdown(self, reason: str = "SIGTERM") -> None:
         """Stop commanding (no mode change: the autopilot holds the last position target) and end the flight."""
@@ -238,6 +243,13 @@ class Executor:
             elif self.telemetry.mode != GUIDED:
                 await self._set_mode_checked("GUIDED")
             self._yaw_hold_rad = float(self.telemetry.euler_rad[2]) if self.flight_cfg["hold_yaw"] else None
+            # the first leg starts where the vehicle is now: after a take-off that is up at the take-off
+            # altitude, not on the ground where preflight planned (and checked) the mission
+            try:
+                self.legs = self._plan_legs(self.telemetry.position_ned_m)
+            except PreflightError as exc:
+                raise FlightStop(exc.reason.replace("preflight: ", "", 1)) from None
+            self._write_start()
             self._set_state(State.FLYING, f"{len(self.legs)} legs, policy {'on' if self.use_policy else 'off'}")
             await self._fly_legs()
             self._commanding = False
@@ -300,7 +312,6 @@ class Executor:
             await asyncio.sleep(0.02)
 
     async def _preflight(self) -> None:
-        from mission.legs import mission_legs
         from mission.model import Origin
 
         cfg = self.flight_cfg
@@ -328,13 +339,31 @@ class Executor:
             raise PreflightError(f"preflight: mission download failed: {exc}") from None
         if mission is None or not mission.items:
             raise PreflightError("preflight: the autopilot holds no mission (upload one with `mission upload`)")
-        lat, lon, alt = t.home_lat_lon_alt
-        home = Origin(lat, lon, alt)
-        home_ned = np.asarray(t.home_ned_m, float)
-        start = t.position_ned_m - home_ned
+        self._mission = mission
+        self._home_origin = Origin(*t.home_lat_lon_alt)
+        self._home_ned = np.asarray(t.home_ned_m, float)
+        self.legs = self._plan_legs(t.position_ned_m)  # refuses an unusable mission before anything is armed
+        # the policy's contract and gains
+        if self.use_policy:
+            assert self.policy is not None
+            mismatch = contract_mismatch(self.policy.contract, self.config)
+            if mismatch:
+                raise PreflightError(f"preflight: policy contract does not match the configuration: {mismatch}")
+            await self._check_gains(deadline)
+
+    def _plan_legs(self, position_ned_m: np.ndarray) -> list[Any]:
+        """The downloaded mission as legs from ``position_ned_m`` (the autopilot's local NED frame).
+
+        :raises PreflightError: the mission cannot be flown from there.
+        """
+        from mission.legs import mission_legs
+
+        cfg = self.flight_cfg
+        home_ned = self._home_ned
         try:
-            legs = mission_legs(mission, box_m=self.contract.bounding_box_m, start_ned_m=start, frame_origin=home,
-                                corridor_half_width_m=cfg["corridor_half_width_m"])
+            legs = mission_legs(self._mission, box_m=self.contract.bounding_box_m,
+                                start_ned_m=np.asarray(position_ned_m, float) - home_ned,
+                                frame_origin=self._home_origin, corridor_half_width_m=cfg["corridor_half_width_m"])
         except Exception as exc:
             raise PreflightError(f"preflight: mission not usable: {exc}") from None
         if not legs:
@@ -347,42 +376,60 @@ class Executor:
         for leg in legs:
             if not (np.all(np.isfinite(leg.start_ned_m)) and np.all(np.isfinite(leg.target_ned_m))):
                 raise PreflightError(f"preflight: leg {leg.index} has non-finite coordinates")
-        self.legs = legs
-        self._mission = mission
-        if self.flight_log is not None:
-            self.flight_log.write("start", t.boot_ms / 1000.0, policy=self.use_policy,
-                                  monotonic_t0=self.flight_log.monotonic_t0,
-                                  contract=self.contract.to_dict(),
-                                  legs=[{"index": lg.index, "start_ned_m": lg.start_ned_m,
-                                         "target_ned_m": lg.target_ned_m, "item_seq": lg.item_seq,
-                                         "is_item_end": lg.is_item_end,
-                                         "corridor_half_width_m": lg.corridor_half_width_m,
-                                         "acceptance_radius_m": lg.acceptance_radius_m} for lg in legs],
-                                  position_ned_m=t.position_ned_m, home_ned_m=home_ned)
-        # the policy's contract and gains
-        if self.use_policy:
-            assert self.policy is not None
-            mismatch = contract_mismatch(self.policy.contract, self.config)
-            if mismatch:
-                raise PreflightError(f"preflight: policy contract does not match the configuration: {mismatch}")
-            await self._check_gains()
+        return legs
 
-    async def _check_gains(self) -> None:
+    def _write_start(self) -> None:
+        """The flight log's start record: what flies (policy file and hash, contract, configuration) and the
+        legs as planned from where the legs begin."""
+        if self.flight_log is None:
+            return
+        t = self.telemetry
+        policy = self.policy.identity() if self.use_policy and self.policy is not None else None
+        self.flight_log.write("start", t.boot_ms / 1000.0, policy=policy,
+                              monotonic_t0=self.flight_log.monotonic_t0,
+                              contract=self.contract.to_dict(), config=self.config.to_dict(),
+                              legs=[{"index": lg.index, "start_ned_m": lg.start_ned_m,
+                                     "target_ned_m": lg.target_ned_m, "item_seq": lg.item_seq,
+                                     "is_item_end": lg.is_item_end,
+                                     "corridor_half_width_m": lg.corridor_half_width_m,
+                                     "acceptance_radius_m": lg.acceptance_radius_m} for lg in self.legs],
+                              position_ned_m=t.position_ned_m, home_ned_m=self._home_ned)
+
+    async def _check_gains(self, deadline: float) -> None:
+        """Compare the autopilot's live gains with the policy's trained ones, within the preflight deadline.
+
+        Simulator-only settings (``SIM_*``) that the autopilot does not have are noted, not counted: a real
+        ArduPilot has no SIM_ATT_RATE_HZ, and its absence says nothing about the gains."""
         assert self.policy is not None
         trained = self.policy.metadata.gains
         if not trained:
             self._report("preflight: the policy file records no trained gains; cannot compare", logging.INFO)
             return
         tol = self.config.policy["gain_tolerance"]
-        diffs = []
+        tries = min(self.vehicle.command_retries, 2) + 1
+        diffs, absent, unchecked = [], [], []
         for name, value in sorted(trained.items()):
+            remaining_s = deadline - time.monotonic()
+            if remaining_s <= 0.05:
+                unchecked.append(name)
+                continue
             try:
-                live = await self.vehicle.read_param(name)
+                live = await self.vehicle.read_param(
+                    name, timeout_s=min(self.vehicle.command_timeout_s, remaining_s / tries), retries=tries - 1)
             except CommandError as exc:
-                diffs.append(f"{name}: unreadable ({exc})")
+                if name.startswith("SIM_"):
+                    absent.append(name)
+                else:
+                    diffs.append(f"{name}: unreadable ({exc})")
                 continue
             if abs(live - value) > tol * max(abs(value), 1e-6):
                 diffs.append(f"{name}={live:g} (trained {value:g})")
+        if absent:
+            self._report(f"preflight: simulator-only settings not on this autopilot (not compared): "
+                         f"{', '.join(absent)}", logging.INFO)
+        if unchecked:
+            diffs.append(f"{len(unchecked)} not read within flight.preflight_timeout_s "
+                         f"({self.flight_cfg['preflight_timeout_s']:g} s): {', '.join(unchecked)}")
         if diffs:
             text = "autopilot gains differ from the policy's trained gains: " + ", ".join(diffs)
             if self.config.policy["gain_mismatch"] == "refuse":
@@ -550,6 +597,9 @@ class Executor:
             mode = "RTL"
         else:
             mode = {"loiter": "LOITER", "land": "LAND", "rtl": "RTL"}[self.flight_cfg["end_action"]]
+        if self.telemetry.mode != GUIDED:  # the pilot took over as the last leg ended: never fight the pilot
+            raise PilotOverride(f"pilot override as the mission ended: mode is {mode_name(self.telemetry.mode)}; "
+                                f"end action {mode} not commanded", kind="override")
         self._expected_modes.add(COPTER_MODES[mode])
         try:
             await self._set_mode_checked(mode)
@@ -576,8 +626,8 @@ class Executor:
             self._report(f"link back; vehicle in {mode_name(t.mode)} (not GUIDED): left alone", logging.INFO)
             return
         mode = self.flight_cfg["on_link_return"].upper()
-        await self._set_mode_logged(mode, why="link back after loss")
-        self.last_error += f"; link back, asked for {mode}"
+        error = await self._set_mode_logged(mode, why="link back after loss")
+        self.last_error += f"; link back, asked for {mode}" + (f", refused: {error}" if error else "")
 
     async def _set_mode_checked(self, mode: str) -> None:
         """DO_SET_MODE with its ACK checked, then wait for a HEARTBEAT that shows the new mode (the ACK
@@ -596,12 +646,15 @@ class Executor:
             self._expected_modes.discard(number)
         self._event("mode_set", mode=mode)
 
-    async def _set_mode_logged(self, mode: str, why: str) -> None:
+    async def _set_mode_logged(self, mode: str, why: str) -> str:
+        """DO_SET_MODE with its ACK checked, reported either way. Returns '' when accepted, else the error."""
         try:
             await self.vehicle.set_mode(mode)
-            self._report(f"{why}: asked for {mode} (accepted)", logging.INFO)
         except CommandError as exc:
             self._report(f"{why}: asking for {mode} failed: {exc}", logging.ERROR)
+            return str(exc)
+        self._report(f"{why}: asked for {mode} (accepted)", logging.INFO)
+        return ""
 
 
 def contract_mismatch(contract: Contract, config: Config) -> str:

@@ -15,6 +15,7 @@ This module imports numpy alone: it is on the daemon's flight path.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 from collections.abc import Mapping
@@ -278,6 +279,8 @@ class NumpyPolicy:
         self.activation = activation
         self._act_fn = _ACTIVATIONS[activation]
         self.metadata = metadata
+        self.source = ""  # the file it was loaded from, and that file's SHA-256 (set by ``load``)
+        self.sha256 = ""
 
     @property
     def contract(self) -> Contract:
@@ -330,6 +333,14 @@ class NumpyPolicy:
         except Exception as exc:  # zipfile.BadZipFile, ValueError, OSError ... a corrupt file
             raise ContractError(f"{path}: unreadable policy file ({type(exc).__name__}: {exc})") from None
         try:
-            return cls(weights, biases, activation, metadata)
+            policy = cls(weights, biases, activation, metadata)
         except ContractError as exc:
             raise ContractError(f"{path}: {exc}") from None
+        policy.source = str(path)
+        policy.sha256 = hashlib.sha256(path.read_bytes()).hexdigest()
+        return policy
+
+    def identity(self) -> dict[str, Any]:
+        """Which policy this is, for flight logs: file, content hash and how it was made."""
+        return {"path": self.source, "sha256": self.sha256, "command": self.metadata.command,
+                "seed": self.metadata.seed, "wind": self.metadata.wind}

@@ -292,7 +292,7 @@ def test_land_request_second_fly_refused_and_landed_without_takeoff(tmp_path):
             again = d.control("fly")
             assert again["ok"] is False and "a flight is in progress (state flying)" in again["error"]
             res = run_cli("land", "--socket", d.socket)
-            assert res.returncode == 0 and "LAND requested" in res.stdout, res.stderr
+            assert res.returncode == 0 and "LAND accepted" in res.stdout, res.stderr
             st = d.wait_status(lambda s: s["state"] == "idle", 5, "idle after LAND")
             assert "operator requested LAND" in st["last_error"]
         assert mode_requests(peer)[-1] == 9
@@ -301,4 +301,64 @@ def test_land_request_second_fly_refused_and_landed_without_takeoff(tmp_path):
             fly(d)
             st = d.wait_status(lambda s: s["state"] == "idle" and s["flights"] == 1, 10, "refusal")
             assert "vehicle is on the ground and flight.takeoff is false" in st["last_error"]
+        assert not peer.of_type("SET_POSITION_TARGET_LOCAL_NED")
+
+
+def test_first_leg_starts_at_the_take_off_altitude_not_on_the_ground(tmp_path):
+    """A mission without a TAKEOFF item: the legs are checked on the ground but flown from where the take-off
+    left the vehicle. Planned from the ground, the first leg would pass 15+ m below it: a corridor breach."""
+    with AutopilotPeer(mission_items=square_mission_items(side_m=30.0), armed=False, mode=LOITER,
+                       position_ned_m=np.zeros(3), speed_mps=8.0) as peer:
+        with DaemonProc(config(peer, flight={"takeoff": True, "takeoff_alt_m": 25.0}), args=["--no-policy"],
+                        workdir=tmp_path) as d:
+            fly(d)
+            st = d.wait_status(lambda s: s["state"] == "idle" and s["flights"] == 1, 40, "flight end")
+            assert st["last_outcome"] == "completed", st
+            records = read_log(d.flight_logs()[0])
+    start = next(r for r in records if r["kind"] == "start")
+    assert np.allclose(start["legs"][0]["start_ned_m"], [0.0, 0.0, -25.0], atol=1.5)
+    assert start["policy"] is None and start["config"]["flight"]["takeoff_alt_m"] == 25.0
+    takeoff = next(r for r in records if r["kind"] == "event" and r["event"] == "takeoff_done")
+    assert takeoff["t"] <= start["t"]
+
+
+def test_abort_and_land_refused_by_the_autopilot_are_reported_as_failures(tmp_path):
+    with AutopilotPeer(mission_items=square_mission_items(side_m=30.0)) as peer:
+        with DaemonProc(config(peer), args=["--no-policy"], workdir=tmp_path) as d:
+            fly(d)
+            d.wait_status(lambda s: s["state"] == "flying", 10, "flying")
+            peer.command_results[176] = 4  # MAV_RESULT_FAILED
+            res = run_cli("abort", "--socket", d.socket)
+            assert res.returncode == 1, res.stdout
+            assert "BRAKE was refused" in res.stderr and "FAILED" in res.stderr and "in GUIDED" in res.stderr
+            assert d.status()["state"] == "idle"  # commanding stopped all the same
+            assert setpoints_after(peer, time.monotonic() + 0.3) == 0
+            peer.command_results[176] = None  # no ACK at all
+            res = run_cli("land", "--socket", d.socket)
+            assert res.returncode == 1 and "LAND refused" in res.stderr and "no COMMAND_ACK" in res.stderr, res
+
+
+def test_gains_check_skips_simulator_only_settings_and_keeps_to_the_preflight_deadline(tmp_path):
+    trained = {"PSC_VELXY_P": 2.0, "SIM_ATT_RATE_HZ": 100.0, "SIM_POS_RATE_HZ": 10.0}
+    policy = make_policy(tmp_path / "p.npz", gains=trained)
+    with AutopilotPeer(mission_items=square_mission_items(side_m=4.0), speed_mps=6.0,
+                       params={"PSC_VELXY_P": 2.0}) as peer:
+        with DaemonProc(config(peer, policy={"path": str(policy), "gain_mismatch": "refuse"}), workdir=tmp_path) as d:
+            fly(d)
+            st = d.wait_status(lambda s: s["state"] == "idle" and s["flights"] == 1, 40, "flight end")
+            assert st["last_outcome"] == "completed", st  # a real ArduPilot has no SIM_*: not a mismatch
+            assert d.has_line("simulator-only settings not on this autopilot (not compared): "
+                              "SIM_ATT_RATE_HZ, SIM_POS_RATE_HZ")
+    # forty gains the autopilot never answers cannot take 40 x 1.5 s: the preflight deadline bounds them
+    unknown = {f"XX_GAIN_{k:02d}": 1.0 for k in range(40)}
+    policy = make_policy(tmp_path / "q.npz", gains=unknown)
+    with AutopilotPeer(mission_items=square_mission_items(side_m=4.0)) as peer:
+        cfg = config(peer, policy={"path": str(policy), "gain_mismatch": "refuse"},
+                     flight={"preflight_timeout_s": 3.0})
+        with DaemonProc(cfg, workdir=tmp_path) as d:
+            fly(d)
+            st = d.wait_status(lambda s: s["state"] == "idle" and s["flights"] == 1, 15, "preflight refusal")
+        assert "not read within flight.preflight_timeout_s (3 s)" in st["last_error"], st
+        asked = {r.msg.param_id for r in peer.of_type("PARAM_REQUEST_READ")}
+        assert 0 < len(asked) < 40
         assert not peer.of_type("SET_POSITION_TARGET_LOCAL_NED")
