@@ -133,8 +133,10 @@ class Vehicle:
             self.telemetry.update(msg, t_rx)
             kind = msg.get_type()
             if kind == "COMMAND_ACK":
-                for waiting in self._ack_waiters.get(int(msg.command), []):
-                    waiting.put_nowait(msg)
+                # ArduPilot addresses each ACK to its requester: a GCS's answer to its own command is not ours
+                if self._ack_is_ours(msg):
+                    for waiting in self._ack_waiters.get(int(msg.command), []):
+                        waiting.put_nowait(msg)
             elif kind == "PARAM_VALUE":
                 name = msg.param_id.rstrip("\0") if isinstance(msg.param_id, str) else str(msg.param_id)
                 for fut in self._param_waiters.pop(name, []):
@@ -145,6 +147,13 @@ class Vehicle:
                     conn.feed(msg)
             for fn in self._listeners:
                 fn(msg, t_rx)
+
+    def _ack_is_ours(self, msg: Any) -> bool:
+        """True unless the ACK names another requester (0 = unaddressed, as from MAVLink 1 peers)."""
+        system = int(getattr(msg, "target_system", 0) or 0)
+        component = int(getattr(msg, "target_component", 0) or 0)
+        return (system in (0, self.link.source_system)
+                and component in (0, self.link.source_component))
 
     # commands ------------------------------------------------------------------------------------------
     async def command_long(self, command: int, *params: float, retries: int | None = None,

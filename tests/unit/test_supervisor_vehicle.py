@@ -54,6 +54,23 @@ def test_no_ack_is_retried_with_confirmation_counting_up():
         assert [m.confirmation for m in sent] == [0, 1, 2]
 
 
+def test_an_ack_addressed_to_another_requester_is_not_ours():
+    """A GCS asking for the same mode at the same moment gets its own ACK; it must not answer our command."""
+    from supervisor.link import mavlink2
+
+    with AutopilotPeer(command_results={176: None}) as peer:
+        async def body(v):
+            task = asyncio.ensure_future(v.set_mode("BRAKE"))
+            await asyncio.sleep(0.05)
+            foreign = mavlink2.MAVLink_command_ack_message(176, 0, 0, 0, 255, 190)  # to the GCS at 255/190
+            peer.send_unsigned(foreign)
+            with pytest.raises(CommandError, match="no COMMAND_ACK"):
+                await task
+            peer.command_results.pop(176)  # now the peer answers (unaddressed, target 0/0): ours, accepted
+            await v.set_mode("BRAKE")
+        run_with_vehicle(peer, body)
+
+
 def test_takeoff_is_sent_once():
     with AutopilotPeer(command_results={22: None}) as peer:
         async def body(v):
