@@ -33,6 +33,8 @@ from supervisor.vehicle import CommandError, Vehicle
 log = logging.getLogger("supervisor.executor")
 
 GUIDED = COPTER_MODES["GUIDED"]
+# LOCAL_POSITION_NED up to this much older than the last one used is a late duplicate; further back is a reboot
+REORDER_TOLERANCE_MS = 1000
 
 
 class State(StrEnum):
@@ -513,6 +515,8 @@ class Executor:
                     await self._next_position()
                 first = False
                 boot = t.position_boot_ms
+                if last_sp_boot is not None and last_sp_boot - REORDER_TOLERANCE_MS <= boot < last_sp_boot:
+                    continue  # a late sample (two routed links, a reordering network): stale, not a reboot
                 if last_sp_boot is not None and boot < last_sp_boot:
                     raise FlightStop(f"the autopilot's clock went back from {last_sp_boot} to {boot} ms "
                                      "(a reboot?): commanding stopped")

@@ -362,3 +362,24 @@ def test_gains_check_skips_simulator_only_settings_and_keeps_to_the_preflight_de
         asked = {r.msg.param_id for r in peer.of_type("PARAM_REQUEST_READ")}
         assert 0 < len(asked) < 40
         assert not peer.of_type("SET_POSITION_TARGET_LOCAL_NED")
+
+
+def test_a_late_position_sample_is_skipped_but_an_autopilot_reboot_stops_commanding(tmp_path):
+    with AutopilotPeer(mission_items=square_mission_items(side_m=6.0), speed_mps=4.0) as peer:
+        with DaemonProc(config(peer), args=["--no-policy"], workdir=tmp_path) as d:
+            fly(d)
+            d.wait_status(lambda s: s["state"] == "flying", 10, "flying")
+            wait_for(lambda: len(peer.of_type("SET_POSITION_TARGET_LOCAL_NED")) >= 5, 5, "setpoints")
+            for back_ms in (150, 300, 600):  # duplicated over a second route, arriving late
+                late = mavlink2.MAVLink_local_position_ned_message(peer.boot_ms() - back_ms, 0, 0, -10, 0, 0, 0)
+                peer.send_unsigned(late)
+            st = d.wait_status(lambda s: s["state"] == "idle" and s["flights"] == 1, 40, "flight end")
+            assert st["last_outcome"] == "completed", st
+            fly(d)
+            d.wait_status(lambda s: s["state"] == "flying", 10, "flying again")
+            wait_for(lambda: len(peer.of_type("SET_POSITION_TARGET_LOCAL_NED")) >= 5, 5, "setpoints")
+            peer._t0 = time.monotonic()  # the autopilot rebooted: its clock starts again from 0
+            st = d.wait_status(lambda s: s["state"] == "idle" and s["flights"] == 2, 10, "stand down")
+            assert "the autopilot's clock went back" in st["last_error"] and "a reboot?" in st["last_error"], st
+            stopped = time.monotonic()
+        assert setpoints_after(peer, stopped + 0.1) == 0
