@@ -182,6 +182,9 @@ class Config:
         return Contract.with_box(p["bounding_box_m"], scaling_factor=p["scaling_factor"], steps_u=p["steps_u"])
 
 
+MIN_SAMPLES_PER_DEADLINE = 3
+
+
 def validate(data: Any, source: str = "<config>") -> Config:
     """Check a parsed YAML document against ``SCHEMA``.
 
@@ -216,6 +219,15 @@ def validate(data: Any, source: str = "<config>") -> Config:
     scaling = sections.get("policy", {}).get("scaling_factor", SCHEMA["policy"]["scaling_factor"].default)
     if scaling > 1:
         raise ConfigError(f"{source}: policy.scaling_factor: expected a number in (0, 1], got {scaling!r}")
+    def value(section: str, key: str) -> Any:
+        return sections.get(section, {}).get(key, SCHEMA[section][key].default)
+
+    # at the requested rate, the telemetry deadline must span a few samples, or every gap is a "lost link"
+    rate_hz, timeout_s = value("link", "telemetry_rate_hz"), value("flight", "telemetry_timeout_s")
+    if rate_hz * timeout_s < MIN_SAMPLES_PER_DEADLINE:
+        raise ConfigError(f"{source}: flight.telemetry_timeout_s {timeout_s:g} s spans only {rate_hz * timeout_s:g} "
+                          f"samples at link.telemetry_rate_hz {rate_hz:g}: expected at least "
+                          f"{MIN_SAMPLES_PER_DEADLINE} (a higher rate or a longer timeout)")
     return Config(source=source, sections=sections)
 
 

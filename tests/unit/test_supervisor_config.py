@@ -70,3 +70,10 @@ def test_example_config_is_valid():
 def test_validate_accepts_none_sections():
     cfg = validate({"link": None}, "x")
     assert cfg.link["sysid"] == 1
+
+
+def test_telemetry_deadline_must_span_a_few_samples_at_the_requested_rate():
+    with pytest.raises(ConfigError, match=r"flight.telemetry_timeout_s 0.5 s spans only 1 samples at "
+                                          r"link.telemetry_rate_hz 2: expected at least 3"):
+        validate({"link": {"telemetry_rate_hz": 2.0}})
+    assert validate({"link": {"telemetry_rate_hz": 2.0}, "flight": {"telemetry_timeout_s": 1.5}})
