@@ -247,6 +247,8 @@ class Executor:
             self._yaw_hold_rad = float(self.telemetry.euler_rad[2]) if self.flight_cfg["hold_yaw"] else None
             # the first leg starts where the vehicle is now: after a take-off that is up at the take-off
             # altitude, not on the ground where preflight planned (and checked) the mission
+            # (and from the latest home: ArduPilot sets home again when it arms)
+            self._take_home()
             try:
                 self.legs = self._plan_legs(self.telemetry.position_ned_m)
             except PreflightError as exc:
@@ -314,8 +316,6 @@ class Executor:
             await asyncio.sleep(0.02)
 
     async def _preflight(self) -> None:
-        from mission.model import Origin
-
         cfg = self.flight_cfg
         deadline = time.monotonic() + cfg["preflight_timeout_s"]
         t = self.telemetry
@@ -342,8 +342,7 @@ class Executor:
         if mission is None or not mission.items:
             raise PreflightError("preflight: the autopilot holds no mission (upload one with `mission upload`)")
         self._mission = mission
-        self._home_origin = Origin(*t.home_lat_lon_alt)
-        self._home_ned = np.asarray(t.home_ned_m, float)
+        self._take_home()
         self.legs = self._plan_legs(t.position_ned_m)  # refuses an unusable mission before anything is armed
         # the policy's contract and gains
         if self.use_policy:
@@ -352,6 +351,14 @@ class Executor:
             if mismatch:
                 raise PreflightError(f"preflight: policy contract does not match the configuration: {mismatch}")
             await self._check_gains(deadline)
+
+    def _take_home(self) -> None:
+        """The frame the mission is planned in: home as the autopilot last reported it."""
+        from mission.model import Origin
+
+        t = self.telemetry
+        self._home_origin = Origin(*t.home_lat_lon_alt)
+        self._home_ned = np.asarray(t.home_ned_m, float)
 
     def _plan_legs(self, position_ned_m: np.ndarray) -> list[Any]:
         """The downloaded mission as legs from ``position_ned_m`` (the autopilot's local NED frame).

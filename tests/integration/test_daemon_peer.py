@@ -308,7 +308,7 @@ def test_first_leg_starts_at_the_take_off_altitude_not_on_the_ground(tmp_path):
     """A mission without a TAKEOFF item: the legs are checked on the ground but flown from where the take-off
     left the vehicle. Planned from the ground, the first leg would pass 15+ m below it: a corridor breach."""
     with AutopilotPeer(mission_items=square_mission_items(side_m=30.0), armed=False, mode=LOITER,
-                       position_ned_m=np.zeros(3), speed_mps=8.0) as peer:
+                       position_ned_m=np.zeros(3), speed_mps=8.0, home_ned_after_arming_m=(0.5, -0.5, 0.0)) as peer:
         with DaemonProc(config(peer, flight={"takeoff": True, "takeoff_alt_m": 25.0}), args=["--no-policy"],
                         workdir=tmp_path) as d:
             fly(d)
@@ -318,6 +318,9 @@ def test_first_leg_starts_at_the_take_off_altitude_not_on_the_ground(tmp_path):
     start = next(r for r in records if r["kind"] == "start")
     assert np.allclose(start["legs"][0]["start_ned_m"], [0.0, 0.0, -25.0], atol=1.5)
     assert start["policy"] is None and start["config"]["flight"]["takeoff_alt_m"] == 25.0
+    # planned in the frame of the home ArduPilot set at arming (the square's first corner is 30 m north of it)
+    assert np.allclose(start["home_ned_m"], [0.5, -0.5, 0.0])
+    assert np.allclose(start["legs"][1]["target_ned_m"], [30.5, -0.5, -10.0], atol=0.05)
     takeoff = next(r for r in records if r["kind"] == "event" and r["event"] == "takeoff_done")
     assert takeoff["t"] <= start["t"]
 

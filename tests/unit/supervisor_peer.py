@@ -48,6 +48,8 @@ class AutopilotPeer:
     refusal_texts: dict[int, str] = field(default_factory=dict)  # command -> STATUSTEXT sent with a refusal
     home: tuple[float, float, float] = (47.397742, 8.545594, 488.0)
     attitude_nan: bool = False
+    home_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    home_ned_after_arming_m: tuple[float, float, float] | None = None  # ArduPilot sets home again at arming
 
     def __post_init__(self) -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -174,7 +176,8 @@ class AutopilotPeer:
 
     def _send_home(self) -> None:
         lat, lon, alt = self.home
-        self.mav.home_position_send(int(lat * 1e7), int(lon * 1e7), int(alt * 1000), 0, 0, 0, [1, 0, 0, 0], 0, 0, 0)
+        x, y, z = self.home_ned_m
+        self.mav.home_position_send(int(lat * 1e7), int(lon * 1e7), int(alt * 1000), x, y, z, [1, 0, 0, 0], 0, 0, 0)
 
     def _ack(self, cmd: int, result: int) -> None:
         self.mav.command_ack_send(cmd, result)
@@ -198,6 +201,8 @@ class AutopilotPeer:
                 self.set_mode(int(m.param2))
             elif cmd == 400:
                 self.armed = bool(m.param1)
+                if self.armed and self.home_ned_after_arming_m is not None:
+                    self.home_ned_m = self.home_ned_after_arming_m
             elif cmd == 22:
                 self.target_ned_m = np.array([self.position_ned_m[0], self.position_ned_m[1], -m.param7])
             elif cmd == 511:
