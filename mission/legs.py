@@ -183,8 +183,7 @@ def mission_legs(mission: Mission, box_m: float | None = None, start_ned_m: np.n
         return []
     seq_of = mavlink_seqs(mission)
     points = np.array([p for _, p in path], dtype=float)
-    if start_ned_m is not None and mission.items[path[0][0]].kind is ItemKind.TAKEOFF \
-            and not mission.items[path[0][0]].has_horizontal:
+    if start_ned_m is not None and mission.items[path[0][0]].kind is ItemKind.TAKEOFF:
         start = np.asarray(start_ned_m, dtype=float).reshape(3)
         points[0, :2] = start[:2]  # take off straight up from where the vehicle stands
     items = [mission.items[i] for i, _ in path]

@@ -330,35 +330,46 @@ class Mission:
     def path_ned_m(self, frame_origin: Origin | None = None) -> list[tuple[int, np.ndarray]]:
         """The flown path as (item index, NED position) pairs, in order.
 
-        Take-off without a position climbs above the previous point (or above the frame origin if first);
-        the path ends with the first RTL or LAND item (a LAND with a position adds its point at the current
-        height); items without a horizontal position otherwise add nothing.
+        Take-off climbs straight up above the previous point (or above the frame origin if first): like
+        ArduCopter's take-off, it uses only the item's altitude, whatever position it carries. The path ends
+        with :meth:`path_end` (a LAND with a position adds its point at the current height); items without a
+        horizontal position otherwise add nothing.
 
         :param frame_origin: express positions about this point instead of the mission origin
         """
         points: list[tuple[int, np.ndarray]] = []
+        end = self.path_end()
         for index, item in enumerate(self.items):
-            if item.kind is ItemKind.RTL:
+            if item is end and item.kind is ItemKind.RTL:
                 break
             ned = item.to_local_ned(self.origin, frame_origin)
-            if item.kind is ItemKind.LAND:
+            if item is end:
                 if ned is not None:
                     down = points[-1][1][2] if points else ned[2]
                     points.append((index, np.array([ned[0], ned[1], down])))
                 break
-            if ned is None:
-                height = item.height_above_home_m(self.origin)
-                if item.kind is not ItemKind.TAKEOFF or height is None:
-                    continue
-                shift = 0.0
-                if frame_origin is not None and self.origin is not None:
-                    shift = self.origin.alt_amsl_m - frame_origin.alt_amsl_m
-                if points:
-                    ned = np.array([points[-1][1][0], points[-1][1][1], -height - shift])
+            if item.kind is ItemKind.TAKEOFF:
+                if ned is not None:
+                    down = ned[2]
                 else:
-                    ned = np.array([0.0, 0.0, -height - shift])
+                    height = item.height_above_home_m(self.origin)
+                    if height is None:
+                        continue
+                    shift = 0.0
+                    if frame_origin is not None and self.origin is not None:
+                        shift = self.origin.alt_amsl_m - frame_origin.alt_amsl_m
+                    down = -height - shift
+                north, east = (points[-1][1][0], points[-1][1][1]) if points else (0.0, 0.0)
+                ned = np.array([north, east, down])
+            if ned is None:
+                continue
             points.append((index, ned))
         return points
+
+    def path_end(self) -> MissionItem | None:
+        """The item that ends the flown path: the first RTL or LAND (None when the path just stops after its
+        last point). Items after it are never flown; it decides how the flight ends."""
+        return next((item for item in self.items if item.kind in (ItemKind.RTL, ItemKind.LAND)), None)
 
 
 def _check_finite(value: object, what: str) -> None:

@@ -601,7 +601,8 @@ class Executor:
     async def _end_action(self) -> None:
         from mission.model import ItemKind
 
-        last = self._mission.items[-1].kind if getattr(self, "_mission", None) is not None else None
+        end = self._mission.path_end() if getattr(self, "_mission", None) is not None else None
+        last = end.kind if end is not None else None  # the item that ended the path, not the list's last
         if last is ItemKind.LAND:
             mode = "LAND"
         elif last is ItemKind.RTL:

@@ -386,3 +386,21 @@ def test_a_late_position_sample_is_skipped_but_an_autopilot_reboot_stops_command
             assert "the autopilot's clock went back" in st["last_error"] and "a reboot?" in st["last_error"], st
             stopped = time.monotonic()
         assert setpoints_after(peer, stopped + 0.1) == 0
+
+
+def test_a_land_in_the_middle_ends_the_flight_with_land(tmp_path):
+    """The path ends at the first LAND: the flight must end by landing there, not loiter because a later
+    item is a plain waypoint."""
+    from mission.mavlink_items import mission_to_mavlink
+    from mission.model import ItemKind, Mission, MissionItem, Origin
+
+    home = Origin(47.397742, 8.545594, 488.0)
+    items = [MissionItem(ItemKind.WAYPOINT, ned_m=(4.0, 0.0, -10.0)), MissionItem(ItemKind.LAND),
+             MissionItem(ItemKind.WAYPOINT, ned_m=(30.0, 0.0, -10.0))]
+    with AutopilotPeer(mission_items=mission_to_mavlink(Mission(items=items, origin=home), home=home),
+                       speed_mps=6.0) as peer:
+        with DaemonProc(config(peer), args=["--no-policy"], workdir=tmp_path) as d:
+            fly(d)
+            st = d.wait_status(lambda s: s["state"] == "idle" and s["flights"] == 1, 20, "flight end")
+            assert st["last_outcome"] == "completed" and st["legs"] == 1, st
+        assert mode_requests(peer)[-1] == 9  # LAND

@@ -146,3 +146,23 @@ def test_mission_legs_carry_item_settings_and_seqs() -> None:
     assert [leg.acceptance_radius_m for leg in legs] == [0.635, 1.5]
     assert [leg.hold_s for leg in legs] == [0.0, 4.0]
     assert estimated_time_s(legs) == pytest.approx(30 / 2.0 + 4.0)
+
+
+def test_take_off_climbs_straight_up_whatever_position_it_carries():
+    """ArduCopter's take-off uses only the item's altitude (QGC .plan take-offs always carry lat/lon)."""
+    mission = Mission(items=[MissionItem(ItemKind.TAKEOFF, ned_m=(50.0, 0.0, -10.0)),
+                             MissionItem(ItemKind.WAYPOINT, ned_m=(50.0, 0.0, -10.0))])
+    legs = mission_legs(mission, box_m=20.0, start_ned_m=[3.0, 4.0, 0.0])
+    assert np.allclose(legs[0].start_ned_m, [3.0, 4.0, 0.0]) and np.allclose(legs[0].target_ned_m, [3.0, 4.0, -10.0])
+    assert all(abs(leg.target_ned_m[2] + 10.0) < 1e-9 for leg in legs[1:])  # then level to the waypoint
+    assert np.allclose(legs[-1].target_ned_m, [50.0, 0.0, -10.0])
+
+
+def test_the_path_ends_at_the_first_land_or_rtl_and_that_item_is_the_path_end():
+    wp = [MissionItem(ItemKind.WAYPOINT, ned_m=(n, 0.0, -10.0)) for n in (10.0, 20.0)]
+    land, rtl = MissionItem(ItemKind.LAND), MissionItem(ItemKind.RTL)
+    mission = Mission(items=[wp[0], land, wp[1], rtl])
+    assert mission.path_end() is land
+    assert [i for i, _ in mission.path_ned_m()] == [0]
+    assert Mission(items=[wp[0], rtl, wp[1], land]).path_end() is rtl
+    assert Mission(items=wp).path_end() is None
