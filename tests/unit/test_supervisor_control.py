@@ -95,3 +95,21 @@ def test_refuses_to_replace_a_regular_file(tmp_path):
         loop.run_until_complete(ControlServer(path, handler).start())
     loop.close()
     assert path.read_text() == "precious"
+
+
+def test_cli_output_piped_into_head_is_not_an_error(tmp_path):
+    import subprocess
+    import sys
+
+    async def big_status(req):
+        return {"ok": True, "status": {"state": "idle", "events": [f"event {k}" * 20 for k in range(5000)]}}
+
+    path = tmp_path / "control.sock"
+    stop = _serve(path, big_status)
+    try:
+        proc = subprocess.run(f"{sys.executable} -m supervisor.cli status --json --socket {path} | head -c 10",
+                              shell=True, capture_output=True, text=True, timeout=30)
+    finally:
+        stop()
+    assert proc.stdout == "{\n  \"ok\": "[:10]
+    assert "Traceback" not in proc.stderr and "BrokenPipe" not in proc.stderr, proc.stderr
