@@ -2,7 +2,9 @@
 
 Each segment between consecutive path points of length L becomes n = ceil(L / box) legs of equal length
 L / n, so intermediate targets are evenly spaced and every original point is a leg target exactly (copied,
-not recomputed). A point within MIN_LEG_M (1 um) of the previous target adds no leg. Pure functions, numpy inside.
+not recomputed). A point within MIN_LEG_M (1 um) of the previous target adds no leg, unless it has a hold
+(a waypoint repeated with hold_s, a loiter "here"): then a zero-length leg (start = target = the previous
+target) ends its item and keeps the hold. Pure functions, numpy inside.
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ from mission.model import ItemKind, Mission, Origin
 
 #: Default capture radius (m): the paper's "within a propeller arm span" of the target.
 DEFAULT_ACCEPTANCE_RADIUS_M = 0.635
-#: A point closer than this (m) to the previous target adds no leg.
+#: A point closer than this (m) to the previous target adds no leg (a zero-length one if it has a hold).
 MIN_LEG_M = 1e-6
 #: Relative slack when counting how many legs a segment needs, so L = k * box exactly gives k legs.
 _COUNT_SLACK = 1e-9
@@ -140,14 +142,21 @@ def plan_legs(waypoints_ned_m: np.ndarray | Sequence[Sequence[float]], box_m: fl
         b = path[s + 1]
         seg = b - previous
         length = math.sqrt(float(seg @ seg))
+        seq = seqs[wp_index]
+        radius = radii[wp_index] if radii[wp_index] is not None else acceptance_radius_m
         if length <= MIN_LEG_M:
-            continue  # the same point again: no leg, and the next leg starts from the last target
+            if holds[wp_index] > 0:
+                # the same point again with a hold (a waypoint's hold, a loiter "here"): a zero-length leg
+                # that starts and ends at the last target, so the item still ends (and is reported reached)
+                # and its hold is kept; legs still chain
+                legs.append(new_leg(len(legs), previous, previous, seq, True, half_width, float(radius), 0.0,
+                                    speed, holds[wp_index]))
+            continue  # without a hold: nothing to fly or wait for, no leg
         n = max(int(math.ceil(length / box_m - _COUNT_SLACK)), 1)
         # all targets of the segment in one operation; the last row is the original point, copied exactly
         targets = previous + (np.arange(1, n + 1, dtype=float) / n)[:, None] * seg
         targets[-1] = b
         targets.setflags(write=False)  # each row is also the next leg's start: read-only so neither can drift
-        seq = seqs[wp_index]
         piece_m = length / n
         for k in range(n - 1):
             target = targets[k]
@@ -155,7 +164,6 @@ def plan_legs(waypoints_ned_m: np.ndarray | Sequence[Sequence[float]], box_m: fl
                                 speed, 0.0))
             previous = target
         target = targets[n - 1]
-        radius = radii[wp_index] if radii[wp_index] is not None else acceptance_radius_m
         legs.append(new_leg(len(legs), previous, target, seq, True, half_width, float(radius), piece_m, speed,
                             holds[wp_index]))
         previous = target
@@ -166,7 +174,8 @@ def mission_legs(mission: Mission, box_m: float | None = None, start_ned_m: np.n
                  frame_origin: Origin | None = None, corridor_half_width_m: float | None = None) -> list[Leg]:
     """The legs of a mission's flown path, each tagged with the MAVLink seq of its item.
 
-    The path is :meth:`Mission.path_ned_m`: take-off climbs over the start, RTL/LAND end it.
+    The path is :meth:`Mission.path_ned_m`: take-off climbs over the start, items without a position fly over
+    the previous point (a hold there is a zero-length leg), RTL/LAND end it.
 
     :param mission: the mission (local or global items; global ones need its origin)
     :param box_m: longest leg (m); default the mission's ``settings.bounding_box_m``
@@ -178,14 +187,11 @@ def mission_legs(mission: Mission, box_m: float | None = None, start_ned_m: np.n
 
     settings = mission.settings
     box = settings.bounding_box_m if box_m is None else box_m
-    path = mission.path_ned_m(frame_origin)
+    path = mission.path_ned_m(frame_origin, start_ned_m)  # take-off and "here" items start where it stands
     if not path:
         return []
     seq_of = mavlink_seqs(mission)
     points = np.array([p for _, p in path], dtype=float)
-    if start_ned_m is not None and mission.items[path[0][0]].kind is ItemKind.TAKEOFF:
-        start = np.asarray(start_ned_m, dtype=float).reshape(3)
-        points[0, :2] = start[:2]  # take off straight up from where the vehicle stands
     items = [mission.items[i] for i, _ in path]
     speeds: list[float | None] = [item.speed_mps for item in items]
     if speeds and speeds[0] is None:

@@ -327,40 +327,51 @@ class Mission:
 
     to_global = from_local_ned
 
-    def path_ned_m(self, frame_origin: Origin | None = None) -> list[tuple[int, np.ndarray]]:
+    def path_ned_m(self, frame_origin: Origin | None = None,
+                   start_ned_m: np.ndarray | Sequence[float] | None = None) -> list[tuple[int, np.ndarray]]:
         """The flown path as (item index, NED position) pairs, in order.
 
-        Take-off climbs straight up above the previous point (or above the frame origin if first): like
-        ArduCopter's take-off, it uses only the item's altitude, whatever position it carries. The path ends
-        with :meth:`path_end` (a LAND with a position adds its point at the current height); items without a
-        horizontal position otherwise add nothing.
+        Items without a horizontal position fly where the vehicle is, as ArduCopter's ModeAuto does for
+        latitude/longitude 0/0 (``loc_from_cmd``, ``do_loiter_unlimited``): "where it is" is the previous path
+        point (the destination it has just reached), or ``start_ned_m`` (else home on the ground) for the
+        first one. So a waypoint or loiter with only an altitude is a vertical leg over that point, and one
+        with no altitude either (a loiter "here") stays at that point: a zero-length leg that keeps its hold.
+        Take-off climbs straight up in the same way: like ArduCopter's take-off, it uses only the item's
+        altitude, whatever position it carries. The path ends with :meth:`path_end` (a LAND with a position
+        adds its point at the current height; RTL and a LAND "here" add nothing).
 
         :param frame_origin: express positions about this point instead of the mission origin
+        :param start_ned_m: where the vehicle is before the first item (same frame), or None
         """
+        shift = 0.0  # down of home in the output frame (heights above home -> that frame)
+        if frame_origin is not None and self.origin is not None:
+            shift = self.origin.alt_amsl_m - frame_origin.alt_amsl_m
+        start = None if start_ned_m is None else np.asarray(start_ned_m, dtype=float).reshape(3)
         points: list[tuple[int, np.ndarray]] = []
+
+        def here() -> np.ndarray:
+            if points:
+                return points[-1][1]
+            return start if start is not None else np.array([0.0, 0.0, -shift])
+
         end = self.path_end()
         for index, item in enumerate(self.items):
             if item is end and item.kind is ItemKind.RTL:
                 break
             ned = item.to_local_ned(self.origin, frame_origin)
             if item is end:
-                if ned is not None:
-                    down = points[-1][1][2] if points else ned[2]
+                if ned is not None:  # fly over at the current height, then descend
+                    down = here()[2] if points or start is not None else ned[2]
                     points.append((index, np.array([ned[0], ned[1], down])))
                 break
-            if item.kind is ItemKind.TAKEOFF:
-                if ned is not None:
+            if item.kind is ItemKind.TAKEOFF or (ned is None and item.kind in PATH_KINDS):
+                prev = here()
+                if ned is not None:  # a take-off's position: only its height counts
                     down = ned[2]
                 else:
                     height = item.height_above_home_m(self.origin)
-                    if height is None:
-                        continue
-                    shift = 0.0
-                    if frame_origin is not None and self.origin is not None:
-                        shift = self.origin.alt_amsl_m - frame_origin.alt_amsl_m
-                    down = -height - shift
-                north, east = (points[-1][1][0], points[-1][1][1]) if points else (0.0, 0.0)
-                ned = np.array([north, east, down])
+                    down = prev[2] if height is None else -height - shift
+                ned = np.array([prev[0], prev[1], down])
             if ned is None:
                 continue
             points.append((index, ned))

@@ -166,3 +166,61 @@ def test_the_path_ends_at_the_first_land_or_rtl_and_that_item_is_the_path_end():
     assert [i for i, _ in mission.path_ned_m()] == [0]
     assert Mission(items=[wp[0], rtl, wp[1], land]).path_end() is rtl
     assert Mission(items=wp).path_end() is None
+
+
+def test_position_less_items_fly_where_the_vehicle_is():
+    """ArduCopter's loc_from_cmd / do_loiter_unlimited: lat/lon 0/0 is the current place (the point just
+    reached); an altitude alone is a vertical leg there, no altitude keeps the current height."""
+    mission = Mission(items=[
+        MissionItem(ItemKind.TAKEOFF, alt_m=10.0),
+        MissionItem(ItemKind.WAYPOINT, ned_m=(30.0, 0.0, -10.0)),
+        MissionItem(ItemKind.WAYPOINT, alt_m=25.0),  # climb over the last point
+        MissionItem(ItemKind.LOITER_TIME, hold_s=5.0),  # "loiter here for 5 s"
+        MissionItem(ItemKind.LOITER_TIME, alt_m=20.0, hold_s=3.0),
+        MissionItem(ItemKind.WAYPOINT, ned_m=(30.0, 30.0, -20.0)),
+        MissionItem(ItemKind.RTL),
+    ])
+    path = mission.path_ned_m()
+    assert [i for i, _ in path] == [0, 1, 2, 3, 4, 5]
+    np.testing.assert_allclose(path[2][1], [30.0, 0.0, -25.0])
+    np.testing.assert_allclose(path[3][1], [30.0, 0.0, -25.0])
+    np.testing.assert_allclose(path[4][1], [30.0, 0.0, -20.0])
+    legs = mission_legs(mission, box_m=20.0, start_ned_m=[1.0, 2.0, 0.0])
+    seqs = mavlink_seqs(mission)
+    ends = [leg for leg in legs if leg.is_item_end]
+    assert [leg.item_seq for leg in ends] == seqs[:6]
+    hold_here = ends[3]
+    assert hold_here.length_m == 0.0 and hold_here.hold_s == 5.0
+    np.testing.assert_array_equal(hold_here.start_ned_m, hold_here.target_ned_m)
+    np.testing.assert_allclose(hold_here.target_ned_m, [30.0, 0.0, -25.0])
+    assert ends[4].hold_s == 3.0 and ends[4].length_m == pytest.approx(5.0)
+    assert estimated_time_s(legs) == pytest.approx(total_length_m(legs) / 3.0 + 8.0)
+    # the first item "here": over the vehicle's start
+    first = Mission(items=[MissionItem(ItemKind.LOITER_TIME, alt_m=15.0, hold_s=2.0)])
+    (leg,) = mission_legs(first, start_ned_m=[4.0, 5.0, -1.0])
+    np.testing.assert_allclose(leg.target_ned_m, [4.0, 5.0, -15.0])
+    assert leg.hold_s == 2.0
+
+
+def test_a_repeated_point_with_a_hold_is_a_zero_length_leg_that_keeps_it():
+    mission = Mission(items=[
+        MissionItem(ItemKind.WAYPOINT, ned_m=(0.0, 0.0, -10.0)),
+        MissionItem(ItemKind.WAYPOINT, ned_m=(10.0, 0.0, -10.0)),
+        MissionItem(ItemKind.WAYPOINT, ned_m=(10.0, 0.0, -10.0), hold_s=30.0, acceptance_radius_m=2.0),
+        MissionItem(ItemKind.WAYPOINT, ned_m=(10.0, 0.0, -10.0)),  # no hold: nothing to do, no leg
+        MissionItem(ItemKind.WAYPOINT, ned_m=(20.0, 0.0, -10.0)),
+    ])
+    legs = mission_legs(mission)
+    assert [(leg.item_seq, leg.length_m, leg.hold_s) for leg in legs] == [(2, 10.0, 0.0), (3, 0.0, 30.0),
+                                                                            (5, 10.0, 0.0)]
+    hold = legs[1]
+    assert hold.is_item_end and hold.acceptance_radius_m == 2.0
+    assert np.array_equal(hold.start_ned_m, legs[0].target_ned_m) and np.array_equal(hold.target_ned_m,
+                                                                                        legs[2].start_ned_m)
+    # what the supervisor's executor asks of a leg works for a zero-length one
+    assert hold.reached(hold.target_ned_m + [0.5, 0.0, 0.0]) and not hold.reached([14.0, 0.0, -10.0])
+    assert hold.cross_track_m([10.0, 3.0, -10.0]) == pytest.approx(3.0) and hold.in_corridor([10.0, 3.0, -10.0])
+    np.testing.assert_array_equal(hold.direction_ned, np.zeros(3))
+    # plan_legs alike, also for a start equal to the first waypoint
+    legs = plan_legs([[0, 0, 0], [5, 0, 0]], 20.0, start_ned_m=[0, 0, 0], holds_s=[4.0, 0.0])
+    assert [(leg.item_seq, leg.length_m, leg.hold_s) for leg in legs] == [(0, 0.0, 4.0), (1, 5.0, 0.0)]
