@@ -68,6 +68,30 @@ class MissionTransferError(RuntimeError):
         self.result_name = mission_result_name(result) if result is not None else None
 
 
+class UploadInterrupted(MissionTransferError, KeyboardInterrupt):
+    """An upload stopped by Ctrl-C: still a KeyboardInterrupt, with a message saying what the vehicle holds."""
+
+
+def _incomplete_note(highest: int, count: int, result: int | None) -> str:
+    """What a failed upload left on the vehicle, and what to do about it (appended to the error).
+
+    ArduPilot (MissionItemProtocol::handle_mission_count) refuses a MISSION_COUNT with DENIED, NO_SPACE or an
+    allocation error before touching its stored mission; once it accepts one it truncates that mission to
+    the new count (MissionItemProtocol_Waypoints::truncate) and stores every item as it arrives, so a
+    transfer that fails after that leaves a mixture: the new items received so far, old ones after them.
+    """
+    if count == 0:
+        return ""
+    if highest < 0 and result is not None:
+        return " (refused at MISSION_COUNT: ArduPilot then keeps its stored mission unchanged)"
+    how = ("; do not fly it in AUTO: upload the mission again, or run `mission clear` (MISSION_CLEAR_ALL)")
+    if highest < 0:
+        return (" (no item was asked for; if the vehicle received MISSION_COUNT, ArduPilot has truncated its "
+                f"mission to {count} items, so its mission may now be incomplete{how})")
+    return (f" (the vehicle's mission is now incomplete: ArduPilot truncated its stored mission to {count} items "
+            f"on MISSION_COUNT and stored items as they arrived, {highest + 1} of {count} asked for{how})")
+
+
 class MissionClient:
     """Upload, download and clear the flight mission of one vehicle over a pymavlink connection.
 
@@ -125,8 +149,20 @@ class MissionClient:
                 raise MissionTransferError(f"item {index} has seq {item.seq}; items must be numbered 0..n-1")
         report = progress or self.progress
         count = len(items)
-        deadline = self._deadline(count)
+        sent = [-1]  # the highest seq the vehicle asked for (so it has received MISSION_COUNT and truncated)
         self.last_upload_verified_by_download = False
+        try:
+            self._upload_exchange(items, report, sent)
+        except MissionTransferError as exc:
+            raise MissionTransferError(f"{exc}{_incomplete_note(sent[0], count, exc.result)}", exc.result) from None
+        except KeyboardInterrupt:
+            raise UploadInterrupted(f"upload interrupted after {sent[0] + 1}/{count} items"
+                                    f"{_incomplete_note(sent[0], count, None)}") from None
+
+    def _upload_exchange(self, items: list[MissionItemInt], report: ProgressCallback | None, sent: list[int]) -> None:
+        """The upload's message exchange; ``sent[0]`` tracks the highest seq the vehicle asked for."""
+        count = len(items)
+        deadline = self._deadline(count)
         mav = self.conn.mav
 
         def send_count() -> None:
@@ -182,6 +218,7 @@ class MissionClient:
                 logger.warning("upload: vehicle asked for seq %d of a %d-item mission; ignored", seq, count)
                 continue
             misses = 0
+            sent[0] = max(sent[0], seq)  # asked for: the vehicle has accepted MISSION_COUNT (and truncated)
             send_item(seq)
             resend = lambda seq=seq: send_item(seq)  # noqa: E731 - the last thing sent is what to repeat
             if seq > highest:
