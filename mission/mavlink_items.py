@@ -12,6 +12,7 @@ that are MAVLink items in disguise (QGC ``.plan``, ``.waypoints``):
 - Latitude/longitude 0/0 on a take-off, land, loiter or waypoint means "where the vehicle is", as in
   ArduPilot; such an item reads back with no horizontal position.
 - Home (seq 0) at latitude/longitude 0/0 reads as "no origin": ArduPilot sends zeros before it has a home.
+- A loiter radius (param3 of LOITER_TURNS/UNLIM/TIME) keeps its sign: negative = counter-clockwise.
 - Yaw (param4) is not kept: ArduPilot Copter heads along the path by WP_YAW_BEHAVIOR and ignores it.
 """
 
@@ -314,14 +315,14 @@ def _wire_item_to_model(item: WireItem, kind: ItemKind) -> MissionItem:
     elif kind is ItemKind.LOITER_TIME:
         fields["hold_s"] = float(item.param1)
         if float(item.param3) != 0:
-            fields["loiter_radius_m"] = abs(float(item.param3))
+            fields["loiter_radius_m"] = float(item.param3)  # signed: negative = counter-clockwise
     elif kind is ItemKind.LOITER_TURNS:
         fields["turns"] = float(item.param1)
         if float(item.param3) != 0:
-            fields["loiter_radius_m"] = abs(float(item.param3))
+            fields["loiter_radius_m"] = float(item.param3)  # signed: negative = counter-clockwise
     elif kind is ItemKind.LOITER_UNLIM:
         if float(item.param3) != 0:
-            fields["loiter_radius_m"] = abs(float(item.param3))
+            fields["loiter_radius_m"] = float(item.param3)  # signed: negative = counter-clockwise
     return MissionItem(**fields)  # (a land/loiter "here" at altitude 0 becomes "no altitude" in the model)
 
 

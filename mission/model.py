@@ -60,6 +60,19 @@ PATH_KINDS = frozenset({ItemKind.WAYPOINT, ItemKind.LOITER_UNLIM, ItemKind.LOITE
 HERE_ALT_KINDS = frozenset({ItemKind.LAND, ItemKind.LOITER_UNLIM, ItemKind.LOITER_TURNS, ItemKind.LOITER_TIME})
 #: Kinds that end the flown path: nothing after them is flown as a leg.
 END_KINDS = frozenset({ItemKind.RTL, ItemKind.LAND})
+#: The optional fields each kind carries: exactly those that reach one of its MAVLink params
+#: (mission.mavlink_items): WAYPOINT p1 hold, p2 acceptance radius; LOITER_TIME p1 time, p3 radius;
+#: LOITER_TURNS p1 turns, p3 radius; LOITER_UNLIM p3 radius. ``speed_mps`` (a DO_CHANGE_SPEED item before
+#: the item) goes with every kind. Any other field is refused rather than lost on upload or conversion.
+KIND_FIELDS: dict[ItemKind, frozenset[str]] = {
+    ItemKind.WAYPOINT: frozenset({"hold_s", "acceptance_radius_m"}),
+    ItemKind.LOITER_TIME: frozenset({"hold_s", "loiter_radius_m"}),
+    ItemKind.LOITER_TURNS: frozenset({"turns", "loiter_radius_m"}),
+    ItemKind.LOITER_UNLIM: frozenset({"loiter_radius_m"}),
+    ItemKind.RTL: frozenset(),
+    ItemKind.LAND: frozenset(),
+    ItemKind.TAKEOFF: frozenset(),
+}
 
 
 @dataclass(frozen=True)
@@ -120,7 +133,9 @@ class MissionItem:
     :param acceptance_radius_m: radius (m) within which the item counts as reached, or None for the default
     :param speed_mps: horizontal speed (m/s) from the previous item to this one, or None to keep the current
     :param turns: number of turns of a LOITER_TURNS item, or None
-    :param loiter_radius_m: radius (m) of a loiter, or None
+    :param loiter_radius_m: radius (m) of a loiter, or None; negative = counter-clockwise, as MAVLink's and
+        ArduPilot's param3 of LOITER_TURNS/UNLIM/TIME (Location::loiter_ccw), so the sign is kept, never 0
+    Which optional fields a kind takes is :data:`KIND_FIELDS`; any other is refused with its name.
     """
 
     kind: ItemKind
@@ -162,10 +177,19 @@ class MissionItem:
             value = getattr(self, name)
             if value is not None and value < 0:
                 raise MissionError(f"{kind.value}.{name} must be >= 0, got {value}")
-        for name in ("acceptance_radius_m", "speed_mps", "loiter_radius_m"):
+        for name in ("acceptance_radius_m", "speed_mps"):
             value = getattr(self, name)
             if value is not None and value <= 0:
                 raise MissionError(f"{kind.value}.{name} must be > 0 (or left out), got {value}")
+        if self.loiter_radius_m is not None and self.loiter_radius_m == 0:
+            raise MissionError(f"{kind.value}.loiter_radius_m must be non-zero (negative = counter-clockwise) or "
+                               "left out, got 0")
+        for name in ("hold_s", "acceptance_radius_m", "turns", "loiter_radius_m"):
+            value = getattr(self, name)
+            if (value if name == "hold_s" else value is not None) and name not in KIND_FIELDS[kind]:
+                takes = ", ".join(sorted(KIND_FIELDS[kind] | {"speed_mps"}))
+                raise MissionError(f"{kind.value}: {name} means nothing for a {kind.value} item (no MAVLink "
+                                   f"parameter carries it there, so it would be lost); a {kind.value} takes {takes}")
         horizontal = self.ned_m is not None or self.lat_deg is not None
         if kind is ItemKind.RTL and (horizontal or self.alt_m is not None):
             raise MissionError("rtl takes no position or altitude (ArduPilot's RTL_ALT decides)")

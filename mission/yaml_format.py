@@ -18,7 +18,8 @@ Item fields: ``type`` (waypoint, takeoff, land, rtl, loiter_time, loiter_unlim, 
 ``north_m``/``east_m`` (local; ``alt_m`` is then the height above home) or ``lat_deg``/``lon_deg``
 (``alt_m`` in ``alt_frame``: relative (default) or amsl); ``alt_m`` (null = none; when left out, items with
 a horizontal position and take-offs get ``settings.default_alt_m``); ``hold_s``; ``acceptance_radius_m``;
-``speed_mps`` (speed on the way to this item); ``turns`` and ``loiter_radius_m`` for loiters.
+``speed_mps`` (speed on the way to this item); ``turns`` and ``loiter_radius_m`` (negative = counter-clockwise)
+for loiters. Each type takes only the fields MAVLink carries for it (:data:`mission.model.KIND_FIELDS`).
 """
 
 from __future__ import annotations
@@ -59,7 +60,7 @@ _ITEM_PROPERTIES: dict[str, Any] = {
     "acceptance_radius_m": {"type": "number", "exclusiveMinimum": 0},
     "speed_mps": {"type": "number", "exclusiveMinimum": 0},
     "turns": {"type": "number", "minimum": 0},
-    "loiter_radius_m": {"type": "number", "exclusiveMinimum": 0},
+    "loiter_radius_m": {"type": "number", "not": {"const": 0}},  # negative = counter-clockwise
 }
 
 SCHEMA: dict[str, Any] = {
@@ -282,6 +283,8 @@ def _schema_message(error: jsonschema.ValidationError, source: str, marks: _Mark
     if v in ("minimum", "maximum", "exclusiveMinimum", "exclusiveMaximum"):
         words = {"minimum": ">=", "maximum": "<=", "exclusiveMinimum": ">", "exclusiveMaximum": "<"}[v]
         return f"{_where(source, marks, path)}: expected a number {words} {error.validator_value}, got {got}"
+    if v == "not" and error.validator_value == {"const": 0}:
+        return f"{_where(source, marks, path)}: expected a non-zero number (negative = counter-clockwise), got {got}"
     if v == "minItems":
         return f"{_where(source, marks, path)}: expected at least {error.validator_value} item(s), got none"
     if v == "maxItems":

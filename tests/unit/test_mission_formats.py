@@ -340,7 +340,8 @@ def _items(draw: st.DrawFn, global_only: bool) -> MissionItem:
     if kind is ItemKind.WAYPOINT:
         fields["acceptance_radius_m"] = draw(_optional_positive)
     if kind in (ItemKind.LOITER_TIME, ItemKind.LOITER_TURNS, ItemKind.LOITER_UNLIM):
-        fields["loiter_radius_m"] = draw(_optional_positive)
+        radius = draw(_optional_positive)  # negative = counter-clockwise: the sign must survive
+        fields["loiter_radius_m"] = None if radius is None else radius * draw(st.sampled_from([1.0, -1.0]))
     if kind is ItemKind.LOITER_TURNS:
         fields["turns"] = draw(st.floats(0, 100))
     fields["speed_mps"] = draw(_optional_positive)
@@ -375,3 +376,42 @@ def test_any_global_mission_survives_waypoints(mission: Mission) -> None:
 
     back = loads_waypoints(dumps_waypoints(mission), "p.waypoints")
     assert back.items == mission.items and back.origin == mission.origin
+
+
+def test_loiter_direction_survives_every_format(tmp_path: Path) -> None:
+    """MAVLink/ArduPilot: a negative loiter radius (param3) is counter-clockwise (Location::loiter_ccw)."""
+    from mission.gcs_formats import dumps_waypoints, loads_waypoints
+    from mission.yaml_format import dumps_yaml, loads_yaml
+
+    text = ("QGC WPL 110\n0\t1\t0\t16\t0\t0\t0\t0\t-35.3632621\t149.1652374\t584.09\t1\n"
+            "1\t0\t3\t18\t2\t0\t-5\t0\t-35.3631\t149.1655\t15\t1\n"
+            "2\t0\t3\t17\t0\t0\t-7.5\t0\t-35.3632\t149.1655\t15\t1\n"
+            "3\t0\t3\t19\t4\t0\t6\t0\t-35.3633\t149.1655\t15\t1\n")
+    mission = loads_waypoints(text, "ccw.waypoints")
+    assert [i.loiter_radius_m for i in mission.items] == [-5.0, -7.5, 6.0]
+    assert dumps_waypoints(mission) == text.replace("\t1\t0\t16", "\t1\t0\t16")  # the same numbers back
+    assert loads_yaml(dumps_yaml(mission), "ccw.yaml") == mission
+    assert "loiter_radius_m: -5" in dumps_yaml(mission)
+    assert [w.param3 for w in mission_to_mavlink(mission)[1:]] == [-5.0, -7.5, 6.0]
+    with pytest.raises(MissionError, match=r"items\[0\].loiter_radius_m: expected a non-zero number"):
+        loads_yaml("version: 1\nitems:\n  - {type: loiter_unlim, loiter_radius_m: 0}\n", "z.yaml")
+
+
+@pytest.mark.parametrize(("item", "field"), [
+    ("{type: waypoint, north_m: 1, east_m: 0, turns: 2}", "turns"),
+    ("{type: waypoint, north_m: 1, east_m: 0, loiter_radius_m: 5}", "loiter_radius_m"),
+    ("{type: takeoff, alt_m: 10, hold_s: 3}", "hold_s"),
+    ("{type: loiter_turns, turns: 1, hold_s: 3}", "hold_s"),
+    ("{type: loiter_time, hold_s: 3, acceptance_radius_m: 2}", "acceptance_radius_m"),
+    ("{type: loiter_unlim, turns: 1}", "turns"),
+    ("{type: land, acceptance_radius_m: 2}", "acceptance_radius_m"),
+    ("{type: rtl, hold_s: 1}", "hold_s"),
+])
+def test_a_field_the_item_kind_cannot_carry_is_refused_by_name(item: str, field: str) -> None:
+    from mission.yaml_format import loads_yaml
+
+    kind = item.split(",")[0].split(": ")[1]
+    with pytest.raises(MissionError, match=rf"m.yaml:4:5: items\[1\]: {kind}: {field} means nothing for a {kind}"):
+        loads_yaml(f"version: 1\nitems:\n  - {{type: takeoff, alt_m: 5}}\n  - {item}\n", "m.yaml")
+    with pytest.raises(MissionError, match=f"{field} means nothing"):
+        MissionItem(ItemKind(kind), alt_m=10.0, **{field: 2.0})
