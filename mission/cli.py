@@ -52,16 +52,33 @@ def _load(path: str, fmt: str | None = None) -> Mission:
 
 def _display_anchor(mission: Mission) -> Origin | None:
     """For a lat/lon mission without origin (relative heights need none): the first item's place, so legs can
-    be shown; uploading it needs no anchor at all."""
+    be shown; uploading it needs no anchor at all. Its altitude is unknown (0 here), so it serves only
+    missions whose heights are all relative: see :func:`_amsl_without_origin`."""
     if mission.origin is not None or mission.has_local_items:
         return None
     first = next((item for item in mission.items if item.lat_deg is not None), None)
     return None if first is None else Origin(first.lat_deg, first.lon_deg, 0.0)
 
 
+def _amsl_without_origin(mission: Mission) -> str | None:
+    """Why the legs of this mission cannot be planned here, or None: an AMSL altitude becomes a height above
+    home only with home's AMSL altitude, which a mission without origin does not have."""
+    if mission.origin is not None:
+        return None
+    for index, item in enumerate(mission.items):
+        if item.alt_m is not None and item.ned_m is None and item.alt_frame.value == "amsl":
+            return (f"item {index} ({item.kind.value}): its altitude is AMSL and the mission has no origin, so its "
+                    "height above home (and the legs) cannot be known; add an origin (home, with its AMSL "
+                    "altitude) to the file, or give the item alt_frame: relative")
+    return None
+
+
 def _legs(mission: Mission, box_m: float | None = None) -> list:
     from mission.legs import mission_legs
 
+    problem = _amsl_without_origin(mission)
+    if problem:
+        raise CliError(f"cannot plan legs: {problem}")
     return mission_legs(mission, box_m=box_m, frame_origin=_display_anchor(mission))
 
 
@@ -230,7 +247,8 @@ def cmd_upload(args: argparse.Namespace) -> int:
     from mission.mavlink_items import mission_to_mavlink
 
     mission = _load(args.file, args.format)
-    _legs(mission)  # refuse a mission that cannot be planned before touching the vehicle
+    if _amsl_without_origin(mission) is None:  # (AMSL lat/lon items need no home on the vehicle: frame 5)
+        _legs(mission)  # refuse a mission that cannot be planned before touching the vehicle
     anchor: str | None = None
     if args.origin is not None:
         if not mission.has_local_items:

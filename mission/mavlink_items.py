@@ -166,8 +166,9 @@ def mission_to_wire(mission: Mission, home: Origin | None = None, int_frames: bo
     anchor = mission.origin or home
     home_item = home or mission.origin
     if home_item is None:
-        if mission.has_local_items or any(i.alt_frame is AltFrame.AMSL and i.alt_m is not None
-                                          for i in mission.items):
+        # lat/lon items need no home, whatever their altitude frame (AMSL ones go as frame 5/0; altitude-only
+        # AMSL items, which would, are refused by Mission.validate); seq 0 is then zeros, "no home yet"
+        if mission.has_local_items:
             raise MissionError("this local mission needs the vehicle's home (or a mission origin) to become lat/lon")
         home_item = Origin(0.0, 0.0, 0.0)
     relative = MAV_FRAME_GLOBAL_RELATIVE_ALT_INT if int_frames else MAV_FRAME_GLOBAL_RELATIVE_ALT

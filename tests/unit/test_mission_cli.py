@@ -123,3 +123,26 @@ def test_lat_lon_mission_without_origin_is_shown_and_valid(tmp_path: Path, capsy
     code, out, _ = run(capsys, "show", str(path))
     assert code == 0 and "legs shown about the first lat/lon item" in out
     assert "total 22.2 m in 2 legs" in out  # 2e-4 deg of latitude
+
+
+def test_amsl_items_without_an_origin_are_not_planned_as_heights_above_home(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = tmp_path / "mixed.yaml"
+    path.write_text("version: 1\nitems:\n"
+                    "  - {type: waypoint, lat_deg: -35.3632, lon_deg: 149.1652, alt_m: 30}\n"
+                    "  - {type: waypoint, lat_deg: -35.3630, lon_deg: 149.1652, alt_m: 600, alt_frame: amsl}\n")
+    for command in ("validate", "show"):
+        code, out, err = run(capsys, command, str(path))
+        assert code == 1 and out == ""
+        assert "cannot plan legs: item 1 (waypoint): its altitude is AMSL and the mission has no origin" in err
+    # an all-global mission needs no home on the vehicle, whatever its altitude frame
+    from mission.mavlink_items import mission_to_mavlink
+
+    items = mission_to_mavlink(load_mission(path))
+    assert [(i.frame, i.z) for i in items[1:]] == [(6, 30.0), (5, 600.0)] and (items[0].x, items[0].y) == (0, 0)
+    # with an origin the heights are right: 600 m AMSL over a 584.09 m home is 15.91 m up
+    path.write_text(path.read_text().replace("items:", "origin: {lat_deg: -35.3632621, lon_deg: 149.1652374, "
+                                             "alt_amsl_m: 584.09}\nitems:"))
+    code, out, _ = run(capsys, "--json", "show", str(path))
+    legs = json.loads(out)["legs"]
+    assert code == 0 and legs[-1]["target_ned_m"][2] == pytest.approx(-15.91)
