@@ -201,9 +201,7 @@ def cmd_convert(args: argparse.Namespace) -> int:
 
     mission = _load(args.input, args.format)
     if args.origin is not None:
-        if mission.origin is not None and mission.has_local_items is False and not args.force_origin:
-            raise CliError(f"{args.input} already has lat/lon items and origin; --origin would not move them "
-                           "(use --force-origin to re-anchor the origin anyway)")
+        _check_origin_override(mission, args.origin, args.force_origin, args.input)
         mission = dataclasses.replace(mission, origin=args.origin)
     if args.local:
         mission = mission.to_local_ned()
@@ -213,6 +211,22 @@ def cmd_convert(args: argparse.Namespace) -> int:
                  "item_count": len(mission.items)},
           f"{args.input} -> {args.output} ({out_format}, {len(mission.items)} items)")
     return EXIT_OK
+
+
+def _fmt_origin(origin: Origin) -> str:
+    return f"{origin.lat_deg:.7f},{origin.lon_deg:.7f},{origin.alt_amsl_m:g}"
+
+
+def _check_origin_override(mission: Mission, origin: Origin, force: bool, source: str) -> None:
+    """--origin against the file's own origin: the file's wins (README, "Uploading a local mission"), so a
+    different --origin is refused unless --force-origin says to re-anchor."""
+    if mission.origin is None or mission.origin == origin or force:
+        return
+    what = ("its local (north_m/east_m) items would move to another place" if mission.has_local_items else
+            "its lat/lon items would not move, only its home")
+    raise CliError(f"{source} has its own origin {_fmt_origin(mission.origin)}, which --origin "
+                   f"{_fmt_origin(origin)} contradicts: {what}; drop --origin to use the file's, or pass "
+                   "--force-origin to re-anchor at --origin")
 
 
 def _progress_printer(args: argparse.Namespace) -> Callable[[str, int, int], None]:
@@ -253,9 +267,11 @@ def cmd_upload(args: argparse.Namespace) -> int:
     if args.origin is not None:
         if not mission.has_local_items:
             raise CliError("--origin anchors local (north_m/east_m) items, and this mission has none")
+        _check_origin_override(mission, args.origin, args.force_origin, args.file)
+        if mission.origin is None or args.force_origin:
+            anchor = "--origin"
         mission = dataclasses.replace(mission, origin=args.origin)
-        anchor = "--origin"
-    elif mission.has_local_items and mission.origin is not None:
+    if anchor is None and mission.has_local_items and mission.origin is not None:
         anchor = "mission origin"
     link, client = _client(args)
     try:
@@ -372,14 +388,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--to", choices=["yaml", "waypoints"], help="output format (default: from the extension)")
     p.add_argument("--origin", type=_origin_arg, metavar="LAT,LON,ALT",
                    help="anchor a local mission at this home (deg, deg, m AMSL), e.g. for .waypoints")
-    p.add_argument("--force-origin", action="store_true", help="replace an existing origin")
+    p.add_argument("--force-origin", action="store_true",
+                   help="replace an existing, different origin with --origin (moves local items)")
     p.add_argument("--local", action="store_true", help="write positions as local north/east/alt about the origin")
 
     p = add("upload", "upload a mission to the vehicle", cmd_upload)
     p.add_argument("file", help="mission file")
     p.add_argument("--format", choices=["yaml", "plan", "waypoints"], help=fmt_help)
     p.add_argument("--origin", type=_origin_arg, metavar="LAT,LON,ALT",
-                   help="anchor a local mission here instead of the vehicle's home")
+                   help="anchor a local mission without origin here instead of the vehicle's home (the "
+                        "file's own origin wins: a different --origin is refused without --force-origin)")
+    p.add_argument("--force-origin", action="store_true",
+                   help="anchor at --origin even though the file has a different origin")
     _add_link_options(p)
 
     p = add("download", "download the vehicle's mission to a file (written atomically)", cmd_download)

@@ -146,3 +146,26 @@ def test_amsl_items_without_an_origin_are_not_planned_as_heights_above_home(
     code, out, _ = run(capsys, "--json", "show", str(path))
     legs = json.loads(out)["legs"]
     assert code == 0 and legs[-1]["target_ned_m"][2] == pytest.approx(-15.91)
+
+
+def test_origin_flag_never_silently_overrides_the_files_origin(tmp_path: Path,
+                                                                 capsys: pytest.CaptureFixture[str]) -> None:
+    """README, "Uploading a local mission": the file's origin wins, then --origin, then the vehicle's home."""
+    local = tmp_path / "anchored.yaml"
+    local.write_text(Path(SQUARE).read_text().replace(
+        "items:", "origin: {lat_deg: -35.3632621, lon_deg: 149.1652374, alt_amsl_m: 584.09}\nitems:", 1))
+    other = "--origin=-35.0,149.0,500"
+    # upload: refused before any connection is tried (nothing listens on the URL)
+    code, _, err = run(capsys, "upload", str(local), other, "--connect", "tcp:127.0.0.1:9", "--heartbeat-timeout",
+                       "0.2")
+    assert code == 1 and "has its own origin -35.3632621,149.1652374,584.09, which --origin" in err
+    assert "its local (north_m/east_m) items would move" in err and "--force-origin" in err
+    # convert alike, and --force-origin re-anchors
+    out = tmp_path / "moved.yaml"
+    code, _, err = run(capsys, "convert", str(local), str(out), other)
+    assert code == 1 and "has its own origin" in err and not out.exists()
+    code, _, _ = run(capsys, "convert", str(local), str(out), other, "--force-origin")
+    assert code == 0 and load_mission(out).origin.lat_deg == -35.0
+    # the same origin again is no contradiction
+    code, _, _ = run(capsys, "convert", str(local), str(out), "--origin=-35.3632621,149.1652374,584.09")
+    assert code == 0 and load_mission(out).origin == load_mission(local).origin
