@@ -37,6 +37,8 @@ def loads_plan(text: str, source: str = "<plan>") -> Mission:
         raise MissionError(f"{source}:{exc.lineno}:{exc.colno}: not valid JSON: {exc.msg}") from None
     except ValueError as exc:
         raise MissionError(f"{source}: not valid JSON: {exc}") from None
+    except RecursionError:  # e.g. 100 000 '[': Python's JSON parser recurses once per level
+        raise MissionError(f"{source}: not a QGroundControl plan: JSON nesting too deep") from None
     if not isinstance(data, dict) or data.get("fileType") != "Plan":
         raise MissionError(f"{source}: not a QGroundControl plan (expected a JSON object with \"fileType\": \"Plan\")")
     if data.get("version") != 1:

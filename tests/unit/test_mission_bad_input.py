@@ -270,3 +270,13 @@ def test_the_first_problem_in_file_order_is_reported() -> None:
             loads_mission(text, "b.yaml")
         assert str(info.value).startswith(message)
         text = text.replace("north_m: x", "north_m: 3") if "north_m" in message else text.replace("99", "9")
+
+
+def test_a_deeply_nested_plan_is_a_format_error_naming_the_file(tmp_path) -> None:
+    from mission.cli import main
+
+    path = tmp_path / "deep.plan"
+    path.write_text("[" * 100_000)
+    with pytest.raises(MissionError, match=r"deep.plan: not a QGroundControl plan: JSON nesting too deep"):
+        load_mission(path)
+    assert main(["validate", str(path)]) == 1
