@@ -44,6 +44,16 @@ def _positive(text: str) -> float:
     return value
 
 
+def _box(text: str) -> float:
+    from mission.model import MIN_BOUNDING_BOX_M
+
+    value = _positive(text)
+    if value < MIN_BOUNDING_BOX_M:
+        raise argparse.ArgumentTypeError(f"expected a box of at least {MIN_BOUNDING_BOX_M:g} m, got {text!r} "
+                                         "(legs shorter than the capture radius are reached as they begin)")
+    return value
+
+
 def _load(path: str, fmt: str | None = None) -> Mission:
     from mission.formats import load_mission
 
@@ -373,12 +383,12 @@ def build_parser() -> argparse.ArgumentParser:
     p = add("validate", "check a mission file and plan its legs", cmd_validate)
     p.add_argument("file", help="mission file (.yaml, .plan, .waypoints)")
     p.add_argument("--format", choices=["yaml", "plan", "waypoints"], help=fmt_help)
-    p.add_argument("--box", type=_positive, help="bounding box in m (default: the mission's, 20)")
+    p.add_argument("--box", type=_box, help="bounding box in m, >= 1 (default: the mission's, 20)")
 
     p = add("show", "print the items and legs, lengths and the estimated flight time", cmd_show)
     p.add_argument("file", help="mission file")
     p.add_argument("--format", choices=["yaml", "plan", "waypoints"], help=fmt_help)
-    p.add_argument("--box", type=_positive, help="bounding box in m (default: the mission's, 20)")
+    p.add_argument("--box", type=_box, help="bounding box in m, >= 1 (default: the mission's, 20)")
     p.add_argument("--speed", type=_positive, help="cruise speed in m/s for the estimate (default: the mission's)")
 
     p = add("convert", "convert between formats (writes atomically)", cmd_convert)
@@ -415,7 +425,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("file", help="mission file")
     p.add_argument("-o", "--output", required=True, metavar="PNG", help="image to write")
     p.add_argument("--format", choices=["yaml", "plan", "waypoints"], help=fmt_help)
-    p.add_argument("--box", type=_positive, help="bounding box in m (default: the mission's, 20)")
+    p.add_argument("--box", type=_box, help="bounding box in m, >= 1 (default: the mission's, 20)")
     return parser
 
 

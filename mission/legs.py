@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mission.model import ItemKind, Mission, Origin
+from mission.model import ItemKind, Mission, MissionError, Origin
 
 #: Default capture radius (m): the paper's "within a propeller arm span" of the target.
 DEFAULT_ACCEPTANCE_RADIUS_M = 0.635
@@ -23,6 +23,9 @@ DEFAULT_ACCEPTANCE_RADIUS_M = 0.635
 MIN_LEG_M = 1e-6
 #: Relative slack when counting how many legs a segment needs, so L = k * box exactly gives k legs.
 _COUNT_SLACK = 1e-9
+#: Most legs one plan may have: a tiny box on a long path would otherwise take minutes and gigabytes
+#: (the Langley path in a 0.0001 m box is 12 million legs); 100 000 is 100 km in 1 m legs.
+MAX_LEGS = 100_000
 
 
 @dataclass(frozen=True, eq=False)
@@ -96,6 +99,7 @@ def plan_legs(waypoints_ned_m: np.ndarray | Sequence[Sequence[float]], box_m: fl
     :param speeds_mps: per-waypoint cruise speed (m/s) for the legs flying to it, None entries keep the previous
     :param holds_s: per-waypoint hold time (s) once reached
     :raises ValueError: bad shapes, non-finite coordinates, non-positive box
+    :raises mission.model.MissionError: (a ValueError) more than :data:`MAX_LEGS` legs would be needed
     """
     points = np.asarray(waypoints_ned_m, dtype=float)
     if points.ndim != 2 or points.shape[1] != 3:
@@ -128,6 +132,13 @@ def plan_legs(waypoints_ned_m: np.ndarray | Sequence[Sequence[float]], box_m: fl
         first_target = 1
     if len(path) < 2:
         return []
+    seg_lengths = np.sqrt(np.sum(np.diff(path, axis=0) ** 2, axis=1))
+    with np.errstate(over="ignore"):
+        needed = float(np.sum(np.maximum(np.ceil(seg_lengths / box_m - _COUNT_SLACK), 1.0)))
+    if needed > MAX_LEGS:
+        total_m = float(np.sum(seg_lengths))
+        raise MissionError(f"a bounding box of {box_m:g} m splits the {total_m:.1f} m path into {needed:.3g} legs; "
+                           f"at most {MAX_LEGS} are planned: use a box of at least {total_m / MAX_LEGS:.3g} m")
 
     legs: list[Leg] = []
     speed: float | None = speeds[0] if first_target == 1 else None

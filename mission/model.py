@@ -24,6 +24,10 @@ import numpy as np
 
 from mission.geodesy import geodetic_to_ne_m, ne_to_geodetic_deg
 
+#: Smallest bounding box (m) a mission file or the CLI accepts: legs shorter than about the capture radius
+#: (0.635 m) are reached as soon as they begin, and a tiny box only multiplies legs (see mission.legs.MAX_LEGS).
+MIN_BOUNDING_BOX_M = 1.0
+
 #: Longest mission a file or a vehicle transfer may hold. The wire limit is 65 535 (uint16 seq); ArduPilot
 #: stores ~700 items on a 16 KiB-FRAM board and a few thousand with BRD_SD_MISSION, and answers NO_SPACE
 #: beyond that. 10 000 leaves room for any real vehicle and keeps a hostile file from costing minutes.
@@ -97,7 +101,7 @@ class Origin:
 class MissionSettings:
     """Mission-level settings.
 
-    :param bounding_box_m: longest leg (m); the paper's bounding box, 20 m
+    :param bounding_box_m: longest leg (m); the paper's bounding box, 20 m; >= MIN_BOUNDING_BOX_M
     :param default_alt_m: height above home (m) for items that give none
     :param speed_mps: horizontal cruise speed (m/s), ArduPilot's WPNAV_SPEED; the paper's 3 m/s
     :param acceptance_radius_m: default radius (m) within which a leg target counts as reached;
@@ -115,6 +119,9 @@ class MissionSettings:
             _check_finite(value, f"settings.{name}")
             if value <= 0:
                 raise MissionError(f"settings.{name} must be > 0, got {value}")
+        if self.bounding_box_m < MIN_BOUNDING_BOX_M:
+            raise MissionError(f"settings.bounding_box_m must be >= {MIN_BOUNDING_BOX_M:g} m, got "
+                               f"{self.bounding_box_m}")
         _check_finite(self.default_alt_m, "settings.default_alt_m")
 
 

@@ -33,6 +33,7 @@ from yaml.constructor import ConstructorError, SafeConstructor
 
 from mission.model import (
     MAX_ITEMS,
+    MIN_BOUNDING_BOX_M,
     AltFrame,
     ItemKind,
     Mission,
@@ -85,7 +86,7 @@ SCHEMA: dict[str, Any] = {
             "type": "object",
             "additionalProperties": False,
             "properties": {
-                "bounding_box_m": {"type": "number", "exclusiveMinimum": 0},
+                "bounding_box_m": {"type": "number", "minimum": MIN_BOUNDING_BOX_M},
                 "default_alt_m": _NUMBER,
                 "speed_mps": {"type": "number", "exclusiveMinimum": 0},
                 "acceptance_radius_m": {"type": "number", "exclusiveMinimum": 0},

@@ -50,7 +50,9 @@ YAML_CASES = [
     ("zero speed", "version: 1\nitems:\n  - {type: waypoint, north_m: 1, east_m: 0, speed_mps: 0}\n",
      "items[0].speed_mps: expected a number > 0, got number 0"),
     ("bad box", "version: 1\nsettings: {bounding_box_m: -20}\nitems: [{type: rtl}]\n",
-     "settings.bounding_box_m: expected a number > 0"),
+     "settings.bounding_box_m: expected a number >= 1.0"),
+    ("tiny box", "version: 1\nsettings: {bounding_box_m: 0.0001}\nitems: [{type: rtl}]\n",
+     "settings.bounding_box_m: expected a number >= 1.0, got number 0.0001"),
     ("empty mission", "version: 1\nitems: []\n", "items: expected at least 1 item(s), got none"),
     ("empty file", "", "the file is empty"),
     ("only a comment", "# nothing\n", "the file is empty"),
@@ -280,3 +282,21 @@ def test_a_deeply_nested_plan_is_a_format_error_naming_the_file(tmp_path) -> Non
     with pytest.raises(MissionError, match=r"deep.plan: not a QGroundControl plan: JSON nesting too deep"):
         load_mission(path)
     assert main(["validate", str(path)]) == 1
+
+
+def test_a_tiny_box_is_refused_quickly_naming_the_box_and_the_path_length(capsys) -> None:
+    from mission.cli import main
+    from mission.legs import MAX_LEGS, mission_legs, plan_legs
+
+    langley = str(Path(__file__).resolve().parents[2] / "mission" / "examples" / "langley.yaml")
+    start = time.perf_counter()
+    with pytest.raises(MissionError, match=r"a bounding box of 0.0001 m splits the 1240.0 m path into 1.24e\+07 "
+                                           r"legs; at most 100000 are planned: use a box of at least 0.0124 m"):
+        mission_legs(load_mission(langley), box_m=0.0001)
+    assert time.perf_counter() - start < 1.0
+    with pytest.raises(MissionError, match="legs; at most"):
+        plan_legs([[0, 0, 0], [1e6, 0, 0]], 1e-300)
+    assert len(plan_legs([[0, 0, 0], [MAX_LEGS, 0, 0]], 1.0)) == MAX_LEGS  # the limit itself still plans
+    with pytest.raises(SystemExit) as info:
+        main(["validate", langley, "--box", "0.0001"])
+    assert info.value.code == 2 and "expected a box of at least 1 m" in capsys.readouterr().err

@@ -354,7 +354,7 @@ def _missions(draw: st.DrawFn, global_only: bool = False) -> Mission:
     origin = Origin(draw(st.floats(-80, 80).filter(lambda v: v != 0)), draw(st.floats(-179, 179)),
                     draw(st.floats(-100, 3000)))
     name = draw(st.none() | st.text(max_size=30))
-    box = draw(_positive)
+    box = draw(st.floats(1.0, 1e3))  # (MIN_BOUNDING_BOX_M)
     items = draw(st.lists(_items(global_only), min_size=1, max_size=8))
     return Mission(items=items, origin=origin, name=name,
                    settings=MissionSettings(bounding_box_m=box, default_alt_m=draw(_finite), speed_mps=draw(_positive),
