@@ -241,14 +241,19 @@ def _check_origin_override(mission: Mission, origin: Origin, force: bool, source
 
 def _progress_printer(args: argparse.Namespace) -> Callable[[str, int, int], None]:
     tty = sys.stderr.isatty()
-    last = {"shown": -1}
+    last: dict[str, Any] = {"phase": None, "shown": -1}
 
     def report(phase: str, done: int, total: int) -> None:
         if args.json or args.quiet:
             return
+        if phase != last["phase"]:
+            last.update(phase=phase, shown=-1)
+        if done == last["shown"]:
+            return  # the same count again (an upload reports its last item, then the ACK): shown once
         if tty:
             end = "\n" if done == total else ""
             print(f"\r{phase}: {done}/{total} items", end=end, file=sys.stderr, flush=True)
+            last["shown"] = done
         elif done == total or done - last["shown"] >= max(1, total // 10):
             print(f"{phase}: {done}/{total} items", file=sys.stderr, flush=True)
             last["shown"] = done

@@ -169,3 +169,20 @@ def test_origin_flag_never_silently_overrides_the_files_origin(tmp_path: Path,
     # the same origin again is no contradiction
     code, _, _ = run(capsys, "convert", str(local), str(out), "--origin=-35.3632621,149.1652374,584.09")
     assert code == 0 and load_mission(out).origin == load_mission(local).origin
+
+
+@pytest.mark.parametrize("tty", [False, True])
+def test_upload_progress_shows_the_final_count_once(tty: bool, monkeypatch: pytest.MonkeyPatch,
+                                                    capsys: pytest.CaptureFixture[str]) -> None:
+    import argparse
+
+    from mission.cli import _progress_printer
+
+    monkeypatch.setattr(sys.stderr, "isatty", lambda: tty)
+    report = _progress_printer(argparse.Namespace(json=False, quiet=False))
+    for done in range(1, 7):  # what MissionClient.upload_items reports: every request, then the ACK
+        report("upload", done, 6)
+    report("upload", 6, 6)
+    report("verify", 6, 6)
+    err = capsys.readouterr().err
+    assert err.count("upload: 6/6 items") == 1 and err.count("verify: 6/6 items") == 1
