@@ -310,9 +310,12 @@ def cmd_upload(args: argparse.Namespace) -> int:
 
 
 def cmd_download(args: argparse.Namespace) -> int:
-    from mission.formats import format_of, save_mission
+    from mission.formats import WRITABLE, format_of, save_mission
 
     out_format = args.to or format_of(args.output)
+    if out_format not in WRITABLE:  # before the vehicle is asked: nothing downloaded only to be thrown away
+        raise CliError(f"{args.output}: writing {out_format} files is not supported; write .yaml or .waypoints "
+                       "(which QGroundControl opens)")
     link, client = _client(args)
     try:
         mission = client.download()

@@ -186,3 +186,15 @@ def test_upload_progress_shows_the_final_count_once(tty: bool, monkeypatch: pyte
     report("verify", 6, 6)
     err = capsys.readouterr().err
     assert err.count("upload: 6/6 items") == 1 and err.count("verify: 6/6 items") == 1
+
+
+def test_download_to_an_unwritable_format_fails_before_connecting(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                                  capsys: pytest.CaptureFixture[str]) -> None:
+    import mission.cli as cli
+
+    def no_vehicle(args: object) -> None:
+        raise AssertionError("connected to the vehicle before checking the output format")
+
+    monkeypatch.setattr(cli, "_client", no_vehicle)
+    code, _, err = run(capsys, "download", "--connect", "tcp:127.0.0.1:9", "-o", str(tmp_path / "x.plan"))
+    assert code == 1 and "x.plan: writing plan files is not supported; write .yaml or .waypoints" in err
