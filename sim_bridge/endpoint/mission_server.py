@@ -1,17 +1,25 @@
 """The vehicle side of MAVLink's mission protocol, as ArduPilot's MissionItemProtocol runs it.
 
 Upload: MISSION_COUNT -> we ask MISSION_REQUEST (not _INT, as ArduPilot 4.6 does) for each seq -> the client
-answers MISSION_ITEM_INT (or the deprecated MISSION_ITEM) -> MISSION_ACK. Unanswered requests are repeated
-after 1 s and the transfer is cancelled (MISSION_ACK OPERATION_CANCELLED) after 8 s of silence; a second
-client starting an upload meanwhile is DENIED, and downloads are DENIED while an upload runs. COUNT 0 clears.
+answers MISSION_ITEM_INT (or the deprecated MISSION_ITEM) -> MISSION_ACK. As in ArduPilot the stored mission
+is changed in place, not swapped at the end: MISSION_COUNT truncates it to the new count
+(MissionItemProtocol_Waypoints::truncate -> AP_Mission::truncate; a larger count keeps every old item) and
+each accepted item overwrites its seq or is appended (replace_item / append_item), so an upload that times
+out or is refused leaves the new items followed by the old ones beyond them. COUNT 0 truncates to nothing
+and completes at once ("Flight plan received", ACCEPTED). Unanswered requests are repeated after 1 s; after
+8 s without an item the upload ends ("Mission upload timeout", MISSION_ACK OPERATION_CANCELLED). Another
+client's MISSION_COUNT meanwhile is DENIED, the same client's restarts the upload. An item of the wrong seq
+gets INVALID_SEQUENCE and the upload goes on; an item outside an upload gets ERROR. While an upload runs
+MISSION_REQUEST_LIST / MISSION_REQUEST_INT are DENIED, but MISSION_REQUEST is answered from storage.
 Download: MISSION_REQUEST_LIST -> MISSION_COUNT -> MISSION_REQUEST_INT per seq -> MISSION_ITEM_INT. Seq 0 is
 always the current home (frame 0, z AMSL); frames are stored as ArduPilot stores them (5 -> 0, 6 -> 3,
 11 -> 10) and NaN parameters read back as 0.
 
 Deviations, on purpose: transfer timeouts run on wall time (plus simulated time in lock-step), because they
-are about link latency and a speed-up must not make a slow client time out; a repeated copy of the item just
-accepted (a client answering our re-request late) is ignored instead of answered with INVALID_SEQUENCE.
-Only mission_type 0 is stored: fence and rally downloads answer an empty list, their uploads UNSUPPORTED.
+are about link latency and a speed-up must not make a slow client time out; an empty mission (after
+COUNT 0 or CLEAR_ALL) is counted as 1 item, home, as ArduPilot 4.7 does (4.6 counts 0); an upload whose TCP
+link closes ends at once instead of timing out. Only mission_type 0 is stored: fence and rally downloads
+answer an empty list, their uploads UNSUPPORTED.
 """
 
 from __future__ import annotations
@@ -71,7 +79,6 @@ class _Upload:
     compid: int
     count: int
     next_seq: int
-    items: list[MissionItemInt]
     last_receive: tuple[float, float]
     last_request: tuple[float, float]
 
@@ -90,7 +97,9 @@ class MissionServer:
         self.send = send
         self.statustext = statustext
         self.clock = clock
-        self.items: list[MissionItemInt] = []  # seq 0 is a placeholder: home is served live
+        # AP_Mission's storage, one entry per stored command (len = MIS_TOTAL); seq 0 holds what the client
+        # sent but reads back as the live home
+        self.items: list[MissionItemInt] = []
         self.upload: _Upload | None = None
         self._warned_item = False
         self._warned_request = False
@@ -99,6 +108,10 @@ class MissionServer:
     def _ack(self, channel: Any, msg: Any, result: int, mission_type: int = 0) -> None:
         self.send(channel, mavlink.MAVLink_mission_ack_message(msg.get_srcSystem(), msg.get_srcComponent(),
                                                                result, mission_type))
+
+    def _text(self, channel: Any, severity: int, text: str) -> None:
+        """STATUSTEXT on one link only (GCS_MAVLINK::send_text on the uploading link)."""
+        self.send(channel, mavlink.MAVLink_statustext_message(severity, text.encode(), 0, 0))
 
     def _request(self, up: _Upload) -> None:
         self.send(up.channel, mavlink.MAVLink_mission_request_message(up.sysid, up.compid, up.next_seq, 0))
@@ -128,6 +141,7 @@ class MissionServer:
 
     # -- upload -------------------------------------------------------------------------------------------
     def handle_count(self, channel: Any, msg: Any) -> None:
+        """MissionItemProtocol::handle_mission_count."""
         mission_type = getattr(msg, "mission_type", 0)
         if mission_type != 0:
             self._ack(channel, msg, mavlink.MAV_MISSION_UNSUPPORTED, mission_type)
@@ -137,56 +151,80 @@ class MissionServer:
                      msg.get_srcSystem(), self.upload.sysid if self.upload else -1)
             self._ack(channel, msg, mavlink.MAV_MISSION_DENIED)
             return
-        self.upload = None
         if msg.count > MAX_ITEMS:
+            # ArduPilot answers before touching anything: an upload the same client was running goes on
             self._ack(channel, msg, mavlink.MAV_MISSION_NO_SPACE)
             self.statustext(SEV_WARNING, f"Only {MAX_ITEMS} items are supported")
             return
-        if msg.count == 0:
-            self.items = []
-            self.vehicle.mission.set_items([])
+        self.upload = None
+        count = int(msg.count)
+        if len(self.items) > count:  # MissionItemProtocol_Waypoints::truncate -> AP_Mission::truncate(count)
+            log.info("mission truncated from %d to %d items by MISSION_COUNT from sysid %d", len(self.items),
+                     count, msg.get_srcSystem())
+            del self.items[count:]
+            self.vehicle.mission.items_written(self.items)
+        if count == 0:
+            self._text(channel, SEV_INFO, "Flight plan received")  # transfer_is_complete -> complete()
             self._ack(channel, msg, mavlink.MAV_MISSION_ACCEPTED)
             log.info("mission cleared (MISSION_COUNT 0 from sysid %d)", msg.get_srcSystem())
             return
         now = self.clock.stamp()
-        self.upload = _Upload(channel, msg.get_srcSystem(), msg.get_srcComponent(), int(msg.count), 0, [], now, now)
-        log.info("mission upload of %d items from sysid %d started", msg.count, msg.get_srcSystem())
+        self.upload = _Upload(channel, msg.get_srcSystem(), msg.get_srcComponent(), count, 0, now, now)
+        log.info("mission upload of %d items from sysid %d started", count, msg.get_srcSystem())
         self._request(self.upload)
 
     def handle_item(self, channel: Any, msg: Any, is_int: bool) -> None:
+        """GCS_MAVLINK::handle_mission_item, then MissionItemProtocol::handle_mission_item."""
         mission_type = getattr(msg, "mission_type", 0)
         up = self.upload
         if mission_type != 0:
             self._ack(channel, msg, mavlink.MAV_MISSION_UNSUPPORTED, mission_type)
             return
-        if up is None:
-            log.info("MISSION_ITEM seq %d from sysid %d outside an upload, ignored", msg.seq, msg.get_srcSystem())
-            return
-        if msg.get_srcSystem() != up.sysid or msg.get_srcComponent() != up.compid:
-            self._ack(channel, msg, mavlink.MAV_MISSION_DENIED)
-            return
-        if msg.seq == up.next_seq - 1:
-            return  # late answer to a re-request of the item just stored
-        if msg.seq != up.next_seq:
-            self._ack(channel, msg, mavlink.MAV_MISSION_INVALID_SEQUENCE)
-            return
         if not is_int and not self._warned_item:
             self._warned_item = True
             self.statustext(SEV_WARNING, "got MISSION_ITEM; GCS should send MISSION_ITEM_INT")
+        if up is None:
+            log.info("MISSION_ITEM seq %d from sysid %d outside an upload: ERROR", msg.seq, msg.get_srcSystem())
+            self._ack(channel, msg, mavlink.MAV_MISSION_ERROR)
+            return
+        # the answers go out on the upload's link, addressed to the sender (send_mission_ack(msg, ...))
+        if msg.seq != up.next_seq:
+            self._ack(up.channel, msg, mavlink.MAV_MISSION_INVALID_SEQUENCE)
+            return
+        if msg.get_srcSystem() != up.sysid or msg.get_srcComponent() != up.compid:
+            self._ack(up.channel, msg, mavlink.MAV_MISSION_DENIED)
+            return
         item, result = self._convert(msg, is_int)
+        if result == mavlink.MAV_MISSION_ACCEPTED and item is not None:
+            result = self._store(item, up)
         if result != mavlink.MAV_MISSION_ACCEPTED:
-            log.info("mission upload aborted: item %d refused (MAV_MISSION_RESULT %d)", msg.seq, result)
-            self._ack(channel, msg, result)
+            log.info("mission upload aborted: item %d refused (MAV_MISSION_RESULT %d); %d items stored", msg.seq,
+                     result, len(self.items))
+            self._ack(up.channel, msg, result)
             self.upload = None
             return
-        assert item is not None
-        up.items.append(item)
         up.next_seq += 1
         up.last_receive = self.clock.stamp()
         if up.next_seq >= up.count:
             self._complete(up, msg)
         else:
             self._request(up)
+
+    def _store(self, item: MissionItemInt, up: _Upload) -> int:
+        """MissionItemProtocol_Waypoints::replace_item / append_item, with their DO_JUMP check."""
+        if item.command == mavlink.MAV_CMD_DO_JUMP:
+            target = int(item.param1) if 0 <= item.param1 < 65536 else 0
+            if (target >= len(self.items) and target > up.count - 1) or target == 0:
+                return mavlink.MAV_MISSION_ERROR
+        seq = item.seq
+        if seq < len(self.items):
+            self.items[seq] = item
+        elif seq == len(self.items) and seq < MAX_ITEMS:
+            self.items.append(item)
+        else:
+            return mavlink.MAV_MISSION_ERROR
+        self.vehicle.mission.items_written(self.items)
+        return mavlink.MAV_MISSION_ACCEPTED
 
     def _convert(self, msg: Any, is_int: bool) -> tuple[MissionItemInt | None, int]:
         frame = int(msg.frame)
@@ -215,10 +253,8 @@ class MissionServer:
 
     def _complete(self, up: _Upload, msg: Any) -> None:
         self.upload = None
-        self.items = up.items
-        self.vehicle.mission.set_items(self.items)
+        self._text(up.channel, SEV_INFO, "Flight plan received")  # MissionItemProtocol_Waypoints::complete
         self._ack(up.channel, msg, mavlink.MAV_MISSION_ACCEPTED)
-        self.statustext(SEV_INFO, "Flight plan received")
         log.info("mission upload complete: %d items (seq 0 = home) from sysid %d", len(self.items), up.sysid)
         self._log_summary()
 
@@ -237,11 +273,13 @@ class MissionServer:
         if mission_type != 0:
             self._ack(channel, msg, mavlink.MAV_MISSION_ACCEPTED, mission_type)
             return
-        if self.upload is not None:
+        # MissionItemProtocol::handle_mission_clear_all: ERROR while receiving, or when AP_Mission::clear refuses
+        # because the mission is running
+        if self.upload is not None or self.vehicle.mission.active:
             self._ack(channel, msg, mavlink.MAV_MISSION_ERROR)
             return
         self.items = []
-        self.vehicle.mission.set_items([])
+        self.vehicle.mission.cleared()
         self._ack(channel, msg, mavlink.MAV_MISSION_ACCEPTED)
         log.info("mission cleared (MISSION_CLEAR_ALL from sysid %d)", msg.get_srcSystem())
 
@@ -267,10 +305,11 @@ class MissionServer:
             self._ack(channel, msg, mavlink.MAV_MISSION_DENIED)
             return
         if not 0 <= msg.seq < self.item_count():
-            if is_int:
-                self.send(channel, mavlink.MAVLink_mission_count_message(
-                    msg.get_srcSystem(), msg.get_srcComponent(), self.item_count(), 0))
-            self._ack(channel, msg, mavlink.MAV_MISSION_INVALID_SEQUENCE)
+            # MissionItemProtocol_Waypoints::get_item (both request kinds): "educate the GCS" with
+            # MISSION_COUNT, then MAV_MISSION_ERROR
+            self.send(channel, mavlink.MAVLink_mission_count_message(
+                msg.get_srcSystem(), msg.get_srcComponent(), self.item_count(), 0))
+            self._ack(channel, msg, mavlink.MAV_MISSION_ERROR)
             return
         item = self.stored_item(msg.seq)
         # MissionItemProtocol_Waypoints::get_item: current = (cmd.id == mission.get_current_nav_cmd().index),
@@ -307,8 +346,9 @@ class MissionServer:
         if up is None:
             return
         if self.clock.elapsed(up.last_receive) > UPLOAD_TIMEOUT_S:
-            log.warning("mission upload from sysid %d cancelled: no item for %.0f s (got %d of %d)", up.sysid,
-                        UPLOAD_TIMEOUT_S, up.next_seq, up.count)
+            log.warning("mission upload from sysid %d cancelled: no item for %.0f s (got %d of %d; %d stored)",
+                        up.sysid, UPLOAD_TIMEOUT_S, up.next_seq, up.count, len(self.items))
+            self._text(up.channel, SEV_WARNING, "Mission upload timeout")  # MissionItemProtocol_Waypoints::timeout
             self.send(up.channel, mavlink.MAVLink_mission_ack_message(up.sysid, up.compid,
                                                                       mavlink.MAV_MISSION_OPERATION_CANCELLED, 0))
             self.upload = None

@@ -955,6 +955,7 @@ class _RtlState:
 # mission commands the runner flies
 CMD_WAYPOINT, CMD_LOITER_UNLIM, CMD_LOITER_TURNS, CMD_LOITER_TIME = 16, 17, 18, 19
 CMD_RTL, CMD_LAND, CMD_TAKEOFF = 20, 21, 22
+NAV_LAST, CMD_NAV_SET_YAW_SPEED = 95, 213  # AP_Mission::is_nav_cmd
 NAV_COMMANDS = frozenset({CMD_WAYPOINT, CMD_LOITER_UNLIM, CMD_LOITER_TURNS, CMD_LOITER_TIME, CMD_RTL, CMD_LAND,
                           CMD_TAKEOFF})
 
@@ -975,20 +976,64 @@ class _MissionRunner:
         # AP_Mission::get_current_nav_cmd().index: seq of the navigation command last started, None (ArduPilot's
         # AP_MISSION_CMD_INDEX_NONE) until a mission runs or after it is cleared
         self.nav_index: int | None = None
+        self._nav_item: Any | None = None  # AP_Mission::_nav_cmd: the command being flown, as read at its start
         self._target_ned: np.ndarray | None = None
         self._reached_s: float | None = None
         self._phase = ""
         self._rtl: _RtlState | None = None
 
-    def set_items(self, items: list[Any]) -> None:
+    def items_written(self, items: list[Any]) -> None:
+        """The stored mission changed under the runner: an upload writes each item as it arrives and
+        MISSION_COUNT truncates (MissionItemProtocol_Waypoints::replace_item / append_item / truncate).
+
+        AP_Mission keeps its place (``_nav_cmd``): a stopped mission resumes at the same index of the new
+        list, and a running one goes on with the command it cached. In AUTO, ModeAuto::run's
+        AP_Mission_ChangeDetector::check_for_mission_change compares the current and next two navigation
+        commands; if they changed in the WP submode, AP_Mission::restart_current_nav_cmd re-reads the current
+        index from storage ("Auto mission changed, restarted command"), or fails when that index is no
+        longer stored ("... but failed to restart command") and the cached command is flown to its end.
+        """
+        before = self._upcoming_nav()
         self.items = list(items)
-        self.current_seq = 1 if len(self.items) > 1 else 0
+        if not self.active or self._upcoming_nav() == before:
+            return
+        if not self._in_wp_submode():
+            return
+        if 1 <= self.current_seq < len(self.items):
+            self.v.say(SEV_CRITICAL, "Auto mission changed, restarted command")
+            self._begin(self.current_seq)
+        else:
+            self.v.say(SEV_CRITICAL, "Auto mission changed but failed to restart command")
+
+    def cleared(self) -> None:
+        """AP_Mission::clear (MISSION_CLEAR_ALL; refused while the mission runs): no items, no nav command."""
+        self.items = []
+        self.current_seq = 0
         self.active = False
         self.complete = False
-        if len(self.items) <= 1:
-            self.nav_index = None  # AP_Mission::clear() resets the mission
-        if self.v.mode == Mode.AUTO:
-            self.start()
+        self.nav_index = None
+        self._nav_item = None
+
+    def _upcoming_nav(self) -> list[tuple[Any, ...]]:
+        """The current and next two navigation commands as stored (AP_Mission::is_nav_cmd: id <= 95)."""
+        out: list[tuple[Any, ...]] = []
+        for item in self.items[max(self.current_seq, 1):]:
+            if item.command <= NAV_LAST or item.command == CMD_NAV_SET_YAW_SPEED:
+                out.append((item.command, item.frame, item.param1, item.param2, item.param3, item.param4,
+                            item.x, item.y, item.z))
+                if len(out) == 3:
+                    break
+        return out
+
+    def _in_wp_submode(self) -> bool:
+        """ModeAuto's SubMode::WP: waypoints, LOITER_UNLIM / LOITER_TIME (wp_start) and LAND flying to its
+        location; LOITER_TURNS circles, TAKEOFF, LAND's descent and RTL have submodes of their own."""
+        item = self._nav_item
+        if item is None:
+            return False
+        if self._phase == "fly":
+            return item.command in (CMD_WAYPOINT, CMD_LOITER_UNLIM, CMD_LOITER_TIME)
+        return self._phase == "land_approach" and not (item.x == 0 and item.y == 0)
 
     def set_current(self, seq: int) -> bool:
         if not 0 <= seq < max(len(self.items), 1):
@@ -1025,7 +1070,9 @@ class _MissionRunner:
         return self.active and (self._phase == "land" or (self._rtl is not None and self._rtl.phase == "land"))
 
     def start(self) -> None:
-        if self.current_seq < 1:
+        """AP_Mission::resume (MIS_RESTART 0): from the start after MISSION_COMPLETE, without a nav command, or
+        when the nav command's index is no longer stored (read_cmd_from_storage fails); else at that index."""
+        if self.complete or self.current_seq < 1 or self.current_seq >= len(self.items):
             self.current_seq = 1
         self.active = True
         self.complete = False
@@ -1066,6 +1113,7 @@ class _MissionRunner:
         self.nav_index = seq
         v.events.broadcast("MISSION_CURRENT")
         item = self.items[seq]
+        self._nav_item = item
         self._reached_s = None
         self._rtl = None
         cmd = item.command
@@ -1135,9 +1183,9 @@ class _MissionRunner:
         v = self.v
         if not self.active:
             return
-        item = self.items[self.current_seq] if self.current_seq < len(self.items) else None
-        if item is None:
-            return
+        item = self._nav_item
+        if item is None or not self.items:
+            return  # AP_Mission::update does nothing while no command is stored (MISSION_COUNT 0 in flight)
         pos = v.position_ned_m
         if self._phase == "takeoff":
             if v._target_is_reached_z(self._target_ned):
