@@ -62,6 +62,9 @@ PATH_KINDS = frozenset({ItemKind.WAYPOINT, ItemKind.LOITER_UNLIM, ItemKind.LOITE
                         ItemKind.TAKEOFF, ItemKind.LAND})
 #: Kinds for which "no position" means "where the vehicle is, at its current height".
 HERE_ALT_KINDS = frozenset({ItemKind.LAND, ItemKind.LOITER_UNLIM, ItemKind.LOITER_TURNS, ItemKind.LOITER_TIME})
+#: Kinds whose location ArduCopter fills in from the current one where it is zero (``loc_from_cmd``).
+ALT_ZERO_IS_CURRENT_KINDS = frozenset({ItemKind.WAYPOINT, ItemKind.LOITER_UNLIM, ItemKind.LOITER_TURNS,
+                                       ItemKind.LOITER_TIME})
 #: Kinds that end the flown path: nothing after them is flown as a leg.
 END_KINDS = frozenset({ItemKind.RTL, ItemKind.LAND})
 #: The optional fields each kind carries: exactly those that reach one of its MAVLink params
@@ -215,6 +218,12 @@ class MissionItem:
     def is_global(self) -> bool:
         """True when the item's position is latitude/longitude."""
         return self.lat_deg is not None
+
+    def keeps_current_altitude(self) -> bool:
+        """A waypoint or loiter with a latitude/longitude at altitude 0 (under a centimetre): ArduCopter reads
+        that 0 as "no altitude given" and flies there at the current altitude (``ModeAuto::loc_from_cmd``)."""
+        return (self.kind in ALT_ZERO_IS_CURRENT_KINDS and self.lat_deg is not None and self.alt_m is not None
+                and int(self.alt_m * 100.0) == 0)  # the wire altitude in whole cm, as AP_Mission stores it
 
     @property
     def has_horizontal(self) -> bool:
@@ -403,6 +412,8 @@ class Mission:
                     height = item.height_above_home_m(self.origin)
                     down = prev[2] if height is None else -height - shift
                 ned = np.array([prev[0], prev[1], down])
+            elif ned is not None and item.keeps_current_altitude():
+                ned = np.array([ned[0], ned[1], here()[2]])
             if ned is None:
                 continue
             points.append((index, ned))

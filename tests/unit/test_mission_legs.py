@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -224,3 +225,22 @@ def test_a_repeated_point_with_a_hold_is_a_zero_length_leg_that_keeps_it():
     # plan_legs alike, also for a start equal to the first waypoint
     legs = plan_legs([[0, 0, 0], [5, 0, 0]], 20.0, start_ned_m=[0, 0, 0], holds_s=[4.0, 0.0])
     assert [(leg.item_seq, leg.length_m, leg.hold_s) for leg in legs] == [(0, 0.0, 4.0), (1, 5.0, 0.0)]
+
+
+def test_a_waypoint_at_altitude_zero_flies_at_the_current_height_as_in_arducopter():
+    """ArduCopter's loc_from_cmd reads altitude 0 as "none given": the current altitude, not the ground
+    (a GCS that leaves the altitude at 0 must not fly the vehicle into the ground)."""
+    from mission.model import AltFrame, Origin
+
+    home = Origin(47.397742, 8.545594, 488.0)
+    north = 20.0 / 111_320.0
+    items = [MissionItem(ItemKind.WAYPOINT, lat_deg=home.lat_deg + north, lon_deg=home.lon_deg, alt_m=15.0,
+                         alt_frame=AltFrame.RELATIVE),
+             MissionItem(ItemKind.WAYPOINT, lat_deg=home.lat_deg, lon_deg=home.lon_deg, alt_m=0.0,
+                         alt_frame=AltFrame.RELATIVE),
+             MissionItem(ItemKind.LOITER_TIME, lat_deg=home.lat_deg + north, lon_deg=home.lon_deg, alt_m=0.009,
+                         alt_frame=AltFrame.RELATIVE, hold_s=2.0)]
+    path = Mission(items=items, origin=home).path_ned_m(start_ned_m=[0.0, 0.0, -10.0])
+    assert [round(p[2], 6) for _, p in path] == [-15.0, -15.0, -15.0]
+    assert Mission(items=items[:1] + [dataclasses.replace(items[1], alt_m=0.5)],
+                   origin=home).path_ned_m()[1][1][2] == pytest.approx(-0.5)
