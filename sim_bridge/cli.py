@@ -77,6 +77,21 @@ def _non_negative(text: str) -> float:
     return v
 
 
+def _join_negative_values(args: list[str]) -> list[str]:
+    """``--home -35.1,149.1,600`` as ``--home=-35.1,149.1,600``: argparse takes a value that starts with '-'
+    for an option, so a southern or western home would need the '=' form otherwise."""
+    out: list[str] = []
+    i = 0
+    while i < len(args):
+        if args[i] == "--home" and i + 1 < len(args) and args[i + 1].startswith("-") and "," in args[i + 1]:
+            out.append(f"--home={args[i + 1]}")
+            i += 2
+            continue
+        out.append(args[i])
+        i += 1
+    return out
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="sim-bridge",
@@ -102,8 +117,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--params", metavar="FILE.parm",
                    help="ArduPilot .parm file (NAME,VALUE lines) applied at start: gains, limits, SIM_WIND_*, ...")
     p.add_argument("--home", type=_home, metavar="LAT,LON,ALT",
-                   help="start location in degrees and metres AMSL (default ArduPilot SITL's "
-                        "-35.363262,149.165237,584)")
+                   help="start location in degrees and metres AMSL, negative values allowed as they are "
+                        "(default ArduPilot SITL's -35.363262,149.165237,584)")
     p.add_argument("--sysid", type=int, default=None, metavar="N", help="MAVLink system id (default 1)")
     p.add_argument("-v", "--verbose", action="store_true", help="also log debug lines (every STATUSTEXT)")
     return p
@@ -115,7 +130,7 @@ def main(argv: list[str] | None = None) -> int:
         from sim_bridge.plots import plot_step_main
 
         return int(plot_step_main(args_list[1:]) or 0)
-    args = build_parser().parse_args(args_list)
+    args = build_parser().parse_args(_join_negative_values(args_list))
 
     # a stop request during start-up (imports, kernel compilation) must still end with exit code 0
     early_stop: list[int] = []
