@@ -295,11 +295,37 @@ class BatchSim:
         self._values = merged
         self._update_p()
 
+    # limits a running mode may change without changing the parameter (ArduPilot's wp_nav / pos_control
+    # set_speed_* behind MAV_CMD_DO_CHANGE_SPEED)
+    SPEED_OVERRIDABLE = frozenset({"WPNAV_SPEED", "WPNAV_SPEED_UP", "WPNAV_SPEED_DN"})
+
+    def override_speeds(self, overrides: Mapping[str, float]) -> dict[str, float]:
+        """Run the cascade with these speed limits (ArduPilot names and units, cm/s) instead of the parameters,
+        which keep their values (``params`` is unchanged); an empty mapping returns to the parameters.
+        Values are clamped into the parameter's accepted range. Returns the overrides now in force.
+
+        :raises ValueError: a name outside SPEED_OVERRIDABLE or a non-finite value
+        """
+        clean: dict[str, float] = {}
+        for name, value in overrides.items():
+            if name not in self.SPEED_OVERRIDABLE or not math.isfinite(float(value)):
+                raise ValueError(f"override_speeds: {name}={value!r} not allowed")
+            spec = _params.SPECS[name]
+            clean[name] = min(max(float(value), spec.low), spec.high)
+        self._speed_overrides = clean
+        self._update_p()
+        return dict(clean)
+
     def _update_p(self) -> None:
         self._att_div = int(round(1.0 / (self.dt_s * self._values["SIM_ATT_RATE_HZ"])))
         self._pos_div = int(round(self._values["SIM_ATT_RATE_HZ"] / self._values["SIM_POS_RATE_HZ"]))
         dt_att = self.dt_s * self._att_div
-        self._p = derived_constants(np.array(_params.to_si(self._values)), dt_att * self._pos_div, dt_att)
+        values = self._values
+        overrides = getattr(self, "_speed_overrides", None)
+        if overrides:
+            values = dict(values)
+            values.update(overrides)
+        self._p = derived_constants(np.array(_params.to_si(values)), dt_att * self._pos_div, dt_att)
 
     @property
     def time_s(self) -> float:

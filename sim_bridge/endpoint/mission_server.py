@@ -182,6 +182,9 @@ class MissionServer:
         """GCS_MAVLINK::handle_mission_item, then MissionItemProtocol::handle_mission_item."""
         mission_type = getattr(msg, "mission_type", 0)
         up = self.upload
+        if mission_type == 0 and msg.current in (2, 3):
+            self._guided_item(channel, msg, is_int)
+            return
         if mission_type != 0:
             if mission_type in self.others:
                 self.others[mission_type].handle_item(channel, msg, is_int)
@@ -217,6 +220,19 @@ class MissionServer:
             self._complete(up, msg)
         else:
             self._request(up)
+
+    def _guided_item(self, channel: Any, msg: Any, is_int: bool) -> None:
+        """GCS_MAVLINK::handle_mission_item, current 2 ("guided mode" waypoint, MAVProxy's `guided`, Mission
+        Planner's fly-to-here) or 3 (altitude change): converted as a mission item (a failure is the ACK's
+        result), then handle_guided_request → ACCEPTED or ERROR; current 3 → handle_change_alt_request, which
+        Copter does not implement (the target is unchanged) → ACCEPTED. Not part of any upload."""
+        item, result = self._convert(msg, is_int)
+        if item is not None and msg.current == 2:
+            ok = self.vehicle.guided_request(item)
+            result = mavlink.MAV_MISSION_ACCEPTED if ok else mavlink.MAV_MISSION_ERROR
+        elif item is not None:
+            log.info("altitude change request (mission item current=3) accepted; Copter ignores it")
+        self._ack(channel, msg, result)
 
     def _store(self, item: MissionItemInt, up: _Upload) -> int:
         """MissionItemProtocol_Waypoints::replace_item / append_item, with their DO_JUMP check."""

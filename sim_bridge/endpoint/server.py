@@ -392,6 +392,10 @@ class Server:
         if not self._for_us(msg.target_system):
             return
         name = _param_name(msg.param_id)
+        if name in self.params and not math.isfinite(msg.param_value):
+            # GCS_MAVLINK::handle_param_set: a NaN or infinite value is dropped without an answer
+            log.info("PARAM_SET %s = %r ignored (not finite)", name, msg.param_value)
+            return
         if name not in self.params:
             log.info("PARAM_SET of unknown parameter %r ignored", name)
             self.statustext(SEV_WARNING, f"Param {name} unknown")
@@ -591,6 +595,40 @@ class Server:
         if not self.vehicle.mission.active:
             self.vehicle.mission.start()
         return ACCEPTED
+
+    def _cmd_change_speed(self, ls: LinkState, msg: Any, cmd: Command) -> int:
+        """GCS_MAVLINK_Copter::handle_MAV_CMD_DO_CHANGE_SPEED: param2 (m/s) not > 0 → DENIED (Copter gives -1
+        and -2 no "keep"/"default" meaning: they are refused too); param1 SPEED_TYPE 0/1 horizontal, 2 climb,
+        3 descent, 4 (ENUM_END) DENIED, any other FAILED; then the mode's set_speed_*_cms (FAILED where the mode
+        has none)."""
+        speed = cmd.p[1]
+        if not (math.isfinite(speed) and speed > 0.0):
+            return DENIED
+        if not math.isfinite(cmd.p[0]):
+            return FAILED
+        speed_type = int(cmd.p[0])
+        if speed_type == mavlink.SPEED_TYPE_ENUM_END:
+            return DENIED
+        if speed_type not in (0, 1, 2, 3):
+            return FAILED
+        return self.vehicle.change_speed(speed_type, float(speed))
+
+    def _cmd_pause_continue(self, ls: LinkState, msg: Any, cmd: Command) -> int:
+        """GCS_MAVLINK_Copter::handle_command_pause_continue: (uint8_t)param1 0 pause, 1 resume, else DENIED;
+        a mode that cannot → "Failed to pause" / "Failed to resume" and FAILED."""
+        p1 = cmd.p[0]
+        action = int(p1) & 0xFF if math.isfinite(p1) and 0 <= p1 < 256 else -1
+        if action == 0:
+            if self.vehicle.pause():
+                return ACCEPTED
+            ls.channel.send(mavlink.MAVLink_statustext_message(SEV_INFO, b"Failed to pause", 0, 0))
+            return FAILED
+        if action == 1:
+            if self.vehicle.resume():
+                return ACCEPTED
+            ls.channel.send(mavlink.MAVLink_statustext_message(SEV_INFO, b"Failed to resume", 0, 0))
+            return FAILED
+        return DENIED
 
     def _cmd_set_mission_current(self, ls: LinkState, msg: Any, cmd: Command) -> int:
         if not math.isfinite(cmd.p[0]):
@@ -796,6 +834,8 @@ _COMMANDS = {
     mavlink.MAV_CMD_DO_SET_HOME: Server._cmd_set_home,
     mavlink.MAV_CMD_MISSION_START: Server._cmd_mission_start,
     mavlink.MAV_CMD_DO_SET_MISSION_CURRENT: Server._cmd_set_mission_current,
+    mavlink.MAV_CMD_DO_CHANGE_SPEED: Server._cmd_change_speed,
+    mavlink.MAV_CMD_DO_PAUSE_CONTINUE: Server._cmd_pause_continue,
     mavlink.MAV_CMD_SET_MESSAGE_INTERVAL: Server._cmd_set_message_interval,
     mavlink.MAV_CMD_GET_MESSAGE_INTERVAL: Server._cmd_get_message_interval,
     mavlink.MAV_CMD_REQUEST_MESSAGE: Server._cmd_request_message,

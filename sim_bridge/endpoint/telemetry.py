@@ -164,8 +164,9 @@ def position_target_local_ned(v: Vehicle) -> Any | None:
         return None
     g = v.guided
     mask = SUBMODE_REPORT_MASK[g.submode]
-    pos = g.position_ned_m if g.submode in (GuidedSubmode.POS, GuidedSubmode.TAKEOFF,
-                                            GuidedSubmode.POSVELACCEL) else np.zeros(3)
+    # TakeOff reports ModeGuided::get_target_pos(), which the take-off (auto_takeoff's own target) leaves
+    # unset: zeros, as the reference recording shows throughout a GUIDED take-off
+    pos = g.position_ned_m if g.submode in (GuidedSubmode.POS, GuidedSubmode.POSVELACCEL) else np.zeros(3)
     vel = g.velocity_ned_mps if g.submode in (GuidedSubmode.VELACCEL, GuidedSubmode.POSVELACCEL) else np.zeros(3)
     acc = g.accel_ned_mpss if g.submode != GuidedSubmode.POS and g.submode != GuidedSubmode.TAKEOFF else np.zeros(3)
     return mavlink.MAVLink_position_target_local_ned_message(
@@ -198,7 +199,9 @@ def mission_current(v: Vehicle) -> Any:
     1 in a mode that runs the mission (Mode::requires_mission(): AUTO), else 0."""
     m = v.mission
     items = len(m.items)
-    if items <= 1:
+    if m.paused and v.mode == Mode.AUTO:
+        state = mavlink.MISSION_STATE_PAUSED  # GCS_MAVLINK_Copter::mission_state: mode_auto.paused()
+    elif items <= 1:
         state = mavlink.MISSION_STATE_NO_MISSION
     elif m.complete:
         state = mavlink.MISSION_STATE_COMPLETE

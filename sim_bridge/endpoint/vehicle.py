@@ -214,6 +214,8 @@ class Vehicle:
         self._landed_since_s: float | None = None
         self._rtl: _RtlState | None = None
         self.mission = _MissionRunner(self)
+        self.speed_overrides: dict[str, float] = {}  # DO_CHANGE_SPEED, cm/s, until the mode changes
+        self.guided_paused = False  # ModeGuided::_paused (DO_PAUSE_CONTINUE)
         self._kin_time_s = -1.0
         self._kin: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] = (np.zeros(3),) * 4
 
@@ -465,6 +467,9 @@ class Vehicle:
         return self.armed and not self.landed
 
     def _enter_mode(self, mode: Mode) -> None:
+        self._clear_speed_overrides()
+        self.guided_paused = False
+        self.mission.paused = False
         self.takeoff_target_ned_m = None
         self.wp_target_ned_m = None
         self.landing_xy_ned_m = None
@@ -585,6 +590,85 @@ class Vehicle:
         self.sim.set_target(0, yaw_rad=yaw)
         log.info("yaw to %.0f deg (CONDITION_YAW)", math.degrees(yaw) % 360.0)
         return ACCEPTED
+
+    # -- speed changes and pause -----------------------------------------------------------------------------------
+    def _clear_speed_overrides(self) -> None:
+        if self.speed_overrides:
+            self.speed_overrides = {}
+            self.sim.override_speeds({})
+
+    def speed_limit_mps(self, name: str) -> float:
+        """The speed limit in force (a DO_CHANGE_SPEED override, else the parameter), m/s."""
+        return self.speed_overrides.get(name, self.params.get(name)) * 0.01
+
+    def change_speed(self, speed_type: int, speed_mps: float) -> int:
+        """MAV_CMD_DO_CHANGE_SPEED after GCS_MAVLINK_Copter::handle_MAV_CMD_DO_CHANGE_SPEED's checks: the mode's
+        set_speed_xy/up/down_cms. Only AUTO, GUIDED and RTL implement them (Mode's default returns false →
+        FAILED). They change wp_nav's / pos_control's limits, not WPNAV_SPEED*: here a runtime override of the
+        cascade's limit, kept until the mode changes (the mode's init loads the defaults again).
+
+        :param speed_type: 0 airspeed (treated as ground speed) or 1 ground speed, 2 climb, 3 descent
+        :param speed_mps: > 0
+        """
+        if self.mode not in (Mode.AUTO, Mode.GUIDED, Mode.RTL):
+            log.info("DO_CHANGE_SPEED refused: %s has no speed change", mode_name(self.mode))
+            return FAILED
+        name = {0: "WPNAV_SPEED", 1: "WPNAV_SPEED", 2: "WPNAV_SPEED_UP", 3: "WPNAV_SPEED_DN"}[speed_type]
+        overrides = dict(self.speed_overrides)
+        overrides[name] = speed_mps * 100.0
+        self.speed_overrides = self.sim.override_speeds(overrides)
+        log.info("DO_CHANGE_SPEED: %s limit %.2f m/s in %s (parameter unchanged)", name, speed_mps,
+                 mode_name(self.mode))
+        return ACCEPTED
+
+    def pause(self) -> bool:
+        """Mode::pause: GUIDED always (ModeGuided::pause, then pause_control_run: stop and hold); AUTO only while
+        flying to a waypoint that is not yet reached (ModeAuto::pause → wp_nav->set_pause: the vehicle stops);
+        every other mode refuses."""
+        if self.mode == Mode.GUIDED:
+            self.guided_paused = True
+            if self._flying():
+                self.sim.brake(0)
+            log.info("GUIDED paused")
+            return True
+        if self.mode == Mode.AUTO:
+            return self.mission.pause()
+        return False
+
+    def resume(self) -> bool:
+        """Mode::resume: GUIDED and AUTO go on with their target; other modes refuse."""
+        if self.mode == Mode.GUIDED:
+            if self.guided_paused:
+                self.guided_paused = False
+                g = self.guided
+                if g.submode != GuidedSubmode.TAKEOFF and (not g.timed_out or g.submode == GuidedSubmode.POS):
+                    self._apply_guided()
+                log.info("GUIDED resumed")
+            return True
+        if self.mode == Mode.AUTO:
+            self.mission.resume()
+            return True
+        return False
+
+    def guided_request(self, item: Any) -> bool:
+        """GCS_MAVLINK_Copter::handle_guided_request → ModeAuto::do_guided for a MISSION_ITEM_INT with current 2
+        ("fly to here"): only in GUIDED; NAV_WAYPOINT → ModeGuided::set_destination (heading kept), CONDITION_YAW
+        → do_yaw; any other command is refused (MISSION_ACK ERROR)."""
+        if self.mode != Mode.GUIDED:
+            log.info("guided request (mission item current=2) refused: not in GUIDED")
+            return False
+        if item.command == CMD_WAYPOINT:
+            target = self.ned_from_global(item.x, item.y, item.z, item.frame)
+            if target is None:
+                return False
+            self._guided_set(GuidedSubmode.POS, position=target)
+            log.info("guided request: fly to %.7f, %.7f, %.1f m (frame %d)", item.x * 1e-7, item.y * 1e-7, item.z,
+                     item.frame)
+            return True
+        if item.command == CMD_CONDITION_YAW:
+            self.condition_yaw(item.param1, item.param2, item.param3, item.param4)
+            return True
+        return False
 
     # -- GUIDED targets ------------------------------------------------------------------------------------------
     def guided_stop(self, why: str) -> None:
@@ -722,6 +806,8 @@ class Vehicle:
                     velocity: np.ndarray | None = None, accel: np.ndarray | None = None,
                     yaw_rad: float | None = None, yaw_rate_radps: float | None = None) -> None:
         zero = np.zeros(3)
+        if submode != self.guided.submode:
+            self._clear_speed_overrides()  # ModeGuided::*_control_start load the default speeds again
         self.guided = GuidedTarget(
             submode=submode,
             position_ned_m=zero.copy() if position is None else position,
@@ -734,7 +820,7 @@ class Vehicle:
 
     def _apply_guided(self) -> None:
         """Hand the GUIDED target to the cascade, unless on the ground (ArduPilot ignores targets there)."""
-        if not self._flying():
+        if not self._flying() or self.guided_paused:
             return
         g = self.guided
         g.applied = True
@@ -754,6 +840,8 @@ class Vehicle:
             self.sim.set_target(0, velocity_ned_mps=g.velocity_ned_mps, accel_ned_mpss=g.accel_ned_mpss, **yaw_kw)
 
     def _guided_update(self) -> None:
+        if self.guided_paused:
+            return  # ModeGuided::run → pause_control_run: hold where it stopped
         g = self.guided
         if not g.applied and not g.timed_out and g.submode != GuidedSubmode.TAKEOFF and self._flying():
             self._apply_guided()  # a target that arrived during the take-off's first instants on the ground
@@ -799,10 +887,10 @@ class Vehicle:
             return
         v = g.velocity_ned_mps + g.accel_ned_mpss * dt
         speed_xy = float(np.hypot(v[0], v[1]))
-        limit_xy = self.params.get("WPNAV_SPEED") * 0.01
+        limit_xy = self.speed_limit_mps("WPNAV_SPEED")
         if speed_xy > limit_xy:
             v[:2] *= limit_xy / speed_xy
-        v[2] = min(max(v[2], -self.params.get("WPNAV_SPEED_UP") * 0.01), self.params.get("WPNAV_SPEED_DN") * 0.01)
+        v[2] = min(max(v[2], -self.speed_limit_mps("WPNAV_SPEED_UP")), self.speed_limit_mps("WPNAV_SPEED_DN"))
         g.velocity_ned_mps = v
         self._apply_guided()
 
@@ -955,6 +1043,7 @@ class _RtlState:
 # mission commands the runner flies
 CMD_WAYPOINT, CMD_LOITER_UNLIM, CMD_LOITER_TURNS, CMD_LOITER_TIME = 16, 17, 18, 19
 CMD_RTL, CMD_LAND, CMD_TAKEOFF = 20, 21, 22
+CMD_CONDITION_YAW = 115
 NAV_LAST, CMD_NAV_SET_YAW_SPEED = 95, 213  # AP_Mission::is_nav_cmd
 NAV_COMMANDS = frozenset({CMD_WAYPOINT, CMD_LOITER_UNLIM, CMD_LOITER_TURNS, CMD_LOITER_TIME, CMD_RTL, CMD_LAND,
                           CMD_TAKEOFF})
@@ -981,6 +1070,27 @@ class _MissionRunner:
         self._reached_s: float | None = None
         self._phase = ""
         self._rtl: _RtlState | None = None
+        self.paused = False  # wp_nav->paused(): DO_PAUSE_CONTINUE in the WP submode
+
+    def pause(self) -> bool:
+        """ModeAuto::pause: refused when already paused, outside the WP submode, or once the waypoint is
+        reached; else the vehicle stops where it can (wp_nav->set_pause)."""
+        if not self.active or self.paused or not self._in_wp_submode() or self._reached_s is not None:
+            return False
+        self.paused = True
+        if self.v._flying():
+            self.v.sim.brake(0)
+        log.info("AUTO paused at mission item %d", self.current_seq)
+        return True
+
+    def resume(self) -> None:
+        """ModeAuto::resume (wp_nav->set_resume): fly on to the current target."""
+        if not self.paused:
+            return
+        self.paused = False
+        if self._target_ned is not None and self.active:
+            self.v.sim.set_target(0, position_ned_m=self._target_ned)
+        log.info("AUTO resumed")
 
     def items_written(self, items: list[Any]) -> None:
         """The stored mission changed under the runner: an upload writes each item as it arrives and
@@ -1115,6 +1225,7 @@ class _MissionRunner:
         item = self.items[seq]
         self._nav_item = item
         self._reached_s = None
+        self.paused = False
         self._rtl = None
         cmd = item.command
         if cmd == CMD_TAKEOFF:
@@ -1181,7 +1292,7 @@ class _MissionRunner:
 
     def update(self) -> None:
         v = self.v
-        if not self.active:
+        if not self.active or self.paused:
             return
         item = self._nav_item
         if item is None or not self.items:
