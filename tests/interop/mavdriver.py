@@ -7,9 +7,10 @@ Everything here talks to a real ``sim-bridge`` over a real socket through pymavl
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -367,3 +368,70 @@ def speed_mps(pos: Any) -> float:
 def horizontal_distance_m(a: Any, b: Sequence[float]) -> float:
     """Horizontal distance between a LOCAL_POSITION_NED and an (x, y[, z]) point."""
     return math.hypot(a.x - b[0], a.y - b[1])
+
+
+M_PER_DEG_LAT = 111_320.0  # metres per degree of latitude (spherical approximation, fine over a few km)
+
+
+def offset_latlon_e7(home: Any, north_m: float, east_m: float) -> tuple[int, int]:
+    """The lat/lon (degE7) ``north_m``/``east_m`` from a HOME_POSITION."""
+    lat = home.latitude + int(north_m / M_PER_DEG_LAT * 1e7)
+    lon = home.longitude + int(east_m / (M_PER_DEG_LAT * math.cos(math.radians(home.latitude / 1e7))) * 1e7)
+    return lat, lon
+
+
+@contextlib.contextmanager
+def vehicle_on_ground(seed: int) -> Iterator[Driver]:
+    """A lock-step sim-bridge with the vehicle on the ground and its position estimate ready."""
+    with SimBridge(lockstep=True, seed=seed) as sim:
+        drv = Driver(sim, sim.connect())
+        drv.request_standard_streams()
+        drv.run_until(drv.position, 90.0, "LOCAL_POSITION_NED (the EKF position estimate)")
+        yield drv
+
+
+def upload_items(drv: Driver, count: int, send_item: Callable[[int], None], mission_type: int = 0,
+                 answer: int | None = None) -> Any | None:
+    """The upload side of the mission protocol: MISSION_COUNT, then ``send_item(seq)`` for each request.
+
+    :param answer: answer requests for seq below this only (default all)
+    :returns: the MISSION_ACK that ended the upload, or None once the vehicle asks for a seq not answered
+    """
+    answer = count if answer is None else answer
+    cursor = drv.mark()
+    drv.conn.mav.mission_count_send(1, 1, count, mission_type)
+    while True:
+        r = drv.wait(["MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK"], since=cursor, max_sim_s=3.0,
+                     what=f"type {mission_type} upload request or ACK")
+        cursor = drv.log.index(r) + 1
+        if r.type == "MISSION_ACK":
+            return r.msg
+        assert r.type == "MISSION_REQUEST", "ArduPilot 4.6 asks with MISSION_REQUEST (the recorded session does)"
+        assert r.msg.mission_type == mission_type, r.msg
+        if r.msg.seq >= answer:
+            return None
+        send_item(r.msg.seq)
+
+
+def download_items(drv: Driver, mission_type: int = 0) -> list[Any]:
+    """The download side: MISSION_REQUEST_LIST, each MISSION_ITEM_INT by seq, then the closing MISSION_ACK."""
+    cursor = drv.mark()
+    drv.conn.mav.mission_request_list_send(1, 1, mission_type)
+    count = drv.wait("MISSION_COUNT", lambda m: m.mission_type == mission_type, since=cursor,
+                     max_sim_s=2.0).msg.count
+    got = []
+    for seq in range(count):
+        cursor = drv.mark()
+        drv.conn.mav.mission_request_int_send(1, 1, seq, mission_type)
+        got.append(drv.wait("MISSION_ITEM_INT", lambda m, s=seq: m.seq == s, since=cursor, max_sim_s=2.0).msg)
+    drv.conn.mav.mission_ack_send(1, 1, 0, mission_type)
+    return got
+
+
+def upload_positions(drv: Driver, items: Sequence[tuple[int, int, int, int, int, float]]) -> Any:
+    """Upload a waypoint mission of (seq, frame, command, lat_e7, lon_e7, alt) items; returns the MISSION_ACK."""
+    def send(seq: int) -> None:
+        _, frame, command, lat, lon, alt = items[seq]
+        drv.conn.mav.mission_item_int_send(1, 1, seq, frame, command, 0, 1, 0, 0, 0, float("nan"), lat, lon, alt, 0)
+
+    return upload_items(drv, len(items), send)

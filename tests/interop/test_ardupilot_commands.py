@@ -24,22 +24,22 @@ from tests.interop.mavdriver import (
     POSHOLD,
     STABILIZE,
     Driver,
+    download_items,
     horizontal_distance_m,
+    offset_latlon_e7,
+    upload_positions,
+    vehicle_on_ground,
 )
 from tests.simproc import SimBridge
 
 MAV_FRAME_GLOBAL, MAV_FRAME_GLOBAL_RELATIVE_ALT, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT = 0, 3, 6
 MISSION_STATE_NOT_STARTED, MISSION_STATE_ACTIVE, MISSION_STATE_COMPLETE = 2, 3, 5
-M_PER_DEG_LAT = 111_320.0
 
 
 @pytest.fixture(scope="module")
 def ground():
     """A lock-step vehicle on the ground with its position estimate ready."""
-    with SimBridge(lockstep=True, seed=31) as sim:
-        drv = Driver(sim, sim.connect())
-        drv.request_standard_streams()
-        drv.run_until(drv.position, 90.0, "LOCAL_POSITION_NED (the EKF position estimate)")
+    with vehicle_on_ground(seed=31) as drv:
         yield drv
 
 
@@ -58,39 +58,6 @@ def flight():
         drv.run_until(lambda: (p := drv.position()) is not None and abs(-p.z - 5.0) < 0.3, 40.0, "5 m take-off")
         drv.wait_settled()
         yield drv
-
-
-def offset_latlon(home: Any, north_m: float, east_m: float) -> tuple[int, int]:
-    lat = home.latitude + int(north_m / M_PER_DEG_LAT * 1e7)
-    lon = home.longitude + int(east_m / (M_PER_DEG_LAT * math.cos(math.radians(home.latitude / 1e7))) * 1e7)
-    return lat, lon
-
-
-def upload(drv: Driver, items: list[tuple[int, int, int, int, int, float]]) -> Any:
-    """Upload (seq, frame, command, lat_e7, lon_e7, alt) items; returns the MISSION_ACK."""
-    cursor = drv.mark()
-    drv.conn.mav.mission_count_send(1, 1, len(items), 0)
-    while True:
-        r = drv.wait(["MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK"], since=cursor, max_sim_s=3.0,
-                     what="mission upload request or ACK")
-        cursor = drv.log.index(r) + 1
-        if r.type == "MISSION_ACK":
-            return r.msg
-        seq, frame, command, lat, lon, alt = items[r.msg.seq]
-        drv.conn.mav.mission_item_int_send(1, 1, seq, frame, command, 0, 1, 0, 0, 0, float("nan"), lat, lon, alt, 0)
-
-
-def download(drv: Driver) -> list[Any]:
-    cursor = drv.mark()
-    drv.conn.mav.mission_request_list_send(1, 1, 0)
-    count = drv.wait("MISSION_COUNT", since=cursor, max_sim_s=2.0).msg.count
-    got = []
-    for seq in range(count):
-        cursor = drv.mark()
-        drv.conn.mav.mission_request_int_send(1, 1, seq, 0)
-        got.append(drv.wait("MISSION_ITEM_INT", lambda m, s=seq: m.seq == s, since=cursor, max_sim_s=2.0).msg)
-    drv.conn.mav.mission_ack_send(1, 1, 0, 0)
-    return got
 
 
 def mission_current(drv: Driver) -> Any:
@@ -177,9 +144,9 @@ def test_mission_start_disarmed_and_download_current_flags(ground):
     home = drv.last("HOME_POSITION")
     items = [(0, MAV_FRAME_GLOBAL, 16, home.latitude, home.longitude, 0.0),
              (1, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, 22, 0, 0, 5.0),
-             (2, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, 16, *offset_latlon(home, 5, 0), 5.0)]
-    assert upload(drv, items).type == 0
-    got = download(drv)
+             (2, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, 16, *offset_latlon_e7(home, 5, 0), 5.0)]
+    assert upload_positions(drv, items).type == 0
+    got = download_items(drv)
     assert [(m.current, m.autocontinue) for m in got] == [(0, 1)] * 3, [m.to_dict() for m in got]
     mc = mission_current(drv)
     assert (mc.mission_state, mc.mission_mode) == (MISSION_STATE_NOT_STARTED, 0), mc
@@ -201,7 +168,7 @@ def test_do_reposition_sanitize_and_yaw_ignored(flight):
     yaw0 = drv.last("ATTITUDE").yaw
     assert drv.command_int(192, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, [-1, 1, 0, 0], x=0, y=0, z=5.0).result \
         == MAV_RESULT_DENIED
-    lat, lon = offset_latlon(home, 4, 0)
+    lat, lon = offset_latlon_e7(home, 4, 0)
     assert drv.command_int(192, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, [-1, 1, 0, 0], x=lat, y=lon, z=0.0).result \
         == MAV_RESULT_DENIED
     ack = drv.command_int(192, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, [-1, 1, 0, 90.0], x=lat, y=lon, z=5.0)
@@ -236,16 +203,16 @@ def test_mission_current_reports_complete_after_the_last_item(flight):
     drv = flight
     home = drv.last("HOME_POSITION")
     p = drv.position()
-    lat, lon = offset_latlon(home, p.x - home.x + 3, p.y - home.y)
+    lat, lon = offset_latlon_e7(home, p.x - home.x + 3, p.y - home.y)
     items = [(0, MAV_FRAME_GLOBAL, 16, home.latitude, home.longitude, 0.0),
              (1, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, 16, lat, lon, 5.0)]
-    assert upload(drv, items).type == 0
+    assert upload_positions(drv, items).type == 0
     assert drv.command(300, [0, 0]).result == MAV_RESULT_ACCEPTED
     assert drv.set_interval(42, 2.0).result == MAV_RESULT_ACCEPTED
     mc = drv.wait("MISSION_CURRENT", lambda m: m.mission_state == MISSION_STATE_COMPLETE, max_sim_s=30.0,
                   what="MISSION_CURRENT with mission_state COMPLETE").msg
     assert mc.mission_mode == 1 and drv.mode() == AUTO, mc
     # the current flag compares each item's command number (16) with the running nav command's seq (1)
-    assert [m.current for m in download(drv)] == [0, 0]
+    assert [m.current for m in download_items(drv)] == [0, 0]
     assert drv.set_mode(GUIDED).result == MAV_RESULT_ACCEPTED
     drv.local_target(1, MASK_POSITION, pos=(p.x + 3, p.y, p.z))

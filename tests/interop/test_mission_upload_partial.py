@@ -16,7 +16,7 @@ from typing import Any
 
 import pytest
 
-from tests.interop.mavdriver import AUTO, GUIDED, MAV_RESULT_ACCEPTED, Driver
+from tests.interop.mavdriver import AUTO, GUIDED, MAV_RESULT_ACCEPTED, Driver, download_items, upload_items
 from tests.simproc import SimBridge
 
 MAV_MISSION_ACCEPTED, MAV_MISSION_ERROR = 0, 1
@@ -48,33 +48,13 @@ def upload(drv: Driver, items: list[Item], answer: int | None = None, count: int
 
     :returns: the MISSION_ACK that ended the upload, or None once the vehicle asks for a seq we do not answer
     """
-    count = len(items) if count is None else count
-    answer = count if answer is None else answer
-    cursor = drv.mark()
-    drv.conn.mav.mission_count_send(1, 1, count, 0)
-    while True:
-        r = drv.wait(["MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK"], since=cursor, max_sim_s=3.0,
-                     what="mission upload request or ACK")
-        cursor = drv.log.index(r) + 1
-        if r.type == "MISSION_ACK":
-            return r.msg
-        assert r.type == "MISSION_REQUEST", "ArduPilot 4.6 asks with MISSION_REQUEST"
-        if r.msg.seq >= answer:
-            return None
-        send_item(drv, r.msg.seq, items[r.msg.seq])
+    return upload_items(drv, len(items) if count is None else count, lambda seq: send_item(drv, seq, items[seq]),
+                        answer=answer)
 
 
 def download(drv: Driver) -> list[tuple[int, int, float]]:
     """(command, lat, alt) of every stored item after seq 0 (home)."""
-    cursor = drv.mark()
-    drv.conn.mav.mission_request_list_send(1, 1, 0)
-    count = drv.wait("MISSION_COUNT", since=cursor, max_sim_s=2.0).msg.count
-    got = []
-    for seq in range(count):
-        cursor = drv.mark()
-        drv.conn.mav.mission_request_int_send(1, 1, seq, 0)
-        got.append(drv.wait("MISSION_ITEM_INT", lambda m, s=seq: m.seq == s, since=cursor, max_sim_s=2.0).msg)
-    drv.conn.mav.mission_ack_send(1, 1, 0, 0)
+    got = download_items(drv)
     assert got and got[0].frame == 0, "seq 0 reads back as home"
     return [(m.command, m.x, m.z) for m in got[1:]]
 

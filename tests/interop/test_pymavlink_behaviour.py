@@ -39,6 +39,7 @@ from tests.interop.mavdriver import (
     Driver,
     horizontal_distance_m,
     speed_mps,
+    upload_positions,
 )
 from tests.simproc import SimBridge, _mavutil, command_long, recv_match_deadline, wait_for
 
@@ -829,20 +830,6 @@ def test_home_is_reset_where_the_vehicle_arms(flight):
         f"HOME_POSITION ({home.x:.2f}, {home.y:.2f}) not where the vehicle armed ({landed.x:.2f}, {landed.y:.2f})")
 
 
-def upload_mission(drv: Driver, items: list[tuple[int, int, int, int, int, float]]) -> Any:
-    """Upload (seq, frame, command, lat_e7, lon_e7, alt) items; returns the final MISSION_ACK."""
-    cursor = drv.mark()
-    drv.conn.mav.mission_count_send(1, 1, len(items), 0)
-    while True:
-        r = drv.wait(["MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK"], since=cursor, max_sim_s=3.0,
-                     what="mission upload request or ACK")
-        cursor = drv.log.index(r) + 1
-        if r.type == "MISSION_ACK":
-            return r.msg
-        seq, frame, command, lat, lon, alt = items[r.msg.seq]
-        drv.conn.mav.mission_item_int_send(1, 1, seq, frame, command, 0, 1, 0, 0, 0, float("nan"), lat, lon, alt, 0)
-
-
 def test_auto_flies_the_stored_mission(flight):
     drv = flight.drv
     flight.hover((0, 0, -10))
@@ -855,7 +842,7 @@ def test_auto_flies_the_stored_mission(flight):
     wps = [(10, 0), (10, 10), (0, 10)]
     items = [(0, 0, 16, home.latitude, home.longitude, 0.0)]
     items += [(i + 1, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, 16, *at(n, e), 10.0) for i, (n, e) in enumerate(wps)]
-    ack = upload_mission(drv, items)
+    ack = upload_positions(drv, items)
     assert ack.type == MAV_MISSION_ACCEPTED
     assert drv.set_mode(AUTO).result == MAV_RESULT_ACCEPTED
     local_wps = [(home.x + n, home.y + e) for n, e in wps]
