@@ -53,6 +53,16 @@ Send = Callable[[Any, Any], None]  # (channel, message)
 StatusText = Callable[[int, str], None]
 
 
+
+def _item_refusal(up: Any, msg: Any) -> int | None:
+    """MissionItemProtocol::handle_mission_item's checks of an item during an upload, in its order: the seq
+    first (INVALID_SEQUENCE; the upload goes on), then the sender (DENIED). None when the item may be stored."""
+    if msg.seq != up.next_seq:
+        return mavlink.MAV_MISSION_INVALID_SEQUENCE
+    if msg.get_srcSystem() != up.sysid or msg.get_srcComponent() != up.compid:
+        return mavlink.MAV_MISSION_DENIED
+    return None
+
 class TransferClock:
     """Elapsed time for transfer timeouts: wall seconds, or the larger of wall and simulated in lock-step.
 
@@ -199,11 +209,9 @@ class MissionServer:
             self._ack(channel, msg, mavlink.MAV_MISSION_ERROR)
             return
         # the answers go out on the upload's link, addressed to the sender (send_mission_ack(msg, ...))
-        if msg.seq != up.next_seq:
-            self._ack(up.channel, msg, mavlink.MAV_MISSION_INVALID_SEQUENCE)
-            return
-        if msg.get_srcSystem() != up.sysid or msg.get_srcComponent() != up.compid:
-            self._ack(up.channel, msg, mavlink.MAV_MISSION_DENIED)
+        refusal = _item_refusal(up, msg)
+        if refusal is not None:
+            self._ack(up.channel, msg, refusal)
             return
         item, result = self._convert(msg, is_int)
         if result == mavlink.MAV_MISSION_ACCEPTED and item is not None:
@@ -507,11 +515,9 @@ class GeoItemProtocol:
         if up is None:
             self._ack(channel, msg, mavlink.MAV_MISSION_ERROR)
             return
-        if msg.seq != up.next_seq:
-            self._ack(up.channel, msg, mavlink.MAV_MISSION_INVALID_SEQUENCE)
-            return
-        if msg.get_srcSystem() != up.sysid or msg.get_srcComponent() != up.compid:
-            self._ack(up.channel, msg, mavlink.MAV_MISSION_DENIED)
+        refusal = _item_refusal(up, msg)
+        if refusal is not None:
+            self._ack(up.channel, msg, refusal)
             return
         result = self._store(msg, is_int)
         if result != mavlink.MAV_MISSION_ACCEPTED:
