@@ -22,6 +22,7 @@ from numba import njit
 from sim_bridge import airframe as _airframe
 from sim_bridge import params as _params
 from sim_bridge.autopilot import (
+    C_ATT_T,
     C_POS_T,
     C_THR,
     NC,
@@ -246,6 +247,7 @@ class BatchSim:
         if params:
             self._values.update(_params.validate(params))
         _params.check_consistency(self._values, self.dt_s)
+        self._speed_overrides: dict[str, float] = {}
         self._update_p()
         af = _airframe.TAROT_T18
         self._af = _airframe.airframe_vector(af)
@@ -320,11 +322,7 @@ class BatchSim:
         self._att_div = int(round(1.0 / (self.dt_s * self._values["SIM_ATT_RATE_HZ"])))
         self._pos_div = int(round(self._values["SIM_ATT_RATE_HZ"] / self._values["SIM_POS_RATE_HZ"]))
         dt_att = self.dt_s * self._att_div
-        values = self._values
-        overrides = getattr(self, "_speed_overrides", None)
-        if overrides:
-            values = dict(values)
-            values.update(overrides)
+        values = {**self._values, **self._speed_overrides}
         self._p = derived_constants(np.array(_params.to_si(values)), dt_att * self._pos_div, dt_att)
 
     @property
@@ -648,7 +646,6 @@ class BatchSim:
     @property
     def target_attitude_rad(self) -> np.ndarray:
         """(n, 3) the attitude controller's (shaped) target roll, pitch, yaw."""
-        from sim_bridge.autopilot import C_ATT_T
         return self._ctrl[:, C_ATT_T:C_ATT_T + 3].copy()
 
     @property
