@@ -316,6 +316,8 @@ class Executor:
             await asyncio.sleep(0.02)
 
     async def _preflight(self) -> None:
+        from mission.mavlink_items import mavlink_seqs
+
         cfg = self.flight_cfg
         deadline = time.monotonic() + cfg["preflight_timeout_s"]
         t = self.telemetry
@@ -344,6 +346,13 @@ class Executor:
         self._mission = mission
         self._take_home()
         self.legs = self._plan_legs(t.position_ned_m)  # refuses an unusable mission before anything is armed
+        seqs = mavlink_seqs(mission)
+        with_speed = [seqs[n] for n, item in enumerate(mission.items) if item.speed_mps is not None]
+        if with_speed:
+            where = f"item{'s' if len(with_speed) > 1 else ''} {', '.join(map(str, with_speed))}"
+            self._report(f"preflight: the mission's speed changes (before {where}) are "
+                         "not flown: the legs fly at the autopilot's WPNAV_SPEED, the speed a policy is trained "
+                         "and checked at")
         # the policy's contract and gains
         if self.use_policy:
             assert self.policy is not None

@@ -404,3 +404,20 @@ def test_a_land_in_the_middle_ends_the_flight_with_land(tmp_path):
             st = d.wait_status(lambda s: s["state"] == "idle" and s["flights"] == 1, 20, "flight end")
             assert st["last_outcome"] == "completed" and st["legs"] == 1, st
         assert mode_requests(peer)[-1] == 9  # LAND
+
+
+def test_mission_speed_changes_are_reported_as_not_flown(tmp_path):
+    from mission.mavlink_items import mission_to_mavlink
+    from mission.model import ItemKind, Mission, MissionItem, Origin
+
+    home = Origin(47.397742, 8.545594, 488.0)
+    items = [MissionItem(ItemKind.WAYPOINT, ned_m=(4.0, 0.0, -10.0)),
+             MissionItem(ItemKind.WAYPOINT, ned_m=(4.0, 4.0, -10.0), speed_mps=1.5)]
+    wire = mission_to_mavlink(Mission(items=items, origin=home), home=home)
+    assert [m.command for m in wire] == [16, 16, 178, 16]  # home, wp, DO_CHANGE_SPEED, wp
+    with AutopilotPeer(mission_items=wire, speed_mps=6.0) as peer:
+        with DaemonProc(config(peer), args=["--no-policy"], workdir=tmp_path) as d:
+            fly(d)
+            st = d.wait_status(lambda s: s["state"] == "idle" and s["flights"] == 1, 20, "flight end")
+            assert st["last_outcome"] == "completed", st
+            assert d.has_line("the mission's speed changes (before item 3) are not flown")
