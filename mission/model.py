@@ -220,9 +220,9 @@ class MissionItem:
         return self.lat_deg is not None
 
     def keeps_current_altitude(self) -> bool:
-        """A waypoint or loiter with a latitude/longitude at altitude 0 (under a centimetre): ArduCopter reads
-        that 0 as "no altitude given" and flies there at the current altitude (``ModeAuto::loc_from_cmd``)."""
-        return (self.kind in ALT_ZERO_IS_CURRENT_KINDS and self.lat_deg is not None and self.alt_m is not None
+        """A waypoint or loiter at altitude 0 (under a centimetre), with or without a position: ArduCopter reads
+        that 0 as "no altitude given" and flies at the current altitude (``ModeAuto::loc_from_cmd``)."""
+        return (self.kind in ALT_ZERO_IS_CURRENT_KINDS and self.alt_m is not None
                 and int(self.alt_m * 100.0) == 0)  # the wire altitude in whole cm, as AP_Mission stores it
 
     @property
@@ -410,7 +410,7 @@ class Mission:
                     down = ned[2]
                 else:
                     height = item.height_above_home_m(self.origin)
-                    down = prev[2] if height is None else -height - shift
+                    down = prev[2] if height is None or item.keeps_current_altitude() else -height - shift
                 ned = np.array([prev[0], prev[1], down])
             elif ned is not None and item.keeps_current_altitude():
                 ned = np.array([ned[0], ned[1], here()[2]])
