@@ -305,8 +305,8 @@ class MissionServer:
         if mission_type != 0:
             if mission_type in self.others:
                 self.others[mission_type].handle_clear_all(channel, msg)
-            else:
-                self._ack(channel, msg, mavlink.MAV_MISSION_ACCEPTED, mission_type)
+            else:  # GCS::get_prot_for_mission_type is null (ALL = 255 included): UNSUPPORTED, nothing cleared
+                self._ack(channel, msg, mavlink.MAV_MISSION_UNSUPPORTED, mission_type)
             return
         # MissionItemProtocol::handle_mission_clear_all: ERROR while receiving, or when AP_Mission::clear refuses
         # because the mission is running
@@ -324,9 +324,8 @@ class MissionServer:
         if mission_type != 0:
             if mission_type in self.others:
                 self.others[mission_type].handle_request_list(channel, msg)
-            else:
-                self.send(channel, mavlink.MAVLink_mission_count_message(msg.get_srcSystem(),
-                                                                         msg.get_srcComponent(), 0, mission_type))
+            else:  # GCS_MAVLINK::handle_mission_request_list: no protocol for the type -> UNSUPPORTED
+                self._ack(channel, msg, mavlink.MAV_MISSION_UNSUPPORTED, mission_type)
             return
         if self.upload is not None:
             self._ack(channel, msg, mavlink.MAV_MISSION_DENIED)
@@ -340,7 +339,7 @@ class MissionServer:
             if mission_type in self.others:
                 self.others[mission_type].handle_request(channel, msg, is_int)
             else:
-                self._ack(channel, msg, mavlink.MAV_MISSION_INVALID_SEQUENCE, mission_type)
+                self._ack(channel, msg, mavlink.MAV_MISSION_UNSUPPORTED, mission_type)
             return
         if is_int and self.upload is not None:
             self._ack(channel, msg, mavlink.MAV_MISSION_DENIED)

@@ -641,7 +641,7 @@ class Server:
         param3 (response target) non-zero → DENIED; an id with no ap_message → DENIED with SITL's STATUSTEXT;
         interval (int32 µs): 0 → the default rate (no stream has one here: off), -1 → off, other negative →
         DENIED, < 1000 → 1 ms, > 60 s → 60 s, else whole milliseconds; a rate above 0.8 × SCHED_LOOP_RATE
-        (400 Hz: intervals under 3 ms) → DENIED with "Requested rate ... too fast"."""
+        (400 Hz: intervals of 2 ms and less) → DENIED with "Requested rate ... too fast"."""
         msg_id, interval_f = cmd.p[0], cmd.p[1]
         if not (math.isfinite(msg_id) and math.isfinite(interval_f)):
             return DENIED
@@ -663,7 +663,10 @@ class Server:
             interval_ms = 60_000
         else:
             interval_ms = interval_us // 1000
-        if interval_ms * 800 < SCHED_LOOP_PERIOD_US:  # GCS_MAVLINK::cap_message_interval
+        # GCS_MAVLINK::cap_message_interval raises a too-short interval to loop period / 800 (as a uint16, so
+        # 3 ms at 400 Hz); set_message_interval refuses a request the cap would lengthen: 3 ms passes, 2 ms not
+        capped_ms = int(SCHED_LOOP_PERIOD_US / 800.0) if interval_ms * 800 < SCHED_LOOP_PERIOD_US else interval_ms
+        if capped_ms > interval_ms:
             self.statustext(SEV_INFO, f"Requested rate for message ID {msg_id} too fast. Increase SCHED_LOOP_RATE")
             return DENIED
         self._set_interval(ls, msg_id, interval_ms * 1e-3)

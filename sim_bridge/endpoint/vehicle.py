@@ -1149,6 +1149,7 @@ class _MissionRunner:
         if not 0 <= seq < max(len(self.items), 1):
             return False
         self.current_seq = seq
+        self.complete = False  # AP_Mission::set_current_cmd: a finished mission resumes at the requested seq
         if self.v.mode == Mode.AUTO:
             self.start()
         self.v.events.broadcast("MISSION_CURRENT")

@@ -94,6 +94,10 @@ def test_set_message_interval_edge_values(ground):
     assert drv.command(511, [30, 500]).result == MAV_RESULT_DENIED  # 1 ms: over 320 Hz
     drv.pump(0.1)
     assert any("too fast" in t for _, _, t in drv.texts(since=cursor)), drv.texts(since=cursor)
+    # the cap is loop period / 800 as a whole ms (3 ms at 400 Hz): 2 ms is lengthened, so refused; 3 ms passes
+    assert drv.command(511, [30, 2_000]).result == MAV_RESULT_DENIED
+    assert drv.command(511, [30, 3_000]).result == MAV_RESULT_ACCEPTED
+    assert interval_us(drv, 30) == 10_000  # accepted; sim-bridge sends at most once per 10 ms physics step
     assert drv.command(511, [30, 1e9]).result == MAV_RESULT_ACCEPTED
     assert interval_us(drv, 30) == 60_000_000
     assert drv.command(511, [30, 100_000, 1]).result == MAV_RESULT_DENIED  # a response target
@@ -216,3 +220,44 @@ def test_mission_current_reports_complete_after_the_last_item(flight):
     assert [m.current for m in download_items(drv)] == [0, 0]
     assert drv.set_mode(GUIDED).result == MAV_RESULT_ACCEPTED
     drv.local_target(1, MASK_POSITION, pos=(p.x + 3, p.y, p.z))
+
+
+def test_set_mission_current_after_the_mission_completed_resumes_there(flight):
+    """AP_Mission::set_current_cmd on a completed mission: stopped at the requested index, so AUTO flies from
+    there (it used to restart at item 1)."""
+    drv = flight
+    home = drv.last("HOME_POSITION")
+    p = drv.position()
+    ahead = offset_latlon_e7(home, p.x - home.x + 4, p.y - home.y)
+    here = offset_latlon_e7(home, p.x - home.x, p.y - home.y)
+    items = [(0, MAV_FRAME_GLOBAL, 16, home.latitude, home.longitude, 0.0),
+             (1, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, 16, *ahead, 5.0),
+             (2, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, 16, *here, 5.0)]
+    assert upload_positions(drv, items).type == 0
+    assert drv.set_interval(42, 2.0).result == MAV_RESULT_ACCEPTED
+    assert drv.command(300, [0, 0]).result == MAV_RESULT_ACCEPTED
+    drv.wait("MISSION_CURRENT", lambda m: m.mission_state == MISSION_STATE_COMPLETE, max_sim_s=40.0,
+             what="the two-item mission completed")
+    assert horizontal_distance_m(drv.wait_settled(), (p.x, p.y)) < 1.0
+    cursor = drv.mark()
+    assert drv.command(224, [2]).result == MAV_RESULT_ACCEPTED  # DO_SET_MISSION_CURRENT 2: the last item again
+    drv.wait("MISSION_CURRENT", lambda m: m.seq == 2, since=cursor, max_sim_s=2.0, what="MISSION_CURRENT seq 2")
+    drv.run_for(3.0)
+    assert horizontal_distance_m(drv.position(), (p.x, p.y)) < 1.0, "flew back to item 1 instead of resuming at 2"
+    assert not any("Reached command #1" in t for _, _, t in drv.texts(since=cursor))
+    assert drv.set_mode(GUIDED).result == MAV_RESULT_ACCEPTED
+    drv.local_target(1, MASK_POSITION, pos=(p.x, p.y, p.z))
+
+
+def test_unknown_mission_types_are_unsupported(ground):
+    """GCS::get_prot_for_mission_type is null beyond mission/fence/rally (MAV_MISSION_TYPE_ALL = 255 too):
+    clear, list and item requests all get MISSION_ACK UNSUPPORTED, and nothing is cleared."""
+    drv = ground
+    for mission_type in (3, 255):
+        for send in (lambda t: drv.conn.mav.mission_clear_all_send(1, 1, t),
+                     lambda t: drv.conn.mav.mission_request_list_send(1, 1, t),
+                     lambda t: drv.conn.mav.mission_request_int_send(1, 1, 0, t)):
+            cursor = drv.mark()
+            send(mission_type)
+            ack = drv.wait("MISSION_ACK", since=cursor, max_sim_s=1.0).msg
+            assert (ack.type, ack.mission_type) == (3, mission_type), ack  # MAV_MISSION_UNSUPPORTED
