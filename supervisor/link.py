@@ -90,6 +90,11 @@ class Transport:
 
     datagram = False
 
+    @property
+    def wants_write(self) -> bool:
+        """Bytes accepted by ``write`` are still waiting for the socket to take them."""
+        return False
+
     def open(self) -> None:
         raise NotImplementedError
 
@@ -158,6 +163,10 @@ class TcpTransport(Transport):
     """A TCP client (ArduPilot SITL and sim-bridge serve TCP)."""
 
     MAX_BACKLOG_BYTES = 1 << 16  # a peer that stopped reading: reconnect rather than queue without end
+
+    @property
+    def wants_write(self) -> bool:
+        return bool(self._pending)
 
     def __init__(self, endpoint: Endpoint) -> None:
         self.endpoint = endpoint
@@ -541,7 +550,11 @@ class MavLink:
         """Read/write until stop, an I/O error, or too long a silence (then return so the caller reopens)."""
         fd = transport.fileno()
         while not self._stop.is_set():
-            readable, _, _ = select.select([fd, self._wake_r], [], [], 0.2)
+            # a stream's unsent tail goes out as soon as the socket takes it, not with the next message
+            writable_wanted = [fd] if transport.wants_write else []
+            readable, writable, _ = select.select([fd, self._wake_r], writable_wanted, [], 0.2)
+            if writable:
+                transport.write(b"")
             if self._wake_r in readable:
                 try:
                     while os.read(self._wake_r, 4096):

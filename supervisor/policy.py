@@ -16,6 +16,7 @@ This module imports numpy alone: it is on the daemon's flight path.
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import math
 from collections.abc import Mapping
@@ -315,7 +316,8 @@ class NumpyPolicy:
         """Load and validate a policy file; raises ContractError with the reason when it is unusable."""
         path = Path(path)
         try:
-            with np.load(path, allow_pickle=False) as data:
+            raw = path.read_bytes()  # one read: the hash is of exactly the bytes whose weights are loaded
+            with np.load(io.BytesIO(raw), allow_pickle=False) as data:
                 files = set(data.files)
                 if "metadata" not in files or "activation" not in files:
                     raise ContractError(f"{path}: not a policy file (no metadata/activation entries)")
@@ -337,7 +339,7 @@ class NumpyPolicy:
         except ContractError as exc:
             raise ContractError(f"{path}: {exc}") from None
         policy.source = str(path)
-        policy.sha256 = hashlib.sha256(path.read_bytes()).hexdigest()
+        policy.sha256 = hashlib.sha256(raw).hexdigest()
         return policy
 
     def identity(self) -> dict[str, Any]:

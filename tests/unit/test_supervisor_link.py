@@ -323,3 +323,40 @@ def test_tcp_write_keeps_the_tail_of_a_frame_the_socket_did_not_take():
         tr.close()
         conn.close()
         server.close()
+
+
+def test_tcp_pending_tail_is_flushed_by_an_empty_write_when_the_socket_drains():
+    """The I/O loop selects for writability while ``wants_write`` and then calls ``write(b"")``: that must send
+    what a full socket did not take, in order, without the next message."""
+    from supervisor.link import Endpoint, TcpTransport
+
+    server = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    server.bind(("127.0.0.1", 0))
+    server.listen(1)
+    tr = TcpTransport(Endpoint(kind="tcp", host="127.0.0.1", port=server.getsockname()[1]))
+    tr.open()
+    conn, _ = server.accept()
+    try:
+        conn.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+        tr.sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 4096)
+        frame = bytes(range(256)) * 2
+        written = 0
+        while not tr.wants_write:  # until the socket refuses part of a frame
+            tr.write(frame)
+            written += len(frame)
+        assert 0 < len(tr._pending) <= TcpTransport.MAX_BACKLOG_BYTES
+        got = bytearray()
+        conn.settimeout(0.5)
+        deadline = time.monotonic() + 5.0
+        while (tr.wants_write or len(got) < written) and time.monotonic() < deadline:
+            try:
+                got += conn.recv(1 << 16)
+            except TimeoutError:
+                pass
+            if tr.wants_write:
+                tr.write(b"")
+        assert not tr.wants_write and bytes(got) == frame * (written // len(frame))
+    finally:
+        tr.close()
+        conn.close()
+        server.close()
