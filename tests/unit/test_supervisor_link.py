@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import socket
 import threading
@@ -283,7 +284,9 @@ def test_serial_link_without_pyserial_is_refused_at_construction(monkeypatch):
         MavLink("/dev/ttyAMA0:921600")
 
 
-def test_tcp_write_keeps_the_tail_of_a_frame_the_socket_did_not_take():
+@contextlib.contextmanager
+def _small_buffer_tcp_pair():
+    """A connected TcpTransport and the server's socket, both with 4 KiB buffers, so a burst fills them."""
     from supervisor.link import Endpoint, TcpTransport
 
     server = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
@@ -295,6 +298,15 @@ def test_tcp_write_keeps_the_tail_of_a_frame_the_socket_did_not_take():
     try:
         conn.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
         tr.sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 4096)
+        yield tr, conn
+    finally:
+        tr.close()
+        conn.close()
+        server.close()
+
+
+def test_tcp_write_keeps_the_tail_of_a_frame_the_socket_did_not_take():
+    with _small_buffer_tcp_pair() as (tr, conn):
         frame = bytes(range(256)) * 4  # 1 KiB, written until the socket buffers are full (nobody reads)
         written = 0
         with pytest.raises(ConnectionResetError, match="not reading"):
@@ -319,32 +331,18 @@ def test_tcp_write_keeps_the_tail_of_a_frame_the_socket_did_not_take():
         stream = bytes(got) + pending
         assert len(stream) == written + len(frame)
         assert stream == frame * (len(stream) // len(frame))
-    finally:
-        tr.close()
-        conn.close()
-        server.close()
 
 
 def test_tcp_pending_tail_is_flushed_by_an_empty_write_when_the_socket_drains():
     """The I/O loop selects for writability while ``wants_write`` and then calls ``write(b"")``: that must send
     what a full socket did not take, in order, without the next message."""
-    from supervisor.link import Endpoint, TcpTransport
-
-    server = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-    server.bind(("127.0.0.1", 0))
-    server.listen(1)
-    tr = TcpTransport(Endpoint(kind="tcp", host="127.0.0.1", port=server.getsockname()[1]))
-    tr.open()
-    conn, _ = server.accept()
-    try:
-        conn.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
-        tr.sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 4096)
+    with _small_buffer_tcp_pair() as (tr, conn):
         frame = bytes(range(256)) * 2
         written = 0
         while not tr.wants_write:  # until the socket refuses part of a frame
             tr.write(frame)
             written += len(frame)
-        assert 0 < len(tr._pending) <= TcpTransport.MAX_BACKLOG_BYTES
+        assert 0 < len(tr._pending) <= type(tr).MAX_BACKLOG_BYTES
         got = bytearray()
         conn.settimeout(0.5)
         deadline = time.monotonic() + 5.0
@@ -356,7 +354,3 @@ def test_tcp_pending_tail_is_flushed_by_an_empty_write_when_the_socket_drains():
             if tr.wants_write:
                 tr.write(b"")
         assert not tr.wants_write and bytes(got) == frame * (written // len(frame))
-    finally:
-        tr.close()
-        conn.close()
-        server.close()
