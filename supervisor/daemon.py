@@ -201,15 +201,16 @@ class Daemon:
             await asyncio.sleep(min(interval, 1.0))
 
     # -- mission --------------------------------------------------------------------------------------------
-    async def download_mission(self) -> Any:
-        """The autopilot's mission via the mission package's transfer client, run in a worker thread."""
+    async def download_mission(self, timeout_s: float) -> Any:
+        """The autopilot's mission via the mission package's transfer client, run in a worker thread that gives
+        up after ``timeout_s`` by itself (a thread cannot be cancelled from the event loop)."""
         from mission.transfer import MissionClient
 
         conn = self.vehicle.mission_connection()
         try:
             client = MissionClient(conn, target_system=self.telemetry.target_system,
                                    target_component=self.telemetry.target_component, item_timeout_s=0.5,
-                                   retries=5)
+                                   retries=5, deadline_s=timeout_s)
             mission = await asyncio.to_thread(client.download)
         finally:
             self.vehicle.drop_mission_connection(conn)

@@ -79,12 +79,13 @@ class Executor:
     :param vehicle: the vehicle API (commands, setpoints).
     :param policy: the loaded policy, or None for the PID-only baseline.
     :param contract: the contract setpoints follow (the policy's, or the configuration's without one).
-    :param mission_loader: ``async () -> Mission`` (downloads the mission from the autopilot).
+    :param mission_loader: ``async (timeout_s) -> Mission`` (downloads the mission from the autopilot, giving up
+        after ``timeout_s``: the preflight deadline bounds the transfer itself, not only the wait for it).
     :param on_state: called with a status line whenever the state changes (sd_notify STATUS).
     """
 
     def __init__(self, config: Config, vehicle: Vehicle, policy: NumpyPolicy | None, contract: Contract,
-                 mission_loader: Callable[[], Awaitable[Any]] | None = None,
+                 mission_loader: Callable[[float], Awaitable[Any]] | None = None,
                  on_state: Callable[[str], None] | None = None) -> None:
         self.config = config
         self.flight_cfg = config.flight
@@ -334,9 +335,10 @@ class Executor:
         # the mission, from the autopilot
         if self.mission_loader is None:
             raise PreflightError("preflight: no mission source configured")
+        budget_s = max(deadline - time.monotonic(), 1.0)
         try:
-            async with asyncio.timeout(max(deadline - time.monotonic(), 1.0)):
-                mission = await self.mission_loader()
+            async with asyncio.timeout(budget_s + 1.0):  # the transfer gives up first; this is the backstop
+                mission = await self.mission_loader(budget_s)
         except TimeoutError:
             raise PreflightError("preflight: mission download timed out") from None
         except Exception as exc:

@@ -421,3 +421,19 @@ def test_mission_speed_changes_are_reported_as_not_flown(tmp_path):
             st = d.wait_status(lambda s: s["state"] == "idle" and s["flights"] == 1, 20, "flight end")
             assert st["last_outcome"] == "completed", st
             assert d.has_line("the mission's speed changes (before item 3) are not flown")
+
+
+def test_a_mission_download_that_goes_unanswered_ends_with_preflight(tmp_path):
+    """The transfer runs in a worker thread, which the event loop cannot cancel: it must give up by the
+    preflight deadline itself, not keep asking the autopilot after the flight was refused."""
+    with AutopilotPeer(mission_items=square_mission_items(), answers_mission=False) as peer:
+        with DaemonProc(config(peer, flight={"preflight_timeout_s": 2.0}), args=["--no-policy"],
+                        workdir=tmp_path) as d:
+            fly(d)
+            st = d.wait_status(lambda s: s["state"] == "idle" and s["flights"] == 1, 10, "preflight refusal")
+            refused = time.monotonic()
+            assert "preflight: mission download" in st["last_error"], st
+            time.sleep(1.5)  # a window in which a still-running transfer would ask again (every 0.5 s)
+        asked_after = [r for r in peer.of_type("MISSION_REQUEST_LIST") if r.wall > refused + 0.2]
+        assert asked_after == [], f"{len(asked_after)} MISSION_REQUEST_LIST after the flight was refused"
+        assert not peer.of_type("SET_POSITION_TARGET_LOCAL_NED")

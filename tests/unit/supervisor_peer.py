@@ -49,6 +49,7 @@ class AutopilotPeer:
     home: tuple[float, float, float] = (47.397742, 8.545594, 488.0)
     attitude_nan: bool = False
     home_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    answers_mission: bool = True  # False: MISSION_REQUEST_LIST goes unanswered (a link that drops them)
     home_ned_after_arming_m: tuple[float, float, float] | None = None  # ArduPilot sets home again at arming
 
     def __post_init__(self) -> None:
@@ -223,7 +224,7 @@ class AutopilotPeer:
             if name in self.params:
                 self.mav.param_value_send(name.encode(), self.params[name], 9, len(self.params),
                                           sorted(self.params).index(name))
-        elif kind == "MISSION_REQUEST_LIST":
+        elif kind == "MISSION_REQUEST_LIST" and self.answers_mission:
             self.mav.mission_count_send(m.get_srcSystem(), m.get_srcComponent(), len(self.mission_items), 0)
         elif kind == "MISSION_REQUEST_INT":
             item = self.mission_items[int(m.seq)]
