@@ -16,7 +16,7 @@ link:
   telemetry_rate_hz: 20.0           # LOCAL_POSITION_NED and ATTITUDE, via MAV_CMD_SET_MESSAGE_INTERVAL
 
 policy:
-  path: null                        # example: /usr/share/rl-supervisor/policies/wind_5n_90.npz
+  path: null                        # e.g. /usr/share/rl-supervisor/policies/wind_5n_90.npz (install.sh puts them there)
   bounding_box_m: 20.0              # the contract the policy file must carry
   scaling_factor: 0.015             # the shipped policies' (max offset 20 m * 0.015 = 0.3 m); the paper's is 0.12
   steps_u: 31                       # setpoint period = steps_u * 0.01 s (3.2 Hz)
@@ -48,3 +48,4 @@ log:
   flight_dir: /var/lib/rl-supervisor/flights
   level: info                       # debug | info | warning | error
   telemetry_every: 1                # log every n-th LOCAL_POSITION_NED
+  keep_flights: 100                 # flight logs kept (~7 MB per 20 min flight); 0 keeps all

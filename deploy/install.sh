@@ -17,9 +17,11 @@ BAUD=921600
 while [ $# -gt 0 ]; do
     case "$1" in
         --dry-run) DRY_RUN=1 ;;
-        --serial) SERIAL="$2"; shift ;;
-        --baud) BAUD="$2"; shift ;;
-        -h|--help) sed -n '2,12p' "$0"; exit 0 ;;
+        --serial|--baud)
+            [ $# -ge 2 ] || { echo "install.sh: $1 needs a value (see --help)" >&2; exit 2; }
+            if [ "$1" = --serial ]; then SERIAL="$2"; else BAUD="$2"; fi
+            shift ;;
+        -h|--help) sed -n '2,9p' "$0"; exit 0 ;;
         *) echo "install.sh: unknown option $1 (see --help)" >&2; exit 2 ;;
     esac
     shift
@@ -59,6 +61,16 @@ fi
 run python3 -m venv /opt/rl-supervisor/venv
 run /opt/rl-supervisor/venv/bin/pip install --upgrade pip
 run /opt/rl-supervisor/venv/bin/pip install "$SRC"
+# the operator's commands on PATH, and the shipped policies where the example config points
+run ln -sf /opt/rl-supervisor/venv/bin/supervisor /usr/local/bin/supervisor
+run ln -sf /opt/rl-supervisor/venv/bin/mission /usr/local/bin/mission
+run install -d -m 0755 /usr/share/rl-supervisor/policies
+run install -m 0644 "$SRC"/supervisor/policies/*.npz /usr/share/rl-supervisor/policies/
+# the invoking operator may talk to the daemon (control socket 0660, flight logs 0640: group rl-supervisor)
+if [ -n "${SUDO_USER:-}" ] && [ "${SUDO_USER}" != root ]; then
+    run usermod -aG rl-supervisor "$SUDO_USER"
+    echo "note: $SUDO_USER joined group rl-supervisor; log in again for \`supervisor status\` to reach the daemon"
+fi
 run install -d -m 0750 -o root -g rl-supervisor /etc/rl-supervisor
 write_file /etc/rl-supervisor/config.yaml 0640 root:rl-supervisor < "$SRC/deploy/config.example.yaml"
 run install -m 0644 "$SRC/deploy/rl-supervisor.service" /etc/systemd/system/rl-supervisor.service
@@ -87,5 +99,9 @@ Port = 14550
 CONF
 
 run systemctl daemon-reload
+if systemctl is-active --quiet rl-supervisor.service 2>/dev/null; then
+    # never restarted from here: it may be flying. The old process would import the new code lazily.
+    echo "note: rl-supervisor is running the previous version; on the ground: sudo systemctl restart rl-supervisor"
+fi
 run systemctl enable --now rl-supervisor.service
 echo "installed. status: supervisor status --config /etc/rl-supervisor/config.yaml; logs: journalctl -u rl-supervisor -f"

@@ -3,6 +3,7 @@ and install.sh in --dry-run mode."""
 
 from __future__ import annotations
 
+import os
 import shutil
 import subprocess
 from pathlib import Path
@@ -31,6 +32,8 @@ def test_unit_has_notify_watchdog_restart_and_hardening():
     assert u["NoNewPrivileges"] == ["yes"]
     assert u["RuntimeDirectory"] == ["rl-supervisor"]  # /run/rl-supervisor holds the control socket
     assert "supervisor run --config /etc/rl-supervisor/config.yaml" in u["ExecStart"][0]
+    assert u["RestartPreventExitStatus"] == ["2"]  # refused at start-up: a restart loop cannot help
+    assert "char-ttyTHS rw" in u["DeviceAllow"]  # Jetson UARTs
 
 
 def test_systemd_accepts_the_unit(tmp_path):
@@ -54,6 +57,23 @@ def test_install_script_dry_run():
     assert "Device = /dev/ttyS0" in out and "Baud = 57600" in out
     assert "Address = 127.0.0.1" in out and "Port = 14550" in out
     assert "+ systemctl enable --now rl-supervisor.service" in out
+    # the operator's commands on PATH, and the policies where the example config's comment points
+    assert "+ ln -sf /opt/rl-supervisor/venv/bin/supervisor /usr/local/bin/supervisor" in out
+    assert "/usr/share/rl-supervisor/policies/" in out and "wind_5n_90.npz" in out
+    assert "SUDO_USER" not in out
+
+
+def test_install_script_adds_the_invoking_operator_to_the_group():
+    res = subprocess.run(["bash", str(DEPLOY / "install.sh"), "--dry-run"], capture_output=True, text=True,
+                         timeout=60, env={**os.environ, "SUDO_USER": "pilot"})
+    assert res.returncode == 0, res.stderr
+    assert "+ usermod -aG rl-supervisor pilot" in res.stdout and "log in again" in res.stdout
+
+
+def test_install_script_options_need_values():
+    res = subprocess.run(["bash", str(DEPLOY / "install.sh"), "--dry-run", "--serial"], capture_output=True,
+                         text=True, timeout=60)
+    assert res.returncode == 2 and "--serial needs a value" in res.stderr
 
 
 def test_install_script_refuses_unknown_options():
