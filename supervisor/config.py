@@ -134,6 +134,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
                      "log level of the daemon's stdout log (journald)"),
         "telemetry_every": Key(1, _int_range(1, 1000), "an integer >= 1",
                                "write every n-th LOCAL_POSITION_NED to the flight log"),
+        "keep_flights": Key(100, _int_range(0, 1_000_000), "an integer >= 0",
+                            "flight logs kept in flight_dir (the oldest removed as a flight starts); 0 keeps all"),
     },
 }
 

@@ -112,6 +112,10 @@ class Daemon:
             raise StartupError(f"control socket {self.config.control['socket']}: {exc}") from None
         for sig in (signal.SIGTERM, signal.SIGINT):
             loop.add_signal_handler(sig, self.request_stop, sig.name)
+        # SIGHUP's default would kill the daemon mid-flight without stopping cleanly (and systemd would not
+        # restart it): the configuration is read once, so say how to load a new one instead
+        loop.add_signal_handler(signal.SIGHUP, lambda: log.warning(
+            "SIGHUP ignored: the configuration is read at start; restart the service (on the ground) to reload"))
         self.link.start(self.vehicle.dispatch, loop)
         log.info("supervisor running: link %s (sysid %d, compid %d%s), control %s", lcfg["url"], lcfg["sysid"],
                  self.link.source_component, ", signed" if self.signing_key else "",
@@ -188,13 +192,14 @@ class Daemon:
 
     async def _watchdog_loop(self) -> None:
         interval = self.notifier.watchdog_interval_s or 5.0
+        hb_timeout_s = self.config.link["heartbeat_timeout_s"]
         last_status = ""
         while True:
             # the loop itself answering is what the watchdog proves; a hung loop stops these pings
             self.notifier.watchdog()
             st = self.executor.status()
             line = (f"{st['state']} leg {st['leg']}/{st['legs']}, mode {st['mode']}, "
-                    f"link {'ok' if st['link_age_s'] is not None and st['link_age_s'] < 3 else 'down'}")
+                    f"link {'ok' if st['link_age_s'] is not None and st['link_age_s'] < hb_timeout_s else 'down'}")
             if line != last_status:
                 self.notifier.status(line)
                 last_status = line

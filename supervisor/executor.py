@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from supervisor.config import Config
-from supervisor.flightlog import FlightLog
+from supervisor.flightlog import FlightLog, prune
 from supervisor.guard import GuardLimits, guard_setpoint
 from supervisor.policy import Contract, NumpyPolicy, build_observation, setpoint_from_action
 from supervisor.telemetry import COPTER_MODES, Telemetry, mode_name
@@ -227,6 +227,9 @@ class Executor:
         self.inference_us.clear()
         self._position_seen = False
         try:
+            keep = self.config.log["keep_flights"]
+            if keep > 0 and Path(self.config.log["flight_dir"]).is_dir():  # room for this flight's log
+                prune(self.config.log["flight_dir"], keep - 1)
             self.flight_log = FlightLog(self.config.log["flight_dir"])
         except OSError as exc:
             self.last_error = f"cannot write flight log in {self.config.log['flight_dir']}: {exc}"

@@ -255,7 +255,7 @@ def make_transport(endpoint: Endpoint) -> Transport:
 def load_signing_key(path: str | Path) -> bytes:
     """Read a MAVLink 2 signing key: 32 raw bytes, or 64 hex digits (whitespace ignored).
 
-    :raises LinkError: missing file, a mode other than owner-only (0600/0400), or the wrong length.
+    :raises LinkError: missing or unreadable file, a mode other than owner-only (0600/0400), the wrong length.
     """
     path = Path(path)
     try:
@@ -265,7 +265,11 @@ def load_signing_key(path: str | Path) -> bytes:
     if stat.S_IMODE(st.st_mode) & 0o077:
         raise LinkError(f"{path}: signing key file has mode {stat.S_IMODE(st.st_mode):04o}; "
                         "expected 0600 (readable by its owner only)")
-    raw = path.read_bytes()
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:  # mode 0600 but another owner: the service user cannot read it
+        raise LinkError(f"{path}: cannot read the signing key ({exc.strerror}); it must be owned by the user "
+                        f"the daemon runs as (chown rl-supervisor: {path})") from None
     text = raw.strip()
     if len(text) == 64:
         try:

@@ -437,3 +437,24 @@ def test_a_mission_download_that_goes_unanswered_ends_with_preflight(tmp_path):
         asked_after = [r for r in peer.of_type("MISSION_REQUEST_LIST") if r.wall > refused + 0.2]
         assert asked_after == [], f"{len(asked_after)} MISSION_REQUEST_LIST after the flight was refused"
         assert not peer.of_type("SET_POSITION_TARGET_LOCAL_NED")
+
+
+def test_sighup_is_logged_and_ignored_and_flight_logs_are_pruned(tmp_path):
+    import signal
+
+    flights = tmp_path / "flights"
+    flights.mkdir()
+    for k in range(4):  # older flights than any this test writes
+        (flights / f"flight-20200101T00000{k}Z.jsonl").write_text("{}\n")
+    with AutopilotPeer(mission_items=square_mission_items(side_m=4.0), speed_mps=6.0) as peer:
+        with DaemonProc(config(peer, log={"keep_flights": 3}), args=["--no-policy"], workdir=tmp_path) as d:
+            d.wait_status(lambda s: s["link_age_s"] is not None, 10, "link")
+            d.proc.send_signal(signal.SIGHUP)
+            wait_for(lambda: d.has_line("SIGHUP ignored"), 5, "the SIGHUP log line")
+            assert d.proc.poll() is None and d.status()["state"] == "idle"
+            fly(d)
+            st = d.wait_status(lambda s: s["state"] == "idle" and s["flights"] == 1, 30, "flight end")
+            assert st["last_outcome"] == "completed", st
+        assert d.returncode == 0
+    kept = sorted(p.name for p in flights.glob("flight-*.jsonl"))
+    assert len(kept) == 3 and kept[:2] == ["flight-20200101T000002Z.jsonl", "flight-20200101T000003Z.jsonl"], kept

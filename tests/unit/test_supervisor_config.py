@@ -77,3 +77,10 @@ def test_telemetry_deadline_must_span_a_few_samples_at_the_requested_rate():
                                           r"link.telemetry_rate_hz 2: expected at least 3"):
         validate({"link": {"telemetry_rate_hz": 2.0}})
     assert validate({"link": {"telemetry_rate_hz": 2.0}, "flight": {"telemetry_timeout_s": 1.5}})
+
+
+def test_keep_flights_is_a_non_negative_integer():
+    assert validate({}).log["keep_flights"] == 100
+    assert validate({"log": {"keep_flights": 0}}).log["keep_flights"] == 0
+    with pytest.raises(ConfigError, match="log.keep_flights: expected an integer >= 0"):
+        validate({"log": {"keep_flights": -1}})

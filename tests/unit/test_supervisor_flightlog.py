@@ -73,3 +73,34 @@ def test_names_never_collide(tmp_path):
     assert a.path != b.path
     a.close()
     b.close()
+
+
+def test_prune_keeps_the_newest_logs_in_flight_order(tmp_path):
+    from supervisor.flightlog import prune
+
+    names = ["flight-20261216T205959Z.jsonl", "flight-20261216T210000Z.jsonl", "flight-20261216T210000Z-2.jsonl",
+             "flight-20261216T210001Z.jsonl", "notes.txt"]
+    for name in names:
+        (tmp_path / name).write_text("{}\n")
+    removed = prune(tmp_path, 2)
+    assert [p.name for p in removed] == names[:2]
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(names[2:])  # not its own files only: not notes
+    assert prune(tmp_path, 5) == []
+
+
+def test_a_failing_write_ends_the_log_not_the_caller(tmp_path, caplog):
+    import errno
+
+    log = FlightLog(tmp_path, name="full")
+    log.write("start", 0.0, legs=[])
+
+    def disk_full(_text):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    log._fh.write = disk_full
+    log.write("telemetry", 1.0)  # must not raise: a full SD card must never stop the flight
+    log.write("telemetry", 2.0)
+    assert "No space left" in log.failed
+    assert sum("writing failed" in r.message for r in caplog.records) == 1
+    log.close()
+    assert [r["kind"] for r in read_log(tmp_path / "full.jsonl")] == ["start"]

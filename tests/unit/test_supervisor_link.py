@@ -48,6 +48,21 @@ def test_bad_urls_raise_with_expected_forms(url):
         parse_url(url)
 
 
+def test_an_unreadable_signing_key_names_the_owner_to_fix(tmp_path, monkeypatch):
+    from pathlib import Path
+
+    key = tmp_path / "signing.key"
+    key.write_bytes(KEY)
+    key.chmod(0o600)
+
+    def denied(self):
+        raise PermissionError(13, "Permission denied", str(self))
+
+    monkeypatch.setattr(Path, "read_bytes", denied)  # as a root-owned 0600 key is to the service user
+    with pytest.raises(LinkError, match=r"cannot read the signing key \(Permission denied\).*chown rl-supervisor"):
+        load_signing_key(key)
+
+
 def test_signing_key_file_rules(tmp_path):
     raw = tmp_path / "raw.key"
     raw.write_bytes(KEY)
