@@ -101,6 +101,31 @@ def _settings(args: argparse.Namespace, timesteps: int) -> object:
                          start=args.start, cross_weight=args.cross_weight, xte_weight=args.xte_weight)
 
 
+def _check_writable(path: str | None, what: str, suffix: str | None = None) -> None:
+    """Refuse an output that cannot be written before hours of work go into it (a missing or read-only
+    directory, a wrong suffix), with the flag's name.
+
+    :raises ValueError: naming ``what`` and the reason
+    """
+    import os
+    import tempfile
+    from pathlib import Path
+
+    if not path:
+        return
+    out = Path(path)
+    if suffix is not None and out.suffix != suffix:
+        raise ValueError(f"{what} {path}: expected a {suffix} file")
+    parent = out.parent if str(out.parent) else Path(".")
+    try:  # a real probe (os.access says yes to root even on /proc): the directory, then a file in it
+        parent.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(prefix=".write-check-", dir=parent)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise ValueError(f"{what} {path}: cannot write there ({exc.strerror or exc})") from None
+
+
 def _export_if_asked(model_path: object, npz: str | None) -> None:
     """--export NPZ of train and evolve: check and write the numpy policy beside the model."""
     if npz:
@@ -114,6 +139,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
     from supervisor.learning.train import train
 
     settings = _settings(args, args.timesteps)
+    _check_writable(args.output, "-o", ".zip")
+    _check_writable(args.export, "--export", ".npz")
     if args.tensorboard:
         import importlib.util
 
@@ -137,6 +164,8 @@ def _cmd_evolve(args: argparse.Namespace) -> int:
                               wind=args.wind, bounding_box_m=args.box, scaling_factor=args.scaling_factor,
                               steps_u=args.steps_u, params=params, max_turn_deg=args.max_turn,
                               xte_weight=args.xte_weight, time_weight=args.time_weight)
+    _check_writable(args.output, "-o", ".zip")
+    _check_writable(args.export, "--export", ".npz")
 
     def progress(it: int, fitness: float, xte: float) -> None:
         if not args.no_progress and (it == 1 or it % 10 == 0 or it == settings.iterations):
@@ -183,6 +212,12 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         controllers.append(ev.reference_named(name, box, params, args.reference_scaling))
     if not controllers:
         raise SystemExit("supervisor evaluate: nothing to evaluate (give --policy, --reference and/or --baseline pid)")
+    # everything the report needs is checked before the flights: a missing notes file or an unwritable output
+    # must not surface after minutes of evaluation (or leave new figures beside an old report)
+    notes = Path(args.notes).read_text() if args.notes else ""
+    _check_writable(args.output, "-o")
+    if args.figures:
+        _check_writable(str(Path(args.figures) / "x.png"), "--figures")
     scenarios = args.scenario or list(ev.SCENARIOS)
     wind = WindSpec.parse(args.wind)
     if not wind.is_fixed:
@@ -201,8 +236,8 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 
         figures = ev.write_figures(result, fig_dir, os.path.relpath(fig_dir, out.parent))
     text = ev.markdown_report(result, _command_line(args), figures)
-    if args.notes:
-        text += "\n" + Path(args.notes).read_text()
+    if notes:
+        text += "\n" + notes
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(text)
     print("\n".join(ev.headline(result)))
@@ -222,11 +257,15 @@ def _guarded(handler):  # type: ignore[no-untyped-def]
     def run(args: argparse.Namespace) -> int:
         import sys
 
+        name = handler.__name__.removeprefix("_cmd_")
         try:
             return int(handler(args) or 0)
         except (ValueError, OSError) as exc:  # ContractError is a ValueError
-            print(f"supervisor {handler.__name__.removeprefix('_cmd_')}: {exc}", file=sys.stderr)
+            print(f"supervisor {name}: {exc}", file=sys.stderr)
             return 1
+        except KeyboardInterrupt as exc:
+            print(f"supervisor {name}: interrupted" + (f" {exc}" if str(exc) else ""), file=sys.stderr)
+            return 130
 
     run.__name__ = handler.__name__
     return run
@@ -274,7 +313,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
     p = subparsers.add_parser("tune", help="Optuna search over PPO settings, scaling factor, steps_u and gains",
                               description="Each trial trains a policy and scores it by mean total reward over "
-                              "held-out evaluation legs; pruned trials stop early.")
+                              "held-out evaluation legs; pruned trials stop early. The searched settings "
+                              "(--learning-rate, --batch-size, --epochs, --n-steps, --scaling-factor, --steps-u, "
+                              "and the gains with --tune-gains) are sampled per trial: their flags are ignored "
+                              "here. Every other flag is the study's fixed base; a study continued with a "
+                              "different base is refused.")
     _add_ppo_args(p)
     p.add_argument("--trials", type=int, default=20, help="(default %(default)s)")
     p.add_argument("--timesteps", type=int, default=60_000, help="RL steps per trial (default %(default)s)")

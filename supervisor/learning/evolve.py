@@ -91,6 +91,9 @@ class EvolveSettings:
                 problems.append(f"{name}={getattr(self, name)!r} (expected > 0)")
         if not 0 <= self.max_turn_deg <= 180:
             problems.append(f"max_turn_deg={self.max_turn_deg!r} (expected 0..180)")
+        for name in ("xte_weight", "time_weight", "miss_penalty"):  # a NaN weight makes every fitness NaN
+            if not (math.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
+                problems.append(f"{name}={getattr(self, name)!r} (expected a finite number >= 0)")
         if problems:
             raise ValueError("invalid evolve settings: " + "; ".join(problems))
         WindSpec.parse(self.wind)  # raises on a bad spec
@@ -256,7 +259,7 @@ def evolve(settings: EvolveSettings, output: str | Path, *, command: str = "",
     """Run ES and save ``output`` (.zip, an SB3 PPO model holding the evolved actor and the metadata)."""
     import torch
 
-    from supervisor.learning.train import METADATA_ATTR, TrainSettings, build_model
+    from supervisor.learning.train import METADATA_ATTR, TrainSettings, build_model, save_model
     from supervisor.learning.vec_env import BatchedWaypointVecEnv
 
     torch.set_num_threads(1)
@@ -301,5 +304,5 @@ def evolve(settings: EvolveSettings, output: str | Path, *, command: str = "",
         "fitness_history": history_f,
     }
     setattr(model, METADATA_ATTR, meta)
-    model.save(output)
+    save_model(model, output)
     return EvolveResult(output, wall, settings.iterations, history_f, history_x)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import time
 import warnings
 from dataclasses import asdict, dataclass, field
@@ -89,6 +90,15 @@ class TrainSettings:
             problems.append(f"learning_rate={self.learning_rate!r} (expected > 0)")
         if not 0 < self.gamma <= 1:
             problems.append(f"gamma={self.gamma!r} (expected in (0, 1])")
+        if int(self.batch_size) == 1:  # SB3 normalises advantages over a minibatch: one sample has no spread
+            problems.append("batch_size=1 (expected >= 2)")
+        if not (math.isfinite(self.ent_coef) and self.ent_coef >= 0):
+            problems.append(f"ent_coef={self.ent_coef!r} (expected a finite number >= 0)")
+        if not (math.isfinite(self.log_std_init) and -20 <= self.log_std_init <= 5):
+            problems.append(f"log_std_init={self.log_std_init!r} (expected -20..5: a std from 2e-9 to 148)")
+        for name in ("cross_weight", "xte_weight"):
+            if not (math.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
+                problems.append(f"{name}={getattr(self, name)!r} (expected a finite number >= 0)")
         if problems:
             raise ValueError("invalid training settings: " + "; ".join(problems))
         WindSpec.parse(self.wind, self.gusts_rms_n)  # raises on a bad spec
@@ -185,17 +195,39 @@ def train(settings: TrainSettings, output: str | Path, *, command: str = "", pro
         callbacks.append(CheckpointCallback(max(1, checkpoint_every // settings.n_envs),
                                             str(output.with_name(output.stem + "_checkpoints")), output.stem))
     t0 = time.perf_counter()
-    model.learn(settings.timesteps, callback=CallbackList(callbacks), progress_bar=progress_bar)
+    try:
+        model.learn(settings.timesteps, callback=CallbackList(callbacks), progress_bar=progress_bar)
+    except KeyboardInterrupt:
+        # Ctrl-C: keep what was learnt, beside (never over) the requested output
+        partial = output.with_name(output.stem + "_interrupted.zip")
+        meta = model_metadata(settings, env.legs.sim.params, command)
+        meta.update(train_wall_s=time.perf_counter() - t0, train_timesteps=int(model.num_timesteps), interrupted=True)
+        setattr(model, METADATA_ATTR, meta)
+        save_model(model, partial)
+        raise KeyboardInterrupt(f"after {model.num_timesteps} RL steps; the partial model is {partial}") from None
     wall = time.perf_counter() - t0
     meta = model_metadata(settings, env.legs.sim.params, command)
     meta["train_wall_s"] = wall
     meta["train_timesteps"] = int(model.num_timesteps)
     setattr(model, METADATA_ATTR, meta)
-    model.save(output)
+    save_model(model, output)
     returns = [ep["r"] for ep in model.ep_info_buffer] if model.ep_info_buffer else [math.nan]
     successes = list(model.ep_success_buffer) if model.ep_success_buffer else [math.nan]
     return TrainResult(output, wall, int(model.num_timesteps), env.episodes_done, float(np.mean(returns)),
                        float(np.mean(successes)))
+
+
+def save_model(model: Any, output: Path) -> None:
+    """Write the SB3 .zip whole or not at all: to a temporary file, then renamed over ``output`` (an
+    interrupted or failed save never truncates an existing model)."""
+    tmp = output.with_name(output.name + ".tmp")
+    try:
+        with open(tmp, "wb") as fh:
+            model.save(fh)
+        os.replace(tmp, output)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
 
 
 def load_model(path: str | Path) -> tuple[Any, dict[str, Any]]:

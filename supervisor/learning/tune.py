@@ -90,6 +90,34 @@ def run_trial(trial: Any, base: TrainSettings, tune_gains: bool, eval_episodes: 
     return score
 
 
+SEARCHED = ("learning_rate", "batch_size", "n_epochs", "rollout_steps", "scaling_factor", "steps_u", "params")
+
+
+def _check_same_base(study: Any, base: TrainSettings, args: argparse.Namespace) -> None:
+    """A study holds trials of one task: continuing it with another base (wind, timesteps, reward, gains tuned
+    or not ...) would rank unrelated runs together and write a best.yaml that names settings never searched.
+
+    :raises ValueError: the study was run with a different base (the keys that differ are named)
+    """
+    import json
+
+    fixed = {k: v for k, v in asdict(base).items() if k not in SEARCHED}
+    fixed.update(base_params=base.params, tune_gains=bool(args.tune_gains), eval_episodes=args.eval_episodes)
+    mine = json.loads(json.dumps(fixed, sort_keys=True, default=str))
+    theirs = study.user_attrs.get("base")
+    if theirs is None:
+        if study.trials:
+            raise ValueError(f"study {args.study!r} in {args.storage} has {len(study.trials)} trials but no record of "
+                             "the settings they were run with: use another --study")
+        study.set_user_attr("base", mine)
+        return
+    differ = sorted(k for k in set(mine) | set(theirs) if mine.get(k) != theirs.get(k))
+    if differ:
+        raise ValueError(f"study {args.study!r} in {args.storage} was run with other settings ("
+                         + ", ".join(f"{k}: {theirs.get(k)!r} there, {mine.get(k)!r} now" for k in differ[:4])
+                         + (" ..." if len(differ) > 4 else "") + "): use another --study")
+
+
 def tune(args: argparse.Namespace, base: TrainSettings, command: str = "") -> int:
     """Run (or continue) the study named ``args.study`` in ``args.storage``; writes best.yaml and best.parm."""
     import optuna
@@ -101,9 +129,14 @@ def tune(args: argparse.Namespace, base: TrainSettings, command: str = "") -> in
         raise ValueError(f"--eval-episodes {args.eval_episodes}: the objective needs at least 10 held-out legs")
     if args.trials < 1:
         raise ValueError(f"--trials {args.trials}: expected >= 1")
-    study = optuna.create_study(study_name=args.study, storage=args.storage, load_if_exists=True,
-                                direction="maximize", sampler=optuna.samplers.TPESampler(seed=base.seed),
-                                pruner=optuna.pruners.MedianPruner(n_startup_trials=3, n_warmup_steps=1))
+    try:
+        study = optuna.create_study(study_name=args.study, storage=args.storage, load_if_exists=True,
+                                    direction="maximize", sampler=optuna.samplers.TPESampler(seed=base.seed),
+                                    pruner=optuna.pruners.MedianPruner(n_startup_trials=3, n_warmup_steps=1))
+    except Exception as exc:  # SQLAlchemy URL/driver/connection errors, a missing database driver
+        first = str(exc).splitlines()[0] if str(exc) else ""
+        raise ValueError(f"--storage {args.storage}: {type(exc).__name__}: {first}") from None
+    _check_same_base(study, base, args)
     study.optimize(lambda t: run_trial(t, base, args.tune_gains, args.eval_episodes), n_trials=args.trials,
                    show_progress_bar=False)
     complete = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]

@@ -113,7 +113,15 @@ def test_tune_runs_a_study_and_writes_best_settings_and_parm(tmp_path, capsys):
     parm = read_parm(out / "best.parm")
     assert parm["PSC_VELXY_P"] == pytest.approx(doc["gains"]["PSC_VELXY_P"], rel=1e-6)
     assert "parameter importances" in capsys.readouterr().out
-    # the same storage continues the study
+    # the same storage continues the study, with the same base settings only
     assert cli.main(["tune", "--trials", "1", "--timesteps", "600", "--n-envs", "4", "--storage", f"sqlite:///{db}",
-                     "--study", "ci", "--out-dir", str(out)]) == 0
+                     "--study", "ci", "--tune-gains", "--out-dir", str(out)]) == 0
     assert "/ 3 trials" in capsys.readouterr().out
+    for other in (["--wind", "3@0"], []):  # another wind; the gains no longer searched
+        assert cli.main(["tune", "--trials", "1", "--timesteps", "600", "--n-envs", "4", "--storage",
+                         f"sqlite:///{db}", "--study", "ci", "--out-dir", str(out), *other]
+                        + ([] if not other else ["--tune-gains"])) == 1
+        err = capsys.readouterr().err
+        assert "study 'ci'" in err and "was run with other settings" in err and "use another --study" in err
+    assert cli.main(["tune", "--storage", "notaurl", "--trials", "1", "--timesteps", "600"]) == 1
+    assert "--storage notaurl:" in capsys.readouterr().err

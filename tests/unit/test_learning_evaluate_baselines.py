@@ -96,3 +96,39 @@ def test_tradeoff_places_pid_at_one_and_the_slowed_baseline_slower_and_lower(tmp
     figs = write_figures(ev, tmp_path)
     assert any(rel.endswith("tradeoff.png") for rel in figs.values())
     assert (tmp_path / "tradeoff.png").stat().st_size > 0
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["train", "-o", "/proc/nope/x.zip"], "-o /proc/nope/x.zip: cannot write there"),
+    (["train", "-o", "{tmp}/m.zip", "--export", "{tmp}/m.txt"], "--export {tmp}/m.txt: expected a .npz file"),
+    (["train", "-o", "{tmp}/m.zip", "--batch-size", "1"], "batch_size=1 (expected >= 2)"),
+    (["train", "-o", "{tmp}/m.zip", "--ent-coef", "nan"], "ent_coef=nan"),
+    (["train", "-o", "{tmp}/m.zip", "--log-std-init", "100"], "log_std_init=100.0 (expected -20..5"),
+    (["evolve", "-o", "{tmp}/e.zip", "--xte-weight", "nan"], "xte_weight=nan"),
+    (["evolve", "-o", "{tmp}/e.zip", "--time-weight", "-1"], "time_weight=-1.0"),
+    (["evaluate", "--scenario", "single", "--notes", "{tmp}/missing.md", "-o", "{tmp}/r.md"], "missing.md"),
+    (["evaluate", "--scenario", "single", "-o", "/proc/nope/r.md"], "-o /proc/nope/r.md: cannot write there"),
+])
+def test_bad_learning_arguments_are_refused_before_any_work(tmp_path, capsys, argv, message):
+    """One line, exit 1, and before training or flying anything (nothing is written)."""
+    argv = [a.replace("{tmp}", str(tmp_path)) for a in argv]
+    assert cli.main(argv) == 1
+    err = capsys.readouterr().err
+    assert message.replace("{tmp}", str(tmp_path)) in err and "Traceback" not in err, err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_failed_model_save_leaves_the_old_model_whole(tmp_path):
+    from supervisor.learning.train import save_model
+
+    out = tmp_path / "m.zip"
+    out.write_bytes(b"the old model")
+
+    class Broken:
+        def save(self, fh):
+            fh.write(b"half a new mod")
+            raise OSError(28, "No space left on device")
+
+    with pytest.raises(OSError, match="No space left"):
+        save_model(Broken(), out)
+    assert out.read_bytes() == b"the old model" and list(tmp_path.iterdir()) == [out]
