@@ -228,7 +228,7 @@ class Executor:
         self._position_seen = False
         try:
             keep = self.config.log["keep_flights"]
-            if keep > 0 and Path(self.config.log["flight_dir"]).is_dir():  # room for this flight's log
+            if keep > 0:  # room for this flight's log (a directory not made yet holds none)
                 prune(self.config.log["flight_dir"], keep - 1)
             self.flight_log = FlightLog(self.config.log["flight_dir"])
         except OSError as exc:

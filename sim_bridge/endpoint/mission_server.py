@@ -55,8 +55,10 @@ StatusText = Callable[[int, str], None]
 
 
 def _item_refusal(up: Any, msg: Any) -> int | None:
-    """MissionItemProtocol::handle_mission_item's checks of an item during an upload, in its order: the seq
-    first (INVALID_SEQUENCE; the upload goes on), then the sender (DENIED). None when the item may be stored."""
+    """MissionItemProtocol::handle_mission_item's checks of an item, in its order: outside an upload (ERROR),
+    the seq (INVALID_SEQUENCE; the upload goes on), then the sender (DENIED). None when it may be stored."""
+    if up is None:
+        return mavlink.MAV_MISSION_ERROR
     if msg.seq != up.next_seq:
         return mavlink.MAV_MISSION_INVALID_SEQUENCE
     if msg.get_srcSystem() != up.sysid or msg.get_srcComponent() != up.compid:
@@ -204,14 +206,12 @@ class MissionServer:
         if not is_int and not self._warned_item:
             self._warned_item = True
             self.statustext(SEV_WARNING, "got MISSION_ITEM; GCS should send MISSION_ITEM_INT")
-        if up is None:
-            log.info("MISSION_ITEM seq %d from sysid %d outside an upload: ERROR", msg.seq, msg.get_srcSystem())
-            self._ack(channel, msg, mavlink.MAV_MISSION_ERROR)
-            return
         # the answers go out on the upload's link, addressed to the sender (send_mission_ack(msg, ...))
         refusal = _item_refusal(up, msg)
         if refusal is not None:
-            self._ack(up.channel, msg, refusal)
+            log.info("MISSION_ITEM seq %d from sysid %d refused: MAV_MISSION_RESULT %d", msg.seq,
+                     msg.get_srcSystem(), refusal)
+            self._ack(channel if up is None else up.channel, msg, refusal)
             return
         item, result = self._convert(msg, is_int)
         if result == mavlink.MAV_MISSION_ACCEPTED and item is not None:
@@ -511,12 +511,9 @@ class GeoItemProtocol:
 
     def handle_item(self, channel: Any, msg: Any, is_int: bool) -> None:
         up = self.upload
-        if up is None:
-            self._ack(channel, msg, mavlink.MAV_MISSION_ERROR)
-            return
         refusal = _item_refusal(up, msg)
         if refusal is not None:
-            self._ack(up.channel, msg, refusal)
+            self._ack(channel if up is None else up.channel, msg, refusal)
             return
         result = self._store(msg, is_int)
         if result != mavlink.MAV_MISSION_ACCEPTED:

@@ -7,6 +7,7 @@ gymnasium or the simulator; each handler imports what it needs.
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from supervisor.learning.reference import REFERENCES  # numpy only: cheap at CLI start-up
 
@@ -107,23 +108,27 @@ def _check_writable(path: str | None, what: str, suffix: str | None = None) -> N
 
     :raises ValueError: naming ``what`` and the reason
     """
-    import os
-    import tempfile
-    from pathlib import Path
-
     if not path:
         return
     out = Path(path)
     if suffix is not None and out.suffix != suffix:
         raise ValueError(f"{what} {path}: expected a {suffix} file")
-    parent = out.parent if str(out.parent) else Path(".")
-    try:  # a real probe (os.access says yes to root even on /proc): the directory, then a file in it
-        parent.mkdir(parents=True, exist_ok=True)
-        fd, probe = tempfile.mkstemp(prefix=".write-check-", dir=parent)
+    _check_directory_writable(out.parent, f"{what} {path}")
+
+
+def _check_directory_writable(directory: Path, what: str) -> None:
+    """Make ``directory`` (as the command would) and write a file in it: os.access says yes to root even on
+    /proc, a real probe does not. :raises ValueError: naming ``what``"""
+    import os
+    import tempfile
+
+    try:
+        directory.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(prefix=".write-check-", dir=directory)
         os.close(fd)
         os.unlink(probe)
     except OSError as exc:
-        raise ValueError(f"{what} {path}: cannot write there ({exc.strerror or exc})") from None
+        raise ValueError(f"{what}: cannot write there ({exc.strerror or exc})") from None
 
 
 def _export_if_asked(model_path: object, npz: str | None) -> None:
@@ -189,8 +194,6 @@ def _cmd_export(args: argparse.Namespace) -> int:
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
     from supervisor.learning import evaluate as ev
     from supervisor.learning.wind import WindSpec
     from supervisor.policy import Contract
@@ -217,7 +220,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     notes = Path(args.notes).read_text() if args.notes else ""
     _check_writable(args.output, "-o")
     if args.figures:
-        _check_writable(str(Path(args.figures) / "x.png"), "--figures")
+        _check_directory_writable(Path(args.figures), f"--figures {args.figures}")
     scenarios = args.scenario or list(ev.SCENARIOS)
     wind = WindSpec.parse(args.wind)
     if not wind.is_fixed:
