@@ -57,7 +57,19 @@ def _box(text: str) -> float:
 def _load(path: str, fmt: str | None = None) -> Mission:
     from mission.formats import load_mission
 
-    return load_mission(path, fmt)
+    mission = load_mission(path, fmt)
+    _print_notes(mission, path)
+    return mission
+
+
+def _print_notes(mission: Mission, where: str) -> None:
+    """What the operator must know about a mission besides its path, on stderr (stdout stays for results):
+    the file's extras (a plan's geofence, rally points) and the items the supervisor does not execute."""
+    from mission.mavlink_items import unexecuted_report
+
+    report = unexecuted_report(mission)
+    for note in (*mission.notes, *([report] if report else [])):
+        print(f"mission: note: {where}: {note}", file=sys.stderr)
 
 
 def _display_anchor(mission: Mission) -> Origin | None:
@@ -101,6 +113,11 @@ def _emit(args: argparse.Namespace, payload: dict[str, Any], text: str) -> None:
 
 def _item_row(index: int, seq: int, item: Any) -> dict[str, Any]:
     row: dict[str, Any] = {"index": index, "seq": seq, "type": item.kind.value}
+    if item.command is not None:
+        from mission.mavlink_items import command_name
+
+        row.update(command=item.command, command_name=command_name(item.command), frame=item.frame,
+                   params=list(item.params or ()))
     if item.ned_m is not None:
         row.update(north_m=item.ned_m[0], east_m=item.ned_m[1], alt_m=-item.ned_m[2], alt_frame="relative")
     else:
@@ -148,6 +165,8 @@ def _summary(mission: Mission, box_m: float | None, speed_mps: float | None) -> 
 
 
 def _fmt_pos(row: dict[str, Any]) -> str:
+    if "command_name" in row:
+        return f"{row['command_name']} (not executed)"
     if "north_m" in row:
         return f"N {row['north_m']:9.3f}  E {row['east_m']:9.3f}  alt {row['alt_m']:7.2f} rel"
     parts = []
@@ -321,6 +340,7 @@ def cmd_download(args: argparse.Namespace) -> int:
         mission = client.download()
     finally:
         link.close()
+    _print_notes(mission, f"system {link.target_system}")
     if not mission.items:
         raise CliError(f"system {link.target_system} has no mission (only home); nothing written")
     if args.local:

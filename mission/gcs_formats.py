@@ -2,12 +2,15 @@
 
 Both are MAVLink mission items in disguise, so both go through :func:`mission.mavlink_items.wire_to_mission`
 with float degrees (no degE7 rounding): reading then writing ``.waypoints`` keeps every number exactly.
-Only simple items are supported; QGC's complex items (survey, corridor scan, structure scan) are refused by
-name because their waypoints exist only after QGC expands them.
+A complex item (survey, corridor scan) is read as the simple items QGC saved inside it
+(``TransectStyleComplexItem.Items``), which are exactly what QGC uploads; one without saved items (structure
+scan, landing pattern) is refused by name. A plan's geofence and rally points are not part of the mission: they
+become a note on the mission (``Mission.notes``) that the CLI prints, never silently ignored.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from typing import Any
@@ -66,38 +69,82 @@ def loads_plan(text: str, source: str = "<plan>") -> Mission:
             raise MissionError(f"{where}: expected an object, got {type(raw).__name__}")
         kind = raw.get("type")
         if kind == "ComplexItem":
-            name = raw.get("complexItemType", "unknown")
-            raise MissionError(f"{where}: complex item '{name}' is not supported; in QGroundControl, convert it "
-                               "to waypoints or export only simple items")
-        if kind != "SimpleItem":
-            raise MissionError(f"{where}: type {kind!r} is not supported (expected \"SimpleItem\")")
-        for key in ("command", "frame"):
-            if not (isinstance(raw.get(key), int) and not isinstance(raw.get(key), bool)):
-                raise MissionError(f"{where}.{key}: expected an integer, got {raw.get(key)!r}")
-        params = raw.get("params")
-        if not (isinstance(params, list) and len(params) == 7):
-            raise MissionError(f"{where}.params: expected a list of 7 numbers (null allowed), got {params!r}")
-        values: list[float] = []
-        for p_index, value in enumerate(params):
-            if value is None:
-                values.append(math.nan)
-            elif _is_number(value):
-                values.append(float(value))
-            else:
-                raise MissionError(f"{where}.params[{p_index}]: expected a number or null, got {value!r}")
-        auto = raw.get("autoContinue", True)
-        if not isinstance(auto, bool):
-            raise MissionError(f"{where}.autoContinue: expected true or false, got {auto!r}")
-        for p_index in (4, 5, 6):
-            if math.isnan(values[p_index]):
-                values[p_index] = 0.0  # QGC writes null coordinates for commands without a position
-        wire.append(WireItem(len(wire), raw["frame"], raw["command"], 0, int(auto), values[0], values[1], values[2],
-                             values[3], values[4], values[5], values[6]))
+            for sub_index, sub in enumerate(_complex_items(raw, where)):
+                _append_simple(wire, sub, f"{where}.TransectStyleComplexItem.Items[{sub_index}]")
+        elif kind == "SimpleItem":
+            _append_simple(wire, raw, where)
+        else:
+            raise MissionError(f"{where}: type {kind!r} is not supported (expected \"SimpleItem\" or \"ComplexItem\")")
+        if len(wire) > MAX_ITEMS + 1:
+            raise MissionError(f"{where}: the plan expands to more than {MAX_ITEMS} items; at most {MAX_ITEMS} are "
+                               "supported")
     settings = MissionSettings()
     hover = mission.get("hoverSpeed")
     if _is_number(hover) and hover > 0:
         settings = MissionSettings(speed_mps=float(hover))
-    return wire_to_mission(wire, settings=settings, where=f"{source}: mission item seq")
+    parsed = wire_to_mission(wire, settings=settings, where=f"{source}: mission item seq")
+    return dataclasses.replace(parsed, notes=_plan_extras(data))
+
+
+def _complex_items(raw: dict[str, Any], where: str) -> list[Any]:
+    """The simple items a QGC complex item saved (survey, corridor scan: TransectStyleComplexItem.Items), in the
+    order QGC uploads them; a complex item without them (structure scan, landing patterns) is refused."""
+    name = raw.get("complexItemType", "unknown")
+    transect = raw.get("TransectStyleComplexItem")
+    items = transect.get("Items") if isinstance(transect, dict) else None
+    if not isinstance(items, list) or not items:
+        raise MissionError(f"{where}: complex item '{name}' holds no saved mission items (QGroundControl saves them "
+                           "for surveys and corridor scans); in QGroundControl, open and re-save the plan, or convert "
+                           "it to waypoints")
+    return items
+
+
+def _append_simple(wire: list[WireItem], raw: Any, where: str) -> None:
+    """One QGC SimpleItem as the next wire item."""
+    if not isinstance(raw, dict):
+        raise MissionError(f"{where}: expected an object, got {type(raw).__name__}")
+    if raw.get("type", "SimpleItem") != "SimpleItem":
+        raise MissionError(f"{where}: type {raw.get('type')!r} is not supported (expected \"SimpleItem\")")
+    for key in ("command", "frame"):
+        if not (isinstance(raw.get(key), int) and not isinstance(raw.get(key), bool)):
+            raise MissionError(f"{where}.{key}: expected an integer, got {raw.get(key)!r}")
+    params = raw.get("params")
+    if not (isinstance(params, list) and len(params) == 7):
+        raise MissionError(f"{where}.params: expected a list of 7 numbers (null allowed), got {params!r}")
+    values: list[float] = []
+    for p_index, value in enumerate(params):
+        if value is None:
+            values.append(math.nan)
+        elif _is_number(value):
+            values.append(float(value))
+        else:
+            raise MissionError(f"{where}.params[{p_index}]: expected a number or null, got {value!r}")
+    auto = raw.get("autoContinue", True)
+    if not isinstance(auto, bool):
+        raise MissionError(f"{where}.autoContinue: expected true or false, got {auto!r}")
+    for p_index in (4, 5, 6):
+        if math.isnan(values[p_index]):
+            values[p_index] = 0.0  # QGC writes null coordinates for commands without a position
+    wire.append(WireItem(len(wire), raw["frame"], raw["command"], 0, int(auto), values[0], values[1], values[2],
+                         values[3], values[4], values[5], values[6]))
+
+
+def _plan_extras(data: dict[str, Any]) -> tuple[str, ...]:
+    """A note naming the plan's geofence and rally points, which are not part of the mission."""
+    fence = data.get("geoFence") if isinstance(data.get("geoFence"), dict) else {}
+    rally = data.get("rallyPoints") if isinstance(data.get("rallyPoints"), dict) else {}
+    polygons, circles = fence.get("polygons") or [], fence.get("circles") or []
+    points = rally.get("points") or []
+    parts = []
+    if polygons or circles:
+        parts.append(f"a geofence ({len(polygons)} polygon{'s' * (len(polygons) != 1)}, {len(circles)} "
+                     f"circle{'s' * (len(circles) != 1)})")
+    if points:
+        parts.append(f"{len(points)} rally point{'s' * (len(points) != 1)}")
+    if not parts:
+        return ()
+    return (f"the plan also holds {' and '.join(parts)}: they are not part of the mission, so the mission tools "
+            "neither check nor upload them; upload them with the ground station",)
 
 
 def _is_number(value: Any) -> bool:

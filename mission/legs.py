@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mission.model import ItemKind, Mission, MissionError, Origin
+from mission.model import HOLD_KINDS, ItemKind, Mission, MissionError, Origin
 
 #: Default capture radius (m): the paper's "within a propeller arm span" of the target.
 DEFAULT_ACCEPTANCE_RADIUS_M = 0.635
@@ -193,9 +193,14 @@ def mission_legs(mission: Mission, box_m: float | None = None, start_ned_m: np.n
     :param start_ned_m: the vehicle's position in the same frame; None starts at the first path point
     :param frame_origin: express legs about this point (e.g. the EKF origin) instead of the mission origin
     :param corridor_half_width_m: corridor half-width (m); default half the box
+    :raises mission.model.MissionError: the mission holds an item the legs cannot fly as ArduCopter would
+        (:func:`flight_refusal`)
     """
     from mission.mavlink_items import mavlink_seqs  # the one place that numbers items
 
+    refusal = flight_refusal(mission)
+    if refusal is not None:
+        raise MissionError(refusal)
     settings = mission.settings
     box = settings.bounding_box_m if box_m is None else box_m
     path = mission.path_ned_m(frame_origin, start_ned_m)  # take-off and "here" items start where it stands
@@ -204,15 +209,62 @@ def mission_legs(mission: Mission, box_m: float | None = None, start_ned_m: np.n
     seq_of = mavlink_seqs(mission)
     points = np.array([p for _, p in path], dtype=float)
     items = [mission.items[i] for i, _ in path]
-    speeds: list[float | None] = [item.speed_mps for item in items]
+    # a speed change before a command item (a camera trigger, say) applies from the next path item on
+    carried: dict[int, float] = {}
+    pending: float | None = None
+    path_indices = {i for i, _ in path}
+    for index, item in enumerate(mission.items):
+        if item.speed_mps is not None:
+            pending = item.speed_mps
+        if index in path_indices and pending is not None:
+            carried[index] = pending
+            pending = None
+    speeds: list[float | None] = [carried.get(i) for i, _ in path]
     if speeds and speeds[0] is None:
         speeds[0] = settings.speed_mps
     return plan_legs(points, box, start_ned_m, item_seqs=[seq_of[i] for i, _ in path],
                      acceptance_radius_m=settings.acceptance_radius_m,
                      item_acceptance_radii_m=[item.acceptance_radius_m for item in items],
                      corridor_half_width_m=corridor_half_width_m, speeds_mps=speeds,
-                     holds_s=[item.hold_s if item.kind in (ItemKind.WAYPOINT, ItemKind.LOITER_TIME) else 0.0
-                              for item in items])
+                     holds_s=[item.hold_s if item.kind in HOLD_KINDS else 0.0 for item in items])
+
+
+def flight_refusal(mission: Mission) -> str | None:
+    """Why the supervisor's straight GUIDED legs cannot fly this mission as ArduCopter's AUTO would, or None.
+
+    - NAV_LOITER_TURNS circles its point (ModeAuto::do_circle; a radius of 0 circles at CIRCLE_RADIUS): legs to
+      the centre would fly something else.
+    - NAV_LOITER_UNLIM never completes (ModeAuto::verify_loiter_unlimited is always false), so a navigation item
+      after it is never reached in AUTO; flying on to it would fly another mission.
+    """
+    from mission.mavlink_items import command_name, mavlink_seqs
+
+    seqs = mavlink_seqs(mission)
+    loiter_unlim: int | None = None
+    for index, item in enumerate(mission.items):
+        if item.kind is ItemKind.COMMAND:
+            continue
+        if loiter_unlim is not None:
+            return (f"seq {seqs[loiter_unlim]}: {command_name(17)} never completes in ArduCopter (it loiters "
+                    "until a pilot or GCS changes mode), so seq "
+                    f"{seqs[index]} ({command_name(_command_of(item))}) after it would never be flown; end the "
+                    "mission with it, or hold for a time with NAV_LOITER_TIME")
+        if item.kind is ItemKind.LOITER_TURNS:
+            radius = f"{abs(item.loiter_radius_m):g} m" if item.loiter_radius_m else "CIRCLE_RADIUS"
+            return (f"seq {seqs[index]}: {command_name(18)} circles its point ({item.turns:g} turns at {radius}) in "
+                    "ArduCopter, and the supervisor flies straight legs; hold there with NAV_LOITER_TIME or put "
+                    "waypoints around the circle")
+        if item.kind is ItemKind.LOITER_UNLIM:
+            loiter_unlim = index
+        if item.kind in (ItemKind.RTL, ItemKind.LAND):
+            return None  # nothing after the end of the path is flown
+    return None
+
+
+def _command_of(item: object) -> int:
+    from mission.mavlink_items import KIND_TO_COMMAND
+
+    return KIND_TO_COMMAND[item.kind]
 
 
 def total_length_m(legs: Sequence[Leg]) -> float:

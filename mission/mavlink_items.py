@@ -14,6 +14,14 @@ that are MAVLink items in disguise (QGC ``.plan``, ``.waypoints``):
 - Home (seq 0) at latitude/longitude 0/0 reads as "no origin": ArduPilot sends zeros before it has a home.
 - A loiter radius (param3 of LOITER_TURNS/UNLIM/TIME) keeps its sign: negative = counter-clockwise.
 - Yaw (param4) is not kept: ArduPilot Copter heads along the path by WP_YAW_BEHAVIOR and ignores it.
+- MAV_CMD_NAV_DELAY with a delay in seconds is a hold where the vehicle is (``ItemKind.DELAY``), as
+  ModeAuto::do_nav_delay waits there; a delay until a UTC time of day is refused (it cannot be planned).
+- DO/CONDITION items that do not move the vehicle (:data:`CARRIED_COMMANDS`: camera, gimbal, servo, relay,
+  gripper, ROI, condition delay/distance/yaw, markers) are kept as ``ItemKind.COMMAND`` items with their
+  command, frame and params, so an upload and a download keep them; the supervisor flies the path in GUIDED
+  and executes none of them (:func:`unexecuted_items`, reported at preflight).
+- Items that change the path in a way the leg-by-leg flight cannot reproduce (:data:`REFUSED_COMMANDS`: DO_JUMP
+  loops, spline waypoints, payload place, DO_SET_HOME, ...) are refused with the item's seq and the reason.
 """
 
 from __future__ import annotations
@@ -42,6 +50,7 @@ MAV_CMD_NAV_LOITER_TIME = 19
 MAV_CMD_NAV_RETURN_TO_LAUNCH = 20
 MAV_CMD_NAV_LAND = 21
 MAV_CMD_NAV_TAKEOFF = 22
+MAV_CMD_NAV_DELAY = 93
 MAV_CMD_DO_CHANGE_SPEED = 178
 
 MAV_FRAME_GLOBAL = 0
@@ -62,8 +71,64 @@ KIND_TO_COMMAND = {
     ItemKind.RTL: MAV_CMD_NAV_RETURN_TO_LAUNCH,
     ItemKind.LAND: MAV_CMD_NAV_LAND,
     ItemKind.TAKEOFF: MAV_CMD_NAV_TAKEOFF,
+    ItemKind.DELAY: MAV_CMD_NAV_DELAY,
 }
 COMMAND_TO_KIND = {command: kind for kind, command in KIND_TO_COMMAND.items()}
+
+#: DO/CONDITION commands kept in the mission (as ItemKind.COMMAND) but executed only by the autopilot in AUTO,
+#: never by the supervisor, which flies the path in GUIDED. None moves the vehicle along its path: each is
+#: handled by ArduCopter's ModeAuto::start_command or AP_Mission::start_command_do_* without a position target.
+#: The value says what the operator loses.
+CARRIED_COMMANDS: dict[int, str] = {
+    112: "condition delay (only times the DO items after it)",  # MAV_CMD_CONDITION_DELAY
+    114: "condition distance (only times the DO items after it)",  # MAV_CMD_CONDITION_DISTANCE
+    115: "heading change",  # MAV_CMD_CONDITION_YAW: the supervisor holds the heading
+    178: "speed change",  # MAV_CMD_DO_CHANGE_SPEED that no navigation item follows directly, or climb/descent speed
+    181: "relay",  # MAV_CMD_DO_SET_RELAY
+    182: "relay",  # MAV_CMD_DO_REPEAT_RELAY
+    183: "servo",  # MAV_CMD_DO_SET_SERVO
+    184: "servo",  # MAV_CMD_DO_REPEAT_SERVO
+    188: "marker (nothing to do in sequence)",  # MAV_CMD_DO_RETURN_PATH_START
+    189: "marker (nothing to do in sequence)",  # MAV_CMD_DO_LAND_START: used only by an RTL with DO_LAND_START
+    195: "region of interest (camera and heading)",  # MAV_CMD_DO_SET_ROI_LOCATION
+    197: "region of interest (camera and heading)",  # MAV_CMD_DO_SET_ROI_NONE
+    201: "region of interest (camera and heading)",  # MAV_CMD_DO_SET_ROI
+    202: "camera",  # MAV_CMD_DO_DIGICAM_CONFIGURE
+    203: "camera",  # MAV_CMD_DO_DIGICAM_CONTROL
+    205: "gimbal",  # MAV_CMD_DO_MOUNT_CONTROL
+    206: "camera",  # MAV_CMD_DO_SET_CAM_TRIGG_DIST
+    207: "geofence enable/disable (the fence stays as it is)",  # MAV_CMD_DO_FENCE_ENABLE
+    208: "parachute",  # MAV_CMD_DO_PARACHUTE
+    211: "gripper",  # MAV_CMD_DO_GRIPPER
+    214: "camera",  # MAV_CMD_DO_SET_CAM_TRIGG_INTERVAL
+    216: "sprayer",  # MAV_CMD_DO_SPRAYER
+    531: "camera",  # MAV_CMD_SET_CAMERA_ZOOM
+    532: "camera",  # MAV_CMD_SET_CAMERA_FOCUS
+    600: "marker (nothing to do in sequence)",  # MAV_CMD_JUMP_TAG
+    1000: "gimbal",  # MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW
+    2000: "camera",  # MAV_CMD_IMAGE_START_CAPTURE
+    2001: "camera",  # MAV_CMD_IMAGE_STOP_CAPTURE
+    2500: "camera",  # MAV_CMD_VIDEO_START_CAPTURE
+    2501: "camera",  # MAV_CMD_VIDEO_STOP_CAPTURE
+    42600: "winch",  # MAV_CMD_DO_WINCH
+}
+#: Commands whose x/y are not latitude/longitude: AP_Mission::convert_MISSION_ITEM_to_MISSION_ITEM_INT passes
+#: them through unscaled (every other command's x/y are degrees, x 1e7 in MISSION_ITEM_INT).
+XY_NOT_LAT_LON = frozenset({202, 203, 1000, 42703})
+
+#: Commands that change the flown path in a way the supervisor's straight GUIDED legs cannot reproduce: refused
+#: with the reason, never dropped or flown as something else.
+REFUSED_COMMANDS: dict[int, str] = {
+    31: "climbs or descends on a loiter circle until it reaches an altitude; use a NAV_WAYPOINT at that altitude",
+    82: "flies a curved spline through its neighbours and the legs are straight; use NAV_WAYPOINT",
+    92: "hands the vehicle to an external navigation controller in AUTO",
+    94: "descends until the payload touches down and releases it; the supervisor cannot fly that",
+    177: "jumps back to repeat earlier items (a loop); write the repeated items out in order instead",
+    179: "moves home, which changes where RTL returns and what later relative altitudes mean",
+    601: "jumps to a JUMP_TAG (a loop or a skip); write the items out in the order they are flown instead",
+    42702: "hands the vehicle to a Lua script (NAV_SCRIPT_TIME)",
+    42703: "flies a fixed attitude for a time, not a position",
+}
 
 _ABSOLUTE_FRAMES = {MAV_FRAME_GLOBAL, MAV_FRAME_GLOBAL_INT}
 _RELATIVE_FRAMES = {MAV_FRAME_GLOBAL_RELATIVE_ALT, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT}
@@ -93,7 +158,7 @@ class MissionItemInt:
         """From a pymavlink MISSION_ITEM_INT (or MISSION_ITEM, whose float lat/lon are scaled) message."""
         x, y = msg.x, msg.y
         if msg.get_type() == "MISSION_ITEM":
-            x, y = degrees_to_e7(x), degrees_to_e7(y)
+            x, y = _xy_to_int(msg.command, x, y)
         return cls(seq=msg.seq, frame=msg.frame, command=msg.command, current=msg.current,
                    autocontinue=msg.autocontinue, param1=msg.param1, param2=msg.param2, param3=msg.param3,
                    param4=msg.param4, x=int(x), y=int(y), z=msg.z,
@@ -143,9 +208,9 @@ def e7_to_degrees(value_e7: int) -> float:
 def command_name(command: int) -> str:
     """``MAV_CMD_...`` name of a command number (or ``command N`` if unknown)."""
     try:
-        from pymavlink.dialects.v20 import common
+        from pymavlink.dialects.v20 import ardupilotmega  # common.xml plus ArduPilot's own (DO_AUX_FUNCTION, ...)
 
-        entry = common.enums["MAV_CMD"].get(int(command))
+        entry = ardupilotmega.enums["MAV_CMD"].get(int(command))
         if entry is not None and not entry.name.endswith("ENUM_END"):
             return f"{entry.name} ({int(command)})"
     except Exception:  # pragma: no cover - pymavlink without the dialect: fall back to the number
@@ -180,6 +245,14 @@ def mission_to_wire(mission: Mission, home: Origin | None = None, int_frames: bo
             # param1 1 = ground speed, param3 -1 = throttle unchanged (ArduPilot's convention)
             out.append(WireItem(len(out), MAV_FRAME_MISSION, MAV_CMD_DO_CHANGE_SPEED, 0, 1, 1.0,
                                 float(item.speed_mps), -1.0, 0.0, 0.0, 0.0, 0.0))
+        if item.kind is ItemKind.COMMAND:
+            assert item.params is not None and item.command is not None and item.frame is not None
+            out.append(WireItem(len(out), item.frame, item.command, 0, 1, *item.params))
+            continue
+        if item.kind is ItemKind.DELAY:  # param2..4 -1: no UTC time of day (MAVLink's "not used")
+            out.append(WireItem(len(out), MAV_FRAME_MISSION, MAV_CMD_NAV_DELAY, 0, 1, float(item.hold_s), -1.0, -1.0,
+                                -1.0, 0.0, 0.0, 0.0))
+            continue
         if item.ned_m is not None:
             item = item.as_global(anchor, AltFrame.RELATIVE)  # anchor is not None: checked above
         lat = item.lat_deg if item.lat_deg is not None else 0.0
@@ -221,7 +294,14 @@ def mission_to_mavlink(mission: Mission, home: Origin | None = None) -> list[Mis
     if len(wire) > MAX_ITEMS + 1:
         raise MissionError(f"the mission needs {len(wire)} MAVLink items; at most {MAX_ITEMS + 1} are supported")
     return [MissionItemInt(w.seq, w.frame, w.command, w.current, w.autocontinue, w.param1, w.param2, w.param3,
-                           w.param4, degrees_to_e7(w.x), degrees_to_e7(w.y), float(w.z)) for w in wire]
+                           w.param4, *_xy_to_int(w.command, w.x, w.y), float(w.z)) for w in wire]
+
+
+def _xy_to_int(command: int, x: float, y: float) -> tuple[int, int]:
+    """MISSION_ITEM's float x/y as MISSION_ITEM_INT carries them (degE7, or unscaled for XY_NOT_LAT_LON)."""
+    if int(command) in XY_NOT_LAT_LON:
+        return int(round(x)), int(round(y))
+    return degrees_to_e7(x), degrees_to_e7(y)
 
 
 # --- wire -> model ---------------------------------------------------------------------------------------
@@ -257,22 +337,32 @@ def wire_to_mission(items: Sequence[WireItem], settings: MissionSettings | None 
             raise MissionError(f"{where} 0 (home): {exc}") from None
     out: list[MissionItem] = []
     pending_speed: tuple[int, float] | None = None
-    for item in items[1:]:
+    for position, item in enumerate(items[1:], start=1):
         label = f"{where} {item.seq}"
         command = int(item.command)
         if command == MAV_CMD_DO_CHANGE_SPEED:
             speed = float(item.param2)
             if not _finite(speed) or speed <= 0:
                 raise MissionError(f"{label}: {command_name(command)} speed (param2) must be > 0, got {item.param2}")
-            pending_speed = (int(item.seq), speed)
-            continue
+            following = items[position + 1] if position + 1 < len(items) else None
+            # a horizontal speed (type 0 airspeed, 1 ground speed: the same for a copter) rides on the item right
+            # after it, so the seqs stay exact; a climb/descent speed, or one followed by another speed change,
+            # is kept as a command item
+            if float(item.param1) in (0.0, 1.0) and (following is None
+                                                      or int(following.command) != MAV_CMD_DO_CHANGE_SPEED):
+                pending_speed = (int(item.seq), speed)
+                continue
         kind = COMMAND_TO_KIND.get(command)
-        if kind is None:
+        if command in REFUSED_COMMANDS:
+            raise MissionError(f"{label}: {command_name(command)} cannot be flown by the supervisor: it "
+                               f"{REFUSED_COMMANDS[command]}")
+        if kind is None and command not in CARRIED_COMMANDS:
             supported = ", ".join(command_name(c) for c in sorted(COMMAND_TO_KIND)) + ", " + command_name(
                 MAV_CMD_DO_CHANGE_SPEED)
-            raise MissionError(f"{label}: {command_name(command)} is not supported (supported: {supported})")
+            raise MissionError(f"{label}: {command_name(command)} is not supported (navigation: {supported}; "
+                               "camera, gimbal, servo, relay, ROI and condition items are carried but not executed)")
         try:
-            model_item = _wire_item_to_model(item, kind)
+            model_item = _wire_item_to_model(item, kind) if kind is not None else _wire_item_to_command(item)
         except MissionError as exc:
             raise MissionError(f"{label}: {exc}") from None
         if pending_speed is not None:
@@ -294,9 +384,18 @@ def _wire_item_to_model(item: WireItem, kind: ItemKind) -> MissionItem:
             raise MissionError(f"{what} is not a finite number: {value}")
     if kind is ItemKind.RTL:
         return MissionItem(kind=kind)
+    if kind is ItemKind.DELAY:
+        # ModeAuto::do_nav_delay: param1 > 0 is a delay in seconds where the vehicle is; otherwise param2..4
+        # are a UTC hour/minute/second to wait for, which no plan can turn into a hold time
+        if float(item.param1) <= 0:
+            raise MissionError(f"{command_name(item.command)} until a UTC time of day (param1 {item.param1:g}, "
+                               f"param2..4 {item.param2:g}:{item.param3:g}:{item.param4:g}) cannot be planned; "
+                               "give the delay in seconds (param1 > 0)")
+        return MissionItem(kind=kind, hold_s=float(item.param1))
     if frame in _TERRAIN_FRAMES:
-        raise MissionError(f"frame {frame} (terrain-relative altitude) is not supported: give heights above home "
-                           "(frame 3/6) or AMSL (frame 0/5)")
+        raise MissionError(f"{command_name(item.command)} in frame {frame} (altitude above terrain) cannot be flown: "
+                           "the supervisor does not know the terrain and will not fly it as a height above home; "
+                           "give heights above home (frame 3/6) or AMSL (frame 0/5)")
     if frame in _ABSOLUTE_FRAMES:
         alt_frame = AltFrame.AMSL
     elif frame in _RELATIVE_FRAMES:
@@ -327,6 +426,45 @@ def _wire_item_to_model(item: WireItem, kind: ItemKind) -> MissionItem:
     return MissionItem(**fields)  # (a land/loiter "here" at altitude 0 becomes "no altitude" in the model)
 
 
+def _wire_item_to_command(item: WireItem) -> MissionItem:
+    """A carried DO/CONDITION item, exactly as the wire has it (x/y in degrees unless XY_NOT_LAT_LON)."""
+    command = int(item.command)
+    params = [item.param1, item.param2, item.param3, item.param4, item.x, item.y, item.z]
+    for index, value in enumerate(params):
+        if isinstance(value, float) and math.isnan(value):
+            params[index] = 0.0  # QGC's null ("unused"); ArduPilot stores these params as integers, NaN as 0
+        elif not _finite(value):
+            raise MissionError(f"{command_name(command)}: param{index + 1} is not a finite number: {value}")
+    if command not in XY_NOT_LAT_LON and not (-90.0 <= float(item.x) <= 90.0 and -180.0 <= float(item.y) <= 180.0):
+        raise MissionError(f"{command_name(command)}: x/y {item.x}, {item.y} are not a latitude/longitude in degrees "
+                           "(ArduPilot answers MAV_MISSION_INVALID_PARAM5_X/PARAM6_Y)")
+    return MissionItem(kind=ItemKind.COMMAND, command=command, frame=int(item.frame),
+                       params=tuple(float(v) for v in params))
+
+
+def unexecuted_items(mission: Mission) -> list[tuple[int, int, str]]:
+    """The mission's carried DO/CONDITION items, which the supervisor does not execute: (seq, command, what).
+
+    :param mission: the mission (as downloaded or read from a file)
+    """
+    seqs = mavlink_seqs(mission)
+    return [(seqs[n], int(item.command), CARRIED_COMMANDS[int(item.command)])
+            for n, item in enumerate(mission.items) if item.kind is ItemKind.COMMAND]
+
+
+def unexecuted_report(mission: Mission) -> str | None:
+    """One line for the operator naming every item the supervisor does not execute, or None if there is none.
+
+    The daemon reports it at preflight, next to the speed changes it does not fly; the ``mission`` CLI prints it.
+    """
+    items = unexecuted_items(mission)
+    if not items:
+        return None
+    listed = "; ".join(f"seq {seq} {command_name(command)}: {what}" for seq, command, what in items)
+    return (f"{len(items)} mission item{'s are' if len(items) > 1 else ' is'} not executed by the supervisor "
+            f"(it flies the path in GUIDED; these act only when the autopilot flies the mission in AUTO): {listed}")
+
+
 def mavlink_to_mission(items: Sequence[MissionItemInt], settings: MissionSettings | None = None) -> Mission:
     """A mission from MISSION_ITEM_INT items as downloaded (seq 0 = home becomes the origin).
 
@@ -338,7 +476,8 @@ def mavlink_to_mission(items: Sequence[MissionItemInt], settings: MissionSetting
         if int(getattr(item, "mission_type", 0)) != MAV_MISSION_TYPE_MISSION:
             raise MissionError(f"seq {item.seq}: mission_type {item.mission_type} is not a flight mission")
     wire = [WireItem(i.seq, i.frame, i.command, i.current, i.autocontinue, i.param1, i.param2, i.param3, i.param4,
-                     e7_to_degrees(i.x), e7_to_degrees(i.y), i.z) for i in items]
+                     *((float(i.x), float(i.y)) if int(i.command) in XY_NOT_LAT_LON
+                       else (e7_to_degrees(i.x), e7_to_degrees(i.y))), i.z) for i in items]
     return wire_to_mission(wire, settings=settings)
 
 

@@ -9,7 +9,11 @@ Frames, stated once:
   ``origin=None`` means a plain local frame that gets its anchor (the vehicle's home) only at upload.
 
 An item has either a local position, a global position, an altitude only (take-off: "climb here") or no
-position at all (RTL, land here, loiter here).
+position at all (RTL, land here, loiter here). A ``COMMAND`` item is a DO/CONDITION mission item that does not
+move the vehicle (camera, servo, relay, gimbal, ROI, condition, marker): it is kept exactly as MAVLink carries it
+(command number, frame, seven params) so that it goes up to the autopilot and comes back unchanged, but it is
+no point of the flown path; :func:`mission.mavlink_items.unexecuted_items` says which of them the supervisor does
+not execute.
 """
 
 from __future__ import annotations
@@ -55,13 +59,18 @@ class ItemKind(StrEnum):
     RTL = "rtl"  #: MAV_CMD_NAV_RETURN_TO_LAUNCH (20)
     LAND = "land"  #: MAV_CMD_NAV_LAND (21)
     TAKEOFF = "takeoff"  #: MAV_CMD_NAV_TAKEOFF (22)
+    DELAY = "delay"  #: MAV_CMD_NAV_DELAY (93) with a delay in seconds: a hold where the vehicle is
+    COMMAND = "command"  #: a DO/CONDITION item kept as MAVLink has it (mission.mavlink_items.CARRIED_COMMANDS)
 
 
 #: Kinds whose position (when they have one) is a point of the flown path.
 PATH_KINDS = frozenset({ItemKind.WAYPOINT, ItemKind.LOITER_UNLIM, ItemKind.LOITER_TURNS, ItemKind.LOITER_TIME,
-                        ItemKind.TAKEOFF, ItemKind.LAND})
+                        ItemKind.TAKEOFF, ItemKind.LAND, ItemKind.DELAY})
 #: Kinds for which "no position" means "where the vehicle is, at its current height".
-HERE_ALT_KINDS = frozenset({ItemKind.LAND, ItemKind.LOITER_UNLIM, ItemKind.LOITER_TURNS, ItemKind.LOITER_TIME})
+HERE_ALT_KINDS = frozenset({ItemKind.LAND, ItemKind.LOITER_UNLIM, ItemKind.LOITER_TURNS, ItemKind.LOITER_TIME,
+                            ItemKind.DELAY})
+#: Kinds with a hold time (s) at their point: a waypoint's param1, a loiter's time, a NAV_DELAY's seconds.
+HOLD_KINDS = frozenset({ItemKind.WAYPOINT, ItemKind.LOITER_TIME, ItemKind.DELAY})
 #: Kinds whose location ArduCopter fills in from the current one where it is zero (``loc_from_cmd``).
 ALT_ZERO_IS_CURRENT_KINDS = frozenset({ItemKind.WAYPOINT, ItemKind.LOITER_UNLIM, ItemKind.LOITER_TURNS,
                                        ItemKind.LOITER_TIME})
@@ -79,6 +88,8 @@ KIND_FIELDS: dict[ItemKind, frozenset[str]] = {
     ItemKind.RTL: frozenset(),
     ItemKind.LAND: frozenset(),
     ItemKind.TAKEOFF: frozenset(),
+    ItemKind.DELAY: frozenset({"hold_s"}),
+    ItemKind.COMMAND: frozenset({"command", "frame", "params"}),
 }
 
 
@@ -145,6 +156,10 @@ class MissionItem:
     :param turns: number of turns of a LOITER_TURNS item, or None
     :param loiter_radius_m: radius (m) of a loiter, or None; negative = counter-clockwise, as MAVLink's and
         ArduPilot's param3 of LOITER_TURNS/UNLIM/TIME (Location::loiter_ccw), so the sign is kept, never 0
+    :param command: MAV_CMD number of a COMMAND item (one of mission.mavlink_items.CARRIED_COMMANDS)
+    :param frame: MAV_FRAME of a COMMAND item, as the file or the autopilot gave it
+    :param params: a COMMAND item's param1..param4, x, y, z as MISSION_ITEM (float) carries them: x/y are degrees
+        where the command holds a location (ROI), plain numbers otherwise
     Which optional fields a kind takes is :data:`KIND_FIELDS`; any other is refused with its name.
     """
 
@@ -159,11 +174,18 @@ class MissionItem:
     speed_mps: float | None = None
     turns: float | None = None
     loiter_radius_m: float | None = None
+    command: int | None = None
+    frame: int | None = None
+    params: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
         kind = ItemKind(self.kind)
         object.__setattr__(self, "kind", kind)
         object.__setattr__(self, "alt_frame", AltFrame(self.alt_frame))
+        if kind is ItemKind.COMMAND:
+            self._check_command()
+        elif self.command is not None or self.frame is not None or self.params is not None:
+            raise MissionError(f"{kind.value}: command, frame and params belong to 'command' items only")
         if self.ned_m is not None:
             if len(self.ned_m) != 3:
                 raise MissionError(f"{kind.value}: ned_m needs 3 values (north, east, down), got {len(self.ned_m)}")
@@ -197,17 +219,46 @@ class MissionItem:
         for name in ("hold_s", "acceptance_radius_m", "turns", "loiter_radius_m"):
             value = getattr(self, name)
             if (value if name == "hold_s" else value is not None) and name not in KIND_FIELDS[kind]:
+                if kind is ItemKind.COMMAND:
+                    raise MissionError(f"command: {name} means nothing for a command item (it carries only "
+                                       "command, frame, params and speed_mps)")
                 takes = ", ".join(sorted(KIND_FIELDS[kind] | {"speed_mps"}))
                 raise MissionError(f"{kind.value}: {name} means nothing for a {kind.value} item (no MAVLink "
                                    f"parameter carries it there, so it would be lost); a {kind.value} takes {takes}")
         horizontal = self.ned_m is not None or self.lat_deg is not None
         if kind is ItemKind.RTL and (horizontal or self.alt_m is not None):
             raise MissionError("rtl takes no position or altitude (ArduPilot's RTL_ALT decides)")
+        if kind is ItemKind.DELAY and (horizontal or self.alt_m is not None or not self.hold_s > 0):
+            raise MissionError("delay waits where the vehicle is: it takes hold_s > 0 (seconds) and no position or "
+                               "altitude (MAV_CMD_NAV_DELAY)")
         if kind in (ItemKind.TAKEOFF, ItemKind.WAYPOINT) and not horizontal and self.alt_m is None:
             raise MissionError(f"{kind.value} needs a position or at least alt_m")
         if kind in HERE_ALT_KINDS and not horizontal and self.alt_m == 0.0:
             # ArduPilot reads altitude 0 on a land/loiter "here" as "the current altitude": the same as none
             object.__setattr__(self, "alt_m", None)
+
+    def _check_command(self) -> None:
+        from mission.mavlink_items import CARRIED_COMMANDS, command_name  # the one list of carried commands
+
+        if self.ned_m is not None or self.lat_deg is not None or self.alt_m is not None:
+            raise MissionError("command: a command item keeps its location in params (x, y, z), not in "
+                               "ned_m/lat_deg/lon_deg/alt_m")
+        if isinstance(self.command, bool) or not isinstance(self.command, int | np.integer):
+            raise MissionError(f"command: command must be a MAV_CMD number, got {self.command!r}")
+        if int(self.command) not in CARRIED_COMMANDS:
+            raise MissionError(f"command: {command_name(self.command)} is not a command the mission carries "
+                               "unexecuted (see mission.mavlink_items.CARRIED_COMMANDS)")
+        frame = 2 if self.frame is None else self.frame  # MAV_FRAME_MISSION, as QGC writes DO items
+        if isinstance(frame, bool) or not isinstance(frame, int | np.integer) or not 0 <= int(frame) <= 255:
+            raise MissionError(f"command: frame must be a MAV_FRAME number 0..255, got {frame!r}")
+        params = (0.0,) * 7 if self.params is None else self.params
+        if isinstance(params, str | bytes) or len(params) != 7:
+            raise MissionError(f"command: params needs 7 numbers (param1..param4, x, y, z), got {params!r}")
+        for index, value in enumerate(params):
+            _check_finite(value, f"command.params[{index}]")
+        object.__setattr__(self, "command", int(self.command))
+        object.__setattr__(self, "frame", int(frame))
+        object.__setattr__(self, "params", tuple(float(v) for v in params))
 
     @property
     def is_local(self) -> bool:
@@ -315,12 +366,15 @@ class Mission:
     :param origin: the vehicle's home anchoring the local frame, or None for a plain local frame
     :param settings: mission-level settings
     :param name: a label for humans
+    :param notes: what the file held besides the mission and is not part of it (a QGC plan's geofence and rally
+        points), for the operator; not compared and not written
     """
 
     items: list[MissionItem]
     origin: Origin | None = None
     settings: MissionSettings = field(default_factory=MissionSettings)
     name: str | None = None
+    notes: tuple[str, ...] = field(default=(), compare=False)
 
     def validate(self) -> None:
         """Raise :class:`MissionError` naming the first problem: empty, too long, or unusable positions."""

@@ -12,14 +12,19 @@ items:                     # required, 1..10000 items, flown in order
   - {type: waypoint, north_m: 10, east_m: 0, alt_m: 10}            # local: metres from home, height above home
   - {type: waypoint, lat_deg: -35.36317, lon_deg: 149.16524, alt_m: 12, alt_frame: relative}
   - {type: loiter_time, hold_s: 5}
+  - {type: delay, hold_s: 3}                                        # NAV_DELAY: wait where it is
+  - {type: command, command: 203, frame: 2, params: [0, 0, 0, 0, 1, 0, 0]}  # camera shot: carried, not executed
   - {type: land}
 ```
-Item fields: ``type`` (waypoint, takeoff, land, rtl, loiter_time, loiter_unlim, loiter_turns); a position as
+Item fields: ``type`` (waypoint, takeoff, land, rtl, loiter_time, loiter_unlim, loiter_turns, delay, command); a
+position as
 ``north_m``/``east_m`` (local; ``alt_m`` is then the height above home) or ``lat_deg``/``lon_deg``
 (``alt_m`` in ``alt_frame``: relative (default) or amsl); ``alt_m`` (null = none; when left out, items with
 a horizontal position and take-offs get ``settings.default_alt_m``); ``hold_s``; ``acceptance_radius_m``;
 ``speed_mps`` (speed on the way to this item); ``turns`` and ``loiter_radius_m`` (negative = counter-clockwise)
-for loiters. Each type takes only the fields MAVLink carries for it (:data:`mission.model.KIND_FIELDS`).
+for loiters; ``command``, ``frame`` and ``params`` (param1..4, x, y, z) for a ``command`` item, a DO/CONDITION
+item the supervisor carries to the autopilot but does not execute (mission.mavlink_items.CARRIED_COMMANDS).
+Each type takes only the fields MAVLink carries for it (:data:`mission.model.KIND_FIELDS`).
 """
 
 from __future__ import annotations
@@ -62,6 +67,9 @@ _ITEM_PROPERTIES: dict[str, Any] = {
     "speed_mps": {"type": "number", "exclusiveMinimum": 0},
     "turns": {"type": "number", "minimum": 0},
     "loiter_radius_m": {"type": "number", "not": {"const": 0}},  # negative = counter-clockwise
+    "command": {"type": "integer", "minimum": 0, "maximum": 65535},  # a 'command' item's MAV_CMD
+    "frame": {"type": "integer", "minimum": 0, "maximum": 255},  # its MAV_FRAME (default 2, MISSION)
+    "params": {"type": "array", "minItems": 7, "maxItems": 7, "items": _NUMBER},  # param1..4, x, y, z
 }
 
 SCHEMA: dict[str, Any] = {
@@ -381,6 +389,19 @@ def _build(data: dict[str, Any], source: str, marks: _Marks) -> Mission:
 
 def _build_item(raw: dict[str, Any], settings: MissionSettings) -> MissionItem:
     kind = ItemKind(raw["type"])
+    if kind is not ItemKind.COMMAND:
+        extra = [name for name in ("command", "frame", "params") if name in raw]
+        if extra:
+            raise MissionError(f"{extra[0]} belongs to 'command' items only, not to a {kind.value}")
+    else:
+        if "command" not in raw:
+            raise MissionError("a command item needs command (its MAV_CMD number)")
+        others = [name for name in raw if name not in ("type", "command", "frame", "params", "speed_mps")]
+        if others:
+            raise MissionError(f"{others[0]} means nothing for a command item (it takes command, frame, params and "
+                               "speed_mps)")
+        return MissionItem(kind=kind, command=raw["command"], frame=raw.get("frame", 2),
+                           params=tuple(raw.get("params", (0,) * 7)), speed_mps=_opt(raw.get("speed_mps")))
     frame = AltFrame(raw.get("alt_frame", AltFrame.RELATIVE.value))
     local = "north_m" in raw
     has_global = "lat_deg" in raw
@@ -427,6 +448,12 @@ def _num(value: float) -> float | int:
 def item_to_dict(item: MissionItem) -> dict[str, Any]:
     """The YAML mapping of one item (only fields that differ from the defaults)."""
     out: dict[str, Any] = {"type": item.kind.value}
+    if item.kind is ItemKind.COMMAND:
+        assert item.params is not None
+        out.update(command=item.command, frame=item.frame, params=[_num(v) for v in item.params])
+        if item.speed_mps is not None:
+            out["speed_mps"] = _num(item.speed_mps)
+        return out
     if item.ned_m is not None:
         out["north_m"] = _num(item.ned_m[0])
         out["east_m"] = _num(item.ned_m[1])
@@ -435,7 +462,7 @@ def item_to_dict(item: MissionItem) -> dict[str, Any]:
         if item.lat_deg is not None:
             out["lat_deg"] = float(item.lat_deg)
             out["lon_deg"] = float(item.lon_deg)
-        if item.kind is not ItemKind.RTL:
+        if item.kind not in (ItemKind.RTL, ItemKind.DELAY):
             out["alt_m"] = None if item.alt_m is None else _num(item.alt_m)
         if item.alt_frame is not AltFrame.RELATIVE:
             out["alt_frame"] = item.alt_frame.value

@@ -204,9 +204,9 @@ WPL_CASES = [
     ("nan latitude", "QGC WPL 110\n0\t1\t0\t16\t0\t0\t0\t0\t1\t2\t3\t1\n1\t0\t3\t16\t0\t0\t0\t0\tnan\t2\t3\t1\n",
      "b.waypoints: item 1: x/latitude is not a finite number: nan"),
     ("terrain frame", "QGC WPL 110\n0\t1\t0\t16\t0\t0\t0\t0\t1\t2\t3\t1\n1\t0\t10\t16\t0\t0\t0\t0\t1\t2\t3\t1\n",
-     "frame 10 (terrain-relative altitude) is not supported"),
-    ("unsupported command", "QGC WPL 110\n0\t1\t0\t16\t0\t0\t0\t0\t1\t2\t3\t1\n1\t0\t3\t206\t0\t0\t0\t0\t0\t0\t0\t1\n",
-     "MAV_CMD_DO_SET_CAM_TRIGG_DIST (206) is not supported"),
+     "MAV_CMD_NAV_WAYPOINT (16) in frame 10 (altitude above terrain) cannot be flown"),
+    ("unsupported command", "QGC WPL 110\n0\t1\t0\t16\t0\t0\t0\t0\t1\t2\t3\t1\n1\t0\t3\t218\t0\t0\t0\t0\t0\t0\t0\t1\n",
+     "MAV_CMD_DO_AUX_FUNCTION (218) is not supported"),
 ]
 
 

@@ -13,6 +13,8 @@ import pytest
 from mission.formats import dumps_mission, load_mission, loads_mission, save_mission
 from mission.geodesy import meridian_radius_m
 from mission.mavlink_items import (
+    CARRIED_COMMANDS,
+    XY_NOT_LAT_LON,
     MissionItemInt,
     WireItem,
     mavlink_seqs,
@@ -118,11 +120,11 @@ def test_ardupilot_sitl_download_reads_back() -> None:
 @pytest.mark.parametrize(
     ("frame", "command", "message"),
     [
-        (10, 16, "terrain-relative altitude\\) is not supported"),
-        (11, 16, "terrain-relative"),
+        (10, 16, "in frame 10 \\(altitude above terrain\\) cannot be flown"),
+        (11, 16, "MAV_CMD_NAV_WAYPOINT \\(16\\) in frame 11 \\(altitude above terrain\\)"),
         (1, 16, "frame 1 is not supported"),
-        (3, 183, "MAV_CMD_DO_SET_SERVO \\(183\\) is not supported"),
-        (3, 177, "MAV_CMD_DO_JUMP \\(177\\) is not supported"),
+        (3, 218, "MAV_CMD_DO_AUX_FUNCTION \\(218\\) is not supported"),
+        (3, 177, "seq 1: MAV_CMD_DO_JUMP \\(177\\) cannot be flown by the supervisor: it jumps back"),
     ],
 )
 def test_unsupported_items_are_named(frame: int, command: int, message: str) -> None:
@@ -195,11 +197,11 @@ def test_qgc_plan_with_all_simple_fields() -> None:
     assert loiter.alt_frame is AltFrame.AMSL and loiter.alt_m == 604.5 and loiter.hold_s == 10.0
 
 
-def test_qgc_plan_complex_item_is_refused_by_name() -> None:
+def test_qgc_plan_complex_item_without_saved_items_is_refused_by_name() -> None:
     plan = json.loads((DATA / "qgc_simple.plan").read_text())
     plan["mission"]["items"].insert(2, {"type": "ComplexItem", "complexItemType": "survey", "version": 5,
                                         "TransectStyleComplexItem": {}, "polygon": [[0, 0], [0, 1], [1, 1]]})
-    with pytest.raises(MissionError, match=r"mission.items\[2\]: complex item 'survey' is not supported"):
+    with pytest.raises(MissionError, match=r"mission.items\[2\]: complex item 'survey' holds no saved mission items"):
         loads_mission(json.dumps(plan), "survey.plan")
 
 
@@ -324,6 +326,15 @@ _optional_positive = st.none() | _positive
 def _items(draw: st.DrawFn, global_only: bool) -> MissionItem:
     kind = draw(st.sampled_from(list(ItemKind)))
     fields: dict = {"kind": kind}
+    if kind is ItemKind.COMMAND:  # (a DO_CHANGE_SPEED command item may read back merged into the next item)
+        command = draw(st.sampled_from(sorted(set(CARRIED_COMMANDS) - {178})))
+        xy = ((float(draw(st.integers(-1000, 1000))), float(draw(st.integers(-1000, 1000))))
+              if command in XY_NOT_LAT_LON else (draw(st.floats(-89, 89)), draw(st.floats(-179, 179))))
+        return MissionItem(kind=kind, command=command, frame=draw(st.sampled_from([0, 2, 3])),
+                           params=(*(draw(_finite) for _ in range(4)), *xy, draw(_finite)),
+                           speed_mps=draw(_optional_positive))
+    if kind is ItemKind.DELAY:
+        return MissionItem(kind=kind, hold_s=draw(_positive), speed_mps=draw(_optional_positive))
     if kind is not ItemKind.RTL:
         where = draw(st.sampled_from(["global", "alt"] if global_only else ["local", "global", "alt", "none"]))
         if where == "none" and kind in (ItemKind.TAKEOFF, ItemKind.WAYPOINT):
