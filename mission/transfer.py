@@ -28,7 +28,7 @@ import math
 import time
 from collections.abc import Callable, Sequence
 
-from mission.mavlink_items import MissionItemInt, mavlink_to_mission, mission_to_mavlink
+from mission.mavlink_items import MissionItemInt, mavlink_to_mission, mission_to_mavlink, unexecuted_report
 from mission.model import Mission, MissionSettings, Origin
 
 logger = logging.getLogger(__name__)
@@ -234,9 +234,14 @@ class MissionClient:
         :param progress: progress callback for this transfer
         :param settings: mission settings to attach to the result
         :raises MissionTransferError: refused (result named) or timed out
-        :raises mission.model.MissionError: the vehicle holds items this model does not support
+        :raises mission.model.MissionError: the vehicle holds items this model does not support, or items that
+            change the path in a way the supervisor cannot fly (named by seq and command)
         """
-        return mavlink_to_mission(self.download_items(progress=progress), settings=settings)
+        mission = mavlink_to_mission(self.download_items(progress=progress), settings=settings)
+        report = unexecuted_report(mission)
+        if report:  # logged for whoever flies it (the daemon's journal); the CLI prints it as a note itself
+            logger.info("download: %s", report)
+        return mission
 
     def download_items(self, progress: ProgressCallback | None = None, phase: str = "download") -> list[MissionItemInt]:
         """Download the vehicle's mission items as they are (seq 0 = home).
