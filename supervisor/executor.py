@@ -72,6 +72,10 @@ class CorridorBreach(FlightStop):
     pass
 
 
+class Disarmed(FlightStop):
+    pass
+
+
 class Executor:
     """Flies flights on request.
 
@@ -112,6 +116,8 @@ class Executor:
         self._heartbeat_event = asyncio.Event()
         self._telemetry_count = 0
         self._position_seen = False
+        self._armed_seen = False  # the HEARTBEAT showed the vehicle armed while we were commanding
+        self._mode_lock = asyncio.Lock()  # one abort/land at a time: exactly one mode request each
         self.latencies_us: list[float] = []
         self.inference_us: list[float] = []
         vehicle.add_listener(self.on_message)
@@ -123,12 +129,34 @@ class Executor:
             self._position_event.set()
         elif kind == "HEARTBEAT":
             self._heartbeat_event.set()
+            if not self._commanding:
+                return
             mode = self.telemetry.mode
-            if self._commanding and mode != GUIDED and mode not in self._expected_modes:
+            if mode != GUIDED and mode not in self._expected_modes:
                 # never fight the pilot: stop before anything else runs on this loop
                 self._commanding = False
                 self._stop(PilotOverride(f"pilot override: mode changed to {mode_name(mode)} "
-                                         f"during leg {self.leg_index + 1}/{len(self.legs)}", kind="override"))
+                                         f"during {self._where()}{self._autopilot_says()}", kind="override"))
+            elif self.telemetry.armed:
+                self._armed_seen = True
+            elif self._armed_seen:
+                # disarmed in GUIDED (a disarm switch, a forced disarm, a crash check): nothing to fly any more,
+                # and a re-arm must not find us streaming targets
+                self._commanding = False
+                self._stop(Disarmed(f"autopilot disarmed during {self._where()}{self._autopilot_says()}: "
+                                    "commanding stopped", kind="disarmed"))
+
+    def _where(self) -> str:
+        if self.state == State.TAKEOFF or self.leg_index < 0:
+            return "the take-off"
+        return f"leg {self.leg_index + 1}/{len(self.legs)}"
+
+    def _autopilot_says(self, since: float | None = None) -> str:
+        """The autopilot's latest STATUSTEXT since ``since`` (default: the last 2 s; a failsafe names itself
+        there), as a suffix for a report."""
+        since = time.monotonic() - 2.0 if since is None else since
+        texts = [s.text for s in self.telemetry.statustexts if s.rx_wall >= since]
+        return f" (autopilot: {texts[-1]})" if texts else ""
 
     def _stop(self, reason: FlightStop) -> None:
         if self._stop_reason is None:
@@ -147,9 +175,15 @@ class Executor:
         return "flight started" + ("" if self.use_policy else " (plain legs, no policy)")
 
     async def request_abort(self, reason: str = "operator abort") -> str:
-        """Stop commanding at once and ask for the configured abort mode (BRAKE by default)."""
-        was = self.state
+        """Stop commanding at once and ask for the configured abort mode (BRAKE by default).
+
+        A second abort while one is under way waits for it and finds the flight over: one mode request only."""
         self._commanding = False
+        async with self._mode_lock:
+            return await self._abort(reason)
+
+    async def _abort(self, reason: str) -> str:
+        was = self.state
         await self._end_flight(FlightStop(reason, kind="abort"))
         mode = self.flight_cfg["abort_mode"].upper()
         if self.telemetry.mode == GUIDED and was != State.IDLE:
@@ -163,8 +197,9 @@ class Executor:
     async def request_land(self) -> str:
         """Stop commanding and switch to LAND. :raises CommandError: when the autopilot refuses LAND."""
         self._commanding = False
-        await self._end_flight(FlightStop("operator requested LAND", kind="abort"))
-        error = await self._set_mode_logged("LAND", why="operator requested LAND")
+        async with self._mode_lock:
+            await self._end_flight(FlightStop("operator requested LAND", kind="abort"))
+            error = await self._set_mode_logged("LAND", why="operator requested LAND")
         if error:
             raise CommandError(f"LAND refused: {error}; the vehicle is in {mode_name(self.telemetry.mode)}")
         return "LAND accepted"
@@ -223,6 +258,7 @@ class Executor:
     async def _flight(self) -> None:
         self.flights += 1
         self.legs, self.leg_index, self.last_error, self.last_outcome = [], -1, "", ""
+        self._armed_seen = False
         self.latencies_us.clear()
         self.inference_us.clear()
         self._position_seen = False
@@ -507,8 +543,8 @@ class Executor:
             async with asyncio.timeout(timeout_s):
                 await self._position_event.wait()
         except TimeoutError:
-            raise LinkLost(f"link lost: no LOCAL_POSITION_NED for {timeout_s:.2f} s during leg "
-                           f"{self.leg_index + 1}/{len(self.legs)}; commanding stopped", kind="link_lost") from None
+            raise LinkLost(f"link lost: no LOCAL_POSITION_NED for {timeout_s:.2f} s during {self._where()}; "
+                           "commanding stopped", kind="link_lost") from None
         t = self.telemetry
         if not t.state_fresh(timeout_s):
             raise LinkLost(f"link lost: ATTITUDE older than {timeout_s:.2f} s; commanding stopped", kind="link_lost")
@@ -639,17 +675,33 @@ class Executor:
         t = self.telemetry
         timeout_s = self.flight_cfg["telemetry_timeout_s"]
         hb_timeout = self.config.link["heartbeat_timeout_s"]
-        # fresh heartbeat AND fresh position: the vehicle is talking to us again
-        while not (t.heartbeat_fresh(hb_timeout) and t.state_fresh(timeout_s)):
+        # fresh heartbeat AND fresh position: the vehicle is talking to us again. A fresh heartbeat alone
+        # (the position estimate still missing) is enough to see that the pilot or a failsafe took over.
+        heartbeats_at_loss = t.counts["HEARTBEAT"]
+        lost_since = time.monotonic() - timeout_s
+        said_position = False
+        while True:
+            if not said_position and t.counts["HEARTBEAT"] - heartbeats_at_loss >= 2 and not t.state_fresh(timeout_s):
+                # HEARTBEATs for a second and more, but no position: the link is up, the position estimate is not
+                said_position = True
+                text = ("position estimate lost: the autopilot's HEARTBEAT continues without LOCAL_POSITION_NED "
+                        f"(GPS/EKF failure?){self._autopilot_says(lost_since)}")
+                self._report(text)
+                self.last_error += f"; {text}"
+            if t.heartbeat_fresh(hb_timeout) and (t.state_fresh(timeout_s) or t.mode != GUIDED or not t.armed):
+                self._heartbeat_event.clear()
+                try:  # a HEARTBEAT that arrived after the link came back: the mode as it is now
+                    async with asyncio.timeout(hb_timeout):
+                        await self._heartbeat_event.wait()
+                except TimeoutError:
+                    pass
+                if t.heartbeat_fresh(hb_timeout) and (t.state_fresh(timeout_s) or t.mode != GUIDED or not t.armed):
+                    break
             await asyncio.sleep(0.02)
-        self._heartbeat_event.clear()
-        try:
-            async with asyncio.timeout(hb_timeout):
-                await self._heartbeat_event.wait()
-        except TimeoutError:
-            pass
-        if t.mode != GUIDED:
-            self._report(f"link back; vehicle in {mode_name(t.mode)} (not GUIDED): left alone", logging.INFO)
+        if t.mode != GUIDED or not t.armed:
+            what = mode_name(t.mode) + ("" if t.armed else ", disarmed")
+            self._report(f"vehicle in {what}{self._autopilot_says(lost_since)}: left alone", logging.INFO)
+            self.last_error += f"; vehicle in {what}: left alone"
             return
         mode = self.flight_cfg["on_link_return"].upper()
         error = await self._set_mode_logged(mode, why="link back after loss")

@@ -162,6 +162,7 @@ class UdpRelay:
         self.upstream = ("127.0.0.1", upstream_port)
         self.daemon_addr: tuple[str, int] | None = None
         self.drop_until = 0.0
+        self.drop_to_daemon: set[str] = set()  # message types withheld from the daemon (e.g. LOCAL_POSITION_NED)
         self.to_sim: list[tuple[float, Any]] = []  # (wall, message) forwarded daemon -> sim
         self.to_daemon: list[tuple[float, Any]] = []  # (wall, message) forwarded sim -> daemon
         self._lock = threading.Lock()
@@ -211,20 +212,24 @@ class UdpRelay:
                 continue
             codec.buf, codec.buf_index = bytearray(), 0
             msgs = [m for m in (codec.parse_buffer(data) or []) if m.get_type() != "BAD_DATA"]
+            withheld = self.drop_to_daemon
+            if not from_daemon and withheld and any(m.get_type() in withheld for m in msgs):
+                msgs = [m for m in msgs if m.get_type() not in withheld]
+                data = b"".join(bytes(m.get_msgbuf()) for m in msgs)
             with self._lock:
                 (self.to_sim if from_daemon else self.to_daemon).extend((now, m) for m in msgs)
             if from_daemon:
                 self.up.sendto(data, self.upstream)
-            elif self.daemon_addr is not None:
+            elif self.daemon_addr is not None and data:
                 self.down.sendto(data, self.daemon_addr)
 
     def sent_to_sim(self, kind: str, after: float = 0.0) -> list[tuple[float, Any]]:
         with self._lock:
             return [(t, m) for t, m in self.to_sim if m.get_type() == kind and t > after]
 
-    def first_to_daemon(self, predicate: Any) -> float | None:
+    def first_to_daemon(self, predicate: Any, after: float = 0.0) -> float | None:
         with self._lock:
-            return next((t for t, m in self.to_daemon if predicate(m)), None)
+            return next((t for t, m in self.to_daemon if t > after and predicate(m)), None)
 
 
 def mission_upload(path: str | Path, url: str, timeout_s: float = 60.0) -> subprocess.CompletedProcess[str]:
