@@ -26,6 +26,8 @@ _COUNT_SLACK = 1e-9
 #: Most legs one plan may have: a tiny box on a long path would otherwise take minutes and gigabytes
 #: (the Langley path in a 0.0001 m box is 12 million legs); 100 000 is 100 km in 1 m legs.
 MAX_LEGS = 100_000
+#: Longest waypoint/loiter hold (s) ArduPilot stores: AP_Mission keeps param1 in a uint16.
+_MAX_HOLD_S = 65_535
 
 
 @dataclass(frozen=True, eq=False)
@@ -226,7 +228,15 @@ def mission_legs(mission: Mission, box_m: float | None = None, start_ned_m: np.n
                      acceptance_radius_m=settings.acceptance_radius_m,
                      item_acceptance_radii_m=[item.acceptance_radius_m for item in items],
                      corridor_half_width_m=corridor_half_width_m, speeds_mps=speeds,
-                     holds_s=[item.hold_s if item.kind in HOLD_KINDS else 0.0 for item in items])
+                     holds_s=[_flown_hold_s(item) for item in items])
+
+
+def _flown_hold_s(item: object) -> float:
+    """The hold ArduCopter flies: a waypoint's or loiter's param1 is stored as whole seconds (AP_Mission
+    ``cmd.p1 = packet.param1``, a uint16, so 2.5 s holds 2 s); a NAV_DELAY keeps its float seconds."""
+    if item.kind not in HOLD_KINDS:
+        return 0.0
+    return item.hold_s if item.kind is ItemKind.DELAY else float(math.floor(item.hold_s))
 
 
 def flight_refusal(mission: Mission) -> str | None:
@@ -254,6 +264,9 @@ def flight_refusal(mission: Mission) -> str | None:
             return (f"seq {seqs[index]}: {command_name(18)} circles its point ({item.turns:g} turns at {radius}) in "
                     "ArduCopter, and the supervisor flies straight legs; hold there with NAV_LOITER_TIME or put "
                     "waypoints around the circle")
+        if item.kind in (ItemKind.WAYPOINT, ItemKind.LOITER_TIME) and item.hold_s > _MAX_HOLD_S:
+            return (f"seq {seqs[index]}: {command_name(_command_of(item))} hold {item.hold_s:g} s does not fit "
+                    f"ArduPilot's 16-bit hold time (at most {_MAX_HOLD_S} s)")
         if item.kind is ItemKind.LOITER_UNLIM:
             loiter_unlim = index
         if item.kind in (ItemKind.RTL, ItemKind.LAND):

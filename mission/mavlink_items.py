@@ -342,14 +342,16 @@ def wire_to_mission(items: Sequence[WireItem], settings: MissionSettings | None 
         command = int(item.command)
         if command == MAV_CMD_DO_CHANGE_SPEED:
             speed = float(item.param2)
-            if not _finite(speed) or speed <= 0:
-                raise MissionError(f"{label}: {command_name(command)} speed (param2) must be > 0, got {item.param2}")
+            if not _finite(speed):
+                raise MissionError(f"{label}: {command_name(command)} speed (param2) is not a finite number: "
+                                   f"{item.param2}")
             following = items[position + 1] if position + 1 < len(items) else None
             # a horizontal speed (type 0 airspeed, 1 ground speed: the same for a copter) rides on the item right
             # after it, so the seqs stay exact; a climb/descent speed, or one followed by another speed change,
             # is kept as a command item
-            if float(item.param1) in (0.0, 1.0) and (following is None
-                                                      or int(following.command) != MAV_CMD_DO_CHANGE_SPEED):
+            # (a speed <= 0, MAVLink's "-1: no change", changes nothing: ModeAuto::do_change_speed needs > 0)
+            if speed > 0 and float(item.param1) in (0.0, 1.0) and (
+                    following is None or int(following.command) != MAV_CMD_DO_CHANGE_SPEED):
                 pending_speed = (int(item.seq), speed)
                 continue
         kind = COMMAND_TO_KIND.get(command)

@@ -288,3 +288,31 @@ def test_a_mission_planner_file_with_bom_crlf_camera_and_trailing_blank_line() -
                                                ItemKind.LAND]
     assert unexecuted_items(mission) == [(3, 203, "camera")]
     assert mission_legs(mission)[-1].hold_s == 3.0  # the delay: held over the waypoint before the landing
+
+
+# --- holds and speeds as ArduCopter stores them --------------------------------------------------------------
+
+def test_a_waypoint_hold_is_flown_in_whole_seconds_as_ardupilot_stores_it() -> None:
+    wire = _mission()
+    wire[2] = _w(2, 16, 3, (2.9, 0, 0, 0), WP1)  # AP_Mission: cmd.p1 (uint16) = param1 -> 2 s
+    wire[3] = _w(3, 19, 3, (7.5, 0, 0, 0), WP2)  # LOITER_TIME likewise -> 7 s
+    mission = wire_to_mission(wire)
+    assert mission.items[1].hold_s == 2.9  # the file's value is kept ...
+    holds = {seq: hold for seq, _, hold, _ in _legs(wire) if hold}
+    assert holds == {2: 2.0, 3: 7.0}  # ... and the legs hold what ArduCopter holds
+    assert mavlink_to_mission(mission_to_mavlink(mission)).items[1].hold_s == 2.9
+
+
+def test_a_hold_beyond_ardupilots_16_bit_field_is_refused() -> None:
+    wire = _mission()
+    wire[2] = _w(2, 16, 3, (70000, 0, 0, 0), WP1)
+    with pytest.raises(MissionError, match=r"^seq 2: MAV_CMD_NAV_WAYPOINT \(16\) hold 70000 s does not fit"):
+        mission_legs(wire_to_mission(wire))
+
+
+def test_a_speed_change_of_minus_one_means_no_change_and_is_kept() -> None:
+    wire = _mission((178, 2, (1, -1, -1, 0), (0, 0, 0)))  # MAVLink: -1 = no change; do_change_speed needs > 0
+    mission = wire_to_mission(wire)
+    assert (mission.items[2].kind, mission.items[2].command) == (ItemKind.COMMAND, 178)
+    assert {speed for _, _, _, speed in _legs(wire)} == {3.0}
+    assert mavlink_to_mission(mission_to_mavlink(mission)) == mission
