@@ -316,3 +316,22 @@ def test_a_speed_change_of_minus_one_means_no_change_and_is_kept() -> None:
     assert (mission.items[2].kind, mission.items[2].command) == (ItemKind.COMMAND, 178)
     assert {speed for _, _, _, speed in _legs(wire)} == {3.0}
     assert mavlink_to_mission(mission_to_mavlink(mission)) == mission
+
+
+def test_the_cli_names_what_a_plan_holds_besides_the_flown_path(tmp_path, capsys: pytest.CaptureFixture[str]) -> None:
+    from mission.cli import main
+
+    plan = tmp_path / "survey.plan"
+    plan.write_text(json.dumps(_survey_plan()))
+    assert main(["--json", "show", str(plan)]) == 0
+    out, err = capsys.readouterr()
+    shown = json.loads(out)  # stdout stays one JSON object; the notes go to stderr
+    assert [(row["seq"], row.get("command_name")) for row in shown["items"]][2:5] == [
+        (3, "MAV_CMD_DO_SET_CAM_TRIGG_DIST (206)"), (4, None), (5, "MAV_CMD_DO_SET_CAM_TRIGG_DIST (206)")]
+    notes = err.splitlines()
+    assert len(notes) == 2 and all(line.startswith(f"mission: note: {plan}: ") for line in notes)
+    assert "a geofence (0 polygons, 1 circle) and 2 rally points" in notes[0]
+    assert "2 mission items are not executed by the supervisor" in notes[1]
+    out_file = tmp_path / "survey.yaml"
+    assert main(["convert", str(plan), str(out_file)]) == 0  # the command items survive a conversion
+    assert [seq for seq, _, _ in unexecuted_items(loads_mission(out_file.read_bytes(), str(out_file)))] == [3, 5]
