@@ -198,3 +198,15 @@ def test_download_to_an_unwritable_format_fails_before_connecting(tmp_path: Path
     monkeypatch.setattr(cli, "_client", no_vehicle)
     code, _, err = run(capsys, "download", "--connect", "tcp:127.0.0.1:9", "-o", str(tmp_path / "x.plan"))
     assert code == 1 and "x.plan: writing plan files is not supported; write .yaml or .waypoints" in err
+
+
+def test_the_readme_example_mission_validates_and_names_its_unexecuted_item(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """README, "The YAML format": the example an operator copies must load, plan, and say what is not flown."""
+    readme = (REPO / "README.md").read_text()
+    start = readme.index("# rl-supervisor mission, format version 1")
+    example = tmp_path / "example.yaml"
+    example.write_text(readme[start:readme.index("```", start)])
+    code, out, err = run(capsys, "validate", str(example))
+    assert code == 0 and "ok: 9 items" in out
+    assert "MAV_CMD_DO_DIGICAM_CONTROL (203): camera" in err
