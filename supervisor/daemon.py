@@ -28,6 +28,11 @@ from supervisor.vehicle import CommandError, Vehicle
 log = logging.getLogger("supervisor.daemon")
 
 
+# how soon a message rate the autopilot refused (or never acknowledged) is asked for again
+STREAM_RETRY_S = 10.0
+STREAM_RETRY_UNANSWERED_S = 2.0
+
+
 class StartupError(RuntimeError):
     """The daemon cannot start (bad policy, key, socket...); the message is the one line the CLI prints."""
 
@@ -166,28 +171,46 @@ class Daemon:
             await asyncio.sleep(1.0)
 
     async def _streams_loop(self) -> None:
-        """Ask for the message rates the daemon needs whenever the autopilot (re)appears, and check the ACKs."""
+        """Ask for the message rates the daemon needs whenever the autopilot (re)appears, and check the ACKs.
+
+        Each message is asked for on its own: one the autopilot refuses does not keep the others from being
+        asked, is named in the log once (not at every retry), and is asked again after ``STREAM_RETRY_S`` (a
+        command that went unanswered after ``STREAM_RETRY_UNANSWERED_S``)."""
         t = self.telemetry
         rate = self.config.link["telemetry_rate_hz"]
         hb_timeout = self.config.link["heartbeat_timeout_s"]
+        streams = {"LOCAL_POSITION_NED": rate, "ATTITUDE": rate, "EXTENDED_SYS_STATE": 2.0, "HOME_POSITION": 0.5}
+        retry_at: dict[str, float] = {}  # message -> when to ask (again); absent = set
+        logged: dict[str, str] = {}  # message -> the refusal already logged
         seen_alive = False
         while True:
             alive = t.heartbeat_fresh(hb_timeout)
-            need = alive and (not seen_alive or not self._streams_ok
-                              or (not t.state_fresh(2.0) and time.monotonic() - self._streams_requested_at > 5.0))
+            now = time.monotonic()
+            if alive and (not seen_alive
+                          or (not t.state_fresh(2.0) and now - self._streams_requested_at > 5.0)):
+                retry_at = dict.fromkeys(streams, 0.0)  # the autopilot (re)appeared: ask for everything
             seen_alive = alive
-            if need:
-                self._streams_requested_at = time.monotonic()
-                try:
-                    for name, hz in (("LOCAL_POSITION_NED", rate), ("ATTITUDE", rate),
-                                     ("EXTENDED_SYS_STATE", 2.0), ("HOME_POSITION", 0.5)):
-                        await self.vehicle.set_message_interval(name, hz)
-                    self._streams_ok = True
+            due = [name for name, at in retry_at.items() if at <= now] if alive else []
+            if due:
+                self._streams_requested_at = now
+                for name in due:
+                    try:
+                        await self.vehicle.set_message_interval(name, streams[name])
+                    except CommandError as exc:
+                        unanswered = "no COMMAND_ACK" in str(exc)
+                        retry_at[name] = time.monotonic() + (STREAM_RETRY_UNANSWERED_S if unanswered
+                                                             else STREAM_RETRY_S)
+                        if logged.get(name) != str(exc):
+                            logged[name] = str(exc)
+                            log.warning("message rate refused: %s (asked again every %.0f s)", exc,
+                                        STREAM_RETRY_UNANSWERED_S if unanswered else STREAM_RETRY_S)
+                        continue
+                    del retry_at[name]
+                    if logged.pop(name, None) is not None:
+                        log.info("message rate for %s now accepted", name)
+                self._streams_ok = not retry_at
+                if self._streams_ok:
                     log.info("message rates set: LOCAL_POSITION_NED and ATTITUDE at %.0f Hz", rate)
-                except CommandError as exc:
-                    self._streams_ok = False
-                    log.warning("message rates: %s (retrying)", exc)
-                    await asyncio.sleep(2.0)
             await asyncio.sleep(0.25)
 
     async def _watchdog_loop(self) -> None:
@@ -232,7 +255,8 @@ class Daemon:
                           "rx_messages": self.link.stats.rx_messages, "rx_bad": self.link.stats.rx_bad,
                           "rx_rejected_unsigned": self.link.stats.rx_rejected_unsigned,
                           "reconnects": max(self.link.stats.connects - 1, 0),
-                          "last_error": self.link.stats.last_error, "streams_ok": self._streams_ok}
+                          "last_error": self.link.stats.last_error, "streams_ok": self._streams_ok,
+                          "streams_refused": dict(self.vehicle.interval_errors)}
             st["events"] = list(ex.events[-5:])
             return {"ok": True, "status": st}
         if cmd == "fly":

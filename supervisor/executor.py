@@ -282,6 +282,7 @@ class Executor:
                     raise PreflightError("vehicle is on the ground and flight.takeoff is false")
                 self._set_state(State.TAKEOFF, f"{self.flight_cfg['takeoff_alt_m']:.1f} m")
                 await self._takeoff()
+                await self._home_since(self._armed_at)
             elif self.telemetry.mode != GUIDED:
                 await self._set_mode_checked("GUIDED")
             self._yaw_hold_rad = float(self.telemetry.euler_rad[2]) if self.flight_cfg["hold_yaw"] else None
@@ -348,11 +349,16 @@ class Executor:
                 "latency_p99_us": float(np.nanpercentile(lat, 99)) if self.latencies_us else None}
 
     # -- preflight -----------------------------------------------------------------------------------------
-    async def _wait_until(self, predicate: Callable[[], bool], what: str, deadline: float) -> None:
+    async def _wait_until(self, predicate: Callable[[], bool], what: str, deadline: float,
+                          messages: tuple[str, ...] = ()) -> None:
+        """Wait for ``predicate``; at the deadline, say what was missing and why the autopilot refused to
+        stream any of ``messages``."""
         while not predicate():
             if time.monotonic() >= deadline:
+                refused = [self.vehicle.interval_errors[m] for m in messages if m in self.vehicle.interval_errors]
                 raise PreflightError(f"preflight: {what} not available within "
-                                     f"{self.flight_cfg['preflight_timeout_s']:.1f} s")
+                                     f"{self.flight_cfg['preflight_timeout_s']:.1f} s"
+                                     + (f" ({'; '.join(refused)})" if refused else ""))
             await asyncio.sleep(0.02)
 
     async def _preflight(self) -> None:
@@ -364,13 +370,16 @@ class Executor:
         hb_timeout = self.config.link["heartbeat_timeout_s"]
         await self._wait_until(lambda: t.heartbeat_fresh(hb_timeout), "link (autopilot HEARTBEAT)", deadline)
         await self._wait_until(lambda: t.state_fresh(cfg["telemetry_timeout_s"]),
-                               "position estimate (LOCAL_POSITION_NED and ATTITUDE)", deadline)
+                               "position estimate (LOCAL_POSITION_NED and ATTITUDE)", deadline,
+                               ("LOCAL_POSITION_NED", "ATTITUDE"))
         if t.home_ned_m is None:
             try:
                 await self.vehicle.request_message("HOME_POSITION")
             except CommandError as exc:
                 log.warning("HOME_POSITION request: %s", exc)
-            await self._wait_until(lambda: t.home_ned_m is not None, "HOME_POSITION", deadline)
+            await self._wait_until(lambda: t.home_ned_m is not None,
+                                   "HOME_POSITION (the autopilot sets home once it has a position fix)", deadline,
+                                   ("HOME_POSITION",))
         # the mission, from the autopilot
         if self.mission_loader is None:
             raise PreflightError("preflight: no mission source configured")
@@ -401,6 +410,21 @@ class Executor:
             if mismatch:
                 raise PreflightError(f"preflight: policy contract does not match the configuration: {mismatch}")
             await self._check_gains(deadline)
+
+    async def _home_since(self, since: float) -> None:
+        """Make sure HOME_POSITION was heard after ``since`` (ArduPilot sets home again at arming): usually the
+        stream has brought it during the climb; else ask for it (REQUEST_MESSAGE) and wait a moment."""
+        t = self.telemetry
+        if t.home_rx > since:
+            return
+        try:
+            await self.vehicle.request_message("HOME_POSITION")
+            async with asyncio.timeout(2 * self.vehicle.command_timeout_s):
+                while t.home_rx <= since:
+                    await asyncio.sleep(0.01)
+        except (CommandError, TimeoutError) as exc:
+            self._report(f"HOME_POSITION not heard since arming ({exc or 'no answer'}): legs planned from the "
+                         "home reported before arming")
 
     def _take_home(self) -> None:
         """The frame the mission is planned in: home as the autopilot last reported it."""
@@ -502,6 +526,7 @@ class Executor:
         await self._set_mode_checked("GUIDED")
         self._commanding = True  # from here a pilot's mode change is an override
         await self.vehicle.arm()  # resending ARM is safe: an armed vehicle accepts it again
+        self._armed_at = time.monotonic()
         try:
             await self.vehicle.takeoff(alt)
         except CommandError as exc:
@@ -625,11 +650,11 @@ class Executor:
                 events.append(f"policy failed ({type(exc).__name__}: {exc}): flying the plain leg target")
                 candidate = target
         verdict = guard_setpoint(candidate, leg.start_ned_m, target, t.position_ned_m, prev_offset, dt_s, limits)
+        if verdict.brake:  # reported once, as the flight's end
+            raise CorridorBreach(verdict.events[0], kind="corridor_breach")
         events.extend(verdict.events)
         for text in events:
             self._report(text, logging.WARNING)
-        if verdict.brake:
-            raise CorridorBreach(verdict.events[0], kind="corridor_breach")
         if verdict.setpoint_ned_m is None:
             return prev_offset
         if not (self._commanding and t.mode == GUIDED):

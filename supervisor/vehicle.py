@@ -119,6 +119,8 @@ class Vehicle:
         self._listeners: list[Callable[[Any, float], None]] = []
         self._mission_conns: list[ThreadConnection] = []
         self.setpoints_sent = 0
+        # message -> why its SET_MESSAGE_INTERVAL failed last (refused or unanswered); gone once accepted
+        self.interval_errors: dict[str, str] = {}
 
     def add_listener(self, fn: Callable[[Any, float], None]) -> None:
         """``fn(msg, t_rx)`` for every autopilot message, after telemetry was updated."""
@@ -209,7 +211,15 @@ class Vehicle:
                                 timeout_s=2 * self.command_timeout_s)
 
     async def set_message_interval(self, message: str, rate_hz: float) -> None:
-        await self.command_long(511, MSG_ID[message], 1e6 / rate_hz)
+        """MAV_CMD_SET_MESSAGE_INTERVAL for one message; the outcome is kept in ``interval_errors``.
+
+        :raises CommandError: naming the message, when refused or unanswered."""
+        try:
+            await self.command_long(511, MSG_ID[message], 1e6 / rate_hz)
+        except CommandError as exc:
+            self.interval_errors[message] = f"{message} at {rate_hz:g} Hz: {exc}"
+            raise CommandError(self.interval_errors[message]) from None
+        self.interval_errors.pop(message, None)
 
     async def request_message(self, message: str) -> None:
         await self.command_long(512, MSG_ID[message])

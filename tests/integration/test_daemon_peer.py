@@ -224,7 +224,11 @@ def test_corridor_breach_brakes(tmp_path):
             peer.teleport([5.0, 40.0, -10.0])
             st = d.wait_status(lambda s: s["state"] == "idle", 5, "stand down")
             assert "corridor breach" in st["last_error"]
+            records = read_log(d.flight_logs()[-1])
         assert mode_requests(peer)[-1] == BRAKE
+        assert mode_requests(peer).count(BRAKE) == 1  # once: the flight is over, nothing flips back to GUIDED
+        reports = [r["text"] for r in records if r["kind"] == "event" and r.get("event") == "report"]
+        assert sum(text.startswith("corridor breach: vehicle") for text in reports) == 1, reports  # said once
 
 
 def test_control_cli_status_json_and_text(tmp_path):

@@ -51,6 +51,8 @@ class AutopilotPeer:
     home_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     answers_mission: bool = True  # False: MISSION_REQUEST_LIST goes unanswered (a link that drops them)
     home_ned_after_arming_m: tuple[float, float, float] | None = None  # ArduPilot sets home again at arming
+    interval_results: dict[int, int] = field(default_factory=dict)  # message id -> SET_MESSAGE_INTERVAL result
+    sends_home: bool = True  # False: no HOME_POSITION, streamed or requested (home never set)
 
     def __post_init__(self) -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -176,6 +178,8 @@ class AutopilotPeer:
             self._send_home()
 
     def _send_home(self) -> None:
+        if not self.sends_home:
+            return
         lat, lon, alt = self.home
         x, y, z = self.home_ned_m
         self.mav.home_position_send(int(lat * 1e7), int(lon * 1e7), int(alt * 1000), x, y, z, [1, 0, 0, 0], 0, 0, 0)
@@ -207,6 +211,9 @@ class AutopilotPeer:
             elif cmd == 22:
                 self.target_ned_m = np.array([self.position_ned_m[0], self.position_ned_m[1], -m.param7])
             elif cmd == 511:
+                if int(m.param1) in self.interval_results:
+                    self._ack(cmd, self.interval_results[int(m.param1)])
+                    return
                 if m.param2 > 0:
                     self.rates_hz[int(m.param1)] = 1e6 / m.param2
             elif cmd == 512:

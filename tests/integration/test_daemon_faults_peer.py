@@ -1,0 +1,75 @@
+"""The real `supervisor run` process against the scripted autopilot peer (tests/unit/supervisor_peer.py) for
+autopilot answers the simulator does not give: SET_MESSAGE_INTERVAL refused per message, no HOME_POSITION."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from supervisor.flightlog import read_log
+from tests.daemonproc import DaemonProc, square_mission_items
+from tests.unit.supervisor_peer import LOITER, AutopilotPeer
+
+LOCAL_POSITION_NED, EXTENDED_SYS_STATE, HOME_POSITION = 32, 245, 242
+DENIED = 2
+
+
+def _config(peer: AutopilotPeer, **flight: object) -> dict:
+    return {"link": {"url": peer.url_for_daemon},
+            "flight": {"telemetry_timeout_s": 1.0, "preflight_timeout_s": 4.0, **flight}}
+
+
+def _interval_requests(peer: AutopilotPeer, msg_id: int) -> list[float]:
+    return [r.wall for r in peer.of_type("COMMAND_LONG") if r.msg.command == 511 and int(r.msg.param1) == msg_id]
+
+
+def test_refused_message_rates_are_named_once_the_rest_still_asked_and_home_reread_after_arming(tmp_path):
+    """EXTENDED_SYS_STATE and HOME_POSITION streams refused: the daemon used to stop at the first refusal
+    (HOME_POSITION never asked), resend all four every 2 s with an unnamed warning each time, and plan the
+    legs in the home from before arming, which ArduPilot had replaced."""
+    with AutopilotPeer(mission_items=square_mission_items(side_m=6.0), armed=False, mode=LOITER,
+                       position_ned_m=np.zeros(3), speed_mps=8.0, home_ned_after_arming_m=(0.5, -0.5, 0.0),
+                       interval_results={EXTENDED_SYS_STATE: DENIED, HOME_POSITION: DENIED}) as peer:
+        with DaemonProc(_config(peer, takeoff=True), args=["--no-policy"], workdir=tmp_path) as d:
+            st = d.wait_status(lambda s: s["position_age_s"] is not None, 10, "telemetry")
+            first = time.monotonic()
+            reply = d.control("fly")
+            assert reply["ok"], reply
+            st = d.wait_status(lambda s: s["state"] == "idle" and s["flights"] == 1, 30, "flight end")
+            assert st["last_outcome"] == "completed", st
+            watched_s = time.monotonic() - first
+            refused = st["link"]["streams_refused"]
+            assert set(refused) == {"EXTENDED_SYS_STATE", "HOME_POSITION"} and "DENIED" in refused["HOME_POSITION"]
+            assert not st["link"]["streams_ok"]
+            records = read_log(d.flight_logs()[0])
+        warnings = [line for line in d.lines if "message rate refused" in line]
+        assert len(warnings) == 2, warnings  # once per message, not at every retry
+        assert any("EXTENDED_SYS_STATE at 2 Hz" in w and "DENIED" in w for w in warnings), warnings
+        # accepted rates are asked once; refused ones again only every 10 s
+        assert len(_interval_requests(peer, LOCAL_POSITION_NED)) == 1
+        assert 1 <= len(_interval_requests(peer, HOME_POSITION)) <= 2 + watched_s / 10
+    start = next(r for r in records if r["kind"] == "start")
+    assert np.allclose(start["home_ned_m"], [0.5, -0.5, 0.0]), start["home_ned_m"]  # the home set at arming
+
+
+def test_a_refused_position_stream_is_named_in_the_preflight_refusal(tmp_path):
+    with AutopilotPeer(mission_items=square_mission_items(side_m=6.0),
+                       interval_results={LOCAL_POSITION_NED: DENIED}) as peer:
+        with DaemonProc(_config(peer, preflight_timeout_s=2.0), args=["--no-policy"], workdir=tmp_path) as d:
+            d.wait_status(lambda s: s["link_age_s"] is not None, 10, "the link")
+            assert d.control("fly")["ok"]
+            st = d.wait_status(lambda s: s["state"] == "idle" and s["flights"] == 1, 10, "preflight refusal")
+        assert "preflight: position estimate (LOCAL_POSITION_NED and ATTITUDE) not available" in st["last_error"]
+        assert "LOCAL_POSITION_NED at 20 Hz: SET_MESSAGE_INTERVAL refused: DENIED" in st["last_error"], st
+        assert not peer.of_type("SET_POSITION_TARGET_LOCAL_NED")
+
+
+def test_an_autopilot_without_home_is_refused_at_preflight_saying_why(tmp_path):
+    with AutopilotPeer(mission_items=square_mission_items(side_m=6.0), sends_home=False) as peer:
+        with DaemonProc(_config(peer, preflight_timeout_s=2.0), args=["--no-policy"], workdir=tmp_path) as d:
+            d.wait_status(lambda s: s["position_age_s"] is not None, 10, "telemetry")
+            assert d.control("fly")["ok"]
+            st = d.wait_status(lambda s: s["state"] == "idle" and s["flights"] == 1, 10, "preflight refusal")
+        assert "HOME_POSITION (the autopilot sets home once it has a position fix) not available" in st["last_error"]
+        assert not peer.of_type("SET_POSITION_TARGET_LOCAL_NED") and not peer.of_type("MISSION_REQUEST_LIST")
