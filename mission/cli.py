@@ -62,13 +62,14 @@ def _load(path: str, fmt: str | None = None) -> Mission:
     return mission
 
 
-def _print_notes(mission: Mission, where: str) -> None:
+def _print_notes(mission: Mission, where: str, from_file: bool = True) -> None:
     """What the operator must know about a mission besides its path, on stderr (stdout stays for results):
-    the file's extras (a plan's geofence, rally points) and the items the supervisor does not execute."""
-    from mission.mavlink_items import unexecuted_report
+    the file's extras (a plan's geofence, rally points), the items the supervisor does not execute and, for a
+    file, the values ArduCopter will not keep (a downloaded mission is what the vehicle kept)."""
+    from mission.mavlink_items import copter_losses, unexecuted_report
 
-    report = unexecuted_report(mission)
-    for note in (*mission.notes, *([report] if report else [])):
+    reports = [r for r in (unexecuted_report(mission), copter_losses(mission) if from_file else None) if r]
+    for note in (*mission.notes, *reports):
         print(f"mission: note: {where}: {note}", file=sys.stderr)
 
 
@@ -340,7 +341,7 @@ def cmd_download(args: argparse.Namespace) -> int:
         mission = client.download()
     finally:
         link.close()
-    _print_notes(mission, f"system {link.target_system}")
+    _print_notes(mission, f"system {link.target_system}", from_file=False)
     if not mission.items:
         raise CliError(f"system {link.target_system} has no mission (only home); nothing written")
     if args.local:

@@ -28,7 +28,13 @@ import math
 import time
 from collections.abc import Callable, Sequence
 
-from mission.mavlink_items import MissionItemInt, mavlink_to_mission, mission_to_mavlink, unexecuted_report
+from mission.mavlink_items import (
+    MissionItemInt,
+    copter_stored,
+    mavlink_to_mission,
+    mission_to_mavlink,
+    unexecuted_report,
+)
 from mission.model import Mission, MissionSettings, Origin
 
 logger = logging.getLogger(__name__)
@@ -381,19 +387,29 @@ _FRAME_AS_STORED = {5: 0, 6: 3, 11: 10}  # ArduPilot answers downloads with the 
 def compare_uploaded(sent: Sequence[MissionItemInt], got: Sequence[MissionItemInt]) -> str | None:
     """Why a downloaded mission is not the uploaded one, or None if it is (home and yaw NaN/0 aside).
 
+    An item matches when it comes back as sent or as ArduCopter stores it (:func:`copter_stored`: a waypoint
+    keeps no acceptance radius, an RTL or DO item comes back in frame 0, holds in whole seconds, ...).
+
     :param sent: the items uploaded
     :param got: the items downloaded afterwards
     """
     if len(sent) != len(got):
         return f"{len(got)} items on the vehicle, {len(sent)} sent"
     for a, b in zip(sent[1:], got[1:], strict=True):
-        if a.command != b.command or _FRAME_AS_STORED.get(a.frame, a.frame) != _FRAME_AS_STORED.get(b.frame, b.frame):
-            return f"seq {a.seq}: command/frame {b.command}/{b.frame} on the vehicle, {a.command}/{a.frame} sent"
-        if a.x != b.x or a.y != b.y or not _close(a.z, b.z):
-            return f"seq {a.seq}: position differs"
-        for name in ("param1", "param2", "param3", "param4"):
-            if not _close(getattr(a, name), getattr(b, name)):
-                return f"seq {a.seq}: {name} {getattr(b, name)} on the vehicle, {getattr(a, name)} sent"
+        problem = _item_difference(a, b)
+        if problem and _item_difference(copter_stored(a), b) is not None:
+            return problem
+    return None
+
+
+def _item_difference(a: MissionItemInt, b: MissionItemInt) -> str | None:
+    if a.command != b.command or _FRAME_AS_STORED.get(a.frame, a.frame) != _FRAME_AS_STORED.get(b.frame, b.frame):
+        return f"seq {a.seq}: command/frame {b.command}/{b.frame} on the vehicle, {a.command}/{a.frame} sent"
+    if a.x != b.x or a.y != b.y or not _close(a.z, b.z):
+        return f"seq {a.seq}: position differs"
+    for name in ("param1", "param2", "param3", "param4"):
+        if not _close(getattr(a, name), getattr(b, name)):
+            return f"seq {a.seq}: {name} {getattr(b, name)} on the vehicle, {getattr(a, name)} sent"
     return None
 
 
