@@ -347,11 +347,11 @@ def wire_to_mission(items: Sequence[WireItem], settings: MissionSettings | None 
                                    f"{item.param2}")
             following = items[position + 1] if position + 1 < len(items) else None
             # a horizontal speed (type 0 airspeed, 1 ground speed: the same for a copter) rides on the item right
-            # after it, so the seqs stay exact; a climb/descent speed, or one followed by another speed change,
-            # is kept as a command item
+            # after it, so the seqs stay exact; a climb/descent speed, one followed by another speed change or
+            # one at the very end (nothing left to fly at it) is kept as a command item
             # (a speed <= 0, MAVLink's "-1: no change", changes nothing: ModeAuto::do_change_speed needs > 0)
             if speed > 0 and float(item.param1) in (0.0, 1.0) and (
-                    following is None or int(following.command) != MAV_CMD_DO_CHANGE_SPEED):
+                    following is not None and int(following.command) != MAV_CMD_DO_CHANGE_SPEED):
                 pending_speed = (int(item.seq), speed)
                 continue
         kind = COMMAND_TO_KIND.get(command)
@@ -371,9 +371,6 @@ def wire_to_mission(items: Sequence[WireItem], settings: MissionSettings | None 
             model_item = dataclasses.replace(model_item, speed_mps=pending_speed[1])
             pending_speed = None
         out.append(model_item)
-    if pending_speed is not None:
-        raise MissionError(f"{where} {pending_speed[0]}: {command_name(MAV_CMD_DO_CHANGE_SPEED)} is not followed "
-                           "by a navigation item")
     mission = Mission(items=out, origin=origin, settings=settings or MissionSettings(), name=name)
     return mission
 

@@ -145,8 +145,12 @@ def test_zero_lat_lon_means_here_and_speed_merges() -> None:
     assert not takeoff.has_horizontal and takeoff.alt_m == 20.0
     assert waypoint.speed_mps == 3.5
     assert land.alt_m is None and not land.has_horizontal
-    with pytest.raises(MissionError, match="not followed by a navigation item"):
-        wire_to_mission(wire[:3])
+    # a speed change at the very end has nothing to fly at: carried as a command item, seq kept (it refused the
+    # whole mission, though ArduCopter executes it as a no-op)
+    ended = wire_to_mission(wire[:3])
+    assert [item.kind.value for item in ended.items] == ["takeoff", "command"]
+    assert ended.items[1].command == 178 and ended.items[1].params[1] == 3.5
+    assert mavlink_seqs(ended) == [1, 2]
     with pytest.raises(MissionError, match="expected seq 1"):
         wire_to_mission([wire[0], dataclasses.replace(wire[1], seq=5)])
 
