@@ -703,6 +703,7 @@ class Executor:
         # fresh heartbeat AND fresh position: the vehicle is talking to us again. A fresh heartbeat alone
         # (the position estimate still missing) is enough to see that the pilot or a failsafe took over.
         heartbeats_at_loss = t.counts["HEARTBEAT"]
+        reboots_at_loss = t.reboots
         lost_since = time.monotonic() - timeout_s
         said_position = False
         while True:
@@ -723,6 +724,16 @@ class Executor:
                 if t.heartbeat_fresh(hb_timeout) and (t.state_fresh(timeout_s) or t.mode != GUIDED or not t.armed):
                     break
             await asyncio.sleep(0.02)
+        try:  # an ATTITUDE from the autopilot as it is now: its clock tells whether it rebooted meanwhile
+            back_at = time.monotonic()
+            async with asyncio.timeout(hb_timeout):
+                while t.attitude_rx < back_at - timeout_s:
+                    await asyncio.sleep(0.02)
+        except TimeoutError:
+            pass
+        if t.reboots != reboots_at_loss:
+            self._report("the autopilot rebooted while the link was down (its clock started again)")
+            self.last_error += "; the autopilot rebooted"
         if t.mode != GUIDED or not t.armed:
             what = mode_name(t.mode) + ("" if t.armed else ", disarmed")
             self._report(f"vehicle in {what}{self._autopilot_says(lost_since)}: left alone", logging.INFO)

@@ -26,6 +26,8 @@ MAV_MODE_FLAG_SAFETY_ARMED = 0x80
 MAV_LANDED_STATE_ON_GROUND = 1
 MAV_LANDED_STATE_IN_AIR = 2
 _NON_VEHICLE_TYPES = {6, 18, 26, 27}  # GCS, ONBOARD_CONTROLLER, GIMBAL, ADSB: never the autopilot
+# an autopilot clock this far behind the latest one seen is a reboot, not a late sample from a second route
+REBOOT_CLOCK_BACK_MS = 3000
 
 
 def mode_name(mode: int | None) -> str:
@@ -68,7 +70,8 @@ class Telemetry:
     home_lat_lon_alt: tuple[float, float, float] | None = None  # degrees, degrees, m AMSL
     home_ned_m: np.ndarray | None = None  # home in the local frame (HOME_POSITION x, y, z)
     home_rx: float = 0.0
-    boot_ms: int = 0  # the latest autopilot time seen in any message
+    boot_ms: int = 0  # the latest autopilot time seen in any message (since the last reboot)
+    reboots: int = 0  # autopilot reboots seen (its clock went back by REBOOT_CLOCK_BACK_MS or more)
     statustexts: collections.deque[StatusText] = field(default_factory=lambda: collections.deque(maxlen=50))
     counts: collections.Counter[str] = field(default_factory=collections.Counter)
 
@@ -81,6 +84,8 @@ class Telemetry:
             return False
         kind = msg.get_type()
         boot_ms = getattr(msg, "time_boot_ms", None)
+        if boot_ms is not None and boot_ms < self.boot_ms - REBOOT_CLOCK_BACK_MS:
+            self._rebooted()
         if boot_ms is not None and boot_ms > self.boot_ms:
             self.boot_ms = int(boot_ms)
         if kind == "LOCAL_POSITION_NED":
@@ -113,6 +118,15 @@ class Telemetry:
             return False
         self.counts[kind] += 1
         return True
+
+    def _rebooted(self) -> None:
+        """A rebooted autopilot has a new EKF origin and sets home anew: what the old boot said is void."""
+        self.reboots += 1
+        self.boot_ms = 0
+        self.home_lat_lon_alt = None
+        self.home_ned_m = None
+        self.home_rx = 0.0
+        self.landed_rx = 0.0
 
     # freshness (wall clock) ----------------------------------------------------------------------------
     @staticmethod

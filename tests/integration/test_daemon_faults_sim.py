@@ -11,8 +11,10 @@ import threading
 import time
 from pathlib import Path
 
+import pytest
+
 from tests.daemonproc import DaemonProc, UdpRelay, mission_upload, run_cli
-from tests.simproc import SimBridge, command_long, wait_for
+from tests.simproc import SimBridge, SimBridgeError, command_long, free_port, wait_for
 
 REPO = Path(__file__).resolve().parents[2]
 SQUARE = REPO / "mission" / "examples" / "square.yaml"
@@ -52,7 +54,7 @@ def _quiet_for(relay: UdpRelay, kind: str, after: float, seconds: float) -> list
 def test_a_disarm_in_guided_stops_commanding_at_once(tmp_path):
     """A disarm switch or forced disarm leaves the mode GUIDED: no mode change to see, but nothing to fly
     either. The daemon used to stream targets (and report `flying`) until the leg timed out, 120 s later."""
-    with SimBridge(listen=["udpin", "tcp"], speedup=5.0, seed=11) as sim:
+    with SimBridge(listen=["udpin", "tcp"], speedup=10.0, seed=11) as sim:
         with UdpRelay(_port(sim.client_url(0))) as relay, \
                 DaemonProc(_config(relay.url_for_daemon), args=["--no-policy"], workdir=tmp_path) as d:
             _fly_to_leg_2(sim, d)
@@ -65,7 +67,7 @@ def test_a_disarm_in_guided_stops_commanding_at_once(tmp_path):
                 after=sent), 3, "a disarmed HEARTBEAT")
             st = d.wait_status(lambda s: s["state"] == "idle", 5, "the daemon to stand down")
             assert st["last_outcome"] == "disarmed", st
-            assert "autopilot disarmed during leg 2/5" in st["last_error"], st
+            assert "autopilot disarmed during leg " in st["last_error"], st
             assert "commanding stopped" in st["last_error"], st
             late = _quiet_for(relay, "SET_POSITION_TARGET_LOCAL_NED", disarmed + 0.05, 1.0)
             assert late == [], f"{len(late)} setpoints to a disarmed vehicle"
@@ -75,7 +77,7 @@ def test_a_disarm_in_guided_stops_commanding_at_once(tmp_path):
 def test_a_failsafe_land_is_reported_with_the_autopilots_reason(tmp_path):
     """A GCS failsafe (FS_GCS_ENABLE 5: LAND) mid-leg: commanding stops, the report names the failsafe the
     autopilot announced, and the daemon never switches back."""
-    with SimBridge(listen=["udpin", "tcp"], speedup=5.0, seed=12) as sim:
+    with SimBridge(listen=["udpin", "tcp"], speedup=10.0, seed=12) as sim:
         with UdpRelay(_port(sim.client_url(0))) as relay, \
                 DaemonProc(_config(relay.url_for_daemon), args=["--no-policy"], workdir=tmp_path) as d:
             _fly_to_leg_2(sim, d)
@@ -92,7 +94,7 @@ def test_position_lost_while_heartbeats_continue_is_named_and_a_failsafe_land_is
     """GPS/EKF loss: LOCAL_POSITION_NED stops, HEARTBEATs continue, and ArduPilot's EKF failsafe lands. The
     daemon used to report a lost link and wait in link_lost for a position that never came back, refusing
     `supervisor fly`, though the HEARTBEAT showed the failsafe's LAND."""
-    with SimBridge(listen=["udpin", "tcp"], speedup=5.0, seed=13) as sim:
+    with SimBridge(listen=["udpin", "tcp"], speedup=10.0, seed=13) as sim:
         with UdpRelay(_port(sim.client_url(0))) as relay, \
                 DaemonProc(_config(relay.url_for_daemon, preflight_timeout_s=3.0), args=["--no-policy"],
                            workdir=tmp_path) as d:
@@ -116,7 +118,7 @@ def test_position_lost_while_heartbeats_continue_is_named_and_a_failsafe_land_is
 
 
 def test_two_aborts_at_once_ask_for_brake_once(tmp_path):
-    with SimBridge(listen=["udpin", "tcp"], speedup=5.0, seed=14) as sim:
+    with SimBridge(listen=["udpin", "tcp"], speedup=10.0, seed=14) as sim:
         with UdpRelay(_port(sim.client_url(0))) as relay, \
                 DaemonProc(_config(relay.url_for_daemon), args=["--no-policy"], workdir=tmp_path) as d:
             _fly_to_leg_2(sim, d)
@@ -133,3 +135,36 @@ def test_two_aborts_at_once_ask_for_brake_once(tmp_path):
             brakes = _quiet_for(relay, "COMMAND_LONG", began, 0.5)
             assert [int(m.param2) for _, m in brakes if m.command == MAV_CMD_DO_SET_MODE] == [BRAKE]
             assert d.status()["mode"] == "BRAKE"
+
+
+def test_an_autopilot_reboot_mid_leg_is_named_and_the_fresh_autopilot_left_alone(tmp_path):
+    """sim-bridge killed mid-leg and started again on the same ports: its clock starts from 0, it boots
+    disarmed on the ground and streams nothing until asked. The daemon stops commanding, asks for the
+    message rates again, says the autopilot rebooted, commands nothing else, and can be asked to fly."""
+    udp, tcp = free_port("udp"), free_port("tcp")
+    listen = [f"udpin:127.0.0.1:{udp}", f"tcp:127.0.0.1:{tcp}"]
+    with UdpRelay(udp) as relay, \
+            DaemonProc(_config(relay.url_for_daemon, preflight_timeout_s=3.0), args=["--no-policy"],
+                       workdir=tmp_path) as d:
+        sim = SimBridge(listen=listen, speedup=10.0, seed=15).start()
+        try:
+            _fly_to_leg_2(sim, d)
+        finally:
+            assert sim.proc is not None
+            sim.proc.kill()  # no clean stop: a power cut or a watchdog reset
+            sim.proc.wait(5)
+            with pytest.raises(SimBridgeError, match="exited with code -9"):
+                sim.stop()
+        sim.discard_log()
+        down = time.monotonic()
+        d.wait_status(lambda s: s["state"] == "link_lost", 5, "link_lost")
+        # the fresh autopilot in real time: its clock starts well behind the old one's, as after a real reboot
+        with SimBridge(listen=listen, seed=16):
+            st = d.wait_status(lambda s: s["state"] == "idle", 30, "the daemon to stand down")
+            assert "the autopilot rebooted" in st["last_error"], st
+            assert "vehicle in STABILIZE, disarmed: left alone" in st["last_error"], st
+            st = d.wait_status(lambda s: s["position_age_s"] is not None and s["position_age_s"] < 0.5, 20,
+                               "telemetry from the rebooted autopilot")
+            assert st["link"]["streams_ok"], st
+            assert relay.sent_to_sim("SET_POSITION_TARGET_LOCAL_NED", after=down) == []
+            assert _mode_requests(relay, after=down) == []

@@ -51,3 +51,18 @@ def test_landed_state_and_statustext():
     assert t.landed  # armed but on the ground
     t.update(_from(mavlink2.MAVLink_statustext_message(4, b"Arm: Need Position Estimate"), 1, 1), 2.0)
     assert t.statustexts[-1].text == "Arm: Need Position Estimate"
+
+
+def test_an_autopilot_reboot_voids_home_but_a_late_sample_does_not():
+    t = Telemetry()
+    home = mavlink2.MAVLink_home_position_message(473977420, 85455940, 488000, 1.0, 2.0, 0.0, [1, 0, 0, 0], 0, 0, 0)
+    assert t.update(_from(home, 1, 1), 1.0)
+    assert t.update(_from(mavlink2.MAVLink_local_position_ned_message(60_000, 1, 2, -10, 0, 0, 0), 1, 1), 2.0)
+    # a sample 2.5 s late (a second route): not a reboot
+    assert t.update(_from(mavlink2.MAVLink_attitude_message(57_500, 0, 0, 0, 0, 0, 0), 1, 1), 2.1)
+    assert t.reboots == 0 and t.home_ned_m is not None and t.boot_ms == 60_000
+    # the clock starts again: the old home (and its EKF origin) belong to the previous boot
+    assert t.update(_from(mavlink2.MAVLink_attitude_message(4_000, 0, 0, 0, 0, 0, 0), 1, 1), 3.0)
+    assert t.reboots == 1 and t.boot_ms == 4_000
+    assert t.home_ned_m is None and t.home_lat_lon_alt is None and t.home_rx == 0.0
+    assert t.update(_from(home, 1, 1), 4.0) and np.allclose(t.home_ned_m, [1.0, 2.0, 0.0])
