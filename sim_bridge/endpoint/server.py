@@ -30,6 +30,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from sim_bridge.endpoint import telemetry
 from sim_bridge.endpoint.codec import Channel
 from sim_bridge.endpoint.geo import GeoOrigin
+from sim_bridge.endpoint.lograte import RepeatLimiter
 from sim_bridge.endpoint.mission_server import MissionServer, TransferClock
 from sim_bridge.endpoint.params import WIND_PARAMS, ParamError, ParamTable
 from sim_bridge.endpoint.transport import Endpoint, Peer, UdpOutEndpoint, UdpPeer, open_endpoint
@@ -61,6 +62,12 @@ MAX_REALTIME_LAG_S = 1.0  # wall seconds of backlog after which real-time mode d
 STATUSTEXT_LEN = 50
 SCHED_LOOP_PERIOD_US = 2500  # ArduCopter's main loop, SCHED_LOOP_RATE 400 Hz (caps message rates at 320 Hz)
 DEFAULT_HOME = GeoOrigin.from_degrees(-35.363262, 149.165237, 584.0)  # ArduPilot SITL's CMAC
+# PARAM_REQUEST_LIST answers leave a per-link queue (GCS_MAVLINK::queued_param_send), paced in wall time:
+# ArduPilot SITL sends about 2,200 PARAM_VALUE/s over TCP (221 per 0.1 s in the reference recording). The
+# burst lets a whole list of ours (71) leave at once; a repeated request restarts the queue, so a flood of
+# requests never multiplies the output.
+PARAM_LIST_RATE_HZ = 2200.0
+PARAM_LIST_BURST = 128
 
 # MAVFTP opcodes and errors (mavlink.io/en/services/ftp.html)
 _FTP_TERMINATE_SESSION, _FTP_RESET_SESSIONS, _FTP_OPEN_FILE_RO = 1, 2, 4
@@ -84,6 +91,9 @@ class LinkState:
 
     channel: Channel
     streams: dict[int, _Stream] = field(default_factory=dict)
+    param_next: int | None = None  # index of the next PARAM_VALUE of a requested list, None when idle
+    param_tokens: float = float(PARAM_LIST_BURST)
+    param_refilled_wall_s: float = 0.0
 
 
 @dataclass
@@ -147,6 +157,7 @@ class Server:
         self._wake_w: socket.socket | None = None
         self._lag_warned = False
         self._after_ack: Any = None  # a reply that must follow the COMMAND_ACK (REQUEST_MESSAGE ...)
+        self._log_limiter: RepeatLimiter | None = None
         self._handlers = {
             "HEARTBEAT": self._on_heartbeat,
             "COMMAND_LONG": self._on_command_long,
@@ -197,6 +208,9 @@ class Server:
         :raises ValueError: malformed URL; :raises OSError: an address cannot be bound
         """
         self._warm_up()
+        if self._log_limiter is None:  # from here on a client's input can produce log lines: rate-limit them
+            self._log_limiter = RepeatLimiter(log)
+            log.addFilter(self._log_limiter)
         try:
             for url in self.listen_urls:
                 ep = open_endpoint(url, self.selector, self._on_connect, self._on_data, self._on_disconnect)
@@ -234,6 +248,18 @@ class Server:
                 s.close()
         self._wake_r = self._wake_w = None
         self.selector.close()
+        if self._log_limiter is not None:
+            self._log_limiter.flush(everything=True)  # say what was left out before going
+            log.removeFilter(self._log_limiter)
+            self._log_limiter = None
+
+    def _housekeeping(self) -> None:
+        """Once a wall second or so: forget idle UDP peers, time out mission transfers, log summaries."""
+        for ep in self.endpoints:
+            ep.housekeeping()
+        self.mission.update()
+        if self._log_limiter is not None:
+            self._log_limiter.flush()
 
     def install_signal_handlers(self) -> None:
         """SIGINT/SIGTERM stop the loop cleanly (the wake-up socket interrupts a waiting select)."""
@@ -288,6 +314,7 @@ class Server:
                 endpoint.handle(key, events)
             except Exception:  # noqa: BLE001 - one client's bad input must not take the vehicle down
                 log.exception("error while handling input on %s (ignored)", endpoint.url)
+        self._send_param_lists()
         self._flush()
 
     def _flush(self, min_bytes: int = 0) -> None:
@@ -306,17 +333,18 @@ class Server:
         for ls in list(self.links.values()):
             ls.channel.send(msg)
 
-    def statustext(self, severity: int, text: str) -> None:
-        """STATUSTEXT to every link (MAVLink 2 chunking for texts over 50 characters)."""
+    def statustext(self, severity: int, text: str, link: LinkState | None = None) -> None:
+        """STATUSTEXT to every link, or to ``link`` only (MAVLink 2 chunking for texts over 50 characters)."""
         log.debug("STATUSTEXT %d %s", severity, text)
+        send = self._send_all if link is None else link.channel.send
         data = text.encode("utf-8", errors="replace")
         if len(data) <= STATUSTEXT_LEN:
-            self._send_all(mavlink.MAVLink_statustext_message(severity, data, 0, 0))
+            send(mavlink.MAVLink_statustext_message(severity, data, 0, 0))
             return
         self._statustext_id = self._statustext_id % 65535 + 1
         chunks = [data[i:i + STATUSTEXT_LEN] for i in range(0, len(data), STATUSTEXT_LEN)]
         for seq, chunk in enumerate(chunks):
-            self._send_all(mavlink.MAVLink_statustext_message(severity, chunk, self._statustext_id, seq))
+            send(mavlink.MAVLink_statustext_message(severity, chunk, self._statustext_id, seq))
 
     def _broadcast_named(self, what: str) -> None:
         if what.startswith("MISSION_ITEM_REACHED:"):
@@ -367,10 +395,32 @@ class Server:
     def _on_param_request_list(self, ls: LinkState, msg: Any) -> None:
         if not self._for_us(msg.target_system):
             return
-        log.info("parameter list requested by sysid %d (%d parameters)", msg.get_srcSystem(), len(self.params))
-        self.vehicle.banner()
-        for i, name in enumerate(self.params.names):
-            ls.channel.send(self._param_value(name, i))
+        if ls.param_next is None:
+            log.info("parameter list requested by sysid %d (%d parameters)", msg.get_srcSystem(), len(self.params))
+            # ArduPilot sends the banner on every request; a repeat while the list is still going out gets
+            # none here, so a flood of requests cannot turn into a flood of STATUSTEXTs
+            for severity, text in self.vehicle.banner():
+                self.statustext(severity, text, link=ls)
+        ls.param_next = 0  # GCS_MAVLINK::handle_param_request_list starts the queue again
+
+    def _send_param_lists(self) -> None:
+        """Send what each link's parameter-list queue may send now (token bucket in wall time)."""
+        now = time.monotonic()
+        names = self.params.names
+        for ls in self.links.values():
+            if ls.param_next is None:
+                continue
+            elapsed = max(now - ls.param_refilled_wall_s, 0.0)
+            ls.param_tokens = min(ls.param_tokens + elapsed * PARAM_LIST_RATE_HZ, float(PARAM_LIST_BURST))
+            ls.param_refilled_wall_s = now
+            end = min(len(names), ls.param_next + int(ls.param_tokens))
+            for i in range(ls.param_next, end):
+                ls.channel.send(self._param_value(names[i], i))
+            ls.param_tokens -= end - ls.param_next
+            ls.param_next = end if end < len(names) else None
+
+    def _param_lists_pending(self) -> bool:
+        return any(ls.param_next is not None for ls in self.links.values())
 
     def _on_param_request_read(self, ls: LinkState, msg: Any) -> None:
         if not self._for_us(msg.target_system):
@@ -782,10 +832,8 @@ class Server:
             log.info("lock-step: simulated time advances only on MAV_CMD_USER_1 (param1 = seconds)")
             self._service_events(self._steps * self.dt_s)
             while not self._stopping:
-                self._poll(0.5)
-                self.mission.update()
-                for ep in self.endpoints:
-                    ep.housekeeping()
+                self._poll(0.005 if self._param_lists_pending() else 0.5)
+                self._housekeeping()
                 self._announce_to_silent_udpout()
             return
         log.info("running at %gx real time", self.speedup)
@@ -814,9 +862,7 @@ class Server:
                 self._poll(min(max(wait_s, 0.0), 0.05))
             if now - last_housekeeping > 1.0:
                 last_housekeeping = now
-                for ep in self.endpoints:
-                    ep.housekeeping()
-                self.mission.update()
+                self._housekeeping()
 
 
 def _param_name(raw: Any) -> str:

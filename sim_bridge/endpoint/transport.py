@@ -21,6 +21,8 @@ import errno
 import logging
 import selectors
 import socket
+import struct
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -32,6 +34,10 @@ MAX_UDPIN_PEERS = 8  # distinct remote addresses remembered per udpin endpoint
 UDPIN_PEER_IDLE_S = 60.0  # wall seconds of silence after which a udpin peer is forgotten
 READ_CHUNK_BYTES = 65536
 UDP_DATAGRAM_BYTES = 1400  # fits one Ethernet frame, should a user point a udpout at a real network
+UDP_RECEIVE_BUFFER_BYTES = 1 << 20  # asked for (the kernel caps it at net.core.rmem_max): absorbs bursts
+# Linux counts the datagrams it dropped because a socket's receive buffer was full and, with SO_RXQ_OVFL
+# set, hands the running total to recvmsg as ancillary data; sim-bridge reports it (a sender outpacing us)
+_SO_RXQ_OVFL = getattr(socket, "SO_RXQ_OVFL", 40) if sys.platform.startswith("linux") else None
 
 SCHEMES = ("tcp", "udpin", "udpout")
 
@@ -210,6 +216,55 @@ class UdpPeer(Peer):
                 self._note_drop(f"sendto failed: {exc}")
 
 
+class UdpReceiver:
+    """Reads datagrams from a UDP socket and reports the datagrams the kernel dropped before we read them.
+
+    :param sock: a bound, non-blocking UDP socket (its receive buffer is enlarged here)
+    :param name: the endpoint, for the log line
+    """
+
+    def __init__(self, sock: socket.socket, name: str) -> None:
+        self.sock = sock
+        self.name = name
+        self.kernel_dropped = 0  # the kernel's running total, as last heard
+        self._reported = 0
+        self._next_report_wall_s = 0.0
+        try:
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, UDP_RECEIVE_BUFFER_BYTES)
+        except OSError:
+            pass
+        self._ovfl = False
+        if _SO_RXQ_OVFL is not None:
+            try:
+                sock.setsockopt(socket.SOL_SOCKET, _SO_RXQ_OVFL, 1)
+                self._ovfl = True
+            except OSError:
+                pass
+
+    def recv(self) -> tuple[bytes, tuple[str, int]]:
+        """One datagram and its sender; raises what ``recvfrom`` raises (BlockingIOError when none is left)."""
+        if not self._ovfl:
+            data, addr = self.sock.recvfrom(READ_CHUNK_BYTES)
+            return data, (addr[0], addr[1])
+        data, ancillary, _flags, addr = self.sock.recvmsg(READ_CHUNK_BYTES, socket.CMSG_SPACE(4))
+        for level, kind, value in ancillary:
+            if level == socket.SOL_SOCKET and kind == _SO_RXQ_OVFL and len(value) >= 4:
+                self.kernel_dropped = max(self.kernel_dropped, struct.unpack("I", value[:4])[0])
+        if self.kernel_dropped > self._reported and time.monotonic() >= self._next_report_wall_s:
+            self.report()
+        return data, (addr[0], addr[1])
+
+    def report(self) -> None:
+        """Log the kernel's drop count if it grew since the last report (at most once a wall second from
+        :meth:`recv`; the endpoint's housekeeping and close call it too, so the final count is told)."""
+        if self.kernel_dropped <= self._reported:
+            return
+        log.warning("%s: %d datagrams dropped by the kernel so far (receive buffer full: a sender outpaces "
+                    "sim-bridge)", self.name, self.kernel_dropped)
+        self._reported = self.kernel_dropped
+        self._next_report_wall_s = time.monotonic() + 1.0
+
+
 # callbacks the server gives the endpoints
 OnConnect = Callable[[Peer], None]
 OnData = Callable[[Peer, bytes], None]
@@ -345,6 +400,7 @@ class UdpInEndpoint(Endpoint):
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind((self.url.host, self.url.port))
         self.sock.setblocking(False)
+        self.receiver = UdpReceiver(self.sock, self.bound_url())
         self.selector.register(self.sock, selectors.EVENT_READ, (self, None))
         self.peers: dict[tuple[str, int], UdpPeer] = {}
 
@@ -358,7 +414,7 @@ class UdpInEndpoint(Endpoint):
     def handle(self, key: selectors.SelectorKey, events: int) -> None:
         for _ in range(64):  # bounded, so a flood cannot monopolise the loop
             try:
-                data, addr = self.sock.recvfrom(READ_CHUNK_BYTES)
+                data, addr = self.receiver.recv()
             except (BlockingIOError, InterruptedError):
                 return
             except OSError as exc:
@@ -366,7 +422,6 @@ class UdpInEndpoint(Endpoint):
                 if exc.errno != errno.ECONNREFUSED:
                     log.warning("%s: receive failed: %s", self.bound_url(), exc)
                 return
-            addr = (addr[0], addr[1])
             peer = self.peers.get(addr)
             if peer is None:
                 if len(self.peers) >= MAX_UDPIN_PEERS:
@@ -390,8 +445,10 @@ class UdpInEndpoint(Endpoint):
         for peer in list(self.peers.values()):
             if now - peer.last_heard_wall_s > UDPIN_PEER_IDLE_S:
                 self._forget(peer, f"silent for {UDPIN_PEER_IDLE_S:.0f} s")
+        self.receiver.report()
 
     def close(self) -> None:
+        self.receiver.report()
         try:
             self.selector.unregister(self.sock)
         except (KeyError, ValueError):
@@ -407,6 +464,7 @@ class UdpOutEndpoint(Endpoint):
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind((self.url.host, 0))
         self.sock.setblocking(False)
+        self.receiver = UdpReceiver(self.sock, str(self.url))
         self.selector.register(self.sock, selectors.EVENT_READ, (self, None))
         self.peer = UdpPeer(f"{self.url} (sending)", self.sock, (self.url.host, self.url.port))
         self.heard = False
@@ -424,7 +482,7 @@ class UdpOutEndpoint(Endpoint):
     def handle(self, key: selectors.SelectorKey, events: int) -> None:
         for _ in range(64):
             try:
-                data, _addr = self.sock.recvfrom(READ_CHUNK_BYTES)
+                data, _addr = self.receiver.recv()
             except (BlockingIOError, InterruptedError):
                 return
             except OSError as exc:
@@ -436,7 +494,11 @@ class UdpOutEndpoint(Endpoint):
                 self.heard = True
             self.on_data(self.peer, data)
 
+    def housekeeping(self) -> None:
+        self.receiver.report()
+
     def close(self) -> None:
+        self.receiver.report()
         try:
             self.selector.unregister(self.sock)
         except (KeyError, ValueError):

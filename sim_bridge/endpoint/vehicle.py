@@ -335,10 +335,11 @@ class Vehicle:
         """STATUSTEXTs of t = 0."""
         self.say(SEV_INFO, "ArduPilot Ready")
 
-    def banner(self) -> None:
-        """GCS_MAVLINK::send_banner, which ArduPilot sends when a GCS asks for the parameter list."""
-        self.say(SEV_INFO, "ArduCopter V4.6.0-dev (sim-bridge)")
-        self.say(SEV_INFO, "Frame: OCTA/X (Tarot T-18, simulated)")
+    @staticmethod
+    def banner() -> list[tuple[int, str]]:
+        """GCS_MAVLINK::send_banner's (severity, text) lines, which ArduPilot sends when a GCS asks for the
+        parameter list: on that GCS's link only (GCS_MAVLINK::send_text sends to ``1 << chan``)."""
+        return [(SEV_INFO, "ArduCopter V4.6.0-dev (sim-bridge)"), (SEV_INFO, "Frame: OCTA/X (Tarot T-18, simulated)")]
 
     def _boot_update(self) -> None:
         t = self.time_s

@@ -4,6 +4,7 @@ tests/integration/test_sim_bridge_flight.py and tests/interop)."""
 
 from __future__ import annotations
 
+import logging
 import math
 
 import numpy as np
@@ -13,6 +14,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from sim_bridge.core import BatchSim
 from sim_bridge.endpoint.codec import Channel
 from sim_bridge.endpoint.geo import LATLON_TO_M, GeoOrigin, check_latlng
+from sim_bridge.endpoint.lograte import RepeatLimiter
 from sim_bridge.endpoint.params import MAV_PARAM_TYPE_INT8, MAV_PARAM_TYPE_REAL32, ParamError, ParamTable
 from sim_bridge.endpoint.transport import Peer, parse_url
 from sim_bridge.endpoint.vehicle import (
@@ -251,3 +253,57 @@ def test_condition_yaw_turns_in_guided() -> None:
     _run(v, 6.0)
     assert v.yaw_rad == pytest.approx(math.pi / 2, abs=0.05)
     assert v.condition_yaw(400.0, 0.0, 1.0, 0.0) == FAILED
+
+
+# --- log rate limiting -------------------------------------------------------------------------------------
+class _Clock:
+    def __init__(self) -> None:
+        self.t = 0.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def test_repeated_log_lines_pass_a_burst_then_a_summary_with_the_count(caplog: pytest.LogCaptureFixture) -> None:
+    logger = logging.getLogger("sim_bridge.test_lograte")
+    clock = _Clock()
+    limiter = RepeatLimiter(logger, burst=2, window_s=10.0, clock=clock)
+    logger.addFilter(limiter)
+    try:
+        with caplog.at_level(logging.INFO, logger=logger.name):
+            for i in range(50):
+                logger.warning("%s: bad packet %d", "link A", i)
+            logger.warning("%s: bad packet %d", "link B", 0)  # another link is another kind
+            logger.info("something else")
+            clock.t = 9.0
+            limiter.flush()  # the window has not ended: nothing yet
+            assert len(caplog.records) == 4
+            clock.t = 10.5
+            limiter.flush()
+            logger.warning("%s: bad packet %d", "link A", 99)  # a new window: shown again
+    finally:
+        logger.removeFilter(limiter)
+    lines = [r.getMessage() for r in caplog.records]
+    assert lines[:4] == ["link A: bad packet 0", "link A: bad packet 1", "link B: bad packet 0", "something else"]
+    assert lines[4] == "48 more like this in the last 10 s, not shown; the last: link A: bad packet 49"
+    assert caplog.records[4].levelno == logging.WARNING
+    assert lines[5:] == ["link A: bad packet 99"]
+
+
+def test_log_limiter_flushes_everything_on_request_and_checks_its_settings(caplog: pytest.LogCaptureFixture) -> None:
+    logger = logging.getLogger("sim_bridge.test_lograte2")
+    limiter = RepeatLimiter(logger, burst=1, window_s=10.0, clock=_Clock())
+    logger.addFilter(limiter)
+    try:
+        with caplog.at_level(logging.INFO, logger=logger.name):
+            for _ in range(3):
+                logger.info("same")
+            limiter.flush(everything=True)
+    finally:
+        logger.removeFilter(limiter)
+    assert [r.getMessage() for r in caplog.records] == [
+        "same", "2 more like this in the last 0 s, not shown; the last: same"]
+    with pytest.raises(ValueError, match="burst must be >= 1"):
+        RepeatLimiter(logger, burst=0)
+    with pytest.raises(ValueError, match="window_s > 0"):
+        RepeatLimiter(logger, window_s=float("nan"))
