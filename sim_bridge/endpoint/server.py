@@ -169,37 +169,35 @@ class Server:
             "PARAM_REQUEST_LIST": self._on_param_request_list,
             "PARAM_REQUEST_READ": self._on_param_request_read,
             "PARAM_SET": self._on_param_set,
-            "MISSION_COUNT": self._mission_handler(self.mission.handle_count),
-            "MISSION_ITEM_INT": self._mission_handler(lambda ls, m: self.mission.handle_item(ls, m, True)),
-            "MISSION_ITEM": self._mission_handler(lambda ls, m: self.mission.handle_item(ls, m, False)),
-            "MISSION_REQUEST_LIST": self._mission_handler(self.mission.handle_request_list),
-            "MISSION_REQUEST_INT": self._mission_handler(lambda ls, m: self.mission.handle_request(ls, m, True)),
-            "MISSION_REQUEST": self._mission_handler(lambda ls, m: self.mission.handle_request(ls, m, False)),
-            "MISSION_CLEAR_ALL": self._mission_handler(self.mission.handle_clear_all),
-            "MISSION_SET_CURRENT": self._mission_handler(self.mission.handle_set_current),
-            "MISSION_ACK": self._mission_handler(self.mission.handle_ack),
+            "MISSION_COUNT": self.mission.handle_count,
+            "MISSION_ITEM_INT": lambda ls, m: self.mission.handle_item(ls, m, True),
+            "MISSION_ITEM": lambda ls, m: self.mission.handle_item(ls, m, False),
+            "MISSION_REQUEST_LIST": self.mission.handle_request_list,
+            "MISSION_REQUEST_INT": lambda ls, m: self.mission.handle_request(ls, m, True),
+            "MISSION_REQUEST": lambda ls, m: self.mission.handle_request(ls, m, False),
+            "MISSION_CLEAR_ALL": self.mission.handle_clear_all,
+            "MISSION_SET_CURRENT": self.mission.handle_set_current,
+            "MISSION_ACK": self.mission.handle_ack,
             "TIMESYNC": self._on_timesync,
             "FILE_TRANSFER_PROTOCOL": self._on_ftp,
         }
-
-    def _mission_handler(self, handler: Any) -> Any:
-        """Mission messages addressed to another system or component are not ours to answer."""
-
-        def for_us_only(ls: LinkState, msg: Any) -> None:
-            if self._for_us(msg.target_system, msg.target_component):
-                handler(ls, msg)
-
-        return for_us_only
 
     # -- identity ------------------------------------------------------------------------------------------
     @property
     def sysid(self) -> int:
         return int(self.params.get("SYSID_THISMAV"))
 
-    def _for_us(self, target_system: int, target_component: int | None = None) -> bool:
-        if target_system not in (0, self.sysid):
+    def _for_us(self, msg: Any) -> bool:
+        """MAVLink_routing's decision for a message with targets: for all systems or ours, and for every
+        component (0) or the autopilot (1). Messages for another system or another component of ours are
+        left alone (ArduPilot would forward them to a link that has heard that system or component; sim-bridge
+        routes nothing between its clients)."""
+        fields = msg.fieldnames
+        if "target_system" not in fields:
+            return True
+        if msg.target_system not in (0, self.sysid):
             return False
-        return target_component is None or target_component in (0, 1)
+        return "target_component" not in fields or msg.target_component in (0, 1)
 
     # -- sockets ---------------------------------------------------------------------------------------------
     def open(self) -> list[str]:
@@ -393,8 +391,6 @@ class Server:
                                                    self.params.param_type(name), len(self.params), index)
 
     def _on_param_request_list(self, ls: LinkState, msg: Any) -> None:
-        if not self._for_us(msg.target_system):
-            return
         if ls.param_next is None:
             log.info("parameter list requested by sysid %d (%d parameters)", msg.get_srcSystem(), len(self.params))
             # ArduPilot sends the banner on every request; a repeat while the list is still going out gets
@@ -423,8 +419,6 @@ class Server:
         return any(ls.param_next is not None for ls in self.links.values())
 
     def _on_param_request_read(self, ls: LinkState, msg: Any) -> None:
-        if not self._for_us(msg.target_system):
-            return
         if msg.param_index >= 0:
             if msg.param_index >= len(self.params):
                 log.info("PARAM_REQUEST_READ index %d out of range (%d parameters)", msg.param_index,
@@ -439,8 +433,6 @@ class Server:
         ls.channel.send(self._param_value(name, 65535))
 
     def _on_param_set(self, ls: LinkState, msg: Any) -> None:
-        if not self._for_us(msg.target_system):
-            return
         name = _param_name(msg.param_id)
         if name in self.params and not math.isfinite(msg.param_value):
             # GCS_MAVLINK::handle_param_set: a NaN or infinite value is dropped without an answer
@@ -468,6 +460,10 @@ class Server:
         handler = self._handlers.get(msg.get_type())
         if handler is None:
             return
+        if not self._for_us(msg):
+            log.debug("%s for sysid %d compid %d ignored (not ours)", msg.get_type(), msg.target_system,
+                      getattr(msg, "target_component", -1))
+            return
         try:
             handler(ls, msg)
         except Exception:  # noqa: BLE001 - a malformed but CRC-valid message must not stop the vehicle
@@ -479,8 +475,6 @@ class Server:
     def _on_ftp(self, ls: LinkState, msg: Any) -> None:
         """MAVFTP is not served: every request gets a NAK at once (FileNotFound for opens, as for a missing
         @PARAM/param.pck), so MAVProxy and QGC fall back to PARAM_REQUEST_LIST without waiting for timeouts."""
-        if not self._for_us(msg.target_system, msg.target_component):
-            return
         payload = bytes(msg.payload)
         if len(payload) < 12:
             return
@@ -500,30 +494,22 @@ class Server:
             ls.channel.send(mavlink.MAVLink_timesync_message(int(round(self.sim.time_s * 1e9)), msg.ts1))
 
     def _on_set_mode(self, ls: LinkState, msg: Any) -> None:
-        if not self._for_us(msg.target_system):
-            return
         if msg.base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
             self.vehicle.set_mode(int(msg.custom_mode), f"SET_MODE from sysid {msg.get_srcSystem()}")
         else:
             log.info("SET_MODE without MAV_MODE_FLAG_CUSTOM_MODE_ENABLED ignored (base_mode %d)", msg.base_mode)
 
     def _on_target_local(self, ls: LinkState, msg: Any) -> None:
-        if not self._for_us(msg.target_system, msg.target_component):
-            return
         self.vehicle.set_position_target_local(
             msg.coordinate_frame, msg.type_mask, (msg.x, msg.y, msg.z), (msg.vx, msg.vy, msg.vz),
             (msg.afx, msg.afy, msg.afz), msg.yaw, msg.yaw_rate)
 
     def _on_target_global(self, ls: LinkState, msg: Any) -> None:
-        if not self._for_us(msg.target_system, msg.target_component):
-            return
         self.vehicle.set_position_target_global(
             msg.coordinate_frame, msg.type_mask, msg.lat_int, msg.lon_int, msg.alt, (msg.vx, msg.vy, msg.vz),
             (msg.afx, msg.afy, msg.afz), msg.yaw, msg.yaw_rate)
 
     def _on_request_data_stream(self, ls: LinkState, msg: Any) -> None:
-        if not self._for_us(msg.target_system):
-            return
         rate_hz = float(msg.req_message_rate) if msg.start_stop else 0.0
         if msg.req_stream_id == mavlink.MAV_DATA_STREAM_ALL:
             groups = list(telemetry.STREAM_GROUPS.values())
@@ -548,8 +534,6 @@ class Server:
 
     # -- commands ---------------------------------------------------------------------------------------------------
     def _on_command_long(self, ls: LinkState, msg: Any) -> None:
-        if not self._for_us(msg.target_system, msg.target_component):
-            return
         p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
         if msg.command in _LOCATION_COMMANDS:
             # degrees in param5/6 -> degE7 as COMMAND_INT carries them; altitude relative to home
@@ -559,8 +543,6 @@ class Server:
         self._command(ls, msg, Command(msg.command, p, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT, False))
 
     def _on_command_int(self, ls: LinkState, msg: Any) -> None:
-        if not self._for_us(msg.target_system, msg.target_component):
-            return
         p = (msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x), float(msg.y), msg.z)
         self._command(ls, msg, Command(msg.command, p, msg.frame, True))
 

@@ -123,6 +123,21 @@ def test_messages_for_another_system_are_ignored(abuser):
     assert not [m for m in got if param_value_for("GUID_TIMEOUT")(m)], "answered a PARAM_REQUEST_READ for sysid 2"
 
 
+def test_messages_for_another_component_are_ignored_whatever_their_kind(abuser):
+    """Commands and mission messages for (1, 2) were already left alone; parameter messages too (they were
+    answered and a PARAM_SET acted on): one routing decision for every message with a target."""
+    abuser.send(frame(mavlink2.MAVLink_param_request_read_message(1, 2, b"GUID_TIMEOUT", -1)))
+    abuser.send(frame(mavlink2.MAVLink_param_set_message(1, 2, b"GUID_TIMEOUT", 7.0, 9)))
+    abuser.send(frame(mavlink2.MAVLink_param_request_list_message(1, 2)))
+    abuser.send(frame(mavlink2.MAVLink_command_long_message(1, 2, 512, 0, 148, 0, 0, 0, 0, 0, 0)))
+    abuser.send(frame(mavlink2.MAVLink_param_request_read_message(1, 0, b"GUID_TIMEOUT", -1)))  # control
+    got = abuser.replies(5.0, until=param_value_for("GUID_TIMEOUT"))
+    values = [m for m in got if m.get_type() == "PARAM_VALUE"]
+    assert [(m.param_id, m.param_value) for m in values] == [("GUID_TIMEOUT", 3.0)], (
+        f"answers to messages for compid 2 (or a changed value): {[(m.param_id, m.param_value) for m in values]}")
+    assert not [m for m in got if m.get_type() == "COMMAND_ACK"], "a command for compid 2 was acked"
+
+
 def test_oversized_datagrams_are_survived_and_valid_ones_fully_served(sim, gcs, abuser):
     garbage = bytes((i * 37 + 11) % 256 for i in range(65507))  # the largest UDP datagram
     for _ in range(3):
