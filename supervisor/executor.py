@@ -117,6 +117,9 @@ class Executor:
         self._telemetry_count = 0
         self._position_seen = False
         self._armed_seen = False  # the HEARTBEAT showed the vehicle armed while we were commanding
+        self._link_return_mode = ""  # set by an abort during a lost link: the mode to ask for when it returns
+        self._link_return_asked_at = 0.0
+        self._lost_at = 0.0  # when the current link loss was declared
         self._mode_lock = asyncio.Lock()  # one abort/land at a time: exactly one mode request each
         self.latencies_us: list[float] = []
         self.inference_us: list[float] = []
@@ -184,8 +187,17 @@ class Executor:
 
     async def _abort(self, reason: str) -> str:
         was = self.state
-        await self._end_flight(FlightStop(reason, kind="abort"))
         mode = self.flight_cfg["abort_mode"].upper()
+        t = self.telemetry
+        if self._link_down():
+            # a mode request now would go nowhere, and cancelling the wait would lose the request the link's
+            # return brings: keep waiting, and ask for the abort mode then
+            self._link_return_mode, self._link_return_asked_at = mode, time.monotonic()
+            self._report(f"{reason} while the link is lost: {mode} will be asked for when it returns")
+            return (f"aborted ({reason}); commanding had already stopped (link lost); {mode} will be asked for "
+                    f"when the link returns (vehicle last seen in {mode_name(t.mode)} "
+                    f"{t.age_s(t.heartbeat_rx):.1f} s ago)")
+        await self._end_flight(FlightStop(reason, kind="abort"))
         if self.telemetry.mode == GUIDED and was != State.IDLE:
             error = await self._set_mode_logged(mode, why=reason)
             if error:
@@ -194,10 +206,20 @@ class Executor:
             return f"aborted ({reason}); {mode} accepted"
         return f"aborted ({reason}); mode left as {mode_name(self.telemetry.mode)}"
 
+    def _link_down(self) -> bool:
+        """Waiting for a lost link that has sent no HEARTBEAT since: a command now would go nowhere."""
+        return self.state == State.LINK_LOST and self.telemetry.heartbeat_rx <= self._lost_at
+
     async def request_land(self) -> str:
         """Stop commanding and switch to LAND. :raises CommandError: when the autopilot refuses LAND."""
         self._commanding = False
         async with self._mode_lock:
+            t = self.telemetry
+            if self._link_down():
+                self._link_return_mode, self._link_return_asked_at = "LAND", time.monotonic()  # as for an abort
+                self._report("operator requested LAND while the link is lost: LAND will be asked for when it returns")
+                return (f"commanding had already stopped (link lost); LAND will be asked for when the link returns "
+                        f"(vehicle last seen in {mode_name(t.mode)} {t.age_s(t.heartbeat_rx):.1f} s ago)")
             await self._end_flight(FlightStop("operator requested LAND", kind="abort"))
             error = await self._set_mode_logged("LAND", why="operator requested LAND")
         if error:
@@ -259,6 +281,7 @@ class Executor:
         self.flights += 1
         self.legs, self.leg_index, self.last_error, self.last_outcome = [], -1, "", ""
         self._armed_seen = False
+        self._link_return_mode = ""
         self.latencies_us.clear()
         self.inference_us.clear()
         self._position_seen = False
@@ -283,7 +306,10 @@ class Executor:
                 self._set_state(State.TAKEOFF, f"{self.flight_cfg['takeoff_alt_m']:.1f} m")
                 await self._takeoff()
                 await self._home_since(self._armed_at)
-            elif self.telemetry.mode != GUIDED:
+            else:
+                # asked for even when the last HEARTBEAT said GUIDED: that may be older than a mode change just
+                # made (our own BRAKE after an abort; ArduPilot sends HEARTBEAT at 1 Hz), and ArduCopter's
+                # set_mode returns at once, without re-initialising the mode, when it is in GUIDED already
                 await self._set_mode_checked("GUIDED")
             self._yaw_hold_rad = float(self.telemetry.euler_rad[2]) if self.flight_cfg["hold_yaw"] else None
             # the first leg starts where the vehicle is now: after a take-off that is up at the take-off
@@ -696,6 +722,7 @@ class Executor:
 
     async def _after_link_loss(self) -> None:
         """Wait for the link to come back, then ask for BRAKE/LOITER — unless the pilot already took over."""
+        self._lost_at = time.monotonic()
         self._set_state(State.LINK_LOST, self.last_error)
         t = self.telemetry
         timeout_s = self.flight_cfg["telemetry_timeout_s"]
@@ -714,14 +741,16 @@ class Executor:
                         f"(GPS/EKF failure?){self._autopilot_says(lost_since)}")
                 self._report(text)
                 self.last_error += f"; {text}"
-            if t.heartbeat_fresh(hb_timeout) and (t.state_fresh(timeout_s) or t.mode != GUIDED or not t.armed):
+            if t.heartbeat_fresh(hb_timeout) and (t.state_fresh(timeout_s) or t.mode != GUIDED or not t.armed
+                                                  or self._operator_waiting()):
                 self._heartbeat_event.clear()
                 try:  # a HEARTBEAT that arrived after the link came back: the mode as it is now
                     async with asyncio.timeout(hb_timeout):
                         await self._heartbeat_event.wait()
                 except TimeoutError:
                     pass
-                if t.heartbeat_fresh(hb_timeout) and (t.state_fresh(timeout_s) or t.mode != GUIDED or not t.armed):
+                if t.heartbeat_fresh(hb_timeout) and (t.state_fresh(timeout_s) or t.mode != GUIDED or not t.armed
+                                                      or self._operator_waiting()):
                     break
             await asyncio.sleep(0.02)
         try:  # an ATTITUDE from the autopilot as it is now: its clock tells whether it rebooted meanwhile
@@ -739,9 +768,14 @@ class Executor:
             self._report(f"vehicle in {what}{self._autopilot_says(lost_since)}: left alone", logging.INFO)
             self.last_error += f"; vehicle in {what}: left alone"
             return
-        mode = self.flight_cfg["on_link_return"].upper()
+        mode = self._link_return_mode or self.flight_cfg["on_link_return"].upper()
         error = await self._set_mode_logged(mode, why="link back after loss")
         self.last_error += f"; link back, asked for {mode}" + (f", refused: {error}" if error else "")
+
+    def _operator_waiting(self) -> bool:
+        """An abort/land asked for during the loss, and the autopilot has been heard since: send it now, even
+        without a position (a position estimate that never returns must not hold it back)."""
+        return bool(self._link_return_mode) and self.telemetry.heartbeat_rx > self._link_return_asked_at
 
     async def _set_mode_checked(self, mode: str) -> None:
         """DO_SET_MODE with its ACK checked, then wait for a HEARTBEAT that shows the new mode (the ACK

@@ -9,7 +9,8 @@ import numpy as np
 
 from supervisor.flightlog import read_log
 from tests.daemonproc import DaemonProc, square_mission_items
-from tests.unit.supervisor_peer import LOITER, AutopilotPeer
+from tests.simproc import wait_for
+from tests.unit.supervisor_peer import BRAKE, LAND, LOITER, AutopilotPeer
 
 LOCAL_POSITION_NED, EXTENDED_SYS_STATE, HOME_POSITION = 32, 245, 242
 DENIED = 2
@@ -73,3 +74,61 @@ def test_an_autopilot_without_home_is_refused_at_preflight_saying_why(tmp_path):
             st = d.wait_status(lambda s: s["state"] == "idle" and s["flights"] == 1, 10, "preflight refusal")
         assert "HOME_POSITION (the autopilot sets home once it has a position fix) not available" in st["last_error"]
         assert not peer.of_type("SET_POSITION_TARGET_LOCAL_NED") and not peer.of_type("MISSION_REQUEST_LIST")
+
+
+def _mode_requests(peer: AutopilotPeer, after: float = 0.0) -> list[int]:
+    return [int(r.msg.param2) for r in peer.of_type("COMMAND_LONG") if r.msg.command == 176 and r.wall > after]
+
+
+def test_abort_or_land_during_a_lost_link_is_asked_for_once_the_link_returns(tmp_path):
+    """`supervisor abort` (or `land`) while the link is down: the daemon used to cancel the wait for the link
+    (losing the BRAKE its return brings), send its own request into the dead link four times, and report
+    the vehicle "in GUIDED" from a HEARTBEAT seconds old; when the link came back nothing was asked for."""
+    from tests.daemonproc import run_cli
+
+    with AutopilotPeer(mission_items=square_mission_items(side_m=30.0)) as peer:
+        cfg = _config(peer, on_link_return="loiter")
+        with DaemonProc(cfg, args=["--no-policy"], workdir=tmp_path) as d:
+            for n, (cli, expected, name) in enumerate((("abort", BRAKE, "BRAKE"), ("land", LAND, "LAND")), start=1):
+                d.wait_status(lambda s: s["position_age_s"] is not None and s["position_age_s"] < 0.5, 10,
+                              "telemetry")
+                assert d.control("fly")["ok"]
+                d.wait_status(lambda s: s["state"] == "flying", 10, "flying")
+                peer.blackout(3.0)
+                ends = peer.blackout_until
+                d.wait_status(lambda s: s["state"] == "link_lost", 3, "link_lost")
+                res = run_cli(cli, "--socket", d.socket)
+                assert res.returncode == 0, res.stderr
+                assert f"{name} will be asked for when the link returns" in res.stdout, res.stdout
+                assert "vehicle last seen in GUIDED" in res.stdout, res.stdout
+                st = d.wait_status(lambda s, n=n: s["state"] == "idle" and s["flights"] == n, 10, "idle after return")
+                assert f"link back, asked for {name}" in st["last_error"], st
+                assert _mode_requests(peer, after=ends - 3.0) == [expected], _mode_requests(peer)
+                assert peer.mode == expected
+
+
+def test_fly_right_after_an_abort_asks_for_guided_though_the_last_heartbeat_said_guided(tmp_path):
+    """ArduPilot's HEARTBEAT comes at 1 Hz: just after the abort's BRAKE was accepted the daemon's last
+    HEARTBEAT still says GUIDED. A `fly` then used to skip the GUIDED request and stream targets into BRAKE,
+    then call its own BRAKE a pilot override."""
+    with AutopilotPeer(mission_items=square_mission_items(side_m=30.0), heartbeat_period_s=2.5) as peer:
+        cfg = _config(peer)
+        cfg["link"]["heartbeat_timeout_s"] = 6.0
+        with DaemonProc(cfg, args=["--no-policy"], workdir=tmp_path) as d:
+            d.wait_status(lambda s: s["position_age_s"] is not None, 10, "telemetry")
+            assert d.control("fly")["ok"]
+            d.wait_status(lambda s: s["state"] == "flying", 10, "flying")
+            # just after a HEARTBEAT, so that the next one comes long after the abort
+            beats = len(peer.heartbeats_sent)
+            wait_for(lambda: len(peer.heartbeats_sent) > beats, 5, "a HEARTBEAT")
+            reply = d.control("abort")
+            assert reply["ok"] and "BRAKE accepted" in reply["message"], reply
+            aborted = time.monotonic()
+            assert d.status()["mode"] == "GUIDED"  # the HEARTBEAT showing BRAKE has not come yet
+            assert d.control("fly")["ok"]
+            st = d.wait_status(lambda s: s["state"] == "flying" and s["flights"] == 2, 10, "flying again")
+            assert _mode_requests(peer, after=aborted) == [4], _mode_requests(peer)  # GUIDED
+            beats = len(peer.heartbeats_sent)
+            wait_for(lambda: len(peer.heartbeats_sent) >= beats + 2, 8, "two more HEARTBEATs")
+            st = d.status()  # HEARTBEATs showing what the vehicle does now: still flying, no override
+            assert st["state"] == "flying" and st["mode"] == "GUIDED" and not st["last_error"], st

@@ -53,6 +53,7 @@ class AutopilotPeer:
     home_ned_after_arming_m: tuple[float, float, float] | None = None  # ArduPilot sets home again at arming
     interval_results: dict[int, int] = field(default_factory=dict)  # message id -> SET_MESSAGE_INTERVAL result
     sends_home: bool = True  # False: no HOME_POSITION, streamed or requested (home never set)
+    heartbeat_period_s: float = 1.0  # ArduPilot's is 1 s, and a mode change does not send one at once
 
     def __post_init__(self) -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -154,7 +155,7 @@ class AutopilotPeer:
                     self.position_ned_m = self.position_ned_m + err / dist * step
             if self.peer is None:
                 continue
-            if now - last_hb >= 1.0:
+            if now - last_hb >= self.heartbeat_period_s:
                 last_hb = now
                 base = 0x51 | 0x08 | (0x80 if self.armed else 0)
                 self.mav.heartbeat_send(2, 3, base, self.mode, 4, 3)
