@@ -570,6 +570,13 @@ class Server:
             return self.vehicle.disarm(force=p2 == FORCE_DISARM_MAGIC)
         return UNSUPPORTED
 
+    def _cmd_flight_termination(self, ls: LinkState, msg: Any, cmd: Command) -> int:
+        if not cmd.p[0] > 0.5:
+            return FAILED
+        log.warning("flight termination commanded by sysid %d: motors stopped", msg.get_srcSystem())
+        self.vehicle.terminate()
+        return ACCEPTED
+
     def _cmd_set_mode(self, ls: LinkState, msg: Any, cmd: Command) -> int:
         if not math.isfinite(cmd.p[0]) or not math.isfinite(cmd.p[1]):
             return DENIED
@@ -856,6 +863,7 @@ def _param_name(raw: Any) -> str:
 _COMMANDS = {
     mavlink.MAV_CMD_COMPONENT_ARM_DISARM: Server._cmd_arm_disarm,
     mavlink.MAV_CMD_DO_SET_MODE: Server._cmd_set_mode,
+    mavlink.MAV_CMD_DO_FLIGHTTERMINATION: Server._cmd_flight_termination,
     mavlink.MAV_CMD_NAV_TAKEOFF: Server._cmd_takeoff,
     mavlink.MAV_CMD_NAV_LAND: Server._cmd_land,
     mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH: Server._cmd_rtl,

@@ -426,6 +426,12 @@ class Vehicle:
         self._do_disarm(reason if not force else "forced by command")
         return ACCEPTED
 
+    def terminate(self) -> None:
+        """MAV_CMD_DO_FLIGHTTERMINATION with param1 > 0.5 (GCS_MAVLINK_Copter::handle_flight_termination,
+        no advanced failsafe): the motors stop at once, in flight too (AP_Arming::Method::TERMINATION)."""
+        if self.armed:
+            self._do_disarm("flight termination")
+
     def _do_disarm(self, reason: str) -> None:
         self.sim.disarm(0)
         self.takeoff_target_ned_m = None

@@ -20,6 +20,7 @@ from mavsdk import Autopilot, ComponentType, Configuration, Mavsdk  # a dev depe
 from mavsdk.plugins.action import Action
 from mavsdk.plugins.mavlink_direct import MavlinkDirect, MavlinkMessage
 from mavsdk.plugins.mission_raw import MissionItem, MissionRaw
+from mavsdk.plugins.offboard import Offboard, PositionNedYaw, VelocityNedYaw
 from mavsdk.plugins.param import Param
 from mavsdk.plugins.telemetry import FlightMode, Telemetry
 
@@ -83,16 +84,23 @@ def test_telemetry_rates_are_accepted(client):
     health and is_armable come from) has no setter: ArduPilot's streams are off until asked, so ask for it
     with a raw COMMAND_LONG through MavlinkDirect, as a MAVSDK user of ArduPilot must."""
     tel = client.telemetry
-    fields = {"target_system": 1, "target_component": 1, "command": 511, "confirmation": 0, "param1": 1,
-              "param2": 1e6, "param3": 0, "param4": 0, "param5": 0, "param6": 0, "param7": 0}
-    request = MavlinkMessage(message_name="COMMAND_LONG", system_id=245, component_id=190, target_system_id=1,
-                             target_component_id=1, fields_json=json.dumps(fields))
-    ack = within(lambda: MavlinkDirect(client.system).send_command(request), 10.0, "MavlinkDirect COMMAND_LONG 511")
-    assert ack.message_name == "COMMAND_ACK" and json.loads(ack.fields_json)["result"] == 0, ack.fields_json
+    assert command_long_direct(client, 511, (1, 1e6)) == 0
     for name, setter in (("position", tel.set_rate_position), ("attitude", tel.set_rate_attitude_euler),
                          ("in_air", tel.set_rate_in_air), ("landed_state", tel.set_rate_landed_state),
                          ("home", tel.set_rate_home)):
         within(lambda s=setter: s(5.0), 10.0, f"telemetry.set_rate_{name}(5)")  # raises unless ACCEPTED
+
+
+def command_long_direct(client: Client, command: int, params: tuple[float, ...]) -> int:
+    """A raw COMMAND_LONG through MavlinkDirect (for what MAVSDK has no call for); returns the ACK's result."""
+    fields = {"target_system": 1, "target_component": 1, "command": command, "confirmation": 0}
+    fields.update({f"param{i}": float(p) for i, p in enumerate(tuple(params) + (0.0,) * (7 - len(params)), 1)})
+    request = MavlinkMessage(message_name="COMMAND_LONG", system_id=245, component_id=190, target_system_id=1,
+                             target_component_id=1, fields_json=json.dumps(fields))
+    ack = within(lambda: MavlinkDirect(client.system).send_command(request), 10.0,
+                 f"MavlinkDirect COMMAND_LONG {command}")
+    assert ack.message_name == "COMMAND_ACK", ack
+    return int(json.loads(ack.fields_json)["result"])
 
 
 def test_param_plugin_reads_and_writes_typed_parameters(client):
@@ -183,6 +191,28 @@ def test_hold(client):
         client.wait(lambda: drift_m() > 1.0, 2.0, "drifting more than 1 m while holding")
 
 
+def test_offboard_position_then_velocity_in_guided(client):
+    """MAVSDK's offboard on ArduPilot: GUIDED with SET_POSITION_TARGET_LOCAL_NED (position, then velocity
+    setpoints, NED from the EKF origin); stop() leaves offboard for a position-holding mode (HOLD)."""
+    tel, offboard = client.telemetry, Offboard(client.system)
+    within(lambda: tel.set_rate_position_velocity_ned(10.0), 10.0, "telemetry.set_rate_position_velocity_ned")
+    within(lambda: offboard.set_position_ned(PositionNedYaw(0.0, 5.0, -6.0, 0.0)), 5.0, "offboard.set_position_ned")
+    within(offboard.start, 15.0, "offboard.start()")
+    client.wait(lambda: tel.flight_mode() == FlightMode.OFFBOARD, 5.0, "flight mode OFFBOARD")
+
+    def near_target() -> bool:
+        p = tel.position_velocity_ned().position
+        return math.hypot(p.north_m - 0.0, p.east_m - 5.0) < 0.7 and abs(p.down_m + 6.0) < 0.7
+
+    client.wait(near_target, 30.0, "reaching the offboard position setpoint (0 N, 5 E, 6 m up)")
+    within(lambda: offboard.set_velocity_ned(VelocityNedYaw(0.0, -1.0, 0.0, 0.0)), 5.0, "offboard.set_velocity_ned")
+    client.wait(lambda: abs(tel.velocity_ned().east_m_s + 1.0) < 0.15, 15.0, "flying west at 1 m/s")
+    within(offboard.stop, 15.0, "offboard.stop()")
+    client.wait(lambda: tel.flight_mode() == FlightMode.HOLD, 5.0, "flight mode HOLD after offboard.stop()")
+    client.wait(lambda: math.hypot(tel.velocity_ned().north_m_s, tel.velocity_ned().east_m_s) < 0.2, 15.0,
+                "coming to rest after offboard.stop()")
+
+
 def mission_items(home: Any) -> list[MissionItem]:
     lat0, lon0 = int(round(home.latitude_deg * 1e7)), int(round(home.longitude_deg * 1e7))
     items = [MissionItem(seq=0, frame=0, command=16, current=0, autocontinue=1, x=lat0, y=lon0, z=0.0)]
@@ -206,6 +236,29 @@ def test_mission_raw_upload_and_download(client):
     assert downloaded[0].frame == 0, "seq 0 is home in MAV_FRAME_GLOBAL"
 
 
+def test_mission_raw_runs_pauses_resumes_and_reports_progress(client):
+    """start_mission (AUTO), progress from MISSION_CURRENT, pause_mission (a position hold, reported HOLD) and
+    start_mission again, until the progress reaches the total."""
+    tel, mission = client.telemetry, client.mission_raw
+    progress: list[tuple[int, int]] = []
+    handle = mission.subscribe_mission_progress(lambda p, *_: progress.append((p.current, p.total)))
+    try:
+        within(mission.start_mission, 15.0, "mission_raw.start_mission()")
+        client.wait(lambda: tel.flight_mode() == FlightMode.MISSION, 5.0, "flight mode MISSION")
+        client.wait(lambda: progress and progress[-1][0] >= 2, 40.0, f"progress to item 2 ({progress})")
+        within(mission.pause_mission, 15.0, "mission_raw.pause_mission()")
+        client.wait(lambda: tel.flight_mode() == FlightMode.HOLD, 5.0, "flight mode HOLD while paused")
+        client.wait(lambda: math.hypot(tel.velocity_ned().north_m_s, tel.velocity_ned().east_m_s) < 0.3, 15.0,
+                    "stopping while paused")
+        within(mission.start_mission, 15.0, "mission_raw.start_mission() to resume")
+        client.wait(lambda: progress and progress[-1][0] == progress[-1][1] == 4, 60.0,
+                    f"the mission's progress to reach 4 of 4 ({progress})")
+    finally:
+        mission.unsubscribe_mission_progress(handle)
+    seen = [c for c, _ in progress]
+    assert seen == sorted(seen), f"progress went backwards: {progress}"
+
+
 def test_land_and_disarm(client):
     tel, action = client.telemetry, client.action
     within(action.land, 15.0, "action.land()")
@@ -213,3 +266,17 @@ def test_land_and_disarm(client):
     client.wait(lambda: not tel.armed(), 60.0, "touchdown and automatic disarm")
     client.wait(lambda: not tel.in_air(), 10.0, "in_air False after landing")
     assert tel.position().relative_altitude_m < 0.5
+
+
+def test_terminate_stops_the_motors_in_flight(client):
+    """action.terminate() sends MAV_CMD_DO_FLIGHTTERMINATION; Copter without advanced failsafe disarms at once,
+    in flight too (GCS_MAVLINK_Copter::handle_flight_termination), and the vehicle falls."""
+    tel, action = client.telemetry, client.action
+    # MAVSDK has no mode setter; its hold() picks BRAKE on the ground, which ArduPilot will not arm in
+    assert command_long_direct(client, 176, (1, 4)) == 0, "DO_SET_MODE GUIDED"
+    within(action.arm, 15.0, "action.arm()")
+    within(action.takeoff, 15.0, "action.takeoff()")
+    client.wait(lambda: tel.position().relative_altitude_m > 3.0, 30.0, "climbing above 3 m")
+    within(action.terminate, 15.0, "action.terminate()")  # raises unless ACCEPTED
+    client.wait(lambda: not tel.armed(), 5.0, "disarmed by the flight termination")
+    client.wait(lambda: tel.position().relative_altitude_m < 0.5, 20.0, "falling to the ground")
