@@ -33,6 +33,7 @@ from supervisor.vehicle import CommandError, Vehicle
 log = logging.getLogger("supervisor.executor")
 
 GUIDED = COPTER_MODES["GUIDED"]
+MAV_SEVERITY_WARNING = 4
 # LOCAL_POSITION_NED up to this much older than the last one used is a late duplicate; further back is a reboot
 REORDER_TOLERANCE_MS = 1000
 
@@ -118,6 +119,8 @@ class Executor:
         self._position_seen = False
         self._armed_seen = False  # the HEARTBEAT showed the vehicle armed while we were commanding
         self._link_return_mode = ""  # set by an abort during a lost link: the mode to ask for when it returns
+        self._commanded = False
+        self._mode_set_at_end = False
         self._link_return_asked_at = 0.0
         self._lost_at = 0.0  # when the current link loss was declared
         self._mode_lock = asyncio.Lock()  # one abort/land at a time: exactly one mode request each
@@ -282,6 +285,8 @@ class Executor:
         self.legs, self.leg_index, self.last_error, self.last_outcome = [], -1, "", ""
         self._armed_seen = False
         self._link_return_mode = ""
+        self._commanded = False  # this flight commanded the vehicle (take-off or setpoints)
+        self._mode_set_at_end = False  # a mode asked for after commanding stopped was accepted
         self.latencies_us.clear()
         self.inference_us.clear()
         self._position_seen = False
@@ -359,6 +364,7 @@ class Executor:
         finally:
             self._commanding = False
             self.last_outcome = outcome
+            self._tell_the_pilot(outcome)
             summary = self.summary()
             self._set_state(State.IDLE, f"last flight {outcome}" + (f": {self.last_error}" if self.last_error else ""))
             if self.flight_log is not None:
@@ -366,6 +372,19 @@ class Executor:
                                       error=self.last_error, summary=summary)
                 self.flight_log.close()
             log.info("flight %d ended: %s %s", self.flights, outcome, summary)
+
+    def _tell_the_pilot(self, outcome: str) -> None:
+        """A flight that stopped commanding and left the vehicle armed in GUIDED (SIGTERM, an internal error, a
+        leg timeout, a refused BRAKE...) says so to the ground station: GUIDED holds the last position target
+        for ever, and from the GCS that hover looks like the companion still flying. Not after an override, a
+        disarm or an operator's abort/land (they know), nor once a mode was asked for and accepted."""
+        t = self.telemetry
+        if (not self._commanded or outcome in ("completed", "override", "disarmed", "abort") or self._mode_set_at_end
+                or not t.armed or t.mode != GUIDED):
+            return
+        text = f"RL supervisor off ({outcome}): GUIDED holds"
+        self.vehicle.send_statustext(MAV_SEVERITY_WARNING, text)
+        self._report(f"told the ground station: {text!r}", logging.INFO)
 
     def summary(self) -> dict[str, Any]:
         lat = np.array(self.latencies_us) if self.latencies_us else np.array([np.nan])
@@ -550,7 +569,7 @@ class Executor:
         t = self.telemetry
         alt = self.flight_cfg["takeoff_alt_m"]
         await self._set_mode_checked("GUIDED")
-        self._commanding = True  # from here a pilot's mode change is an override
+        self._commanding = self._commanded = True  # from here a pilot's mode change is an override
         await self.vehicle.arm()  # resending ARM is safe: an armed vehicle accepts it again
         self._armed_at = time.monotonic()
         try:
@@ -607,7 +626,7 @@ class Executor:
     async def _fly_legs(self) -> None:
         t = self.telemetry
         period_ms = self.contract.action_period_s * 1000.0
-        self._commanding = True
+        self._commanding = self._commanded = True
         for leg in self.legs:
             self.leg_index = leg.index
             self._event("leg", leg=leg.index, target_ned_m=leg.target_ned_m)
@@ -801,6 +820,7 @@ class Executor:
         except CommandError as exc:
             self._report(f"{why}: asking for {mode} failed: {exc}", logging.ERROR)
             return str(exc)
+        self._mode_set_at_end = True
         self._report(f"{why}: asked for {mode} (accepted)", logging.INFO)
         return ""
 

@@ -250,6 +250,11 @@ class Vehicle:
             mavlink2.MAV_TYPE_ONBOARD_CONTROLLER, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0,
             mavlink2.MAV_STATE_ACTIVE, 3))
 
+    def send_statustext(self, severity: int, text: str) -> None:
+        """STATUSTEXT to whoever listens (a broadcast: ArduPilot's routing and mavlink-router pass it on to the
+        ground station). ``text`` is cut to the field's 50 characters."""
+        self.link.send(mavlink2.MAVLink_statustext_message(severity, text.encode("ascii", "replace")[:50]))
+
     def send_position_target(self, position_ned_m: np.ndarray, yaw_rad: float | None, boot_ms: int) -> None:
         """SET_POSITION_TARGET_LOCAL_NED, frame LOCAL_NED, position only (with yaw held when given)."""
         mask = TYPE_MASK_POSITION if yaw_rad is None else TYPE_MASK_POSITION_YAW

@@ -132,3 +132,22 @@ def test_fly_right_after_an_abort_asks_for_guided_though_the_last_heartbeat_said
             wait_for(lambda: len(peer.heartbeats_sent) >= beats + 2, 8, "two more HEARTBEATs")
             st = d.status()  # HEARTBEATs showing what the vehicle does now: still flying, no override
             assert st["state"] == "flying" and st["mode"] == "GUIDED" and not st["last_error"], st
+
+
+def test_a_flight_that_stops_and_leaves_guided_holding_tells_the_ground_station(tmp_path):
+    """A leg that times out leaves the vehicle armed in GUIDED on its last target: the ground station hears
+    it from the companion (STATUSTEXT). An operator's abort, which asks for BRAKE itself, is not announced."""
+    with AutopilotPeer(mission_items=square_mission_items(side_m=30.0), speed_mps=2.0) as peer:
+        with DaemonProc(_config(peer, leg_timeout_s=1.0), args=["--no-policy"], workdir=tmp_path) as d:
+            d.wait_status(lambda s: s["position_age_s"] is not None, 10, "telemetry")
+            assert d.control("fly")["ok"]
+            st = d.wait_status(lambda s: s["state"] == "idle" and s["flights"] == 1, 10, "the leg timeout")
+            assert "not reached within 1 s" in st["last_error"], st
+            told = wait_for(lambda: peer.of_type("STATUSTEXT"), 3, "a STATUSTEXT from the daemon")
+            assert [r.msg.text for r in told] == ["RL supervisor off (FlightStop): GUIDED holds"]
+            assert told[0].msg.get_srcComponent() == 191 and told[0].msg.severity == 4
+            assert d.control("fly")["ok"]
+            d.wait_status(lambda s: s["state"] == "flying" and s["flights"] == 2, 10, "flying again")
+            assert d.control("abort")["ok"]
+            st = d.wait_status(lambda s: s["state"] == "idle", 5, "idle")
+        assert len(peer.of_type("STATUSTEXT")) == 1

@@ -165,6 +165,10 @@ def test_sigterm_mid_flight(tmp_path):
             assert code == 0, d.log_tail()
             time.sleep(0.5)
             assert relay.sent_to_sim("SET_POSITION_TARGET_LOCAL_NED", after=stopped) == []
+            # the vehicle is left holding in GUIDED (no mode asked for), and the ground station is told so
+            told = [m.text for _, m in relay.sent_to_sim("STATUSTEXT") if m.get_srcComponent() == 191]
+            assert told == ["RL supervisor off (shutdown): GUIDED holds"], told
+            assert [m.param2 for _, m in relay.sent_to_sim("COMMAND_LONG") if m.command == 176] == [GUIDED]
     assert d.has_line("SIGTERM: stopping")
     assert read_log(d.flight_logs()[-1])[-1]["outcome"] == "shutdown"
 
