@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from supervisor.config import Config
-from supervisor.control import ControlServer
+from supervisor.control import ControlError, ControlServer
 from supervisor.executor import Executor, load_policy
 from supervisor.link import LinkError, MavLink, load_signing_key
 from supervisor.notify import Notifier
@@ -113,6 +113,8 @@ class Daemon:
         self.control = ControlServer(self.config.control["socket"], self.handle_request)
         try:
             await self.control.start()
+        except ControlError as exc:  # names the socket itself
+            raise StartupError(f"control socket {exc}") from None
         except (OSError, RuntimeError) as exc:
             raise StartupError(f"control socket {self.config.control['socket']}: {exc}") from None
         for sig in (signal.SIGTERM, signal.SIGINT):

@@ -151,3 +151,23 @@ def test_a_flight_that_stops_and_leaves_guided_holding_tells_the_ground_station(
             assert d.control("abort")["ok"]
             st = d.wait_status(lambda s: s["state"] == "idle", 5, "idle")
         assert len(peer.of_type("STATUSTEXT")) == 1
+
+
+def test_a_second_daemon_on_the_same_control_socket_is_refused_and_the_first_keeps_flying(tmp_path):
+    for sub in ("one", "two"):
+        (tmp_path / sub).mkdir()
+    with AutopilotPeer(mission_items=square_mission_items(side_m=30.0)) as peer:
+        with DaemonProc(_config(peer), args=["--no-policy"], workdir=tmp_path / "one") as d:
+            d.wait_status(lambda s: s["position_age_s"] is not None, 10, "telemetry")
+            assert d.control("fly")["ok"]
+            d.wait_status(lambda s: s["state"] == "flying", 10, "flying")
+            second = DaemonProc({"link": {"url": peer.url_for_daemon}, "control": {"socket": d.socket}},
+                                args=["--no-policy"], workdir=tmp_path / "two")
+            second.start()  # returns when its output ends (it never gets ready)
+            assert second.proc is not None and second.proc.wait(10) == 2
+            refusal = [line for line in second.lines if line.startswith("supervisor: ")]
+            assert refusal == [f"supervisor: control socket {d.socket}: another supervisor is already listening "
+                               "there"], second.lines
+            assert not second.has_line("supervisor ready")
+            st = d.status()  # the first still owns the socket, and flies
+            assert st["state"] == "flying" and st["flights"] == 1, st
