@@ -451,6 +451,7 @@ class Executor:
         # the policy's contract and gains
         if self.use_policy:
             assert self.policy is not None
+            self._check_policy_file()
             mismatch = contract_mismatch(self.policy.contract, self.config)
             if mismatch:
                 raise PreflightError(f"preflight: policy contract does not match the configuration: {mismatch}")
@@ -470,6 +471,22 @@ class Executor:
         except (CommandError, TimeoutError) as exc:
             self._report(f"HOME_POSITION not heard since arming ({exc or 'no answer'}): legs planned from the "
                          "home reported before arming")
+
+    def _check_policy_file(self) -> None:
+        """The policy flown is the one loaded at start: say so when its file has changed on disk since."""
+        import hashlib
+
+        assert self.policy is not None
+        path = self.policy.source
+        try:
+            digest = hashlib.sha256(Path(path).read_bytes()).hexdigest()
+            now = f"SHA-256 now {digest[:12]}"
+        except OSError as exc:
+            digest, now = "", f"now unreadable ({exc.strerror or exc})"
+        if digest != self.policy.sha256:
+            self._report(f"preflight warning: policy file {path} changed on disk since the daemon started "
+                         f"({now}, loaded {self.policy.sha256[:12]}): flying the policy loaded at start; "
+                         "restart the service on the ground to load the new file")
 
     def _take_home(self) -> None:
         """The frame the mission is planned in: home as the autopilot last reported it."""

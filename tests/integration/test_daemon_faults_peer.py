@@ -171,3 +171,26 @@ def test_a_second_daemon_on_the_same_control_socket_is_refused_and_the_first_kee
             assert not second.has_line("supervisor ready")
             st = d.status()  # the first still owns the socket, and flies
             assert st["state"] == "flying" and st["flights"] == 1, st
+
+
+def test_a_policy_file_replaced_on_disk_is_reported_and_the_loaded_one_flown(tmp_path):
+    from tests.integration.test_daemon_peer import make_policy
+
+    path = make_policy(tmp_path / "p.npz", seed=1)
+    with AutopilotPeer(mission_items=square_mission_items(side_m=4.0), speed_mps=6.0) as peer:
+        with DaemonProc({**_config(peer), "policy": {"path": str(path)}}, workdir=tmp_path) as d:
+            d.wait_status(lambda s: s["position_age_s"] is not None, 10, "telemetry")
+            loaded = __import__("hashlib").sha256(path.read_bytes()).hexdigest()
+            make_policy(path, seed=2)  # replaced (atomically, by rename) while the daemon runs
+            assert d.control("fly")["ok"]
+            st = d.wait_status(lambda s: s["state"] == "idle" and s["flights"] == 1, 30, "flight end")
+            assert st["last_outcome"] == "completed", st
+            assert d.has_line(f"policy file {path} changed on disk since the daemon started")
+            path.unlink()  # and gone: still flown from memory, still said
+            assert d.control("fly")["ok"]
+            st = d.wait_status(lambda s: s["state"] == "idle" and s["flights"] == 2, 30, "flight end")
+            assert st["last_outcome"] == "completed", st
+            assert d.has_line("(now unreadable (No such file or directory), loaded"), d.log_tail(8)
+            records = read_log(d.flight_logs()[0])
+    start = next(r for r in records if r["kind"] == "start")
+    assert start["policy"]["sha256"] == loaded  # the log names what flew, not what is on disk
