@@ -733,6 +733,18 @@ class Server:
             self._after_ack = lambda: ls.channel.send(built)
         return ACCEPTED
 
+    def _cmd_get_home_position(self, ls: LinkState, msg: Any, cmd: Command) -> int:
+        """MAV_CMD_GET_HOME_POSITION (410, deprecated but still sent by MAVProxy every few seconds while it has
+        no home): GCS_MAVLINK::handle_command_get_home_position sends HOME_POSITION and GPS_GLOBAL_ORIGIN,
+        then the ACK says ACCEPTED; FAILED while home is not set."""
+        home, origin = telemetry.home_position(self.vehicle), telemetry.gps_global_origin(self.vehicle)
+        if home is None:
+            return FAILED
+        ls.channel.send(home)
+        if origin is not None:
+            ls.channel.send(origin)
+        return ACCEPTED
+
     def _cmd_autopilot_capabilities(self, ls: LinkState, msg: Any, cmd: Command) -> int:
         built = telemetry.autopilot_version(self.vehicle)
         self._after_ack = lambda: ls.channel.send(built)
@@ -878,6 +890,7 @@ _COMMANDS = {
     mavlink.MAV_CMD_SET_MESSAGE_INTERVAL: Server._cmd_set_message_interval,
     mavlink.MAV_CMD_GET_MESSAGE_INTERVAL: Server._cmd_get_message_interval,
     mavlink.MAV_CMD_REQUEST_MESSAGE: Server._cmd_request_message,
+    mavlink.MAV_CMD_GET_HOME_POSITION: Server._cmd_get_home_position,
     mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: Server._cmd_autopilot_capabilities,
     MAV_CMD_USER_1: Server._cmd_lockstep,
 }

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.simproc import SimBridge, recv_match_deadline
+from tests.simproc import SimBridge, command_long, recv_match_deadline, wait_for
 
 pytestmark = pytest.mark.slow  # ~15 s: MAVProxy tries MAVFTP for the parameters before it falls back
 
@@ -134,6 +134,9 @@ def setup():
     with SimBridge(listen=["tcp", "udpin"], speedup=2, seed=21) as sim, \
             tempfile.TemporaryDirectory(prefix="mavproxy-") as workdir:
         probe = sim.connect(1, source_system=254)
+        # MAVProxy starts once home exists, so it cannot have heard the HOME_POSITION sent when home was set
+        wait_for(lambda: command_long(probe, 512, [242]).result == 0 and probe.recv_match(
+            type="HOME_POSITION", blocking=True, timeout=0.5) is not None, 20.0, "home to exist")
         mp = MAVProxy(sim.client_url(0), workdir)
         try:
             yield sim, probe, mp
@@ -201,6 +204,25 @@ def test_mavproxy_mission_load_and_save(setup):
         assert float(got[8]) == pytest.approx(lat, abs=1e-6) and float(got[9]) == pytest.approx(lon, abs=1e-6)
         assert float(got[10]) == pytest.approx(alt, abs=0.01)
     assert int(back[0][2]) == 0 and float(back[0][10]) == pytest.approx(alt0, abs=0.5), "home must be AMSL"
+
+
+def test_mavproxy_learns_home_with_get_home_position(setup):
+    """MAVProxy's wp module asks MAV_CMD_GET_HOME_POSITION every 2 s until a HOME_POSITION arrives (HOME_POSITION
+    is in no stream group); ArduPilot answers it with HOME_POSITION. Commands relative to home need it."""
+    sim, _, mp = setup
+    deadline = time.monotonic() + 15.0
+    while True:  # "status HOME_POSITION" prints the last one MAVProxy received, if any
+        pos = mp.send("status HOME_POSITION")
+        try:
+            mp.expect(r"HOME_POSITION \{latitude", 1.0, since=pos)
+            break
+        except AssertionError:
+            if time.monotonic() > deadline:
+                raise AssertionError(f"MAVProxy has no HOME_POSITION after 15 s\n{sim.log_tail()}") from None
+    pos = mp.send("wp moverelhome 1 5 90")  # waypoint 1 of the mission loaded above: 5 m east of home
+    found = mp.expect(r"Moved WP 1 5.0m bearing 90.0 from home|Need home", 30.0, since=pos)
+    assert found.group(0) != "Need home", f"MAVProxy has no home position\n{mp.output[pos:][-1500:]}"
+    assert "command 410" not in sim.log_text(), "MAV_CMD_GET_HOME_POSITION was not served"
 
 
 def test_mavproxy_mode_change(setup):
