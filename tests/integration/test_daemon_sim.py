@@ -123,7 +123,9 @@ def test_link_blackout_stops_and_brakes_on_return(tmp_path):
             time.sleep(1.0)
             assert relay.sent_to_sim("SET_POSITION_TARGET_LOCAL_NED", after=ends) == []
             brakes = [t for t, m in relay.sent_to_sim("COMMAND_LONG") if m.command == 176 and m.param2 == BRAKE]
-            assert brakes and brakes[0] >= ends
+            assert len(brakes) == 1 and brakes[0] >= ends, brakes  # once, after the link is back, acknowledged:
+            assert relay.first_to_daemon(lambda m: m.get_type() == "COMMAND_ACK" and m.command == 176
+                                         and m.result == 0, after=brakes[0]) is not None
             assert d.status()["mode"] == "BRAKE"
             records = read_log(d.flight_logs()[-1])
     t0 = next(r for r in records if r["kind"] == "start")["monotonic_t0"]
