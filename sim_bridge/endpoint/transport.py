@@ -91,7 +91,8 @@ class Peer:
         self.name = name
         self.closed = False
         self.dropped_messages = 0
-        self._drop_logged = False
+        self._drops_reported = 0
+        self._drop_why = ""
 
     def send(self, data: bytes) -> None:
         """Queue one encoded message (never blocks); :meth:`flush` writes the queue."""
@@ -108,9 +109,18 @@ class Peer:
 
     def _note_drop(self, why: str) -> None:
         self.dropped_messages += 1
-        if not self._drop_logged:
-            log.warning("%s: dropping outgoing messages (%s); counting further drops silently", self.name, why)
-            self._drop_logged = True
+        self._drop_why = why
+        if self.dropped_messages == 1:
+            log.warning("%s: dropping outgoing messages (%s); the count follows", self.name, why)
+            self._drops_reported = 1
+
+    def report_drops(self) -> None:
+        """Log how many outgoing messages were dropped, if more than last told (housekeeping and close call
+        it, so the count is never lost)."""
+        if self.dropped_messages > self._drops_reported:
+            log.warning("%s: %d outgoing messages dropped so far (last: %s)", self.name, self.dropped_messages,
+                        self._drop_why)
+            self._drops_reported = self.dropped_messages
 
 
 class TcpPeer(Peer):
@@ -163,6 +173,7 @@ class TcpPeer(Peer):
         self.closed = True
         self._out.clear()
         self._on_close(self)
+        self.report_drops()
         log.info("client disconnected: %s (%s)", self.name, why)
         try:
             self.sock.close()
@@ -289,7 +300,9 @@ class Endpoint:
         raise NotImplementedError
 
     def housekeeping(self) -> None:
-        """Periodic duties (forgetting idle UDP peers)."""
+        """Periodic duties (forgetting idle UDP peers, reporting dropped messages)."""
+        for peer in self.all_peers():
+            peer.report_drops()
 
     def all_peers(self) -> list[Peer]:
         """Every peer currently reachable through this endpoint."""
@@ -437,10 +450,12 @@ class UdpInEndpoint(Endpoint):
     def _forget(self, peer: UdpPeer, why: str) -> None:
         self.peers.pop(peer.addr, None)
         peer.closed = True
+        peer.report_drops()
         log.info("client disconnected: %s (%s)", peer.name, why)
         self.on_disconnect(peer)
 
     def housekeeping(self) -> None:
+        super().housekeeping()
         now = time.monotonic()
         for peer in list(self.peers.values()):
             if now - peer.last_heard_wall_s > UDPIN_PEER_IDLE_S:
@@ -448,6 +463,8 @@ class UdpInEndpoint(Endpoint):
         self.receiver.report()
 
     def close(self) -> None:
+        for peer in self.peers.values():
+            peer.report_drops()
         self.receiver.report()
         try:
             self.selector.unregister(self.sock)
@@ -495,9 +512,11 @@ class UdpOutEndpoint(Endpoint):
             self.on_data(self.peer, data)
 
     def housekeeping(self) -> None:
+        super().housekeeping()
         self.receiver.report()
 
     def close(self) -> None:
+        self.peer.report_drops()
         self.receiver.report()
         try:
             self.selector.unregister(self.sock)

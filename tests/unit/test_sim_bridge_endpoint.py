@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import logging
 import math
+import socket
 
 import numpy as np
 import pytest
@@ -16,7 +17,7 @@ from sim_bridge.endpoint.codec import Channel
 from sim_bridge.endpoint.geo import LATLON_TO_M, GeoOrigin, check_latlng
 from sim_bridge.endpoint.lograte import RepeatLimiter
 from sim_bridge.endpoint.params import MAV_PARAM_TYPE_INT8, MAV_PARAM_TYPE_REAL32, ParamError, ParamTable
-from sim_bridge.endpoint.transport import Peer, parse_url
+from sim_bridge.endpoint.transport import MAX_TCP_BACKLOG_BYTES, Peer, TcpPeer, parse_url
 from sim_bridge.endpoint.vehicle import (
     ACCEPTED,
     FAILED,
@@ -307,3 +308,29 @@ def test_log_limiter_flushes_everything_on_request_and_checks_its_settings(caplo
         RepeatLimiter(logger, burst=0)
     with pytest.raises(ValueError, match="window_s > 0"):
         RepeatLimiter(logger, window_s=float("nan"))
+
+
+def test_a_client_that_does_not_read_has_its_dropped_messages_counted_in_the_log(
+        caplog: pytest.LogCaptureFixture) -> None:
+    ours, theirs = socket.socketpair()
+    try:
+        ours.setblocking(False)
+        peer = TcpPeer("tcp test client", ours, on_writable_change=lambda p: None, on_close=lambda p: None)
+        message = bytes(4096)
+        fits = MAX_TCP_BACKLOG_BYTES // len(message)
+        with caplog.at_level(logging.INFO, logger="sim_bridge.endpoint"):
+            for _ in range(fits + 44):  # never flushed: the backlog fills, then whole messages are dropped
+                peer.send(message)
+            assert peer.pending_bytes == fits * len(message) and peer.dropped_messages == 44
+            peer.report_drops()
+            peer.report_drops()  # nothing new: nothing said
+            peer.send(message)  # one more, told when the client goes
+            peer.close("test over")
+    finally:
+        theirs.close()
+    lines = [r.getMessage() for r in caplog.records]
+    assert lines[0].startswith("tcp test client: dropping outgoing messages (client not reading")
+    assert [ln for ln in lines if "outgoing messages dropped so far" in ln] == [
+        f"tcp test client: {n} outgoing messages dropped so far (last: client not reading, 1048576 bytes backlog)"
+        for n in (44, 45)]
+    assert lines[-1] == "client disconnected: tcp test client (test over)"
