@@ -11,7 +11,7 @@ import pytest
 from supervisor.flightlog import read_log
 from supervisor.plot import summarize
 from tests.daemonproc import DaemonProc, UdpRelay, mission_upload, run_cli
-from tests.simproc import SimBridge
+from tests.simproc import SimBridge, command_long, wait_for
 
 REPO = Path(__file__).resolve().parents[2]
 SQUARE = REPO / "mission" / "examples" / "square.yaml"
@@ -105,6 +105,16 @@ def test_pilot_override_from_a_second_client(tmp_path):
             modes = [int(m.param2) for _, m in relay.sent_to_sim("COMMAND_LONG") if m.command == 176]
             assert modes[-1] == GUIDED and BRAKE not in modes  # only the initial GUIDED: never fights back
             assert d.status()["mode"] == "LOITER"
+            # the GCS hands GUIDED back: the daemon stays off (ArduCopter's GUIDED starts by stopping) until
+            # the operator says `fly` again
+            back = time.monotonic()
+            assert command_long(gcs, 176, [1, GUIDED]).result == 0
+            st = d.wait_status(lambda s: s["mode"] == "GUIDED", 5, "GUIDED at the daemon")
+            wait_for(lambda: relay.first_to_daemon(lambda m: m.get_type() == "HEARTBEAT" and m.custom_mode == GUIDED,
+                                                   after=back + 1.0), 5, "a HEARTBEAT a second into GUIDED")
+            assert st["state"] == "idle" and st["flights"] == 1, st
+            assert relay.sent_to_sim("SET_POSITION_TARGET_LOCAL_NED", after=seen + 0.02) == []
+            assert [m for _, m in relay.sent_to_sim("COMMAND_LONG", after=seen + 0.02) if m.command != 511] == []
 
 
 def test_link_blackout_stops_and_brakes_on_return(tmp_path):
