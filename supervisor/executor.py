@@ -407,7 +407,7 @@ class Executor:
             await asyncio.sleep(0.02)
 
     async def _preflight(self) -> None:
-        from mission.mavlink_items import mavlink_seqs
+        from mission.mavlink_items import mavlink_seqs, unexecuted_report
 
         cfg = self.flight_cfg
         deadline = time.monotonic() + cfg["preflight_timeout_s"]
@@ -448,6 +448,9 @@ class Executor:
             self._report(f"preflight: the mission's speed changes (before {where}) are "
                          "not flown: the legs fly at the autopilot's WPNAV_SPEED, the speed a policy is trained "
                          "and checked at")
+        unexecuted = unexecuted_report(mission)  # camera, servo, ROI ... items: AUTO would run them, GUIDED won't
+        if unexecuted:
+            self._report(f"preflight: {unexecuted}")
         # the policy's contract and gains
         if self.use_policy:
             assert self.policy is not None
@@ -738,12 +741,15 @@ class Executor:
     async def _end_action(self) -> None:
         from mission.model import ItemKind
 
-        end = self._mission.path_end() if getattr(self, "_mission", None) is not None else None
+        mission = getattr(self, "_mission", None)
+        end = mission.path_end() if mission is not None else None
         last = end.kind if end is not None else None  # the item that ended the path, not the list's last
         if last is ItemKind.LAND:
             mode = "LAND"
         elif last is ItemKind.RTL:
             mode = "RTL"
+        elif mission is not None and any(item.kind is ItemKind.LOITER_UNLIM for item in mission.items):
+            mode = "LOITER"  # NAV_LOITER_UNLIM (the last navigation item: mission.legs.flight_refusal) loiters for ever
         else:
             mode = {"loiter": "LOITER", "land": "LAND", "rtl": "RTL"}[self.flight_cfg["end_action"]]
         if self.telemetry.mode != GUIDED:  # the pilot took over as the last leg ended: never fight the pilot

@@ -427,6 +427,27 @@ def test_mission_speed_changes_are_reported_as_not_flown(tmp_path):
             assert d.has_line("the mission's speed changes (before item 3) are not flown")
 
 
+def test_unexecuted_items_are_reported_and_a_final_loiter_unlim_ends_in_loiter(tmp_path):
+    """A camera item is named at preflight (AUTO would run it; the supervisor flies GUIDED and does not), and a
+    mission ending in NAV_LOITER_UNLIM loiters there as ArduCopter would, whatever flight.end_action says."""
+    from mission.mavlink_items import mission_to_mavlink
+    from mission.model import ItemKind, Mission, MissionItem, Origin
+
+    home = Origin(47.397742, 8.545594, 488.0)
+    items = [MissionItem(ItemKind.WAYPOINT, ned_m=(4.0, 0.0, -10.0)),
+             MissionItem(ItemKind.COMMAND, command=203, params=(0, 0, 0, 0, 1, 0, 0)),
+             MissionItem(ItemKind.LOITER_UNLIM, ned_m=(4.0, 4.0, -10.0))]
+    wire = mission_to_mavlink(Mission(items=items, origin=home), home=home)
+    with AutopilotPeer(mission_items=wire, speed_mps=6.0) as peer:
+        with DaemonProc(config(peer, flight={"end_action": "land"}), args=["--no-policy"], workdir=tmp_path) as d:
+            fly(d)
+            st = d.wait_status(lambda s: s["state"] == "idle" and s["flights"] == 1, 20, "flight end")
+            assert st["last_outcome"] == "completed" and st["legs"] == 2, st
+            assert d.has_line("preflight: 1 mission item is not executed by the supervisor")
+            assert d.has_line("seq 2 MAV_CMD_DO_DIGICAM_CONTROL (203): camera")
+        assert mode_requests(peer)[-1] == 5  # LOITER, not the configured LAND
+
+
 def test_a_mission_download_that_goes_unanswered_ends_with_preflight(tmp_path):
     """The transfer runs in a worker thread, which the event loop cannot cancel: it must give up by the
     preflight deadline itself, not keep asking the autopilot after the flight was refused."""
