@@ -107,12 +107,13 @@ class Peer:
         """Bytes queued and not yet written."""
         raise NotImplementedError
 
-    def _note_drop(self, why: str) -> None:
-        self.dropped_messages += 1
+    def _note_drop(self, why: str, messages: int = 1) -> None:
+        first = self.dropped_messages == 0
+        self.dropped_messages += messages
         self._drop_why = why
-        if self.dropped_messages == 1:
+        if first:
             log.warning("%s: dropping outgoing messages (%s); the count follows", self.name, why)
-            self._drops_reported = 1
+            self._drops_reported = messages
 
     def report_drops(self) -> None:
         """Log how many outgoing messages were dropped, if more than last told (housekeeping and close call
@@ -208,23 +209,26 @@ class UdpPeer(Peer):
         queue, self._queue = self._queue, []
         self._queued_bytes = 0
         datagram = bytearray()
+        messages = 0
         for data in queue:
             if datagram and len(datagram) + len(data) > UDP_DATAGRAM_BYTES:
-                self._sendto(bytes(datagram))
+                self._sendto(bytes(datagram), messages)
                 datagram.clear()
+                messages = 0
             datagram += data
+            messages += 1
         if datagram:
-            self._sendto(bytes(datagram))
+            self._sendto(bytes(datagram), messages)
 
-    def _sendto(self, datagram: bytes) -> None:
+    def _sendto(self, datagram: bytes, messages: int) -> None:
         try:
             self.sock.sendto(datagram, self.addr)
         except (BlockingIOError, InterruptedError):
-            self._note_drop("socket buffer full")
+            self._note_drop("socket buffer full", messages)
         except OSError as exc:
             # ECONNREFUSED after an ICMP port-unreachable: nobody listens there (yet); keep trying quietly
             if exc.errno not in (errno.ECONNREFUSED, errno.EHOSTUNREACH, errno.ENETUNREACH):
-                self._note_drop(f"sendto failed: {exc}")
+                self._note_drop(f"sendto failed: {exc}", messages)
 
 
 class UdpReceiver:

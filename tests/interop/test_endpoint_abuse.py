@@ -40,6 +40,7 @@ class Abuser:
         host, port = sim.endpoints[1].split(":")[1:]
         self.addr = (host, int(port))
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)  # so replies are not lost here
         self.sock.bind(("127.0.0.1", 0))
         self.sock.setblocking(False)
         self.parser = mavlink2.MAVLink(None)
@@ -244,6 +245,7 @@ def test_repeated_log_lines_are_summarised_and_drops_counted():
     malformed = [ln for ln in lines if "ignored malformed MAVLink data" in ln]
     unsupported = [ln for ln in lines if "command 31999 from sysid 250 not supported" in ln]
     kernel = [int(n) for n in re.findall(r"(\d+) datagrams dropped by the kernel so far", "\n".join(lines))]
+    unsent = [int(n) for n in re.findall(r"peer 127.0.0.1:\d+: (\d+) outgoing messages dropped", "\n".join(lines))]
     assert len(malformed) <= 6, f"{len(malformed)} malformed-data lines:\n" + "\n".join(malformed[:12])
     assert [ln for ln in malformed if "more like this" in ln], "no summary of the malformed data left out"
     dropped = max(int(n) for n in re.findall(r"(\d+) so far", "\n".join(malformed)))
@@ -251,6 +253,7 @@ def test_repeated_log_lines_are_summarised_and_drops_counted():
     assert len(unsupported) <= 6, f"{len(unsupported)} lines for the same unsupported command"
     assert [ln for ln in unsupported if re.search(r"\d+ more like this", ln)], "\n".join(unsupported)
     assert acks < sent, f"all {sent} datagrams were read: the test did not overflow the socket buffer"
-    assert kernel and acks + max(kernel) == sent, (
-        f"{sent} sent, {acks} answered, the log reports {max(kernel, default=0)} dropped by the kernel")
+    assert kernel and acks + max(kernel) + max(unsent, default=0) == sent, (
+        f"{sent} sent, {acks} answered, the log reports {max(kernel, default=0)} dropped by the kernel and "
+        f"{max(unsent, default=0)} answers not sent")
     assert len(lines) < 60, f"{len(lines)} log lines:\n" + "\n".join(lines[:80])
