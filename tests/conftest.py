@@ -9,6 +9,13 @@ from __future__ import annotations
 
 import time
 
+from hypothesis import settings
+
+# property tests draw the same examples on every run and machine (the suite is seeded throughout): a failure
+# found once is found again, and a pass is not luck of the draw
+settings.register_profile("deterministic", derandomize=True, database=None)
+settings.load_profile("deterministic")
+
 
 def pytest_sessionstart(session) -> None:  # noqa: ARG001 - pytest hook signature
     started = time.monotonic()

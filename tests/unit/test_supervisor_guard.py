@@ -52,10 +52,41 @@ def test_offset_rate_limited_against_previous():
     assert any("rate-limited" in e for e in v.events)
 
 
+def test_rate_limit_keeps_the_direction_and_lets_small_steps_through():
+    prev = np.array([0.5, 0.0, 0.0])
+    # 0.2 s at 10 m/s allows 2 m; asked for 2.55 m (between the limit and twice it): exactly 2 m, same direction
+    v = guard_setpoint(TARGET + prev + [1.8, 1.8, 0.0], START, TARGET, np.array([5.0, 0, -10.0]), prev, 0.2, LIMITS)
+    np.testing.assert_allclose(v.offset_ned_m, prev + [math.sqrt(2), math.sqrt(2), 0.0], atol=1e-12)
+    assert any("offset change 2.55 m rate-limited to 2.00 m" in e for e in v.events), v.events
+    # within the limit: sent as asked, nothing reported
+    v = guard_setpoint(TARGET + prev + [1.0, 1.0, 0.0], START, TARGET, np.array([5.0, 0, -10.0]), prev, 0.2, LIMITS)
+    np.testing.assert_allclose(v.offset_ned_m, prev + [1.0, 1.0, 0.0], atol=1e-12)
+    assert not v.events
+
+
+def test_the_corridor_ends_at_the_legs_ends():
+    """On the leg's line but beyond its start or its target is outside the corridor (the segment, not the line)."""
+    for beyond in (TARGET + [10.5, 0.0, 0.0], START - [10.5, 0.0, 0.0], TARGET + [7.5, 7.5, 0.0]):
+        v = guard_setpoint(TARGET, START, TARGET, beyond, None, 0.0, LIMITS)
+        assert v.brake and v.setpoint_ned_m is None, beyond
+    for inside in (TARGET + [9.5, 0.0, 0.0], START - [6.0, 6.0, 0.0], np.array([10.0, 0.0, -0.5])):
+        v = guard_setpoint(TARGET, START, TARGET, inside, None, 0.0, LIMITS)
+        assert not v.brake and v.setpoint_ned_m is not None, inside
+    assert distance_to_segment_m(TARGET + [3.0, 4.0, 0.0], START, TARGET) == 5.0
+    assert distance_to_segment_m(np.array([-6.0, 8.0, -10.0]), START, TARGET) == 10.0
+    assert distance_to_segment_m(np.array([7.0, -2.0, -10.0]), START, TARGET) == 2.0
+
+
 def test_setpoint_pulled_into_a_narrow_corridor():
     narrow = GuardLimits(max_offset_m=2.4, max_offset_rate_mps=10.0, corridor_half_width_m=1.0)
     v = guard_setpoint(TARGET + [0.0, 2.0, 0.0], START, TARGET, np.array([5.0, 0, -10.0]), None, 0.0, narrow)
     assert distance_to_segment_m(v.setpoint_ned_m, START, TARGET) <= 1.0 + 1e-9
+
+
+def _segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
+    """The property test's own oracle: it must not share the guard's geometry, or a bug there passes both."""
+    t = np.clip(np.dot(p - a, b - a) / np.dot(b - a, b - a), 0.0, 1.0)
+    return float(np.linalg.norm(p - (a + t * (b - a))))
 
 
 finite = st.floats(-1e6, 1e6, allow_nan=False)
@@ -68,12 +99,14 @@ anything = st.one_of(finite, st.just(math.nan), st.just(math.inf), st.just(-math
 def test_whatever_comes_in_what_goes_out_is_safe(cand, veh, prev, dt):
     vehicle = np.array(veh)
     v = guard_setpoint(np.array(cand), START, TARGET, vehicle, None if prev is None else np.array(prev), dt, LIMITS)
-    if distance_to_segment_m(vehicle, START, TARGET) > LIMITS.corridor_half_width_m:
+    if _segment_distance(vehicle, START, TARGET) > LIMITS.corridor_half_width_m:
         assert v.brake and v.setpoint_ned_m is None
         return
+    assert not v.brake
     sp = v.setpoint_ned_m
     assert sp is not None and np.all(np.isfinite(sp))
+    np.testing.assert_allclose(v.offset_ned_m, sp - TARGET, atol=1e-9)
     assert np.all(np.abs(sp - TARGET) <= LIMITS.max_offset_m + 1e-9)
-    assert distance_to_segment_m(sp, START, TARGET) <= LIMITS.corridor_half_width_m + 1e-9
+    assert _segment_distance(sp, START, TARGET) <= LIMITS.corridor_half_width_m + 1e-9
     if prev is not None:
         assert np.linalg.norm(v.offset_ned_m - np.array(prev)) <= LIMITS.max_offset_rate_mps * dt + 1e-9

@@ -1,0 +1,179 @@
+"""The policy contract on the daemon's side (supervisor/policy.py): observation scaling and clipping, action
+scaling, numpy inference, and the checks a policy file passes on load. Against numbers worked out by hand:
+the other contract tests compare two calls of the same functions, which cannot catch a wrong formula."""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from supervisor.config import validate
+from supervisor.executor import contract_mismatch, load_policy
+from supervisor.policy import (
+    Contract,
+    ContractError,
+    NumpyPolicy,
+    PolicyMetadata,
+    build_observation,
+    scale_observation,
+    setpoint_from_action,
+    unscale_observation,
+    velocity_ned_to_body,
+)
+
+CONTRACT = Contract()  # box 20 m, scaling 0.12: reach 2.4 m; bounds +-20 m, +-3 m/s, +-pi/12, +-pi, +-pi/2
+
+
+def _raw(**values: float) -> np.ndarray:
+    names = ["x", "y", "z", "u", "v", "w", "roll", "pitch", "yaw", "p", "q", "r"]
+    raw = np.zeros(12)
+    for k, v in values.items():
+        raw[names.index(k)] = v
+    return raw
+
+
+def test_observation_is_min_max_scaled_to_the_contract_bounds():
+    obs = scale_observation(_raw(x=5.0, y=-20.0, z=20.0, u=1.5, v=-3.0, roll=math.pi / 24, pitch=-math.pi / 12,
+                                 yaw=math.pi / 2, p=math.pi / 4, r=-math.pi / 2), CONTRACT)
+    assert obs.dtype == np.float32 and obs.shape == (12,)
+    np.testing.assert_allclose(obs, [0.25, -1.0, 1.0, 0.5, -1.0, 0.0, 0.5, -1.0, 0.5, 0.5, 0.0, -1.0], atol=1e-6)
+    # asymmetric bounds: low -> -1, high -> +1, mid -> 0 (a formula that only works for symmetric bounds fails)
+    lo, hi = np.arange(12.0), np.arange(12.0) + 4.0
+    c = dataclasses.replace(CONTRACT, obs_low=tuple(lo), obs_high=tuple(hi))
+    np.testing.assert_allclose(scale_observation(lo, c), -1.0)
+    np.testing.assert_allclose(scale_observation(hi, c), 1.0)
+    np.testing.assert_allclose(scale_observation(lo + 1.0, c), -0.5)
+    np.testing.assert_allclose(unscale_observation(scale_observation(lo + 1.0, c), c), lo + 1.0, atol=1e-5)
+
+
+def test_observation_beyond_the_bounds_is_clipped_and_nan_stays_nan():
+    obs = scale_observation(_raw(x=45.0, y=-300.0, u=7.0, roll=0.9, p=-12.0), CONTRACT)
+    np.testing.assert_array_equal(obs[[0, 1, 3, 6, 9]], [1.0, -1.0, 1.0, 1.0, -1.0])
+    assert np.all(np.abs(obs) <= 1.0)
+    bad = scale_observation(_raw(x=math.nan), CONTRACT)
+    assert math.isnan(bad[0]) and np.all(np.isfinite(bad[1:]))  # the daemon must see it to fall back
+
+
+def test_built_observation_is_position_error_body_velocity_attitude_and_rates():
+    # heading east (yaw +90 deg), flying north at 1.5 m/s: the body sees the motion to its left (-v)
+    obs = build_observation(np.array([3.0, -2.0, -12.0]), np.array([1.5, 0.0, 0.3]),
+                            np.array([0.0, 0.0, math.pi / 2]), np.array([0.1, -0.2, 0.3]),
+                            np.array([1.0, 2.0, -10.0]), CONTRACT)
+    raw = unscale_observation(obs, CONTRACT)
+    np.testing.assert_allclose(raw, [2.0, -4.0, -2.0, 0.0, -1.5, 0.3, 0.0, 0.0, math.pi / 2, 0.1, -0.2, 0.3],
+                               atol=1e-5)
+    # pitched nose up, flying forward: part of the forward speed shows as body-down velocity
+    v_body = velocity_ned_to_body(np.array([0.0, 0.2, 0.0]), np.array([1.0, 0.0, 0.0]))
+    np.testing.assert_allclose(v_body, [math.cos(0.2), 0.0, math.sin(0.2)], atol=1e-12)
+
+
+def test_action_scales_to_box_times_scaling_factor_and_is_clipped():
+    target = np.array([10.0, -5.0, -20.0])
+    np.testing.assert_allclose(setpoint_from_action(target, np.array([1.0, -0.5, 0.25]), CONTRACT),
+                               [12.4, -6.2, -19.4], atol=1e-12)
+    np.testing.assert_allclose(setpoint_from_action(target, np.array([7.0, -3.0, 0.0]), CONTRACT),
+                               [12.4, -7.4, -20.0], atol=1e-12)  # beyond [-1, 1]: the reach, no further
+    c = Contract.with_box(10.0, scaling_factor=0.015)
+    np.testing.assert_allclose(setpoint_from_action(np.zeros(3), np.ones(3), c), [0.15] * 3, atol=1e-12)
+
+
+def _policy(scale: float = 1.0, seed: int = 0, contract: Contract = CONTRACT) -> NumpyPolicy:
+    rng = np.random.default_rng(seed)
+    weights = [scale * rng.normal(0, 1, (8, 12)), scale * rng.normal(0, 1, (3, 8))]
+    biases = [rng.normal(0, 0.1, 8), rng.normal(0, 0.1, 3)]
+    return NumpyPolicy(weights, biases, "tanh", PolicyMetadata(contract=contract, command="test", seed=seed))
+
+
+def test_numpy_inference_is_the_mlp_with_its_output_clipped():
+    policy = _policy(scale=0.2)
+    rng = np.random.default_rng(1)
+    obs = rng.uniform(-1, 1, (64, 12))
+    w0, w1 = policy.weights
+    b0, b1 = policy.biases
+    expected = np.tanh(obs @ w0.T + b0) @ w1.T + b1  # linear output layer, tanh hidden
+    np.testing.assert_allclose(policy.act(obs), np.clip(expected, -1, 1), atol=1e-12)
+    np.testing.assert_allclose(policy.act(obs[3]), np.clip(expected[3], -1, 1), atol=1e-12)
+    big = _policy(scale=50.0)  # saturating weights: raw outputs far beyond 1
+    out = big.act(obs)
+    assert np.abs(np.tanh(obs @ big.weights[0].T + big.biases[0]) @ big.weights[1].T).max() > 5
+    assert np.all(np.abs(out) <= 1.0) and np.any(np.abs(out) == 1.0)
+
+
+@pytest.mark.parametrize("weights, biases, activation, fragment", [
+    ([np.full((3, 12), np.nan)], [np.zeros(3)], "tanh", "non-finite weights"),
+    ([np.zeros((3, 12))], [np.array([0.0, np.inf, 0.0])], "tanh", "non-finite weights"),
+    ([np.zeros((3, 11))], [np.zeros(3)], "tanh", "do not chain from 12"),
+    ([np.zeros((8, 12)), np.zeros((3, 7))], [np.zeros(8), np.zeros(3)], "tanh", "do not chain from 8"),
+    ([np.zeros((4, 12))], [np.zeros(4)], "tanh", "outputs 4 values"),
+    ([np.zeros((3, 12))], [np.zeros(3)], "sigmoid", "unknown activation"),
+    ([], [], "tanh", "at least one layer"),
+])  # fmt: skip
+def test_unusable_networks_are_refused(weights, biases, activation, fragment):
+    with pytest.raises(ContractError, match=fragment):
+        NumpyPolicy(weights, biases, activation, PolicyMetadata(contract=CONTRACT))
+
+
+def test_save_and_load_round_trip_with_hash(tmp_path: Path):
+    path = tmp_path / "p.npz"
+    policy = _policy(seed=4)
+    policy.save(path)
+    loaded = NumpyPolicy.load(path)
+    assert loaded.sha256 == hashlib.sha256(path.read_bytes()).hexdigest() and loaded.source == str(path)
+    assert loaded.metadata.contract == CONTRACT and loaded.metadata.seed == 4
+    obs = np.random.default_rng(2).uniform(-1, 1, (16, 12))
+    np.testing.assert_array_equal(loaded.act(obs), policy.act(obs))
+
+
+def _rewrite_metadata(path: Path, edit) -> None:
+    with np.load(path) as data:
+        arrays = {k: data[k] for k in data.files}
+    meta = json.loads(str(arrays["metadata"]))
+    edit(meta)
+    arrays["metadata"] = np.array(json.dumps(meta))
+    with open(path, "wb") as fh:
+        np.savez(fh, **arrays)
+
+
+@pytest.mark.parametrize("edit, fragment", [
+    (lambda m: m["contract"].update(version=2), "contract version 2 \\(this build understands 1\\)"),
+    (lambda m: m["contract"].update(rotor_count=8), "unknown contract fields: \\['rotor_count'\\]"),
+    (lambda m: m["contract"].update(scaling_factor=1.5), "scaling_factor=1.5"),
+    (lambda m: m["contract"].update(steps_u=0), "steps_u=0"),
+    (lambda m: m["contract"].update(obs_low=[0.0] * 12, obs_high=[0.0] * 12), "high > low"),
+    (lambda m: m["contract"].update(obs_low=[-1.0] * 11), "shape"),
+    (lambda m: m.pop("contract"), "no 'contract' section"),
+])  # fmt: skip
+def test_a_file_whose_contract_is_not_understood_is_refused(tmp_path: Path, edit, fragment):
+    path = tmp_path / "p.npz"
+    _policy().save(path)
+    _rewrite_metadata(path, edit)
+    with pytest.raises(ContractError, match=fragment) as info:
+        NumpyPolicy.load(path)
+    assert str(info.value).startswith(str(path))
+
+
+@pytest.mark.parametrize("field, value, fragment", [
+    ("bounding_box_m", 10.0, "bounding_box_m 10 (config 20)"),
+    ("scaling_factor", 0.12, "scaling_factor 0.12 (config 0.015)"),
+    ("steps_u", 10, "steps_u 10 (config 31)"),
+])  # fmt: skip
+def test_a_contract_unlike_the_configuration_is_refused_on_load(tmp_path: Path, field, value, fragment):
+    config = validate({})  # box 20 m, scaling 0.015, steps_u 31
+    expected = config.contract()
+    assert contract_mismatch(expected, config) == ""
+    contract = (Contract.with_box(value, scaling_factor=expected.scaling_factor) if field == "bounding_box_m"
+                else dataclasses.replace(expected, **{field: value}))
+    assert contract_mismatch(contract, config) == fragment
+    path = tmp_path / "p.npz"
+    _policy(contract=contract).save(path)
+    with pytest.raises(ContractError, match="does not match the configuration") as info:
+        load_policy(path, config)
+    assert fragment in str(info.value)
+    _policy(contract=expected).save(path)
+    assert load_policy(path, config).contract == expected
