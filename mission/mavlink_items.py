@@ -158,7 +158,7 @@ class MissionItemInt:
         """From a pymavlink MISSION_ITEM_INT (or MISSION_ITEM, whose float lat/lon are scaled) message."""
         x, y = msg.x, msg.y
         if msg.get_type() == "MISSION_ITEM":
-            x, y = _xy_to_int(msg.command, x, y)
+            x, y = xy_to_int(msg.command, x, y)
         return cls(seq=msg.seq, frame=msg.frame, command=msg.command, current=msg.current,
                    autocontinue=msg.autocontinue, param1=msg.param1, param2=msg.param2, param3=msg.param3,
                    param4=msg.param4, x=int(x), y=int(y), z=msg.z,
@@ -294,14 +294,23 @@ def mission_to_mavlink(mission: Mission, home: Origin | None = None) -> list[Mis
     if len(wire) > MAX_ITEMS + 1:
         raise MissionError(f"the mission needs {len(wire)} MAVLink items; at most {MAX_ITEMS + 1} are supported")
     return [MissionItemInt(w.seq, w.frame, w.command, w.current, w.autocontinue, w.param1, w.param2, w.param3,
-                           w.param4, *_xy_to_int(w.command, w.x, w.y), float(w.z)) for w in wire]
+                           w.param4, *xy_to_int(w.command, w.x, w.y), float(w.z)) for w in wire]
 
 
-def _xy_to_int(command: int, x: float, y: float) -> tuple[int, int]:
-    """MISSION_ITEM's float x/y as MISSION_ITEM_INT carries them (degE7, or unscaled for XY_NOT_LAT_LON)."""
+def xy_to_int(command: int, x: float, y: float) -> tuple[int, int]:
+    """MISSION_ITEM's float x/y as MISSION_ITEM_INT carries them (degE7, or unscaled for XY_NOT_LAT_LON), as
+    AP_Mission::convert_MISSION_ITEM_to_MISSION_ITEM_INT decides by the command, not the frame."""
     if int(command) in XY_NOT_LAT_LON:
         return int(round(x)), int(round(y))
     return degrees_to_e7(x), degrees_to_e7(y)
+
+
+def xy_to_float(command: int, x: int, y: int) -> tuple[float, float]:
+    """MISSION_ITEM_INT's x/y as MISSION_ITEM carries them (AP_Mission::convert_MISSION_ITEM_INT_to_MISSION_ITEM):
+    degrees, or the plain numbers for XY_NOT_LAT_LON."""
+    if int(command) in XY_NOT_LAT_LON:
+        return float(x), float(y)
+    return e7_to_degrees(x), e7_to_degrees(y)
 
 
 # --- wire -> model ---------------------------------------------------------------------------------------
@@ -503,7 +512,7 @@ def mavlink_seqs(mission: Mission) -> list[int]:
 
 #: Commands AP_Mission keeps a location for (AP_Mission::stored_in_location); every other command downloads
 #: with frame 0 and x = y = z = 0, whatever frame and position it was uploaded with.
-_STORED_IN_LOCATION = frozenset({16, 17, 18, 19, 21, 22, 30, 31, 82, 92, 179, 188, 189, 191, 195, 201, 84, 85, 94})
+STORED_IN_LOCATION = frozenset({16, 17, 18, 19, 21, 22, 30, 31, 82, 92, 179, 188, 189, 191, 195, 201, 84, 85, 94})
 #: The parameters AP_Mission keeps of a command it has no location for, beyond param1..4 (x, y, z as sent).
 _KEPT_XYZ = {202: "xyz", 203: "xy", 1000: "xz", 42703: "x"}
 #: What an item loses when ArduCopter stores it, by (command, field): said to the operator by copter_losses().
@@ -541,10 +550,11 @@ def copter_stored(item: MissionItemInt) -> MissionItemInt:
     (``mavlink_int_to_mission_cmd``) and back (``mission_cmd_to_mavlink_int``), keeping only what Copter uses:
     a waypoint keeps its hold in whole seconds and nothing else (no acceptance radius, pass radius or yaw); a
     LOITER_TIME keeps only the direction of its radius (param3 = -1 / 1); a LAND answers param4 = 1 (-1 for a
-    negative yaw direction); a command without a location (:data:`_STORED_IN_LOCATION`: RTL, DO_CHANGE_SPEED,
+    negative yaw direction); a command without a location (:data:`STORED_IN_LOCATION`: RTL, DO_CHANGE_SPEED,
     NAV_DELAY, the camera and servo items) comes back in frame 0 with x = y = z = 0 (except the fields the
     camera and gimbal commands keep in x/y/z); altitudes are whole centimetres; the ``*_INT`` frames answer as
-    0 / 3 / 10. Commands whose parameters are all kept as floats are returned with their params unchanged.
+    0 / 3 / 10 (MISSION, 2, as 0). Other commands come back with their params as float32 (the integer fields
+    they are stored in hold what ground stations send).
 
     :param item: an item as uploaded (seq 0, home, is returned as is)
     """
@@ -581,8 +591,8 @@ def copter_stored(item: MissionItemInt) -> MissionItemInt:
         out = [float(min(255, max(0, int(p[0])))) if math.isfinite(p[0]) else 0.0, _f32(p[1]), _f32(p[2]), 0.0]
     else:
         out = [_f32(v) for v in p]  # kept in fields of their own; integer fields hold what GCSs send
-    if command in _STORED_IN_LOCATION:
-        frame = _STORED_FRAME.get(int(item.frame), int(item.frame))
+    if command in STORED_IN_LOCATION:
+        frame = _STORED_FRAME.get(int(item.frame), int(item.frame))  # MISSION (2) is stored as absolute
         # Location::alt is whole cm: ``packet.z * 100.0f`` truncated, served back as ``alt * 0.01f``
         x, y, z = int(item.x), int(item.y), _f32(int(_f32(_f32(float(item.z)) * 100.0)) * 0.01)
     else:
@@ -596,7 +606,7 @@ def copter_stored(item: MissionItemInt) -> MissionItemInt:
 
 
 #: The *_INT frames as ArduPilot answers downloads (AP_Mission stores relative/terrain flags, not the frame).
-_STORED_FRAME = {MAV_FRAME_GLOBAL_INT: MAV_FRAME_GLOBAL,
+_STORED_FRAME = {MAV_FRAME_MISSION: MAV_FRAME_GLOBAL, MAV_FRAME_GLOBAL_INT: MAV_FRAME_GLOBAL,
                  MAV_FRAME_GLOBAL_RELATIVE_ALT_INT: MAV_FRAME_GLOBAL_RELATIVE_ALT,
                  MAV_FRAME_GLOBAL_TERRAIN_ALT_INT: MAV_FRAME_GLOBAL_TERRAIN_ALT}
 

@@ -33,7 +33,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from mission.mavlink_items import MissionItemInt
+from mission.mavlink_items import STORED_IN_LOCATION, MissionItemInt, copter_stored, xy_to_float, xy_to_int
 from sim_bridge.endpoint.geo import check_latlng
 from sim_bridge.endpoint.vehicle import SEV_INFO, SEV_WARNING, Vehicle
 
@@ -43,11 +43,8 @@ REQUEST_RETRY_S = 1.0
 UPLOAD_TIMEOUT_S = 8.0
 MAX_ITEMS = 700  # ArduPilot's default storage on SITL holds ~700 items
 
-_STORED_FRAME = {mavlink.MAV_FRAME_GLOBAL_INT: mavlink.MAV_FRAME_GLOBAL,
-                 mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT: mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT,
-                 mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT: mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT}
-_GLOBAL_FRAMES = frozenset({0, 3, 10})
-_ACCEPTED_FRAMES = frozenset({0, 2, 3, 5, 6, 10, 11})
+_ACCEPTED_FRAMES = frozenset({0, 2, 3, 5, 6, 10, 11})  # for items stored with a location
+LOCATION_ALT_MAX_M = 83000  # AP_Common Location: altitudes are 24-bit cm
 
 Send = Callable[[Any, Any], None]  # (channel, message)
 StatusText = Callable[[int, str], None]
@@ -259,29 +256,30 @@ class MissionServer:
         return mavlink.MAV_MISSION_ACCEPTED
 
     def _convert(self, msg: Any, is_int: bool) -> tuple[MissionItemInt | None, int]:
-        frame = int(msg.frame)
-        if frame not in _ACCEPTED_FRAMES:
-            return None, mavlink.MAV_MISSION_UNSUPPORTED_FRAME
+        """AP_Mission::mavlink_int_to_mission_cmd (after convert_MISSION_ITEM_to_MISSION_ITEM_INT for a
+        MISSION_ITEM), kept as ArduCopter serves it back (mission.mavlink_items.copter_stored): frame, position
+        and altitude are checked only for commands stored with a location, as ArduPilot checks them."""
+        command = int(msg.command)
         if is_int:
             x, y = int(msg.x), int(msg.y)
         else:
             if not (math.isfinite(msg.x) and math.isfinite(msg.y)):
                 return None, mavlink.MAV_MISSION_INVALID_PARAM5_X
-            x, y = int(round(msg.x * 1e7)), int(round(msg.y * 1e7))
-        frame = _STORED_FRAME.get(frame, frame)
-        if frame in _GLOBAL_FRAMES and not check_latlng(x, y):
-            return None, mavlink.MAV_MISSION_INVALID_PARAM5_X if abs(x) > 90e7 else mavlink.MAV_MISSION_INVALID_PARAM6_Y
+            x, y = xy_to_int(command, msg.x, msg.y)  # DIGICAM/gimbal x, y are no lat/lon
         z = float(msg.z)
-        if not math.isfinite(z):
-            return None, mavlink.MAV_MISSION_INVALID_PARAM7
-
-        def finite(p: float) -> float:
-            return float(p) if math.isfinite(p) else 0.0
-
-        return MissionItemInt(seq=int(msg.seq), frame=frame, command=int(msg.command), current=0,
-                              autocontinue=int(msg.autocontinue), param1=finite(msg.param1),
-                              param2=finite(msg.param2), param3=finite(msg.param3), param4=finite(msg.param4),
-                              x=x, y=y, z=z, mission_type=0), mavlink.MAV_MISSION_ACCEPTED
+        if command in STORED_IN_LOCATION:
+            if int(msg.frame) not in _ACCEPTED_FRAMES:
+                return None, mavlink.MAV_MISSION_UNSUPPORTED_FRAME
+            if not check_latlng(x, y):
+                return None, (mavlink.MAV_MISSION_INVALID_PARAM5_X if abs(x) > 90e7
+                              else mavlink.MAV_MISSION_INVALID_PARAM6_Y)
+            if not (math.isfinite(z) and abs(z) < LOCATION_ALT_MAX_M):
+                return None, mavlink.MAV_MISSION_INVALID_PARAM7
+        sent = MissionItemInt(seq=int(msg.seq), frame=int(msg.frame), command=command, current=0,
+                              autocontinue=int(msg.autocontinue), param1=float(msg.param1), param2=float(msg.param2),
+                              param3=float(msg.param3), param4=float(msg.param4), x=x, y=y,
+                              z=z if math.isfinite(z) else 0.0, mission_type=0)
+        return copter_stored(sent), mavlink.MAV_MISSION_ACCEPTED
 
     def _complete(self, up: _Upload, msg: Any) -> None:
         self.upload = None
@@ -367,11 +365,9 @@ class MissionServer:
             if not self._warned_request:
                 self._warned_request = True
                 self.statustext(SEV_WARNING, "got MISSION_REQUEST; use MISSION_REQUEST_INT!")
-            global_frame = item.frame in _GLOBAL_FRAMES
             self.send(channel, mavlink.MAVLink_mission_item_message(
                 tgt_sys, tgt_comp, item.seq, item.frame, item.command, current, 1, item.param1,
-                item.param2, item.param3, item.param4, item.x * 1e-7 if global_frame else float(item.x),
-                item.y * 1e-7 if global_frame else float(item.y), item.z, 0))
+                item.param2, item.param3, item.param4, *xy_to_float(item.command, item.x, item.y), item.z, 0))
 
     def handle_set_current(self, channel: Any, msg: Any) -> None:
         if not self.vehicle.mission.set_current(int(msg.seq)):

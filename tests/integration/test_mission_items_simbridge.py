@@ -4,6 +4,7 @@ supervisor does not execute; a path-changing item is refused before the vehicle 
 
 from __future__ import annotations
 
+import dataclasses
 import subprocess
 import sys
 from pathlib import Path
@@ -11,7 +12,8 @@ from pathlib import Path
 from mission.formats import load_mission
 from mission.legs import mission_legs
 from mission.link import VehicleLink
-from mission.mavlink_items import mavlink_to_mission, unexecuted_items
+from mission.mavlink_items import STORED_IN_LOCATION, mavlink_to_mission, unexecuted_items
+from mission.model import ItemKind
 from mission.transfer import MissionClient
 from tests.simproc import SimBridge
 
@@ -61,7 +63,13 @@ def test_payload_items_go_up_and_come_back_and_are_named_as_not_executed(tmp_pat
         assert (items[3].x, items[3].y) == (1, 0)  # the camera's "shoot", not scaled as a latitude
         assert (items[5].x, items[5].y) == (-353632000, 1491654000)  # the ROI's location, degE7
         back = mavlink_to_mission(items)
-        assert back.items == mission.items  # (seq 0 is the vehicle's own home, as on ArduPilot)
+        # what ArduCopter keeps (mission.mavlink_items.copter_stored): the same items, the DO items (stored without
+        # a location) served in frame 0; seq 0 is the vehicle's own home, as on ArduPilot
+        kept = [dataclasses.replace(item, frame=0)
+                if item.kind is ItemKind.COMMAND and item.command not in STORED_IN_LOCATION else item
+                for item in mission.items]
+        assert [item.frame for item in kept if item.kind is ItemKind.COMMAND] == [0, 3, 0]  # camera, ROI, gimbal
+        assert back.items == kept
         assert unexecuted_items(back) == unexecuted_items(mission)
         start = [0.0, 0.0, 0.0]
         assert [(leg.item_seq, leg.hold_s, leg.speed_mps) for leg in mission_legs(back, start_ned_m=start)] == \
@@ -71,7 +79,7 @@ def test_payload_items_go_up_and_come_back_and_are_named_as_not_executed(tmp_pat
         down = _run_cli("download", "--connect", url, "-o", str(out), "--quiet")
         assert down.returncode == 0, down.stderr
         assert "3 mission items are not executed by the supervisor" in down.stderr
-        assert load_mission(out).items == mission.items
+        assert load_mission(out).items == kept
 
 
 def test_a_loop_is_refused_before_the_vehicle_is_touched(tmp_path: Path) -> None:
@@ -87,3 +95,24 @@ def test_a_loop_is_refused_before_the_vehicle_is_touched(tmp_path: Path) -> None
             "back to repeat earlier items (a loop); write the repeated items out in order instead")
         conn = sim.connect(timeout_s=30.0)
         assert len(MissionClient(conn, item_timeout_s=1.0, retries=10, deadline_s=60).download_items()) == 1
+
+
+def test_sim_bridge_keeps_of_an_item_what_arducopter_keeps() -> None:
+    """AP_Mission's round trip, as a real ArduCopter downloads it: a waypoint keeps its hold in whole seconds and no
+    acceptance radius or yaw, an RTL comes back in frame 0 with no position, a LOITER_TIME only its direction."""
+    from mission.mavlink_items import MissionItemInt
+
+    home = MissionItemInt(0, 0, 16, 0, 1, 0, 0, 0, 0, -353632621, 1491652374, 584.09)
+    sent = [home,
+            MissionItemInt(1, 6, 16, 1, 1, 2.9, 1.5, 0.0, 90.0, -353631620, 1491652374, 10.0),
+            MissionItemInt(2, 6, 19, 0, 1, 4.0, 0.0, -6.0, 0.0, -353631620, 1491653374, 10.0),
+            MissionItemInt(3, 6, 20, 0, 1, 0.0, 0.0, 0.0, 0.0, 0, 0, 0.0)]
+    with SimBridge(speedup=5.0, seed=3) as sim:
+        client = MissionClient(sim.connect(timeout_s=30.0), item_timeout_s=1.0, retries=10, deadline_s=60)
+        client.upload_items(sent)
+        got = client.download_items()
+    fields = [(i.frame, i.param1, i.param2, i.param3, i.param4, i.x, i.y, round(i.z, 3)) for i in got[1:]]
+    assert fields == [(3, 2.0, 0.0, 0.0, 0.0, -353631620, 1491652374, 10.0),
+                      (3, 4.0, 0.0, -1.0, 0.0, -353631620, 1491653374, 10.0),
+                      (0, 0.0, 0.0, 0.0, 0.0, 0, 0, 0.0)]
+    assert mavlink_to_mission(got).items[0].acceptance_radius_m is None  # so the daemon flies its configured one
