@@ -231,6 +231,14 @@ class UdpRelay:
         with self._lock:
             return next((t for t, m in self.to_daemon if t > after and predicate(m)), None)
 
+    def autopilot_s_to_daemon(self, after: float) -> float:
+        """Autopilot seconds of telemetry forwarded to the daemon since the wall time ``after``: the span of
+        LOCAL_POSITION_NED time_boot_ms. Waiting for it (not sleeping) gives the daemon a known number of
+        chances to command, at any speed-up: a setpoint is due every 0.31 s of autopilot time."""
+        with self._lock:
+            boots = [m.time_boot_ms for t, m in self.to_daemon if t > after and m.get_type() == "LOCAL_POSITION_NED"]
+        return (boots[-1] - boots[0]) / 1000.0 if len(boots) >= 2 else 0.0
+
 
 def mission_upload(path: str | Path, url: str, timeout_s: float = 60.0) -> subprocess.CompletedProcess[str]:
     """The real `mission upload FILE --connect URL` CLI."""

@@ -96,10 +96,10 @@ def test_square_with_policy_completes_and_logs_everything(tmp_path):
     for r in setpoints:
         assert len(r["observation"]) == 12 and len(r["action"]) == 3
         assert np.all(np.abs(np.array(r["offset_ned_m"])) <= reach + 1e-6)
-    # paced by the autopilot clock at f_RL (0.31 s), not by telemetry arrivals (0.05 s)
-    gaps = np.diff([r["boot_s"] for r in setpoints if r["leg"] == setpoints[0]["leg"]])
-    if len(gaps):
-        assert np.median(gaps) == pytest.approx(0.31, abs=0.06)
+    # paced by the autopilot clock at f_RL (0.31 s), not by telemetry arrivals (0.05 s): within every leg
+    gaps = [b["boot_s"] - a["boot_s"] for a, b in zip(setpoints, setpoints[1:], strict=False) if a["leg"] == b["leg"]]
+    assert len(gaps) >= 4, [(r["leg"], r["boot_s"]) for r in setpoints]
+    assert np.median(gaps) == pytest.approx(0.31, abs=0.06), gaps
     out = tmp_path / "flight.png"
     res = run_cli("plot", str(logs[0]), "-o", str(out))
     assert res.returncode == 0, res.stderr
@@ -154,7 +154,9 @@ def test_signing_on_unsigned_packets_are_ignored(tmp_path):
             for _ in range(5):
                 peer.send_unsigned(mavlink2.MAVLink_heartbeat_message(2, 3, 0x51, LOITER, 4, 3))
             st = d.wait_status(lambda s: s["link"]["rx_rejected_unsigned"] >= 5, 3, "unsigned packets refused")
-            time.sleep(0.5)
+            spoofed = time.monotonic()
+            # the daemon goes on commanding (three more setpoints, ~1 s of flight) instead of standing down
+            wait_for(lambda: setpoints_after(peer, spoofed) >= 3, 5, "setpoints after the spoofed packets")
             st = d.status()
             assert st["state"] == "flying" and st["mode"] == "GUIDED", st
             d.control("abort")

@@ -99,7 +99,8 @@ def test_pilot_override_from_a_second_client(tmp_path):
             seen = relay.first_to_daemon(lambda m: m.get_type() == "HEARTBEAT" and m.custom_mode == LOITER
                                          and m.get_srcComponent() == 1)
             assert seen is not None
-            time.sleep(1.0)
+            # two autopilot seconds of telemetry reach the daemon: six setpoints' worth of chances to fight back
+            wait_for(lambda: relay.autopilot_s_to_daemon(seen) >= 2.0, 5, "2 s of telemetry after the override")
             after = relay.sent_to_sim("SET_POSITION_TARGET_LOCAL_NED", after=seen + 0.02)
             assert after == [], f"{len(after)} setpoints after the pilot's LOITER was seen"
             modes = [int(m.param2) for _, m in relay.sent_to_sim("COMMAND_LONG") if m.command == 176]
@@ -130,7 +131,7 @@ def test_link_blackout_stops_and_brakes_on_return(tmp_path):
             assert "no LOCAL_POSITION_NED for 0.50 s" in st["last_error"]
             st = d.wait_status(lambda s: s["state"] == "idle", 15, "stand down after the link returns")
             assert "asked for BRAKE" in st["last_error"], st
-            time.sleep(1.0)
+            wait_for(lambda: relay.autopilot_s_to_daemon(ends) >= 2.0, 5, "2 s of telemetry after the blackout")
             assert relay.sent_to_sim("SET_POSITION_TARGET_LOCAL_NED", after=ends) == []
             brakes = [t for t, m in relay.sent_to_sim("COMMAND_LONG") if m.command == 176 and m.param2 == BRAKE]
             assert len(brakes) == 1 and brakes[0] >= ends, brakes  # once, after the link is back, acknowledged:
@@ -173,13 +174,13 @@ def test_sigterm_mid_flight(tmp_path):
                 d.wait_status(lambda s: s["state"] == "flying", 30, "flying")
             finally:
                 code = d.stop(check=False)
-            stopped = time.monotonic()
             assert code == 0, d.log_tail()
-            time.sleep(0.5)
-            assert relay.sent_to_sim("SET_POSITION_TARGET_LOCAL_NED", after=stopped) == []
             # the vehicle is left holding in GUIDED (no mode asked for), and the ground station is told so
-            told = [m.text for _, m in relay.sent_to_sim("STATUSTEXT") if m.get_srcComponent() == 191]
-            assert told == ["RL supervisor off (shutdown): GUIDED holds"], told
+            wait_for(lambda: relay.sent_to_sim("STATUSTEXT"), 3, "the daemon's STATUSTEXT through the relay")
+            told = [(t, m.text) for t, m in relay.sent_to_sim("STATUSTEXT") if m.get_srcComponent() == 191]
+            assert [text for _, text in told] == ["RL supervisor off (shutdown): GUIDED holds"], told
+            # ... once commanding has stopped: no setpoint follows it
+            assert relay.sent_to_sim("SET_POSITION_TARGET_LOCAL_NED", after=told[0][0]) == []
             assert [m.param2 for _, m in relay.sent_to_sim("COMMAND_LONG") if m.command == 176] == [GUIDED]
     assert d.has_line("SIGTERM: stopping")
     assert read_log(d.flight_logs()[-1])[-1]["outcome"] == "shutdown"
