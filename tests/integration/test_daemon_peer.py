@@ -318,10 +318,15 @@ def test_first_leg_starts_at_the_take_off_altitude_not_on_the_ground(tmp_path):
         with DaemonProc(config(peer, flight={"takeoff": True, "takeoff_alt_m": 25.0}), args=["--no-policy"],
                         workdir=tmp_path) as d:
             fly(d)
-            st = d.wait_status(lambda s: s["state"] == "idle" and s["flights"] == 1, 40, "flight end")
-            assert st["last_outcome"] == "completed", st
+            # the first two legs (take-off point -> first corner) flown without a breach; the rest of the
+            # square tests nothing more here
+            d.wait_status(lambda s: s["state"] == "flying" and s["leg"] >= 3, 30, "flying leg 3")
+            assert d.control("abort")["ok"]
+            st = d.wait_status(lambda s: s["state"] == "idle" and s["flights"] == 1, 10, "flight end")
+            assert st["last_outcome"] == "abort" and "corridor breach" not in d.log_tail(200), st
             records = read_log(d.flight_logs()[0])
     start = next(r for r in records if r["kind"] == "start")
+    assert [r["leg"] for r in records if r["kind"] == "event" and r.get("event") == "leg_reached"][:2] == [0, 1]
     assert np.allclose(start["legs"][0]["start_ned_m"], [0.0, 0.0, -25.0], atol=1.5)
     assert start["policy"] is None and start["config"]["flight"]["takeoff_alt_m"] == 25.0
     # planned in the frame of the home ArduPilot set at arming (the square's first corner is 30 m north of it)

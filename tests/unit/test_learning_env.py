@@ -114,8 +114,13 @@ def test_fly_square_pid_only_reaches_every_leg_and_is_deterministic():
 def test_outcome_enum_names_in_infos():
     env = WaypointEnv()
     env.reset(seed=0)
-    _, _, _, _, info = env.step(np.zeros(3, dtype=np.float32))
-    assert info["outcome"] in {o.name.lower() for o in Outcome}
+    _, reward, terminated, truncated, info = env.step(np.zeros(3, dtype=np.float32))
+    assert info["outcome"] == Outcome.RUNNING.name.lower() and not (terminated or truncated)  # one step in
+    for _ in range(200):
+        _, reward, terminated, truncated, info = env.step(np.zeros(3, dtype=np.float32))
+        if terminated or truncated:
+            break
+    assert info["outcome"] == Outcome.REACHED.name.lower() and terminated and reward > 390
 
 
 def test_keep_autopilot_state_starts_episodes_trimmed_for_the_wind():

@@ -213,13 +213,13 @@ def test_send_never_blocks_the_caller():
     link = MavLink(f"udpin:127.0.0.1:{port}")  # nobody has spoken to us: no peer to send to
     _start(link)
     try:
-        t0 = time.perf_counter()
+        # nobody to send to: every call returns at once (a blocking one would hang here until the suite's
+        # timeout) and what cannot be sent is dropped and counted, never queued without bound
         for _ in range(2000):
             link.send(mavlink2.MAVLink_heartbeat_message(18, 8, 0, 0, 4, 3))
         assert threading.current_thread() is threading.main_thread()
-        elapsed = time.perf_counter() - t0
-        assert elapsed < 5.0  # sanity only; the benchmark measures timing
         wait_for(lambda: link.stats.tx_dropped > 0, 2.0, "drops counted")
+        assert link.stats.tx_messages == 0 and len(link._tx_queue) <= link._tx_queue.maxlen < 2000
     finally:
         link.close()
 

@@ -24,6 +24,8 @@ def run_with_vehicle(peer: AutopilotPeer, body, timeout_s: float = 0.2, retries:
                 if vehicle.telemetry.heartbeat_rx:
                     break
                 await asyncio.sleep(0.01)
+            else:
+                raise AssertionError("no HEARTBEAT from the peer within 3 s")
             return await body(vehicle)
         finally:
             link.close()
@@ -61,7 +63,12 @@ def test_an_ack_addressed_to_another_requester_is_not_ours():
     with AutopilotPeer(command_results={176: None}) as peer:
         async def body(v):
             task = asyncio.ensure_future(v.set_mode("BRAKE"))
-            await asyncio.sleep(0.05)
+            for _ in range(100):  # the foreign ACK comes once our command is out, inside its 0.2 s ACK window
+                if any(r.msg.command == 176 for r in peer.of_type("COMMAND_LONG")):
+                    break
+                await asyncio.sleep(0.005)
+            else:
+                raise AssertionError("the DO_SET_MODE never reached the peer")
             foreign = mavlink2.MAVLink_command_ack_message(176, 0, 0, 0, 255, 190)  # to the GCS at 255/190
             peer.send_unsigned(foreign)
             with pytest.raises(CommandError, match="no COMMAND_ACK"):
