@@ -379,8 +379,11 @@ class Executor:
         for ever, and from the GCS that hover looks like the companion still flying. Not after an override, a
         disarm or an operator's abort/land (they know), nor once a mode was asked for and accepted."""
         t = self.telemetry
+        # an operator's abort/land that cancelled the flight while it was handling another end (a lost link, a
+        # corridor breach) asks for its mode itself, right after this: the outcome names the other end
+        operator = self._stop_reason is not None and self._stop_reason.kind == "abort"
         if (not self._commanded or outcome in ("completed", "override", "disarmed", "abort") or self._mode_set_at_end
-                or not t.armed or t.mode != GUIDED):
+                or operator or not t.armed or t.mode != GUIDED):
             return
         text = f"RL supervisor off ({outcome}): GUIDED holds"
         self.vehicle.send_statustext(MAV_SEVERITY_WARNING, text)
