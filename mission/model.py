@@ -238,7 +238,7 @@ class MissionItem:
             object.__setattr__(self, "alt_m", None)
 
     def _check_command(self) -> None:
-        from mission.mavlink_items import CARRIED_COMMANDS, command_name  # the one list of carried commands
+        from mission.mavlink_items import CARRIED_COMMANDS, XY_NOT_LAT_LON, command_name  # the one list
 
         if self.ned_m is not None or self.lat_deg is not None or self.alt_m is not None:
             raise MissionError("command: a command item keeps its location in params (x, y, z), not in "
@@ -256,6 +256,15 @@ class MissionItem:
             raise MissionError(f"command: params needs 7 numbers (param1..param4, x, y, z), got {params!r}")
         for index, value in enumerate(params):
             _check_finite(value, f"command.params[{index}]")
+        x, y = float(params[4]), float(params[5])
+        if int(self.command) in XY_NOT_LAT_LON:
+            # carried unscaled in MISSION_ITEM_INT's int32 x/y (AP_Mission keeps them in integer fields)
+            if not (abs(round(x)) < 2**31 and abs(round(y)) < 2**31):
+                raise MissionError(f"command: {command_name(self.command)} x/y {x:g}, {y:g} do not fit MAVLink's "
+                                   "32-bit integer x/y")
+        elif not (-90.0 <= x <= 90.0 and -180.0 <= y <= 180.0):
+            raise MissionError(f"command: {command_name(self.command)} x/y {x:g}, {y:g} are not a latitude/longitude "
+                               "in degrees (ArduPilot answers MAV_MISSION_INVALID_PARAM5_X/PARAM6_Y)")
         object.__setattr__(self, "command", int(self.command))
         object.__setattr__(self, "frame", int(frame))
         object.__setattr__(self, "params", tuple(float(v) for v in params))
