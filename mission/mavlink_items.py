@@ -515,6 +515,12 @@ def mavlink_seqs(mission: Mission) -> list[int]:
 STORED_IN_LOCATION = frozenset({16, 17, 18, 19, 21, 22, 30, 31, 82, 92, 179, 188, 189, 191, 195, 201, 84, 85, 94})
 #: The parameters AP_Mission keeps of a command it has no location for, beyond param1..4 (x, y, z as sent).
 _KEPT_XYZ = {202: "xyz", 203: "xy", 1000: "xz", 42703: "x"}
+#: The params (0-based) AP_Mission stores of a DO/CONDITION command, where not all four (its Mission_Command
+#: content: CONDITION_DELAY keeps only its seconds, DO_MOUNT_CONTROL pitch/roll/yaw, DO_SET_CAM_TRIGG_DIST
+#: its distance and trigger flag, ...); a command not listed keeps all four.
+_KEPT_PARAMS: dict[int, tuple[int, ...]] = {112: (0,), 114: (0,), 181: (0, 1), 182: (0, 1, 2), 183: (0, 1), 188: (),
+                                           189: (), 201: (0,), 205: (0, 1, 2), 206: (0, 2), 207: (0,), 208: (0,),
+                                           211: (0, 1), 216: (0,)}
 #: What an item loses when ArduCopter stores it, by (command, field): said to the operator by copter_losses().
 _LOSS_MEANING = {
     (16, "param1"): "hold time: ArduCopter keeps whole seconds",
@@ -590,7 +596,10 @@ def copter_stored(item: MissionItemInt) -> MissionItemInt:
     elif command == MAV_CMD_DO_CHANGE_SPEED:  # speed type uint8, speed and throttle floats, param4 unused
         out = [float(min(255, max(0, int(p[0])))) if math.isfinite(p[0]) else 0.0, _f32(p[1]), _f32(p[2]), 0.0]
     else:
-        out = [_f32(v) for v in p]  # kept in fields of their own; integer fields hold what GCSs send
+        # kept in fields of their own (integer fields hold what GCSs send), the params a command has no field for
+        # served back as 0 (mission_cmd_to_mavlink_int sets only the ones it stores)
+        kept = _KEPT_PARAMS.get(command, (0, 1, 2, 3))
+        out = [_f32(v) if n in kept else 0.0 for n, v in enumerate(p)]
     if command in STORED_IN_LOCATION:
         frame = _STORED_FRAME.get(int(item.frame), int(item.frame))  # MISSION (2) is stored as absolute
         # Location::alt is whole cm: ``packet.z * 100.0f`` truncated, served back as ``alt * 0.01f``

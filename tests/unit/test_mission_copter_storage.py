@@ -42,6 +42,9 @@ CASES = [
     (item(178, 1.0, 2.5, -1.0, 7.0, frame=2, x=0, y=0, z=0.0), (0, 1.0, 2.5, -1.0, 0.0, 0, 0, 0.0)),
     # DO_DIGICAM_CONTROL keeps its x (shooting command) and y (command id), not z
     (item(203, 0.0, 0.0, 0.0, 0.0, frame=2, x=1, y=4, z=3.0), (0, 0.0, 0.0, 0.0, 0.0, 1, 4, 0.0)),
+    # DO_MOUNT_CONTROL stores pitch, roll, yaw only; DO_SET_CAM_TRIGG_DIST its distance and trigger flag
+    (item(205, -30.0, 1.0, 45.0, 2.0, frame=2, x=0, y=0, z=0.0), (0, -30.0, 1.0, 45.0, 0.0, 0, 0, 0.0)),
+    (item(206, 25.0, 3.0, 1.0, 4.0, frame=2, x=0, y=0, z=0.0), (0, 25.0, 0.0, 1.0, 0.0, 0, 0, 0.0)),
     # altitudes in whole centimetres, truncated; *_INT frames answer as 0 / 3
     (item(16, frame=5, z=600.126), (0, 0.0, 0.0, 0.0, 0.0, -353631620, 1491652374, 600.12)),
 ]
