@@ -499,6 +499,9 @@ class Executor:
         from mission.model import Origin
 
         t = self.telemetry
+        if t.home_lat_lon_alt is None or t.home_ned_m is None:  # voided by a reboot since it was checked
+            raise FlightStop("home is unknown: the autopilot rebooted (or lost home) since preflight; not flying "
+                             "the legs")
         self._home_origin = Origin(*t.home_lat_lon_alt)
         self._home_ned = np.asarray(t.home_ned_m, float)
 

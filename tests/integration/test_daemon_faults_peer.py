@@ -194,3 +194,29 @@ def test_a_policy_file_replaced_on_disk_is_reported_and_the_loaded_one_flown(tmp
             records = read_log(d.flight_logs()[0])
     start = next(r for r in records if r["kind"] == "start")
     assert start["policy"]["sha256"] == loaded  # the log names what flew, not what is on disk
+
+
+class _RebootsOnGuided(AutopilotPeer):
+    """Reboots (clock back to 0, no home yet) the moment the daemon asks for GUIDED to start its legs, and tells
+    the daemon so with one position report before it answers the mode change."""
+
+    def _handle(self, m: object) -> None:
+        if m.get_type() == "COMMAND_LONG" and int(m.command) == 176 and int(m.param2) == 4:
+            self._t0 = time.monotonic()
+            self.sends_home = False
+            self._send_stream(LOCAL_POSITION_NED, np.zeros(3))
+        super()._handle(m)
+
+
+def test_a_reboot_between_preflight_and_the_legs_stops_the_flight_with_the_reason(tmp_path):
+    """A reboot voids the old boot's home; the legs must not be planned without one (it raised TypeError from
+    Origin(*None) and the flight ended as an internal error)."""
+    with _RebootsOnGuided(mission_items=square_mission_items(side_m=6.0)) as peer:
+        with DaemonProc(_config(peer), args=["--no-policy"], workdir=tmp_path) as d:
+            d.wait_status(lambda s: s["position_age_s"] is not None, 10, "telemetry")
+            wait_for(lambda: peer.boot_ms() > 4000, 10, "an autopilot up for 4 s")  # so its clock can go back
+            assert d.control("fly")["ok"]
+            st = d.wait_status(lambda s: s["state"] == "idle" and s["flights"] == 1, 20, "flight end")
+            assert "home is unknown: the autopilot rebooted" in st["last_error"], st
+            assert st["last_outcome"] != "internal_error", st
+        assert not peer.of_type("SET_POSITION_TARGET_LOCAL_NED")
