@@ -629,7 +629,10 @@ def copter_losses(mission: Mission) -> str | None:
     :param mission: the mission as it will be uploaded
     """
     # the params do not depend on where the local frame is anchored, so any anchor will do
-    items = mission_to_mavlink(mission, home=mission.origin or Origin(0.0, 0.0, 0.0))
+    try:
+        items = mission_to_mavlink(mission, home=mission.origin or Origin(0.0, 0.0, 0.0))
+    except MissionError:
+        return None  # not uploadable at all (too many items): the upload says why; this note has nothing to add
     found = []
     for item in items[1:]:
         stored = copter_stored(item)

@@ -99,3 +99,12 @@ def test_the_shipped_examples_lose_nothing() -> None:
         sent = mission_to_mavlink(mission, home=None) if mission.origin else None
         if sent:
             assert compare_uploaded(sent, [copter_stored(it) for it in sent]) is None
+
+
+def test_a_mission_too_long_to_upload_gets_no_loss_note_but_still_loads() -> None:
+    """10 000 items with a speed change each need 20 001 MAVLink items: `show` must still work (the upload
+    refuses it with its own message), so the note has nothing to say rather than raising."""
+    from mission.model import ItemKind, Mission, MissionItem
+
+    items = [MissionItem(ItemKind.WAYPOINT, ned_m=(float(n % 7), 0.0, -10.0), speed_mps=2.0) for n in range(10_000)]
+    assert copter_losses(Mission(items=items)) is None
