@@ -399,7 +399,9 @@ def build_parser() -> argparse.ArgumentParser:
         prog="mission", description="Mission files (YAML, QGC .plan, .waypoints), bounding-box legs and MAVLink "
                                     "mission transfer to ArduPilot.")
     parser.add_argument("--json", action="store_true", help="print one JSON object on stdout (for scripts)")
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    # not required= here: argparse would then answer a bad option before the command ("mission --jsn show")
+    # with "COMMAND is required" instead of naming it; main() asks for the command itself
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
 
     def add(name: str, help_text: str, func: Callable[[argparse.Namespace], int]) -> argparse.ArgumentParser:
         p = sub.add_parser(name, help=help_text, description=help_text)
@@ -461,6 +463,8 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    if args.command is None:
+        parser.error("the following arguments are required: COMMAND")
     from mission.link import LinkError
     from mission.transfer import MissionTransferError
 

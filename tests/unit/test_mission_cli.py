@@ -210,3 +210,11 @@ def test_the_readme_example_mission_validates_and_names_its_unexecuted_item(
     code, out, err = run(capsys, "validate", str(example))
     assert code == 0 and "ok: 9 items" in out
     assert "MAV_CMD_DO_DIGICAM_CONTROL (203): camera" in err
+
+
+def test_no_command_is_a_usage_error(capsys: pytest.CaptureFixture[str]) -> None:
+    for argv in ([], ["--json"]):
+        with pytest.raises(SystemExit) as info:
+            main(argv)
+        assert info.value.code == 2
+        assert "mission: error: the following arguments are required: COMMAND" in capsys.readouterr().err

@@ -19,4 +19,6 @@ def test_cli_help(module: str, prog: str, words: list[str]) -> None:
     assert not missing, (missing, out.stdout)
     bad = subprocess.run([sys.executable, "-m", module, "--no-such-option"], capture_output=True, text=True,
                          timeout=60)
-    assert bad.returncode == 2 and bad.stderr.strip().splitlines()[-1].startswith(f"{prog}: error: "), bad
+    last = bad.stderr.strip().splitlines()[-1]
+    assert bad.returncode == 2 and last.startswith(f"{prog}: error: "), bad
+    assert "--no-such-option" in last, last  # the bad option is named (not "COMMAND is required")
