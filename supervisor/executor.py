@@ -191,15 +191,8 @@ class Executor:
     async def _abort(self, reason: str) -> str:
         was = self.state
         mode = self.flight_cfg["abort_mode"].upper()
-        t = self.telemetry
         if self._link_down():
-            # a mode request now would go nowhere, and cancelling the wait would lose the request the link's
-            # return brings: keep waiting, and ask for the abort mode then
-            self._link_return_mode, self._link_return_asked_at = mode, time.monotonic()
-            self._report(f"{reason} while the link is lost: {mode} will be asked for when it returns")
-            return (f"aborted ({reason}); commanding had already stopped (link lost); {mode} will be asked for "
-                    f"when the link returns (vehicle last seen in {mode_name(t.mode)} "
-                    f"{t.age_s(t.heartbeat_rx):.1f} s ago)")
+            return f"aborted ({reason}); {self._ask_when_link_returns(mode, reason)}"
         await self._end_flight(FlightStop(reason, kind="abort"))
         if self.telemetry.mode == GUIDED and was != State.IDLE:
             error = await self._set_mode_logged(mode, why=reason)
@@ -213,16 +206,21 @@ class Executor:
         """Waiting for a lost link that has sent no HEARTBEAT since: a command now would go nowhere."""
         return self.state == State.LINK_LOST and self.telemetry.heartbeat_rx <= self._lost_at
 
+    def _ask_when_link_returns(self, mode: str, reason: str) -> str:
+        """An abort/land during a lost link: a mode request now would go nowhere, and cancelling the wait would
+        lose the request the link's return brings, so keep waiting and ask for ``mode`` then. Returns the reply."""
+        t = self.telemetry
+        self._link_return_mode, self._link_return_asked_at = mode, time.monotonic()
+        self._report(f"{reason} while the link is lost: {mode} will be asked for when it returns")
+        return (f"commanding had already stopped (link lost); {mode} will be asked for when the link returns "
+                f"(vehicle last seen in {mode_name(t.mode)} {t.age_s(t.heartbeat_rx):.1f} s ago)")
+
     async def request_land(self) -> str:
         """Stop commanding and switch to LAND. :raises CommandError: when the autopilot refuses LAND."""
         self._commanding = False
         async with self._mode_lock:
-            t = self.telemetry
             if self._link_down():
-                self._link_return_mode, self._link_return_asked_at = "LAND", time.monotonic()  # as for an abort
-                self._report("operator requested LAND while the link is lost: LAND will be asked for when it returns")
-                return (f"commanding had already stopped (link lost); LAND will be asked for when the link returns "
-                        f"(vehicle last seen in {mode_name(t.mode)} {t.age_s(t.heartbeat_rx):.1f} s ago)")
+                return self._ask_when_link_returns("LAND", "operator requested LAND")
             await self._end_flight(FlightStop("operator requested LAND", kind="abort"))
             error = await self._set_mode_logged("LAND", why="operator requested LAND")
         if error:
@@ -781,6 +779,11 @@ class Executor:
         reboots_at_loss = t.reboots
         lost_since = time.monotonic() - timeout_s
         said_position = False
+
+        def back() -> bool:  # heard again, and either a position or a reason to act without one
+            return t.heartbeat_fresh(hb_timeout) and (t.state_fresh(timeout_s) or t.mode != GUIDED or not t.armed
+                                                      or self._operator_waiting())
+
         while True:
             if not said_position and t.counts["HEARTBEAT"] - heartbeats_at_loss >= 2 and not t.state_fresh(timeout_s):
                 # HEARTBEATs for a second and more, but no position: the link is up, the position estimate is not
@@ -789,16 +792,14 @@ class Executor:
                         f"(GPS/EKF failure?){self._autopilot_says(lost_since)}")
                 self._report(text)
                 self.last_error += f"; {text}"
-            if t.heartbeat_fresh(hb_timeout) and (t.state_fresh(timeout_s) or t.mode != GUIDED or not t.armed
-                                                  or self._operator_waiting()):
+            if back():
                 self._heartbeat_event.clear()
                 try:  # a HEARTBEAT that arrived after the link came back: the mode as it is now
                     async with asyncio.timeout(hb_timeout):
                         await self._heartbeat_event.wait()
                 except TimeoutError:
                     pass
-                if t.heartbeat_fresh(hb_timeout) and (t.state_fresh(timeout_s) or t.mode != GUIDED or not t.armed
-                                                      or self._operator_waiting()):
+                if back():
                     break
             await asyncio.sleep(0.02)
         try:  # an ATTITUDE from the autopilot as it is now: its clock tells whether it rebooted meanwhile
