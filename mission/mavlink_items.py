@@ -601,7 +601,7 @@ def copter_stored(item: MissionItemInt) -> MissionItemInt:
         kept = _KEPT_PARAMS.get(command, (0, 1, 2, 3))
         out = [_f32(v) if n in kept else 0.0 for n, v in enumerate(p)]
     if command in STORED_IN_LOCATION:
-        frame = _STORED_FRAME.get(int(item.frame), int(item.frame))  # MISSION (2) is stored as absolute
+        frame = STORED_FRAME.get(int(item.frame), int(item.frame))  # MISSION (2) is stored as absolute
         # Location::alt is whole cm: ``packet.z * 100.0f`` truncated, served back as ``alt * 0.01f``
         x, y, z = int(item.x), int(item.y), _f32(int(_f32(_f32(float(item.z)) * 100.0)) * 0.01)
     else:
@@ -614,8 +614,8 @@ def copter_stored(item: MissionItemInt) -> MissionItemInt:
                                param3=out[2], param4=out[3], x=x, y=y, z=z)
 
 
-#: The *_INT frames as ArduPilot answers downloads (AP_Mission stores relative/terrain flags, not the frame).
-_STORED_FRAME = {MAV_FRAME_MISSION: MAV_FRAME_GLOBAL, MAV_FRAME_GLOBAL_INT: MAV_FRAME_GLOBAL,
+#: A location's frame as ArduPilot answers downloads (AP_Mission stores relative/terrain flags, not the frame).
+STORED_FRAME = {MAV_FRAME_MISSION: MAV_FRAME_GLOBAL, MAV_FRAME_GLOBAL_INT: MAV_FRAME_GLOBAL,
                  MAV_FRAME_GLOBAL_RELATIVE_ALT_INT: MAV_FRAME_GLOBAL_RELATIVE_ALT,
                  MAV_FRAME_GLOBAL_TERRAIN_ALT_INT: MAV_FRAME_GLOBAL_TERRAIN_ALT}
 

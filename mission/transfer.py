@@ -29,6 +29,7 @@ import time
 from collections.abc import Callable, Sequence
 
 from mission.mavlink_items import (
+    STORED_FRAME,
     MissionItemInt,
     copter_stored,
     mavlink_to_mission,
@@ -381,9 +382,6 @@ class MissionClient:
         logger.info("upload: confirmed by download (%d items)", len(got))
 
 
-_FRAME_AS_STORED = {5: 0, 6: 3, 11: 10}  # ArduPilot answers downloads with the non-INT frame numbers
-
-
 def compare_uploaded(sent: Sequence[MissionItemInt], got: Sequence[MissionItemInt]) -> str | None:
     """Why a downloaded mission is not the uploaded one, or None if it is (home and yaw NaN/0 aside).
 
@@ -403,7 +401,7 @@ def compare_uploaded(sent: Sequence[MissionItemInt], got: Sequence[MissionItemIn
 
 
 def _item_difference(a: MissionItemInt, b: MissionItemInt) -> str | None:
-    if a.command != b.command or _FRAME_AS_STORED.get(a.frame, a.frame) != _FRAME_AS_STORED.get(b.frame, b.frame):
+    if a.command != b.command or STORED_FRAME.get(a.frame, a.frame) != STORED_FRAME.get(b.frame, b.frame):
         return f"seq {a.seq}: command/frame {b.command}/{b.frame} on the vehicle, {a.command}/{a.frame} sent"
     if a.x != b.x or a.y != b.y or not _close(a.z, b.z):
         return f"seq {a.seq}: position differs"
