@@ -649,6 +649,15 @@ class BatchSim:
         return self._ctrl[:, C_ATT_T:C_ATT_T + 3].copy()
 
     @property
+    def position_controller_state(self) -> np.ndarray:
+        """(n, 17) the position controller's internal state, in sim_bridge.autopilot's C_* layout from C_POS_T:
+        shaped position target (3), desired velocity (3) and acceleration (3), velocity target (3), acceleration
+        target (3), velocity-xy integrator (2). What a real autopilot keeps to itself: training may give it to
+        a critic, never to a policy."""
+        from sim_bridge.autopilot import C_POS_T, C_VXY_I
+        return self._ctrl[:, C_POS_T:C_VXY_I + 2].copy()
+
+    @property
     def throttle(self) -> np.ndarray:
         """(n,) collective thrust command as a fraction of the maximum (after tilt boost)."""
         from sim_bridge.autopilot import C_OUT

@@ -3,7 +3,7 @@
     supervisor run [--config FILE] [--no-policy]      the daemon (systemd runs this)
     supervisor status|fly|abort|land [--json]          talk to a running daemon over its control socket
     supervisor plot LOG -o flight.png                  draw a flight log
-    supervisor train|evolve|tune|export|evaluate ...   research tools (supervisor.learning; need torch)
+    supervisor train|evolve|td3|tune|export|evaluate ... research tools (supervisor.learning; need torch)
 
 Each handler imports what it needs when it runs, so `supervisor status` stays light and `supervisor run`
 never imports torch, stable-baselines3, gymnasium, numba or sim_bridge.

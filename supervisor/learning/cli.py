@@ -1,4 +1,4 @@
-"""`supervisor train | evolve | tune | export | evaluate`: registered into the `supervisor` command.
+"""`supervisor train | evolve | td3 | tune | export | evaluate`: registered into the `supervisor` command.
 
 Only argparse is imported at module level, so `supervisor run` never pays for (or depends on) torch, SB3,
 gymnasium or the simulator; each handler imports what it needs.
@@ -183,6 +183,40 @@ def _cmd_evolve(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_td3(args: argparse.Namespace) -> int:
+    from supervisor.learning.td3 import TD3Settings, td3
+
+    widths = tuple(int(w) for w in args.critic_width.split(",")) if args.critic_width else ()
+    settings = TD3Settings(timesteps=args.timesteps, seed=args.seed, init=args.init, n_envs=args.n_envs,
+                           wind=args.wind, bounding_box_m=args.box, scaling_factor=args.scaling_factor,
+                           steps_u=args.steps_u, params=_autopilot_params(args), chain_legs=args.chain_legs,
+                           max_turn_deg=args.max_turn, gamma=args.gamma, actor_learning_rate=args.actor_learning_rate,
+                           critic_learning_rate=args.critic_learning_rate, actor_warmup=args.actor_warmup,
+                           policy_delay=args.policy_delay, gradient_steps=args.gradient_steps,
+                           batch_size=args.batch_size, buffer_size=args.buffer_size, tau=args.tau,
+                           action_noise=args.action_noise, critic_width=widths, xte_weight=args.xte_weight,
+                           time_cost=args.time_cost, fail_penalty=args.fail_penalty,
+                           validate_every=args.validate_every, validation_paths=args.validation_paths,
+                           select=args.select)
+    _check_writable(args.output, "-o", ".zip")
+    _check_writable(args.export, "--export", ".npz")
+    if args.checkpoint_dir:
+        _check_directory_writable(Path(args.checkpoint_dir), f"--checkpoint-dir {args.checkpoint_dir}")
+
+    def progress(row: dict[str, float]) -> None:
+        if not args.no_progress:
+            print(f"{row['t']}/{settings.timesteps} steps ({row['wall_s']:.0f} s): validation fitness "
+                  f"{row['fitness']:.3f}, mean XTE {row['xte_m']:.4f} m, time {row['time_ratio']:.3f} x minimum, "
+                  f"legs reached {100 * row['completed']:.0f} %", flush=True)
+
+    result = td3(settings, args.output, command=_command_line(args), checkpoint_dir=args.checkpoint_dir,
+                 progress=progress)
+    print(f"trained {result.timesteps} steps in {result.wall_s:.1f} s; wrote the actor of step "
+          f"{result.selected_timesteps} ({settings.select}) to {result.model_path}")
+    _export_if_asked(result.model_path, args.export)
+    return 0
+
+
 def _cmd_export(args: argparse.Namespace) -> int:
     from supervisor.learning.export import export
 
@@ -275,7 +309,7 @@ def _guarded(handler):  # type: ignore[no-untyped-def]
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    """Add train, evolve, tune, export and evaluate to the `supervisor` command's subparsers."""
+    """Add train, evolve, td3, tune, export and evaluate to the `supervisor` command's subparsers."""
     p = subparsers.add_parser("train", help="train a supervisory policy with PPO on the batched simulator",
                               description="Train PPO (2x128 tanh) on the paper's waypoint task; defaults are the "
                               "paper's best 5 N @ 90 deg settings.")
@@ -313,6 +347,50 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--export", metavar="NPZ", help="also export the policy to this .npz")
     p.add_argument("--no-progress", action="store_true", help="no progress lines")
     p.set_defaults(func=_guarded(_cmd_evolve))
+
+    p = subparsers.add_parser(
+        "td3", help="train the deterministic actor with TD3 (off-policy) on chained random legs",
+        description="SB3's TD3: the contract's actor (it sees the 12 observations) trained through twin critics that "
+        "also see the leg's line, the wind and the autopilot's state; reward per second -xte_weight * (XTE + "
+        "time_cost), -fail_penalty per failed leg; started from the shipped evolved policy by default. Validates "
+        "on fixed random paths every --validate-every steps. Writes an SB3 .zip like `train` (export it the "
+        "same way). Defaults are the settings of the best run in the results notes.")
+    d = "(default %(default)s)"
+    p.add_argument("--timesteps", type=int, default=150_000, help="environment transitions " + d)
+    p.add_argument("--seed", type=int, default=0, help=d)
+    p.add_argument("--init", default="evolved", metavar="evolved|zero|NPZ",
+                   help="initial actor: the shipped evolved policy, zero (PID-only) or a policy file " + d)
+    p.add_argument("--n-envs", type=int, default=32, help="legs flown in parallel " + d)
+    p.add_argument("--wind", default="0-7@0-360", help="wind spec per episode " + d)
+    p.add_argument("--box", type=float, default=20.0, help="bounding box edge, m " + d)
+    p.add_argument("--scaling-factor", type=float, default=0.12, help=d)
+    p.add_argument("--steps-u", type=int, default=31, help="physics steps (10 ms) per action " + d)
+    p.add_argument("--chain-legs", type=int, default=10, help="legs per episode " + d)
+    p.add_argument("--max-turn", type=float, default=150.0, help="largest turn between legs, deg " + d)
+    p.add_argument("--gamma", type=float, default=0.9, help=d)
+    p.add_argument("--actor-learning-rate", type=float, default=1e-5, help=d)
+    p.add_argument("--critic-learning-rate", type=float, default=3e-4, help=d)
+    p.add_argument("--actor-warmup", type=int, default=15_000, help="gradient steps with the actor frozen " + d)
+    p.add_argument("--policy-delay", type=int, default=4, help="critic updates per actor update " + d)
+    p.add_argument("--gradient-steps", type=int, default=16, help="per n-envs transitions " + d)
+    p.add_argument("--batch-size", type=int, default=512, help=d)
+    p.add_argument("--buffer-size", type=int, default=500_000, help=d)
+    p.add_argument("--tau", type=float, default=0.005, help=d)
+    p.add_argument("--action-noise", type=float, default=0.1, help="exploration noise std, action units " + d)
+    p.add_argument("--critic-width", default="256,256", help="critic hidden widths " + d)
+    p.add_argument("--xte-weight", type=float, default=10.0, help="reward per metre of XTE per second " + d)
+    p.add_argument("--time-cost", type=float, default=0.2, help="metres of XTE a second of flight is worth " + d)
+    p.add_argument("--fail-penalty", type=float, default=100.0, help="per tipped, out-of-box or timed-out leg " + d)
+    p.add_argument("--validate-every", type=int, default=25_000, help="transitions between validations " + d)
+    p.add_argument("--validation-paths", type=int, default=48, help=d)
+    p.add_argument("--select", choices=["final", "best"], default="final",
+                   help="write the final actor or the best validated one " + d)
+    p.add_argument("--checkpoint-dir", metavar="DIR", help="also save every validated actor here as .npz")
+    _add_autopilot_args(p)
+    p.add_argument("-o", "--output", required=True, help="model file (.zip)")
+    p.add_argument("--export", metavar="NPZ", help="also export the policy to this .npz")
+    p.add_argument("--no-progress", action="store_true", help="no progress lines")
+    p.set_defaults(func=_guarded(_cmd_td3))
 
     p = subparsers.add_parser("tune", help="Optuna search over PPO settings, scaling factor, steps_u and gains",
                               description="Each trial trains a policy and scores it by mean total reward over "

@@ -87,7 +87,10 @@ def export(model_path: str | Path, output: str | Path) -> tuple[NumpyPolicy, flo
         command=str(meta.get("command") or ""),
         seed=meta.get("seed"),
         extra={"settings": meta.get("settings", {}), "source": Path(model_path).name,
-               "train_wall_s": meta.get("train_wall_s"), "train_timesteps": meta.get("train_timesteps")},
+               "train_wall_s": meta.get("train_wall_s"), "train_timesteps": meta.get("train_timesteps"),
+               # what evolve and td3 add: how the run went, for the researcher reading the policy file
+               **{k: meta[k] for k in ("algorithm", "selected_timesteps", "validation", "fitness_history")
+                  if k in meta}},
     )
     policy = numpy_policy_from_model(model, metadata)
     error = max_export_error(model, policy)

@@ -61,17 +61,31 @@ class BatchedWaypointVecEnv(VecEnv):
         self._return[:] = 0.0
         self._steps[:] = 0
         self._time[:] = 0.0
-        return self.legs.observe()
+        return self._with_extra(self.legs.observe())
 
     def step_async(self, actions: np.ndarray) -> None:
         self._actions = np.asarray(actions, dtype=np.float64).reshape(self.num_envs, 3)
+
+    # -- what a subclass may change: the reward, whether a timeout is a truncation, extra (critic) observations --
+    def _reward(self, result: Any) -> np.ndarray:
+        """The reward of each env for this RL step (the paper's, as LegBatch computes it)."""
+        return result.reward
+
+    def _timeout_is_truncation(self) -> bool:
+        """SB3 bootstraps a truncated episode's value; a reward that penalises the timeout says False."""
+        return True
+
+    def _with_extra(self, obs: np.ndarray) -> np.ndarray:
+        """Observations as the learner sees them, from the 12 contract values and the simulator's state now."""
+        return obs
 
     def step_wait(self) -> VecEnvStepReturn:
         result = self.legs.rl_step(self._actions)
         obs = result.observation.copy()
         outcome = result.outcome
         dones = outcome != Outcome.RUNNING
-        self._return += result.reward
+        reward = self._reward(result)
+        self._return += reward
         self._steps += 1
         self._time[dones] += self.legs.elapsed_s[dones]  # elapsed_s restarts per leg: add each leg's as it ends
         if dones.any() and self.config.start == "chain":
@@ -80,11 +94,12 @@ class BatchedWaypointVecEnv(VecEnv):
                 obs[more] = self.legs.observe(more)
                 dones = dones & ~more
         infos: list[dict[str, Any]] = []
+        terminal = self._with_extra(result.observation) if dones.any() else None  # before the ended legs respawn
         for i in range(self.num_envs):
             info = step_info(result, i)
             if dones[i]:
-                info["terminal_observation"] = result.observation[i].copy()
-                info["TimeLimit.truncated"] = bool(outcome[i] == Outcome.TIMEOUT)
+                info["terminal_observation"] = terminal[i].copy()
+                info["TimeLimit.truncated"] = bool(outcome[i] == Outcome.TIMEOUT and self._timeout_is_truncation())
                 info["episode"] = {"r": float(self._return[i]), "l": int(self._steps[i]), "t": float(self._time[i])}
             infos.append(info)
         if dones.any():
@@ -94,7 +109,7 @@ class BatchedWaypointVecEnv(VecEnv):
             self._time[dones] = 0.0
             self.legs.spawn_training(dones, self._rng)
             obs[dones] = self.legs.observe(dones)
-        return obs, result.reward.astype(np.float32), dones, infos
+        return self._with_extra(obs), reward.astype(np.float32), dones, infos
 
     def close(self) -> None:
         pass

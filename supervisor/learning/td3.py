@@ -1,0 +1,399 @@
+"""TD3 on the deterministic actor, flown on chained random legs with a path-following reward (`supervisor td3`).
+
+Why not PPO: PPO maximises the return of its *noisy* policy, and here the exploration noise costs more reward
+than separates a good path follower from action 0 (results notes). TD3 (Fujimoto et al. 2018, SB3's
+implementation) trains a deterministic actor through a learned critic instead, from a replay buffer.
+
+What makes it work here (the notes' runs A-H):
+- an asymmetric critic: the actor sees the 12 contract observations (it is exported and flown by the daemon),
+  the critic also sees what decides the penalised error but the observation lacks — the leg's line, the wind,
+  the autopilot's internal state, the chain's progress (``CRITIC_EXTRA`` values; Pinto et al. 2017). A critic
+  that sees only the 12 values wrecks the actor within a few thousand updates;
+- a short horizon (gamma 0.9), a slow actor (learning rate 1e-5, updated every 4th critic step) started from
+  a good one (the shipped `evolved`), and a critic warm-up with the actor frozen;
+- not the paper's reward, whose unsigned advance term a deterministic optimiser exploits (it pays to wander
+  along the line): per RL step ``-k * (xte + time_cost) * dt`` (xte the distance from the leg's line at the
+  step's end, dt the seconds flown) and ``-fail_penalty`` on tipping, leaving the box or timing out. It is the
+  per-second form of `evolve`'s path fitness; ``time_cost`` (metres of cross-track error one second is worth)
+  sets where on the time / error trade-off the optimum lies.
+
+Episodes are ``chain_legs`` legs of a random flat path (5-12 m, turns up to ``max_turn_deg``) in one wind per
+episode, the autopilot kept between legs and episodes, as on a mission. Every ``validate_every`` steps the
+actor flies fixed random validation paths (never the evaluation's) deterministically; the run's output is the
+final actor or, with ``select="best"``, the validated one with the best path fitness.
+
+The output is an ordinary SB3 PPO model file holding the actor's weights (as `evolve` writes), so
+`supervisor export`, `evaluate` and the daemon treat it like any trained policy. The actor is exactly the
+contract's MLP: tanh hidden layers, a linear output clipped to [-1, 1] (Hardtanh, as NumpyPolicy clips).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from supervisor.learning.batch import EpisodeConfig
+from supervisor.learning.evolve import EvolveSettings, path_fitness, random_paths
+from supervisor.learning.fly import fly
+from supervisor.learning.reward import Outcome, RewardConfig
+from supervisor.learning.vec_env import BatchedWaypointVecEnv
+from supervisor.learning.wind import WindSpec
+from supervisor.policy import Contract, NumpyPolicy, PolicyMetadata
+
+SHIPPED_EVOLVED = Path(__file__).resolve().parents[1] / "policies" / "evolved.npz"
+CRITIC_EXTRA = 30  # values the critic sees beyond the 12 contract observations (PathRewardVecEnv.critic_state)
+VALIDATION_SEED = (777, 3)  # the validation paths: fixed, and never the evaluation's
+
+
+@dataclass
+class TD3Settings:
+    """Everything a TD3 run depends on; stored in the model and in the exported policy.
+
+    :param timesteps: environment transitions in total (n_envs per vector step)
+    :param seed: seeds the episodes, the simulator's turbulence, the networks and the exploration noise
+    :param init: "evolved" (the shipped evolved.npz), "zero" (an actor whose output starts near 0 = PID-only),
+        or the path of an .npz policy with this contract
+    :param n_envs: legs flown in parallel on one batched simulator
+    :param wind: wind spec per episode, e.g. "0-7@0-360"
+    :param chain_legs: legs per episode (a random flat path)
+    :param max_turn_deg: largest turn between consecutive legs
+    :param gamma: discount per RL step (0.9: a horizon of ~10 steps, ~3 s)
+    :param actor_learning_rate: Adam step of the actor
+    :param critic_learning_rate: Adam step of the twin critics
+    :param actor_warmup: gradient steps with the actor frozen while the critic learns the initial actor's value
+    :param policy_delay: critic updates per actor update (TD3's delayed policy update)
+    :param gradient_steps: gradient steps per vector step (n_envs transitions)
+    :param batch_size: replay minibatch
+    :param buffer_size: replay buffer transitions
+    :param tau: soft update of the target networks
+    :param action_noise: std of the Gaussian exploration noise on the action (in [-1, 1] units)
+    :param target_noise: TD3's target policy smoothing noise std
+    :param target_noise_clip: its clip
+    :param critic_width: hidden widths of each critic (ReLU)
+    :param xte_weight: reward points per metre of cross-track error per second flown (k)
+    :param time_cost: metres of cross-track error one second of flight is worth in the reward
+    :param fail_penalty: reward points lost on tipping, leaving the box or timing out
+    :param validate_every: environment transitions between validations (and checkpoints)
+    :param validation_paths: random 5-leg paths of each validation
+    :param select: "final" (the actor when training ends) or "best" (the best validated actor)
+    """
+
+    timesteps: int = 150_000
+    seed: int = 0
+    init: str = "evolved"
+    n_envs: int = 32
+    wind: str = "0-7@0-360"
+    bounding_box_m: float = 20.0
+    scaling_factor: float = 0.12
+    steps_u: int = 31
+    net_width: int = 128
+    params: dict[str, float] = field(default_factory=dict)
+    chain_legs: int = 10
+    max_turn_deg: float = 150.0
+    gamma: float = 0.9
+    actor_learning_rate: float = 1e-5
+    critic_learning_rate: float = 3e-4
+    actor_warmup: int = 15_000
+    policy_delay: int = 4
+    gradient_steps: int = 16
+    batch_size: int = 512
+    buffer_size: int = 500_000
+    tau: float = 0.005
+    action_noise: float = 0.1
+    target_noise: float = 0.05
+    target_noise_clip: float = 0.1
+    critic_width: tuple[int, ...] = (256, 256)
+    xte_weight: float = 10.0
+    time_cost: float = 0.2
+    fail_penalty: float = 100.0
+    validate_every: int = 25_000
+    validation_paths: int = 48
+    select: str = "final"
+
+    def __post_init__(self) -> None:
+        problems = []
+        for name in ("timesteps", "n_envs", "chain_legs", "policy_delay", "gradient_steps", "batch_size",
+                     "buffer_size", "steps_u", "net_width", "validate_every", "validation_paths"):
+            if int(getattr(self, name)) < 1:
+                problems.append(f"{name}={getattr(self, name)!r} (expected >= 1)")
+        if self.actor_warmup < 0:
+            problems.append(f"actor_warmup={self.actor_warmup!r} (expected >= 0)")
+        if not 0 < self.gamma < 1:
+            problems.append(f"gamma={self.gamma!r} (expected 0 < gamma < 1)")
+        if not 0 < self.tau <= 1:
+            problems.append(f"tau={self.tau!r} (expected 0 < tau <= 1)")
+        for name in ("actor_learning_rate", "critic_learning_rate"):
+            if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
+                problems.append(f"{name}={getattr(self, name)!r} (expected > 0)")
+        for name in ("action_noise", "target_noise", "target_noise_clip", "xte_weight", "fail_penalty"):
+            if not (math.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
+                problems.append(f"{name}={getattr(self, name)!r} (expected a finite number >= 0)")
+        if not math.isfinite(self.time_cost):  # may be negative: then slower flight pays while the error is low
+            problems.append(f"time_cost={self.time_cost!r} (expected a finite number)")
+        if not 0 <= self.max_turn_deg <= 180:
+            problems.append(f"max_turn_deg={self.max_turn_deg!r} (expected 0..180)")
+        if not self.critic_width or any(int(w) < 1 for w in self.critic_width):
+            problems.append(f"critic_width={self.critic_width!r} (expected widths >= 1)")
+        if self.select not in ("final", "best"):
+            problems.append(f"select={self.select!r} (expected 'final' or 'best')")
+        if problems:
+            raise ValueError("invalid td3 settings: " + "; ".join(problems))
+        self.critic_width = tuple(int(w) for w in self.critic_width)
+        WindSpec.parse(self.wind)  # raises on a bad spec
+        self.contract()  # raises ContractError on a bad box / scaling / steps_u
+
+    def contract(self) -> Contract:
+        return Contract.with_box(self.bounding_box_m, scaling_factor=self.scaling_factor, steps_u=self.steps_u)
+
+    def episode_config(self) -> EpisodeConfig:
+        """Training episodes: chained legs, the autopilot kept; the reward's xte term is read per second."""
+        return EpisodeConfig(contract=self.contract(),
+                             reward=RewardConfig(bounding_box_m=self.bounding_box_m, xte_weight=1.0),
+                             wind=WindSpec.parse(self.wind), params=dict(self.params), keep_autopilot_state=True,
+                             start="chain", max_turn_deg=self.max_turn_deg, chain_legs=self.chain_legs)
+
+    def validation_settings(self) -> EvolveSettings:
+        """The validation paths are `evolve`'s kind of path (5 legs of 0.25-1 box) in 0-7 N from any heading."""
+        return EvolveSettings(bounding_box_m=self.bounding_box_m, scaling_factor=self.scaling_factor,
+                              steps_u=self.steps_u, params=dict(self.params), wind="0-7@0-360", seed=12345)
+
+
+class PathRewardVecEnv(BatchedWaypointVecEnv):
+    """The batched training legs with the path-following reward (module docstring); observations are the 12
+    contract values followed by CRITIC_EXTRA values only the critic uses."""
+
+    def __init__(self, n_envs: int, settings: TD3Settings, seed: int) -> None:
+        import gymnasium as gym
+
+        super().__init__(n_envs, settings.episode_config(), seed)
+        self.xte_weight, self.time_cost, self.fail_penalty = (settings.xte_weight, settings.time_cost,
+                                                              settings.fail_penalty)
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (12 + CRITIC_EXTRA,), np.float32)
+
+    def _reward(self, result: Any) -> np.ndarray:
+        # result.terms.xte = -xte_end * dt (RewardConfig.xte_weight 1), result.terms.time = -dt
+        reward = self.xte_weight * (result.terms.xte + self.time_cost * result.terms.time)
+        failed = np.isin(result.outcome, (Outcome.TIPPED, Outcome.OUT_OF_BOUNDS, Outcome.TIMEOUT))
+        return reward - self.fail_penalty * failed
+
+    def _timeout_is_truncation(self) -> bool:
+        return False  # a timeout is a missed leg here, penalised, not an episode cut short
+
+    def _with_extra(self, obs: np.ndarray) -> np.ndarray:
+        return np.concatenate([obs, self.critic_state()], axis=1)
+
+    def critic_state(self) -> np.ndarray:
+        """(n, CRITIC_EXTRA): the leg's line (offset across and along it, its length and direction), the wind
+        force, the autopilot's internal state, the legs left in the episode and the leg's time, roughly scaled
+        to unit size."""
+        legs, sim = self.legs, self.legs.sim
+        pos = sim.position_ned_m
+        rel = pos - legs.start_ned_m
+        along = np.sum(rel * legs.u_hat, axis=1, keepdims=True)
+        cross = rel - along * legs.u_hat
+        length = np.linalg.norm(legs.target_ned_m - legs.start_ned_m, axis=1, keepdims=True)
+        ctrl = sim.position_controller_state  # C_POS_T-relative layout: see BatchSim.position_controller_state
+        parts = [np.clip(cross / 2.0, -3, 3), along / 20.0, length / 20.0, legs.u_hat, sim.wind_force_ned_n / 7.0,
+                 np.clip((ctrl[:, 0:3] - pos) / 5.0, -3, 3), ctrl[:, 3:6] / 3.0, ctrl[:, 6:9] / 3.0,
+                 ctrl[:, 9:12] / 3.0, ctrl[:, 12:15] / 3.0, ctrl[:, 15:17], (legs.chain_left / 10.0)[:, None],
+                 (legs.elapsed_s / 20.0)[:, None]]
+        return np.nan_to_num(np.concatenate(parts, axis=1)).astype(np.float32)
+
+
+def _actor_mlp(width: int) -> Any:
+    import torch
+
+    return torch.nn.Sequential(torch.nn.Linear(12, width), torch.nn.Tanh(), torch.nn.Linear(width, width),
+                               torch.nn.Tanh(), torch.nn.Linear(width, 3), torch.nn.Hardtanh())
+
+
+def _linears(mlp: Any) -> list[Any]:
+    import torch
+
+    return [m for m in mlp if isinstance(m, torch.nn.Linear)]
+
+
+def actor_policy(model: Any, contract: Contract, extra: dict[str, Any] | None = None) -> NumpyPolicy:
+    """The TD3 actor as the numpy policy the daemon flies (float64 copies of its weights)."""
+    layers = _linears(model.actor.mu)
+    return NumpyPolicy([m.weight.detach().double().numpy().copy() for m in layers],
+                       [m.bias.detach().double().numpy().copy() for m in layers], "tanh",
+                       PolicyMetadata(contract=contract, extra=extra or {}))
+
+
+def _initial_actor(settings: TD3Settings) -> NumpyPolicy | None:
+    """The policy the actor starts from (None = "zero"), checked against the run's contract and width."""
+    if settings.init == "zero":
+        return None
+    path = SHIPPED_EVOLVED if settings.init == "evolved" else Path(settings.init)
+    policy = NumpyPolicy.load(path)
+    mine, theirs = settings.contract(), policy.contract
+    if (mine.bounding_box_m, mine.scaling_factor, mine.steps_u) != (theirs.bounding_box_m, theirs.scaling_factor,
+                                                                   theirs.steps_u):
+        raise ValueError(f"--init {path}: its contract (box {theirs.bounding_box_m} m, scaling "
+                         f"{theirs.scaling_factor}, steps_u {theirs.steps_u}) is not this run's (box "
+                         f"{mine.bounding_box_m} m, scaling {mine.scaling_factor}, steps_u {mine.steps_u})")
+    shapes = [w.shape for w in policy.weights]
+    width = settings.net_width
+    if shapes != [(width, 12), (width, width), (3, width)] or policy.activation != "tanh":
+        raise ValueError(f"--init {path}: a {policy.activation} MLP of layers {shapes}, not the 12-{width}-{width}-3 "
+                         "tanh actor")
+    return policy
+
+
+def build_td3(settings: TD3Settings, env: PathRewardVecEnv) -> Any:
+    """SB3's TD3 with the contract's actor (seeing the first 12 observations) and a critic seeing them all."""
+    import torch
+
+    from supervisor.learning.sb3compat import hide_legacy_gym
+
+    hide_legacy_gym()
+    from stable_baselines3 import TD3
+    from stable_baselines3.common.noise import NormalActionNoise
+
+    class FirstObservations(torch.nn.Module):
+        """The actor's features: the 12 contract observations, not the critic's extra state."""
+
+        def forward(self, obs: Any) -> Any:
+            return obs[:, :12]
+
+    class WarmTD3(TD3):
+        """TD3 whose actor learning rate is 0 for the first ``actor_warmup`` gradient steps (the critic learns the
+        initial actor's value first) and ``actor_learning_rate`` afterwards; the critic keeps its own."""
+
+        def _update_learning_rate(self, optimizers: Any) -> None:
+            super()._update_learning_rate(optimizers)
+            lr = 0.0 if self._n_updates < settings.actor_warmup else settings.actor_learning_rate
+            for group in self.actor.optimizer.param_groups:
+                group["lr"] = lr
+
+    noise = (NormalActionNoise(np.zeros(3), settings.action_noise * np.ones(3)) if settings.action_noise > 0
+             else None)
+    model = WarmTD3(
+        "MlpPolicy", env, learning_rate=settings.critic_learning_rate, buffer_size=settings.buffer_size,
+        learning_starts=settings.n_envs, batch_size=settings.batch_size, tau=settings.tau, gamma=settings.gamma,
+        train_freq=(1, "step"), gradient_steps=settings.gradient_steps, policy_delay=settings.policy_delay,
+        action_noise=noise, target_policy_noise=settings.target_noise, target_noise_clip=settings.target_noise_clip,
+        policy_kwargs=dict(net_arch=dict(pi=[settings.net_width] * 2, qf=list(settings.critic_width)),
+                           activation_fn=torch.nn.ReLU),
+        seed=settings.seed, device="cpu", verbose=0)
+    # replace SB3's ReLU actor by the contract's MLP (the order of these draws is part of the seed's result)
+    torch.manual_seed(settings.seed)
+    model.actor.mu = _actor_mlp(settings.net_width)
+    start = _initial_actor(settings)
+    layers = _linears(model.actor.mu)
+    with torch.no_grad():
+        if start is None:
+            layers[-1].weight.mul_(0.01)  # a small output layer, as SB3's PPO initialises it: action ~ 0
+            layers[-1].bias.zero_()
+        else:
+            for m, w, b in zip(layers, start.weights, start.biases, strict=True):
+                m.weight.copy_(torch.as_tensor(w, dtype=torch.float32))
+                m.bias.copy_(torch.as_tensor(b, dtype=torch.float32))
+    model.actor.features_extractor = FirstObservations()
+    model.actor_target.features_extractor = FirstObservations()
+    model.actor_target.mu = _actor_mlp(settings.net_width)
+    model.actor_target.load_state_dict(model.actor.state_dict())
+    model.actor.optimizer = torch.optim.Adam(model.actor.parameters(), lr=settings.actor_learning_rate)
+    model.actor_batch_norm_stats, model.actor_batch_norm_stats_target = [], []
+    return model
+
+
+@dataclass
+class TD3Result:
+    model_path: Path
+    wall_s: float
+    timesteps: int
+    validation: list[dict[str, float]]  # one row per validation: t, fitness, xte_m, time_ratio, completed
+    selected_timesteps: int  # the validation row whose actor was written
+
+
+def td3(settings: TD3Settings, output: str | Path, *, command: str = "", checkpoint_dir: str | Path | None = None,
+        progress: Callable[[dict[str, float]], None] | None = None) -> TD3Result:
+    """Train and save ``output`` (.zip, an SB3 PPO model holding the TD3 actor and the metadata)."""
+    import torch
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    from supervisor.learning.evolve import set_actor_weights
+    from supervisor.learning.train import METADATA_ATTR, TrainSettings, build_model, save_model
+
+    torch.set_num_threads(1)
+    output = Path(output)
+    if output.suffix != ".zip":
+        raise ValueError(f"{output}: the model is an SB3 .zip (export it to .npz with `supervisor export`)")
+    output.parent.mkdir(parents=True, exist_ok=True)
+    if checkpoint_dir is not None:
+        checkpoint_dir = Path(checkpoint_dir)
+        checkpoint_dir.mkdir(parents=True, exist_ok=True)
+    contract = settings.contract()
+    env = PathRewardVecEnv(settings.n_envs, settings, settings.seed)
+    model = build_td3(settings, env)
+    es = settings.validation_settings()
+    validation_runs = random_paths(np.random.default_rng(VALIDATION_SEED), settings.validation_paths, es)
+    validation_config = EpisodeConfig(contract=contract, params=dict(settings.params))
+    rows: list[dict[str, float]] = []
+    actors: list[NumpyPolicy] = []  # the actor of each row
+
+    def validate(timesteps: int) -> None:
+        policy = actor_policy(model, contract)
+        results = fly(validation_runs, policy.act, validation_config, seed=0)
+        row = {"t": timesteps, "fitness": float(np.mean([path_fitness(r, es) for r in results])),
+               "xte_m": float(np.mean([r.mean_xte_m for r in results])),
+               "time_ratio": float(np.mean([r.time_ratio for r in results])),
+               "completed": float(np.mean([r.completed for r in results])),
+               "wall_s": time.perf_counter() - t0}
+        rows.append(row)
+        actors.append(policy)
+        if checkpoint_dir is not None:
+            policy.save(checkpoint_dir / f"actor_{len(rows):03d}_{timesteps:09d}.npz")
+        if progress:
+            progress(row)
+
+    class Validation(BaseCallback):
+        def __init__(self) -> None:
+            super().__init__()
+            self.next = 0
+
+        def _on_step(self) -> bool:
+            if self.num_timesteps >= self.next:
+                validate(int(self.num_timesteps))
+                self.next += settings.validate_every
+            return True
+
+    t0 = time.perf_counter()
+    model.learn(settings.timesteps, callback=Validation())
+    validate(int(model.num_timesteps))  # the final actor: SB3 trains once more after the last step's callback
+    wall = time.perf_counter() - t0
+    if settings.select == "best":  # the latest of the best: later actors have seen more
+        index = max(range(len(rows)), key=lambda i: (rows[i]["fitness"], i))
+    else:
+        index = len(rows) - 1
+    chosen, policy = rows[index], actors[index]
+    # an SB3 PPO file with the chosen actor (its value net unused), the format `supervisor export` reads
+    ppo = build_model(TrainSettings(seed=settings.seed, net_width=settings.net_width,
+                                    bounding_box_m=settings.bounding_box_m, scaling_factor=settings.scaling_factor,
+                                    steps_u=settings.steps_u), BatchedWaypointVecEnv(1, settings.episode_config()))
+    set_actor_weights(ppo, np.concatenate([np.concatenate([w.ravel(), b]) for w, b in
+                                           zip(policy.weights, policy.biases, strict=True)]))
+    meta = {
+        "algorithm": "td3",
+        "settings": asdict(settings),
+        "contract": contract.to_dict(),
+        "gains": {k: float(v) for k, v in env.legs.sim.params.items()},
+        "wind": WindSpec.parse(settings.wind).to_dict(),
+        "command": command,
+        "seed": settings.seed,
+        "train_wall_s": wall,
+        "train_timesteps": int(model.num_timesteps),
+        "selected_timesteps": int(chosen["t"]),
+        "validation": rows,
+    }
+    setattr(ppo, METADATA_ATTR, meta)
+    save_model(ppo, output)
+    return TD3Result(output, wall, int(model.num_timesteps), rows, int(chosen["t"]))

@@ -1,0 +1,146 @@
+"""`supervisor td3`: SB3's TD3 on the batched simulator, its path-following reward, the critic's extra state, and
+the actor exported exactly. Real parts: real (short) TD3 runs, the real batched simulator, the export check
+`supervisor export` runs."""
+
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+import torch
+
+from supervisor.learning import cli
+from supervisor.learning.export import export
+from supervisor.learning.reward import Outcome
+from supervisor.learning.td3 import CRITIC_EXTRA, PathRewardVecEnv, TD3Settings, actor_policy, build_td3, td3
+from supervisor.policy import NumpyPolicy
+
+POLICIES = Path(__file__).resolve().parents[2] / "supervisor" / "policies"
+TINY = dict(timesteps=256, n_envs=8, gradient_steps=2, batch_size=32, actor_warmup=4, validate_every=128,
+            validation_paths=2)
+
+
+def test_settings_refuse_what_td3_cannot_use():
+    with pytest.raises(ValueError, match="gamma"):
+        TD3Settings(gamma=1.0)
+    with pytest.raises(ValueError, match="select"):
+        TD3Settings(select="median")
+    with pytest.raises(ValueError, match="time_cost"):
+        TD3Settings(time_cost=float("nan"))
+    with pytest.raises(ValueError, match="critic_width"):
+        TD3Settings(critic_width=())
+    with pytest.raises(ValueError):
+        TD3Settings(wind="a gale")
+
+
+def test_reward_is_the_per_second_path_fitness():
+    """-k * (xte + time_cost) * dt per step, minus the fail penalty on a tipped, out-of-box or timed-out leg and
+    not on a reached one (hand-worked numbers)."""
+    env = PathRewardVecEnv(4, TD3Settings(xte_weight=10.0, time_cost=0.2, fail_penalty=100.0), seed=0)
+    dt = 0.31
+    result = SimpleNamespace(
+        terms=SimpleNamespace(xte=-np.array([0.5, 0.0, 1.0, 2.0]) * dt, time=-np.full(4, dt)),
+        outcome=np.array([Outcome.RUNNING, Outcome.REACHED, Outcome.TIPPED, Outcome.TIMEOUT]))
+    np.testing.assert_allclose(env._reward(result), [-10 * 0.7 * dt, -10 * 0.2 * dt, -10 * 1.2 * dt - 100,
+                                                     -10 * 2.2 * dt - 100])
+    result.outcome = np.array([Outcome.OUT_OF_BOUNDS] * 4)
+    assert np.all(env._reward(result) <= -100)
+
+
+def test_a_real_step_charges_the_distance_from_the_legs_line():
+    """On the simulator: the reward of a step equals -k (d + c) dt with d the distance of the vehicle from its
+    leg's line at the step's end, computed here from the positions, not by the code under test."""
+    settings = TD3Settings(xte_weight=10.0, time_cost=0.2)
+    env = PathRewardVecEnv(6, settings, seed=3)
+    env.reset()
+    for _ in range(5):
+        legs = env.legs
+        start, target = legs.start_ned_m.copy(), legs.target_ned_m.copy()
+        env.step_async(np.random.default_rng(1).uniform(-1, 1, (6, 3)))
+        obs, reward, dones, _ = env.step_wait()
+        running = ~dones
+        pos = env.legs.sim.position_ned_m
+        u = (target - start) / np.linalg.norm(target - start, axis=1, keepdims=True)
+        rel = pos - start
+        d = np.linalg.norm(rel - np.sum(rel * u, axis=1, keepdims=True) * u, axis=1)
+        dt = settings.steps_u * 0.01
+        np.testing.assert_allclose(reward[running], (-10 * (d + 0.2) * dt)[running], rtol=1e-5, atol=1e-5)
+        assert obs.shape == (6, 12 + CRITIC_EXTRA) and np.isfinite(obs).all()
+
+
+def test_the_critic_sees_the_line_the_actor_does_not():
+    env = PathRewardVecEnv(5, TD3Settings(), seed=2)
+    obs = env.reset()
+    np.testing.assert_array_equal(obs[:, :12], env.legs.observe())  # the contract's 12, unchanged
+    legs = env.legs
+    rel = legs.sim.position_ned_m - legs.start_ned_m
+    cross = rel - np.sum(rel * legs.u_hat, axis=1, keepdims=True) * legs.u_hat
+    np.testing.assert_allclose(obs[:, 12:15], np.clip(cross / 2.0, -3, 3), atol=1e-6)
+    np.testing.assert_allclose(obs[:, 17:20], legs.u_hat, atol=1e-6)
+    np.testing.assert_allclose(obs[:, 20:23], legs.sim.wind_force_ned_n / 7.0, atol=1e-6)
+
+
+def test_the_actor_is_the_contracts_mlp_and_ignores_the_critics_state():
+    """The trained torch actor and the exported numpy policy agree to 1e-6, inside and beyond the action limits;
+    changing the critic-only values does not move the action."""
+    settings = TD3Settings(**TINY)
+    env = PathRewardVecEnv(settings.n_envs, settings, settings.seed)
+    model = build_td3(settings, env)
+    policy = actor_policy(model, settings.contract())
+    evolved = NumpyPolicy.load(POLICIES / "evolved.npz")
+    for w, v in zip(policy.weights, evolved.weights, strict=True):  # --init evolved: its weights exactly
+        np.testing.assert_allclose(w, v, atol=1e-7)
+    rng = np.random.default_rng(0)
+    obs = rng.uniform(-1, 1, (500, 12 + CRITIC_EXTRA)).astype(np.float32)
+    with torch.no_grad():
+        torch_action = model.actor(torch.as_tensor(obs)).numpy()
+        obs2 = obs.copy()
+        obs2[:, 12:] = rng.uniform(-3, 3, obs2[:, 12:].shape)
+        np.testing.assert_array_equal(torch_action, model.actor(torch.as_tensor(obs2)).numpy())
+        for m in model.actor.mu:  # push the output into the clip
+            if isinstance(m, torch.nn.Linear):
+                m.weight.mul_(5.0)
+        big = model.actor(torch.as_tensor(obs)).numpy()
+    np.testing.assert_allclose(policy.act(obs[:, :12]), torch_action, atol=1e-6)
+    assert np.abs(big).max() == 1.0 and np.mean(np.abs(big) == 1.0) > 0.1
+    # float32 torch vs float64 numpy with 5x weights: the clip agrees exactly, the rest to float32 rounding
+    np.testing.assert_allclose(actor_policy(model, settings.contract()).act(obs[:, :12]), big, atol=1e-5)
+
+
+def test_init_refuses_a_policy_of_another_contract():
+    with pytest.raises(ValueError, match="contract"):
+        build_td3(TD3Settings(init=str(POLICIES / "nominal.npz"), **TINY),
+                  PathRewardVecEnv(8, TD3Settings(**TINY), 0))
+
+
+def test_td3_command_writes_a_policy_the_daemon_can_fly_and_repeats_with_its_seed(tmp_path):
+    model, npz, ckpt = tmp_path / "t.zip", tmp_path / "t.npz", tmp_path / "ckpt"
+    args = ["td3", "--timesteps", "256", "--n-envs", "8", "--gradient-steps", "2", "--batch-size", "32",
+            "--actor-warmup", "4", "--validate-every", "128", "--validation-paths", "2", "--seed", "5",
+            "--init", "zero", "--select", "best", "--checkpoint-dir", str(ckpt)]
+    assert cli.main(args + ["-o", str(model), "--export", str(npz), "--no-progress"]) == 0
+    policy = NumpyPolicy.load(npz)
+    meta = policy.metadata
+    assert meta.command.startswith("supervisor td3 --timesteps 256") and meta.seed == 5
+    assert meta.extra["algorithm"] == "td3" and meta.extra["settings"]["init"] == "zero"
+    rows = meta.extra["validation"]
+    assert len(rows) == 4 and rows[-1]["t"] == 256  # steps 8, 128, 256 and the final actor
+    best = max(range(len(rows)), key=lambda i: (rows[i]["fitness"], i))
+    assert meta.extra["selected_timesteps"] == rows[best]["t"]
+    chosen = NumpyPolicy.load(sorted(ckpt.glob("*.npz"))[best])
+    for w, v in zip(policy.weights, chosen.weights, strict=True):
+        np.testing.assert_array_equal(w, v)
+    assert np.abs(np.concatenate([b.ravel() for b in policy.biases[-1:]])).max() < 0.05  # started near action 0
+    # the same seed, the same weights (through the library call this time)
+    again = td3(TD3Settings(**dict(TINY, seed=5, init="zero", select="best")), tmp_path / "b.zip")
+    twin, err = export(again.model_path, tmp_path / "b.npz")
+    assert err <= 1e-6
+    for w, v in zip(policy.weights, twin.weights, strict=True):
+        np.testing.assert_array_equal(w, v)
+
+
+def test_td3_command_names_a_bad_option(tmp_path, capsys):
+    rc = cli.main(["td3", "--critic-width", "256,0", "-o", str(tmp_path / "x.zip")])
+    assert rc == 1 and "critic_width" in capsys.readouterr().err
+    rc = cli.main(["td3", "-o", str(tmp_path / "x.npz")])
+    assert rc == 1 and ".zip" in capsys.readouterr().err
