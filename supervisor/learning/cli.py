@@ -52,9 +52,7 @@ def _add_ppo_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--ent-coef", type=float, default=0.0, help=from_defaults)
     p.add_argument("--log-std-init", type=float, default=0.0, help="initial log std of the action noise "
                    + from_defaults)
-    p.add_argument("--box", type=float, default=20.0, help="bounding box edge, m " + from_defaults)
-    p.add_argument("--scaling-factor", type=float, default=0.12, help=from_defaults)
-    p.add_argument("--steps-u", type=int, default=31, help="physics steps (10 ms) per action " + from_defaults)
+    _add_contract_args(p)
     p.add_argument("--start-speed", type=float, default=1.5, help="episode start velocity uniform in +-this per "
                    "axis, m/s " + from_defaults)
     p.add_argument("--keep-autopilot-state", action="store_true", help="start each episode with the autopilot's "
@@ -69,6 +67,14 @@ def _add_ppo_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--xte-weight", type=float, default=0.0, help="not in the paper: penalty per metre of "
                    "distance from the leg's line per second flown (0 = off) " + from_defaults)
     _add_autopilot_args(p)
+
+
+def _add_contract_args(p: argparse.ArgumentParser) -> None:
+    """--box / --scaling-factor / --steps-u: the policy contract a command trains (defaults: the paper's)."""
+    d = "(default %(default)s)"
+    p.add_argument("--box", type=float, default=20.0, help="bounding box edge (the longest leg), m " + d)
+    p.add_argument("--scaling-factor", type=float, default=0.12, help="setpoint offset = box * this * action " + d)
+    p.add_argument("--steps-u", type=int, default=31, help="physics steps (10 ms) per action " + d)
 
 
 def _add_autopilot_args(p: argparse.ArgumentParser) -> None:
@@ -336,9 +342,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--paths", type=int, default=32, help="paths every candidate flies per iteration " + d)
     p.add_argument("--seed", type=int, default=0, help=d)
     p.add_argument("--wind", default="0-7@0-360", help="wind spec per path " + d)
-    p.add_argument("--box", type=float, default=20.0, help="bounding box edge (longest leg), m " + d)
-    p.add_argument("--scaling-factor", type=float, default=0.12, help=d)
-    p.add_argument("--steps-u", type=int, default=31, help="physics steps (10 ms) per action " + d)
+    _add_contract_args(p)
     p.add_argument("--max-turn", type=float, default=150.0, help="largest turn between legs, deg " + d)
     p.add_argument("--xte-weight", type=float, default=100.0, help="fitness per metre of mean XTE " + d)
     p.add_argument("--time-weight", type=float, default=20.0, help="fitness per unit of time / kinematic min " + d)
@@ -362,9 +366,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="initial actor: the shipped evolved policy, zero (PID-only) or a policy file " + d)
     p.add_argument("--n-envs", type=int, default=32, help="legs flown in parallel " + d)
     p.add_argument("--wind", default="0-7@0-360", help="wind spec per episode " + d)
-    p.add_argument("--box", type=float, default=20.0, help="bounding box edge, m " + d)
-    p.add_argument("--scaling-factor", type=float, default=0.12, help=d)
-    p.add_argument("--steps-u", type=int, default=31, help="physics steps (10 ms) per action " + d)
+    _add_contract_args(p)
     p.add_argument("--chain-legs", type=int, default=10, help="legs per episode " + d)
     p.add_argument("--max-turn", type=float, default=150.0, help="largest turn between legs, deg " + d)
     p.add_argument("--gamma", type=float, default=0.9, help=d)

@@ -37,8 +37,48 @@ PATH_ALTITUDE_NED_M = -30.0  # paths fly this high: clear of the ground with the
 
 
 @dataclass
-class EvolveSettings:
-    """Everything an ES run depends on; stored in the model and in the exported policy.
+class PathSettings:
+    """What the methods trained on random paths (`evolve`, `td3`) share: the contract, the actor, the gains,
+    the wind and the paths' turns.
+
+    :param seed: seeds the run (initial weights, noise, paths)
+    :param wind: wind spec per path or episode (see supervisor.learning.wind), e.g. "0-7@0-360"
+    :param bounding_box_m: box edge (m): the contract's box and the longest leg
+    :param scaling_factor: action scale: setpoint offset = box * scaling_factor * a
+    :param steps_u: physics steps per action (dt = 0.01 s)
+    :param net_width: hidden width, two tanh layers (the PPO actor's architecture)
+    :param params: ArduPilot-named autopilot parameters overriding the simulator defaults
+    :param max_turn_deg: largest turn between consecutive legs
+    """
+
+    seed: int = 0
+    wind: str = "0-7@0-360"
+    bounding_box_m: float = 20.0
+    scaling_factor: float = 0.12
+    steps_u: int = 31
+    net_width: int = 128
+    params: dict[str, float] = field(default_factory=dict)
+    max_turn_deg: float = 150.0
+
+    def _problems(self) -> list[str]:
+        """What is wrong with the shared settings (a subclass adds its own and raises)."""
+        problems = [f"{name}={getattr(self, name)!r} (expected >= 1)" for name in ("steps_u", "net_width")
+                    if int(getattr(self, name)) < 1]
+        if not 0 <= self.max_turn_deg <= 180:
+            problems.append(f"max_turn_deg={self.max_turn_deg!r} (expected 0..180)")
+        return problems
+
+    def _check_wind_and_contract(self) -> None:
+        WindSpec.parse(self.wind)  # raises on a bad spec
+        self.contract()  # raises ContractError on a bad box / scaling / steps_u
+
+    def contract(self) -> Contract:
+        return Contract.with_box(self.bounding_box_m, scaling_factor=self.scaling_factor, steps_u=self.steps_u)
+
+
+@dataclass
+class EvolveSettings(PathSettings):
+    """Everything an ES run depends on (with PathSettings'); stored in the model and in the exported policy.
 
     :param iterations: ES updates
     :param population: candidates per iteration, in antithetic pairs (theta + sigma*eps, theta - sigma*eps)
@@ -46,15 +86,7 @@ class EvolveSettings:
     :param learning_rate: Adam step on the weights
     :param weight_decay: L2 pull of the weights towards 0 per step (OpenAI-ES's regulariser)
     :param paths_per_candidate: paths every candidate flies per iteration (the same ones for all)
-    :param seed: seeds the initial weights (as PPO's), the perturbations and the paths
-    :param wind: wind spec per path (see supervisor.learning.wind), e.g. "0-7@0-360"
-    :param bounding_box_m: box edge (m): the contract's box and the longest leg
-    :param scaling_factor: action scale: setpoint offset = box * scaling_factor * a
-    :param steps_u: physics steps per action (dt = 0.01 s)
-    :param net_width: hidden width, two tanh layers (the PPO actor's architecture)
-    :param params: ArduPilot-named autopilot parameters overriding the simulator defaults
     :param legs_per_path: legs after the first (start -> first waypoint) leg
-    :param max_turn_deg: largest turn between consecutive legs
     :param xte_weight: fitness points lost per metre of mean cross-track error
     :param time_weight: fitness points lost per unit of (flight time / kinematic minimum - 1)
     :param miss_penalty: fitness points lost per leg not reached
@@ -66,22 +98,14 @@ class EvolveSettings:
     learning_rate: float = 0.005
     weight_decay: float = 0.005
     paths_per_candidate: int = 32
-    seed: int = 0
-    wind: str = "0-7@0-360"
-    bounding_box_m: float = 20.0
-    scaling_factor: float = 0.12
-    steps_u: int = 31
-    net_width: int = 128
-    params: dict[str, float] = field(default_factory=dict)
     legs_per_path: int = 4
-    max_turn_deg: float = 150.0
     xte_weight: float = 100.0
     time_weight: float = 20.0
     miss_penalty: float = 50.0
 
     def __post_init__(self) -> None:
-        problems = []
-        for name in ("iterations", "paths_per_candidate", "steps_u", "net_width", "legs_per_path"):
+        problems = self._problems()
+        for name in ("iterations", "paths_per_candidate", "legs_per_path"):
             if int(getattr(self, name)) < 1:
                 problems.append(f"{name}={getattr(self, name)!r} (expected >= 1)")
         if self.population < 2 or self.population % 2:
@@ -89,18 +113,12 @@ class EvolveSettings:
         for name in ("sigma", "learning_rate"):
             if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
                 problems.append(f"{name}={getattr(self, name)!r} (expected > 0)")
-        if not 0 <= self.max_turn_deg <= 180:
-            problems.append(f"max_turn_deg={self.max_turn_deg!r} (expected 0..180)")
         for name in ("xte_weight", "time_weight", "miss_penalty"):  # a NaN weight makes every fitness NaN
             if not (math.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
                 problems.append(f"{name}={getattr(self, name)!r} (expected a finite number >= 0)")
         if problems:
             raise ValueError("invalid evolve settings: " + "; ".join(problems))
-        WindSpec.parse(self.wind)  # raises on a bad spec
-        self.contract()  # raises ContractError on a bad box / scaling / steps_u
-
-    def contract(self) -> Contract:
-        return Contract.with_box(self.bounding_box_m, scaling_factor=self.scaling_factor, steps_u=self.steps_u)
+        self._check_wind_and_contract()
 
     def episode_config(self) -> EpisodeConfig:
         return EpisodeConfig(contract=self.contract(), reward=RewardConfig(bounding_box_m=self.bounding_box_m),

@@ -32,14 +32,14 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from supervisor.learning.batch import EpisodeConfig
-from supervisor.learning.evolve import EvolveSettings, path_fitness, random_paths
+from supervisor.learning.evolve import EvolveSettings, PathSettings, path_fitness, random_paths
 from supervisor.learning.fly import fly
 from supervisor.learning.reward import Outcome, RewardConfig
 from supervisor.learning.vec_env import BatchedWaypointVecEnv
@@ -52,17 +52,14 @@ VALIDATION_SEED = (777, 3)  # the validation paths: fixed, and never the evaluat
 
 
 @dataclass
-class TD3Settings:
-    """Everything a TD3 run depends on; stored in the model and in the exported policy.
+class TD3Settings(PathSettings):
+    """Everything a TD3 run depends on (with PathSettings'); stored in the model and in the exported policy.
 
     :param timesteps: environment transitions in total (n_envs per vector step)
-    :param seed: seeds the episodes, the simulator's turbulence, the networks and the exploration noise
     :param init: "evolved" (the shipped evolved.npz), "zero" (an actor whose output starts near 0 = PID-only),
         or the path of an .npz policy with this contract
     :param n_envs: legs flown in parallel on one batched simulator
-    :param wind: wind spec per episode, e.g. "0-7@0-360"
     :param chain_legs: legs per episode (a random flat path)
-    :param max_turn_deg: largest turn between consecutive legs
     :param gamma: discount per RL step (0.9: a horizon of ~10 steps, ~3 s)
     :param actor_learning_rate: Adam step of the actor
     :param critic_learning_rate: Adam step of the twin critics
@@ -85,17 +82,9 @@ class TD3Settings:
     """
 
     timesteps: int = 150_000
-    seed: int = 0
     init: str = "evolved"
     n_envs: int = 32
-    wind: str = "0-7@0-360"
-    bounding_box_m: float = 20.0
-    scaling_factor: float = 0.12
-    steps_u: int = 31
-    net_width: int = 128
-    params: dict[str, float] = field(default_factory=dict)
     chain_legs: int = 10
-    max_turn_deg: float = 150.0
     gamma: float = 0.9
     actor_learning_rate: float = 1e-5
     critic_learning_rate: float = 3e-4
@@ -117,9 +106,9 @@ class TD3Settings:
     select: str = "final"
 
     def __post_init__(self) -> None:
-        problems = []
+        problems = self._problems()
         for name in ("timesteps", "n_envs", "chain_legs", "policy_delay", "gradient_steps", "batch_size",
-                     "buffer_size", "steps_u", "net_width", "validate_every", "validation_paths"):
+                     "buffer_size", "validate_every", "validation_paths"):
             if int(getattr(self, name)) < 1:
                 problems.append(f"{name}={getattr(self, name)!r} (expected >= 1)")
         if self.actor_warmup < 0:
@@ -136,8 +125,6 @@ class TD3Settings:
                 problems.append(f"{name}={getattr(self, name)!r} (expected a finite number >= 0)")
         if not math.isfinite(self.time_cost):  # may be negative: then slower flight pays while the error is low
             problems.append(f"time_cost={self.time_cost!r} (expected a finite number)")
-        if not 0 <= self.max_turn_deg <= 180:
-            problems.append(f"max_turn_deg={self.max_turn_deg!r} (expected 0..180)")
         if not self.critic_width or any(int(w) < 1 for w in self.critic_width):
             problems.append(f"critic_width={self.critic_width!r} (expected widths >= 1)")
         if self.select not in ("final", "best"):
@@ -145,11 +132,7 @@ class TD3Settings:
         if problems:
             raise ValueError("invalid td3 settings: " + "; ".join(problems))
         self.critic_width = tuple(int(w) for w in self.critic_width)
-        WindSpec.parse(self.wind)  # raises on a bad spec
-        self.contract()  # raises ContractError on a bad box / scaling / steps_u
-
-    def contract(self) -> Contract:
-        return Contract.with_box(self.bounding_box_m, scaling_factor=self.scaling_factor, steps_u=self.steps_u)
+        self._check_wind_and_contract()
 
     def episode_config(self) -> EpisodeConfig:
         """Training episodes: chained legs, the autopilot kept; the reward's xte term is read per second."""
