@@ -81,3 +81,10 @@ class Channel:
             return
         self.peer.send(msg.pack(self.mav))
         self.mav.seq = (self.mav.seq + 1) % 256
+
+    def forward(self, frame: bytes) -> None:
+        """Hand another link's message to the transport as it was received (its sender, sequence number and
+        any signature unchanged, as ArduPilot's _mavlink_resend_uart resends it); this channel's own
+        sequence is not advanced."""
+        if not self.peer.closed:
+            self.peer.send(frame)

@@ -33,6 +33,7 @@ from sim_bridge.endpoint.geo import GeoOrigin
 from sim_bridge.endpoint.lograte import RepeatLimiter
 from sim_bridge.endpoint.mission_server import MissionServer, TransferClock
 from sim_bridge.endpoint.params import WIND_PARAMS, ParamError, ParamTable
+from sim_bridge.endpoint.routing import NEVER_FORWARDED, Router
 from sim_bridge.endpoint.transport import Endpoint, Peer, UdpOutEndpoint, UdpPeer, open_endpoint
 from sim_bridge.endpoint.vehicle import (
     ACCEPTED,
@@ -94,6 +95,7 @@ class LinkState:
     param_next: int | None = None  # index of the next PARAM_VALUE of a requested list, None when idle
     param_tokens: float = float(PARAM_LIST_BURST)
     param_refilled_wall_s: float = 0.0
+    active: bool = False  # has received MAVLink (ArduPilot's mavlink_active): forwarded HEARTBEATs go to it
 
 
 @dataclass
@@ -136,6 +138,7 @@ class Server:
         self.lockstep = lockstep
         self.dt_s = float(sim.dt_s)
         self.links: dict[int, LinkState] = {}
+        self.router: Router[LinkState] = Router()
         self.endpoints: list[Endpoint] = []
         self.selector = selectors.DefaultSelector()
         self._stopping = False
@@ -186,18 +189,6 @@ class Server:
     @property
     def sysid(self) -> int:
         return int(self.params.get("SYSID_THISMAV"))
-
-    def _for_us(self, msg: Any) -> bool:
-        """MAVLink_routing's decision for a message with targets: for all systems or ours, and for every
-        component (0) or the autopilot (1). Messages for another system or another component of ours are
-        left alone (ArduPilot would forward them to a link that has heard that system or component; sim-bridge
-        routes nothing between its clients)."""
-        fields = msg.fieldnames
-        if "target_system" not in fields:
-            return True
-        if msg.target_system not in (0, self.sysid):
-            return False
-        return "target_component" not in fields or msg.target_component in (0, 1)
 
     # -- sockets ---------------------------------------------------------------------------------------------
     def open(self) -> list[str]:
@@ -289,6 +280,7 @@ class Server:
     def _on_disconnect(self, peer: Peer) -> None:
         ls = self.links.pop(id(peer), None)
         if ls is not None:
+            self.router.forget_link(ls)
             self.mission.forget_channel(ls)
 
     def _on_data(self, peer: Peer, data: bytes) -> None:
@@ -296,6 +288,8 @@ class Server:
         if ls is None:
             return
         for msg in ls.channel.decode(data):
+            if msg.get_msgId() not in NEVER_FORWARDED:
+                ls.active = True
             self._dispatch(ls, msg)
 
     def _poll(self, timeout_s: float) -> None:
@@ -455,14 +449,23 @@ class Server:
 
     # -- message dispatch ---------------------------------------------------------------------------------------
     def _dispatch(self, ls: LinkState, msg: Any) -> None:
-        if msg.get_srcSystem() == self.sysid and msg.get_srcComponent() == 1:
-            return  # our own messages echoed back (a broadcast UDP setup)
+        """One routing decision per message (MAVLink_routing::check_and_forward, see ``routing.py``): the
+        copies for other links leave on their own send path (a link that does not read drops and counts
+        them), then the vehicle acts on the message if it is its own."""
+        active = [link for link in self.links.values() if link.active]
+        decision = self.router.check_and_forward(ls, msg, self.sysid, active)
+        if decision.forward_to:
+            frame = bytes(msg.get_msgbuf())
+            for link in decision.forward_to:
+                link.channel.forward(frame)
+        if not decision.process_locally:
+            if msg.get_type() in self._handlers:
+                log.debug("%s for sysid %d compid %d not ours (forwarded to %d links)", msg.get_type(),
+                          getattr(msg, "target_system", -1), getattr(msg, "target_component", -1),
+                          len(decision.forward_to))
+            return
         handler = self._handlers.get(msg.get_type())
         if handler is None:
-            return
-        if not self._for_us(msg):
-            log.debug("%s for sysid %d compid %d ignored (not ours)", msg.get_type(), msg.target_system,
-                      getattr(msg, "target_component", -1))
             return
         try:
             handler(ls, msg)

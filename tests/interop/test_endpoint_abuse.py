@@ -1,11 +1,11 @@
 """sim-bridge under abuse: MAVLink 1 frames, oversized datagrams, wrong targets, floods, and what it logs.
 
 A real ArduPilot parses MAVLink 1 and 2 on every link and answers in MAVLink 2; acts only on messages for its
-system (or for all systems); restarts its parameter-list queue on a repeated PARAM_REQUEST_LIST and sends
-the list paced by the link's bandwidth (GCS_MAVLINK::handle_param_request_list / queued_param_send), with
-the version banner on the requesting link only (GCS_MAVLINK::send_text sends to ``1 << chan``). sim-bridge
-must do the same, stay up, keep serving every other client and keep its log readable: repeated lines are
-summarised with a count instead of repeated.
+system (or for all systems) and not on those it forwarded to another component of its system; restarts its
+parameter-list queue on a repeated PARAM_REQUEST_LIST and sends the list paced by the link's bandwidth
+(GCS_MAVLINK::handle_param_request_list / queued_param_send), with the version banner on the requesting link
+only (GCS_MAVLINK::send_text sends to ``1 << chan``). sim-bridge must do the same, stay up, keep serving
+every other client and keep its log readable: repeated lines are summarised with a count instead of repeated.
 
 One sim-bridge (a TCP client as the well-behaved GCS, a udpin endpoint for the abuser) at --speedup 5.
 """
@@ -28,9 +28,9 @@ ABUSER_SYSID = 250
 pytestmark = pytest.mark.timeout(120)
 
 
-def frame(msg: Any, version: int = 2, sysid: int = ABUSER_SYSID) -> bytes:
+def frame(msg: Any, version: int = 2, sysid: int = ABUSER_SYSID, compid: int = 190) -> bytes:
     dialect = mavlink2 if version == 2 else mavlink1
-    return msg.pack(dialect.MAVLink(None, srcSystem=sysid, srcComponent=190))
+    return msg.pack(dialect.MAVLink(None, srcSystem=sysid, srcComponent=compid))
 
 
 class Abuser:
@@ -124,19 +124,39 @@ def test_messages_for_another_system_are_ignored(abuser):
     assert not [m for m in got if param_value_for("GUID_TIMEOUT")(m)], "answered a PARAM_REQUEST_READ for sysid 2"
 
 
-def test_messages_for_another_component_are_ignored_whatever_their_kind(abuser):
-    """Commands and mission messages for (1, 2) were already left alone; parameter messages too (they were
-    answered and a PARAM_SET acted on): one routing decision for every message with a target."""
-    abuser.send(frame(mavlink2.MAVLink_param_request_read_message(1, 2, b"GUID_TIMEOUT", -1)))
-    abuser.send(frame(mavlink2.MAVLink_param_set_message(1, 2, b"GUID_TIMEOUT", 7.0, 9)))
-    abuser.send(frame(mavlink2.MAVLink_param_request_list_message(1, 2)))
+def test_messages_for_another_component_go_to_it_once_heard_whatever_their_kind(sim, abuser):
+    """One routing decision for every message with a target (MAVLink_routing::check_and_forward, 4.6): for a
+    component of the vehicle's system that was never heard the autopilot acts on it (nowhere to forward it:
+    ``(!forwarded && match_system)``); once that component has been heard on another link, parameter,
+    command and mission messages for it go there and the autopilot leaves them alone (they were answered,
+    and a PARAM_SET acted on, while commands for it were ignored: 74ffc43)."""
     abuser.send(frame(mavlink2.MAVLink_command_long_message(1, 2, 512, 0, 148, 0, 0, 0, 0, 0, 0)))
-    abuser.send(frame(mavlink2.MAVLink_param_request_read_message(1, 0, b"GUID_TIMEOUT", -1)))  # control
+    abuser.send(frame(mavlink2.MAVLink_param_request_read_message(1, 2, b"GUID_TIMEOUT", -1)))
     got = abuser.replies(5.0, until=param_value_for("GUID_TIMEOUT"))
-    values = [m for m in got if m.get_type() == "PARAM_VALUE"]
-    assert [(m.param_id, m.param_value) for m in values] == [("GUID_TIMEOUT", 3.0)], (
-        f"answers to messages for compid 2 (or a changed value): {[(m.param_id, m.param_value) for m in values]}")
-    assert not [m for m in got if m.get_type() == "COMMAND_ACK"], "a command for compid 2 was acked"
+    assert [m.result for m in got if m.get_type() == "COMMAND_ACK"] == [0], "a command for unheard compid 2"
+    assert [m for m in got if param_value_for("GUID_TIMEOUT")(m)], "a PARAM_REQUEST_READ for unheard compid 2"
+    component = Abuser(sim)  # (1, 2) on a link of its own
+    try:
+        component.send(frame(mavlink2.MAVLink_heartbeat_message(26, 8, 0, 0, 0, 3), sysid=1, compid=2))
+        component.replies(5.0, until=lambda m: m.get_type() == "HEARTBEAT")  # heard by now
+        sent = [mavlink2.MAVLink_param_request_read_message(1, 2, b"GUID_TIMEOUT", -1),
+                mavlink2.MAVLink_param_set_message(1, 2, b"GUID_TIMEOUT", 7.0, 9),
+                mavlink2.MAVLink_param_request_list_message(1, 2),
+                mavlink2.MAVLink_command_long_message(1, 2, 512, 0, 148, 0, 0, 0, 0, 0, 0),
+                mavlink2.MAVLink_mission_request_list_message(1, 2, 0)]
+        for msg in sent:
+            abuser.send(frame(msg))
+        abuser.send(frame(mavlink2.MAVLink_param_request_read_message(1, 1, b"GUID_TIMEOUT", -1)))  # control
+        got = abuser.replies(5.0, until=param_value_for("GUID_TIMEOUT"))
+        values = [m for m in got if m.get_type() == "PARAM_VALUE"]
+        assert [(m.param_id, m.param_value) for m in values] == [("GUID_TIMEOUT", 3.0)], (
+            f"answers to messages for compid 2 (or a changed value): {[(m.param_id, m.param_value) for m in values]}")
+        assert not [m for m in got if m.get_type() in ("COMMAND_ACK", "MISSION_COUNT")], "acted on for compid 2"
+        forwarded = component.replies(5.0, until=lambda m: m.get_type() == "MISSION_REQUEST_LIST")
+        assert [m.get_type() for m in forwarded if m.get_srcSystem() == ABUSER_SYSID] == [
+            m.get_type() for m in sent], "not every message for compid 2 was forwarded to it"
+    finally:
+        component.close()
 
 
 def test_oversized_datagrams_are_survived_and_valid_ones_fully_served(sim, gcs, abuser):

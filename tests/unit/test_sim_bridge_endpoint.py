@@ -17,6 +17,7 @@ from sim_bridge.endpoint.codec import Channel
 from sim_bridge.endpoint.geo import LATLON_TO_M, GeoOrigin, check_latlng
 from sim_bridge.endpoint.lograte import RepeatLimiter
 from sim_bridge.endpoint.params import MAV_PARAM_TYPE_INT8, MAV_PARAM_TYPE_REAL32, ParamError, ParamTable
+from sim_bridge.endpoint.routing import MAX_ROUTES, Router
 from sim_bridge.endpoint.transport import MAX_TCP_BACKLOG_BYTES, Peer, TcpPeer, parse_url
 from sim_bridge.endpoint.vehicle import (
     ACCEPTED,
@@ -29,6 +30,71 @@ from sim_bridge.endpoint.vehicle import (
 )
 
 HOME = GeoOrigin.from_degrees(-35.363262, 149.165237, 584.0)
+
+
+# --- routing (MAVLink_routing::check_and_forward of ArduPilot 4.6) -------------------------------------------
+def _from(sysid: int, compid: int, msg: object) -> object:
+    """``msg`` as a link would decode it from (sysid, compid)."""
+    return mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid).decode(
+        bytearray(msg.pack(mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid))))  # type: ignore[attr-defined]
+
+
+def _heartbeat(sysid: int, compid: int, mav_type: int = 6) -> object:
+    return _from(sysid, compid, mavlink.MAVLink_heartbeat_message(mav_type, 8, 0, 0, 0, 3))
+
+
+def test_routing_learns_senders_but_not_ourselves_nor_broadcast_ids() -> None:
+    router: Router[str] = Router()
+    for link, (sysid, compid) in (("a", (255, 190)), ("b", (1, 191)), ("c", (0, 5)), ("d", (1, 0)), ("e", (1, 1))):
+        router.check_and_forward(link, _heartbeat(sysid, compid), 1, ["a", "b", "c", "d", "e"])
+    assert [(r.sysid, r.compid, r.link, r.mavtype) for r in router.routes] == [(255, 190, "a", 6), (1, 191, "b", 6)]
+    router.forget_link("a")
+    assert [r.link for r in router.routes] == ["b"]
+
+
+def test_routing_table_keeps_the_first_routes_only() -> None:
+    router: Router[str] = Router()
+    for i in range(MAX_ROUTES + 5):
+        router.check_and_forward("x", _heartbeat(100 + i, 1), 1, ["x"])
+    assert len(router.routes) == MAX_ROUTES and router.routes[-1].sysid == 100 + MAX_ROUTES - 1
+
+
+def test_our_own_echo_is_neither_acted_on_nor_forwarded() -> None:
+    router: Router[str] = Router()
+    router.check_and_forward("gcs", _heartbeat(255, 190), 1, ["gcs"])
+    decision = router.check_and_forward("echo", _heartbeat(1, 1, 2), 1, ["gcs", "echo"])
+    assert (decision.process_locally, decision.forward_to) == (False, [])
+
+
+def test_radio_status_is_never_forwarded() -> None:
+    router: Router[str] = Router()
+    router.check_and_forward("gcs", _heartbeat(255, 190), 1, ["gcs"])
+    radio = _from(51, 68, mavlink.MAVLink_radio_status_message(200, 190, 90, 40, 30, 0, 0))
+    decision = router.check_and_forward("radio", radio, 1, ["gcs", "radio"])
+    assert (decision.process_locally, decision.forward_to) == (True, [])
+
+
+def test_heartbeat_is_not_sent_where_its_sender_is_known_nor_to_silent_links() -> None:
+    """handle_heartbeat: every active link but the incoming one and those where that (sysid, compid) was
+    heard (the same companion reached over two links must not loop)."""
+    router: Router[str] = Router()
+    router.check_and_forward("a", _heartbeat(255, 190), 1, ["a"])
+    router.check_and_forward("b", _heartbeat(1, 191, 18), 1, ["a", "b"])
+    decision = router.check_and_forward("c", _heartbeat(1, 191, 18), 1, ["a", "b", "c"])
+    assert decision.process_locally and decision.forward_to == ["a"]
+    assert router.check_and_forward("a", _heartbeat(255, 190), 1, ["a", "b"]).forward_to == ["b"]  # c silent
+
+
+def test_a_message_for_another_system_goes_to_every_link_it_was_heard_on_once() -> None:
+    router: Router[str] = Router()
+    router.check_and_forward("a", _heartbeat(250, 190), 1, [])
+    router.check_and_forward("a", _heartbeat(250, 191), 1, [])
+    router.check_and_forward("b", _heartbeat(250, 5), 1, [])
+    cmd = _from(255, 190, mavlink.MAVLink_command_long_message(250, 77, 31999, 0, 0, 0, 0, 0, 0, 0, 0))
+    decision = router.check_and_forward("gcs", cmd, 1, [])
+    assert (decision.process_locally, decision.forward_to) == (False, ["a", "b"])
+    unknown = _from(255, 190, mavlink.MAVLink_command_long_message(42, 1, 31999, 0, 0, 0, 0, 0, 0, 0, 0))
+    assert router.check_and_forward("gcs", unknown, 1, []).forward_to == []
 
 
 # --- URLs -----------------------------------------------------------------------------------------------------
