@@ -69,6 +69,11 @@ DEFAULT_HOME = GeoOrigin.from_degrees(-35.363262, 149.165237, 584.0)  # ArduPilo
 # requests never multiplies the output.
 PARAM_LIST_RATE_HZ = 2200.0
 PARAM_LIST_BURST = 128
+# MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN: simulated seconds the rebooting vehicle is silent (SITL's process starts
+# again: its links go quiet for about this long), and the param6/y value that forces a reboot when armed
+# (GCS_MAVLINK::handle_preflight_reboot's magic_force_reboot_value)
+REBOOT_SILENT_S = 1.0
+MAGIC_FORCE_REBOOT = 20190226
 
 # MAVFTP opcodes and errors (mavlink.io/en/services/ftp.html)
 _FTP_TERMINATE_SESSION, _FTP_RESET_SESSIONS, _FTP_OPEN_FILE_RO = 1, 2, 4
@@ -160,6 +165,7 @@ class Server:
         self._wake_w: socket.socket | None = None
         self._lag_warned = False
         self._after_ack: Any = None  # a reply that must follow the COMMAND_ACK (REQUEST_MESSAGE ...)
+        self._reboot_done_s: float | None = None  # simulated time a reboot's silence ends, None when running
         self._log_limiter: RepeatLimiter | None = None
         self._handlers = {
             "HEARTBEAT": self._on_heartbeat,
@@ -275,7 +281,8 @@ class Server:
         ls = LinkState(Channel(peer, self.sysid, datagrams=isinstance(peer, UdpPeer)))
         self.links[id(peer)] = ls
         # a HEARTBEAT right away, so a client sees the vehicle even while lock-stepped time stands still
-        ls.channel.send(telemetry.heartbeat(self.vehicle))
+        if self._reboot_done_s is None:
+            ls.channel.send(telemetry.heartbeat(self.vehicle))
 
     def _on_disconnect(self, peer: Peer) -> None:
         ls = self.links.pop(id(peer), None)
@@ -288,7 +295,7 @@ class Server:
         if ls is None:
             return
         for msg in ls.channel.decode(data):
-            if msg.get_msgId() not in NEVER_FORWARDED:
+            if msg.get_msgId() not in NEVER_FORWARDED and self._reboot_done_s is None:
                 ls.active = True
             self._dispatch(ls, msg)
 
@@ -451,7 +458,12 @@ class Server:
     def _dispatch(self, ls: LinkState, msg: Any) -> None:
         """One routing decision per message (MAVLink_routing::check_and_forward, see ``routing.py``): the
         copies for other links leave on their own send path (a link that does not read drops and counts
-        them), then the vehicle acts on the message if it is its own."""
+        them), then the vehicle acts on the message if it is its own. While the vehicle reboots nothing is
+        routed or answered, except the simulator's own lock-step advance (time must move to end the reboot)."""
+        if self._reboot_done_s is not None:
+            if msg.get_type() == "COMMAND_LONG" and msg.command == MAV_CMD_USER_1:
+                self._on_command_long(ls, msg)
+            return
         active = [link for link in self.links.values() if link.active]
         decision = self.router.check_and_forward(ls, msg, self.sysid, active)
         if decision.forward_to:
@@ -494,7 +506,7 @@ class Server:
 
     def _on_timesync(self, ls: LinkState, msg: Any) -> None:
         if msg.tc1 == 0:
-            ls.channel.send(mavlink.MAVLink_timesync_message(int(round(self.sim.time_s * 1e9)), msg.ts1))
+            ls.channel.send(mavlink.MAVLink_timesync_message(int(round(self.vehicle.time_s * 1e9)), msg.ts1))
 
     def _on_set_mode(self, ls: LinkState, msg: Any) -> None:
         if msg.base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
@@ -753,6 +765,45 @@ class Server:
         self._after_ack = lambda: ls.channel.send(built)
         return ACCEPTED
 
+    def _cmd_reboot(self, ls: LinkState, msg: Any, cmd: Command) -> int:
+        """GCS_MAVLINK::handle_preflight_reboot (4.6): armed → FAILED, no STATUSTEXT, unless param6 (COMMAND_INT
+        y) is 20190226; param1 other than 1 (reboot) or 3 (reboot to the bootloader: SITL just reboots) →
+        UNSUPPORTED (a shutdown, 2, included); else the ACK ACCEPTED goes to the sender and the vehicle
+        reboots (``_reboot``)."""
+        forced = math.isfinite(cmd.p[5]) and int(cmd.p[5]) == MAGIC_FORCE_REBOOT
+        if self.vehicle.armed and not forced:
+            return FAILED
+        if cmd.p[0] not in (1.0, 3.0):
+            return UNSUPPORTED
+        sysid = msg.get_srcSystem()
+        self._after_ack = lambda: self._reboot(sysid)
+        return ACCEPTED
+
+    def _reboot(self, by_sysid: int) -> None:
+        """The vehicle reboots: its ACK leaves first, then every link is silent for REBOOT_SILENT_S simulated
+        seconds (no HEARTBEAT, no telemetry, input dropped); the autopilot's RAM is gone: its clock, home,
+        streams, parameter-list queues, mission transfers, routes (Vehicle.reboot has the vehicle's part).
+        Parameters and the stored mission persist. The process and its sockets stay up."""
+        log.warning("reboot commanded by sysid %d: the vehicle restarts (links silent for %.1f s)", by_sysid,
+                    REBOOT_SILENT_S)
+        self._flush()  # the ACK (and anything queued before it) goes out before the silence
+        self.vehicle.reboot()
+        self.router = Router()
+        for ls in self.links.values():
+            ls.active = False
+            ls.streams.clear()
+            ls.param_next = None
+            self.mission.forget_channel(ls)
+        self._reboot_done_s = self.sim.time_s + REBOOT_SILENT_S
+
+    def _finish_reboot(self, now_s: float) -> None:
+        self._reboot_done_s = None
+        self._next_tick_s = now_s
+        self._next_heartbeat_s = now_s
+        self._next_timesync_s = now_s + TIMESYNC_PERIOD_S
+        log.info("reboot complete: autopilot clock at %.1f s", self.vehicle.time_s)
+        self.vehicle.boot_messages()
+
     def _cmd_lockstep(self, ls: LinkState, msg: Any, cmd: Command) -> None:
         seconds = cmd.p[0]
         if not self.lockstep:
@@ -768,6 +819,8 @@ class Server:
 
     # -- time ---------------------------------------------------------------------------------------------------------
     def _next_event_s(self) -> float:
+        if self._reboot_done_s is not None:
+            return self._reboot_done_s
         t = min(self._next_tick_s, self._next_heartbeat_s, self._next_timesync_s)
         for ls in self.links.values():
             for s in ls.streams.values():
@@ -793,6 +846,10 @@ class Server:
 
     def _service_events(self, now_s: float) -> None:
         eps = 1e-9
+        if self._reboot_done_s is not None:
+            if now_s + eps < self._reboot_done_s:
+                return
+            self._finish_reboot(now_s)
         v = self.vehicle
         if now_s + eps >= self._next_tick_s:
             v.update()
@@ -824,7 +881,7 @@ class Server:
         """Lock-step only: a udpout peer that has not spoken yet may have missed our first HEARTBEAT and
         cannot reach us before it hears one; repeat it (about twice a wall second) until it answers."""
         for ep in self.endpoints:
-            if isinstance(ep, UdpOutEndpoint) and not ep.heard:
+            if isinstance(ep, UdpOutEndpoint) and not ep.heard and self._reboot_done_s is None:
                 ls = self.links.get(id(ep.peer))
                 if ls is not None:
                     ls.channel.send(telemetry.heartbeat(self.vehicle))
@@ -895,5 +952,6 @@ _COMMANDS = {
     mavlink.MAV_CMD_REQUEST_MESSAGE: Server._cmd_request_message,
     mavlink.MAV_CMD_GET_HOME_POSITION: Server._cmd_get_home_position,
     mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: Server._cmd_autopilot_capabilities,
+    mavlink.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN: Server._cmd_reboot,
     MAV_CMD_USER_1: Server._cmd_lockstep,
 }

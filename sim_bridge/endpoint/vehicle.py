@@ -199,6 +199,12 @@ class Vehicle:
         self.start_location = home
         self.events = events
         self.boot = boot or BootSchedule()
+        self.boot_offset_s = 0.0  # simulated time of the last (re)boot: the autopilot's clock starts there
+        self._start_yaw_rad = float(sim.euler_rad[0, 2])
+        self._boot_state()
+
+    def _boot_state(self) -> None:
+        """The autopilot's state as it boots (at start and after a reboot: RAM only, nothing persists)."""
         self.mode: int = Mode.STABILIZE
         self.origin: GeoOrigin | None = None
         self.home: GeoOrigin | None = None
@@ -222,7 +228,8 @@ class Vehicle:
     # -- state -------------------------------------------------------------------------------------------
     @property
     def time_s(self) -> float:
-        return float(self.sim.time_s)
+        """The autopilot's clock (time since boot, s): what time_boot_ms and every timeout run on."""
+        return float(self.sim.time_s) - self.boot_offset_s
 
     @property
     def armed(self) -> bool:
@@ -331,6 +338,22 @@ class Vehicle:
         return lat, lon, self.origin.alt_amsl_m - float(ned_m[2])
 
     # -- start-up -----------------------------------------------------------------------------------------
+    def reboot(self) -> None:
+        """AP_Vehicle::reboot, as SITL does it (the process starts again): the clock restarts at 0, the physics
+        starts again disarmed on the ground at the start location (motors stop first, as on a forced reboot in
+        flight), and everything the autopilot kept in RAM is gone: mode STABILIZE, no EKF origin and no home
+        until the boot milestones pass again, GUIDED targets, failsafe state and the GCS heartbeats seen.
+        Parameters (the table) and the stored mission (the mission server's items) persist."""
+        items = list(self.mission.items)
+        if self.armed:
+            self.sim.disarm(0)
+        self._clear_speed_overrides()
+        self.sim.reset(0, position_ned_m=np.zeros(3), yaw_rad=self._start_yaw_rad)
+        self.boot_offset_s = float(self.sim.time_s)
+        self._boot_state()
+        self.mission.items = items
+        log.info("rebooted: autopilot clock 0, vehicle on the ground at the start location, home cleared")
+
     def boot_messages(self) -> None:
         """STATUSTEXTs of t = 0."""
         self.say(SEV_INFO, "ArduPilot Ready")
