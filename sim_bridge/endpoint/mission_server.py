@@ -394,12 +394,12 @@ class MissionServer:
         if self.clock.elapsed(up.last_request) > REQUEST_RETRY_S:
             self._request(up)
 
-    def forget_channel(self, channel: Any) -> None:
-        """A client went away: an upload it was running can no longer finish."""
+    def forget_channel(self, channel: Any, why: str = "its link closed") -> None:
+        """A client went away (or the vehicle rebooted): an upload it was running can no longer finish."""
         for other in self.others.values():
             other.forget_channel(channel)
         if self.upload is not None and self.upload.channel is channel:
-            log.info("mission upload from sysid %d abandoned: its link closed", self.upload.sysid)
+            log.info("mission upload from sysid %d abandoned: %s", self.upload.sysid, why)
             self.upload = None
 
 

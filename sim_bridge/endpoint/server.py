@@ -793,7 +793,7 @@ class Server:
             ls.active = False
             ls.streams.clear()
             ls.param_next = None
-            self.mission.forget_channel(ls)
+            self.mission.forget_channel(ls, "the vehicle rebooted")
         self._reboot_done_s = self.sim.time_s + REBOOT_SILENT_S
 
     def _finish_reboot(self, now_s: float) -> None:

@@ -71,6 +71,10 @@ def test_reboot_when_disarmed_restarts_the_autopilot_and_keeps_parameters_and_mi
         assert drv.set_interval(30, 10.0).result == MAV_RESULT_ACCEPTED
         after_ms = _boot_ms(drv, cursor)
         assert 900 <= after_ms < 2500 < before_ms, f"boot clock {before_ms} ms before, {after_ms} ms after"
+        cursor = drv.mark()
+        drv.conn.mav.timesync_send(0, 424242)
+        sync = drv.wait("TIMESYNC", lambda m: m.ts1 == 424242, since=cursor, max_sim_s=1.0).msg
+        assert sync.tc1 / 1e6 < 2500, f"TIMESYNC answers on the old clock: tc1 {sync.tc1} ns"
         new_home = drv.wait("HOME_POSITION", since=silent_from, max_sim_s=5.0, what="home set again").msg
         assert (new_home.latitude, new_home.longitude) == (lat, lon)
         # what is stored persists: parameters and the mission
