@@ -89,7 +89,7 @@ def export(model_path: str | Path, output: str | Path) -> tuple[NumpyPolicy, flo
         extra={"settings": meta.get("settings", {}), "source": Path(model_path).name,
                "train_wall_s": meta.get("train_wall_s"), "train_timesteps": meta.get("train_timesteps"),
                # what evolve and td3 add: how the run went, for the researcher reading the policy file
-               **{k: meta[k] for k in ("algorithm", "selected_timesteps", "validation", "fitness_history")
+               **{k: meta[k] for k in ("algorithm", "selected_timesteps", "validation", "fitness_history", "interrupted")
                   if k in meta}},
     )
     policy = numpy_policy_from_model(model, metadata)

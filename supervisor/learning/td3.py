@@ -303,9 +303,6 @@ def td3(settings: TD3Settings, output: str | Path, *, command: str = "", checkpo
     import torch
     from stable_baselines3.common.callbacks import BaseCallback
 
-    from supervisor.learning.evolve import set_actor_weights
-    from supervisor.learning.train import METADATA_ATTR, TrainSettings, build_model, save_model
-
     torch.set_num_threads(1)
     output = Path(output)
     if output.suffix != ".zip":
@@ -350,15 +347,35 @@ def td3(settings: TD3Settings, output: str | Path, *, command: str = "", checkpo
             return True
 
     t0 = time.perf_counter()
-    model.learn(settings.timesteps, callback=Validation())
+    try:
+        model.learn(settings.timesteps, callback=Validation())
+    except KeyboardInterrupt:
+        # Ctrl-C: keep the actor as it is now, beside (never over) the requested output
+        partial = output.with_name(output.stem + "_interrupted.zip")
+        _save_actor(partial, actor_policy(model, contract), settings, env, command, {
+            "train_wall_s": time.perf_counter() - t0, "train_timesteps": int(model.num_timesteps),
+            "selected_timesteps": int(model.num_timesteps), "validation": rows, "interrupted": True})
+        raise KeyboardInterrupt(f"after {model.num_timesteps} steps; the partial model is {partial}") from None
     validate(int(model.num_timesteps))  # the final actor: SB3 trains once more after the last step's callback
     wall = time.perf_counter() - t0
     if settings.select == "best":  # the latest of the best: later actors have seen more
         index = max(range(len(rows)), key=lambda i: (rows[i]["fitness"], i))
     else:
         index = len(rows) - 1
-    chosen, policy = rows[index], actors[index]
-    # an SB3 PPO file with the chosen actor (its value net unused), the format `supervisor export` reads
+    chosen = rows[index]
+    _save_actor(output, actors[index], settings, env, command, {
+        "train_wall_s": wall, "train_timesteps": int(model.num_timesteps), "selected_timesteps": int(chosen["t"]),
+        "validation": rows})
+    return TD3Result(output, wall, int(model.num_timesteps), rows, int(chosen["t"]))
+
+
+def _save_actor(output: Path, policy: NumpyPolicy, settings: TD3Settings, env: PathRewardVecEnv, command: str,
+                run: dict[str, Any]) -> None:
+    """Write ``policy``'s weights as an SB3 PPO file (its value net unused), the format `supervisor export`
+    reads, with the run's metadata."""
+    from supervisor.learning.evolve import set_actor_weights
+    from supervisor.learning.train import METADATA_ATTR, TrainSettings, build_model, save_model
+
     ppo = build_model(TrainSettings(seed=settings.seed, net_width=settings.net_width,
                                     bounding_box_m=settings.bounding_box_m, scaling_factor=settings.scaling_factor,
                                     steps_u=settings.steps_u), BatchedWaypointVecEnv(1, settings.episode_config()))
@@ -367,16 +384,12 @@ def td3(settings: TD3Settings, output: str | Path, *, command: str = "", checkpo
     meta = {
         "algorithm": "td3",
         "settings": asdict(settings),
-        "contract": contract.to_dict(),
+        "contract": settings.contract().to_dict(),
         "gains": {k: float(v) for k, v in env.legs.sim.params.items()},
         "wind": WindSpec.parse(settings.wind).to_dict(),
         "command": command,
         "seed": settings.seed,
-        "train_wall_s": wall,
-        "train_timesteps": int(model.num_timesteps),
-        "selected_timesteps": int(chosen["t"]),
-        "validation": rows,
+        **run,
     }
     setattr(ppo, METADATA_ATTR, meta)
     save_model(ppo, output)
-    return TD3Result(output, wall, int(model.num_timesteps), rows, int(chosen["t"]))

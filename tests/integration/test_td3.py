@@ -144,3 +144,22 @@ def test_td3_command_names_a_bad_option(tmp_path, capsys):
     assert rc == 1 and "critic_width" in capsys.readouterr().err
     rc = cli.main(["td3", "-o", str(tmp_path / "x.npz")])
     assert rc == 1 and ".zip" in capsys.readouterr().err
+
+
+def test_ctrl_c_keeps_the_actor_beside_the_output(tmp_path):
+    """An interrupted run (KeyboardInterrupt inside learn, here from the progress hook at the second validation)
+    writes NAME_interrupted.zip, exportable, and never the requested output."""
+    calls = []
+
+    def progress(row):
+        calls.append(row)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+
+    output = tmp_path / "run.zip"
+    with pytest.raises(KeyboardInterrupt, match="run_interrupted.zip"):
+        td3(TD3Settings(**dict(TINY, init="zero")), output, command="supervisor td3 …", progress=progress)
+    assert not output.exists()
+    policy, err = export(tmp_path / "run_interrupted.zip", tmp_path / "run.npz")
+    assert err <= 1e-6 and policy.metadata.extra["algorithm"] == "td3"
+    assert policy.metadata.extra["train_timesteps"] == 128 and len(policy.metadata.extra["validation"]) == 2
