@@ -4,7 +4,7 @@ Prints, measured in this process on this machine:
 * environment throughput, RL steps/s and physics (vehicle) steps/s: the single gymnasium env, and the
   batched VecEnv at several N, with the ratio to the single env;
 * PPO throughput (RL steps/s of model.learn on the batched VecEnv) and the share of time PPO's own update
-  takes against stepping the environment alone;
+  takes against stepping the environment alone; the same for `supervisor td3`'s TD3;
 * the wall-clock of training the shipped wind policy: as recorded in supervisor/policies/wind_5n_90.npz
   when it was trained, and re-measured with --train-wind (same command, takes minutes).
 """
@@ -75,6 +75,27 @@ def bench_ppo(timesteps: int, n_envs: int) -> float:
     return timesteps / (time.perf_counter() - t0)
 
 
+def bench_td3(timesteps: int) -> tuple[float, float]:
+    """Transitions/s of `supervisor td3`'s learn (its default settings: 32 envs, 16 gradient steps of batch 512
+    per 32 transitions), and of its environment alone (with the critic's extra state) in the same process."""
+    import torch
+
+    from supervisor.learning.td3 import PathRewardVecEnv, TD3Settings, build_td3
+
+    torch.set_num_threads(1)
+    settings = TD3Settings(timesteps=timesteps, actor_warmup=0)
+    env = PathRewardVecEnv(settings.n_envs, settings, settings.seed)
+    model = build_td3(settings, env)
+    model.learn(settings.batch_size)  # warm-up: fills a batch's worth of the buffer
+    t0 = time.perf_counter()
+    model.learn(timesteps, reset_num_timesteps=False)
+    learn = timesteps / (time.perf_counter() - t0)
+    env.reset()
+    zero = np.zeros((settings.n_envs, 3), dtype=np.float32)
+    rate, _ = _rate(lambda: env.step(zero), 1.0)
+    return learn, rate * settings.n_envs
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m supervisor.learning.bench", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -97,6 +118,9 @@ def main(argv: list[str] | None = None) -> int:
     ppo = bench_ppo(8_000 if args.quick else 25_000, 16)
     print(f"  PPO learn, N = 16         : {ppo:9.0f} RL steps/s  (env alone {env16:.0f}/s: PPO updates take "
           f"{100 * (1 - ppo / env16):.0f} % of training time)")
+    td3, td3_env = bench_td3(1_600 if args.quick else 4_800)
+    print(f"  TD3 learn, N = 32         : {td3:9.0f} steps/s     (env alone {td3_env:.0f}/s: TD3's 16 gradient "
+          f"steps per 32 transitions take {100 * (1 - td3 / td3_env):.0f} % of training time)")
     wind = POLICY_DIR / "wind_5n_90.npz"
     if wind.is_file():
         from supervisor.policy import NumpyPolicy

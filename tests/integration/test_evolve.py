@@ -103,22 +103,25 @@ def test_every_shipped_policy_names_the_command_and_seed_that_made_it():
     assert {f.stem for f in files} >= {"nominal", "wind_5n_90", "evolved"}
     for f in files:
         meta = NumpyPolicy.load(f).metadata
-        assert meta.command.startswith(("supervisor train ", "supervisor evolve ")), (f.name, meta.command)
+        assert meta.command.startswith(("supervisor train ", "supervisor evolve ", "supervisor td3 ")), (f.name,
+                                                                                                   meta.command)
         assert f"--seed {meta.seed}" in meta.command, f.name
 
 
-def test_shipped_evolved_policy_beats_pid_only_off_the_axes():
-    """The square turned by 30 deg in 5 N (paths `evolve` never flew): every waypoint, less cross-track error."""
+@pytest.mark.parametrize("name", ["evolved", "td3"])
+def test_shipped_path_trained_policy_beats_pid_only_off_the_axes(name):
+    """The square turned by 30 deg in 5 N (paths `evolve` and `td3` never flew): every waypoint, less
+    cross-track error."""
     from supervisor.learning.evaluate import build_conditions, controller_from_policy, evaluate, pid_controller
 
-    evolved = controller_from_policy(POLICIES / "evolved.npz")
+    policy = controller_from_policy(POLICIES / f"{name}.npz")
     conds = [c for c in build_conditions(["rotated"], 20.0, seed=0, rotated_starts=2)
              if c.force_n > 0 and c.heading_deg in (0, 90, 180)]
-    ev = evaluate([pid_controller(evolved.contract, evolved.params), evolved], conds, seed=0)
+    ev = evaluate([pid_controller(policy.contract, policy.params), policy], conds, seed=0)
     runs = {n: [r for i in range(len(conds)) for r in ev.results[(i, n)]] for n in ev.controllers}
-    assert all(r.completed for r in runs["evolved"])
+    assert all(r.completed for r in runs[name])
     xte = {n: np.mean([r.mean_xte_m for r in rs]) for n, rs in runs.items()}
-    assert xte["evolved"] < 0.85 * xte["pid"], xte
+    assert xte[name] < 0.85 * xte["pid"], xte
 
 
 def test_evolve_flies_the_autopilot_gains_it_is_given(tmp_path):
