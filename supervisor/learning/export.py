@@ -73,6 +73,10 @@ def max_export_error(model: Any, policy: NumpyPolicy, n_samples: int = 2000, see
     return float(np.max(np.abs(policy.act(obs) - np.asarray(sb3_action, dtype=np.float64))))
 
 
+# what evolve and td3 record of a run beside train's keys, carried into the policy file
+RUN_RECORD_KEYS = ("algorithm", "selected_timesteps", "validation", "fitness_history", "interrupted")
+
+
 def export(model_path: str | Path, output: str | Path) -> tuple[NumpyPolicy, float]:
     """Export ``model_path`` (.zip from ``supervisor train``) to ``output`` (.npz) after checking that numpy
     inference equals SB3's deterministic action (its actor evaluated in float64, see max_export_error) to
@@ -88,9 +92,7 @@ def export(model_path: str | Path, output: str | Path) -> tuple[NumpyPolicy, flo
         seed=meta.get("seed"),
         extra={"settings": meta.get("settings", {}), "source": Path(model_path).name,
                "train_wall_s": meta.get("train_wall_s"), "train_timesteps": meta.get("train_timesteps"),
-               # what evolve and td3 add: how the run went, for the researcher reading the policy file
-               **{k: meta[k] for k in ("algorithm", "selected_timesteps", "validation", "fitness_history", "interrupted")
-                  if k in meta}},
+               **{k: meta[k] for k in RUN_RECORD_KEYS if k in meta}},
     )
     policy = numpy_policy_from_model(model, metadata)
     error = max_export_error(model, policy)
