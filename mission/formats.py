@@ -151,6 +151,17 @@ def dumps_mission(mission: Mission, fmt: str) -> str:
     raise MissionError(f"unknown format {fmt!r} (one of {', '.join(WRITABLE)})")
 
 
+def atomic_file_mode(target: Path) -> int:
+    """The permissions a plain ``open(target, "w")`` would leave: those of the file being replaced, else
+    0666 less the umask. (``mkstemp`` makes its file 0600, which the rename would otherwise keep.)"""
+    try:
+        return target.stat().st_mode & 0o7777
+    except OSError:
+        mask = os.umask(0)
+        os.umask(mask)
+        return 0o666 & ~mask
+
+
 def write_text_atomic(path: str | os.PathLike[str], text: str) -> None:
     """Write text to ``path`` through a temporary file and a rename, so no half-written file is ever left.
 
@@ -165,6 +176,7 @@ def write_text_atomic(path: str | os.PathLike[str], text: str) -> None:
     except OSError as exc:
         raise MissionError(f"{target}: cannot write: {exc.strerror or exc}") from None
     try:
+        os.fchmod(fd, atomic_file_mode(target))
         with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as f:
             f.write(text)
             f.flush()
@@ -192,5 +204,5 @@ def save_mission(mission: Mission, path: str | os.PathLike[str], fmt: str | None
     write_text_atomic(path, dumps_mission(mission, kind))
 
 
-__all__ = ["FORMATS", "MAX_FILE_BYTES", "WPL_HEADER", "WRITABLE", "decode_text", "dumps_mission", "format_of",
-           "load_mission", "loads_mission", "save_mission", "write_text_atomic"]
+__all__ = ["FORMATS", "MAX_FILE_BYTES", "WPL_HEADER", "WRITABLE", "atomic_file_mode", "decode_text", "dumps_mission",
+           "format_of", "load_mission", "loads_mission", "save_mission", "write_text_atomic"]

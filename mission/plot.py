@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mission.formats import atomic_file_mode
 from mission.legs import Leg
 from mission.model import Mission, MissionError
 
@@ -72,6 +73,7 @@ def plot_mission(mission: Mission, legs: Sequence[Leg], output: str | os.PathLik
         plt.close(fig)
         raise MissionError(f"{target}: cannot write: {exc.strerror or exc}") from None
     try:
+        os.fchmod(fd, atomic_file_mode(target))
         with os.fdopen(fd, "wb") as f:
             fig.savefig(f, format="png", dpi=110)
         os.replace(tmp, target)

@@ -218,3 +218,10 @@ def test_no_command_is_a_usage_error(capsys: pytest.CaptureFixture[str]) -> None
             main(argv)
         assert info.value.code == 2
         assert "mission: error: the following arguments are required: COMMAND" in capsys.readouterr().err
+
+
+
+def test_show_json_says_ok_like_every_other_subcommand(capsys: pytest.CaptureFixture[str]) -> None:
+    """README: `--json` prints {"ok": true, …} on success."""
+    code, out, _ = run(capsys, "--json", "show", SQUARE)
+    assert code == 0 and json.loads(out)["ok"] is True
