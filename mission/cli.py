@@ -194,7 +194,7 @@ def cmd_show(args: argparse.Namespace) -> int:
     mission = _load(args.file, args.format)
     s = _summary(mission, args.box, args.speed)
     if args.json:
-        print(json.dumps(s, allow_nan=False))
+        print(json.dumps({"ok": True, **s}, allow_nan=False))
         return EXIT_OK
     out = [f"mission {mission.name or args.file}"]
     if mission.origin:

@@ -225,3 +225,43 @@ def test_show_json_says_ok_like_every_other_subcommand(capsys: pytest.CaptureFix
     """README: `--json` prints {"ok": true, …} on success."""
     code, out, _ = run(capsys, "--json", "show", SQUARE)
     assert code == 0 and json.loads(out)["ok"] is True
+
+
+@pytest.mark.parametrize("spelling", [":", ","])
+def test_a_serial_port_is_opened_as_one_in_either_spelling(spelling: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    """`--connect /dev/ttyAMA0:921600` (the daemon's link.url form) is a serial port, as `/dev/ttyACM0,115200`
+    (MAVProxy's) is; pymavlink's mavlink_connection alone would take the first for a UDP host named /dev/..."""
+    import os
+    import threading
+
+    from pymavlink import mavutil
+    from pymavlink.dialects.v20 import ardupilotmega
+
+    from mission.link import open_link
+
+    def no_udp(*args: object, **kwargs: object) -> None:
+        raise OSError(f"opened as UDP: {args[0]}")  # and never resolve a device name as a host
+
+    monkeypatch.setattr(mavutil, "mavudp", no_udp)
+    master, slave = os.openpty()
+    autopilot = ardupilotmega.MAVLink(None, srcSystem=7, srcComponent=1)
+    heartbeat = autopilot.heartbeat_encode(2, 3, 0x51, 0, 3).pack(autopilot)
+    stop = threading.Event()
+
+    def beat() -> None:  # what an autopilot on the other end of the cable sends, until we have heard it
+        while not stop.wait(0.1):
+            os.write(master, heartbeat)
+
+    writer = threading.Thread(target=beat, daemon=True)
+    writer.start()
+    try:
+        link = open_link(f"{os.ttyname(slave)}{spelling}57600", heartbeat_timeout_s=10)
+        try:
+            assert (link.target_system, int(link.conn.baud)) == (7, 57600)
+        finally:
+            link.close()
+    finally:
+        stop.set()
+        writer.join()
+        os.close(master)
+        os.close(slave)
