@@ -1,7 +1,8 @@
 """Opening a MAVLink connection to a vehicle for the mission CLI (transport only, no mission logic).
 
 URLs as MAVProxy spells them: ``tcp:HOST:PORT`` (connect), ``tcpin:HOST:PORT`` (listen), ``udpin:HOST:PORT``
-(listen), ``udpout:HOST:PORT`` (send to), ``udp:`` (= udpin), or a serial device ``/dev/ttyACM0[,BAUD]``.
+(listen), ``udpout:HOST:PORT`` (send to), ``udp:`` (= udpin), or a serial device ``/dev/ttyACM0[,BAUD]`` (or
+``:BAUD``, as the daemon's ``link.url`` spells it).
 """
 
 from __future__ import annotations
@@ -72,6 +73,19 @@ class VehicleLink:
         return None
 
 
+def serial_device(url: str) -> tuple[str, int]:
+    """A serial URL as (device, baud): ``DEVICE,BAUD`` (MAVProxy's) or ``DEVICE:BAUD`` (the daemon's
+    ``link.url``); a device alone is 115200 baud.
+
+    :param url: e.g. ``/dev/ttyACM0,115200`` or ``/dev/ttyAMA0:921600``
+    """
+    for delim in (",", ":"):
+        device, sep, baud = url.rpartition(delim)
+        if sep and device and baud.isdigit():
+            return device, int(baud)
+    return url, 115200
+
+
 def open_link(url: str, source_system: int = 255, source_component: int = 190, target_system: int | None = None,
               heartbeat_timeout_s: float = 10.0) -> VehicleLink:
     """Connect and wait for the vehicle's HEARTBEAT.
@@ -94,8 +108,14 @@ def open_link(url: str, source_system: int = 255, source_component: int = 190, t
     try:
         # pymavlink prints its TCP connect retries to stdout; keep our one-line contract
         with contextlib.redirect_stdout(chatter):
-            conn = mavutil.mavlink_connection(url, source_system=source_system, source_component=source_component,
-                                              autoreconnect=False, dialect="ardupilotmega", retries=1)
+            if url.startswith(_SCHEMES):
+                conn = mavutil.mavlink_connection(url, source_system=source_system, source_component=source_component,
+                                                  autoreconnect=False, dialect="ardupilotmega", retries=1)
+            else:  # a serial port: opened here, as mavlink_connection takes any name with a ':' for a UDP host
+                device, baud = serial_device(url)
+                mavutil.set_dialect("ardupilotmega")
+                conn = mavutil.mavserial(device, baud=baud, source_system=source_system,
+                                         source_component=source_component)
     except (OSError, ValueError) as exc:
         raise LinkError(f"cannot open {url}: {getattr(exc, 'strerror', None) or exc}") from None
     link = VehicleLink(conn, target_system or 0, 1)

@@ -220,6 +220,26 @@ def test_no_command_is_a_usage_error(capsys: pytest.CaptureFixture[str]) -> None
         assert "mission: error: the following arguments are required: COMMAND" in capsys.readouterr().err
 
 
+def test_written_files_get_the_permissions_of_a_plain_write(tmp_path: Path,
+                                                             capsys: pytest.CaptureFixture[str]) -> None:
+    """convert, download and plot write through mkstemp (0600): the result must still be what the umask gives
+    (a ground station's user reads it), and a file replaced keeps its own mode."""
+    import os
+    import stat
+
+    old = os.umask(0o022)
+    try:
+        wpl, png = tmp_path / "sq.waypoints", tmp_path / "sq.png"
+        assert run(capsys, "convert", SQUARE, str(wpl), "--origin=-35.3632621,149.1652374,584.09")[0] == 0
+        assert run(capsys, "plot", SQUARE, "-o", str(png))[0] == 0
+        assert stat.S_IMODE(wpl.stat().st_mode) == 0o644
+        assert stat.S_IMODE(png.stat().st_mode) == 0o644
+        wpl.chmod(0o640)
+        assert run(capsys, "convert", SQUARE, str(wpl), "--origin=-35.3632621,149.1652374,584.09")[0] == 0
+        assert stat.S_IMODE(wpl.stat().st_mode) == 0o640
+    finally:
+        os.umask(old)
+
 
 def test_show_json_says_ok_like_every_other_subcommand(capsys: pytest.CaptureFixture[str]) -> None:
     """README: `--json` prints {"ok": true, …} on success."""
