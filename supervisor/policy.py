@@ -317,6 +317,10 @@ class NumpyPolicy:
         path = Path(path)
         try:
             raw = path.read_bytes()  # one read: the hash is of exactly the bytes whose weights are loaded
+            if not raw.startswith((b"PK\x03\x04", b"PK\x05\x06")):
+                # else numpy takes it for a pickle and suggests loading it with allow_pickle, which we never do
+                raise ContractError(f"{path}: not a policy file (not an .npz archive; `supervisor export` "
+                                    "writes one)")
             with np.load(io.BytesIO(raw), allow_pickle=False) as data:
                 files = set(data.files)
                 if "metadata" not in files or "activation" not in files:

@@ -177,3 +177,14 @@ def test_a_contract_unlike_the_configuration_is_refused_on_load(tmp_path: Path, 
     assert fragment in str(info.value)
     _policy(contract=expected).save(path)
     assert load_policy(path, config).contract == expected
+
+
+@pytest.mark.parametrize("content", [b"", b"junk\n", b"\x93NUMPY\x01\x00 an .npy array, not an archive"])
+def test_a_file_that_is_no_npz_archive_is_refused_as_such(tmp_path: Path, content: bytes):
+    """numpy takes any non-zip for a pickle and says "you can load it unsafely using allow_pickle": the refusal
+    an operator reads must say what the file is not, and never suggest that."""
+    path = tmp_path / "p.npz"
+    path.write_bytes(content)
+    with pytest.raises(ContractError) as info:
+        NumpyPolicy.load(path)
+    assert str(info.value) == f"{path}: not a policy file (not an .npz archive; `supervisor export` writes one)"
