@@ -113,3 +113,24 @@ def test_cli_output_piped_into_head_is_not_an_error(tmp_path):
         stop()
     assert proc.stdout == "{\n  \"ok\": "[:10]
     assert "Traceback" not in proc.stderr and "BrokenPipe" not in proc.stderr, proc.stderr
+
+
+def test_plain_status_names_a_refused_message_rate(tmp_path, capsys):
+    """README: `supervisor status` lists the refused streams, not only `--json`."""
+    from supervisor.cli import main
+
+    refusal = "LOCAL_POSITION_NED at 20 Hz: SET_MESSAGE_INTERVAL refused: MAV_RESULT_DENIED"
+
+    async def status(req):
+        return {"ok": True, "status": {"state": "idle", "leg": 0, "legs": 0, "mode": "GUIDED", "link_age_s": 0.1,
+                                       "link": {"url": "udpout:127.0.0.1:14550", "rx_messages": 3, "rx_bad": 0,
+                                                "rx_rejected_unsigned": 0, "reconnects": 0,
+                                                "streams_refused": {"LOCAL_POSITION_NED": refusal}}}}
+
+    path = tmp_path / "control.sock"
+    stop = _serve(path, status)
+    try:
+        assert main(["status", "--socket", str(path)]) == 0
+    finally:
+        stop()
+    assert f"rate refused {refusal}" in capsys.readouterr().out.splitlines()
