@@ -80,3 +80,18 @@ def test_install_script_refuses_unknown_options():
     res = subprocess.run(["bash", str(DEPLOY / "install.sh"), "--frobnicate"], capture_output=True, text=True,
                          timeout=60)
     assert res.returncode == 2 and "unknown option --frobnicate" in res.stderr
+
+
+def test_readme_shows_the_mavlink_router_config_install_writes():
+    """README "Deploying on a companion computer" quotes the example mavlink-router config install.sh writes."""
+    if Path("/etc/mavlink-router/main.conf").exists():
+        pytest.skip("install.sh keeps an existing /etc/mavlink-router/main.conf and prints nothing of it")
+    res = subprocess.run(["bash", str(DEPLOY / "install.sh"), "--dry-run"], capture_output=True, text=True,
+                         timeout=60)
+    assert res.returncode == 0, res.stderr
+    written = res.stdout.split("+ write /etc/mavlink-router/main.conf (mode 0644, owner root:root):\n", 1)[1]
+    written = "\n".join(line.removeprefix("    ") for line in written.split("\n+ ", 1)[0].splitlines())
+    readme = (DEPLOY.parent / "README.md").read_text()
+    section = readme[readme.index("## Deploying on a companion computer"):]
+    quoted = section[section.index("```ini\n") + len("```ini\n"):]
+    assert quoted[:quoted.index("```")].strip() == written.strip()
