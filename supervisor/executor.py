@@ -58,7 +58,8 @@ class FlightStop(Exception):
 
 
 class PreflightError(FlightStop):
-    pass
+    def __init__(self, reason: str, kind: str = "preflight_failed") -> None:
+        super().__init__(reason, kind)
 
 
 class LinkLost(FlightStop):
@@ -322,7 +323,7 @@ class Executor:
             try:
                 self.legs = self._plan_legs(self.telemetry.position_ned_m)
             except PreflightError as exc:
-                raise FlightStop(exc.reason.replace("preflight: ", "", 1)) from None
+                raise FlightStop(exc.reason.replace("preflight: ", "", 1), kind="plan_failed") from None
             self._write_start()
             self._set_state(State.FLYING, f"{len(self.legs)} legs, policy {'on' if self.use_policy else 'off'}")
             await self._fly_legs()
@@ -343,7 +344,7 @@ class Executor:
             await self._after_link_loss()
         except FlightStop as exc:
             self._commanding = False
-            outcome = exc.kind if exc.kind != "error" else type(exc).__name__
+            outcome = exc.kind if exc.kind != "error" else "failed"  # words for the operator, not class names
             self.last_error = exc.reason
             self._report(exc.reason)
             if isinstance(exc, CorridorBreach) and self.telemetry.mode == GUIDED:
@@ -499,7 +500,7 @@ class Executor:
         t = self.telemetry
         if t.home_lat_lon_alt is None or t.home_ned_m is None:  # voided by a reboot since it was checked
             raise FlightStop("home is unknown: the autopilot rebooted (or lost home) since preflight; not flying "
-                             "the legs")
+                             "the legs", kind="reboot")
         self._home_origin = Origin(*t.home_lat_lon_alt)
         self._home_ned = np.asarray(t.home_ned_m, float)
 
@@ -611,7 +612,7 @@ class Executor:
                 return
             if t.position_boot_ms - start_boot > self.flight_cfg["takeoff_timeout_s"] * 1000:
                 raise FlightStop(f"take-off did not reach {alt:.1f} m within "
-                                 f"{self.flight_cfg['takeoff_timeout_s']:.0f} s")
+                                 f"{self.flight_cfg['takeoff_timeout_s']:.0f} s", kind="takeoff_timeout")
 
     # -- legs ------------------------------------------------------------------------------------------------
     def _log_telemetry(self) -> None:
@@ -670,7 +671,7 @@ class Executor:
                     continue  # a late sample (two routed links, a reordering network): stale, not a reboot
                 if last_sp_boot is not None and boot < last_sp_boot:
                     raise FlightStop(f"the autopilot's clock went back from {last_sp_boot} to {boot} ms "
-                                     "(a reboot?): commanding stopped")
+                                     "(a reboot?): commanding stopped", kind="reboot")
                 pos = t.position_ned_m
                 if reached_boot is None and leg.reached(pos):
                     reached_boot = boot
@@ -679,7 +680,7 @@ class Executor:
                     break
                 if boot - leg_start_boot > self.flight_cfg["leg_timeout_s"] * 1000.0:
                     raise FlightStop(f"leg {leg.index + 1}/{len(self.legs)} not reached within "
-                                     f"{self.flight_cfg['leg_timeout_s']:.0f} s (autopilot time)")
+                                     f"{self.flight_cfg['leg_timeout_s']:.0f} s (autopilot time)", kind="leg_timeout")
                 if boot < next_due_ms:
                     continue
                 # f_RL on the autopilot's clock: the next action is due one period after this one was due
@@ -837,7 +838,7 @@ class Executor:
             while self.telemetry.mode != number:
                 if time.monotonic() > deadline:
                     raise FlightStop(f"{mode} acknowledged but the autopilot's HEARTBEAT still shows "
-                                     f"{mode_name(self.telemetry.mode)}")
+                                     f"{mode_name(self.telemetry.mode)}", kind="command_failed")
                 await asyncio.sleep(0.01)
         finally:
             self._expected_modes.discard(number)

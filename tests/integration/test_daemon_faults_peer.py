@@ -142,9 +142,10 @@ def test_a_flight_that_stops_and_leaves_guided_holding_tells_the_ground_station(
             d.wait_status(lambda s: s["position_age_s"] is not None, 10, "telemetry")
             assert d.control("fly")["ok"]
             st = d.wait_status(lambda s: s["state"] == "idle" and s["flights"] == 1, 10, "the leg timeout")
-            assert "not reached within 1 s" in st["last_error"], st
+            assert "not reached within 1 s" in st["last_error"] and st["last_outcome"] == "leg_timeout", st
             told = wait_for(lambda: peer.of_type("STATUSTEXT"), 3, "a STATUSTEXT from the daemon")
-            assert [r.msg.text for r in told] == ["RL supervisor off (FlightStop): GUIDED holds"]
+            # the outcome in words the pilot can read, not the daemon's exception class ("FlightStop")
+            assert [r.msg.text for r in told] == ["RL supervisor off (leg_timeout): GUIDED holds"]
             assert told[0].msg.get_srcComponent() == 191 and told[0].msg.severity == 4
             assert d.control("fly")["ok"]
             d.wait_status(lambda s: s["state"] == "flying" and s["flights"] == 2, 10, "flying again")

@@ -307,6 +307,7 @@ def test_land_request_second_fly_refused_and_landed_without_takeoff(tmp_path):
             fly(d)
             st = d.wait_status(lambda s: s["state"] == "idle" and s["flights"] == 1, 10, "refusal")
             assert "vehicle is on the ground and flight.takeoff is false" in st["last_error"]
+            assert st["last_outcome"] == "preflight_failed", st  # not the exception's name, PreflightError
         assert not peer.of_type("SET_POSITION_TARGET_LOCAL_NED")
 
 
@@ -395,6 +396,7 @@ def test_a_late_position_sample_is_skipped_but_an_autopilot_reboot_stops_command
             peer._t0 = time.monotonic()  # the autopilot rebooted: its clock starts again from 0
             st = d.wait_status(lambda s: s["state"] == "idle" and s["flights"] == 2, 10, "stand down")
             assert "the autopilot's clock went back" in st["last_error"] and "a reboot?" in st["last_error"], st
+            assert st["last_outcome"] == "reboot", st
             stopped = time.monotonic()
         assert setpoints_after(peer, stopped + 0.1) == 0
 
