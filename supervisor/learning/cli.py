@@ -134,7 +134,9 @@ def _check_directory_writable(directory: Path, what: str) -> None:
         os.close(fd)
         os.unlink(probe)
     except OSError as exc:
-        raise ValueError(f"{what}: cannot write there ({exc.strerror or exc})") from None
+        reason = ("a part of the path is a file, not a directory" if isinstance(exc, (FileExistsError,
+                  NotADirectoryError)) else exc.strerror or exc)
+        raise ValueError(f"{what}: cannot write there ({reason})") from None
 
 
 def _export_if_asked(model_path: object, npz: str | None) -> None:
@@ -152,11 +154,14 @@ def _cmd_train(args: argparse.Namespace) -> int:
     settings = _settings(args, args.timesteps)
     _check_writable(args.output, "-o", ".zip")
     _check_writable(args.export, "--export", ".npz")
+    if args.checkpoint_every < 0:
+        raise ValueError(f"--checkpoint-every {args.checkpoint_every}: expected >= 0 RL steps (0 = never)")
     if args.tensorboard:
         import importlib.util
 
         if importlib.util.find_spec("tensorboard") is None:
             raise ValueError("--tensorboard needs the tensorboard package (pip install tensorboard)")
+        _check_directory_writable(Path(args.tensorboard), f"--tensorboard {args.tensorboard}")
     result = train(settings, args.output, command=_command_line(args), progress_bar=not args.no_progress,
                    tensorboard_log=args.tensorboard, checkpoint_every=args.checkpoint_every)
     print(f"trained {result.timesteps} RL steps ({result.episodes} episodes) in {result.wall_s:.1f} s "
@@ -192,7 +197,11 @@ def _cmd_evolve(args: argparse.Namespace) -> int:
 def _cmd_td3(args: argparse.Namespace) -> int:
     from supervisor.learning.td3 import TD3Settings, td3
 
-    widths = tuple(int(w) for w in args.critic_width.split(",")) if args.critic_width else ()
+    try:
+        widths = tuple(int(w) for w in args.critic_width.split(",")) if args.critic_width else ()
+    except ValueError:
+        raise ValueError(f"--critic-width {args.critic_width!r}: expected comma-separated integers, e.g. 256,256") \
+            from None
     settings = TD3Settings(timesteps=args.timesteps, seed=args.seed, init=args.init, n_envs=args.n_envs,
                            wind=args.wind, bounding_box_m=args.box, scaling_factor=args.scaling_factor,
                            steps_u=args.steps_u, params=_autopilot_params(args), chain_legs=args.chain_legs,
@@ -226,6 +235,7 @@ def _cmd_td3(args: argparse.Namespace) -> int:
 def _cmd_export(args: argparse.Namespace) -> int:
     from supervisor.learning.export import export
 
+    _check_writable(args.output, "-o", ".npz")
     policy, err = export(args.model, args.output)
     print(f"exported {args.output}: {len(policy.weights)} layers, contract box {policy.contract.bounding_box_m} m, "
           f"scaling {policy.contract.scaling_factor}, steps_u {policy.contract.steps_u}; "
@@ -257,6 +267,11 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         raise SystemExit("supervisor evaluate: nothing to evaluate (give --policy, --reference and/or --baseline pid)")
     # everything the report needs is checked before the flights: a missing notes file or an unwritable output
     # must not surface after minutes of evaluation (or leave new figures beside an old report)
+    for flag in ("single_legs", "square_starts", "sweep_starts", "rotated_starts"):
+        if getattr(args, flag) < 1:
+            raise ValueError(f"--{flag.replace('_', '-')} {getattr(args, flag)}: expected >= 1")
+    if args.seed < 0:
+        raise ValueError(f"--seed {args.seed}: expected >= 0")
     notes = Path(args.notes).read_text() if args.notes else ""
     _check_writable(args.output, "-o")
     if args.figures:
@@ -291,7 +306,9 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 def _cmd_tune(args: argparse.Namespace) -> int:
     from supervisor.learning.tune import tune
 
-    return tune(args, _settings(args, args.timesteps), command=_command_line(args))
+    settings = _settings(args, args.timesteps)
+    _check_directory_writable(Path(args.out_dir), f"--out-dir {args.out_dir}")  # before hours of trials
+    return tune(args, settings, command=_command_line(args))
 
 
 def _guarded(handler):  # type: ignore[no-untyped-def]

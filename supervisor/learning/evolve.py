@@ -64,6 +64,8 @@ class PathSettings:
         """What is wrong with the shared settings (a subclass adds its own and raises)."""
         problems = [f"{name}={getattr(self, name)!r} (expected >= 1)" for name in ("steps_u", "net_width")
                     if int(getattr(self, name)) < 1]
+        if int(self.seed) < 0:  # numpy's and SB3's seeding take none
+            problems.append(f"seed={self.seed!r} (expected >= 0)")
         if not 0 <= self.max_turn_deg <= 180:
             problems.append(f"max_turn_deg={self.max_turn_deg!r} (expected 0..180)")
         return problems

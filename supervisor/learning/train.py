@@ -86,6 +86,8 @@ class TrainSettings:
         for name in ("timesteps", "n_envs", "rollout_steps", "batch_size", "n_epochs", "steps_u", "net_width"):
             if int(getattr(self, name)) < 1:
                 problems.append(f"{name}={getattr(self, name)!r} (expected >= 1)")
+        if int(self.seed) < 0:  # numpy's and SB3's seeding take none
+            problems.append(f"seed={self.seed!r} (expected >= 0)")
         if not (math.isfinite(self.learning_rate) and self.learning_rate > 0):
             problems.append(f"learning_rate={self.learning_rate!r} (expected > 0)")
         if not 0 < self.gamma <= 1:

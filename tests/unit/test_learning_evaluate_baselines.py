@@ -108,13 +108,29 @@ def test_tradeoff_places_pid_at_one_and_the_slowed_baseline_slower_and_lower(tmp
     (["evolve", "-o", "{tmp}/e.zip", "--time-weight", "-1"], "time_weight=-1.0"),
     (["evaluate", "--scenario", "single", "--notes", "{tmp}/missing.md", "-o", "{tmp}/r.md"], "missing.md"),
     (["evaluate", "--scenario", "single", "-o", "/proc/nope/r.md"], "-o /proc/nope/r.md: cannot write there"),
+    (["train", "-o", "{tmp}/m.zip", "--seed", "-1"], "seed=-1 (expected >= 0)"),
+    (["train", "-o", "{tmp}/m.zip", "--checkpoint-every", "-5"], "--checkpoint-every -5: expected >= 0"),
+    (["train", "-o", "{tmp}/m.zip", "--tensorboard", "/proc/nope/tb"], "--tensorboard /proc/nope/tb: cannot write"),
+    (["evolve", "-o", "{tmp}/e.zip", "--seed", "-2"], "seed=-2 (expected >= 0)"),
+    (["td3", "-o", "{tmp}/t.zip", "--seed", "-1"], "seed=-1 (expected >= 0)"),
+    (["td3", "-o", "{tmp}/t.zip", "--critic-width", "256,abc"], "--critic-width '256,abc': expected comma-separated"),
+    (["export", "{tmp}/m.zip", "-o", "/proc/nope/m.npz"], "-o /proc/nope/m.npz: cannot write there"),
+    (["export", "{tmp}/m.zip", "-o", "{tmp}/m.txt"], "-o {tmp}/m.txt: expected a .npz file"),
+    (["export", "{tmp}/m.zip", "-o", "{file}/m.npz"], "cannot write there (a part of the path is a file, not a"),
+    (["tune", "--trials", "1", "--storage", "sqlite:///{tmp}/t.db", "--out-dir", "/proc/nope"],
+     "--out-dir /proc/nope: cannot write there"),
+    (["evaluate", "--scenario", "single", "--square-starts", "0", "-o", "{tmp}/r.md"],
+     "--square-starts 0: expected >= 1"),
+    (["evaluate", "--scenario", "single", "--seed", "-1", "-o", "{tmp}/r.md"], "--seed -1: expected >= 0"),
 ])
 def test_bad_learning_arguments_are_refused_before_any_work(tmp_path, capsys, argv, message):
     """One line, exit 1, and before training or flying anything (nothing is written)."""
-    argv = [a.replace("{tmp}", str(tmp_path)) for a in argv]
-    assert cli.main(argv) == 1
+    def fill(text):
+        return text.replace("{tmp}", str(tmp_path)).replace("{file}", cli.__file__)
+
+    assert cli.main([fill(a) for a in argv]) == 1
     err = capsys.readouterr().err
-    assert message.replace("{tmp}", str(tmp_path)) in err and "Traceback" not in err, err
+    assert fill(message) in err and "Traceback" not in err and len(err.strip().splitlines()) == 1, err
     assert list(tmp_path.iterdir()) == []
 
 
