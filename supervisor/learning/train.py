@@ -192,11 +192,24 @@ def train(settings: TrainSettings, output: str | Path, *, command: str = "", pro
     output.parent.mkdir(parents=True, exist_ok=True)
     env = BatchedWaypointVecEnv(settings.n_envs, settings.episode_config(), seed=settings.seed)
     model = build_model(settings, env, tensorboard_log=tensorboard_log, verbose=verbose)
+    t0 = time.perf_counter()
+
+    class Checkpoint(CheckpointCallback):
+        """SB3's checkpoints, each with the training metadata as of its step inside, so that `supervisor export`
+        takes a checkpoint as it takes the final model."""
+
+        def _on_step(self) -> bool:
+            if self.n_calls % self.save_freq == 0:
+                meta = model_metadata(settings, env.legs.sim.params, command)
+                meta.update(train_wall_s=time.perf_counter() - t0, train_timesteps=int(self.model.num_timesteps),
+                            checkpoint=True)
+                setattr(self.model, METADATA_ATTR, meta)
+            return super()._on_step()
+
     callbacks = []
     if checkpoint_every > 0:
-        callbacks.append(CheckpointCallback(max(1, checkpoint_every // settings.n_envs),
-                                            str(output.with_name(output.stem + "_checkpoints")), output.stem))
-    t0 = time.perf_counter()
+        callbacks.append(Checkpoint(max(1, checkpoint_every // settings.n_envs),
+                                    str(output.with_name(output.stem + "_checkpoints")), output.stem))
     try:
         model.learn(settings.timesteps, callback=CallbackList(callbacks), progress_bar=progress_bar)
     except KeyboardInterrupt:

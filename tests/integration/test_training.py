@@ -8,7 +8,7 @@ import pytest
 
 from supervisor.learning import cli
 from supervisor.learning.evaluate import build_conditions, controller_from_policy, evaluate, pid_controller
-from supervisor.learning.export import max_export_error, numpy_policy_from_model
+from supervisor.learning.export import export, max_export_error, numpy_policy_from_model
 from supervisor.learning.train import load_model
 from supervisor.policy import NumpyPolicy, build_observation
 
@@ -39,6 +39,16 @@ def test_train_writes_model_checkpoint_and_policy(trained):
     assert meta.contract.scaling_factor == 0.12 and meta.contract.steps_u == 31
     assert "PSC_VELXY_P" in meta.gains and "ATC_RAT_RLL_P" in meta.gains
     json.dumps(meta.extra)
+
+
+def test_a_checkpoint_exports_like_the_final_model(trained, tmp_path):
+    """--checkpoint-every files carry the training metadata as of their step (export refused them before)."""
+    model, _ = trained
+    checkpoint = model.parent / "tiny_checkpoints" / "tiny_1600_steps.zip"
+    policy, err = export(checkpoint, tmp_path / "ck.npz")
+    assert err <= 1e-6 and policy.metadata.seed == 3 and "--checkpoint-every 1600" in policy.metadata.command
+    assert policy.metadata.extra["train_timesteps"] == 1600 and policy.metadata.extra["checkpoint"] is True
+    assert "checkpoint" not in NumpyPolicy.load(trained[1]).metadata.extra  # the final model is no checkpoint
 
 
 def test_numpy_inference_equals_sb3_deterministic(trained):
