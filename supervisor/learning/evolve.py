@@ -298,31 +298,41 @@ def evolve(settings: EvolveSettings, output: str | Path, *, command: str = "",
     adam = Adam(settings.learning_rate, settings.weight_decay)
     half = settings.population // 2
     history_f, history_x = [], []
+
+    def save(path: Path, **run: Any) -> None:
+        set_actor_weights(model, theta)
+        setattr(model, METADATA_ATTR, {
+            "algorithm": "es",
+            "settings": asdict(settings),
+            "contract": settings.contract().to_dict(),
+            "gains": {k: float(v) for k, v in env.legs.sim.params.items()},
+            "wind": WindSpec.parse(settings.wind).to_dict(),
+            "command": command,
+            "seed": settings.seed,
+            "train_wall_s": time.perf_counter() - t0,
+            "train_timesteps": None,
+            "fitness_history": history_f,
+            **run,
+        })
+        save_model(model, path)
+
     t0 = time.perf_counter()
-    for it in range(1, settings.iterations + 1):
-        eps = rng.standard_normal((half, theta.size))
-        candidates = np.concatenate([theta + settings.sigma * eps, theta - settings.sigma * eps, theta[None]])
-        runs = random_paths(np.random.default_rng([settings.seed, 2, it]), settings.paths_per_candidate, settings)
-        fitness, xte = population_fitness(candidates, shapes, runs, settings, config)
-        theta = adam.ascend(theta, es_gradient(eps, fitness[:half], fitness[half:-1], settings.sigma))
-        history_f.append(float(fitness[-1]))
-        history_x.append(float(xte[-1]))
-        if progress:
-            progress(it, float(fitness[-1]), float(xte[-1]))
+    try:
+        for it in range(1, settings.iterations + 1):
+            eps = rng.standard_normal((half, theta.size))
+            candidates = np.concatenate([theta + settings.sigma * eps, theta - settings.sigma * eps, theta[None]])
+            runs = random_paths(np.random.default_rng([settings.seed, 2, it]), settings.paths_per_candidate, settings)
+            fitness, xte = population_fitness(candidates, shapes, runs, settings, config)
+            theta = adam.ascend(theta, es_gradient(eps, fitness[:half], fitness[half:-1], settings.sigma))
+            history_f.append(float(fitness[-1]))
+            history_x.append(float(xte[-1]))
+            if progress:
+                progress(it, float(fitness[-1]), float(xte[-1]))
+    except KeyboardInterrupt:
+        # Ctrl-C: keep the weights of the last whole iteration, beside (never over) the requested output
+        partial = output.with_name(output.stem + "_interrupted.zip")
+        save(partial, interrupted=True, iterations_done=len(history_f))
+        raise KeyboardInterrupt(f"after {len(history_f)} iterations; the partial model is {partial}") from None
     wall = time.perf_counter() - t0
-    set_actor_weights(model, theta)
-    meta = {
-        "algorithm": "es",
-        "settings": asdict(settings),
-        "contract": settings.contract().to_dict(),
-        "gains": {k: float(v) for k, v in env.legs.sim.params.items()},
-        "wind": WindSpec.parse(settings.wind).to_dict(),
-        "command": command,
-        "seed": settings.seed,
-        "train_wall_s": wall,
-        "train_timesteps": None,
-        "fitness_history": history_f,
-    }
-    setattr(model, METADATA_ATTR, meta)
-    save_model(model, output)
+    save(output)
     return EvolveResult(output, wall, settings.iterations, history_f, history_x)

@@ -95,6 +95,28 @@ def test_evolve_command_writes_a_policy_the_daemon_can_fly(tmp_path):
         np.testing.assert_array_equal(w, v)
 
 
+def test_ctrl_c_keeps_the_weights_beside_the_output(tmp_path):
+    """An interrupted run (KeyboardInterrupt from the progress hook after the second iteration) writes
+    NAME_interrupted.zip with the weights of the last whole iteration, exportable, and never the output."""
+    from supervisor.learning.export import export
+
+    def progress(it, fitness, xte):
+        if it == 2:
+            raise KeyboardInterrupt
+
+    output = tmp_path / "es.zip"
+    settings = dict(population=2, paths_per_candidate=1, seed=5)
+    with pytest.raises(KeyboardInterrupt, match="after 2 iterations.*es_interrupted.zip"):
+        evolve(EvolveSettings(iterations=50, **settings), output, command="supervisor evolve …", progress=progress)
+    assert not output.exists()
+    policy, _ = export(tmp_path / "es_interrupted.zip", tmp_path / "es.npz")
+    assert policy.metadata.extra["interrupted"] is True and policy.metadata.extra["iterations_done"] == 2
+    whole = evolve(EvolveSettings(iterations=2, **settings), tmp_path / "two.zip")  # the same two iterations
+    twin, _ = export(whole.model_path, tmp_path / "two.npz")
+    for w, v in zip(policy.weights, twin.weights, strict=True):
+        np.testing.assert_array_equal(w, v)
+
+
 POLICIES = Path(__file__).resolve().parents[2] / "supervisor" / "policies"
 
 
