@@ -285,3 +285,12 @@ def test_a_serial_port_is_opened_as_one_in_either_spelling(spelling: str, monkey
         writer.join()
         os.close(master)
         os.close(slave)
+
+
+def test_a_southern_origin_needs_no_equals_sign(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """`--origin -35.36,149.16,584` (what the `.waypoints` hint and an operator write), not only `--origin=...`:
+    argparse alone takes the value for an option and fails with "expected one argument"."""
+    wpl = tmp_path / "sq.waypoints"
+    code, _, err = run(capsys, "convert", SQUARE, str(wpl), "--origin", "-35.3632621,149.1652374,584.09")
+    assert code == 0, err
+    assert load_mission(wpl).origin.lat_deg == pytest.approx(-35.3632621)
