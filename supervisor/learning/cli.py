@@ -90,7 +90,10 @@ def _autopilot_params(args: argparse.Namespace) -> dict[str, float]:
     if args.params_file:
         from sim_bridge.params import read_parm
 
-        params.update(read_parm(args.params_file))
+        try:
+            params.update(read_parm(args.params_file))
+        except OSError as exc:
+            raise ValueError(f"--params-file {args.params_file}: {exc.strerror or exc}") from None
     params.update(_gains(args.param))
     return params
 
@@ -272,7 +275,10 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
             raise ValueError(f"--{flag.replace('_', '-')} {getattr(args, flag)}: expected >= 1")
     if args.seed < 0:
         raise ValueError(f"--seed {args.seed}: expected >= 0")
-    notes = Path(args.notes).read_text() if args.notes else ""
+    try:
+        notes = Path(args.notes).read_text() if args.notes else ""
+    except OSError as exc:
+        raise ValueError(f"--notes {args.notes}: {exc.strerror or exc}") from None
     _check_writable(args.output, "-o")
     if args.figures:
         _check_directory_writable(Path(args.figures), f"--figures {args.figures}")
