@@ -13,6 +13,7 @@ Goals: p99 <= 2 ms, inference <= 50 us, start <= 1.5 s, RSS <= 80 MB.
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import socket
@@ -339,7 +340,9 @@ def bare_rss_mb() -> float:
     return int(out.stdout.strip()) / 1024
 
 
-def main() -> int:
+def main(argv: list[str] | None = None) -> int:
+    argparse.ArgumentParser(prog="python -m supervisor.bench", description=__doc__,
+                            formatter_class=argparse.RawDescriptionHelpFormatter).parse_args(argv)
     print("supervisor.bench — daemon figures (each with a baseline from this process)\n", flush=True)
     inf = bench_inference()
     print(f"policy inference (12-64-64-3 tanh MLP, numpy): act {inf['act_us']:.1f} us, observation "

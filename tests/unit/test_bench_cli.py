@@ -1,0 +1,15 @@
+"""The benchmark entry points answer --help (and refuse an unknown flag) instead of starting a measurement."""
+
+import subprocess
+import sys
+
+import pytest
+
+
+@pytest.mark.parametrize("module", ["supervisor.bench", "supervisor.learning.bench", "sim_bridge.bench"])
+def test_bench_help_prints_usage_and_measures_nothing(module):
+    res = subprocess.run([sys.executable, "-m", module, "--help"], capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0 and res.stdout.startswith("usage:"), res
+    res = subprocess.run([sys.executable, "-m", module, "--no-such-flag"], capture_output=True, text=True,
+                         timeout=60)
+    assert res.returncode == 2 and "unrecognized arguments" in res.stderr, res
