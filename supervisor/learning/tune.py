@@ -121,9 +121,6 @@ def _check_same_base(study: Any, base: TrainSettings, args: argparse.Namespace) 
 def tune(args: argparse.Namespace, base: TrainSettings, command: str = "") -> int:
     """Run (or continue) the study named ``args.study`` in ``args.storage``; writes best.yaml and best.parm."""
     import optuna
-    import yaml
-
-    from sim_bridge.params import default_params, write_parm
 
     if args.eval_episodes < 10:
         raise ValueError(f"--eval-episodes {args.eval_episodes}: the objective needs at least 10 held-out legs")
@@ -137,11 +134,31 @@ def tune(args: argparse.Namespace, base: TrainSettings, command: str = "") -> in
         first = str(exc).splitlines()[0] if str(exc) else ""
         raise ValueError(f"--storage {args.storage}: {type(exc).__name__}: {first}") from None
     _check_same_base(study, base, args)
-    study.optimize(lambda t: run_trial(t, base, args.tune_gains, args.eval_episodes), n_trials=args.trials,
-                   show_progress_bar=False)
+    try:
+        study.optimize(lambda t: run_trial(t, base, args.tune_gains, args.eval_episodes), n_trials=args.trials,
+                       show_progress_bar=False)
+    except KeyboardInterrupt:
+        # Ctrl-C: the trials done are in the storage already; write the best of them, as a finished run would
+        complete = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
+        if not complete:
+            raise KeyboardInterrupt("before any trial completed; nothing written") from None
+        _write_best(study, complete, base, args, command)
+        raise KeyboardInterrupt(f"after {len(study.trials)} trials; the best so far is in {args.out_dir} (the study "
+                                f"continues with the same command)") from None
     complete = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
     if not complete:
         raise ValueError("no trial completed (all pruned or failed); nothing to write")
+    _write_best(study, complete, base, args, command)
+    return 0
+
+
+def _write_best(study: Any, complete: list[Any], base: TrainSettings, args: argparse.Namespace, command: str) -> None:
+    """best.yaml and best.parm of the study's best trial, and its parameter importances."""
+    import optuna
+    import yaml
+
+    from sim_bridge.params import default_params, write_parm
+
     best = study.best_trial
     out = Path(args.out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -169,4 +186,3 @@ def tune(args: argparse.Namespace, base: TrainSettings, command: str = "") -> in
             for k, v in importances.items():
                 print(f"  {k:16s} {v:.3f} {'#' * int(round(40 * v))}")
     print(f"wrote {out / 'best.yaml'} and {out / 'best.parm'}")
-    return 0

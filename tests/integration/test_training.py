@@ -135,3 +135,34 @@ def test_tune_runs_a_study_and_writes_best_settings_and_parm(tmp_path, capsys):
         assert "study 'ci'" in err and "was run with other settings" in err and "use another --study" in err
     assert cli.main(["tune", "--storage", "notaurl", "--trials", "1", "--timesteps", "600"]) == 1
     assert "--storage notaurl:" in capsys.readouterr().err
+
+
+def test_tune_interrupted_writes_the_best_trial_so_far(tmp_path, capsys, monkeypatch):
+    """Ctrl-C during the second trial (raised inside it, where a SIGINT would land): exit 130, best.yaml and
+    best.parm written from the completed first trial; with no completed trial, nothing is written."""
+    import yaml
+
+    from supervisor.learning import tune as tune_module
+
+    real = tune_module.run_trial
+    interrupt_at = [1]
+
+    def ctrl_c_in_the_second(trial, *args, **kwargs):
+        if trial.number == interrupt_at[0]:
+            raise KeyboardInterrupt
+        return real(trial, *args, **kwargs)
+
+    monkeypatch.setattr(tune_module, "run_trial", ctrl_c_in_the_second)
+    out = tmp_path / "best"
+    args = ["tune", "--trials", "3", "--timesteps", "600", "--n-envs", "4", "--storage",
+            f"sqlite:///{tmp_path / 'study.db'}", "--study", "ci", "--out-dir", str(out)]
+    assert cli.main(args) == 130
+    err = capsys.readouterr().err
+    assert "interrupted after 2 trials" in err and str(out) in err, err
+    doc = yaml.safe_load((out / "best.yaml").read_text())
+    assert doc["best_trial"] == 0 and math.isfinite(doc["objective"])
+    assert (out / "best.parm").is_file()
+    interrupt_at[0] = 0
+    empty = tmp_path / "none"
+    assert cli.main(args[:-1] + [str(empty), "--study", "other"]) == 130
+    assert "before any trial completed" in capsys.readouterr().err and not (empty / "best.yaml").exists()
