@@ -176,7 +176,8 @@ def main(argv: list[str] | None = None) -> int:
         server = Server(sim, args.listen or [DEFAULT_LISTEN], speedup=args.speedup, lockstep=args.lockstep,
                         home=home, param_overrides=overrides)
     except ParamError as exc:
-        print(f"sim-bridge: bad parameters{' in ' + args.params if args.params else ''}: {exc}", file=sys.stderr)
+        reason = str(exc).removeprefix("bad parameters: ")  # the table's own prefix: said once here
+        print(f"sim-bridge: bad parameters{' in ' + args.params if args.params else ''}: {reason}", file=sys.stderr)
         return 2
     except ValueError as exc:
         print(f"sim-bridge: {exc}", file=sys.stderr)

@@ -89,3 +89,15 @@ def test_shipped_default_parm_loads_and_differs_only_where_tuned() -> None:
     ap = params.ardupilot_defaults()
     assert {k for k in merged if merged[k] != ap[k]} <= set(shipped)
     assert np.all(np.isfinite(list(merged.values())))
+
+
+def test_sim_bridge_names_a_bad_parameter_file_once(tmp_path, capsys) -> None:
+    """`sim-bridge --params F` with a value the simulator cannot fly: exit 2 and one line naming the file, the
+    parameter and its range ("bad parameters" said once)."""
+    from sim_bridge.cli import main
+
+    bad = tmp_path / "bad.parm"
+    bad.write_text("WPNAV_SPEED 0\n")
+    assert main(["--params", str(bad), "--listen", "udpin:127.0.0.1:0"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == f"sim-bridge: bad parameters in {bad}: WPNAV_SPEED=0 outside [20, 2000] cm/s", err
