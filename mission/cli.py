@@ -460,14 +460,15 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _join_negative_origin(argv: list[str]) -> list[str]:
-    """``--origin -35.36,149.16,584`` as ``--origin=-35.36,149.16,584``: argparse takes a value that starts
-    with '-' for an option, so a southern or western origin would need the '=' form otherwise."""
+def join_negative_coordinates(argv: list[str], option: str) -> list[str]:
+    """``OPTION -35.36,149.16,584`` as ``OPTION=-35.36,149.16,584``: argparse takes a value that starts with '-'
+    for an option, so a southern or western position would need the '=' form otherwise (mission's --origin,
+    sim-bridge's --home)."""
     out: list[str] = []
     i = 0
     while i < len(argv):
-        if argv[i] == "--origin" and i + 1 < len(argv) and argv[i + 1].startswith("-") and "," in argv[i + 1]:
-            out.append(f"--origin={argv[i + 1]}")
+        if argv[i] == option and i + 1 < len(argv) and argv[i + 1].startswith("-") and "," in argv[i + 1]:
+            out.append(f"{option}={argv[i + 1]}")
             i += 2
             continue
         out.append(argv[i])
@@ -477,7 +478,7 @@ def _join_negative_origin(argv: list[str]) -> list[str]:
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(_join_negative_origin(list(sys.argv[1:] if argv is None else argv)))
+    args = parser.parse_args(join_negative_coordinates(list(sys.argv[1:] if argv is None else argv), "--origin"))
     if args.command is None:
         parser.error("the following arguments are required: COMMAND")
     from mission.link import LinkError

@@ -16,6 +16,8 @@ import math
 import signal
 import sys
 
+from mission.cli import join_negative_coordinates
+
 DEFAULT_LISTEN = "tcp:127.0.0.1:5760"
 
 
@@ -77,21 +79,6 @@ def _non_negative(text: str) -> float:
     return v
 
 
-def _join_negative_values(args: list[str]) -> list[str]:
-    """``--home -35.1,149.1,600`` as ``--home=-35.1,149.1,600``: argparse takes a value that starts with '-'
-    for an option, so a southern or western home would need the '=' form otherwise."""
-    out: list[str] = []
-    i = 0
-    while i < len(args):
-        if args[i] == "--home" and i + 1 < len(args) and args[i + 1].startswith("-") and "," in args[i + 1]:
-            out.append(f"--home={args[i + 1]}")
-            i += 2
-            continue
-        out.append(args[i])
-        i += 1
-    return out
-
-
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="sim-bridge",
@@ -130,7 +117,7 @@ def main(argv: list[str] | None = None) -> int:
         from sim_bridge.plots import plot_step_main
 
         return int(plot_step_main(args_list[1:]) or 0)
-    args = build_parser().parse_args(_join_negative_values(args_list))
+    args = build_parser().parse_args(join_negative_coordinates(args_list, "--home"))
 
     # a stop request during start-up (imports, kernel compilation) must still end with exit code 0
     early_stop: list[int] = []

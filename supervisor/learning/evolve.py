@@ -127,6 +127,16 @@ class EvolveSettings(PathSettings):
                              wind=WindSpec.parse(self.wind), params=dict(self.params))
 
 
+def run_metadata(algorithm: str, settings: PathSettings, gains: dict[str, float], command: str,
+                 **run: Any) -> dict[str, Any]:
+    """What a path-trained model file records (`supervisor export` carries it into the policy): the algorithm,
+    the settings, the contract, the autopilot gains it flew, the wind, the command and seed, and ``run``'s
+    figures (wall time, steps, histories)."""
+    return {"algorithm": algorithm, "settings": asdict(settings), "contract": settings.contract().to_dict(),
+            "gains": {k: float(v) for k, v in gains.items()}, "wind": WindSpec.parse(settings.wind).to_dict(),
+            "command": command, "seed": settings.seed, **run}
+
+
 def random_paths(rng: np.random.Generator, n: int, settings: EvolveSettings) -> list[RunSpec]:
     """n random flights (see the module docstring), each with its own wind."""
     box = settings.bounding_box_m
@@ -301,19 +311,9 @@ def evolve(settings: EvolveSettings, output: str | Path, *, command: str = "",
 
     def save(path: Path, **run: Any) -> None:
         set_actor_weights(model, theta)
-        setattr(model, METADATA_ATTR, {
-            "algorithm": "es",
-            "settings": asdict(settings),
-            "contract": settings.contract().to_dict(),
-            "gains": {k: float(v) for k, v in env.legs.sim.params.items()},
-            "wind": WindSpec.parse(settings.wind).to_dict(),
-            "command": command,
-            "seed": settings.seed,
-            "train_wall_s": time.perf_counter() - t0,
-            "train_timesteps": None,
-            "fitness_history": history_f,
-            **run,
-        })
+        setattr(model, METADATA_ATTR, run_metadata("es", settings, env.legs.sim.params, command,
+                                                   train_wall_s=time.perf_counter() - t0, train_timesteps=None,
+                                                   fitness_history=history_f, **run))
         save_model(model, path)
 
     t0 = time.perf_counter()

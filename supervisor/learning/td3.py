@@ -32,14 +32,14 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from supervisor.learning.batch import EpisodeConfig
-from supervisor.learning.evolve import EvolveSettings, PathSettings, path_fitness, random_paths
+from supervisor.learning.evolve import EvolveSettings, PathSettings, path_fitness, random_paths, run_metadata
 from supervisor.learning.fly import fly
 from supervisor.learning.reward import Outcome, RewardConfig
 from supervisor.learning.vec_env import BatchedWaypointVecEnv
@@ -381,15 +381,5 @@ def _save_actor(output: Path, policy: NumpyPolicy, settings: TD3Settings, env: P
                                     steps_u=settings.steps_u), BatchedWaypointVecEnv(1, settings.episode_config()))
     set_actor_weights(ppo, np.concatenate([np.concatenate([w.ravel(), b]) for w, b in
                                            zip(policy.weights, policy.biases, strict=True)]))
-    meta = {
-        "algorithm": "td3",
-        "settings": asdict(settings),
-        "contract": settings.contract().to_dict(),
-        "gains": {k: float(v) for k, v in env.legs.sim.params.items()},
-        "wind": WindSpec.parse(settings.wind).to_dict(),
-        "command": command,
-        "seed": settings.seed,
-        **run,
-    }
-    setattr(ppo, METADATA_ATTR, meta)
+    setattr(ppo, METADATA_ATTR, run_metadata("td3", settings, env.legs.sim.params, command, **run))
     save_model(ppo, output)
