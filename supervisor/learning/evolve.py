@@ -77,6 +77,14 @@ class PathSettings:
     def contract(self) -> Contract:
         return Contract.with_box(self.bounding_box_m, scaling_factor=self.scaling_factor, steps_u=self.steps_u)
 
+    def ppo_model(self, env: Any) -> Any:
+        """A fresh SB3 PPO of this contract and actor width on ``env``, initialised as `train` would with this
+        seed: the model file `supervisor export` reads, which evolve and td3 fill with their actor."""
+        from supervisor.learning.train import TrainSettings, build_model
+
+        return build_model(TrainSettings(seed=self.seed, net_width=self.net_width, bounding_box_m=self.bounding_box_m,
+                                         scaling_factor=self.scaling_factor, steps_u=self.steps_u), env)
+
 
 @dataclass
 class EvolveSettings(PathSettings):
@@ -289,7 +297,7 @@ def evolve(settings: EvolveSettings, output: str | Path, *, command: str = "",
     """Run ES and save ``output`` (.zip, an SB3 PPO model holding the evolved actor and the metadata)."""
     import torch
 
-    from supervisor.learning.train import METADATA_ATTR, TrainSettings, build_model, save_model
+    from supervisor.learning.train import METADATA_ATTR, save_model
     from supervisor.learning.vec_env import BatchedWaypointVecEnv
 
     torch.set_num_threads(1)
@@ -300,9 +308,7 @@ def evolve(settings: EvolveSettings, output: str | Path, *, command: str = "",
     config = settings.episode_config()
     env = BatchedWaypointVecEnv(1, config, seed=settings.seed)
     # the same initial actor as PPO's with this seed and width (SB3's orthogonal init, output gain 0.01)
-    model = build_model(TrainSettings(seed=settings.seed, net_width=settings.net_width,
-                                      bounding_box_m=settings.bounding_box_m, scaling_factor=settings.scaling_factor,
-                                      steps_u=settings.steps_u), env)
+    model = settings.ppo_model(env)
     theta, shapes = get_actor_weights(model)
     rng = np.random.default_rng([settings.seed, 1])
     adam = Adam(settings.learning_rate, settings.weight_decay)

@@ -374,11 +374,9 @@ def _save_actor(output: Path, policy: NumpyPolicy, settings: TD3Settings, env: P
     """Write ``policy``'s weights as an SB3 PPO file (its value net unused), the format `supervisor export`
     reads, with the run's metadata."""
     from supervisor.learning.evolve import set_actor_weights
-    from supervisor.learning.train import METADATA_ATTR, TrainSettings, build_model, save_model
+    from supervisor.learning.train import METADATA_ATTR, save_model
 
-    ppo = build_model(TrainSettings(seed=settings.seed, net_width=settings.net_width,
-                                    bounding_box_m=settings.bounding_box_m, scaling_factor=settings.scaling_factor,
-                                    steps_u=settings.steps_u), BatchedWaypointVecEnv(1, settings.episode_config()))
+    ppo = settings.ppo_model(BatchedWaypointVecEnv(1, settings.episode_config()))
     set_actor_weights(ppo, np.concatenate([np.concatenate([w.ravel(), b]) for w, b in
                                            zip(policy.weights, policy.biases, strict=True)]))
     setattr(ppo, METADATA_ATTR, run_metadata("td3", settings, env.legs.sim.params, command, **run))
