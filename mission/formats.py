@@ -16,7 +16,9 @@ from __future__ import annotations
 
 import os
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
+from typing import BinaryIO
 
 from mission.gcs_formats import WPL_HEADER, dumps_waypoints, loads_plan, loads_waypoints
 from mission.model import Mission, MissionError
@@ -162,12 +164,13 @@ def atomic_file_mode(target: Path) -> int:
         return 0o666 & ~mask
 
 
-def write_text_atomic(path: str | os.PathLike[str], text: str) -> None:
-    """Write text to ``path`` through a temporary file and a rename, so no half-written file is ever left.
+def write_atomic(path: str | os.PathLike[str], write: Callable[[BinaryIO], None]) -> None:
+    """Write ``path`` through a temporary file beside it and a rename, so no half-written file is ever left;
+    the file gets the permissions a plain write would (atomic_file_mode).
 
     :param path: the target
-    :param text: the content (written as UTF-8)
-    :raises MissionError: the directory is not writable
+    :param write: writes the content to the binary file it is given
+    :raises MissionError: the directory or the file is not writable
     """
     target = Path(path)
     directory = target.parent if str(target.parent) else Path(".")
@@ -177,8 +180,8 @@ def write_text_atomic(path: str | os.PathLike[str], text: str) -> None:
         raise MissionError(f"{target}: cannot write: {exc.strerror or exc}") from None
     try:
         os.fchmod(fd, atomic_file_mode(target))
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as f:
-            f.write(text)
+        with os.fdopen(fd, "wb") as f:
+            write(f)
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, target)
@@ -190,6 +193,11 @@ def write_text_atomic(path: str | os.PathLike[str], text: str) -> None:
         if isinstance(exc, OSError):
             raise MissionError(f"{target}: cannot write: {exc.strerror or exc}") from None
         raise
+
+
+def write_text_atomic(path: str | os.PathLike[str], text: str) -> None:
+    """``write_atomic`` of ``text`` as UTF-8, lines ending in LF. :raises MissionError: not writable"""
+    write_atomic(path, lambda f: f.write(text.encode("utf-8")))
 
 
 def save_mission(mission: Mission, path: str | os.PathLike[str], fmt: str | None = None) -> None:
@@ -205,4 +213,4 @@ def save_mission(mission: Mission, path: str | os.PathLike[str], fmt: str | None
 
 
 __all__ = ["FORMATS", "MAX_FILE_BYTES", "WPL_HEADER", "WRITABLE", "atomic_file_mode", "decode_text", "dumps_mission",
-           "format_of", "load_mission", "loads_mission", "save_mission", "write_text_atomic"]
+           "format_of", "load_mission", "loads_mission", "save_mission", "write_atomic", "write_text_atomic"]

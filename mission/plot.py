@@ -3,13 +3,11 @@
 from __future__ import annotations
 
 import os
-import tempfile
 from collections.abc import Sequence
-from pathlib import Path
 
 import numpy as np
 
-from mission.formats import atomic_file_mode
+from mission.formats import write_atomic
 from mission.legs import Leg
 from mission.model import Mission, MissionError
 
@@ -66,19 +64,7 @@ def plot_mission(mission: Mission, legs: Sequence[Leg], output: str | os.PathLik
                  f"{max(leg.length_m for leg in legs):.1f} m)")
     fig.tight_layout()
 
-    target = Path(output)
     try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".png", dir=target.parent or Path("."))
-    except OSError as exc:
-        plt.close(fig)
-        raise MissionError(f"{target}: cannot write: {exc.strerror or exc}") from None
-    try:
-        os.fchmod(fd, atomic_file_mode(target))
-        with os.fdopen(fd, "wb") as f:
-            fig.savefig(f, format="png", dpi=110)
-        os.replace(tmp, target)
-    except OSError as exc:
-        os.unlink(tmp)
-        raise MissionError(f"{target}: cannot write: {exc.strerror or exc}") from None
+        write_atomic(output, lambda f: fig.savefig(f, format="png", dpi=110))
     finally:
         plt.close(fig)
