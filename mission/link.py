@@ -20,6 +20,7 @@ MAV_AUTOPILOT_INVALID = 8
 MAV_CMD_REQUEST_MESSAGE = 512
 MSG_ID_HOME_POSITION = 242
 MSG_ID_GPS_GLOBAL_ORIGIN = 49
+_HOME_ASK_PERIOD_S = 0.5
 _SCHEMES = ("tcp:", "tcpin:", "udpin:", "udpout:", "udp:", "udpbcast:")
 
 
@@ -54,23 +55,36 @@ class VehicleLink:
     def home(self, timeout_s: float = 3.0) -> Origin | None:
         """The vehicle's home (HOME_POSITION), else its EKF origin (GPS_GLOBAL_ORIGIN), or None if it has neither.
 
-        :param timeout_s: how long to wait for each (s)
+        Both are asked for together (MAV_CMD_REQUEST_MESSAGE, again every 0.5 s), so a vehicle with neither is
+        known after ``timeout_s``, not after one wait per message. An origin alone is kept while HOME_POSITION
+        has one more ask to arrive: ArduPilot sets home together with the origin, but it answers each request
+        on its own.
+
+        :param timeout_s: how long to wait in all (s)
         """
-        for msg_id, name in ((MSG_ID_HOME_POSITION, "HOME_POSITION"), (MSG_ID_GPS_GLOBAL_ORIGIN, "GPS_GLOBAL_ORIGIN")):
-            deadline = time.monotonic() + timeout_s
-            next_ask = 0.0
-            while time.monotonic() < deadline:
-                if time.monotonic() >= next_ask:
+        names = {MSG_ID_HOME_POSITION: "HOME_POSITION", MSG_ID_GPS_GLOBAL_ORIGIN: "GPS_GLOBAL_ORIGIN"}
+        deadline = time.monotonic() + timeout_s
+        next_ask = 0.0
+        origin: Origin | None = None
+        origin_until = deadline
+        while time.monotonic() < min(deadline, origin_until):
+            if time.monotonic() >= next_ask:
+                for msg_id in names:
                     self.conn.mav.command_long_send(self.target_system, self.target_component,
                                                     MAV_CMD_REQUEST_MESSAGE, 0, msg_id, 0, 0, 0, 0, 0, 0)
-                    next_ask = time.monotonic() + 0.5
-                msg = self.conn.recv_match(type=name, blocking=True, timeout=0.1)
-                if msg is None or msg.get_srcSystem() != self.target_system:
-                    continue
-                if msg.latitude == 0 and msg.longitude == 0:
-                    continue
-                return Origin(msg.latitude / 1e7, msg.longitude / 1e7, msg.altitude / 1000.0)
-        return None
+                next_ask = time.monotonic() + _HOME_ASK_PERIOD_S
+            msg = self.conn.recv_match(type=list(names.values()), blocking=True, timeout=0.1)
+            if msg is None or msg.get_srcSystem() != self.target_system:
+                continue
+            if msg.latitude == 0 and msg.longitude == 0:  # ArduPilot's zeros: not set yet
+                continue
+            found = Origin(msg.latitude / 1e7, msg.longitude / 1e7, msg.altitude / 1000.0)
+            if msg.get_type() == "HOME_POSITION":
+                return found
+            if origin is None:
+                origin = found
+                origin_until = time.monotonic() + 2 * _HOME_ASK_PERIOD_S
+        return origin
 
 
 def serial_device(url: str) -> tuple[str, int]:
