@@ -440,8 +440,10 @@ class Mission:
         first one. So a waypoint or loiter with only an altitude is a vertical leg over that point, and one
         with no altitude either (a loiter "here") stays at that point: a zero-length leg that keeps its hold.
         Take-off climbs straight up in the same way: like ArduCopter's take-off, it uses only the item's
-        altitude, whatever position it carries. The path ends with :meth:`path_end` (a LAND with a position
-        adds its point at the current height; RTL and a LAND "here" add nothing).
+        altitude, whatever position it carries, and never descends (above that altitude it keeps the current
+        height, as ``ModeAuto::takeoff_start`` takes the higher of the two). The path ends with
+        :meth:`path_end` (a LAND with a position adds its point at the current height; RTL and a LAND "here"
+        add nothing).
 
         :param frame_origin: express positions about this point instead of the mission origin
         :param start_ned_m: where the vehicle is before the first item (same frame), or None
@@ -474,6 +476,10 @@ class Mission:
                 else:
                     height = item.height_above_home_m(self.origin)
                     down = prev[2] if height is None or item.keeps_current_altitude() else -height - shift
+                if item.kind is ItemKind.TAKEOFF:
+                    # ModeAuto::takeoff_start: the target is MAX(item altitude, current altitude): a take-off
+                    # never descends (already above it, the vehicle stays at its height)
+                    down = min(down, prev[2])
                 ned = np.array([prev[0], prev[1], down])
             elif ned is not None and item.keeps_current_altitude():
                 ned = np.array([ned[0], ned[1], here()[2]])
