@@ -171,8 +171,9 @@ def loads_waypoints(text: str, source: str = "<waypoints>") -> Mission:
         if len(wire) > MAX_ITEMS:
             raise MissionError(f"{source}:{number}: more than {MAX_ITEMS} items after home; at most {MAX_ITEMS} "
                                "are supported (ArduPilot's mission storage is finite)")
-        fields = line.split("\t") if "\t" in line else line.split()
-        fields = [f.strip() for f in fields]
+        # any run of whitespace separates fields, as pymavlink's mavwp (MAVProxy `wp load`) reads them: a
+        # trailing tab or a hand-edited line mixing tabs and spaces is still 12 numbers
+        fields = line.split()
         if len(fields) != 12:
             raise MissionError(f"{source}:{number}: expected 12 tab-separated fields (index, current, frame, "
                                f"command, param1-4, lat, lon, alt, autocontinue), got {len(fields)}")

@@ -1,0 +1,20 @@
+"""Ground-station files as operators really have them (review findings)."""
+
+from __future__ import annotations
+
+from mission.formats import loads_mission
+from mission.model import ItemKind
+
+_HOME = "0\t1\t0\t16\t0\t0\t0\t0\t-35.3632621\t149.1652374\t584.09\t1"
+
+
+def test_waypoints_fields_split_on_any_whitespace_as_mavproxy_reads_them() -> None:
+    """pymavlink's mavwp (MAVProxy `wp load`) splits a line on any whitespace: a trailing tab, or a line edited by
+    hand that mixes tabs and spaces, is still an item (it was refused as 13 or 11 'tab-separated fields')."""
+    rows = [_HOME,
+            "1\t0\t3\t22\t0\t0\t0\t0\t0\t0\t10\t1\t",  # a trailing tab
+            "2 0\t3\t16  0\t0\t0\t0\t-35.3631\t149.1652\t10\t1",  # spaces and tabs mixed
+            "3\t0\t3\t16\t0\t0\t0\t0\t-35.3630\t149.1653\t12\t1 \t"]
+    mission = loads_mission("QGC WPL 110\r\n" + "\r\n".join(rows) + "\r\n", "edited.waypoints")
+    assert [i.kind for i in mission.items] == [ItemKind.TAKEOFF, ItemKind.WAYPOINT, ItemKind.WAYPOINT]
+    assert (mission.items[1].lat_deg, mission.items[1].lon_deg, mission.items[2].alt_m) == (-35.3631, 149.1652, 12.0)
