@@ -30,6 +30,7 @@ Each type takes only the fields MAVLink carries for it (:data:`mission.model.KIN
 from __future__ import annotations
 
 import math
+import re
 from typing import Any
 
 import jsonschema
@@ -151,6 +152,16 @@ def _dotted(path: _Path) -> str:
     return out or "(top level)"
 
 
+class _Resolver(yaml.resolver.Resolver):
+    """PyYAML's YAML 1.1 resolver, plus the floats YAML 1.2 (and JSON) write without a dot or an exponent sign:
+    YAML 1.1 reads ``1e10``, ``5e-1`` or ``1.5e3`` as text, so ``hold_s: 1e3`` was "expected a number, got text"."""
+
+
+_Resolver.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9][0-9_]*)[eE][-+]?[0-9]+$"),
+    list("-+0123456789."))
+
 _STANDARD_SCALAR_TAGS = {f"tag:yaml.org,2002:{t}" for t in ("str", "int", "float", "bool", "null", "timestamp")}
 
 
@@ -161,7 +172,7 @@ def _parse_events(text: str, source: str, marks: _Marks) -> tuple[bool, Any]:
     instead of after building millions of node objects. Only the standard tags are accepted.
     Returns (found_a_document, value).
     """
-    resolver = yaml.resolver.Resolver()
+    resolver = _Resolver()
     constructor = SafeConstructor()
     events = yaml.parse(text, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))
     anchors: dict[str, tuple[Any, int]] = {}

@@ -18,3 +18,16 @@ def test_waypoints_fields_split_on_any_whitespace_as_mavproxy_reads_them() -> No
     mission = loads_mission("QGC WPL 110\r\n" + "\r\n".join(rows) + "\r\n", "edited.waypoints")
     assert [i.kind for i in mission.items] == [ItemKind.TAKEOFF, ItemKind.WAYPOINT, ItemKind.WAYPOINT]
     assert (mission.items[1].lat_deg, mission.items[1].lon_deg, mission.items[2].alt_m) == (-35.3631, 149.1652, 12.0)
+
+
+def test_yaml_numbers_with_an_exponent_are_numbers() -> None:
+    """YAML 1.2 and JSON write 1e3, 5e-1, 1.5e3; PyYAML's YAML 1.1 resolver reads them as text, so the operator
+    got 'items[0].hold_s: expected a number, got text '1.5e3'' for a number."""
+    from mission.yaml_format import loads_yaml
+
+    mission = loads_yaml("version: 1\nitems:\n"
+                         "  - {type: waypoint, north_m: 1e1, east_m: -2.5E-1, hold_s: 1.5e3, speed_mps: .5e1}\n"
+                         "  - {type: command, command: 203, params: [0, 0, 0, 0, 1e0, 0, 0]}\n", "m.yaml")
+    wp = mission.items[0]
+    assert (wp.ned_m, wp.hold_s, wp.speed_mps) == ((10.0, -0.25, -10.0), 1500.0, 5.0)
+    assert mission.items[1].params == (0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0)
