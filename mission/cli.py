@@ -343,7 +343,8 @@ def cmd_download(args: argparse.Namespace) -> int:
         link.close()
     _print_notes(mission, f"system {link.target_system}", from_file=False)
     if not mission.items:
-        raise CliError(f"system {link.target_system} has no mission (only home); nothing written")
+        home_only = " (only home)" if mission.origin is not None else ""
+        raise CliError(f"system {link.target_system} has no mission{home_only}; nothing written")
     if args.local:
         mission = mission.to_local_ned()
     save_mission(mission, args.output, out_format)

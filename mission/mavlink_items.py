@@ -476,10 +476,13 @@ def unexecuted_report(mission: Mission) -> str | None:
 def mavlink_to_mission(items: Sequence[MissionItemInt], settings: MissionSettings | None = None) -> Mission:
     """A mission from MISSION_ITEM_INT items as downloaded (seq 0 = home becomes the origin).
 
-    :param items: the items, seq 0..n-1
+    :param items: the items, seq 0..n-1; none at all is a mission without items or origin (ArduPilot 4.6 with no
+        mission answers MISSION_COUNT 0, not even home), as a home alone is
     :param settings: mission settings to attach (defaults otherwise)
     :raises MissionError: unsupported commands or frames, seq gaps; the message names the seq
     """
+    if not items:
+        return Mission(items=[], settings=settings or MissionSettings())
     for item in items:
         if int(getattr(item, "mission_type", 0)) != MAV_MISSION_TYPE_MISSION:
             raise MissionError(f"seq {item.seq}: mission_type {item.mission_type} is not a flight mission")

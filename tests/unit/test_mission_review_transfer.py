@@ -1,0 +1,74 @@
+"""Mission transfer against what ArduPilot 4.6 really answers (review findings; tiny in-memory vehicle)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from mission.transfer import MissionClient
+
+
+class _Buffer:
+    def __init__(self) -> None:
+        self.data = bytearray()
+
+    def write(self, data: bytes) -> None:
+        self.data += data
+
+
+class EmptyArduPilot46:
+    """ArduPilot 4.6 with no mission: MissionItemProtocol_Waypoints::item_count() is AP_Mission::num_commands(),
+    0 after MISSION_CLEAR_ALL or on a fresh board, so MISSION_REQUEST_LIST is answered with MISSION_COUNT 0
+    (not even home; tests/interop/DISCREPANCIES.md: 4.7 answers 1, as sim-bridge does)."""
+
+    def __init__(self) -> None:
+        self.mav = mavlink.MAVLink(self, srcSystem=255, srcComponent=190)
+        self._parse = mavlink.MAVLink(None)
+        self._out = _Buffer()
+        self._vehicle = mavlink.MAVLink(self._out, srcSystem=1, srcComponent=1)
+        self._from_vehicle = mavlink.MAVLink(None)
+        self.acks: list[int] = []
+
+    def write(self, data: bytes) -> None:
+        for msg in self._parse.parse_buffer(bytes(data)) or []:
+            if msg.get_type() == "MISSION_REQUEST_LIST":
+                self._vehicle.mission_count_send(255, 190, 0)
+            elif msg.get_type() == "MISSION_ACK":
+                self.acks.append(msg.type)
+
+    def recv_match(self, type: list[str], blocking: bool, timeout: float) -> object | None:  # noqa: A002
+        data, self._out.data = bytes(self._out.data), bytearray()
+        for msg in self._from_vehicle.parse_buffer(data) or []:
+            if msg.get_type() in type:
+                return msg
+        return None
+
+    def close(self) -> None:
+        pass
+
+
+def test_a_vehicle_without_a_mission_downloads_as_an_empty_mission() -> None:
+    """The daemon then says 'the autopilot holds no mission (upload one with `mission upload`)'; it said
+    'mission download failed: no mission items (not even home)'."""
+    vehicle = EmptyArduPilot46()
+    mission = MissionClient(vehicle, item_timeout_s=0.05, retries=1, deadline_s=2.0).download()
+    assert mission.items == [] and mission.origin is None
+    assert vehicle.acks == [0]  # the download is still closed with our ACK
+
+
+def test_cli_download_from_a_vehicle_without_a_mission_says_so_and_writes_nothing(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
+    import mission.cli as cli
+    from mission.link import VehicleLink
+
+    vehicle = EmptyArduPilot46()
+    monkeypatch.setattr(cli, "_client", lambda args: (VehicleLink(vehicle, 1, 1),
+                                                      MissionClient(vehicle, item_timeout_s=0.05, retries=1)))
+    out = tmp_path / "vehicle.waypoints"
+    code = cli.main(["--json", "download", "--connect", "tcp:127.0.0.1:9", "-o", str(out)])
+    captured = capsys.readouterr()
+    assert code == 1 and not out.exists()
+    assert json.loads(captured.out) == {"ok": False, "error": "system 1 has no mission; nothing written"}
