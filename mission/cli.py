@@ -369,7 +369,7 @@ def cmd_plot(args: argparse.Namespace) -> int:
 
     mission = _load(args.file, args.format)
     legs = _legs(mission, args.box)
-    plot_mission(mission, legs, args.output, title=mission.name or args.file)
+    plot_mission(mission, legs, args.output, title=mission.name or args.file, box_m=args.box)
     _emit(args, {"ok": True, "file": args.file, "output": args.output, "leg_count": len(legs)},
           f"{args.file}: plotted {len(legs)} legs -> {args.output}")
     return EXIT_OK

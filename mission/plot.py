@@ -12,13 +12,15 @@ from mission.legs import Leg
 from mission.model import Mission, MissionError
 
 
-def plot_mission(mission: Mission, legs: Sequence[Leg], output: str | os.PathLike[str], title: str = "mission") -> None:
+def plot_mission(mission: Mission, legs: Sequence[Leg], output: str | os.PathLike[str], title: str = "mission",
+                 box_m: float | None = None) -> None:
     """Draw the mission's legs to a PNG, written atomically.
 
     :param mission: the mission (for the title and frame note)
     :param legs: its legs, from :func:`mission.legs.mission_legs`
     :param output: the image file to write
     :param title: figure title
+    :param box_m: the bounding box the legs were planned with (m); default the mission's own
     :raises MissionError: nothing to draw, or the file cannot be written
     """
     if not legs:
@@ -60,7 +62,8 @@ def plot_mission(mission: Mission, legs: Sequence[Leg], output: str | os.PathLik
     profile.set_title(f"altitude profile: {len(legs)} legs, {distance[-1]:.0f} m")
     frame = "local frame" if mission.origin is None else (
         f"origin {mission.origin.lat_deg:.6f}, {mission.origin.lon_deg:.6f}")
-    fig.suptitle(f"{title} ({frame}; bounding box {mission.settings.bounding_box_m:g} m, longest leg "
+    box = mission.settings.bounding_box_m if box_m is None else box_m
+    fig.suptitle(f"{title} ({frame}; bounding box {box:g} m, longest leg "
                  f"{max(leg.length_m for leg in legs):.1f} m)")
     fig.tight_layout()
 
