@@ -181,7 +181,9 @@ class Daemon:
         t = self.telemetry
         rate = self.config.link["telemetry_rate_hz"]
         hb_timeout = self.config.link["heartbeat_timeout_s"]
-        streams = {"LOCAL_POSITION_NED": rate, "ATTITUDE": rate, "EXTENDED_SYS_STATE": 2.0, "HOME_POSITION": 0.5}
+        # MISSION_CURRENT's total tells the executor when the mission on the autopilot is cleared or replaced
+        streams = {"LOCAL_POSITION_NED": rate, "ATTITUDE": rate, "EXTENDED_SYS_STATE": 2.0, "HOME_POSITION": 0.5,
+                   "MISSION_CURRENT": 2.0}
         retry_at: dict[str, float] = {}  # message -> when to ask (again); absent = set
         logged: dict[str, str] = {}  # message -> the refusal already logged
         seen_alive = False

@@ -78,6 +78,10 @@ class Disarmed(FlightStop):
     pass
 
 
+class MissionChanged(FlightStop):
+    pass
+
+
 class Executor:
     """Flies flights on request.
 
@@ -125,6 +129,10 @@ class Executor:
         self._link_return_asked_at = 0.0
         self._lost_at = 0.0  # when the current link loss was declared
         self._mode_lock = asyncio.Lock()  # one abort/land at a time: exactly one mode request each
+        # the mission items the autopilot held when this flight downloaded its mission (MISSION_COUNT, home
+        # excluded, as MISSION_CURRENT.total counts them), and when: None = nothing to compare with
+        self._mission_total: int | None = None
+        self._mission_total_at = 0.0
         self.latencies_us: list[float] = []
         self.inference_us: list[float] = []
         vehicle.add_listener(self.on_message)
@@ -134,6 +142,8 @@ class Executor:
         kind = msg.get_type()
         if kind == "LOCAL_POSITION_NED":
             self._position_event.set()
+        elif kind == "MISSION_CURRENT":
+            self._check_mission(t_rx)
         elif kind == "HEARTBEAT":
             self._heartbeat_event.set()
             if not self._commanding:
@@ -153,7 +163,24 @@ class Executor:
                 self._stop(Disarmed(f"autopilot disarmed during {self._where()}{self._autopilot_says()}: "
                                     "commanding stopped", kind="disarmed"))
 
+    def _check_mission(self, t_rx: float) -> None:
+        """The mission on the autopilot cleared or replaced (MISSION_CURRENT.total changed) since this flight
+        downloaded it: the legs being flown are not the operator's mission any more. Stop commanding at once;
+        the flight's end asks for ``flight.abort_mode`` (the path it would fly is not the one on the vehicle)."""
+        base, now = self._mission_total, self.telemetry.mission_total
+        if base is None or now is None or now == base or t_rx <= self._mission_total_at:
+            return
+        if self.state not in (State.PREFLIGHT, State.TAKEOFF, State.FLYING):
+            return
+        self._commanding = False
+        what = "cleared" if now == 0 else f"{now} now"
+        self._stop(MissionChanged(f"mission changed on the autopilot during {self._where()} ({base} items when "
+                                  f"downloaded, {what}): commanding stopped; `supervisor fly` flies the mission "
+                                  "the autopilot holds now", kind="mission_changed"))
+
     def _where(self) -> str:
+        if self.state == State.PREFLIGHT:
+            return "preflight"
         if self.state == State.TAKEOFF or self.leg_index < 0:
             return "the take-off"
         return f"leg {self.leg_index + 1}/{len(self.legs)}"
@@ -285,6 +312,7 @@ class Executor:
         self._armed_seen = False
         self._link_return_mode = ""
         self._commanded = False  # this flight commanded the vehicle (take-off or setpoints)
+        self._mission_total = None
         self._mode_set_at_end = False  # a mode asked for after commanding stopped was accepted
         self.latencies_us.clear()
         self.inference_us.clear()
@@ -328,6 +356,7 @@ class Executor:
             self._set_state(State.FLYING, f"{len(self.legs)} legs, policy {'on' if self.use_policy else 'off'}")
             await self._fly_legs()
             self._commanding = False
+            self._mission_total = None  # flown: a mission uploaded from now on is for the next flight
             self._set_state(State.ENDING)
             await self._end_action()
         except asyncio.CancelledError:
@@ -336,6 +365,10 @@ class Executor:
             outcome = stop.kind
             self.last_error = stop.reason
             self._report(stop.reason)
+            if isinstance(stop, MissionChanged) and self._commanded and self.telemetry.mode == GUIDED:
+                mode = self.flight_cfg["abort_mode"].upper()
+                error = await self._set_mode_logged(mode, why="mission changed")
+                self.last_error += f"; asked for {mode}" + (f", refused: {error}" if error else "")
         except LinkLost as exc:
             self._commanding = False
             outcome = "link_lost"
@@ -431,6 +464,7 @@ class Executor:
         if self.mission_loader is None:
             raise PreflightError("preflight: no mission source configured")
         budget_s = max(deadline - time.monotonic(), 1.0)
+        count_rx = t.mission_count_rx
         try:
             async with asyncio.timeout(budget_s + 1.0):  # the transfer gives up first; this is the backstop
                 mission = await self.mission_loader(budget_s)
@@ -441,6 +475,11 @@ class Executor:
         if mission is None or not mission.items:
             raise PreflightError("preflight: the autopilot holds no mission (upload one with `mission upload`)")
         self._mission = mission
+        if t.mission_count_rx > count_rx and t.mission_count is not None:  # the MISSION_COUNT of this download
+            self._mission_total, self._mission_total_at = max(t.mission_count - 1, 0), time.monotonic()
+        if "MISSION_CURRENT" in self.vehicle.interval_errors:
+            self._report(f"preflight warning: a mission cleared or replaced on the autopilot during the flight "
+                         f"will not be noticed ({self.vehicle.interval_errors['MISSION_CURRENT']})")
         self._take_home()
         self.legs = self._plan_legs(t.position_ned_m)  # refuses an unusable mission before anything is armed
         seqs = mavlink_seqs(mission)

@@ -25,6 +25,7 @@ MODE_NAMES = {v: k for k, v in COPTER_MODES.items()}
 MAV_MODE_FLAG_SAFETY_ARMED = 0x80
 MAV_LANDED_STATE_ON_GROUND = 1
 MAV_LANDED_STATE_IN_AIR = 2
+MISSION_STATE_UNKNOWN, MISSION_STATE_NO_MISSION = 0, 1
 _NON_VEHICLE_TYPES = {6, 18, 26, 27}  # GCS, ONBOARD_CONTROLLER, GIMBAL, ADSB: never the autopilot
 # an autopilot clock this far behind the latest one seen is a reboot, not a late sample from a second route
 REBOOT_CLOCK_BACK_MS = 3000
@@ -70,6 +71,12 @@ class Telemetry:
     home_lat_lon_alt: tuple[float, float, float] | None = None  # degrees, degrees, m AMSL
     home_ned_m: np.ndarray | None = None  # home in the local frame (HOME_POSITION x, y, z)
     home_rx: float = 0.0
+    # MISSION_CURRENT: how many items the autopilot holds now (home excluded; None until heard, or when the
+    # autopilot does not report it: total 0 with mission_state UNKNOWN); MISSION_COUNT: the last one it sent us
+    mission_total: int | None = None
+    mission_current_rx: float = 0.0
+    mission_count: int | None = None
+    mission_count_rx: float = 0.0
     boot_ms: int = 0  # the latest autopilot time seen in any message (since the last reboot)
     reboots: int = 0  # autopilot reboots seen (its clock went back by REBOOT_CLOCK_BACK_MS or more)
     statustexts: collections.deque[StatusText] = field(default_factory=lambda: collections.deque(maxlen=50))
@@ -112,6 +119,15 @@ class Telemetry:
             self.home_lat_lon_alt = (msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)
             self.home_ned_m = np.array([msg.x, msg.y, msg.z], dtype=np.float64)
             self.home_rx = t_rx
+        elif kind == "MISSION_CURRENT":
+            total, state = int(getattr(msg, "total", 0) or 0), int(getattr(msg, "mission_state", 0) or 0)
+            self.mission_total = None if (total == 0 and state == MISSION_STATE_UNKNOWN) else total
+            self.mission_current_rx = t_rx
+        elif kind == "MISSION_COUNT":
+            if int(getattr(msg, "mission_type", 0) or 0) != 0:  # a fence or rally list, not the mission
+                return False
+            self.mission_count = int(msg.count)
+            self.mission_count_rx = t_rx
         elif kind == "STATUSTEXT":
             self.statustexts.append(StatusText(t_rx, int(msg.severity), str(msg.text)))
         else:
