@@ -234,6 +234,7 @@ def cmd_convert(args: argparse.Namespace) -> int:
         _check_origin_override(mission, args.origin, args.force_origin, args.input)
         mission = dataclasses.replace(mission, origin=args.origin)
     if args.local:
+        _check_local_anchor(mission, args.input, "pass --origin LAT,LON,ALT_AMSL (home) to convert it about")
         mission = mission.to_local_ned()
     out_format = args.to or format_of(args.output)
     save_mission(mission, args.output, out_format)
@@ -245,6 +246,18 @@ def cmd_convert(args: argparse.Namespace) -> int:
 
 def _fmt_origin(origin: Origin) -> str:
     return f"{origin.lat_deg:.7f},{origin.lon_deg:.7f},{origin.alt_amsl_m:g}"
+
+
+def _check_local_anchor(mission: Mission, source: str, remedy: str) -> None:
+    """--local needs the origin (home) to turn lat/lon into north/east: name the first item that needs it."""
+    if mission.origin is not None:
+        return
+    from mission.mavlink_items import mavlink_seqs
+
+    index = next((i for i, item in enumerate(mission.items) if item.lat_deg is not None), None)
+    if index is not None:
+        raise CliError(f"{source}: --local: seq {mavlink_seqs(mission)[index]} ({mission.items[index].kind.value}) "
+                       f"is at lat/lon and the mission has no origin (home) to place it north/east of; {remedy}")
 
 
 def _check_origin_override(mission: Mission, origin: Origin, force: bool, source: str) -> None:
@@ -346,6 +359,8 @@ def cmd_download(args: argparse.Namespace) -> int:
         home_only = " (only home)" if mission.origin is not None else ""
         raise CliError(f"system {link.target_system} has no mission{home_only}; nothing written")
     if args.local:
+        _check_local_anchor(mission, f"system {link.target_system}",
+                            "its home is not set yet (seq 0 is 0/0); download without --local, or once it has home")
         mission = mission.to_local_ned()
     save_mission(mission, args.output, out_format)
     _emit(args, {"ok": True, "output": args.output, "format": out_format, "item_count": len(mission.items),

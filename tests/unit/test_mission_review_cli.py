@@ -27,3 +27,45 @@ def test_plot_titles_the_box_the_legs_were_planned_with(tmp_path: Path, monkeypa
     assert main(["plot", LANGLEY, "--box", "10", "-o", str(tmp_path / "l.png")]) == 0
     assert "128 legs" in capsys.readouterr().out
     assert len(titles) == 1 and "bounding box 10 m, longest leg" in titles[0]
+
+
+_NO_HOME = ("QGC WPL 110\n0\t1\t0\t16\t0\t0\t0\t0\t0\t0\t0\t1\n"  # home 0/0: "no home yet", as ArduPilot sends it
+            "1\t0\t3\t22\t0\t0\t0\t0\t0\t0\t10\t1\n2\t0\t3\t16\t0\t0\t0\t0\t-35.3631\t149.1652\t10\t1\n")
+
+
+def test_convert_local_without_a_home_names_the_file_the_item_and_the_remedy(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """It said only 'waypoint: a lat/lon item needs a mission origin to become local NED'."""
+    src, out = tmp_path / "nohome.waypoints", tmp_path / "local.yaml"
+    src.write_text(_NO_HOME)
+    assert main(["convert", str(src), str(out), "--local"]) == 1
+    err = capsys.readouterr().err
+    assert err == (f"mission: error: {src}: --local: seq 2 (waypoint) is at lat/lon and the mission has no origin "
+                   "(home) to place it north/east of; pass --origin LAT,LON,ALT_AMSL (home) to convert it about\n")
+    assert not out.exists()
+    assert main(["convert", str(src), str(out), "--local", "--origin", "-35.3632,149.1652,584"]) == 0
+
+
+def test_download_local_from_a_vehicle_without_home_says_so(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                           capsys: pytest.CaptureFixture[str]) -> None:
+    import mission.cli as cli
+    from mission.gcs_formats import loads_waypoints
+    from mission.link import VehicleLink
+    from mission.mavlink_items import mission_to_mavlink
+
+    items = mission_to_mavlink(loads_waypoints(_NO_HOME))  # seq 0 zeros: ArduPilot before it has a home
+
+    class Client:
+        def download(self) -> object:
+            from mission.mavlink_items import mavlink_to_mission
+
+            return mavlink_to_mission(items)
+
+    link = VehicleLink(None, 1, 1)
+    monkeypatch.setattr(cli, "_client", lambda args: (link, Client()))
+    out = tmp_path / "v.yaml"
+    assert main(["download", "--local", "--connect", "tcp:127.0.0.1:9", "-o", str(out)]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("mission: error: system 1: --local: seq 2 (waypoint) is at lat/lon and the mission has no "
+                          "origin (home)") and "download without --local" in err
+    assert not out.exists()
