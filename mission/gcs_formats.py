@@ -15,7 +15,7 @@ import json
 import math
 from typing import Any
 
-from mission.mavlink_items import WireItem, mission_to_wire, wire_to_mission
+from mission.mavlink_items import WireItem, file_losses, mission_to_wire, wire_to_mission
 from mission.model import MAX_ITEMS, Mission, MissionError, MissionSettings
 
 WPL_HEADER = "QGC WPL 110"
@@ -83,7 +83,8 @@ def loads_plan(text: str, source: str = "<plan>") -> Mission:
     if _is_number(hover) and hover > 0:
         settings = MissionSettings(speed_mps=float(hover))
     parsed = wire_to_mission(wire, settings=settings, where=f"{source}: mission item seq")
-    return dataclasses.replace(parsed, notes=_plan_extras(data))
+    lost = file_losses(wire)
+    return dataclasses.replace(parsed, notes=_plan_extras(data) + ((lost,) if lost else ()))
 
 
 def _complex_items(raw: dict[str, Any], where: str) -> list[Any]:
@@ -198,7 +199,9 @@ def loads_waypoints(text: str, source: str = "<waypoints>") -> Mission:
         raise MissionError(f"{source}: no items after the header (expected at least home and one item)")
     if len(wire) == 1:
         raise MissionError(f"{source}: only the home item; the mission has no items")
-    return wire_to_mission(wire, where=f"{source}: item")
+    mission = wire_to_mission(wire, where=f"{source}: item")
+    lost = file_losses(wire)
+    return dataclasses.replace(mission, notes=(lost,)) if lost else mission
 
 
 def _is_int(text: str) -> bool:

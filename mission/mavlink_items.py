@@ -623,6 +623,37 @@ STORED_FRAME = {MAV_FRAME_MISSION: MAV_FRAME_GLOBAL, MAV_FRAME_GLOBAL_INT: MAV_F
                  MAV_FRAME_GLOBAL_TERRAIN_ALT_INT: MAV_FRAME_GLOBAL_TERRAIN_ALT}
 
 
+#: File values (a ``.waypoints`` or ``.plan`` item's params) that neither ArduCopter (AP_Mission stores a waypoint's
+#: param1 alone, a take-off's param1 alone) nor the mission model keeps: said to the operator by file_losses().
+_UNKEPT_MEANING = {
+    (16, "param3"): "pass radius: ArduCopter keeps none",
+    (16, "param4"): "yaw: ArduCopter keeps none; it heads along the path by WP_YAW_BEHAVIOR",
+    (22, "param4"): "yaw: ArduCopter keeps none; it takes off on its current heading",
+}
+
+
+def file_losses(wire: Sequence[WireItem]) -> str | None:
+    """One line naming the values of a ground-station file that its mission does not keep, or None.
+
+    They are the ones ArduCopter does not store either (:data:`_UNKEPT_MEANING`: a waypoint's yaw and pass radius,
+    a take-off's yaw), so nothing the vehicle would fly is lost, but a file from Mission Planner or QGC that sets
+    them must not lose them silently on conversion or upload.
+
+    :param wire: the file's items, seq 0 = home, as read
+    """
+    found = []
+    for item in wire[1:]:
+        for name in ("param3", "param4"):
+            meaning = _UNKEPT_MEANING.get((int(item.command), name))
+            value = float(getattr(item, name))
+            if meaning and math.isfinite(value) and value != 0:
+                found.append(f"seq {item.seq} {command_name(item.command)} {name} {value:g} ({meaning})")
+    if not found:
+        return None
+    return (f"{len(found)} value{'s' if len(found) > 1 else ''} of the file {'are' if len(found) > 1 else 'is'} "
+            f"not kept (uploaded and written as 0): {'; '.join(found)}")
+
+
 def copter_losses(mission: Mission) -> str | None:
     """One line naming what ArduCopter will not keep of the mission's items (:func:`copter_stored`), or None.
 

@@ -31,3 +31,30 @@ def test_yaml_numbers_with_an_exponent_are_numbers() -> None:
     wp = mission.items[0]
     assert (wp.ned_m, wp.hold_s, wp.speed_mps) == ((10.0, -0.25, -10.0), 1500.0, 5.0)
     assert mission.items[1].params == (0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0)
+
+
+def test_a_files_waypoint_yaw_and_pass_radius_are_named_not_dropped_silently(tmp_path) -> None:
+    """Mission Planner files often set a waypoint's yaw (param4); neither ArduCopter (AP_Mission keeps a waypoint's
+    param1 alone) nor the mission keeps it, and README promises to name what ArduCopter will not keep: the
+    reader dropped it without a word, so `mission convert`/`upload` lost it silently."""
+    rows = [_HOME,
+            "1\t0\t3\t22\t0\t0\t0\t45\t0\t0\t10\t1",
+            "2\t0\t3\t16\t0\t0\t2\t90\t-35.3631\t149.1652\t10\t1",
+            "3\t0\t3\t16\t0\t0\t0\tnan\t-35.3630\t149.1652\t10\t1"]  # NaN: QGC's "unset"
+    mission = loads_mission("QGC WPL 110\n" + "\n".join(rows) + "\n", "mp.waypoints")
+    assert mission.notes == ("3 values of the file are not kept (uploaded and written as 0): seq 1 "
+                             "MAV_CMD_NAV_TAKEOFF (22) param4 45 (yaw: ArduCopter keeps none; it takes off on its "
+                             "current heading); seq 2 MAV_CMD_NAV_WAYPOINT (16) param3 2 (pass radius: ArduCopter "
+                             "keeps none); seq 2 MAV_CMD_NAV_WAYPOINT (16) param4 90 (yaw: ArduCopter keeps none; it "
+                             "heads along the path by WP_YAW_BEHAVIOR)",)
+    plan = {"fileType": "Plan", "version": 1, "groundStation": "QGroundControl",
+            "mission": {"version": 2, "plannedHomePosition": [-35.3632621, 149.1652374, 584.09], "items": [
+                {"type": "SimpleItem", "command": 16, "frame": 3, "autoContinue": True,
+                 "params": [0, 0, 0, 180, -35.3631, 149.1652, 10]}]}}
+    import json
+
+    notes = loads_mission(json.dumps(plan), "qgc.plan").notes
+    assert notes == ("1 value of the file is not kept (uploaded and written as 0): seq 1 MAV_CMD_NAV_WAYPOINT (16) "
+                     "param4 180 (yaw: ArduCopter keeps none; it heads along the path by WP_YAW_BEHAVIOR)",)
+    quiet = "QGC WPL 110\n" + _HOME + "\n" + rows[3].replace("3", "1", 1) + "\n"
+    assert loads_mission(quiet, "q.waypoints").notes == ()
