@@ -12,7 +12,7 @@ import json
 import math
 import sys
 from collections.abc import Callable
-from typing import Any
+from typing import Any, NoReturn
 
 from mission.model import Mission, MissionError, Origin
 
@@ -410,8 +410,22 @@ def _add_link_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+class _Parser(argparse.ArgumentParser):
+    """argparse, but a usage error under ``--json`` also prints ``{"ok": false, "error": ...}`` on stdout, so a
+    script reading stdout gets its one JSON object for every failure (the usage and exit code 2 stay)."""
+
+    json_errors = False
+
+    def error(self, message: str) -> NoReturn:
+        if self.json_errors:
+            print(json.dumps({"ok": False, "error": f"{self.prog}: {message}"}))
+        super().error(message)
+
+
+def build_parser(json_errors: bool = False) -> argparse.ArgumentParser:
+    """The `mission` parser. :param json_errors: usage errors are also printed as JSON on stdout (``--json``)"""
+    parser_class = type("_JsonParser" if json_errors else "_TextParser", (_Parser,), {"json_errors": json_errors})
+    parser = parser_class(
         prog="mission", description="Mission files (YAML, QGC .plan, .waypoints), bounding-box legs and MAVLink "
                                     "mission transfer to ArduPilot.")
     parser.add_argument("--json", action="store_true", help="print one JSON object on stdout (for scripts)")
@@ -493,8 +507,9 @@ def join_negative_coordinates(argv: list[str], option: str) -> list[str]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(join_negative_coordinates(list(sys.argv[1:] if argv is None else argv), "--origin"))
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser(json_errors="--json" in argv)
+    args = parser.parse_args(join_negative_coordinates(argv, "--origin"))
     if args.command is None:
         parser.error("the following arguments are required: COMMAND")
     from mission.link import LinkError

@@ -69,3 +69,27 @@ def test_download_local_from_a_vehicle_without_home_says_so(tmp_path: Path, monk
     assert err.startswith("mission: error: system 1: --local: seq 2 (waypoint) is at lat/lon and the mission has no "
                           "origin (home)") and "download without --local" in err
     assert not out.exists()
+
+
+@pytest.mark.parametrize(("argv", "error"), [
+    (["--json", "show", LANGLEY, "--box", "0.5"], "mission show: argument --box: expected a box of at least 1 m"),
+    (["show", LANGLEY, "--json", "--speed", "fast"], "mission show: argument --speed: expected a number, got 'fast'"),
+    (["--json"], "mission: the following arguments are required: COMMAND"),
+])
+def test_a_usage_error_under_json_is_still_one_json_object_on_stdout(argv: list[str], error: str,
+                                                                    capsys: pytest.CaptureFixture[str]) -> None:
+    """A script reading `mission --json ...` got an empty stdout for a usage error (only argparse's text on stderr)."""
+    import json
+
+    with pytest.raises(SystemExit) as exit_info:
+        main(argv)
+    captured = capsys.readouterr()
+    assert exit_info.value.code == 2 and "usage: mission" in captured.err
+    reply = json.loads(captured.out)
+    assert reply["ok"] is False and reply["error"].startswith(error)
+
+
+def test_a_usage_error_without_json_prints_nothing_on_stdout(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit):
+        main(["show", LANGLEY, "--box", "0.5"])
+    assert capsys.readouterr().out == ""
