@@ -44,6 +44,27 @@ def _positive(text: str) -> float:
     return value
 
 
+def _mavlink_id(text: str) -> int:
+    """A MAVLink system or component id: 1..255 (a uint8; 0 is the broadcast address, nobody's own)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an id 1..255, got {text!r}") from None
+    if not 1 <= value <= 255:
+        raise argparse.ArgumentTypeError(f"expected an id 1..255 (MAVLink ids are one byte), got {text!r}")
+    return value
+
+
+def _retries(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got {text!r}")
+    return value
+
+
 def _box(text: str) -> float:
     from mission.model import MIN_BOUNDING_BOX_M
 
@@ -396,15 +417,17 @@ def _add_link_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--connect", required=True, metavar="URL",
                    help="vehicle connection as MAVProxy spells it: tcp:127.0.0.1:5760, udpin:127.0.0.1:14550, "
                         "udpout:127.0.0.1:14550, /dev/ttyACM0,115200")
-    p.add_argument("--target-system", type=int, default=None, metavar="ID",
+    p.add_argument("--target-system", type=_mavlink_id, default=None, metavar="ID",
                    help="the vehicle's system id (default: the first autopilot heard)")
-    p.add_argument("--source-system", type=int, default=255, metavar="ID", help="our system id (default 255)")
-    p.add_argument("--source-component", type=int, default=190, metavar="ID", help="our component id (default 190)")
+    p.add_argument("--source-system", type=_mavlink_id, default=255, metavar="ID", help="our system id (default 255)")
+    p.add_argument("--source-component", type=_mavlink_id, default=190, metavar="ID",
+                   help="our component id (default 190)")
     p.add_argument("--heartbeat-timeout", type=_positive, default=10.0, metavar="S",
                    help="seconds to wait for the vehicle's HEARTBEAT (default 10)")
     p.add_argument("--item-timeout", type=_positive, default=1.5, metavar="S",
                    help="seconds to wait for each answer before sending again (default 1.5)")
-    p.add_argument("--retries", type=int, default=5, metavar="N", help="resends in a row before giving up (default 5)")
+    p.add_argument("--retries", type=_retries, default=5, metavar="N",
+                   help="resends in a row before giving up (default 5)")
     p.add_argument("--deadline", type=_positive, default=None, metavar="S",
                    help="overall limit for the transfer in seconds (default 10 + 1 per item)")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")

@@ -93,3 +93,25 @@ def test_a_usage_error_without_json_prints_nothing_on_stdout(capsys: pytest.Capt
     with pytest.raises(SystemExit):
         main(["show", LANGLEY, "--box", "0.5"])
     assert capsys.readouterr().out == ""
+
+
+@pytest.mark.parametrize(("flag", "value", "message"), [
+    ("--retries", "-1", "argument --retries: expected a whole number >= 0, got '-1'"),
+    ("--source-system", "300", "argument --source-system: expected an id 1..255"),
+    ("--source-component", "0", "argument --source-component: expected an id 1..255"),
+    ("--target-system", "256", "argument --target-system: expected an id 1..255"),
+])
+def test_link_options_out_of_range_are_usage_errors_before_connecting(
+        flag: str, value: str, message: str, monkeypatch: pytest.MonkeyPatch,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    """--retries -1 waited for the vehicle and then failed 'internal error (ValueError)'; --source-system 300 gave
+    'internal error (error): ubyte format requires 0 <= number <= 255'."""
+    import mission.cli as cli
+
+    def no_vehicle(args: object) -> None:
+        raise AssertionError("connected to the vehicle with a bad option")
+
+    monkeypatch.setattr(cli, "_client", no_vehicle)
+    with pytest.raises(SystemExit) as exit_info:
+        main(["clear", "--connect", "udpout:127.0.0.1:9", flag, value])
+    assert exit_info.value.code == 2 and f"mission clear: error: {message}" in capsys.readouterr().err
