@@ -10,6 +10,7 @@ import argparse
 import dataclasses
 import json
 import math
+import os
 import sys
 from collections.abc import Callable
 from typing import Any, NoReturn
@@ -370,6 +371,12 @@ def cmd_download(args: argparse.Namespace) -> int:
     if out_format not in WRITABLE:  # before the vehicle is asked: nothing downloaded only to be thrown away
         raise CliError(f"{args.output}: writing {out_format} files is not supported; write .yaml or .waypoints "
                        "(which QGroundControl opens)")
+    directory = os.path.dirname(args.output) or "."
+    if not os.path.isdir(directory):  # likewise: the download would be lost when the write fails
+        raise CliError(f"{args.output}: cannot write: directory {directory} "
+                       f"{'is not a directory' if os.path.exists(directory) else 'does not exist'}")
+    elif not os.access(directory, os.W_OK):
+        raise CliError(f"{args.output}: cannot write: directory {directory} is not writable")
     link, client = _client(args)
     try:
         mission = client.download()

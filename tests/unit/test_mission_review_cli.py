@@ -115,3 +115,21 @@ def test_link_options_out_of_range_are_usage_errors_before_connecting(
     with pytest.raises(SystemExit) as exit_info:
         main(["clear", "--connect", "udpout:127.0.0.1:9", flag, value])
     assert exit_info.value.code == 2 and f"mission clear: error: {message}" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("where", ["missing/v.yaml", "file.txt/v.yaml"])
+def test_download_into_a_directory_that_is_not_there_fails_before_connecting(
+        where: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
+    """It downloaded the whole mission first and only then failed to write it."""
+    import mission.cli as cli
+
+    def no_vehicle(args: object) -> None:
+        raise AssertionError("connected to the vehicle although the output cannot be written")
+
+    (tmp_path / "file.txt").write_text("x")
+    monkeypatch.setattr(cli, "_client", no_vehicle)
+    out = tmp_path / where
+    assert main(["download", "--connect", "tcp:127.0.0.1:9", "-o", str(out)]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith(f"mission: error: {out}: cannot write: directory {out.parent} ")
+    assert ("does not exist" if where.startswith("missing") else "is not a directory") in err
