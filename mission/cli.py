@@ -377,11 +377,17 @@ def cmd_download(args: argparse.Namespace) -> int:
                        f"{'is not a directory' if os.path.exists(directory) else 'does not exist'}")
     elif not os.access(directory, os.W_OK):
         raise CliError(f"{args.output}: cannot write: directory {directory} is not writable")
+    from mission.mavlink_items import mavlink_to_mission
+
     link, client = _client(args)
     try:
-        mission = client.download()
+        items = client.download_items()
     finally:
         link.close()
+    try:
+        mission = mavlink_to_mission(items)
+    except MissionError as exc:  # an ArduPilot mission the supervisor cannot fly (a DO_JUMP loop, a spline, ...)
+        return _download_as_held(args, link.target_system, items, out_format, str(exc))
     _print_notes(mission, f"system {link.target_system}", from_file=False)
     if not mission.items:
         home_only = " (only home)" if mission.origin is not None else ""
@@ -394,6 +400,29 @@ def cmd_download(args: argparse.Namespace) -> int:
     _emit(args, {"ok": True, "output": args.output, "format": out_format, "item_count": len(mission.items),
                  "origin": dataclasses.asdict(mission.origin) if mission.origin else None},
           f"downloaded {len(mission.items)} items (plus home) from system {link.target_system} -> {args.output}")
+    return EXIT_OK
+
+
+def _download_as_held(args: argparse.Namespace, system: int, items: list[Any], out_format: str, why: str) -> int:
+    """A downloaded mission the mission model refuses: written item for item to a .waypoints file (as MAVProxy's
+    ``wp save`` would: nothing of the vehicle's mission is lost), refused for a format that holds only the model."""
+    from mission.formats import write_text_atomic
+    from mission.gcs_formats import dumps_waypoint_items
+    from mission.mavlink_items import WireItem, xy_to_float
+
+    if out_format != "waypoints" or args.local:
+        raise CliError(f"system {system}: {why}; `mission download -o FILE.waypoints` (without --local) writes this "
+                       "mission as the vehicle holds it")
+    wire = [WireItem(i.seq, i.frame, i.command, i.current, i.autocontinue, i.param1, i.param2, i.param3, i.param4,
+                     *xy_to_float(i.command, i.x, i.y), float(i.z)) for i in items]
+    write_text_atomic(args.output, dumps_waypoint_items(wire))
+    print(f"mission: note: system {system}: written as the vehicle holds it, but the supervisor cannot fly it "
+          f"({why}); `mission upload` refuses the file too: load it back with a ground station (QGC, Mission "
+          "Planner, MAVProxy `wp load`)", file=sys.stderr)
+    _emit(args, {"ok": True, "output": args.output, "format": out_format, "item_count": len(items) - 1,
+                 "flyable": False, "reason": why},
+          f"downloaded {len(items) - 1} items (plus home) from system {system} -> {args.output} (as the vehicle "
+          "holds them; not flyable by the supervisor)")
     return EXIT_OK
 
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+from collections.abc import Sequence
 from typing import Any
 
 from mission.mavlink_items import WireItem, file_losses, mission_to_wire, wire_to_mission
@@ -230,7 +231,13 @@ def dumps_waypoints(mission: Mission) -> str:
     if mission.origin is None and mission.has_local_items:
         raise MissionError("a .waypoints file holds lat/lon: give the local mission an origin first "
                            "(e.g. mission convert --origin LAT,LON,ALT_AMSL)")
-    wire = mission_to_wire(mission, int_frames=False)
+    return dumps_waypoint_items(mission_to_wire(mission, int_frames=False))
+
+
+def dumps_waypoint_items(wire: Sequence[WireItem]) -> str:
+    """MAVLink items (seq 0 = home) as ``QGC WPL 110`` text, exactly as given: what MAVProxy's ``wp save`` writes
+    of a vehicle's mission, including items the mission model refuses (a DO_JUMP loop, a spline waypoint).
+    """
     lines = [WPL_HEADER]
     for w in wire:
         current = 1 if w.seq == 0 else 0  # Mission Planner marks home as current

@@ -56,10 +56,8 @@ def test_download_local_from_a_vehicle_without_home_says_so(tmp_path: Path, monk
     items = mission_to_mavlink(loads_waypoints(_NO_HOME))  # seq 0 zeros: ArduPilot before it has a home
 
     class Client:
-        def download(self) -> object:
-            from mission.mavlink_items import mavlink_to_mission
-
-            return mavlink_to_mission(items)
+        def download_items(self) -> list:
+            return items
 
     link = VehicleLink(None, 1, 1)
     monkeypatch.setattr(cli, "_client", lambda args: (link, Client()))
