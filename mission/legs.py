@@ -3,8 +3,9 @@
 Each segment between consecutive path points of length L becomes n = ceil(L / box) legs of equal length
 L / n, so intermediate targets are evenly spaced and every original point is a leg target exactly (copied,
 not recomputed). A point within MIN_LEG_M (1 um) of the previous target adds no leg, unless it has a hold
-(a waypoint repeated with hold_s, a loiter "here"): then a zero-length leg (start = target = the previous
-target) ends its item and keeps the hold. Pure functions, numpy inside.
+(a waypoint repeated with hold_s, a loiter "here") or is a take-off the vehicle is already at or above: then a
+zero-length leg (start = target = the previous target) ends its item and keeps the hold. Pure functions, numpy
+inside.
 """
 
 from __future__ import annotations
@@ -88,7 +89,8 @@ def plan_legs(waypoints_ned_m: np.ndarray | Sequence[Sequence[float]], box_m: fl
               item_acceptance_radii_m: Sequence[float | None] | None = None,
               corridor_half_width_m: float | None = None,
               speeds_mps: Sequence[float | None] | None = None,
-              holds_s: Sequence[float] | None = None) -> list[Leg]:
+              holds_s: Sequence[float] | None = None,
+              item_always_ends: Sequence[bool] | None = None) -> list[Leg]:
     """Split a path through waypoints into legs no longer than ``box_m``.
 
     :param waypoints_ned_m: (N, 3) path points, NED metres
@@ -100,6 +102,8 @@ def plan_legs(waypoints_ned_m: np.ndarray | Sequence[Sequence[float]], box_m: fl
     :param corridor_half_width_m: corridor half-width (m); default half the box, the paper's out-of-bounds margin
     :param speeds_mps: per-waypoint cruise speed (m/s) for the legs flying to it, None entries keep the previous
     :param holds_s: per-waypoint hold time (s) once reached
+    :param item_always_ends: per waypoint, True to end its item with a zero-length leg even when it is where the last
+        target was and has no hold (a take-off the vehicle is already above: ArduCopter completes it at once)
     :raises ValueError: bad shapes, non-finite coordinates, non-positive box
     :raises mission.model.MissionError: (a ValueError) more than :data:`MAX_LEGS` legs would be needed
     """
@@ -115,8 +119,9 @@ def plan_legs(waypoints_ned_m: np.ndarray | Sequence[Sequence[float]], box_m: fl
     radii = [None] * count if item_acceptance_radii_m is None else list(item_acceptance_radii_m)
     speeds = [None] * count if speeds_mps is None else list(speeds_mps)
     holds = [0.0] * count if holds_s is None else [float(h) for h in holds_s]
+    always_end = [False] * count if item_always_ends is None else [bool(a) for a in item_always_ends]
     for name, values in (("item_seqs", seqs), ("item_acceptance_radii_m", radii), ("speeds_mps", speeds),
-                         ("holds_s", holds)):
+                         ("holds_s", holds), ("item_always_ends", always_end)):
         if len(values) != count:
             raise ValueError(f"{name} has {len(values)} entries for {count} waypoints")
     half_width = box_m / 2.0 if corridor_half_width_m is None else float(corridor_half_width_m)
@@ -158,10 +163,10 @@ def plan_legs(waypoints_ned_m: np.ndarray | Sequence[Sequence[float]], box_m: fl
         seq = seqs[wp_index]
         radius = radii[wp_index] if radii[wp_index] is not None else acceptance_radius_m
         if length <= MIN_LEG_M:
-            if holds[wp_index] > 0:
-                # the same point again with a hold (a waypoint's hold, a loiter "here"): a zero-length leg
-                # that starts and ends at the last target, so the item still ends (and is reported reached)
-                # and its hold is kept; legs still chain
+            if holds[wp_index] > 0 or always_end[wp_index]:
+                # the same point again with a hold (a waypoint's hold, a loiter "here"), or a take-off with
+                # nothing to climb: a zero-length leg that starts and ends at the last target, so the item still
+                # ends (and is reported reached) and its hold is kept; legs still chain
                 legs.append(new_leg(len(legs), previous, previous, seq, True, half_width, float(radius), 0.0,
                                     speed, holds[wp_index]))
             continue  # without a hold: nothing to fly or wait for, no leg
@@ -228,7 +233,8 @@ def mission_legs(mission: Mission, box_m: float | None = None, start_ned_m: np.n
                      acceptance_radius_m=settings.acceptance_radius_m,
                      item_acceptance_radii_m=[item.acceptance_radius_m for item in items],
                      corridor_half_width_m=corridor_half_width_m, speeds_mps=speeds,
-                     holds_s=[_flown_hold_s(item) for item in items])
+                     holds_s=[_flown_hold_s(item) for item in items],
+                     item_always_ends=[item.kind is ItemKind.TAKEOFF for item in items])
 
 
 def _flown_hold_s(item: object) -> float:

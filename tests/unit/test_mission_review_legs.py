@@ -15,9 +15,20 @@ def test_a_take_off_below_the_vehicle_never_descends() -> None:
                              MissionItem(ItemKind.WAYPOINT, ned_m=(30.0, 0.0, -10.0))])
     legs = mission_legs(mission, box_m=20.0, start_ned_m=[0.0, 0.0, -25.0])
     assert all(leg.target_ned_m[2] >= -25.0 - 1e-9 for leg in legs)
-    # no vertical leg down over the start: the first leg already heads for the waypoint
-    assert legs[0].target_ned_m[0] > 0.0 and legs[0].item_seq == 2
+    # no vertical leg down over the start: the take-off ends at once (a zero-length leg, so it is still reported
+    # reached, whether the vehicle is a centimetre or 15 m above it), then the legs head for the waypoint
+    assert (legs[0].item_seq, legs[0].length_m, legs[0].is_item_end) == (1, 0.0, True)
+    assert np.allclose(legs[0].target_ned_m, [0.0, 0.0, -25.0])
+    assert legs[1].target_ned_m[0] > 0.0 and legs[1].item_seq == 2
     assert np.allclose(legs[-1].target_ned_m, [30.0, 0.0, -10.0])
+
+
+def test_a_take_off_at_the_vehicles_height_still_ends_its_item() -> None:
+    mission = Mission(items=[MissionItem(ItemKind.TAKEOFF, alt_m=10.0),
+                             MissionItem(ItemKind.WAYPOINT, ned_m=(30.0, 0.0, -10.0))])
+    for height in (10.0, 10.02):  # exactly there, or a take-off that overshot by 2 cm
+        legs = mission_legs(mission, box_m=20.0, start_ned_m=[0.0, 0.0, -height])
+        assert [(leg.item_seq, leg.is_item_end) for leg in legs[:1]] == [(1, True)] and legs[0].length_m == 0.0
 
 
 def test_a_take_off_above_the_vehicle_still_climbs_to_its_altitude() -> None:
