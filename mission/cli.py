@@ -92,7 +92,16 @@ def _print_notes(mission: Mission, where: str, from_file: bool = True) -> None:
 
     reports = [r for r in (unexecuted_report(mission), copter_losses(mission) if from_file else None) if r]
     for note in (*mission.notes, *reports):
-        print(f"mission: note: {where}: {note}", file=sys.stderr)
+        _note(where, note)
+
+
+#: The notes printed by this run, also given to a ``--json`` reader as "notes" (stderr is not parsed by scripts).
+_notes: list[str] = []
+
+
+def _note(where: str, text: str) -> None:
+    _notes.append(f"{where}: {text}")
+    print(f"mission: note: {where}: {text}", file=sys.stderr)
 
 
 def _display_anchor(mission: Mission) -> Origin | None:
@@ -129,7 +138,7 @@ def _legs(mission: Mission, box_m: float | None = None) -> list:
 
 def _emit(args: argparse.Namespace, payload: dict[str, Any], text: str) -> None:
     if args.json:
-        print(json.dumps(payload, allow_nan=False))
+        print(json.dumps({**payload, "notes": list(_notes)}, allow_nan=False))
     else:
         print(text)
 
@@ -216,7 +225,7 @@ def cmd_show(args: argparse.Namespace) -> int:
     mission = _load(args.file, args.format)
     s = _summary(mission, args.box, args.speed)
     if args.json:
-        print(json.dumps({"ok": True, **s}, allow_nan=False))
+        print(json.dumps({"ok": True, **s, "notes": list(_notes)}, allow_nan=False))
         return EXIT_OK
     out = [f"mission {mission.name or args.file}"]
     if mission.origin:
@@ -416,9 +425,9 @@ def _download_as_held(args: argparse.Namespace, system: int, items: list[Any], o
     wire = [WireItem(i.seq, i.frame, i.command, i.current, i.autocontinue, i.param1, i.param2, i.param3, i.param4,
                      *xy_to_float(i.command, i.x, i.y), float(i.z)) for i in items]
     write_text_atomic(args.output, dumps_waypoint_items(wire))
-    print(f"mission: note: system {system}: written as the vehicle holds it, but the supervisor cannot fly it "
-          f"({why}); `mission upload` refuses the file too: load it back with a ground station (QGC, Mission "
-          "Planner, MAVProxy `wp load`)", file=sys.stderr)
+    _note(f"system {system}", f"written as the vehicle holds it, but the supervisor cannot fly it ({why}); "
+          "`mission upload` refuses the file too: load it back with a ground station (QGC, Mission Planner, "
+          "MAVProxy `wp load`)")
     _emit(args, {"ok": True, "output": args.output, "format": out_format, "item_count": len(items) - 1,
                  "flyable": False, "reason": why},
           f"downloaded {len(items) - 1} items (plus home) from system {system} -> {args.output} (as the vehicle "
@@ -567,6 +576,7 @@ def join_negative_coordinates(argv: list[str], option: str) -> list[str]:
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
+    _notes.clear()
     parser = build_parser(json_errors="--json" in argv)
     args = parser.parse_args(join_negative_coordinates(argv, "--origin"))
     if args.command is None:

@@ -131,3 +131,31 @@ def test_download_into_a_directory_that_is_not_there_fails_before_connecting(
     err = capsys.readouterr().err
     assert err.startswith(f"mission: error: {out}: cannot write: directory {out.parent} ")
     assert ("does not exist" if where.startswith("missing") else "is not a directory") in err
+
+
+def test_json_output_carries_the_notes_printed_on_stderr(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A script reading `--json` never saw the notes (a plan's geofence left behind, items not executed, values
+    ArduCopter will not keep): they went to stderr only. They are now also its "notes" list."""
+    import json
+
+    plan = {"fileType": "Plan", "version": 1, "groundStation": "QGroundControl",
+            "geoFence": {"circles": [], "polygons": [{"inclusion": True, "polygon": [[0, 0], [0, 1], [1, 1]]}]},
+            "rallyPoints": {"points": []},
+            "mission": {"version": 2, "plannedHomePosition": [-35.3632621, 149.1652374, 584.09], "items": [
+                {"type": "SimpleItem", "command": 16, "frame": 3, "autoContinue": True,
+                 "params": [2.5, 0, 0, None, -35.3631, 149.1652, 10]},
+                {"type": "SimpleItem", "command": 203, "frame": 2, "autoContinue": True,
+                 "params": [0, 0, 0, 0, 1, 0, 0]}]}}
+    path = tmp_path / "fenced.plan"
+    path.write_text(json.dumps(plan))
+    for argv in (["--json", "validate", str(path)], ["--json", "show", str(path)],
+                 ["--json", "convert", str(path), str(tmp_path / "out.waypoints")]):
+        assert main(argv) == 0
+        out, err = capsys.readouterr()
+        notes = json.loads(out)["notes"]
+        assert [f"mission: note: {n}" for n in notes] == err.splitlines()
+        assert len(notes) == 3 and all(n.startswith(f"{path}: ") for n in notes)
+        assert "a geofence (1 polygon, 0 circles)" in notes[0] and "not executed by the supervisor" in notes[1]
+        assert "param1 2.5 -> 2 (hold time" in notes[2]
+    assert main(["--json", "validate", LANGLEY]) == 0
+    assert json.loads(capsys.readouterr().out)["notes"] == []
