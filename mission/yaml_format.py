@@ -162,6 +162,16 @@ _Resolver.add_implicit_resolver(
     re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9][0-9_]*)[eE][-+]?[0-9]+$"),
     list("-+0123456789."))
 
+class _Dumper(yaml.SafeDumper):
+    """PyYAML's safe dumper with the reader's extra float resolver, so a text the reader would take for a number
+    (a name ``1e3``) is written quoted and reads back as that text."""
+
+
+_Dumper.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9][0-9_]*)[eE][-+]?[0-9]+$"),
+    list("-+0123456789."))
+
 _STANDARD_SCALAR_TAGS = {f"tag:yaml.org,2002:{t}" for t in ("str", "int", "float", "bool", "null", "timestamp")}
 
 
@@ -491,7 +501,7 @@ def dumps_yaml(mission: Mission) -> str:
     mission.validate()
 
     def flow(mapping: dict[str, Any]) -> str:
-        return yaml.safe_dump(mapping, default_flow_style=True, sort_keys=False, width=10_000).strip()
+        return yaml.dump(mapping, Dumper=_Dumper, default_flow_style=True, sort_keys=False, width=10_000).strip()
 
     lines = ["# rl-supervisor mission (YAML format version 1; see README, section Missions)",
              f"version: {FORMAT_VERSION}"]

@@ -58,3 +58,14 @@ def test_a_files_waypoint_yaw_and_pass_radius_are_named_not_dropped_silently(tmp
                      "param4 180 (yaw: ArduCopter keeps none; it heads along the path by WP_YAW_BEHAVIOR)",)
     quiet = "QGC WPL 110\n" + _HOME + "\n" + rows[3].replace("3", "1", 1) + "\n"
     assert loads_mission(quiet, "q.waypoints").notes == ()
+
+
+def test_a_name_that_looks_like_an_exponent_number_survives_a_yaml_round_trip() -> None:
+    """Since 1e3 reads as a number, the writer must quote such a text (it wrote `name: 1e3`, which read back as
+    'name: expected a string or null, got number 1000.0')."""
+    from mission.model import ItemKind, Mission, MissionItem
+    from mission.yaml_format import dumps_yaml, loads_yaml
+
+    for name in ("1e3", "5e-1", ".5e1", "1_0e3", "x1e3", "1.0"):
+        mission = Mission(items=[MissionItem.from_local_ned(ItemKind.WAYPOINT, (1.0, 2.0, -3.0))], name=name)
+        assert loads_yaml(dumps_yaml(mission), "m.yaml") == mission
