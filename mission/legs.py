@@ -95,7 +95,8 @@ def plan_legs(waypoints_ned_m: np.ndarray | Sequence[Sequence[float]], box_m: fl
 
     :param waypoints_ned_m: (N, 3) path points, NED metres
     :param box_m: the bounding box (m): no leg is longer; > 0
-    :param start_ned_m: where the vehicle starts; None to start at the first waypoint (which then adds no leg)
+    :param start_ned_m: where the vehicle starts; None to start at the first waypoint (which then adds no leg,
+        unless it has a hold: a zero-length leg keeps it)
     :param item_seqs: the item seq of each waypoint (default: its index)
     :param acceptance_radius_m: capture radius (m) of intermediate targets and of waypoints without their own
     :param item_acceptance_radii_m: per-waypoint capture radius (m), None entries take the default
@@ -131,6 +132,11 @@ def plan_legs(waypoints_ned_m: np.ndarray | Sequence[Sequence[float]], box_m: fl
         if not np.all(np.isfinite(start)):
             raise ValueError("start_ned_m contains NaN or infinite coordinates")
         path = np.vstack([start, points])
+        first_target = 0
+    elif count and holds[0] > 0:
+        # starting at a first waypoint that holds (a waypoint's hold_s, a loiter "here"): the vehicle is there, so
+        # its hold is a zero-length leg, as for any point repeated with a hold; it was dropped with the point
+        path = np.vstack([points[:1], points])
         first_target = 0
     else:
         if count == 0:

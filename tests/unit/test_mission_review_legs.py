@@ -36,3 +36,17 @@ def test_a_take_off_above_the_vehicle_still_climbs_to_its_altitude() -> None:
                              MissionItem(ItemKind.WAYPOINT, ned_m=(30.0, 0.0, -10.0))])
     legs = mission_legs(mission, box_m=20.0, start_ned_m=[0.0, 0.0, -4.0])
     assert legs[0].item_seq == 1 and np.allclose(legs[0].target_ned_m, [0.0, 0.0, -10.0])
+
+
+def test_a_hold_at_the_first_point_is_kept_when_the_plan_starts_there() -> None:
+    """`mission show` plans from the first path point (no vehicle position): a first waypoint with hold_s 30, or a
+    first loiter "here", lost its hold (no leg carried it), so the estimate was 30 s short."""
+    from mission.legs import estimated_time_s, plan_legs
+
+    mission = Mission(items=[MissionItem(ItemKind.WAYPOINT, ned_m=(0.0, 0.0, -10.0), hold_s=30.0),
+                             MissionItem(ItemKind.WAYPOINT, ned_m=(30.0, 0.0, -10.0))])
+    legs = mission_legs(mission, box_m=20.0)
+    assert (legs[0].item_seq, legs[0].length_m, legs[0].hold_s) == (1, 0.0, 30.0)
+    assert estimated_time_s(legs, 3.0) == 30.0 + 30.0 / 3.0
+    assert len(plan_legs([[0.0, 0.0, 0.0], [10.0, 0.0, 0.0]], 20.0)) == 1  # no hold: the first point adds no leg
+    assert plan_legs([[0.0, 0.0, 0.0]], 20.0, holds_s=[5.0])[0].hold_s == 5.0
