@@ -36,6 +36,10 @@ GUIDED = COPTER_MODES["GUIDED"]
 MAV_SEVERITY_WARNING = 4
 # LOCAL_POSITION_NED up to this much older than the last one used is a late duplicate; further back is a reboot
 REORDER_TOLERANCE_MS = 1000
+# a GUIDED target (POSITION_TARGET_LOCAL_NED) this far from every recent setpoint of ours is someone else's
+FOREIGN_TARGET_TOLERANCE_M = 0.05
+# setpoints sent, none of them ever reported as the autopilot's target: it does not take them
+UNFOLLOWED_SETPOINTS = 5
 
 
 class State(StrEnum):
@@ -133,6 +137,10 @@ class Executor:
         # excluded, as MISSION_CURRENT.total counts them), and when: None = nothing to compare with
         self._mission_total: int | None = None
         self._mission_total_at = 0.0
+        # the number (Vehicle.recent_setpoints) of our latest setpoint the autopilot reported as its GUIDED
+        # target this flight (0 = none yet), and how many setpoints had been sent when the flight began
+        self._target_synced = 0
+        self._setpoints_at_start = 0
         self.latencies_us: list[float] = []
         self.inference_us: list[float] = []
         vehicle.add_listener(self.on_message)
@@ -144,6 +152,8 @@ class Executor:
             self._position_event.set()
         elif kind == "MISSION_CURRENT":
             self._check_mission(t_rx)
+        elif kind == "POSITION_TARGET_LOCAL_NED":
+            self._check_target()
         elif kind == "HEARTBEAT":
             self._heartbeat_event.set()
             if not self._commanding:
@@ -177,6 +187,44 @@ class Executor:
         self._stop(MissionChanged(f"mission changed on the autopilot during {self._where()} ({base} items when "
                                   f"downloaded, {what}): commanding stopped; `supervisor fly` flies the mission "
                                   "the autopilot holds now", kind="mission_changed"))
+
+    def _check_target(self) -> None:
+        """The autopilot's GUIDED target is not one we sent: a GCS's "fly to here" (DO_REPOSITION, a GUIDED
+        MISSION_ITEM, its own SET_POSITION_TARGET) or a second supervisor commands the vehicle, and the mode
+        stays GUIDED, so no HEARTBEAT shows it. Streaming on would overwrite the pilot's target at every
+        setpoint: stop commanding and leave the vehicle to them (no mode asked for)."""
+        sent = self.vehicle.recent_setpoints
+        if not (self._commanding and self.state == State.FLYING and sent and sent[-1][0] > self._setpoints_at_start):
+            return
+        t = self.telemetry
+        mask = t.target_type_mask
+        position_target = (mask & 0x07) == 0 and (mask & 0x38) == 0x38  # position used, velocity ignored
+        target = t.target_ned_m
+        # ours: one of our setpoints, not older than the last one the autopilot showed (a target that goes back
+        # to an older setpoint of ours was sent by someone else)
+        oldest = max(self._target_synced, self._setpoints_at_start + 1)
+        ours = [n for n, x, y, z in sent if n >= oldest and position_target
+                and max(abs(target[0] - x), abs(target[1] - y), abs(target[2] - z)) <= FOREIGN_TARGET_TOLERANCE_M]
+        if ours:
+            self._target_synced = max(ours)
+            return
+        what = (f"position {[round(float(v), 2) for v in target]} m" if position_target
+                else f"type_mask 0x{mask:04X}, not a position target")
+        if not self._target_synced:  # GUIDED's own start target, until our first setpoint takes over ...
+            count = sent[-1][0] - self._setpoints_at_start
+            if count >= UNFOLLOWED_SETPOINTS:  # ... which it should have by now
+                self._commanding = False
+                self._stop(FlightStop(f"the autopilot's GUIDED target ({what}) never showed the daemon's setpoints "
+                                      f"({count} sent) during {self._where()}: it does not take them (another "
+                                      "controller, or a link that drops them?); commanding stopped",
+                                      kind="not_followed"))
+            return
+        # once ours, ArduPilot's target changes only when someone sends one: our next setpoint would erase
+        # the other controller's at once, so the first report of it is the moment to stand down
+        self._commanding = False
+        self._stop(PilotOverride(f"pilot override: the autopilot's GUIDED target ({what}) is not the daemon's "
+                                 f"setpoint, during {self._where()}: another controller (a GCS's fly-to, a second "
+                                 "supervisor?) commands the vehicle; commanding stopped", kind="override"))
 
     def _where(self) -> str:
         if self.state == State.PREFLIGHT:
@@ -313,6 +361,7 @@ class Executor:
         self._link_return_mode = ""
         self._commanded = False  # this flight commanded the vehicle (take-off or setpoints)
         self._mission_total = None
+        self._target_synced, self._setpoints_at_start = 0, self.vehicle.setpoints_sent
         self._mode_set_at_end = False  # a mode asked for after commanding stopped was accepted
         self.latencies_us.clear()
         self.inference_us.clear()

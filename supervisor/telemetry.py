@@ -77,6 +77,10 @@ class Telemetry:
     mission_current_rx: float = 0.0
     mission_count: int | None = None
     mission_count_rx: float = 0.0
+    # POSITION_TARGET_LOCAL_NED: the GUIDED target the autopilot flies to (only sent in GUIDED), NED m
+    target_ned_m: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    target_type_mask: int = 0
+    target_rx: float = 0.0
     boot_ms: int = 0  # the latest autopilot time seen in any message (since the last reboot)
     reboots: int = 0  # autopilot reboots seen (its clock went back by REBOOT_CLOCK_BACK_MS or more)
     statustexts: collections.deque[StatusText] = field(default_factory=lambda: collections.deque(maxlen=50))
@@ -119,6 +123,10 @@ class Telemetry:
             self.home_lat_lon_alt = (msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)
             self.home_ned_m = np.array([msg.x, msg.y, msg.z], dtype=np.float64)
             self.home_rx = t_rx
+        elif kind == "POSITION_TARGET_LOCAL_NED":
+            self.target_ned_m = np.array([msg.x, msg.y, msg.z], dtype=np.float64)
+            self.target_type_mask = int(msg.type_mask)
+            self.target_rx = t_rx
         elif kind == "MISSION_CURRENT":
             total, state = int(getattr(msg, "total", 0) or 0), int(getattr(msg, "mission_state", 0) or 0)
             self.mission_total = None if (total == 0 and state == MISSION_STATE_UNKNOWN) else total

@@ -7,6 +7,7 @@ Transport lives in link.py; state in telemetry.py; what to fly in executor.py.
 from __future__ import annotations
 
 import asyncio
+import collections
 import logging
 import math
 import queue
@@ -31,7 +32,7 @@ TYPE_MASK_POSITION_YAW = 0x09F8
 TYPE_MASK_POSITION = 0x0DF8
 MAV_FRAME_LOCAL_NED = 1
 MSG_ID = {"LOCAL_POSITION_NED": 32, "ATTITUDE": 30, "EXTENDED_SYS_STATE": 245, "HOME_POSITION": 242,
-          "HEARTBEAT": 0, "GLOBAL_POSITION_INT": 33, "MISSION_CURRENT": 42}
+          "HEARTBEAT": 0, "GLOBAL_POSITION_INT": 33, "MISSION_CURRENT": 42, "POSITION_TARGET_LOCAL_NED": 85}
 _MISSION_TYPES = {"MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_REQUEST", "MISSION_REQUEST_INT",
                   "MISSION_ACK", "MISSION_CURRENT", "MISSION_ITEM_REACHED"}
 
@@ -119,6 +120,9 @@ class Vehicle:
         self._listeners: list[Callable[[Any, float], None]] = []
         self._mission_conns: list[ThreadConnection] = []
         self.setpoints_sent = 0
+        # the latest position setpoints sent, (number, north, east, down) with number = setpoints_sent after it:
+        # what the autopilot's POSITION_TARGET_LOCAL_NED should show
+        self.recent_setpoints: collections.deque[tuple[int, float, float, float]] = collections.deque(maxlen=16)
         # message -> why its SET_MESSAGE_INTERVAL failed last (refused or unanswered); gone once accepted
         self.interval_errors: dict[str, str] = {}
 
@@ -263,6 +267,7 @@ class Vehicle:
             boot_ms & 0xFFFFFFFF, self.target_system, self.target_component, MAV_FRAME_LOCAL_NED, mask,
             x, y, z, 0, 0, 0, 0, 0, 0, 0.0 if yaw_rad is None else float(yaw_rad), 0))
         self.setpoints_sent += 1
+        self.recent_setpoints.append((self.setpoints_sent, x, y, z))
 
     def mission_connection(self) -> ThreadConnection:
         conn = ThreadConnection(self.link, self.target_system, self.target_component)

@@ -1,0 +1,149 @@
+"""Another controller takes the vehicle over without leaving GUIDED, end to end: a real `sim-bridge`, the
+real `supervisor run`, a ground station on the simulator's TCP port and a loopback UDP relay.
+
+A GCS's "fly to here" in GUIDED (DO_REPOSITION, a GUIDED MISSION_ITEM, its own SET_POSITION_TARGET) or a
+second supervisor's setpoints keep the mode GUIDED, so no HEARTBEAT shows a takeover. The daemon used to
+overwrite the pilot's target at its next setpoint, three times a second, and fly its leg on as if nothing
+had happened; a second supervisor started with `fly` streamed its own legs beside the first.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from tests.daemonproc import DaemonProc, UdpRelay, mission_upload, run_cli
+from tests.simproc import SimBridge, wait_for
+
+REPO = Path(__file__).resolve().parents[2]
+SQUARE = REPO / "mission" / "examples" / "square.yaml"
+GUIDED = 4
+MAV_FRAME_LOCAL_NED, TYPE_MASK_POSITION = 1, 0x0DF8
+
+
+def _config(url: str) -> dict:
+    return {"link": {"url": url}, "flight": {"takeoff": True, "telemetry_timeout_s": 1.0}}
+
+
+def _start(sim: SimBridge, d: DaemonProc) -> None:
+    res = mission_upload(SQUARE, sim.client_url(1))
+    assert res.returncode == 0, res.stderr
+    d.wait_status(lambda s: s["position_age_s"] is not None, 20, "telemetry at the daemon")
+    res = run_cli("fly", "--socket", d.socket)
+    assert res.returncode == 0, res.stderr + res.stdout
+    d.wait_status(lambda s: s["state"] == "flying" and s["leg"] >= 2, 40, "flying leg 2")
+
+
+def test_a_gcs_fly_to_in_guided_stops_commanding_and_is_left_alone(tmp_path):
+    with SimBridge(listen=["udpin", "tcp"], speedup=10.0, seed=23) as sim:
+        with UdpRelay(int(sim.client_url(0).rsplit(":", 1)[1])) as relay, \
+                DaemonProc(_config(relay.url_for_daemon), args=["--no-policy"], workdir=tmp_path) as d:
+            _start(sim, d)
+            gcs = sim.connect(1)
+            sent = time.monotonic()
+
+            def fly_to() -> float | None:
+                # the pilot's own GUIDED target: 5 m south-west of home at 12 m, nowhere on the square. Sent
+                # again until the autopilot has reported it: a setpoint of the daemon's that follows it within
+                # one report (0.05 s) erases it unseen, as it would a single real click
+                gcs.mav.set_position_target_local_ned_send(0, 1, 1, MAV_FRAME_LOCAL_NED, TYPE_MASK_POSITION,
+                                                           -5.0, -5.0, -12.0, 0, 0, 0, 0, 0, 0, 0, 0)
+                return relay.first_to_daemon(lambda m: m.get_type() == "POSITION_TARGET_LOCAL_NED"
+                                             and abs(m.x + 5.0) < 0.01, after=sent)
+
+            seen = wait_for(fly_to, 5, "the pilot's target reported to the daemon", poll_s=0.1)
+            st = d.wait_status(lambda s: s["state"] == "idle", 5, "the daemon to stand down")
+            assert st["last_outcome"] == "override", st
+            assert "the autopilot's GUIDED target (position [-5.0, -5.0, -12.0] m) is not the daemon's setpoint" \
+                in st["last_error"], st
+            assert "during leg " in st["last_error"] and "commanding stopped" in st["last_error"], st
+            # two autopilot seconds later the pilot's target still stands: no setpoint of ours replaced it
+            wait_for(lambda: relay.autopilot_s_to_daemon(seen) >= 2.0, 5, "2 s of telemetry after the fly-to")
+            late = relay.sent_to_sim("SET_POSITION_TARGET_LOCAL_NED", after=seen + 0.3)
+            assert late == [], f"{len(late)} setpoints over the pilot's fly-to"
+            modes = [int(m.param2) for _, m in relay.sent_to_sim("COMMAND_LONG") if m.command == 176]
+            assert modes == [GUIDED], modes  # nothing asked of the autopilot: the pilot flies it now
+            st = d.status()
+            assert st["mode"] == "GUIDED", st
+            last = [m for _, m in relay.to_daemon if m.get_type() == "POSITION_TARGET_LOCAL_NED"][-1]
+            assert (last.x, last.y, last.z) == (-5.0, -5.0, -12.0), last
+
+
+def test_a_second_supervisor_flying_the_same_vehicle_stands_one_of_them_down(tmp_path):
+    """Two `supervisor run` with the same ids (sysid 1 / compid 191) on two links: ArduPilot's routing never
+    copies a component's HEARTBEAT to a link where that id is heard, so neither sees the other. Each sees
+    the GUIDED target turn into the other's: whichever sees it first stops, and they never fly together."""
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    with SimBridge(listen=["udpin", "tcp", "tcp"], speedup=10.0, seed=24) as sim:
+        with UdpRelay(int(sim.client_url(0).rsplit(":", 1)[1])) as relay, \
+                DaemonProc(_config(relay.url_for_daemon), args=["--no-policy"], workdir=tmp_path / "a") as first:
+            _start(sim, first)
+            with DaemonProc(_config(sim.client_url(2)), args=["--no-policy"], workdir=tmp_path / "b") as second:
+                second.wait_status(lambda s: s["position_age_s"] is not None, 20, "telemetry at the second daemon")
+                assert second.control("fly")["ok"]
+
+                def stood_down() -> list[dict]:
+                    return [st for st in (first.status(), second.status()) if st["state"] == "idle"
+                            and st["last_outcome"] == "override"]
+
+                down = wait_for(stood_down, 10, "one of the two daemons to stand down")
+                assert all("is not the daemon's setpoint" in st["last_error"] and "a second supervisor?"
+                           in st["last_error"] for st in down), down
+                # from now on, two autopilot seconds: at most one of them streams setpoints
+                settle = time.monotonic() + 0.5  # both may stand down, on the same report: let that happen
+                wait_for(lambda: time.monotonic() >= settle, 2, "half a second")
+                before = (first.status()["setpoints_sent"], second.status()["setpoints_sent"])
+                now = time.monotonic()
+                wait_for(lambda: relay.autopilot_s_to_daemon(now) >= 2.0, 5, "2 s of telemetry")
+                after = (first.status()["setpoints_sent"], second.status()["setpoints_sent"])
+                streaming = [a > b for a, b in zip(after, before, strict=True)]
+                assert sum(streaming) <= 1, (before, after)
+
+
+class SetpointEatingRelay(UdpRelay):
+    """A relay that, once ``eat`` is set, passes everything but the daemon's SET_POSITION_TARGET_LOCAL_NED
+    (a link or router that drops them, a wrong target id: the autopilot never takes the setpoints)."""
+
+    eat = False
+
+    def _pump(self, sock, from_daemon):  # noqa: ANN001 - as UdpRelay._pump
+        if not from_daemon:
+            return super()._pump(sock, from_daemon)
+        codec = self._mavlink2.MAVLink(None)
+        codec.robust_parsing = True
+        while not self._stop.is_set():
+            try:
+                data, addr = sock.recvfrom(65535)
+            except TimeoutError:
+                continue
+            except OSError:
+                return
+            self.daemon_addr = addr
+            codec.buf, codec.buf_index = bytearray(), 0
+            msgs = [m for m in (codec.parse_buffer(data) or []) if m.get_type() != "BAD_DATA"]
+            with self._lock:
+                self.to_sim.extend((time.monotonic(), m) for m in msgs)
+            if self.eat and any(m.get_type() == "SET_POSITION_TARGET_LOCAL_NED" for m in msgs):
+                continue
+            self.up.sendto(data, self.upstream)
+
+
+def test_setpoints_the_autopilot_never_takes_stop_the_flight_and_the_ground_station_is_told(tmp_path):
+    """The daemon used to stream setpoints nobody took for `flight.leg_timeout_s` (120 s), reporting `flying`."""
+    with SimBridge(listen=["udpin", "tcp"], speedup=10.0, seed=25) as sim:
+        with SetpointEatingRelay(int(sim.client_url(0).rsplit(":", 1)[1])) as relay, \
+                DaemonProc(_config(relay.url_for_daemon), args=["--no-policy"], workdir=tmp_path) as d:
+            res = mission_upload(SQUARE, sim.client_url(1))
+            assert res.returncode == 0, res.stderr
+            d.wait_status(lambda s: s["position_age_s"] is not None, 20, "telemetry at the daemon")
+            relay.eat = True  # the take-off is commanded, no setpoint reaches the autopilot
+            assert d.control("fly")["ok"]
+            st = d.wait_status(lambda s: s["state"] == "idle" and s["flights"] == 1, 40, "the flight to stop")
+            assert st["last_outcome"] == "not_followed", st
+            # (a GUIDED take-off reports zeros as its target, as ArduCopter does)
+            assert ("the autopilot's GUIDED target (position [0.0, 0.0, 0.0] m) never showed the daemon's "
+                    "setpoints (5 sent) during leg ") in st["last_error"], st
+            told = wait_for(lambda: [m.text for _, m in relay.sent_to_sim("STATUSTEXT")], 3, "the STATUSTEXT")
+            assert told == ["RL supervisor off (not_followed): GUIDED holds"], told
+            assert st["setpoints_sent"] == 5, st
