@@ -130,6 +130,11 @@ REFUSED_COMMANDS: dict[int, str] = {
     42703: "flies a fixed attitude for a time, not a position",
 }
 
+#: Items of the other two MAVLink mission lists (MAV_MISSION_TYPE_FENCE 1, _RALLY 2), as MAVProxy's ``fence save``
+#: and ``rally save`` write them to QGC WPL 110 files: named as such when found in a mission file.
+_FENCE_RALLY_COMMANDS = {5000: "geofence", 5001: "geofence", 5002: "geofence", 5003: "geofence", 5004: "geofence",
+                         5100: "rally point"}
+
 _ABSOLUTE_FRAMES = {MAV_FRAME_GLOBAL, MAV_FRAME_GLOBAL_INT}
 _RELATIVE_FRAMES = {MAV_FRAME_GLOBAL_RELATIVE_ALT, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT}
 _TERRAIN_FRAMES = {MAV_FRAME_GLOBAL_TERRAIN_ALT, MAV_FRAME_GLOBAL_TERRAIN_ALT_INT}
@@ -367,6 +372,12 @@ def wire_to_mission(items: Sequence[WireItem], settings: MissionSettings | None 
         if command in REFUSED_COMMANDS:
             raise MissionError(f"{label}: {command_name(command)} cannot be flown by the supervisor: it "
                                f"{REFUSED_COMMANDS[command]}")
+        if command in _FENCE_RALLY_COMMANDS:  # a .waypoints file of MAVProxy's `fence save` / `rally save`
+            what = _FENCE_RALLY_COMMANDS[command]
+            raise MissionError(f"{label}: {command_name(command)} is a {what} item (mission_type "
+                               f"{1 if what == 'geofence' else 2}), not a mission item: this file holds a {what}, "
+                               f"which the mission tools neither check nor upload; load it with the ground station "
+                               f"(MAVProxy `{'fence' if what == 'geofence' else 'rally'} load`, QGC)")
         if kind is None and command not in CARRIED_COMMANDS:
             supported = ", ".join(command_name(c) for c in sorted(COMMAND_TO_KIND)) + ", " + command_name(
                 MAV_CMD_DO_CHANGE_SPEED)

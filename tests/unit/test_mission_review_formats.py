@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import pytest
+
 from mission.formats import loads_mission
-from mission.model import ItemKind
+from mission.model import ItemKind, MissionError
 
 _HOME = "0\t1\t0\t16\t0\t0\t0\t0\t-35.3632621\t149.1652374\t584.09\t1"
 
@@ -69,3 +71,15 @@ def test_a_name_that_looks_like_an_exponent_number_survives_a_yaml_round_trip() 
     for name in ("1e3", "5e-1", ".5e1", "1_0e3", "x1e3", "1.0"):
         mission = Mission(items=[MissionItem.from_local_ned(ItemKind.WAYPOINT, (1.0, 2.0, -3.0))], name=name)
         assert loads_yaml(dumps_yaml(mission), "m.yaml") == mission
+
+
+@pytest.mark.parametrize(("command", "what", "tool"), [(5001, "geofence", "fence"), (5003, "geofence", "fence"),
+                                                       (5100, "rally point", "rally")])
+def test_a_fence_or_rally_file_given_as_a_mission_is_named_as_such(command: int, what: str, tool: str) -> None:
+    """MAVProxy's `fence save` and `rally save` write QGC WPL 110 files too; given to `mission upload`, such a file
+    was answered 'command 5001 is not supported (navigation: ...)', as if it were a mission with a bad item."""
+    rows = [f"{seq}\t0\t3\t{command}\t4\t0\t0\t0\t{-35.36 - seq * 1e-3}\t149.16\t0\t1" for seq in range(3)]
+    with pytest.raises(MissionError) as info:
+        loads_mission("QGC WPL 110\n" + "\n".join(rows) + "\n", "fence.waypoints")
+    assert str(info.value).startswith("fence.waypoints: item 1: MAV_CMD_NAV_")
+    assert f"({command}) is a {what} item" in str(info.value) and f"MAVProxy `{tool} load`" in str(info.value)
