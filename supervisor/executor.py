@@ -34,6 +34,8 @@ log = logging.getLogger("supervisor.executor")
 
 GUIDED = COPTER_MODES["GUIDED"]
 MAV_SEVERITY_WARNING = 4
+MAV_STATE_CRITICAL = 5  # HEARTBEAT system_status from here up: a failsafe, an emergency, termination
+MAV_STATE_NAMES = {5: "CRITICAL", 6: "EMERGENCY", 7: "POWEROFF", 8: "FLIGHT_TERMINATION"}
 # LOCAL_POSITION_NED up to this much older than the last one used is a late duplicate; further back is a reboot
 REORDER_TOLERANCE_MS = 1000
 # a GUIDED target (POSITION_TARGET_LOCAL_NED) this far from every recent setpoint of ours is someone else's
@@ -498,6 +500,14 @@ class Executor:
         t = self.telemetry
         hb_timeout = self.config.link["heartbeat_timeout_s"]
         await self._wait_until(lambda: t.heartbeat_fresh(hb_timeout), "link (autopilot HEARTBEAT)", deadline)
+        if t.system_status >= MAV_STATE_CRITICAL:
+            # a failsafe is active (ArduCopter's HEARTBEAT says CRITICAL while any failsafe has triggered): its
+            # RTL/LAND must not be undone by our GUIDED, nor a flight begun under a lost GCS or a low battery
+            said = [s.text for s in t.statustexts if "failsafe" in s.text.lower()]
+            raise PreflightError(f"preflight: the autopilot reports a failsafe (HEARTBEAT system_status "
+                                 f"{MAV_STATE_NAMES.get(t.system_status, t.system_status)}"
+                                 + (f", latest: {said[-1]!r}" if said else "")
+                                 + f"); not taking the vehicle out of {mode_name(t.mode)}: clear the failsafe first")
         await self._wait_until(lambda: t.state_fresh(cfg["telemetry_timeout_s"]),
                                "position estimate (LOCAL_POSITION_NED and ATTITUDE)", deadline,
                                ("LOCAL_POSITION_NED", "ATTITUDE"))
