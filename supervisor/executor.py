@@ -40,7 +40,7 @@ MAV_STATE_NAMES = {5: "CRITICAL", 6: "EMERGENCY", 7: "POWEROFF", 8: "FLIGHT_TERM
 REORDER_TOLERANCE_MS = 1000
 # a GUIDED target (POSITION_TARGET_LOCAL_NED) this far from every recent setpoint of ours is someone else's
 FOREIGN_TARGET_TOLERANCE_M = 0.05
-# setpoints sent, none of them ever reported as the autopilot's target: it does not take them
+# setpoints sent, none of them reported as the autopilot's target since: it does not take them
 UNFOLLOWED_SETPOINTS = 5
 
 
@@ -207,11 +207,18 @@ class Executor:
         oldest = max(self._target_synced, self._setpoints_at_start + 1)
         ours = [n for n, x, y, z in sent if n >= oldest and position_target
                 and max(abs(target[0] - x), abs(target[1] - y), abs(target[2] - z)) <= FOREIGN_TARGET_TOLERANCE_M]
-        if ours:
-            self._target_synced = max(ours)
-            return
         what = (f"position {[round(float(v), 2) for v in target]} m" if position_target
                 else f"type_mask 0x{mask:04X}, not a position target")
+        if ours:
+            self._target_synced = max(ours)
+            behind = sent[-1][0] - self._target_synced
+            if behind >= UNFOLLOWED_SETPOINTS:  # newer, different setpoints sent since, none taken
+                self._commanding = False
+                self._stop(FlightStop(f"the autopilot's GUIDED target ({what}) is still the daemon's setpoint from "
+                                      f"{behind} setpoints ago during {self._where()}: it does not take the newer "
+                                      "ones (a link that drops them, a fence?); commanding stopped",
+                                      kind="not_followed"))
+            return
         if not self._target_synced:  # GUIDED's own start target, until our first setpoint takes over ...
             count = sent[-1][0] - self._setpoints_at_start
             if count >= UNFOLLOWED_SETPOINTS:  # ... which it should have by now

@@ -147,3 +147,19 @@ def test_setpoints_the_autopilot_never_takes_stop_the_flight_and_the_ground_stat
             told = wait_for(lambda: [m.text for _, m in relay.sent_to_sim("STATUSTEXT")], 3, "the STATUSTEXT")
             assert told == ["RL supervisor off (not_followed): GUIDED holds"], told
             assert st["setpoints_sent"] == 5, st
+
+
+def test_setpoints_that_stop_reaching_the_autopilot_mid_flight_stop_the_flight(tmp_path):
+    """Setpoints lost from leg 2 on (a half-broken link: telemetry in, nothing out): the autopilot holds the last
+    target it took, reports it, and the daemon used to stream into the void until the leg timed out."""
+    with SimBridge(listen=["udpin", "tcp"], speedup=10.0, seed=27) as sim:
+        with SetpointEatingRelay(int(sim.client_url(0).rsplit(":", 1)[1])) as relay, \
+                DaemonProc(_config(relay.url_for_daemon), args=["--no-policy"], workdir=tmp_path) as d:
+            _start(sim, d)
+            relay.eat = True
+            st = d.wait_status(lambda s: s["state"] == "idle", 30, "the flight to stop")
+            assert st["last_outcome"] == "not_followed", st
+            assert "is still the daemon's setpoint from 5 setpoints ago during leg " in st["last_error"], st
+            assert "it does not take the newer ones" in st["last_error"], st
+            told = wait_for(lambda: [m.text for _, m in relay.sent_to_sim("STATUSTEXT")], 3, "the STATUSTEXT")
+            assert told == ["RL supervisor off (not_followed): GUIDED holds"], told
