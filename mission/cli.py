@@ -269,10 +269,27 @@ def cmd_convert(args: argparse.Namespace) -> int:
         mission = mission.to_local_ned()
     out_format = args.to or format_of(args.output)
     save_mission(mission, args.output, out_format)
+    if out_format == "waypoints":
+        _note_not_written(mission, args.output)
     _emit(args, {"ok": True, "input": args.input, "output": args.output, "format": out_format,
                  "item_count": len(mission.items)},
           f"{args.input} -> {args.output} ({out_format}, {len(mission.items)} items)")
     return EXIT_OK
+
+
+def _note_not_written(mission: Mission, output: str) -> None:
+    """A .waypoints file holds MAVLink items only: say which of the mission's name and settings it drops."""
+    from mission.model import MissionSettings
+
+    defaults = MissionSettings()
+    dropped = [f"name {mission.name!r}"] if mission.name else []
+    dropped += [f"{field.name} {getattr(mission.settings, field.name):g}"
+                for field in dataclasses.fields(MissionSettings)
+                if field.name != "default_alt_m"  # already applied: every item is written with its altitude
+                and getattr(mission.settings, field.name) != getattr(defaults, field.name)]
+    if dropped:
+        _note(output, f"a .waypoints file holds only the items, so {', '.join(dropped)} "
+              f"{'is' if len(dropped) == 1 else 'are'} not written (reading it back gives the defaults)")
 
 
 def _fmt_origin(origin: Origin) -> str:

@@ -159,3 +159,20 @@ def test_json_output_carries_the_notes_printed_on_stderr(tmp_path: Path, capsys:
         assert "param1 2.5 -> 2 (hold time" in notes[2]
     assert main(["--json", "validate", LANGLEY]) == 0
     assert json.loads(capsys.readouterr().out)["notes"] == []
+
+
+def test_convert_to_waypoints_names_the_settings_it_cannot_write(tmp_path: Path,
+                                                                 capsys: pytest.CaptureFixture[str]) -> None:
+    """A .waypoints file holds MAVLink items only: a YAML mission's name, bounding box, cruise speed and capture
+    radius were dropped without a word (converted back, the mission planned 20 m legs instead of 10 m)."""
+    src = tmp_path / "m.yaml"
+    src.write_text("version: 1\nname: field-7\norigin: {lat_deg: -35.36, lon_deg: 149.16, alt_amsl_m: 584}\n"
+                   "settings: {bounding_box_m: 10, speed_mps: 2, default_alt_m: 30}\n"
+                   "items:\n  - {type: waypoint, north_m: 30, east_m: 0}\n")
+    out = tmp_path / "m.waypoints"
+    assert main(["convert", str(src), str(out)]) == 0
+    err = capsys.readouterr().err
+    assert err == (f"mission: note: {out}: a .waypoints file holds only the items, so name 'field-7', "
+                   "bounding_box_m 10, speed_mps 2 are not written (reading it back gives the defaults)\n")
+    assert main(["convert", LANGLEY, str(tmp_path / "back.yaml")]) == 0  # to YAML: everything kept, no note
+    assert capsys.readouterr().err == ""
