@@ -298,7 +298,13 @@ class MissionClient:
         ack = self._await(["MISSION_ACK"], self._deadline(0), send_clear, "MISSION_ACK to MISSION_CLEAR_ALL",
                           lambda m: True, acks_are_errors=False)
         if int(ack.type) != MAV_MISSION_ACCEPTED:
-            raise MissionTransferError(f"clear refused by the vehicle: {mission_result_name(ack.type)}", int(ack.type))
+            why = ""
+            if int(ack.type) == MAV_MISSION_ERROR:  # MissionItemProtocol::handle_mission_clear_all
+                why = (" (ArduPilot refuses MISSION_CLEAR_ALL while it flies the mission in AUTO, AP_Mission::clear, "
+                       "and while an upload is in progress: leave AUTO, or let the upload end, and clear again; "
+                       "the mission is unchanged)")
+            raise MissionTransferError(f"clear refused by the vehicle: {mission_result_name(ack.type)}{why}",
+                                       int(ack.type))
         if report:
             report("clear", 1, 1)
 

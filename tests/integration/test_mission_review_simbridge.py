@@ -58,3 +58,37 @@ def test_a_mission_with_a_loop_downloads_to_waypoints_as_the_vehicle_holds_it(tm
         assert refused.stderr.strip().splitlines()[-1].startswith(
             "mission: error: system 1: seq 3: MAV_CMD_DO_JUMP (177) cannot be flown by the supervisor")
         assert "`mission download -o FILE.waypoints` (without --local) writes this mission" in refused.stderr
+
+
+def test_clear_refused_while_flying_the_mission_in_auto_says_why() -> None:
+    """AP_Mission::clear refuses while the mission runs, so MISSION_CLEAR_ALL in AUTO is answered
+    MAV_MISSION_ERROR; `mission clear` said only 'clear refused by the vehicle: MAV_MISSION_ERROR'."""
+    import pytest
+
+    from mission.transfer import MissionTransferError
+    from tests.interop.mavdriver import AUTO, GUIDED, MAV_RESULT_ACCEPTED, Driver
+
+    with SimBridge(lockstep=True, seed=22) as sim:
+        drv = Driver(sim, sim.connect())
+        drv.request_standard_streams()
+        drv.run_until(lambda: drv.last("HOME_POSITION") and drv.position(), 90.0, "home and the position estimate")
+        home = drv.last("HOME_POSITION")
+        items = [MissionItemInt(0, 0, 16, 0, 1, 0.0, 0.0, 0.0, 0.0, home.latitude, home.longitude, 0.0),
+                 MissionItemInt(1, 6, 22, 1, 1, 0.0, 0.0, 0.0, 0.0, 0, 0, 5.0),
+                 MissionItemInt(2, 6, 16, 0, 1, 0.0, 0.0, 0.0, 0.0, home.latitude + 3000, home.longitude, 5.0)]
+        client = MissionClient(drv.conn, item_timeout_s=1.0, retries=5, deadline_s=30)
+        client.upload_items(items)
+        assert drv.set_mode(GUIDED).result == MAV_RESULT_ACCEPTED
+        drv.arm_when_ready()
+        assert drv.set_mode(AUTO).result == MAV_RESULT_ACCEPTED
+        drv.run_for(2.0)
+        with pytest.raises(MissionTransferError) as info:
+            client.clear()
+        assert str(info.value) == (
+            "clear refused by the vehicle: MAV_MISSION_ERROR (ArduPilot refuses MISSION_CLEAR_ALL while it flies the "
+            "mission in AUTO, AP_Mission::clear, and while an upload is in progress: leave AUTO, or let the upload "
+            "end, and clear again; the mission is unchanged)")
+        assert len(client.download_items()) == 3  # unchanged, as the message says
+        assert drv.set_mode(GUIDED).result == MAV_RESULT_ACCEPTED
+        client.clear()  # out of AUTO it clears
+        assert len(client.download_items()) == 1
