@@ -15,6 +15,7 @@ import asyncio
 import dataclasses
 import logging
 import math
+import re
 import time
 from collections.abc import Awaitable, Callable
 from enum import StrEnum
@@ -40,6 +41,10 @@ MAV_STATE_NAMES = {5: "CRITICAL", 6: "EMERGENCY", 7: "POWEROFF", 8: "FLIGHT_TERM
 REORDER_TOLERANCE_MS = 1000
 # a GUIDED target (POSITION_TARGET_LOCAL_NED) this far from every recent setpoint of ours is someone else's
 FOREIGN_TARGET_TOLERANCE_M = 0.05
+# a setpoint report (policy fallback, guard intervention) said again within this many wall seconds is counted,
+# not logged: a policy failing at every setpoint would write 3 warnings a second and push every other report
+# out of `supervisor status`
+REPEAT_REPORT_S = 10.0
 # setpoints sent, none of them reported as the autopilot's target since: it does not take them
 UNFOLLOWED_SETPOINTS = 5
 
@@ -144,6 +149,7 @@ class Executor:
         self._target_synced = 0
         self._setpoints_at_start = 0
         self.latencies_us: list[float] = []
+        self._repeats: dict[str, list[Any]] = {}  # report kind -> [texts not logged since, when last logged]
         self.inference_us: list[float] = []
         vehicle.add_listener(self.on_message)
 
@@ -356,6 +362,26 @@ class Executor:
         if self.flight_log is not None:
             self.flight_log.write("event", self.telemetry.boot_ms / 1000.0, event=what, **fields)
 
+    def _report_repeating(self, text: str) -> None:
+        """A setpoint's report: logged the first time its kind (the text without its numbers) comes up, then
+        at most once per ``REPEAT_REPORT_S`` with the count of those not logged in between."""
+        kind = re.sub(r"-?\d[\d.e+-]*", "#", text)
+        now = time.monotonic()
+        seen = self._repeats.get(kind)
+        if seen is not None and now - seen[1] < REPEAT_REPORT_S:
+            seen[0] += 1
+            return
+        more = f" ({seen[0]} more like this in the last {now - seen[1]:.0f} s)" if seen and seen[0] else ""
+        self._repeats[kind] = [0, now]
+        self._report(text + more, logging.WARNING)
+
+    def _flush_repeats(self) -> None:
+        """At the flight's end: how many of each repeating report were not logged since the last one."""
+        for kind, (count, _at) in self._repeats.items():
+            if count:
+                self._report(f"{count} more like this since it was last logged: {kind}", logging.WARNING)
+        self._repeats.clear()
+
     def _report(self, text: str, level: int = logging.WARNING) -> None:
         log.log(level, "%s", text)
         self.events.append(text)
@@ -453,6 +479,7 @@ class Executor:
             self._report(self.last_error, logging.ERROR)
         finally:
             self._commanding = False
+            self._flush_repeats()
             self.last_outcome = outcome
             self._tell_the_pilot(outcome)
             summary = self.summary()
@@ -829,7 +856,7 @@ class Executor:
             raise CorridorBreach(verdict.events[0], kind="corridor_breach")
         events.extend(verdict.events)
         for text in events:
-            self._report(text, logging.WARNING)
+            self._report_repeating(text)
         if verdict.setpoint_ned_m is None:
             return prev_offset
         if not (self._commanding and t.mode == GUIDED):
