@@ -965,7 +965,11 @@ class Executor:
         number = COPTER_MODES[mode]
         self._expected_modes.add(number)
         try:
-            await self.vehicle.set_mode(mode)
+            try:
+                await self.vehicle.set_mode(mode)
+            except CommandError as exc:  # the ACK names the command, not the mode asked for
+                raise CommandError(f"asking for {mode}: {exc}; the vehicle is in {mode_name(self.telemetry.mode)}") \
+                    from None
             deadline = time.monotonic() + self.config.link["heartbeat_timeout_s"]
             while self.telemetry.mode != number:
                 if time.monotonic() > deadline:

@@ -180,13 +180,15 @@ def test_unacknowledged_and_refused_commands_are_reported(tmp_path):
         with DaemonProc(config(peer), args=["--no-policy"], workdir=tmp_path) as d:
             fly(d)
             st = d.wait_status(lambda s: s["state"] == "idle" and s["flights"] == 1, 15, "flight refused")
-            assert "DO_SET_MODE: no COMMAND_ACK within 0.50 s after 4 tries" in st["last_error"], st
+            assert ("asking for GUIDED: DO_SET_MODE: no COMMAND_ACK within 0.50 s after 4 tries; the vehicle is in "
+                    "LOITER") in st["last_error"], st
         assert len(mode_requests(peer)) == 4
         peer.command_results[176] = 4
         with DaemonProc(config(peer), args=["--no-policy"], workdir=tmp_path) as d:
             fly(d)
             st = d.wait_status(lambda s: s["state"] == "idle" and s["flights"] == 1, 15, "flight refused")
-            assert "DO_SET_MODE refused: FAILED" in st["last_error"], st
+            # which mode was refused, and where that leaves the vehicle: it said only 'DO_SET_MODE refused: FAILED'
+            assert "asking for GUIDED: DO_SET_MODE refused: FAILED; the vehicle is in LOITER" in st["last_error"], st
         assert not peer.of_type("SET_POSITION_TARGET_LOCAL_NED")
 
 
