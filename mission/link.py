@@ -18,6 +18,7 @@ from mission.model import Origin
 MAV_TYPE_GCS = 6
 MAV_AUTOPILOT_INVALID = 8
 MAV_CMD_REQUEST_MESSAGE = 512
+MSG_ID_HEARTBEAT = 0
 MSG_ID_HOME_POSITION = 242
 MSG_ID_GPS_GLOBAL_ORIGIN = 49
 _HOME_ASK_PERIOD_S = 0.5
@@ -48,9 +49,15 @@ class VehicleLink:
         except Exception:  # closing a broken socket must not mask the real error
             pass
 
-    def send_gcs_heartbeat(self) -> None:
-        """Send our own HEARTBEAT (a GCS), so a udpin vehicle learns our address."""
-        self.conn.mav.heartbeat_send(MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID, 0, 0, 0)
+    def announce(self) -> None:
+        """Ask for the vehicle's HEARTBEAT (MAV_CMD_REQUEST_MESSAGE, to every system), so that a vehicle
+        listening on UDP learns our address.
+
+        Not a HEARTBEAT of our own: ArduPilot's GCS failsafe (FS_GCS_ENABLE) starts watching SYSID_MYGCS (255,
+        our default id) at its first HEARTBEAT, so a tool that sent some and then exited would, FS_GCS_TIMEOUT
+        later, set off the failsafe: RTL or LAND in flight, "PreArm: GCS failsafe on" on the ground."""
+        self.conn.mav.command_long_send(self.target_system, 0, MAV_CMD_REQUEST_MESSAGE, 0, MSG_ID_HEARTBEAT,
+                                        0, 0, 0, 0, 0, 0)
 
     def home(self, timeout_s: float = 3.0) -> Origin | None:
         """The vehicle's home (HOME_POSITION), else its EKF origin (GPS_GLOBAL_ORIGIN), or None if it has neither.
@@ -138,7 +145,7 @@ def open_link(url: str, source_system: int = 255, source_component: int = 190, t
     try:
         while time.monotonic() < deadline:
             if time.monotonic() >= next_beat:
-                link.send_gcs_heartbeat()
+                link.announce()
                 next_beat = time.monotonic() + 1.0
             msg = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.2)
             if msg is None or msg.autopilot == MAV_AUTOPILOT_INVALID or msg.type == MAV_TYPE_GCS:
