@@ -416,6 +416,8 @@ class Vehicle:
         mode = self.mode
         if not force and self.home is None:
             return self._arm_failed("AHRS: waiting for home")
+        if not force and self.failsafe_gcs:  # AP_Arming_Copter::gcs_failsafe_check, a pre-arm check
+            return self._arm_failed("GCS failsafe on")
         if mode in REQUIRES_GPS and not self.position_ok:
             # mandatory check: runs even when forced
             return self._arm_failed("Need Position Estimate")

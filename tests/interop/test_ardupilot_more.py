@@ -281,3 +281,20 @@ def test_param_set_non_finite_is_dropped_silently(ground, value):
     assert drv.find("PARAM_VALUE", since=cursor) == []
     assert drv.texts(since=cursor) == []
     assert drv.param_read("WPNAV_SPEED").param_value == before
+
+
+def test_arming_is_refused_during_a_gcs_failsafe_until_the_gcs_is_back():
+    """AP_Arming_Copter::gcs_failsafe_check: with FS_GCS_ENABLE set and SYSID_MYGCS silent for FS_GCS_TIMEOUT,
+    arming fails with "GCS failsafe on" (forcing it skips the pre-arm checks); heartbeats again clear it."""
+    with vehicle_on_ground(seed=43) as drv:
+        drv.param_set("FS_GCS_ENABLE", 1, param_type=2)
+        assert drv.set_mode(GUIDED).result == MAV_RESULT_ACCEPTED
+        drv.gcs_heartbeat = False
+        cursor = drv.mark()
+        drv.run_until(lambda: drv.heartbeat().system_status == 5, 10.0, "the GCS failsafe (system_status 5)")
+        assert drv.arm().result == MAV_RESULT_FAILED
+        assert (2, "Arm: GCS failsafe on") in [(sev, text) for _, sev, text in drv.texts(since=cursor)]
+        assert not drv.armed()
+        drv.gcs_heartbeat = True
+        drv.run_until(lambda: drv.heartbeat().system_status != 5, 5.0, "the GCS failsafe cleared")
+        assert drv.arm().result == MAV_RESULT_ACCEPTED
