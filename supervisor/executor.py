@@ -140,6 +140,7 @@ class Executor:
         self._link_return_asked_at = 0.0
         self._lost_at = 0.0  # when the current link loss was declared
         self._mode_lock = asyncio.Lock()  # one abort/land at a time: exactly one mode request each
+        self._left_holding = False  # the last flight ended with "RL supervisor off (...): GUIDED holds"
         # the mission items the autopilot held when this flight downloaded its mission (MISSION_COUNT, home
         # excluded, as MISSION_CURRENT.total counts them), and when: None = nothing to compare with
         self._mission_total: int | None = None
@@ -285,11 +286,14 @@ class Executor:
         if self._link_down():
             return f"aborted ({reason}); {self._ask_when_link_returns(mode, reason)}"
         await self._end_flight(FlightStop(reason, kind="abort"))
-        if self.telemetry.mode == GUIDED and was != State.IDLE:
+        # idle, but the last flight left the vehicle holding in GUIDED and told the ground station so: the
+        # operator's abort is what that message invites, and it must not be a no-op
+        if self.telemetry.mode == GUIDED and (was != State.IDLE or self._left_holding):
             error = await self._set_mode_logged(mode, why=reason)
             if error:
                 raise CommandError(f"aborted ({reason}): commanding stopped, but {mode} was refused: {error}; "
                                    f"the vehicle is in {mode_name(self.telemetry.mode)}")
+            self._left_holding = False
             return f"aborted ({reason}); {mode} accepted"
         return f"aborted ({reason}); mode left as {mode_name(self.telemetry.mode)}"
 
@@ -395,6 +399,7 @@ class Executor:
         self._armed_seen = False
         self._link_return_mode = ""
         self._commanded = False  # this flight commanded the vehicle (take-off or setpoints)
+        self._left_holding = False
         self._mission_total = None
         self._target_synced, self._setpoints_at_start = 0, self.vehicle.setpoints_sent
         self._mode_set_at_end = False  # a mode asked for after commanding stopped was accepted
@@ -504,6 +509,7 @@ class Executor:
             return
         text = f"RL supervisor off ({outcome}): GUIDED holds"
         self.vehicle.send_statustext(MAV_SEVERITY_WARNING, text)
+        self._left_holding = True
         self._report(f"told the ground station: {text!r}", logging.INFO)
 
     def summary(self) -> dict[str, Any]:
