@@ -54,6 +54,9 @@ ENDPOINT_PARAMS: tuple[EndpointParam, ...] = (
                   2.0, 120.0),
     EndpointParam("GUID_TIMEOUT", 3.0, MAV_PARAM_TYPE_REAL32, "s", "GUIDED velocity/acceleration target lifetime",
                   0.1, 5.0),
+    EndpointParam("GUID_OPTIONS", 0, MAV_PARAM_TYPE_INT32, "", "GUIDED options bitmask; bit 6 (64) "
+                  "WPNavUsedForPosControl: position targets via WPNav, which POSITION_TARGET_LOCAL_NED does not "
+                  "report (the rest are accepted and ignored)", 0, 8191),
     EndpointParam("RTL_ALT", 1500, MAV_PARAM_TYPE_INT32, "cm", "RTL return altitude above home", 200, 300000),
     EndpointParam("RTL_LOIT_TIME", 5000, MAV_PARAM_TYPE_INT32, "ms", "RTL hover time above home before descent",
                   0, 60000),

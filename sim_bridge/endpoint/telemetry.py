@@ -166,7 +166,7 @@ def position_target_local_ned(v: Vehicle) -> Any | None:
     mask = SUBMODE_REPORT_MASK[g.submode]
     # TakeOff reports ModeGuided::get_target_pos(), which the take-off (auto_takeoff's own target) leaves
     # unset: zeros, as the reference recording shows throughout a GUIDED take-off
-    pos = g.position_ned_m if g.submode in (GuidedSubmode.POS, GuidedSubmode.POSVELACCEL) else np.zeros(3)
+    pos = v.guided_pos_report_ned_m if g.submode in (GuidedSubmode.POS, GuidedSubmode.POSVELACCEL) else np.zeros(3)
     vel = g.velocity_ned_mps if g.submode in (GuidedSubmode.VELACCEL, GuidedSubmode.POSVELACCEL) else np.zeros(3)
     acc = g.accel_ned_mpss if g.submode != GuidedSubmode.POS and g.submode != GuidedSubmode.TAKEOFF else np.zeros(3)
     return mavlink.MAVLink_position_target_local_ned_message(

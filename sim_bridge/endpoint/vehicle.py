@@ -133,6 +133,9 @@ SUBMODE_REPORT_MASK = {
 }
 
 
+GUID_OPTION_WPNAV_FOR_POSITION = 1 << 6
+
+
 @dataclass
 class BootSchedule:
     """Simulated seconds after start at which SITL's start-up milestones happen (compressed, same order).
@@ -212,6 +215,10 @@ class Vehicle:
         self.gps_fix = False
         self.position_ok = False
         self.guided = GuidedTarget()
+        # ModeGuided's guided_pos_target_cm, what POSITION_TARGET_LOCAL_NED reports in the position submodes: set
+        # by position (and pos-vel-accel) targets, kept across mode changes; not by those flown with WPNav
+        # (GUID_OPTIONS bit 6), which leave it as it was (zeros since boot if never set)
+        self.guided_pos_report_ned_m = np.zeros(3)
         self.takeoff_target_ned_m: np.ndarray | None = None
         self.wp_target_ned_m: np.ndarray | None = None  # for POSITION_TARGET_GLOBAL_INT
         self.landing_xy_ned_m: np.ndarray | None = None
@@ -848,7 +855,16 @@ class Vehicle:
             yaw_rad=yaw_rad, yaw_rate_radps=yaw_rate_radps, updated_s=self.time_s, integrated_s=self.time_s)
         self.takeoff_target_ned_m = None
         self.wp_target_ned_m = position.copy() if submode == GuidedSubmode.POS and position is not None else None
+        if submode == GuidedSubmode.POSVELACCEL or (submode == GuidedSubmode.POS and not self.guided_uses_wpnav):
+            self.guided_pos_report_ned_m = self.guided.position_ned_m.copy()
         self._apply_guided()
+
+    @property
+    def guided_uses_wpnav(self) -> bool:
+        """GUID_OPTIONS bit 6 (WPNavUsedForPosControl): ModeGuided::set_destination hands position targets to
+        WPNav (submode WP) and returns before it stores guided_pos_target_cm. Flown here with the position
+        controller as always (DISCREPANCIES.md); only the report differs."""
+        return bool(int(self.params.get("GUID_OPTIONS")) & GUID_OPTION_WPNAV_FOR_POSITION)
 
     def _apply_guided(self) -> None:
         """Hand the GUIDED target to the cascade, unless on the ground (ArduPilot ignores targets there)."""

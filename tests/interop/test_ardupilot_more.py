@@ -298,3 +298,24 @@ def test_arming_is_refused_during_a_gcs_failsafe_until_the_gcs_is_back():
         drv.gcs_heartbeat = True
         drv.run_until(lambda: drv.heartbeat().system_status != 5, 5.0, "the GCS failsafe cleared")
         assert drv.arm().result == MAV_RESULT_ACCEPTED
+
+
+def test_guid_options_wpnav_leaves_the_reported_position_target_as_it_was():
+    """GUID_OPTIONS bit 6 (WPNavUsedForPosControl): ModeGuided::set_destination hands a position target to
+    WPNav and returns before storing guided_pos_target_cm, which is what POSITION_TARGET_LOCAL_NED reports: the
+    vehicle flies to the new target while the report keeps the last one stored without the option."""
+    with SimBridge(lockstep=True, seed=44) as sim:
+        drv = Driver(sim, sim.connect())
+        drv.fly_to_hover(5.0)
+        drv.local_target(1, MASK_POSITION, pos=(2.0, 0.0, -5.0))
+        drv.run_for(1.0)
+        assert (drv.last("POSITION_TARGET_LOCAL_NED").x, drv.last("POSITION_TARGET_LOCAL_NED").z) == (2.0, -5.0)
+        drv.param_set("GUID_OPTIONS", 64, param_type=6)
+        drv.local_target(1, MASK_POSITION, pos=(6.0, 3.0, -5.0))
+        drv.run_until(lambda: horizontal_distance_m(drv.position(), (6.0, 3.0)) < 0.3, 20.0, "the vehicle at 6, 3")
+        report = drv.last("POSITION_TARGET_LOCAL_NED")
+        assert (report.type_mask, report.x, report.y, report.z) == (MASK_POSITION, 2.0, 0.0, -5.0)
+        drv.param_set("GUID_OPTIONS", 0, param_type=6)
+        drv.local_target(1, MASK_POSITION, pos=(6.0, 4.0, -5.0))
+        drv.run_for(1.0)
+        assert (drv.last("POSITION_TARGET_LOCAL_NED").x, drv.last("POSITION_TARGET_LOCAL_NED").y) == (6.0, 4.0)
