@@ -205,17 +205,10 @@ class Executor:
         sent = self.vehicle.recent_setpoints
         if not (self._commanding and self.state == State.FLYING and sent and sent[-1][0] > self._setpoints_at_start):
             return
-        t = self.telemetry
-        mask = t.target_type_mask
-        position_target = (mask & 0x07) == 0 and (mask & 0x38) == 0x38  # position used, velocity ignored
-        target = t.target_ned_m
         # ours: one of our setpoints, not older than the last one the autopilot showed (a target that goes back
         # to an older setpoint of ours was sent by someone else)
-        oldest = max(self._target_synced, self._setpoints_at_start + 1)
-        ours = [n for n, x, y, z in sent if n >= oldest and position_target
-                and max(abs(target[0] - x), abs(target[1] - y), abs(target[2] - z)) <= FOREIGN_TARGET_TOLERANCE_M]
-        what = (f"position {[round(float(v), 2) for v in target]} m" if position_target
-                else f"type_mask 0x{mask:04X}, not a position target")
+        ours = self._setpoints_shown(max(self._target_synced, self._setpoints_at_start + 1))
+        what = self._target_what()
         if ours:
             self._target_synced = max(ours)
             behind = sent[-1][0] - self._target_synced
@@ -241,6 +234,36 @@ class Executor:
         self._stop(PilotOverride(f"pilot override: the autopilot's GUIDED target ({what}) is not the daemon's "
                                  f"setpoint, during {self._where()}: another controller (a GCS's fly-to, a second "
                                  "supervisor?) commands the vehicle; commanding stopped", kind="override"))
+
+    def _setpoints_shown(self, oldest: int) -> list[int]:
+        """The numbers (>= ``oldest``) of our recent setpoints that the autopilot's GUIDED target shows."""
+        t = self.telemetry
+        mask, target = t.target_type_mask, t.target_ned_m
+        if not ((mask & 0x07) == 0 and (mask & 0x38) == 0x38):  # not a position target (velocity ignored)
+            return []
+        return [n for n, x, y, z in self.vehicle.recent_setpoints if n >= oldest
+                and max(abs(target[0] - x), abs(target[1] - y), abs(target[2] - z)) <= FOREIGN_TARGET_TOLERANCE_M]
+
+    def _target_what(self) -> str:
+        t = self.telemetry
+        if (t.target_type_mask & 0x07) == 0 and (t.target_type_mask & 0x38) == 0x38:
+            return f"position {[round(float(v), 2) for v in t.target_ned_m]} m"
+        return f"type_mask 0x{t.target_type_mask:04X}, not a position target"
+
+    async def _foreign_target_since(self, since: float) -> str:
+        """The autopilot's GUIDED target as reported after ``since``, described, when it is none of this
+        flight's setpoints (another controller took over); '' when it is ours, or unknown (an autopilot that
+        never reported our setpoints as its target this flight is not waited for)."""
+        t = self.telemetry
+        if not self._target_synced:  # no report ever showed our setpoints this flight: nothing to compare with
+            return ""
+        try:
+            async with asyncio.timeout(1.0):  # POSITION_TARGET_LOCAL_NED comes at the telemetry rate in GUIDED
+                while t.target_rx < since:
+                    await asyncio.sleep(0.02)
+        except TimeoutError:
+            return ""
+        return "" if self._setpoints_shown(self._setpoints_at_start + 1) else self._target_what()
 
     def _where(self) -> str:
         if self.state == State.PREFLIGHT:
@@ -955,6 +978,12 @@ class Executor:
             what = mode_name(t.mode) + ("" if t.armed else ", disarmed")
             self._report(f"vehicle in {what}{self._autopilot_says(lost_since)}: left alone", logging.INFO)
             self.last_error += f"; vehicle in {what}: left alone"
+            return
+        foreign = "" if self._link_return_mode else await self._foreign_target_since(back_at)
+        if foreign:  # a GCS's fly-to (or another supervisor) flies the vehicle in GUIDED now: never fight it
+            self._report(f"the autopilot's GUIDED target ({foreign}) is not the daemon's: another controller flies "
+                         "the vehicle; left alone", logging.INFO)
+            self.last_error += "; another controller's GUIDED target: left alone"
             return
         mode = self._link_return_mode or self.flight_cfg["on_link_return"].upper()
         error = await self._set_mode_logged(mode, why="link back after loss")

@@ -163,3 +163,32 @@ def test_setpoints_that_stop_reaching_the_autopilot_mid_flight_stop_the_flight(t
             assert "it does not take the newer ones" in st["last_error"], st
             told = wait_for(lambda: [m.text for _, m in relay.sent_to_sim("STATUSTEXT")], 3, "the STATUSTEXT")
             assert told == ["RL supervisor off (not_followed): GUIDED holds"], told
+
+
+def test_a_gcs_fly_to_during_a_lost_link_is_left_alone_when_the_link_returns(tmp_path):
+    """The companion's link drops; the pilot, on their own radio, sends the hovering vehicle elsewhere in
+    GUIDED. The daemon used to ask for BRAKE when its link came back (the mode was still GUIDED, armed),
+    stopping the pilot's fly-to halfway."""
+    with SimBridge(listen=["udpin", "tcp"], speedup=4.0, seed=30) as sim:
+        cfg = _config("")
+        cfg["flight"]["telemetry_timeout_s"] = 0.5
+        with UdpRelay(int(sim.client_url(0).rsplit(":", 1)[1])) as relay:
+            cfg["link"]["url"] = relay.url_for_daemon
+            with DaemonProc(cfg, args=["--no-policy"], workdir=tmp_path) as d:
+                _start(sim, d)
+                ends = relay.blackout(3.0)
+                d.wait_status(lambda s: s["state"] == "link_lost", 3, "link_lost")
+                gcs = sim.connect(1)
+                gcs.mav.set_position_target_local_ned_send(0, 1, 1, MAV_FRAME_LOCAL_NED, TYPE_MASK_POSITION,
+                                                           -5.0, -5.0, -12.0, 0, 0, 0, 0, 0, 0, 0, 0)
+                st = d.wait_status(lambda s: s["state"] == "idle", 15, "the daemon to stand down")
+                assert st["last_outcome"] == "link_lost", st
+                assert ("the autopilot's GUIDED target (position [-5.0, -5.0, -12.0] m) is not the daemon's: "
+                        "another controller flies the vehicle; left alone") in " ".join(st["events"]), st
+                assert "another controller's GUIDED target: left alone" in st["last_error"], st
+                wait_for(lambda: relay.autopilot_s_to_daemon(ends) >= 2.0, 5, "2 s of telemetry after the blackout")
+                modes = [int(m.param2) for _, m in relay.sent_to_sim("COMMAND_LONG") if m.command == 176]
+                assert modes == [GUIDED], modes  # no BRAKE over the pilot's fly-to
+                assert relay.sent_to_sim("SET_POSITION_TARGET_LOCAL_NED", after=ends) == []
+                last = [m for _, m in relay.to_daemon if m.get_type() == "POSITION_TARGET_LOCAL_NED"][-1]
+                assert (last.x, last.y, last.z) == (-5.0, -5.0, -12.0), last
