@@ -45,8 +45,9 @@ FOREIGN_TARGET_TOLERANCE_M = 0.05
 # not logged: a policy failing at every setpoint would write 3 warnings a second and push every other report
 # out of `supervisor status`
 REPEAT_REPORT_S = 10.0
-# setpoints sent, none of them reported as the autopilot's target since: it does not take them
-UNFOLLOWED_SETPOINTS = 5
+# autopilot seconds since the first setpoint after the one the autopilot's target still shows (or since the
+# flight's first, when none was ever shown): it does not take them
+UNFOLLOWED_S = 1.5
 
 
 class State(StrEnum):
@@ -207,26 +208,28 @@ class Executor:
             return
         # ours: one of our setpoints, not older than the last one the autopilot showed (a target that goes back
         # to an older setpoint of ours was sent by someone else)
-        ours = self._setpoints_shown(max(self._target_synced, self._setpoints_at_start + 1))
+        shown = self._setpoints_shown(max(self._target_synced, self._setpoints_at_start + 1))
         what = self._target_what()
-        if ours:
-            self._target_synced = max(ours)
-            behind = sent[-1][0] - self._target_synced
-            if behind >= UNFOLLOWED_SETPOINTS:  # newer, different setpoints sent since, none taken
+        now_ms = self.telemetry.boot_ms
+        if shown:
+            self._target_synced = shown
+            newer = next((e for e in sent if e[0] > shown), None)  # newer, different setpoints: none taken?
+            if newer is not None and now_ms - newer[1] >= UNFOLLOWED_S * 1000:
                 self._commanding = False
-                self._stop(FlightStop(f"the autopilot's GUIDED target ({what}) is still the daemon's setpoint from "
-                                      f"{behind} setpoints ago during {self._where()}: it does not take the newer "
-                                      "ones (a link that drops them, a fence?); commanding stopped",
-                                      kind="not_followed"))
+                self._stop(FlightStop(f"the autopilot's GUIDED target ({what}) is still the daemon's setpoint of "
+                                      f"{sent[-1][0] - shown} setpoints ago during {self._where()}: it has not taken "
+                                      f"the newer ones for {(now_ms - newer[1]) / 1000:.1f} s (a link that drops "
+                                      "them, a fence?); commanding stopped", kind="not_followed"))
             return
         if not self._target_synced:  # GUIDED's own start target, until our first setpoint takes over ...
-            count = sent[-1][0] - self._setpoints_at_start
-            if count >= UNFOLLOWED_SETPOINTS:  # ... which it should have by now
+            first = next(e for e in sent if e[0] > self._setpoints_at_start)
+            if now_ms - first[1] >= UNFOLLOWED_S * 1000:  # ... which it should have by now
                 self._commanding = False
                 self._stop(FlightStop(f"the autopilot's GUIDED target ({what}) never showed the daemon's setpoints "
-                                      f"({count} sent) during {self._where()}: it does not take them (another "
-                                      "controller, or a link that drops them?); commanding stopped",
-                                      kind="not_followed"))
+                                      f"({sent[-1][0] - self._setpoints_at_start} sent over "
+                                      f"{(now_ms - first[1]) / 1000:.1f} s) during {self._where()}: it does not "
+                                      "take them (another controller, or a link that drops them?); commanding "
+                                      "stopped", kind="not_followed"))
             return
         # once ours, ArduPilot's target changes only when someone sends one: our next setpoint would erase
         # the other controller's at once, so the first report of it is the moment to stand down
@@ -235,14 +238,21 @@ class Executor:
                                  f"setpoint, during {self._where()}: another controller (a GCS's fly-to, a second "
                                  "supervisor?) commands the vehicle; commanding stopped", kind="override"))
 
-    def _setpoints_shown(self, oldest: int) -> list[int]:
-        """The numbers (>= ``oldest``) of our recent setpoints that the autopilot's GUIDED target shows."""
+    def _setpoints_shown(self, oldest: int) -> int:
+        """The number (>= ``oldest``) of the newest of our recent setpoints that the autopilot's GUIDED target
+        shows, 0 for none."""
         t = self.telemetry
         mask, target = t.target_type_mask, t.target_ned_m
         if not ((mask & 0x07) == 0 and (mask & 0x38) == 0x38):  # not a position target (velocity ignored)
-            return []
-        return [n for n, x, y, z in self.vehicle.recent_setpoints if n >= oldest
-                and max(abs(target[0] - x), abs(target[1] - y), abs(target[2] - z)) <= FOREIGN_TARGET_TOLERANCE_M]
+            return 0
+        tx, ty, tz = float(target[0]), float(target[1]), float(target[2])
+        tol = FOREIGN_TARGET_TOLERANCE_M
+        for n, _boot, x, y, z in reversed(self.vehicle.recent_setpoints):
+            if n < oldest:
+                break
+            if abs(tx - x) <= tol and abs(ty - y) <= tol and abs(tz - z) <= tol:
+                return n
+        return 0
 
     def _target_what(self) -> str:
         t = self.telemetry

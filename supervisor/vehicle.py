@@ -120,9 +120,10 @@ class Vehicle:
         self._listeners: list[Callable[[Any, float], None]] = []
         self._mission_conns: list[ThreadConnection] = []
         self.setpoints_sent = 0
-        # the latest position setpoints sent, (number, north, east, down) with number = setpoints_sent after it:
-        # what the autopilot's POSITION_TARGET_LOCAL_NED should show
-        self.recent_setpoints: collections.deque[tuple[int, float, float, float]] = collections.deque(maxlen=16)
+        # the latest position setpoints sent, (number, boot_ms, north, east, down) with number = setpoints_sent
+        # after it and boot_ms the autopilot time it was sent at: what POSITION_TARGET_LOCAL_NED should show
+        # (256: over 2 s even at one setpoint per 100 Hz sample)
+        self.recent_setpoints: collections.deque[tuple[int, int, float, float, float]] = collections.deque(maxlen=256)
         # message -> why its SET_MESSAGE_INTERVAL failed last (refused or unanswered); gone once accepted
         self.interval_errors: dict[str, str] = {}
 
@@ -267,7 +268,7 @@ class Vehicle:
             boot_ms & 0xFFFFFFFF, self.target_system, self.target_component, MAV_FRAME_LOCAL_NED, mask,
             x, y, z, 0, 0, 0, 0, 0, 0, 0.0 if yaw_rad is None else float(yaw_rad), 0))
         self.setpoints_sent += 1
-        self.recent_setpoints.append((self.setpoints_sent, x, y, z))
+        self.recent_setpoints.append((self.setpoints_sent, int(boot_ms), x, y, z))
 
     def mission_connection(self) -> ThreadConnection:
         conn = ThreadConnection(self.link, self.target_system, self.target_component)

@@ -9,6 +9,7 @@ had happened; a second supervisor started with `fly` streamed its own legs besid
 
 from __future__ import annotations
 
+import re
 import time
 from pathlib import Path
 
@@ -34,12 +35,25 @@ def _start(sim: SimBridge, d: DaemonProc) -> None:
     d.wait_status(lambda s: s["state"] == "flying" and s["leg"] >= 2, 40, "flying leg 2")
 
 
+def _wait_synced(relay: UdpRelay) -> None:
+    """Until the autopilot's reported target has shown one of the daemon's latest setpoints (which is when the
+    daemon starts telling its own target from someone else's)."""
+    def shown() -> bool:
+        return any(relay.first_to_daemon(
+            lambda r, m=m: r.get_type() == "POSITION_TARGET_LOCAL_NED"
+            and max(abs(r.x - m.x), abs(r.y - m.y), abs(r.z - m.z)) < 0.01, after=ts) is not None
+            for ts, m in relay.sent_to_sim("SET_POSITION_TARGET_LOCAL_NED")[-3:])
+
+    wait_for(shown, 5, "the autopilot's target showing the daemon's setpoint")
+
+
 def test_a_gcs_fly_to_in_guided_stops_commanding_and_is_left_alone(tmp_path):
     with SimBridge(listen=["udpin", "tcp"], speedup=10.0, seed=23) as sim:
         with UdpRelay(int(sim.client_url(0).rsplit(":", 1)[1])) as relay, \
                 DaemonProc(_config(relay.url_for_daemon), args=["--no-policy"], workdir=tmp_path) as d:
             _start(sim, d)
             gcs = sim.connect(1)
+            _wait_synced(relay)
             sent = time.monotonic()
 
             def fly_to() -> float | None:
@@ -79,6 +93,7 @@ def test_a_second_supervisor_flying_the_same_vehicle_stands_one_of_them_down(tmp
         with UdpRelay(int(sim.client_url(0).rsplit(":", 1)[1])) as relay, \
                 DaemonProc(_config(relay.url_for_daemon), args=["--no-policy"], workdir=tmp_path / "a") as first:
             _start(sim, first)
+            _wait_synced(relay)
             with DaemonProc(_config(sim.client_url(2)), args=["--no-policy"], workdir=tmp_path / "b") as second:
                 second.wait_status(lambda s: s["position_age_s"] is not None, 20, "telemetry at the second daemon")
                 assert second.control("fly")["ok"]
@@ -142,11 +157,13 @@ def test_setpoints_the_autopilot_never_takes_stop_the_flight_and_the_ground_stat
             st = d.wait_status(lambda s: s["state"] == "idle" and s["flights"] == 1, 40, "the flight to stop")
             assert st["last_outcome"] == "not_followed", st
             # (a GUIDED take-off reports zeros as its target, as ArduCopter does)
-            assert ("the autopilot's GUIDED target (position [0.0, 0.0, 0.0] m) never showed the daemon's "
-                    "setpoints (5 sent) during leg ") in st["last_error"], st
+            m = re.search(r"the autopilot's GUIDED target \(position \[0\.0, 0\.0, 0\.0\] m\) never showed the "
+                          r"daemon's setpoints \((\d+) sent over (\d+\.\d) s\) during leg ", st["last_error"])
+            assert m, st
+            # 1.5 autopilot seconds of setpoints at f_RL (0.31 s), give or take one
+            assert 5 <= int(m[1]) <= 7 and 1.5 <= float(m[2]) < 2.2 and int(m[1]) == st["setpoints_sent"], st
             told = wait_for(lambda: [m.text for _, m in relay.sent_to_sim("STATUSTEXT")], 3, "the STATUSTEXT")
             assert told == ["RL supervisor off (not_followed): GUIDED holds"], told
-            assert st["setpoints_sent"] == 5, st
 
 
 def test_setpoints_that_stop_reaching_the_autopilot_mid_flight_stop_the_flight(tmp_path):
@@ -159,8 +176,9 @@ def test_setpoints_that_stop_reaching_the_autopilot_mid_flight_stop_the_flight(t
             relay.eat = True
             st = d.wait_status(lambda s: s["state"] == "idle", 30, "the flight to stop")
             assert st["last_outcome"] == "not_followed", st
-            assert "is still the daemon's setpoint from 5 setpoints ago during leg " in st["last_error"], st
-            assert "it does not take the newer ones" in st["last_error"], st
+            m = re.search(r"is still the daemon's setpoint of (\d+) setpoints ago during leg \d/5: it has not taken "
+                          r"the newer ones for (\d+\.\d) s", st["last_error"])
+            assert m and 5 <= int(m[1]) <= 7 and 1.5 <= float(m[2]) < 2.2, st
             told = wait_for(lambda: [m.text for _, m in relay.sent_to_sim("STATUSTEXT")], 3, "the STATUSTEXT")
             assert told == ["RL supervisor off (not_followed): GUIDED holds"], told
 
@@ -176,11 +194,13 @@ def test_a_gcs_fly_to_during_a_lost_link_is_left_alone_when_the_link_returns(tmp
             cfg["link"]["url"] = relay.url_for_daemon
             with DaemonProc(cfg, args=["--no-policy"], workdir=tmp_path) as d:
                 _start(sim, d)
-                ends = relay.blackout(3.0)
+                gcs = sim.connect(1)  # the pilot's ground station, on its own link
+                _wait_synced(relay)
+                ends = relay.blackout(4.0)
                 d.wait_status(lambda s: s["state"] == "link_lost", 3, "link_lost")
-                gcs = sim.connect(1)
                 gcs.mav.set_position_target_local_ned_send(0, 1, 1, MAV_FRAME_LOCAL_NED, TYPE_MASK_POSITION,
                                                            -5.0, -5.0, -12.0, 0, 0, 0, 0, 0, 0, 0, 0)
+                assert time.monotonic() < ends - 0.5, "the fly-to must come during the loss: the machine is too slow"
                 st = d.wait_status(lambda s: s["state"] == "idle", 15, "the daemon to stand down")
                 assert st["last_outcome"] == "link_lost", st
                 assert ("the autopilot's GUIDED target (position [-5.0, -5.0, -12.0] m) is not the daemon's: "
@@ -192,3 +212,62 @@ def test_a_gcs_fly_to_during_a_lost_link_is_left_alone_when_the_link_returns(tmp
                 assert relay.sent_to_sim("SET_POSITION_TARGET_LOCAL_NED", after=ends) == []
                 last = [m for _, m in relay.to_daemon if m.get_type() == "POSITION_TARGET_LOCAL_NED"][-1]
                 assert (last.x, last.y, last.z) == (-5.0, -5.0, -12.0), last
+
+
+class LateTargetRelay(UdpRelay):
+    """Hands the simulator's POSITION_TARGET_LOCAL_NED to the daemon ``delay_s`` late (a busy router or radio
+    link queueing telemetry), everything else at once."""
+
+    delay_s = 0.15
+
+    def _pump(self, sock, from_daemon):  # noqa: ANN001 - as UdpRelay._pump
+        import threading
+
+        if from_daemon:
+            return super()._pump(sock, from_daemon)
+        codec = self._mavlink2.MAVLink(None)
+        codec.robust_parsing = True
+        while not self._stop.is_set():
+            try:
+                data, _addr = sock.recvfrom(65535)
+            except TimeoutError:
+                continue
+            except OSError:
+                return
+            codec.buf, codec.buf_index = bytearray(), 0
+            msgs = [m for m in (codec.parse_buffer(data) or []) if m.get_type() != "BAD_DATA"]
+            late = b"".join(bytes(m.get_msgbuf()) for m in msgs if m.get_type() == "POSITION_TARGET_LOCAL_NED")
+            now = b"".join(bytes(m.get_msgbuf()) for m in msgs if m.get_type() != "POSITION_TARGET_LOCAL_NED")
+            with self._lock:
+                self.to_daemon.extend((time.monotonic(), m) for m in msgs)
+            if self.daemon_addr is None:
+                continue
+            if now:
+                self.down.sendto(now, self.daemon_addr)
+            if late:
+                threading.Timer(self.delay_s, self._send_late, (late, self.daemon_addr)).start()
+
+    def _send_late(self, data: bytes, addr) -> None:  # noqa: ANN001
+        try:
+            self.down.sendto(data, addr)
+        except OSError:
+            pass  # the relay closed meanwhile
+
+
+def test_target_reports_that_lag_many_fast_setpoints_are_no_reason_to_stop(tmp_path):
+    """One setpoint per 50 Hz sample (steps_u 1) and the autopilot's target reports 0.15 s late: the report
+    shows a setpoint a dozen setpoints old, and that is still the autopilot following. Judged by setpoint
+    count (5) and a memory of 16 setpoints, the daemon stopped such a flight as not followed."""
+    with SimBridge(listen=["udpin", "tcp"], speedup=2.0, seed=31) as sim:
+        with LateTargetRelay(int(sim.client_url(0).rsplit(":", 1)[1])) as relay:
+            cfg = _config(relay.url_for_daemon)
+            cfg["link"]["telemetry_rate_hz"] = 50.0
+            cfg["policy"] = {"steps_u": 1}
+            with DaemonProc(cfg, args=["--no-policy"], workdir=tmp_path) as d:
+                res = mission_upload(SQUARE, sim.client_url(1))
+                assert res.returncode == 0, res.stderr
+                d.wait_status(lambda s: s["position_age_s"] is not None, 20, "telemetry at the daemon")
+                assert d.control("fly")["ok"]
+                st = d.wait_status(lambda s: s["state"] == "idle" and s["flights"] == 1, 90, "the flight to end")
+                assert st["last_outcome"] == "completed", st
+                assert st["setpoints_sent"] > 300, st
