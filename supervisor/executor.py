@@ -39,6 +39,8 @@ MAV_STATE_CRITICAL = 5  # HEARTBEAT system_status from here up: a failsafe, an e
 MAV_STATE_NAMES = {5: "CRITICAL", 6: "EMERGENCY", 7: "POWEROFF", 8: "FLIGHT_TERMINATION"}
 # LOCAL_POSITION_NED up to this much older than the last one used is a late duplicate; further back is a reboot
 REORDER_TOLERANCE_MS = 1000
+# GUID_OPTIONS bit 6 WPNavUsedForPosControl: position targets go to WPNav, POSITION_TARGET_LOCAL_NED does not show them
+GUID_OPTION_WPNAV_FOR_POSITION = 64
 # a GUIDED target (POSITION_TARGET_LOCAL_NED) this far from every recent setpoint of ours is someone else's
 FOREIGN_TARGET_TOLERANCE_M = 0.05
 # a setpoint report (policy fallback, guard intervention) said again within this many wall seconds is counted,
@@ -150,6 +152,7 @@ class Executor:
         # target this flight (0 = none yet), and how many setpoints had been sent when the flight began
         self._target_synced = 0
         self._setpoints_at_start = 0
+        self._target_check = False  # preflight found POSITION_TARGET_LOCAL_NED usable for it (GUID_OPTIONS)
         self.latencies_us: list[float] = []
         self._repeats: dict[str, list[Any]] = {}  # report kind -> [texts not logged since, when last logged]
         self.inference_us: list[float] = []
@@ -204,7 +207,8 @@ class Executor:
         stays GUIDED, so no HEARTBEAT shows it. Streaming on would overwrite the pilot's target at every
         setpoint: stop commanding and leave the vehicle to them (no mode asked for)."""
         sent = self.vehicle.recent_setpoints
-        if not (self._commanding and self.state == State.FLYING and sent and sent[-1][0] > self._setpoints_at_start):
+        if not (self._target_check and self._commanding and self.state == State.FLYING and sent
+                and sent[-1][0] > self._setpoints_at_start):
             return
         # ours: one of our setpoints, not older than the last one the autopilot showed (a target that goes back
         # to an older setpoint of ours was sent by someone else)
@@ -265,8 +269,8 @@ class Executor:
         flight's setpoints (another controller took over); '' when it is ours, or unknown (an autopilot that
         never reported our setpoints as its target this flight is not waited for)."""
         t = self.telemetry
-        if not self._target_synced:  # no report ever showed our setpoints this flight: nothing to compare with
-            return ""
+        if not (self._target_check and self._target_synced):  # no report ever showed our setpoints: nothing to
+            return ""                                         # compare with
         try:
             async with asyncio.timeout(1.0):  # POSITION_TARGET_LOCAL_NED comes at the telemetry rate in GUIDED
                 while t.target_rx < since:
@@ -435,6 +439,7 @@ class Executor:
         self._left_holding = False
         self._mission_total = None
         self._target_synced, self._setpoints_at_start = 0, self.vehicle.setpoints_sent
+        self._target_check = False
         self._mode_set_at_end = False  # a mode asked for after commanding stopped was accepted
         self.latencies_us.clear()
         self.inference_us.clear()
@@ -632,6 +637,28 @@ class Executor:
             if mismatch:
                 raise PreflightError(f"preflight: policy contract does not match the configuration: {mismatch}")
             await self._check_gains(deadline)
+        self._target_check = await self._target_check_usable(deadline)
+
+    async def _target_check_usable(self, deadline: float) -> bool:
+        """Whether POSITION_TARGET_LOCAL_NED shows our setpoints, so that it can tell another controller's
+        target or setpoints not followed: not with GUID_OPTIONS bit 6 (WPNavUsedForPosControl), whose position
+        targets ArduCopter hands to WPNav without storing the target it reports. Read last, within what is left
+        of the preflight deadline; unread, the check is off (a wrong "not followed" would end a good flight)."""
+        remaining_s = deadline - time.monotonic()
+        off = "the GUIDED target check (another controller's target, setpoints not followed) is off"
+        try:
+            if remaining_s <= 0.05:
+                raise CommandError("no time left within flight.preflight_timeout_s")
+            value = await self.vehicle.read_param("GUID_OPTIONS", timeout_s=min(self.vehicle.command_timeout_s,
+                                                                                 remaining_s / 2), retries=1)
+        except CommandError as exc:
+            self._report(f"preflight: GUID_OPTIONS not read ({exc}): {off}", logging.INFO)
+            return False
+        if int(value) & GUID_OPTION_WPNAV_FOR_POSITION:
+            self._report(f"preflight: GUID_OPTIONS {int(value)} has bit 6 (WPNav for position control), so the "
+                         f"autopilot does not report the setpoints as its target: {off}")
+            return False
+        return True
 
     async def _home_since(self, since: float) -> None:
         """Make sure HOME_POSITION was heard after ``since`` (ArduPilot sets home again at arming): usually the
