@@ -244,3 +244,19 @@ def mission_upload(path: str | Path, url: str, timeout_s: float = 60.0) -> subpr
     """The real `mission upload FILE --connect URL` CLI."""
     return subprocess.run([sys.executable, "-m", "mission.cli", "upload", str(path), "--connect", url],
                           cwd=REPO_ROOT, capture_output=True, text=True, timeout=timeout_s)
+
+
+def start_flight(sim: Any, mission: str | Path, d: DaemonProc, *fly_args: str, until_leg: int | None = None) -> None:
+    """Upload ``mission`` through the simulator's second endpoint with the real CLI, wait until the daemon has
+    telemetry, start the flight with the real `supervisor fly`; with ``until_leg``, wait until it flies that leg.
+
+    :param sim: the SimBridge (its endpoint 1 is the ground station's)
+    :param fly_args: further `supervisor fly` arguments
+    """
+    res = mission_upload(mission, sim.client_url(1))
+    assert res.returncode == 0, res.stderr
+    d.wait_status(lambda s: s["position_age_s"] is not None, 20, "telemetry at the daemon")
+    res = run_cli("fly", "--socket", d.socket, *fly_args)
+    assert res.returncode == 0, res.stderr + res.stdout
+    if until_leg is not None:
+        d.wait_status(lambda s: s["state"] == "flying" and s["leg"] >= until_leg, 40, f"flying leg {until_leg}")

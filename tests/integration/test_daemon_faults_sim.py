@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.daemonproc import DaemonProc, UdpRelay, mission_upload, run_cli
+from tests.daemonproc import DaemonProc, UdpRelay, start_flight
 from tests.simproc import SimBridge, SimBridgeError, command_long, free_port, wait_for
 
 REPO = Path(__file__).resolve().parents[2]
@@ -28,15 +28,6 @@ def _port(url: str) -> int:
 
 def _config(url: str, **flight: float) -> dict:
     return {"link": {"url": url}, "flight": {"takeoff": True, "telemetry_timeout_s": 1.0, **flight}}
-
-
-def _fly_to_leg_2(sim: SimBridge, d: DaemonProc) -> None:
-    res = mission_upload(SQUARE, sim.client_url(1))
-    assert res.returncode == 0, res.stderr
-    d.wait_status(lambda s: s["position_age_s"] is not None, 20, "telemetry at the daemon")
-    res = run_cli("fly", "--socket", d.socket)
-    assert res.returncode == 0, res.stderr + res.stdout
-    d.wait_status(lambda s: s["state"] == "flying" and s["leg"] >= 2, 40, "flying leg 2")
 
 
 def _mode_requests(relay: UdpRelay, after: float = 0.0) -> list[int]:
@@ -57,7 +48,7 @@ def test_a_disarm_in_guided_stops_commanding_at_once(tmp_path):
     with SimBridge(listen=["udpin", "tcp"], speedup=10.0, seed=11) as sim:
         with UdpRelay(_port(sim.client_url(0))) as relay, \
                 DaemonProc(_config(relay.url_for_daemon), args=["--no-policy"], workdir=tmp_path) as d:
-            _fly_to_leg_2(sim, d)
+            start_flight(sim, SQUARE, d, until_leg=2)
             gcs = sim.connect(1)
             sent = time.monotonic()
             ack = command_long(gcs, MAV_CMD_COMPONENT_ARM_DISARM, [0, 21196])  # forced disarm, in the air
@@ -80,7 +71,7 @@ def test_a_failsafe_land_is_reported_with_the_autopilots_reason(tmp_path):
     with SimBridge(listen=["udpin", "tcp"], speedup=10.0, seed=12) as sim:
         with UdpRelay(_port(sim.client_url(0))) as relay, \
                 DaemonProc(_config(relay.url_for_daemon), args=["--no-policy"], workdir=tmp_path) as d:
-            _fly_to_leg_2(sim, d)
+            start_flight(sim, SQUARE, d, until_leg=2)
             gcs = sim.connect(1)  # heard as SYSID_MYGCS: from now on its silence is a GCS failsafe
             gcs.mav.param_set_send(1, 1, b"FS_GCS_ENABLE", 5, 2)  # then it goes quiet
             st = d.wait_status(lambda s: s["state"] == "idle", 10, "the daemon to stand down")
@@ -98,7 +89,7 @@ def test_position_lost_while_heartbeats_continue_is_named_and_a_failsafe_land_is
         with UdpRelay(_port(sim.client_url(0))) as relay, \
                 DaemonProc(_config(relay.url_for_daemon, preflight_timeout_s=3.0), args=["--no-policy"],
                            workdir=tmp_path) as d:
-            _fly_to_leg_2(sim, d)
+            start_flight(sim, SQUARE, d, until_leg=2)
             lost = time.monotonic()
             relay.drop_to_daemon = {"LOCAL_POSITION_NED"}
             st = d.wait_status(lambda s: "position estimate lost" in s["last_error"], 6, "position loss named")
@@ -121,7 +112,7 @@ def test_two_aborts_at_once_ask_for_brake_once(tmp_path):
     with SimBridge(listen=["udpin", "tcp"], speedup=10.0, seed=14) as sim:
         with UdpRelay(_port(sim.client_url(0))) as relay, \
                 DaemonProc(_config(relay.url_for_daemon), args=["--no-policy"], workdir=tmp_path) as d:
-            _fly_to_leg_2(sim, d)
+            start_flight(sim, SQUARE, d, until_leg=2)
             began = time.monotonic()
             replies: list[dict] = []
             threads = [threading.Thread(target=lambda: replies.append(d.control("abort"))) for _ in range(2)]
@@ -148,7 +139,7 @@ def test_an_autopilot_reboot_mid_leg_is_named_and_the_fresh_autopilot_left_alone
                        workdir=tmp_path) as d:
         sim = SimBridge(listen=listen, speedup=10.0, seed=15).start()
         try:
-            _fly_to_leg_2(sim, d)
+            start_flight(sim, SQUARE, d, until_leg=2)
         finally:
             assert sim.proc is not None
             sim.proc.kill()  # no clean stop: a power cut or a watchdog reset

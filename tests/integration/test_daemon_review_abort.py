@@ -11,7 +11,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from tests.daemonproc import DaemonProc, UdpRelay, mission_upload, run_cli
+from tests.daemonproc import DaemonProc, UdpRelay, run_cli, start_flight
 from tests.simproc import SimBridge, wait_for
 
 REPO = Path(__file__).resolve().parents[2]
@@ -25,11 +25,7 @@ def test_abort_after_a_flight_left_guided_holding_asks_for_brake_once(tmp_path):
         with UdpRelay(int(sim.client_url(0).rsplit(":", 1)[1])) as relay:
             cfg["link"]["url"] = relay.url_for_daemon
             with DaemonProc(cfg, args=["--no-policy"], workdir=tmp_path) as d:
-                res = mission_upload(SQUARE, sim.client_url(1))
-                assert res.returncode == 0, res.stderr
-                d.wait_status(lambda s: s["position_age_s"] is not None, 20, "telemetry at the daemon")
-                res = run_cli("fly", "--socket", d.socket)
-                assert res.returncode == 0, res.stderr + res.stdout
+                start_flight(sim, SQUARE, d)
                 st = d.wait_status(lambda s: s["state"] == "idle" and s["flights"] == 1, 40, "the leg timeout")
                 assert st["last_outcome"] == "leg_timeout" and st["mode"] == "GUIDED", st
                 told = wait_for(lambda: [m.text for _, m in relay.sent_to_sim("STATUSTEXT")], 3, "the STATUSTEXT")

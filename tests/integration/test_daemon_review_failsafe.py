@@ -11,7 +11,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from tests.daemonproc import DaemonProc, UdpRelay, mission_upload, run_cli
+from tests.daemonproc import DaemonProc, UdpRelay, run_cli, start_flight
 from tests.simproc import SimBridge, wait_for
 
 REPO = Path(__file__).resolve().parents[2]
@@ -25,12 +25,7 @@ def test_fly_during_a_failsafe_is_refused_and_the_failsafe_rtl_left_alone(tmp_pa
         with UdpRelay(int(sim.client_url(0).rsplit(":", 1)[1])) as relay:
             cfg["link"]["url"] = relay.url_for_daemon
             with DaemonProc(cfg, args=["--no-policy"], workdir=tmp_path) as d:
-                res = mission_upload(SQUARE, sim.client_url(1))
-                assert res.returncode == 0, res.stderr
-                d.wait_status(lambda s: s["position_age_s"] is not None, 20, "telemetry at the daemon")
-                res = run_cli("fly", "--socket", d.socket)
-                assert res.returncode == 0, res.stderr + res.stdout
-                d.wait_status(lambda s: s["state"] == "flying" and s["leg"] >= 2, 40, "flying leg 2")
+                start_flight(sim, SQUARE, d, until_leg=2)
                 gcs = sim.connect(1)  # heard as SYSID_MYGCS: from now on its silence is a GCS failsafe
                 gcs.mav.param_set_send(1, 1, b"FS_GCS_ENABLE", 1, 2)  # then it goes quiet: RTL
                 st = d.wait_status(lambda s: s["state"] == "idle", 15, "the daemon to stand down")

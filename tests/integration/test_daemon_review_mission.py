@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 from supervisor.flightlog import read_log
-from tests.daemonproc import DaemonProc, UdpRelay, mission_upload, run_cli
+from tests.daemonproc import DaemonProc, UdpRelay, mission_upload, start_flight
 from tests.simproc import SimBridge, recv_match_deadline, wait_for
 
 REPO = Path(__file__).resolve().parents[2]
@@ -46,12 +46,7 @@ def test_a_mission_cleared_or_replaced_mid_leg_stops_commanding_and_brakes(tmp_p
         with UdpRelay(_port(sim.client_url(0))) as relay:
             cfg["link"]["url"] = relay.url_for_daemon
             with DaemonProc(cfg, args=["--no-policy"], workdir=tmp_path) as d:
-                res = mission_upload(SQUARE, sim.client_url(1))
-                assert res.returncode == 0, res.stderr
-                d.wait_status(lambda s: s["position_age_s"] is not None, 20, "telemetry at the daemon")
-                res = run_cli("fly", "--socket", d.socket)
-                assert res.returncode == 0, res.stderr + res.stdout
-                d.wait_status(lambda s: s["state"] == "flying" and s["leg"] >= 2, 40, "flying leg 2")
+                start_flight(sim, SQUARE, d, until_leg=2)
                 changed = time.monotonic()
                 if change == "clear":
                     gcs = sim.connect(1)

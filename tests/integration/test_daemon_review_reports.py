@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 from supervisor.flightlog import read_log
-from tests.daemonproc import DaemonProc, UdpRelay, mission_upload, run_cli
+from tests.daemonproc import DaemonProc, UdpRelay, start_flight
 
 REPO = Path(__file__).resolve().parents[2]
 SQUARE = REPO / "mission" / "examples" / "square.yaml"
@@ -62,11 +62,7 @@ def test_a_policy_failing_at_every_setpoint_is_logged_once_and_counted(tmp_path)
             cfg = {"link": {"url": relay.url_for_daemon}, "policy": {"path": str(POLICY)},
                    "flight": {"takeoff": True, "telemetry_timeout_s": 1.0}}
             with DaemonProc(cfg, workdir=tmp_path) as d:
-                res = mission_upload(SQUARE, sim.client_url(1))
-                assert res.returncode == 0, res.stderr
-                d.wait_status(lambda s: s["position_age_s"] is not None, 20, "telemetry at the daemon")
-                res = run_cli("fly", "--socket", d.socket)
-                assert res.returncode == 0, res.stderr + res.stdout
+                start_flight(sim, SQUARE, d)
                 began = time.monotonic()
                 st = d.wait_status(lambda s: s["state"] == "idle" and s["flights"] == 1, 60, "the flight to end")
                 took_s = time.monotonic() - began

@@ -13,7 +13,7 @@ import re
 import time
 from pathlib import Path
 
-from tests.daemonproc import DaemonProc, UdpRelay, mission_upload, run_cli
+from tests.daemonproc import DaemonProc, UdpRelay, mission_upload, start_flight
 from tests.simproc import SimBridge, wait_for
 
 REPO = Path(__file__).resolve().parents[2]
@@ -24,15 +24,6 @@ MAV_FRAME_LOCAL_NED, TYPE_MASK_POSITION = 1, 0x0DF8
 
 def _config(url: str) -> dict:
     return {"link": {"url": url}, "flight": {"takeoff": True, "telemetry_timeout_s": 1.0}}
-
-
-def _start(sim: SimBridge, d: DaemonProc) -> None:
-    res = mission_upload(SQUARE, sim.client_url(1))
-    assert res.returncode == 0, res.stderr
-    d.wait_status(lambda s: s["position_age_s"] is not None, 20, "telemetry at the daemon")
-    res = run_cli("fly", "--socket", d.socket)
-    assert res.returncode == 0, res.stderr + res.stdout
-    d.wait_status(lambda s: s["state"] == "flying" and s["leg"] >= 2, 40, "flying leg 2")
 
 
 def _wait_synced(relay: UdpRelay) -> None:
@@ -51,7 +42,7 @@ def test_a_gcs_fly_to_in_guided_stops_commanding_and_is_left_alone(tmp_path):
     with SimBridge(listen=["udpin", "tcp"], speedup=10.0, seed=23) as sim:
         with UdpRelay(int(sim.client_url(0).rsplit(":", 1)[1])) as relay, \
                 DaemonProc(_config(relay.url_for_daemon), args=["--no-policy"], workdir=tmp_path) as d:
-            _start(sim, d)
+            start_flight(sim, SQUARE, d, until_leg=2)
             gcs = sim.connect(1)
             _wait_synced(relay)
             sent = time.monotonic()
@@ -92,7 +83,7 @@ def test_a_second_supervisor_flying_the_same_vehicle_stands_one_of_them_down(tmp
     with SimBridge(listen=["udpin", "tcp", "tcp"], speedup=10.0, seed=24) as sim:
         with UdpRelay(int(sim.client_url(0).rsplit(":", 1)[1])) as relay, \
                 DaemonProc(_config(relay.url_for_daemon), args=["--no-policy"], workdir=tmp_path / "a") as first:
-            _start(sim, first)
+            start_flight(sim, SQUARE, first, until_leg=2)
             _wait_synced(relay)
             with DaemonProc(_config(sim.client_url(2)), args=["--no-policy"], workdir=tmp_path / "b") as second:
                 second.wait_status(lambda s: s["position_age_s"] is not None, 20, "telemetry at the second daemon")
@@ -172,7 +163,7 @@ def test_setpoints_that_stop_reaching_the_autopilot_mid_flight_stop_the_flight(t
     with SimBridge(listen=["udpin", "tcp"], speedup=10.0, seed=27) as sim:
         with SetpointEatingRelay(int(sim.client_url(0).rsplit(":", 1)[1])) as relay, \
                 DaemonProc(_config(relay.url_for_daemon), args=["--no-policy"], workdir=tmp_path) as d:
-            _start(sim, d)
+            start_flight(sim, SQUARE, d, until_leg=2)
             relay.eat = True
             st = d.wait_status(lambda s: s["state"] == "idle", 30, "the flight to stop")
             assert st["last_outcome"] == "not_followed", st
@@ -193,7 +184,7 @@ def test_a_gcs_fly_to_during_a_lost_link_is_left_alone_when_the_link_returns(tmp
         with UdpRelay(int(sim.client_url(0).rsplit(":", 1)[1])) as relay:
             cfg["link"]["url"] = relay.url_for_daemon
             with DaemonProc(cfg, args=["--no-policy"], workdir=tmp_path) as d:
-                _start(sim, d)
+                start_flight(sim, SQUARE, d, until_leg=2)
                 gcs = sim.connect(1)  # the pilot's ground station, on its own link
                 _wait_synced(relay)
                 ends = relay.blackout(4.0)

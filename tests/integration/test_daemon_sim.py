@@ -10,7 +10,7 @@ import pytest
 
 from supervisor.flightlog import read_log
 from supervisor.plot import summarize
-from tests.daemonproc import DaemonProc, UdpRelay, mission_upload, run_cli
+from tests.daemonproc import DaemonProc, UdpRelay, start_flight
 from tests.simproc import SimBridge, command_long, wait_for
 
 REPO = Path(__file__).resolve().parents[2]
@@ -22,14 +22,6 @@ GUIDED, LOITER, BRAKE = 4, 5, 17
 
 def _port(url: str) -> int:
     return int(url.rsplit(":", 1)[1])
-
-
-def start_flight(sim: SimBridge, mission: Path, d: DaemonProc, *fly_args: str) -> None:
-    res = mission_upload(mission, sim.client_url(1))
-    assert res.returncode == 0, res.stderr
-    d.wait_status(lambda s: s["position_age_s"] is not None, 20, "telemetry at the daemon")
-    res = run_cli("fly", "--socket", d.socket, *fly_args)
-    assert res.returncode == 0, res.stderr + res.stdout
 
 
 def finished(d: DaemonProc, timeout_s: float) -> dict:
