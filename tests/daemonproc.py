@@ -218,10 +218,16 @@ class UdpRelay:
                 data = b"".join(bytes(m.get_msgbuf()) for m in msgs)
             with self._lock:
                 (self.to_sim if from_daemon else self.to_daemon).extend((now, m) for m in msgs)
-            if from_daemon:
+            data = self._rewrite(data, msgs, from_daemon)
+            if from_daemon and data:
                 self.up.sendto(data, self.upstream)
             elif self.daemon_addr is not None and data:
                 self.down.sendto(data, self.daemon_addr)
+
+    def _rewrite(self, data: bytes, msgs: list[Any], from_daemon: bool) -> bytes:
+        """What a test's relay forwards of one datagram (already recorded as ``msgs``): a subclass may drop,
+        change or delay messages (b"" forwards nothing). This one forwards it as it is."""
+        return data
 
     def sent_to_sim(self, kind: str, after: float = 0.0) -> list[tuple[float, Any]]:
         with self._lock:

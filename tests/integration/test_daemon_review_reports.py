@@ -25,32 +25,20 @@ POLICY = REPO / "supervisor" / "policies" / "wind_5n_90.npz"
 class NanAttitudeRelay(UdpRelay):
     """Forwards the simulator's ATTITUDE to the daemon with roll = NaN, re-encoded as from the autopilot."""
 
-    def _pump(self, sock, from_daemon):  # noqa: ANN001 - as UdpRelay._pump
+    def _rewrite(self, data, msgs, from_daemon):  # noqa: ANN001 - as UdpRelay._rewrite
         if from_daemon:
-            return super()._pump(sock, from_daemon)
-        codec = self._mavlink2.MAVLink(None)
-        codec.robust_parsing = True
-        encoder = self._mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
-        while not self._stop.is_set():
-            try:
-                data, _addr = sock.recvfrom(65535)
-            except TimeoutError:
-                continue
-            except OSError:
-                return
-            codec.buf, codec.buf_index = bytearray(), 0
-            msgs = [m for m in (codec.parse_buffer(data) or []) if m.get_type() != "BAD_DATA"]
-            out = b""
-            for m in msgs:
-                if m.get_type() == "ATTITUDE" and m.get_srcComponent() == 1:
-                    m.roll = math.nan
-                    out += bytes(m.pack(encoder))
-                else:
-                    out += bytes(m.get_msgbuf())
-            with self._lock:
-                self.to_daemon.extend((time.monotonic(), m) for m in msgs)
-            if self.daemon_addr is not None and out:
-                self.down.sendto(out, self.daemon_addr)
+            return data
+        if not hasattr(self, "_encoder"):  # one encoder: its sequence numbers run on as the autopilot's do
+            self._encoder = self._mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+        encoder = self._encoder
+        out = b""
+        for m in msgs:
+            if m.get_type() == "ATTITUDE" and m.get_srcComponent() == 1:
+                m.roll = math.nan
+                out += bytes(m.pack(encoder))
+            else:
+                out += bytes(m.get_msgbuf())
+        return out
 
 
 @pytest.mark.skipif(not POLICY.exists(), reason=f"{POLICY.name} not shipped")

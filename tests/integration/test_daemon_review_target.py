@@ -113,26 +113,10 @@ class SetpointEatingRelay(UdpRelay):
 
     eat = False
 
-    def _pump(self, sock, from_daemon):  # noqa: ANN001 - as UdpRelay._pump
-        if not from_daemon:
-            return super()._pump(sock, from_daemon)
-        codec = self._mavlink2.MAVLink(None)
-        codec.robust_parsing = True
-        while not self._stop.is_set():
-            try:
-                data, addr = sock.recvfrom(65535)
-            except TimeoutError:
-                continue
-            except OSError:
-                return
-            self.daemon_addr = addr
-            codec.buf, codec.buf_index = bytearray(), 0
-            msgs = [m for m in (codec.parse_buffer(data) or []) if m.get_type() != "BAD_DATA"]
-            with self._lock:
-                self.to_sim.extend((time.monotonic(), m) for m in msgs)
-            if self.eat and any(m.get_type() == "SET_POSITION_TARGET_LOCAL_NED" for m in msgs):
-                continue
-            self.up.sendto(data, self.upstream)
+    def _rewrite(self, data, msgs, from_daemon):  # noqa: ANN001 - as UdpRelay._rewrite
+        if from_daemon and self.eat and any(m.get_type() == "SET_POSITION_TARGET_LOCAL_NED" for m in msgs):
+            return b""
+        return data
 
 
 def test_setpoints_the_autopilot_never_takes_stop_the_flight_and_the_ground_station_is_told(tmp_path):
@@ -211,32 +195,15 @@ class LateTargetRelay(UdpRelay):
 
     delay_s = 0.15
 
-    def _pump(self, sock, from_daemon):  # noqa: ANN001 - as UdpRelay._pump
+    def _rewrite(self, data, msgs, from_daemon):  # noqa: ANN001 - as UdpRelay._rewrite
         import threading
 
-        if from_daemon:
-            return super()._pump(sock, from_daemon)
-        codec = self._mavlink2.MAVLink(None)
-        codec.robust_parsing = True
-        while not self._stop.is_set():
-            try:
-                data, _addr = sock.recvfrom(65535)
-            except TimeoutError:
-                continue
-            except OSError:
-                return
-            codec.buf, codec.buf_index = bytearray(), 0
-            msgs = [m for m in (codec.parse_buffer(data) or []) if m.get_type() != "BAD_DATA"]
-            late = b"".join(bytes(m.get_msgbuf()) for m in msgs if m.get_type() == "POSITION_TARGET_LOCAL_NED")
-            now = b"".join(bytes(m.get_msgbuf()) for m in msgs if m.get_type() != "POSITION_TARGET_LOCAL_NED")
-            with self._lock:
-                self.to_daemon.extend((time.monotonic(), m) for m in msgs)
-            if self.daemon_addr is None:
-                continue
-            if now:
-                self.down.sendto(now, self.daemon_addr)
-            if late:
-                threading.Timer(self.delay_s, self._send_late, (late, self.daemon_addr)).start()
+        if from_daemon or self.daemon_addr is None:
+            return data
+        late = b"".join(bytes(m.get_msgbuf()) for m in msgs if m.get_type() == "POSITION_TARGET_LOCAL_NED")
+        if late:
+            threading.Timer(self.delay_s, self._send_late, (late, self.daemon_addr)).start()
+        return b"".join(bytes(m.get_msgbuf()) for m in msgs if m.get_type() != "POSITION_TARGET_LOCAL_NED")
 
     def _send_late(self, data: bytes, addr) -> None:  # noqa: ANN001
         try:
