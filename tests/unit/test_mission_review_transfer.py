@@ -6,48 +6,25 @@ import json
 from pathlib import Path
 
 import pytest
-from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from mission.transfer import MissionClient
+from tests.unit.inmemory_vehicle import InMemoryVehicle
 
 
-class _Buffer:
-    def __init__(self) -> None:
-        self.data = bytearray()
-
-    def write(self, data: bytes) -> None:
-        self.data += data
-
-
-class EmptyArduPilot46:
+class EmptyArduPilot46(InMemoryVehicle):
     """ArduPilot 4.6 with no mission: MissionItemProtocol_Waypoints::item_count() is AP_Mission::num_commands(),
     0 after MISSION_CLEAR_ALL or on a fresh board, so MISSION_REQUEST_LIST is answered with MISSION_COUNT 0
     (not even home; tests/interop/DISCREPANCIES.md: 4.7 answers 1, as sim-bridge does)."""
 
     def __init__(self) -> None:
-        self.mav = mavlink.MAVLink(self, srcSystem=255, srcComponent=190)
-        self._parse = mavlink.MAVLink(None)
-        self._out = _Buffer()
-        self._vehicle = mavlink.MAVLink(self._out, srcSystem=1, srcComponent=1)
-        self._from_vehicle = mavlink.MAVLink(None)
+        super().__init__()
         self.acks: list[int] = []
 
-    def write(self, data: bytes) -> None:
-        for msg in self._parse.parse_buffer(bytes(data)) or []:
-            if msg.get_type() == "MISSION_REQUEST_LIST":
-                self._vehicle.mission_count_send(255, 190, 0)
-            elif msg.get_type() == "MISSION_ACK":
-                self.acks.append(msg.type)
-
-    def recv_match(self, type: list[str], blocking: bool, timeout: float) -> object | None:  # noqa: A002
-        data, self._out.data = bytes(self._out.data), bytearray()
-        for msg in self._from_vehicle.parse_buffer(data) or []:
-            if msg.get_type() in type:
-                return msg
-        return None
-
-    def close(self) -> None:
-        pass
+    def on_message(self, msg: object) -> None:
+        if msg.get_type() == "MISSION_REQUEST_LIST":
+            self.vehicle.mission_count_send(255, 190, 0)
+        elif msg.get_type() == "MISSION_ACK":
+            self.acks.append(msg.type)
 
 
 def test_a_vehicle_without_a_mission_downloads_as_an_empty_mission() -> None:

@@ -8,65 +8,45 @@ that leaves a half-written mission; one refused at MISSION_COUNT leaves the old 
 from __future__ import annotations
 
 import pytest
-from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from mission.model import ItemKind, Mission, MissionItem, Origin
 from mission.transfer import MissionClient, MissionTransferError, UploadInterrupted
+from tests.unit.inmemory_vehicle import InMemoryVehicle
 
 HOME = Origin(-35.3632621, 149.1652374, 584.09)
 MISSION = Mission(items=[MissionItem(ItemKind.WAYPOINT, ned_m=(10.0 * i, 0.0, -10.0)) for i in range(5)],
                   origin=HOME)
 
 
-class _Buffer:
-    def __init__(self) -> None:
-        self.data = bytearray()
-
-    def write(self, data: bytes) -> None:
-        self.data += data
-
-
-class FakeVehicle:
+class FakeVehicle(InMemoryVehicle):
     """Answers MISSION_COUNT and items with MISSION_REQUEST up to ``silent_after`` items, or refuses the count
     with ``refuse``; ``interrupt_after`` raises KeyboardInterrupt (Ctrl-C) once that many items came."""
 
     def __init__(self, silent_after: int | None = None, refuse: int | None = None,
                  interrupt_after: int | None = None) -> None:
+        super().__init__()
         self.silent_after, self.refuse, self.interrupt_after = silent_after, refuse, interrupt_after
-        self.mav = mavlink.MAVLink(self, srcSystem=255, srcComponent=190)
-        self._parse = mavlink.MAVLink(None)
-        self._out = _Buffer()
-        self._vehicle = mavlink.MAVLink(self._out, srcSystem=1, srcComponent=1)
-        self._from_vehicle = mavlink.MAVLink(None)
         self.items_received = 0
         self.count = 0
 
-    def write(self, data: bytes) -> None:
-        for msg in self._parse.parse_buffer(bytes(data)) or []:
-            kind = msg.get_type()
-            if kind == "MISSION_COUNT":
-                self.count = msg.count
-                if self.refuse is not None:
-                    self._vehicle.mission_ack_send(255, 190, self.refuse)
-                else:
-                    self._vehicle.mission_request_send(255, 190, 0)
-            elif kind == "MISSION_ITEM_INT":
-                self.items_received += 1
-                if self.interrupt_after is not None and self.items_received >= self.interrupt_after:
-                    raise KeyboardInterrupt
-                if self.silent_after is not None and self.items_received >= self.silent_after:
-                    continue
-                if msg.seq == self.count - 1:
-                    self._vehicle.mission_ack_send(255, 190, 0)
-                else:
-                    self._vehicle.mission_request_send(255, 190, msg.seq + 1)
-
-    def recv_match(self, type: list[str], blocking: bool, timeout: float) -> object | None:  # noqa: A002
-        data, self._out.data = bytes(self._out.data), bytearray()
-        for msg in self._from_vehicle.parse_buffer(data) or []:
-            if msg.get_type() in type:
-                return msg
-        return None
+    def on_message(self, msg: object) -> None:
+        kind = msg.get_type()
+        if kind == "MISSION_COUNT":
+            self.count = msg.count
+            if self.refuse is not None:
+                self.vehicle.mission_ack_send(255, 190, self.refuse)
+            else:
+                self.vehicle.mission_request_send(255, 190, 0)
+        elif kind == "MISSION_ITEM_INT":
+            self.items_received += 1
+            if self.interrupt_after is not None and self.items_received >= self.interrupt_after:
+                raise KeyboardInterrupt
+            if self.silent_after is not None and self.items_received >= self.silent_after:
+                return
+            if msg.seq == self.count - 1:
+                self.vehicle.mission_ack_send(255, 190, 0)
+            else:
+                self.vehicle.mission_request_send(255, 190, msg.seq + 1)
 
 
 def _client(vehicle: FakeVehicle) -> MissionClient:
