@@ -52,6 +52,11 @@ REPEAT_REPORT_S = 10.0
 UNFOLLOWED_S = 1.5
 
 
+def _is_position_target(type_mask: int) -> bool:
+    """A POSITION_TARGET_LOCAL_NED type_mask of a position target: position used, velocity ignored."""
+    return (type_mask & 0x07) == 0 and (type_mask & 0x38) == 0x38
+
+
 class State(StrEnum):
     IDLE = "idle"
     PREFLIGHT = "preflight"
@@ -246,9 +251,9 @@ class Executor:
         """The number (>= ``oldest``) of the newest of our recent setpoints that the autopilot's GUIDED target
         shows, 0 for none."""
         t = self.telemetry
-        mask, target = t.target_type_mask, t.target_ned_m
-        if not ((mask & 0x07) == 0 and (mask & 0x38) == 0x38):  # not a position target (velocity ignored)
+        if not _is_position_target(t.target_type_mask):
             return 0
+        target = t.target_ned_m
         tx, ty, tz = float(target[0]), float(target[1]), float(target[2])
         tol = FOREIGN_TARGET_TOLERANCE_M
         for n, _boot, x, y, z in reversed(self.vehicle.recent_setpoints):
@@ -260,7 +265,7 @@ class Executor:
 
     def _target_what(self) -> str:
         t = self.telemetry
-        if (t.target_type_mask & 0x07) == 0 and (t.target_type_mask & 0x38) == 0x38:
+        if _is_position_target(t.target_type_mask):
             return f"position {[round(float(v), 2) for v in t.target_ned_m]} m"
         return f"type_mask 0x{t.target_type_mask:04X}, not a position target"
 
