@@ -56,6 +56,9 @@ class AutopilotPeer:
     heartbeat_period_s: float = 1.0  # ArduPilot's is 1 s, and a mode change does not send one at once
 
     def __post_init__(self) -> None:
+        # every ArduCopter has GUID_OPTIONS; the daemon reads it in preflight (a peer silent about it costs
+        # each flight the read's timeout)
+        self.params.setdefault("GUID_OPTIONS", 0.0)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))
         self.sock.settimeout(0.005)
