@@ -222,10 +222,7 @@ def test_target_reports_that_lag_many_fast_setpoints_are_no_reason_to_stop(tmp_p
             cfg["link"]["telemetry_rate_hz"] = 50.0
             cfg["policy"] = {"steps_u": 1}
             with DaemonProc(cfg, args=["--no-policy"], workdir=tmp_path) as d:
-                res = mission_upload(SQUARE, sim.client_url(1))
-                assert res.returncode == 0, res.stderr
-                d.wait_status(lambda s: s["position_age_s"] is not None, 20, "telemetry at the daemon")
-                assert d.control("fly")["ok"]
+                start_flight(sim, SQUARE, d)
                 st = d.wait_status(lambda s: s["state"] == "idle" and s["flights"] == 1, 90, "the flight to end")
                 assert st["last_outcome"] == "completed", st
                 assert st["setpoints_sent"] > 300, st
@@ -239,10 +236,7 @@ def test_with_guid_options_wpnav_the_target_check_is_off_and_the_mission_flown(t
     parm.write_text("GUID_OPTIONS,64\n")
     with SimBridge("--params", str(parm), listen=["udpin", "tcp"], speedup=10.0, seed=32) as sim:
         with DaemonProc(_config(sim.client_url(0)), args=["--no-policy"], workdir=tmp_path) as d:
-            res = mission_upload(SQUARE, sim.client_url(1))
-            assert res.returncode == 0, res.stderr
-            d.wait_status(lambda s: s["position_age_s"] is not None, 20, "telemetry at the daemon")
-            assert d.control("fly")["ok"]
+            start_flight(sim, SQUARE, d)
             st = d.wait_status(lambda s: s["state"] == "idle" and s["flights"] == 1, 60, "the flight to end")
             assert st["last_outcome"] == "completed", st
             assert d.has_line("preflight: GUID_OPTIONS 64 has bit 6 (WPNav for position control), so the autopilot "
