@@ -29,7 +29,7 @@ from supervisor.flightlog import FlightLog, prune
 from supervisor.guard import GuardLimits, guard_setpoint
 from supervisor.policy import Contract, NumpyPolicy, build_observation, setpoint_from_action
 from supervisor.telemetry import COPTER_MODES, Telemetry, mode_name
-from supervisor.vehicle import CommandError, Vehicle
+from supervisor.vehicle import CommandError, SentSetpoint, Vehicle
 
 log = logging.getLogger("supervisor.executor")
 
@@ -47,7 +47,7 @@ FOREIGN_TARGET_TOLERANCE_M = 0.05
 # not logged: a policy failing at every setpoint would write 3 warnings a second and push every other report
 # out of `supervisor status`
 REPEAT_REPORT_S = 10.0
-# autopilot seconds since the first setpoint after the one the autopilot's target still shows (or since the
+# autopilot seconds since the autopilot had the first setpoint after the one its target still shows (or the
 # flight's first, when none was ever shown): it does not take them
 UNFOLLOWED_S = 1.5
 
@@ -213,32 +213,33 @@ class Executor:
         setpoint: stop commanding and leave the vehicle to them (no mode asked for)."""
         sent = self.vehicle.recent_setpoints
         if not (self._target_check and self._commanding and self.state == State.FLYING and sent
-                and sent[-1][0] > self._setpoints_at_start):
+                and sent[-1].number > self._setpoints_at_start):
             return
         # ours: one of our setpoints, not older than the last one the autopilot showed (a target that goes back
         # to an older setpoint of ours was sent by someone else)
         shown = self._setpoints_shown(max(self._target_synced, self._setpoints_at_start + 1))
         what = self._target_what()
-        now_ms = self.telemetry.boot_ms
         if shown:
             self._target_synced = shown
-            newer = next((e for e in sent if e[0] > shown), None)  # newer, different setpoints: none taken?
-            if newer is not None and now_ms - newer[1] >= UNFOLLOWED_S * 1000:
+            newer = next((e for e in sent if e.number > shown), None)  # newer, different setpoints: none taken?
+            waited_ms = self._untaken_ms(newer) if newer is not None else None
+            if waited_ms is not None and waited_ms >= UNFOLLOWED_S * 1000:
                 self._commanding = False
                 self._stop(FlightStop(f"the autopilot's GUIDED target ({what}) is still the daemon's setpoint of "
-                                      f"{sent[-1][0] - shown} setpoints ago during {self._where()}: it has not taken "
-                                      f"the newer ones for {(now_ms - newer[1]) / 1000:.1f} s (a link that drops "
-                                      "them, a fence?); commanding stopped", kind="not_followed"))
+                                      f"{sent[-1].number - shown} setpoints ago during {self._where()}: it has not "
+                                      f"taken the newer ones for {waited_ms / 1000:.1f} s (a link that drops them, "
+                                      "a fence?); commanding stopped", kind="not_followed"))
             return
         if not self._target_synced:  # GUIDED's own start target, until our first setpoint takes over ...
-            first = next(e for e in sent if e[0] > self._setpoints_at_start)
-            if now_ms - first[1] >= UNFOLLOWED_S * 1000:  # ... which it should have by now
+            first = next(e for e in sent if e.number > self._setpoints_at_start)
+            waited_ms = self._untaken_ms(first)
+            if waited_ms is not None and waited_ms >= UNFOLLOWED_S * 1000:  # ... which it should have by now
                 self._commanding = False
                 self._stop(FlightStop(f"the autopilot's GUIDED target ({what}) never showed the daemon's setpoints "
-                                      f"({sent[-1][0] - self._setpoints_at_start} sent over "
-                                      f"{(now_ms - first[1]) / 1000:.1f} s) during {self._where()}: it does not "
-                                      "take them (another controller, or a link that drops them?); commanding "
-                                      "stopped", kind="not_followed"))
+                                      f"({sent[-1].number - self._setpoints_at_start} sent over "
+                                      f"{waited_ms / 1000:.1f} s) during {self._where()}: it does not take them "
+                                      "(another controller, or a link that drops them?); commanding stopped",
+                                      kind="not_followed"))
             return
         # once ours, ArduPilot's target changes only when someone sends one: our next setpoint would erase
         # the other controller's at once, so the first report of it is the moment to stand down
@@ -256,12 +257,26 @@ class Executor:
         target = t.target_ned_m
         tx, ty, tz = float(target[0]), float(target[1]), float(target[2])
         tol = FOREIGN_TARGET_TOLERANCE_M
-        for n, _boot, x, y, z in reversed(self.vehicle.recent_setpoints):
-            if n < oldest:
+        for e in reversed(self.vehicle.recent_setpoints):
+            if e.number < oldest:
                 break
-            if abs(tx - x) <= tol and abs(ty - y) <= tol and abs(tz - z) <= tol:
-                return n
+            if abs(tx - e.north_m) <= tol and abs(ty - e.east_m) <= tol and abs(tz - e.down_m) <= tol:
+                return e.number
         return 0
+
+    def _untaken_ms(self, sent: SentSetpoint) -> float | None:
+        """Autopilot milliseconds from when the autopilot had ``sent`` (its TIMESYNC answer) to the target report
+        just read; None while that cannot be told. Both ends are the autopilot's clock, so a daemon or a link
+        that is late with telemetry (a busy companion computer, a simulator at a speed-up, a queueing radio)
+        judges what the autopilot did, not its own delay. Without the answer (an autopilot that does not answer
+        TIMESYNC, an uplink that drops everything) it counts from the sending, once UNFOLLOWED_S of wall time
+        has passed as well."""
+        now_ms = self.telemetry.target_boot_ms
+        if sent.processed_ms is not None:
+            return now_ms - sent.processed_ms
+        if time.monotonic() - sent.sent_s >= UNFOLLOWED_S:
+            return now_ms - sent.boot_ms
+        return None
 
     def _target_what(self) -> str:
         t = self.telemetry

@@ -81,6 +81,7 @@ class Telemetry:
     target_ned_m: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
     target_type_mask: int = 0
     target_rx: float = 0.0
+    target_boot_ms: int = 0  # the report's autopilot time: what the target was then
     boot_ms: int = 0  # the latest autopilot time seen in any message (since the last reboot)
     reboots: int = 0  # autopilot reboots seen (its clock went back by REBOOT_CLOCK_BACK_MS or more)
     statustexts: collections.deque[StatusText] = field(default_factory=lambda: collections.deque(maxlen=50))
@@ -127,6 +128,7 @@ class Telemetry:
             self.target_ned_m = np.array([msg.x, msg.y, msg.z], dtype=np.float64)
             self.target_type_mask = int(msg.type_mask)
             self.target_rx = t_rx
+            self.target_boot_ms = int(msg.time_boot_ms)
         elif kind == "MISSION_CURRENT":
             total, state = int(getattr(msg, "total", 0) or 0), int(getattr(msg, "mission_state", 0) or 0)
             self.mission_total = None if (total == 0 and state == MISSION_STATE_UNKNOWN) else total

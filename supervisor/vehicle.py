@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import asyncio
 import collections
+import dataclasses
 import logging
 import math
 import queue
@@ -35,6 +36,21 @@ MSG_ID = {"LOCAL_POSITION_NED": 32, "ATTITUDE": 30, "EXTENDED_SYS_STATE": 245, "
           "HEARTBEAT": 0, "GLOBAL_POSITION_INT": 33, "MISSION_CURRENT": 42, "POSITION_TARGET_LOCAL_NED": 85}
 _MISSION_TYPES = {"MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_REQUEST", "MISSION_REQUEST_INT",
                   "MISSION_ACK", "MISSION_CURRENT", "MISSION_ITEM_REACHED"}
+
+
+@dataclasses.dataclass(slots=True)
+class SentSetpoint:
+    """A position setpoint as sent: what POSITION_TARGET_LOCAL_NED should show once the autopilot took it."""
+
+    number: int  # Vehicle.setpoints_sent after it
+    boot_ms: int  # the autopilot time it was sent at, as far as the daemon knew then (behind at a busy daemon)
+    sent_s: float  # time.monotonic() of sending
+    north_m: float
+    east_m: float
+    down_m: float
+    # the autopilot's time (ms) by which it had processed this setpoint: its answer to the TIMESYNC sent right
+    # after it (an autopilot handles a link's messages in order); None until that answer arrives
+    processed_ms: int | None = None
 
 
 class CommandError(RuntimeError):
@@ -120,10 +136,11 @@ class Vehicle:
         self._listeners: list[Callable[[Any, float], None]] = []
         self._mission_conns: list[ThreadConnection] = []
         self.setpoints_sent = 0
-        # the latest position setpoints sent, (number, boot_ms, north, east, down) with number = setpoints_sent
-        # after it and boot_ms the autopilot time it was sent at: what POSITION_TARGET_LOCAL_NED should show
-        # (256: over 2 s even at one setpoint per 100 Hz sample)
-        self.recent_setpoints: collections.deque[tuple[int, int, float, float, float]] = collections.deque(maxlen=256)
+        # the latest position setpoints sent (256: over 2 s even at one setpoint per 100 Hz sample), and the
+        # TIMESYNC probe (ts1) sent after each, by ts1
+        self.recent_setpoints: collections.deque[SentSetpoint] = collections.deque(maxlen=256)
+        self._probes: collections.OrderedDict[int, SentSetpoint] = collections.OrderedDict()
+        self._last_probe_ns = 0
         # message -> why its SET_MESSAGE_INTERVAL failed last (refused or unanswered); gone once accepted
         self.interval_errors: dict[str, str] = {}
 
@@ -149,6 +166,10 @@ class Vehicle:
                 for fut in self._param_waiters.pop(name, []):
                     if not fut.done():
                         fut.set_result(float(msg.param_value))
+            elif kind == "TIMESYNC":
+                sent = self._probes.pop(int(msg.ts1), None) if msg.tc1 != 0 else None
+                if sent is not None:
+                    sent.processed_ms = int(msg.tc1) // 1_000_000
             elif kind in _MISSION_TYPES:
                 for conn in self._mission_conns:
                     conn.feed(msg)
@@ -268,7 +289,18 @@ class Vehicle:
             boot_ms & 0xFFFFFFFF, self.target_system, self.target_component, MAV_FRAME_LOCAL_NED, mask,
             x, y, z, 0, 0, 0, 0, 0, 0, 0.0 if yaw_rad is None else float(yaw_rad), 0))
         self.setpoints_sent += 1
-        self.recent_setpoints.append((self.setpoints_sent, int(boot_ms), x, y, z))
+        sent = SentSetpoint(self.setpoints_sent, int(boot_ms), time.monotonic(), x, y, z)
+        self.recent_setpoints.append(sent)
+        # a TIMESYNC request right behind it: ArduPilot answers each with its own clock (tc1, ns since boot, the
+        # clock of time_boot_ms) and handles a link's messages in order, so the answer says by when the autopilot
+        # had this setpoint, however late the daemon reads its telemetry (a busy companion computer, a simulator
+        # at a speed-up). ts1 is ours, unique, to match the answer among other clients' (a router passes them on)
+        probe = max(time.monotonic_ns(), self._last_probe_ns + 1)
+        self._last_probe_ns = probe
+        self.link.send(mavlink2.MAVLink_timesync_message(0, probe))
+        self._probes[probe] = sent
+        while len(self._probes) > self.recent_setpoints.maxlen:
+            self._probes.popitem(last=False)
 
     def mission_connection(self) -> ThreadConnection:
         conn = ThreadConnection(self.link, self.target_system, self.target_component)

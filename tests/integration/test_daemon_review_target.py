@@ -9,7 +9,9 @@ had happened; a second supervisor started with `fly` streamed its own legs besid
 
 from __future__ import annotations
 
+import collections
 import re
+import threading
 import time
 from pathlib import Path
 
@@ -189,27 +191,46 @@ def test_a_gcs_fly_to_during_a_lost_link_is_left_alone_when_the_link_returns(tmp
                 assert (last.x, last.y, last.z) == (-5.0, -5.0, -12.0), last
 
 
-class LateTargetRelay(UdpRelay):
-    """Hands the simulator's POSITION_TARGET_LOCAL_NED to the daemon ``delay_s`` late (a busy router or radio
-    link queueing telemetry), everything else at once."""
+class LateTelemetryRelay(UdpRelay):
+    """Hands the simulator's messages of ``kinds`` (None: all) to the daemon ``delay_s`` late, everything
+    else at once: a busy router or radio link queueing telemetry, or a daemon that reads it late."""
 
-    delay_s = 0.15
+    def __init__(self, upstream_port: int, delay_s: float, kinds: set[str] | None = None) -> None:
+        super().__init__(upstream_port)
+        self.delay_s, self.kinds = delay_s, kinds
+        self._late: collections.deque[tuple[float, bytes, tuple[str, int]]] = collections.deque()
+        self._late_ready = threading.Condition()
+        self._threads.append(threading.Thread(target=self._send_late, daemon=True))
 
     def _rewrite(self, data, msgs, from_daemon):  # noqa: ANN001 - as UdpRelay._rewrite
-        import threading
-
         if from_daemon or self.daemon_addr is None:
             return data
-        late = b"".join(bytes(m.get_msgbuf()) for m in msgs if m.get_type() == "POSITION_TARGET_LOCAL_NED")
-        if late:
-            threading.Timer(self.delay_s, self._send_late, (late, self.daemon_addr)).start()
-        return b"".join(bytes(m.get_msgbuf()) for m in msgs if m.get_type() != "POSITION_TARGET_LOCAL_NED")
+        def is_late(m: object) -> bool:
+            return self.kinds is None or m.get_type() in self.kinds
 
-    def _send_late(self, data: bytes, addr) -> None:  # noqa: ANN001
-        try:
-            self.down.sendto(data, addr)
-        except OSError:
-            pass  # the relay closed meanwhile
+        late = [m for m in msgs if is_late(m)]
+        if late:
+            with self._late_ready:
+                self._late.append((time.monotonic() + self.delay_s, b"".join(bytes(m.get_msgbuf()) for m in late),
+                                   self.daemon_addr))
+                self._late_ready.notify()
+        return b"".join(bytes(m.get_msgbuf()) for m in msgs if not is_late(m))
+
+    def _send_late(self) -> None:  # one thread, first in first out: the delay is the same for all
+        while not self._stop.is_set():
+            with self._late_ready:
+                if not self._late:
+                    self._late_ready.wait(0.05)
+                    continue
+                due, data, addr = self._late[0]
+                if due > time.monotonic():
+                    self._late_ready.wait(due - time.monotonic())
+                    continue
+                self._late.popleft()
+            try:
+                self.down.sendto(data, addr)
+            except OSError:
+                return  # the relay closed meanwhile
 
 
 def test_target_reports_that_lag_many_fast_setpoints_are_no_reason_to_stop(tmp_path):
@@ -217,7 +238,8 @@ def test_target_reports_that_lag_many_fast_setpoints_are_no_reason_to_stop(tmp_p
     shows a setpoint a dozen setpoints old, and that is still the autopilot following. Judged by setpoint
     count (5) and a memory of 16 setpoints, the daemon stopped such a flight as not followed."""
     with SimBridge(listen=["udpin", "tcp"], speedup=2.0, seed=31) as sim:
-        with LateTargetRelay(int(sim.client_url(0).rsplit(":", 1)[1])) as relay:
+        with LateTelemetryRelay(int(sim.client_url(0).rsplit(":", 1)[1]), 0.15,
+                                {"POSITION_TARGET_LOCAL_NED"}) as relay:
             cfg = _config(relay.url_for_daemon)
             cfg["link"]["telemetry_rate_hz"] = 50.0
             cfg["policy"] = {"steps_u": 1}
@@ -226,6 +248,21 @@ def test_target_reports_that_lag_many_fast_setpoints_are_no_reason_to_stop(tmp_p
                 st = d.wait_status(lambda s: s["state"] == "idle" and s["flights"] == 1, 90, "the flight to end")
                 assert st["last_outcome"] == "completed", st
                 assert st["setpoints_sent"] > 300, st
+
+
+def test_telemetry_read_late_at_a_speedup_is_no_reason_to_stop(tmp_path):
+    """All telemetry reaches the daemon 0.2 s late at 10x: 2 autopilot seconds behind, so a setpoint sent
+    0.15 s ago is not in any report the daemon has read. Judged from the setpoint's sending by the autopilot
+    time the daemon knew then, the check stopped good flights as not followed (a loaded machine at 50x did);
+    the autopilot's TIMESYNC answer behind each setpoint says when the autopilot had it."""
+    with SimBridge(listen=["udpin", "tcp"], speedup=10.0, seed=33) as sim:
+        with LateTelemetryRelay(int(sim.client_url(0).rsplit(":", 1)[1]), 0.2) as relay, \
+                DaemonProc(_config(relay.url_for_daemon), args=["--no-policy"], workdir=tmp_path) as d:
+            start_flight(sim, SQUARE, d)
+            st = d.wait_status(lambda s: s["state"] == "idle" and s["flights"] == 1, 60, "the flight to end")
+            assert st["last_outcome"] == "completed", st
+            answers = [m for _, m in relay.to_daemon if m.get_type() == "TIMESYNC" and m.tc1 != 0]
+            assert len(answers) >= st["setpoints_sent"] - 1, (len(answers), st)
 
 
 def test_with_guid_options_wpnav_the_target_check_is_off_and_the_mission_flown(tmp_path):

@@ -94,3 +94,34 @@ def test_read_param_and_unknown_param():
             with pytest.raises(CommandError, match="parameter NOPE: no PARAM_VALUE"):
                 await v.read_param("NOPE")
         run_with_vehicle(peer, body)
+
+
+def test_each_setpoint_is_followed_by_a_timesync_and_only_its_answer_times_it():
+    """The answer to the TIMESYNC sent behind a setpoint says by when the autopilot had it (its clock, ns);
+    another client's answer, a request (tc1 0) or an answer from elsewhere leaves the setpoint untimed."""
+    import numpy as np
+
+    from supervisor.link import mavlink2
+
+    with AutopilotPeer() as peer:
+        async def body(v):
+            for k in range(3):
+                v.send_position_target(np.array([1.0 * k, 2.0, -10.0]), None, boot_ms=1000 + k)
+            for _ in range(200):
+                if len(peer.of_type("TIMESYNC")) == 3:
+                    break
+                await asyncio.sleep(0.005)
+            probes = [r.msg for r in peer.of_type("TIMESYNC")]
+            assert [p.tc1 for p in probes] == [0, 0, 0] and len({p.ts1 for p in probes}) == 3
+            first, second, third = v.recent_setpoints
+            # in order over one link: once the last is read, so were the others
+            peer.send_unsigned(mavlink2.MAVLink_timesync_message(0, probes[1].ts1))  # a request, not an answer
+            peer.send_unsigned(mavlink2.MAVLink_timesync_message(9_000_000_000, probes[2].ts1 + 1))  # not ours
+            peer.send_unsigned(mavlink2.MAVLink_timesync_message(7_250_000_000, probes[0].ts1))
+            for _ in range(200):
+                if first.processed_ms is not None:
+                    break
+                await asyncio.sleep(0.005)
+            assert (first.processed_ms, second.processed_ms, third.processed_ms) == (7250, None, None)
+            assert [(s.number, s.boot_ms) for s in v.recent_setpoints] == [(1, 1000), (2, 1001), (3, 1002)]
+        run_with_vehicle(peer, body)
