@@ -66,7 +66,7 @@ def test_square_in_wind_end_to_end(tmp_path, policy):
 
 
 def test_langley_path_at_speedup(tmp_path):
-    with SimBridge(listen=["udpin", "tcp"], speedup=20.0, seed=2) as sim:
+    with SimBridge(listen=["udpin", "tcp"], speedup=50.0, seed=2) as sim:
         # the daemon on TCP this time, sharing the simulator's TCP server with `mission upload`
         with DaemonProc(daemon_config(sim.client_url(1), leg_timeout_s=60.0), args=["--no-policy"],
                         workdir=tmp_path) as d:
