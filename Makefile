@@ -21,9 +21,11 @@ $(STAMP): pyproject.toml
 lint: venv
 	$(BIN)/ruff check .
 
+# one pytest worker per core (pytest-xdist), each test file kept on one worker (module fixtures); most
+# tests wait on simulated flights and links rather than compute, so two workers halve the time on two cores
 test: venv
 	$(BIN)/ruff check .
-	$(BIN)/python -m pytest tests -q
+	$(BIN)/python -m pytest tests -q -n auto --dist loadfile
 
 demo: venv
 	$(BIN)/python -m supervisor.demo
