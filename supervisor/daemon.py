@@ -246,7 +246,8 @@ class Daemon:
                                    target_component=self.telemetry.target_component, item_timeout_s=0.5,
                                    retries=5, deadline_s=timeout_s)
             mission = await asyncio.to_thread(client.download)
-        finally:
+        finally:  # also when cancelled (SIGTERM, abort): the thread ends at its next read, not at its deadline
+            conn.close()
             self.vehicle.drop_mission_connection(conn)
         log.info("mission downloaded: %d items", len(mission.items))
         return mission

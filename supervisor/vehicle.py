@@ -73,15 +73,25 @@ class ThreadConnection:
         self.source_system = link.source_system
         self.source_component = link.source_component
         self._queue: queue.Queue[Any] = queue.Queue()
+        self._closed = False
 
     def feed(self, msg: Any) -> None:
         self._queue.put(msg)
+
+    def close(self) -> None:
+        """End the transfer using this connection: its next (or current, blocked) ``recv_match`` raises. A thread
+        cannot be cancelled from the event loop, and one left asking the autopilot would hold up the daemon's
+        exit (asyncio.run waits for its worker threads) until the transfer's own deadline."""
+        self._closed = True
+        self._queue.put(None)  # wakes a blocked get
 
     def recv_match(self, condition: Any = None, type: Any = None, blocking: bool = False,  # noqa: A002
                    timeout: float | None = None) -> Any:
         types = {type} if isinstance(type, str) else set(type) if type else None
         deadline = None if timeout is None else time.monotonic() + timeout
         while True:
+            if self._closed:
+                raise ConnectionAbortedError("mission transfer cancelled (the flight ended, or the daemon stops)")
             if blocking:
                 remaining = None if deadline is None else deadline - time.monotonic()
                 if remaining is not None and remaining <= 0:
@@ -95,6 +105,8 @@ class ThreadConnection:
                     msg = self._queue.get_nowait()
                 except queue.Empty:
                     return None
+            if msg is None:  # close()'s wake-up
+                continue
             if types is not None and msg.get_type() not in types:
                 continue
             if condition is not None and not mavlink_condition(condition, msg):

@@ -475,6 +475,24 @@ def test_a_mission_download_that_goes_unanswered_ends_with_preflight(tmp_path):
         assert not peer.of_type("SET_POSITION_TARGET_LOCAL_NED")
 
 
+def test_an_abort_during_an_unanswered_mission_download_ends_the_transfer(tmp_path):
+    """`abort` while the preflight download waits on a silent autopilot: the flight ended, but the transfer's
+    worker thread (which the event loop cannot cancel) went on asking the autopilot for its mission until its
+    own deadline, `preflight_timeout_s` (here 60 s), beside the next flight's download. Cancelling the download
+    now closes the thread's connection."""
+    with AutopilotPeer(mission_items=square_mission_items(), answers_mission=False) as peer:
+        with DaemonProc(config(peer, flight={"preflight_timeout_s": 60.0}), args=["--no-policy"],
+                        workdir=tmp_path) as d:
+            fly(d)
+            wait_for(lambda: peer.of_type("MISSION_REQUEST_LIST"), 10, "the mission download to start")
+            assert d.control("abort")["ok"]
+            d.wait_status(lambda s: s["state"] == "idle" and s["flights"] == 1, 5, "the flight to end")
+            ended = time.monotonic()
+            time.sleep(1.5)  # a window in which a still-running transfer would ask again (every 0.5 s)
+            asked_after = [r for r in peer.of_type("MISSION_REQUEST_LIST") if r.wall > ended + 0.2]
+            assert asked_after == [], f"{len(asked_after)} MISSION_REQUEST_LIST after the flight ended"
+
+
 def test_sighup_is_logged_and_ignored_and_flight_logs_are_pruned(tmp_path):
     import signal
 
