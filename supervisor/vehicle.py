@@ -32,6 +32,9 @@ MAV_CMD_NAMES = {176: "DO_SET_MODE", 400: "COMPONENT_ARM_DISARM", 22: "NAV_TAKEO
 TYPE_MASK_POSITION_YAW = 0x09F8
 TYPE_MASK_POSITION = 0x0DF8
 MAV_FRAME_LOCAL_NED = 1
+# autopilot milliseconds between TIMESYNC probes behind setpoints: one behind each at the usual few per second,
+# not one more message per setpoint when they come at the telemetry rate
+PROBE_PERIOD_MS = 100
 MSG_ID = {"LOCAL_POSITION_NED": 32, "ATTITUDE": 30, "EXTENDED_SYS_STATE": 245, "HOME_POSITION": 242,
           "HEARTBEAT": 0, "GLOBAL_POSITION_INT": 33, "MISSION_CURRENT": 42, "POSITION_TARGET_LOCAL_NED": 85}
 _MISSION_TYPES = {"MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_REQUEST", "MISSION_REQUEST_INT",
@@ -149,10 +152,11 @@ class Vehicle:
         self._mission_conns: list[ThreadConnection] = []
         self.setpoints_sent = 0
         # the latest position setpoints sent (256: over 2 s even at one setpoint per 100 Hz sample), and the
-        # TIMESYNC probe (ts1) sent after each, by ts1
+        # TIMESYNC probes (ts1) sent behind them, by ts1, with the autopilot time of the last one sent
         self.recent_setpoints: collections.deque[SentSetpoint] = collections.deque(maxlen=256)
         self._probes: collections.OrderedDict[int, SentSetpoint] = collections.OrderedDict()
         self._last_probe_ns = 0
+        self._last_probe_boot_ms = -PROBE_PERIOD_MS
         # message -> why its SET_MESSAGE_INTERVAL failed last (refused or unanswered); gone once accepted
         self.interval_errors: dict[str, str] = {}
 
@@ -181,7 +185,7 @@ class Vehicle:
             elif kind == "TIMESYNC":
                 sent = self._probes.pop(int(msg.ts1), None) if msg.tc1 != 0 else None
                 if sent is not None:
-                    sent.processed_ms = int(msg.tc1) // 1_000_000
+                    self._processed_by(sent, int(msg.tc1) // 1_000_000)
             elif kind in _MISSION_TYPES:
                 for conn in self._mission_conns:
                     conn.feed(msg)
@@ -307,12 +311,24 @@ class Vehicle:
         # clock of time_boot_ms) and handles a link's messages in order, so the answer says by when the autopilot
         # had this setpoint, however late the daemon reads its telemetry (a busy companion computer, a simulator
         # at a speed-up). ts1 is ours, unique, to match the answer among other clients' (a router passes them on)
+        if 0 <= boot_ms - self._last_probe_boot_ms < PROBE_PERIOD_MS:
+            return  # setpoints faster than that: the next probe's answer times this one too (a bound from above)
+        self._last_probe_boot_ms = int(boot_ms)
         probe = max(time.monotonic_ns(), self._last_probe_ns + 1)
         self._last_probe_ns = probe
         self.link.send(mavlink2.MAVLink_timesync_message(0, probe))
         self._probes[probe] = sent
         while len(self._probes) > self.recent_setpoints.maxlen:
             self._probes.popitem(last=False)
+
+    def _processed_by(self, probed: SentSetpoint, autopilot_ms: int) -> None:
+        """The autopilot had ``probed``, and every setpoint sent before it, by ``autopilot_ms``."""
+        for sent in reversed(self.recent_setpoints):
+            if sent.number > probed.number:
+                continue
+            if sent.processed_ms is not None:
+                break
+            sent.processed_ms = autopilot_ms
 
     def mission_connection(self) -> ThreadConnection:
         conn = ThreadConnection(self.link, self.target_system, self.target_component)

@@ -96,32 +96,39 @@ def test_read_param_and_unknown_param():
         run_with_vehicle(peer, body)
 
 
-def test_each_setpoint_is_followed_by_a_timesync_and_only_its_answer_times_it():
-    """The answer to the TIMESYNC sent behind a setpoint says by when the autopilot had it (its clock, ns);
-    another client's answer, a request (tc1 0) or an answer from elsewhere leaves the setpoint untimed."""
+def test_setpoints_are_followed_by_a_timesync_and_only_its_answer_times_them():
+    """The answer to the TIMESYNC sent behind a setpoint says by when the autopilot had it and every setpoint
+    before it (its clock, ns). Setpoints less than 0.1 autopilot seconds apart get no probe of their own (the
+    next one's answer times them); another client's answer or a request (tc1 0) times nothing."""
     import numpy as np
 
     from supervisor.link import mavlink2
 
     with AutopilotPeer() as peer:
         async def body(v):
-            for k in range(3):
-                v.send_position_target(np.array([1.0 * k, 2.0, -10.0]), None, boot_ms=1000 + k)
+            for k, boot_ms in enumerate((1000, 1100, 1150, 1200)):
+                v.send_position_target(np.array([1.0 * k, 2.0, -10.0]), None, boot_ms=boot_ms)
             for _ in range(200):
                 if len(peer.of_type("TIMESYNC")) == 3:
                     break
                 await asyncio.sleep(0.005)
-            probes = [r.msg for r in peer.of_type("TIMESYNC")]
+            probes = [r.msg for r in peer.of_type("TIMESYNC")]  # behind setpoints 1, 2 and 4
             assert [p.tc1 for p in probes] == [0, 0, 0] and len({p.ts1 for p in probes}) == 3
-            first, second, third = v.recent_setpoints
             # in order over one link: once the last is read, so were the others
             peer.send_unsigned(mavlink2.MAVLink_timesync_message(0, probes[1].ts1))  # a request, not an answer
             peer.send_unsigned(mavlink2.MAVLink_timesync_message(9_000_000_000, probes[2].ts1 + 1))  # not ours
-            peer.send_unsigned(mavlink2.MAVLink_timesync_message(7_250_000_000, probes[0].ts1))
+            peer.send_unsigned(mavlink2.MAVLink_timesync_message(5_000_000_000, probes[0].ts1))
             for _ in range(200):
-                if first.processed_ms is not None:
+                if v.recent_setpoints[0].processed_ms is not None:
                     break
                 await asyncio.sleep(0.005)
-            assert (first.processed_ms, second.processed_ms, third.processed_ms) == (7250, None, None)
-            assert [(s.number, s.boot_ms) for s in v.recent_setpoints] == [(1, 1000), (2, 1001), (3, 1002)]
+            assert [s.processed_ms for s in v.recent_setpoints] == [5000, None, None, None]
+            peer.send_unsigned(mavlink2.MAVLink_timesync_message(7_250_000_000, probes[2].ts1))
+            for _ in range(200):
+                if v.recent_setpoints[3].processed_ms is not None:
+                    break
+                await asyncio.sleep(0.005)
+            assert [s.processed_ms for s in v.recent_setpoints] == [5000, 7250, 7250, 7250]
+            assert [(s.number, s.boot_ms) for s in v.recent_setpoints] == [(1, 1000), (2, 1100), (3, 1150),
+                                                                           (4, 1200)]
         run_with_vehicle(peer, body)
