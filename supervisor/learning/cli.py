@@ -318,20 +318,27 @@ def _cmd_tune(args: argparse.Namespace) -> int:
 
 
 def _guarded(handler):  # type: ignore[no-untyped-def]
-    """Bad input (a missing or corrupt file, an invalid setting) ends with a one-line reason and exit 1."""
+    """Bad input (a missing or corrupt file, an invalid setting) ends with a one-line reason and exit 1.
+    SIGTERM (a batch scheduler, `kill`, systemd) is handled as Ctrl-C is, so what was learnt is kept
+    (NAME_interrupted.zip, tune's best so far); exit 143 instead of 130."""
 
     def run(args: argparse.Namespace) -> int:
+        import signal
         import sys
+
+        from supervisor.learning import interrupt
 
         name = handler.__name__.removeprefix("_cmd_")
         try:
-            return int(handler(args) or 0)
+            with interrupt.sigterm_as_interrupt():
+                return int(handler(args) or 0)
         except (ValueError, OSError) as exc:  # ContractError is a ValueError
             print(f"supervisor {name}: {exc}", file=sys.stderr)
             return 1
         except KeyboardInterrupt as exc:
-            print(f"supervisor {name}: interrupted" + (f" {exc}" if str(exc) else ""), file=sys.stderr)
-            return 130
+            how = "terminated (SIGTERM)" if interrupt.requested() else "interrupted"
+            print(f"supervisor {name}: {how}" + (f" {exc}" if str(exc) else ""), file=sys.stderr)
+            return 128 + signal.SIGTERM if interrupt.requested() else 130
 
     run.__name__ = handler.__name__
     return run

@@ -297,6 +297,7 @@ def evolve(settings: EvolveSettings, output: str | Path, *, command: str = "",
     """Run ES and save ``output`` (.zip, an SB3 PPO model holding the evolved actor and the metadata)."""
     import torch
 
+    from supervisor.learning import interrupt
     from supervisor.learning.train import METADATA_ATTR, save_model
     from supervisor.learning.vec_env import BatchedWaypointVecEnv
 
@@ -325,6 +326,7 @@ def evolve(settings: EvolveSettings, output: str | Path, *, command: str = "",
     t0 = time.perf_counter()
     try:
         for it in range(1, settings.iterations + 1):
+            interrupt.check()  # a SIGTERM whose own KeyboardInterrupt was swallowed
             eps = rng.standard_normal((half, theta.size))
             candidates = np.concatenate([theta + settings.sigma * eps, theta - settings.sigma * eps, theta[None]])
             runs = random_paths(np.random.default_rng([settings.seed, 2, it]), settings.paths_per_candidate, settings)

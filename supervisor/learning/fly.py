@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from supervisor.learning import interrupt
 from supervisor.learning.batch import EpisodeConfig, LegBatch
 from supervisor.learning.reward import Outcome, cross_track_error_m, kinematic_minimum_time_s
 
@@ -154,6 +155,7 @@ def fly(runs: Sequence[RunSpec], controller: Controller, config: EpisodeConfig, 
     leg_aware = bool(getattr(controller, "needs_leg", False))  # a reference oracle (supervisor.learning.reference)
     index_aware = bool(getattr(controller, "needs_index", False))  # many candidates at once (learning.evolve)
     while active.any():
+        interrupt.check()  # evaluate/validation flights stop at a SIGTERM even if its own exception was swallowed
         need = active & batch.running & (batch.hold_left <= 0)
         if need.any():
             open_step = need & batch.step_open()

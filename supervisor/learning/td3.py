@@ -303,6 +303,8 @@ def td3(settings: TD3Settings, output: str | Path, *, command: str = "", checkpo
     import torch
     from stable_baselines3.common.callbacks import BaseCallback
 
+    from supervisor.learning import interrupt
+
     torch.set_num_threads(1)
     output = Path(output)
     if output.suffix != ".zip":
@@ -341,6 +343,7 @@ def td3(settings: TD3Settings, output: str | Path, *, command: str = "", checkpo
             self.next = 0
 
         def _on_step(self) -> bool:
+            interrupt.check()  # a SIGTERM whose own KeyboardInterrupt was swallowed
             if self.num_timesteps >= self.next:
                 validate(int(self.num_timesteps))
                 self.next += settings.validate_every

@@ -206,7 +206,7 @@ def train(settings: TrainSettings, output: str | Path, *, command: str = "", pro
                 setattr(self.model, METADATA_ATTR, meta)
             return super()._on_step()
 
-    callbacks = []
+    callbacks = [stop_callback()]
     if checkpoint_every > 0:
         callbacks.append(Checkpoint(max(1, checkpoint_every // settings.n_envs),
                                     str(output.with_name(output.stem + "_checkpoints")), output.stem))
@@ -230,6 +230,21 @@ def train(settings: TrainSettings, output: str | Path, *, command: str = "", pro
     successes = list(model.ep_success_buffer) if model.ep_success_buffer else [math.nan]
     return TrainResult(output, wall, int(model.num_timesteps), env.episodes_done, float(np.mean(returns)),
                        float(np.mean(successes)))
+
+
+def stop_callback() -> Any:
+    """An SB3 callback that ends learn() with KeyboardInterrupt once a SIGTERM has arrived (supervisor.learning.
+    interrupt): the signal's own exception may have been swallowed where it landed."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    from supervisor.learning import interrupt
+
+    class StopOnSigterm(BaseCallback):
+        def _on_step(self) -> bool:
+            interrupt.check()
+            return True
+
+    return StopOnSigterm()
 
 
 def save_model(model: Any, output: Path) -> None:

@@ -72,7 +72,7 @@ def run_trial(trial: Any, base: TrainSettings, tune_gains: bool, eval_episodes: 
     import optuna
     import torch
 
-    from supervisor.learning.train import build_model
+    from supervisor.learning.train import build_model, stop_callback
     from supervisor.learning.vec_env import BatchedWaypointVecEnv
 
     torch.set_num_threads(1)
@@ -82,7 +82,7 @@ def run_trial(trial: Any, base: TrainSettings, tune_gains: bool, eval_episodes: 
     per_chunk = max(settings.timesteps // chunks, 1)
     score = -math.inf
     for k in range(chunks):
-        model.learn(per_chunk, reset_num_timesteps=(k == 0))
+        model.learn(per_chunk, reset_num_timesteps=(k == 0), callback=stop_callback())
         score = evaluate_model(model, settings, eval_episodes, settings.seed)
         trial.report(score, k)
         if trial.should_prune():
