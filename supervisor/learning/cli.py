@@ -122,6 +122,8 @@ def _check_writable(path: str | None, what: str, suffix: str | None = None) -> N
     out = Path(path)
     if suffix is not None and out.suffix != suffix:
         raise ValueError(f"{what} {path}: expected a {suffix} file")
+    if out.is_dir():  # else found only when the result is renamed into place, after all the work
+        raise ValueError(f"{what} {path}: is a directory, expected a file name")
     _check_directory_writable(out.parent, f"{what} {path}")
 
 
@@ -159,6 +161,10 @@ def _cmd_train(args: argparse.Namespace) -> int:
     _check_writable(args.export, "--export", ".npz")
     if args.checkpoint_every < 0:
         raise ValueError(f"--checkpoint-every {args.checkpoint_every}: expected >= 0 RL steps (0 = never)")
+    if args.checkpoint_every > 0:  # the first checkpoint would fail there, and end the run unsaved
+        out = Path(args.output)
+        _check_directory_writable(out.with_name(out.stem + "_checkpoints"), f"--checkpoint-every (into "
+                                  f"{out.stem}_checkpoints/)")
     if args.tensorboard:
         import importlib.util
 
@@ -282,6 +288,8 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     _check_writable(args.output, "-o")
     if args.figures:
         _check_directory_writable(Path(args.figures), f"--figures {args.figures}")
+    elif not args.no_figures:
+        _check_directory_writable(Path(args.output).parent / "figures", f"-o {args.output} (its figures/ beside it)")
     scenarios = args.scenario or list(ev.SCENARIOS)
     wind = WindSpec.parse(args.wind)
     if not wind.is_fixed:

@@ -268,6 +268,8 @@ def load_model(path: str | Path) -> tuple[Any, dict[str, Any]]:
     from stable_baselines3 import PPO
 
     path = Path(path)
+    if path.is_dir():
+        raise ValueError(f"{path}: is a directory, not a model file")
     if not path.is_file():
         raise ValueError(f"{path}: no such model file")
     try:
