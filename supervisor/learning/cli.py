@@ -310,8 +310,10 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     text = ev.markdown_report(result, _command_line(args), figures)
     if notes:
         text += "\n" + notes
+    from supervisor.learning.files import write_text_atomic
+
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(text)
+    write_text_atomic(out, text)  # an interrupted or failed write keeps the previous report whole
     print("\n".join(ev.headline(result)))
     print(f"wrote {out} ({result.wall_s:.1f} s)")
     return 0

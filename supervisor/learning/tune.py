@@ -157,7 +157,8 @@ def _write_best(study: Any, complete: list[Any], base: TrainSettings, args: argp
     import optuna
     import yaml
 
-    from sim_bridge.params import default_params, write_parm
+    from sim_bridge.params import default_params, format_parm
+    from supervisor.learning.files import write_texts_atomic
 
     best = study.best_trial
     out = Path(args.out_dir)
@@ -167,12 +168,14 @@ def _write_best(study: Any, complete: list[Any], base: TrainSettings, args: argp
     doc = {"study": args.study, "storage": args.storage, "best_trial": best.number, "objective": best.value,
            "objective_is": f"mean total reward over {args.eval_episodes} held-out legs",
            "settings": {**asdict(replace(base, params={})), **best_settings}, "gains": gains, "command": command}
-    (out / "best.yaml").write_text(yaml.safe_dump(doc, sort_keys=False))
     params = default_params()
     params.update(base.params)
     params.update(gains)
-    write_parm(out / "best.parm", params, header=[f"best of study {args.study} (trial {best.number}, "
-                                                   f"objective {best.value:.1f})", command])
+    parm = format_parm(params, header=[f"best of study {args.study} (trial {best.number}, objective "
+                                       f"{best.value:.1f})", command])
+    # both or neither, each whole: a failed write (a full disk, a second Ctrl-C) never leaves a truncated file
+    # or a best.yaml of one trial beside the best.parm of another
+    write_texts_atomic({out / "best.yaml": yaml.safe_dump(doc, sort_keys=False), out / "best.parm": parm})
     print(f"{len(complete)} complete / {len(study.trials)} trials; best #{best.number}: {best.value:.1f}")
     for k, v in best.params.items():
         print(f"  {k:16s} {v}")

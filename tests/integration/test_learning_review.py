@@ -8,6 +8,8 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
+
 REPO = Path(__file__).resolve().parents[2]
 
 
@@ -86,3 +88,67 @@ def test_an_output_that_is_a_directory_is_refused_before_any_work(tmp_path, caps
         assert err.startswith(f"supervisor {argv[0]}: ") and why in err, (argv, err)
         assert "trained" not in out and "runs in" not in out, (argv, out)  # no work was done first
     assert not (tmp_path / "m.zip").exists()
+
+
+def _file_size_limit(limit_bytes):
+    """preexec_fn: the child may write no file beyond ``limit_bytes`` (a full disk, for real): writes past it
+    fail with EFBIG (SIGXFSZ ignored, else it would kill the child)."""
+    import resource
+
+    def apply():
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit_bytes, limit_bytes))
+
+    return apply
+
+
+# tune's writer of best.yaml / best.parm on a study holding one completed trial, with the settings the command
+# line gives; a failure ends as the CLI's own (one line, exit 1)
+_TUNE_WRITE_BEST = """
+import argparse, sys
+import optuna
+from optuna.distributions import FloatDistribution
+from supervisor.learning import cli, tune
+parser = argparse.ArgumentParser()
+cli.register(parser.add_subparsers())
+args = parser.parse_args(["tune", "--tune-gains", "--out-dir", sys.argv[1]])
+study = optuna.create_study(direction="maximize")
+study.add_trial(optuna.trial.create_trial(params={"learning_rate": 0.001, "PSC_VELXY_P": 2.5}, value=400.0,
+    distributions={"learning_rate": FloatDistribution(1e-4, 1e-2, log=True), "PSC_VELXY_P": FloatDistribution(1, 4)}))
+try:
+    tune._write_best(study, study.trials, cli._settings(args, args.timesteps), args, "supervisor tune ...")
+except OSError as exc:
+    print(f"supervisor tune: {exc}", file=sys.stderr)
+    sys.exit(1)
+"""
+
+
+@pytest.mark.parametrize("command", ["evaluate", "tune"])
+def test_a_failed_write_keeps_the_previous_results_whole(tmp_path, command):
+    """evaluate's report and tune's best.yaml / best.parm were written in place: a write that failed part-way
+    (here the disk full after 512 bytes) left them truncated, and tune's best.yaml of the new best trial beside a
+    broken best.parm. Now each is written to a temporary and renamed: the previous files stay whole."""
+    out = tmp_path / "out"
+    out.mkdir()
+    if command == "evaluate":
+        previous = {out / "results.md": "# the previous report\n" * 10}
+        args = ["evaluate", "--scenario", "single", "--single-legs", "1", "--no-figures", "-o", out / "results.md"]
+    else:
+        previous = {out / "best.yaml": "objective: 1.0\n" * 10, out / "best.parm": "PSC_VELXY_P,2.0\n" * 10}
+        args = None  # a whole tune run trains for 10 s: its writer, as the end of a run and Ctrl-C call it, alone
+    for path, text in previous.items():
+        path.write_text(text)
+    if args is not None:
+        proc = _cli(*args, cwd=tmp_path, preexec_fn=_file_size_limit(512))
+    else:
+        proc = subprocess.Popen([sys.executable, "-c", _TUNE_WRITE_BEST, str(out)], cwd=tmp_path, text=True,
+                                env={**os.environ, "PYTHONPATH": str(REPO), "PYTHONDONTWRITEBYTECODE": "1"},
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, preexec_fn=_file_size_limit(512))
+    try:
+        _, err = proc.communicate(timeout=120)
+    finally:
+        _stop(proc)
+    assert proc.returncode == 1 and "File too large" in err, err
+    for path, text in previous.items():
+        assert path.read_text() == text, path
+    assert sorted(p.name for p in out.iterdir()) == sorted(p.name for p in previous)  # no temporary left behind
