@@ -152,3 +152,18 @@ def test_a_failed_write_keeps_the_previous_results_whole(tmp_path, command):
     for path, text in previous.items():
         assert path.read_text() == text, path
     assert sorted(p.name for p in out.iterdir()) == sorted(p.name for p in previous)  # no temporary left behind
+
+
+def test_a_report_naming_a_non_utf8_file_is_written(tmp_path):
+    """A policy file whose name is not UTF-8 (its bytes reach Python as surrogate escapes) made the report's write
+    fail after every flight ('surrogates not allowed'); the report now carries the name's own bytes."""
+    import shutil
+
+    from supervisor.learning import cli
+
+    policy = tmp_path / os.fsdecode(b"evolved-\xff.npz")
+    shutil.copy(REPO / "supervisor" / "policies" / "evolved.npz", policy)
+    report = tmp_path / "results.md"
+    assert cli.main(["evaluate", "--policy", str(policy), "--scenario", "single", "--single-legs", "1",
+                     "--no-figures", "-o", str(report)]) == 0
+    assert b"`evolved-\xff` (scaling factor 0.12)" in report.read_bytes()
