@@ -85,16 +85,24 @@ def export(model_path: str | Path, output: str | Path) -> tuple[NumpyPolicy, flo
     from supervisor.learning.train import load_model
 
     model, meta = load_model(model_path)
-    metadata = PolicyMetadata(
-        contract=Contract.from_dict(meta["contract"]),
-        gains=dict(meta.get("gains") or {}),
-        wind=dict(meta.get("wind") or {}),
-        command=str(meta.get("command") or ""),
-        seed=meta.get("seed"),
-        extra={"settings": meta.get("settings", {}), "source": Path(model_path).name,
-               "train_wall_s": meta.get("train_wall_s"), "train_timesteps": meta.get("train_timesteps"),
-               **{k: meta[k] for k in RUN_RECORD_KEYS if k in meta}},
-    )
+    if not isinstance(meta.get("contract"), dict):
+        raise ContractError(f"{model_path}: its training metadata has no policy contract (was it written by "
+                            "`supervisor train`, `evolve` or `td3`?)")
+    try:
+        metadata = PolicyMetadata(
+            contract=Contract.from_dict(meta["contract"]),
+            gains={str(k): float(v) for k, v in (meta.get("gains") or {}).items()},
+            wind=dict(meta.get("wind") or {}),
+            command=str(meta.get("command") or ""),
+            seed=meta.get("seed"),
+            extra={"settings": meta.get("settings", {}), "source": Path(model_path).name,
+                   "train_wall_s": meta.get("train_wall_s"), "train_timesteps": meta.get("train_timesteps"),
+                   **{k: meta[k] for k in RUN_RECORD_KEYS if k in meta}},
+        )
+    except ContractError as exc:
+        raise ContractError(f"{model_path}: {exc}") from None
+    except (TypeError, ValueError, AttributeError) as exc:  # a contract field or a gain of the wrong type
+        raise ContractError(f"{model_path}: unusable training metadata ({type(exc).__name__}: {exc})") from None
     policy = numpy_policy_from_model(model, metadata)
     error = max_export_error(model, policy)
     if not error <= EXPORT_TOLERANCE:

@@ -167,3 +167,29 @@ def test_a_report_naming_a_non_utf8_file_is_written(tmp_path):
     assert cli.main(["evaluate", "--policy", str(policy), "--scenario", "single", "--single-legs", "1",
                      "--no-figures", "-o", str(report)]) == 0
     assert b"`evolved-\xff` (scaling factor 0.12)" in report.read_bytes()
+
+
+def test_export_refuses_unusable_training_metadata_with_a_reason(tmp_path, capsys):
+    """A PPO .zip whose training metadata lacks the contract (or holds one of the wrong types) ended `supervisor
+    export` in a traceback (KeyError: 'contract', TypeError ...); now one line naming the file, exit 1."""
+    from supervisor.learning import cli
+    from supervisor.learning.sb3compat import hide_legacy_gym
+
+    hide_legacy_gym()
+    from stable_baselines3 import PPO
+
+    from supervisor.learning.train import METADATA_ATTR
+    from supervisor.learning.vec_env import BatchedWaypointVecEnv
+
+    env = BatchedWaypointVecEnv(1)
+    for name, meta, why in (("no_contract", {"settings": {}}, "its training metadata has no policy contract"),
+                            ("contract_str", {"contract": "20 m"}, "its training metadata has no policy contract"),
+                            ("steps_u_str", {"contract": {"steps_u": "many"}}, "unusable training metadata"),
+                            ("gains_list", {"contract": {}, "gains": [2.0]}, "unusable training metadata")):
+        model = PPO("MlpPolicy", env, n_steps=8, batch_size=8, device="cpu")
+        setattr(model, METADATA_ATTR, meta)
+        model.save(tmp_path / f"{name}.zip")
+        assert cli.main(["export", str(tmp_path / f"{name}.zip"), "-o", str(tmp_path / f"{name}.npz")]) == 1
+        err = capsys.readouterr().err
+        assert err.startswith(f"supervisor export: {tmp_path / name}.zip: {why}"), err
+        assert not (tmp_path / f"{name}.npz").exists()
