@@ -118,6 +118,45 @@ def _check_same_base(study: Any, base: TrainSettings, args: argparse.Namespace) 
                          + (" ..." if len(differ) > 4 else "") + "): use another --study")
 
 
+def trial_seeded_sampler(seed: int) -> Any:
+    """Optuna's TPE whose random draws for trial k come from a generator seeded by (seed, k).
+
+    A TPESampler(seed) restarts its one random stream in every process: a study continued with the same command
+    (after Ctrl-C, as the README says to) re-tried the settings of its first trials, and machines sharing a study
+    (which must share the seed: it is part of the study's base) all tried the same ones. Seeded per trial number,
+    every trial draws new settings, and a study run in pieces tries exactly what it would have tried in one go.
+    """
+    import optuna
+
+    class TrialSeededTPESampler(optuna.samplers.TPESampler):
+        def before_trial(self, study: Any, trial: Any) -> None:
+            states = np.random.SeedSequence([seed, trial.number]).generate_state(2)
+            # TPE's own stream and that of the random sampler it uses for its first trials (private in Optuna;
+            # absent in another version, the sampler keeps its one stream)
+            for holder, state in ((self, states[0]), (getattr(self, "_random_sampler", None), states[1])):
+                lazy = getattr(holder, "_rng", None)
+                if lazy is not None and hasattr(lazy, "rng"):
+                    lazy.rng.seed(int(state))
+            super().before_trial(study, trial)
+
+    return TrialSeededTPESampler(seed=seed)
+
+
+def open_study(args: argparse.Namespace, base: TrainSettings) -> Any:
+    """Create or continue the study ``args.study`` in ``args.storage`` (refused if run with another base)."""
+    import optuna
+
+    try:
+        study = optuna.create_study(study_name=args.study, storage=args.storage, load_if_exists=True,
+                                    direction="maximize", sampler=trial_seeded_sampler(base.seed),
+                                    pruner=optuna.pruners.MedianPruner(n_startup_trials=3, n_warmup_steps=1))
+    except Exception as exc:  # SQLAlchemy URL/driver/connection errors, a missing database driver
+        first = str(exc).splitlines()[0] if str(exc) else ""
+        raise ValueError(f"--storage {args.storage}: {type(exc).__name__}: {first}") from None
+    _check_same_base(study, base, args)
+    return study
+
+
 def tune(args: argparse.Namespace, base: TrainSettings, command: str = "") -> int:
     """Run (or continue) the study named ``args.study`` in ``args.storage``; writes best.yaml and best.parm."""
     import optuna
@@ -126,14 +165,7 @@ def tune(args: argparse.Namespace, base: TrainSettings, command: str = "") -> in
         raise ValueError(f"--eval-episodes {args.eval_episodes}: the objective needs at least 10 held-out legs")
     if args.trials < 1:
         raise ValueError(f"--trials {args.trials}: expected >= 1")
-    try:
-        study = optuna.create_study(study_name=args.study, storage=args.storage, load_if_exists=True,
-                                    direction="maximize", sampler=optuna.samplers.TPESampler(seed=base.seed),
-                                    pruner=optuna.pruners.MedianPruner(n_startup_trials=3, n_warmup_steps=1))
-    except Exception as exc:  # SQLAlchemy URL/driver/connection errors, a missing database driver
-        first = str(exc).splitlines()[0] if str(exc) else ""
-        raise ValueError(f"--storage {args.storage}: {type(exc).__name__}: {first}") from None
-    _check_same_base(study, base, args)
+    study = open_study(args, base)
     try:
         study.optimize(lambda t: run_trial(t, base, args.tune_gains, args.eval_episodes), n_trials=args.trials,
                        show_progress_bar=False)

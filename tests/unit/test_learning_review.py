@@ -1,0 +1,35 @@
+"""Research-command review: the parts that need no training run (the tune study's search)."""
+
+import argparse
+
+from supervisor.learning import cli, tune
+
+
+def _tune_args(*argv):
+    parser = argparse.ArgumentParser()
+    cli.register(parser.add_subparsers())
+    args = parser.parse_args(["tune", *argv])
+    return args, cli._settings(args, args.timesteps)
+
+
+def _search(args, base, n_trials):
+    """n_trials of the study through tune's own study and search space (a stand-in score, no training)."""
+    study = tune.open_study(args, base)
+    study.optimize(lambda t: tune.sample_settings(t, base, args.tune_gains).learning_rate, n_trials=n_trials)
+    return [tuple(sorted(t.params.items())) for t in study.trials]
+
+
+def test_a_continued_study_tries_new_settings_and_what_one_run_would(tmp_path):
+    """TPESampler(seed) restarted its random stream in every process: the same command continuing a study (after
+    Ctrl-C, as the README says) re-tried the settings of its first trials, and machines sharing a study (which
+    must share --seed) all tried the same ones. Seeded per trial number, a study run in two pieces tries the
+    settings one run would have, all different."""
+    storage = f"sqlite:///{tmp_path / 'study.db'}"
+    args, base = _tune_args("--seed", "4", "--tune-gains", "--storage", storage, "--study", "pieces")
+    in_pieces = _search(args, base, 3)
+    in_pieces = _search(args, base, 3)  # the same command again: it continues the study
+    args, base = _tune_args("--seed", "4", "--tune-gains", "--storage", storage, "--study", "one-go")
+    assert _search(args, base, 6) == in_pieces
+    assert len(set(in_pieces)) == 6
+    args, base = _tune_args("--seed", "5", "--tune-gains", "--storage", storage, "--study", "other-seed")
+    assert _search(args, base, 6) != in_pieces
