@@ -299,8 +299,21 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
                                 wind=(alt.force_n[0], alt.from_heading_deg[0]), single_n=args.single_legs,
                                 square_starts=args.square_starts, sweep_starts=args.sweep_starts,
                                 rotated_starts=args.rotated_starts)
-    result = ev.evaluate(controllers, conds, seed=args.seed, progress=lambda s: print(s, flush=True))
     out = Path(args.output)
+    try:
+        result = ev.evaluate(controllers, conds, seed=args.seed, progress=lambda s: print(s, flush=True))
+    except ev.EvaluationInterrupted as exc:
+        # keep the scenarios flown, beside (never over) the requested report, without figures (they would
+        # replace the full report's)
+        if exc.partial is None:
+            raise KeyboardInterrupt("before any scenario was flown by every controller; nothing written") from None
+        from supervisor.learning.files import write_text_atomic
+
+        partial = out.with_name(out.stem + "_interrupted" + out.suffix)
+        flown = sorted({c.scenario for c in exc.partial.conditions}, key=ev.SCENARIOS.index)
+        write_text_atomic(partial, ev.markdown_report(exc.partial, _command_line(args), {}).replace(
+            "\n", f"\n\n**Interrupted**: only the scenarios {', '.join(flown)} were flown.\n", 1))
+        raise KeyboardInterrupt(f"after the scenarios {', '.join(flown)}; their report is {partial}") from None
     figures = {}
     if not args.no_figures:
         fig_dir = Path(args.figures) if args.figures else out.parent / "figures"

@@ -183,9 +183,21 @@ class Evaluation:
     scaling_factors: dict[str, float]  # controller -> its contract's scaling factor
 
 
+class EvaluationInterrupted(KeyboardInterrupt):
+    """Ctrl-C or SIGTERM during evaluate(): ``partial`` holds the scenarios flown by every controller (None if
+    none was), so that the caller can keep them."""
+
+    def __init__(self, partial: Evaluation | None) -> None:
+        super().__init__()
+        self.partial = partial
+
+
 def evaluate(controllers: Sequence[NamedController], conditions: Sequence[Condition], seed: int = 0,
              progress: Callable[[str], None] | None = None) -> Evaluation:
-    """Fly every condition with every controller; all runs of one (scenario, controller) in one batch."""
+    """Fly every condition with every controller; all runs of one (scenario, controller) in one batch.
+
+    :raises EvaluationInterrupted: on Ctrl-C / SIGTERM, with the scenarios completed so far
+    """
     if not controllers:
         raise ValueError("nothing to evaluate: give at least one controller")
     # controllers may differ in scaling factor or steps_u (each flies its own contract) but not in the box:
@@ -208,19 +220,28 @@ def evaluate(controllers: Sequence[NamedController], conditions: Sequence[Condit
     by_scenario: dict[str, list[int]] = {}
     for i, cond in enumerate(conditions):
         by_scenario.setdefault(cond.scenario, []).append(i)
-    for scenario, idxs in by_scenario.items():
-        runs = [r for i in idxs for r in conditions[i].runs]
-        for ctl in controllers:
-            cfg = EpisodeConfig(contract=ctl.contract, reward=reward, params=dict(ctl.params))
-            t1 = time.perf_counter()
-            flown = fly(runs, ctl.act, cfg, seed=seed, v_max_mps=v_max, a_max_mpss=a_max,
-                        capture_transient_m=CAPTURE_TRANSIENT_M)
-            if progress:
-                progress(f"{scenario:8s} {ctl.name:14s} {len(runs):4d} runs in {time.perf_counter() - t1:6.1f} s")
-            k = 0
-            for i in idxs:
-                results[(i, ctl.name)] = flown[k:k + len(conditions[i].runs)]
-                k += len(conditions[i].runs)
+    done: list[str] = []  # scenarios flown by every controller
+    try:
+        for scenario, idxs in by_scenario.items():
+            runs = [r for i in idxs for r in conditions[i].runs]
+            for ctl in controllers:
+                cfg = EpisodeConfig(contract=ctl.contract, reward=reward, params=dict(ctl.params))
+                t1 = time.perf_counter()
+                flown = fly(runs, ctl.act, cfg, seed=seed, v_max_mps=v_max, a_max_mpss=a_max,
+                            capture_transient_m=CAPTURE_TRANSIENT_M)
+                if progress:
+                    progress(f"{scenario:8s} {ctl.name:14s} {len(runs):4d} runs in {time.perf_counter() - t1:6.1f} s")
+                k = 0
+                for i in idxs:
+                    results[(i, ctl.name)] = flown[k:k + len(conditions[i].runs)]
+                    k += len(conditions[i].runs)
+            done.append(scenario)
+    except KeyboardInterrupt:
+        kept = [i for i, c in enumerate(conditions) if c.scenario in done]
+        partial = Evaluation([c.name for c in controllers], [conditions[i] for i in kept],
+                             {(j, c.name): results[(i, c.name)] for j, i in enumerate(kept) for c in controllers},
+                             time.perf_counter() - t0, seed, {c.name: c.contract.scaling_factor for c in controllers})
+        raise EvaluationInterrupted(partial if kept else None) from None
     return Evaluation([c.name for c in controllers], list(conditions), results, time.perf_counter() - t0, seed,
                       {c.name: c.contract.scaling_factor for c in controllers})
 

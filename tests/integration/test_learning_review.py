@@ -193,3 +193,25 @@ def test_export_refuses_unusable_training_metadata_with_a_reason(tmp_path, capsy
         err = capsys.readouterr().err
         assert err.startswith(f"supervisor export: {tmp_path / name}.zip: {why}"), err
         assert not (tmp_path / f"{name}.npz").exists()
+
+
+def test_evaluate_interrupted_keeps_the_scenarios_flown(tmp_path):
+    """Ctrl-C or SIGTERM during `evaluate` threw away every scenario already flown; now their report is written
+    beside the requested one (NAME_interrupted.md, never over it), and the interrupted scenario is left out."""
+    report = tmp_path / "results.md"
+    proc = _cli("evaluate", "--scenario", "single", "--scenario", "square", "--single-legs", "2", "--square-starts",
+                "20", "--no-figures", "-o", report, cwd=tmp_path)
+    try:
+        line = proc.stdout.readline()  # PID-only is the only controller: its line ends the first scenario
+        assert line.startswith("single") and "runs in" in line, line + proc.stderr.read()
+        proc.send_signal(signal.SIGTERM)  # while the square's 180 flights are in the air
+        out, err = proc.communicate(timeout=60)
+    finally:
+        _stop(proc)
+    partial = tmp_path / "results_interrupted.md"
+    assert proc.returncode == 143, err
+    assert f"after the scenarios single; their report is {partial}" in err, err
+    assert "square" not in out and not report.exists()
+    text = partial.read_text()
+    assert "**Interrupted**: only the scenarios single were flown." in text
+    assert "## Single legs" in text and "| no wind | pid |" in text and "## Square" not in text
