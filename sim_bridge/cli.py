@@ -79,6 +79,16 @@ def _non_negative(text: str) -> float:
     return v
 
 
+def _seed(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"{text!r} must be >= 0 (the gust generator's seed)")
+    return v
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="sim-bridge",
@@ -100,7 +110,7 @@ def build_parser() -> argparse.ArgumentParser:
     timing.add_argument("--lockstep", action="store_true",
                         help="simulated time advances only on COMMAND_LONG MAV_CMD_USER_1 (31010), "
                              "param1 = seconds to simulate")
-    p.add_argument("--seed", type=int, default=0, help="seed of the gust generator (default 0)")
+    p.add_argument("--seed", type=_seed, default=0, metavar="N", help="seed of the gust generator, >= 0 (default 0)")
     p.add_argument("--params", metavar="FILE.parm",
                    help="ArduPilot .parm file (NAME,VALUE lines) applied at start: gains, limits, SIM_WIND_*, ...")
     p.add_argument("--home", type=_home, metavar="LAT,LON,ALT",
