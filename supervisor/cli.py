@@ -44,9 +44,14 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     try:
         cfg = _load_config(args)
-        parse_url(cfg.link["url"])
-    except (ConfigError, LinkError) as exc:
+    except ConfigError as exc:
         print(f"supervisor: {exc}", file=sys.stderr)
+        return 2
+    try:
+        parse_url(cfg.link["url"])
+    except LinkError as exc:  # named like every other configuration error: where the URL came from, and the field
+        where = "--connect" if getattr(args, "connect", None) else f"{cfg.source}: link.url"
+        print(f"supervisor: {where}: {exc}", file=sys.stderr)
         return 2
     try:
         return run(cfg, no_policy=args.no_policy)

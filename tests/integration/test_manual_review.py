@@ -8,13 +8,39 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from pathlib import Path
 
-from tests.daemonproc import REPO_ROOT
+from tests.daemonproc import REPO_ROOT, run_cli
 
 
 def _sim_bridge(*args: str, timeout_s: float = 30.0) -> subprocess.CompletedProcess[str]:
     return subprocess.run([sys.executable, "-m", "sim_bridge.cli", *args], cwd=REPO_ROOT, capture_output=True,
                           text=True, timeout=timeout_s)
+
+
+def test_bad_link_url_in_config_names_file_and_field(tmp_path: Path) -> None:
+    """README "Configuration": an error names the file, the field and what was expected; a bad `link.url` said
+    only "bad link URL 'bogus'" (neither the file nor the field)."""
+    cfg = tmp_path / "config.yaml"
+    cfg.write_text(f"link:\n  url: bogus\ncontrol:\n  socket: {tmp_path / 'c.sock'}\n"
+                   f"log:\n  flight_dir: {tmp_path / 'flights'}\n")
+    res = run_cli("run", "--config", str(cfg), timeout_s=30)
+    assert res.returncode == 2, res.stdout + res.stderr
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1, res.stderr
+    assert lines[0].startswith(f"supervisor: {cfg}: link.url: "), res.stderr
+    assert "'bogus'" in lines[0] and "udpout:HOST:PORT" in lines[0], res.stderr
+    assert not (tmp_path / "c.sock").exists()
+
+
+def test_bad_connect_url_names_the_flag(tmp_path: Path) -> None:
+    """`supervisor run --connect URL` overrides link.url: a bad one is named as the flag's, not the file's."""
+    cfg = tmp_path / "config.yaml"
+    cfg.write_text(f"control:\n  socket: {tmp_path / 'c.sock'}\nlog:\n  flight_dir: {tmp_path / 'flights'}\n")
+    res = run_cli("run", "--config", str(cfg), "--connect", "foo:1", timeout_s=30)
+    assert res.returncode == 2, res.stdout + res.stderr
+    assert res.stderr.strip() == ("supervisor: --connect: bad link URL 'foo:1': expected udpin:HOST:PORT, "
+                                  "udpout:HOST:PORT, tcp:HOST:PORT or /dev/DEVICE:BAUD"), res.stderr
 
 
 def test_sim_bridge_negative_seed_is_a_usage_error() -> None:
