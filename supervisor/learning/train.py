@@ -196,7 +196,8 @@ def train(settings: TrainSettings, output: str | Path, *, command: str = "", pro
 
     class Checkpoint(CheckpointCallback):
         """SB3's checkpoints, each with the training metadata as of its step inside, so that `supervisor export`
-        takes a checkpoint as it takes the final model."""
+        takes a checkpoint as it takes the final model; written whole or not at all, as the model is (SB3
+        writes in place: a Ctrl-C, SIGTERM or full disk during the save left a truncated .zip)."""
 
         def _on_step(self) -> bool:
             if self.n_calls % self.save_freq == 0:
@@ -204,7 +205,8 @@ def train(settings: TrainSettings, output: str | Path, *, command: str = "", pro
                 meta.update(train_wall_s=time.perf_counter() - t0, train_timesteps=int(self.model.num_timesteps),
                             checkpoint=True)
                 setattr(self.model, METADATA_ATTR, meta)
-            return super()._on_step()
+                save_model(self.model, Path(self._checkpoint_path(extension="zip")))
+            return True
 
     callbacks = [stop_callback()]
     if checkpoint_every > 0:

@@ -215,3 +215,17 @@ def test_evaluate_interrupted_keeps_the_scenarios_flown(tmp_path):
     text = partial.read_text()
     assert "**Interrupted**: only the scenarios single were flown." in text
     assert "## Single legs" in text and "| no wind | pid |" in text and "## Square" not in text
+
+
+def test_a_checkpoint_is_written_whole_or_not_at_all(tmp_path):
+    """--checkpoint-every saved through SB3's CheckpointCallback, in place: a write that failed part-way (here the
+    disk full after 64 kB; equally a Ctrl-C or SIGTERM landing in the save) left a truncated checkpoint .zip that
+    `supervisor export` cannot read. Now each is written to a temporary and renamed, as the model is."""
+    proc = _cli("train", "--timesteps", "5000", "--n-envs", "4", "--n-steps", "64", "--checkpoint-every", "256",
+                "--no-progress", "-o", tmp_path / "run.zip", cwd=tmp_path, preexec_fn=_file_size_limit(64_000))
+    try:
+        _, err = proc.communicate(timeout=120)
+    finally:
+        _stop(proc)
+    assert proc.returncode == 1 and "File too large" in err, err
+    assert list((tmp_path / "run_checkpoints").iterdir()) == []
