@@ -268,6 +268,11 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
             controllers.insert(k, ev.pid_controller(base.contract, base.params, speed))
     elif args.slow_baseline:
         raise SystemExit("supervisor evaluate: --slow-baseline needs --baseline pid")
+    # flags that would do nothing: said so, rather than a report that silently lacks what was asked for
+    if args.reference_scaling is not None and not args.reference:
+        raise ValueError("--reference-scaling sets the references' contract: it needs --reference carrot|line")
+    if args.figures and args.no_figures:
+        raise ValueError("--figures DIR and --no-figures contradict each other")
     for name in args.reference or []:
         box = controllers[0].contract.bounding_box_m if controllers else Contract().bounding_box_m
         params = controllers[0].params if controllers else {}

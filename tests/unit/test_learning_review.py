@@ -33,3 +33,15 @@ def test_a_continued_study_tries_new_settings_and_what_one_run_would(tmp_path):
     assert len(set(in_pieces)) == 6
     args, base = _tune_args("--seed", "5", "--tune-gains", "--storage", storage, "--study", "other-seed")
     assert _search(args, base, 6) != in_pieces
+
+
+def test_evaluate_refuses_flags_that_would_do_nothing(tmp_path, capsys):
+    """--reference-scaling without --reference, and --figures with --no-figures, were accepted and ignored: a
+    report without what was asked for. Refused before any flight, in one line."""
+    for argv, why in ((["--reference-scaling", "0.05"], "--reference-scaling sets the references' contract"),
+                      (["--figures", "figs", "--no-figures"], "--figures DIR and --no-figures contradict")):
+        assert cli.main(["evaluate", "--scenario", "single", "--single-legs", "1", "-o", str(tmp_path / "r.md"),
+                         *argv]) == 1
+        out, err = capsys.readouterr()
+        assert err.startswith(f"supervisor evaluate: {why}") and "runs in" not in out, err
+    assert list(tmp_path.iterdir()) == []
