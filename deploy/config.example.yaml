@@ -13,7 +13,7 @@ link:
   reconnect_after_s: 5.0            # silence after which the transport is reopened
   reconnect_max_backoff_s: 5.0
   signing_key_file: null            # e.g. /etc/rl-supervisor/signing.key (mode 0600): unsigned packets refused
-  telemetry_rate_hz: 20.0           # LOCAL_POSITION_NED and ATTITUDE, via MAV_CMD_SET_MESSAGE_INTERVAL
+  telemetry_rate_hz: 20.0           # LOCAL_POSITION_NED, ATTITUDE, POSITION_TARGET_LOCAL_NED (SET_MESSAGE_INTERVAL)
 
 policy:
   path: null                        # e.g. /usr/share/rl-supervisor/policies/wind_5n_90.npz (install.sh puts them there)

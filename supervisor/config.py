@@ -81,7 +81,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
                                 "MAVLink 2 signing key (32 raw bytes or 64 hex digits, file mode 0600); "
                                 "when set, unsigned packets are refused"),
         "telemetry_rate_hz": Key(20.0, _positive, "a number > 0",
-                                 "rate asked for LOCAL_POSITION_NED and ATTITUDE (MAV_CMD_SET_MESSAGE_INTERVAL)"),
+                                 "rate asked for LOCAL_POSITION_NED, ATTITUDE and POSITION_TARGET_LOCAL_NED "
+                                 "(MAV_CMD_SET_MESSAGE_INTERVAL)"),
     },
     "policy": {
         "path": Key(None, _opt_str, "null or a path to an exported .npz policy", "null flies the plain legs"),
