@@ -291,6 +291,9 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     except OSError as exc:
         raise ValueError(f"--notes {args.notes}: {exc.strerror or exc}") from None
     _check_writable(args.output, "-o")
+    for policy in args.policy or []:  # `--policy p.npz -o p.npz` replaced the policy by the report
+        if Path(policy).exists() and Path(args.output).exists() and Path(policy).samefile(args.output):
+            raise ValueError(f"-o {args.output}: is the policy file --policy {policy}; the report would replace it")
     if args.figures:
         _check_directory_writable(Path(args.figures), f"--figures {args.figures}")
     elif not args.no_figures:

@@ -45,3 +45,19 @@ def test_evaluate_refuses_flags_that_would_do_nothing(tmp_path, capsys):
         out, err = capsys.readouterr()
         assert err.startswith(f"supervisor evaluate: {why}") and "runs in" not in out, err
     assert list(tmp_path.iterdir()) == []
+
+
+def test_evaluate_refuses_to_write_its_report_over_a_policy(tmp_path, capsys):
+    """`--policy p.npz -o p.npz` (a slip of the -o) replaced the policy file by the markdown report after the
+    flights. Refused before any flight; the policy stays."""
+    import shutil
+    from pathlib import Path
+
+    policy = tmp_path / "p.npz"
+    shutil.copy(Path(cli.__file__).resolve().parents[1] / "policies" / "evolved.npz", policy)
+    before = policy.read_bytes()
+    assert cli.main(["evaluate", "--policy", str(policy), "--scenario", "single", "--single-legs", "1",
+                     "--no-figures", "-o", str(policy)]) == 1
+    out, err = capsys.readouterr()
+    assert err.startswith(f"supervisor evaluate: -o {policy}: is the policy file --policy {policy}"), err
+    assert "runs in" not in out and policy.read_bytes() == before
