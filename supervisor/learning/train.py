@@ -274,6 +274,10 @@ def load_model(path: str | Path) -> tuple[Any, dict[str, Any]]:
         raise ValueError(f"{path}: is a directory, not a model file")
     if not path.is_file():
         raise ValueError(f"{path}: no such model file")
+    foreign = _foreign_algorithm(path)
+    if foreign:  # refused before SB3 unpickles its policy class (and fails on a constructor argument)
+        raise ValueError(f"{path}: an SB3 {foreign} model, not the PPO-format .zip that `supervisor train`, "
+                         "`evolve` and `td3` write (export reads only those)")
     try:
         model = PPO.load(path, device="cpu")
     except Exception as exc:  # SB3 raises many kinds for a corrupt zip
@@ -282,6 +286,24 @@ def load_model(path: str | Path) -> tuple[Any, dict[str, Any]]:
     if not isinstance(meta, dict):
         raise ValueError(f"{path}: no training metadata inside (was it written by `supervisor train`?)")
     return model, meta
+
+
+def _foreign_algorithm(path: Path) -> str:
+    """The algorithm of an SB3 .zip whose policy is not PPO's actor-critic (e.g. "TD3" for a file SB3's own
+    TD3 wrote), from the policy class's module in the zip's JSON; "" for PPO's (and A2C's, the same policy
+    class) or when the file does not say."""
+    import zipfile
+
+    try:
+        with zipfile.ZipFile(path) as archive:
+            data = json.loads(archive.read("data"))
+        module = str(data["policy_class"]["__module__"])
+    except Exception:  # not a zip, no data, another layout: SB3's own loader reports it
+        return ""
+    parts = module.split(".")
+    if len(parts) == 3 and parts[0] == "stable_baselines3" and parts[2] == "policies" and parts[1] != "common":
+        return parts[1].upper()
+    return ""
 
 
 def settings_from_metadata(meta: dict[str, Any]) -> TrainSettings:

@@ -229,3 +229,25 @@ def test_a_checkpoint_is_written_whole_or_not_at_all(tmp_path):
         _stop(proc)
     assert proc.returncode == 1 and "File too large" in err, err
     assert list((tmp_path / "run_checkpoints").iterdir()) == []
+
+
+def test_export_names_the_algorithm_of_another_sb3_zip(tmp_path, capsys):
+    """A .zip that SB3's own TD3 or SAC wrote was unpickled as PPO and refused with SB3's constructor error
+    ("TD3Policy.__init__() got an unexpected keyword argument 'use_sde'"); now it is named for what it is,
+    before anything in it is unpickled."""
+    from supervisor.learning import cli
+    from supervisor.learning.sb3compat import hide_legacy_gym
+
+    hide_legacy_gym()
+    from stable_baselines3 import SAC, TD3
+
+    from supervisor.learning.vec_env import BatchedWaypointVecEnv
+
+    env = BatchedWaypointVecEnv(1)
+    for algorithm in (TD3, SAC):
+        path = tmp_path / f"{algorithm.__name__}.zip"
+        algorithm("MlpPolicy", env, buffer_size=100, device="cpu").save(path)
+        assert cli.main(["export", str(path), "-o", str(tmp_path / "p.npz")]) == 1
+        err = capsys.readouterr().err
+        assert err.startswith(f"supervisor export: {path}: an SB3 {algorithm.__name__} model, not the PPO-format "
+                              ".zip"), err
