@@ -51,3 +51,19 @@ def test_sim_bridge_negative_seed_is_a_usage_error() -> None:
     assert "Traceback" not in res.stderr, res.stderr
     assert res.stderr.strip().splitlines()[-1] == ("sim-bridge: error: argument --seed: '-1' must be >= 0 "
                                                    "(the gust generator's seed)"), res.stderr
+
+
+def test_config_range_errors_state_the_upper_bound(tmp_path: Path) -> None:
+    """README "Configuration": an error says what was expected. `log.telemetry_every: 5000` was refused with
+    "expected an integer >= 1, got 5000" (5000 is >= 1: the check's upper bound, 1000, was not named); likewise
+    policy.steps_u (at most 100000) and log.keep_flights (at most 1000000)."""
+    cases = {("log", "telemetry_every", 5000): "log.telemetry_every: expected an integer >= 1 (at most 1000), got 5000",
+             ("policy", "steps_u", 200000): "policy.steps_u: expected an integer >= 1 (at most 100000), got 200000",
+             ("log", "keep_flights", 2000000):
+                 "log.keep_flights: expected an integer >= 0 (at most 1000000), got 2000000"}
+    for (section, key, value), expected in cases.items():
+        cfg = tmp_path / f"{key}.yaml"
+        cfg.write_text(f"{section}:\n  {key}: {value}\n")
+        res = run_cli("run", "--config", str(cfg), timeout_s=30)
+        assert res.returncode == 2, res.stdout + res.stderr
+        assert res.stderr.strip() == f"supervisor: {cfg}: {expected}", res.stderr
