@@ -141,12 +141,14 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
 
     run = sub.add_parser("run", help="run the daemon (flies the autopilot's mission on `supervisor fly`)")
-    run.add_argument("--config", default=DEFAULT_CONFIG, help=f"YAML configuration (default {DEFAULT_CONFIG})")
+    run.add_argument("--config", default=DEFAULT_CONFIG, metavar="FILE",
+                     help=f"YAML configuration (default {DEFAULT_CONFIG})")
     run.add_argument("--no-policy", action="store_true", help="fly the plain legs (PID-only baseline)")
-    run.add_argument("--connect", help="override link.url, e.g. udpout:127.0.0.1:14550 or /dev/ttyAMA0:921600")
-    run.add_argument("--policy", help="override policy.path")
-    run.add_argument("--socket", help="override control.socket")
-    run.add_argument("--flight-dir", help="override log.flight_dir")
+    run.add_argument("--connect", metavar="URL",
+                     help="override link.url, e.g. udpout:127.0.0.1:14550 or /dev/ttyAMA0:921600")
+    run.add_argument("--policy", metavar="FILE", help="override policy.path")
+    run.add_argument("--socket", metavar="PATH", help="override control.socket")
+    run.add_argument("--flight-dir", metavar="DIR", help="override log.flight_dir")
     run.add_argument("--takeoff", action="store_true", help="set flight.takeoff: arm and take off when landed")
     run.set_defaults(func=cmd_run)
 
@@ -155,8 +157,9 @@ def build_parser() -> argparse.ArgumentParser:
              "land": "stop commanding and switch to LAND"}
     for name, text in helps.items():
         p = sub.add_parser(name, help=text)
-        p.add_argument("--config", default=DEFAULT_CONFIG, help="configuration that names the control socket")
-        p.add_argument("--socket", help="control socket path (overrides the configuration)")
+        p.add_argument("--config", default=DEFAULT_CONFIG, metavar="FILE",
+                       help=f"configuration that names the control socket (default {DEFAULT_CONFIG})")
+        p.add_argument("--socket", metavar="PATH", help="control socket path (overrides the configuration)")
         p.add_argument("--json", action="store_true", help="print the daemon's reply as JSON")
         if name == "fly":
             p.add_argument("--no-policy", action="store_true", help="this flight without the policy")
@@ -164,7 +167,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     plot = sub.add_parser("plot", help="plot a flight log: track vs legs, cross-track error, setpoint offsets")
     plot.add_argument("log", help="a flight log (.jsonl) written by the daemon")
-    plot.add_argument("-o", "--output", default="flight.png", help="image file to write (default flight.png)")
+    plot.add_argument("-o", "--output", default="flight.png", metavar="PNG",
+                      help="image file to write (default flight.png)")
     plot.set_defaults(func=cmd_plot)
 
     try:

@@ -67,3 +67,18 @@ def test_config_range_errors_state_the_upper_bound(tmp_path: Path) -> None:
         res = run_cli("run", "--config", str(cfg), timeout_s=30)
         assert res.returncode == 2, res.stdout + res.stderr
         assert res.stderr.strip() == f"supervisor: {cfg}: {expected}", res.stderr
+
+
+def test_supervisor_help_names_arguments_as_the_readme_does() -> None:
+    """README: "`supervisor run` also takes `--connect URL`, `--policy FILE`, `--socket PATH`, `--flight-dir DIR`";
+    the control commands take "`--socket PATH` or `--config FILE`". --help showed argparse's CONNECT, POLICY,
+    SOCKET, FLIGHT_DIR and CONFIG instead."""
+    run_help = run_cli("run", "--help")
+    assert run_help.returncode == 0, run_help.stderr
+    for text in ("--config FILE", "--connect URL", "--policy FILE", "--socket PATH", "--flight-dir DIR"):
+        assert text in run_help.stdout, run_help.stdout
+    for command in ("status", "fly", "abort", "land"):
+        res = run_cli(command, "--help")
+        assert res.returncode == 0, res.stderr
+        assert "--config FILE" in res.stdout and "--socket PATH" in res.stdout, res.stdout
+        assert "/etc/rl-supervisor/config.yaml" in res.stdout.replace("rl-\n", "rl-").replace(" ", ""), res.stdout
