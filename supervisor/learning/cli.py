@@ -360,16 +360,16 @@ def _guarded(handler):  # type: ignore[no-untyped-def]
         from supervisor.learning import interrupt
 
         name = handler.__name__.removeprefix("_cmd_")
-        try:
-            with interrupt.sigterm_as_interrupt():
+        with interrupt.sigterm_as_interrupt():
+            try:
                 return int(handler(args) or 0)
-        except (ValueError, OSError) as exc:  # ContractError is a ValueError
-            print(f"supervisor {name}: {exc}", file=sys.stderr)
-            return 1
-        except KeyboardInterrupt as exc:
-            how = "terminated (SIGTERM)" if interrupt.requested() else "interrupted"
-            print(f"supervisor {name}: {how}" + (f" {exc}" if str(exc) else ""), file=sys.stderr)
-            return 128 + signal.SIGTERM if interrupt.requested() else 130
+            except (ValueError, OSError) as exc:  # ContractError is a ValueError
+                print(f"supervisor {name}: {exc}", file=sys.stderr)
+                return 1
+            except KeyboardInterrupt as exc:
+                how = "terminated (SIGTERM)" if interrupt.requested() else "interrupted"
+                print(f"supervisor {name}: {how}" + (f" {exc}" if str(exc) else ""), file=sys.stderr)
+                return 128 + signal.SIGTERM if interrupt.requested() else 130
 
     run.__name__ = handler.__name__
     return run

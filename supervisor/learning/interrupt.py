@@ -31,10 +31,15 @@ def check() -> None:
 @contextmanager
 def sigterm_as_interrupt() -> Iterator[None]:
     """Within the block, SIGTERM raises KeyboardInterrupt (once: a repeated SIGTERM while the partial result is
-    saved does not abort that save) and sets the flag ``check`` reads. Outside the main thread nothing changes."""
+    saved does not abort that save) and sets the flag ``check`` reads; the flag is cleared on leaving, so that
+    later calls in the same process (a library user's) are not stopped. Outside the main thread the signal is
+    left alone."""
     _requested.clear()
     if threading.current_thread() is not threading.main_thread():
-        yield
+        try:
+            yield
+        finally:
+            _requested.clear()
         return
 
     def on_sigterm(signum: int, frame: object) -> None:
@@ -48,3 +53,4 @@ def sigterm_as_interrupt() -> Iterator[None]:
         yield
     finally:
         signal.signal(signal.SIGTERM, previous)
+        _requested.clear()

@@ -61,3 +61,26 @@ def test_evaluate_refuses_to_write_its_report_over_a_policy(tmp_path, capsys):
     out, err = capsys.readouterr()
     assert err.startswith(f"supervisor evaluate: -o {policy}: is the policy file --policy {policy}"), err
     assert "runs in" not in out and policy.read_bytes() == before
+
+
+def test_a_sigterm_stops_only_the_command_it_arrived_in():
+    """Inside a command SIGTERM raises KeyboardInterrupt and leaves the flag the training loops check; once the
+    command is over, the flag is gone: later work in the same process (a library user's flights) runs."""
+    import os
+    import signal
+
+    import numpy as np
+    import pytest
+
+    from supervisor.learning import interrupt
+    from supervisor.learning.batch import EpisodeConfig
+    from supervisor.learning.fly import LegSpec, RunSpec, fly, pid_only
+
+    with pytest.raises(KeyboardInterrupt), interrupt.sigterm_as_interrupt():
+        os.kill(os.getpid(), signal.SIGTERM)
+        for _ in range(1000):  # the handler runs at the next bytecode boundary
+            interrupt.check()
+    assert not interrupt.requested()
+    start = np.array([0.0, 0.0, -30.0])
+    run = RunSpec([LegSpec(start, start + np.array([5.0, 0.0, 0.0]))], start)
+    assert fly([run], pid_only, EpisodeConfig(), settle_s=0.0)[0].completed
