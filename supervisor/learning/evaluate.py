@@ -229,13 +229,14 @@ def evaluate(controllers: Sequence[NamedController], conditions: Sequence[Condit
                 t1 = time.perf_counter()
                 flown = fly(runs, ctl.act, cfg, seed=seed, v_max_mps=v_max, a_max_mpss=a_max,
                             capture_transient_m=CAPTURE_TRANSIENT_M)
-                if progress:
-                    progress(f"{scenario:8s} {ctl.name:14s} {len(runs):4d} runs in {time.perf_counter() - t1:6.1f} s")
                 k = 0
                 for i in idxs:
                     results[(i, ctl.name)] = flown[k:k + len(conditions[i].runs)]
                     k += len(conditions[i].runs)
-            done.append(scenario)
+                if ctl is controllers[-1]:
+                    done.append(scenario)  # before its progress line: once that is out, the scenario is kept
+                if progress:
+                    progress(f"{scenario:8s} {ctl.name:14s} {len(runs):4d} runs in {time.perf_counter() - t1:6.1f} s")
     except KeyboardInterrupt:
         kept = [i for i, c in enumerate(conditions) if c.scenario in done]
         partial = Evaluation([c.name for c in controllers], [conditions[i] for i in kept],
