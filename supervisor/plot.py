@@ -50,6 +50,21 @@ def summarize(records: list[dict[str, Any]]) -> dict[str, Any]:
     }
 
 
+def time_series(records: list[dict[str, Any]], legs: list[dict[str, Any]]) -> dict[str, Any]:
+    """The plot's time panels: cross-track error per telemetry sample and the setpoint offsets, each against
+    autopilot seconds since the flight's first telemetry or setpoint record (one zero for both panels)."""
+    tel = [r for r in records if r["kind"] == "telemetry" and r.get("position_ned_m") and r.get("boot_s") is not None
+           and 0 <= r.get("leg", -1) < len(legs)]
+    sps = [r for r in records if r["kind"] == "setpoint" and r.get("boot_s") is not None]
+    times = [r["boot_s"] for r in tel + sps]
+    t0 = min(times) if times else 0.0
+    errs = [_cross_track_m(np.array(r["position_ned_m"], float), np.array(legs[r["leg"]]["start_ned_m"], float),
+                           np.array(legs[r["leg"]]["target_ned_m"], float)) for r in tel]
+    return {"cross_track_t_s": [r["boot_s"] - t0 for r in tel], "cross_track_m": errs,
+            "offsets_t_s": [r["boot_s"] - t0 for r in sps],
+            "offsets_ned_m": np.array([r["offset_ned_m"] for r in sps], float).reshape(-1, 3)}
+
+
 def plot_flight(log_path: str | Path, output: str | Path) -> dict[str, Any]:
     """Draw a flight log to an image file; returns the summary.
 
@@ -87,30 +102,19 @@ def plot_flight(log_path: str | Path, output: str | Path) -> dict[str, Any]:
     ax.legend(loc="best", fontsize=8)
     ax.set_title(f"track: {summary['waypoints_reached']}/{summary['waypoints']} waypoints, {summary['outcome']}")
     ax = axes[1]
-    if tel:
-        t0 = tel[0]["boot_s"]
-        ts, errs = [], []
-        for r in tel:
-            if 0 <= r.get("leg", -1) < len(legs):
-                lg = legs[r["leg"]]
-                ts.append(r["boot_s"] - t0)
-                errs.append(_cross_track_m(np.array(r["position_ned_m"], float), np.array(lg["start_ned_m"], float),
-                                           np.array(lg["target_ned_m"], float)))
-        ax.plot(ts, errs, "C0-")
-    ax.set_xlabel("autopilot time (s)")
+    series = time_series(records, legs)
+    ax.plot(series["cross_track_t_s"], series["cross_track_m"], "C0-")
+    ax.set_xlabel("autopilot time since the flight's first record (s)")
     ax.set_ylabel("cross-track error (m)")
     mean = summary["cross_track_mean_m"]
     ax.set_title("cross-track error" + (f" (mean {mean:.2f} m)" if mean is not None else ""))
     ax.grid(True, alpha=0.3)
     ax = axes[2]
     if sps:
-        t0 = sps[0]["boot_s"]
-        ts = [r["boot_s"] - t0 for r in sps]
-        off = np.array([r["offset_ned_m"] for r in sps], float)
         for i, name in enumerate(("north", "east", "down")):
-            ax.step(ts, off[:, i], where="post", label=name)
+            ax.step(series["offsets_t_s"], series["offsets_ned_m"][:, i], where="post", label=name)
         ax.legend(fontsize=8)
-    ax.set_xlabel("autopilot time (s)")
+    ax.set_xlabel("autopilot time since the flight's first record (s)")
     ax.set_ylabel("setpoint offset from leg target (m)")
     ax.set_title("policy offsets" if start.get("policy") else "offsets (no policy: zero)")
     ax.grid(True, alpha=0.3)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from supervisor.flightlog import FlightLog, read_log
-from supervisor.plot import plot_flight, summarize
+from supervisor.plot import plot_flight, summarize, time_series
 
 
 def _write_flight(directory):
@@ -58,6 +58,18 @@ def test_plot_writes_a_png(tmp_path):
     summary = plot_flight(path, out)
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert summary["waypoints_reached"] == 2
+
+
+def test_both_time_panels_share_one_zero(tmp_path):
+    """The cross-track panel counted from the first telemetry, the offsets panel from the first setpoint:
+    the same label, zeros about 6 s apart in a real flight (the take-off streams telemetry, no setpoints)."""
+    records = read_log(_write_flight(tmp_path))
+    first_setpoint = next(i for i, r in enumerate(records) if r["kind"] == "setpoint")
+    del records[first_setpoint]  # the flight's setpoints now start 0.5 s after its telemetry
+    series = time_series(records, records[0]["legs"])
+    assert series["cross_track_t_s"][0] == 0.0
+    assert series["offsets_t_s"][0] == pytest.approx(0.5)
+    assert series["offsets_ned_m"].shape == (20, 3)
 
 
 def test_plot_refuses_a_log_without_legs(tmp_path):
