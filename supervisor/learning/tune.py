@@ -153,6 +153,12 @@ def open_study(args: argparse.Namespace, base: TrainSettings) -> Any:
     except Exception as exc:  # SQLAlchemy URL/driver/connection errors, a missing database driver
         first = str(exc).splitlines()[0] if str(exc) else ""
         raise ValueError(f"--storage {args.storage}: {type(exc).__name__}: {first}") from None
+    # Optuna loads an existing study with its own direction(s), whatever create_study was told: a study that
+    # minimises would rank the worst policies best
+    if study.directions != [optuna.study.StudyDirection.MAXIMIZE]:
+        raise ValueError(f"study {args.study!r} in {args.storage} "
+                         + ("minimises its objective" if len(study.directions) == 1 else "has several objectives")
+                         + "; tune maximises the reward: use another --study")
     _check_same_base(study, base, args)
     return study
 

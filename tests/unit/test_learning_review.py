@@ -84,3 +84,16 @@ def test_a_sigterm_stops_only_the_command_it_arrived_in():
     start = np.array([0.0, 0.0, -30.0])
     run = RunSpec([LegSpec(start, start + np.array([5.0, 0.0, 0.0]))], start)
     assert fly([run], pid_only, EpisodeConfig(), settle_s=0.0)[0].completed
+
+
+def test_a_study_that_minimises_is_refused(tmp_path):
+    """Optuna loads an existing study with its own direction: continuing a minimising study of the same name
+    (another tool's) ranked the worst policies best and wrote them to best.yaml. Refused, with the reason."""
+    import optuna
+    import pytest
+
+    storage = f"sqlite:///{tmp_path / 'study.db'}"
+    optuna.create_study(study_name="shared", storage=storage, direction="minimize")
+    args, base = _tune_args("--storage", storage, "--study", "shared")
+    with pytest.raises(ValueError, match="study 'shared' in .* minimises its objective; tune maximises the reward"):
+        tune.open_study(args, base)
