@@ -173,9 +173,10 @@ def _cmd_train(args: argparse.Namespace) -> int:
         _check_directory_writable(Path(args.tensorboard), f"--tensorboard {args.tensorboard}")
     result = train(settings, args.output, command=_command_line(args), progress_bar=not args.no_progress,
                    tensorboard_log=args.tensorboard, checkpoint_every=args.checkpoint_every)
+    episodes = (f"last 100 episodes: mean return {result.mean_return_last:.1f}, reached "
+                f"{100 * result.success_last:.0f} %" if result.episodes else "no episode ended yet")  # not "nan %"
     print(f"trained {result.timesteps} RL steps ({result.episodes} episodes) in {result.wall_s:.1f} s "
-          f"({result.timesteps / result.wall_s:.0f} steps/s); last 100 episodes: mean return "
-          f"{result.mean_return_last:.1f}, reached {100 * result.success_last:.0f} %; saved {result.model_path}")
+          f"({result.timesteps / result.wall_s:.0f} steps/s); {episodes}; saved {result.model_path}")
     _export_if_asked(result.model_path, args.export)
     return 0
 

@@ -251,3 +251,13 @@ def test_export_names_the_algorithm_of_another_sb3_zip(tmp_path, capsys):
         err = capsys.readouterr().err
         assert err.startswith(f"supervisor export: {path}: an SB3 {algorithm.__name__} model, not the PPO-format "
                               ".zip"), err
+
+
+def test_train_says_when_no_episode_has_ended(tmp_path, capsys):
+    """A run shorter than one episode reported 'mean return nan, reached nan %'; it says none has ended."""
+    from supervisor.learning import cli
+
+    assert cli.main(["train", "--timesteps", "32", "--n-envs", "1", "--n-steps", "32", "--no-progress", "-o",
+                     str(tmp_path / "short.zip")]) == 0
+    out = capsys.readouterr().out
+    assert "(0 episodes)" in out and "no episode ended yet" in out and "nan" not in out, out
