@@ -222,6 +222,14 @@ def train(settings: TrainSettings, output: str | Path, *, command: str = "", pro
         setattr(model, METADATA_ATTR, meta)
         save_model(model, partial)
         raise KeyboardInterrupt(f"after {model.num_timesteps} RL steps; the partial model is {partial}") from None
+    except ValueError:
+        # a diverged policy: torch refuses its NaN action mean with a multi-line tensor dump that names no cause
+        if all(torch.isfinite(p).all() for p in model.policy.parameters()):
+            raise
+        kept = (f"; the checkpoints up to then are in {output.stem}_checkpoints/" if checkpoint_every > 0 else "")
+        raise ValueError(f"training diverged after {model.num_timesteps} RL steps: the policy's weights are no "
+                         f"longer finite (try a lower --learning-rate than {settings.learning_rate:g}){kept}; "
+                         "nothing saved") from None
     wall = time.perf_counter() - t0
     meta = model_metadata(settings, env.legs.sim.params, command)
     meta["train_wall_s"] = wall

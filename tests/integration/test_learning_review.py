@@ -261,3 +261,16 @@ def test_train_says_when_no_episode_has_ended(tmp_path, capsys):
                      str(tmp_path / "short.zip")]) == 0
     out = capsys.readouterr().out
     assert "(0 episodes)" in out and "no episode ended yet" in out and "nan" not in out, out
+
+
+def test_a_diverged_training_run_says_so_in_one_line(tmp_path, capsys):
+    """PPO whose weights went NaN (a learning rate far too high) ended in torch's multi-line tensor dump
+    ('Expected parameter loc ... found invalid values: tensor([[nan, ...') naming no cause; now one line that says
+    the run diverged and what to change."""
+    from supervisor.learning import cli
+
+    assert cli.main(["train", "--timesteps", "4000", "--n-envs", "4", "--n-steps", "128", "--learning-rate", "50",
+                     "--no-progress", "-o", str(tmp_path / "nan.zip")]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("supervisor train: training diverged after ") and err.count("\n") == 1, err
+    assert "try a lower --learning-rate than 50" in err and not (tmp_path / "nan.zip").exists()
