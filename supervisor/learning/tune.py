@@ -82,7 +82,18 @@ def run_trial(trial: Any, base: TrainSettings, tune_gains: bool, eval_episodes: 
     per_chunk = max(settings.timesteps // chunks, 1)
     score = -math.inf
     for k in range(chunks):
-        model.learn(per_chunk, reset_num_timesteps=(k == 0), callback=stop_callback())
+        try:
+            model.learn(per_chunk, reset_num_timesteps=(k == 0), callback=stop_callback())
+            diverged = not all(torch.isfinite(p).all() for p in model.policy.parameters())
+        except ValueError:
+            if all(torch.isfinite(p).all() for p in model.policy.parameters()):
+                raise
+            diverged = True
+        if diverged:
+            # NaN weights (torch refuses their action mean, in training or in the evaluation) are a bad setting,
+            # not a broken study: pruned, so that the study goes on (a failed trial ends it)
+            trial.set_user_attr("diverged_after_steps", int(model.num_timesteps))
+            raise optuna.TrialPruned(f"diverged after {model.num_timesteps} RL steps (weights no longer finite)")
         score = evaluate_model(model, settings, eval_episodes, settings.seed)
         trial.report(score, k)
         if trial.should_prune():

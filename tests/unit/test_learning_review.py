@@ -97,3 +97,22 @@ def test_a_study_that_minimises_is_refused(tmp_path):
     args, base = _tune_args("--storage", storage, "--study", "shared")
     with pytest.raises(ValueError, match="study 'shared' in .* minimises its objective; tune maximises the reward"):
         tune.open_study(args, base)
+
+
+def test_a_trial_that_diverges_is_pruned_and_the_study_goes_on(tmp_path, capsys):
+    """A trial whose policy went NaN raised torch's ValueError out of the objective: Optuna marks the trial failed
+    and re-raises, so one bad setting ended the whole study with a tensor dump. It is pruned instead."""
+    import optuna
+
+    storage = f"sqlite:///{tmp_path / 'study.db'}"
+    argv = ["--trials", "1", "--timesteps", "1024", "--n-envs", "4", "--storage", storage, "--study", "nan",
+            "--out-dir", str(tmp_path / "out")]
+    args, base = _tune_args(*argv)
+    study = tune.open_study(args, base)
+    study.enqueue_trial({"learning_rate": 50.0, "rollout_steps": 128}, skip_if_exists=False)  # far outside its range
+    assert cli.main(["tune", *argv]) == 1
+    err = capsys.readouterr().err
+    assert err.splitlines()[-1] == "supervisor tune: no trial completed (all pruned or failed); nothing to write", err
+    assert "Trial 0 pruned. diverged after" in err and "tensor(" not in err
+    (trial,) = optuna.load_study(study_name="nan", storage=storage).trials
+    assert trial.state == optuna.trial.TrialState.PRUNED and trial.user_attrs["diverged_after_steps"] > 0
