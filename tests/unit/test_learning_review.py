@@ -113,6 +113,6 @@ def test_a_trial_that_diverges_is_pruned_and_the_study_goes_on(tmp_path, capsys)
     assert cli.main(["tune", *argv]) == 1
     err = capsys.readouterr().err
     assert err.splitlines()[-1] == "supervisor tune: no trial completed (all pruned or failed); nothing to write", err
-    assert "Trial 0 pruned. diverged after" in err and "tensor(" not in err
+    assert "tensor(" not in err  # (Optuna's own log line of the pruning goes wherever its handler was set up)
     (trial,) = optuna.load_study(study_name="nan", storage=storage).trials
     assert trial.state == optuna.trial.TrialState.PRUNED and trial.user_attrs["diverged_after_steps"] > 0
