@@ -268,6 +268,8 @@ class NumpyPolicy:
             raise ContractError("policy needs as many bias vectors as weight matrices, at least one layer")
         size = OBSERVATION_SIZE
         for i, (w, b) in enumerate(zip(weights, biases, strict=True)):
+            if w.dtype.kind not in "fiu" or b.dtype.kind not in "fiu":  # strings, objects, complex: no network
+                raise ContractError(f"layer {i}: weight dtype {w.dtype} / bias dtype {b.dtype}, not real numbers")
             if w.ndim != 2 or w.shape[1] != size or b.shape != (w.shape[0],):
                 raise ContractError(f"layer {i}: weight {w.shape} / bias {b.shape} do not chain from {size}")
             if not (np.all(np.isfinite(w)) and np.all(np.isfinite(b))):
@@ -307,9 +309,13 @@ class NumpyPolicy:
         arrays["activation"] = np.array(self.activation)
         arrays["metadata"] = np.array(self.metadata.to_json())
         tmp = path.with_name(path.name + ".tmp")
-        with open(tmp, "wb") as fh:
-            np.savez(fh, **arrays)
-        tmp.replace(path)
+        try:
+            with open(tmp, "wb") as fh:
+                np.savez(fh, **arrays)
+            tmp.replace(path)
+        except BaseException:  # a full disk, Ctrl-C: the old file stays, and no half-written temporary beside it
+            tmp.unlink(missing_ok=True)
+            raise
 
     @classmethod
     def load(cls, path: str | Path) -> NumpyPolicy:

@@ -113,6 +113,8 @@ def test_numpy_inference_is_the_mlp_with_its_output_clipped():
     ([np.zeros((4, 12))], [np.zeros(4)], "tanh", "outputs 4 values"),
     ([np.zeros((3, 12))], [np.zeros(3)], "sigmoid", "unknown activation"),
     ([], [], "tanh", "at least one layer"),
+    ([np.full((3, 12), "0.1")], [np.zeros(3)], "tanh", "weight dtype <U3 / bias dtype float64, not real numbers"),
+    ([np.zeros((3, 12))], [np.zeros(3, complex)], "tanh", "bias dtype complex128, not real numbers"),
 ])  # fmt: skip
 def test_unusable_networks_are_refused(weights, biases, activation, fragment):
     with pytest.raises(ContractError, match=fragment):
@@ -128,6 +130,27 @@ def test_save_and_load_round_trip_with_hash(tmp_path: Path):
     assert loaded.metadata.contract == CONTRACT and loaded.metadata.seed == 4
     obs = np.random.default_rng(2).uniform(-1, 1, (16, 12))
     np.testing.assert_array_equal(loaded.act(obs), policy.act(obs))
+
+
+def test_a_failed_save_keeps_the_old_file_and_leaves_no_temporary(tmp_path: Path):
+    """A write that fails part-way (a full disk) left `p.npz.tmp` beside the intact old file."""
+    import resource
+
+    path = tmp_path / "p.npz"
+    _policy(seed=4).save(path)
+    before = path.read_bytes()
+    big = _policy(seed=5)
+    big.weights[0] = np.zeros((3, 12))
+    big.metadata.extra["padding"] = "x" * 200_000  # far past the file size limit below
+    soft, hard = resource.getrlimit(resource.RLIMIT_FSIZE)
+    resource.setrlimit(resource.RLIMIT_FSIZE, (100_000, hard))
+    try:
+        with pytest.raises(OSError):
+            big.save(path)
+    finally:
+        resource.setrlimit(resource.RLIMIT_FSIZE, (soft, hard))
+    assert path.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["p.npz"]
 
 
 def _rewrite_metadata(path: Path, edit) -> None:
