@@ -105,9 +105,13 @@ def read_log(path: str | Path) -> list[dict[str, Any]]:
         if not line.strip():
             continue
         try:
-            records.append(json.loads(line))
+            record = json.loads(line)
         except json.JSONDecodeError as exc:
             if i == len(lines) - 1:
                 break
             raise ValueError(f"{path}: line {i + 1} is not JSON ({exc.msg})") from None
+        if not isinstance(record, dict) or not isinstance(record.get("kind"), str):
+            raise ValueError(f"{path}: line {i + 1} is not a flight log record (a JSON object with a 'kind'): "
+                             "not a supervisor flight log?")
+        records.append(record)
     return records

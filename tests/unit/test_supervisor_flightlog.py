@@ -52,6 +52,17 @@ def test_torn_last_line_is_skipped_but_a_torn_middle_is_an_error(tmp_path):
         read_log(path)
 
 
+@pytest.mark.parametrize("line", ['{"t": 1.0, "boot_s": 2.0}', "[1, 2]", '"text"', '{"kind": 3}'])
+def test_a_line_that_is_no_record_is_named(tmp_path, line):
+    """JSON that is not a record (another program's JSONL) ended in a KeyError traceback in `supervisor plot`."""
+    path = _write_flight(tmp_path)
+    lines = path.read_text().splitlines()
+    lines.insert(2, line)
+    path.write_text("\n".join(lines) + "\n")
+    with pytest.raises(ValueError, match=r"line 3 is not a flight log record \(a JSON object with a 'kind'\)"):
+        read_log(path)
+
+
 def test_plot_writes_a_png(tmp_path):
     path = _write_flight(tmp_path)
     out = tmp_path / "flight.png"
