@@ -20,6 +20,7 @@ from tests.simproc import SimBridge, wait_for
 
 REPO = Path(__file__).resolve().parents[2]
 SQUARE = REPO / "mission" / "examples" / "square.yaml"
+LANGLEY = REPO / "mission" / "examples" / "langley.yaml"
 GUIDED = 4
 MAV_FRAME_LOCAL_NED, TYPE_MASK_POSITION = 1, 0x0DF8
 
@@ -79,24 +80,32 @@ def test_a_gcs_fly_to_in_guided_stops_commanding_and_is_left_alone(tmp_path):
 def test_a_second_supervisor_flying_the_same_vehicle_stands_one_of_them_down(tmp_path):
     """Two `supervisor run` with the same ids (sysid 1 / compid 191) on two links: ArduPilot's routing never
     copies a component's HEARTBEAT to a link where that id is heard, so neither sees the other. Each sees
-    the GUIDED target turn into the other's: whichever sees it first stops, and they never fly together."""
+    the GUIDED target turn into the other's: whichever sees it first stops, and they never fly together. When
+    both decide on the same telemetry sample, one's setpoints can reach the autopilot just behind the other's
+    every time (the first daemon's pass through the relay), so no report ever shows the earlier one's: that
+    one stops as not followed ("another controller, or a link that drops them?"), the other flies on."""
     (tmp_path / "a").mkdir()
     (tmp_path / "b").mkdir()
+    # the long Langley path, and the second daemon up before the first flies: on a loaded machine the first
+    # flew the whole square (19 autopilot seconds, 2 s at 10x) while the second was still starting or in
+    # its preflight, and there was nothing left to stand down from
     with SimBridge(listen=["udpin", "tcp", "tcp"], speedup=10.0, seed=24) as sim:
         with UdpRelay(int(sim.client_url(0).rsplit(":", 1)[1])) as relay, \
                 DaemonProc(_config(relay.url_for_daemon), args=["--no-policy"], workdir=tmp_path / "a") as first:
-            start_flight(sim, SQUARE, first, until_leg=2)
-            _wait_synced(relay)
             with DaemonProc(_config(sim.client_url(2)), args=["--no-policy"], workdir=tmp_path / "b") as second:
                 second.wait_status(lambda s: s["position_age_s"] is not None, 20, "telemetry at the second daemon")
+                start_flight(sim, LANGLEY, first, until_leg=2)
+                _wait_synced(relay)
                 assert second.control("fly")["ok"]
 
                 def stood_down() -> list[dict]:
                     return [st for st in (first.status(), second.status()) if st["state"] == "idle"
-                            and st["last_outcome"] == "override"]
+                            and st["last_outcome"] in ("override", "not_followed")]
 
-                down = wait_for(stood_down, 10, "one of the two daemons to stand down")
+                down = wait_for(stood_down, 30, "one of the two daemons to stand down")
                 assert all("is not the daemon's setpoint" in st["last_error"] and "a second supervisor?"
+                           in st["last_error"] if st["last_outcome"] == "override" else
+                           "never showed the daemon's setpoints" in st["last_error"] and "another controller"
                            in st["last_error"] for st in down), down
                 # from now on, two autopilot seconds: at most one of them streams setpoints
                 settle = time.monotonic() + 0.5  # both may stand down, on the same report: let that happen
