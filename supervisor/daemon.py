@@ -195,6 +195,7 @@ class Daemon:
             if alive and (not seen_alive
                           or (not t.state_fresh(2.0) and now - self._streams_requested_at > 5.0)):
                 retry_at = dict.fromkeys(streams, 0.0)  # the autopilot (re)appeared: ask for everything
+                self._streams_ok = False  # (status said "ok" from the last autopilot until these are answered)
             seen_alive = alive
             due = [name for name, at in retry_at.items() if at <= now] if alive else []
             if due:

@@ -154,8 +154,8 @@ def test_an_autopilot_reboot_mid_leg_is_named_and_the_fresh_autopilot_left_alone
             st = d.wait_status(lambda s: s["state"] == "idle", 30, "the daemon to stand down")
             assert "the autopilot rebooted" in st["last_error"], st
             assert "vehicle in STABILIZE, disarmed: left alone" in st["last_error"], st
-            st = d.wait_status(lambda s: s["position_age_s"] is not None and s["position_age_s"] < 0.5, 20,
-                               "telemetry from the rebooted autopilot")
-            assert st["link"]["streams_ok"], st
+            # every rate asked again and answered (position comes once its own rate is, before the others)
+            d.wait_status(lambda s: s["position_age_s"] is not None and s["position_age_s"] < 0.5
+                          and s["link"]["streams_ok"], 20, "telemetry and every rate from the rebooted autopilot")
             assert relay.sent_to_sim("SET_POSITION_TARGET_LOCAL_NED", after=down) == []
             assert _mode_requests(relay, after=down) == []

@@ -191,7 +191,9 @@ def test_autopilot_restart_link_and_streams_come_back(tmp_path):
         d.wait_status(lambda s: s["link_age_s"] is not None and s["link_age_s"] > 1.5, 10, "the link to age")
         with SimBridge(listen=[url], speedup=5.0, seed=8):
             # a fresh autopilot streams nothing until asked: fresh telemetry proves the rates were asked again
-            st = d.wait_status(lambda s: s["position_age_s"] is not None and s["position_age_s"] < 0.5, 20,
-                               "telemetry from the restarted autopilot")
-            assert st["link"]["reconnects"] >= 1 and st["link"]["streams_ok"], st
-    assert d.has_line("message rates set") and sum("message rates set" in line for line in d.lines) >= 2
+            # (the first position sample comes as soon as its own rate is set, before the other rates' ACKs)
+            st = d.wait_status(lambda s: s["position_age_s"] is not None and s["position_age_s"] < 0.5
+                               and s["link"]["streams_ok"], 20, "telemetry and every rate from the restarted autopilot")
+            assert st["link"]["reconnects"] >= 1, st
+            wait_for(lambda: sum("message rates set" in line for line in d.lines) >= 2, 10,
+                     f"the rates asked again to be logged\n{d.log_tail()}")
