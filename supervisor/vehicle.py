@@ -83,8 +83,8 @@ class ThreadConnection:
 
     def close(self) -> None:
         """End the transfer using this connection: its next (or current, blocked) ``recv_match`` raises. A thread
-        cannot be cancelled from the event loop, and one left asking the autopilot would hold up the daemon's
-        exit (asyncio.run waits for its worker threads) until the transfer's own deadline."""
+        cannot be cancelled from the event loop: one left running after its flight was aborted went on asking
+        the autopilot for the mission until the transfer's own deadline, beside the next flight's download."""
         self._closed = True
         self._queue.put(None)  # wakes a blocked get
 
