@@ -221,3 +221,21 @@ def test_a_reboot_between_preflight_and_the_legs_stops_the_flight_with_the_reaso
             assert "home is unknown: the autopilot rebooted" in st["last_error"], st
             assert st["last_outcome"] != "internal_error", st
         assert not peer.of_type("SET_POSITION_TARGET_LOCAL_NED")
+
+
+def test_streams_ok_is_false_while_the_rates_are_asked_again_after_the_autopilot_returns(tmp_path):
+    """An autopilot back after a silence (a reboot, a radio out of range) is asked for every rate again;
+    until it has answered, `status` said `streams_ok` from the last time. Here it never answers the new
+    requests, while its telemetry streams on at the old rates."""
+    with AutopilotPeer(mission_items=square_mission_items()) as peer:
+        with DaemonProc(_config(peer), args=["--no-policy"], workdir=tmp_path) as d:
+            d.wait_status(lambda s: s["link"]["streams_ok"], 10, "every rate set")
+            asked_before = len(peer.of_type("COMMAND_LONG"))
+            peer.command_results[511] = None  # SET_MESSAGE_INTERVAL: no COMMAND_ACK from now on
+            peer.blackout(3.0)
+            d.wait_status(lambda s: s["link_age_s"] is not None and s["link_age_s"] > 1.5, 5, "the link to age")
+            wait_for(lambda: [r for r in peer.of_type("COMMAND_LONG")[asked_before:] if r.msg.command == 511], 10,
+                     "the rates asked again")
+            st = d.wait_status(lambda s: s["position_age_s"] is not None and s["position_age_s"] < 0.5, 5,
+                               "telemetry again")
+            assert not st["link"]["streams_ok"], st
