@@ -224,7 +224,7 @@ def train(settings: TrainSettings, output: str | Path, *, command: str = "", pro
         raise KeyboardInterrupt(f"after {model.num_timesteps} RL steps; the partial model is {partial}") from None
     except ValueError:
         # a diverged policy: torch refuses its NaN action mean with a multi-line tensor dump that names no cause
-        if all(torch.isfinite(p).all() for p in model.policy.parameters()):
+        if weights_finite(model):
             raise
         kept = (f"; the checkpoints up to then are in {output.stem}_checkpoints/" if checkpoint_every > 0 else "")
         raise ValueError(f"training diverged after {model.num_timesteps} RL steps: the policy's weights are no "
@@ -255,6 +255,13 @@ def stop_callback() -> Any:
             return True
 
     return StopOnSigterm()
+
+
+def weights_finite(model: Any) -> bool:
+    """Every weight of the SB3 model's policy is finite (a diverged run's are NaN)."""
+    import torch
+
+    return all(bool(torch.isfinite(p).all()) for p in model.policy.parameters())
 
 
 def save_model(model: Any, output: Path) -> None:

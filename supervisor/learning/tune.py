@@ -72,7 +72,7 @@ def run_trial(trial: Any, base: TrainSettings, tune_gains: bool, eval_episodes: 
     import optuna
     import torch
 
-    from supervisor.learning.train import build_model, stop_callback
+    from supervisor.learning.train import build_model, stop_callback, weights_finite
     from supervisor.learning.vec_env import BatchedWaypointVecEnv
 
     torch.set_num_threads(1)
@@ -84,9 +84,9 @@ def run_trial(trial: Any, base: TrainSettings, tune_gains: bool, eval_episodes: 
     for k in range(chunks):
         try:
             model.learn(per_chunk, reset_num_timesteps=(k == 0), callback=stop_callback())
-            diverged = not all(torch.isfinite(p).all() for p in model.policy.parameters())
+            diverged = not weights_finite(model)
         except ValueError:
-            if all(torch.isfinite(p).all() for p in model.policy.parameters()):
+            if weights_finite(model):
                 raise
             diverged = True
         if diverged:
