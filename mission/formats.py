@@ -15,11 +15,11 @@ a failure never leaves a half-written file.
 from __future__ import annotations
 
 import os
-import tempfile
 from collections.abc import Callable
 from pathlib import Path
 from typing import BinaryIO
 
+from mission import atomicfile
 from mission.gcs_formats import WPL_HEADER, dumps_waypoints, loads_plan, loads_waypoints
 from mission.model import Mission, MissionError
 from mission.yaml_format import dumps_yaml, loads_yaml
@@ -153,46 +153,15 @@ def dumps_mission(mission: Mission, fmt: str) -> str:
     raise MissionError(f"unknown format {fmt!r} (one of {', '.join(WRITABLE)})")
 
 
-def atomic_file_mode(target: Path) -> int:
-    """The permissions a plain ``open(target, "w")`` would leave: those of the file being replaced, else
-    0666 less the umask. (``mkstemp`` makes its file 0600, which the rename would otherwise keep.)"""
-    try:
-        return target.stat().st_mode & 0o7777
-    except OSError:
-        mask = os.umask(0)
-        os.umask(mask)
-        return 0o666 & ~mask
-
-
 def write_atomic(path: str | os.PathLike[str], write: Callable[[BinaryIO], None]) -> None:
-    """Write ``path`` through a temporary file beside it and a rename, so no half-written file is ever left;
-    the file gets the permissions a plain write would (atomic_file_mode).
+    """:func:`mission.atomicfile.write_atomic`, failures as the mission commands' error.
 
-    :param path: the target
-    :param write: writes the content to the binary file it is given
     :raises MissionError: the directory or the file is not writable
     """
-    target = Path(path)
-    directory = target.parent if str(target.parent) else Path(".")
     try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=directory)
+        atomicfile.write_atomic(path, write)
     except OSError as exc:
-        raise MissionError(f"{target}: cannot write: {exc.strerror or exc}") from None
-    try:
-        os.fchmod(fd, atomic_file_mode(target))
-        with os.fdopen(fd, "wb") as f:
-            write(f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, target)
-    except BaseException as exc:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        if isinstance(exc, OSError):
-            raise MissionError(f"{target}: cannot write: {exc.strerror or exc}") from None
-        raise
+        raise MissionError(f"{Path(path)}: cannot write: {exc.strerror or exc}") from None
 
 
 def write_text_atomic(path: str | os.PathLike[str], text: str) -> None:
@@ -212,5 +181,5 @@ def save_mission(mission: Mission, path: str | os.PathLike[str], fmt: str | None
     write_text_atomic(path, dumps_mission(mission, kind))
 
 
-__all__ = ["FORMATS", "MAX_FILE_BYTES", "WPL_HEADER", "WRITABLE", "atomic_file_mode", "decode_text", "dumps_mission",
+__all__ = ["FORMATS", "MAX_FILE_BYTES", "WPL_HEADER", "WRITABLE", "decode_text", "dumps_mission",
            "format_of", "load_mission", "loads_mission", "save_mission", "write_atomic", "write_text_atomic"]

@@ -19,6 +19,8 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
+from mission.atomicfile import write_text_atomic
+
 _CD = math.pi / 18000.0  # centidegrees -> rad
 _DEG = math.pi / 180.0
 
@@ -241,5 +243,5 @@ def format_parm(values: Mapping[str, float], header: Iterable[str] = ()) -> str:
 
 
 def write_parm(path: str | os.PathLike[str], values: Mapping[str, float], header: Iterable[str] = ()) -> None:
-    """Write an ArduPilot ``.parm`` file (see format_parm)."""
-    Path(path).write_text(format_parm(values, header))
+    """Write an ArduPilot ``.parm`` file (see format_parm), whole or not at all."""
+    write_text_atomic(path, format_parm(values, header))

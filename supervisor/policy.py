@@ -26,6 +26,8 @@ from typing import Any
 
 import numpy as np
 
+from mission.atomicfile import write_atomic
+
 CONTRACT_VERSION = 1
 OBSERVATION_SIZE = 12
 ACTION_SIZE = 3
@@ -300,7 +302,7 @@ class NumpyPolicy:
         return np.clip(x, -1.0, 1.0)
 
     def save(self, path: str | Path) -> None:
-        """Write weights and metadata to an ``.npz`` file (atomically: a temp file renamed into place)."""
+        """Write weights and metadata to an ``.npz`` file, whole or not at all."""
         path = Path(path)
         arrays: dict[str, np.ndarray] = {}
         for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
@@ -308,14 +310,7 @@ class NumpyPolicy:
             arrays[f"b{i}"] = b
         arrays["activation"] = np.array(self.activation)
         arrays["metadata"] = np.array(self.metadata.to_json())
-        tmp = path.with_name(path.name + ".tmp")
-        try:
-            with open(tmp, "wb") as fh:
-                np.savez(fh, **arrays)
-            tmp.replace(path)
-        except BaseException:  # a full disk, Ctrl-C: the old file stays, and no half-written temporary beside it
-            tmp.unlink(missing_ok=True)
-            raise
+        write_atomic(path, lambda fh: np.savez(fh, **arrays))  # a full disk, Ctrl-C: the old file stays
 
     @classmethod
     def load(cls, path: str | Path) -> NumpyPolicy:

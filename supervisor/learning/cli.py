@@ -316,7 +316,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         # replace the full report's)
         if exc.partial is None:
             raise KeyboardInterrupt("before any scenario was flown by every controller; nothing written") from None
-        from supervisor.learning.files import write_text_atomic
+        from mission.atomicfile import write_text_atomic
 
         partial = out.with_name(out.stem + "_interrupted" + out.suffix)
         flown = sorted({c.scenario for c in exc.partial.conditions}, key=ev.SCENARIOS.index)
@@ -332,7 +332,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     text = ev.markdown_report(result, _command_line(args), figures)
     if notes:
         text += "\n" + notes
-    from supervisor.learning.files import write_text_atomic
+    from mission.atomicfile import write_text_atomic
 
     out.parent.mkdir(parents=True, exist_ok=True)
     write_text_atomic(out, text)  # an interrupted or failed write keeps the previous report whole

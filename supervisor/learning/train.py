@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import time
 import warnings
 from dataclasses import asdict, dataclass, field
@@ -19,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from mission.atomicfile import write_atomic
 from supervisor.learning.batch import EpisodeConfig
 from supervisor.learning.reward import RewardConfig
 from supervisor.learning.wind import WindSpec
@@ -267,14 +267,7 @@ def weights_finite(model: Any) -> bool:
 def save_model(model: Any, output: Path) -> None:
     """Write the SB3 .zip whole or not at all: to a temporary file, then renamed over ``output`` (an
     interrupted or failed save never truncates an existing model)."""
-    tmp = output.with_name(output.name + ".tmp")
-    try:
-        with open(tmp, "wb") as fh:
-            model.save(fh)
-        os.replace(tmp, output)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+    write_atomic(output, model.save)
 
 
 def load_model(path: str | Path) -> tuple[Any, dict[str, Any]]:

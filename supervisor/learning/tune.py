@@ -206,8 +206,8 @@ def _write_best(study: Any, complete: list[Any], base: TrainSettings, args: argp
     import optuna
     import yaml
 
+    from mission.atomicfile import write_texts_atomic
     from sim_bridge.params import default_params, format_parm
-    from supervisor.learning.files import write_texts_atomic
 
     best = study.best_trial
     out = Path(args.out_dir)
