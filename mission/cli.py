@@ -9,12 +9,12 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import math
 import os
 import sys
 from collections.abc import Callable
 from typing import Any, NoReturn
 
+from mission.cliargs import join_negative_coordinates, mavlink_id, positive, whole_number
 from mission.model import Mission, MissionError, Origin
 
 EXIT_OK = 0
@@ -35,41 +35,10 @@ def _origin_arg(text: str) -> Origin:
         raise argparse.ArgumentTypeError(f"expected LAT_DEG,LON_DEG,ALT_AMSL_M, got {text!r} ({exc})") from None
 
 
-def _positive(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}")
-    return value
-
-
-def _mavlink_id(text: str) -> int:
-    """A MAVLink system or component id: 1..255 (a uint8; 0 is the broadcast address, nobody's own)."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an id 1..255, got {text!r}") from None
-    if not 1 <= value <= 255:
-        raise argparse.ArgumentTypeError(f"expected an id 1..255 (MAVLink ids are one byte), got {text!r}")
-    return value
-
-
-def _retries(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got {text!r}")
-    return value
-
-
 def _box(text: str) -> float:
     from mission.model import MIN_BOUNDING_BOX_M
 
-    value = _positive(text)
+    value = positive(text)
     if value < MIN_BOUNDING_BOX_M:
         raise argparse.ArgumentTypeError(f"expected a box of at least {MIN_BOUNDING_BOX_M:g} m, got {text!r} "
                                          "(legs shorter than the capture radius are reached as they begin)")
@@ -479,18 +448,18 @@ def _add_link_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--connect", required=True, metavar="URL",
                    help="vehicle connection as MAVProxy spells it: tcp:127.0.0.1:5760, udpin:127.0.0.1:14550, "
                         "udpout:127.0.0.1:14550, /dev/ttyACM0,115200")
-    p.add_argument("--target-system", type=_mavlink_id, default=None, metavar="ID",
+    p.add_argument("--target-system", type=mavlink_id, default=None, metavar="ID",
                    help="the vehicle's system id (default: the first autopilot heard)")
-    p.add_argument("--source-system", type=_mavlink_id, default=255, metavar="ID", help="our system id (default 255)")
-    p.add_argument("--source-component", type=_mavlink_id, default=190, metavar="ID",
+    p.add_argument("--source-system", type=mavlink_id, default=255, metavar="ID", help="our system id (default 255)")
+    p.add_argument("--source-component", type=mavlink_id, default=190, metavar="ID",
                    help="our component id (default 190)")
-    p.add_argument("--heartbeat-timeout", type=_positive, default=10.0, metavar="S",
+    p.add_argument("--heartbeat-timeout", type=positive, default=10.0, metavar="S",
                    help="seconds to wait for the vehicle's HEARTBEAT (default 10)")
-    p.add_argument("--item-timeout", type=_positive, default=1.5, metavar="S",
+    p.add_argument("--item-timeout", type=positive, default=1.5, metavar="S",
                    help="seconds to wait for each answer before sending again (default 1.5)")
-    p.add_argument("--retries", type=_retries, default=5, metavar="N",
+    p.add_argument("--retries", type=whole_number(ge=0), default=5, metavar="N",
                    help="resends in a row before giving up (default 5)")
-    p.add_argument("--deadline", type=_positive, default=None, metavar="S",
+    p.add_argument("--deadline", type=positive, default=None, metavar="S",
                    help="overall limit for the transfer in seconds (default 10 + 1 per item)")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
 
@@ -535,7 +504,7 @@ def build_parser(json_errors: bool = False) -> argparse.ArgumentParser:
     p.add_argument("file", help="mission file")
     p.add_argument("--format", choices=["yaml", "plan", "waypoints"], help=fmt_help)
     p.add_argument("--box", type=_box, help="bounding box in m, >= 1 (default: the mission's, 20)")
-    p.add_argument("--speed", type=_positive, help="cruise speed in m/s for the estimate (default: the mission's)")
+    p.add_argument("--speed", type=positive, help="cruise speed in m/s for the estimate (default: the mission's)")
 
     p = add("convert", "convert between formats (writes atomically)", cmd_convert)
     p.add_argument("input", help="mission file to read")
@@ -573,22 +542,6 @@ def build_parser(json_errors: bool = False) -> argparse.ArgumentParser:
     p.add_argument("--format", choices=["yaml", "plan", "waypoints"], help=fmt_help)
     p.add_argument("--box", type=_box, help="bounding box in m, >= 1 (default: the mission's, 20)")
     return parser
-
-
-def join_negative_coordinates(argv: list[str], option: str) -> list[str]:
-    """``OPTION -35.36,149.16,584`` as ``OPTION=-35.36,149.16,584``: argparse takes a value that starts with '-'
-    for an option, so a southern or western position would need the '=' form otherwise (mission's --origin,
-    sim-bridge's --home)."""
-    out: list[str] = []
-    i = 0
-    while i < len(argv):
-        if argv[i] == option and i + 1 < len(argv) and argv[i + 1].startswith("-") and "," in argv[i + 1]:
-            out.append(f"{option}={argv[i + 1]}")
-            i += 2
-            continue
-        out.append(argv[i])
-        i += 1
-    return out
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -16,7 +16,7 @@ import math
 import signal
 import sys
 
-from mission.cli import join_negative_coordinates
+from mission.cliargs import join_negative_coordinates, lat_lon_alt, non_negative, positive, whole_number
 
 DEFAULT_LISTEN = "tcp:127.0.0.1:5760"
 
@@ -48,47 +48,6 @@ def _wind(text: str) -> tuple[float, float]:
     return f, h
 
 
-def _home(text: str) -> tuple[float, float, float]:
-    parts = text.split(",")
-    try:
-        lat, lon, alt = (float(p) for p in parts)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--home {text!r}: expected LAT_DEG,LON_DEG,ALT_AMSL_M") from None
-    if not (abs(lat) <= 90 and abs(lon) <= 180 and math.isfinite(alt)):
-        raise argparse.ArgumentTypeError(f"--home {text!r}: latitude within +-90, longitude within +-180 deg")
-    return lat, lon, alt
-
-
-def _positive(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not (math.isfinite(v) and v > 0):
-        raise argparse.ArgumentTypeError(f"{text!r} must be a positive number")
-    return v
-
-
-def _non_negative(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not (math.isfinite(v) and v >= 0):
-        raise argparse.ArgumentTypeError(f"{text!r} must be >= 0")
-    return v
-
-
-def _seed(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"{text!r} must be >= 0 (the gust generator's seed)")
-    return v
-
-
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="sim-bridge",
@@ -102,18 +61,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--wind", type=_wind, metavar="F@HEADING_DEG",
                    help="constant wind force in newtons coming FROM a heading in degrees clockwise from north, "
                         "e.g. 5@90 (sets SIM_WIND_FORCE and SIM_WIND_DIR)")
-    p.add_argument("--gusts", type=_non_negative, metavar="RMS_N",
+    p.add_argument("--gusts", type=non_negative, metavar="RMS_N",
                    help="Dryden gusts on top of the wind, rms force in newtons (sets SIM_WIND_TURB)")
     timing = p.add_mutually_exclusive_group()
-    timing.add_argument("--speedup", type=_positive, default=1.0, metavar="X",
+    timing.add_argument("--speedup", type=positive, default=1.0, metavar="X",
                         help="simulated time runs X times wall time (default 1)")
     timing.add_argument("--lockstep", action="store_true",
                         help="simulated time advances only on COMMAND_LONG MAV_CMD_USER_1 (31010), "
                              "param1 = seconds to simulate")
-    p.add_argument("--seed", type=_seed, default=0, metavar="N", help="seed of the gust generator, >= 0 (default 0)")
+    p.add_argument("--seed", type=whole_number(ge=0, why="the gust generator's seed"), default=0, metavar="N",
+                   help="seed of the gust generator, >= 0 (default 0)")
     p.add_argument("--params", metavar="FILE.parm",
                    help="ArduPilot .parm file (NAME,VALUE lines) applied at start: gains, limits, SIM_WIND_*, ...")
-    p.add_argument("--home", type=_home, metavar="LAT,LON,ALT",
+    p.add_argument("--home", type=lat_lon_alt, metavar="LAT,LON,ALT",
                    help="start location in degrees and metres AMSL, negative values allowed as they are "
                         "(default ArduPilot SITL's -35.363262,149.165237,584)")
     p.add_argument("--sysid", type=int, default=None, metavar="N", help="MAVLink system id (default 1)")

@@ -49,8 +49,8 @@ def test_sim_bridge_negative_seed_is_a_usage_error() -> None:
     res = _sim_bridge("--listen", "tcp:127.0.0.1:0", "--seed", "-1")
     assert res.returncode == 2, res.stderr
     assert "Traceback" not in res.stderr, res.stderr
-    assert res.stderr.strip().splitlines()[-1] == ("sim-bridge: error: argument --seed: '-1' must be >= 0 "
-                                                   "(the gust generator's seed)"), res.stderr
+    assert res.stderr.strip().splitlines()[-1] == ("sim-bridge: error: argument --seed: expected a whole number >= 0, "
+                                                   "got '-1' (the gust generator's seed)"), res.stderr
 
 
 def test_config_range_errors_state_the_upper_bound(tmp_path: Path) -> None:
