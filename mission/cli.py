@@ -57,7 +57,8 @@ def _print_notes(mission: Mission, where: str, from_file: bool = True) -> None:
     """What the operator must know about a mission besides its path, on stderr (stdout stays for results):
     the file's extras (a plan's geofence, rally points), the items the supervisor does not execute and, for a
     file, the values ArduCopter will not keep (a downloaded mission is what the vehicle kept)."""
-    from mission.mavlink_items import copter_losses, unexecuted_report
+    from mission.copter_storage import copter_losses
+    from mission.mavlink_items import unexecuted_report
 
     reports = [r for r in (unexecuted_report(mission), copter_losses(mission) if from_file else None) if r]
     for note in (*mission.notes, *reports):
@@ -115,7 +116,7 @@ def _emit(args: argparse.Namespace, payload: dict[str, Any], text: str) -> None:
 def _item_row(index: int, seq: int, item: Any) -> dict[str, Any]:
     row: dict[str, Any] = {"index": index, "seq": seq, "type": item.kind.value}
     if item.command is not None:
-        from mission.mavlink_items import command_name
+        from mission.mavlink_vocab import command_name
 
         row.update(command=item.command, command_name=command_name(item.command), frame=item.frame,
                    params=list(item.params or ()))

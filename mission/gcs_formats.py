@@ -16,7 +16,8 @@ import math
 from collections.abc import Sequence
 from typing import Any
 
-from mission.mavlink_items import WireItem, file_losses, mission_to_wire, wire_to_mission
+from mission.copter_storage import file_losses
+from mission.mavlink_items import WireItem, mission_to_wire, wire_to_mission
 from mission.model import MAX_ITEMS, Mission, MissionError, MissionSettings
 
 WPL_HEADER = "QGC WPL 110"

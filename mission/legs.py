@@ -259,7 +259,8 @@ def flight_refusal(mission: Mission) -> str | None:
     - NAV_LOITER_UNLIM never completes (ModeAuto::verify_loiter_unlimited is always false), so a navigation item
       after it is never reached in AUTO; flying on to it would fly another mission.
     """
-    from mission.mavlink_items import command_name, mavlink_seqs
+    from mission.mavlink_items import mavlink_seqs
+    from mission.mavlink_vocab import command_name
 
     seqs = mavlink_seqs(mission)
     loiter_unlim: int | None = None

@@ -1,4 +1,5 @@
-"""Mission <-> MAVLink mission items, as ArduPilot Copter stores and serves them.
+"""Mission <-> MAVLink mission items: the model <-> wire conversion (what ArduCopter keeps of each item is
+:mod:`mission.copter_storage`; the command and frame numbers are :mod:`mission.mavlink_vocab`).
 
 One place for the mapping, used by the transfer client, the simulator's mission server and the file formats
 that are MAVLink items in disguise (QGC ``.plan``, ``.waypoints``):
@@ -31,6 +32,31 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+from mission.mavlink_vocab import (
+    ABSOLUTE_FRAMES,
+    CARRIED_COMMANDS,
+    FENCE_RALLY_COMMANDS,
+    MAV_CMD_DO_CHANGE_SPEED,
+    MAV_CMD_NAV_DELAY,
+    MAV_CMD_NAV_LAND,
+    MAV_CMD_NAV_LOITER_TIME,
+    MAV_CMD_NAV_LOITER_TURNS,
+    MAV_CMD_NAV_LOITER_UNLIM,
+    MAV_CMD_NAV_RETURN_TO_LAUNCH,
+    MAV_CMD_NAV_TAKEOFF,
+    MAV_CMD_NAV_WAYPOINT,
+    MAV_FRAME_GLOBAL,
+    MAV_FRAME_GLOBAL_INT,
+    MAV_FRAME_GLOBAL_RELATIVE_ALT,
+    MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+    MAV_FRAME_MISSION,
+    MAV_MISSION_TYPE_MISSION,
+    REFUSED_COMMANDS,
+    RELATIVE_FRAMES,
+    TERRAIN_FRAMES,
+    XY_NOT_LAT_LON,
+    command_name,
+)
 from mission.model import (
     MAX_ITEMS,
     AltFrame,
@@ -41,27 +67,6 @@ from mission.model import (
     MissionSettings,
     Origin,
 )
-
-# MAV_CMD and MAV_FRAME numbers used here (common.xml).
-MAV_CMD_NAV_WAYPOINT = 16
-MAV_CMD_NAV_LOITER_UNLIM = 17
-MAV_CMD_NAV_LOITER_TURNS = 18
-MAV_CMD_NAV_LOITER_TIME = 19
-MAV_CMD_NAV_RETURN_TO_LAUNCH = 20
-MAV_CMD_NAV_LAND = 21
-MAV_CMD_NAV_TAKEOFF = 22
-MAV_CMD_NAV_DELAY = 93
-MAV_CMD_DO_CHANGE_SPEED = 178
-
-MAV_FRAME_GLOBAL = 0
-MAV_FRAME_MISSION = 2
-MAV_FRAME_GLOBAL_RELATIVE_ALT = 3
-MAV_FRAME_GLOBAL_INT = 5
-MAV_FRAME_GLOBAL_RELATIVE_ALT_INT = 6
-MAV_FRAME_GLOBAL_TERRAIN_ALT = 10
-MAV_FRAME_GLOBAL_TERRAIN_ALT_INT = 11
-
-MAV_MISSION_TYPE_MISSION = 0
 
 KIND_TO_COMMAND = {
     ItemKind.WAYPOINT: MAV_CMD_NAV_WAYPOINT,
@@ -74,71 +79,6 @@ KIND_TO_COMMAND = {
     ItemKind.DELAY: MAV_CMD_NAV_DELAY,
 }
 COMMAND_TO_KIND = {command: kind for kind, command in KIND_TO_COMMAND.items()}
-
-#: DO/CONDITION commands kept in the mission (as ItemKind.COMMAND) but executed only by the autopilot in AUTO,
-#: never by the supervisor, which flies the path in GUIDED. None moves the vehicle along its path: each is
-#: handled by ArduCopter's ModeAuto::start_command or AP_Mission::start_command_do_* without a position target.
-#: The value says what the operator loses.
-CARRIED_COMMANDS: dict[int, str] = {
-    112: "condition delay (only times the DO items after it)",  # MAV_CMD_CONDITION_DELAY
-    114: "condition distance (only times the DO items after it)",  # MAV_CMD_CONDITION_DISTANCE
-    115: "heading change",  # MAV_CMD_CONDITION_YAW: the supervisor holds the heading
-    178: "speed change",  # MAV_CMD_DO_CHANGE_SPEED that no navigation item follows directly, or climb/descent speed
-    181: "relay",  # MAV_CMD_DO_SET_RELAY
-    182: "relay",  # MAV_CMD_DO_REPEAT_RELAY
-    183: "servo",  # MAV_CMD_DO_SET_SERVO
-    184: "servo",  # MAV_CMD_DO_REPEAT_SERVO
-    188: "marker (nothing to do in sequence)",  # MAV_CMD_DO_RETURN_PATH_START
-    189: "marker (nothing to do in sequence)",  # MAV_CMD_DO_LAND_START: used only by an RTL with DO_LAND_START
-    195: "region of interest (camera and heading)",  # MAV_CMD_DO_SET_ROI_LOCATION
-    197: "region of interest (camera and heading)",  # MAV_CMD_DO_SET_ROI_NONE
-    201: "region of interest (camera and heading)",  # MAV_CMD_DO_SET_ROI
-    202: "camera",  # MAV_CMD_DO_DIGICAM_CONFIGURE
-    203: "camera",  # MAV_CMD_DO_DIGICAM_CONTROL
-    205: "gimbal",  # MAV_CMD_DO_MOUNT_CONTROL
-    206: "camera",  # MAV_CMD_DO_SET_CAM_TRIGG_DIST
-    207: "geofence enable/disable (the fence stays as it is)",  # MAV_CMD_DO_FENCE_ENABLE
-    208: "parachute",  # MAV_CMD_DO_PARACHUTE
-    211: "gripper",  # MAV_CMD_DO_GRIPPER
-    214: "camera",  # MAV_CMD_DO_SET_CAM_TRIGG_INTERVAL
-    216: "sprayer",  # MAV_CMD_DO_SPRAYER
-    531: "camera",  # MAV_CMD_SET_CAMERA_ZOOM
-    532: "camera",  # MAV_CMD_SET_CAMERA_FOCUS
-    600: "marker (nothing to do in sequence)",  # MAV_CMD_JUMP_TAG
-    1000: "gimbal",  # MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW
-    2000: "camera",  # MAV_CMD_IMAGE_START_CAPTURE
-    2001: "camera",  # MAV_CMD_IMAGE_STOP_CAPTURE
-    2500: "camera",  # MAV_CMD_VIDEO_START_CAPTURE
-    2501: "camera",  # MAV_CMD_VIDEO_STOP_CAPTURE
-    42600: "winch",  # MAV_CMD_DO_WINCH
-}
-#: Commands whose x/y are not latitude/longitude: AP_Mission::convert_MISSION_ITEM_to_MISSION_ITEM_INT passes
-#: them through unscaled (every other command's x/y are degrees, x 1e7 in MISSION_ITEM_INT).
-XY_NOT_LAT_LON = frozenset({202, 203, 1000, 42703})
-
-#: Commands that change the flown path in a way the supervisor's straight GUIDED legs cannot reproduce: refused
-#: with the reason, never dropped or flown as something else.
-REFUSED_COMMANDS: dict[int, str] = {
-    31: "climbs or descends on a loiter circle until it reaches an altitude; use a NAV_WAYPOINT at that altitude",
-    82: "flies a curved spline through its neighbours and the legs are straight; use NAV_WAYPOINT",
-    92: "hands the vehicle to an external navigation controller in AUTO",
-    94: "descends until the payload touches down and releases it; the supervisor cannot fly that",
-    177: "jumps back to repeat earlier items (a loop); write the repeated items out in order instead",
-    179: "moves home, which changes where RTL returns and what later relative altitudes mean",
-    601: "jumps to a JUMP_TAG (a loop or a skip); write the items out in the order they are flown instead",
-    42702: "hands the vehicle to a Lua script (NAV_SCRIPT_TIME)",
-    42703: "flies a fixed attitude for a time, not a position",
-}
-
-#: Items of the other two MAVLink mission lists (MAV_MISSION_TYPE_FENCE 1, _RALLY 2), as MAVProxy's ``fence save``
-#: and ``rally save`` write them to QGC WPL 110 files: named as such when found in a mission file.
-_FENCE_RALLY_COMMANDS = {5000: "geofence", 5001: "geofence", 5002: "geofence", 5003: "geofence", 5004: "geofence",
-                         5100: "rally point"}
-
-_ABSOLUTE_FRAMES = {MAV_FRAME_GLOBAL, MAV_FRAME_GLOBAL_INT}
-_RELATIVE_FRAMES = {MAV_FRAME_GLOBAL_RELATIVE_ALT, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT}
-_TERRAIN_FRAMES = {MAV_FRAME_GLOBAL_TERRAIN_ALT, MAV_FRAME_GLOBAL_TERRAIN_ALT_INT}
-
 
 @dataclass
 class MissionItemInt:
@@ -208,19 +148,6 @@ def degrees_to_e7(value_deg: float) -> int:
 def e7_to_degrees(value_e7: int) -> float:
     """MAVLink's int32 degE7 to degrees."""
     return int(value_e7) / 1e7
-
-
-def command_name(command: int) -> str:
-    """``MAV_CMD_...`` name of a command number (or ``command N`` if unknown)."""
-    try:
-        from pymavlink.dialects.v20 import ardupilotmega  # common.xml plus ArduPilot's own (DO_AUX_FUNCTION, ...)
-
-        entry = ardupilotmega.enums["MAV_CMD"].get(int(command))
-        if entry is not None and not entry.name.endswith("ENUM_END"):
-            return f"{entry.name} ({int(command)})"
-    except Exception:  # pragma: no cover - pymavlink without the dialect: fall back to the number
-        pass
-    return f"command {int(command)}"
 
 
 # --- model -> wire ---------------------------------------------------------------------------------------
@@ -342,7 +269,7 @@ def wire_to_mission(items: Sequence[WireItem], settings: MissionSettings | None 
     for value, what in ((home.x, "latitude"), (home.y, "longitude"), (home.z, "altitude")):
         if not _finite(value):
             raise MissionError(f"{where} 0 (home): {what} is not a finite number: {value}")
-    if home.frame in _TERRAIN_FRAMES:
+    if home.frame in TERRAIN_FRAMES:
         raise MissionError(f"{where} 0 (home): terrain frames are not supported")
     if not (home.x == 0 and home.y == 0):
         try:
@@ -372,8 +299,8 @@ def wire_to_mission(items: Sequence[WireItem], settings: MissionSettings | None 
         if command in REFUSED_COMMANDS:
             raise MissionError(f"{label}: {command_name(command)} cannot be flown by the supervisor: it "
                                f"{REFUSED_COMMANDS[command]}")
-        if command in _FENCE_RALLY_COMMANDS:  # a .waypoints file of MAVProxy's `fence save` / `rally save`
-            what = _FENCE_RALLY_COMMANDS[command]
+        if command in FENCE_RALLY_COMMANDS:  # a .waypoints file of MAVProxy's `fence save` / `rally save`
+            what = FENCE_RALLY_COMMANDS[command]
             raise MissionError(f"{label}: {command_name(command)} is a {what} item (mission_type "
                                f"{1 if what == 'geofence' else 2}), not a mission item: this file holds a {what}, "
                                f"which the mission tools neither check nor upload; load it with the ground station "
@@ -411,13 +338,13 @@ def _wire_item_to_model(item: WireItem, kind: ItemKind) -> MissionItem:
                                f"param2..4 {item.param2:g}:{item.param3:g}:{item.param4:g}) cannot be planned; "
                                "give the delay in seconds (param1 > 0)")
         return MissionItem(kind=kind, hold_s=float(item.param1))
-    if frame in _TERRAIN_FRAMES:
+    if frame in TERRAIN_FRAMES:
         raise MissionError(f"{command_name(item.command)} in frame {frame} (altitude above terrain) cannot be flown: "
                            "the supervisor does not know the terrain and will not fly it as a height above home; "
                            "give heights above home (frame 3/6) or AMSL (frame 0/5)")
-    if frame in _ABSOLUTE_FRAMES:
+    if frame in ABSOLUTE_FRAMES:
         alt_frame = AltFrame.AMSL
-    elif frame in _RELATIVE_FRAMES:
+    elif frame in RELATIVE_FRAMES:
         alt_frame = AltFrame.RELATIVE
     else:
         raise MissionError(f"frame {frame} is not supported for {command_name(item.command)}: use 0/5 (AMSL) or "
@@ -520,174 +447,3 @@ def mavlink_seqs(mission: Mission) -> list[int]:
         seqs.append(seq)
         seq += 1
     return seqs
-
-
-# --- what ArduCopter keeps of an item ----------------------------------------------------------------------
-
-#: Commands AP_Mission keeps a location for (AP_Mission::stored_in_location); every other command downloads
-#: with frame 0 and x = y = z = 0, whatever frame and position it was uploaded with.
-STORED_IN_LOCATION = frozenset({16, 17, 18, 19, 21, 22, 30, 31, 82, 92, 179, 188, 189, 191, 195, 201, 84, 85, 94})
-#: The parameters AP_Mission keeps of a command it has no location for, beyond param1..4 (x, y, z as sent).
-_KEPT_XYZ = {202: "xyz", 203: "xy", 1000: "xz", 42703: "x"}
-#: The params (0-based) AP_Mission stores of a DO/CONDITION command, where not all four (its Mission_Command
-#: content: CONDITION_DELAY keeps only its seconds, DO_MOUNT_CONTROL pitch/roll/yaw, DO_SET_CAM_TRIGG_DIST
-#: its distance and trigger flag, ...); a command not listed keeps all four.
-_KEPT_PARAMS: dict[int, tuple[int, ...]] = {112: (0,), 114: (0,), 181: (0, 1), 182: (0, 1, 2), 183: (0, 1), 188: (),
-                                           189: (), 201: (0,), 205: (0, 1, 2), 206: (0, 2), 207: (0,), 208: (0,),
-                                           211: (0, 1), 216: (0,)}
-#: What an item loses when ArduCopter stores it, by (command, field): said to the operator by copter_losses().
-_LOSS_MEANING = {
-    (16, "param1"): "hold time: ArduCopter keeps whole seconds",
-    (16, "param2"): "acceptance radius: ArduCopter keeps none; the daemon flies flight.acceptance_radius_m",
-    (16, "param3"): "pass radius: ArduCopter keeps none",
-    (16, "param4"): "yaw: ArduCopter keeps none; it heads along the path by WP_YAW_BEHAVIOR",
-    (17, "param3"): "loiter radius: ArduCopter keeps whole metres",
-    (18, "param1"): "turns: ArduCopter keeps whole turns, at most 255",
-    (18, "param3"): "loiter radius: ArduCopter keeps whole metres, tens of metres beyond 255 m",
-    (19, "param1"): "loiter time: ArduCopter keeps whole seconds",
-    (19, "param3"): "loiter radius: ArduCopter keeps only its direction",
-    (21, "param1"): "abort altitude: ArduCopter keeps whole metres",
-    (22, "param1"): "minimum pitch: ArduCopter keeps whole degrees",
-}
-
-
-def _u16(value: float) -> int:
-    """A float param stored in a uint16 field (C truncation toward zero, kept in range)."""
-    return min(65535, max(0, int(value))) if math.isfinite(value) else 0
-
-
-def _f32(value: float) -> float:
-    """A float param as MAVLink's float32 carries it (NaN read back as 0 where ArduPilot stores it)."""
-    import struct
-
-    return struct.unpack("<f", struct.pack("<f", value))[0] if math.isfinite(value) else 0.0
-
-
-def copter_stored(item: MissionItemInt) -> MissionItemInt:
-    """The item as ArduCopter 4.6 serves it back after storing it: what a download returns.
-
-    AP_Mission converts an uploaded MISSION_ITEM_INT into its 15-byte Mission_Command
-    (``mavlink_int_to_mission_cmd``) and back (``mission_cmd_to_mavlink_int``), keeping only what Copter uses:
-    a waypoint keeps its hold in whole seconds and nothing else (no acceptance radius, pass radius or yaw); a
-    LOITER_TIME keeps only the direction of its radius (param3 = -1 / 1); a LAND answers param4 = 1 (-1 for a
-    negative yaw direction); a command without a location (:data:`STORED_IN_LOCATION`: RTL, DO_CHANGE_SPEED,
-    NAV_DELAY, the camera and servo items) comes back in frame 0 with x = y = z = 0 (except the fields the
-    camera and gimbal commands keep in x/y/z); altitudes are whole centimetres; the ``*_INT`` frames answer as
-    0 / 3 / 10 (MISSION, 2, as 0). Other commands come back with their params as float32 (the integer fields
-    they are stored in hold what ground stations send).
-
-    :param item: an item as uploaded (seq 0, home, is returned as is)
-    """
-    if item.seq == 0:
-        return item
-    command = int(item.command)
-    p = [float(item.param1), float(item.param2), float(item.param3), float(item.param4)]
-    out = [0.0, 0.0, 0.0, 0.0]
-    if command == MAV_CMD_NAV_WAYPOINT:
-        out[0] = float(_u16(p[0]))
-    elif command == MAV_CMD_NAV_LOITER_UNLIM:
-        radius = _u16(abs(p[2]))
-        out[2] = -float(radius) if p[2] < 0 else float(radius)
-    elif command == MAV_CMD_NAV_LOITER_TURNS:
-        out[0] = float(_u16(min(255.0, p[0])) & 0xFF)
-        radius = abs(p[2])
-        stored = float(int(radius)) if radius <= 255 else float(int(min(255.0, radius * 0.1))) * 10.0
-        out[2] = -stored if p[2] < 0 else stored
-        out[3] = 1.0 if p[3] > 0 else 0.0
-    elif command == MAV_CMD_NAV_LOITER_TIME:
-        out[0] = float(_u16(p[0]))
-        out[2] = -1.0 if p[2] < 0 else 1.0
-        out[3] = 1.0 if p[3] > 0 else 0.0
-    elif command == MAV_CMD_NAV_RETURN_TO_LAUNCH:
-        pass
-    elif command == MAV_CMD_NAV_LAND:
-        out[0] = float(_u16(p[0]))
-        out[3] = -1.0 if math.isfinite(p[3]) and p[3] < 0 else 1.0
-    elif command == MAV_CMD_NAV_TAKEOFF:
-        out[0] = float(_u16(p[0]))
-    elif command == MAV_CMD_NAV_DELAY:  # seconds a float, the UTC hour/minute/second int8
-        out = [_f32(p[0])] + [float(max(-128, min(127, int(v)))) if math.isfinite(v) else 0.0 for v in p[1:]]
-    elif command == MAV_CMD_DO_CHANGE_SPEED:  # speed type uint8, speed and throttle floats, param4 unused
-        out = [float(min(255, max(0, int(p[0])))) if math.isfinite(p[0]) else 0.0, _f32(p[1]), _f32(p[2]), 0.0]
-    else:
-        # kept in fields of their own (integer fields hold what GCSs send), the params a command has no field for
-        # served back as 0 (mission_cmd_to_mavlink_int sets only the ones it stores)
-        kept = _KEPT_PARAMS.get(command, (0, 1, 2, 3))
-        out = [_f32(v) if n in kept else 0.0 for n, v in enumerate(p)]
-    if command in STORED_IN_LOCATION:
-        frame = STORED_FRAME.get(int(item.frame), int(item.frame))  # MISSION (2) is stored as absolute
-        # Location::alt is whole cm: ``packet.z * 100.0f`` truncated, served back as ``alt * 0.01f``
-        x, y, z = int(item.x), int(item.y), _f32(int(_f32(_f32(float(item.z)) * 100.0)) * 0.01)
-    else:
-        kept = _KEPT_XYZ.get(command, "")
-        frame = 0
-        x = int(item.x) if "x" in kept else 0
-        y = int(item.y) if "y" in kept else 0
-        z = _f32(float(item.z)) if "z" in kept else 0.0
-    return dataclasses.replace(item, frame=frame, current=0, autocontinue=1, param1=out[0], param2=out[1],
-                               param3=out[2], param4=out[3], x=x, y=y, z=z)
-
-
-#: A location's frame as ArduPilot answers downloads (AP_Mission stores relative/terrain flags, not the frame).
-STORED_FRAME = {MAV_FRAME_MISSION: MAV_FRAME_GLOBAL, MAV_FRAME_GLOBAL_INT: MAV_FRAME_GLOBAL,
-                 MAV_FRAME_GLOBAL_RELATIVE_ALT_INT: MAV_FRAME_GLOBAL_RELATIVE_ALT,
-                 MAV_FRAME_GLOBAL_TERRAIN_ALT_INT: MAV_FRAME_GLOBAL_TERRAIN_ALT}
-
-
-#: File values (a ``.waypoints`` or ``.plan`` item's params) that neither ArduCopter (AP_Mission stores a waypoint's
-#: param1 alone, a take-off's param1 alone) nor the mission model keeps: said to the operator by file_losses().
-_UNKEPT_MEANING = {
-    (16, "param3"): "pass radius: ArduCopter keeps none",
-    (16, "param4"): "yaw: ArduCopter keeps none; it heads along the path by WP_YAW_BEHAVIOR",
-    (22, "param4"): "yaw: ArduCopter keeps none; it takes off on its current heading",
-}
-
-
-def file_losses(wire: Sequence[WireItem]) -> str | None:
-    """One line naming the values of a ground-station file that its mission does not keep, or None.
-
-    They are the ones ArduCopter does not store either (:data:`_UNKEPT_MEANING`: a waypoint's yaw and pass radius,
-    a take-off's yaw), so nothing the vehicle would fly is lost, but a file from Mission Planner or QGC that sets
-    them must not lose them silently on conversion or upload.
-
-    :param wire: the file's items, seq 0 = home, as read
-    """
-    found = []
-    for item in wire[1:]:
-        for name in ("param3", "param4"):
-            meaning = _UNKEPT_MEANING.get((int(item.command), name))
-            value = float(getattr(item, name))
-            if meaning and math.isfinite(value) and value != 0:
-                found.append(f"seq {item.seq} {command_name(item.command)} {name} {value:g} ({meaning})")
-    if not found:
-        return None
-    return (f"{len(found)} value{'s' if len(found) > 1 else ''} of the file {'are' if len(found) > 1 else 'is'} "
-            f"not kept (uploaded and written as 0): {'; '.join(found)}")
-
-
-def copter_losses(mission: Mission) -> str | None:
-    """One line naming what ArduCopter will not keep of the mission's items (:func:`copter_stored`), or None.
-
-    Only losses that mean something to an operator are named (:data:`_LOSS_MEANING`: a waypoint's acceptance
-    radius, fractional holds, ...); a frame or an unused zero coming back different is no loss.
-
-    :param mission: the mission as it will be uploaded
-    """
-    # the params do not depend on where the local frame is anchored, so any anchor will do
-    try:
-        items = mission_to_mavlink(mission, home=mission.origin or Origin(0.0, 0.0, 0.0))
-    except MissionError:
-        return None  # not uploadable at all (too many items): the upload says why; this note has nothing to add
-    found = []
-    for item in items[1:]:
-        stored = copter_stored(item)
-        for name in ("param1", "param2", "param3", "param4"):
-            sent, kept = float(getattr(item, name)), float(getattr(stored, name))
-            meaning = _LOSS_MEANING.get((int(item.command), name))
-            # a 0 sent means "not used": coming back as a default (LOITER_TIME's 1) loses nothing
-            if meaning and math.isfinite(sent) and sent != 0 and abs(sent - kept) > 1e-6 * max(1.0, abs(sent)):
-                found.append(f"seq {item.seq} {command_name(item.command)} {name} {sent:g} -> {kept:g} ({meaning})")
-    if not found:
-        return None
-    return (f"ArduCopter stores {len(found)} value{'s' if len(found) > 1 else ''} of this mission differently from "
-            f"the file: {'; '.join(found)}")

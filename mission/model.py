@@ -27,6 +27,7 @@ from enum import StrEnum
 import numpy as np
 
 from mission.geodesy import geodetic_to_ne_m, ne_to_geodetic_deg
+from mission.mavlink_vocab import CARRIED_COMMANDS, XY_NOT_LAT_LON, command_name
 
 #: Smallest bounding box (m) a mission file or the CLI accepts: legs shorter than about the capture radius
 #: (0.635 m) are reached as soon as they begin, and a tiny box only multiplies legs (see mission.legs.MAX_LEGS).
@@ -60,7 +61,7 @@ class ItemKind(StrEnum):
     LAND = "land"  #: MAV_CMD_NAV_LAND (21)
     TAKEOFF = "takeoff"  #: MAV_CMD_NAV_TAKEOFF (22)
     DELAY = "delay"  #: MAV_CMD_NAV_DELAY (93) with a delay in seconds: a hold where the vehicle is
-    COMMAND = "command"  #: a DO/CONDITION item kept as MAVLink has it (mission.mavlink_items.CARRIED_COMMANDS)
+    COMMAND = "command"  #: a DO/CONDITION item kept as MAVLink has it (mission.mavlink_vocab.CARRIED_COMMANDS)
 
 
 #: Kinds whose position (when they have one) is a point of the flown path.
@@ -156,7 +157,7 @@ class MissionItem:
     :param turns: number of turns of a LOITER_TURNS item, or None
     :param loiter_radius_m: radius (m) of a loiter, or None; negative = counter-clockwise, as MAVLink's and
         ArduPilot's param3 of LOITER_TURNS/UNLIM/TIME (Location::loiter_ccw), so the sign is kept, never 0
-    :param command: MAV_CMD number of a COMMAND item (one of mission.mavlink_items.CARRIED_COMMANDS)
+    :param command: MAV_CMD number of a COMMAND item (one of mission.mavlink_vocab.CARRIED_COMMANDS)
     :param frame: MAV_FRAME of a COMMAND item, as the file or the autopilot gave it
     :param params: a COMMAND item's param1..param4, x, y, z as MISSION_ITEM (float) carries them: x/y are degrees
         where the command holds a location (ROI), plain numbers otherwise
@@ -238,8 +239,6 @@ class MissionItem:
             object.__setattr__(self, "alt_m", None)
 
     def _check_command(self) -> None:
-        from mission.mavlink_items import CARRIED_COMMANDS, XY_NOT_LAT_LON, command_name  # the one list
-
         if self.ned_m is not None or self.lat_deg is not None or self.alt_m is not None:
             raise MissionError("command: a command item keeps its location in params (x, y, z), not in "
                                "ned_m/lat_deg/lon_deg/alt_m")
@@ -247,7 +246,7 @@ class MissionItem:
             raise MissionError(f"command: command must be a MAV_CMD number, got {self.command!r}")
         if int(self.command) not in CARRIED_COMMANDS:
             raise MissionError(f"command: {command_name(self.command)} is not a command the mission carries "
-                               "unexecuted (see mission.mavlink_items.CARRIED_COMMANDS)")
+                               "unexecuted (see mission.mavlink_vocab.CARRIED_COMMANDS)")
         frame = 2 if self.frame is None else self.frame  # MAV_FRAME_MISSION, as QGC writes DO items
         if isinstance(frame, bool) or not isinstance(frame, int | np.integer) or not 0 <= int(frame) <= 255:
             raise MissionError(f"command: frame must be a MAV_FRAME number 0..255, got {frame!r}")

@@ -28,10 +28,9 @@ import math
 import time
 from collections.abc import Callable, Sequence
 
+from mission.copter_storage import STORED_FRAME, copter_stored
 from mission.mavlink_items import (
-    STORED_FRAME,
     MissionItemInt,
-    copter_stored,
     mavlink_to_mission,
     mission_to_mavlink,
     unexecuted_report,

@@ -23,7 +23,7 @@ position as
 a horizontal position and take-offs get ``settings.default_alt_m``); ``hold_s``; ``acceptance_radius_m``;
 ``speed_mps`` (speed on the way to this item); ``turns`` and ``loiter_radius_m`` (negative = counter-clockwise)
 for loiters; ``command``, ``frame`` and ``params`` (param1..4, x, y, z) for a ``command`` item, a DO/CONDITION
-item the supervisor carries to the autopilot but does not execute (mission.mavlink_items.CARRIED_COMMANDS).
+item the supervisor carries to the autopilot but does not execute (mission.mavlink_vocab.CARRIED_COMMANDS).
 Each type takes only the fields MAVLink carries for it (:data:`mission.model.KIND_FIELDS`).
 """
 

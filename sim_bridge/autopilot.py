@@ -38,7 +38,7 @@ from sim_bridge.physics import (
 # numba's cache of the functions below is keyed on this file only; they also compile in code and constants of
 # these files, whose digest is kept here so that editing them invalidates the cache (checked by the tests).
 KERNEL_SOURCE_FILES = ("physics.py", "params.py")
-KERNEL_SOURCES_SHA256 = "245f5bb1b4566e91eb2bfcdbe881a54ad66852f1ba94f221666c2840b1cdb2a6"
+KERNEL_SOURCES_SHA256 = "dfdd7665ef2e537c91915a4f7a8212b76b3c63ca80d41afa1625495273ce4675"
 
 # ---- parameter vector indices (SI values) ----
 P_PSC_POSXY_P = PARAM_INDEX["PSC_POSXY_P"]

@@ -74,7 +74,7 @@ class SimOptions:
 # carries the compiled code of these files; their digest is written here so that editing any of them changes
 # this file and so invalidates the cached kernel (tests/unit/test_sim_core.py checks the digest is current).
 KERNEL_SOURCE_FILES = ("physics.py", "autopilot.py", "wind.py", "params.py")
-KERNEL_SOURCES_SHA256 = "9407cf3e5ecb82e7e8ca032996a005a982fa2948e69a236d9924932a1bf5ee35"
+KERNEL_SOURCES_SHA256 = "a6c6d4454839e571b9428763a8c027bacbd885a4bf8ebd9aa111747d5540cbd2"
 
 
 def sources_digest(files: tuple[str, ...]) -> str:

@@ -15,13 +15,10 @@ from typing import Any
 
 import numpy as np
 
-# ArduPilot Copter mode numbers (custom_mode), DESIGN.md section 5.
-COPTER_MODES = {
-    "STABILIZE": 0, "ACRO": 1, "ALT_HOLD": 2, "AUTO": 3, "GUIDED": 4, "LOITER": 5, "RTL": 6, "CIRCLE": 7,
-    "LAND": 9, "DRIFT": 11, "SPORT": 13, "FLIP": 14, "AUTOTUNE": 15, "POSHOLD": 16, "BRAKE": 17,
-    "THROW": 18, "AVOID_ADSB": 19, "GUIDED_NOGPS": 20, "SMART_RTL": 21,
-}  # fmt: skip
-MODE_NAMES = {v: k for k, v in COPTER_MODES.items()}
+from mission.mavlink_vocab import CopterMode, mode_name
+
+#: Copter mode numbers by name, for the mode names of the configuration (the enum is mission.mavlink_vocab's)
+COPTER_MODES = {mode.name: int(mode) for mode in CopterMode}
 MAV_MODE_FLAG_SAFETY_ARMED = 0x80
 MAV_LANDED_STATE_ON_GROUND = 1
 MAV_LANDED_STATE_IN_AIR = 2
@@ -29,12 +26,6 @@ MISSION_STATE_UNKNOWN, MISSION_STATE_NO_MISSION = 0, 1
 _NON_VEHICLE_TYPES = {6, 18, 26, 27}  # GCS, ONBOARD_CONTROLLER, GIMBAL, ADSB: never the autopilot
 # an autopilot clock this far behind the latest one seen is a reboot, not a late sample from a second route
 REBOOT_CLOCK_BACK_MS = 3000
-
-
-def mode_name(mode: int | None) -> str:
-    if mode is None:
-        return "unknown"
-    return MODE_NAMES.get(mode, f"mode {mode}")
 
 
 @dataclass

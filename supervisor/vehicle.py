@@ -18,20 +18,16 @@ from typing import Any
 
 import numpy as np
 
+from mission.mavlink_vocab import MAV_FRAME_LOCAL_NED, MAV_RESULT_NAMES, short_command_name
 from supervisor.link import MavLink, mavlink2
 from supervisor.telemetry import COPTER_MODES, Telemetry
 
 log = logging.getLogger("supervisor.vehicle")
 
-MAV_RESULT_NAMES = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED", 4: "FAILED",
-                    5: "IN_PROGRESS", 6: "CANCELLED"}
-MAV_CMD_NAMES = {176: "DO_SET_MODE", 400: "COMPONENT_ARM_DISARM", 22: "NAV_TAKEOFF", 511: "SET_MESSAGE_INTERVAL",
-                 512: "REQUEST_MESSAGE", 21: "NAV_LAND", 20: "NAV_RETURN_TO_LAUNCH"}
 # position only, yaw held: bits 3-8 (velocity, acceleration), 9 (force) and 11 (yaw rate) set, 10 (yaw) clear.
 # ArduPilot accepts 0x0DF8 as "position" (DESIGN.md section 5) and reads the yaw field when bit 10 is clear.
 TYPE_MASK_POSITION_YAW = 0x09F8
 TYPE_MASK_POSITION = 0x0DF8
-MAV_FRAME_LOCAL_NED = 1
 # autopilot milliseconds between TIMESYNC probes behind setpoints: one behind each at the usual few per second,
 # not one more message per setpoint when they come at the telemetry rate
 PROBE_PERIOD_MS = 100
@@ -58,10 +54,6 @@ class SentSetpoint:
 
 class CommandError(RuntimeError):
     """A command the autopilot refused or never acknowledged (the message names command and result)."""
-
-
-def command_name(cmd: int) -> str:
-    return MAV_CMD_NAMES.get(cmd, str(cmd))
 
 
 class ThreadConnection:
@@ -228,11 +220,11 @@ class Vehicle:
                 if result == 0:
                     return 0
                 reason = self._latest_statustext(since=sent_at)
-                raise CommandError(f"{command_name(command)} refused: {MAV_RESULT_NAMES.get(result, result)}"
+                raise CommandError(f"{short_command_name(command)} refused: {MAV_RESULT_NAMES.get(result, result)}"
                                    + (f" ({reason})" if reason else ""))
         finally:
             self._ack_waiters[command].remove(acks)
-        raise CommandError(f"{command_name(command)}: no COMMAND_ACK within {timeout_s:.2f} s "
+        raise CommandError(f"{short_command_name(command)}: no COMMAND_ACK within {timeout_s:.2f} s "
                            f"after {retries + 1} tries")
 
     def _latest_statustext(self, since: float) -> str:

@@ -33,7 +33,8 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from mission.mavlink_items import STORED_IN_LOCATION, MissionItemInt, copter_stored, xy_to_float, xy_to_int
+from mission.copter_storage import STORED_IN_LOCATION, copter_stored
+from mission.mavlink_items import MissionItemInt, xy_to_float, xy_to_int
 from sim_bridge.endpoint.geo import check_latlng
 from sim_bridge.endpoint.vehicle import SEV_INFO, SEV_WARNING, Vehicle
 
@@ -257,7 +258,7 @@ class MissionServer:
 
     def _convert(self, msg: Any, is_int: bool) -> tuple[MissionItemInt | None, int]:
         """AP_Mission::mavlink_int_to_mission_cmd (after convert_MISSION_ITEM_to_MISSION_ITEM_INT for a
-        MISSION_ITEM), kept as ArduCopter serves it back (mission.mavlink_items.copter_stored): frame, position
+        MISSION_ITEM), kept as ArduCopter serves it back (mission.copter_storage.copter_stored): frame, position
         and altitude are checked only for commands stored with a location, as ArduPilot checks them."""
         command = int(msg.command)
         if is_int:

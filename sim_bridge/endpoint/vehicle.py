@@ -13,11 +13,25 @@ import logging
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from enum import Enum, IntEnum
+from enum import Enum
 from typing import Any
 
 import numpy as np
 
+from mission.mavlink_vocab import (
+    MAV_FRAME_BODY_NED,
+    MAV_FRAME_BODY_OFFSET_NED,
+    MAV_FRAME_GLOBAL,
+    MAV_FRAME_GLOBAL_INT,
+    MAV_FRAME_GLOBAL_RELATIVE_ALT,
+    MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+    MAV_FRAME_GLOBAL_TERRAIN_ALT,
+    MAV_FRAME_GLOBAL_TERRAIN_ALT_INT,
+    MAV_FRAME_LOCAL_NED,
+    MAV_FRAME_LOCAL_OFFSET_NED,
+    CopterMode,
+    mode_name,
+)
 from sim_bridge.endpoint.geo import GeoOrigin, check_latlng
 from sim_bridge.endpoint.params import ParamTable
 
@@ -41,16 +55,6 @@ MASK_FORCE = 0x200
 MASK_YAW = 0x400
 MASK_YAW_RATE = 0x800
 
-MAV_FRAME_GLOBAL = 0
-MAV_FRAME_LOCAL_NED = 1
-MAV_FRAME_GLOBAL_RELATIVE_ALT = 3
-MAV_FRAME_GLOBAL_INT = 5
-MAV_FRAME_GLOBAL_RELATIVE_ALT_INT = 6
-MAV_FRAME_LOCAL_OFFSET_NED = 7
-MAV_FRAME_BODY_NED = 8
-MAV_FRAME_BODY_OFFSET_NED = 9
-MAV_FRAME_GLOBAL_TERRAIN_ALT = 10
-MAV_FRAME_GLOBAL_TERRAIN_ALT_INT = 11
 
 ABSURD_LIMIT = 1000.0  # ArduPilot's sane_vel_or_acc_vector bound (m/s, m/s/s)
 ABSURD_POSITION_M = 1.0e6  # a local target farther than this is garbage, not a destination
@@ -60,35 +64,7 @@ RTL_CLIMB_TOLERANCE_M = 0.3
 RTL_HOME_STOPPED_MPS = 0.3
 
 
-class Mode(IntEnum):
-    """ArduCopter custom_mode numbers (the simulated ones are listed in SIMULATED_MODES)."""
-
-    STABILIZE = 0
-    ACRO = 1
-    ALT_HOLD = 2
-    AUTO = 3
-    GUIDED = 4
-    LOITER = 5
-    RTL = 6
-    CIRCLE = 7
-    LAND = 9
-    DRIFT = 11
-    SPORT = 13
-    FLIP = 14
-    AUTOTUNE = 15
-    POSHOLD = 16
-    BRAKE = 17
-    THROW = 18
-    AVOID_ADSB = 19
-    GUIDED_NOGPS = 20
-    SMART_RTL = 21
-    FLOWHOLD = 22
-    FOLLOW = 23
-    ZIGZAG = 24
-    SYSTEMID = 25
-    AUTOROTATE = 26
-    AUTO_RTL = 27
-    TURTLE = 28
+Mode = CopterMode  # the simulated ones are listed in SIMULATED_MODES
 
 
 SIMULATED_MODES = frozenset({Mode.STABILIZE, Mode.AUTO, Mode.GUIDED, Mode.LOITER, Mode.RTL, Mode.LAND, Mode.BRAKE,
@@ -104,13 +80,6 @@ REQUIRES_GPS = frozenset({Mode.AUTO, Mode.GUIDED, Mode.LOITER, Mode.RTL, Mode.BR
                           Mode.DRIFT, Mode.SMART_RTL, Mode.FOLLOW, Mode.ZIGZAG, Mode.AUTO_RTL})
 NOT_ARMABLE = frozenset({Mode.AUTO, Mode.RTL, Mode.LAND, Mode.BRAKE, Mode.SMART_RTL, Mode.AVOID_ADSB,
                          Mode.AUTO_RTL, Mode.CIRCLE})
-
-
-def mode_name(number: int) -> str:
-    try:
-        return Mode(number).name
-    except ValueError:
-        return f"MODE{number}"
 
 
 class GuidedSubmode(Enum):

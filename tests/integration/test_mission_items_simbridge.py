@@ -9,10 +9,11 @@ import subprocess
 import sys
 from pathlib import Path
 
+from mission.copter_storage import STORED_IN_LOCATION
 from mission.formats import load_mission
 from mission.legs import mission_legs
 from mission.link import VehicleLink
-from mission.mavlink_items import STORED_IN_LOCATION, mavlink_to_mission, unexecuted_items
+from mission.mavlink_items import mavlink_to_mission, unexecuted_items
 from mission.model import ItemKind
 from mission.transfer import MissionClient
 from tests.simproc import SimBridge
@@ -63,7 +64,7 @@ def test_payload_items_go_up_and_come_back_and_are_named_as_not_executed(tmp_pat
         assert (items[3].x, items[3].y) == (1, 0)  # the camera's "shoot", not scaled as a latitude
         assert (items[5].x, items[5].y) == (-353632000, 1491654000)  # the ROI's location, degE7
         back = mavlink_to_mission(items)
-        # what ArduCopter keeps (mission.mavlink_items.copter_stored): the same items, the DO items (stored without
+        # what ArduCopter keeps (mission.copter_storage.copter_stored): the same items, the DO items (stored without
         # a location) served in frame 0; seq 0 is the vehicle's own home, as on ArduPilot
         kept = [dataclasses.replace(item, frame=0)
                 if item.kind is ItemKind.COMMAND and item.command not in STORED_IN_LOCATION else item

@@ -8,8 +8,9 @@ from pathlib import Path
 
 import pytest
 
+from mission.copter_storage import copter_losses, copter_stored
 from mission.formats import load_mission
-from mission.mavlink_items import MissionItemInt, copter_losses, copter_stored, mission_to_mavlink
+from mission.mavlink_items import MissionItemInt, mission_to_mavlink
 from mission.transfer import compare_uploaded
 
 

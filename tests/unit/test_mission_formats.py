@@ -13,8 +13,6 @@ import pytest
 from mission.formats import dumps_mission, load_mission, loads_mission, save_mission
 from mission.geodesy import meridian_radius_m
 from mission.mavlink_items import (
-    CARRIED_COMMANDS,
-    XY_NOT_LAT_LON,
     MissionItemInt,
     WireItem,
     mavlink_seqs,
@@ -22,6 +20,7 @@ from mission.mavlink_items import (
     mission_to_mavlink,
     wire_to_mission,
 )
+from mission.mavlink_vocab import CARRIED_COMMANDS, XY_NOT_LAT_LON
 from mission.model import AltFrame, ItemKind, Mission, MissionError, MissionItem, MissionSettings, Origin
 
 DATA = Path(__file__).parent / "data" / "mission"

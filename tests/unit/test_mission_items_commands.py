@@ -13,8 +13,6 @@ from mission.formats import loads_mission
 from mission.gcs_formats import dumps_waypoints, loads_waypoints
 from mission.legs import mission_legs
 from mission.mavlink_items import (
-    CARRIED_COMMANDS,
-    REFUSED_COMMANDS,
     MissionItemInt,
     WireItem,
     mavlink_to_mission,
@@ -24,6 +22,7 @@ from mission.mavlink_items import (
     unexecuted_report,
     wire_to_mission,
 )
+from mission.mavlink_vocab import CARRIED_COMMANDS, REFUSED_COMMANDS
 from mission.model import ItemKind, MissionError, MissionItem
 from mission.yaml_format import dumps_yaml, loads_yaml
 
