@@ -38,7 +38,7 @@ from sim_bridge.physics import (
 # numba's cache of the functions below is keyed on this file only; they also compile in code and constants of
 # these files, whose digest is kept here so that editing them invalidates the cache (checked by the tests).
 KERNEL_SOURCE_FILES = ("physics.py", "params.py")
-KERNEL_SOURCES_SHA256 = "dfdd7665ef2e537c91915a4f7a8212b76b3c63ca80d41afa1625495273ce4675"
+KERNEL_SOURCES_SHA256 = "13da3cfe8f4b9b810e9c0f99767396e54f02d1a214ac03d3f7cfbbaed56926a9"
 
 # ---- parameter vector indices (SI values) ----
 P_PSC_POSXY_P = PARAM_INDEX["PSC_POSXY_P"]

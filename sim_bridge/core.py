@@ -74,7 +74,7 @@ class SimOptions:
 # carries the compiled code of these files; their digest is written here so that editing any of them changes
 # this file and so invalidates the cached kernel (tests/unit/test_sim_core.py checks the digest is current).
 KERNEL_SOURCE_FILES = ("physics.py", "autopilot.py", "wind.py", "params.py")
-KERNEL_SOURCES_SHA256 = "a6c6d4454839e571b9428763a8c027bacbd885a4bf8ebd9aa111747d5540cbd2"
+KERNEL_SOURCES_SHA256 = "6c61a8744f0ee5021828521f387a42bea97d10e22433aa42190022bcbbfa2c00"
 
 
 def sources_digest(files: tuple[str, ...]) -> str:

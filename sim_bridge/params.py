@@ -145,6 +145,22 @@ def default_params() -> dict[str, float]:
     return values
 
 
+def check_value(name: str, value: object, low: float, high: float, units: str = "") -> tuple[float | None, str]:
+    """One parameter value against its range: the one range check of every parameter the simulator holds.
+
+    :returns: (the value as a float, "") when acceptable, else (None, the problem in words)
+    """
+    try:
+        v = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        return None, f"{name}={value!r} is not a number"
+    if not math.isfinite(v):
+        return None, f"{name}={v} is not finite"
+    if not low <= v <= high:
+        return None, f"{name}={v:g} outside [{low:g}, {high:g}] {units}".rstrip()
+    return v, ""
+
+
 def validate(updates: Mapping[str, float]) -> dict[str, float]:
     """Check names and values; return them as floats.
 
@@ -158,15 +174,9 @@ def validate(updates: Mapping[str, float]) -> dict[str, float]:
         if spec is None:
             problems.append(f"unknown parameter {name!r}")
             continue
-        try:
-            v = float(value)
-        except (TypeError, ValueError):
-            problems.append(f"{name}={value!r} is not a number")
-            continue
-        if not math.isfinite(v):
-            problems.append(f"{name}={v} is not finite")
-        elif not spec.low <= v <= spec.high:
-            problems.append(f"{name}={v:g} outside [{spec.low:g}, {spec.high:g}] {spec.units}".rstrip())
+        v, problem = check_value(name, value, spec.low, spec.high, spec.units)
+        if v is None:
+            problems.append(problem)
         else:
             out[name] = v
     if problems:

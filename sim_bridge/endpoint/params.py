@@ -145,22 +145,19 @@ class ParamTable:
         own: dict[str, float] = {}
         core: dict[str, float] = {}
         for name, raw in updates.items():
-            try:
-                v = float(raw)
-            except (TypeError, ValueError):
-                problems.append(f"{name}={raw!r} is not a number")
-                continue
-            if not math.isfinite(v):
-                problems.append(f"{name}={v} is not finite")
+            v, problem = core_params.check_value(name, raw, -math.inf, math.inf)  # a finite number; ranges below
+            if v is None:
+                problems.append(problem)
                 continue
             if name in _ENDPOINT_SPECS:
                 spec = _ENDPOINT_SPECS[name]
                 if spec.param_type != MAV_PARAM_TYPE_REAL32:
                     v = float(round(v))
-                if not spec.low <= v <= spec.high:
-                    problems.append(f"{name}={v:g} outside [{spec.low:g}, {spec.high:g}] {spec.units}".rstrip())
+                checked, problem = core_params.check_value(name, v, spec.low, spec.high, spec.units)
+                if checked is None:
+                    problems.append(problem)
                     continue
-                own[name] = v
+                own[name] = checked
             elif name in self._core_names:
                 if self.param_type(name) != MAV_PARAM_TYPE_REAL32:
                     v = float(round(v))
