@@ -1,4 +1,4 @@
-"""Research-command review: the parts that need no training run (the tune study's search)."""
+"""The research commands: the parts that need no training run (the tune study's search)."""
 
 import argparse
 

@@ -1,4 +1,4 @@
-"""Ground-station files as operators really have them (review findings)."""
+"""Ground-station files as operators really have them."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Regression: an operator's abort while the daemon waits out a position loss (HEARTBEATs continuing) asks for
+"""An operator's abort while the daemon waits out a position loss (HEARTBEATs continuing) asks for
 BRAKE itself, so the ground station must not also hear 'RL supervisor off (...): GUIDED holds' from it."""
 
 from __future__ import annotations

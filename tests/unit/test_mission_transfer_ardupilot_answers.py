@@ -1,4 +1,4 @@
-"""Mission transfer against what ArduPilot 4.6 really answers (review findings; tiny in-memory vehicle)."""
+"""Mission transfer against what ArduPilot 4.6 really answers (a tiny in-memory vehicle)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Leg planning against what ArduCopter's AUTO really flies (review findings)."""
+"""Leg planning against what ArduCopter's AUTO really flies."""
 
 from __future__ import annotations
 

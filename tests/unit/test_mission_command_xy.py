@@ -1,4 +1,4 @@
-"""Regression: a carried command item whose x/y MISSION_ITEM_INT cannot carry (an unscaled camera/gimbal x
+"""A carried command item whose x/y MISSION_ITEM_INT cannot carry (an unscaled camera/gimbal x
 beyond int32, a 'latitude' of 500 deg) is refused when the mission is built, not by struct.error from pymavlink
 in the middle of an upload (after MISSION_COUNT went out)."""
 

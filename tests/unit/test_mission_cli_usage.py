@@ -1,4 +1,4 @@
-"""The `mission` CLI as an operator uses it (review findings)."""
+"""The `mission` CLI as an operator uses it."""
 
 from __future__ import annotations
 
