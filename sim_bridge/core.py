@@ -74,7 +74,7 @@ class SimOptions:
 # carries the compiled code of these files; their digest is written here so that editing any of them changes
 # this file and so invalidates the cached kernel (tests/unit/test_sim_core.py checks the digest is current).
 KERNEL_SOURCE_FILES = ("physics.py", "autopilot.py", "wind.py", "params.py")
-KERNEL_SOURCES_SHA256 = "9407cf3e5ecb82e7e8ca032996a005a982fa2948e69a236d9924932a1bf5ee35"
+KERNEL_SOURCES_SHA256 = "6c61a8744f0ee5021828521f387a42bea97d10e22433aa42190022bcbbfa2c00"
 
 
 def sources_digest(files: tuple[str, ...]) -> str:

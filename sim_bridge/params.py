@@ -19,6 +19,8 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
+from mission.atomicfile import write_text_atomic
+
 _CD = math.pi / 18000.0  # centidegrees -> rad
 _DEG = math.pi / 180.0
 
@@ -143,6 +145,22 @@ def default_params() -> dict[str, float]:
     return values
 
 
+def check_value(name: str, value: object, low: float, high: float, units: str = "") -> tuple[float | None, str]:
+    """One parameter value against its range: the one range check of every parameter the simulator holds.
+
+    :returns: (the value as a float, "") when acceptable, else (None, the problem in words)
+    """
+    try:
+        v = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        return None, f"{name}={value!r} is not a number"
+    if not math.isfinite(v):
+        return None, f"{name}={v} is not finite"
+    if not low <= v <= high:
+        return None, f"{name}={v:g} outside [{low:g}, {high:g}] {units}".rstrip()
+    return v, ""
+
+
 def validate(updates: Mapping[str, float]) -> dict[str, float]:
     """Check names and values; return them as floats.
 
@@ -156,15 +174,9 @@ def validate(updates: Mapping[str, float]) -> dict[str, float]:
         if spec is None:
             problems.append(f"unknown parameter {name!r}")
             continue
-        try:
-            v = float(value)
-        except (TypeError, ValueError):
-            problems.append(f"{name}={value!r} is not a number")
-            continue
-        if not math.isfinite(v):
-            problems.append(f"{name}={v} is not finite")
-        elif not spec.low <= v <= spec.high:
-            problems.append(f"{name}={v:g} outside [{spec.low:g}, {spec.high:g}] {spec.units}".rstrip())
+        v, problem = check_value(name, value, spec.low, spec.high, spec.units)
+        if v is None:
+            problems.append(problem)
         else:
             out[name] = v
     if problems:
@@ -241,5 +253,5 @@ def format_parm(values: Mapping[str, float], header: Iterable[str] = ()) -> str:
 
 
 def write_parm(path: str | os.PathLike[str], values: Mapping[str, float], header: Iterable[str] = ()) -> None:
-    """Write an ArduPilot ``.parm`` file (see format_parm)."""
-    Path(path).write_text(format_parm(values, header))
+    """Write an ArduPilot ``.parm`` file (see format_parm), whole or not at all."""
+    write_text_atomic(path, format_parm(values, header))
