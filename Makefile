@@ -3,9 +3,11 @@ PYTHON ?= python3.11
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
+DEMO_STAMP := $(VENV)/.installed-demo
 
 .PHONY: venv test demo bench lint clean
 
+# everything: flying, the simulator, the research tools (torch, SB3, gymnasium) and the test tools
 venv: $(STAMP)
 
 # torch is installed first at the pin the CPU wheel on these machines carries,
@@ -18,6 +20,14 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e '.[train,dev]'
 	touch $(STAMP)
 
+# the demo's light install: what flying and the simulator need (the [sim] extra: numba), no torch
+$(DEMO_STAMP): pyproject.toml
+	@command -v $(PYTHON) >/dev/null || { echo "need $(PYTHON) on PATH (or: make PYTHON=python3 ...)"; exit 1; }
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e '.[sim]'
+	touch $(DEMO_STAMP)
+
 lint: venv
 	$(BIN)/ruff check .
 
@@ -27,7 +37,7 @@ test: venv
 	$(BIN)/ruff check .
 	$(BIN)/python -m pytest tests -q -n auto --dist loadfile
 
-demo: venv
+demo: $(DEMO_STAMP)
 	$(BIN)/python -m supervisor.demo
 
 bench: venv

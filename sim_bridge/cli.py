@@ -122,6 +122,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    try:
+        import numba  # noqa: F401  (the compiled kernels; checked before anything imports them)
+    except ImportError:
+        from sim_bridge import NEEDS_NUMBA
+
+        print(f"sim-bridge: {NEEDS_NUMBA}", file=sys.stderr)
+        return 2
     args_list = list(sys.argv[1:] if argv is None else argv)
     if args_list and args_list[0] == "plot-step":
         from sim_bridge.plots import plot_step_main

@@ -5,8 +5,9 @@
     supervisor plot LOG -o flight.png                  draw a flight log
     supervisor train|evolve|td3|tune|export|evaluate ... research tools (supervisor.learning; need torch)
 
-Each handler imports what it needs when it runs, so `supervisor status` stays light and `supervisor run`
-never imports torch, stable-baselines3, gymnasium, numba or sim_bridge.
+Each handler imports what it needs when it runs, and the research commands are stubs until one runs, so
+`supervisor status` stays light and `supervisor run` never imports supervisor.learning, torch,
+stable-baselines3, gymnasium, numba, matplotlib or sim_bridge.
 """
 
 from __future__ import annotations
@@ -136,6 +137,32 @@ def cmd_plot(args: argparse.Namespace) -> int:
     return 0
 
 
+# the research tools, registered lazily: `supervisor run` (and status, fly, plot …) never imports supervisor.learning
+RESEARCH_COMMANDS = {
+    "train": "train a supervisory policy with PPO on the batched simulator",
+    "evolve": "train a policy by evolution strategies on random multi-leg paths (deterministic)",
+    "td3": "train the deterministic actor with TD3 (off-policy) on chained random legs",
+    "tune": "Optuna search over PPO settings, scaling factor, steps_u and gains",
+    "export": "export a trained .zip to the numpy .npz policy the daemon flies",
+    "evaluate": "the paper's experiments: RL beside PID-only on identical seeds",
+}
+
+
+def _run_research(argv: list[str]) -> int:
+    """`supervisor train|evolve|td3|tune|export|evaluate ...`: parsed by supervisor.learning.cli, imported now."""
+    try:
+        from supervisor.learning.cli import register
+    except ImportError as exc:
+        print(f"supervisor {argv[0]}: the research tools are unavailable ({exc}); install them with "
+              "pip install 'rl-supervisor[train]'", file=sys.stderr)
+        return 2
+    parser = argparse.ArgumentParser(prog="supervisor", description="the research tools")
+    register(parser.add_subparsers(dest="command", metavar="COMMAND"))
+    args = parser.parse_args(argv)
+    args.argv = list(argv)  # the command as typed, stored in every model and policy file
+    return int(args.func(args) or 0)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="supervisor", description="the companion-computer daemon and its tools")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
@@ -171,29 +198,23 @@ def build_parser() -> argparse.ArgumentParser:
                       help="image file to write (default flight.png)")
     plot.set_defaults(func=cmd_plot)
 
-    try:
-        from supervisor.learning.cli import register
-    except ImportError as exc:
-        missing = str(exc)
-
-        def unavailable(_args: argparse.Namespace) -> int:
-            print(f"supervisor: the learning tools are unavailable ({missing})", file=sys.stderr)
-            return 2
-
-        for name in ("train", "tune", "export", "evaluate"):
-            sub.add_parser(name, help=f"(unavailable: {missing})").set_defaults(func=unavailable)
-    else:
-        register(sub)
+    for name, text in RESEARCH_COMMANDS.items():
+        # a stub: the research code (and its --help) is imported only when one of these runs (see main)
+        stub = sub.add_parser(name, help=text, add_help=False)
+        stub.set_defaults(func=lambda args: _run_research([args.command]))
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    if not getattr(args, "func", None):
-        parser.print_help(sys.stderr)
-        return 2
+    argv = list(sys.argv[1:] if argv is None else argv)
     try:
+        if argv and argv[0] in RESEARCH_COMMANDS:
+            return _run_research(argv)
+        parser = build_parser()
+        args = parser.parse_args(argv)
+        if not getattr(args, "func", None):
+            parser.print_help(sys.stderr)
+            return 2
         return int(args.func(args) or 0)
     except BrokenPipeError:  # output piped into `head`: not an error of ours
         # keep the interpreter's final flush of stdout from raising again at exit

@@ -56,11 +56,12 @@ class DaemonProc:
         self.lines: list[str] = []
         self.proc: subprocess.Popen[str] | None = None
         self.returncode: int | None = None
+        self.command = [sys.executable, "-m", "supervisor.cli"]  # what runs `run --config ...` (a test may wrap it)
 
     def start(self) -> DaemonProc:
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "supervisor.cli", "run", "--config", str(self.config_path), *self.args],
+            [*self.command, "run", "--config", str(self.config_path), *self.args],
             cwd=REPO_ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
         self._ready = threading.Event()
         threading.Thread(target=self._pump, daemon=True).start()
