@@ -309,7 +309,7 @@ def _check_local_anchor(mission: Mission, source: str, remedy: str) -> None:
 
 
 def _check_origin_override(mission: Mission, origin: Origin, force: bool, source: str) -> None:
-    """--origin against the file's own origin: the file's wins (README, "Uploading a local mission"), so a
+    """--origin against the file's own origin: the file's wins (docs/missions.md, "Uploading a local mission"), so a
     different --origin is refused unless --force-origin says to re-anchor."""
     if mission.origin is None or mission.origin == origin or force:
         return

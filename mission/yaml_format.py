@@ -503,7 +503,7 @@ def dumps_yaml(mission: Mission) -> str:
     def flow(mapping: dict[str, Any]) -> str:
         return yaml.dump(mapping, Dumper=_Dumper, default_flow_style=True, sort_keys=False, width=10_000).strip()
 
-    lines = ["# rl-supervisor mission (YAML format version 1; see README, section Missions)",
+    lines = ["# rl-supervisor mission (YAML format version 1; see docs/missions.md)",
              f"version: {FORMAT_VERSION}"]
     if mission.name is not None:
         lines.append(f"name: {flow({'n': mission.name})[4:-1]}")

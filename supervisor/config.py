@@ -1,6 +1,6 @@
 """The daemon's configuration: a YAML file, validated on load with errors naming file, field and expectation.
 
-Every key has a default (see ``SCHEMA`` and the README section "Flying with the supervisor"), so an empty
+Every key has a default (see ``SCHEMA``, and docs/configuration.md generated from it), so an empty
 file is valid. Angles and the like are given in the units their names carry; nothing here is in degrees.
 """
 
@@ -256,3 +256,51 @@ def load(path: str | Path = DEFAULT_CONFIG_PATH) -> Config:
         where = f" line {mark.line + 1}" if mark is not None else ""
         raise ConfigError(f"{path}:{where}: not valid YAML ({getattr(exc, 'problem', exc)})") from None
     return validate(data, str(path))
+
+
+REFERENCE_BEGIN = "<!-- configuration reference: generated from supervisor/config.py SCHEMA -->"
+REFERENCE_END = "<!-- end of the generated configuration reference -->"
+
+
+def _yaml_value(value: Any) -> str:
+    if value is None:
+        return "null"
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    return str(value)
+
+
+def reference_markdown() -> str:
+    """The configuration reference: one table row per key of ``SCHEMA`` (docs/configuration.md holds it between
+    ``REFERENCE_BEGIN`` and ``REFERENCE_END``; `python -m supervisor.config --write FILE` refreshes it)."""
+    rows = [REFERENCE_BEGIN, "", "| key | default | allowed | meaning |", "|---|---|---|---|"]
+    for section, keys in SCHEMA.items():
+        for name, spec in keys.items():
+            cells = (f"`{section}.{name}`", f"`{_yaml_value(spec.default)}`", spec.expected, spec.doc)
+            rows.append("| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |")
+    return "\n".join([*rows, "", REFERENCE_END]) + "\n"
+
+
+def write_reference(path: str | Path) -> bool:
+    """Replace the generated block of ``path`` with :func:`reference_markdown`; True if the file changed."""
+    path = Path(path)
+    text = path.read_text(encoding="utf-8")
+    try:
+        start, end = text.index(REFERENCE_BEGIN), text.index(REFERENCE_END) + len(REFERENCE_END) + 1
+    except ValueError:
+        raise ConfigError(f"{path}: no generated configuration reference block to replace") from None
+    new = text[:start] + reference_markdown() + text[end:]
+    if new != text:
+        path.write_text(new, encoding="utf-8")
+    return new != text
+
+
+if __name__ == "__main__":  # python -m supervisor.config [--write docs/configuration.md]
+    import sys
+
+    if sys.argv[1:2] == ["--write"] and len(sys.argv) == 3:
+        print(f"{sys.argv[2]}: {'updated' if write_reference(sys.argv[2]) else 'already up to date'}")
+    elif len(sys.argv) == 1:
+        sys.stdout.write(reference_markdown())
+    else:
+        sys.exit("usage: python -m supervisor.config [--write docs/configuration.md]")

@@ -133,7 +133,7 @@ def trial_seeded_sampler(seed: int) -> Any:
     """Optuna's TPE whose random draws for trial k come from a generator seeded by (seed, k).
 
     A TPESampler(seed) restarts its one random stream in every process: a study continued with the same command
-    (after Ctrl-C, as the README says to) re-tried the settings of its first trials, and machines sharing a study
+    (after Ctrl-C, as docs/research.md says to) re-tried the settings of its first trials, and machines sharing a study
     (which must share the seed: it is part of the study's base) all tried the same ones. Seeded per trial number,
     every trial draws new settings, and a study run in pieces tries exactly what it would have tried in one go.
     """

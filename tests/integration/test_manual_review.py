@@ -1,4 +1,4 @@
-"""What the README (the operator's manual) says the commands do, checked against the real processes.
+"""What the operator's manual (README and docs/) says the commands do, checked against the real processes.
 
 Each test runs the real CLI (`supervisor`, `sim-bridge`) as a subprocess on loopback only; none needs the
 simulator's physics to run for long, so each takes a few seconds at most.
@@ -19,7 +19,7 @@ def _sim_bridge(*args: str, timeout_s: float = 30.0) -> subprocess.CompletedProc
 
 
 def test_bad_link_url_in_config_names_file_and_field(tmp_path: Path) -> None:
-    """README "Configuration": an error names the file, the field and what was expected; a bad `link.url` said
+    """docs/configuration.md: an error names the file, the field and what was expected; a bad `link.url` said
     only "bad link URL 'bogus'" (neither the file nor the field)."""
     cfg = tmp_path / "config.yaml"
     cfg.write_text(f"link:\n  url: bogus\ncontrol:\n  socket: {tmp_path / 'c.sock'}\n"
@@ -44,7 +44,7 @@ def test_bad_connect_url_names_the_flag(tmp_path: Path) -> None:
 
 
 def test_sim_bridge_negative_seed_is_a_usage_error() -> None:
-    """`sim-bridge --seed N` (README "Use it like SITL"; --help: exit 2 on bad arguments): a negative seed ended
+    """`sim-bridge --seed N` (docs/sitl-compatibility.md; --help: exit 2 on bad arguments): a negative seed ended
     in a numpy traceback ("ValueError: expected non-negative integer") with exit code 1 after start-up."""
     res = _sim_bridge("--listen", "tcp:127.0.0.1:0", "--seed", "-1")
     assert res.returncode == 2, res.stderr
@@ -54,7 +54,7 @@ def test_sim_bridge_negative_seed_is_a_usage_error() -> None:
 
 
 def test_config_range_errors_state_the_upper_bound(tmp_path: Path) -> None:
-    """README "Configuration": an error says what was expected. `log.telemetry_every: 5000` was refused with
+    """docs/configuration.md: an error says what was expected. `log.telemetry_every: 5000` was refused with
     "expected an integer >= 1, got 5000" (5000 is >= 1: the check's upper bound, 1000, was not named); likewise
     policy.steps_u (at most 100000) and log.keep_flights (at most 1000000)."""
     cases = {("log", "telemetry_every", 5000): "log.telemetry_every: expected an integer >= 1 (at most 1000), got 5000",
@@ -70,7 +70,7 @@ def test_config_range_errors_state_the_upper_bound(tmp_path: Path) -> None:
 
 
 def test_supervisor_help_names_arguments_as_the_readme_does() -> None:
-    """README: "`supervisor run` also takes `--connect URL`, `--policy FILE`, `--socket PATH`, `--flight-dir DIR`";
+    """docs/configuration.md: "`supervisor run` also takes `--connect URL`, `--policy FILE`, `--socket PATH`, `--flight-dir DIR`";
     the control commands take "`--socket PATH` or `--config FILE`". --help showed argparse's CONNECT, POLICY,
     SOCKET, FLIGHT_DIR and CONFIG instead."""
     run_help = run_cli("run", "--help")

@@ -21,7 +21,7 @@ def _search(args, base, n_trials):
 
 def test_a_continued_study_tries_new_settings_and_what_one_run_would(tmp_path):
     """TPESampler(seed) restarted its random stream in every process: the same command continuing a study (after
-    Ctrl-C, as the README says) re-tried the settings of its first trials, and machines sharing a study (which
+    Ctrl-C, as docs/research.md says) re-tried the settings of its first trials, and machines sharing a study (which
     must share --seed) all tried the same ones. Seeded per trial number, a study run in two pieces tries the
     settings one run would have, all different."""
     storage = f"sqlite:///{tmp_path / 'study.db'}"

@@ -150,7 +150,7 @@ def test_amsl_items_without_an_origin_are_not_planned_as_heights_above_home(
 
 def test_origin_flag_never_silently_overrides_the_files_origin(tmp_path: Path,
                                                                  capsys: pytest.CaptureFixture[str]) -> None:
-    """README, "Uploading a local mission": the file's origin wins, then --origin, then the vehicle's home."""
+    """docs/missions.md, "Uploading a local mission": the file's origin wins, then --origin, then the vehicle's home."""
     local = tmp_path / "anchored.yaml"
     local.write_text(Path(SQUARE).read_text().replace(
         "items:", "origin: {lat_deg: -35.3632621, lon_deg: 149.1652374, alt_amsl_m: 584.09}\nitems:", 1))
@@ -202,8 +202,9 @@ def test_download_to_an_unwritable_format_fails_before_connecting(tmp_path: Path
 
 def test_the_readme_example_mission_validates_and_names_its_unexecuted_item(
         tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    """README, "The YAML format": the example an operator copies must load, plan, and say what is not flown."""
-    readme = (REPO / "README.md").read_text()
+    """docs/missions.md, "The YAML format": the example an operator copies must load, plan, and say what is not
+    flown."""
+    readme = (REPO / "docs" / "missions.md").read_text()
     start = readme.index("# rl-supervisor mission, format version 1")
     example = tmp_path / "example.yaml"
     example.write_text(readme[start:readme.index("```", start)])
@@ -242,7 +243,7 @@ def test_written_files_get_the_permissions_of_a_plain_write(tmp_path: Path,
 
 
 def test_show_json_says_ok_like_every_other_subcommand(capsys: pytest.CaptureFixture[str]) -> None:
-    """README: `--json` prints {"ok": true, …} on success."""
+    """docs/missions.md: `--json` prints {"ok": true, …} on success."""
     code, out, _ = run(capsys, "--json", "show", SQUARE)
     assert code == 0 and json.loads(out)["ok"] is True
 

@@ -37,7 +37,7 @@ def test_yaml_numbers_with_an_exponent_are_numbers() -> None:
 
 def test_a_files_waypoint_yaw_and_pass_radius_are_named_not_dropped_silently(tmp_path) -> None:
     """Mission Planner files often set a waypoint's yaw (param4); neither ArduCopter (AP_Mission keeps a waypoint's
-    param1 alone) nor the mission keeps it, and README promises to name what ArduCopter will not keep: the
+    param1 alone) nor the mission keeps it, and docs/missions.md promises to name what ArduCopter will not keep: the
     reader dropped it without a word, so `mission convert`/`upload` lost it silently."""
     rows = [_HOME,
             "1\t0\t3\t22\t0\t0\t0\t45\t0\t0\t10\t1",

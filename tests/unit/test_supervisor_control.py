@@ -116,7 +116,7 @@ def test_cli_output_piped_into_head_is_not_an_error(tmp_path):
 
 
 def test_plain_status_names_a_refused_message_rate(tmp_path, capsys):
-    """README: `supervisor status` lists the refused streams, not only `--json`."""
+    """docs/daemon.md: `supervisor status` lists the refused streams, not only `--json`."""
     from supervisor.cli import main
 
     refusal = "LOCAL_POSITION_NED at 20 Hz: SET_MESSAGE_INTERVAL refused: MAV_RESULT_DENIED"

@@ -83,7 +83,7 @@ def test_install_script_refuses_unknown_options():
 
 
 def test_readme_shows_the_mavlink_router_config_install_writes():
-    """README "Deploying on a companion computer" quotes the example mavlink-router config install.sh writes."""
+    """docs/deploying.md (moved out of the README) quotes the example mavlink-router config install.sh writes."""
     if Path("/etc/mavlink-router/main.conf").exists():
         pytest.skip("install.sh keeps an existing /etc/mavlink-router/main.conf and prints nothing of it")
     res = subprocess.run(["bash", str(DEPLOY / "install.sh"), "--dry-run"], capture_output=True, text=True,
@@ -91,7 +91,7 @@ def test_readme_shows_the_mavlink_router_config_install_writes():
     assert res.returncode == 0, res.stderr
     written = res.stdout.split("+ write /etc/mavlink-router/main.conf (mode 0644, owner root:root):\n", 1)[1]
     written = "\n".join(line.removeprefix("    ") for line in written.split("\n+ ", 1)[0].splitlines())
-    readme = (DEPLOY.parent / "README.md").read_text()
-    section = readme[readme.index("## Deploying on a companion computer"):]
+    readme = (DEPLOY.parent / "docs" / "deploying.md").read_text()
+    section = readme[readme.index("# Deploying on a companion computer"):]
     quoted = section[section.index("```ini\n") + len("```ini\n"):]
     assert quoted[:quoted.index("```")].strip() == written.strip()
