@@ -70,7 +70,8 @@ def test_config_range_errors_state_the_upper_bound(tmp_path: Path) -> None:
 
 
 def test_supervisor_help_names_arguments_as_the_readme_does() -> None:
-    """docs/configuration.md: "`supervisor run` also takes `--connect URL`, `--policy FILE`, `--socket PATH`, `--flight-dir DIR`";
+    """docs/configuration.md: "`supervisor run` also takes `--connect URL`, `--policy FILE`, `--socket PATH`,
+    `--flight-dir DIR`";
     the control commands take "`--socket PATH` or `--config FILE`". --help showed argparse's CONNECT, POLICY,
     SOCKET, FLIGHT_DIR and CONFIG instead."""
     run_help = run_cli("run", "--help")
