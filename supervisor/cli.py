@@ -160,7 +160,14 @@ def _run_research(argv: list[str]) -> int:
     register(parser.add_subparsers(dest="command", metavar="COMMAND"))
     args = parser.parse_args(argv)
     args.argv = list(argv)  # the command as typed, stored in every model and policy file
-    return int(args.func(args) or 0)
+    try:
+        return int(args.func(args) or 0)
+    except ModuleNotFoundError as exc:  # torch, SB3, gymnasium, optuna …: the [train] extra, not installed here
+        if (exc.name or "").split(".")[0] in ("supervisor", "mission", "sim_bridge"):
+            raise  # a module of ours missing is a bug, not an install choice
+        print(f"supervisor {argv[0]}: needs {exc.name}, which this install leaves out: "
+              "pip install 'rl-supervisor[train]'", file=sys.stderr)
+        return 2
 
 
 def build_parser() -> argparse.ArgumentParser:

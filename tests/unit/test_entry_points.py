@@ -47,6 +47,20 @@ def test_the_daemon_and_mission_commands_need_no_numba() -> None:
         assert res.returncode == 0 and res.stdout.startswith(f"usage: {prog} "), res.stderr
 
 
+def test_research_commands_without_torch_are_one_line_and_exit_2(tmp_path: Path) -> None:
+    """On a daemon or demo install (no [train] extra) `supervisor train` says what to install, without a
+    traceback; its --help still works."""
+    hide = "import sys; sys.modules.update(dict.fromkeys(['torch', 'stable_baselines3', 'gymnasium'])); "
+    run = hide + "sys.argv[0] = 'supervisor'; from supervisor.cli import main; sys.exit(main())"
+    model = tmp_path / "m.zip"
+    res = _run("-c", run, "train", "-o", str(model), "--timesteps", "10")
+    assert res.returncode == 2, res.stderr
+    assert res.stderr == "supervisor train: needs torch, which this install leaves out: " \
+                         "pip install 'rl-supervisor[train]'\n"
+    assert not model.exists()
+    assert _run("-c", run, "train", "--help").returncode == 0
+
+
 def test_license_is_an_spdx_string_with_a_setuptools_that_takes_it() -> None:
     """`project.license` as a TOML table makes setuptools warn on every install; the SPDX string needs 77+."""
     project = tomllib.loads((REPO / "pyproject.toml").read_text())
