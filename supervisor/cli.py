@@ -92,6 +92,9 @@ def _format_status(st: dict[str, Any]) -> str:
     if link:
         lines.append(f"link        {link.get('url')}: {link.get('rx_messages')} msgs in, {link.get('rx_bad')} bad, "
                      f"{link.get('rx_rejected_unsigned')} unsigned refused, {link.get('reconnects')} reconnects")
+        if link.get("peer") or link.get("rx_foreign"):
+            lines.append(f"link peer   {link.get('peer') or 'not pinned yet'}: "
+                         f"{link.get('rx_foreign') or 0} datagrams from other addresses dropped")
     for refusal in (link.get("streams_refused") or {}).values():  # a rate the autopilot refused, asked again
         lines.append(f"rate refused {refusal}")
     return "\n".join(lines)

@@ -101,7 +101,8 @@ class Daemon:
         try:
             self.link = MavLink(lcfg["url"], source_system=lcfg["sysid"], signing_key=self.signing_key,
                                 reconnect_after_s=lcfg["reconnect_after_s"],
-                                max_backoff_s=lcfg["reconnect_max_backoff_s"])
+                                max_backoff_s=lcfg["reconnect_max_backoff_s"],
+                                autopilot=(lcfg["target_system"], lcfg["target_component"]))
         except LinkError as exc:
             raise StartupError(f"link refused: {exc}") from None
         fcfg = self.config.flight
@@ -262,6 +263,8 @@ class Daemon:
             st["link"] = {"url": self.link.url, "connected": self.link.stats.connected,
                           "rx_messages": self.link.stats.rx_messages, "rx_bad": self.link.stats.rx_bad,
                           "rx_rejected_unsigned": self.link.stats.rx_rejected_unsigned,
+                          "rx_foreign": self.link.stats.rx_foreign, "rx_unpinned": self.link.stats.rx_unpinned,
+                          "peer": self.link.stats.peer or None,
                           "reconnects": max(self.link.stats.connects - 1, 0),
                           "last_error": self.link.stats.last_error, "streams_ok": self._streams_ok,
                           "streams_refused": dict(self.vehicle.interval_errors)}

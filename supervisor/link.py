@@ -10,12 +10,41 @@ Layers, bottom up:
   ``call_soon_threadsafe``. Encoding happens in the caller (the event loop) with a separate pymavlink
   encoder, so the event loop never blocks on I/O and the parser and encoder share no state.
 
-Nothing here knows about vehicles, modes or missions (see telemetry.py / executor.py).
+Signing (MAVLink 2, https://mavlink.io/en/guide/message_signing.html), in ``_Codec``, the one place:
+
+* an incoming signed frame's signature is checked first; only then its timestamp: it must be newer than the
+  last one verified on its stream (link id, sysid, compid), and a stream seen for the first time may be at
+  most 60 s behind the link's clock. Only then is the timestamp stored. (pymavlink stores it before checking
+  the signature: one forged frame with a timestamp near 2^48 refused every genuine frame of its stream after.)
+* the link's clock (``_SigningClock``) is the wall clock, never behind the newest verified received
+  timestamp; every encoder signs with max(that clock, its own last timestamp + 1), so an autopilot whose
+  clock is ahead of ours (GPS time) takes our frames, and an unverified frame moves nothing.
+* a reconnect starts a fresh parser but keeps the streams' verified timestamps: they hold nothing a forger
+  wrote, and dropping them would let anyone who recorded the link replay its last minute after forcing a
+  reconnect (5 s of jamming). An autopilot that reboots with an older stored timestamp is refused only until
+  it has taken our next signed HEARTBEAT (ArduPilot then moves its clock up to ours), about a second.
+
+Which UDP peer is the autopilot:
+
+* ``udpout`` (we send to a fixed HOST:PORT): the socket is connected to that address, so the kernel drops
+  datagrams from any other sender.
+* ``udpin`` (we listen): nothing is taken or sent until a datagram holding the autopilot's own HEARTBEAT
+  (its sysid/compid, a vehicle type; signed when signing is on) arrives; its sender is then pinned ("autopilot
+  pinned at H:P" in the log) and datagrams from any other address are dropped and counted
+  (``stats.rx_foreign``, logged at most every 10 s). Re-pinning happens only when the pinned address has sent
+  nothing decodable for ``reconnect_after_s`` (the link reopens): then the first such HEARTBEAT from any
+  address pins again.
+* TCP and serial links have one peer by construction.
+
+Nothing here knows about vehicles, modes or missions (see telemetry.py / executor.py), except which
+HEARTBEAT is the autopilot's (``telemetry.is_vehicle_heartbeat``) for udpin pinning.
 """
 
 from __future__ import annotations
 
 import collections
+import hashlib
+import hmac
 import importlib.util
 import logging
 import os
@@ -32,10 +61,15 @@ from typing import Any
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2  # noqa: E402
 
+from supervisor.telemetry import is_vehicle_heartbeat  # noqa: E402
+
 log = logging.getLogger("supervisor.link")
 
 MAV_COMP_ID_ONBOARD_COMPUTER = 191
 _EPOCH_2015_S = 1420070400
+# the signing spec: a stream seen for the first time may be this far behind the link's clock (60 s, 10 µs units)
+NEW_STREAM_MAX_BEHIND = 60 * 100_000
+RATE_LIMITED_LOG_S = 10.0  # at most one warning per kind this often (a flood must not flood the journal)
 
 
 class LinkError(RuntimeError):
@@ -89,6 +123,7 @@ class Transport:
     """One byte pipe. ``read`` returns b"" when nothing is waiting; errors raise OSError."""
 
     datagram = False
+    pins = False  # True: many senders can reach it, and MavLink pins the autopilot's address (udpin)
 
     @property
     def wants_write(self) -> bool:
@@ -112,22 +147,35 @@ class Transport:
 
 
 class UdpTransport(Transport):
-    """udpin: bind and answer whoever spoke last; udpout: send to the address, read its replies."""
+    """udpout: a socket connected to the address (only its datagrams come in); udpin: bind, and answer only the
+    pinned autopilot (``pin``), whose address ``MavLink`` chooses from what ``read`` saw (``source``)."""
 
     datagram = True
 
     def __init__(self, endpoint: Endpoint) -> None:
         self.endpoint = endpoint
         self.sock: socket.socket | None = None
-        self.peer: tuple[str, int] | None = None if endpoint.kind == "udpin" else (endpoint.host, endpoint.port)
+        self.pins = endpoint.kind == "udpin"
+        self.source: tuple[str, int] | None = None  # sender of the datagram ``read`` returned last
+        self.peer: tuple[str, int] | None = None  # udpin: the pinned autopilot; udpout: unused (connected)
 
     def open(self) -> None:
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        if self.endpoint.kind == "udpin":
-            sock.bind((self.endpoint.host, self.endpoint.port))
+        try:
+            if self.endpoint.kind == "udpin":
+                sock.bind((self.endpoint.host, self.endpoint.port))
+            else:
+                # a connected UDP socket takes datagrams from that address only (the kernel filters)
+                sock.connect((self.endpoint.host, self.endpoint.port))
+        except OSError:
+            sock.close()
+            raise
         sock.setblocking(False)
         self.sock = sock
+
+    def pin(self, addr: tuple[str, int]) -> None:
+        self.peer = addr
 
     def fileno(self) -> int:
         assert self.sock is not None
@@ -136,20 +184,23 @@ class UdpTransport(Transport):
     def read(self) -> bytes:
         assert self.sock is not None
         try:
-            data, addr = self.sock.recvfrom(65535)
+            data, self.source = self.sock.recvfrom(65535)
         except (BlockingIOError, InterruptedError):
             return b""
         except ConnectionRefusedError:  # ICMP port unreachable from an earlier send: peer not up yet
             return b""
-        if self.endpoint.kind == "udpin":
-            self.peer = addr
         return data
 
     def write(self, data: bytes) -> None:
-        if self.sock is None or self.peer is None:
-            raise BlockingIOError("no UDP peer yet")
+        if self.sock is None:
+            raise BlockingIOError("UDP socket closed")
         try:
-            self.sock.sendto(data, self.peer)
+            if self.endpoint.kind == "udpout":
+                self.sock.send(data)
+            elif self.peer is None:
+                raise BlockingIOError("no autopilot pinned yet")
+            else:
+                self.sock.sendto(data, self.peer)
         except ConnectionRefusedError:
             pass  # the peer is not listening (yet); UDP is fire and forget
 
@@ -286,6 +337,75 @@ def _signing_timestamp_now() -> int:
     return int(max(time.time() - _EPOCH_2015_S, 0) * 100_000)
 
 
+class _SigningClock:
+    """A link's signing clock: the wall clock, never behind the newest timestamp received with a valid signature
+    (the spec's "local timestamp"). Shared by the link's parser (which moves it) and its encoders (which read
+    it); one int written by one thread, so no lock."""
+
+    def __init__(self) -> None:
+        self.verified = 0
+
+    def now(self) -> int:
+        return max(_signing_timestamp_now(), self.verified)
+
+
+class _Codec(mavlink2.MAVLink):
+    """pymavlink's codec with the signing rules in the order the spec gives them (see the module docstring).
+
+    :param clock: the link's signing clock (None: unsigned link).
+    """
+
+    def __init__(self, file: Any, clock: _SigningClock | None, **kwargs: Any) -> None:
+        super().__init__(file, **kwargs)
+        self.clock = clock
+        self.reject_reason = ""  # why the last signed frame was refused, for the log
+
+    def send(self, mavmsg: Any, force_mavlink1: bool = False) -> None:
+        if self.clock is not None and self.signing.sign_outgoing:
+            # pymavlink signs with signing.timestamp and adds 1: keep it strictly rising on this link id and
+            # never behind the clock (a peer refuses a new stream more than 60 s behind its own)
+            self.signing.timestamp = max(self.signing.timestamp, self.clock.now())
+        super().send(mavmsg, force_mavlink1=force_mavlink1)
+
+    def check_signature(self, msgbuf: bytearray, srcSystem: int, srcComponent: int) -> bool:  # noqa: N803
+        signing = self.signing
+        assert signing.secret_key is not None and self.clock is not None
+        expected = hashlib.sha256(signing.secret_key + bytes(msgbuf[:-6])).digest()[:6]
+        if not hmac.compare_digest(expected, bytes(msgbuf[-6:])):
+            self.reject_reason = "bad signature"
+            return False  # nothing stored: an unverified timestamp must not move any state
+        tlow, thigh = self.mav_sign_unpacker.unpack(msgbuf[-12:-6])
+        timestamp = tlow + (thigh << 32)
+        stream = (msgbuf[-13], srcSystem, srcComponent)  # (link id, sysid, compid), as pymavlink keys it
+        last = signing.stream_timestamps.get(stream)
+        if last is not None and timestamp <= last:
+            self.reject_reason = f"replayed or old timestamp on stream {stream}"
+            return False
+        if last is None and timestamp + NEW_STREAM_MAX_BEHIND < self.clock.now():
+            self.reject_reason = f"new stream {stream} more than 60 s behind the link's clock"
+            return False
+        signing.stream_timestamps[stream] = timestamp
+        self.clock.verified = max(self.clock.verified, timestamp)
+        signing.timestamp = max(signing.timestamp, timestamp)
+        return True
+
+
+class _RateLimitedWarning:
+    """A warning logged at most every ``RATE_LIMITED_LOG_S``, with how many occurrences it stands for."""
+
+    def __init__(self) -> None:
+        self.last_s = -RATE_LIMITED_LOG_S
+        self.pending = 0
+
+    def __call__(self, fmt: str, *args: Any) -> None:
+        self.pending += 1
+        now = time.monotonic()
+        if now - self.last_s >= RATE_LIMITED_LOG_S:
+            log.warning(fmt + " (%d since the last such warning)", *args, self.pending)
+            self.last_s = now
+            self.pending = 0
+
+
 # --- the link ---------------------------------------------------------------------------------------------
 
 
@@ -297,7 +417,10 @@ class LinkStats:
     connects: int = 0
     rx_messages: int = 0
     rx_bad: int = 0
-    rx_rejected_unsigned: int = 0
+    rx_rejected_unsigned: int = 0  # unsigned, badly signed, or a replayed/old signing timestamp
+    rx_foreign: int = 0  # udpin: datagrams from an address other than the pinned autopilot's (dropped)
+    rx_unpinned: int = 0  # udpin: datagrams dropped before the autopilot's first HEARTBEAT pinned it
+    peer: str = ""  # udpin: the pinned autopilot's address; udpout: the address we are connected to
     tx_messages: int = 0
     tx_dropped: int = 0
     last_rx_wall: float = 0.0  # time.monotonic() of the last decoded message, 0 = never
@@ -327,11 +450,12 @@ class MavLink:
         signed incoming packets are refused (counted in ``stats.rx_rejected_unsigned``).
     :param reconnect_after_s: silence (no decodable message) after which the transport is reopened.
     :param max_backoff_s: longest wait between reconnect attempts (back-off doubles from 0.2 s).
+    :param autopilot: the autopilot's (sysid, compid): a udpin link pins the sender of its HEARTBEAT.
     """
 
     def __init__(self, url: str, source_system: int = 1, source_component: int = MAV_COMP_ID_ONBOARD_COMPUTER,
                  signing_key: bytes | None = None, reconnect_after_s: float = 5.0,
-                 max_backoff_s: float = 5.0) -> None:
+                 max_backoff_s: float = 5.0, autopilot: tuple[int, int] = (1, 1)) -> None:
         self.endpoint = parse_url(url)
         if self.endpoint.kind == "serial" and importlib.util.find_spec("serial") is None:
             raise LinkError(f"link {url!r} is a serial port, which needs pyserial (pip install pyserial)")
@@ -341,9 +465,14 @@ class MavLink:
         self.signing_key = signing_key
         self.reconnect_after_s = reconnect_after_s
         self.max_backoff_s = max_backoff_s
+        self.autopilot = autopilot
         self.stats = LinkStats()
+        self._clock = _SigningClock() if signing_key is not None else None
         self.mav = self._make_codec(self._tx_sink(), link_id=0, sign=True)
         self._rx = self._make_codec(None, link_id=0, sign=False)
+        self._warn_foreign = _RateLimitedWarning()
+        self._warn_refused = _RateLimitedWarning()
+        self._last_pinned: tuple[str, int] | None = None
         self._tx_lock = threading.Lock()
         self._tx_queue: collections.deque[bytes] = collections.deque(maxlen=1000)
         self._wake_r, self._wake_w = os.pipe()
@@ -364,15 +493,36 @@ class MavLink:
         return _TxBuffer(self)
 
     def _make_codec(self, file: Any, link_id: int, sign: bool) -> Any:
-        codec = mavlink2.MAVLink(file, srcSystem=self.source_system, srcComponent=self.source_component)
+        codec = _Codec(file, self._clock, srcSystem=self.source_system, srcComponent=self.source_component)
         codec.robust_parsing = True
         if self.signing_key is not None:
+            assert self._clock is not None
             codec.signing.secret_key = self.signing_key
             codec.signing.link_id = link_id
-            codec.signing.timestamp = _signing_timestamp_now()
+            codec.signing.timestamp = self._clock.now()
             codec.signing.sign_outgoing = sign
             codec.signing.allow_unsigned_callback = lambda _mav, _msg_id: False
         return codec
+
+    def _fresh_parser(self) -> None:
+        """A new connection gets a new parser (no half frame or state from the last one); the streams'
+        verified signing timestamps carry over (see the module docstring). Called by the reading side."""
+        streams = self._rx.signing.stream_timestamps
+        self._rx = self._make_codec(None, link_id=0, sign=False)
+        self._rx.signing.stream_timestamps = streams
+
+    def _opened(self, transport: Transport) -> None:
+        """Bookkeeping for a transport just opened, in either reading mode."""
+        self._fresh_parser()
+        self.stats.connected = True
+        self.stats.connects += 1
+        log.info("link: %s open (connection %d)", self.endpoint, self.stats.connects)
+        if self.endpoint.kind == "udpout":
+            self.stats.peer = f"{self.endpoint.host}:{self.endpoint.port}"
+            if self.stats.connects == 1:
+                log.info("link: udpout takes datagrams from %s only (connected socket)", self.stats.peer)
+        elif transport.pins:
+            self.stats.peer = ""
 
     def make_encoder(self) -> Any:
         """A second encoder (own sequence numbers and signing link id) for use from another thread."""
@@ -440,9 +590,7 @@ class MavLink:
             self._loop_backoff_s = min(self._loop_backoff_s * 2, self.max_backoff_s)
             return
         self._loop_transport = transport
-        self.stats.connected = True
-        self.stats.connects += 1
-        log.info("link: %s open (connection %d)", self.endpoint, self.stats.connects)
+        self._opened(transport)
         self._flush(transport, final=True)
         self._live_datagram = transport
         self._opened_at = time.monotonic()
@@ -526,12 +674,10 @@ class MavLink:
                 self._stop.wait(backoff_s)
                 backoff_s = min(backoff_s * 2, self.max_backoff_s)
                 continue
-            self.stats.connected = True
-            self.stats.connects += 1
+            self._opened(transport)
             if transport.datagram:
                 self._flush(transport, final=True)
                 self._live_datagram = transport
-            log.info("link: %s open (connection %d)", self.endpoint, self.stats.connects)
             opened = time.monotonic()
             try:
                 self._pump(transport, opened)
@@ -597,23 +743,58 @@ class MavLink:
             data = transport.read()
             if not data:
                 break
-            msgs = self._rx.parse_buffer(data) or []
-            if transport.datagram and self._rx.buf_len() > 0:
-                # one datagram is one unit: a truncated frame must not swallow the start of the next datagram
-                self.stats.rx_bad += 1
-                self._rx.buf = bytearray()
-                self._rx.buf_index = 0
-                self._rx.expected_length = mavlink2.HEADER_LEN_V1 + 2
-            for m in msgs:
-                if m.get_type() == "BAD_DATA":
-                    reason = getattr(m, "reason", "")
-                    if "signature" in str(reason):
-                        self.stats.rx_rejected_unsigned += 1
-                    else:
-                        self.stats.rx_bad += 1
+            source = getattr(transport, "source", None)
+            if transport.pins and transport.peer is not None and source != transport.peer:
+                self.stats.rx_foreign += 1  # dropped unparsed: another sender cannot touch parser or signing state
+                self._warn_foreign("link: dropped datagrams from %s:%s, not the autopilot pinned at %s",
+                                   *(source or ("?", 0)), self.stats.peer)
+                continue
+            msgs = self._decode(transport, data)
+            if transport.pins and transport.peer is None:
+                if not any(self._is_autopilot_heartbeat(m) for m in msgs):
+                    self.stats.rx_unpinned += 1  # nobody's until the autopilot's HEARTBEAT names its sender
                     continue
-                batch.append(m)
+                self._pin(transport, source)
+            batch.extend(msgs)
         if batch:
             self.stats.rx_messages += len(batch)
             self.stats.last_rx_wall = t_rx
             self._deliver(batch, t_rx)
+
+    def _decode(self, transport: Transport, data: bytes) -> list[Any]:
+        """The messages in ``data``; refused and broken frames are counted, not returned."""
+        msgs = self._rx.parse_buffer(data) or []
+        if transport.datagram and self._rx.buf_len() > 0:
+            # one datagram is one unit: a truncated frame must not swallow the start of the next datagram
+            self.stats.rx_bad += 1
+            self._rx.buf = bytearray()
+            self._rx.buf_index = 0
+            self._rx.expected_length = mavlink2.HEADER_LEN_V1 + 2
+        good = []
+        for m in msgs:
+            if m.get_type() == "BAD_DATA":
+                reason = str(getattr(m, "reason", ""))
+                if "signature" in reason:
+                    self.stats.rx_rejected_unsigned += 1
+                    why, self._rx.reject_reason = self._rx.reject_reason or "unsigned", ""
+                    self._warn_refused("link: refused a frame: %s", why)
+                else:
+                    self.stats.rx_bad += 1
+                continue
+            good.append(m)
+        return good
+
+    def _is_autopilot_heartbeat(self, msg: Any) -> bool:
+        return ((msg.get_srcSystem(), msg.get_srcComponent()) == self.autopilot and msg.get_type() == "HEARTBEAT"
+                and is_vehicle_heartbeat(msg))
+
+    def _pin(self, transport: Transport, addr: Any) -> None:
+        assert isinstance(transport, UdpTransport) and addr is not None
+        transport.pin(addr)
+        self.stats.peer = f"{addr[0]}:{addr[1]}"
+        if self._last_pinned is None or self._last_pinned == addr:
+            log.info("link: autopilot pinned at %s", self.stats.peer)
+        else:  # only after the old address went silent for reconnect_after_s and the link reopened
+            log.warning("link: autopilot pinned at %s (was %s:%s, silent until the link reopened)",
+                        self.stats.peer, *self._last_pinned)
+        self._last_pinned = addr

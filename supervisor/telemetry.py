@@ -27,6 +27,13 @@ MAV_LANDED_STATE_ON_GROUND = 1
 MAV_LANDED_STATE_IN_AIR = 2
 MISSION_STATE_UNKNOWN, MISSION_STATE_NO_MISSION = 0, 1
 _NON_VEHICLE_TYPES = {6, 18, 26, 27}  # GCS, ONBOARD_CONTROLLER, GIMBAL, ADSB: never the autopilot
+
+
+def is_vehicle_heartbeat(msg: Any) -> bool:
+    """A HEARTBEAT from a vehicle (not a GCS, companion, gimbal or ADS-B receiver sharing its ids)."""
+    return msg.get_type() == "HEARTBEAT" and msg.type not in _NON_VEHICLE_TYPES
+
+
 # an autopilot clock this far behind the latest one seen is a reboot, not a late sample from a second route
 REBOOT_CLOCK_BACK_MS = 3000
 
@@ -111,7 +118,7 @@ class Telemetry:
             self.attitude_boot_ms = int(msg.time_boot_ms)
             self.attitude_rx = t_rx
         elif kind == "HEARTBEAT":
-            if msg.type in _NON_VEHICLE_TYPES:
+            if not is_vehicle_heartbeat(msg):
                 return False
             self.mode = int(msg.custom_mode)
             self.armed = bool(msg.base_mode & MAV_MODE_FLAG_SAFETY_ARMED)
