@@ -54,6 +54,8 @@ class AutopilotPeer:
     interval_results: dict[int, int] = field(default_factory=dict)  # message id -> SET_MESSAGE_INTERVAL result
     sends_home: bool = True  # False: no HOME_POSITION, streamed or requested (home never set)
     heartbeat_period_s: float = 1.0  # ArduPilot's is 1 s, and a mode change does not send one at once
+    signing_link_id: int = 0  # the link id we sign with (ArduPilot's is its channel number)
+    daemon_port: int | None = None  # set: the daemon listens (udpin) there and we send to it first
 
     def __post_init__(self) -> None:
         # every ArduCopter has GUID_OPTIONS; the daemon reads it in preflight (a peer silent about it costs
@@ -64,6 +66,8 @@ class AutopilotPeer:
         self.sock.settimeout(0.005)
         self.port = self.sock.getsockname()[1]
         self.url_for_daemon = f"udpout:127.0.0.1:{self.port}"
+        if self.daemon_port is not None:
+            self.url_for_daemon = f"udpin:127.0.0.1:{self.daemon_port}"
         self.mav = mavlink2.MAVLink(self, srcSystem=1, srcComponent=1)
         self.rx = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
         self.rx.robust_parsing = True
@@ -73,7 +77,8 @@ class AutopilotPeer:
                 codec.signing.sign_outgoing = sign
                 codec.signing.timestamp = int((time.time() - 1420070400) * 1e5)
                 codec.signing.allow_unsigned_callback = lambda _m, _i: False
-        self.peer: tuple[str, int] | None = None
+            self.mav.signing.link_id = self.signing_link_id
+        self.peer: tuple[str, int] | None = None if self.daemon_port is None else ("127.0.0.1", self.daemon_port)
         self.target_ned_m = self.position_ned_m.copy()
         self.received: list[Received] = []
         self.rates_hz: dict[int, float] = {}
