@@ -5,12 +5,14 @@
 link:
   # How to reach the autopilot. Through mavlink-router (see deploy/install.sh) the daemon connects to the
   # router's local UDP endpoint; directly wired it would be the serial port, e.g. /dev/ttyAMA0:921600.
+  # udpout takes datagrams from that HOST:PORT only; udpin answers nobody until the autopilot's HEARTBEAT
+  # (target_system/target_component) arrives, then pins its sender and drops other senders' datagrams.
   url: udpout:127.0.0.1:14550       # default udpout:127.0.0.1:14550
   sysid: 1                          # our system id (a companion shares the autopilot's)
   target_system: 1
   target_component: 1
   heartbeat_timeout_s: 3.0          # no autopilot HEARTBEAT for this long = link lost
-  reconnect_after_s: 5.0            # silence after which the transport is reopened
+  reconnect_after_s: 5.0            # silence after which the transport is reopened (udpin: and may re-pin)
   reconnect_max_backoff_s: 5.0
   signing_key_file: null            # e.g. /etc/rl-supervisor/signing.key (mode 0600): unsigned packets refused
   telemetry_rate_hz: 20.0           # LOCAL_POSITION_NED, ATTITUDE, POSITION_TARGET_LOCAL_NED (SET_MESSAGE_INTERVAL)
