@@ -22,7 +22,8 @@ Signing (MAVLink 2, https://mavlink.io/en/guide/message_signing.html), in ``_Cod
 * a reconnect starts a fresh parser but keeps the streams' verified timestamps: they hold nothing a forger
   wrote, and dropping them would let anyone who recorded the link replay its last minute after forcing a
   reconnect (5 s of jamming). An autopilot that reboots with an older stored timestamp is refused only until
-  it has taken our next signed HEARTBEAT (ArduPilot then moves its clock up to ours), about a second.
+  it has taken our next signed HEARTBEAT, about a second: the MAVLink C library (ArduPilot's) moves its
+  timestamp up to an accepted frame's, and ours is never behind the autopilot's last verified one.
 
 Which UDP peer is the autopilot:
 
@@ -785,8 +786,7 @@ class MavLink:
         return good
 
     def _is_autopilot_heartbeat(self, msg: Any) -> bool:
-        return ((msg.get_srcSystem(), msg.get_srcComponent()) == self.autopilot and msg.get_type() == "HEARTBEAT"
-                and is_vehicle_heartbeat(msg))
+        return (msg.get_srcSystem(), msg.get_srcComponent()) == self.autopilot and is_vehicle_heartbeat(msg)
 
     def _pin(self, transport: Transport, addr: Any) -> None:
         assert isinstance(transport, UdpTransport) and addr is not None

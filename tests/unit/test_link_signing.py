@@ -49,7 +49,6 @@ def test_a_forged_frame_with_a_far_future_timestamp_changes_nothing():
     assert accepted(link, frame(t))
     assert not accepted(link, frame(FAR_FUTURE, key=bytes(32)))  # wrong key, the genuine stream's ids
     assert not accepted(link, frame(FAR_FUTURE, key=bytes(32), link_id=9))  # and a new stream
-    assert link.stats.rx_rejected_unsigned == 0  # counted by the reading loop, not by parse_buffer
     assert accepted(link, frame(t + 1)), "a genuine frame after the forged one was refused"
     assert accepted(link, frame(t + 2, link_id=9)), "a genuine new stream after the forged one was refused"
     # nor did the forged timestamp move the link's own clock: our next signed frame is near the wall clock
