@@ -347,7 +347,9 @@ class _SigningClock:
         self.verified = 0
 
     def now(self) -> int:
-        return max(_signing_timestamp_now(), self.verified)
+        # one past the newest verified: a peer that takes our frame moves its timestamp up to ours and signs
+        # its next frame with it, which must then be newer than anything we verified of it (after its reboot)
+        return max(_signing_timestamp_now(), self.verified + 1)
 
 
 class _Codec(mavlink2.MAVLink):

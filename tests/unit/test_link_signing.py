@@ -136,3 +136,27 @@ def test_a_reconnect_keeps_verified_streams_but_not_the_parsers_state():
             assert link.stats.rx_rejected_unsigned == 2  # the forged frame and the replay
         finally:
             link.close()
+
+
+def test_an_autopilot_rebooted_with_an_older_timestamp_is_taken_again_once_it_took_our_frame():
+    """Keeping verified stream timestamps across reconnects refuses an autopilot that restarts from an older
+    stored timestamp, but only until it takes one of our frames: pymavlink, like the C library ArduPilot uses,
+    moves its timestamp up to an accepted frame's, and we sign no lower than its last verified one."""
+    link = MavLink("udpout:127.0.0.1:9", signing_key=KEY)
+    before = now_ts() + 500_000  # its own sends had moved it a little ahead of the wall clock
+    assert accepted(link, frame(before))
+    rebooted = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+    rebooted.robust_parsing = True
+    rebooted.signing.secret_key = KEY
+    rebooted.signing.link_id = 7
+    rebooted.signing.sign_outgoing = True
+    rebooted.signing.timestamp = before - 30 * 100_000  # stored 30 s before it rebooted
+    rebooted.signing.allow_unsigned_callback = lambda _m, _i: False
+    hb = mavlink2.MAVLink_heartbeat_message(2, 3, 0x51, 4, 4, 3)
+    assert not accepted(link, hb.pack(rebooted))
+    sent: list[bytes] = []
+    link.mav.file = type("Sink", (), {"write": lambda _self, b: sent.append(bytes(b))})()
+    link.mav.heartbeat_send(18, 8, 0, 0, 4, 3)
+    assert [m.get_type() for m in rebooted.parse_buffer(sent[0])] == ["HEARTBEAT"]  # it takes ours
+    hb = mavlink2.MAVLink_heartbeat_message(2, 3, 0x51, 4, 4, 3)
+    assert accepted(link, hb.pack(rebooted))
