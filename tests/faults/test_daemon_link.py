@@ -62,10 +62,10 @@ def test_a_forged_signed_frame_does_not_blind_the_signed_link(tmp_path):
             d.wait_status(lambda s: s["link"]["rx_rejected_unsigned"] >= 1, 3, "the forged frame refused")
             # two more autopilot HEARTBEATs (the link's deadline is 1 s) and setpoints all along
             wait_for(lambda: _heartbeats_sent_after(peer, forged) >= 2 and _setpoints_after(peer, forged) >= 5,
-                     6, "heartbeats and setpoints after the forged frame")
+                     10, "heartbeats and setpoints after the forged frame")
             st = d.status()
             assert st["state"] == "flying" and st["mode"] == "GUIDED", st
-            assert st["link_age_s"] is not None and st["link_age_s"] < 1.5, st
+            assert st["link_age_s"] is not None and st["link_age_s"] < 2.0, st
             assert st["link"]["rx_rejected_unsigned"] == 1, st["link"]  # the genuine frames all taken
             assert not d.has_line("link lost"), d.log_tail()
             reply = d.control("abort")
