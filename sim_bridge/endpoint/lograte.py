@@ -1,10 +1,11 @@
 """Rate limiting of the endpoint's log: a client that repeats itself cannot flood the operator's log.
 
-Every log line of a kind (its level, its format string and, for the per-link lines, the link it names) may
-appear ``burst`` times per ``window_s`` wall seconds; beyond that, lines of the kind are counted, and when
-the window ends one summary line says how many were left out and repeats the last of them (which, for the
-malformed-data lines, carries the running count of what was dropped). ArduPilot does the same for its
-own noisy reports (MAVLink_routing::warn_about_message_for_other_component: once per 10 s).
+Every log line of a kind (its level and its format string: never the values filled in, so a line naming a
+new link, port or parameter each time is still one kind) may appear ``burst`` times per ``window_s`` wall
+seconds; beyond that, lines of the kind are counted, and when the window ends one summary line says how
+many were left out and repeats the last of them (which, for the malformed-data lines, carries the running
+count of what was dropped). ArduPilot does the same for its own noisy reports
+(MAVLink_routing::warn_about_message_for_other_component: once per 10 s).
 """
 
 from __future__ import annotations
@@ -45,13 +46,12 @@ class RepeatLimiter(logging.Filter):
         self.burst = int(burst)
         self.window_s = float(window_s)
         self.clock = clock
-        self._kinds: dict[tuple[object, ...], _Kind] = {}
+        self._kinds: dict[tuple[int, str], _Kind] = {}
 
     @staticmethod
-    def _key(record: logging.LogRecord) -> tuple[object, ...]:
-        args = record.args
-        first = args[0] if isinstance(args, tuple) and args and isinstance(args[0], str) else None
-        return (record.levelno, record.msg, first)
+    def _key(record: logging.LogRecord) -> tuple[int, str]:
+        # the kind, not the line: a spray from ever new source ports must not make every line new
+        return (record.levelno, str(record.msg))
 
     def filter(self, record: logging.LogRecord) -> bool:
         if getattr(record, _SUMMARY_ATTR, False):

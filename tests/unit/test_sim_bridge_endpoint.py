@@ -340,21 +340,46 @@ def test_repeated_log_lines_pass_a_burst_then_a_summary_with_the_count(caplog: p
         with caplog.at_level(logging.INFO, logger=logger.name):
             for i in range(50):
                 logger.warning("%s: bad packet %d", "link A", i)
-            logger.warning("%s: bad packet %d", "link B", 0)  # another link is another kind
             logger.info("something else")
             clock.t = 9.0
             limiter.flush()  # the window has not ended: nothing yet
-            assert len(caplog.records) == 4
+            assert len(caplog.records) == 3
             clock.t = 10.5
             limiter.flush()
             logger.warning("%s: bad packet %d", "link A", 99)  # a new window: shown again
     finally:
         logger.removeFilter(limiter)
     lines = [r.getMessage() for r in caplog.records]
-    assert lines[:4] == ["link A: bad packet 0", "link A: bad packet 1", "link B: bad packet 0", "something else"]
-    assert lines[4] == "48 more like this in the last 10 s, not shown; the last: link A: bad packet 49"
-    assert caplog.records[4].levelno == logging.WARNING
-    assert lines[5:] == ["link A: bad packet 99"]
+    assert lines[:3] == ["link A: bad packet 0", "link A: bad packet 1", "something else"]
+    assert lines[3] == "48 more like this in the last 10 s, not shown; the last: link A: bad packet 49"
+    assert caplog.records[3].levelno == logging.WARNING
+    assert lines[4:] == ["link A: bad packet 99"]
+
+
+def test_log_lines_of_one_kind_are_limited_together_whatever_link_or_value_they_name(
+        caplog: pytest.LogCaptureFixture) -> None:
+    """Issue 17 #10: a flood from ever new source ports (or naming ever new parameters) made every line a
+    kind of its own, so nothing was limited (~70 lines/s under fuzz); the kind is the format string."""
+    logger = logging.getLogger("sim_bridge.test_lograte_kinds")
+    clock = _Clock()
+    limiter = RepeatLimiter(logger, burst=3, window_s=10.0, clock=clock)
+    logger.addFilter(limiter)
+    try:
+        with caplog.at_level(logging.INFO, logger=logger.name):
+            for port in range(40000, 41000):
+                logger.warning("%s: ignored malformed MAVLink data (%s); %d so far", f"udpin peer 127.0.0.1:{port}",
+                               "Bad prefix", 1)
+                logger.info("PARAM_SET of unknown parameter %r ignored", f"P{port}")
+            clock.t = 10.0
+            limiter.flush()
+    finally:
+        logger.removeFilter(limiter)
+    lines = [r.getMessage() for r in caplog.records]
+    assert len(lines) == 2 * 3 + 2, lines
+    assert lines[-2:] == [
+        "997 more like this in the last 10 s, not shown; the last: udpin peer 127.0.0.1:40999: ignored malformed "
+        "MAVLink data (Bad prefix); 1 so far",
+        "997 more like this in the last 10 s, not shown; the last: PARAM_SET of unknown parameter 'P40999' ignored"]
 
 
 def test_log_limiter_flushes_everything_on_request_and_checks_its_settings(caplog: pytest.LogCaptureFixture) -> None:
