@@ -2,6 +2,7 @@
 
     sim-bridge --listen tcp:127.0.0.1:5760 [--listen udpout:127.0.0.1:14550 ...] [--wind 5@90] [--gusts 0.5]
                [--speedup 10 | --lockstep] [--seed 1] [--params my.parm] [--home LAT,LON,ALT] [--sysid 1]
+               [--signing-key FILE]
     sim-bridge plot-step ...      (the simulator's step-response plot, see `sim-bridge plot-step --help`)
 
 Prints ``sim-bridge ready <urls>`` on stderr once every socket is bound; exits 0 on SIGINT/SIGTERM, 2 on bad
@@ -117,6 +118,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="start location in degrees and metres AMSL, negative values allowed as they are "
                         "(default ArduPilot SITL's -35.363262,149.165237,584)")
     p.add_argument("--sysid", type=int, default=None, metavar="N", help="MAVLink system id (default 1)")
+    p.add_argument("--signing-key", metavar="FILE",
+                   help="MAVLink 2 signing key (32 raw bytes or 64 hex digits, file mode 0600): every link signs "
+                        "what it sends and refuses unsigned or wrongly signed messages except RADIO_STATUS and "
+                        "RADIO, as ArduPilot with a signing key")
     p.add_argument("-v", "--verbose", action="store_true", help="also log debug lines (every STATUSTEXT)")
     return p
 
@@ -166,12 +171,21 @@ def main(argv: list[str] | None = None) -> int:
     if args.sysid is not None:
         overrides["SYSID_THISMAV"] = float(args.sysid)
     home = GeoOrigin.from_degrees(*args.home) if args.home else DEFAULT_HOME
+    signing_key = None
+    if args.signing_key:
+        from mission.signing import SigningKeyError, read_signing_key
+
+        try:
+            signing_key = read_signing_key(args.signing_key)
+        except SigningKeyError as exc:
+            print(f"sim-bridge: --signing-key: {exc}", file=sys.stderr)
+            return 2
 
     sim = BatchSim(1, seed=args.seed)
     formatter.sim = sim
     try:
         server = Server(sim, args.listen or [DEFAULT_LISTEN], speedup=args.speedup, lockstep=args.lockstep,
-                        home=home, param_overrides=overrides)
+                        home=home, param_overrides=overrides, signing_key=signing_key)
     except ParamError as exc:
         reason = str(exc).removeprefix("bad parameters: ")  # the table's own prefix: said once here
         print(f"sim-bridge: bad parameters{' in ' + args.params if args.params else ''}: {reason}", file=sys.stderr)
@@ -189,6 +203,8 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     try:
         server.install_signal_handlers()
+        if signing_key is not None:
+            logger.info("MAVLink 2 signing on: unsigned messages other than RADIO_STATUS and RADIO are refused")
         print(f"sim-bridge ready {' '.join(urls)}", file=sys.stderr, flush=True)
         if early_stop:
             logger.info("received %s during start-up: stopping", signal.Signals(early_stop[0]).name)

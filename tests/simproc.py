@@ -151,6 +151,8 @@ class SimBridge:
     :param lockstep: ``--lockstep`` (time advances only on MAV_CMD_USER_1, see :meth:`advance`).
     :param seed: ``--seed N``.
     :param wind: ``--wind`` value, e.g. ``"5@90"`` (5 N from 90 deg).
+    :param signing_key: 32 bytes: written to a mode-0600 key file passed as ``--signing-key`` (the vehicle
+        then refuses unsigned messages; connect with ``connect(signing_key=...)``).
     :param ready_timeout_s: deadline for the ``sim-bridge ready`` line.
     :param stop_timeout_s: deadline for a clean exit 0 after SIGTERM.
     """
@@ -163,6 +165,7 @@ class SimBridge:
         lockstep: bool = False,
         seed: int = 0,
         wind: str | None = None,
+        signing_key: bytes | None = None,
         ready_timeout_s: float = 30.0,
         stop_timeout_s: float = 20.0,
     ) -> None:
@@ -177,6 +180,8 @@ class SimBridge:
         self.lockstep = lockstep
         self.seed = seed
         self.wind = wind
+        self.signing_key = signing_key
+        self._key_dir: Any = None
         self.ready_timeout_s = ready_timeout_s
         self.stop_timeout_s = stop_timeout_s
         self.proc: subprocess.Popen[bytes] | None = None
@@ -199,7 +204,19 @@ class SimBridge:
         cmd += ["--seed", str(self.seed)]
         if self.wind is not None:
             cmd += ["--wind", self.wind]
+        if self.signing_key is not None:
+            cmd += ["--signing-key", str(self._key_path())]
         return cmd + self.extra_args
+
+    def _key_path(self) -> Path:
+        if self._key_dir is None:
+            self._key_dir = tempfile.TemporaryDirectory(prefix="sim-bridge-key-")
+        path = Path(self._key_dir.name) / "signing.key"
+        if not path.exists():
+            assert self.signing_key is not None
+            path.write_bytes(self.signing_key)
+            path.chmod(0o600)
+        return path
 
     def start(self) -> SimBridge:
         """Start the process and wait (deadline) for its ``sim-bridge ready`` line on stderr."""
@@ -289,6 +306,9 @@ class SimBridge:
         finally:
             if self._log_file is not None:
                 self._log_file.close()
+            if self._key_dir is not None:
+                self._key_dir.cleanup()
+                self._key_dir = None
 
     def _kill(self) -> None:
         if self.proc is not None and self.proc.poll() is None:
@@ -328,6 +348,7 @@ class SimBridge:
         timeout_s: float = 30.0,
         send_heartbeat: bool = True,
         mav_type: int = 6,
+        signing_key: bytes | None = None,
     ) -> Any:
         """A pymavlink connection to endpoint ``i`` that has already seen the vehicle's HEARTBEAT.
 
@@ -335,6 +356,7 @@ class SimBridge:
         :param send_heartbeat: send our own HEARTBEAT while waiting (needed for the sim to learn the
             address of a udpout client; also what a GCS does).
         :param mav_type: the MAV_TYPE of those heartbeats: 6 GCS, 18 ONBOARD_CONTROLLER for a companion.
+        :param signing_key: sign what this connection sends with this key (link id 1)
         :raises SimBridgeError: when no vehicle HEARTBEAT arrives within ``timeout_s``.
         """
         mavutil = _mavutil()
@@ -344,6 +366,8 @@ class SimBridge:
         )
         conn._simbridge = self
         self._connections.append(conn)
+        if signing_key is not None:
+            conn.setup_signing(signing_key, sign_outgoing=True, link_id=1)
         start = time.monotonic()
         deadline = start + timeout_s
         next_hb = 0.0

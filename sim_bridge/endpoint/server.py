@@ -27,6 +27,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from mission.signing import KEY_LEN, SigningStreams
 from sim_bridge.endpoint import telemetry
 from sim_bridge.endpoint.codec import Channel
 from sim_bridge.endpoint.geo import GeoOrigin
@@ -101,6 +102,7 @@ class LinkState:
     param_tokens: float = float(PARAM_LIST_BURST)
     param_refilled_wall_s: float = 0.0
     active: bool = False  # has received MAVLink (ArduPilot's mavlink_active): forwarded HEARTBEATs go to it
+    link_id: int = 0  # our link id in this link's signatures
 
 
 @dataclass
@@ -128,11 +130,15 @@ class Server:
     :param home: start location (EKF origin and home once the EKF is ready)
     :param param_overrides: parameter values applied at start (core and endpoint names)
     :param boot: start-up milestone times
+    :param signing_key: MAVLink 2 signing key (32 bytes) for every link, as ArduPilot's stored key; None
+        starts unsigned (a SETUP_SIGNING may set one later)
     """
 
     def __init__(self, sim: Any, listen: Iterable[str], *, speedup: float = 1.0, lockstep: bool = False,
                  home: GeoOrigin = DEFAULT_HOME, param_overrides: dict[str, float] | None = None,
-                 boot: BootSchedule | None = None) -> None:
+                 boot: BootSchedule | None = None, signing_key: bytes | None = None) -> None:
+        if signing_key is not None and len(signing_key) != KEY_LEN:
+            raise ValueError(f"a signing key is {KEY_LEN} bytes, got {len(signing_key)}")
         if not lockstep and not (math.isfinite(speedup) and speedup > 0):
             raise ValueError(f"speedup must be a positive number, got {speedup!r}")
         self.sim = sim
@@ -143,6 +149,10 @@ class Server:
         self.lockstep = lockstep
         self.dt_s = float(sim.dt_s)
         self.links: dict[int, LinkState] = {}
+        self.signing_key = signing_key
+        self.signing_streams = SigningStreams()  # shared by all links, as GCS_MAVLINK::signing_streams
+        self._signing_timestamp: int | None = None  # SETUP_SIGNING's initial_timestamp for links opened later
+        self._links_opened = 0  # a link's signing link id: ArduPilot uses the channel number
         self.router: Router[LinkState] = Router()
         self.endpoints: list[Endpoint] = []
         self.selector = selectors.DefaultSelector()
@@ -189,6 +199,7 @@ class Server:
             "MISSION_ACK": self.mission.handle_ack,
             "TIMESYNC": self._on_timesync,
             "FILE_TRANSFER_PROTOCOL": self._on_ftp,
+            "SETUP_SIGNING": self._on_setup_signing,
         }
 
     # -- identity ------------------------------------------------------------------------------------------
@@ -278,7 +289,10 @@ class Server:
                 pass
 
     def _on_connect(self, peer: Peer) -> None:
-        ls = LinkState(Channel(peer, self.sysid, datagrams=isinstance(peer, UdpPeer)))
+        ls = LinkState(Channel(peer, self.sysid, datagrams=isinstance(peer, UdpPeer)), link_id=self._links_opened % 256)
+        self._links_opened += 1
+        if self.signing_key is not None:
+            ls.channel.enable_signing(self.signing_key, ls.link_id, self.signing_streams, self._signing_timestamp)
         self.links[id(peer)] = ls
         # a HEARTBEAT right away, so a client sees the vehicle even while lock-stepped time stands still
         if self._reboot_done_s is None:
@@ -290,14 +304,18 @@ class Server:
             self.router.forget_link(ls)
             self.mission.forget_channel(ls)
 
-    def _on_data(self, peer: Peer, data: bytes) -> None:
+    def _on_data(self, peer: Peer, data: bytes) -> int:
+        """Decode and act on what arrived; returns how many of its messages prove a MAVLink peer (valid CRC,
+        and with signing on a verified signature): a udpin endpoint gives a new source a slot only for that."""
         ls = self.links.get(id(peer))
         if ls is None:
-            return
-        for msg in ls.channel.decode(data):
+            return 0
+        msgs = ls.channel.decode(data)
+        for msg in msgs:
             if msg.get_msgId() not in NEVER_FORWARDED and self._reboot_done_s is None:
                 ls.active = True
             self._dispatch(ls, msg)
+        return sum(1 for m in msgs if m.get_signed()) if ls.channel.signing else len(msgs)
 
     def _poll(self, timeout_s: float) -> None:
         for key, events in self.selector.select(timeout=max(timeout_s, 0.0)):
@@ -483,6 +501,26 @@ class Server:
             handler(ls, msg)
         except Exception:  # noqa: BLE001 - a malformed but CRC-valid message must not stop the vehicle
             log.exception("error while handling %s from sysid %d (ignored)", msg.get_type(), msg.get_srcSystem())
+
+    def _on_setup_signing(self, ls: LinkState, msg: Any) -> None:
+        """GCS_MAVLINK::handle_setup_signing: refused while armed; otherwise the key (and initial timestamp)
+        takes effect at once on every link, and an all-zero key with timestamp 0 turns signing off. With
+        signing on, this message itself was accepted only because it was correctly signed."""
+        if self.vehicle.armed:
+            self.statustext(SEV_WARNING, "ERROR: Won't setup signing when armed", link=ls)
+            return
+        key = bytes(msg.secret_key)
+        timestamp = int(msg.initial_timestamp)
+        if timestamp == 0 and not any(key):
+            self.signing_key = None
+            for link in self.links.values():
+                link.channel.disable_signing()
+            log.info("signing disabled by SETUP_SIGNING from sysid %d", msg.get_srcSystem())
+            return
+        self.signing_key, self._signing_timestamp = key, timestamp
+        for link in self.links.values():
+            link.channel.enable_signing(key, link.link_id, self.signing_streams, timestamp)
+        log.info("signing key set by SETUP_SIGNING from sysid %d", msg.get_srcSystem())
 
     def _on_heartbeat(self, ls: LinkState, msg: Any) -> None:
         self.vehicle.heartbeat_from(msg.get_srcSystem())
