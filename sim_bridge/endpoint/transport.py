@@ -32,6 +32,9 @@ log = logging.getLogger("sim_bridge.endpoint")
 MAX_TCP_BACKLOG_BYTES = 1 << 20  # per TCP client; beyond it whole messages are dropped
 MAX_UDPIN_PEERS = 8  # distinct remote addresses remembered per udpin endpoint
 UDPIN_PEER_IDLE_S = 60.0  # wall seconds of silence after which a udpin peer is forgotten
+# wall seconds of silence after which a udpin peer may give its slot to a newcomer when all are taken (a
+# client calls a vehicle lost after 3 s without HEARTBEAT; every live client sends at least that often)
+UDPIN_PEER_STALE_S = 5.0
 READ_CHUNK_BYTES = 65536
 UDP_DATAGRAM_BYTES = 1400  # fits one Ethernet frame, should a user point a udpout at a real network
 UDP_RECEIVE_BUFFER_BYTES = 1 << 20  # asked for (the kernel caps it at net.core.rmem_max): absorbs bursts
@@ -282,7 +285,9 @@ class UdpReceiver:
 
 # callbacks the server gives the endpoints
 OnConnect = Callable[[Peer], None]
-OnData = Callable[[Peer, bytes], None]
+# handles a peer's bytes; returns how many messages in them prove a MAVLink peer (valid frames, and with
+# signing on, verified signatures): a udpin endpoint gives a new address a slot only for that
+OnData = Callable[[Peer, bytes], int]
 OnDisconnect = Callable[[Peer], None]
 
 
@@ -410,7 +415,13 @@ class TcpServerEndpoint(Endpoint):
 
 
 class UdpInEndpoint(Endpoint):
-    """``udpin:HOST:PORT``: listens; every distinct sender address becomes a :class:`UdpPeer`."""
+    """``udpin:HOST:PORT``: listens; a sender address becomes a :class:`UdpPeer` once it has sent MAVLink.
+
+    A datagram from an unknown address is decoded on a trial peer; only when it holds a valid frame (with
+    signing on, a correctly signed one) does the address keep the peer, so a spray of junk from new ports
+    takes no slot. With all ``MAX_UDPIN_PEERS`` slots taken, a newcomer takes the slot of the longest silent
+    peer only if that one has been silent for ``UDPIN_PEER_STALE_S``: a live client is never pushed out.
+    """
 
     def __init__(self, *args: object, **kwargs: object) -> None:
         super().__init__(*args, **kwargs)  # type: ignore[arg-type]
@@ -420,6 +431,7 @@ class UdpInEndpoint(Endpoint):
         self.receiver = UdpReceiver(self.sock, self.bound_url())
         self.selector.register(self.sock, selectors.EVENT_READ, (self, None))
         self.peers: dict[tuple[str, int], UdpPeer] = {}
+        self.refused_sources = 0  # datagrams from unknown addresses that earned no slot
 
     def bound_url(self) -> str:
         host, port = self.sock.getsockname()[:2]
@@ -441,15 +453,38 @@ class UdpInEndpoint(Endpoint):
                 return
             peer = self.peers.get(addr)
             if peer is None:
-                if len(self.peers) >= MAX_UDPIN_PEERS:
-                    oldest = min(self.peers.values(), key=lambda p: p.last_heard_wall_s)
-                    self._forget(oldest, "too many peers, forgetting the longest silent")
-                peer = UdpPeer(f"{self.bound_url()} peer {addr[0]}:{addr[1]}", self.sock, addr)
-                self.peers[addr] = peer
-                log.info("client connected: %s", peer.name)
-                self.on_connect(peer)
-            peer.last_heard_wall_s = time.monotonic()
-            self.on_data(peer, data)
+                self._newcomer(addr, data)
+            elif self.on_data(peer, data) > 0:
+                peer.last_heard_wall_s = time.monotonic()  # junk from a peer does not keep it alive
+
+    def _newcomer(self, addr: tuple[str, int], data: bytes) -> None:
+        """A datagram from an address without a slot: a trial peer, kept only if the datagram was MAVLink."""
+        now = time.monotonic()
+        stale: UdpPeer | None = None
+        if len(self.peers) >= MAX_UDPIN_PEERS:
+            oldest = min(self.peers.values(), key=lambda p: p.last_heard_wall_s)
+            if now - oldest.last_heard_wall_s < UDPIN_PEER_STALE_S:
+                self._refuse_source(addr, "every peer slot is taken by a live client")
+                return
+            stale = oldest
+        peer = UdpPeer(f"{self.bound_url()} peer {addr[0]}:{addr[1]}", self.sock, addr)
+        self.on_connect(peer)
+        if self.on_data(peer, data) <= 0:
+            peer.closed = True  # nothing it queued (the greeting HEARTBEAT) leaves
+            self.on_disconnect(peer)
+            self._refuse_source(addr, "no valid MAVLink frame in its datagram")
+            return
+        if stale is not None:
+            self._forget(stale, f"its slot given to a new peer after {now - stale.last_heard_wall_s:.0f} s of "
+                                "silence")
+        peer.last_heard_wall_s = now
+        self.peers[addr] = peer
+        log.info("client connected: %s", peer.name)
+
+    def _refuse_source(self, addr: tuple[str, int], why: str) -> None:
+        self.refused_sources += 1
+        log.info("%s: ignored a datagram from %s:%d (%s); %d such datagrams so far", self.bound_url(), addr[0],
+                 addr[1], why, self.refused_sources)
 
     def _forget(self, peer: UdpPeer, why: str) -> None:
         self.peers.pop(peer.addr, None)

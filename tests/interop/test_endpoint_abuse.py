@@ -45,6 +45,12 @@ class Abuser:
         self.sock.setblocking(False)
         self.parser = mavlink2.MAVLink(None)
         self.parser.robust_parsing = True
+        # a MAVLink frame first: since issue 17 #3 only an address that sent MAVLink gets a peer slot, and the
+        # abuse here is that of an established peer (junk from unknown ports: tests/faults/test_port_spray.py)
+        self.send(frame(mavlink2.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3)))
+        if not any(m.get_type() == "HEARTBEAT"
+                   for m in self.replies(10.0, until=lambda m: m.get_type() == "HEARTBEAT")):
+            raise AssertionError("the abuser's HEARTBEAT earned no peer slot (no vehicle HEARTBEAT back)")
 
     def send(self, data: bytes) -> bool:
         try:
