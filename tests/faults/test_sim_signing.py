@@ -152,3 +152,25 @@ def test_forged_frames_on_the_daemons_own_link_change_nothing(tmp_path):
             st = d.wait_status(lambda s: s["state"] == "idle" and s["flights"] >= 1, 90, "the flight to end")
             assert st["last_outcome"] == "completed", st
             assert "(bad signature)" in sim.log_text()
+
+
+def test_setup_signing_sets_the_key_on_every_link_but_not_while_armed():
+    """GCS_MAVLINK::handle_setup_signing: the key takes effect at once on all links; refused when armed."""
+    with SimBridge(listen=["tcp"], speedup=10.0, seed=2) as sim:
+        gcs, other = sim.connect(0), sim.connect(0, source_system=254)
+        wait_for(lambda: "arming allowed" in sim.log_text(), 30, "the position estimate")
+        assert command_long(gcs, MAV_CMD_DO_SET_MODE, [1, GUIDED]).result == 0
+        assert command_long(gcs, MAV_CMD_COMPONENT_ARM_DISARM, [1, FORCE_ARM]).result == 0
+        gcs.mav.setup_signing_send(1, 1, list(KEY), timestamp_now())
+        recv_match_deadline(gcs, "STATUSTEXT", 5, condition=lambda m: "Won't setup signing when armed" in m.text)
+        assert command_long(gcs, MAV_CMD_COMPONENT_ARM_DISARM, [0, FORCE_DISARM]).result == 0  # still unsigned
+        gcs.mav.setup_signing_send(1, 1, list(KEY), timestamp_now())
+        wait_for(lambda: "signing key set by SETUP_SIGNING" in sim.log_text(), 5, "the key to be set")
+        # the other link, which never saw the key, is signed-only now too
+        other.mav.command_long_send(1, 1, MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, FORCE_ARM, 0, 0, 0, 0, 0)
+        wait_for(lambda: _refused_in_log(sim) >= 1, 5, "the unsigned arm refused")
+        assert other.recv_match(type="COMMAND_ACK", blocking=True, timeout=0.5) is None
+        other.setup_signing(KEY, sign_outgoing=True, link_id=2)
+        hb = _heartbeat(other)
+        assert hb.get_signed() and not hb.base_mode & ARMED_FLAG, hb  # verified with the key by pymavlink
+        assert command_long(other, MAV_CMD_COMPONENT_ARM_DISARM, [1, FORCE_ARM]).result == 0
