@@ -469,9 +469,14 @@ class UdpInEndpoint(Endpoint):
             stale = oldest
         peer = UdpPeer(f"{self.bound_url()} peer {addr[0]}:{addr[1]}", self.sock, addr)
         self.on_connect(peer)
-        if self.on_data(peer, data) <= 0:
-            peer.closed = True  # nothing it queued (the greeting HEARTBEAT) leaves
-            self.on_disconnect(peer)
+        admitted = False
+        try:
+            admitted = self.on_data(peer, data) > 0
+        finally:
+            if not admitted:  # (also when handling raised: the trial must not linger in the server)
+                peer.closed = True  # nothing it queued (the greeting HEARTBEAT) leaves
+                self.on_disconnect(peer)
+        if not admitted:
             self._refuse_source(addr, "no valid MAVLink frame in its datagram")
             return
         if stale is not None:
