@@ -66,11 +66,7 @@ class Leg:
 
     def cross_track_m(self, position_ned_m: np.ndarray) -> float:
         """Distance (m) from a position to the leg's segment (clamped to its ends)."""
-        p = np.asarray(position_ned_m, dtype=float) - self.start_ned_m
-        if self.length_m <= 0:
-            return float(np.linalg.norm(p))
-        t = float(np.clip(np.dot(p, self.direction_ned), 0.0, self.length_m))
-        return float(np.linalg.norm(p - t * self.direction_ned))
+        return float(segment_distance_m(position_ned_m, self.start_ned_m, self.target_ned_m))
 
     def in_corridor(self, position_ned_m: np.ndarray) -> bool:
         """True when a position lies within the leg's corridor."""
@@ -80,6 +76,49 @@ class Leg:
         """True when a position is within the acceptance radius of the target."""
         return float(np.linalg.norm(np.asarray(position_ned_m, dtype=float) - self.target_ned_m)) \
             <= self.acceptance_radius_m
+
+
+def segment_distance_m(position_ned_m: np.ndarray | Sequence[float], start_ned_m: np.ndarray | Sequence[float],
+                       target_ned_m: np.ndarray | Sequence[float]) -> np.ndarray:
+    """Distance (m) from each position to the segment start-target, clamped to its ends (a zero-length
+    segment is its point); all arguments broadcast over leading axes, (..., 3) -> (...)."""
+    p = np.asarray(position_ned_m, float) - np.asarray(start_ned_m, float)
+    d = np.asarray(target_ned_m, float) - np.asarray(start_ned_m, float)
+    length2 = np.sum(d * d, axis=-1, keepdims=True)
+    along = np.sum(p * d, axis=-1, keepdims=True)
+    t = np.clip(np.divide(along, length2, out=np.zeros(np.broadcast_shapes(along.shape, length2.shape)),
+                          where=length2 > 0), 0.0, 1.0)
+    return np.linalg.norm(p - t * d, axis=-1)
+
+
+def line_distance_m(position_ned_m: np.ndarray | Sequence[float], start_ned_m: np.ndarray | Sequence[float],
+                    target_ned_m: np.ndarray | Sequence[float]) -> np.ndarray:
+    """Distance (m) from each position to the infinite line through start and target (the paper's cross-track
+    error; a zero-length leg gives the distance to its point), broadcast as :func:`segment_distance_m`."""
+    p = np.asarray(position_ned_m, float) - np.asarray(start_ned_m, float)
+    d = np.asarray(target_ned_m, float) - np.asarray(start_ned_m, float)
+    norm = np.linalg.norm(d, axis=-1, keepdims=True)
+    u = np.divide(d, norm, out=np.zeros(np.broadcast_shapes(d.shape, norm.shape)), where=norm > 1e-9)
+    return np.linalg.norm(p - np.sum(p * u, axis=-1, keepdims=True) * u, axis=-1)
+
+
+def polyline_distance_m(position_ned_m: np.ndarray | Sequence[float],
+                        vertices_ned_m: np.ndarray | Sequence[Sequence[float]]) -> np.ndarray:
+    """Distance (m) from each position to a polyline: the nearest of its segments (one vertex: the point).
+
+    :param position_ned_m: (..., 3) positions
+    :param vertices_ned_m: (V, 3) one polyline for every position, or (..., V, 3) one per position (a batch of
+        vehicles each on its own path; pad a shorter path by repeating its last vertex, which adds no distance)
+    :returns: (...) distances
+    """
+    p = np.asarray(position_ned_m, float)
+    v = np.asarray(vertices_ned_m, float)
+    if v.ndim < 2 or v.shape[-1] != 3 or v.shape[-2] == 0:
+        raise ValueError(f"vertices_ned_m must have shape (..., V >= 1, 3), got {v.shape}")
+    if v.shape[-2] == 1:
+        return np.linalg.norm(p - v[..., 0, :], axis=-1)
+    per_segment = segment_distance_m(p[..., None, :], v[..., :-1, :], v[..., 1:, :])
+    return per_segment.min(axis=-1)
 
 
 def plan_legs(waypoints_ned_m: np.ndarray | Sequence[Sequence[float]], box_m: float = 20.0,

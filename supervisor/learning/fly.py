@@ -5,7 +5,8 @@ given state, flies its legs in order with the policy supervising, and moves on t
 touching the autopilot (integrators kept). A leg that times out counts as a missed target and the run moves
 on; a tipped or out-of-bounds leg ends the run. Out of bounds here means leaving the corridor of
 half-width 1.5 * box / 2 around the leg (a leg may be a whole box long, beyond the per-axis training bound).
-Per-run metrics are accumulated every physics step.
+Per-run metrics (supervisor.metrics, the same module that judges the daemon's flights) are sampled every
+physics step.
 """
 
 from __future__ import annotations
@@ -17,7 +18,8 @@ import numpy as np
 
 from supervisor.learning import interrupt
 from supervisor.learning.batch import EpisodeConfig, LegBatch
-from supervisor.learning.reward import Outcome, cross_track_error_m, kinematic_minimum_time_s
+from supervisor.learning.reward import Outcome, cross_track_error_m
+from supervisor.metrics import FlightJudge, FlightMetrics, PlannedPath
 
 Controller = Callable[[np.ndarray], np.ndarray]  # scaled observations (k, 12) -> actions (k, 3) in [-1, 1]
 
@@ -70,7 +72,7 @@ class RunResult:
     n_waypoints: int
     completed: bool  # every leg reached
     failure: str  # "" or the outcome that ended the run early ("tipped", "out_of_bounds")
-    mean_xte_m: float
+    mean_xte_m: float  # the paper's leg-line XTE (metrics.leg_line_xte), kept under its old name
     max_xte_m: float
     capture_xte_m: float  # the part of mean_xte_m accumulated in capture transients (fly()'s capture_transient_m)
     capture_time_fraction: float  # the share of the flight time spent in them
@@ -78,10 +80,23 @@ class RunResult:
     kinematic_min_s: float
     track_ned_m: np.ndarray  # (k, 3) positions, decimated
     leg_rewards: list[float]
+    metrics: FlightMetrics  # everything above and the path deviation, as supervisor.metrics judges any flight
 
     @property
     def time_ratio(self) -> float:
         return self.time_s / self.kinematic_min_s if self.kinematic_min_s > 0 else float("nan")
+
+    @property
+    def path_deviation_mean_m(self) -> float:
+        return self.metrics.path_deviation.mean_m
+
+    @property
+    def path_deviation_p95_m(self) -> float:
+        return self.metrics.path_deviation.p95_m
+
+    @property
+    def path_deviation_max_m(self) -> float:
+        return self.metrics.path_deviation.max_m
 
 
 def fly(runs: Sequence[RunSpec], controller: Controller, config: EpisodeConfig, *, seed: int = 0,
@@ -135,21 +150,19 @@ def fly(runs: Sequence[RunSpec], controller: Controller, config: EpisodeConfig, 
     active = np.ones(n, dtype=bool)
     total = np.zeros(n)
     legs_reached = np.zeros(n, dtype=np.int64)
-    wps_reached = np.zeros(n, dtype=np.int64)
-    xte_sum = np.zeros(n)
-    xte_max = np.zeros(n)
     xte_count = np.zeros(n)
     capture_sum = np.zeros(n)
     capture_count = np.zeros(n)
     in_capture = np.zeros(n, dtype=bool)  # the current leg began at a waypoint and its transient is not over
-    flight_time = np.zeros(n)
     failure = [""] * n
     leg_rewards: list[list[float]] = [[] for _ in range(n)]
     tracks: list[list[np.ndarray]] = [[] for _ in range(n)]
     pending = [sorted(r.wind_changes, key=lambda c: c.time_s) for r in runs]
     any_pending = any(pending)
     t0 = sim.time_s
-    dt = batch.dt_s
+    judge = FlightJudge([PlannedPath.from_legs(r.legs) for r in runs], v_max, a_max, start_s=t0)
+    first_wp_leg = np.array([p.first_waypoint_leg for p in judge.paths])
+    on_path = np.zeros(n, dtype=bool)  # the run has reached its first waypoint
     limit = max_time_s if max_time_s is not None else float(n_legs.max()) * (config.reward.timeout_s + 0.5) + 1.0
     step = 0
     leg_aware = bool(getattr(controller, "needs_leg", False))  # a reference oracle (supervisor.learning.reference)
@@ -178,14 +191,12 @@ def fly(runs: Sequence[RunSpec], controller: Controller, config: EpisodeConfig, 
                     sim.set_wind(i, force_n=change.force_n, from_heading_rad=change.from_heading_rad)
             any_pending = any(pending)
         was_running = active & batch.running
+        flown_leg = leg_k.copy()
         ended = batch.advance(1)
         step += 1
-        flight_time[was_running] += dt
         pos = sim.position_ned_m
         xte = cross_track_error_m(pos[was_running], batch.start_ned_m[was_running], batch.target_ned_m[was_running])
-        xte_sum[was_running] += xte
         xte_count[was_running] += 1
-        xte_max[was_running] = np.maximum(xte_max[was_running], xte)
         along = np.sum((pos[was_running] - batch.start_ned_m[was_running]) * batch.u_hat[was_running], axis=-1)
         in_capture[was_running] &= along < capture_transient_m  # over once the vehicle got that far along
         capture_sum[was_running] += np.where(in_capture[was_running], xte, 0.0)
@@ -199,10 +210,10 @@ def fly(runs: Sequence[RunSpec], controller: Controller, config: EpisodeConfig, 
             for j, i in enumerate(np.flatnonzero(ended)):
                 leg_rewards[i].append(float(batch.episode_return[i]))
                 outcome = Outcome(int(closed.outcome[j]))
-                leg = runs[i].legs[leg_k[i]]
                 if outcome == Outcome.REACHED:
                     legs_reached[i] += 1
-                    wps_reached[i] += int(leg.is_item_end)
+                    judge.mark_reached(i, int(leg_k[i]))
+                    on_path[i] |= leg_k[i] >= first_wp_leg[i]  # this step's sample is the path's first
                 if outcome in (Outcome.TIPPED, Outcome.OUT_OF_BOUNDS):
                     failure[i] = outcome.name.lower()
                     active[i] = False
@@ -213,18 +224,21 @@ def fly(runs: Sequence[RunSpec], controller: Controller, config: EpisodeConfig, 
                     in_capture[i] = True
                 else:
                     active[i] = False
+        run_idx = np.flatnonzero(was_running)
+        judge.add(run_idx, sim.time_s, pos[run_idx], flown_leg[run_idx], on_path[run_idx])
         if sim.time_s - t0 > limit:
             break
     results = []
-    for i, r in enumerate(runs):
-        kin = float(np.sum([kinematic_minimum_time_s(leg.length_m, v_max, a_max) for leg in r.legs]))
-        n_wp = int(sum(leg.is_item_end for leg in r.legs))
+    outcomes = ["completed" if legs_reached[i] == n_legs[i] else (failure[i] or "incomplete") for i in range(n)]
+    for i, (r, m) in enumerate(zip(runs, judge.results(outcomes, total), strict=True)):
         results.append(RunResult(
-            label=r.label, total_reward=float(total[i]), legs_reached=int(legs_reached[i]), n_legs=int(n_legs[i]),
-            waypoints_reached=int(wps_reached[i]), n_waypoints=n_wp, completed=bool(legs_reached[i] == n_legs[i]),
-            failure=failure[i], mean_xte_m=float(xte_sum[i] / max(xte_count[i], 1)), max_xte_m=float(xte_max[i]),
+            label=r.label, total_reward=float(total[i]), legs_reached=m.legs_reached, n_legs=m.n_legs,
+            waypoints_reached=m.waypoints_reached, n_waypoints=m.n_waypoints, completed=m.completed,
+            failure=failure[i], mean_xte_m=m.leg_line_xte.mean_m if m.leg_line_xte.samples else 0.0,
+            max_xte_m=m.leg_line_xte.max_m if m.leg_line_xte.samples else 0.0,
             capture_xte_m=float(capture_sum[i] / max(xte_count[i], 1)),
             capture_time_fraction=float(capture_count[i] / max(xte_count[i], 1)),
-            time_s=float(flight_time[i]), kinematic_min_s=kin,
-            track_ned_m=np.array(tracks[i]) if tracks[i] else np.zeros((0, 3)), leg_rewards=leg_rewards[i]))
+            time_s=m.time_s, kinematic_min_s=m.kinematic_min_s,
+            track_ned_m=np.array(tracks[i]) if tracks[i] else np.zeros((0, 3)), leg_rewards=leg_rewards[i],
+            metrics=m))
     return results

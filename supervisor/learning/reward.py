@@ -27,6 +27,12 @@ from enum import IntEnum
 
 import numpy as np
 
+# the geometry lives with the legs (mission.legs), the yardstick with the flight metrics (supervisor.metrics);
+# the paper's names are kept here for the reward and the tests that reproduce it
+from mission.legs import line_distance_m as cross_track_error_m  # noqa: F401 - the paper's XTE, re-exported
+from mission.legs import segment_distance_m  # noqa: F401 - re-exported
+from supervisor.metrics import kinematic_minimum_time_s  # noqa: F401 - re-exported
+
 MOTION_SCALE = 10.0  # metres -> decimetres for the advance and cross terms (the paper's scale)
 
 
@@ -177,26 +183,3 @@ def terminal_reward(outcome: np.ndarray, distance_m: np.ndarray, config: RewardC
     timeout = outcome == Outcome.TIMEOUT
     r[timeout] = -config.motion_scale * dist[timeout]
     return r
-
-
-def cross_track_error_m(position_ned_m: np.ndarray, start_ned_m: np.ndarray, target_ned_m: np.ndarray) -> np.ndarray:
-    """Distance (m) from each position to the infinite line through the leg's start and target, (...,)."""
-    p = np.asarray(position_ned_m, float) - np.asarray(start_ned_m, float)
-    u = unit_vectors(start_ned_m, target_ned_m)
-    along = np.sum(p * u, axis=-1, keepdims=True)
-    return np.linalg.norm(p - along * u, axis=-1)
-
-
-def segment_distance_m(position_ned_m: np.ndarray, start_ned_m: np.ndarray, target_ned_m: np.ndarray) -> np.ndarray:
-    """Distance (m) from each position to the segment start-target (clamped to its ends), (...,)."""
-    p = np.asarray(position_ned_m, float) - np.asarray(start_ned_m, float)
-    d = np.asarray(target_ned_m, float) - np.asarray(start_ned_m, float)
-    length2 = np.sum(d * d, axis=-1, keepdims=True)
-    t = np.clip(np.divide(np.sum(p * d, axis=-1, keepdims=True), length2, out=np.zeros_like(length2),
-                          where=length2 > 0), 0.0, 1.0)
-    return np.linalg.norm(p - t * d, axis=-1)
-
-
-def kinematic_minimum_time_s(length_m: np.ndarray | float, v_max_mps: float, a_max_mpss: float) -> np.ndarray:
-    """The issue's yardstick per leg: L / v_max + v_max / a_max (accelerate from and brake to rest)."""
-    return np.asarray(length_m, float) / v_max_mps + v_max_mps / a_max_mpss
