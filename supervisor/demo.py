@@ -162,14 +162,21 @@ def fly_once(label: str, policy: Path | None, out_dir: Path, speedup: float, win
         sim.stop()
 
 
+def _metres(value: float | None) -> str:
+    return "-" if value is None else f"{value:.3f}"
+
+
 def _print_summary(label: str, s: dict[str, Any]) -> None:
     for text in s.get("reports", []):
         print(f"[{label}] daemon reported: {text[:300]}", flush=True)
-    ct = "-" if s["cross_track_mean_m"] is None else f"{s['cross_track_mean_m']:.3f} m mean, " \
-                                                     f"{s['cross_track_max_m']:.3f} m max"
+    ratio = s.get("path_time_ratio")
     print(f"[{label}] {s['outcome']}: waypoints reached {s['waypoints_reached']}/{s['waypoints']}, "
-          f"cross-track {ct}, flight time {s['flight_time_s']:.1f} s (autopilot clock), "
-          f"{s['wall_s']:.1f} s wall; plot {s['plot']}" + (f"; error: {s['error']}" if s.get("error") else ""),
+          f"path deviation {_metres(s.get('path_deviation_mean_m'))} m mean, "
+          f"{_metres(s.get('path_deviation_p95_m'))} m p95, {_metres(s.get('path_deviation_max_m'))} m max "
+          f"(leg-line XTE {_metres(s.get('leg_line_xte_mean_m'))} m mean), "
+          f"flight time {s['flight_time_s']:.1f} s (autopilot clock"
+          + (f"; {ratio:.2f}x the kinematic minimum from the first waypoint" if ratio is not None else "")
+          + f"), {s['wall_s']:.1f} s wall; plot {s['plot']}" + (f"; error: {s['error']}" if s.get("error") else ""),
           flush=True)
 
 
@@ -201,10 +208,10 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     if "policy" in results:
         a, b = results["policy"], results["no-policy"]
-        if a["cross_track_mean_m"] and b["cross_track_mean_m"]:
-            ratio = a["cross_track_mean_m"] / b["cross_track_mean_m"]
-            print(f"mean cross-track error: policy {a['cross_track_mean_m']:.3f} m vs PID-only "
-                  f"{b['cross_track_mean_m']:.3f} m (policy / PID-only = {ratio:.2f}; below 1 means the policy "
+        if a.get("path_deviation_mean_m") and b.get("path_deviation_mean_m"):
+            ratio = a["path_deviation_mean_m"] / b["path_deviation_mean_m"]
+            print(f"mean path deviation: policy {a['path_deviation_mean_m']:.3f} m vs PID-only "
+                  f"{b['path_deviation_mean_m']:.3f} m (policy / PID-only = {ratio:.2f}; below 1 means the policy "
                   "helped)")
     print(f"demo finished in {time.monotonic() - started:.1f} s; plots in {out}/")
     return 0 if all(r["outcome"] == "completed" for r in results.values()) else 1

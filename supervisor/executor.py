@@ -575,7 +575,29 @@ class Executor:
         return {"legs_flown": max(self.leg_index, 0) if self.last_outcome != "completed" else len(self.legs),
                 "legs": len(self.legs), "setpoints": len(self.latencies_us),
                 "latency_p50_us": float(np.nanpercentile(lat, 50)) if self.latencies_us else None,
-                "latency_p99_us": float(np.nanpercentile(lat, 99)) if self.latencies_us else None}
+                "latency_p99_us": float(np.nanpercentile(lat, 99)) if self.latencies_us else None,
+                **self._judged()}
+
+    def _judged(self) -> dict[str, Any]:
+        """The flight judged by supervisor.metrics from the log it has just written (path deviation, leg-line
+        XTE, waypoints, time): the numbers `supervisor plot` gives for that log, by construction. Empty when
+        there is no log to judge (it could not be written)."""
+        from supervisor.flightlog import read_log
+        from supervisor.metrics import judge_flight_log
+
+        if self.flight_log is None or self.flight_log.failed:
+            return {}
+        try:
+            judged = judge_flight_log(read_log(self.flight_log.path), outcome=self.last_outcome)
+        except Exception as exc:  # the summary runs as the flight ends: never let it stop the end being recorded
+            log.warning("flight %d: cannot judge the flight log %s (%s: %s)", self.flights, self.flight_log.path,
+                        type(exc).__name__, exc)
+            return {}
+        if judged is None:
+            return {}
+        out = judged.metrics.as_dict()
+        del out["outcome"]  # the end record's own
+        return out
 
     # -- preflight -----------------------------------------------------------------------------------------
     async def _wait_until(self, predicate: Callable[[], bool], what: str, deadline: float,

@@ -246,19 +246,20 @@ class FlightJudge:
         if (~takeoff).any():
             np.fmax.at(self.last_leg_s, runs[~takeoff], t[~takeoff])
 
+    def samples(self, run: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Flight ``run``'s samples in the order added: phase (TAKEOFF/APPROACH/PATH), distance to the planned
+        path (m) and to the current leg's line (m)."""
+        if not self._chunks:
+            return np.zeros(0, np.int8), np.zeros(0), np.zeros(0)
+        sel = np.concatenate([c[0] for c in self._chunks]) == run
+        return (np.concatenate([c[1] for c in self._chunks])[sel],
+                np.concatenate([c[2] for c in self._chunks])[sel].astype(float),
+                np.concatenate([c[3] for c in self._chunks])[sel].astype(float))
+
     def result(self, run: int, outcome: str, total_reward: float | None = None) -> FlightMetrics:
         """The metrics of flight ``run``; ``outcome`` as the flier names it (aliases of leaving the corridor are
         reported as "out_of_corridor")."""
-        path = self.paths[run]
-        if self._chunks:
-            runs = np.concatenate([c[0] for c in self._chunks])
-            sel = runs == run
-            phase = np.concatenate([c[1] for c in self._chunks])[sel]
-            deviation = np.concatenate([c[2] for c in self._chunks])[sel].astype(float)
-            xte = np.concatenate([c[3] for c in self._chunks])[sel].astype(float)
-        else:
-            phase, deviation, xte = np.zeros(0, np.int8), np.zeros(0), np.zeros(0)
-        return self._metrics(run, path, phase, deviation, xte, outcome, total_reward)
+        return self._metrics(run, self.paths[run], *self.samples(run), outcome, total_reward)
 
     def results(self, outcomes: Sequence[str], total_rewards: Sequence[float] | None = None) -> list[FlightMetrics]:
         """Every flight's metrics at once (one pass over the samples)."""
@@ -304,16 +305,28 @@ class FlightJudge:
             total_reward=total_reward)
 
 
+@dataclass(frozen=True)
+class JudgedTrack:
+    """One flight's metrics with the per-sample figures behind them (for plots)."""
+
+    metrics: FlightMetrics
+    time_s: np.ndarray  # (T,) the samples' times
+    phase: np.ndarray  # (T,) TAKEOFF / APPROACH / PATH
+    path_deviation_m: np.ndarray  # (T,) distance to the planned path (every phase)
+    leg_line_xte_m: np.ndarray  # (T,) distance to the current leg's line (the take-off's: the first leg's)
+
+
 def judge_track(legs: Sequence[Any], time_s: np.ndarray, position_ned_m: np.ndarray, leg: np.ndarray,
                 on_path: np.ndarray, reached_legs: Iterable[int], outcome: str, v_max_mps: float,
-                a_max_mpss: float, start_s: float | None = None, total_reward: float | None = None) -> FlightMetrics:
+                a_max_mpss: float, start_s: float | None = None, total_reward: float | None = None) -> JudgedTrack:
     """One vehicle's flight from its samples (see :meth:`FlightJudge.add`), vectorised over time."""
     judge = FlightJudge([PlannedPath.from_legs(legs)], v_max_mps, a_max_mpss, start_s)
     time_s = np.asarray(time_s, float).ravel()
     judge.add(np.zeros(len(time_s), dtype=np.int64), time_s, position_ned_m, leg, on_path)
     for k in reached_legs:
         judge.mark_reached(0, int(k))
-    return judge.result(0, outcome, total_reward)
+    phase, deviation, xte = judge.samples(0)
+    return JudgedTrack(judge.result(0, outcome, total_reward), time_s, phase, deviation, xte)
 
 
 #: the kinematic minimum's limits when a flight log does not record them: ArduPilot-named simulator defaults
@@ -323,9 +336,12 @@ DEFAULT_A_MAX_MPSS = 2.5
 _FLYING_STATES = ("flying",)
 
 
-def judge_flight_log(records: Sequence[Mapping[str, Any]], v_max_mps: float = DEFAULT_V_MAX_MPS,
-                     a_max_mpss: float = DEFAULT_A_MAX_MPSS) -> FlightMetrics | None:
+def judge_flight_log(records: Sequence[Mapping[str, Any]], outcome: str | None = None,
+                     v_max_mps: float = DEFAULT_V_MAX_MPS, a_max_mpss: float = DEFAULT_A_MAX_MPSS
+                     ) -> JudgedTrack | None:
     """A daemon flight log (supervisor.flightlog records, in file order) judged; None without planned legs.
+    ``outcome`` defaults to the ``end`` record's ("unfinished" without one): the daemon judges its log before
+    writing that record.
 
     The legs begin at the ``start`` record (the executor writes it as it starts the legs: telemetry before it
     is the take-off) and end at the first state change away from flying (or the ``end`` record): a telemetry
@@ -370,7 +386,7 @@ def judge_flight_log(records: Sequence[Mapping[str, Any]], v_max_mps: float = DE
         positions.append(r["position_ned_m"])
         leg_of.append(leg_k)
         on_path.append(seen_first and leg_k >= 0)
-    outcome = end_outcome or "unfinished"
+    outcome = outcome or end_outcome or "unfinished"
     start_s = records[start_i].get("boot_s")
     return judge_track(legs, np.array(times, float), np.array(positions, float).reshape(-1, 3),
                        np.array(leg_of, dtype=np.int64), np.array(on_path, dtype=bool), sorted(reached), outcome,

@@ -1,6 +1,8 @@
 """`supervisor plot LOG -o flight.png`: a flight log as three panels — the track over the planned legs (top
-view), the cross-track error over time, and the policy's setpoint offsets over time. Also the flight
-summary (``summarize``) that the demo prints. matplotlib is imported only here, never by the daemon.
+view), the distance to the planned path (and the paper's leg-line XTE) over time, and the policy's setpoint
+offsets over time. Also the flight summary (``summarize``) that the demo prints; both judge the flight with
+supervisor.metrics, as the daemon's end-of-flight summary does. matplotlib is imported only here, never by
+the daemon.
 """
 
 from __future__ import annotations
@@ -11,56 +13,45 @@ from typing import Any
 import numpy as np
 
 from supervisor.flightlog import read_log
-
-
-def _cross_track_m(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
-    ab = b - a
-    denom = float(ab @ ab)
-    t = 0.0 if denom == 0 else min(max(float((p - a) @ ab) / denom, 0.0), 1.0)
-    return float(np.linalg.norm(p - (a + t * ab)))
+from supervisor.metrics import PATH, TAKEOFF, judge_flight_log
 
 
 def summarize(records: list[dict[str, Any]]) -> dict[str, Any]:
-    """Waypoints reached, cross-track error (mean/max over telemetry samples, horizontal+vertical), time."""
+    """The flight judged by supervisor.metrics (the numbers the daemon's end-of-flight summary gives for the
+    same log: path deviation, the paper's leg-line XTE, waypoints, time; see FlightMetrics.as_dict), plus the
+    whole log's span on the autopilot clock (``flight_time_s``, take-off included) and the setpoint count."""
     start = next((r for r in records if r["kind"] == "start"), None)
     end = next((r for r in records if r["kind"] == "end"), None)
     legs = start["legs"] if start else []
-    reached = [r for r in records if r["kind"] == "event" and r.get("event") == "leg_reached"]
-    reached_legs = {r["leg"] for r in reached}
-    items_total = sum(1 for lg in legs if lg["is_item_end"])
-    items_reached = sum(1 for lg in legs if lg["is_item_end"] and lg["index"] in reached_legs)
-    errors = []
-    for r in records:
-        if r["kind"] == "telemetry" and 0 <= r.get("leg", -1) < len(legs) and r.get("position_ned_m"):
-            lg = legs[r["leg"]]
-            errors.append(_cross_track_m(np.array(r["position_ned_m"], float), np.array(lg["start_ned_m"], float),
-                                         np.array(lg["target_ned_m"], float)))
+    judged = judge_flight_log(records)
     flying = [r["boot_s"] for r in records if r["kind"] in ("telemetry", "setpoint") and r.get("boot_s") is not None]
-    return {
+    out: dict[str, Any] = judged.metrics.as_dict() if judged is not None else {}
+    out.update({
         "outcome": end["outcome"] if end else "unfinished",
-        "waypoints_reached": items_reached,
-        "waypoints": items_total,
-        "legs_reached": len(reached_legs),
+        "waypoints_reached": out.get("waypoints_reached", 0),
+        "waypoints": sum(1 for lg in legs if lg["is_item_end"]),
+        "legs_reached": out.get("legs_reached", 0),
         "legs": len(legs),
-        "cross_track_mean_m": float(np.mean(errors)) if errors else None,
-        "cross_track_max_m": float(np.max(errors)) if errors else None,
         "flight_time_s": float(flying[-1] - flying[0]) if len(flying) > 1 else 0.0,
         "setpoints": sum(1 for r in records if r["kind"] == "setpoint"),
         "error": end.get("error") if end else "",
-    }
+    })
+    return out
 
 
-def time_series(records: list[dict[str, Any]], legs: list[dict[str, Any]]) -> dict[str, Any]:
-    """The plot's time panels: cross-track error per telemetry sample and the setpoint offsets, each against
-    autopilot seconds since the flight's first telemetry or setpoint record (one zero for both panels)."""
-    tel = [r for r in records if r["kind"] == "telemetry" and r.get("position_ned_m") and r.get("boot_s") is not None
-           and 0 <= r.get("leg", -1) < len(legs)]
+def time_series(records: list[dict[str, Any]]) -> dict[str, Any]:
+    """The plot's time panels: the judged samples (distance to the planned path, to the current leg's line, the
+    phase) and the setpoint offsets, each against autopilot seconds since the flight's first judged telemetry
+    or setpoint record (one zero for both panels)."""
+    judged = judge_flight_log(records)
     sps = [r for r in records if r["kind"] == "setpoint" and r.get("boot_s") is not None]
-    times = [r["boot_s"] for r in tel + sps]
+    times = ([] if judged is None else list(judged.time_s)) + [r["boot_s"] for r in sps]
     t0 = min(times) if times else 0.0
-    errs = [_cross_track_m(np.array(r["position_ned_m"], float), np.array(legs[r["leg"]]["start_ned_m"], float),
-                           np.array(legs[r["leg"]]["target_ned_m"], float)) for r in tel]
-    return {"cross_track_t_s": [r["boot_s"] - t0 for r in tel], "cross_track_m": errs,
+    empty = np.zeros(0)
+    return {"deviation_t_s": empty if judged is None else judged.time_s - t0,
+            "path_deviation_m": empty if judged is None else judged.path_deviation_m,
+            "leg_line_xte_m": empty if judged is None else judged.leg_line_xte_m,
+            "phase": np.zeros(0, np.int8) if judged is None else judged.phase,
             "offsets_t_s": [r["boot_s"] - t0 for r in sps],
             "offsets_ned_m": np.array([r["offset_ned_m"] for r in sps], float).reshape(-1, 3)}
 
@@ -102,12 +93,19 @@ def plot_flight(log_path: str | Path, output: str | Path) -> dict[str, Any]:
     ax.legend(loc="best", fontsize=8)
     ax.set_title(f"track: {summary['waypoints_reached']}/{summary['waypoints']} waypoints, {summary['outcome']}")
     ax = axes[1]
-    series = time_series(records, legs)
-    ax.plot(series["cross_track_t_s"], series["cross_track_m"], "C0-")
+    series = time_series(records)
+    t, phase = np.asarray(series["deviation_t_s"]), series["phase"]
+    ax.plot(t, np.where(phase == PATH, series["path_deviation_m"], np.nan), "C0-", label="to the planned path")
+    ax.plot(t, np.where(phase != PATH, series["path_deviation_m"], np.nan), "C0:",
+            label="(take-off, approach)" if (phase == TAKEOFF).any() else "(approach)")
+    ax.plot(t, np.where(phase != TAKEOFF, series["leg_line_xte_m"], np.nan), "C2-", lw=0.8, alpha=0.7,
+            label="to the current leg's line (paper)")
     ax.set_xlabel("autopilot time since the flight's first record (s)")
-    ax.set_ylabel("cross-track error (m)")
-    mean = summary["cross_track_mean_m"]
-    ax.set_title("cross-track error" + (f" (mean {mean:.2f} m)" if mean is not None else ""))
+    ax.set_ylabel("distance (m)")
+    mean, p95 = summary.get("path_deviation_mean_m"), summary.get("path_deviation_p95_m")
+    ax.set_title("path deviation" + (f" (mean {mean:.2f} m, p95 {p95:.2f} m from the first waypoint)"
+                                     if mean is not None else ""), fontsize=10)
+    ax.legend(fontsize=8)
     ax.grid(True, alpha=0.3)
     ax = axes[2]
     if sps:

@@ -54,14 +54,21 @@ def test_square_in_wind_end_to_end(tmp_path, policy):
             s = flight_summary(d)
             records = read_log(d.flight_logs()[-1])
     assert s["waypoints_reached"] == s["waypoints"] == 5  # take-off point + the four corners
+    # one judge (supervisor.metrics): the daemon's end-of-flight summary gives the numbers `supervisor plot` (and
+    # the demo) give for its log, to the log's 6 decimals
+    daemon = next(r for r in records if r["kind"] == "end")["summary"]
+    for key in ("path_deviation_mean_m", "path_deviation_p95_m", "path_deviation_max_m", "leg_line_xte_mean_m",
+                "time_s", "waypoints_reached"):
+        assert daemon[key] == pytest.approx(s[key], abs=2e-6), key
+    assert daemon["path_deviation_samples"] == s["path_deviation_samples"] > 100
     # at 10x the setpoints are still 0.31 s apart on the autopilot's clock (f_RL), not on the wall clock
     sp = [r for r in records if r["kind"] == "setpoint"]
     gaps = [b["boot_s"] - a["boot_s"] for a, b in zip(sp, sp[1:], strict=False) if a["leg"] == b["leg"]]
     assert gaps and abs(sorted(gaps)[len(gaps) // 2] - 0.31) < 0.06, gaps
     # the PID-only baseline is a good ArduPilot (DESIGN.md section 3); a policy may trade some cross-track error
     # for its own reward, but must stay well inside its corridor
-    assert s["cross_track_mean_m"] < (0.5 if policy == "none" else 1.0), s
-    assert s["cross_track_max_m"] < 2.5, s
+    assert s["path_deviation_mean_m"] < (0.5 if policy == "none" else 1.0), s
+    assert s["path_deviation_max_m"] < 2.5, s
     assert st["mode"] == "LOITER"  # the configured end action
 
 
@@ -75,7 +82,7 @@ def test_langley_path_at_speedup(tmp_path):
             assert st["last_outcome"] == "completed", st
             s = flight_summary(d)
     assert s["waypoints_reached"] == s["waypoints"] and s["legs"] > 60, s
-    assert s["cross_track_mean_m"] < 0.5, s
+    assert s["path_deviation_mean_m"] < 0.5, s
 
 
 def test_pilot_override_from_a_second_client(tmp_path):

@@ -36,7 +36,12 @@ def test_roundtrip_and_summary(tmp_path):
     assert records[2]["offset_ned_m"][2] is None  # NaN is written as null, the file stays JSON
     s = summarize(records)
     assert s["waypoints_reached"] == 2 and s["waypoints"] == 2 and s["outcome"] == "completed"
-    assert s["cross_track_max_m"] == pytest.approx(0.3)
+    # the paper's leg-line XTE: 0.3 m off leg 0's line; the path deviation counts from the first waypoint, leg 0's
+    # target, reached at the 11th sample (logged before its event here), and leg 1 is flown on its line
+    assert s["leg_line_xte_max_m"] == pytest.approx(0.3)
+    assert s["path_deviation_max_m"] == pytest.approx(0.0, abs=1e-6) and s["path_deviation_samples"] == 10
+    # ten approach samples 0.3 m off, and (10, 0.3), on leg 1 itself
+    assert s["approach_deviation_mean_m"] == pytest.approx(3.0 / 11, abs=1e-6)
     assert s["flight_time_s"] == pytest.approx(10.0)
 
 
@@ -77,8 +82,8 @@ def test_both_time_panels_share_one_zero(tmp_path):
     records = read_log(_write_flight(tmp_path))
     first_setpoint = next(i for i, r in enumerate(records) if r["kind"] == "setpoint")
     del records[first_setpoint]  # the flight's setpoints now start 0.5 s after its telemetry
-    series = time_series(records, records[0]["legs"])
-    assert series["cross_track_t_s"][0] == 0.0
+    series = time_series(records)
+    assert series["deviation_t_s"][0] == 0.0
     assert series["offsets_t_s"][0] == pytest.approx(0.5)
     assert series["offsets_ned_m"].shape == (20, 3)
 
