@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from supervisor.flightlog import read_log
-from supervisor.metrics import PATH, TAKEOFF, judge_flight_log
+from supervisor.metrics import APPROACH, PATH, TAKEOFF, judge_flight_log
 
 
 def summarize(records: list[dict[str, Any]]) -> dict[str, Any]:
@@ -96,8 +96,10 @@ def plot_flight(log_path: str | Path, output: str | Path) -> dict[str, Any]:
     series = time_series(records)
     t, phase = np.asarray(series["deviation_t_s"]), series["phase"]
     ax.plot(t, np.where(phase == PATH, series["path_deviation_m"], np.nan), "C0-", label="to the planned path")
-    ax.plot(t, np.where(phase != PATH, series["path_deviation_m"], np.nan), "C0:",
-            label="(take-off, approach)" if (phase == TAKEOFF).any() else "(approach)")
+    if (phase == APPROACH).any():
+        ax.plot(t, np.where(phase == APPROACH, series["path_deviation_m"], np.nan), "C0:", label="(approach)")
+    if (phase == TAKEOFF).any():  # on no leg yet: its distance to the path (the climb) would swamp the scale
+        ax.axvspan(t[phase == TAKEOFF].min(), t[phase == TAKEOFF].max(), color="0.85", label="take-off")
     ax.plot(t, np.where(phase != TAKEOFF, series["leg_line_xte_m"], np.nan), "C2-", lw=0.8, alpha=0.7,
             label="to the current leg's line (paper)")
     ax.set_xlabel("autopilot time since the flight's first record (s)")

@@ -207,3 +207,29 @@ def test_a_flight_log_is_judged_by_phase_and_the_legs_end_at_the_state_change():
     assert m.time_s == pytest.approx(13.0 - 2.5) and m.takeoff_time_s == pytest.approx(2.0)
     assert judge_flight_log(_daemon_log(), outcome="abort").metrics.outcome == "abort"
     assert judge_flight_log([{"kind": "event", "boot_s": 0.0, "event": "state", "state": "idle"}]) is None
+
+
+def test_fly_judges_its_runs_with_the_metrics_module():
+    """fly() (evaluate's flights) samples every physics step into supervisor.metrics: the approach from a start
+    off the path is reported apart, the paper's XTE is kept under its old name, and the corner hand-overs that
+    put a vehicle on the path up to the capture radius off the new leg's line no longer count as error."""
+    from supervisor.learning.batch import EpisodeConfig
+    from supervisor.learning.evaluate import EXAMPLES_DIR, _legs, mission_path_ned_m
+    from supervisor.learning.fly import RunSpec, fly, pid_only
+    from supervisor.policy import Contract
+
+    square = mission_path_ned_m(EXAMPLES_DIR / "square.yaml")
+    start = square[0] + np.array([-3.0, 4.0, 0.0])
+    run = RunSpec(_legs(square, 20.0, start), start, np.zeros(3), 5.0, math.radians(90))
+    r = fly([run], pid_only, EpisodeConfig(contract=Contract.with_box(20.0)), seed=0)[0]
+    m = r.metrics
+    assert r.completed and m.completed and m.waypoints_reached == m.n_waypoints == r.n_waypoints == 5
+    assert m.approach_deviation.samples > 0 and m.path_deviation.samples > 0
+    assert m.approach_deviation.samples + m.path_deviation.samples == m.leg_line_xte.samples
+    assert m.approach_time_s + m.path_time_s == pytest.approx(m.time_s) and r.time_s == m.time_s
+    assert r.mean_xte_m == m.leg_line_xte.mean_m and r.max_xte_m == m.leg_line_xte.max_m
+    assert r.kinematic_min_s == m.kinematic_min_s and m.total_reward == r.total_reward
+    # one sample a 10 ms physics step
+    assert m.leg_line_xte.samples == pytest.approx(m.time_s / 0.01, abs=1)
+    assert m.path_deviation.mean_m < r.mean_xte_m and m.path_deviation.max_m < r.max_xte_m
+    assert 0.9 < m.path_time_ratio < 1.2
