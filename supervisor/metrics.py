@@ -222,29 +222,58 @@ class FlightJudge:
 
     def add(self, runs: np.ndarray | Sequence[int], time_s: np.ndarray | float, position_ned_m: np.ndarray,
             leg: np.ndarray | Sequence[int], on_path: np.ndarray | Sequence[bool]) -> None:
-        """Samples: flight index, autopilot/simulated time, position, the leg flown (< 0: the take-off, before
-        the legs) and whether the flight had reached its first waypoint by this sample (each (k,) or (k, 3))."""
+        """One sample of some flights (each at most once, in time order across calls): flight index, simulated
+        or autopilot time, position, the leg flown (< 0: the take-off, before the legs) and whether the flight
+        had reached its first waypoint by this sample (each (k,) or (k, 3))."""
         runs = np.asarray(runs, dtype=np.int64).ravel()
-        k = len(runs)
-        if k == 0:
+        if len(runs) == 0:
             return
+        everyone = len(runs) == self.n and runs[0] == 0 and runs[-1] == self.n - 1  # fly()'s common case
+        t, takeoff, on_path = self._record(runs, time_s, position_ned_m, leg, on_path,
+                                           self._vertices if everyone else self._vertices[runs],
+                                           self._starts if everyone else self._starts[runs],
+                                           self._targets if everyone else self._targets[runs])
+        for mask, first in ((takeoff, self.first_takeoff_s), (~takeoff, self.first_leg_s),
+                            (on_path, self.first_path_s)):
+            idx = runs[mask]
+            if len(idx):
+                first[idx] = np.where(np.isnan(first[idx]), t[mask], first[idx])  # NaN: not yet
+        self.last_leg_s[runs[~takeoff]] = t[~takeoff]
+
+    def add_track(self, run: int, time_s: np.ndarray, position_ned_m: np.ndarray, leg: np.ndarray,
+                  on_path: np.ndarray) -> None:
+        """Every sample of one flight at once (in time order), as :meth:`add` takes them (each (T,) or (T, 3))."""
+        time_s = np.asarray(time_s, float).ravel()
+        if len(time_s) == 0:
+            return
+        runs = np.full(len(time_s), run, dtype=np.int64)
+        t, takeoff, on_path = self._record(runs, time_s, position_ned_m, leg, on_path, self._vertices[run],
+                                           self._starts[run:run + 1], self._targets[run:run + 1])
+        for mask, first in ((takeoff, self.first_takeoff_s), (~takeoff, self.first_leg_s),
+                            (on_path, self.first_path_s)):
+            if mask.any() and np.isnan(first[run]):
+                first[run] = t[mask][0]
+        if (~takeoff).any():
+            self.last_leg_s[run] = t[~takeoff][-1]
+
+    def _record(self, runs: np.ndarray, time_s: np.ndarray | float, position_ned_m: np.ndarray,
+                leg: np.ndarray | Sequence[int], on_path: np.ndarray | Sequence[bool], vertices: np.ndarray,
+                starts: np.ndarray, targets: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Distances of k samples to the path and to their leg's line, kept; returns time, take-off and path
+        masks. ``vertices`` (k, V, 3) or (V, 3); ``starts``/``targets`` (k or 1, L, 3)."""
+        k = len(runs)
         t = np.broadcast_to(np.asarray(time_s, float), (k,))
         pos = np.asarray(position_ned_m, float).reshape(k, 3)
         leg = np.asarray(leg, dtype=np.int64).ravel()
         on_path = np.asarray(on_path, dtype=bool).ravel() & (leg >= 0)
         takeoff = leg < 0
         phase = np.where(takeoff, TAKEOFF, np.where(on_path, PATH, APPROACH)).astype(np.int8)
-        deviation = polyline_distance_m(pos, self._vertices[runs])
-        leg_c = np.maximum(leg, 0)
-        xte = line_distance_m(pos, self._starts[runs, leg_c], self._targets[runs, leg_c])
+        deviation = polyline_distance_m(pos, vertices)
+        row = np.arange(k) if len(starts) == k else np.zeros(k, dtype=np.int64)
+        leg_c = np.maximum(leg, 0)  # the take-off's own is meaningless and never counted
+        xte = line_distance_m(pos, starts[row, leg_c], targets[row, leg_c])
         self._chunks.append((runs, phase, deviation.astype(np.float32), xte.astype(np.float32)))
-        # the time marks: np.fmin/fmax ignore the NaN of "not yet"
-        for mask, first in ((takeoff, self.first_takeoff_s), (~takeoff, self.first_leg_s),
-                            (on_path, self.first_path_s)):
-            if mask.any():
-                np.fmin.at(first, runs[mask], t[mask])
-        if (~takeoff).any():
-            np.fmax.at(self.last_leg_s, runs[~takeoff], t[~takeoff])
+        return t, takeoff, on_path
 
     def samples(self, run: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Flight ``run``'s samples in the order added: phase (TAKEOFF/APPROACH/PATH), distance to the planned
@@ -322,7 +351,7 @@ def judge_track(legs: Sequence[Any], time_s: np.ndarray, position_ned_m: np.ndar
     """One vehicle's flight from its samples (see :meth:`FlightJudge.add`), vectorised over time."""
     judge = FlightJudge([PlannedPath.from_legs(legs)], v_max_mps, a_max_mpss, start_s)
     time_s = np.asarray(time_s, float).ravel()
-    judge.add(np.zeros(len(time_s), dtype=np.int64), time_s, position_ned_m, leg, on_path)
+    judge.add_track(0, time_s, position_ned_m, leg, on_path)
     for k in reached_legs:
         judge.mark_reached(0, int(k))
     phase, deviation, xte = judge.samples(0)

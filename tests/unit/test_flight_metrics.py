@@ -154,14 +154,18 @@ def test_a_batch_gives_each_flight_what_it_gives_alone():
     on_path = np.arange(40) > 0
     judge = FlightJudge([PlannedPath.from_legs(legs_a), PlannedPath.from_legs(legs_b)], V, A, start_s=0.0)
     for k in range(40):
-        judge.add([0, 1], float(k), np.stack([tracks[0][k], tracks[1][k]]), [legs_of[0][k], legs_of[1][k]],
-                  [on_path[k], on_path[k]])
+        if k < 25:
+            judge.add([0, 1], float(k), np.stack([tracks[0][k], tracks[1][k]]), [legs_of[0][k], legs_of[1][k]],
+                      [on_path[k], on_path[k]])
+        else:  # the second flight ended (tipped): only the first is sampled
+            judge.add([0], float(k), tracks[0][k], [legs_of[0][k]], [on_path[k]])
     batch = judge.results(["completed", "tipped"], [1.0, 2.0])
-    for i, legs in enumerate((legs_a, legs_b)):
-        alone = judge_track(legs, np.arange(40.0), tracks[i], legs_of[i], on_path, [], ["completed", "tipped"][i],
-                            V, A, start_s=0.0).metrics
+    for i, (legs, k) in enumerate(((legs_a, 40), (legs_b, 25))):
+        alone = judge_track(legs, np.arange(float(k)), tracks[i][:k], legs_of[i][:k], on_path[:k], [],
+                            ["completed", "tipped"][i], V, A, start_s=0.0).metrics
         assert batch[i].path_deviation == alone.path_deviation and batch[i].leg_line_xte == alone.leg_line_xte
-        assert batch[i].time_s == alone.time_s
+        assert batch[i].time_s == alone.time_s == k - 1
+        assert batch[i].path_time_s == alone.path_time_s == k - 2
     assert batch[1].tipped and batch[1].total_reward == 2.0
 
 
