@@ -125,14 +125,14 @@ def cmd_control(args: argparse.Namespace) -> int:
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
-    from supervisor.plot import plot_flight
+    from supervisor.plot import describe, plot_flight
 
     try:
         summary = plot_flight(args.log, args.output)
     except (OSError, ValueError) as exc:
         print(f"supervisor plot: {exc}", file=sys.stderr)
         return 2
-    print(f"wrote {args.output}: {summary}")
+    print(f"wrote {args.output}: {describe(summary)}")
     return 0
 
 
@@ -165,7 +165,7 @@ def build_parser() -> argparse.ArgumentParser:
             p.add_argument("--no-policy", action="store_true", help="this flight without the policy")
         p.set_defaults(func=cmd_control)
 
-    plot = sub.add_parser("plot", help="plot a flight log: track vs legs, cross-track error, setpoint offsets")
+    plot = sub.add_parser("plot", help="plot a flight log: track vs legs, path deviation, setpoint offsets")
     plot.add_argument("log", help="a flight log (.jsonl) written by the daemon")
     plot.add_argument("-o", "--output", default="flight.png", metavar="PNG",
                       help="image file to write (default flight.png)")

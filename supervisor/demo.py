@@ -162,22 +162,13 @@ def fly_once(label: str, policy: Path | None, out_dir: Path, speedup: float, win
         sim.stop()
 
 
-def _metres(value: float | None) -> str:
-    return "-" if value is None else f"{value:.3f}"
-
-
 def _print_summary(label: str, s: dict[str, Any]) -> None:
+    from supervisor.plot import describe
+
     for text in s.get("reports", []):
         print(f"[{label}] daemon reported: {text[:300]}", flush=True)
-    ratio = s.get("path_time_ratio")
-    print(f"[{label}] {s['outcome']}: waypoints reached {s['waypoints_reached']}/{s['waypoints']}, "
-          f"path deviation {_metres(s.get('path_deviation_mean_m'))} m mean, "
-          f"{_metres(s.get('path_deviation_p95_m'))} m p95, {_metres(s.get('path_deviation_max_m'))} m max "
-          f"(leg-line XTE {_metres(s.get('leg_line_xte_mean_m'))} m mean), "
-          f"flight time {s['flight_time_s']:.1f} s (autopilot clock"
-          + (f"; {ratio:.2f}x the kinematic minimum from the first waypoint" if ratio is not None else "")
-          + f"), {s['wall_s']:.1f} s wall; plot {s['plot']}" + (f"; error: {s['error']}" if s.get("error") else ""),
-          flush=True)
+    print(f"[{label}] {describe(s)}, {s['wall_s']:.1f} s wall; plot {s['plot']}"
+          + (f"; error: {s['error']}" if s.get("error") else ""), flush=True)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -39,6 +39,23 @@ def summarize(records: list[dict[str, Any]]) -> dict[str, Any]:
     return out
 
 
+def _metres(value: float | None) -> str:
+    return "-" if value is None else f"{value:.3f}"
+
+
+def describe(summary: dict[str, Any]) -> str:
+    """One line for an operator: outcome, waypoints, path deviation, the paper's XTE, time (demo, plot)."""
+    ratio, approach = summary.get("path_time_ratio"), summary.get("approach_deviation_mean_m")
+    return (f"{summary['outcome']}: waypoints reached {summary['waypoints_reached']}/{summary['waypoints']}, "
+            f"path deviation {_metres(summary.get('path_deviation_mean_m'))} m mean, "
+            f"{_metres(summary.get('path_deviation_p95_m'))} m p95, {_metres(summary.get('path_deviation_max_m'))} m "
+            f"max from the first waypoint ("
+            + (f"approach {_metres(approach)} m mean; " if approach is not None else "")
+            + f"the paper's leg-line XTE {_metres(summary.get('leg_line_xte_mean_m'))} m mean), "
+            + (f"{ratio:.2f}x the kinematic minimum from the first waypoint, " if ratio is not None else "")
+            + f"flight time {summary['flight_time_s']:.1f} s (autopilot clock, take-off included)")
+
+
 def time_series(records: list[dict[str, Any]]) -> dict[str, Any]:
     """The plot's time panels: the judged samples (distance to the planned path, to the current leg's line, the
     phase) and the setpoint offsets, each against autopilot seconds since the flight's first judged telemetry

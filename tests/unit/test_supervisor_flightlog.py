@@ -132,3 +132,14 @@ def test_a_failing_write_ends_the_log_not_the_caller(tmp_path, caplog):
     assert sum("writing failed" in r.message for r in caplog.records) == 1
     log.close()
     assert [r["kind"] for r in read_log(tmp_path / "full.jsonl")] == ["start"]
+
+
+def test_plot_command_prints_the_judged_flight(tmp_path, capsys):
+    from supervisor.cli import main
+
+    path = _write_flight(tmp_path)
+    assert main(["plot", str(path), "-o", str(tmp_path / "f.png")]) == 0
+    out = capsys.readouterr().out
+    assert "completed: waypoints reached 2/2, path deviation 0.000 m mean" in out
+    # 11 samples 0.3 m off leg 0 and 10 on leg 1: 3.3 / 21 m
+    assert "approach 0.273 m mean; the paper's leg-line XTE 0.157 m mean" in out
