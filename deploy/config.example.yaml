@@ -26,7 +26,8 @@ policy:
 flight:
   takeoff: false                    # arm and take off in GUIDED when landed
   takeoff_alt_m: 10.0
-  end_action: loiter                # loiter | land | rtl (a mission ending in LAND/RTL does that)
+  end_action: hold                  # hold (GUIDED, last waypoint) | brake | loiter (needs a pilot: follows the
+                                    #   throttle stick) | land | rtl (a mission ending in LAND/RTL does that)
   on_link_return: brake             # brake | loiter: asked for when a lost link returns; never resumes
   abort_mode: brake                 # brake | loiter
   on_corridor_breach: brake         # brake | loiter

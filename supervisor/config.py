@@ -64,6 +64,9 @@ def _opt_positive(v: Any) -> bool:
     return v is None or _positive(v)
 
 
+# flight.end_action choices; "hold" and "brake" need no pilot at the sticks, "loiter" does
+END_ACTIONS = ("hold", "brake", "loiter", "land", "rtl")
+
 SCHEMA: dict[str, dict[str, Key]] = {
     "link": {
         "url": Key("udpout:127.0.0.1:14550", _str, "a MAVLink URL (udpin:HOST:PORT, udpout:HOST:PORT, "
@@ -98,8 +101,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
     "flight": {
         "takeoff": Key(False, _bool, "true or false", "arm and take off in GUIDED when the vehicle is landed"),
         "takeoff_alt_m": Key(10.0, _positive, "a number > 0", "take-off altitude above home"),
-        "end_action": Key("loiter", _one_of("loiter", "land", "rtl"), "'loiter', 'land' or 'rtl'",
-                          "what the vehicle does after the last leg"),
+        "end_action": Key("hold", _one_of(*END_ACTIONS), "'hold', 'brake', 'loiter', 'land' or 'rtl'",
+                          "what the vehicle does after the last leg: hold (stay in GUIDED at the last waypoint) "
+                          "and brake hold without sticks; ArduPilot's LOITER follows the throttle stick and, with "
+                          "it low or no pilot, descends and lands (DESIGN.md section 5)"),
         "on_link_return": Key("brake", _one_of("brake", "loiter"), "'brake' or 'loiter'",
                               "mode asked for when a lost link comes back (commanding never resumes by itself)"),
         "abort_mode": Key("brake", _one_of("brake", "loiter"), "'brake' or 'loiter'", "mode asked for on abort"),

@@ -184,8 +184,9 @@ class Daemon:
         # MISSION_CURRENT's total tells the executor when the mission on the autopilot is cleared or replaced,
         # POSITION_TARGET_LOCAL_NED (sent in GUIDED only) when another controller changed the GUIDED target:
         # at the telemetry rate, so its report comes before our next setpoint would overwrite it
+        # RC_CHANNELS tells preflight whether a pilot's throttle stick could hold a LOITER
         streams = {"LOCAL_POSITION_NED": rate, "ATTITUDE": rate, "EXTENDED_SYS_STATE": 2.0, "HOME_POSITION": 0.5,
-                   "MISSION_CURRENT": 2.0, "POSITION_TARGET_LOCAL_NED": rate}
+                   "MISSION_CURRENT": 2.0, "POSITION_TARGET_LOCAL_NED": rate, "RC_CHANNELS": 2.0}
         retry_at: dict[str, float] = {}  # message -> when to ask (again); absent = set
         logged: dict[str, str] = {}  # message -> the refusal already logged
         seen_alive = False

@@ -1,6 +1,6 @@
 """The flight executor: an explicit state machine that flies the autopilot's mission leg by leg in GUIDED.
 
-    IDLE → PREFLIGHT → [TAKEOFF, when configured and landed] → FLYING (legs) → ENDING (loiter/land/RTL) → IDLE
+    IDLE → PREFLIGHT → [TAKEOFF, if configured and landed] → FLYING (legs) → ENDING (hold/BRAKE/LOITER/LAND/RTL) → IDLE
     any state → abort → IDLE;   FLYING with stale telemetry → LINK_LOST → (link back: BRAKE/LOITER) → IDLE
 
 Setpoints are paced by the autopilot's clock (``time_boot_ms`` of LOCAL_POSITION_NED), so a simulator at a
@@ -35,6 +35,7 @@ log = logging.getLogger("supervisor.executor")
 
 GUIDED = COPTER_MODES["GUIDED"]
 MAV_SEVERITY_WARNING = 4
+MAV_SEVERITY_INFO = 6
 MAV_STATE_CRITICAL = 5  # HEARTBEAT system_status from here up: a failsafe, an emergency, termination
 MAV_STATE_NAMES = {5: "CRITICAL", 6: "EMERGENCY", 7: "POWEROFF", 8: "FLIGHT_TERMINATION"}
 # LOCAL_POSITION_NED up to this much older than the last one used is a late duplicate; further back is a reboot
@@ -50,6 +51,16 @@ REPEAT_REPORT_S = 10.0
 # autopilot seconds since the autopilot had the first setpoint after the one its target still shows (or the
 # flight's first, when none was ever shown): it does not take them
 UNFOLLOWED_S = 1.5
+# parameters the autopilot learns in flight and saves itself: not gains a policy was trained with, and never
+# equal to the trained value for long (MOT_THST_HOVER, learned with MOT_HOVER_LEARN 2 by default, went 0.39 →
+# 0.36 within one SITL flight), so comparing them would make gain_mismatch: refuse refuse every real vehicle
+LEARNED_PARAMS = frozenset({"MOT_THST_HOVER"})
+# the lowest RC3 (µs) inside ArduCopter's throttle deadband with its defaults (RC3_MIN 1000, RC3_MAX 2000, RC3_DZ
+# 30, THR_DZ 100: mid-stick ± THR_DZ, get_pilot_desired_climb_rate): below it LOITER, ALT_HOLD and POSHOLD
+# descend, at PILOT_SPEED_DN with the stick at its minimum
+THROTTLE_HOLD_MIN_PWM = 1403
+# the flight settings that may ask for a mode, and so for LOITER
+LOITER_KEYS = ("end_action", "abort_mode", "on_link_return", "on_corridor_breach")
 
 
 def _is_position_target(type_mask: int) -> bool:
@@ -657,7 +668,28 @@ class Executor:
             if mismatch:
                 raise PreflightError(f"preflight: policy contract does not match the configuration: {mismatch}")
             await self._check_gains(deadline)
+        self._check_sticks()
         self._target_check = await self._target_check_usable(deadline)
+
+    def _check_sticks(self) -> None:
+        """LOITER follows the pilot's throttle stick: with no RC input, or the stick below its deadband, ArduPilot
+        descends at PILOT_SPEED_DN until it hits the ground. Warn when the configuration may ask for LOITER and
+        RC_CHANNELS does not show a throttle held in the deadband."""
+        keys = [k for k in LOITER_KEYS if self.flight_cfg[k] == "loiter"]
+        if not keys:
+            return
+        t = self.telemetry
+        if not t.rc_rx:
+            seen = "no RC_CHANNELS from the autopilot"
+        elif t.rc_chancount == 0:
+            seen = "RC_CHANNELS shows no RC receiver (chancount 0)"
+        elif t.rc_throttle_pwm < THROTTLE_HOLD_MIN_PWM:
+            seen = f"RC3 (throttle) reads {t.rc_throttle_pwm} µs, below the mid-stick deadband"
+        else:
+            return
+        self._report(f"preflight warning: flight.{' and flight.'.join(keys)} ask for LOITER, but {seen}: "
+                     "LOITER follows the throttle stick and without a pilot holding it mid it descends at "
+                     "PILOT_SPEED_DN until it hits the ground; use hold or brake unless a pilot is at the sticks")
 
     async def _target_check_usable(self, deadline: float) -> bool:
         """Whether POSITION_TARGET_LOCAL_NED shows our setpoints, so that it can tell another controller's
@@ -770,9 +802,10 @@ class Executor:
         """Compare the autopilot's live gains with the policy's trained ones, within the preflight deadline.
 
         Simulator-only settings (``SIM_*``) that the autopilot does not have are noted, not counted: a real
-        ArduPilot has no SIM_ATT_RATE_HZ, and its absence says nothing about the gains."""
+        ArduPilot has no SIM_ATT_RATE_HZ, and its absence says nothing about the gains. Parameters the autopilot
+        learns in flight (``LEARNED_PARAMS``) are not compared at all."""
         assert self.policy is not None
-        trained = self.policy.metadata.gains
+        trained = {k: v for k, v in self.policy.metadata.gains.items() if k not in LEARNED_PARAMS}
         if not trained:
             self._report("preflight: the policy file records no trained gains; cannot compare", logging.INFO)
             return
@@ -972,18 +1005,34 @@ class Executor:
         elif last is ItemKind.RTL:
             mode = "RTL"
         elif mission is not None and any(item.kind is ItemKind.LOITER_UNLIM for item in mission.items):
-            mode = "LOITER"  # NAV_LOITER_UNLIM (the last navigation item: mission.legs.flight_refusal) loiters for ever
+            # NAV_LOITER_UNLIM (the last navigation item: mission.legs.flight_refusal) holds there for ever, as
+            # AUTO does without sticks; LOITER mode would follow the throttle stick instead
+            mode = "HOLD"
         else:
-            mode = {"loiter": "LOITER", "land": "LAND", "rtl": "RTL"}[self.flight_cfg["end_action"]]
+            mode = self.flight_cfg["end_action"].upper()
         if self.telemetry.mode != GUIDED:  # the pilot took over as the last leg ended: never fight the pilot
             raise PilotOverride(f"pilot override as the mission ended: mode is {mode_name(self.telemetry.mode)}; "
                                 f"end action {mode} not commanded", kind="override")
+        if mode == "HOLD":
+            self._hold_last_waypoint()
+            return
         self._expected_modes.add(COPTER_MODES[mode])
         try:
             await self._set_mode_checked(mode)
         finally:
             self._expected_modes.discard(COPTER_MODES[mode])
         self._event("end_action", mode=mode)
+
+    def _hold_last_waypoint(self) -> None:
+        """End action "hold": GUIDED keeps a position target for ever, with no stick input, so the last leg's
+        waypoint (not the policy's last offset setpoint) is sent once more and the vehicle is left there. The
+        ground station is told, since a hover in GUIDED looks like the companion still flying; `supervisor
+        abort` then asks for BRAKE."""
+        target = np.asarray(self.legs[-1].target_ned_m, float)
+        self.vehicle.send_position_target(target, self._yaw_hold_rad, self.telemetry.position_boot_ms)
+        self.vehicle.send_statustext(MAV_SEVERITY_INFO, "RL supervisor done: GUIDED holds the last waypoint")
+        self._left_holding = True
+        self._event("end_action", mode="GUIDED", hold_ned_m=target)
 
     async def _after_link_loss(self) -> None:
         """Wait for the link to come back, then ask for BRAKE/LOITER — unless the pilot already took over."""

@@ -82,6 +82,10 @@ class Telemetry:
     target_type_mask: int = 0
     target_rx: float = 0.0
     target_boot_ms: int = 0  # the report's autopilot time: what the target was then
+    # RC_CHANNELS: the RC input the autopilot sees (receiver or RC_CHANNELS_OVERRIDE); chancount 0 = no receiver
+    rc_chancount: int = 0
+    rc_throttle_pwm: int = 0  # chan3_raw (RCMAP_THROTTLE's default channel), µs
+    rc_rx: float = 0.0
     boot_ms: int = 0  # the latest autopilot time seen in any message (since the last reboot)
     reboots: int = 0  # autopilot reboots seen (its clock went back by REBOOT_CLOCK_BACK_MS or more)
     statustexts: collections.deque[StatusText] = field(default_factory=lambda: collections.deque(maxlen=50))
@@ -138,6 +142,10 @@ class Telemetry:
                 return False
             self.mission_count = int(msg.count)
             self.mission_count_rx = t_rx
+        elif kind == "RC_CHANNELS":
+            self.rc_chancount = int(msg.chancount)
+            self.rc_throttle_pwm = int(msg.chan3_raw)
+            self.rc_rx = t_rx
         elif kind == "STATUSTEXT":
             self.statustexts.append(StatusText(t_rx, int(msg.severity), str(msg.text)))
         else:

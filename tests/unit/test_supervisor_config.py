@@ -31,7 +31,7 @@ def test_values_override_defaults_and_ints_become_floats(tmp_path):
     ("link:\n  speed: 3\n", "link.speed: unknown key"),
     ("link:\n  sysid: 300\n", "link.sysid: expected an integer 1..255, got 300"),
     ("link:\n  sysid: true\n", "link.sysid: expected an integer 1..255, got True"),
-    ("flight:\n  end_action: hover\n", "flight.end_action: expected 'loiter', 'land' or 'rtl', got 'hover'"),
+    ("flight:\n  end_action: hover\n", "flight.end_action: expected 'hold', 'brake', 'loiter', 'land' or 'rtl', got 'hover'"),
     ("flight:\n  telemetry_timeout_s: -1\n", "flight.telemetry_timeout_s: expected a number > 0, got -1"),
     ("flight:\n  telemetry_timeout_s: .nan\n", "flight.telemetry_timeout_s: expected a number > 0"),
     ("policy:\n  scaling_factor: 2\n", "policy.scaling_factor: expected a number in (0, 1]"),
