@@ -2,8 +2,8 @@
 
 Two sources, one table: the autopilot parameters the simulator core owns (``sim_bridge.params``: gains,
 limits, DISARM_DELAY, LAND_SPEED ..., read from and written to ``BatchSim``) and the endpoint's own ArduPilot
-parameters (GUID_TIMEOUT, FS_GCS_*, SYSID_*, RTL_*) plus the SITL-style wind parameters (SIM_WIND_*), which
-live here. Names are sorted, so indices are stable for a given build; PARAM_VALUE carries them.
+parameters (GUID_TIMEOUT, FS_GCS_*, SYSID_*, RTL_*, RC3_*, PILOT_SPEED_*) plus the SITL-style wind parameters
+(SIM_WIND_*), which live here. Names are sorted, so indices are stable for a given build; PARAM_VALUE carries them.
 """
 
 from __future__ import annotations
@@ -63,6 +63,21 @@ ENDPOINT_PARAMS: tuple[EndpointParam, ...] = (
     EndpointParam("LAND_ALT_LOW", 1000, MAV_PARAM_TYPE_INT16, "cm", "below this LAND descends at LAND_SPEED, above "
                   "at WPNAV_SPEED_DN", 100, 10000),
     EndpointParam("WPNAV_RADIUS", 200, MAV_PARAM_TYPE_REAL32, "cm", "AUTO waypoint acceptance radius", 5, 1000),
+    EndpointParam("RC3_MIN", 1000, MAV_PARAM_TYPE_INT16, "PWM", "throttle channel's minimum", 800, 2200),
+    EndpointParam("RC3_MAX", 2000, MAV_PARAM_TYPE_INT16, "PWM", "throttle channel's maximum", 800, 2200),
+    EndpointParam("RC3_TRIM", 1500, MAV_PARAM_TYPE_INT16, "PWM", "throttle channel's trim (not used for the "
+                  "throttle's range)", 800, 2200),
+    EndpointParam("RC3_DZ", 30, MAV_PARAM_TYPE_INT16, "PWM", "throttle dead zone above RC3_MIN", 0, 200),
+    EndpointParam("THR_DZ", 100, MAV_PARAM_TYPE_INT16, "PWM", "deadzone around mid-stick in which LOITER and "
+                  "POSHOLD hold altitude", 0, 300),
+    EndpointParam("PILOT_SPEED_UP", 250, MAV_PARAM_TYPE_INT16, "cm/s", "climb rate at full throttle stick in "
+                  "LOITER/POSHOLD", 50, 500),
+    EndpointParam("PILOT_SPEED_DN", 0, MAV_PARAM_TYPE_INT16, "cm/s", "descent rate at the bottom of the stick in "
+                  "LOITER/POSHOLD; 0 = PILOT_SPEED_UP", 0, 500),
+    EndpointParam("RC_OVERRIDE_TIME", 3.0, MAV_PARAM_TYPE_REAL32, "s", "RC_CHANNELS_OVERRIDE lifetime after its "
+                  "last message; -1 for ever, 0 disables overrides", -1.0, 120.0),
+    EndpointParam("RC_OPTIONS", 32, MAV_PARAM_TYPE_INT32, "", "RC options bitmask; bit 5 (32) ARMING_CHECK_THROTTLE "
+                  "(the rest are accepted and ignored)", 0, 2**31 - 1),
     EndpointParam("SIM_WIND_SPD", 0.0, MAV_PARAM_TYPE_REAL32, "m/s", "wind air speed (drag model), used when "
                   "SIM_WIND_FORCE is 0", 0.0, 40.0),
     EndpointParam("SIM_WIND_DIR", 180.0, MAV_PARAM_TYPE_REAL32, "deg", "direction the wind comes FROM, clockwise "

@@ -175,6 +175,7 @@ class Server:
             "SET_POSITION_TARGET_LOCAL_NED": self._on_target_local,
             "SET_POSITION_TARGET_GLOBAL_INT": self._on_target_global,
             "REQUEST_DATA_STREAM": self._on_request_data_stream,
+            "RC_CHANNELS_OVERRIDE": self._on_rc_override,
             "PARAM_REQUEST_LIST": self._on_param_request_list,
             "PARAM_REQUEST_READ": self._on_param_request_read,
             "PARAM_SET": self._on_param_set,
@@ -523,6 +524,14 @@ class Server:
         self.vehicle.set_position_target_global(
             msg.coordinate_frame, msg.type_mask, msg.lat_int, msg.lon_int, msg.alt, (msg.vx, msg.vy, msg.vz),
             (msg.afx, msg.afy, msg.afz), msg.yaw, msg.yaw_rate)
+
+    def _on_rc_override(self, ls: LinkState, msg: Any) -> None:
+        """GCS_MAVLINK::handle_rc_channels_override: only from SYSID_MYGCS, dropped silently otherwise."""
+        if msg.get_srcSystem() != int(self.params.get("SYSID_MYGCS")):
+            log.debug("RC_CHANNELS_OVERRIDE from sysid %d ignored (SYSID_MYGCS is %d)", msg.get_srcSystem(),
+                      int(self.params.get("SYSID_MYGCS")))
+            return
+        self.vehicle.rc_override([int(getattr(msg, f"chan{i}_raw", 0) or 0) for i in range(1, 19)])
 
     def _on_request_data_stream(self, ls: LinkState, msg: Any) -> None:
         rate_hz = float(msg.req_message_rate) if msg.start_stop else 0.0

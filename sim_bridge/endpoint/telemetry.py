@@ -263,6 +263,14 @@ def servo_output_raw(v: Vehicle) -> Any:
     return mavlink.MAVLink_servo_output_raw_message(time_usec(v) & 0xFFFFFFFF, 0, *pwm, *([0] * 8))
 
 
+def rc_channels(v: Vehicle) -> Any:
+    """RC_CHANNELS (GCS_MAVLINK::send_rc_channels): the receiver's channel count (SITL's 16), each channel's
+    input with overrides applied, rssi 255 (no RSSI source)."""
+    from sim_bridge.endpoint.rc import RC_CHANNELS
+
+    return mavlink.MAVLink_rc_channels_message(time_boot_ms(v), RC_CHANNELS, *v.rc_channels(), 255)
+
+
 def timesync_request(v: Vehicle) -> Any:
     return mavlink.MAVLink_timesync_message(0, int(round(v.time_s * 1e9)))
 
@@ -299,6 +307,7 @@ BUILDERS: dict[int, Builder] = {
     mavlink.MAVLINK_MSG_ID_NAV_CONTROLLER_OUTPUT: nav_controller_output,
     mavlink.MAVLINK_MSG_ID_VIBRATION: vibration,
     mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: servo_output_raw,
+    mavlink.MAVLINK_MSG_ID_RC_CHANNELS: rc_channels,
 }
 
 # REQUEST_DATA_STREAM groups (ArduCopter GCS_Mavlink.cpp STREAM_*_msgs), restricted to what is simulated
@@ -308,7 +317,7 @@ STREAM_GROUPS: dict[int, tuple[int, ...]] = {
                                               mavlink.MAVLINK_MSG_ID_GPS_RAW_INT,
                                               mavlink.MAVLINK_MSG_ID_NAV_CONTROLLER_OUTPUT,
                                               mavlink.MAVLINK_MSG_ID_POSITION_TARGET_GLOBAL_INT),
-    mavlink.MAV_DATA_STREAM_RC_CHANNELS: (mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW,),
+    mavlink.MAV_DATA_STREAM_RC_CHANNELS: (mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW, mavlink.MAVLINK_MSG_ID_RC_CHANNELS),
     mavlink.MAV_DATA_STREAM_RAW_CONTROLLER: (),
     mavlink.MAV_DATA_STREAM_POSITION: (mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
                                        mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED),

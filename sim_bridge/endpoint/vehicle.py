@@ -3,8 +3,9 @@
 No MAVLink framing here: the protocol layer (``server.py``) decodes messages and calls these methods, which
 answer with MAV_RESULT codes and report what ArduPilot would say through :class:`VehicleEvents`
 (STATUSTEXT lines for the clients, log lines for the operator). Behaviour follows ArduCopter 4.6
-(mode_guided.cpp, mode_land.cpp, mode_rtl.cpp, AP_Arming_Copter.cpp, events.cpp) as far as a simulator
-without RC input can: where a detail is simplified, the docstring says so.
+(mode_guided.cpp, mode_land.cpp, mode_rtl.cpp, mode_loiter.cpp, AP_Arming_Copter.cpp, events.cpp) as far as a
+simulator can; RC input is SITL's idle transmitter plus a GCS's RC_CHANNELS_OVERRIDE (``rc.py``). Where a detail
+is simplified, the docstring says so.
 """
 
 from __future__ import annotations
@@ -20,6 +21,14 @@ import numpy as np
 
 from sim_bridge.endpoint.geo import GeoOrigin, check_latlng
 from sim_bridge.endpoint.params import ParamTable
+from sim_bridge.endpoint.rc import (
+    RC_OPTIONS_ARMING_CHECK_THROTTLE,
+    THROTTLE_CHANNEL,
+    RcInput,
+    pilot_climb_rate_cms,
+    throttle_control_in,
+    throttle_mid,
+)
 
 log = logging.getLogger("sim_bridge.endpoint")
 
@@ -93,8 +102,13 @@ class Mode(IntEnum):
 
 SIMULATED_MODES = frozenset({Mode.STABILIZE, Mode.AUTO, Mode.GUIDED, Mode.LOITER, Mode.RTL, Mode.LAND, Mode.BRAKE,
                              Mode.POSHOLD})
-# modes that hold position with the sticks centred; without RC input POSHOLD behaves as LOITER does
+# modes that hold position with the sticks centred and take their climb rate from the throttle stick
+# (get_pilot_desired_climb_rate): with the stick low they descend at PILOT_SPEED_DN and land
 POSITION_HOLD_MODES = frozenset({Mode.LOITER, Mode.POSHOLD})
+# Mode::has_manual_throttle (of the simulated modes): arming needs the throttle at zero
+MANUAL_THROTTLE_MODES = frozenset({Mode.STABILIZE, Mode.ACRO})
+# Mode::allows_GCS_or_SCR_arming_with_throttle_high: a GCS may arm these with the throttle above its deadband
+GCS_ARM_THROTTLE_HIGH_MODES = frozenset({Mode.GUIDED, Mode.AUTO})
 # modes that run the mission (Mode::requires_mission(), MISSION_CURRENT.mission_mode = 1)
 MISSION_MODES = frozenset({Mode.AUTO})
 # HEARTBEAT base_mode gets MAV_MODE_FLAG_GUIDED_ENABLED in these (ArduCopter GCS_Mavlink.cpp)
@@ -229,6 +243,8 @@ class Vehicle:
         self.mission = _MissionRunner(self)
         self.speed_overrides: dict[str, float] = {}  # DO_CHANGE_SPEED, cm/s, until the mode changes
         self.guided_paused = False  # ModeGuided::_paused (DO_PAUSE_CONTINUE)
+        self.rc = RcInput()  # overrides are RAM: gone after a reboot
+        self._pilot_climb_mps = 0.0  # the throttle stick's climb rate the throttle-following mode flies now
         self._kin_time_s = -1.0
         self._kin: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] = (np.zeros(3),) * 4
 
@@ -319,6 +335,33 @@ class Vehicle:
 
     def say(self, severity: int, text: str) -> None:
         self.events.statustext(severity, text)
+
+    # -- RC input ---------------------------------------------------------------------------------------------
+    def rc_override(self, values: list[int]) -> None:
+        """RC_CHANNELS_OVERRIDE from SYSID_MYGCS (the server checks the sender)."""
+        self.rc.override(values, self.time_s)
+
+    def rc_channels(self) -> list[int]:
+        """chan1..chan18 (µs) as the autopilot reads them now."""
+        return self.rc.channels(self.time_s, self.params.get("RC_OVERRIDE_TIME"))
+
+    def throttle_control_in(self) -> int:
+        """The throttle channel's control_in, 0..1000."""
+        pwm = self.rc.pwm(THROTTLE_CHANNEL, self.time_s, self.params.get("RC_OVERRIDE_TIME"))
+        p = self.params
+        return throttle_control_in(pwm, int(p.get("RC3_MIN")), int(p.get("RC3_MAX")), int(p.get("RC3_DZ")))
+
+    def pilot_climb_rate_mps(self) -> float:
+        """Copter::get_pilot_desired_climb_rate from the throttle stick, m/s, up positive."""
+        p = self.params
+        mid = throttle_mid(int(p.get("RC3_MIN")), int(p.get("RC3_MAX")), int(p.get("RC3_DZ")))
+        return 0.01 * pilot_climb_rate_cms(self.throttle_control_in(), mid, int(p.get("THR_DZ")),
+                                           p.get("PILOT_SPEED_UP"), p.get("PILOT_SPEED_DN"))
+
+    def _pilot_speed_limits(self) -> dict[str, float]:
+        """The vertical limits of the throttle-following modes (pos_control's max speed z), cm/s."""
+        up = self.params.get("PILOT_SPEED_UP")
+        return {"WPNAV_SPEED_UP": up, "WPNAV_SPEED_DN": self.params.get("PILOT_SPEED_DN") or up}
 
     # -- coordinates ---------------------------------------------------------------------------------------
     def ned_from_global(self, lat_e7: float, lon_e7: float, alt_m: float, frame: int) -> np.ndarray | None:
@@ -430,6 +473,10 @@ class Vehicle:
             return self._arm_failed("Need Position Estimate")
         if not force and mode in NOT_ARMABLE:
             return self._arm_failed(f"{mode_name(mode)} mode not armable")
+        if not force:
+            why = self._throttle_arm_check(mode)
+            if why is not None:
+                return self._arm_failed(why)
         if not self.landed:
             return self._arm_failed("vehicle not landed")
         if self.origin is not None:
@@ -442,6 +489,18 @@ class Vehicle:
         if mode == Mode.GUIDED:
             self.guided = GuidedTarget(updated_s=self.time_s, timed_out=True)
         return ACCEPTED
+
+    def _throttle_arm_check(self, mode: int) -> str | None:
+        """AP_Arming_Copter::arm_checks' throttle checks (not for a GCS arming GUIDED/AUTO: "Throttle too high"
+        above the deadband, or above zero in manual-throttle modes), then AP_Arming::rc_arm_checks' (every mode,
+        with RC_OPTIONS ARMING_CHECK_THROTTLE): the throttle's control_in must be 0."""
+        control_in = self.throttle_control_in()
+        if mode not in GCS_ARM_THROTTLE_HIGH_MODES:
+            if self.pilot_climb_rate_mps() > 0 or (mode in MANUAL_THROTTLE_MODES and control_in > 0):
+                return "Throttle too high"
+        if int(self.params.get("RC_OPTIONS")) & RC_OPTIONS_ARMING_CHECK_THROTTLE and control_in != 0:
+            return f"Throttle (RC{THROTTLE_CHANNEL}) is not neutral"
+        return None
 
     def _arm_failed(self, reason: str) -> int:
         self.say(SEV_CRITICAL, f"Arm: {reason}")
@@ -518,7 +577,12 @@ class Vehicle:
             self.guided = GuidedTarget(updated_s=self.time_s, timed_out=True)  # a stop: nothing to expire
             if self._flying():
                 self.sim.brake(0)
-        elif mode in POSITION_HOLD_MODES or mode == Mode.BRAKE:
+        elif mode in POSITION_HOLD_MODES:
+            self._pilot_climb_mps = 0.0
+            self.speed_overrides = self.sim.override_speeds(self._pilot_speed_limits())
+            if self._flying():
+                self.sim.brake(0)
+        elif mode == Mode.BRAKE:
             if self._flying():
                 self.sim.brake(0)
         elif mode == Mode.LAND:
@@ -1009,7 +1073,36 @@ class Vehicle:
                 self._rtl.update()
             elif self.mode == Mode.AUTO:
                 self.mission.update()
+            elif self.mode in POSITION_HOLD_MODES:
+                self._pilot_climb_update()
         self._auto_disarm_update()
+
+    def _pilot_climb_update(self) -> None:
+        """LOITER/POSHOLD: hold the horizontal position, climb or descend at the throttle stick's rate (zero in
+        the deadband), within PILOT_SPEED_UP/DN. With the stick low the vehicle descends to the ground, where the
+        land detector sees it landed and auto-disarm follows (mode_loiter.cpp; no slow-down near the ground)."""
+        if self.takeoff_target_ned_m is not None:  # a user take-off (NAV_TAKEOFF) runs first, then the stick
+            if not self._target_is_reached_z(self.takeoff_target_ned_m):
+                return
+            self.takeoff_target_ned_m = None
+            self._pilot_climb_mps = math.nan  # whatever the stick says now takes over
+        limits = self._pilot_speed_limits()
+        if self.speed_overrides != limits:
+            self.speed_overrides = self.sim.override_speeds(limits)
+        rate = self.pilot_climb_rate_mps()
+        if self.landed and rate <= 0.0:
+            self._pilot_climb_mps = 0.0
+            return
+        if rate == self._pilot_climb_mps:
+            return
+        if rate == 0.0:
+            self.sim.brake(0)  # the altitude reached is held from here
+            log.info("%s: throttle in the deadband, holding altitude", mode_name(self.mode))
+        else:
+            self.sim.set_target(0, velocity_ned_mps=np.array([0.0, 0.0, -rate]))
+            log.info("%s: throttle stick %s at %.2f m/s", mode_name(self.mode), "climbs" if rate > 0 else "descends",
+                     abs(rate))
+        self._pilot_climb_mps = rate
 
     def _land_update(self) -> None:
         if self.landed:
@@ -1024,8 +1117,9 @@ class Vehicle:
         return target is not None and abs(self.position_ned_m[2] - target[2]) < TAKEOFF_DONE_TOLERANCE_M
 
     def _auto_disarm_update(self) -> None:
-        """Copter::auto_disarm_check: armed, landed and not taking off for DISARM_DELAY s -> disarm."""
-        if not self.armed or not self.landed or self._taking_off():
+        """Copter::auto_disarm_check: armed, landed, throttle at zero and not taking off for DISARM_DELAY s ->
+        disarm."""
+        if not self.armed or not self.landed or self._taking_off() or self.throttle_control_in() > 0:
             self._landed_since_s = None
             return
         delay = self.params.get("DISARM_DELAY")
