@@ -687,7 +687,8 @@ class Executor:
             seen = f"RC3 (throttle) reads {t.rc_throttle_pwm} µs, below the mid-stick deadband"
         else:
             return
-        self._report(f"preflight warning: flight.{' and flight.'.join(keys)} ask for LOITER, but {seen}: "
+        self._report(f"preflight warning: flight.{' and flight.'.join(keys)} {'asks' if len(keys) == 1 else 'ask'} "
+                     f"for LOITER, but {seen}: "
                      "LOITER follows the throttle stick and without a pilot holding it mid it descends at "
                      "PILOT_SPEED_DN until it hits the ground; use hold or brake unless a pilot is at the sticks")
 
