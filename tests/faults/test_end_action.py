@@ -64,12 +64,12 @@ def test_default_end_action_holds_altitude_without_rc(tmp_path):
     with SimBridge(listen=["udpin", "tcp"], speedup=10.0, seed=11) as sim:
         with DaemonProc(_daemon_config(sim.client_url(0)), args=["--no-policy"], workdir=tmp_path) as d:
             st = _fly_short_hop(sim, d, tmp_path)
-            assert st["mode"] == "GUIDED", st
             seen = _watch(sim, 12.0)
             records = read_log(d.flight_logs()[-1])
     positions = [m for m in seen if m.get_type() == "LOCAL_POSITION_NED"]
     z0 = positions[0].z
     assert max(abs(p.z - z0) for p in positions) < 0.3, [round(p.z, 2) for p in positions[::10]]
+    assert st["mode"] == "GUIDED", st
     assert abs(positions[-1].x - positions[0].x) < 0.3  # held over the waypoint
     beats = [m for m in seen if m.get_type() == "HEARTBEAT"]
     assert beats and all(m.custom_mode == GUIDED and m.base_mode & 0x80 for m in beats)
