@@ -83,7 +83,8 @@ def test_square_with_policy_completes_and_logs_everything(tmp_path):
         sps = peer.of_type("SET_POSITION_TARGET_LOCAL_NED")
         assert sps and all(r.msg.coordinate_frame == 1 and r.msg.type_mask == 0x09F8 for r in sps)
         assert all(r.mode == GUIDED for r in sps)
-        assert mode_requests(peer)[-1] == LOITER  # the end action
+        assert mode_requests(peer)[-1] == GUIDED  # the end action (hold) asks for no other mode
+        assert sps[-1].msg.x == pytest.approx(0.0, abs=1e-3) and sps[-1].msg.y == pytest.approx(0.0, abs=1e-3)
         hb = [r.msg for r in peer.of_type("HEARTBEAT")]
         assert hb and hb[0].type == 18 and hb[0].autopilot == 8 and hb[0].get_srcComponent() == 191
         intervals = {int(r.msg.param1): r.msg.param2 for r in peer.of_type("COMMAND_LONG") if r.msg.command == 511}
@@ -438,9 +439,10 @@ def test_mission_speed_changes_are_reported_as_not_flown(tmp_path):
             assert d.has_line("the mission's speed changes (before item 3) are not flown")
 
 
-def test_unexecuted_items_are_reported_and_a_final_loiter_unlim_ends_in_loiter(tmp_path):
+def test_unexecuted_items_are_reported_and_a_final_loiter_unlim_holds_there(tmp_path):
     """A camera item is named at preflight (AUTO would run it; the supervisor flies GUIDED and does not), and a
-    mission ending in NAV_LOITER_UNLIM loiters there as ArduCopter would, whatever flight.end_action says."""
+    mission ending in NAV_LOITER_UNLIM holds there without sticks as ArduCopter's AUTO would (in GUIDED, not in
+    LOITER mode, which follows the throttle stick), whatever flight.end_action says."""
     from mission.mavlink_items import mission_to_mavlink
     from mission.model import ItemKind, Mission, MissionItem, Origin
 
@@ -456,7 +458,9 @@ def test_unexecuted_items_are_reported_and_a_final_loiter_unlim_ends_in_loiter(t
             assert st["last_outcome"] == "completed" and st["legs"] == 2, st
             assert d.has_line("preflight: 1 mission item is not executed by the supervisor")
             assert d.has_line("seq 2 MAV_CMD_DO_DIGICAM_CONTROL (203): camera")
-        assert mode_requests(peer)[-1] == 5  # LOITER, not the configured LAND
+        assert mode_requests(peer)[-1] == GUIDED  # held in GUIDED, not the configured LAND
+        last = peer.of_type("SET_POSITION_TARGET_LOCAL_NED")[-1].msg
+        assert (last.x, last.y) == pytest.approx((4.0, 4.0), abs=0.05)  # at the NAV_LOITER_UNLIM's position
 
 
 def test_a_mission_download_that_goes_unanswered_ends_with_preflight(tmp_path):

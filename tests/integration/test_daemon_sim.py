@@ -62,7 +62,7 @@ def test_square_in_wind_end_to_end(tmp_path, policy):
     # for its own reward, but must stay well inside its corridor
     assert s["cross_track_mean_m"] < (0.5 if policy == "none" else 1.0), s
     assert s["cross_track_max_m"] < 2.5, s
-    assert st["mode"] == "LOITER"  # the configured end action
+    assert st["mode"] == "GUIDED"  # the default end action holds there (LOITER would sink with the throttle low)
 
 
 def test_langley_path_at_speedup(tmp_path):

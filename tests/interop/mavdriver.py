@@ -247,6 +247,24 @@ class Driver:
             what=f"PARAM_VALUE answering PARAM_REQUEST_READ {name}",
         ).msg
 
+    def rc_throttle(self, pwm: int) -> None:
+        """RC_CHANNELS_OVERRIDE of the throttle (RC3) only, as a ground station (sysid 255) sends it; 0 releases."""
+        self.conn.mav.rc_channels_override_send(self.conn.target_system, 1, 0xFFFF, 0xFFFF, pwm,
+                                                *([0xFFFF] * 5), *([0] * 10))
+
+    @contextlib.contextmanager
+    def throttle_held_mid(self) -> Iterator[None]:
+        """A pilot holding the throttle mid-stick for the block: LOITER and POSHOLD follow the stick, and with
+        SITL's idle throttle (RC3_MIN) they sink. RC_OVERRIDE_TIME -1 keeps the one override alive however long
+        the block runs; both are undone after it."""
+        self.param_set("RC_OVERRIDE_TIME", -1)
+        self.rc_throttle(1500)
+        try:
+            yield
+        finally:
+            self.rc_throttle(0)
+            self.param_set("RC_OVERRIDE_TIME", 3)
+
     def local_target(
         self,
         frame: int,

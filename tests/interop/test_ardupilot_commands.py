@@ -190,16 +190,18 @@ def test_condition_yaw_turns_in_guided(flight):
 
 
 def test_poshold_holds_position_like_loiter(flight):
-    """POSHOLD with centred sticks (no RC here) holds position; HEARTBEAT custom_mode 16."""
+    """POSHOLD with centred sticks and the throttle held mid (a GCS's RC override) holds position; HEARTBEAT
+    custom_mode 16. (With SITL's idle throttle at RC3_MIN it sinks, as LOITER does.)"""
     drv = flight
     start = drv.wait_settled()
-    assert drv.set_mode(POSHOLD).result == MAV_RESULT_ACCEPTED
-    hb = drv.wait("HEARTBEAT", lambda m: m.get_srcComponent() == 1 and m.custom_mode == POSHOLD, max_sim_s=2.0)
-    assert hb.msg.base_mode & 0x08, "POSHOLD sets MAV_MODE_FLAG_GUIDED_ENABLED (position control active)"
-    drv.run_for(4.0)
-    p = drv.position()
-    assert math.dist((p.x, p.y, p.z), (start.x, start.y, start.z)) < 0.5, (start, p)
-    assert drv.set_mode(GUIDED).result == MAV_RESULT_ACCEPTED
+    with drv.throttle_held_mid():
+        assert drv.set_mode(POSHOLD).result == MAV_RESULT_ACCEPTED
+        hb = drv.wait("HEARTBEAT", lambda m: m.get_srcComponent() == 1 and m.custom_mode == POSHOLD, max_sim_s=2.0)
+        assert hb.msg.base_mode & 0x08, "POSHOLD sets MAV_MODE_FLAG_GUIDED_ENABLED (position control active)"
+        drv.run_for(4.0)
+        p = drv.position()
+        assert math.dist((p.x, p.y, p.z), (start.x, start.y, start.z)) < 0.5, (start, p)
+        assert drv.set_mode(GUIDED).result == MAV_RESULT_ACCEPTED
 
 
 def test_mission_current_reports_complete_after_the_last_item(flight):

@@ -8,6 +8,7 @@ take a fraction of their simulated duration and are deterministic.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import signal
 import socket
@@ -766,18 +767,21 @@ def test_do_reposition_flies_there_and_bad_coordinates_are_denied(flight):
 # --- modes in flight ----------------------------------------------------------------------------------------
 @pytest.mark.parametrize("mode", [BRAKE, LOITER])
 def test_brake_and_loiter_hold_position(flight, mode):
+    """BRAKE holds without sticks; LOITER holds with the throttle held mid-stick (it follows the stick: with
+    SITL's idle throttle it sinks, tests/faults/test_end_action.py)."""
     drv = flight.drv
     flight.hover((0, 0, -10))
-    drv.local_target(1, MASK_VELOCITY, vel=(2, 0, 0))
-    drv.run_until(lambda: drv.position().vx > 1.5, 5.0, "moving north at 2 m/s")
-    assert drv.set_mode(mode).result == MAV_RESULT_ACCEPTED
-    hb = wait_mode(drv, mode)
-    assert hb.base_mode == 0xD9
-    stop = drv.wait_settled(max_sim_s=10.0)
-    drv.run_for(6.0)  # longer than GUID_TIMEOUT: the hold is the mode's, not the old target's
-    p = drv.position()
-    assert math.dist((p.x, p.y, p.z), (stop.x, stop.y, stop.z)) < 0.5, f"{mode} drifted from its hold point"
-    assert drv.set_mode(GUIDED).result == MAV_RESULT_ACCEPTED
+    with drv.throttle_held_mid() if mode == LOITER else contextlib.nullcontext():
+        drv.local_target(1, MASK_VELOCITY, vel=(2, 0, 0))
+        drv.run_until(lambda: drv.position().vx > 1.5, 5.0, "moving north at 2 m/s")
+        assert drv.set_mode(mode).result == MAV_RESULT_ACCEPTED
+        hb = wait_mode(drv, mode)
+        assert hb.base_mode == 0xD9
+        stop = drv.wait_settled(max_sim_s=10.0)
+        drv.run_for(6.0)  # longer than GUID_TIMEOUT: the hold is the mode's, not the old target's
+        p = drv.position()
+        assert math.dist((p.x, p.y, p.z), (stop.x, stop.y, stop.z)) < 0.5, f"{mode} drifted from its hold point"
+        assert drv.set_mode(GUIDED).result == MAV_RESULT_ACCEPTED
 
 
 def test_rtl_climbs_returns_and_lands(flight):
