@@ -158,3 +158,16 @@ def test_learned_hover_throttle_is_not_compared_as_a_gain(tmp_path):
             fly(d)
             st = d.wait_status(lambda s: s["state"] == "idle" and s["flights"] == 1, 15, "preflight refusal")
         assert "PSC_VELXY_P=2.5 (trained 2)" in st["last_error"] and "MOT_THST_HOVER" not in st["last_error"], st
+
+
+def test_brake_end_action_asks_for_brake(tmp_path):
+    """end_action brake: the other stick-free end, BRAKE (it holds altitude without RC, as GUIDED does)."""
+    with AutopilotPeer(mission_items=square_mission_items(side_m=4.0), speed_mps=6.0) as peer:
+        with DaemonProc(peer_config(peer, flight={"end_action": "brake"}), args=["--no-policy"],
+                        workdir=tmp_path) as d:
+            fly(d)
+            st = d.wait_status(lambda s: s["state"] == "idle" and s["flights"] == 1, 40, "flight end")
+        assert st["last_outcome"] == "completed", st
+        modes = [int(r.msg.param2) for r in peer.of_type("COMMAND_LONG") if r.msg.command == 176]
+        assert modes[-1] == 17, modes  # BRAKE
+        assert not d.has_line("preflight warning: flight.end_action")
