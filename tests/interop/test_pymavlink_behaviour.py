@@ -708,13 +708,14 @@ def test_telemetry_units_agree_across_messages(flight):
 def test_targets_are_ignored_outside_guided(flight):
     drv = flight.drv
     here = flight.hover((0, 0, -10))
-    assert drv.set_mode(LOITER).result == MAV_RESULT_ACCEPTED
-    drv.local_target(1, MASK_POSITION, pos=(30, 30, -20))
-    drv.local_target(1, MASK_VELOCITY, vel=(3, 0, 0))
-    drv.run_for(5.0)
-    p = drv.position()
-    assert math.dist((p.x, p.y, p.z), (here.x, here.y, here.z)) < 0.5, "moved on a target sent in LOITER"
-    assert drv.set_mode(GUIDED).result == MAV_RESULT_ACCEPTED
+    with drv.throttle_held_mid():  # LOITER follows the throttle stick: held mid, it holds altitude
+        assert drv.set_mode(LOITER).result == MAV_RESULT_ACCEPTED
+        drv.local_target(1, MASK_POSITION, pos=(30, 30, -20))
+        drv.local_target(1, MASK_VELOCITY, vel=(3, 0, 0))
+        drv.run_for(5.0)
+        p = drv.position()
+        assert math.dist((p.x, p.y, p.z), (here.x, here.y, here.z)) < 0.5, "moved on a target sent in LOITER"
+        assert drv.set_mode(GUIDED).result == MAV_RESULT_ACCEPTED
 
 
 def test_global_int_targets_relative_and_amsl_altitudes(flight):
