@@ -108,7 +108,7 @@ def fly_once(label: str, policy: Path | None, out_dir: Path, speedup: float, win
                               steps_u=contract.steps_u)
         config = {"link": {"url": f"udpout:{LOOPBACK}:{udp_port}"},
                   "policy": policy_cfg,
-                  "flight": {"takeoff": True, "end_action": "loiter"},
+                  "flight": {"takeoff": True, "end_action": "hold"},
                   "control": {"socket": str(work / "control.sock")},
                   "log": {"flight_dir": str(work / "flights"), "level": "warning"}}
         (work / "config.yaml").write_text(json.dumps(config))
