@@ -17,7 +17,7 @@ import logging
 import math
 import re
 import time
-from collections.abc import Awaitable, Callable
+from collections.abc import Awaitable, Callable, Sequence
 from enum import StrEnum
 from pathlib import Path
 from typing import Any
@@ -27,7 +27,7 @@ import numpy as np
 from supervisor.config import Config
 from supervisor.flightlog import FlightLog, prune
 from supervisor.guard import GuardLimits, guard_setpoint
-from supervisor.policy import Contract, NumpyPolicy, build_observation, setpoint_from_action
+from supervisor.policy import ACTION_SIZE, Contract, NumpyPolicy, contract_observation, setpoint_from_action
 from supervisor.telemetry import COPTER_MODES, Telemetry, mode_name
 from supervisor.vehicle import CommandError, SentSetpoint, Vehicle
 
@@ -161,6 +161,7 @@ class Executor:
         self.latencies_us: list[float] = []
         self._repeats: dict[str, list[Any]] = {}  # report kind -> [texts not logged since, when last logged]
         self.inference_us: list[float] = []
+        self._previous_action = np.zeros(ACTION_SIZE)  # the policy's last action this flight (contract v2 sees it)
         vehicle.add_listener(self.on_message)
 
     # -- inputs from the link --------------------------------------------------------------------------
@@ -892,6 +893,7 @@ class Executor:
         t = self.telemetry
         period_ms = self.contract.action_period_s * 1000.0
         self._commanding = self._commanded = True
+        self._previous_action = np.zeros(ACTION_SIZE)
         for leg in self.legs:
             self.leg_index = leg.index
             self._event("leg", leg=leg.index, target_ned_m=leg.target_ned_m)
@@ -949,13 +951,14 @@ class Executor:
             assert self.policy is not None
             try:
                 t0 = time.perf_counter()
-                obs = build_observation(t.position_ned_m, t.velocity_ned_mps, t.euler_rad, t.rates_body_radps,
-                                        target, self.contract)
+                obs = leg_plan_observation(self.contract, t, self.legs, leg, self._previous_action)
+                self._previous_action = np.zeros(ACTION_SIZE)  # unless the policy's action flies (below)
                 action = self.policy.act(obs)
                 self.inference_us.append((time.perf_counter() - t0) * 1e6)
                 if not (np.all(np.isfinite(obs)) and np.all(np.isfinite(action))):
                     raise ValueError(f"non-finite {'observation' if not np.all(np.isfinite(obs)) else 'action'}")
                 candidate = setpoint_from_action(target, action, self.contract)
+                self._previous_action = np.clip(np.asarray(action, float).reshape(ACTION_SIZE), -1.0, 1.0)
             except Exception as exc:
                 events.append(f"policy failed ({type(exc).__name__}: {exc}): flying the plain leg target")
                 candidate = target
@@ -1104,6 +1107,15 @@ class Executor:
         self._mode_set_at_end = True
         self._report(f"{why}: asked for {mode} (accepted)", logging.INFO)
         return ""
+
+
+def leg_plan_observation(contract: Contract, telemetry: Telemetry, legs: Sequence[Any], leg: Any,
+                         previous_action: np.ndarray) -> np.ndarray:
+    """The policy's observation from telemetry (LOCAL_POSITION_NED, ATTITUDE) and the leg plan: the leg flown and
+    the one after it (contract v2's preview; none after the plan's last leg)."""
+    nxt = legs[leg.index + 1].target_ned_m if leg.index + 1 < len(legs) else None
+    return contract_observation(contract, telemetry.position_ned_m, telemetry.velocity_ned_mps, telemetry.euler_rad,
+                                telemetry.rates_body_radps, leg.start_ned_m, leg.target_ned_m, nxt, previous_action)
 
 
 def contract_mismatch(contract: Contract, config: Config) -> str:

@@ -3,9 +3,9 @@
 Both the gymnasium environment (``supervisor.learning``) and the flying daemon call these functions, so a
 policy cannot see one thing in training and another in flight (DESIGN.md section 2).
 
-* observation (12 values): position minus the leg target (NED, m); velocity in the body frame (FRD, m/s);
-  roll, pitch, yaw (rad); body rates p, q, r (rad/s). Each is clipped to fixed bounds and min-max scaled
-  to [-1, 1]. The bounds travel inside every exported policy file.
+* observation: contract v1 (the paper's 12 values) or v2 (v1 plus the leg frame, the next leg's preview and the
+  previous action), built by ``supervisor.observation.contract_observation``; each value clipped to bounds and
+  min-max scaled to [-1, 1]. The version, the layout's names and the bounds travel inside every policy file.
 * action a in [-1, 1]^3 -> position setpoint = leg target + bounding_box * scaling_factor * a (NED, m),
   taken every ``steps_u`` physics steps of ``dt_s`` and held in between.
 * inference uses numpy only (no torch), from an ``.npz`` file written by ``supervisor export``.
@@ -27,53 +27,58 @@ from typing import Any
 import numpy as np
 
 from mission.atomicfile import write_atomic
+from supervisor.observation import (  # noqa: F401  (re-exported: the contract's names live here too)
+    CONTRACT_VERSIONS,
+    OBSERVATION_LAYOUTS,
+    V1_NAMES,
+    V2_NAMES,
+    ContractError,
+    contract_observation,
+    default_observation_bounds,
+    observation_names,
+    raw_contract_observation,
+    raw_observation,
+    rotation_body_to_ned,
+    scale_observation,
+    unscale_observation,
+    velocity_ned_to_body,
+)
 
-CONTRACT_VERSION = 1
-OBSERVATION_SIZE = 12
+CONTRACT_VERSION = 1  # a new Contract's default (the paper's); CONTRACT_VERSIONS lists every version that flies
+OBSERVATION_SIZE = len(V1_NAMES)  # v1's; a contract's own is Contract.observation_size
 ACTION_SIZE = 3
 PHYSICS_DT_S = 0.01
 
-OBSERVATION_NAMES = (
-    "x_err_m", "y_err_m", "z_err_m",
-    "u_mps", "v_mps", "w_mps",
-    "roll_rad", "pitch_rad", "yaw_rad",
-    "p_radps", "q_radps", "r_radps",
-)  # fmt: skip
-
-
-def default_observation_bounds(bounding_box_m: float = 20.0) -> tuple[np.ndarray, np.ndarray]:
-    """Bounds for min-max scaling: position / box, velocity / 3 m/s, roll and pitch / (pi/12) as in the
-    paper's code; yaw over its full range; body rates / (pi/2) rad/s (beyond what the cascade commands)."""
-    half = np.array(
-        [bounding_box_m, bounding_box_m, bounding_box_m,
-         3.0, 3.0, 3.0,
-         math.pi / 12, math.pi / 12, math.pi,
-         math.pi / 2, math.pi / 2, math.pi / 2],
-        dtype=np.float64,
-    )  # fmt: skip
-    return -half, half.copy()
-
-
-class ContractError(ValueError):
-    """A policy file or configuration that does not satisfy the policy contract."""
+OBSERVATION_NAMES = V1_NAMES
 
 
 @dataclass(frozen=True)
 class Contract:
-    """The numbers that training and flight must share. Stored in every exported policy file."""
+    """The numbers that training and flight must share. Stored in every exported policy file.
+
+    Observation bounds left empty take the version's defaults for the box (``default_observation_bounds``).
+    ``history`` is the number of past observations stacked after the current one (declared in the file; this
+    build flies 0 only and refuses more by name).
+    """
 
     bounding_box_m: float = 20.0
     scaling_factor: float = 0.12
     steps_u: int = 31
     dt_s: float = PHYSICS_DT_S
-    obs_low: tuple[float, ...] = field(default_factory=lambda: tuple(default_observation_bounds()[0]))
-    obs_high: tuple[float, ...] = field(default_factory=lambda: tuple(default_observation_bounds()[1]))
+    obs_low: tuple[float, ...] = ()
+    obs_high: tuple[float, ...] = ()
     version: int = CONTRACT_VERSION
+    history: int = 0
 
     def __post_init__(self) -> None:
         problems = []
-        if self.version != CONTRACT_VERSION:
-            problems.append(f"contract version {self.version} (this build understands {CONTRACT_VERSION})")
+        if self.version not in CONTRACT_VERSIONS or isinstance(self.version, bool):
+            raise ContractError(f"invalid policy contract: contract version {self.version!r} (this build "
+                                f"understands {', '.join(map(str, CONTRACT_VERSIONS))})")
+        if not (self.obs_low or self.obs_high) and math.isfinite(self.bounding_box_m) and self.bounding_box_m > 0:
+            lo, hi = default_observation_bounds(self.bounding_box_m, self.version)
+            object.__setattr__(self, "obs_low", tuple(float(v) for v in lo))
+            object.__setattr__(self, "obs_high", tuple(float(v) for v in hi))
         if not (math.isfinite(self.bounding_box_m) and self.bounding_box_m > 0):
             problems.append(f"bounding_box_m={self.bounding_box_m!r} (expected > 0)")
         if not (math.isfinite(self.scaling_factor) and 0 < self.scaling_factor <= 1):
@@ -82,13 +87,29 @@ class Contract:
             problems.append(f"steps_u={self.steps_u!r} (expected an integer >= 1)")
         if not (math.isfinite(self.dt_s) and self.dt_s > 0):
             problems.append(f"dt_s={self.dt_s!r} (expected > 0)")
+        if isinstance(self.history, bool) or int(self.history) != self.history or self.history < 0:
+            problems.append(f"history={self.history!r} (expected an integer >= 0)")
+        elif self.history > 0:
+            problems.append(f"history={self.history} stacked past observations (declared, but this build flies "
+                            "history 0 only)")
+        n = len(observation_names(self.version))
         lo, hi = np.asarray(self.obs_low, float), np.asarray(self.obs_high, float)
-        if lo.shape != (OBSERVATION_SIZE,) or hi.shape != (OBSERVATION_SIZE,):
-            problems.append(f"observation bounds of shape {lo.shape}/{hi.shape} (expected 12 each)")
+        if lo.shape != (n,) or hi.shape != (n,):
+            problems.append(f"observation bounds of shape {lo.shape}/{hi.shape} (expected {n} each for "
+                            f"contract v{self.version})")
         elif not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)) and np.all(hi > lo)):
             problems.append("observation bounds must be finite with high > low")
         if problems:
             raise ContractError("invalid policy contract: " + "; ".join(problems))
+
+    @property
+    def observation_names(self) -> tuple[str, ...]:
+        """The meaning of every observation entry, in order."""
+        return observation_names(self.version)
+
+    @property
+    def observation_size(self) -> int:
+        return len(self.observation_names) * (1 + self.history)
 
     @property
     def action_period_s(self) -> float:
@@ -104,15 +125,27 @@ class Contract:
         d = asdict(self)
         d["obs_low"] = [float(v) for v in self.obs_low]
         d["obs_high"] = [float(v) for v in self.obs_high]
+        d["observation_names"] = list(self.observation_names)
         return d
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> Contract:
-        known = {"bounding_box_m", "scaling_factor", "steps_u", "dt_s", "obs_low", "obs_high", "version"}
+        known = {"bounding_box_m", "scaling_factor", "steps_u", "dt_s", "obs_low", "obs_high", "version", "history",
+                 "observation_names"}
         unknown = set(d) - known
         if unknown:
             raise ContractError(f"unknown contract fields: {sorted(unknown)}")
         kw = dict(d)
+        names = kw.pop("observation_names", None)  # v1 files written before v2 carry none: v1's layout
+        version = kw.get("version", CONTRACT_VERSION)
+        expected = observation_names(version)
+        if names is not None and tuple(names) != expected:
+            names = [str(x) for x in names]
+            i = next((i for i, (a, b) in enumerate(zip(names, expected, strict=False)) if a != b),
+                     min(len(names), len(expected)))
+            raise ContractError(f"observation layout of {len(names)} entries is not contract v{version}'s "
+                                f"{len(expected)}: entry {i} is {names[i] if i < len(names) else 'missing'!r}, "
+                                f"v{version} has {expected[i] if i < len(expected) else 'none'!r}")
         for key in ("obs_low", "obs_high"):
             if key in kw:
                 kw[key] = tuple(float(v) for v in kw[key])
@@ -122,71 +155,11 @@ class Contract:
 
     @classmethod
     def with_box(cls, bounding_box_m: float, **kw: Any) -> Contract:
-        lo, hi = default_observation_bounds(bounding_box_m)
-        return cls(bounding_box_m=bounding_box_m, obs_low=tuple(lo), obs_high=tuple(hi), **kw)
+        """A contract with the default observation bounds for this box (and ``version``, default v1)."""
+        return cls(bounding_box_m=bounding_box_m, **kw)
 
 
 # --- observation --------------------------------------------------------------------------------------
-
-
-def rotation_body_to_ned(euler_rad: np.ndarray) -> np.ndarray:
-    """Rotation matrices R (..., 3, 3) with v_ned = R @ v_body, from ZYX Euler angles (roll, pitch, yaw)."""
-    e = np.asarray(euler_rad, dtype=np.float64)
-    cr, sr = np.cos(e[..., 0]), np.sin(e[..., 0])
-    cp, sp = np.cos(e[..., 1]), np.sin(e[..., 1])
-    cy, sy = np.cos(e[..., 2]), np.sin(e[..., 2])
-    r = np.empty(e.shape[:-1] + (3, 3))
-    r[..., 0, 0] = cp * cy
-    r[..., 0, 1] = sr * sp * cy - cr * sy
-    r[..., 0, 2] = cr * sp * cy + sr * sy
-    r[..., 1, 0] = cp * sy
-    r[..., 1, 1] = sr * sp * sy + cr * cy
-    r[..., 1, 2] = cr * sp * sy - sr * cy
-    r[..., 2, 0] = -sp
-    r[..., 2, 1] = sr * cp
-    r[..., 2, 2] = cr * cp
-    return r
-
-
-def velocity_ned_to_body(euler_rad: np.ndarray, velocity_ned_mps: np.ndarray) -> np.ndarray:
-    """Body-frame (FRD) velocity from NED velocity and attitude: v_body = R^T v_ned. Batched over (..., 3)."""
-    r = rotation_body_to_ned(euler_rad)
-    return np.einsum("...ji,...j->...i", r, np.asarray(velocity_ned_mps, dtype=np.float64))
-
-
-def raw_observation(
-    position_ned_m: np.ndarray,
-    velocity_ned_mps: np.ndarray,
-    euler_rad: np.ndarray,
-    rates_body_radps: np.ndarray,
-    target_ned_m: np.ndarray,
-) -> np.ndarray:
-    """The 12 unscaled observation values (..., 12), from NED position/velocity, Euler angles, body rates.
-
-    The body velocity is derived from NED velocity and attitude here, so that the simulator and the daemon
-    (which receives LOCAL_POSITION_NED's NED velocity and ATTITUDE) compute it the same way.
-    """
-    pos_err = np.asarray(position_ned_m, float) - np.asarray(target_ned_m, float)
-    v_body = velocity_ned_to_body(euler_rad, velocity_ned_mps)
-    euler = np.asarray(euler_rad, float)
-    # yaw wrapped to [-pi, pi) so that ArduPilot's [0, 2pi) yaw and ours agree
-    yaw = (euler[..., 2:3] + math.pi) % (2 * math.pi) - math.pi
-    return np.concatenate([pos_err, v_body, euler[..., 0:2], yaw, np.asarray(rates_body_radps, float)], axis=-1)
-
-
-def scale_observation(raw: np.ndarray, contract: Contract) -> np.ndarray:
-    """Clip to the contract's bounds and min-max scale to [-1, 1]. Non-finite input stays non-finite."""
-    lo = np.asarray(contract.obs_low)
-    hi = np.asarray(contract.obs_high)
-    clipped = np.clip(raw, lo, hi)
-    return (2.0 * (clipped - lo) / (hi - lo) - 1.0).astype(np.float32)
-
-
-def unscale_observation(observation: np.ndarray, contract: Contract) -> np.ndarray:
-    """The inverse of scale_observation: raw values (..., 12), as far as the clipping bounds kept them."""
-    lo = np.asarray(contract.obs_low)
-    hi = np.asarray(contract.obs_high)
-    return lo + (np.asarray(observation, np.float64) + 1.0) * 0.5 * (hi - lo)
 
 
 def build_observation(
@@ -197,7 +170,11 @@ def build_observation(
     target_ned_m: np.ndarray,
     contract: Contract,
 ) -> np.ndarray:
-    """Scaled observation (..., 12) float32 in [-1, 1]: what every policy sees, in training and in flight."""
+    """Scaled v1 observation (..., 12) float32 in [-1, 1], from the leg's target alone. A v2 contract needs the
+    leg and the preview: ``contract_observation`` builds every version."""
+    if contract.version != 1:
+        raise ContractError(f"build_observation builds contract v1 only, not v{contract.version}: use "
+                            "contract_observation with the leg's start, the next leg and the previous action")
     raw = raw_observation(position_ned_m, velocity_ned_mps, euler_rad, rates_body_radps, target_ned_m)
     return scale_observation(raw, contract)
 
@@ -268,12 +245,13 @@ class NumpyPolicy:
             raise ContractError(f"unknown activation {activation!r} (expected one of {sorted(_ACTIVATIONS)})")
         if len(weights) != len(biases) or not weights:
             raise ContractError("policy needs as many bias vectors as weight matrices, at least one layer")
-        size = OBSERVATION_SIZE
+        size = metadata.contract.observation_size
         for i, (w, b) in enumerate(zip(weights, biases, strict=True)):
             if w.dtype.kind not in "fiu" or b.dtype.kind not in "fiu":  # strings, objects, complex: no network
                 raise ContractError(f"layer {i}: weight dtype {w.dtype} / bias dtype {b.dtype}, not real numbers")
             if w.ndim != 2 or w.shape[1] != size or b.shape != (w.shape[0],):
-                raise ContractError(f"layer {i}: weight {w.shape} / bias {b.shape} do not chain from {size}")
+                what = f" (the size of contract v{metadata.contract.version}'s observation)" if i == 0 else ""
+                raise ContractError(f"layer {i}: weight {w.shape} / bias {b.shape} do not chain from {size}{what}")
             if not (np.all(np.isfinite(w)) and np.all(np.isfinite(b))):
                 raise ContractError(f"layer {i} holds non-finite weights")
             size = w.shape[0]
@@ -292,7 +270,7 @@ class NumpyPolicy:
         return self.metadata.contract
 
     def act(self, observation: np.ndarray) -> np.ndarray:
-        """Action(s) in [-1, 1]^3 for scaled observation(s) of shape (12,) or (N, 12)."""
+        """Action(s) in [-1, 1]^3 for scaled observation(s) of shape (n,) or (N, n), n = contract.observation_size."""
         x = np.asarray(observation, dtype=np.float64)
         last = len(self.weights) - 1
         for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):

@@ -2,10 +2,10 @@
 
 Every vehicle i of one ``BatchSim(n)`` flies its own leg (start -> target). A policy action is taken at the
 leg's start and then every ``steps_u`` physics steps, through the shared contract (``supervisor.policy``):
-observation = ``build_observation(state, target)``, setpoint = ``setpoint_from_action(target, a)``, held in
-between. Termination (reached / tipped / out of bounds / timeout) is checked every physics step, so a fast
-vehicle cannot fly through the 0.635 m capture sphere between two actions; an RL step that ends inside its
-hold is closed at that instant (its time term is the time actually flown).
+observation = ``contract_observation(state, leg, next leg, previous action)``, setpoint =
+``setpoint_from_action(target, a)``, held in between. Termination (reached / tipped / out of bounds / timeout)
+is checked every physics step, so a fast vehicle cannot fly through the 0.635 m capture sphere between two
+actions; an RL step that ends inside its hold is closed at that instant (its time term is the time actually flown).
 
 The autopilot is never reset here: chaining legs (``begin`` on a vehicle that is flying) keeps every
 integrator, as a real ArduPilot does when the supervisor moves on to the next waypoint.
@@ -33,7 +33,7 @@ from supervisor.learning.reward import (
     unit_vectors,
 )
 from supervisor.learning.wind import WindSpec
-from supervisor.policy import Contract, build_observation, setpoint_from_action
+from supervisor.policy import Contract, contract_observation, setpoint_from_action
 
 # Training legs fly to a target this high (NED z = -50 m) so that a start anywhere in the box, and the
 # out-of-bounds margin below it, stay clear of the ground (z = 0). The policy only sees target-relative
@@ -135,7 +135,7 @@ def corner_starts(rng: np.random.Generator, k: int, box_m: float, start_speed_mp
 class StepResult:
     """One RL step for the vehicles it concerned (arrays over those vehicles)."""
 
-    observation: np.ndarray  # (k, 12) float32: at the step's end, or at the episode's end inside it
+    observation: np.ndarray  # (k, n) float32: at the step's end, or at the episode's end inside it
     reward: np.ndarray  # (k,)
     outcome: np.ndarray  # (k,) Outcome values
     terms: StepTerms
@@ -172,6 +172,7 @@ class LegBatch:
             raise ValueError(f"simulator dt {self.dt_s} s differs from the contract's {config.contract.dt_s} s")
         self.start_ned_m = np.zeros((n, 3))
         self.target_ned_m = np.zeros((n, 3))
+        self.next_end_ned_m = np.full((n, 3), np.nan)  # contract v2's preview: the next leg's end (NaN: last leg)
         self.u_hat = np.zeros((n, 3))
         self.elapsed_s = np.zeros(n)
         self.hold_left = np.zeros(n, dtype=np.int64)
@@ -184,7 +185,7 @@ class LegBatch:
         self._boundary_elapsed = np.zeros(n)
         self._end_pos = np.zeros((n, 3))
         self._end_euler = np.zeros((n, 3))
-        self._end_obs = np.zeros((n, 12), dtype=np.float32)
+        self._end_obs = np.zeros((n, config.contract.observation_size), dtype=np.float32)
         # False: the paper's per-axis box bound (training). True: a corridor around each leg (chained legs)
         self.corridor_bounds = False
         self._spawned = np.zeros(n, dtype=bool)  # a vehicle's first spawn always starts from a zeroed autopilot
@@ -195,12 +196,15 @@ class LegBatch:
     def running(self) -> np.ndarray:
         return self.outcome == Outcome.RUNNING
 
-    def begin(self, idx: Any, start_ned_m: np.ndarray, target_ned_m: np.ndarray) -> None:
+    def begin(self, idx: Any, start_ned_m: np.ndarray, target_ned_m: np.ndarray,
+              next_end_ned_m: np.ndarray | None = None) -> None:
         """Start a new leg on the selected vehicles from their current state (the autopilot is untouched).
-        The first action is due at once."""
+        The first action is due at once. ``next_end_ned_m``: where the leg after this one ends (contract v2's
+        preview); None or NaN rows on a last leg."""
         mask = _as_mask(idx, self.n)
         self.start_ned_m[mask] = start_ned_m
         self.target_ned_m[mask] = target_ned_m
+        self.next_end_ned_m[mask] = np.nan if next_end_ned_m is None else next_end_ned_m
         self.u_hat[mask] = unit_vectors(self.start_ned_m[mask], self.target_ned_m[mask])
         self.elapsed_s[mask] = 0.0
         self.hold_left[mask] = 0
@@ -236,6 +240,7 @@ class LegBatch:
                        reset_controller=not (cfg.keep_autopilot_state and self._spawned[where].all()))
         self._spawned[where] = True
         self.sim.set_wind(where, force_n=force_n, from_heading_rad=heading_rad)
+        self.last_action[mask] = 0.0  # a new episode: no previous action (contract v2 observes it)
         if cfg.wind.gusts_rms_n > 0:
             self.sim.set_turbulence(where, intensity=cfg.wind.gusts_rms_n)
         self.begin(mask, leg_start, np.broadcast_to(TRAINING_TARGET_NED_M, (k, 3)))
@@ -261,11 +266,12 @@ class LegBatch:
 
     # -- policy interface --------------------------------------------------------------------------------
     def observe(self, idx: Any = None) -> np.ndarray:
-        """Scaled observations (k, 12) float32 of the selected vehicles, relative to their leg targets."""
+        """Scaled observations (k, n) float32 of the selected vehicles, of their legs (the contract's version)."""
         mask = _as_mask(idx, self.n)
         s = self.sim
-        return build_observation(s.position_ned_m[mask], s.velocity_ned_mps[mask], s.euler_rad[mask],
-                                 s.rates_body_radps[mask], self.target_ned_m[mask], self.config.contract)
+        return contract_observation(self.config.contract, s.position_ned_m[mask], s.velocity_ned_mps[mask],
+                                    s.euler_rad[mask], s.rates_body_radps[mask], self.start_ned_m[mask],
+                                    self.target_ned_m[mask], self.next_end_ned_m[mask], self.last_action[mask])
 
     def apply(self, idx: Any, action: np.ndarray) -> None:
         """Take an action on the selected vehicles: setpoint = target + box * scaling * a, held for steps_u."""

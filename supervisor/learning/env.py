@@ -13,13 +13,15 @@ import numpy as np
 
 from supervisor.learning.batch import EpisodeConfig, LegBatch
 from supervisor.learning.reward import Outcome
-from supervisor.policy import ACTION_SIZE, OBSERVATION_SIZE
+from supervisor.policy import ACTION_SIZE, OBSERVATION_SIZE, Contract
 
 ENV_ID = "rl_supervisor/Waypoint-v0"
 
 
-def observation_space() -> gym.spaces.Box:
-    return gym.spaces.Box(-1.0, 1.0, shape=(OBSERVATION_SIZE,), dtype=np.float32)
+def observation_space(contract: Contract | None = None) -> gym.spaces.Box:
+    """The observation space of a contract (v1's 12 values without one)."""
+    size = OBSERVATION_SIZE if contract is None else contract.observation_size
+    return gym.spaces.Box(-1.0, 1.0, shape=(size,), dtype=np.float32)
 
 
 def action_space() -> gym.spaces.Box:
@@ -55,7 +57,7 @@ class WaypointEnv(gym.Env):
     def __init__(self, config: EpisodeConfig | None = None, sim_seed: int = 0) -> None:
         super().__init__()
         self.config = config or EpisodeConfig()
-        self.observation_space = observation_space()
+        self.observation_space = observation_space(self.config.contract)
         self.action_space = action_space()
         self._sim_seed = sim_seed
         self.legs = LegBatch(1, self.config, seed=sim_seed)

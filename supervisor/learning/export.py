@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from supervisor.policy import OBSERVATION_SIZE, Contract, ContractError, NumpyPolicy, PolicyMetadata
+from supervisor.policy import Contract, ContractError, NumpyPolicy, PolicyMetadata
 
 EXPORT_TOLERANCE = 1e-6
 
@@ -27,8 +27,10 @@ def numpy_policy_from_model(model: Any, metadata: PolicyMetadata) -> NumpyPolicy
 
     policy = model.policy
     extractor = policy.features_extractor if policy.share_features_extractor else policy.pi_features_extractor
-    if not isinstance(extractor, FlattenExtractor) or policy.observation_space.shape != (OBSERVATION_SIZE,):
-        raise ContractError("only flat MLP policies over the 12 contract observations can be exported")
+    size = metadata.contract.observation_size
+    if not isinstance(extractor, FlattenExtractor) or policy.observation_space.shape != (size,):
+        raise ContractError(f"only flat MLP policies over the {size} observations of contract "
+                            f"v{metadata.contract.version} can be exported")
     weights, biases, activations = [], [], set()
     for layer in list(policy.mlp_extractor.policy_net) + [policy.action_net]:
         if isinstance(layer, torch.nn.Linear):
@@ -58,7 +60,7 @@ def max_export_error(model: Any, policy: NumpyPolicy, n_samples: int = 2000, see
     import torch
 
     rng = np.random.default_rng(seed)
-    obs = rng.uniform(-1.2, 1.2, size=(n_samples, OBSERVATION_SIZE)).astype(np.float32)
+    obs = rng.uniform(-1.2, 1.2, size=(n_samples, policy.contract.observation_size)).astype(np.float32)
     if sb3_precision == "float32":
         sb3_action, _ = model.predict(obs, deterministic=True)
     elif sb3_precision == "float64":

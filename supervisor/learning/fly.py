@@ -21,7 +21,7 @@ from supervisor.learning.batch import EpisodeConfig, LegBatch
 from supervisor.learning.reward import Outcome, cross_track_error_m
 from supervisor.metrics import FlightJudge, FlightMetrics, PlannedPath
 
-Controller = Callable[[np.ndarray], np.ndarray]  # scaled observations (k, 12) -> actions (k, 3) in [-1, 1]
+Controller = Callable[[np.ndarray], np.ndarray]  # scaled observations (k, n) -> actions (k, 3) in [-1, 1]
 
 
 def pid_only(observation: np.ndarray) -> np.ndarray:
@@ -99,6 +99,11 @@ class RunResult:
         return self.metrics.path_deviation.max_m
 
 
+def _next_end(legs: Sequence[LegSpec], k: int) -> np.ndarray:
+    """The end of the leg after leg k (contract v2's preview), NaN after the last one."""
+    return np.asarray(legs[k + 1].target_ned_m, float) if k + 1 < len(legs) else np.full(3, np.nan)
+
+
 def fly(runs: Sequence[RunSpec], controller: Controller, config: EpisodeConfig, *, seed: int = 0,
         v_max_mps: float | None = None, a_max_mpss: float | None = None, track_every: int = 10,
         max_time_s: float | None = None, settle_s: float = 8.0,
@@ -146,7 +151,8 @@ def fly(runs: Sequence[RunSpec], controller: Controller, config: EpisodeConfig, 
     n_legs = np.array([len(r.legs) for r in runs])
     if np.any(n_legs == 0):
         raise ValueError("every run needs at least one leg")
-    batch.begin(None, np.array([r.legs[0].start_ned_m for r in runs]), np.array([r.legs[0].target_ned_m for r in runs]))
+    batch.begin(None, np.array([r.legs[0].start_ned_m for r in runs]), np.array([r.legs[0].target_ned_m for r in runs]),
+                np.array([_next_end(r.legs, 0) for r in runs]))
     active = np.ones(n, dtype=bool)
     total = np.zeros(n)
     legs_reached = np.zeros(n, dtype=np.int64)
@@ -220,7 +226,7 @@ def fly(runs: Sequence[RunSpec], controller: Controller, config: EpisodeConfig, 
                 elif leg_k[i] + 1 < n_legs[i]:
                     leg_k[i] += 1
                     nxt = runs[i].legs[leg_k[i]]
-                    batch.begin(i, nxt.start_ned_m, nxt.target_ned_m)
+                    batch.begin(i, nxt.start_ned_m, nxt.target_ned_m, _next_end(runs[i].legs, leg_k[i]))
                     in_capture[i] = True
                 else:
                     active[i] = False

@@ -38,8 +38,9 @@ class BatchedWaypointVecEnv(VecEnv):
     render_mode = None  # nothing to render; declared so SB3 does not warn
 
     def __init__(self, n_envs: int, config: EpisodeConfig | None = None, seed: int = 0) -> None:
-        super().__init__(n_envs, observation_space(), action_space())
-        self.config = config or EpisodeConfig()
+        config = config or EpisodeConfig()
+        super().__init__(n_envs, observation_space(config.contract), action_space())
+        self.config = config
         self.legs = LegBatch(n_envs, self.config, seed=seed)
         self._rng = np.random.default_rng(seed)
         self._actions = np.zeros((n_envs, 3))
@@ -76,7 +77,7 @@ class BatchedWaypointVecEnv(VecEnv):
         return True
 
     def _with_extra(self, obs: np.ndarray) -> np.ndarray:
-        """Observations as the learner sees them, from the 12 contract values and the simulator's state now."""
+        """Observations as the learner sees them, from the contract's values and the simulator's state now."""
         return obs
 
     def step_wait(self) -> VecEnvStepReturn:

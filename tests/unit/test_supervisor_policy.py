@@ -164,7 +164,7 @@ def _rewrite_metadata(path: Path, edit) -> None:
 
 
 @pytest.mark.parametrize("edit, fragment", [
-    (lambda m: m["contract"].update(version=2), "contract version 2 \\(this build understands 1\\)"),
+    (lambda m: m["contract"].update(version=3), "contract version 3 \\(this build understands 1, 2\\)"),
     (lambda m: m["contract"].update(rotor_count=8), "unknown contract fields: \\['rotor_count'\\]"),
     (lambda m: m["contract"].update(scaling_factor=1.5), "scaling_factor=1.5"),
     (lambda m: m["contract"].update(steps_u=0), "steps_u=0"),
