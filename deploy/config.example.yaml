@@ -19,9 +19,10 @@ link:
 
 policy:
   path: null                        # e.g. /usr/share/rl-supervisor/policies/wind_5n_90.npz (install.sh puts them there)
-  bounding_box_m: 20.0              # the contract the policy file must carry
-  scaling_factor: 0.015             # the shipped PPO policies' (max offset 0.3 m); evolved.npz, td3.npz and the paper's: 0.12
-  steps_u: 31                       # setpoint period = steps_u * 0.01 s (3.2 Hz)
+  # the contract comes from the policy file; a key set here pins it (a file that differs is refused, naming it)
+  # bounding_box_m: 20.0            # longest leg (m) the policy was trained for
+  # scaling_factor: 0.015           # the shipped PPO policies' (max offset 0.3 m); evolved.npz, td3.npz and the paper's: 0.12
+  # steps_u: 31                     # setpoint period = steps_u * 0.01 s (3.2 Hz)
   gain_mismatch: warn               # warn | refuse, when autopilot gains differ from the trained ones
   gain_tolerance: 0.01              # relative
 

@@ -86,11 +86,14 @@ SCHEMA: dict[str, dict[str, Key]] = {
     },
     "policy": {
         "path": Key(None, _opt_str, "null or a path to an exported .npz policy", "null flies the plain legs"),
-        "bounding_box_m": Key(20.0, _positive, "a number > 0", "the contract's bounding box the policy must have"),
+        "bounding_box_m": Key(20.0, _positive, "a number > 0",
+                              "the contract's bounding box; set, it pins the policy file's (unset: the file's wins)"),
         "scaling_factor": Key(0.015, _positive, "a number in (0, 1]",
-                              "the contract's scaling factor (the shipped policies' 0.015; the paper's 0.12)"),
+                              "the contract's scaling factor; set, it pins the policy file's (unset: the file's "
+                              "wins; the shipped PPO policies' 0.015, evolved, td3 and the paper's 0.12)"),
         "steps_u": Key(31, _int_range(1, 100000), "an integer >= 1 (at most 100000)",
-                       "physics steps (0.01 s) per action: the setpoint period is steps_u * 0.01 s"),
+                       "physics steps (0.01 s) per action, setpoint period steps_u * 0.01 s; set, it pins the "
+                       "policy file's (unset: the file's wins)"),
         "gain_mismatch": Key("warn", _one_of("warn", "refuse"), "'warn' or 'refuse'",
                              "what preflight does when the autopilot's gains differ from the trained ones"),
         "gain_tolerance": Key(0.01, _nonneg, "a number >= 0", "relative difference counted as a gain mismatch"),
@@ -147,8 +150,13 @@ class Config:
 
     source: str = "<defaults>"
     sections: dict[str, dict[str, Any]] = field(default_factory=dict)
+    #: the keys of each section that the source set (the rest are defaults): a policy file's contract wins over
+    #: a default, while a key set here pins it (DESIGN.md section 2). Computed from ``sections`` when not given.
+    explicit: dict[str, frozenset[str]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
+        if not self.explicit:
+            self.explicit = {name: frozenset(self.sections.get(name, {})) for name in SCHEMA}
         for name, keys in SCHEMA.items():
             merged = {k: spec.default for k, spec in keys.items()}
             merged.update(self.sections.get(name, {}))

@@ -1119,27 +1119,34 @@ def leg_plan_observation(contract: Contract, telemetry: Telemetry, legs: Sequenc
 
 
 def contract_mismatch(contract: Contract, config: Config) -> str:
-    """Differences between a policy's contract and what the configuration expects ('' when they agree)."""
+    """Differences between a policy's contract and the values the configuration pins ('' when they agree).
+
+    Only keys the configuration sets are compared: the policy file carries its contract, and a default is no
+    operator's decision (DESIGN.md section 2).
+    """
     expected = config.policy
+    pinned = config.explicit.get("policy", frozenset())
     diffs = []
-    if not math.isclose(contract.bounding_box_m, expected["bounding_box_m"], rel_tol=1e-9):
+    if "bounding_box_m" in pinned and not math.isclose(contract.bounding_box_m, expected["bounding_box_m"],
+                                                       rel_tol=1e-9):
         diffs.append(f"bounding_box_m {contract.bounding_box_m:g} (config {expected['bounding_box_m']:g})")
-    if not math.isclose(contract.scaling_factor, expected["scaling_factor"], rel_tol=1e-9):
+    if "scaling_factor" in pinned and not math.isclose(contract.scaling_factor, expected["scaling_factor"],
+                                                       rel_tol=1e-9):
         diffs.append(f"scaling_factor {contract.scaling_factor:g} (config {expected['scaling_factor']:g})")
-    if contract.steps_u != expected["steps_u"]:
+    if "steps_u" in pinned and contract.steps_u != expected["steps_u"]:
         diffs.append(f"steps_u {contract.steps_u} (config {expected['steps_u']})")
     return "; ".join(diffs)
 
 
 def load_policy(path: str | Path, config: Config) -> NumpyPolicy:
-    """Load a policy file and check its contract against the configuration.
+    """Load a policy file and check its contract against the values the configuration pins.
 
-    :raises ContractError: unreadable/corrupt file, unknown contract, or a contract unlike the config's.
+    :raises ContractError: unreadable/corrupt file, unknown contract, or a contract unlike a pinned value.
     """
     from supervisor.policy import ContractError
 
     policy = NumpyPolicy.load(path)
     mismatch = contract_mismatch(policy.contract, config)
     if mismatch:
-        raise ContractError(f"{path}: policy contract does not match the configuration: {mismatch}")
+        raise ContractError(f"{path}: policy contract does not match the configuration's pinned values: {mismatch}")
     return policy

@@ -117,7 +117,9 @@ def test_bad_policy_files_are_refused_at_start(tmp_path, make, fragment):
     path = tmp_path / "policy.npz"
     make(path)
     cfg = tmp_path / "c.yaml"
-    cfg.write_text(json.dumps({"link": {"url": "udpout:127.0.0.1:9"}, "policy": {"path": str(path)},
+    # the box and steps_u set in the configuration pin them (unset, the policy file's contract would win)
+    pinned = {"bounding_box_m": CONFIGURED.bounding_box_m, "steps_u": CONFIGURED.steps_u}
+    cfg.write_text(json.dumps({"link": {"url": "udpout:127.0.0.1:9"}, "policy": {"path": str(path), **pinned},
                                "control": {"socket": str(tmp_path / "s")},
                                "log": {"flight_dir": str(tmp_path / "f")}}))
     res = run_cli("run", "--config", str(cfg))

@@ -186,8 +186,9 @@ def test_a_file_whose_contract_is_not_understood_is_refused(tmp_path: Path, edit
     ("scaling_factor", 0.12, "scaling_factor 0.12 (config 0.015)"),
     ("steps_u", 10, "steps_u 10 (config 31)"),
 ])  # fmt: skip
-def test_a_contract_unlike_the_configuration_is_refused_on_load(tmp_path: Path, field, value, fragment):
-    config = validate({})  # box 20 m, scaling 0.015, steps_u 31
+def test_a_contract_unlike_a_pinned_configuration_value_is_refused_on_load(tmp_path: Path, field, value, fragment):
+    # the configuration sets the key (here to its default): that pins it (DESIGN.md section 2)
+    config = validate({"policy": {field: {"bounding_box_m": 20.0, "scaling_factor": 0.015, "steps_u": 31}[field]}})
     expected = config.contract()
     assert contract_mismatch(expected, config) == ""
     contract = (Contract.with_box(value, scaling_factor=expected.scaling_factor) if field == "bounding_box_m"
@@ -200,6 +201,20 @@ def test_a_contract_unlike_the_configuration_is_refused_on_load(tmp_path: Path, 
     assert fragment in str(info.value)
     _policy(contract=expected).save(path)
     assert load_policy(path, config).contract == expected
+
+
+@pytest.mark.parametrize("field, value", [("bounding_box_m", 10.0), ("scaling_factor", 0.12), ("steps_u", 10)])
+def test_the_policy_files_contract_wins_over_configuration_defaults(tmp_path: Path, field, value):
+    """A key the configuration leaves unset pins nothing: the file's contract flies (its own box, scaling, rate);
+    another key set in the configuration does not pin this one."""
+    other = "steps_u" if field != "steps_u" else "scaling_factor"
+    for config in (validate({}), validate({"policy": {other: validate({}).policy[other]}})):
+        contract = (Contract.with_box(value, scaling_factor=0.015) if field == "bounding_box_m"
+                    else dataclasses.replace(config.contract(), **{field: value}))
+        assert contract_mismatch(contract, config) == ""
+        path = tmp_path / "p.npz"
+        _policy(contract=contract).save(path)
+        assert load_policy(path, config).contract == contract
 
 
 @pytest.mark.parametrize("content", [b"", b"junk\n", b"\x93NUMPY\x01\x00 an .npy array, not an archive"])
