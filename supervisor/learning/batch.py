@@ -245,6 +245,26 @@ class LegBatch:
             self.sim.set_turbulence(where, intensity=cfg.wind.gusts_rms_n)
         self.begin(mask, leg_start, np.broadcast_to(TRAINING_TARGET_NED_M, (k, 3)))
         self.chain_left[mask] = cfg.chain_legs - 1 if cfg.start == "chain" else 0
+        if self._previews_chain:
+            self._draw_next_ends(mask & (self.chain_left > 0), rng)
+
+    @property
+    def _previews_chain(self) -> bool:
+        """start="chain" under contract v2: the next leg is drawn a leg ahead, so the policy sees it coming (v1
+        draws it on arrival, as before v2, so v1 episodes stay what they were for a seed)."""
+        return self.config.start == "chain" and self.config.contract.version >= 2
+
+    def _draw_next_ends(self, mask: np.ndarray, rng: np.random.Generator) -> None:
+        """The end of the leg after the current one for the selected vehicles: from the current target, turned
+        by up to max_turn_deg from the current leg, 0.25-0.6 box long, horizontal."""
+        k = int(mask.sum())
+        if k == 0:
+            return
+        cfg = self.config
+        prev = np.arctan2(self.u_hat[mask, 1], self.u_hat[mask, 0])
+        bearing = prev + np.radians(rng.uniform(-cfg.max_turn_deg, cfg.max_turn_deg, size=k))
+        length = cfg.contract.bounding_box_m * rng.uniform(*CORNER_LENGTH_FRACTION, size=k)
+        self.next_end_ned_m[mask] = self.target_ned_m[mask] + length[:, None] * _horizontal(bearing)
 
     def continue_chain(self, ended: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """start="chain": of the vehicles whose leg just ``ended``, those that reached it with legs to come begin
@@ -254,11 +274,16 @@ class LegBatch:
         k = int(go.sum())
         if k == 0:
             return go
+        start = self.target_ned_m[go].copy()
+        if self._previews_chain:  # drawn a leg ahead (and the one after it now)
+            self.begin(go, start, self.next_end_ned_m[go].copy())
+            self.chain_left[go] -= 1
+            self._draw_next_ends(go & (self.chain_left > 0), rng)
+            return go
         cfg = self.config
         prev = np.arctan2(self.u_hat[go, 1], self.u_hat[go, 0])
         bearing = prev + np.radians(rng.uniform(-cfg.max_turn_deg, cfg.max_turn_deg, size=k))
         length = cfg.contract.bounding_box_m * rng.uniform(*CORNER_LENGTH_FRACTION, size=k)
-        start = self.target_ned_m[go].copy()
         target = start + length[:, None] * _horizontal(bearing)
         self.begin(go, start, target)
         self.chain_left[go] -= 1

@@ -108,7 +108,8 @@ def _settings(args: argparse.Namespace, timesteps: int) -> object:
                          ent_coef=args.ent_coef, log_std_init=args.log_std_init, bounding_box_m=args.box,
                          scaling_factor=args.scaling_factor, steps_u=args.steps_u, params=params,
                          start_speed_mps=args.start_speed, keep_autopilot_state=args.keep_autopilot_state,
-                         start=args.start, cross_weight=args.cross_weight, xte_weight=args.xte_weight)
+                         start=args.start, cross_weight=args.cross_weight, xte_weight=args.xte_weight,
+                         contract_version=getattr(args, "contract_version", 1))
 
 
 def _check_writable(path: str | None, what: str, suffix: str | None = None) -> None:
@@ -382,6 +383,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                               description="Train PPO (2x128 tanh) on the paper's waypoint task; defaults are the "
                               "paper's best 5 N @ 90 deg settings.")
     _add_ppo_args(p)
+    p.add_argument("--contract-version", type=int, choices=(1, 2), default=1,
+                   help="observation contract (DESIGN.md section 2): 1 the paper's 12 values, 2 plus the leg frame, "
+                   "the next leg's preview (seen with --start chain) and the previous action (default %(default)s)")
     p.add_argument("--timesteps", type=int, default=200_000, help="RL steps in total (default %(default)s)")
     p.add_argument("-o", "--output", required=True, help="model file (.zip)")
     p.add_argument("--export", metavar="NPZ", help="also export the policy to this .npz")

@@ -55,6 +55,8 @@ class TrainSettings:
     :param start: episode start distribution, "box" (the paper), "corner", "mixed" or "chain"; see EpisodeConfig
     :param cross_weight: factor on the reward's cross-track term (1: the paper's)
     :param xte_weight: weight of the cross-track offset penalty (0: off, the paper's); see RewardConfig
+    :param contract_version: the observation contract the policy is trained on (1: the paper's 12 values; 2: plus
+        the leg frame, the next leg's preview and the previous action, DESIGN.md section 2)
     """
 
     wind: str = "0"
@@ -80,6 +82,7 @@ class TrainSettings:
     start: str = "box"
     cross_weight: float = 1.0
     xte_weight: float = 0.0
+    contract_version: int = 1
 
     def __post_init__(self) -> None:
         problems = []
@@ -110,7 +113,8 @@ class TrainSettings:
         return max(2, round(self.rollout_steps / self.n_envs))
 
     def contract(self) -> Contract:
-        return Contract.with_box(self.bounding_box_m, scaling_factor=self.scaling_factor, steps_u=self.steps_u)
+        return Contract.with_box(self.bounding_box_m, scaling_factor=self.scaling_factor, steps_u=self.steps_u,
+                                 version=self.contract_version)
 
     def episode_config(self) -> EpisodeConfig:
         reward = RewardConfig(bounding_box_m=self.bounding_box_m, cross_weight=self.cross_weight,

@@ -249,6 +249,31 @@ def test_a_new_episode_starts_with_no_previous_action():
     np.testing.assert_array_equal(obs[1, 23:], 0.0)
 
 
+def test_v2_chain_episodes_preview_the_leg_that_follows():
+    """start="chain" under v2: each leg's next leg is drawn a leg ahead and then flown; the chain's last previews
+    nothing. (v1 keeps drawing on arrival: its episodes are unchanged for a seed.)"""
+    from supervisor.learning.reward import Outcome
+
+    cfg = EpisodeConfig(contract=Contract.with_box(20.0, version=2), start="chain", chain_legs=3)
+    batch = LegBatch(4, cfg, seed=0)
+    rng = np.random.default_rng(1)
+    batch.spawn_training(None, rng)
+    for left in (2, 1, 0):
+        assert (batch.chain_left == left).all()
+        previewed = batch.next_end_ned_m.copy()
+        obs = batch.observe()
+        if left == 0:
+            assert np.isnan(previewed).all() and (obs[:, 19:23] == 0).all()
+            break
+        assert np.isfinite(previewed).all() and (np.abs(obs[:, 19:23]).sum(axis=1) > 0).all()
+        batch.outcome[:] = Outcome.REACHED
+        assert batch.continue_chain(np.ones(4, bool), rng).all()
+        np.testing.assert_array_equal(batch.target_ned_m, previewed)  # the previewed leg is the one flown
+    v1 = LegBatch(4, EpisodeConfig(start="chain"), seed=0)
+    v1.spawn_training(None, np.random.default_rng(1))
+    assert np.isnan(v1.next_end_ned_m).all()
+
+
 # --- v2 files ---------------------------------------------------------------------------------------------
 def test_a_v2_policy_saves_loads_and_flies(tmp_path):
     path = tmp_path / "v2.npz"
