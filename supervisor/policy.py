@@ -125,7 +125,11 @@ class Contract:
         d = asdict(self)
         d["obs_low"] = [float(v) for v in self.obs_low]
         d["obs_high"] = [float(v) for v in self.obs_high]
-        d["observation_names"] = list(self.observation_names)
+        if self.version == 1 and self.history == 0:
+            # the paper's layout, implied by the version: v1 files stay readable by daemons built before v2
+            del d["history"]
+        else:
+            d["observation_names"] = list(self.observation_names)
         return d
 
     @classmethod

@@ -349,6 +349,10 @@ def test_a_network_sized_for_another_version_is_refused():
 def test_v2_contract_round_trips_its_dict():
     assert Contract.from_dict(V2.to_dict()) == V2
     assert Contract.from_dict(json.loads(json.dumps(V2.to_dict()))) == V2
-    old_v1 = {k: v for k, v in Contract().to_dict().items() if k not in ("observation_names", "history")}
-    assert Contract.from_dict(old_v1) == Contract()  # a file written before v2
+    # v1's dict is what it was before v2 (its layout implied by the version), so daemons built before v2 read it
+    assert set(Contract().to_dict()) == {"bounding_box_m", "scaling_factor", "steps_u", "dt_s", "obs_low",
+                                         "obs_high", "version"}
+    assert Contract.from_dict(Contract().to_dict()) == Contract()
+    assert Contract.from_dict({**Contract().to_dict(), "history": 0, "observation_names": list(V1_NAMES)}) == \
+        Contract()
     assert dataclasses.replace(V2, scaling_factor=0.12).observation_size == 26
