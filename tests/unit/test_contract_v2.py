@@ -146,6 +146,18 @@ def test_v1_observation_is_bit_for_bit_what_it_was():
         np.testing.assert_array_equal(got, _frozen_v1(*state, target, c.obs_low, c.obs_high))
 
 
+def test_the_daemons_v1_observation_is_what_it_was():
+    plan = plan_legs(np.array([[0.0, 0.0, -10.0], [10.0, 0.0, -10.0], [10.0, 10.0, -10.0]]), 20.0, None)
+    state = (np.array([3.0, 1.0, -9.0]), np.array([1.0, 2.0, 0.5]), np.array([0.1, -0.05, 4.0]), np.array([0.2, 0, 1]))
+    for leg in plan:
+        t = _telemetry_from(*state, 1000, packed=True)
+        c = Contract.with_box(20.0, scaling_factor=0.015)
+        np.testing.assert_array_equal(
+            leg_plan_observation(c, t, plan, leg, np.array([0.3, 0.2, 0.1])),
+            _frozen_v1(t.position_ned_m, t.velocity_ned_mps, t.euler_rad, t.rates_body_radps, leg.target_ned_m,
+                       c.obs_low, c.obs_high))
+
+
 def test_the_shipped_policies_are_v1_and_load():
     assert POLICIES, "supervisor/policies/*.npz"
     for path in POLICIES:
