@@ -87,7 +87,7 @@ class Contract:
             problems.append(f"steps_u={self.steps_u!r} (expected an integer >= 1)")
         if not (math.isfinite(self.dt_s) and self.dt_s > 0):
             problems.append(f"dt_s={self.dt_s!r} (expected > 0)")
-        if isinstance(self.history, bool) or int(self.history) != self.history or self.history < 0:
+        if isinstance(self.history, bool) or not isinstance(self.history, int) or self.history < 0:
             problems.append(f"history={self.history!r} (expected an integer >= 0)")
         elif self.history > 0:
             problems.append(f"history={self.history} stacked past observations (declared, but this build flies "

@@ -330,6 +330,7 @@ def test_v2_pid_only_flies_like_v1_pid_only():
     (lambda c: c.update(version=7), "contract version 7 \\(this build understands 1, 2\\)"),
     (lambda c: c.update(history=3), "history=3 stacked past observations \\(declared, but this build flies"),
     (lambda c: c.update(history=-1), "history=-1 \\(expected an integer >= 0\\)"),
+    (lambda c: c.update(history="2"), "history='2' \\(expected an integer >= 0\\)"),
     (lambda c: c.update(observation_names=c["observation_names"][:-1] + ["prev_action_yaw"]),
      "entry 25 is 'prev_action_yaw', v2 has 'prev_action_d'"),
     (lambda c: c.update(obs_low=c["obs_low"][:12], obs_high=c["obs_high"][:12]), "expected 26 each for contract v2"),
