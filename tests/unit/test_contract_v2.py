@@ -35,7 +35,7 @@ POLICIES = sorted((REPO / "supervisor" / "policies").glob("*.npz"))
 V2 = Contract.with_box(20.0, scaling_factor=0.015, version=2)
 
 
-# --- a frozen copy of the v1 observation as it was before contract v2 (supervisor/policy.py at 171289c) ---------
+# --- a frozen copy of the v1 observation as it was before contract v2 (supervisor/policy.py at 684d147) ---------
 def _frozen_v1(position, velocity, euler, rates, target, lo, hi):
     e = np.asarray(euler, dtype=np.float64)
     cr, sr, cp, sp, cy, sy = np.cos(e[..., 0]), np.sin(e[..., 0]), np.cos(e[..., 1]), np.sin(e[..., 1]), \
@@ -59,13 +59,13 @@ def _frozen_v1(position, velocity, euler, rates, target, lo, hi):
 
 
 # fly() on the square in 5 N from 90 deg (path_runs, rng seed 0, sim seed 0), recorded with the code before v2:
-# (total reward, mean leg-line XTE m, time s, legs reached)
+# (total reward, mean leg-line XTE m, time s, legs reached), at main 684d147
 RECORDED_V1_FLIGHTS = {
-    "evolved.npz": (2374.9258398884067, 0.19425027307660658, 22.310000000000688, 5),
-    "nominal.npz": (2363.9660382794873, 0.2423105997530189, 21.390000000000544, 5),
-    "td3.npz": (2373.731289173766, 0.17908619055826147, 22.230000000000675, 5),
-    "wind_5n_90.npz": (2368.5978794274956, 0.23473063818151665, 21.580000000000574, 5),
-    "wind_5n_90_reset.npz": (2367.9973200428813, 0.26276937691240965, 21.69000000000059, 5),
+    "evolved.npz": (2374.9258398884067, 0.1942502731856379, 22.310000000000002, 5),
+    "nominal.npz": (2363.9660382794873, 0.2423105997837766, 21.39, 5),
+    "td3.npz": (2373.731289173766, 0.179086190427015, 22.23, 5),
+    "wind_5n_90.npz": (2368.5978794274956, 0.23473063823909424, 21.580000000000002, 5),
+    "wind_5n_90_reset.npz": (2367.9973200428813, 0.2627693768674418, 21.69, 5),
 }
 
 
