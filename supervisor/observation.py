@@ -130,7 +130,7 @@ def leg_frame(position_ned_m: np.ndarray, leg_start_ned_m: np.ndarray, leg_end_n
     p = np.asarray(position_ned_m, float)
     start = np.asarray(leg_start_ned_m, float)
     end = np.asarray(leg_end_ned_m, float)
-    u, _ = _unit_and_length(np.broadcast_to(end - start, np.broadcast_shapes(end.shape, start.shape)).copy())
+    u, _ = _unit_and_length(end - start)
     rel = p - start
     offset = rel - np.sum(rel * u, axis=-1, keepdims=True) * u
     to_go = np.sum((end - p) * u, axis=-1, keepdims=True)
