@@ -2,10 +2,10 @@
 
 Every vehicle i of one ``BatchSim(n)`` flies its own leg (start -> target). A policy action is taken at the
 leg's start and then every ``steps_u`` physics steps, through the shared contract (``supervisor.policy``):
-observation = ``build_observation(state, target)``, setpoint = ``setpoint_from_action(target, a)``, held in
-between. Termination (reached / tipped / out of bounds / timeout) is checked every physics step, so a fast
-vehicle cannot fly through the 0.635 m capture sphere between two actions; an RL step that ends inside its
-hold is closed at that instant (its time term is the time actually flown).
+observation = ``contract_observation(state, leg, next leg, previous action)``, setpoint =
+``setpoint_from_action(target, a)``, held in between. Termination (reached / tipped / out of bounds / timeout)
+is checked every physics step, so a fast vehicle cannot fly through the 0.635 m capture sphere between two
+actions; an RL step that ends inside its hold is closed at that instant (its time term is the time actually flown).
 
 The autopilot is never reset here: chaining legs (``begin`` on a vehicle that is flying) keeps every
 integrator, as a real ArduPilot does when the supervisor moves on to the next waypoint.
@@ -33,7 +33,7 @@ from supervisor.learning.reward import (
     unit_vectors,
 )
 from supervisor.learning.wind import WindSpec
-from supervisor.policy import Contract, build_observation, setpoint_from_action
+from supervisor.policy import Contract, contract_observation, setpoint_from_action
 
 # Training legs fly to a target this high (NED z = -50 m) so that a start anywhere in the box, and the
 # out-of-bounds margin below it, stay clear of the ground (z = 0). The policy only sees target-relative
@@ -135,7 +135,7 @@ def corner_starts(rng: np.random.Generator, k: int, box_m: float, start_speed_mp
 class StepResult:
     """One RL step for the vehicles it concerned (arrays over those vehicles)."""
 
-    observation: np.ndarray  # (k, 12) float32: at the step's end, or at the episode's end inside it
+    observation: np.ndarray  # (k, n) float32: at the step's end, or at the episode's end inside it
     reward: np.ndarray  # (k,)
     outcome: np.ndarray  # (k,) Outcome values
     terms: StepTerms
@@ -172,6 +172,7 @@ class LegBatch:
             raise ValueError(f"simulator dt {self.dt_s} s differs from the contract's {config.contract.dt_s} s")
         self.start_ned_m = np.zeros((n, 3))
         self.target_ned_m = np.zeros((n, 3))
+        self.next_end_ned_m = np.full((n, 3), np.nan)  # contract v2's preview: the next leg's end (NaN: last leg)
         self.u_hat = np.zeros((n, 3))
         self.elapsed_s = np.zeros(n)
         self.hold_left = np.zeros(n, dtype=np.int64)
@@ -184,7 +185,7 @@ class LegBatch:
         self._boundary_elapsed = np.zeros(n)
         self._end_pos = np.zeros((n, 3))
         self._end_euler = np.zeros((n, 3))
-        self._end_obs = np.zeros((n, 12), dtype=np.float32)
+        self._end_obs = np.zeros((n, config.contract.observation_size), dtype=np.float32)
         # False: the paper's per-axis box bound (training). True: a corridor around each leg (chained legs)
         self.corridor_bounds = False
         self._spawned = np.zeros(n, dtype=bool)  # a vehicle's first spawn always starts from a zeroed autopilot
@@ -195,12 +196,15 @@ class LegBatch:
     def running(self) -> np.ndarray:
         return self.outcome == Outcome.RUNNING
 
-    def begin(self, idx: Any, start_ned_m: np.ndarray, target_ned_m: np.ndarray) -> None:
+    def begin(self, idx: Any, start_ned_m: np.ndarray, target_ned_m: np.ndarray,
+              next_end_ned_m: np.ndarray | None = None) -> None:
         """Start a new leg on the selected vehicles from their current state (the autopilot is untouched).
-        The first action is due at once."""
+        The first action is due at once. ``next_end_ned_m``: where the leg after this one ends (contract v2's
+        preview); None or NaN rows on a last leg."""
         mask = _as_mask(idx, self.n)
         self.start_ned_m[mask] = start_ned_m
         self.target_ned_m[mask] = target_ned_m
+        self.next_end_ned_m[mask] = np.nan if next_end_ned_m is None else next_end_ned_m
         self.u_hat[mask] = unit_vectors(self.start_ned_m[mask], self.target_ned_m[mask])
         self.elapsed_s[mask] = 0.0
         self.hold_left[mask] = 0
@@ -236,10 +240,31 @@ class LegBatch:
                        reset_controller=not (cfg.keep_autopilot_state and self._spawned[where].all()))
         self._spawned[where] = True
         self.sim.set_wind(where, force_n=force_n, from_heading_rad=heading_rad)
+        self.last_action[mask] = 0.0  # a new episode: no previous action (contract v2 observes it)
         if cfg.wind.gusts_rms_n > 0:
             self.sim.set_turbulence(where, intensity=cfg.wind.gusts_rms_n)
         self.begin(mask, leg_start, np.broadcast_to(TRAINING_TARGET_NED_M, (k, 3)))
         self.chain_left[mask] = cfg.chain_legs - 1 if cfg.start == "chain" else 0
+        if self._previews_chain:
+            self._draw_next_ends(mask & (self.chain_left > 0), rng)
+
+    @property
+    def _previews_chain(self) -> bool:
+        """start="chain" under contract v2: the next leg is drawn a leg ahead, so the policy sees it coming (v1
+        draws it on arrival, as before v2, so v1 episodes stay what they were for a seed)."""
+        return self.config.start == "chain" and self.config.contract.version >= 2
+
+    def _draw_next_ends(self, mask: np.ndarray, rng: np.random.Generator) -> None:
+        """The end of the leg after the current one for the selected vehicles: from the current target, turned
+        by up to max_turn_deg from the current leg, 0.25-0.6 box long, horizontal."""
+        k = int(mask.sum())
+        if k == 0:
+            return
+        cfg = self.config
+        prev = np.arctan2(self.u_hat[mask, 1], self.u_hat[mask, 0])
+        bearing = prev + np.radians(rng.uniform(-cfg.max_turn_deg, cfg.max_turn_deg, size=k))
+        length = cfg.contract.bounding_box_m * rng.uniform(*CORNER_LENGTH_FRACTION, size=k)
+        self.next_end_ned_m[mask] = self.target_ned_m[mask] + length[:, None] * _horizontal(bearing)
 
     def continue_chain(self, ended: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """start="chain": of the vehicles whose leg just ``ended``, those that reached it with legs to come begin
@@ -249,11 +274,16 @@ class LegBatch:
         k = int(go.sum())
         if k == 0:
             return go
+        start = self.target_ned_m[go].copy()
+        if self._previews_chain:  # drawn a leg ahead (and the one after it now)
+            self.begin(go, start, self.next_end_ned_m[go].copy())
+            self.chain_left[go] -= 1
+            self._draw_next_ends(go & (self.chain_left > 0), rng)
+            return go
         cfg = self.config
         prev = np.arctan2(self.u_hat[go, 1], self.u_hat[go, 0])
         bearing = prev + np.radians(rng.uniform(-cfg.max_turn_deg, cfg.max_turn_deg, size=k))
         length = cfg.contract.bounding_box_m * rng.uniform(*CORNER_LENGTH_FRACTION, size=k)
-        start = self.target_ned_m[go].copy()
         target = start + length[:, None] * _horizontal(bearing)
         self.begin(go, start, target)
         self.chain_left[go] -= 1
@@ -261,11 +291,12 @@ class LegBatch:
 
     # -- policy interface --------------------------------------------------------------------------------
     def observe(self, idx: Any = None) -> np.ndarray:
-        """Scaled observations (k, 12) float32 of the selected vehicles, relative to their leg targets."""
+        """Scaled observations (k, n) float32 of the selected vehicles, of their legs (the contract's version)."""
         mask = _as_mask(idx, self.n)
         s = self.sim
-        return build_observation(s.position_ned_m[mask], s.velocity_ned_mps[mask], s.euler_rad[mask],
-                                 s.rates_body_radps[mask], self.target_ned_m[mask], self.config.contract)
+        return contract_observation(self.config.contract, s.position_ned_m[mask], s.velocity_ned_mps[mask],
+                                    s.euler_rad[mask], s.rates_body_radps[mask], self.start_ned_m[mask],
+                                    self.target_ned_m[mask], self.next_end_ned_m[mask], self.last_action[mask])
 
     def apply(self, idx: Any, action: np.ndarray) -> None:
         """Take an action on the selected vehicles: setpoint = target + box * scaling * a, held for steps_u."""
