@@ -1,9 +1,10 @@
 """The safety guard: the ONE function every setpoint passes before it is sent (DESIGN.md section 4).
 
 ``guard_setpoint`` checks, in order: the vehicle is inside the corridor around its leg (else BRAKE and send
-nothing); the candidate is finite (else the plain leg target); its offset from the leg target is within the
-contract's reach; the offset changes no faster than the rate limit; the setpoint itself lies inside the
-corridor. It is pure (no I/O, no clock), so it is tested exhaustively on its own.
+nothing); the yaw to send is finite (else send nothing); the candidate is finite (else the plain leg target);
+its offset from the leg target is within the contract's reach; the offset changes no faster than the rate
+limit; the setpoint itself lies inside the corridor; and, last, every field it returns to be sent is finite.
+It is pure (no I/O, no clock), so it is tested exhaustively on its own.
 """
 
 from __future__ import annotations
@@ -27,13 +28,15 @@ class GuardLimits:
 
 @dataclass
 class GuardVerdict:
-    """What to do: send ``setpoint_ned_m`` (None = send nothing), or ``brake``; ``events`` says why."""
+    """What to do: send ``setpoint_ned_m`` with ``yaw_rad`` (None = yaw not sent; a setpoint of None = send
+    nothing), or ``brake``; ``events`` says why."""
 
     setpoint_ned_m: np.ndarray | None
     offset_ned_m: np.ndarray
     brake: bool = False
     fallback: bool = False
     events: list[str] = field(default_factory=list)
+    yaw_rad: float | None = None
 
 
 def _closest_on_segment(p: tuple[float, ...], a: tuple[float, ...], b: tuple[float, ...]) -> tuple[float, ...]:
@@ -71,6 +74,7 @@ def guard_setpoint(
     previous_offset_ned_m: np.ndarray | None,
     dt_s: float,
     limits: GuardLimits,
+    yaw_rad: float | None = None,
 ) -> GuardVerdict:
     """Make a candidate setpoint safe to send, or say it must not be sent.
 
@@ -82,6 +86,8 @@ def guard_setpoint(
         may then take any offset within reach).
     :param dt_s: autopilot seconds since that previous setpoint (>= 0).
     :param limits: the limits; see ``GuardLimits``.
+    :param yaw_rad: the yaw to send with the setpoint (None: none sent). The guard has no yaw to fall back
+        on: a non-finite one sends nothing (the caller picks a finite yaw to hold, see the executor).
     """
     start, target, vehicle = _vec(leg_start_ned_m), _vec(leg_target_ned_m), _vec(vehicle_ned_m)
     zero = np.zeros(3)
@@ -91,6 +97,8 @@ def guard_setpoint(
     if off_leg_m > limits.corridor_half_width_m:
         return GuardVerdict(None, zero, brake=True, events=[
             f"corridor breach: vehicle {off_leg_m:.2f} m from its leg (limit {limits.corridor_half_width_m:.2f} m)"])
+    if yaw_rad is not None and not math.isfinite(yaw_rad):
+        return GuardVerdict(None, zero, events=[f"non-finite yaw {yaw_rad} rad for the setpoint: nothing sent"])
     events: list[str] = []
     fallback = False
     candidate = _vec(candidate_ned_m)
@@ -119,4 +127,9 @@ def guard_setpoint(
         setpoint = tuple(n + (s - n) * k for s, n in zip(setpoint, nearest, strict=True))
         offset = [s - t for s, t in zip(setpoint, target, strict=True)]
         events.append(f"setpoint pulled into the corridor ({out_m:.2f} m > {limits.corridor_half_width_m:.2f} m)")
-    return GuardVerdict(np.array(setpoint), np.array(offset), fallback=fallback, events=events)
+    # the last word on what goes out: a non-finite leg, previous offset or dt must not reach the autopilot
+    # (ArduPilot stops the vehicle on a NaN target, and sim-bridge refuses it)
+    if not all(math.isfinite(v) for v in (*setpoint, *offset)):
+        return GuardVerdict(None, zero, events=[f"non-finite setpoint {[round(v, 3) for v in setpoint]} m "
+                                                "(leg, previous offset or dt not finite): nothing sent"])
+    return GuardVerdict(np.array(setpoint), np.array(offset), fallback=fallback, events=events, yaw_rad=yaw_rad)

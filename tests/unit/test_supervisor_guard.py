@@ -39,6 +39,29 @@ def test_no_vehicle_position_sends_nothing():
     assert v.setpoint_ned_m is None and not v.brake
 
 
+def test_a_non_finite_yaw_sends_nothing_and_a_finite_one_goes_out_with_the_setpoint():
+    """Issue 17.5: a yaw NaN at the flight's start rode on every setpoint (the guard never saw the yaw)."""
+    for bad in (math.nan, math.inf, -math.inf):
+        v = guard_setpoint(TARGET, START, TARGET, np.array([5.0, 0, -10.0]), None, 0.0, LIMITS, yaw_rad=bad)
+        assert v.setpoint_ned_m is None and v.yaw_rad is None and not v.brake
+        assert "non-finite yaw" in v.events[0] and "nothing sent" in v.events[0]
+    v = guard_setpoint(TARGET, START, TARGET, np.array([5.0, 0, -10.0]), None, 0.0, LIMITS, yaw_rad=1.25)
+    assert v.yaw_rad == 1.25 and v.setpoint_ned_m is not None
+    v = guard_setpoint(TARGET, START, TARGET, np.array([5.0, 0, -10.0]), None, 0.0, LIMITS)
+    assert v.yaw_rad is None and v.setpoint_ned_m is not None  # no yaw asked for: none sent
+
+
+def test_a_non_finite_leg_or_history_never_reaches_the_output():
+    """The last check: whatever the leg, the previous offset or dt, what is returned to send is finite."""
+    bad_target = np.array([20.0, np.nan, -10.0])
+    v = guard_setpoint(TARGET, START, bad_target, np.array([5.0, 0, -10.0]), None, 0.0, LIMITS)
+    assert v.setpoint_ned_m is None and "nothing sent" in v.events[-1], v.events
+    for prev, dt in ((np.array([np.nan, 0.0, 0.0]), 0.1), (np.zeros(3), math.nan), (np.zeros(3), math.inf)):
+        v = guard_setpoint(TARGET + [1.0, 0, 0], START, TARGET, np.array([5.0, 0, -10.0]), prev, dt, LIMITS)
+        assert v.setpoint_ned_m is None or np.all(np.isfinite(v.setpoint_ned_m)), (prev, dt, v)
+        assert np.all(np.isfinite(v.offset_ned_m))
+
+
 def test_offset_clipped_to_reach():
     v = guard_setpoint(TARGET + [5.0, -3.0, 0.1], START, TARGET, np.array([5.0, 0, -10.0]), None, 0.0, LIMITS)
     np.testing.assert_allclose(v.offset_ned_m, [2.4, -2.4, 0.1])
@@ -95,14 +118,20 @@ anything = st.one_of(finite, st.just(math.nan), st.just(math.inf), st.just(-math
 
 @settings(max_examples=300, deadline=None)
 @given(cand=st.lists(anything, min_size=3, max_size=3), veh=st.lists(st.floats(-15, 25), min_size=3, max_size=3),
-       prev=st.none() | st.lists(st.floats(-2.4, 2.4), min_size=3, max_size=3), dt=st.floats(0, 1))
-def test_whatever_comes_in_what_goes_out_is_safe(cand, veh, prev, dt):
+       prev=st.none() | st.lists(st.floats(-2.4, 2.4), min_size=3, max_size=3), dt=st.floats(0, 1),
+       yaw=st.none() | anything)
+def test_whatever_comes_in_what_goes_out_is_safe(cand, veh, prev, dt, yaw):
     vehicle = np.array(veh)
-    v = guard_setpoint(np.array(cand), START, TARGET, vehicle, None if prev is None else np.array(prev), dt, LIMITS)
+    v = guard_setpoint(np.array(cand), START, TARGET, vehicle, None if prev is None else np.array(prev), dt, LIMITS,
+                       yaw_rad=yaw)
     if _segment_distance(vehicle, START, TARGET) > LIMITS.corridor_half_width_m:
         assert v.brake and v.setpoint_ned_m is None
         return
     assert not v.brake
+    if yaw is not None and not math.isfinite(yaw):
+        assert v.setpoint_ned_m is None  # every field that goes out is finite, the yaw too
+        return
+    assert v.yaw_rad == yaw
     sp = v.setpoint_ned_m
     assert sp is not None and np.all(np.isfinite(sp))
     np.testing.assert_allclose(v.offset_ned_m, sp - TARGET, atol=1e-9)
