@@ -86,6 +86,8 @@ def _format_status(st: dict[str, Any]) -> str:
         f"last error  {st.get('last_error') or '-'}",
         f"last flight {st.get('last_outcome') or '-'}",
     ]
+    if st.get("orphan_guided"):  # a flight nobody commands: the operator must know before anything else
+        lines.insert(0, "WARNING     the vehicle is armed in GUIDED and not commanded: `supervisor abort` stops it")
     if st.get("flight_log"):
         lines.append(f"flight log  {st['flight_log']}")
     link = st.get("link") or {}

@@ -50,6 +50,22 @@ REPEAT_REPORT_S = 10.0
 # autopilot seconds since the autopilot had the first setpoint after the one its target still shows (or the
 # flight's first, when none was ever shown): it does not take them
 UNFOLLOWED_S = 1.5
+# the policy's observation inputs as the telemetry holds them: (telemetry attribute, message, field names)
+_OBSERVATION_INPUTS = (("position_ned_m", "LOCAL_POSITION_NED", ("x", "y", "z")),
+                       ("velocity_ned_mps", "LOCAL_POSITION_NED", ("vx", "vy", "vz")),
+                       ("euler_rad", "ATTITUDE", ("roll", "pitch", "yaw")),
+                       ("rates_body_radps", "ATTITUDE", ("rollspeed", "pitchspeed", "yawspeed")))
+# STATUSTEXT for a vehicle found armed in GUIDED that nobody here commands (50 characters at most)
+ORPHAN_TEXT = "RL supervisor not commanding: GUIDED holds"
+
+
+def _non_finite_inputs(t: Telemetry) -> list[str]:
+    """The observation inputs that are not finite, named as their MAVLink message fields."""
+    bad = []
+    for attr, message, names in _OBSERVATION_INPUTS:
+        values = getattr(t, attr)
+        bad += [f"{message} {name}" for name, v in zip(names, values, strict=True) if not math.isfinite(v)]
+    return bad
 
 
 def _is_position_target(type_mask: int) -> bool:
@@ -149,6 +165,10 @@ class Executor:
         self._lost_at = 0.0  # when the current link loss was declared
         self._mode_lock = asyncio.Lock()  # one abort/land at a time: exactly one mode request each
         self._left_holding = False  # the last flight ended with "RL supervisor off (...): GUIDED holds"
+        # the autopilot, when first heard (at start, or again after a silence) while idle, was armed in GUIDED:
+        # a flight nobody here commands (this daemon restarted mid-flight?); until it leaves armed GUIDED
+        self._orphan_guided = False
+        self._heartbeat_prev_rx = 0.0
         # the mission items the autopilot held when this flight downloaded its mission (MISSION_COUNT, home
         # excluded, as MISSION_CURRENT.total counts them), and when: None = nothing to compare with
         self._mission_total: int | None = None
@@ -167,14 +187,20 @@ class Executor:
     def on_message(self, msg: Any, t_rx: float) -> None:
         kind = msg.get_type()
         if kind == "LOCAL_POSITION_NED":
-            self._position_event.set()
+            if self.telemetry.position_rx == t_rx:  # a usable position (a non-finite one is none)
+                self._position_event.set()
         elif kind == "MISSION_CURRENT":
             self._check_mission(t_rx)
         elif kind == "POSITION_TARGET_LOCAL_NED":
             self._check_target()
         elif kind == "HEARTBEAT":
             self._heartbeat_event.set()
+            if self.telemetry.heartbeat_rx != t_rx:  # not the vehicle's (a GCS-typed HEARTBEAT from its ids)
+                return
+            prev, self._heartbeat_prev_rx = self._heartbeat_prev_rx, t_rx
             if not self._commanding:
+                heard_anew = not prev or t_rx - prev > self.config.link["heartbeat_timeout_s"]
+                self._check_orphan(heard_anew)
                 return
             mode = self.telemetry.mode
             if mode != GUIDED and mode not in self._expected_modes:
@@ -190,6 +216,31 @@ class Executor:
                 self._commanding = False
                 self._stop(Disarmed(f"autopilot disarmed during {self._where()}{self._autopilot_says()}: "
                                     "commanding stopped", kind="disarmed"))
+
+    def _check_orphan(self, heard_anew: bool) -> None:
+        """The autopilot heard for the first time (start-up, or the link back after a silence) while no flight
+        runs here, armed in GUIDED: its flight is commanded by nobody (a daemon killed mid-flight, or one that
+        restarted), and GUIDED hovers on its last target for ever. Say so (log, ground station, status) and
+        let `supervisor abort` ask for the abort mode; never resume the flight."""
+        t = self.telemetry
+        armed_guided = t.armed and t.mode == GUIDED
+        if self._orphan_guided:
+            if not armed_guided:
+                self._orphan_guided = False
+                self._report(f"the vehicle left armed GUIDED (now {mode_name(t.mode)}"
+                             f"{'' if t.armed else ', disarmed'}): no longer reported as not commanded", logging.INFO)
+            return
+        if (not heard_anew or not armed_guided or self._left_holding or self.state != State.IDLE
+                or (self._task is not None and not self._task.done())):
+            return
+        self._orphan_guided = True
+        text = (f"the vehicle is armed in GUIDED and this daemon is not commanding it (a daemon restarted "
+                f"mid-flight?): GUIDED holds its last target; `supervisor abort` asks for "
+                f"{self.flight_cfg['abort_mode'].upper()}; nothing resumes by itself")
+        self.last_outcome, self.last_error = "orphan_guided", text
+        self._report(text)
+        self.vehicle.send_statustext(MAV_SEVERITY_WARNING, ORPHAN_TEXT)
+        self._report(f"told the ground station: {ORPHAN_TEXT!r}", logging.INFO)
 
     def _check_mission(self, t_rx: float) -> None:
         """The mission on the autopilot cleared or replaced (MISSION_CURRENT.total changed) since this flight
@@ -345,12 +396,12 @@ class Executor:
         await self._end_flight(FlightStop(reason, kind="abort"))
         # idle, but the last flight left the vehicle holding in GUIDED and told the ground station so: the
         # operator's abort is what that message invites, and it must not be a no-op
-        if self.telemetry.mode == GUIDED and (was != State.IDLE or self._left_holding):
+        if self.telemetry.mode == GUIDED and (was != State.IDLE or self._left_holding or self._orphan_guided):
             error = await self._set_mode_logged(mode, why=reason)
             if error:
                 raise CommandError(f"aborted ({reason}): commanding stopped, but {mode} was refused: {error}; "
                                    f"the vehicle is in {mode_name(self.telemetry.mode)}")
-            self._left_holding = False
+            self._left_holding = self._orphan_guided = False
             return f"aborted ({reason}); {mode} accepted"
         return f"aborted ({reason}); mode left as {mode_name(self.telemetry.mode)}"
 
@@ -406,6 +457,7 @@ class Executor:
             "policy": "on" if self.use_policy else "off",
             "last_error": self.last_error,
             "last_outcome": self.last_outcome,
+            "orphan_guided": self._orphan_guided,
             "flights": self.flights,
             "setpoints_sent": self.vehicle.setpoints_sent,
             "flight_log": str(self.flight_log.path) if self.flight_log is not None else None,
@@ -456,7 +508,7 @@ class Executor:
         self._armed_seen = False
         self._link_return_mode = ""
         self._commanded = False  # this flight commanded the vehicle (take-off or setpoints)
-        self._left_holding = False
+        self._left_holding = self._orphan_guided = False  # the operator flies it now
         self._mission_total = None
         self._target_synced, self._setpoints_at_start = 0, self.vehicle.setpoints_sent
         self._target_check = False
@@ -490,7 +542,6 @@ class Executor:
                 # made (our own BRAKE after an abort; ArduPilot sends HEARTBEAT at 1 Hz), and ArduCopter's
                 # set_mode returns at once, without re-initialising the mode, when it is in GUIDED already
                 await self._set_mode_checked("GUIDED")
-            self._yaw_hold_rad = float(self.telemetry.euler_rad[2]) if self.flight_cfg["hold_yaw"] else None
             # the first leg starts where the vehicle is now: after a take-off that is up at the take-off
             # altitude, not on the ground where preflight planned (and checked) the mission
             # (and from the latest home: ArduPilot sets home again when it arms)
@@ -499,6 +550,7 @@ class Executor:
                 self.legs = self._plan_legs(self.telemetry.position_ned_m)
             except PreflightError as exc:
                 raise FlightStop(exc.reason.replace("preflight: ", "", 1), kind="plan_failed") from None
+            self._yaw_hold_rad = self._yaw_to_hold() if self.flight_cfg["hold_yaw"] else None
             self._write_start()
             self._set_state(State.FLYING, f"{len(self.legs)} legs, policy {'on' if self.use_policy else 'off'}")
             await self._fly_legs()
@@ -518,7 +570,7 @@ class Executor:
                 self.last_error += f"; asked for {mode}" + (f", refused: {error}" if error else "")
         except LinkLost as exc:
             self._commanding = False
-            outcome = "link_lost"
+            outcome = exc.kind  # link_lost, or position_lost (HEARTBEATs on, no usable position)
             self.last_error = exc.reason
             self._report(exc.reason)
             await self._after_link_loss()
@@ -856,6 +908,11 @@ class Executor:
             async with asyncio.timeout(timeout_s):
                 await self._position_event.wait()
         except TimeoutError:
+            t = self.telemetry
+            if t.age_s(t.position_unusable_rx) <= timeout_s:  # they come, but say no position: as good as lost
+                raise LinkLost(f"position lost: LOCAL_POSITION_NED with a non-finite position "
+                               f"({', '.join(t.position_unusable_fields)}) and no usable one for {timeout_s:.2f} s "
+                               f"during {self._where()}; commanding stopped", kind="position_lost") from None
             raise LinkLost(f"link lost: no LOCAL_POSITION_NED for {timeout_s:.2f} s during {self._where()}; "
                            "commanding stopped", kind="link_lost") from None
         t = self.telemetry
@@ -909,6 +966,26 @@ class Executor:
                 prev_offset = self._command(leg, limits, prev_offset, dt_s, boot)
                 last_sp_boot = boot
 
+    def _yaw_to_hold(self) -> float:
+        """The yaw this flight's setpoints hold: the vehicle's as the legs begin. A non-finite ATTITUDE yaw (a
+        failed attitude estimate) would ride on every setpoint, and ArduPilot stops on a NaN target: hold the
+        latest finite yaw heard instead, else the first leg's heading, and say so."""
+        t = self.telemetry
+        yaw = float(t.euler_rad[2])
+        if math.isfinite(yaw):
+            return yaw
+        if t.last_finite_yaw_rx:
+            held, what = t.last_finite_yaw_rad, f"the latest finite yaw, {t.age_s(t.last_finite_yaw_rx):.1f} s old"
+        else:
+            held, what = 0.0, "north: no finite yaw heard, no leg with a heading"
+            for leg in self.legs:
+                d = np.asarray(leg.target_ned_m, float) - np.asarray(leg.start_ned_m, float)
+                if math.hypot(d[0], d[1]) > 1e-3:
+                    held, what = math.atan2(d[1], d[0]), f"the heading of leg {leg.index + 1} (no finite yaw heard)"
+                    break
+        self._report(f"ATTITUDE yaw is {yaw} as the legs begin: holding yaw {held:.3f} rad, {what}")
+        return held
+
     def _guard_limits(self, leg: Any) -> GuardLimits:
         return GuardLimits(max_offset_m=self.contract.max_offset_m,
                            max_offset_rate_mps=self.flight_cfg["max_offset_rate_mps"],
@@ -926,6 +1003,9 @@ class Executor:
         if self.use_policy:
             assert self.policy is not None
             try:
+                bad = _non_finite_inputs(t)
+                if bad:  # a failed estimate: the observation is not built, and the input named
+                    raise ValueError(f"non-finite observation input {', '.join(bad)}")
                 t0 = time.perf_counter()
                 obs = build_observation(t.position_ned_m, t.velocity_ned_mps, t.euler_rad, t.rates_body_radps,
                                         target, self.contract)
@@ -937,7 +1017,8 @@ class Executor:
             except Exception as exc:
                 events.append(f"policy failed ({type(exc).__name__}: {exc}): flying the plain leg target")
                 candidate = target
-        verdict = guard_setpoint(candidate, leg.start_ned_m, target, t.position_ned_m, prev_offset, dt_s, limits)
+        verdict = guard_setpoint(candidate, leg.start_ned_m, target, t.position_ned_m, prev_offset, dt_s, limits,
+                                 yaw_rad=self._yaw_hold_rad)
         if verdict.brake:  # reported once, as the flight's end
             raise CorridorBreach(verdict.events[0], kind="corridor_breach")
         events.extend(verdict.events)
@@ -947,7 +1028,7 @@ class Executor:
             return prev_offset
         if not (self._commanding and t.mode == GUIDED):
             return prev_offset
-        self.vehicle.send_position_target(verdict.setpoint_ned_m, self._yaw_hold_rad, boot)
+        self.vehicle.send_position_target(verdict.setpoint_ned_m, verdict.yaw_rad, boot)
         compute_us = (time.perf_counter() - t_start) * 1e6
         latency_us = (time.monotonic() - t.position_rx) * 1e6
         self.latencies_us.append(latency_us)
@@ -1007,7 +1088,9 @@ class Executor:
             if not said_position and t.counts["HEARTBEAT"] - heartbeats_at_loss >= 2 and not t.state_fresh(timeout_s):
                 # HEARTBEATs for a second and more, but no position: the link is up, the position estimate is not
                 said_position = True
-                text = ("position estimate lost: the autopilot's HEARTBEAT continues without LOCAL_POSITION_NED "
+                unusable = t.age_s(t.position_unusable_rx) <= timeout_s  # they come, but not finite
+                text = ("position estimate lost: the autopilot's HEARTBEAT continues without "
+                        f"{'a finite ' if unusable else ''}LOCAL_POSITION_NED "
                         f"(GPS/EKF failure?){self._autopilot_says(lost_since)}")
                 self._report(text)
                 self.last_error += f"; {text}"

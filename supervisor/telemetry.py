@@ -2,7 +2,8 @@
 
 Only messages from the autopilot (target system and component) update it: a GCS's or another companion's
 HEARTBEAT must never be mistaken for the vehicle's mode. Anything older than its deadline is stale, and
-stale telemetry means a lost link (the executor stops commanding).
+stale telemetry means a lost link (the executor stops commanding). A LOCAL_POSITION_NED whose position is
+not finite is no position at all: it is counted, not used, so it ages the last usable one.
 """
 
 from __future__ import annotations
@@ -62,6 +63,12 @@ class Telemetry:
     rates_body_radps: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
     attitude_boot_ms: int = 0
     attitude_rx: float = 0.0
+    # the latest finite ATTITUDE yaw and when it came (0 = never): what a yaw hold falls back on
+    last_finite_yaw_rad: float = math.nan
+    last_finite_yaw_rx: float = 0.0
+    # the latest LOCAL_POSITION_NED with a non-finite x, y or z (not used as a position), and which fields
+    position_unusable_rx: float = 0.0
+    position_unusable_fields: tuple[str, ...] = ()
     mode: int | None = None
     armed: bool = False
     system_status: int = 0
@@ -101,6 +108,11 @@ class Telemetry:
         if boot_ms is not None and boot_ms > self.boot_ms:
             self.boot_ms = int(boot_ms)
         if kind == "LOCAL_POSITION_NED":
+            bad = tuple(name for name in ("x", "y", "z") if not math.isfinite(getattr(msg, name)))
+            if bad:  # a failed estimate, not a position: the last usable one goes stale as if none came
+                self.position_unusable_rx, self.position_unusable_fields = t_rx, bad
+                self.counts["LOCAL_POSITION_NED unusable"] += 1
+                return False
             self.position_ned_m = np.array([msg.x, msg.y, msg.z], dtype=np.float64)
             self.velocity_ned_mps = np.array([msg.vx, msg.vy, msg.vz], dtype=np.float64)
             self.position_boot_ms = int(msg.time_boot_ms)
@@ -110,6 +122,8 @@ class Telemetry:
             self.rates_body_radps = np.array([msg.rollspeed, msg.pitchspeed, msg.yawspeed], dtype=np.float64)
             self.attitude_boot_ms = int(msg.time_boot_ms)
             self.attitude_rx = t_rx
+            if math.isfinite(msg.yaw):
+                self.last_finite_yaw_rad, self.last_finite_yaw_rx = float(msg.yaw), t_rx
         elif kind == "HEARTBEAT":
             if msg.type in _NON_VEHICLE_TYPES:
                 return False

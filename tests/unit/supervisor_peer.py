@@ -48,6 +48,10 @@ class AutopilotPeer:
     refusal_texts: dict[int, str] = field(default_factory=dict)  # command -> STATUSTEXT sent with a refusal
     home: tuple[float, float, float] = (47.397742, 8.545594, 488.0)
     attitude_nan: bool = False
+    yaw_rad: float = 0.0  # the ATTITUDE yaw it reports
+    # LOCAL_POSITION_NED (x, y, z, vx, vy, vz) and ATTITUDE (roll ... yawspeed) fields it sends as NaN; a test
+    # may change the set at any time (a failing estimate)
+    nan_fields: set[str] = field(default_factory=set)
     home_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     answers_mission: bool = True  # False: MISSION_REQUEST_LIST goes unanswered (a link that drops them)
     home_ned_after_arming_m: tuple[float, float, float] | None = None  # ArduPilot sets home again at arming
@@ -171,11 +175,14 @@ class AutopilotPeer:
     def _send_stream(self, msg_id: int, velocity: np.ndarray) -> None:
         t = self.boot_ms()
         p = self.position_ned_m
+        nan = self.nan_fields
         if msg_id == 32:
-            self.mav.local_position_ned_send(t, p[0], p[1], p[2], velocity[0], velocity[1], velocity[2])
+            values = dict(zip(("x", "y", "z", "vx", "vy", "vz"), (*p, *velocity), strict=True))
+            self.mav.local_position_ned_send(t, *(math.nan if k in nan else float(v) for k, v in values.items()))
         elif msg_id == 30:
-            roll = math.nan if self.attitude_nan else 0.0
-            self.mav.attitude_send(t, roll, 0.0, 0.0, 0.0, 0.0, 0.0)
+            values = {"roll": math.nan if self.attitude_nan else 0.0, "pitch": 0.0, "yaw": self.yaw_rad,
+                      "rollspeed": 0.0, "pitchspeed": 0.0, "yawspeed": 0.0}
+            self.mav.attitude_send(t, *(math.nan if k in nan else v for k, v in values.items()))
         elif msg_id == 245:
             self.mav.extended_sys_state_send(0, 2 if self.armed else 1)
         elif msg_id == 242:
@@ -227,7 +234,11 @@ class AutopilotPeer:
                     return
             self._ack(cmd, 0)
         elif kind == "SET_POSITION_TARGET_LOCAL_NED":
-            if self.mode == GUIDED and m.type_mask in (0x0DF8, 0x09F8):
+            used = [m.x, m.y, m.z] + ([m.yaw] if m.type_mask == 0x09F8 else [])
+            if not all(math.isfinite(v) for v in used):  # ArduPilot stops the vehicle on a NaN target
+                with self._lock:
+                    self.target_ned_m = self.position_ned_m.copy()
+            elif self.mode == GUIDED and m.type_mask in (0x0DF8, 0x09F8):
                 with self._lock:
                     self.target_ned_m = np.array([m.x, m.y, m.z])
         elif kind == "PARAM_REQUEST_READ":

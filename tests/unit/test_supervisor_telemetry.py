@@ -66,3 +66,26 @@ def test_an_autopilot_reboot_voids_home_but_a_late_sample_does_not():
     assert t.reboots == 1 and t.boot_ms == 4_000
     assert t.home_ned_m is None and t.home_lat_lon_alt is None and t.home_rx == 0.0
     assert t.update(_from(home, 1, 1), 4.0) and np.allclose(t.home_ned_m, [1.0, 2.0, 0.0])
+
+
+def test_a_non_finite_position_is_no_position_and_the_last_finite_yaw_is_kept():
+    """Issue 17.7: NaN positions used to count as fresh telemetry, so a lost estimate never became a lost link."""
+    t = Telemetry()
+    assert t.update(_from(mavlink2.MAVLink_local_position_ned_message(1000, 1, 2, -10, 0, 0, 0), 1, 1), 100.0)
+    for n, bad in enumerate(((math.nan, 2, -10), (1, math.inf, -10), (1, 2, math.nan)), start=1):
+        assert not t.update(_from(mavlink2.MAVLink_local_position_ned_message(1000 + n * 100, *bad, 0, 0, 0), 1, 1),
+                            100.0 + n * 0.3)
+    np.testing.assert_allclose(t.position_ned_m, [1, 2, -10])  # the last usable one, ageing
+    assert t.position_rx == 100.0 and t.position_boot_ms == 1000 and t.boot_ms == 1300
+    assert t.position_unusable_rx == 100.9 and t.position_unusable_fields == ("z",)
+    assert t.counts["LOCAL_POSITION_NED unusable"] == 3 and t.counts["LOCAL_POSITION_NED"] == 1
+    t.update(_from(mavlink2.MAVLink_attitude_message(1310, 0, 0, 0.0, 0, 0, 0), 1, 1), 100.95)
+    assert not t.state_fresh(0.5, now=101.0)
+    # a NaN velocity with a finite position is a position (the velocity is the policy's input, guarded there)
+    assert t.update(_from(mavlink2.MAVLink_local_position_ned_message(1400, 1, 2, -9, math.nan, 0, 0), 1, 1), 101.0)
+    assert t.state_fresh(0.5, now=101.0)
+    # yaw: the latest finite one is remembered through NaN ATTITUDEs
+    assert t.last_finite_yaw_rx == 100.95 and t.last_finite_yaw_rad == 0.0
+    t.update(_from(mavlink2.MAVLink_attitude_message(1500, 0, 0, 1.5, 0, 0, 0), 1, 1), 101.1)
+    t.update(_from(mavlink2.MAVLink_attitude_message(1600, 0, 0, math.nan, 0, 0, 0), 1, 1), 101.2)
+    assert math.isnan(t.euler_rad[2]) and t.last_finite_yaw_rad == 1.5 and t.last_finite_yaw_rx == 101.1
