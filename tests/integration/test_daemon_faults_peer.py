@@ -7,6 +7,7 @@ import time
 
 import numpy as np
 
+from supervisor.executor import ORPHAN_TEXT
 from supervisor.flightlog import read_log
 from tests.daemonproc import DaemonProc, square_mission_items
 from tests.simproc import wait_for
@@ -134,6 +135,10 @@ def test_fly_right_after_an_abort_asks_for_guided_though_the_last_heartbeat_said
             assert st["state"] == "flying" and st["mode"] == "GUIDED" and not st["last_error"], st
 
 
+def _flight_statustexts(peer: AutopilotPeer) -> list:
+    return [r for r in peer.of_type("STATUSTEXT") if r.msg.text != ORPHAN_TEXT]
+
+
 def test_a_flight_that_stops_and_leaves_guided_holding_tells_the_ground_station(tmp_path):
     """A leg that times out leaves the vehicle armed in GUIDED on its last target: the ground station hears
     it from the companion (STATUSTEXT). An operator's abort, which asks for BRAKE itself, is not announced."""
@@ -143,7 +148,8 @@ def test_a_flight_that_stops_and_leaves_guided_holding_tells_the_ground_station(
             assert d.control("fly")["ok"]
             st = d.wait_status(lambda s: s["state"] == "idle" and s["flights"] == 1, 10, "the leg timeout")
             assert "not reached within 1 s" in st["last_error"] and st["last_outcome"] == "leg_timeout", st
-            told = wait_for(lambda: peer.of_type("STATUSTEXT"), 3, "a STATUSTEXT from the daemon")
+            # (the peer starts armed in GUIDED, which the daemon reports at start as a vehicle it does not command)
+            told = wait_for(lambda: _flight_statustexts(peer), 3, "a STATUSTEXT from the daemon")
             # the outcome in words the pilot can read, not the daemon's exception class ("FlightStop")
             assert [r.msg.text for r in told] == ["RL supervisor off (leg_timeout): GUIDED holds"]
             assert told[0].msg.get_srcComponent() == 191 and told[0].msg.severity == 4
@@ -151,7 +157,7 @@ def test_a_flight_that_stops_and_leaves_guided_holding_tells_the_ground_station(
             d.wait_status(lambda s: s["state"] == "flying" and s["flights"] == 2, 10, "flying again")
             assert d.control("abort")["ok"]
             st = d.wait_status(lambda s: s["state"] == "idle", 5, "idle")
-        assert len(peer.of_type("STATUSTEXT")) == 1
+        assert len(_flight_statustexts(peer)) == 1
 
 
 def test_a_second_daemon_on_the_same_control_socket_is_refused_and_the_first_keeps_flying(tmp_path):
