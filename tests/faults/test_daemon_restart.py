@@ -64,3 +64,35 @@ def test_a_restarted_daemon_reports_the_vehicle_it_left_flying_and_abort_brakes_
                 acks = [m for _, m in list(relay.to_daemon) if m.get_type() == "COMMAND_ACK" and m.command == 176]
                 assert acks and acks[-1].result == 0, acks
                 assert relay.sent_to_sim("SET_POSITION_TARGET_LOCAL_NED", after=killed) == []
+
+
+def test_the_vehicle_heard_again_armed_in_guided_while_idle_is_reported_and_only_then(tmp_path):
+    """With the scripted peer: a vehicle found in LOITER, or disarmed in GUIDED, is nobody's orphan; one put in
+    GUIDED while the link is up is someone's (a GCS's) and not reported; one heard again after a silence,
+    armed in GUIDED while the daemon is idle, is reported again; a pilot's mode change clears the report."""
+    from tests.unit.supervisor_peer import LOITER, AutopilotPeer
+
+    with AutopilotPeer(mode=LOITER) as peer:
+        cfg = {"link": {"url": peer.url_for_daemon}, "flight": {"telemetry_timeout_s": 1.0}}
+        with DaemonProc(cfg, args=["--no-policy"], workdir=tmp_path) as d:
+            d.wait_status(lambda s: s["mode"] == "LOITER" and s["position_age_s"] is not None, 10, "telemetry")
+            peer.set_mode(GUIDED)  # a GCS's GUIDED while the link is up: not an orphan of ours
+            d.wait_status(lambda s: s["mode"] == "GUIDED", 3, "GUIDED")
+            assert not d.status()["orphan_guided"] and not peer.of_type("STATUSTEXT")
+            peer.blackout(3.5)  # longer than the 3 s heartbeat timeout: heard anew afterwards
+            ends = peer.blackout_until
+            st = d.wait_status(lambda s: s["orphan_guided"], 8, "the report after the silence")
+            assert time.monotonic() >= ends and st["last_outcome"] == "orphan_guided", st
+            assert [r.msg.text for r in peer.of_type("STATUSTEXT")] == [ORPHAN_TEXT]
+            peer.set_mode(LOITER)  # the pilot took it: nothing to report any more, and abort leaves it alone
+            st = d.wait_status(lambda s: not s["orphan_guided"], 3, "the report cleared")
+            assert d.has_line("the vehicle left armed GUIDED (now LOITER)")
+            reply = d.control("abort")
+            assert reply["ok"] and "mode left as LOITER" in reply["message"], reply
+            assert not [r for r in peer.of_type("COMMAND_LONG") if r.msg.command == 176]
+    with AutopilotPeer(armed=False) as peer:  # disarmed in GUIDED (on the ground): nothing flies
+        cfg = {"link": {"url": peer.url_for_daemon}, "flight": {"telemetry_timeout_s": 1.0}}
+        with DaemonProc(cfg, args=["--no-policy"], workdir=tmp_path) as d:
+            d.wait_status(lambda s: s["mode"] == "GUIDED" and s["position_age_s"] is not None, 10, "telemetry")
+            wait_for(lambda: len(peer.heartbeats_sent) >= 3, 5, "three HEARTBEATs")
+            assert not d.status()["orphan_guided"] and not peer.of_type("STATUSTEXT")

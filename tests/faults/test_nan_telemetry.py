@@ -11,16 +11,49 @@ from __future__ import annotations
 
 import math
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from supervisor.flightlog import read_log
-from tests.daemonproc import DaemonProc, square_mission_items
+from tests.daemonproc import DaemonProc, UdpRelay, square_mission_items, start_flight
 from tests.integration.test_daemon_peer import config, fly, make_policy, mode_requests, setpoints_after, wait_for
 from tests.unit.supervisor_peer import BRAKE, AutopilotPeer
 
 TYPE_MASK_POSITION_YAW = 0x09F8
+SQUARE = Path(__file__).resolve().parents[2] / "mission" / "examples" / "square.yaml"
+GUIDED_MODE, BRAKE_MODE = 4, 17
+
+
+class NanFieldRelay(UdpRelay):
+    """Forwards the simulator's LOCAL_POSITION_NED and ATTITUDE to the daemon with the fields in ``nan``
+    (changeable at any time) set to NaN, re-encoded as from the autopilot: a failing estimate."""
+
+    nan: frozenset[str] = frozenset()
+
+    def _rewrite(self, data, msgs, from_daemon):  # noqa: ANN001 - as UdpRelay._rewrite
+        nan = self.nan
+        if from_daemon or not nan:
+            return data
+        if not hasattr(self, "_encoder"):  # one encoder: its sequence numbers run on as the autopilot's do
+            self._encoder = self._mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+        out = b""
+        for m in msgs:
+            fields = [f for f in nan if hasattr(m, f)] if m.get_type() in ("ATTITUDE", "LOCAL_POSITION_NED") else []
+            if fields and m.get_srcComponent() == 1:
+                for f in fields:
+                    setattr(m, f, math.nan)
+                out += bytes(m.pack(self._encoder))
+            else:
+                out += bytes(m.get_msgbuf())
+        return out
+
+
+def _sim_non_finite(relay: UdpRelay) -> list:
+    return [m for _, m in relay.sent_to_sim("SET_POSITION_TARGET_LOCAL_NED")
+            if not all(math.isfinite(v) for v in [m.x, m.y, m.z]
+                       + ([m.yaw] if m.type_mask == TYPE_MASK_POSITION_YAW else []))]
 
 
 def _non_finite_setpoints(peer: AutopilotPeer) -> list:
@@ -120,3 +153,45 @@ def test_a_position_nan_shorter_than_the_deadline_is_ridden_out(tmp_path):
             st = d.wait_status(lambda s: s["state"] == "idle" and s["flights"] == 1, 30, "flight end")
             assert st["last_outcome"] == "completed", st
         assert not _non_finite_setpoints(peer)
+
+
+def test_sim_bridge_a_yaw_nan_from_the_start_flies_the_square_with_a_finite_yaw(tmp_path):
+    """The issue's flight, end to end: ATTITUDE yaw NaN from before the flight; sim-bridge refused every
+    setpoint (yaw NaN) and the flight ended not_followed. Now it completes, every setpoint finite."""
+    from tests.simproc import SimBridge
+
+    with SimBridge(listen=["udpin", "tcp"], speedup=10.0, seed=51) as sim:
+        with NanFieldRelay(int(sim.client_url(0).rsplit(":", 1)[1])) as relay:
+            relay.nan = frozenset({"yaw"})
+            cfg = {"link": {"url": relay.url_for_daemon}, "flight": {"takeoff": True, "telemetry_timeout_s": 1.0}}
+            with DaemonProc(cfg, args=["--no-policy"], workdir=tmp_path) as d:
+                start_flight(sim, SQUARE, d)
+                st = d.wait_status(lambda s: s["state"] == "idle" and s["flights"] == 1, 60, "the flight to end")
+                assert st["last_outcome"] == "completed", st
+            sent = relay.sent_to_sim("SET_POSITION_TARGET_LOCAL_NED")
+            assert len(sent) > 10 and not _sim_non_finite(relay), _sim_non_finite(relay)[:3]
+    assert d.has_line("ATTITUDE yaw is nan as the legs begin: holding yaw")
+
+
+def test_sim_bridge_a_position_nan_for_3_s_is_a_lost_position_braked_when_it_returns_and_not_resumed(tmp_path):
+    from tests.simproc import SimBridge
+
+    with SimBridge(listen=["udpin", "tcp"], speedup=2.0, seed=52) as sim:
+        with NanFieldRelay(int(sim.client_url(0).rsplit(":", 1)[1])) as relay:
+            cfg = {"link": {"url": relay.url_for_daemon}, "flight": {"takeoff": True, "telemetry_timeout_s": 1.0}}
+            with DaemonProc(cfg, args=["--no-policy"], workdir=tmp_path) as d:
+                start_flight(sim, SQUARE, d, until_leg=2)
+                relay.nan = frozenset({"x"})
+                went = time.monotonic()
+                st = d.wait_status(lambda s: s["state"] == "link_lost", 4, "the position declared lost")
+                assert "position lost: LOCAL_POSITION_NED with a non-finite position (x)" in st["last_error"], st
+                wait_for(lambda: time.monotonic() - went >= 3.0, 4, "3 s of NaN positions")
+                relay.nan = frozenset()
+                back = time.monotonic()
+                st = d.wait_status(lambda s: s["state"] == "idle" and s["mode"] == "BRAKE", 8, "BRAKE")
+                assert st["last_outcome"] == "position_lost" and "link back, asked for BRAKE" in st["last_error"], st
+                wait_for(lambda: time.monotonic() - back >= 2.0, 3, "2 s of finite positions")
+                assert relay.sent_to_sim("SET_POSITION_TARGET_LOCAL_NED", after=went + 0.1) == []
+                asked = [int(m.param2) for _, m in relay.sent_to_sim("COMMAND_LONG") if m.command == 176]
+                assert asked == [GUIDED_MODE, BRAKE_MODE], asked
+            assert not _sim_non_finite(relay)
