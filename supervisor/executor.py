@@ -63,8 +63,9 @@ def _non_finite_inputs(t: Telemetry) -> list[str]:
     """The observation inputs that are not finite, named as their MAVLink message fields."""
     bad = []
     for attr, message, names in _OBSERVATION_INPUTS:
-        values = getattr(t, attr)
-        bad += [f"{message} {name}" for name, v in zip(names, values, strict=True) if not math.isfinite(v)]
+        values = getattr(t, attr).tolist()  # plain floats: this runs at every setpoint, on the latency path
+        if not all(map(math.isfinite, values)):
+            bad += [f"{message} {name}" for name, v in zip(names, values, strict=True) if not math.isfinite(v)]
     return bad
 
 
@@ -658,9 +659,15 @@ class Executor:
                                  f"{MAV_STATE_NAMES.get(t.system_status, t.system_status)}"
                                  + (f", latest: {said[-1]!r}" if said else "")
                                  + f"); not taking the vehicle out of {mode_name(t.mode)}: clear the failsafe first")
-        await self._wait_until(lambda: t.state_fresh(cfg["telemetry_timeout_s"]),
-                               "position estimate (LOCAL_POSITION_NED and ATTITUDE)", deadline,
-                               ("LOCAL_POSITION_NED", "ATTITUDE"))
+        try:
+            await self._wait_until(lambda: t.state_fresh(cfg["telemetry_timeout_s"]),
+                                   "position estimate (LOCAL_POSITION_NED and ATTITUDE)", deadline,
+                                   ("LOCAL_POSITION_NED", "ATTITUDE"))
+        except PreflightError as exc:
+            if t.age_s(t.position_unusable_rx) > cfg["telemetry_timeout_s"]:
+                raise
+            raise PreflightError(f"{exc.reason}: LOCAL_POSITION_NED comes with a non-finite position "
+                                 f"({', '.join(t.position_unusable_fields)})") from None
         if t.home_ned_m is None:
             try:
                 await self.vehicle.request_message("HOME_POSITION")

@@ -155,6 +155,20 @@ def test_a_position_nan_shorter_than_the_deadline_is_ridden_out(tmp_path):
         assert not _non_finite_setpoints(peer)
 
 
+def test_a_position_nan_before_the_flight_is_refused_at_preflight_naming_the_field(tmp_path):
+    """NaN positions used to pass preflight as a fresh estimate and the legs were planned from NaN."""
+    with AutopilotPeer(mission_items=square_mission_items(side_m=4.0), nan_fields={"z"}) as peer:
+        with DaemonProc(config(peer, flight={"preflight_timeout_s": 2.0}), args=["--no-policy"],
+                        workdir=tmp_path) as d:
+            d.wait_status(lambda s: s["link_age_s"] is not None, 10, "the link")
+            assert d.control("fly")["ok"]
+            st = d.wait_status(lambda s: s["state"] == "idle" and s["flights"] == 1, 10, "preflight refusal")
+        assert st["last_outcome"] == "preflight_failed", st
+        assert ("position estimate (LOCAL_POSITION_NED and ATTITUDE) not available within 2.0 s: "
+                "LOCAL_POSITION_NED comes with a non-finite position (z)") in st["last_error"], st
+        assert not peer.of_type("SET_POSITION_TARGET_LOCAL_NED") and not mode_requests(peer)
+
+
 def test_sim_bridge_a_yaw_nan_from_the_start_flies_the_square_with_a_finite_yaw(tmp_path):
     """The issue's flight, end to end: ATTITUDE yaw NaN from before the flight; sim-bridge refused every
     setpoint (yaw NaN) and the flight ended not_followed. Now it completes, every setpoint finite."""
