@@ -509,7 +509,6 @@ class Executor:
         self._armed_seen = False
         self._link_return_mode = ""
         self._commanded = False  # this flight commanded the vehicle (take-off or setpoints)
-        self._left_holding = self._orphan_guided = False  # the operator flies it now
         self._mission_total = None
         self._target_synced, self._setpoints_at_start = 0, self.vehicle.setpoints_sent
         self._target_check = False
@@ -872,6 +871,7 @@ class Executor:
         alt = self.flight_cfg["takeoff_alt_m"]
         await self._set_mode_checked("GUIDED")
         self._commanding = self._commanded = True  # from here a pilot's mode change is an override
+        self._left_holding = self._orphan_guided = False  # commanded by this flight now
         await self.vehicle.arm()  # resending ARM is safe: an armed vehicle accepts it again
         self._armed_at = time.monotonic()
         try:
@@ -934,6 +934,8 @@ class Executor:
         t = self.telemetry
         period_ms = self.contract.action_period_s * 1000.0
         self._commanding = self._commanded = True
+        self._left_holding = self._orphan_guided = False  # commanded by this flight now (a flight that stops
+        # before this, in preflight, leaves the vehicle as it found it: still for `abort` to brake)
         for leg in self.legs:
             self.leg_index = leg.index
             self._event("leg", leg=leg.index, target_ned_m=leg.target_ned_m)

@@ -96,3 +96,21 @@ def test_the_vehicle_heard_again_armed_in_guided_while_idle_is_reported_and_only
             d.wait_status(lambda s: s["mode"] == "GUIDED" and s["position_age_s"] is not None, 10, "telemetry")
             wait_for(lambda: len(peer.heartbeats_sent) >= 3, 5, "three HEARTBEATs")
             assert not d.status()["orphan_guided"] and not peer.of_type("STATUSTEXT")
+
+
+def test_a_flight_that_fails_preflight_leaves_the_orphan_for_abort_to_brake(tmp_path):
+    """`fly` on the vehicle found armed in GUIDED, refused in preflight (no mission): nothing was commanded, the
+    vehicle still holds nobody's GUIDED target, and `abort` must still ask for BRAKE."""
+    from tests.unit.supervisor_peer import AutopilotPeer
+
+    with AutopilotPeer(mission_items=[]) as peer:
+        cfg = {"link": {"url": peer.url_for_daemon}, "flight": {"telemetry_timeout_s": 1.0, "preflight_timeout_s": 3.0}}
+        with DaemonProc(cfg, args=["--no-policy"], workdir=tmp_path) as d:
+            d.wait_status(lambda s: s["orphan_guided"] and s["position_age_s"] is not None, 10, "the orphan report")
+            assert d.control("fly")["ok"]
+            st = d.wait_status(lambda s: s["state"] == "idle" and s["flights"] == 1, 10, "the preflight refusal")
+            assert st["last_outcome"] == "preflight_failed" and st["orphan_guided"], st
+            reply = d.control("abort")
+            assert reply["ok"] and "BRAKE accepted" in reply["message"], reply
+            assert [int(r.msg.param2) for r in peer.of_type("COMMAND_LONG") if r.msg.command == 176] == [BRAKE]
+            assert not peer.of_type("SET_POSITION_TARGET_LOCAL_NED")
