@@ -3,6 +3,7 @@ BRAKE itself, so the ground station must not also hear 'RL supervisor off (...):
 
 from __future__ import annotations
 
+from supervisor.executor import ORPHAN_TEXT
 from tests.daemonproc import DaemonProc, square_mission_items
 from tests.simproc import wait_for
 from tests.unit.supervisor_peer import BRAKE, AutopilotPeer
@@ -27,4 +28,6 @@ def test_abort_during_a_position_loss_is_not_announced_as_guided_holding(tmp_pat
             assert reply["ok"] and "BRAKE accepted" in reply["message"], reply
             d.wait_status(lambda s: s["state"] == "idle", 5, "idle")
             assert peer.mode == BRAKE
-        assert [r.msg.text for r in peer.of_type("STATUSTEXT")] == []
+        # (the peer starts armed in GUIDED: the daemon's start-up report of a vehicle it does not command is not
+        # the flight's)
+        assert [r.msg.text for r in peer.of_type("STATUSTEXT") if r.msg.text != ORPHAN_TEXT] == []
