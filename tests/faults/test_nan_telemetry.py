@@ -100,7 +100,9 @@ def test_a_yaw_gone_nan_before_the_flight_holds_the_latest_finite_yaw(tmp_path):
     with AutopilotPeer(mission_items=square_mission_items(side_m=4.0), speed_mps=6.0, yaw_rad=0.7) as peer:
         with DaemonProc(config(peer), args=["--no-policy"], workdir=tmp_path) as d:
             d.wait_status(lambda s: s["position_age_s"] is not None, 10, "telemetry")
-            peer.nan_fields = {"yaw"}  # ATTITUDE comes at 20 Hz: preflight (a mission download) outlasts 50 ms
+            peer.nan_fields = {"yaw"}
+            sent = peer.streamed.get(30, 0)
+            wait_for(lambda: peer.streamed.get(30, 0) >= sent + 3, 2, "NaN-yaw ATTITUDEs out to the daemon")
             fly(d)
             st = d.wait_status(lambda s: s["state"] == "idle" and s["flights"] == 1, 40, "flight end")
             assert st["last_outcome"] == "completed", st

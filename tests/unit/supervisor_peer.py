@@ -84,6 +84,7 @@ class AutopilotPeer:
         self.blackout_until = 0.0
         self.bad_packets = 0
         self.heartbeats_sent: list[tuple[float, int]] = []  # (wall, mode) of each HEARTBEAT we sent
+        self.streamed: dict[int, int] = {}  # message id -> how many of that stream were sent
         self._stop = threading.Event()
         self._lock = threading.Lock()
         self._t0 = time.monotonic()
@@ -175,6 +176,7 @@ class AutopilotPeer:
     def _send_stream(self, msg_id: int, velocity: np.ndarray) -> None:
         t = self.boot_ms()
         p = self.position_ned_m
+        self.streamed[msg_id] = self.streamed.get(msg_id, 0) + 1
         nan = self.nan_fields
         if msg_id == 32:
             values = dict(zip(("x", "y", "z", "vx", "vy", "vz"), (*p, *velocity), strict=True))
