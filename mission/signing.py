@@ -14,6 +14,13 @@ The rules, as the C library applies them: a signature is the first 6 bytes of SH
 and including link id and timestamp); a stream is (link id, sysid, compid); a stream's timestamps must
 increase; a new stream is accepted when its timestamp is at most one minute behind ours; at most
 ``MAX_SIGNING_STREAMS`` streams; every accepted timestamp raises our own (we never sign behind a peer).
+
+Our own timestamp is the clock of a :class:`SigningStreams` table: the wall clock, never behind the newest
+verified timestamp + 1, and every frame we sign is stamped with it (:func:`stamp_outgoing`). So a peer whose
+clock is ahead of ours (GPS time) takes our frames, and a peer that rebooted with an older stored timestamp,
+refused while its stream's stored one is newer, is taken again once it took our next frame (the C library
+moves its timestamp up to an accepted frame's). A table outlives a reconnect: a fresh parser given the same
+table still refuses a replay of what the old one verified, and it holds nothing a forger wrote.
 """
 
 from __future__ import annotations
@@ -39,6 +46,10 @@ class SigningKeyError(ValueError):
     """A signing key file that cannot be used; the message names the file and what is wrong."""
 
 
+class SigningKeyUnreadableError(SigningKeyError):
+    """The key file exists with an owner-only mode but cannot be read (e.g. another user owns it)."""
+
+
 def read_signing_key(path: str | Path) -> bytes:
     """Read a MAVLink 2 signing key: 32 raw bytes, or 64 hex digits (surrounding whitespace ignored).
 
@@ -55,7 +66,7 @@ def read_signing_key(path: str | Path) -> bytes:
     try:
         raw = path.read_bytes()
     except OSError as exc:
-        raise SigningKeyError(f"{path}: cannot read the signing key ({exc.strerror})") from None
+        raise SigningKeyUnreadableError(f"{path}: cannot read the signing key ({exc.strerror})") from None
     text = raw.strip()
     if len(text) == 2 * KEY_LEN:
         try:
@@ -87,23 +98,36 @@ def frame_stamp(frame: bytes | bytearray) -> tuple[int, int]:
 
 
 class SigningStreams:
-    """The last timestamp of every (link id, sysid, compid) heard, shared by all links of one party (as
-    ArduPilot shares ``GCS_MAVLINK::signing_streams``), so a frame replayed onto another link is refused."""
+    """The last verified timestamp of every (link id, sysid, compid) heard, and the signing clock derived from
+    them. One table per party, shared by all its links (as ArduPilot shares ``GCS_MAVLINK::signing_streams``),
+    so a frame replayed onto another link is refused, and kept across reconnects."""
 
     def __init__(self, max_streams: int = MAX_SIGNING_STREAMS) -> None:
         self.max_streams = int(max_streams)
         self.last: dict[tuple[int, int, int], int] = {}
+        self.verified = 0  # the newest timestamp of any verified frame
+
+    def now(self) -> int:
+        """Our signing clock: the wall clock, but one past the newest verified timestamp if that is ahead (a
+        peer that takes our frame moves its timestamp up to ours, so its next frame is newer than anything we
+        verified of it, even after it rebooted with an older stored timestamp)."""
+        return max(timestamp_now(), self.verified + 1)
 
     def refusal(self, key: tuple[int, int, int], timestamp: int, own_timestamp: int) -> str | None:
         """Why a correctly signed frame of stream ``key`` must still be refused, or None (nothing stored)."""
         last = self.last.get(key)
         if last is not None:
-            return "replayed or old timestamp" if timestamp <= last else None
+            return f"replayed or old timestamp on stream {key}" if timestamp <= last else None
         if len(self.last) >= self.max_streams:
-            return "too many signing streams"
+            return f"too many signing streams ({len(self.last)}): new stream {key} refused"
         if timestamp + NEW_STREAM_MAX_LAG < own_timestamp:
-            return "new stream more than 60 s behind our timestamp"
+            return f"new stream {key} more than 60 s behind our timestamp"
         return None
+
+    def accept(self, key: tuple[int, int, int], timestamp: int) -> None:
+        """Remember a verified frame's timestamp (call only once its signature and timestamp passed)."""
+        self.last[key] = timestamp
+        self.verified = max(self.verified, timestamp)
 
 
 def install_signing(mav: Any, key: bytes, *, link_id: int, streams: SigningStreams | None = None,
@@ -115,9 +139,12 @@ def install_signing(mav: Any, key: bytes, *, link_id: int, streams: SigningStrea
     Refused frames come out of the parser as BAD_DATA whose reason contains "signature";
     ``mav.signing.last_refusal`` says why the last one was refused.
 
+    Everything packed through ``mav.send`` (and so every ``*_send`` helper) is stamped with the streams'
+    clock first; who packs frames otherwise calls :func:`stamp_outgoing` before each.
+
     :param link_id: our link id in outgoing signatures (0..255)
-    :param streams: the stream table to share with other links (a new one when None); returned
-    :param initial_timestamp: our first signing timestamp (default now)
+    :param streams: the stream table to share with other links and later parsers (a new one when None); returned
+    :param initial_timestamp: our first signing timestamp (default: the streams' clock)
     """
     if len(key) != KEY_LEN:
         raise SigningKeyError(f"a signing key is {KEY_LEN} bytes, got {len(key)}")
@@ -129,8 +156,9 @@ def install_signing(mav: Any, key: bytes, *, link_id: int, streams: SigningStrea
     signing.secret_key = bytes(key)
     signing.link_id = int(link_id)
     signing.sign_outgoing = sign_outgoing
-    signing.timestamp = timestamp_now() if initial_timestamp is None else int(initial_timestamp)
+    signing.timestamp = streams.now() if initial_timestamp is None else int(initial_timestamp)
     signing.stream_timestamps = streams.last  # pymavlink's own field, so its readers see the same table
+    signing.streams = streams
     signing.last_refusal = ""
     why_not_signed = [""]  # set by check_signature for the callback that pymavlink calls right after it
 
@@ -147,17 +175,34 @@ def install_signing(mav: Any, key: bytes, *, link_id: int, streams: SigningStrea
             return False
         link, timestamp = frame_stamp(msgbuf)
         stream = (link, src_system, src_component)
-        why = streams.refusal(stream, timestamp, signing.timestamp)
+        why = streams.refusal(stream, timestamp, max(signing.timestamp, streams.now()))
         if why is not None:
             why_not_signed[0] = why
             return False
-        streams.last[stream] = timestamp  # only now: the frame is genuine
+        streams.accept(stream, timestamp)  # only now: the frame is genuine
         signing.timestamp = max(signing.timestamp, timestamp)
         return True
 
+    pymavlink_send = type(mav).send
+
+    def send(mavmsg: Any, force_mavlink1: bool = False) -> None:
+        stamp_outgoing(mav)
+        pymavlink_send(mav, mavmsg, force_mavlink1=force_mavlink1)
+
     signing.allow_unsigned_callback = allow_unsigned
-    mav.check_signature = check_signature  # the instance attribute shadows pymavlink's method in decode()
+    # instance attributes shadow pymavlink's methods: decode() calls self.check_signature, *_send self.send
+    mav.check_signature = check_signature
+    mav.send = send
     return streams
+
+
+def stamp_outgoing(mav: Any) -> None:
+    """Before packing a signed frame with ``mav``: its timestamp to the streams' clock if that is ahead
+    (pymavlink signs with ``signing.timestamp`` and then adds 1, so it stays strictly rising per link id)."""
+    signing = mav.signing
+    streams = getattr(signing, "streams", None)
+    if signing.sign_outgoing and streams is not None:
+        signing.timestamp = max(signing.timestamp, streams.now())
 
 
 def remove_signing(mav: Any) -> None:
@@ -165,4 +210,6 @@ def remove_signing(mav: Any) -> None:
     mav.signing.secret_key = None
     mav.signing.sign_outgoing = False
     mav.signing.allow_unsigned_callback = None
+    mav.signing.streams = None
     mav.__dict__.pop("check_signature", None)
+    mav.__dict__.pop("send", None)

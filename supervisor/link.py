@@ -10,13 +10,14 @@ Layers, bottom up:
   ``call_soon_threadsafe``. Encoding happens in the caller (the event loop) with a separate pymavlink
   encoder, so the event loop never blocks on I/O and the parser and encoder share no state.
 
-Signing (MAVLink 2, https://mavlink.io/en/guide/message_signing.html), in ``_Codec``, the one place:
+Signing (MAVLink 2, https://mavlink.io/en/guide/message_signing.html), by ``mission.signing`` (the one
+implementation, sim-bridge's too) on every codec of the link, all sharing one ``SigningStreams``:
 
 * an incoming signed frame's signature is checked first; only then its timestamp: it must be newer than the
   last one verified on its stream (link id, sysid, compid), and a stream seen for the first time may be at
   most 60 s behind the link's clock. Only then is the timestamp stored. (pymavlink stores it before checking
   the signature: one forged frame with a timestamp near 2^48 refused every genuine frame of its stream after.)
-* the link's clock (``_SigningClock``) is the wall clock, never behind the newest verified received
+* the link's clock (``SigningStreams.now``) is the wall clock, never behind the newest verified received
   timestamp; every encoder signs with max(that clock, its own last timestamp + 1), so an autopilot whose
   clock is ahead of ours (GPS time) takes our frames, and an unverified frame moves nothing.
 * a reconnect starts a fresh parser but keeps the streams' verified timestamps: they hold nothing a forger
@@ -44,14 +45,11 @@ HEARTBEAT is the autopilot's (``telemetry.is_vehicle_heartbeat``) for udpin pinn
 from __future__ import annotations
 
 import collections
-import hashlib
-import hmac
 import importlib.util
 import logging
 import os
 import select
 import socket
-import stat
 import threading
 import time
 from collections.abc import Callable
@@ -62,14 +60,18 @@ from typing import Any
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2  # noqa: E402
 
+from mission.signing import (  # noqa: E402
+    SigningKeyError,
+    SigningKeyUnreadableError,
+    SigningStreams,
+    install_signing,
+    read_signing_key,
+)
 from supervisor.telemetry import is_vehicle_heartbeat  # noqa: E402
 
 log = logging.getLogger("supervisor.link")
 
 MAV_COMP_ID_ONBOARD_COMPUTER = 191
-_EPOCH_2015_S = 1420070400
-# the signing spec: a stream seen for the first time may be this far behind the link's clock (60 s, 10 µs units)
-NEW_STREAM_MAX_BEHIND = 60 * 100_000
 RATE_LIMITED_LOG_S = 10.0  # at most one warning per kind this often (a flood must not flood the journal)
 
 
@@ -305,92 +307,18 @@ def make_transport(endpoint: Endpoint) -> Transport:
 
 
 def load_signing_key(path: str | Path) -> bytes:
-    """Read a MAVLink 2 signing key: 32 raw bytes, or 64 hex digits (whitespace ignored).
+    """Read a MAVLink 2 signing key (``mission.signing.read_signing_key``: 32 raw bytes or 64 hex digits, mode
+    0600/0400).
 
-    :raises LinkError: missing or unreadable file, a mode other than owner-only (0600/0400), the wrong length.
+    :raises LinkError: missing or unreadable file (naming the owner it needs), a loose mode, the wrong length.
     """
-    path = Path(path)
     try:
-        st = path.stat()
-    except FileNotFoundError:
-        raise LinkError(f"{path}: signing key file does not exist") from None
-    if stat.S_IMODE(st.st_mode) & 0o077:
-        raise LinkError(f"{path}: signing key file has mode {stat.S_IMODE(st.st_mode):04o}; "
-                        "expected 0600 (readable by its owner only)")
-    try:
-        raw = path.read_bytes()
-    except OSError as exc:  # mode 0600 but another owner: the service user cannot read it
-        raise LinkError(f"{path}: cannot read the signing key ({exc.strerror}); it must be owned by the user "
-                        f"the daemon runs as (chown rl-supervisor: {path})") from None
-    text = raw.strip()
-    if len(text) == 64:
-        try:
-            return bytes.fromhex(text.decode("ascii"))
-        except (UnicodeDecodeError, ValueError):
-            pass
-    if len(raw) == 32:
-        return raw
-    raise LinkError(f"{path}: signing key must be 32 raw bytes or 64 hex digits, got {len(raw)} bytes")
-
-
-def _signing_timestamp_now() -> int:
-    """MAVLink signing timestamp: 10 µs units since 2015-01-01."""
-    return int(max(time.time() - _EPOCH_2015_S, 0) * 100_000)
-
-
-class _SigningClock:
-    """A link's signing clock: the wall clock, never behind the newest timestamp received with a valid signature
-    (the spec's "local timestamp"). Shared by the link's parser (which moves it) and its encoders (which read
-    it); one int written by one thread, so no lock."""
-
-    def __init__(self) -> None:
-        self.verified = 0
-
-    def now(self) -> int:
-        # one past the newest verified: a peer that takes our frame moves its timestamp up to ours and signs
-        # its next frame with it, which must then be newer than anything we verified of it (after its reboot)
-        return max(_signing_timestamp_now(), self.verified + 1)
-
-
-class _Codec(mavlink2.MAVLink):
-    """pymavlink's codec with the signing rules in the order the spec gives them (see the module docstring).
-
-    :param clock: the link's signing clock (None: unsigned link).
-    """
-
-    def __init__(self, file: Any, clock: _SigningClock | None, **kwargs: Any) -> None:
-        super().__init__(file, **kwargs)
-        self.clock = clock
-        self.reject_reason = ""  # why the last signed frame was refused, for the log
-
-    def send(self, mavmsg: Any, force_mavlink1: bool = False) -> None:
-        if self.clock is not None and self.signing.sign_outgoing:
-            # pymavlink signs with signing.timestamp and adds 1: keep it strictly rising on this link id and
-            # never behind the clock (a peer refuses a new stream more than 60 s behind its own)
-            self.signing.timestamp = max(self.signing.timestamp, self.clock.now())
-        super().send(mavmsg, force_mavlink1=force_mavlink1)
-
-    def check_signature(self, msgbuf: bytearray, srcSystem: int, srcComponent: int) -> bool:  # noqa: N803
-        signing = self.signing
-        assert signing.secret_key is not None and self.clock is not None
-        expected = hashlib.sha256(signing.secret_key + bytes(msgbuf[:-6])).digest()[:6]
-        if not hmac.compare_digest(expected, bytes(msgbuf[-6:])):
-            self.reject_reason = "bad signature"
-            return False  # nothing stored: an unverified timestamp must not move any state
-        tlow, thigh = self.mav_sign_unpacker.unpack(msgbuf[-12:-6])
-        timestamp = tlow + (thigh << 32)
-        stream = (msgbuf[-13], srcSystem, srcComponent)  # (link id, sysid, compid), as pymavlink keys it
-        last = signing.stream_timestamps.get(stream)
-        if last is not None and timestamp <= last:
-            self.reject_reason = f"replayed or old timestamp on stream {stream}"
-            return False
-        if last is None and timestamp + NEW_STREAM_MAX_BEHIND < self.clock.now():
-            self.reject_reason = f"new stream {stream} more than 60 s behind the link's clock"
-            return False
-        signing.stream_timestamps[stream] = timestamp
-        self.clock.verified = max(self.clock.verified, timestamp)
-        signing.timestamp = max(signing.timestamp, timestamp)
-        return True
+        return read_signing_key(path)
+    except SigningKeyUnreadableError as exc:  # mode 0600 but another owner: the service user cannot read it
+        raise LinkError(f"{exc}; it must be owned by the user the daemon runs as "
+                        f"(chown rl-supervisor: {Path(path)})") from None
+    except SigningKeyError as exc:
+        raise LinkError(str(exc)) from None
 
 
 class _RateLimitedWarning:
@@ -470,7 +398,8 @@ class MavLink:
         self.max_backoff_s = max_backoff_s
         self.autopilot = autopilot
         self.stats = LinkStats()
-        self._clock = _SigningClock() if signing_key is not None else None
+        # the verified stream timestamps and the signing clock, kept across reconnects (see the module docstring)
+        self._streams = SigningStreams()
         self.mav = self._make_codec(self._tx_sink(), link_id=0, sign=True)
         self._rx = self._make_codec(None, link_id=0, sign=False)
         self._warn_foreign = _RateLimitedWarning()
@@ -496,23 +425,16 @@ class MavLink:
         return _TxBuffer(self)
 
     def _make_codec(self, file: Any, link_id: int, sign: bool) -> Any:
-        codec = _Codec(file, self._clock, srcSystem=self.source_system, srcComponent=self.source_component)
+        codec = mavlink2.MAVLink(file, srcSystem=self.source_system, srcComponent=self.source_component)
         codec.robust_parsing = True
         if self.signing_key is not None:
-            assert self._clock is not None
-            codec.signing.secret_key = self.signing_key
-            codec.signing.link_id = link_id
-            codec.signing.timestamp = self._clock.now()
-            codec.signing.sign_outgoing = sign
-            codec.signing.allow_unsigned_callback = lambda _mav, _msg_id: False
+            install_signing(codec, self.signing_key, link_id=link_id, streams=self._streams, sign_outgoing=sign)
         return codec
 
     def _fresh_parser(self) -> None:
         """A new connection gets a new parser (no half frame or state from the last one); the streams'
         verified signing timestamps carry over (see the module docstring). Called by the reading side."""
-        streams = self._rx.signing.stream_timestamps
         self._rx = self._make_codec(None, link_id=0, sign=False)
-        self._rx.signing.stream_timestamps = streams
 
     def _opened(self, transport: Transport) -> None:
         """Bookkeeping for a transport just opened, in either reading mode."""
@@ -779,8 +701,7 @@ class MavLink:
                 reason = str(getattr(m, "reason", ""))
                 if "signature" in reason:
                     self.stats.rx_rejected_unsigned += 1
-                    why, self._rx.reject_reason = self._rx.reject_reason or "unsigned", ""
-                    self._warn_refused("link: refused a frame: %s", why)
+                    self._warn_refused("link: refused a frame: %s", self._rx.signing.last_refusal or reason)
                 else:
                     self.stats.rx_bad += 1
                 continue

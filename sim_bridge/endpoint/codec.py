@@ -18,7 +18,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from mission.signing import SigningStreams, install_signing, remove_signing, timestamp_now
+from mission.signing import SigningStreams, install_signing, remove_signing, stamp_outgoing
 from sim_bridge.endpoint.transport import Peer
 
 log = logging.getLogger("sim_bridge.endpoint")
@@ -118,8 +118,8 @@ class Channel:
         """Encode with this channel's sequence number (then advance it) and hand to the transport."""
         if self.peer.closed:
             return
-        if self.signing:  # never sign behind the wall clock (ArduPilot follows GPS time)
-            self.mav.signing.timestamp = max(self.mav.signing.timestamp, timestamp_now())
+        if self.signing:  # never sign behind the wall clock (ArduPilot follows GPS time) nor a verified peer
+            stamp_outgoing(self.mav)
         self.peer.send(msg.pack(self.mav))
         self.mav.seq = (self.mav.seq + 1) % 256
 

@@ -1,5 +1,5 @@
-"""MAVLink 2 signing rules of the link's codec (supervisor/link.py ``_Codec``), frame by frame, and over a
-real loopback socket across a reconnect.
+"""MAVLink 2 signing rules of the daemon's link (supervisor/link.py, on mission.signing), frame by frame, and
+over a real loopback socket across a reconnect.
 
 The spec (mavlink.io/en/guide/message_signing.html): a frame's timestamp is checked and stored per
 (link id, sysid, compid) only once its signature verified; it must be newer than the stream's last; a new
@@ -11,14 +11,15 @@ from __future__ import annotations
 import socket
 import time
 
-from supervisor.link import _EPOCH_2015_S, NEW_STREAM_MAX_BEHIND, MavLink, mavlink2
+from mission.signing import EPOCH_2015_S, NEW_STREAM_MAX_LAG
+from supervisor.link import MavLink, mavlink2
 
 KEY = bytes(range(7, 39))
 FAR_FUTURE = (1 << 48) - 16
 
 
 def now_ts() -> int:
-    return int((time.time() - _EPOCH_2015_S) * 100_000)
+    return int((time.time() - EPOCH_2015_S) * 100_000)
 
 
 def frame(timestamp: int, key: bytes = KEY, link_id: int = 7, sysid: int = 1, compid: int = 1,
@@ -67,15 +68,15 @@ def test_a_replayed_or_older_timestamp_is_refused():
     assert not accepted(link, frame(t - 1))
     assert accepted(link, frame(t + 5))
     assert not accepted(link, frame(t + 3))
-    assert "old timestamp" in link._rx.reject_reason
+    assert "old timestamp" in link._rx.signing.last_refusal
 
 
 def test_a_new_stream_may_be_at_most_a_minute_behind_the_links_clock():
     link = MavLink("udpout:127.0.0.1:9", signing_key=KEY)
     t = now_ts()
-    assert not accepted(link, frame(t - NEW_STREAM_MAX_BEHIND - 200_000, link_id=1))
-    assert "60 s behind" in link._rx.reject_reason
-    assert accepted(link, frame(t - NEW_STREAM_MAX_BEHIND + 200_000, link_id=2))
+    assert not accepted(link, frame(t - NEW_STREAM_MAX_LAG - 200_000, link_id=1))
+    assert "60 s behind" in link._rx.signing.last_refusal
+    assert accepted(link, frame(t - NEW_STREAM_MAX_LAG + 200_000, link_id=2))
 
 
 def test_a_verified_frame_advances_its_stream_and_the_links_clock():

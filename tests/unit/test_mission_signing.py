@@ -57,10 +57,10 @@ def test_replays_old_new_streams_and_unsigned_messages_are_refused():
     now = timestamp_now()
     genuine = _frame(KEY, now)
     assert _accepted(rx, genuine) == ["HEARTBEAT"]
-    assert _accepted(rx, genuine) == [] and rx.signing.last_refusal == "replayed or old timestamp"
+    assert _accepted(rx, genuine) == [] and rx.signing.last_refusal == "replayed or old timestamp on stream (0, 1, 191)"
     assert _accepted(other_link, genuine) == []  # replayed onto another link: the streams are shared
     assert _accepted(rx, _frame(KEY, now - NEW_STREAM_MAX_LAG - 100_000, sysid=9)) == []
-    assert rx.signing.last_refusal == "new stream more than 60 s behind our timestamp"
+    assert rx.signing.last_refusal == "new stream (0, 9, 191) more than 60 s behind our timestamp"
     unsigned = mavlink.MAVLink(None, srcSystem=5)
     assert _accepted(rx, bytes(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3).pack(unsigned))) == []
     assert rx.signing.last_refusal == "unsigned"
