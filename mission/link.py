@@ -1,8 +1,8 @@
 """Opening a MAVLink connection to a vehicle for the mission CLI (transport only, no mission logic).
 
-URLs as MAVProxy spells them: ``tcp:HOST:PORT`` (connect), ``tcpin:HOST:PORT`` (listen), ``udpin:HOST:PORT``
-(listen), ``udpout:HOST:PORT`` (send to), ``udp:`` (= udpin), or a serial device ``/dev/ttyACM0[,BAUD]`` (or
-``:BAUD``, as the daemon's ``link.url`` spells it).
+URLs as MAVProxy spells them (``mission.link_url``): ``tcp:HOST:PORT`` (connect), ``tcpin:HOST:PORT`` (listen),
+``udpin:HOST:PORT`` (listen), ``udpout:HOST:PORT`` (send to), ``udp:`` (= udpin), ``udpbcast:``, or a serial
+device ``/dev/ttyACM0[,BAUD]`` (or ``:BAUD``, as the daemon's ``link.url`` spells it; ``COM3:57600``).
 """
 
 from __future__ import annotations
@@ -13,6 +13,7 @@ import os
 import time
 from dataclasses import dataclass
 
+from mission.link_url import LinkUrlError, parse_link_url
 from mission.model import Origin
 
 MAV_TYPE_GCS = 6
@@ -22,7 +23,6 @@ MSG_ID_HEARTBEAT = 0
 MSG_ID_HOME_POSITION = 242
 MSG_ID_GPS_GLOBAL_ORIGIN = 49
 _HOME_ASK_PERIOD_S = 0.5
-_SCHEMES = ("tcp:", "tcpin:", "udpin:", "udpout:", "udp:", "udpbcast:")
 
 
 class LinkError(RuntimeError):
@@ -94,19 +94,6 @@ class VehicleLink:
         return origin
 
 
-def serial_device(url: str) -> tuple[str, int]:
-    """A serial URL as (device, baud): ``DEVICE,BAUD`` (MAVProxy's) or ``DEVICE:BAUD`` (the daemon's
-    ``link.url``); a device alone is 115200 baud.
-
-    :param url: e.g. ``/dev/ttyACM0,115200`` or ``/dev/ttyAMA0:921600``
-    """
-    for delim in (",", ":"):
-        device, sep, baud = url.rpartition(delim)
-        if sep and device and baud.isdigit():
-            return device, int(baud)
-    return url, 115200
-
-
 def open_link(url: str, source_system: int = 255, source_component: int = 190, target_system: int | None = None,
               heartbeat_timeout_s: float = 10.0) -> VehicleLink:
     """Connect and wait for the vehicle's HEARTBEAT.
@@ -118,9 +105,10 @@ def open_link(url: str, source_system: int = 255, source_component: int = 190, t
     :param heartbeat_timeout_s: how long to wait for the HEARTBEAT (s)
     :raises LinkError: bad URL, connection refused, or no HEARTBEAT in time
     """
-    if not (url.startswith(_SCHEMES) or url.startswith("/dev/") or url.upper().startswith("COM")):
-        raise LinkError(f"connection URL {url!r} not understood (use tcp:HOST:PORT, udpin:HOST:PORT, "
-                        "udpout:HOST:PORT or a serial device)")
+    try:
+        parsed = parse_link_url(url)
+    except LinkUrlError as exc:
+        raise LinkError(f"connection URL {url!r} not understood: {exc.why}") from None
     # Imported here: pymavlink's mavutil reads MAVLINK20 from the environment when it loads its dialect.
     os.environ.setdefault("MAVLINK20", "1")
     from pymavlink import mavutil
@@ -129,13 +117,12 @@ def open_link(url: str, source_system: int = 255, source_component: int = 190, t
     try:
         # pymavlink prints its TCP connect retries to stdout; keep our one-line contract
         with contextlib.redirect_stdout(chatter):
-            if url.startswith(_SCHEMES):
+            if parsed.kind != "serial":
                 conn = mavutil.mavlink_connection(url, source_system=source_system, source_component=source_component,
                                                   autoreconnect=False, dialect="ardupilotmega", retries=1)
             else:  # a serial port: opened here, as mavlink_connection takes any name with a ':' for a UDP host
-                device, baud = serial_device(url)
                 mavutil.set_dialect("ardupilotmega")
-                conn = mavutil.mavserial(device, baud=baud, source_system=source_system,
+                conn = mavutil.mavserial(parsed.device, baud=parsed.baud, source_system=source_system,
                                          source_component=source_component)
     except (OSError, ValueError) as exc:
         raise LinkError(f"cannot open {url}: {getattr(exc, 'strerror', None) or exc}") from None

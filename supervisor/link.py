@@ -53,13 +53,14 @@ import socket
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2  # noqa: E402
 
+from mission.link_url import LinkUrl, LinkUrlError, parse_link_url  # noqa: E402
 from mission.signing import (  # noqa: E402
     SigningKeyError,
     SigningKeyUnreadableError,
@@ -79,44 +80,25 @@ class LinkError(RuntimeError):
     """A link that cannot be configured (bad URL, unusable signing key)."""
 
 
-@dataclass(frozen=True)
-class Endpoint:
-    """Where the autopilot is: kind 'udpin' | 'udpout' | 'tcp' | 'serial'."""
-
-    kind: str
-    host: str = ""
-    port: int = 0
-    device: str = ""
-    baud: int = 0
-
-    def __str__(self) -> str:
-        if self.kind == "serial":
-            return f"{self.device}:{self.baud}"
-        return f"{self.kind}:{self.host}:{self.port}"
+Endpoint = LinkUrl  # where the autopilot is: kind 'udpin' | 'udpout' | 'tcp' | 'serial'
+_KINDS = ("udpin", "udpout", "udp", "tcp")  # udp: MAVProxy's spelling of udpin
 
 
 def parse_url(url: str) -> Endpoint:
-    """Parse a MAVProxy-style connection URL.
+    """Parse a MAVProxy-style connection URL (``mission.link_url``) into what the daemon can open.
 
     :param url: ``udpin:HOST:PORT`` (we listen), ``udpout:HOST:PORT`` (we send first), ``tcp:HOST:PORT``
         (we connect), or a serial device ``/dev/ttyAMA0:921600`` (``DEVICE:BAUD`` or ``DEVICE,BAUD``).
     :raises LinkError: naming the URL and the expected forms.
     """
     expected = "expected udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT or /dev/DEVICE:BAUD"
-    scheme, sep, rest = url.partition(":")
-    if sep and scheme in ("udpin", "udpout", "udp", "tcp"):
-        host, sep2, port_s = rest.rpartition(":")
-        if not sep2 or not host or not port_s.isdigit() or not 0 < int(port_s) < 65536:
-            raise LinkError(f"bad link URL {url!r}: {expected}")
-        kind = "udpin" if scheme == "udp" else scheme
-        return Endpoint(kind=kind, host=host, port=int(port_s))
-    if url.startswith("/"):
-        for delim in (":", ","):
-            device, sep3, baud_s = url.rpartition(delim)
-            if sep3 and baud_s.isdigit() and device:
-                return Endpoint(kind="serial", device=device, baud=int(baud_s))
-        return Endpoint(kind="serial", device=url, baud=115200)
-    raise LinkError(f"bad link URL {url!r}: {expected}")
+    try:
+        ep = parse_link_url(url, schemes=_KINDS)
+    except LinkUrlError:
+        raise LinkError(f"bad link URL {url!r}: {expected}") from None
+    if ep.kind == "serial" and not ep.device.startswith("/"):  # a Windows COMn: not on the companion computer
+        raise LinkError(f"bad link URL {url!r}: {expected}")
+    return replace(ep, kind="udpin") if ep.kind == "udp" else ep
 
 
 # --- transports -------------------------------------------------------------------------------------------

@@ -25,7 +25,8 @@ import struct
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+
+from mission.link_url import LinkUrl, LinkUrlError, parse_link_url
 
 log = logging.getLogger("sim_bridge.endpoint")
 
@@ -45,43 +46,18 @@ _SO_RXQ_OVFL = getattr(socket, "SO_RXQ_OVFL", 40) if sys.platform.startswith("li
 SCHEMES = ("tcp", "udpin", "udpout")
 
 
-@dataclass(frozen=True)
-class EndpointUrl:
-    """A parsed listen URL.
-
-    :param scheme: "tcp" (server), "udpin" or "udpout"
-    :param host: IPv4 address or host name
-    :param port: port number
-    """
-
-    scheme: str
-    host: str
-    port: int
-
-    def __str__(self) -> str:
-        return f"{self.scheme}:{self.host}:{self.port}"
+EndpointUrl = LinkUrl  # a parsed listen URL: kind "tcp" (we serve), "udpin" or "udpout"
 
 
-def parse_url(url: str) -> EndpointUrl:
-    """Parse ``tcp:HOST:PORT``, ``udpin:HOST:PORT`` or ``udpout:HOST:PORT``.
+def parse_url(url: str) -> LinkUrl:
+    """Parse ``tcp:HOST:PORT``, ``udpin:HOST:PORT`` or ``udpout:HOST:PORT`` (``mission.link_url``).
 
     :raises ValueError: naming the URL and what is wrong with it
     """
-    parts = url.split(":")
-    if len(parts) != 3:
-        raise ValueError(f"listen URL {url!r}: expected SCHEME:HOST:PORT with SCHEME one of {', '.join(SCHEMES)}")
-    scheme, host, port_text = parts
-    if scheme not in SCHEMES:
-        raise ValueError(f"listen URL {url!r}: unknown scheme {scheme!r}, expected one of {', '.join(SCHEMES)}")
-    if not host:
-        raise ValueError(f"listen URL {url!r}: empty host")
     try:
-        port = int(port_text)
-    except ValueError:
-        raise ValueError(f"listen URL {url!r}: port {port_text!r} is not a number") from None
-    if not 0 < port < 65536:
-        raise ValueError(f"listen URL {url!r}: port {port} outside 1..65535")
-    return EndpointUrl(scheme, host, port)
+        return parse_link_url(url, schemes=SCHEMES, serial=False)
+    except LinkUrlError as exc:
+        raise ValueError(f"listen URL {url!r}: {exc.why}") from None
 
 
 class Peer:
@@ -577,7 +553,7 @@ def open_endpoint(url: str, selector: selectors.BaseSelector, on_connect: OnConn
     :raises OSError: the address cannot be bound (message names the URL)
     """
     parsed = parse_url(url)
-    cls = {"tcp": TcpServerEndpoint, "udpin": UdpInEndpoint, "udpout": UdpOutEndpoint}[parsed.scheme]
+    cls = {"tcp": TcpServerEndpoint, "udpin": UdpInEndpoint, "udpout": UdpOutEndpoint}[parsed.kind]
     try:
         return cls(parsed, selector, on_connect, on_data, on_disconnect)
     except OSError as exc:
