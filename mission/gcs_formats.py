@@ -17,7 +17,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from mission.mavlink_items import WireItem, file_losses, mission_to_wire, wire_to_mission
-from mission.model import MAX_ITEMS, Mission, MissionError, MissionSettings
+from mission.model import FLOAT32_MAX, MAX_ITEMS, Mission, MissionError, MissionSettings, short_repr, wire_float
 
 WPL_HEADER = "QGC WPL 110"
 
@@ -55,7 +55,9 @@ def loads_plan(text: str, source: str = "<plan>") -> Mission:
                            "re-save the plan with a current QGroundControl)")
     home = mission.get("plannedHomePosition")
     if not (isinstance(home, list) and len(home) == 3 and all(_is_number(v) for v in home)):
-        raise MissionError(f"{source}: mission.plannedHomePosition: expected [lat, lon, alt AMSL], got {home!r}")
+        raise MissionError(f"{source}: mission.plannedHomePosition: expected [lat, lon, alt AMSL], got "
+                           f"{short_repr(home)}")
+    home = [wire_float(v, f"{source}: mission.plannedHomePosition[{i}]") for i, v in enumerate(home)]
     raw_items = mission.get("items")
     if not isinstance(raw_items, list):
         raise MissionError(f"{source}: mission.items: expected a list, got {type(raw_items).__name__}")
@@ -80,9 +82,15 @@ def loads_plan(text: str, source: str = "<plan>") -> Mission:
             raise MissionError(f"{where}: the plan expands to more than {MAX_ITEMS} items; at most {MAX_ITEMS} are "
                                "supported")
     settings = MissionSettings()
-    hover = mission.get("hoverSpeed")
-    if _is_number(hover) and hover > 0:
-        settings = MissionSettings(speed_mps=float(hover))
+    speeds = {}
+    for key in ("hoverSpeed", "cruiseSpeed"):  # QGC's planned speeds (m/s): a multirotor flies hoverSpeed
+        if key in mission:
+            value = mission[key]
+            if not (_is_number(value) and 0 < value <= FLOAT32_MAX):
+                raise MissionError(f"{source}: mission.{key}: expected a speed > 0 in m/s, got {short_repr(value)}")
+            speeds[key] = float(value)
+    if "hoverSpeed" in speeds:
+        settings = MissionSettings(speed_mps=speeds["hoverSpeed"])
     parsed = wire_to_mission(wire, settings=settings, where=f"{source}: mission item seq")
     lost = file_losses(wire)
     return dataclasses.replace(parsed, notes=_plan_extras(data) + ((lost,) if lost else ()))
@@ -106,24 +114,27 @@ def _append_simple(wire: list[WireItem], raw: Any, where: str) -> None:
     if not isinstance(raw, dict):
         raise MissionError(f"{where}: expected an object, got {type(raw).__name__}")
     if raw.get("type", "SimpleItem") != "SimpleItem":
-        raise MissionError(f"{where}: type {raw.get('type')!r} is not supported (expected \"SimpleItem\")")
-    for key in ("command", "frame"):
-        if not (isinstance(raw.get(key), int) and not isinstance(raw.get(key), bool)):
-            raise MissionError(f"{where}.{key}: expected an integer, got {raw.get(key)!r}")
+        raise MissionError(f"{where}: type {short_repr(raw.get('type'))} is not supported (expected \"SimpleItem\")")
+    for key, top in (("command", 65535), ("frame", 255)):  # MISSION_ITEM_INT's uint16 command, uint8 frame
+        value = raw.get(key)
+        if not (isinstance(value, int) and not isinstance(value, bool)):
+            raise MissionError(f"{where}.{key}: expected an integer, got {short_repr(value)}")
+        if not 0 <= value <= top:
+            raise MissionError(f"{where}.{key}: {short_repr(value)} does not fit MAVLink's {key} field (0..{top})")
     params = raw.get("params")
     if not (isinstance(params, list) and len(params) == 7):
-        raise MissionError(f"{where}.params: expected a list of 7 numbers (null allowed), got {params!r}")
+        raise MissionError(f"{where}.params: expected a list of 7 numbers (null allowed), got {short_repr(params)}")
     values: list[float] = []
     for p_index, value in enumerate(params):
         if value is None:
             values.append(math.nan)
-        elif _is_number(value):
-            values.append(float(value))
+        elif isinstance(value, int | float) and not isinstance(value, bool):
+            values.append(wire_float(value, f"{where}.params[{p_index}]"))
         else:
-            raise MissionError(f"{where}.params[{p_index}]: expected a number or null, got {value!r}")
+            raise MissionError(f"{where}.params[{p_index}]: expected a number or null, got {short_repr(value)}")
     auto = raw.get("autoContinue", True)
     if not isinstance(auto, bool):
-        raise MissionError(f"{where}.autoContinue: expected true or false, got {auto!r}")
+        raise MissionError(f"{where}.autoContinue: expected true or false, got {short_repr(auto)}")
     for p_index in (4, 5, 6):
         if math.isnan(values[p_index]):
             values[p_index] = 0.0  # QGC writes null coordinates for commands without a position
@@ -150,7 +161,10 @@ def _plan_extras(data: dict[str, Any]) -> tuple[str, ...]:
 
 
 def _is_number(value: Any) -> bool:
-    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+    try:
+        return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+    except OverflowError:  # an integer beyond any double (JSON has no limit)
+        return False
 
 
 # --- QGC WPL 110 -------------------------------------------------------------------------------------------

@@ -40,6 +40,8 @@ from mission.model import (
     MissionItem,
     MissionSettings,
     Origin,
+    short_repr,
+    wire_float,
 )
 
 # MAV_CMD and MAV_FRAME numbers used here (common.xml).
@@ -134,6 +136,12 @@ REFUSED_COMMANDS: dict[int, str] = {
 #: and ``rally save`` write them to QGC WPL 110 files: named as such when found in a mission file.
 _FENCE_RALLY_COMMANDS = {5000: "geofence", 5001: "geofence", 5002: "geofence", 5003: "geofence", 5004: "geofence",
                          5100: "rally point"}
+
+#: The frames AP_Mission takes for a mission command with a location (mavlink_int_to_mission_cmd: anything else is
+#: MAV_MISSION_UNSUPPORTED_FRAME); a carried DO/CONDITION item must have one of them (QGC writes 2, MISSION).
+COMMAND_FRAMES = frozenset({MAV_FRAME_GLOBAL, MAV_FRAME_MISSION, MAV_FRAME_GLOBAL_RELATIVE_ALT, MAV_FRAME_GLOBAL_INT,
+                            MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, MAV_FRAME_GLOBAL_TERRAIN_ALT,
+                            MAV_FRAME_GLOBAL_TERRAIN_ALT_INT})
 
 _ABSOLUTE_FRAMES = {MAV_FRAME_GLOBAL, MAV_FRAME_GLOBAL_INT}
 _RELATIVE_FRAMES = {MAV_FRAME_GLOBAL_RELATIVE_ALT, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT}
@@ -341,7 +349,7 @@ def wire_to_mission(items: Sequence[WireItem], settings: MissionSettings | None 
     origin: Origin | None = None
     for value, what in ((home.x, "latitude"), (home.y, "longitude"), (home.z, "altitude")):
         if not _finite(value):
-            raise MissionError(f"{where} 0 (home): {what} is not a finite number: {value}")
+            raise MissionError(f"{where} 0 (home): {what} is not a finite number: {short_repr(value)}")
     if home.frame in _TERRAIN_FRAMES:
         raise MissionError(f"{where} 0 (home): terrain frames are not supported")
     if not (home.x == 0 and home.y == 0):
@@ -351,14 +359,16 @@ def wire_to_mission(items: Sequence[WireItem], settings: MissionSettings | None 
             raise MissionError(f"{where} 0 (home): {exc}") from None
     out: list[MissionItem] = []
     pending_speed: tuple[int, float] | None = None
+    for item in items:
+        _check_wire_fields(item, f"{where} {item.seq}" + (" (home)" if item.seq == 0 else ""))
     for position, item in enumerate(items[1:], start=1):
         label = f"{where} {item.seq}"
         command = int(item.command)
         if command == MAV_CMD_DO_CHANGE_SPEED:
-            speed = float(item.param2)
-            if not _finite(speed):
+            if not _finite(item.param2):
                 raise MissionError(f"{label}: {command_name(command)} speed (param2) is not a finite number: "
-                                   f"{item.param2}")
+                                   f"{short_repr(item.param2)}")
+            speed = float(item.param2)
             following = items[position + 1] if position + 1 < len(items) else None
             # a horizontal speed (type 0 airspeed, 1 ground speed: the same for a copter) rides on the item right
             # after it, so the seqs stay exact; a climb/descent speed, one followed by another speed change or
@@ -395,12 +405,29 @@ def wire_to_mission(items: Sequence[WireItem], settings: MissionSettings | None 
     return mission
 
 
+def _check_wire_fields(item: WireItem, label: str) -> None:
+    """Every field of an item fits its MAVLink field, whether or not the item uses it (a take-off's param1, the
+    x/y/z of a DO_CHANGE_SPEED): uint16 command, uint8 frame, float32 params. NaN passes here, as QGC's "unused"
+    (null); each use of a value refuses it where it matters."""
+    if not 0 <= int(item.command) <= 65535:
+        raise MissionError(f"{label}: command {short_repr(item.command)} is not a MAV_CMD number (MAVLink's uint16, "
+                           "0..65535)")
+    if not 0 <= int(item.frame) <= 255:
+        raise MissionError(f"{label}: frame {short_repr(item.frame)} is not a MAV_FRAME number (MAVLink's uint8, "
+                           "0..255)")
+    for name in ("param1", "param2", "param3", "param4", "x", "y", "z"):
+        value = getattr(item, name)
+        if isinstance(value, float) and math.isnan(value):
+            continue
+        wire_float(value, f"{label}: {command_name(item.command)} {name}")
+
+
 def _wire_item_to_model(item: WireItem, kind: ItemKind) -> MissionItem:
     frame = int(item.frame)
     for value, what in ((item.param1, "param1"), (item.param2, "param2"), (item.param3, "param3"),
                         (item.x, "x/latitude"), (item.y, "y/longitude"), (item.z, "z/altitude")):
         if not _finite(value):
-            raise MissionError(f"{what} is not a finite number: {value}")
+            raise MissionError(f"{what} is not a finite number: {short_repr(value)}")
     if kind is ItemKind.RTL:
         return MissionItem(kind=kind)
     if kind is ItemKind.DELAY:
@@ -453,7 +480,7 @@ def _wire_item_to_command(item: WireItem) -> MissionItem:
         if isinstance(value, float) and math.isnan(value):
             params[index] = 0.0  # QGC's null ("unused"); ArduPilot stores these params as integers, NaN as 0
         elif not _finite(value):
-            raise MissionError(f"{command_name(command)}: param{index + 1} is not a finite number: {value}")
+            raise MissionError(f"{command_name(command)}: param{index + 1} is not a finite number: {short_repr(value)}")
     if command not in XY_NOT_LAT_LON and not (-90.0 <= float(item.x) <= 90.0 and -180.0 <= float(item.y) <= 180.0):
         raise MissionError(f"{command_name(command)}: x/y {item.x}, {item.y} are not a latitude/longitude in degrees "
                            "(ArduPilot answers MAV_MISSION_INVALID_PARAM5_X/PARAM6_Y)")
@@ -506,7 +533,7 @@ def mavlink_to_mission(items: Sequence[MissionItemInt], settings: MissionSetting
 def _finite(value: object) -> bool:
     try:
         return math.isfinite(float(value))
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):  # OverflowError: an integer beyond any double
         return False
 
 

@@ -37,6 +37,15 @@ MIN_BOUNDING_BOX_M = 1.0
 #: beyond that. 10 000 leaves room for any real vehicle and keeps a hostile file from costing minutes.
 MAX_ITEMS = 10_000
 
+#: Largest magnitude MAVLink's float32 fields (param1..4, z) carry; a bigger number is sent as inf (or makes
+#: pymavlink's struct.pack raise), so it is refused here, where the file and the field can still be named.
+FLOAT32_MAX = 3.4028234663852886e38
+#: Largest altitude magnitude (m) ArduPilot can store: AP_Mission keeps ``z * 100`` as an int32 in whole cm.
+MAX_ALT_M = (2**31 - 1) / 100.0
+#: Largest north/east (m) of a local item from home: the local frame is the tangent plane at home, which holds
+#: any multirotor mission with centuries of margin; beyond it a "local" point is a mistake, not a place.
+MAX_LOCAL_OFFSET_M = 1_000_000.0
+
 
 class MissionError(ValueError):
     """A mission that is invalid or cannot be converted; the message says where and why."""
@@ -108,7 +117,7 @@ class Origin:
 
     def __post_init__(self) -> None:
         _check_lat_lon(self.lat_deg, self.lon_deg, "origin")
-        _check_finite(self.alt_amsl_m, "origin.alt_amsl_m")
+        _check_alt(self.alt_amsl_m, "origin.alt_amsl_m")
 
 
 @dataclass(frozen=True)
@@ -136,7 +145,7 @@ class MissionSettings:
         if self.bounding_box_m < MIN_BOUNDING_BOX_M:
             raise MissionError(f"settings.bounding_box_m must be >= {MIN_BOUNDING_BOX_M:g} m, got "
                                f"{self.bounding_box_m}")
-        _check_finite(self.default_alt_m, "settings.default_alt_m")
+        _check_alt(self.default_alt_m, "settings.default_alt_m")
 
 
 @dataclass(frozen=True)
@@ -189,9 +198,13 @@ class MissionItem:
         if self.ned_m is not None:
             if len(self.ned_m) != 3:
                 raise MissionError(f"{kind.value}: ned_m needs 3 values (north, east, down), got {len(self.ned_m)}")
-            ned = tuple(float(v) for v in self.ned_m)
-            for axis, v in zip(("north", "east", "down"), ned, strict=True):
-                _check_finite(v, f"{kind.value}.ned_m {axis}")
+            ned = tuple(wire_float(v, f"{kind.value}.{axis}") for axis, v in zip(("north_m", "east_m", "down_m"),
+                                                                                    self.ned_m, strict=True))
+            for axis, v in zip(("north", "east"), ned, strict=False):
+                if abs(v) > MAX_LOCAL_OFFSET_M:
+                    raise MissionError(f"{kind.value}.{axis}_m: {v:g} m from home is not a local position (at most "
+                                       f"{MAX_LOCAL_OFFSET_M:g} m; give lat_deg/lon_deg for a far place)")
+            _check_alt(-ned[2], f"{kind.value}.alt_m")
             object.__setattr__(self, "ned_m", ned)
             if self.lat_deg is not None or self.lon_deg is not None:
                 raise MissionError(f"{kind.value}: give either a local position (ned_m) or lat/lon, not both")
@@ -201,7 +214,9 @@ class MissionItem:
             _check_lat_lon(self.lat_deg, self.lon_deg, kind.value)
             if self.alt_m is None:
                 raise MissionError(f"{kind.value}: a global position needs alt_m")
-        for name in ("alt_m", "hold_s", "acceptance_radius_m", "speed_mps", "turns", "loiter_radius_m"):
+        if self.alt_m is not None:
+            _check_alt(self.alt_m, f"{kind.value}.alt_m")
+        for name in ("hold_s", "acceptance_radius_m", "speed_mps", "turns", "loiter_radius_m"):
             value = getattr(self, name)
             if value is not None:
                 _check_finite(value, f"{kind.value}.{name}")
@@ -238,22 +253,34 @@ class MissionItem:
             object.__setattr__(self, "alt_m", None)
 
     def _check_command(self) -> None:
-        from mission.mavlink_items import CARRIED_COMMANDS, XY_NOT_LAT_LON, command_name  # the one list
+        from mission.mavlink_items import (  # the one list
+            CARRIED_COMMANDS,
+            COMMAND_FRAMES,
+            XY_NOT_LAT_LON,
+            command_name,
+        )
 
         if self.ned_m is not None or self.lat_deg is not None or self.alt_m is not None:
             raise MissionError("command: a command item keeps its location in params (x, y, z), not in "
                                "ned_m/lat_deg/lon_deg/alt_m")
         if isinstance(self.command, bool) or not isinstance(self.command, int | np.integer):
-            raise MissionError(f"command: command must be a MAV_CMD number, got {self.command!r}")
+            raise MissionError(f"command: command must be a MAV_CMD number, got {short_repr(self.command)}")
         if int(self.command) not in CARRIED_COMMANDS:
             raise MissionError(f"command: {command_name(self.command)} is not a command the mission carries "
                                "unexecuted (see mission.mavlink_items.CARRIED_COMMANDS)")
         frame = 2 if self.frame is None else self.frame  # MAV_FRAME_MISSION, as QGC writes DO items
         if isinstance(frame, bool) or not isinstance(frame, int | np.integer) or not 0 <= int(frame) <= 255:
-            raise MissionError(f"command: frame must be a MAV_FRAME number 0..255, got {frame!r}")
+            raise MissionError(f"command: frame must be a MAV_FRAME number 0..255, got {short_repr(frame)}")
+        if int(frame) not in COMMAND_FRAMES:
+            # AP_Mission::mavlink_int_to_mission_cmd answers MAV_MISSION_UNSUPPORTED_FRAME to any other frame of
+            # a command with a location (ROI, DO_LAND_START); for the others it ignores the frame, so a local,
+            # body or unknown frame there is a broken file, not a choice
+            raise MissionError(f"command: frame {int(frame)} is not a mission frame ArduPilot takes for "
+                               f"{command_name(self.command)} (one of {', '.join(map(str, sorted(COMMAND_FRAMES)))}: "
+                               "MAV_FRAME_GLOBAL*, MISSION, GLOBAL_RELATIVE_ALT*, GLOBAL_TERRAIN_ALT*)")
         params = (0.0,) * 7 if self.params is None else self.params
-        if isinstance(params, str | bytes) or len(params) != 7:
-            raise MissionError(f"command: params needs 7 numbers (param1..param4, x, y, z), got {params!r}")
+        if isinstance(params, str | bytes) or not hasattr(params, "__len__") or len(params) != 7:
+            raise MissionError(f"command: params needs 7 numbers (param1..param4, x, y, z), got {short_repr(params)}")
         for index, value in enumerate(params):
             _check_finite(value, f"command.params[{index}]")
         x, y = float(params[4]), float(params[5])
@@ -494,11 +521,43 @@ class Mission:
         return next((item for item in self.items if item.kind in (ItemKind.RTL, ItemKind.LAND)), None)
 
 
-def _check_finite(value: object, what: str) -> None:
+def short_repr(value: object) -> str:
+    """``repr`` of a value for a one-line message, cut short (a 400-digit number, a long list)."""
+    text = repr(value)
+    return text if len(text) <= 40 else f"{text[:30]}... ({len(text)} characters)"
+
+
+def wire_float(value: object, what: str) -> float:
+    """``value`` as the float a MAVLink float32 field carries, or a MissionError naming ``what``: not a number,
+    not finite, or beyond float32 (a 400-digit integer, 1e308), which pymavlink cannot pack.
+
+    :param value: a number from a file or a caller
+    :param what: the field, for the message (``waypoint.alt_m``, ``mission.items[2].params[6]``)
+    """
     if isinstance(value, bool) or not isinstance(value, int | float | np.floating | np.integer):
-        raise MissionError(f"{what} must be a number, got {type(value).__name__} {value!r}")
-    if not math.isfinite(float(value)):
-        raise MissionError(f"{what} must be finite, got {value}")
+        raise MissionError(f"{what} must be a number, got {type(value).__name__} {short_repr(value)}")
+    try:
+        number = float(value)
+    except OverflowError:  # an integer beyond any double
+        number = None
+    if number is not None and not math.isfinite(number):
+        raise MissionError(f"{what} must be finite, got {number}")
+    if number is None or abs(number) > FLOAT32_MAX:
+        shown = short_repr(value) if number is None else f"{number:g}"
+        raise MissionError(f"{what}: {shown} is not a finite number MAVLink can carry (float32, at most "
+                           f"{FLOAT32_MAX:.3g})")
+    return number
+
+
+def _check_finite(value: object, what: str) -> None:
+    wire_float(value, what)
+
+
+def _check_alt(value: object, what: str) -> None:
+    """An altitude: a float32 on the wire, and whole cm in an int32 in ArduPilot's mission storage."""
+    if abs(wire_float(value, what)) > MAX_ALT_M:
+        raise MissionError(f"{what}: {float(value):g} m is not an altitude ArduPilot can store (whole cm in an int32: "
+                           f"at most {MAX_ALT_M:.0f} m)")
 
 
 def _check_lat_lon(lat_deg: object, lon_deg: object, what: str) -> None:

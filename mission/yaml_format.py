@@ -47,6 +47,8 @@ from mission.model import (
     MissionItem,
     MissionSettings,
     Origin,
+    short_repr,
+    wire_float,
 )
 
 FORMAT_VERSION = 1
@@ -272,7 +274,7 @@ def _describe(value: Any) -> str:
     if isinstance(value, bool):
         return f"boolean {str(value).lower()}"
     if isinstance(value, int | float):
-        return f"number {value}"
+        return f"number {short_repr(value)}"
     if isinstance(value, str):
         shown = value if len(value) <= 40 else value[:37] + "..."
         return f"text {shown!r}"
@@ -332,6 +334,11 @@ def _check_finite(value: Any, path: _Path, source: str, marks: _Marks) -> None:
             _check_finite(child, path + (i,), source, marks)
     elif isinstance(value, float) and not math.isfinite(value):
         raise MissionError(f"{_where(source, marks, path)}: expected a finite number, got {value}")
+    elif isinstance(value, int | float) and not isinstance(value, bool):
+        try:  # every number of a mission file goes to a float32 (or a smaller) MAVLink field
+            wire_float(value, "")
+        except MissionError as exc:
+            raise MissionError(f"{_where(source, marks, path)}{exc}") from None
 
 
 def loads_yaml(text: str, source: str = "<yaml>") -> Mission:

@@ -300,3 +300,107 @@ def test_a_tiny_box_is_refused_quickly_naming_the_box_and_the_path_length(capsys
     with pytest.raises(SystemExit) as info:
         main(["validate", langley, "--box", "0.0001"])
     assert info.value.code == 2 and "expected a box of at least 1 m" in capsys.readouterr().err
+
+
+# --- numbers MAVLink cannot carry, speeds and frames a file gets wrong (issue 17, defect 8) ---------------------
+
+def _plan(items: list, **mission: object) -> str:
+    return json.dumps({"fileType": "Plan", "version": 1, "mission": {
+        "version": 2, "plannedHomePosition": [-35.36, 149.16, 584.0], "items": items, **mission}})
+
+
+def _simple(params: list, command: int = 16, frame: int = 3) -> dict:
+    return {"type": "SimpleItem", "command": command, "frame": frame, "params": params, "autoContinue": True}
+
+
+_WP = _simple([0, 0, 0, None, -35.36, 149.16, 10])
+_HUGE = int("9" * 400)
+
+OVERFLOW_CASES = [
+    ("alt 1e308", "b.yaml", "version: 1\nitems:\n  - {type: waypoint, north_m: 1, east_m: 2, alt_m: 1e308}\n",
+     "b.yaml:3:52: items[0].alt_m: 1e+308 is not a finite number MAVLink can carry (float32"),
+    ("north 1e308", "b.yaml", "version: 1\nitems:\n  - {type: takeoff, alt_m: 10}\n"
+     "  - {type: waypoint, north_m: 1e308, east_m: 2, alt_m: 10}\n",
+     "b.yaml:4:31: items[1].north_m: 1e+308 is not a finite number MAVLink can carry (float32"),
+    ("400-digit yaml integer", "b.yaml", f"version: 1\nitems:\n  - {{type: waypoint, lat_deg: 1, lon_deg: 2, "
+     f"alt_m: {_HUGE}}}\n", "b.yaml:3:53: items[0].alt_m: 999"),
+    ("alt beyond ArduPilot's int32 cm", "b.yaml", "version: 1\nitems:\n  - {type: waypoint, north_m: 1, east_m: 2, "
+     "alt_m: 1e30}\n", "items[0]: waypoint.alt_m: 1e+30 m is not an altitude ArduPilot can store"),
+    ("north far beyond a local frame", "b.yaml", "version: 1\nitems:\n  - {type: waypoint, north_m: 1e30, "
+     "east_m: 2}\n", "items[0]: waypoint.north_m: 1e+30 m from home is not a local position"),
+    ("400-digit plan altitude", "b.plan", _plan([_simple([0, 0, 0, None, -35.36, 149.16, _HUGE])]),
+     "b.plan: mission.items[0].params[6]: 999"),
+    ("400-digit plan hold", "b.plan", _plan([_simple([_HUGE, 0, 0, None, -35.36, 149.16, 10])]),
+     "b.plan: mission.items[0].params[0]: 999"),
+    ("400-digit plan home", "b.plan", _plan([_WP]).replace("584.0", str(_HUGE)),
+     "b.plan: mission.plannedHomePosition: expected [lat, lon, alt AMSL]"),
+    ("plan param beyond float32", "b.plan", _plan([_simple([1e39, 0, 0, None, -35.36, 149.16, 10])]),
+     "b.plan: mission.items[0].params[0]: 1e+39 is not a finite number MAVLink can carry"),
+    ("plan command beyond uint16", "b.plan", _plan([_simple([0] * 7, command=70000)]),
+     "b.plan: mission.items[0].command: 70000 does not fit MAVLink's command field (0..65535)"),
+    ("plan frame beyond uint8", "b.plan", _plan([_simple([0] * 7, frame=_HUGE)]),
+     "b.plan: mission.items[0].frame: 999"),
+    ("hoverSpeed 0", "b.plan", _plan([_WP], hoverSpeed=0), "b.plan: mission.hoverSpeed: expected a speed > 0 in m/s"),
+    ("hoverSpeed negative", "b.plan", _plan([_WP], hoverSpeed=-3), "b.plan: mission.hoverSpeed: expected a speed > 0"),
+    ("hoverSpeed text", "b.plan", _plan([_WP], hoverSpeed="fast"), "mission.hoverSpeed: expected a speed > 0 in m/s, "
+     "got 'fast'"),
+    ("hoverSpeed null", "b.plan", _plan([_WP], hoverSpeed=None), "mission.hoverSpeed: expected a speed > 0"),
+    ("hoverSpeed huge", "b.plan", _plan([_WP], hoverSpeed=_HUGE), "mission.hoverSpeed: expected a speed > 0"),
+    ("cruiseSpeed 0", "b.plan", _plan([_WP], cruiseSpeed=0), "b.plan: mission.cruiseSpeed: expected a speed > 0"),
+    ("cruiseSpeed text", "b.plan", _plan([_WP], cruiseSpeed="15"), "b.plan: mission.cruiseSpeed: expected a speed"),
+    ("DO item in frame 99", "b.plan", _plan([_WP, _simple([0, 1, 0, 0, 0, 0, 0], command=183, frame=99)]),
+     "b.plan: mission item seq 2: command: frame 99 is not a mission frame ArduPilot takes for MAV_CMD_DO_SET_SERVO"),
+    ("DO item in a body frame", "b.plan", _plan([_WP, _simple([0, 1, 0, 0, 0, 0, 0], command=183, frame=8)]),
+     "frame 8 is not a mission frame ArduPilot takes"),
+    ("yaml DO item in frame 99", "b.yaml", "version: 1\nitems:\n  - {type: takeoff, alt_m: 5}\n"
+     "  - {type: command, command: 183, frame: 99, params: [0, 1, 0, 0, 0, 0, 0]}\n",
+     "b.yaml:4:5: items[1]: command: frame 99 is not a mission frame ArduPilot takes"),
+    ("waypoints hold beyond float32", "b.waypoints", "QGC WPL 110\n0\t1\t0\t16\t0\t0\t0\t0\t1\t2\t3\t1\n"
+     "1\t0\t3\t16\t1e39\t0\t0\t0\t1\t2\t3\t1\n",
+     "b.waypoints: item 1: MAV_CMD_NAV_WAYPOINT (16) param1: 1e+39 is not a finite number"),
+    ("waypoints command beyond uint16", "b.waypoints", "QGC WPL 110\n0\t1\t0\t16\t0\t0\t0\t0\t1\t2\t3\t1\n"
+     "1\t0\t3\t99999\t0\t0\t0\t0\t1\t2\t3\t1\n", "b.waypoints: item 1: command 99999 is not a MAV_CMD number"),
+    ("waypoints DO item in frame 99", "b.waypoints", "QGC WPL 110\n0\t1\t0\t16\t0\t0\t0\t0\t1\t2\t3\t1\n"
+     "1\t0\t99\t183\t0\t1\t0\t0\t0\t0\t0\t1\n", "b.waypoints: item 1: command: frame 99 is not a mission frame"),
+]
+
+
+@pytest.mark.parametrize(("name", "source", "text", "message"), OVERFLOW_CASES, ids=[c[0] for c in OVERFLOW_CASES])
+def test_values_mavlink_cannot_carry_are_refused_naming_file_and_field(name: str, source: str, text: str,
+                                                                       message: str) -> None:
+    with pytest.raises(MissionError) as info:
+        loads_mission(text.encode(), source)
+    assert message in str(info.value)
+    assert "\n" not in str(info.value) and len(str(info.value)) < 400
+
+
+def test_a_plan_without_speeds_keeps_the_default_and_a_good_hover_speed_is_kept() -> None:
+    assert loads_mission(_plan([_WP]), "b.plan").settings.speed_mps == 3.0
+    assert loads_mission(_plan([_WP], hoverSpeed=5, cruiseSpeed=15), "b.plan").settings.speed_mps == 5.0
+
+
+@pytest.mark.parametrize(("name", "source", "text", "message"), OVERFLOW_CASES[:3] + OVERFLOW_CASES[5:6]
+                         + OVERFLOW_CASES[11:12] + OVERFLOW_CASES[18:19],
+                         ids=[c[0] for c in OVERFLOW_CASES[:3] + OVERFLOW_CASES[5:6] + OVERFLOW_CASES[11:12]
+                              + OVERFLOW_CASES[18:19]])
+def test_cli_refuses_them_in_one_line_before_touching_the_vehicle(tmp_path: Path, capsys, name: str, source: str,
+                                                                   text: str, message: str) -> None:
+    """`mission validate` and `mission upload` exit 1 with one line naming the file; nothing reaches the link."""
+    import socket
+
+    from mission.cli import main
+
+    path = tmp_path / source
+    path.write_text(text)
+    assert main(["validate", str(path)]) == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith(f"mission: error: {path}") and "internal error" not in err
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as vehicle:
+        vehicle.bind(("127.0.0.1", 0))
+        vehicle.setblocking(False)
+        port = vehicle.getsockname()[1]
+        assert main(["upload", str(path), "--connect", f"udpout:127.0.0.1:{port}", "--heartbeat-timeout", "0.5"]) == 1
+        with pytest.raises(BlockingIOError):
+            vehicle.recv(65536)  # not one datagram was sent
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and message.split(": ")[-1][:20] in err and "internal error" not in err
