@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from supervisor.config import Config
+from supervisor.control import REQUESTS as CONTROL_REQUESTS
 from supervisor.control import ControlError, ControlServer
 from supervisor.executor import Executor, load_policy
 from supervisor.link import LinkError, MavLink, load_signing_key
@@ -110,7 +111,7 @@ class Daemon:
         self.executor = Executor(self.config, self.vehicle, None if self.no_policy else self.policy, self.contract,
                                  mission_loader=self.download_mission, on_state=self.notifier.status)
         self.vehicle.add_listener(self._log_statustext)
-        self.control = ControlServer(self.config.control["socket"], self.handle_request)
+        self.control = ControlServer(self.config.control["socket"], self.handle_request, requests=CONTROL_REQUESTS)
         try:
             await self.control.start()
         except ControlError as exc:  # names the socket itself
@@ -269,7 +270,8 @@ class Daemon:
             return {"ok": True, "status": st}
         if cmd == "fly":
             try:
-                return {"ok": True, "message": ex.request_fly(no_policy=bool(request.get("no_policy")))}
+                # a JSON bool: the control server refuses anything else (check_request)
+                return {"ok": True, "message": ex.request_fly(no_policy=request.get("no_policy", False) is True)}
             except RuntimeError as exc:
                 return {"ok": False, "error": str(exc)}
         try:

@@ -134,3 +134,134 @@ def test_plain_status_names_a_refused_message_rate(tmp_path, capsys):
     finally:
         stop()
     assert f"rate refused {refusal}" in capsys.readouterr().out.splitlines()
+
+
+# --- strict requests, bounded input, quiet idle clients (issue 17, defect 9) ------------------------------------
+
+def _raw(path, payload: bytes, timeout_s: float = 5.0) -> bytes:
+    """Send raw bytes over a real Unix socket and read the one reply line."""
+    import socket
+
+    with socket.socket(socket.AF_UNIX) as s:
+        s.settimeout(timeout_s)
+        s.connect(str(path))
+        s.sendall(payload)
+        s.shutdown(socket.SHUT_WR)
+        chunks = []
+        while not b"".join(chunks).endswith(b"\n"):
+            chunk = s.recv(65536)
+            if not chunk:
+                break
+            chunks.append(chunk)
+    return b"".join(chunks)
+
+
+def _strict_server(path, seen: list):
+    from supervisor.control import REQUESTS
+
+    async def record(req):
+        seen.append(req)
+        return {"ok": True}
+
+    loop = asyncio.new_event_loop()
+    server = ControlServer(path, record, requests=REQUESTS, idle_timeout_s=0.2)
+    loop.run_until_complete(server.start())
+    thread = threading.Thread(target=loop.run_forever, daemon=True)
+    thread.start()
+
+    def stop():
+        asyncio.run_coroutine_threadsafe(server.close(), loop).result(5)
+        loop.call_soon_threadsafe(loop.stop)
+        thread.join(5)
+        loop.close()
+
+    return server, stop
+
+
+@pytest.mark.parametrize(("payload", "error"), [
+    ({"cmd": "fly", "no_policy": "yes please"}, 'bad request: fly: no_policy must be true or false, got "yes please"'),
+    ({"cmd": "fly", "no_policy": 1}, "bad request: fly: no_policy must be true or false, got 1"),
+    ({"cmd": "fly", "no_policy": None}, "bad request: fly: no_policy must be true or false, got null"),
+    ({"cmd": "fly", "nopolicy": True}, "bad request: fly: unknown field 'nopolicy' (it takes no_policy)"),
+    ({"cmd": "status", "verbose": True}, "bad request: status: unknown field 'verbose' (it takes no fields)"),
+    ({"cmd": "abort", "reason": ["x"]}, 'bad request: abort: reason must be a string, got ["x"]'),
+    ({"cmd": "takeoff"}, "bad request: unknown command 'takeoff' (expected status, fly, abort, land)"),
+])
+def test_requests_are_typed_strictly_and_never_reach_the_handler(tmp_path, payload, error):
+    import json
+
+    seen: list = []
+    path = tmp_path / "c.sock"
+    _, stop = _strict_server(path, seen)
+    try:
+        reply = json.loads(_raw(path, json.dumps(payload).encode() + b"\n"))
+        assert reply == {"ok": False, "error": error}
+        assert seen == []  # "yes please" starts no flight
+        assert request(path, "fly", no_policy=True) == {"ok": True}
+        assert request(path, "abort", reason="operator") == {"ok": True}
+        assert seen == [{"cmd": "fly", "no_policy": True}, {"cmd": "abort", "reason": "operator"}]
+    finally:
+        stop()
+
+
+@pytest.mark.parametrize(("payload", "error"), [
+    (b"[" * 3000 + b"\n", "bad request: JSON nested deeper than 4 levels"),
+    (b'{"cmd": "status", "x": ' + b"{" * 3000 + b"\n", "bad request: JSON nested deeper than 4 levels"),
+    (b'{"cmd": "status", "x": "' + b"a" * 5000 + b'"}\n', "bad request: request longer than 4096 bytes"),
+    (b"[" * 5000 + b"\n", "bad request: request longer than 4096 bytes"),
+    (b'{"cmd": "abort", "reason": "[[[[[[[[[[[["}\n', None),  # brackets inside a string are no nesting
+])
+def test_size_and_nesting_are_bounded_before_parsing(tmp_path, caplog, payload, error):
+    import json
+    import logging
+
+    seen: list = []
+    path = tmp_path / "c.sock"
+    _, stop = _strict_server(path, seen)
+    try:
+        with caplog.at_level(logging.DEBUG, logger="supervisor.control"):
+            reply = json.loads(_raw(path, payload))
+    finally:
+        stop()
+    if error is None:
+        assert reply == {"ok": True} and seen == [{"cmd": "abort", "reason": "[[[[[[[[[[[["}]
+    else:
+        assert reply == {"ok": False, "error": error} and seen == []
+    assert not [r for r in caplog.records if r.exc_info or r.levelno >= logging.WARNING]  # no traceback
+
+
+def test_idle_clients_are_dropped_quietly_with_one_summary(tmp_path, caplog):
+    import logging
+    import socket
+
+    from tests.simproc import wait_for
+
+    path = tmp_path / "c.sock"
+    server, stop = _strict_server(path, [])
+    idle = []
+    try:
+        with caplog.at_level(logging.DEBUG, logger="supervisor.control"):
+            for _ in range(20):
+                s = socket.socket(socket.AF_UNIX)
+                s.connect(str(path))
+                idle.append(s)
+            wait_for(lambda: server.dropped >= 20, 10.0, "20 idle clients dropped")
+            assert request(path, "status")["ok"]  # the server still answers
+    finally:
+        for s in idle:
+            s.close()
+        stop()
+    records = [r for r in caplog.records if r.name == "supervisor.control" and "dropped" in r.getMessage()]
+    assert not [r for r in records if r.levelno >= logging.WARNING]
+    assert len([r for r in records if r.levelno == logging.DEBUG]) == 20
+    summaries = [r for r in records if r.levelno == logging.INFO]
+    assert len(summaries) == 1 and "1 client(s) dropped" in summaries[0].getMessage()
+
+
+def test_check_request_without_a_schema_passes_any_command():
+    from supervisor.control import RequestError, check_request, json_depth_exceeds
+
+    assert check_request({"cmd": "boom", "x": 1}, None) == {"cmd": "boom", "x": 1}
+    with pytest.raises(RequestError, match='"cmd" string'):
+        check_request([1], None)
+    assert json_depth_exceeds(b"[[[[[", 4) and not json_depth_exceeds(b'[[[["[[[[\\"[["]]]]', 4)
