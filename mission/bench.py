@@ -6,14 +6,28 @@ Run: ``python -m mission.bench``. Prints figures only; nothing here is asserted.
 - YAML: :func:`mission.formats.loads_mission` (line marks, schema, model) on a 10 000-item file vs
   ``yaml.load`` with libyaml of the same text (parsing only) — the price of validation and line numbers.
 - refusal of a 100 000-item file, and reading 10 000 items as ``.waypoints`` and as QGC ``.plan``.
+- transfers under loss (``--loss``, or ``--only loss``): the square mission uploaded and downloaded against a real
+  ``sim-bridge`` process through a seeded loopback relay dropping 0, 20, 30 and 40 % of the datagrams each way,
+  with the CLI's settings (1.5 s per try, 5 retries, 60 s + 1 s per item), each trial a fresh client as a
+  ``mission upload`` run is: success rate and mean time, beside the same client with a fixed retry count (the
+  client before issue 17: it gave up after 6 unanswered tries in a row, within 10 s + 1 s per item).
 """
 
 from __future__ import annotations
 
+import argparse
 import json
 import math
+import os
+import random
+import selectors
+import socket
+import subprocess
+import sys
+import threading
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 import yaml
@@ -51,7 +65,187 @@ def _best_of(func: Callable[[], object], repeats: int) -> float:
     return best
 
 
-def main() -> None:
+class LossyRelay(threading.Thread):
+    """Forward UDP datagrams between a client and ``upstream`` on 127.0.0.1, dropping a fraction of them (seeded).
+
+    The client sends to ``("127.0.0.1", relay.port)``; the vehicle sees the relay's other socket as its peer.
+
+    :param upstream_port: the vehicle's UDP port on 127.0.0.1
+    :param drop: probability of dropping each datagram, either direction
+    :param seed: RNG seed
+    :param drop_if: (datagram, "to_vehicle" | "to_client") -> drop it as well
+    """
+
+    def __init__(self, upstream_port: int, drop: float = 0.2, seed: int = 1,
+                 drop_if: Callable[[bytes, str], bool] | None = None) -> None:
+        super().__init__(daemon=True)
+        self.rng = random.Random(seed)
+        self.drop = drop
+        self.drop_if = drop_if
+        self.client_side = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.client_side.bind(("127.0.0.1", 0))
+        self.port = self.client_side.getsockname()[1]
+        self.vehicle_side = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.vehicle_side.bind(("127.0.0.1", 0))
+        self.upstream = ("127.0.0.1", upstream_port)
+        self.client_addr: tuple[str, int] | None = None
+        self.stop = threading.Event()
+        self.forwarded = 0
+        self.dropped = 0
+
+    def run(self) -> None:
+        sel = selectors.DefaultSelector()
+        sel.register(self.client_side, selectors.EVENT_READ)
+        sel.register(self.vehicle_side, selectors.EVENT_READ)
+        while not self.stop.is_set():
+            for key, _ in sel.select(timeout=0.05):
+                sock = key.fileobj
+                data, addr = sock.recvfrom(65536)
+                if sock is self.client_side:
+                    self.client_addr = addr
+                    out, dest = self.vehicle_side, self.upstream
+                else:
+                    if self.client_addr is None:
+                        continue
+                    out, dest = self.client_side, self.client_addr
+                direction = "to_vehicle" if sock is self.client_side else "to_client"
+                if self.rng.random() < self.drop or (self.drop_if is not None and self.drop_if(data, direction)):
+                    self.dropped += 1
+                    continue
+                self.forwarded += 1
+                out.sendto(data, dest)
+        sel.close()
+
+    def close(self) -> None:
+        self.stop.set()
+        self.join(timeout=5)
+        self.client_side.close()
+        self.vehicle_side.close()
+
+
+def _start_sim_bridge(port: int) -> subprocess.Popen[str]:
+    """A ``sim-bridge`` process listening on udpin:127.0.0.1:port, once it says it is ready (30 s at most)."""
+    repo = Path(__file__).resolve().parent.parent
+    proc = subprocess.Popen([sys.executable, "-m", "sim_bridge.cli", "--listen", f"udpin:127.0.0.1:{port}"],
+                            cwd=repo, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            env=dict(os.environ, PYTHONUNBUFFERED="1"))
+    ready = threading.Event()
+
+    def pump() -> None:
+        assert proc.stderr is not None
+        for line in proc.stderr:
+            if line.startswith("sim-bridge ready"):
+                ready.set()
+        ready.set()
+
+    threading.Thread(target=pump, daemon=True).start()
+    if not ready.wait(30.0) or proc.poll() is not None:
+        proc.kill()
+        raise RuntimeError("sim-bridge did not start")
+    return proc
+
+
+def _timed_transfer(kind: str, port: int, items: list, adaptive: bool, item_timeout_s: float,
+                    retries: int) -> tuple[bool, float, str]:
+    """One upload or download through 127.0.0.1:port with a fresh client: (succeeded, seconds, why not)."""
+    from pymavlink import mavutil
+
+    from mission.transfer import MissionClient, MissionTransferError
+
+    conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=255, source_component=190,
+                                      dialect="ardupilotmega")
+    client = MissionClient(conn, 1, 1, item_timeout_s=item_timeout_s, retries=retries,
+                           deadline_s=None if adaptive else 10.0 + len(items), adaptive=adaptive)
+    start = time.monotonic()
+    try:
+        if kind == "upload":
+            client.upload_items(items)
+        else:
+            got = client.download_items()
+            if len(got) != len(items):
+                raise MissionTransferError(f"{len(got)} items, {len(items)} uploaded")
+        return True, time.monotonic() - start, ""
+    except MissionTransferError as exc:
+        return False, time.monotonic() - start, str(exc).split(" (")[0]
+    finally:
+        conn.close()
+
+
+def bench_loss(drops: tuple[float, ...] = (0.0, 0.2, 0.3, 0.4), trials: int = 5, item_timeout_s: float = 1.5,
+               retries: int = 5, seed: int = 1) -> list[dict[str, object]]:
+    """Upload then download the square mission ``trials`` times per loss level and client; prints one row each.
+
+    :param drops: fractions of datagrams dropped each way
+    :param trials: transfers of each kind per level and client
+    :param item_timeout_s: the client's wait per try (the CLI's 1.5 s)
+    :param retries: the client's ``retries`` (the CLI's 5)
+    :param seed: seed of the relay's first level (each level and client get their own)
+    """
+    os.environ.setdefault("MAVLINK20", "1")
+    from mission.formats import load_mission
+    from mission.mavlink_items import mission_to_mavlink
+
+    home = Origin(-35.363262, 149.165237, 584.0)  # sim-bridge's default home
+    items = mission_to_mavlink(load_mission(Path(__file__).parent / "examples" / "square.yaml"), home=home)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    sim = _start_sim_bridge(port)
+    rows: list[dict[str, object]] = []
+    try:
+        for level, drop in enumerate(drops):
+            for adaptive in (True, False):
+                relay = LossyRelay(port, drop=drop, seed=seed + 10 * level + int(adaptive))
+                relay.start()
+                outcome: dict[str, list[tuple[bool, float, str]]] = {"upload": [], "download": []}
+
+                try:
+                    # downloads of a mission stored without loss (what a failed upload leaves would count against
+                    # them), then the uploads; a new MISSION_COUNT from us restarts an upload the vehicle still waits
+                    # on, so a failed upload does not hold up the next one
+                    ok, _, why = _timed_transfer("upload", port, items, adaptive, item_timeout_s, retries)
+                    if not ok:
+                        raise RuntimeError(f"the loss-free upload before the downloads failed: {why}")
+                    for kind in ("download", "upload"):
+                        outcome[kind] = [_timed_transfer(kind, relay.port, items, adaptive, item_timeout_s, retries)
+                                         for _ in range(trials)]
+                finally:
+                    relay.close()
+                row: dict[str, object] = {"drop": drop, "adaptive": adaptive}
+                parts = []
+                for kind, results in outcome.items():
+                    good = [t for ok, t, _ in results if ok]
+                    row[f"{kind}_ok"], row[f"{kind}_mean_s"] = len(good), (sum(good) / len(good) if good else None)
+                    mean = f", mean {sum(good) / len(good):.1f} s" if good else ""
+                    parts.append(f"{kind} {len(good)}/{len(results)} ok{mean}")
+                    failures = [why for ok, _, why in results if not ok]
+                    if failures:
+                        parts[-1] += f" (e.g. {failures[0]})"
+                rows.append(row)
+                client_name = "adaptive" if adaptive else f"fixed {retries + 1} tries, 10 s + 1 s/item (before)"
+                print(f"loss {drop:.0%} each way, {client_name}: {'; '.join(parts)}", flush=True)
+    finally:
+        sim.terminate()
+        try:
+            sim.wait(10)
+        except subprocess.TimeoutExpired:
+            sim.kill()
+    return rows
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(prog="python -m mission.bench", description=__doc__.splitlines()[0])
+    parser.add_argument("--loss", action="store_true", help="also time transfers at 0/20/30/40 %% loss (minutes)")
+    parser.add_argument("--only", choices=["files", "loss"], help="run only the file/leg figures or the loss ones")
+    parser.add_argument("--trials", type=int, default=5, help="transfers of each kind per loss level (default 5)")
+    args = parser.parse_args(argv)
+    if args.only != "loss":
+        bench_files()
+    if args.loss or args.only == "loss":
+        bench_loss(trials=args.trials)
+
+
+def bench_files() -> None:
     pts = np.array(LANGLEY_NED_M, dtype=float)
     n_legs = len(plan_legs(pts, 20.0))
     ours = _best_of(lambda: [plan_legs(pts, 20.0) for _ in range(50)], 5) / 50

@@ -489,9 +489,11 @@ def _add_link_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--item-timeout", type=_positive, default=1.5, metavar="S",
                    help="seconds to wait for each answer before sending again (default 1.5)")
     p.add_argument("--retries", type=_retries, default=5, metavar="N",
-                   help="resends in a row before giving up (default 5)")
+                   help="resends in a row without any answer before the vehicle counts as silent (default 5); more "
+                        "while it still answers some of them, as on a lossy radio")
     p.add_argument("--deadline", type=_positive, default=None, metavar="S",
-                   help="overall limit for the transfer in seconds (default 10 + 1 per item)")
+                   help="overall limit for the transfer in seconds (default 60 + 1 per item); raise it for a bad "
+                        "radio")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
 
 

@@ -7,7 +7,10 @@ Download: -> MISSION_REQUEST_LIST; <- MISSION_COUNT; -> MISSION_REQUEST_INT per 
 Clear:    -> MISSION_CLEAR_ALL; <- MISSION_ACK.
 
 Losses are handled the way the protocol intends: every wait has a per-item timeout, after which the last
-message is sent again, up to ``retries`` times in a row, all within an overall deadline. ArduPilot re-asks
+message is sent again, all within an overall deadline. How many tries in a row may go unanswered adapts to the
+link (:class:`AnswerRate`): at least ``retries`` + 1, and more while the vehicle keeps answering some of them, so
+a lossy radio is asked on (within the deadline) while a vehicle that has gone silent is given up on as soon as
+that silence is no longer explained by the losses seen so far. ArduPilot re-asks
 for an item itself after 1 s and answers a duplicate item with INVALID_SEQUENCE, which is therefore not an
 error mid-transfer. If the final ACK is lost, ArduPilot answers the repeated last item with ERROR (it is no
 longer receiving): the outcome is then unknown, so the client downloads the mission and compares it with
@@ -42,6 +45,14 @@ logger = logging.getLogger(__name__)
 
 #: progress(phase, done, total): phase is "upload", "download", "verify" or "clear"
 ProgressCallback = Callable[[str, int, int], None]
+
+#: Default overall deadline of one transfer (s): this plus 1 s per item. A lossy radio needs time (at 40 % loss
+#: each way a request is answered once in three tries); a silent vehicle is given up on long before, by the
+#: silence rule (AnswerRate), so the deadline costs nothing when the vehicle is gone.
+DEFAULT_DEADLINE_S = 60.0
+#: Chance (per transfer) of giving up on a vehicle that still answers, only because its answers were lost in a row
+#: at the rate seen so far: what AnswerRate.allowed_misses sizes the tolerated silence by.
+FALSE_GIVE_UP_P = 0.01
 
 MAV_MISSION_ACCEPTED = 0
 MAV_MISSION_ERROR = 1
@@ -99,6 +110,68 @@ def _incomplete_note(highest: int, count: int, result: int | None) -> str:
             f"on MISSION_COUNT and stored items as they arrived, {highest + 1} of {count} asked for{how})")
 
 
+class AnswerRate:
+    """How often the vehicle answers within one item timeout on a connection: sizes how long a silence means
+    "gone" rather than "lost in the radio".
+
+    A try is one send of a message that awaits an answer (first send or resend); it is answered when any mission
+    message from the vehicle to us arrives before the next try (the awaited one, a re-ask, an INVALID_SEQUENCE).
+    One client keeps one for its connection, across transfers.
+
+    :param min_misses: unanswered tries in a row always tolerated (``retries`` + 1): all there is to go on before
+        the vehicle has answered anything, and what a clean link gets
+    :param exchanges: how many request/answer exchanges the transfer has (items + 1)
+    :param adaptive: False always allows ``min_misses`` (a fixed retry count, for comparison)
+    """
+
+    def __init__(self, min_misses: int, exchanges: int = 1, adaptive: bool = True) -> None:
+        self.adaptive = adaptive
+        self.min_misses = max(1, int(min_misses))
+        self.exchanges = max(1, int(exchanges))
+        self.tries = 0
+        self.answered = 0
+        self._tries_answered_of = 0  # tries up to the last answered one: the run of silence since is not counted
+        self._waiting = False
+
+    def sent(self) -> None:
+        """A try went out."""
+        self.tries += 1
+        self._waiting = True
+
+    def heard(self) -> None:
+        """A mission message from the vehicle arrived."""
+        if self._waiting:
+            self.answered += 1
+            self._tries_answered_of = self.tries
+            self._waiting = False
+
+    @property
+    def rate(self) -> float | None:
+        """Fraction of tries answered (Laplace-smoothed) up to the last answer, or None before any answer. The
+        silence since is left out: counting it would make a vehicle that has gone quiet look like a lossier link,
+        and be waited for ever longer."""
+        if self.answered == 0:
+            return None
+        return (self.answered + 1) / (self._tries_answered_of + 2)
+
+    def allowed_misses(self) -> int:
+        """Unanswered tries in a row after which the vehicle counts as silent: the run length that, at the answer
+        rate seen so far, happens by chance in fewer than FALSE_GIVE_UP_P of transfers (never fewer than
+        ``min_misses``). At 20 % loss each way (64 % answered) that is 7 tries for a 7-item mission, 11 for
+        700; at 40 % (36 % answered) 15 and 25."""
+        rate = self.rate
+        if rate is None or rate >= 1.0 or not self.adaptive:
+            return self.min_misses
+        needed = math.log(FALSE_GIVE_UP_P / self.exchanges) / math.log(1.0 - rate)
+        return max(self.min_misses, math.ceil(needed))
+
+    def describe(self) -> str:
+        """For error messages: what the vehicle answered."""
+        if self.answered == 0:
+            return "it answered none of them"
+        return f"it had answered {self.answered} of {self._tries_answered_of} tries before"
+
+
 class MissionClient:
     """Upload, download and clear the flight mission of one vehicle over a pymavlink connection.
 
@@ -106,14 +179,17 @@ class MissionClient:
     :param target_system: the vehicle's system id
     :param target_component: the autopilot's component id (1 for ArduPilot)
     :param item_timeout_s: how long (s) to wait for each answer before sending again; > 0
-    :param retries: how many times in a row a message is sent again before giving up; >= 0
-    :param deadline_s: overall limit (s) for one transfer; None = 10 s + 1 s per item
+    :param retries: how many times in a row a message is at least sent again before the vehicle counts as silent;
+        more while it still answers some tries (:class:`AnswerRate`); >= 0
+    :param deadline_s: overall limit (s) for one transfer; None = DEFAULT_DEADLINE_S (60 s) + 1 s per item
     :param progress: default progress callback for every transfer
+    :param adaptive: False gives up after ``retries`` + 1 unanswered tries in a row whatever the link has shown
+        (the client before issue 17; kept as the baseline of ``mission.bench --loss``)
     """
 
     def __init__(self, conn: object, target_system: int = 1, target_component: int = 1,
                  item_timeout_s: float = 1.5, retries: int = 5, deadline_s: float | None = None,
-                 progress: ProgressCallback | None = None) -> None:
+                 progress: ProgressCallback | None = None, adaptive: bool = True) -> None:
         if not (math.isfinite(item_timeout_s) and item_timeout_s > 0):
             raise ValueError(f"item_timeout_s must be > 0, got {item_timeout_s}")
         if retries < 0:
@@ -129,6 +205,9 @@ class MissionClient:
         self.progress = progress
         #: True when the last upload's final ACK was lost and success was established by downloading
         self.last_upload_verified_by_download = False
+        #: how the vehicle has answered on this connection, kept across transfers (the same link: a verifying
+        #: download after an upload starts with what the upload learnt)
+        self._rate = AnswerRate(self.retries + 1, 1, adaptive=adaptive)
 
     # --- public API ---------------------------------------------------------------------------------
 
@@ -171,11 +250,15 @@ class MissionClient:
         count = len(items)
         deadline = self._deadline(count)
         mav = self.conn.mav
+        rate = self._rate
+        rate.exchanges = count + 1
 
         def send_count() -> None:
+            rate.sent()
             self._send(mav.mission_count_encode(self.target_system, self.target_component, count))
 
         def send_item(seq: int) -> None:
+            rate.sent()
             self._send(items[seq].to_message(mav, self.target_system, self.target_component))
 
         resend: Callable[[], None] = send_count
@@ -191,15 +274,15 @@ class MissionClient:
                         return self._verify_or_fail(items, report, "the overall deadline passed waiting for the "
                                                     "final MISSION_ACK")
                     raise MissionTransferError(f"upload failed: overall deadline of {self._deadline_s(count):.1f} s "
-                                               f"passed after {highest + 1}/{count} items")
+                                               f"passed after {highest + 1}/{count} items ({self._deadline_note()})")
                 misses += 1
-                if misses > self.retries:
+                if misses >= rate.allowed_misses():
                     if sent_final:
                         return self._verify_or_fail(items, report, "no MISSION_ACK after the last item")
                     what = "MISSION_COUNT" if highest < 0 else f"item {highest}"
-                    raise MissionTransferError(f"upload failed: no answer from the vehicle after {what}, "
-                                               f"{self.retries + 1} tries of {self.item_timeout_s:g} s")
-                logger.debug("upload: no answer, sending again (%d/%d)", misses, self.retries)
+                    raise MissionTransferError(f"upload failed: no answer from the vehicle after {what}: silent for "
+                                               f"{misses} tries of {self.item_timeout_s:g} s ({rate.describe()})")
+                logger.debug("upload: no answer, sending again (%d/%d)", misses, rate.allowed_misses())
                 resend()
                 continue
             kind = msg.get_type()
@@ -260,16 +343,21 @@ class MissionClient:
         report = progress or self.progress
         mav = self.conn.mav
         deadline = self._deadline(0)
+        rate = self._rate
+        rate.exchanges = 1
 
         def send_list() -> None:
+            rate.sent()
             self._send(mav.mission_request_list_encode(self.target_system, self.target_component))
 
         send_list()
         count = self._await(["MISSION_COUNT"], deadline, send_list, "MISSION_COUNT", lambda m: True).count
         deadline = max(deadline, time.monotonic() + self._deadline_s(count))
+        rate.exchanges = count + 1
         items: list[MissionItemInt] = []
         for seq in range(count):
             def send_request(seq: int = seq) -> None:
+                rate.sent()
                 self._send(mav.mission_request_int_encode(self.target_system, self.target_component, seq))
 
             send_request()
@@ -290,8 +378,11 @@ class MissionClient:
         """
         report = progress or self.progress
         mav = self.conn.mav
+        rate = self._rate
+        rate.exchanges = 1
 
         def send_clear() -> None:
+            rate.sent()
             self._send(mav.mission_clear_all_encode(self.target_system, self.target_component))
 
         send_clear()
@@ -317,7 +408,15 @@ class MissionClient:
             raise MissionTransferError(f"link lost: {exc.strerror or exc}") from None
 
     def _deadline_s(self, count: int) -> float:
-        return self.deadline_s if self.deadline_s is not None else 10.0 + 1.0 * count
+        return self.deadline_s if self.deadline_s is not None else DEFAULT_DEADLINE_S + 1.0 * count
+
+    def _deadline_note(self) -> str:
+        """Why the deadline was reached, for its error: a vehicle that still answered sits behind a lossy link."""
+        rate = self._rate
+        if rate.answered == 0:
+            return "the vehicle answered none of the tries"
+        return (f"the vehicle still answered, {rate.answered} of {rate.tries} tries: a lossy link; allow more time "
+                "with --deadline S")
 
     def _deadline(self, count: int) -> float:
         return time.monotonic() + self._deadline_s(count)
@@ -347,6 +446,7 @@ class MissionClient:
             if msg is None:
                 continue
             if self._is_for_us(msg):
+                self._rate.heard()
                 return msg
 
     def _await(self, types: list[str], deadline: float, resend: Callable[[], None], what: str,
@@ -354,15 +454,17 @@ class MissionClient:
         """Wait for a matching message, sending again on each item timeout; raise on errors and timeouts."""
         misses = 0
         wanted = list(types) + (["MISSION_ACK"] if acks_are_errors and "MISSION_ACK" not in types else [])
+        rate = self._rate
         while True:
             msg = self._recv(wanted, deadline)
             if msg is None:
                 if time.monotonic() >= deadline:
-                    raise MissionTransferError(f"timed out waiting for {what}: overall deadline passed")
+                    raise MissionTransferError(f"timed out waiting for {what}: the overall deadline passed "
+                                               f"({self._deadline_note()})")
                 misses += 1
-                if misses > self.retries:
-                    raise MissionTransferError(f"no answer from the vehicle waiting for {what}, "
-                                               f"{self.retries + 1} tries of {self.item_timeout_s:g} s")
+                if misses >= rate.allowed_misses():
+                    raise MissionTransferError(f"no answer from the vehicle waiting for {what}: silent for {misses} "
+                                               f"tries of {self.item_timeout_s:g} s ({rate.describe()})")
                 resend()
                 continue
             if msg.get_type() == "MISSION_ACK" and "MISSION_ACK" not in types:
