@@ -173,20 +173,25 @@ class ControlServer:
     async def _serve(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
         try:
             try:
-                reply = await self.handler(self._parse(await self._read_line(reader)))
-            except RequestError as exc:
+                reply = await self._reply(await self._read_line(reader))
+            except RequestError as exc:  # longer than MAX_REQUEST_BYTES
                 reply = {"ok": False, "error": f"bad request: {exc}"}
-            except (TimeoutError, ConnectionError):
-                raise
-            except Exception as exc:
-                log.exception("control request failed")
-                reply = {"ok": False, "error": f"{type(exc).__name__}: {exc}"}
             writer.write((json.dumps(reply) + "\n").encode("utf-8"))
             await writer.drain()
-        except (TimeoutError, ConnectionError) as exc:
+        except (TimeoutError, ConnectionError) as exc:  # idle, or gone before its answer: nobody to tell
             self._note_dropped(exc)
         finally:
             writer.close()
+
+    async def _reply(self, line: bytes) -> dict[str, Any]:
+        """The answer to one request line: the handler's, or ``{"ok": false}`` naming what was wrong."""
+        try:
+            return await self.handler(self._parse(line))
+        except RequestError as exc:
+            return {"ok": False, "error": f"bad request: {exc}"}
+        except Exception as exc:  # the handler's own failure (a TimeoutError of a command included)
+            log.exception("control request failed")
+            return {"ok": False, "error": f"{type(exc).__name__}: {exc}"}
 
     def _note_dropped(self, exc: BaseException) -> None:
         """A client that sent no line in time or went away: a debug line each, a summary at most once a period

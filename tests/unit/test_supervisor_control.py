@@ -265,3 +265,15 @@ def test_check_request_without_a_schema_passes_any_command():
     with pytest.raises(RequestError, match='"cmd" string'):
         check_request([1], None)
     assert json_depth_exceeds(b"[[[[[", 4) and not json_depth_exceeds(b'[[[["[[[[\\"[["]]]]', 4)
+
+
+def test_a_timeout_inside_the_handler_is_answered_not_taken_for_an_idle_client(tmp_path):
+    async def slow(req):
+        raise TimeoutError("no COMMAND_ACK")
+
+    path = tmp_path / "c.sock"
+    stop = _serve(path, slow)
+    try:
+        assert request(path, "abort") == {"ok": False, "error": "TimeoutError: no COMMAND_ACK"}
+    finally:
+        stop()
