@@ -21,6 +21,7 @@ import math
 import os
 import random
 import selectors
+import signal
 import socket
 import subprocess
 import sys
@@ -239,6 +240,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--only", choices=["files", "loss"], help="run only the file/leg figures or the loss ones")
     parser.add_argument("--trials", type=int, default=5, help="transfers of each kind per loss level (default 5)")
     args = parser.parse_args(argv)
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(1))  # so the sim-bridge child is stopped on the way out
     if args.only != "loss":
         bench_files()
     if args.loss or args.only == "loss":

@@ -147,18 +147,20 @@ class AnswerRate:
 
     @property
     def rate(self) -> float | None:
-        """Fraction of tries answered (Laplace-smoothed) up to the last answer, or None before any answer. The
-        silence since is left out: counting it would make a vehicle that has gone quiet look like a lossier link,
+        """Fraction of tries answered up to the last answer, counted as if two more had gone unanswered, or None
+        before any answer. The two are a pessimistic prior: early in a transfer a few lucky answers would
+        otherwise promise a clean link and allow too short a silence (seen at 30 % loss). The silence since the
+        last answer is left out: counting it would make a vehicle that has gone quiet look like a lossier link,
         and be waited for ever longer."""
         if self.answered == 0:
             return None
-        return (self.answered + 1) / (self._tries_answered_of + 2)
+        return self.answered / (self._tries_answered_of + 2)
 
     def allowed_misses(self) -> int:
         """Unanswered tries in a row after which the vehicle counts as silent: the run length that, at the answer
         rate seen so far, happens by chance in fewer than FALSE_GIVE_UP_P of transfers (never fewer than
         ``min_misses``). At 20 % loss each way (64 % answered) that is 7 tries for a 7-item mission, 11 for
-        700; at 40 % (36 % answered) 15 and 25."""
+        700; at 40 % (36 % answered) 15 and 25; more early in a transfer, while few answers are known."""
         rate = self.rate
         if rate is None or rate >= 1.0 or not self.adaptive:
             return self.min_misses
