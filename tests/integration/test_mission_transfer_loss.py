@@ -33,8 +33,11 @@ def _mission(n: int = 12) -> Mission:
     return Mission(items=items + [MissionItem(ItemKind.LAND)])
 
 
-def _transfer(drop: float, seed: int, deadline_s: float = 60.0) -> tuple[float, str | None, ScriptedVehicle]:
-    """Upload then download through the relay; (seconds taken, error or None, the vehicle)."""
+def _transfer(drop: float, seed: int, deadline_s: float = 60.0,
+              phases: list[float] | None = None) -> tuple[float, str | None, ScriptedVehicle]:
+    """Upload then download through the relay; (seconds taken, error or None, the vehicle). ``phases`` gets the
+    seconds each transfer took."""
+    phases = [] if phases is None else phases
     peer = ScriptedVehicle(free_udp_port(), resend_s=0.1)
     peer.start()
     relay = LossyRelay(peer.conn.port.getsockname()[1], drop=drop, seed=seed)
@@ -46,10 +49,14 @@ def _transfer(drop: float, seed: int, deadline_s: float = 60.0) -> tuple[float, 
         mission = _mission()
         try:
             client.upload(mission, home=HOME)
+            phases.append(time.monotonic() - start)
             sent = mission_to_mavlink(mission, home=HOME)
             _same_items(sent, peer.stored)  # what the vehicle stored, not what the client believes
-            _same_items(sent, client.download_items())
+            got = client.download_items()
+            phases.append(time.monotonic() - start - phases[0])
+            _same_items(sent, got)
         except MissionTransferError as exc:
+            phases.append(time.monotonic() - start - sum(phases))
             return time.monotonic() - start, str(exc), peer
         return time.monotonic() - start, None, peer
     finally:
@@ -68,8 +75,10 @@ def test_transfers_succeed_through_a_lossy_link(drop: float, seed: int) -> None:
 
 
 def test_at_40_percent_a_transfer_succeeds_or_fails_clearly_within_its_deadline() -> None:
-    elapsed, error, _ = _transfer(0.4, 7, deadline_s=20.0)
-    assert elapsed < 20.0 + 5.0  # an upload and a download, each within its deadline (the download's own)
+    phases: list[float] = []
+    _, error, _ = _transfer(0.4, 7, deadline_s=20.0, phases=phases)
+    # each transfer within its deadline; an upload's verifying download (after a lost final ACK) has its own
+    assert phases and phases[0] < 2 * 20.0 + 2.0 and all(t < 20.0 + 2.0 for t in phases[1:]), phases
     if error is not None:
         assert "\n" not in error
         assert "deadline" in error or "silent for" in error, error
