@@ -95,6 +95,12 @@ REFUSED_COMMANDS: dict[int, str] = {
 FENCE_RALLY_COMMANDS = {5000: "geofence", 5001: "geofence", 5002: "geofence", 5003: "geofence", 5004: "geofence",
                          5100: "rally point"}
 
+#: The frames AP_Mission takes for a mission command with a location (mavlink_int_to_mission_cmd: anything else is
+#: MAV_MISSION_UNSUPPORTED_FRAME); a carried DO/CONDITION item must have one of them (QGC writes 2, MISSION).
+COMMAND_FRAMES = frozenset({MAV_FRAME_GLOBAL, MAV_FRAME_MISSION, MAV_FRAME_GLOBAL_RELATIVE_ALT, MAV_FRAME_GLOBAL_INT,
+                            MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, MAV_FRAME_GLOBAL_TERRAIN_ALT,
+                            MAV_FRAME_GLOBAL_TERRAIN_ALT_INT})
+
 ABSOLUTE_FRAMES = frozenset({MAV_FRAME_GLOBAL, MAV_FRAME_GLOBAL_INT})
 RELATIVE_FRAMES = frozenset({MAV_FRAME_GLOBAL_RELATIVE_ALT, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT})
 TERRAIN_FRAMES = frozenset({MAV_FRAME_GLOBAL_TERRAIN_ALT, MAV_FRAME_GLOBAL_TERRAIN_ALT_INT})
