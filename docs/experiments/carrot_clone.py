@@ -18,7 +18,7 @@ import numpy as np
 import torch
 
 from supervisor.learning.evaluate import NamedController, build_conditions, evaluate, pid_controller, pooled, summarise
-from supervisor.learning.evolve import EvolveSettings, random_paths
+from supervisor.learning.evolve import EvolveSettings
 from supervisor.learning.fly import fly
 from supervisor.learning.reference import Carrot
 from supervisor.policy import NumpyPolicy, PolicyMetadata
@@ -50,7 +50,7 @@ def main(lookahead_m: float, damping_s: float, output: str) -> None:
             recorded.append(obs.copy())
             return pilot(obs)
 
-        fly(random_paths(rng, PATHS_PER_ROUND, settings), recording, config, seed=round_k)
+        fly(settings.paths(rng, PATHS_PER_ROUND), recording, config, seed=round_k)
         seen.append(np.concatenate(recorded))
         x = torch.as_tensor(np.concatenate(seen), dtype=torch.float64)
         y = torch.as_tensor(teacher(x.numpy()), dtype=torch.float64)

@@ -8,9 +8,10 @@ deterministically, as the daemon will. All candidates of an iteration fly the sa
 (common random numbers), so their differences carry no episode-to-episode noise. The fitness is what a path
 follower is judged by: the mean cross-track error, the time against the kinematic minimum, the legs missed.
 
-Paths are random, never the evaluation's: ``legs_per_path`` horizontal legs of 0.25-1 box at random bearings
-(turns up to ``max_turn_deg``), a first leg from a random start near the first waypoint, each path in its own
-wind drawn from ``wind``, the autopilot trimmed by a hover first, legs chained without resetting it (fly()).
+Paths are random, never the evaluation's (supervisor.learning.common.paths): ``legs_per_path`` horizontal
+legs of 0.25-1 box at random bearings (turns up to ``max_turn_deg``), a first leg from a random start near the
+first waypoint, each path in its own wind drawn from ``wind``, the autopilot trimmed by a hover first, legs
+chained without resetting it (fly()).
 
 The output is an ordinary SB3 PPO model file with the actor's weights replaced (the value net is untrained
 and unused), so `supervisor export`, `evaluate` and the daemon treat it like any trained policy.
@@ -21,69 +22,19 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from supervisor.learning.batch import EpisodeConfig
-from supervisor.learning.fly import LegSpec, RunResult, RunSpec, fly
+from supervisor.learning.common.actor import get_actor_weights, set_actor_weights, unpack
+from supervisor.learning.common.paths import PathFitness, PathSettings, random_paths
+from supervisor.learning.common.settings import run_metadata
+from supervisor.learning.fly import RunSpec, fly
 from supervisor.learning.reward import RewardConfig
-from supervisor.learning.wind import WindSpec
 from supervisor.policy import ACTION_SIZE, Contract, NumpyPolicy, PolicyMetadata
-
-PATH_ALTITUDE_NED_M = -30.0  # paths fly this high: clear of the ground with the corridor's margin
-
-
-@dataclass
-class PathSettings:
-    """What the methods trained on random paths (`evolve`, `td3`) share: the contract, the actor, the gains,
-    the wind and the paths' turns.
-
-    :param seed: seeds the run (initial weights, noise, paths)
-    :param wind: wind spec per path or episode (see supervisor.learning.wind), e.g. "0-7@0-360"
-    :param bounding_box_m: box edge (m): the contract's box and the longest leg
-    :param scaling_factor: action scale: setpoint offset = box * scaling_factor * a
-    :param steps_u: physics steps per action (dt = 0.01 s)
-    :param net_width: hidden width, two tanh layers (the PPO actor's architecture)
-    :param params: ArduPilot-named autopilot parameters overriding the simulator defaults
-    :param max_turn_deg: largest turn between consecutive legs
-    """
-
-    seed: int = 0
-    wind: str = "0-7@0-360"
-    bounding_box_m: float = 20.0
-    scaling_factor: float = 0.12
-    steps_u: int = 31
-    net_width: int = 128
-    params: dict[str, float] = field(default_factory=dict)
-    max_turn_deg: float = 150.0
-
-    def _problems(self) -> list[str]:
-        """What is wrong with the shared settings (a subclass adds its own and raises)."""
-        problems = [f"{name}={getattr(self, name)!r} (expected >= 1)" for name in ("steps_u", "net_width")
-                    if int(getattr(self, name)) < 1]
-        if int(self.seed) < 0:  # numpy's and SB3's seeding take none
-            problems.append(f"seed={self.seed!r} (expected >= 0)")
-        if not 0 <= self.max_turn_deg <= 180:
-            problems.append(f"max_turn_deg={self.max_turn_deg!r} (expected 0..180)")
-        return problems
-
-    def _check_wind_and_contract(self) -> None:
-        WindSpec.parse(self.wind)  # raises on a bad spec
-        self.contract()  # raises ContractError on a bad box / scaling / steps_u
-
-    def contract(self) -> Contract:
-        return Contract.with_box(self.bounding_box_m, scaling_factor=self.scaling_factor, steps_u=self.steps_u)
-
-    def ppo_model(self, env: Any) -> Any:
-        """A fresh SB3 PPO of this contract and actor width on ``env``, initialised as `train` would with this
-        seed: the model file `supervisor export` reads, which evolve and td3 fill with their actor."""
-        from supervisor.learning.train import TrainSettings, build_model
-
-        return build_model(TrainSettings(seed=self.seed, net_width=self.net_width, bounding_box_m=self.bounding_box_m,
-                                         scaling_factor=self.scaling_factor, steps_u=self.steps_u), env)
 
 
 @dataclass
@@ -97,9 +48,7 @@ class EvolveSettings(PathSettings):
     :param weight_decay: L2 pull of the weights towards 0 per step (OpenAI-ES's regulariser)
     :param paths_per_candidate: paths every candidate flies per iteration (the same ones for all)
     :param legs_per_path: legs after the first (start -> first waypoint) leg
-    :param xte_weight: fitness points lost per metre of mean cross-track error
-    :param time_weight: fitness points lost per unit of (flight time / kinematic minimum - 1)
-    :param miss_penalty: fitness points lost per leg not reached
+    :param xte_weight, time_weight, miss_penalty: the path fitness's weights (PathFitness)
     """
 
     iterations: int = 150
@@ -109,9 +58,9 @@ class EvolveSettings(PathSettings):
     weight_decay: float = 0.005
     paths_per_candidate: int = 32
     legs_per_path: int = 4
-    xte_weight: float = 100.0
-    time_weight: float = 20.0
-    miss_penalty: float = 50.0
+    xte_weight: float = PathFitness.xte_weight
+    time_weight: float = PathFitness.time_weight
+    miss_penalty: float = PathFitness.miss_penalty
 
     def __post_init__(self) -> None:
         problems = self._problems()
@@ -132,44 +81,15 @@ class EvolveSettings(PathSettings):
 
     def episode_config(self) -> EpisodeConfig:
         return EpisodeConfig(contract=self.contract(), reward=RewardConfig(bounding_box_m=self.bounding_box_m),
-                             wind=WindSpec.parse(self.wind), params=dict(self.params))
+                             wind=self.wind_spec(), params=dict(self.params))
 
+    def paths(self, rng: np.random.Generator, n: int) -> list[RunSpec]:
+        """n random paths of this run's kind (common.paths.random_paths), each in its own wind."""
+        return random_paths(rng, n, box_m=self.bounding_box_m, wind=self.wind, legs_per_path=self.legs_per_path,
+                            max_turn_deg=self.max_turn_deg)
 
-def run_metadata(algorithm: str, settings: PathSettings, gains: dict[str, float], command: str,
-                 **run: Any) -> dict[str, Any]:
-    """What a path-trained model file records (`supervisor export` carries it into the policy): the algorithm,
-    the settings, the contract, the autopilot gains it flew, the wind, the command and seed, and ``run``'s
-    figures (wall time, steps, histories)."""
-    return {"algorithm": algorithm, "settings": asdict(settings), "contract": settings.contract().to_dict(),
-            "gains": {k: float(v) for k, v in gains.items()}, "wind": WindSpec.parse(settings.wind).to_dict(),
-            "command": command, "seed": settings.seed, **run}
-
-
-def random_paths(rng: np.random.Generator, n: int, settings: EvolveSettings) -> list[RunSpec]:
-    """n random flights (see the module docstring), each with its own wind."""
-    box = settings.bounding_box_m
-    force, heading = WindSpec.parse(settings.wind).sample(rng, n)
-    runs = []
-    for k in range(n):
-        bearing = rng.uniform(-math.pi, math.pi)
-        points = [np.array([0.0, 0.0, PATH_ALTITUDE_NED_M])]
-        for _ in range(settings.legs_per_path):
-            step = rng.uniform(0.25, 1.0) * box * np.array([math.cos(bearing), math.sin(bearing), 0.0])
-            points.append(points[-1] + step)
-            bearing += math.radians(rng.uniform(-settings.max_turn_deg, settings.max_turn_deg))
-        start = points[0] + np.array([*rng.uniform(-3.0, 3.0, 2), rng.uniform(-1.0, 1.0)])
-        velocity = rng.uniform(-1.5, 1.5, 3) * np.array([1.0, 1.0, 0.3])
-        legs = [LegSpec(start, points[0])] + [LegSpec(points[j], points[j + 1]) for j in range(len(points) - 1)]
-        runs.append(RunSpec(legs, start, velocity, float(force[k]), float(heading[k]), label=f"path #{k}"))
-    return runs
-
-
-def path_fitness(result: RunResult, settings: EvolveSettings) -> float:
-    """Higher is better: - xte_weight * mean XTE - time_weight * (time / kinematic min - 1) - miss_penalty * missed
-    legs (a run that did not complete pays time_weight * 1 for its time)."""
-    over_time = result.time_ratio - 1.0 if result.completed else 1.0
-    missed = result.n_legs - result.legs_reached
-    return -settings.xte_weight * result.mean_xte_m - settings.time_weight * over_time - settings.miss_penalty * missed
+    def fitness(self) -> PathFitness:
+        return PathFitness(self.xte_weight, self.time_weight, self.miss_penalty)
 
 
 class ActorPopulation:
@@ -195,52 +115,16 @@ class ActorPopulation:
         return out
 
 
-def unpack(flat: np.ndarray, shapes: list[tuple[int, int]]) -> list[tuple[np.ndarray, np.ndarray]]:
-    """(K, D) flat weights -> per layer (W (K, out, in), b (K, out)); shapes are (out, in) per layer."""
-    layers, k = [], 0
-    for n_out, n_in in shapes:
-        w = flat[:, k:k + n_out * n_in].reshape(-1, n_out, n_in)
-        k += n_out * n_in
-        layers.append((w, flat[:, k:k + n_out]))
-        k += n_out
-    if k != flat.shape[1]:
-        raise ValueError(f"{flat.shape[1]} weights for layers {shapes} (expected {k})")
-    return layers
-
-
 def population_fitness(candidates: np.ndarray, shapes: list[tuple[int, int]], runs: list[RunSpec],
                        settings: EvolveSettings, config: EpisodeConfig) -> tuple[np.ndarray, np.ndarray]:
     """Every candidate flies every run (one batch); returns (mean fitness, mean XTE) per candidate."""
     k = candidates.shape[0]
     population = ActorPopulation(candidates, shapes, len(runs), config.contract)
     results = fly(list(runs) * k, population, config, seed=settings.seed)
-    fitness = np.array([path_fitness(r, settings) for r in results]).reshape(k, len(runs))
+    score = settings.fitness()
+    fitness = np.array([score(r) for r in results]).reshape(k, len(runs))
     xte = np.array([r.mean_xte_m for r in results]).reshape(k, len(runs))
     return fitness.mean(axis=1), xte.mean(axis=1)
-
-
-def _actor_layers(model: Any) -> list[Any]:
-    import torch
-
-    policy = model.policy
-    return [m for m in policy.mlp_extractor.policy_net if isinstance(m, torch.nn.Linear)] + [policy.action_net]
-
-
-def get_actor_weights(model: Any) -> tuple[np.ndarray, list[tuple[int, int]]]:
-    layers = _actor_layers(model)
-    flat = np.concatenate([np.concatenate([m.weight.detach().double().numpy().ravel(),
-                                           m.bias.detach().double().numpy()]) for m in layers])
-    return flat, [tuple(m.weight.shape) for m in layers]
-
-
-def set_actor_weights(model: Any, flat: np.ndarray) -> None:
-    import torch
-
-    layers = _actor_layers(model)
-    for m, (w, b) in zip(layers, unpack(flat[None], [tuple(m.weight.shape) for m in layers]), strict=True):
-        with torch.no_grad():
-            m.weight.copy_(torch.as_tensor(w[0], dtype=m.weight.dtype))
-            m.bias.copy_(torch.as_tensor(b[0], dtype=m.bias.dtype))
 
 
 def centred_ranks(fitness: np.ndarray) -> np.ndarray:
@@ -298,7 +182,7 @@ def evolve(settings: EvolveSettings, output: str | Path, *, command: str = "",
     import torch
 
     from supervisor.learning import interrupt
-    from supervisor.learning.train import METADATA_ATTR, save_model
+    from supervisor.learning.common.model_file import save_with_metadata
     from supervisor.learning.vec_env import BatchedWaypointVecEnv
 
     torch.set_num_threads(1)
@@ -318,10 +202,9 @@ def evolve(settings: EvolveSettings, output: str | Path, *, command: str = "",
 
     def save(path: Path, **run: Any) -> None:
         set_actor_weights(model, theta)
-        setattr(model, METADATA_ATTR, run_metadata("es", settings, env.legs.sim.params, command,
-                                                   train_wall_s=time.perf_counter() - t0, train_timesteps=None,
-                                                   fitness_history=history_f, **run))
-        save_model(model, path)
+        save_with_metadata(model, path, run_metadata(settings, env.legs.sim.params, command, algorithm="es",
+                                                     train_wall_s=time.perf_counter() - t0, train_timesteps=None,
+                                                     fitness_history=history_f, **run))
 
     t0 = time.perf_counter()
     try:
@@ -329,7 +212,7 @@ def evolve(settings: EvolveSettings, output: str | Path, *, command: str = "",
             interrupt.check()  # a SIGTERM whose own KeyboardInterrupt was swallowed
             eps = rng.standard_normal((half, theta.size))
             candidates = np.concatenate([theta + settings.sigma * eps, theta - settings.sigma * eps, theta[None]])
-            runs = random_paths(np.random.default_rng([settings.seed, 2, it]), settings.paths_per_candidate, settings)
+            runs = settings.paths(np.random.default_rng([settings.seed, 2, it]), settings.paths_per_candidate)
             fitness, xte = population_fitness(candidates, shapes, runs, settings, config)
             theta = adam.ascend(theta, es_gradient(eps, fitness[:half], fitness[half:-1], settings.sigma))
             history_f.append(float(fitness[-1]))

@@ -84,7 +84,7 @@ def export(model_path: str | Path, output: str | Path) -> tuple[NumpyPolicy, flo
     """Export ``model_path`` (.zip from ``supervisor train``) to ``output`` (.npz) after checking that numpy
     inference equals SB3's deterministic action (its actor evaluated in float64, see max_export_error) to
     EXPORT_TOLERANCE. Returns the policy and that error."""
-    from supervisor.learning.train import load_model
+    from supervisor.learning.common.model_file import load_model
 
     model, meta = load_model(model_path)
     if not isinstance(meta.get("contract"), dict):

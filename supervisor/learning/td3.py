@@ -39,16 +39,24 @@ from typing import Any
 import numpy as np
 
 from supervisor.learning.batch import EpisodeConfig
-from supervisor.learning.evolve import EvolveSettings, PathSettings, path_fitness, random_paths, run_metadata
-from supervisor.learning.fly import fly
+from supervisor.learning.common.actor import policy_weights, set_actor_weights
+from supervisor.learning.common.model_file import save_with_metadata
+from supervisor.learning.common.paths import PathFitness, PathSettings, random_paths
+from supervisor.learning.common.settings import run_metadata
+from supervisor.learning.fly import RunSpec, fly
 from supervisor.learning.reward import Outcome, RewardConfig
 from supervisor.learning.vec_env import BatchedWaypointVecEnv
-from supervisor.learning.wind import WindSpec
 from supervisor.policy import Contract, NumpyPolicy, PolicyMetadata
 
 SHIPPED_EVOLVED = Path(__file__).resolve().parents[1] / "policies" / "evolved.npz"
 CRITIC_EXTRA = 30  # values the critic sees beyond the 12 contract observations (PathRewardVecEnv.critic_state)
-VALIDATION_SEED = (777, 3)  # the validation paths: fixed, and never the evaluation's
+# the validation paths: fixed, never the evaluation's; `evolve`'s kind of path (5 legs of 0.25-1 box, turns up
+# to 150 deg) in 0-7 N from any heading, judged by its default path fitness
+VALIDATION_SEED = (777, 3)
+VALIDATION_WIND = "0-7@0-360"
+VALIDATION_LEGS = 4  # after the first (start -> first waypoint) leg
+VALIDATION_MAX_TURN_DEG = 150.0
+VALIDATION_FITNESS = PathFitness()
 
 
 @dataclass
@@ -138,13 +146,14 @@ class TD3Settings(PathSettings):
         """Training episodes: chained legs, the autopilot kept; the reward's xte term is read per second."""
         return EpisodeConfig(contract=self.contract(),
                              reward=RewardConfig(bounding_box_m=self.bounding_box_m, xte_weight=1.0),
-                             wind=WindSpec.parse(self.wind), params=dict(self.params), keep_autopilot_state=True,
+                             wind=self.wind_spec(), params=dict(self.params), keep_autopilot_state=True,
                              start="chain", max_turn_deg=self.max_turn_deg, chain_legs=self.chain_legs)
 
-    def validation_settings(self) -> EvolveSettings:
-        """The validation paths are `evolve`'s kind of path (5 legs of 0.25-1 box) in 0-7 N from any heading."""
-        return EvolveSettings(bounding_box_m=self.bounding_box_m, scaling_factor=self.scaling_factor,
-                              steps_u=self.steps_u, params=dict(self.params), wind="0-7@0-360", seed=12345)
+    def validation_runs(self) -> list[RunSpec]:
+        """The fixed validation paths of this box (VALIDATION_*)."""
+        return random_paths(np.random.default_rng(VALIDATION_SEED), self.validation_paths, box_m=self.bounding_box_m,
+                            wind=VALIDATION_WIND, legs_per_path=VALIDATION_LEGS,
+                            max_turn_deg=VALIDATION_MAX_TURN_DEG)
 
 
 class PathRewardVecEnv(BatchedWaypointVecEnv):
@@ -316,8 +325,7 @@ def td3(settings: TD3Settings, output: str | Path, *, command: str = "", checkpo
     contract = settings.contract()
     env = PathRewardVecEnv(settings.n_envs, settings, settings.seed)
     model = build_td3(settings, env)
-    es = settings.validation_settings()
-    validation_runs = random_paths(np.random.default_rng(VALIDATION_SEED), settings.validation_paths, es)
+    validation_runs = settings.validation_runs()
     validation_config = EpisodeConfig(contract=contract, params=dict(settings.params))
     rows: list[dict[str, float]] = []
     actors: list[NumpyPolicy] = []  # the actor of each row
@@ -325,7 +333,7 @@ def td3(settings: TD3Settings, output: str | Path, *, command: str = "", checkpo
     def validate(timesteps: int) -> None:
         policy = actor_policy(model, contract)
         results = fly(validation_runs, policy.act, validation_config, seed=0)
-        row = {"t": timesteps, "fitness": float(np.mean([path_fitness(r, es) for r in results])),
+        row = {"t": timesteps, "fitness": float(np.mean([VALIDATION_FITNESS(r) for r in results])),
                "xte_m": float(np.mean([r.mean_xte_m for r in results])),
                "time_ratio": float(np.mean([r.time_ratio for r in results])),
                "completed": float(np.mean([r.completed for r in results])),
@@ -376,11 +384,6 @@ def _save_actor(output: Path, policy: NumpyPolicy, settings: TD3Settings, env: P
                 run: dict[str, Any]) -> None:
     """Write ``policy``'s weights as an SB3 PPO file (its value net unused), the format `supervisor export`
     reads, with the run's metadata."""
-    from supervisor.learning.evolve import set_actor_weights
-    from supervisor.learning.train import METADATA_ATTR, save_model
-
     ppo = settings.ppo_model(BatchedWaypointVecEnv(1, settings.episode_config()))
-    set_actor_weights(ppo, np.concatenate([np.concatenate([w.ravel(), b]) for w, b in
-                                           zip(policy.weights, policy.biases, strict=True)]))
-    setattr(ppo, METADATA_ATTR, run_metadata("td3", settings, env.legs.sim.params, command, **run))
-    save_model(ppo, output)
+    set_actor_weights(ppo, policy_weights(policy))
+    save_with_metadata(ppo, output, run_metadata(settings, env.legs.sim.params, command, algorithm="td3", **run))

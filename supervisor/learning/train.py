@@ -11,30 +11,26 @@ from __future__ import annotations
 import json
 import math
 import time
-import warnings
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from mission.atomicfile import write_atomic
 from supervisor.learning.batch import EpisodeConfig
+from supervisor.learning.common.model_file import build_ppo, save_with_metadata
+from supervisor.learning.common.settings import RunSettings, run_metadata
 from supervisor.learning.reward import RewardConfig
 from supervisor.learning.wind import WindSpec
 from supervisor.policy import Contract
 
-METADATA_ATTR = "supervisor_metadata"  # saved inside the SB3 .zip (SB3 stores plain instance attributes)
-
 
 @dataclass
-class TrainSettings:
-    """Everything a training run depends on; stored in the model and in the exported policy.
+class TrainSettings(RunSettings):
+    """Everything a training run depends on (with RunSettings'); stored in the model and in the exported policy.
 
-    :param wind: wind spec (see supervisor.learning.wind), e.g. "5@90" or "0"
     :param gusts_rms_n: rms gust force (N), 0 = none
     :param timesteps: total RL steps (over all parallel legs)
-    :param seed: seeds PPO (torch), the episode draws and the simulator
     :param n_envs: legs flown in parallel on one batched simulator
     :param rollout_steps: RL steps per PPO update, over all envs (paper: ~826)
     :param batch_size: PPO minibatch (paper: 128)
@@ -44,11 +40,6 @@ class TrainSettings:
     :param gae_lambda: GAE lambda (SB3 default 0.95)
     :param ent_coef: entropy bonus (SB3 default 0)
     :param log_std_init: initial log std of the Gaussian policy (SB3 default 0)
-    :param bounding_box_m: training box edge (m)
-    :param scaling_factor: action scale: setpoint offset = box * scaling_factor * a
-    :param steps_u: physics steps per RL action (dt = 0.01 s)
-    :param params: ArduPilot-named autopilot parameters overriding the simulator defaults
-    :param net_width: hidden width (paper: 128), two layers, tanh
     :param start_speed_mps: initial velocity of an episode uniform in +-this per axis (paper: 1.5)
     :param keep_autopilot_state: episodes start with the autopilot's integrators as the last episode left
         them (trimmed for the wind) instead of zeroed (the paper); see EpisodeConfig
@@ -59,10 +50,8 @@ class TrainSettings:
         the leg frame, the next leg's preview and the previous action, DESIGN.md section 2)
     """
 
-    wind: str = "0"
     gusts_rms_n: float = 0.0
     timesteps: int = 200_000
-    seed: int = 0
     n_envs: int = 16
     rollout_steps: int = 826
     batch_size: int = 128
@@ -72,11 +61,6 @@ class TrainSettings:
     gae_lambda: float = 0.95
     ent_coef: float = 0.0
     log_std_init: float = 0.0
-    bounding_box_m: float = 20.0
-    scaling_factor: float = 0.12
-    steps_u: int = 31
-    params: dict[str, float] = field(default_factory=dict)
-    net_width: int = 128
     start_speed_mps: float = 1.5
     keep_autopilot_state: bool = False
     start: str = "box"
@@ -85,12 +69,10 @@ class TrainSettings:
     contract_version: int = 1
 
     def __post_init__(self) -> None:
-        problems = []
-        for name in ("timesteps", "n_envs", "rollout_steps", "batch_size", "n_epochs", "steps_u", "net_width"):
+        problems = self._problems()
+        for name in ("timesteps", "n_envs", "rollout_steps", "batch_size", "n_epochs"):
             if int(getattr(self, name)) < 1:
                 problems.append(f"{name}={getattr(self, name)!r} (expected >= 1)")
-        if int(self.seed) < 0:  # numpy's and SB3's seeding take none
-            problems.append(f"seed={self.seed!r} (expected >= 0)")
         if not (math.isfinite(self.learning_rate) and self.learning_rate > 0):
             problems.append(f"learning_rate={self.learning_rate!r} (expected > 0)")
         if not 0 < self.gamma <= 1:
@@ -106,11 +88,14 @@ class TrainSettings:
                 problems.append(f"{name}={getattr(self, name)!r} (expected a finite number >= 0)")
         if problems:
             raise ValueError("invalid training settings: " + "; ".join(problems))
-        WindSpec.parse(self.wind, self.gusts_rms_n)  # raises on a bad spec
+        self.wind_spec()  # raises on a bad spec
 
     @property
     def n_steps_per_env(self) -> int:
         return max(2, round(self.rollout_steps / self.n_envs))
+
+    def wind_spec(self) -> WindSpec:
+        return WindSpec.parse(self.wind, self.gusts_rms_n)
 
     def contract(self) -> Contract:
         return Contract.with_box(self.bounding_box_m, scaling_factor=self.scaling_factor, steps_u=self.steps_u,
@@ -120,50 +105,17 @@ class TrainSettings:
         reward = RewardConfig(bounding_box_m=self.bounding_box_m, cross_weight=self.cross_weight,
                               xte_weight=self.xte_weight)
         return EpisodeConfig(contract=self.contract(), reward=reward,
-                             wind=WindSpec.parse(self.wind, self.gusts_rms_n), params=dict(self.params),
+                             wind=self.wind_spec(), params=dict(self.params),
                              start_speed_mps=self.start_speed_mps, keep_autopilot_state=self.keep_autopilot_state,
                              start=self.start)
 
 
 def build_model(settings: TrainSettings, env: Any, tensorboard_log: str | None = None, verbose: int = 0) -> Any:
-    """A fresh SB3 PPO with the paper's architecture on ``env``."""
-    import torch
-
-    from supervisor.learning.sb3compat import hide_legacy_gym
-
-    hide_legacy_gym()
-    from stable_baselines3 import PPO
-
-    policy_kwargs = dict(
-        net_arch=dict(pi=[settings.net_width, settings.net_width], vf=[settings.net_width, settings.net_width]),
-        activation_fn=torch.nn.Tanh,
-        log_std_init=settings.log_std_init,
-    )
-    with warnings.catch_warnings():
-        # a rollout that is not a multiple of the minibatch only makes the last minibatch smaller
-        warnings.filterwarnings("ignore", message=".*mini-batch size.*")
-        return _ppo(PPO, settings, env, policy_kwargs, tensorboard_log, verbose)
-
-
-def _ppo(PPO: Any, settings: TrainSettings, env: Any, policy_kwargs: dict, tensorboard_log: str | None,
-         verbose: int) -> Any:
-    return PPO(
-        "MlpPolicy", env, learning_rate=settings.learning_rate, n_steps=settings.n_steps_per_env,
-        batch_size=settings.batch_size, n_epochs=settings.n_epochs, gamma=settings.gamma,
-        gae_lambda=settings.gae_lambda, ent_coef=settings.ent_coef, policy_kwargs=policy_kwargs,
-        seed=settings.seed, device="cpu", tensorboard_log=tensorboard_log, verbose=verbose,
-    )
-
-
-def model_metadata(settings: TrainSettings, gains: dict[str, float], command: str) -> dict[str, Any]:
-    return {
-        "settings": asdict(settings),
-        "contract": settings.contract().to_dict(),
-        "gains": {k: float(v) for k, v in gains.items()},
-        "wind": WindSpec.parse(settings.wind, settings.gusts_rms_n).to_dict(),
-        "command": command,
-        "seed": settings.seed,
-    }
+    """A fresh SB3 PPO with the paper's architecture on ``env``, trained by ``settings``."""
+    return build_ppo(env, net_width=settings.net_width, seed=settings.seed, log_std_init=settings.log_std_init,
+                     tensorboard_log=tensorboard_log, verbose=verbose, learning_rate=settings.learning_rate,
+                     n_steps=settings.n_steps_per_env, batch_size=settings.batch_size, n_epochs=settings.n_epochs,
+                     gamma=settings.gamma, gae_lambda=settings.gae_lambda, ent_coef=settings.ent_coef)
 
 
 @dataclass
@@ -205,11 +157,9 @@ def train(settings: TrainSettings, output: str | Path, *, command: str = "", pro
 
         def _on_step(self) -> bool:
             if self.n_calls % self.save_freq == 0:
-                meta = model_metadata(settings, env.legs.sim.params, command)
-                meta.update(train_wall_s=time.perf_counter() - t0, train_timesteps=int(self.model.num_timesteps),
-                            checkpoint=True)
-                setattr(self.model, METADATA_ATTR, meta)
-                save_model(self.model, Path(self._checkpoint_path(extension="zip")))
+                meta = run_metadata(settings, env.legs.sim.params, command, train_wall_s=time.perf_counter() - t0,
+                                    train_timesteps=int(self.model.num_timesteps), checkpoint=True)
+                save_with_metadata(self.model, Path(self._checkpoint_path(extension="zip")), meta)
             return True
 
     callbacks = [stop_callback()]
@@ -221,10 +171,9 @@ def train(settings: TrainSettings, output: str | Path, *, command: str = "", pro
     except KeyboardInterrupt:
         # Ctrl-C: keep what was learnt, beside (never over) the requested output
         partial = output.with_name(output.stem + "_interrupted.zip")
-        meta = model_metadata(settings, env.legs.sim.params, command)
-        meta.update(train_wall_s=time.perf_counter() - t0, train_timesteps=int(model.num_timesteps), interrupted=True)
-        setattr(model, METADATA_ATTR, meta)
-        save_model(model, partial)
+        save_with_metadata(model, partial, run_metadata(settings, env.legs.sim.params, command,
+                                                        train_wall_s=time.perf_counter() - t0,
+                                                        train_timesteps=int(model.num_timesteps), interrupted=True))
         raise KeyboardInterrupt(f"after {model.num_timesteps} RL steps; the partial model is {partial}") from None
     except ValueError:
         # a diverged policy: torch refuses its NaN action mean with a multi-line tensor dump that names no cause
@@ -235,11 +184,8 @@ def train(settings: TrainSettings, output: str | Path, *, command: str = "", pro
                          f"longer finite (try a lower --learning-rate than {settings.learning_rate:g}){kept}; "
                          "nothing saved") from None
     wall = time.perf_counter() - t0
-    meta = model_metadata(settings, env.legs.sim.params, command)
-    meta["train_wall_s"] = wall
-    meta["train_timesteps"] = int(model.num_timesteps)
-    setattr(model, METADATA_ATTR, meta)
-    save_model(model, output)
+    save_with_metadata(model, output, run_metadata(settings, env.legs.sim.params, command, train_wall_s=wall,
+                                                   train_timesteps=int(model.num_timesteps)))
     returns = [ep["r"] for ep in model.ep_info_buffer] if model.ep_info_buffer else [math.nan]
     successes = list(model.ep_success_buffer) if model.ep_success_buffer else [math.nan]
     return TrainResult(output, wall, int(model.num_timesteps), env.episodes_done, float(np.mean(returns)),
@@ -266,56 +212,6 @@ def weights_finite(model: Any) -> bool:
     import torch
 
     return all(bool(torch.isfinite(p).all()) for p in model.policy.parameters())
-
-
-def save_model(model: Any, output: Path) -> None:
-    """Write the SB3 .zip whole or not at all: to a temporary file, then renamed over ``output`` (an
-    interrupted or failed save never truncates an existing model)."""
-    write_atomic(output, model.save)
-
-
-def load_model(path: str | Path) -> tuple[Any, dict[str, Any]]:
-    """Load an SB3 .zip written by ``train`` and its metadata; raises ValueError with the reason."""
-    from supervisor.learning.sb3compat import hide_legacy_gym
-
-    hide_legacy_gym()
-    from stable_baselines3 import PPO
-
-    path = Path(path)
-    if path.is_dir():
-        raise ValueError(f"{path}: is a directory, not a model file")
-    if not path.is_file():
-        raise ValueError(f"{path}: no such model file")
-    foreign = _foreign_algorithm(path)
-    if foreign:  # refused before SB3 unpickles its policy class (and fails on a constructor argument)
-        raise ValueError(f"{path}: an SB3 {foreign} model, not the PPO-format .zip that `supervisor train`, "
-                         "`evolve` and `td3` write (export reads only those)")
-    try:
-        model = PPO.load(path, device="cpu")
-    except Exception as exc:  # SB3 raises many kinds for a corrupt zip
-        raise ValueError(f"{path}: not a loadable SB3 PPO model ({type(exc).__name__}: {exc})") from None
-    meta = getattr(model, METADATA_ATTR, None)
-    if not isinstance(meta, dict):
-        raise ValueError(f"{path}: no training metadata inside (was it written by `supervisor train`?)")
-    return model, meta
-
-
-def _foreign_algorithm(path: Path) -> str:
-    """The algorithm of an SB3 .zip whose policy is not PPO's actor-critic (e.g. "TD3" for a file SB3's own
-    TD3 wrote), from the policy class's module in the zip's JSON; "" for PPO's (and A2C's, the same policy
-    class) or when the file does not say."""
-    import zipfile
-
-    try:
-        with zipfile.ZipFile(path) as archive:
-            data = json.loads(archive.read("data"))
-        module = str(data["policy_class"]["__module__"])
-    except Exception:  # not a zip, no data, another layout: SB3's own loader reports it
-        return ""
-    parts = module.split(".")
-    if len(parts) == 3 and parts[0] == "stable_baselines3" and parts[2] == "policies" and parts[1] != "common":
-        return parts[1].upper()
-    return ""
 
 
 def settings_from_metadata(meta: dict[str, Any]) -> TrainSettings:

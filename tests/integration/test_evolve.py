@@ -15,9 +15,7 @@ from supervisor.learning.evolve import (
     centred_ranks,
     es_gradient,
     evolve,
-    path_fitness,
     population_fitness,
-    random_paths,
 )
 from supervisor.learning.fly import fly, pid_only
 from supervisor.policy import NumpyPolicy
@@ -50,8 +48,8 @@ def test_settings_refuse_what_es_cannot_use():
 
 def test_random_paths_are_chained_legs_no_longer_than_the_box():
     settings = EvolveSettings()
-    runs = random_paths(np.random.default_rng(3), 20, settings)
-    again = random_paths(np.random.default_rng(3), 20, settings)
+    runs = settings.paths(np.random.default_rng(3), 20)
+    again = settings.paths(np.random.default_rng(3), 20)
     for run, same in zip(runs, again, strict=True):
         np.testing.assert_array_equal(run.position_ned_m, same.position_ned_m)
         assert len(run.legs) == settings.legs_per_path + 1
@@ -66,13 +64,13 @@ def test_every_candidate_flies_the_same_paths():
     (action 0) scores exactly what PID-only scores on the same paths."""
     settings = EvolveSettings(paths_per_candidate=3, seed=2)
     config = settings.episode_config()
-    runs = random_paths(np.random.default_rng(5), 3, settings)
+    runs = settings.paths(np.random.default_rng(5), 3)
     rng = np.random.default_rng(1)
     some = rng.normal(0, 0.3, N_WEIGHTS)
     candidates = np.stack([some, np.zeros(N_WEIGHTS), some])
     fitness, xte = population_fitness(candidates, SHAPES, runs, settings, config)
     assert fitness[0] == fitness[2] and xte[0] == xte[2]
-    pid = [path_fitness(r, settings) for r in fly(runs, pid_only, config, seed=settings.seed)]
+    pid = [settings.fitness()(r) for r in fly(runs, pid_only, config, seed=settings.seed)]
     assert fitness[1] == pytest.approx(np.mean(pid), abs=1e-12)
     assert fitness[0] != fitness[1]
 

@@ -178,7 +178,7 @@ def test_export_refuses_unusable_training_metadata_with_a_reason(tmp_path, capsy
     hide_legacy_gym()
     from stable_baselines3 import PPO
 
-    from supervisor.learning.train import METADATA_ATTR
+    from supervisor.learning.common.model_file import METADATA_ATTR
     from supervisor.learning.vec_env import BatchedWaypointVecEnv
 
     env = BatchedWaypointVecEnv(1)

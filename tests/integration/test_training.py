@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from supervisor.learning import cli
+from supervisor.learning.common.model_file import load_model
 from supervisor.learning.evaluate import build_conditions, controller_from_policy, evaluate, pid_controller
 from supervisor.learning.export import export, max_export_error, numpy_policy_from_model
-from supervisor.learning.train import load_model
 from supervisor.policy import NumpyPolicy, build_observation
 
 

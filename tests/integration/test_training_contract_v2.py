@@ -3,8 +3,8 @@
 import numpy as np
 
 from supervisor.learning import cli
+from supervisor.learning.common.model_file import load_model
 from supervisor.learning.export import max_export_error
-from supervisor.learning.train import load_model
 from supervisor.observation import V2_NAMES
 from supervisor.policy import NumpyPolicy
 

@@ -138,7 +138,7 @@ def test_bad_learning_arguments_are_refused_before_any_work(tmp_path, capsys, ar
 
 
 def test_a_failed_model_save_leaves_the_old_model_whole(tmp_path):
-    from supervisor.learning.train import save_model
+    from supervisor.learning.common.model_file import save_model
 
     out = tmp_path / "m.zip"
     out.write_bytes(b"the old model")

@@ -1,0 +1,54 @@
+"""The actor MLP as one flat weight vector: read from and written into a PPO model, split per layer, taken
+from a numpy policy; how evolve searches the weights and how td3 hands its actor to the model file."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from supervisor.policy import NumpyPolicy
+
+
+def unpack(flat: np.ndarray, shapes: list[tuple[int, int]]) -> list[tuple[np.ndarray, np.ndarray]]:
+    """(K, D) flat weights -> per layer (W (K, out, in), b (K, out)); shapes are (out, in) per layer."""
+    layers, k = [], 0
+    for n_out, n_in in shapes:
+        w = flat[:, k:k + n_out * n_in].reshape(-1, n_out, n_in)
+        k += n_out * n_in
+        layers.append((w, flat[:, k:k + n_out]))
+        k += n_out
+    if k != flat.shape[1]:
+        raise ValueError(f"{flat.shape[1]} weights for layers {shapes} (expected {k})")
+    return layers
+
+
+def policy_weights(policy: NumpyPolicy) -> np.ndarray:
+    """A numpy policy's weights in the flat layout (per layer W row by row, then b)."""
+    return np.concatenate([np.concatenate([w.ravel(), b]) for w, b in zip(policy.weights, policy.biases, strict=True)])
+
+
+def _actor_layers(model: Any) -> list[Any]:
+    import torch
+
+    policy = model.policy
+    return [m for m in policy.mlp_extractor.policy_net if isinstance(m, torch.nn.Linear)] + [policy.action_net]
+
+
+def get_actor_weights(model: Any) -> tuple[np.ndarray, list[tuple[int, int]]]:
+    """A PPO model's actor as (flat float64 weights, per-layer (out, in) shapes)."""
+    layers = _actor_layers(model)
+    flat = np.concatenate([np.concatenate([m.weight.detach().double().numpy().ravel(),
+                                           m.bias.detach().double().numpy()]) for m in layers])
+    return flat, [tuple(m.weight.shape) for m in layers]
+
+
+def set_actor_weights(model: Any, flat: np.ndarray) -> None:
+    """Replace a PPO model's actor weights by ``flat`` (get_actor_weights' layout)."""
+    import torch
+
+    layers = _actor_layers(model)
+    for m, (w, b) in zip(layers, unpack(flat[None], [tuple(m.weight.shape) for m in layers]), strict=True):
+        with torch.no_grad():
+            m.weight.copy_(torch.as_tensor(w[0], dtype=m.weight.dtype))
+            m.bias.copy_(torch.as_tensor(b[0], dtype=m.bias.dtype))

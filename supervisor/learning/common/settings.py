@@ -1,0 +1,58 @@
+"""The settings every training method shares (seed, wind, contract, actor width, autopilot gains) and the
+run record a model file carries; each algorithm's settings class extends RunSettings with its own."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+from supervisor.learning.wind import WindSpec
+from supervisor.policy import Contract
+
+
+@dataclass
+class RunSettings:
+    """The contract, the actor, the gains and the wind of a training run (a subclass adds its own settings,
+    checks them with ``_problems()`` and raises).
+
+    :param seed: seeds the run (initial weights, noise, episodes or paths, the simulator)
+    :param wind: wind spec (see supervisor.learning.wind), e.g. "5@90", "0-7@0-360" or "0"
+    :param bounding_box_m: box edge (m): the contract's box and the longest leg
+    :param scaling_factor: action scale: setpoint offset = box * scaling_factor * a
+    :param steps_u: physics steps per action (dt = 0.01 s)
+    :param net_width: hidden width of the actor, two tanh layers (paper: 128)
+    :param params: ArduPilot-named autopilot parameters overriding the simulator defaults
+    """
+
+    seed: int = 0
+    wind: str = "0"
+    bounding_box_m: float = 20.0
+    scaling_factor: float = 0.12
+    steps_u: int = 31
+    net_width: int = 128
+    params: dict[str, float] = field(default_factory=dict)
+
+    def _problems(self) -> list[str]:
+        """What is wrong with the shared settings."""
+        problems = [f"{name}={getattr(self, name)!r} (expected >= 1)" for name in ("steps_u", "net_width")
+                    if int(getattr(self, name)) < 1]
+        if int(self.seed) < 0:  # numpy's and SB3's seeding take none
+            problems.append(f"seed={self.seed!r} (expected >= 0)")
+        return problems
+
+    def wind_spec(self) -> WindSpec:
+        return WindSpec.parse(self.wind)  # raises on a bad spec
+
+    def contract(self) -> Contract:
+        return Contract.with_box(self.bounding_box_m, scaling_factor=self.scaling_factor, steps_u=self.steps_u)
+
+
+def run_metadata(settings: RunSettings, gains: dict[str, float], command: str, *, algorithm: str | None = None,
+                 **run: Any) -> dict[str, Any]:
+    """What a model file records (`supervisor export` carries it into the policy): the algorithm (evolve and
+    td3 name theirs; train's files name none), the settings, the contract, the autopilot gains it flew, the wind,
+    the command and seed, and ``run``'s figures (wall time, steps, histories)."""
+    head = {} if algorithm is None else {"algorithm": algorithm}
+    return {**head, "settings": asdict(settings), "contract": settings.contract().to_dict(),
+            "gains": {k: float(v) for k, v in gains.items()}, "wind": settings.wind_spec().to_dict(),
+            "command": command, "seed": settings.seed, **run}
