@@ -218,7 +218,8 @@ def test_fly_judges_its_runs_with_the_metrics_module():
     off the path is reported apart, the paper's XTE is kept under its old name, and the corner hand-overs that
     put a vehicle on the path up to the capture radius off the new leg's line no longer count as error."""
     from supervisor.learning.batch import EpisodeConfig
-    from supervisor.learning.evaluate import EXAMPLES_DIR, _legs, mission_path_ned_m
+    from supervisor.learning.evaluate import EXAMPLES_DIR, mission_path_ned_m
+    from supervisor.learning.evaluate.scenarios import _legs
     from supervisor.learning.fly import RunSpec, fly, pid_only
     from supervisor.policy import Contract
 
