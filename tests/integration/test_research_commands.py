@@ -109,6 +109,7 @@ import argparse, sys
 import optuna
 from optuna.distributions import FloatDistribution
 from supervisor.learning import cli, tune
+from supervisor.learning.cli.ppo import train_settings
 parser = argparse.ArgumentParser()
 cli.register(parser.add_subparsers())
 args = parser.parse_args(["tune", "--tune-gains", "--out-dir", sys.argv[1]])
@@ -116,7 +117,7 @@ study = optuna.create_study(direction="maximize")
 study.add_trial(optuna.trial.create_trial(params={"learning_rate": 0.001, "PSC_VELXY_P": 2.5}, value=400.0,
     distributions={"learning_rate": FloatDistribution(1e-4, 1e-2, log=True), "PSC_VELXY_P": FloatDistribution(1, 4)}))
 try:
-    tune._write_best(study, study.trials, cli._settings(args, args.timesteps), args, "supervisor tune ...")
+    tune._write_best(study, study.trials, train_settings(args, args.timesteps), args, "supervisor tune ...")
 except OSError as exc:
     print(f"supervisor tune: {exc}", file=sys.stderr)
     sys.exit(1)

@@ -3,13 +3,14 @@
 import argparse
 
 from supervisor.learning import cli, tune
+from supervisor.learning.cli.ppo import train_settings
 
 
 def _tune_args(*argv):
     parser = argparse.ArgumentParser()
     cli.register(parser.add_subparsers())
     args = parser.parse_args(["tune", *argv])
-    return args, cli._settings(args, args.timesteps)
+    return args, train_settings(args, args.timesteps)
 
 
 def _search(args, base, n_trials):
@@ -54,7 +55,7 @@ def test_evaluate_refuses_to_write_its_report_over_a_policy(tmp_path, capsys):
     from pathlib import Path
 
     policy = tmp_path / "p.npz"
-    shutil.copy(Path(cli.__file__).resolve().parents[1] / "policies" / "evolved.npz", policy)
+    shutil.copy(Path(tune.__file__).resolve().parents[1] / "policies" / "evolved.npz", policy)
     before = policy.read_bytes()
     assert cli.main(["evaluate", "--policy", str(policy), "--scenario", "single", "--single-legs", "1",
                      "--no-figures", "-o", str(policy)]) == 1

@@ -1,0 +1,150 @@
+"""`supervisor evolve` and `supervisor td3`: the deterministic actor trained on random multi-leg paths, by
+evolution strategies or by TD3; both write the PPO-format .zip that `export` reads."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from supervisor.learning.cli.common import (
+    add_autopilot_args,
+    add_contract_args,
+    autopilot_params,
+    check_directory_writable,
+    check_writable,
+    command_line,
+    export_if_asked,
+    guarded,
+)
+
+
+def _cmd_evolve(args: argparse.Namespace) -> int:
+    from supervisor.learning.evolve import EvolveSettings, evolve
+
+    params = autopilot_params(args)
+    settings = EvolveSettings(iterations=args.iterations, population=args.population, sigma=args.sigma,
+                              learning_rate=args.learning_rate, paths_per_candidate=args.paths, seed=args.seed,
+                              wind=args.wind, bounding_box_m=args.box, scaling_factor=args.scaling_factor,
+                              steps_u=args.steps_u, params=params, max_turn_deg=args.max_turn,
+                              xte_weight=args.xte_weight, time_weight=args.time_weight)
+    check_writable(args.output, "-o", ".zip")
+    check_writable(args.export, "--export", ".npz")
+
+    def progress(it: int, fitness: float, xte: float) -> None:
+        if not args.no_progress and (it == 1 or it % 10 == 0 or it == settings.iterations):
+            print(f"iteration {it}/{settings.iterations}: fitness {fitness:.2f}, mean XTE {xte:.3f} m", flush=True)
+
+    result = evolve(settings, args.output, command=command_line(args), progress=progress)
+    print(f"evolved {result.iterations} iterations in {result.wall_s:.1f} s; fitness {result.fitness[0]:.2f} -> "
+          f"{result.fitness[-1]:.2f} (on each iteration's own paths); saved {result.model_path}")
+    export_if_asked(result.model_path, args.export)
+    return 0
+
+
+def _cmd_td3(args: argparse.Namespace) -> int:
+    from supervisor.learning.td3 import TD3Settings, td3
+
+    try:
+        widths = tuple(int(w) for w in args.critic_width.split(",")) if args.critic_width else ()
+    except ValueError:
+        raise ValueError(f"--critic-width {args.critic_width!r}: expected comma-separated integers, e.g. 256,256") \
+            from None
+    settings = TD3Settings(timesteps=args.timesteps, seed=args.seed, init=args.init, n_envs=args.n_envs,
+                           wind=args.wind, bounding_box_m=args.box, scaling_factor=args.scaling_factor,
+                           steps_u=args.steps_u, params=autopilot_params(args), chain_legs=args.chain_legs,
+                           max_turn_deg=args.max_turn, gamma=args.gamma, actor_learning_rate=args.actor_learning_rate,
+                           critic_learning_rate=args.critic_learning_rate, actor_warmup=args.actor_warmup,
+                           policy_delay=args.policy_delay, gradient_steps=args.gradient_steps,
+                           batch_size=args.batch_size, buffer_size=args.buffer_size, tau=args.tau,
+                           action_noise=args.action_noise, critic_width=widths, xte_weight=args.xte_weight,
+                           time_cost=args.time_cost, fail_penalty=args.fail_penalty,
+                           validate_every=args.validate_every, validation_paths=args.validation_paths,
+                           select=args.select)
+    check_writable(args.output, "-o", ".zip")
+    check_writable(args.export, "--export", ".npz")
+    if args.checkpoint_dir:
+        check_directory_writable(Path(args.checkpoint_dir), f"--checkpoint-dir {args.checkpoint_dir}")
+
+    def progress(row: dict[str, float]) -> None:
+        if not args.no_progress:
+            print(f"{row['t']}/{settings.timesteps} steps ({row['wall_s']:.0f} s): validation fitness "
+                  f"{row['fitness']:.3f}, mean XTE {row['xte_m']:.4f} m, time {row['time_ratio']:.3f} x minimum, "
+                  f"legs reached {100 * row['completed']:.0f} %", flush=True)
+
+    result = td3(settings, args.output, command=command_line(args), checkpoint_dir=args.checkpoint_dir,
+                 progress=progress)
+    print(f"trained {result.timesteps} steps in {result.wall_s:.1f} s; wrote the actor of step "
+          f"{result.selected_timesteps} ({settings.select}) to {result.model_path}")
+    export_if_asked(result.model_path, args.export)
+    return 0
+
+
+def add_evolve(subparsers: argparse._SubParsersAction) -> None:
+    """Add `evolve` (OpenAI-ES)."""
+    p = subparsers.add_parser(
+        "evolve", help="train a policy by evolution strategies on random multi-leg paths (deterministic)",
+        description="OpenAI-ES over the actor's weights (the PPO actor's 2x128 tanh MLP): every candidate flies "
+        "the same random paths deterministically; fitness = -xte_weight * mean XTE - time_weight * (time / "
+        "kinematic minimum - 1) - 50 per missed leg. Writes an SB3 .zip like `train` (export it the same way).")
+    d = "(default %(default)s)"
+    p.add_argument("--iterations", type=int, default=150, help=d)
+    p.add_argument("--population", type=int, default=24, help="candidates per iteration, even " + d)
+    p.add_argument("--sigma", type=float, default=0.01, help="weight perturbation std " + d)
+    p.add_argument("--learning-rate", type=float, default=0.005, help="Adam step on the weights " + d)
+    p.add_argument("--paths", type=int, default=32, help="paths every candidate flies per iteration " + d)
+    p.add_argument("--seed", type=int, default=0, help=d)
+    p.add_argument("--wind", default="0-7@0-360", help="wind spec per path " + d)
+    add_contract_args(p)
+    p.add_argument("--max-turn", type=float, default=150.0, help="largest turn between legs, deg " + d)
+    p.add_argument("--xte-weight", type=float, default=100.0, help="fitness per metre of mean XTE " + d)
+    p.add_argument("--time-weight", type=float, default=20.0, help="fitness per unit of time / kinematic min " + d)
+    add_autopilot_args(p)
+    p.add_argument("-o", "--output", required=True, help="model file (.zip)")
+    p.add_argument("--export", metavar="NPZ", help="also export the policy to this .npz")
+    p.add_argument("--no-progress", action="store_true", help="no progress lines")
+    p.set_defaults(func=guarded(_cmd_evolve))
+
+
+def add_td3(subparsers: argparse._SubParsersAction) -> None:
+    """Add `td3`."""
+    p = subparsers.add_parser(
+        "td3", help="train the deterministic actor with TD3 (off-policy) on chained random legs",
+        description="SB3's TD3: the contract's actor (it sees the 12 observations) trained through twin critics that "
+        "also see the leg's line, the wind and the autopilot's state; reward per second -xte_weight * (XTE + "
+        "time_cost), -fail_penalty per failed leg; started from the shipped evolved policy by default. Validates "
+        "on fixed random paths every --validate-every steps. Writes an SB3 .zip like `train` (export it the "
+        "same way). Defaults are the settings of the best run in the results notes.")
+    d = "(default %(default)s)"
+    p.add_argument("--timesteps", type=int, default=150_000, help="environment transitions " + d)
+    p.add_argument("--seed", type=int, default=0, help=d)
+    p.add_argument("--init", default="evolved", metavar="evolved|zero|NPZ",
+                   help="initial actor: the shipped evolved policy, zero (PID-only) or a policy file " + d)
+    p.add_argument("--n-envs", type=int, default=32, help="legs flown in parallel " + d)
+    p.add_argument("--wind", default="0-7@0-360", help="wind spec per episode " + d)
+    add_contract_args(p)
+    p.add_argument("--chain-legs", type=int, default=10, help="legs per episode " + d)
+    p.add_argument("--max-turn", type=float, default=150.0, help="largest turn between legs, deg " + d)
+    p.add_argument("--gamma", type=float, default=0.9, help=d)
+    p.add_argument("--actor-learning-rate", type=float, default=1e-5, help=d)
+    p.add_argument("--critic-learning-rate", type=float, default=3e-4, help=d)
+    p.add_argument("--actor-warmup", type=int, default=15_000, help="gradient steps with the actor frozen " + d)
+    p.add_argument("--policy-delay", type=int, default=4, help="critic updates per actor update " + d)
+    p.add_argument("--gradient-steps", type=int, default=16, help="per n-envs transitions " + d)
+    p.add_argument("--batch-size", type=int, default=512, help=d)
+    p.add_argument("--buffer-size", type=int, default=500_000, help=d)
+    p.add_argument("--tau", type=float, default=0.005, help=d)
+    p.add_argument("--action-noise", type=float, default=0.1, help="exploration noise std, action units " + d)
+    p.add_argument("--critic-width", default="256,256", help="critic hidden widths " + d)
+    p.add_argument("--xte-weight", type=float, default=10.0, help="reward per metre of XTE per second " + d)
+    p.add_argument("--time-cost", type=float, default=0.2, help="metres of XTE a second of flight is worth " + d)
+    p.add_argument("--fail-penalty", type=float, default=100.0, help="per tipped, out-of-box or timed-out leg " + d)
+    p.add_argument("--validate-every", type=int, default=25_000, help="transitions between validations " + d)
+    p.add_argument("--validation-paths", type=int, default=48, help=d)
+    p.add_argument("--select", choices=["final", "best"], default="final",
+                   help="write the final actor or the best validated one " + d)
+    p.add_argument("--checkpoint-dir", metavar="DIR", help="also save every validated actor here as .npz")
+    add_autopilot_args(p)
+    p.add_argument("-o", "--output", required=True, help="model file (.zip)")
+    p.add_argument("--export", metavar="NPZ", help="also export the policy to this .npz")
+    p.add_argument("--no-progress", action="store_true", help="no progress lines")
+    p.set_defaults(func=guarded(_cmd_td3))
