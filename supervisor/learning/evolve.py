@@ -30,6 +30,7 @@ import numpy as np
 
 from supervisor.learning.batch import EpisodeConfig
 from supervisor.learning.common.actor import get_actor_weights, set_actor_weights, unpack
+from supervisor.learning.common.model_file import interrupted_path, model_output, save_with_metadata
 from supervisor.learning.common.paths import PathFitness, PathSettings, random_paths
 from supervisor.learning.common.settings import run_metadata
 from supervisor.learning.fly import RunSpec, fly
@@ -182,14 +183,10 @@ def evolve(settings: EvolveSettings, output: str | Path, *, command: str = "",
     import torch
 
     from supervisor.learning import interrupt
-    from supervisor.learning.common.model_file import save_with_metadata
     from supervisor.learning.vec_env import BatchedWaypointVecEnv
 
     torch.set_num_threads(1)
-    output = Path(output)
-    if output.suffix != ".zip":
-        raise ValueError(f"{output}: the model is an SB3 .zip (export it to .npz with `supervisor export`)")
-    output.parent.mkdir(parents=True, exist_ok=True)
+    output = model_output(output)
     config = settings.episode_config()
     env = BatchedWaypointVecEnv(1, config, seed=settings.seed)
     # the same initial actor as PPO's with this seed and width (SB3's orthogonal init, output gain 0.01)
@@ -221,7 +218,7 @@ def evolve(settings: EvolveSettings, output: str | Path, *, command: str = "",
                 progress(it, float(fitness[-1]), float(xte[-1]))
     except KeyboardInterrupt:
         # Ctrl-C: keep the weights of the last whole iteration, beside (never over) the requested output
-        partial = output.with_name(output.stem + "_interrupted.zip")
+        partial = interrupted_path(output)
         save(partial, interrupted=True, iterations_done=len(history_f))
         raise KeyboardInterrupt(f"after {len(history_f)} iterations; the partial model is {partial}") from None
     wall = time.perf_counter() - t0

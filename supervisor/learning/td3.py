@@ -40,7 +40,7 @@ import numpy as np
 
 from supervisor.learning.batch import EpisodeConfig
 from supervisor.learning.common.actor import policy_weights, set_actor_weights
-from supervisor.learning.common.model_file import save_with_metadata
+from supervisor.learning.common.model_file import interrupted_path, model_output, save_with_metadata
 from supervisor.learning.common.paths import PathFitness, PathSettings, random_paths
 from supervisor.learning.common.settings import run_metadata
 from supervisor.learning.fly import RunSpec, fly
@@ -315,10 +315,7 @@ def td3(settings: TD3Settings, output: str | Path, *, command: str = "", checkpo
     from supervisor.learning import interrupt
 
     torch.set_num_threads(1)
-    output = Path(output)
-    if output.suffix != ".zip":
-        raise ValueError(f"{output}: the model is an SB3 .zip (export it to .npz with `supervisor export`)")
-    output.parent.mkdir(parents=True, exist_ok=True)
+    output = model_output(output)
     if checkpoint_dir is not None:
         checkpoint_dir = Path(checkpoint_dir)
         checkpoint_dir.mkdir(parents=True, exist_ok=True)
@@ -362,7 +359,7 @@ def td3(settings: TD3Settings, output: str | Path, *, command: str = "", checkpo
         model.learn(settings.timesteps, callback=Validation())
     except KeyboardInterrupt:
         # Ctrl-C: keep the actor as it is now, beside (never over) the requested output
-        partial = output.with_name(output.stem + "_interrupted.zip")
+        partial = interrupted_path(output)
         _save_actor(partial, actor_policy(model, contract), settings, env, command, {
             "train_wall_s": time.perf_counter() - t0, "train_timesteps": int(model.num_timesteps),
             "selected_timesteps": int(model.num_timesteps), "validation": rows, "interrupted": True})

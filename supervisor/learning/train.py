@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from supervisor.learning.batch import EpisodeConfig
-from supervisor.learning.common.model_file import build_ppo, save_with_metadata
+from supervisor.learning.common.model_file import build_ppo, interrupted_path, model_output, save_with_metadata
 from supervisor.learning.common.settings import RunSettings, run_metadata
 from supervisor.learning.reward import RewardConfig
 from supervisor.learning.wind import WindSpec
@@ -142,10 +142,7 @@ def train(settings: TrainSettings, output: str | Path, *, command: str = "", pro
     from supervisor.learning.vec_env import BatchedWaypointVecEnv
 
     torch.set_num_threads(1)  # small MLP: threads cost more than they give on a shared 2-core machine
-    output = Path(output)
-    if output.suffix != ".zip":
-        raise ValueError(f"{output}: the trained model is an SB3 .zip (export it to .npz with `supervisor export`)")
-    output.parent.mkdir(parents=True, exist_ok=True)
+    output = model_output(output)
     env = BatchedWaypointVecEnv(settings.n_envs, settings.episode_config(), seed=settings.seed)
     model = build_model(settings, env, tensorboard_log=tensorboard_log, verbose=verbose)
     t0 = time.perf_counter()
@@ -170,7 +167,7 @@ def train(settings: TrainSettings, output: str | Path, *, command: str = "", pro
         model.learn(settings.timesteps, callback=CallbackList(callbacks), progress_bar=progress_bar)
     except KeyboardInterrupt:
         # Ctrl-C: keep what was learnt, beside (never over) the requested output
-        partial = output.with_name(output.stem + "_interrupted.zip")
+        partial = interrupted_path(output)
         save_with_metadata(model, partial, run_metadata(settings, env.legs.sim.params, command,
                                                         train_wall_s=time.perf_counter() - t0,
                                                         train_timesteps=int(model.num_timesteps), interrupted=True))

@@ -34,6 +34,23 @@ def build_ppo(env: Any, *, net_width: int, seed: int, log_std_init: float = 0.0,
                    tensorboard_log=tensorboard_log, verbose=verbose, **hyper)
 
 
+def model_output(output: str | Path) -> Path:
+    """``output`` as a model file to train into: refused unless a .zip, its directory made.
+
+    :raises ValueError: not a .zip
+    """
+    output = Path(output)
+    if output.suffix != ".zip":
+        raise ValueError(f"{output}: the model is an SB3 .zip (export it to .npz with `supervisor export`)")
+    output.parent.mkdir(parents=True, exist_ok=True)
+    return output
+
+
+def interrupted_path(output: Path) -> Path:
+    """Where an interrupted run keeps what it learnt: NAME_interrupted.zip, beside (never over) ``output``."""
+    return output.with_name(output.stem + "_interrupted.zip")
+
+
 def save_model(model: Any, output: Path) -> None:
     """Write the SB3 .zip whole or not at all: to a temporary file, then renamed over ``output`` (an
     interrupted or failed save never truncates an existing model)."""
