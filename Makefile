@@ -38,14 +38,14 @@ test: venv
 	$(BIN)/python -m pytest tests -q -n auto --dist loadfile
 
 demo: $(DEMO_STAMP)
-	$(BIN)/python -m supervisor.demo
+	$(BIN)/python -m supervisor.tools.demo
 
 bench: venv
-	$(BIN)/python -m sim_bridge.bench
-	$(BIN)/python -m sim_bridge.endpoint_bench
-	$(BIN)/python -m supervisor.learning.bench
-	$(BIN)/python -m supervisor.bench
-	$(BIN)/python -m mission.bench
+	$(BIN)/python -m sim_bridge.tools.bench
+	$(BIN)/python -m sim_bridge.tools.endpoint_bench
+	$(BIN)/python -m supervisor.tools.learning_bench
+	$(BIN)/python -m supervisor.tools.bench
+	$(BIN)/python -m mission.tools.bench
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache

@@ -185,7 +185,7 @@ class MissionClient:
     :param deadline_s: overall limit (s) for one transfer; None = DEFAULT_DEADLINE_S (60 s) + 1 s per item
     :param progress: default progress callback for every transfer
     :param adaptive: False gives up after ``retries`` + 1 unanswered tries in a row whatever the link has shown
-        (the client before issue 17; kept as the baseline of ``mission.bench --loss``)
+        (the client before issue 17; kept as the baseline of ``mission.tools.bench --loss``)
     """
 
     def __init__(self, conn: object, target_system: int = 1, target_component: int = 1,

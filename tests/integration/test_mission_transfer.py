@@ -21,9 +21,9 @@ from pathlib import Path
 import pytest
 from pymavlink import mavutil
 
-from mission.bench import LossyRelay
 from mission.mavlink_items import MissionItemInt, mission_to_mavlink
 from mission.model import ItemKind, Mission, MissionItem, Origin
+from mission.tools.lossy_relay import LossyRelay
 from mission.transfer import MissionClient, MissionTransferError
 
 HOME = Origin(-35.3632621, 149.1652374, 584.09)

@@ -117,7 +117,7 @@ def test_run_with_a_missing_config_fails_with_one_line():
 
 def test_the_demo_imports_no_research_code():
     """`make demo` installs only the [sim] extra (no torch, SB3, gymnasium): the demo must not need them."""
-    code = ("import json, sys, supervisor.demo, supervisor.plot, supervisor.flightlog; "
+    code = ("import json, sys, supervisor.tools.demo, supervisor.plot, supervisor.flightlog; "
             "print(json.dumps(sorted(sys.modules)))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, cwd=REPO)
     assert out.returncode == 0, out.stderr

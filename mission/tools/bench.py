@@ -1,6 +1,6 @@
 """Benchmark of the mission package: leg planning and file reading, each against a baseline in this process.
 
-Run: ``python -m mission.bench``. Prints figures only; nothing here is asserted.
+Run: ``python -m mission.tools.bench``. Prints figures only; nothing here is asserted.
 - legs: :func:`mission.legs.plan_legs` on the Langley path vs a plain-Python version of the same algorithm
   (lists and ``math``, no Leg objects) — what a minimal implementation would cost.
 - YAML: :func:`mission.formats.loads_mission` (line marks, schema, model) on a 10 000-item file vs
@@ -19,8 +19,6 @@ import argparse
 import json
 import math
 import os
-import random
-import selectors
 import signal
 import socket
 import subprocess
@@ -36,6 +34,7 @@ import yaml
 from mission.formats import dumps_mission, loads_mission
 from mission.legs import plan_legs
 from mission.model import ItemKind, Mission, MissionError, MissionItem, Origin
+from mission.tools.lossy_relay import LossyRelay
 
 LANGLEY_NED_M = [(0, 0, -30), (164.015, -0.019, -30), (165.642, 111.535, -30), (127.334, 165.736, -30),
                  (-187.282, 170.332, -45), (-192.031, 106.307, -45), (115.899, 100.864, -30),
@@ -66,67 +65,9 @@ def _best_of(func: Callable[[], object], repeats: int) -> float:
     return best
 
 
-class LossyRelay(threading.Thread):
-    """Forward UDP datagrams between a client and ``upstream`` on 127.0.0.1, dropping a fraction of them (seeded).
-
-    The client sends to ``("127.0.0.1", relay.port)``; the vehicle sees the relay's other socket as its peer.
-
-    :param upstream_port: the vehicle's UDP port on 127.0.0.1
-    :param drop: probability of dropping each datagram, either direction
-    :param seed: RNG seed
-    :param drop_if: (datagram, "to_vehicle" | "to_client") -> drop it as well
-    """
-
-    def __init__(self, upstream_port: int, drop: float = 0.2, seed: int = 1,
-                 drop_if: Callable[[bytes, str], bool] | None = None) -> None:
-        super().__init__(daemon=True)
-        self.rng = random.Random(seed)
-        self.drop = drop
-        self.drop_if = drop_if
-        self.client_side = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.client_side.bind(("127.0.0.1", 0))
-        self.port = self.client_side.getsockname()[1]
-        self.vehicle_side = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.vehicle_side.bind(("127.0.0.1", 0))
-        self.upstream = ("127.0.0.1", upstream_port)
-        self.client_addr: tuple[str, int] | None = None
-        self.stop = threading.Event()
-        self.forwarded = 0
-        self.dropped = 0
-
-    def run(self) -> None:
-        sel = selectors.DefaultSelector()
-        sel.register(self.client_side, selectors.EVENT_READ)
-        sel.register(self.vehicle_side, selectors.EVENT_READ)
-        while not self.stop.is_set():
-            for key, _ in sel.select(timeout=0.05):
-                sock = key.fileobj
-                data, addr = sock.recvfrom(65536)
-                if sock is self.client_side:
-                    self.client_addr = addr
-                    out, dest = self.vehicle_side, self.upstream
-                else:
-                    if self.client_addr is None:
-                        continue
-                    out, dest = self.client_side, self.client_addr
-                direction = "to_vehicle" if sock is self.client_side else "to_client"
-                if self.rng.random() < self.drop or (self.drop_if is not None and self.drop_if(data, direction)):
-                    self.dropped += 1
-                    continue
-                self.forwarded += 1
-                out.sendto(data, dest)
-        sel.close()
-
-    def close(self) -> None:
-        self.stop.set()
-        self.join(timeout=5)
-        self.client_side.close()
-        self.vehicle_side.close()
-
-
 def _start_sim_bridge(port: int) -> subprocess.Popen[str]:
     """A ``sim-bridge`` process listening on udpin:127.0.0.1:port, once it says it is ready (30 s at most)."""
-    repo = Path(__file__).resolve().parent.parent
+    repo = Path(__file__).resolve().parents[2]
     proc = subprocess.Popen([sys.executable, "-m", "sim_bridge.cli", "--listen", f"udpin:127.0.0.1:{port}"],
                             cwd=repo, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
                             env=dict(os.environ, PYTHONUNBUFFERED="1"))
@@ -187,7 +128,7 @@ def bench_loss(drops: tuple[float, ...] = (0.0, 0.2, 0.3, 0.4), trials: int = 5,
     from mission.mavlink_items import mission_to_mavlink
 
     home = Origin(-35.363262, 149.165237, 584.0)  # sim-bridge's default home
-    items = mission_to_mavlink(load_mission(Path(__file__).parent / "examples" / "square.yaml"), home=home)
+    items = mission_to_mavlink(load_mission(Path(__file__).parents[1] / "examples" / "square.yaml"), home=home)
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
         probe.bind(("127.0.0.1", 0))
         port = probe.getsockname()[1]
@@ -235,7 +176,7 @@ def bench_loss(drops: tuple[float, ...] = (0.0, 0.2, 0.3, 0.4), trials: int = 5,
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(prog="python -m mission.bench", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python -m mission.tools.bench", description=__doc__.splitlines()[0])
     parser.add_argument("--loss", action="store_true", help="also time transfers at 0/20/30/40 %% loss (minutes)")
     parser.add_argument("--only", choices=["files", "loss"], help="run only the file/leg figures or the loss ones")
     parser.add_argument("--trials", type=int, default=5, help="transfers of each kind per loss level (default 5)")

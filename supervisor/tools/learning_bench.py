@@ -1,4 +1,4 @@
-"""Benchmark of the learning stack: `python -m supervisor.learning.bench [--quick] [--train-wind]`.
+"""Benchmark of the learning stack: `python -m supervisor.tools.learning_bench [--quick] [--train-wind]`.
 
 Prints, measured in this process on this machine:
 * environment throughput, RL steps/s and physics (vehicle) steps/s: the single gymnasium env, and the
@@ -97,7 +97,7 @@ def bench_td3(timesteps: int) -> tuple[float, float]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m supervisor.learning.bench", description=__doc__,
+    parser = argparse.ArgumentParser(prog="python -m supervisor.tools.learning_bench", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--quick", action="store_true", help="shorter measurements (noisier)")
     parser.add_argument("--train-wind", action="store_true",

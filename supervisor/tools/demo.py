@@ -1,4 +1,4 @@
-"""`make demo` / `python -m supervisor.demo`: the whole product on one machine, over loopback.
+"""`make demo` / `python -m supervisor.tools.demo`: the whole product on one machine, over loopback.
 
 For each run (the shipped `evolved` policy, then the PID-only baseline with ``--no-policy``): start `sim-bridge`
 with 5 N wind from the east at a speed-up, start `supervisor run`, upload the square mission with
@@ -21,9 +21,9 @@ import time
 from pathlib import Path
 from typing import Any
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 SQUARE = REPO / "mission" / "examples" / "square.yaml"
-POLICY = Path(__file__).resolve().parent / "policies" / "evolved.npz"
+POLICY = Path(__file__).resolve().parents[1] / "policies" / "evolved.npz"
 LOOPBACK = "127.0.0.1"
 
 
@@ -172,7 +172,7 @@ def _print_summary(label: str, s: dict[str, Any]) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m supervisor.demo", description=__doc__.split("\n\n")[0])
+    parser = argparse.ArgumentParser(prog="python -m supervisor.tools.demo", description=__doc__.split("\n\n")[0])
     parser.add_argument("--output", default="demo-output", help="directory for plots and logs (default %(default)s)")
     parser.add_argument("--speedup", type=float, default=10.0, help="simulator speed-up (default %(default)s)")
     parser.add_argument("--wind", default="5@90", help="wind FORCE_N@FROM_HEADING_DEG (default %(default)s)")

@@ -1,6 +1,6 @@
 """How the shipped gain set (``default.parm``) was tuned: a reproducible grid search, printed as a table.
 
-``python -m sim_bridge.tuning`` evaluates every candidate of the position/velocity grid below on
+``python -m sim_bridge.tools.tuning`` evaluates every candidate of the position/velocity grid below on
 
 * the paper's square path (10 m, capture radius 0.635 m, WPNAV_SPEED 3 m/s, WPNAV_ACCEL 2.5 m/s^2) in still
   air and in 5 N from 8 headings, and scores its distance to what real ArduPilot Copter SITL does on the same
@@ -129,7 +129,7 @@ def evaluate(params: Mapping[str, float]) -> Evaluation:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m sim_bridge.tuning", description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m sim_bridge.tools.tuning", description=__doc__.split("\n\n")[0])
     ap.add_argument("--write", action="store_true", help=f"write the best set to {DEFAULT_PARM_PATH.name}")
     ap.add_argument("--top", type=int, default=10, help="how many candidates to print (default 10)")
     args = ap.parse_args(argv)
@@ -164,8 +164,8 @@ def main(argv: list[str] | None = None) -> int:
         chosen = {k: best.params[k] for k in (*names, *INNER_LOOP)}
         write_parm(DEFAULT_PARM_PATH, chosen, header=[
             "Shipped gain set of the rl-supervisor simulator (Tarot T-18), ArduPilot units.",
-            "Written by `python -m sim_bridge.tuning --write`: grid search against ArduPilot SITL's square-path",
-            "figures under hard step-response and wind-hold constraints (see sim_bridge/tuning.py).",
+            "Written by `python -m sim_bridge.tools.tuning --write`: grid search against ArduPilot SITL's square-path",
+            "figures under hard step-response and wind-hold constraints (see sim_bridge/tools/tuning.py).",
             "Parameters not listed keep ArduPilot Copter's defaults with the paper's limits (sim_bridge/params.py)."])
         print(f"wrote {DEFAULT_PARM_PATH}")
     return 0

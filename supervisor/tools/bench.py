@@ -1,4 +1,4 @@
-"""`python -m supervisor.bench`: the daemon's figures, each beside a baseline measured in the same process.
+"""`python -m supervisor.tools.bench`: the daemon's figures, each beside a baseline measured in the same process.
 
 * policy inference (observation + MLP 12-64-64-3) per call, vs one bare numpy matmul of the same input;
 * telemetry-to-setpoint latency p50/p99: a relay between sim-bridge and the daemon timestamps each
@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 LOOPBACK = "127.0.0.1"
 SQUARE = REPO / "mission" / "examples" / "square.yaml"
 
@@ -341,9 +341,9 @@ def bare_rss_mb() -> float:
 
 
 def main(argv: list[str] | None = None) -> int:
-    argparse.ArgumentParser(prog="python -m supervisor.bench", description=__doc__,
+    argparse.ArgumentParser(prog="python -m supervisor.tools.bench", description=__doc__,
                             formatter_class=argparse.RawDescriptionHelpFormatter).parse_args(argv)
-    print("supervisor.bench — daemon figures (each with a baseline from this process)\n", flush=True)
+    print("supervisor.tools.bench — daemon figures (each with a baseline from this process)\n", flush=True)
     inf = bench_inference()
     print(f"policy inference (12-64-64-3 tanh MLP, numpy): act {inf['act_us']:.1f} us, observation "
           f"{inf['observation_us']:.1f} us, both {inf['obs_plus_act_us']:.1f} us per setpoint; baseline one "

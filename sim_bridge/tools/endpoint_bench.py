@@ -1,6 +1,6 @@
 """Benchmark of the MAVLink endpoint: the real-time factor a real ``sim-bridge`` process sustains.
 
-    python -m sim_bridge.endpoint_bench [--sim-s 60] [--telemetry-hz 50] [--setpoint-hz 10]
+    python -m sim_bridge.tools.endpoint_bench [--sim-s 60] [--telemetry-hz 50] [--setpoint-hz 10]
 
 Measured with one pymavlink client over loopback TCP that streams SET_POSITION_TARGET_LOCAL_NED at the
 setpoint rate and receives ATTITUDE, LOCAL_POSITION_NED and GLOBAL_POSITION_INT at the telemetry rate (all
@@ -194,7 +194,7 @@ def free_running_rtf(wall_s: float, telemetry_hz: float, setpoint_hz: float) -> 
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m sim_bridge.endpoint_bench", description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog="python -m sim_bridge.tools.endpoint_bench", description=__doc__.split("\n\n")[0])
     p.add_argument("--sim-s", type=float, default=60.0, help="simulated seconds per lock-step run (default 60)")
     p.add_argument("--wall-s", type=float, default=5.0, help="wall seconds of the free-running run (default 5)")
     p.add_argument("--telemetry-hz", type=float, default=50.0, help="simulated telemetry rate (default 50)")

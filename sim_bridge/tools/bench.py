@@ -1,4 +1,4 @@
-"""``python -m sim_bridge.bench``: speed of the batched simulator, against the paper's simulator in this run.
+"""``python -m sim_bridge.tools.bench``: speed of the batched simulator, against the paper's simulator in this run.
 
 Prints, in one process:
 * single vehicle, full cascade (position/velocity 10 Hz, attitude/rate 100 Hz, RK4 physics, motor lag, drag,
@@ -135,7 +135,7 @@ def report(fig: dict[str, float]) -> str:
         return f"  {label:<46} {value:>14,.0f} {unit:<18} {extra}"
 
     lines = [
-        "sim_bridge.bench — Tarot T-18, full ArduPilot-style cascade, RK4 dt 0.01 s, 5 N wind, one core",
+        "sim_bridge.tools.bench — Tarot T-18, full ArduPilot-style cascade, RK4 dt 0.01 s, 5 N wind, one core",
         f"  warm-up (numba compile or cache load)          {fig['warmup_s']:>14.1f} s",
         "single vehicle:",
         line("one step(10000) call", fig["single_one_call"], "steps/s",
@@ -160,13 +160,13 @@ def report(fig: dict[str, float]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m sim_bridge.bench", description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m sim_bridge.tools.bench", description=__doc__.split("\n\n")[0])
     ap.add_argument("--reps", type=int, default=5, help="repetitions per figure, best kept (default 5)")
     ap.add_argument("--quick", action="store_true", help="ten times fewer steps (a smoke run)")
     ap.add_argument("--no-square", action="store_true", help="skip the square-path tracking figures")
     args = ap.parse_args(argv)
     if args.reps < 1:
-        print("python -m sim_bridge.bench: --reps must be >= 1", file=sys.stderr)
+        print("python -m sim_bridge.tools.bench: --reps must be >= 1", file=sys.stderr)
         return 2
     print(report(measure(args.reps, args.quick)), flush=True)
     if not args.no_square:
