@@ -35,8 +35,10 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from mission.copter_storage import STORED_IN_LOCATION, copter_stored
 from mission.mavlink_items import MissionItemInt, xy_to_float, xy_to_int
+from sim_bridge.endpoint import navigation
+from sim_bridge.endpoint.copter import SEV_INFO, SEV_WARNING
 from sim_bridge.endpoint.geo import check_latlng
-from sim_bridge.endpoint.vehicle import SEV_INFO, SEV_WARNING, Vehicle
+from sim_bridge.endpoint.vehicle import Vehicle
 
 log = logging.getLogger("sim_bridge.endpoint")
 
@@ -234,7 +236,7 @@ class MissionServer:
         Copter does not implement (the target is unchanged) → ACCEPTED. Not part of any upload."""
         item, result = self._convert(msg, is_int)
         if item is not None and msg.current == 2:
-            ok = self.vehicle.guided_request(item)
+            ok = navigation.guided_request(self.vehicle, item)
             result = mavlink.MAV_MISSION_ACCEPTED if ok else mavlink.MAV_MISSION_ERROR
         elif item is not None:
             log.info("altitude change request (mission item current=3) accepted; Copter ignores it")

@@ -28,28 +28,19 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from mission.signing import KEY_LEN, SigningStreams
-from sim_bridge.endpoint import telemetry
+from sim_bridge.endpoint import arming, boot, navigation, telemetry
+from sim_bridge.endpoint.arming import FORCE_ARM_MAGIC, FORCE_DISARM_MAGIC
+from sim_bridge.endpoint.boot import BootSchedule
 from sim_bridge.endpoint.codec import Channel
+from sim_bridge.endpoint.copter import ACCEPTED, DENIED, FAILED, SEV_INFO, SEV_WARNING, UNSUPPORTED, Mode
 from sim_bridge.endpoint.geo import GeoOrigin
 from sim_bridge.endpoint.lograte import RepeatLimiter
 from sim_bridge.endpoint.mission_server import MissionServer, TransferClock
+from sim_bridge.endpoint.modes import guided
 from sim_bridge.endpoint.params import WIND_PARAMS, ParamError, ParamTable
 from sim_bridge.endpoint.routing import NEVER_FORWARDED, Router
 from sim_bridge.endpoint.transport import Endpoint, Peer, UdpOutEndpoint, UdpPeer, open_endpoint
-from sim_bridge.endpoint.vehicle import (
-    ACCEPTED,
-    DENIED,
-    FAILED,
-    FORCE_ARM_MAGIC,
-    FORCE_DISARM_MAGIC,
-    SEV_INFO,
-    SEV_WARNING,
-    UNSUPPORTED,
-    BootSchedule,
-    Mode,
-    Vehicle,
-    VehicleEvents,
-)
+from sim_bridge.endpoint.vehicle import Vehicle, VehicleEvents
 
 log = logging.getLogger("sim_bridge.endpoint")
 
@@ -229,7 +220,7 @@ class Server:
         self._wake_r.setblocking(False)
         self._wake_w.setblocking(False)
         self.selector.register(self._wake_r, selectors.EVENT_READ, None)
-        self.vehicle.boot_messages()
+        boot.boot_messages(self.vehicle)
         for ep in self.endpoints:
             if isinstance(ep, UdpOutEndpoint):
                 ep.start()
@@ -415,7 +406,7 @@ class Server:
             log.info("parameter list requested by sysid %d (%d parameters)", msg.get_srcSystem(), len(self.params))
             # ArduPilot sends the banner on every request; a repeat while the list is still going out gets
             # none here, so a flood of requests cannot turn into a flood of STATUSTEXTs
-            for severity, text in self.vehicle.banner():
+            for severity, text in boot.banner():
                 self.statustext(severity, text, link=ls)
         ls.param_next = 0  # GCS_MAVLINK::handle_param_request_list starts the queue again
 
@@ -559,9 +550,9 @@ class Server:
             (msg.afx, msg.afy, msg.afz), msg.yaw, msg.yaw_rate)
 
     def _on_target_global(self, ls: LinkState, msg: Any) -> None:
-        self.vehicle.set_position_target_global(
-            msg.coordinate_frame, msg.type_mask, msg.lat_int, msg.lon_int, msg.alt, (msg.vx, msg.vy, msg.vz),
-            (msg.afx, msg.afy, msg.afz), msg.yaw, msg.yaw_rate)
+        guided.set_position_target_global(
+            self.vehicle, msg.coordinate_frame, msg.type_mask, msg.lat_int, msg.lon_int, msg.alt,
+            (msg.vx, msg.vy, msg.vz), (msg.afx, msg.afy, msg.afz), msg.yaw, msg.yaw_rate)
 
     def _on_rc_override(self, ls: LinkState, msg: Any) -> None:
         """GCS_MAVLINK::handle_rc_channels_override: only from SYSID_MYGCS, dropped silently otherwise."""
@@ -636,7 +627,7 @@ class Server:
         if not cmd.p[0] > 0.5:
             return FAILED
         log.warning("flight termination commanded by sysid %d: motors stopped", msg.get_srcSystem())
-        self.vehicle.terminate()
+        arming.terminate(self.vehicle)
         return ACCEPTED
 
     def _cmd_set_mode(self, ls: LinkState, msg: Any, cmd: Command) -> int:
@@ -673,17 +664,18 @@ class Server:
         lat, lon = cmd.p[4], cmd.p[5]
         if not (math.isfinite(lat) and math.isfinite(lon)):
             return DENIED
-        return self.vehicle.reposition(lat, lon, float(cmd.p[6]), cmd.frame, change_mode)  # param4 yaw: ignored
+        # param4 (yaw) is ignored
+        return navigation.reposition(self.vehicle, lat, lon, float(cmd.p[6]), cmd.frame, change_mode)
 
     def _cmd_set_home(self, ls: LinkState, msg: Any, cmd: Command) -> int:
         if cmd.p[0] == 1.0:
-            return self.vehicle.set_home(True)
+            return boot.set_home(self.vehicle, True)
         if cmd.frame not in (mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_FRAME_GLOBAL_INT) and cmd.is_int:
             return DENIED
         lat, lon, alt = cmd.p[4], cmd.p[5], cmd.p[6]
         if not all(math.isfinite(v) for v in (lat, lon, alt)):
             return DENIED
-        return self.vehicle.set_home(False, lat, lon, alt)
+        return boot.set_home(self.vehicle, False, lat, lon, alt)
 
     def _cmd_mission_start(self, ls: LinkState, msg: Any, cmd: Command) -> int:
         """GCS_MAVLINK_Copter::handle_MAV_CMD_MISSION_START: first/last item (param1/2) other than 0 → DENIED;
@@ -712,7 +704,7 @@ class Server:
             return DENIED
         if speed_type not in (0, 1, 2, 3):
             return FAILED
-        return self.vehicle.change_speed(speed_type, float(speed))
+        return navigation.change_speed(self.vehicle, speed_type, float(speed))
 
     def _cmd_pause_continue(self, ls: LinkState, msg: Any, cmd: Command) -> int:
         """GCS_MAVLINK_Copter::handle_command_pause_continue: (uint8_t)param1 0 pause, 1 resume, else DENIED;
@@ -720,12 +712,12 @@ class Server:
         p1 = cmd.p[0]
         action = int(p1) & 0xFF if math.isfinite(p1) and 0 <= p1 < 256 else -1
         if action == 0:
-            if self.vehicle.pause():
+            if navigation.pause(self.vehicle):
                 return ACCEPTED
             ls.channel.send(mavlink.MAVLink_statustext_message(SEV_INFO, b"Failed to pause", 0, 0))
             return FAILED
         if action == 1:
-            if self.vehicle.resume():
+            if navigation.resume(self.vehicle):
                 return ACCEPTED
             ls.channel.send(mavlink.MAVLink_statustext_message(SEV_INFO, b"Failed to resume", 0, 0))
             return FAILED
@@ -834,7 +826,7 @@ class Server:
         log.warning("reboot commanded by sysid %d: the vehicle restarts (links silent for %.1f s)", by_sysid,
                     REBOOT_SILENT_S)
         self._flush()  # the ACK (and anything queued before it) goes out before the silence
-        self.vehicle.reboot()
+        boot.reboot(self.vehicle)
         self.router = Router()
         for ls in self.links.values():
             ls.active = False
@@ -849,7 +841,7 @@ class Server:
         self._next_heartbeat_s = now_s
         self._next_timesync_s = now_s + TIMESYNC_PERIOD_S
         log.info("reboot complete: autopilot clock at %.1f s", self.vehicle.time_s)
-        self.vehicle.boot_messages()
+        boot.boot_messages(self.vehicle)
 
     def _cmd_lockstep(self, ls: LinkState, msg: Any, cmd: Command) -> None:
         seconds = cmd.p[0]

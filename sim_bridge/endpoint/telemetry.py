@@ -15,7 +15,8 @@ from typing import Any
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from sim_bridge.endpoint.vehicle import MISSION_MODES, SUBMODE_REPORT_MASK, GuidedSubmode, Mode, Vehicle
+from sim_bridge.endpoint.copter import MISSION_MODES, SUBMODE_REPORT_MASK, GuidedSubmode, Mode
+from sim_bridge.endpoint.vehicle import Vehicle
 
 # SYS_STATUS sensor bits as ArduPilot SITL Copter reports them (reference session): present / enabled /
 # health before GPS, with GPS but no position estimate, and ready to arm (PREARM_CHECK 1<<28 healthy)
