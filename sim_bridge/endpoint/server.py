@@ -31,7 +31,8 @@ from sim_bridge.endpoint.geo import GeoOrigin
 from sim_bridge.endpoint.links import LinkState, Stream
 from sim_bridge.endpoint.lockstep_reboot import MAV_CMD_USER_1
 from sim_bridge.endpoint.lograte import RepeatLimiter
-from sim_bridge.endpoint.mission_server import MissionServer, TransferClock
+from sim_bridge.endpoint.mission_server import MissionServer
+from sim_bridge.endpoint.mission_transfer import TransferClock
 from sim_bridge.endpoint.params import WIND_PARAMS, ParamTable
 from sim_bridge.endpoint.routing import NEVER_FORWARDED, Router
 from sim_bridge.endpoint.timeloop import TIMESYNC_PERIOD_S
