@@ -53,7 +53,7 @@ def takeoff(vehicle: Vehicle, alt_above_home_m: float) -> int:
     vehicle.takeoff_target_ned_m = target
     if vehicle.mode == Mode.GUIDED:
         vehicle.guided = GuidedTarget(submode=GuidedSubmode.TAKEOFF, position_ned_m=target.copy(),
-                                   updated_s=vehicle.time_s)
+                                      updated_s=vehicle.time_s)
     vehicle.sim.set_target(0, position_ned_m=target, yaw_rad=vehicle.yaw_rad)
     vehicle.wp_target_ned_m = target.copy()
     log.info("takeoff to %.1f m above home", alt_above_home_m)

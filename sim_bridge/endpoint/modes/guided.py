@@ -248,7 +248,7 @@ def apply(vehicle: Vehicle) -> None:
         vehicle.sim.set_target(0, position_ned_m=g.position_ned_m, **yaw_kw)
     elif g.submode == GuidedSubmode.POSVELACCEL:
         vehicle.sim.set_target(0, position_ned_m=g.position_ned_m, velocity_ned_mps=g.velocity_ned_mps,
-                            accel_ned_mpss=g.accel_ned_mpss, **yaw_kw)
+                               accel_ned_mpss=g.accel_ned_mpss, **yaw_kw)
     elif g.submode == GuidedSubmode.VELACCEL:
         vehicle.sim.set_target(0, velocity_ned_mps=g.velocity_ned_mps, accel_ned_mpss=g.accel_ned_mpss, **yaw_kw)
     elif g.submode == GuidedSubmode.ACCEL:

@@ -35,13 +35,13 @@ def land_here(vehicle: Vehicle, xy_ned_m: np.ndarray | None = None) -> None:
     xy = vehicle.position_ned_m[:2].copy() if xy_ned_m is None else xy_ned_m
     vehicle.landing_xy_ned_m = xy
     vehicle.sim.set_target(0, position_ned_m=np.array([xy[0], xy[1], np.nan]),
-                        velocity_ned_mps=np.array([0.0, 0.0, land_speed_mps(vehicle)]), yaw_rad=vehicle.yaw_rad)
+                           velocity_ned_mps=np.array([0.0, 0.0, land_speed_mps(vehicle)]), yaw_rad=vehicle.yaw_rad)
 
 
 def descend_here(vehicle: Vehicle, speed_mps: float) -> None:
     pos = vehicle.position_ned_m
     vehicle.sim.set_target(0, position_ned_m=np.array([pos[0], pos[1], np.nan]),
-                        velocity_ned_mps=np.array([0.0, 0.0, speed_mps]), yaw_rad=vehicle.yaw_rad)
+                           velocity_ned_mps=np.array([0.0, 0.0, speed_mps]), yaw_rad=vehicle.yaw_rad)
 
 
 def land_speed_mps(vehicle: Vehicle) -> float:
@@ -57,4 +57,4 @@ def update(vehicle: Vehicle) -> None:
         return
     xy = vehicle.landing_xy_ned_m if vehicle.landing_xy_ned_m is not None else vehicle.position_ned_m[:2]
     vehicle.sim.set_target(0, position_ned_m=np.array([xy[0], xy[1], np.nan]),
-                        velocity_ned_mps=np.array([0.0, 0.0, land_speed_mps(vehicle)]))
+                           velocity_ned_mps=np.array([0.0, 0.0, land_speed_mps(vehicle)]))
