@@ -425,3 +425,21 @@ def test_a_client_that_does_not_read_has_its_dropped_messages_counted_in_the_log
         f"tcp test client: {n} outgoing messages dropped so far (last: client not reading, 1048576 bytes backlog)"
         for n in (44, 45)]
     assert lines[-1] == "client disconnected: tcp test client (test over)"
+
+
+def test_speed_overrides_are_m_per_s_inside_and_cm_per_s_at_the_cascade() -> None:
+    """DO_CHANGE_SPEED keeps m/s on the vehicle; the cascade gets ArduPilot's cm/s, clamped to the range."""
+    from sim_bridge.endpoint import navigation, speeds
+
+    v, _rec = _hovering()
+    assert navigation.change_speed(v, 1, 4.5) == ACCEPTED
+    assert v.speed_overrides_mps == {"WPNAV_SPEED": 4.5}
+    assert v.sim._speed_overrides == {"WPNAV_SPEED": 450.0}
+    assert speeds.limit_mps(v, "WPNAV_SPEED") == 4.5
+    assert speeds.limit_mps(v, "WPNAV_SPEED_UP") == v.params.get("WPNAV_SPEED_UP") * 0.01
+    assert navigation.change_speed(v, 2, 50.0) == ACCEPTED  # above WPNAV_SPEED_UP's range (10 m/s): clamped
+    assert v.speed_overrides_mps == {"WPNAV_SPEED": 4.5, "WPNAV_SPEED_UP": 10.0}
+    assert v.set_mode(Mode.LOITER)  # a mode change loads the pilot's vertical limits instead
+    up_cms = v.params.get("PILOT_SPEED_UP")
+    assert v.speed_overrides_mps["WPNAV_SPEED_UP"] == up_cms * 0.01
+    assert v.sim._speed_overrides["WPNAV_SPEED_UP"] == up_cms
