@@ -1,27 +1,58 @@
-"""The house's rooms stay small enough to read (issue 18): no source file over ~500 lines, no class over ~300.
-One test per package, each self-contained, so that the checks of several packages sit side by side."""
+"""The house's rooms stay small enough to read (issue 18): no product source file over 500 lines, no class over
+300 (measured with ast), and every module says in its docstring what it is for."""
 
+from __future__ import annotations
+
+import ast
 from pathlib import Path
 
+import pytest
+
 REPO = Path(__file__).resolve().parents[2]
+MAX_FILE_LINES = 500
+MAX_CLASS_LINES = 300
+SOURCES = sorted(p for package in ("supervisor", "sim_bridge", "mission") for p in (REPO / package).rglob("*.py"))
+#: files not yet split by role (issue 18 lists them); the list only shrinks
+NOT_YET_SPLIT = frozenset({
+    "supervisor/executor.py", "supervisor/link.py", "sim_bridge/core.py", "sim_bridge/autopilot.py",
+    "mission/cli.py", "mission/model.py", "mission/yaml_format.py", "mission/transfer.py",
+})
 
 
-def test_learning_files_and_classes_are_house_sized():
-    """supervisor/learning: every module <= 500 lines and every class <= 300 (measured with ast), and every
-    module says in its docstring what it is for."""
-    import ast
+def _class_spans(path: Path) -> list[tuple[str, int]]:
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    return [(node.name, node.end_lineno - node.lineno + 1) for node in ast.walk(tree)
+            if isinstance(node, ast.ClassDef) and node.end_lineno is not None]
 
-    too_big = []
-    for path in sorted((REPO / "supervisor" / "learning").rglob("*.py")):
-        text = path.read_text()
-        name = path.relative_to(REPO)
-        if len(text.splitlines()) > 500:
-            too_big.append(f"{name}: {len(text.splitlines())} lines (> 500)")
-        tree = ast.parse(text)
-        if not ast.get_docstring(tree):
-            too_big.append(f"{name}: no module docstring")
-        for node in ast.walk(tree):
-            if isinstance(node, ast.ClassDef) and node.end_lineno - node.lineno + 1 > 300:
-                too_big.append(f"{name}:{node.lineno} class {node.name}: {node.end_lineno - node.lineno + 1} lines "
-                               "(> 300)")
-    assert not too_big, "\n".join(too_big)
+
+def test_the_packages_have_sources() -> None:
+    assert len(SOURCES) > 50
+
+
+@pytest.mark.parametrize("path", SOURCES, ids=lambda p: str(p.relative_to(REPO)))
+def test_file_and_class_sizes(path: Path) -> None:
+    name = str(path.relative_to(REPO))
+    text = path.read_text(encoding="utf-8")
+    assert ast.get_docstring(ast.parse(text)) or not text.strip(), f"{name}: no module docstring"
+    if name in NOT_YET_SPLIT:
+        return
+    lines = len(text.splitlines())
+    assert lines <= MAX_FILE_LINES, f"{name}: {lines} lines (at most {MAX_FILE_LINES}): split it by role"
+    for cls, span in _class_spans(path):
+        assert span <= MAX_CLASS_LINES, f"{name}: class {cls} spans {span} lines (at most {MAX_CLASS_LINES})"
+
+
+def test_the_not_yet_split_list_only_names_files_still_too_big() -> None:
+    for name in NOT_YET_SPLIT:
+        path = REPO / name
+        if not path.exists():
+            continue  # split into a package of the same name, or moved
+        too_big = len(path.read_text(encoding="utf-8").splitlines()) > MAX_FILE_LINES or any(
+            span > MAX_CLASS_LINES for _, span in _class_spans(path))
+        assert too_big, f"{name} is house-sized now: take it off NOT_YET_SPLIT"
+
+
+def test_a_class_span_is_measured_from_class_to_last_line(tmp_path: Path) -> None:
+    src = tmp_path / "x.py"
+    src.write_text("class A:\n    x = 1\n\n    def f(self):\n        return 2\n\n\nclass B:\n    pass\n")
+    assert _class_spans(src) == [("A", 5), ("B", 2)]
