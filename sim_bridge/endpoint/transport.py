@@ -25,7 +25,6 @@ import time
 from collections.abc import Callable
 
 from mission.link_url import LinkUrl, LinkUrlError, parse_link_url
-
 from sim_bridge.endpoint.peers import (  # noqa: F401 - MAX_TCP_BACKLOG_BYTES and Peer are imported from here too
     MAX_TCP_BACKLOG_BYTES,
     READ_CHUNK_BYTES,
