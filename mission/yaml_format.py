@@ -50,6 +50,7 @@ from mission.model import (
     short_repr,
     wire_float,
 )
+from mission.suggest import did_you_mean
 
 FORMAT_VERSION = 1
 #: A YAML document with more nodes (keys and values, aliases counted in full) than this is refused while
@@ -290,12 +291,16 @@ def _schema_message(error: jsonschema.ValidationError, source: str, marks: _Mark
     v = error.validator
     if v == "required":
         missing = [r for r in error.validator_value if r not in (error.instance or {})]
-        return f"{_where(source, marks, path)}: missing required field '{missing[0]}'"
+        # a misspelled key is both unknown and the missing one: name the key as written
+        extra = [k for k in (error.instance or {}) if k not in error.schema.get("properties", {})]
+        hint = next((f" ('{k}' is no field: did you mean '{missing[0]}'?)" for k in extra
+                     if did_you_mean(k, missing[:1])), "")
+        return f"{_where(source, marks, path)}: missing required field '{missing[0]}'{hint}"
     if v == "additionalProperties":
         allowed = sorted(error.schema.get("properties", {}))
         extra = sorted(set(error.instance) - set(allowed))
-        return (f"{_where(source, marks, path + (extra[0],), key=True)}: unknown field "
-                f"(allowed: {', '.join(allowed)})")
+        return (f"{_where(source, marks, path + (extra[0],), key=True)}: unknown field"
+                f"{did_you_mean(extra[0], allowed)} (allowed: {', '.join(allowed)})")
     if v == "dependentRequired":
         for key, needs in error.validator_value.items():
             if key in error.instance:
@@ -309,7 +314,8 @@ def _schema_message(error: jsonschema.ValidationError, source: str, marks: _Mark
         article = "an" if str(wanted)[0] in "aeiou" else "a"
         return f"{_where(source, marks, path)}: expected {article} {wanted}, got {got}"
     if v == "enum":
-        return f"{_where(source, marks, path)}: expected one of {', '.join(map(str, error.validator_value))}, got {got}"
+        return (f"{_where(source, marks, path)}: expected one of {', '.join(map(str, error.validator_value))}, "
+                f"got {got}{did_you_mean(error.instance, error.validator_value)}")
     if v == "const":
         return f"{_where(source, marks, path)}: expected {error.validator_value!r}, got {got}"
     if v in ("minimum", "maximum", "exclusiveMinimum", "exclusiveMaximum"):

@@ -7,10 +7,13 @@ file is valid. Angles and the like are given in the units their names carry; not
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
+
+from mission.suggest import did_you_mean
 
 if TYPE_CHECKING:
     from supervisor.policy import Contract
@@ -211,12 +214,13 @@ def validate(data: Any, source: str = "<config>") -> Config:
     if data is None:
         data = {}
     if not isinstance(data, Mapping):
-        raise ConfigError(f"{source}: top level: expected a mapping of sections {sorted(SCHEMA)}, "
+        raise ConfigError(f"{source}: top level: expected a mapping of sections ({', '.join(sorted(SCHEMA))}), "
                           f"got {type(data).__name__}")
     sections: dict[str, dict[str, Any]] = {}
     for name, body in data.items():
         if name not in SCHEMA:
-            raise ConfigError(f"{source}: {name}: unknown section (expected one of {sorted(SCHEMA)})")
+            raise ConfigError(f"{source}: {name}: unknown section{did_you_mean(name, SCHEMA)} "
+                              f"(expected one of {', '.join(sorted(SCHEMA))})")
         if body is None:
             body = {}
         if not isinstance(body, Mapping):
@@ -225,11 +229,14 @@ def validate(data: Any, source: str = "<config>") -> Config:
         for key, value in body.items():
             spec = SCHEMA[name].get(key)
             if spec is None:
-                raise ConfigError(f"{source}: {name}.{key}: unknown key (expected one of {sorted(SCHEMA[name])})")
+                raise ConfigError(f"{source}: {name}.{key}: unknown key{did_you_mean(key, SCHEMA[name])} "
+                                  f"(expected one of {', '.join(sorted(SCHEMA[name]))})")
             if isinstance(value, int) and not isinstance(value, bool) and isinstance(spec.default, float):
                 value = float(value)
             if not spec.check(value):
-                raise ConfigError(f"{source}: {name}.{key}: expected {spec.expected}, got {value!r}")
+                choices = re.findall(r"'([^']+)'", spec.expected)  # the words of "'warn' or 'refuse'"
+                raise ConfigError(f"{source}: {name}.{key}: expected {spec.expected}, got {value!r}"
+                                  f"{did_you_mean(value, choices)}")
             out[key] = value
         sections[name] = out
     scaling = sections.get("policy", {}).get("scaling_factor", SCHEMA["policy"]["scaling_factor"].default)
