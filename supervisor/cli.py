@@ -61,58 +61,107 @@ def cmd_run(args: argparse.Namespace) -> int:
         return 2
 
 
-def _socket_path(args: argparse.Namespace) -> str:
-    if args.socket:
-        return args.socket
-    from supervisor.config import ConfigError, load
+def _client_config(args: argparse.Namespace) -> Any:
+    """The configuration a control command reads (the socket, fly's deadlines): ``--config``, or the schema's
+    defaults when the default file is not there (a daemon started with ``--socket`` and no system config)."""
+    from supervisor.config import ConfigError, load, validate
 
     try:
-        return str(load(args.config).control["socket"])
+        return load(args.config)
     except ConfigError as exc:
         if args.config == DEFAULT_CONFIG and ("no such configuration file" in str(exc) or "cannot read" in str(exc)):
-            from supervisor.config import SCHEMA
-
-            return str(SCHEMA["control"]["socket"].default)
+            return validate({}, "<defaults>")
         raise
 
 
 def _format_status(st: dict[str, Any]) -> str:
+    from supervisor.report_format import aligned
+
     link_age = "never" if st.get("link_age_s") is None else f"{st['link_age_s']:.1f} s"
-    lines = [
-        f"state       {st['state']}",
-        f"leg         {st['leg']}/{st['legs']}",
-        f"mode        {st['mode']}{' (armed)' if st.get('armed') else ''}",
-        f"link age    {link_age}",
-        f"policy      {st.get('policy')}",
-        f"last error  {st.get('last_error') or '-'}",
-        f"last flight {st.get('last_outcome') or '-'}",
-    ]
+    rows = [("state", st["state"]), ("leg", f"{st['leg']}/{st['legs']}"),
+            ("mode", f"{st['mode']}{' (armed)' if st.get('armed') else ''}"), ("link age", link_age),
+            ("policy", str(st.get("policy"))), ("last error", st.get("last_error") or "-"),
+            ("last flight", st.get("last_outcome") or "-")]
     if st.get("orphan_guided"):  # a flight nobody commands: the operator must know before anything else
-        lines.insert(0, "WARNING     the vehicle is armed in GUIDED and not commanded: `supervisor abort` stops it")
+        rows.insert(0, ("WARNING", "the vehicle is armed in GUIDED and not commanded: `supervisor abort` stops it"))
     if st.get("flight_log"):
-        lines.append(f"flight log  {st['flight_log']}")
+        rows.append(("flight log", st["flight_log"]))
     link = st.get("link") or {}
     if link:
-        lines.append(f"link        {link.get('url')}: {link.get('rx_messages')} msgs in, {link.get('rx_bad')} bad, "
-                     f"{link.get('rx_rejected_unsigned')} unsigned refused, {link.get('reconnects')} reconnects")
+        rows.append(("link", f"{link.get('url')}: {link.get('rx_messages')} msgs in, {link.get('rx_bad')} bad, "
+                             f"{link.get('rx_rejected_unsigned')} unsigned refused, "
+                             f"{link.get('reconnects')} reconnects"))
         if link.get("peer") or link.get("rx_foreign"):
-            lines.append(f"link peer   {link.get('peer') or 'not pinned yet'}: "
-                         f"{link.get('rx_foreign') or 0} datagrams from other addresses dropped")
+            rows.append(("link peer", f"{link.get('peer') or 'not pinned yet'}: "
+                                      f"{link.get('rx_foreign') or 0} datagrams from other addresses dropped"))
     for refusal in (link.get("streams_refused") or {}).values():  # a rate the autopilot refused, asked again
-        lines.append(f"rate refused {refusal}")
-    return "\n".join(lines)
+        rows.append(("rate refused", refusal))
+    return aligned(rows)
+
+
+#: executor states a flight is in once preflight and take-off are over (status "state")
+FLYING_STATES = ("flying", "ending")
+FLY_POLL_S = 0.2
+#: on top of flight.preflight_timeout_s + flight.takeoff_timeout_s: arming, mode changes, the first leg's plan
+FLY_MARGIN_S = 10.0
+
+
+def _wait_for_takeoff(path: str, flights_before: int, timeout_s: float) -> tuple[bool, str]:
+    """Poll ``status`` until the flight ``fly`` started is past preflight and take-off (True, what it does now)
+    or over (False, why; True if it already completed), or ``timeout_s`` passes (False)."""
+    import time
+
+    from supervisor.control import request
+
+    deadline = time.monotonic() + timeout_s
+    st: dict[str, Any] = {}
+    while True:
+        reply = request(path, "status")
+        st = reply.get("status") or {}
+        # "flights" counts the flights begun: until it moves, the state shown is still the last flight's
+        if st.get("flights", 0) > flights_before:
+            if st.get("state") in FLYING_STATES:
+                return True, f"flying: leg {st.get('leg')}/{st.get('legs')}, policy {st.get('policy')}"
+            if st.get("state") == "idle":
+                outcome, error = st.get("last_outcome") or "failed", st.get("last_error") or ""
+                if outcome == "completed":
+                    return True, "flight completed"
+                said = "refused" if outcome == "preflight_failed" else f"ended ({outcome})"
+                return False, f"flight {said}" + (f": {error}" if error else "")
+        if time.monotonic() >= deadline:
+            return False, (f"not flying after {timeout_s:g} s (state {st.get('state')}); the flight goes on: "
+                           "`supervisor status` shows it, `supervisor abort` stops it")
+        time.sleep(FLY_POLL_S)
 
 
 def cmd_control(args: argparse.Namespace) -> int:
     from supervisor.config import ConfigError
     from supervisor.control import ControlError, request
 
+    wait = args.command == "fly" and not args.no_wait
     try:
-        path = _socket_path(args)
+        cfg = None if args.socket and not wait else _client_config(args)
+        path = args.socket or str(cfg.control["socket"])
         fields: dict[str, Any] = {}
         if args.command == "fly" and args.no_policy:
             fields["no_policy"] = True
+        flights_before = request(path, "status").get("status", {}).get("flights", 0) if wait else 0
         reply = request(path, args.command, **fields)
+        if wait and reply.get("ok"):
+            if not args.json:
+                print(reply.get("message", "ok"), flush=True)
+            timeout_s = args.timeout if args.timeout is not None else (
+                cfg.flight["preflight_timeout_s"] + cfg.flight["takeoff_timeout_s"] + FLY_MARGIN_S)
+            flying, what = _wait_for_takeoff(path, flights_before, timeout_s)
+            if args.json:
+                print(json.dumps({**reply, "ok": flying, "flying" if flying else "error": what}, indent=2,
+                                 sort_keys=True))
+            elif flying:
+                print(what)
+            if not flying:
+                print(f"supervisor fly: {what}", file=sys.stderr)
+                return 1
+            return 0
     except (ControlError, ConfigError) as exc:
         print(f"supervisor {args.command}: {exc}", file=sys.stderr)
         return 2
@@ -175,6 +224,16 @@ def _run_research(argv: list[str]) -> int:
         return 2
 
 
+def _seconds(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not value > 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"expected a number of seconds > 0, got {text!r}")
+    return value
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="supervisor", description="the companion-computer daemon and its tools")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
@@ -191,7 +250,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--takeoff", action="store_true", help="set flight.takeoff: arm and take off when landed")
     run.set_defaults(func=cmd_run)
 
-    helps = {"status": "state, leg i/n, link age, mode, last error", "fly": "start flying the autopilot's mission",
+    helps = {"status": "state, leg i/n, link age, mode, last error",
+             "fly": "fly the autopilot's mission: waits until preflight and take-off are over, exits 1 with the reason",
              "abort": "stop commanding now and ask for BRAKE (flight.abort_mode)",
              "land": "stop commanding and switch to LAND"}
     for name, text in helps.items():
@@ -202,6 +262,11 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--json", action="store_true", help="print the daemon's reply as JSON")
         if name == "fly":
             p.add_argument("--no-policy", action="store_true", help="this flight without the policy")
+            p.add_argument("--no-wait", action="store_true",
+                           help="return once the daemon took the request, without waiting for preflight and take-off")
+            p.add_argument("--timeout", type=_seconds, metavar="S",
+                           help="give up waiting after S seconds (default: flight.preflight_timeout_s + "
+                                f"flight.takeoff_timeout_s + {FLY_MARGIN_S:g} s)")
         p.set_defaults(func=cmd_control)
 
     plot = sub.add_parser("plot", help="plot a flight log: track vs legs, path deviation, setpoint offsets")

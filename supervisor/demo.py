@@ -127,7 +127,8 @@ def fly_once(label: str, policy: Path | None, out_dir: Path, speedup: float, win
             if time.monotonic() > deadline:
                 raise DemoError(f"no telemetry at the daemon within 30 s: {st}")
             time.sleep(0.2)
-        print(f"[{label}] {_cli('-m', 'supervisor.cli', 'fly', '--socket', sock).strip()}", flush=True)
+        # --no-wait: this loop follows the flight itself, leg by leg
+        print(f"[{label}] {_cli('-m', 'supervisor.cli', 'fly', '--socket', sock, '--no-wait').strip()}", flush=True)
         t0 = time.monotonic()
         last_leg = -1
         while True:

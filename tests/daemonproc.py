@@ -263,7 +263,7 @@ def start_flight(sim: Any, mission: str | Path, d: DaemonProc, *fly_args: str, u
     res = mission_upload(mission, sim.client_url(1))
     assert res.returncode == 0, res.stderr
     d.wait_status(lambda s: s["position_age_s"] is not None, 20, "telemetry at the daemon")
-    res = run_cli("fly", "--socket", d.socket, *fly_args)
+    res = run_cli("fly", "--socket", d.socket, "--no-wait", *fly_args)  # the tests wait for what they need
     assert res.returncode == 0, res.stderr + res.stdout
     if until_leg is not None:
         d.wait_status(lambda s: s["state"] == "flying" and s["leg"] >= until_leg, 40, f"flying leg {until_leg}")

@@ -47,7 +47,7 @@ def _upload_and_fly(sim: SimBridge, d: DaemonProc, side_m: float = 6.0):
     gcs = sim.connect(1, signing_key=KEY)
     MissionClient(gcs, target_system=1).upload_items(square_mission_items(side_m=side_m, home=CMAC))
     d.wait_status(lambda s: s["position_age_s"] is not None, 20, "telemetry at the daemon")
-    res = run_cli("fly", "--socket", d.socket)
+    res = run_cli("fly", "--socket", d.socket, "--no-wait")
     assert res.returncode == 0, res.stderr + res.stdout
     return gcs
 

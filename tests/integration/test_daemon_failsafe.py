@@ -31,8 +31,10 @@ def test_fly_during_a_failsafe_is_refused_and_the_failsafe_rtl_left_alone(tmp_pa
                 st = d.wait_status(lambda s: s["state"] == "idle", 15, "the daemon to stand down")
                 assert st["mode"] == "RTL" and st["last_outcome"] == "override", st
                 asked = time.monotonic()
-                res = run_cli("fly", "--socket", d.socket)
-                assert res.returncode == 0, res.stderr + res.stdout
+                res = run_cli("fly", "--socket", d.socket)  # waits for preflight: refused, exit 1 with the reason
+                assert res.returncode == 1, res.stderr + res.stdout
+                assert res.stderr.startswith("supervisor fly: flight refused: preflight: the autopilot reports a "
+                                             "failsafe"), res.stderr
                 st = d.wait_status(lambda s: s["state"] == "idle" and s["flights"] == 2, 10, "the second flight")
                 assert st["last_outcome"] == "preflight_failed", st
                 assert ("preflight: the autopilot reports a failsafe (HEARTBEAT system_status CRITICAL, latest: "

@@ -247,7 +247,8 @@ def test_control_cli_status_json_and_text(tmp_path):
             st = json.loads(res.stdout)["status"]
             assert st["state"] == "idle" and st["mode"] == "GUIDED"
             res = run_cli("status", "--socket", d.socket)
-            assert "state       idle" in res.stdout and "link age" in res.stdout
+            words = [" ".join(line.split()) for line in res.stdout.splitlines()]
+            assert "state: idle" in words and "link age:" in res.stdout, res.stdout  # `name: value` lines
             res = run_cli("abort", "--socket", d.socket)
             assert res.returncode == 0 and "aborted" in res.stdout
     res = run_cli("status", "--socket", str(tmp_path / "nothing.sock"))
