@@ -180,14 +180,14 @@ def cmd_control(args: argparse.Namespace) -> int:
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
-    from supervisor.plot import describe, plot_flight
+    from supervisor.plot import describe_lines, plot_flight
 
     try:
-        summary = plot_flight(args.log, args.output)
+        summary = plot_flight(args.log, args.output, mission=args.mission, wind=args.wind)
     except (OSError, ValueError) as exc:
         print(f"supervisor plot: {exc}", file=sys.stderr)
         return 2
-    print(f"wrote {args.output}: {describe(summary)}")
+    print(f"wrote {args.output}\n{describe_lines(summary)}")
     return 0
 
 
@@ -273,6 +273,9 @@ def build_parser() -> argparse.ArgumentParser:
     plot.add_argument("log", help="a flight log (.jsonl) written by the daemon")
     plot.add_argument("-o", "--output", default="flight.png", metavar="PNG",
                       help="image file to write (default flight.png)")
+    plot.add_argument("--mission", metavar="NAME", help="the mission's name for the title (the log has none)")
+    plot.add_argument("--wind", metavar="TEXT",
+                      help="the wind for the title, e.g. '5 N from 90°' (the daemon does not know it)")
     plot.set_defaults(func=cmd_plot)
 
     for name, text in RESEARCH_COMMANDS.items():

@@ -76,9 +76,11 @@ class Daemon:
             except ContractError as exc:
                 raise StartupError(f"policy refused: {exc}") from None
             self.contract = self.policy.contract
-            log.info("policy %s loaded: box %.1f m, scaling %.3f, f_RL %.2f Hz, trained gains %s",
-                     path, self.contract.bounding_box_m, self.contract.scaling_factor,
-                     1.0 / self.contract.action_period_s, sorted(self.policy.metadata.gains) or "none recorded")
+            # the gains themselves are compared with the autopilot's at preflight, which lists those that differ
+            gains = self.policy.metadata.gains
+            log.info("policy %s loaded: box %.1f m, scaling %.3f, f_RL %.2f Hz, %s", path,
+                     self.contract.bounding_box_m, self.contract.scaling_factor, 1.0 / self.contract.action_period_s,
+                     f"{len(gains)} trained gains (compared at preflight)" if gains else "no trained gains recorded")
         elif path:
             log.info("policy %s ignored (--no-policy): flying the plain legs", path)
         else:
@@ -295,7 +297,6 @@ def run(config: Config, no_policy: bool = False) -> int:
     daemon = Daemon(config, no_policy=no_policy)
     try:
         return asyncio.run(daemon.run())
-    except StartupError as exc:
-        log.error("%s", exc)
+    except StartupError as exc:  # one line, on stderr (journald keeps it too): not a log line as well
         print(f"supervisor: {exc}", file=sys.stderr)
         return 2

@@ -148,7 +148,9 @@ def fly_once(label: str, policy: Path | None, out_dir: Path, speedup: float, win
         summary["wall_s"] = time.monotonic() - t0
         out_dir.mkdir(parents=True, exist_ok=True)
         png = out_dir / f"flight-{label}.png"
-        _cli("-m", "supervisor.cli", "plot", str(logs[-1]), "-o", str(png))
+        force, _, heading = wind.partition("@")
+        _cli("-m", "supervisor.cli", "plot", str(logs[-1]), "-o", str(png), "--mission", SQUARE.stem,
+             "--wind", f"{force} N from {heading or 0}° (sim-bridge)")
         log_copy = out_dir / f"flight-{label}.jsonl"
         log_copy.write_bytes(logs[-1].read_bytes())
         summary["plot"] = str(png)

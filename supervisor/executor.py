@@ -28,6 +28,7 @@ from supervisor.config import Config
 from supervisor.flightlog import FlightLog, prune
 from supervisor.guard import GuardLimits, guard_setpoint
 from supervisor.policy import ACTION_SIZE, Contract, NumpyPolicy, contract_observation, setpoint_from_action
+from supervisor.report_format import summary_inline
 from supervisor.telemetry import COPTER_MODES, Telemetry, mode_name
 from supervisor.vehicle import CommandError, SentSetpoint, Vehicle
 
@@ -615,7 +616,7 @@ class Executor:
                 self.flight_log.write("end", self.telemetry.boot_ms / 1000.0, outcome=outcome,
                                       error=self.last_error, summary=summary)
                 self.flight_log.close()
-            log.info("flight %d ended: %s %s", self.flights, outcome, summary)
+            log.info("flight %d ended: %s; %s", self.flights, outcome, summary_inline(summary))
 
     def _tell_the_pilot(self, outcome: str) -> None:
         """A flight that stopped commanding and left the vehicle armed in GUIDED (SIGTERM, an internal error, a

@@ -24,7 +24,7 @@ def summarize(records: list[dict[str, Any]]) -> dict[str, Any]:
     end = next((r for r in records if r["kind"] == "end"), None)
     legs = start["legs"] if start else []
     judged = judge_flight_log(records)
-    flying = [r["boot_s"] for r in records if r["kind"] in ("telemetry", "setpoint") and r.get("boot_s") is not None]
+    first, last = _flight_span(records)
     out: dict[str, Any] = judged.metrics.as_dict() if judged is not None else {}
     out.update({
         "outcome": end["outcome"] if end else "unfinished",
@@ -32,11 +32,32 @@ def summarize(records: list[dict[str, Any]]) -> dict[str, Any]:
         "waypoints": sum(1 for lg in legs if lg["is_item_end"]),
         "legs_reached": out.get("legs_reached", 0),
         "legs": len(legs),
-        "flight_time_s": float(flying[-1] - flying[0]) if len(flying) > 1 else 0.0,
+        "flight_time_s": last - first,
         "setpoints": sum(1 for r in records if r["kind"] == "setpoint"),
         "error": end.get("error") if end else "",
     })
     return out
+
+
+def _flight_span(records: list[dict[str, Any]]) -> tuple[float, float]:
+    """The autopilot times (s) of the log's first and last telemetry or setpoint record: what the flight time
+    counts, and where the plot's time axis starts and ends."""
+    flying = [r["boot_s"] for r in records if r["kind"] in ("telemetry", "setpoint") and r.get("boot_s") is not None]
+    return (float(flying[0]), float(flying[-1])) if len(flying) > 1 else (0.0, 0.0)
+
+
+def describe_lines(summary: dict[str, Any]) -> str:
+    """The summary for an operator as aligned ``name: value unit`` lines (`supervisor plot`)."""
+    from supervisor.report_format import aligned, quantity
+
+    rows = [("outcome", str(summary["outcome"])),
+            ("waypoints reached", f"{summary['waypoints_reached']}/{summary['waypoints']}")]
+    keys = ("path_deviation_mean_m", "path_deviation_p95_m", "path_deviation_max_m", "approach_deviation_mean_m",
+            "leg_line_xte_mean_m", "path_time_ratio", "flight_time_s", "setpoints")
+    rows += [quantity(k, summary.get(k)) for k in keys if k in summary and summary.get(k) is not None]
+    if summary.get("error"):
+        rows.append(("error", str(summary["error"])))
+    return aligned(rows)
 
 
 def _metres(value: float | None) -> str:
@@ -58,12 +79,11 @@ def describe(summary: dict[str, Any]) -> str:
 
 def time_series(records: list[dict[str, Any]]) -> dict[str, Any]:
     """The plot's time panels: the judged samples (distance to the planned path, to the current leg's line, the
-    phase) and the setpoint offsets, each against autopilot seconds since the flight's first judged telemetry
-    or setpoint record (one zero for both panels)."""
+    phase) and the setpoint offsets, each against autopilot seconds since the flight's first telemetry or
+    setpoint record (one zero for both panels, and the start of the summary's flight time)."""
     judged = judge_flight_log(records)
     sps = [r for r in records if r["kind"] == "setpoint" and r.get("boot_s") is not None]
-    times = ([] if judged is None else list(judged.time_s)) + [r["boot_s"] for r in sps]
-    t0 = min(times) if times else 0.0
+    t0 = _flight_span(records)[0]  # the flight time's own start: the axis and the summary count the same span
     empty = np.zeros(0)
     return {"deviation_t_s": empty if judged is None else judged.time_s - t0,
             "path_deviation_m": empty if judged is None else judged.path_deviation_m,
@@ -73,8 +93,26 @@ def time_series(records: list[dict[str, Any]]) -> dict[str, Any]:
             "offsets_ned_m": np.array([r["offset_ned_m"] for r in sps], float).reshape(-1, 3)}
 
 
-def plot_flight(log_path: str | Path, output: str | Path) -> dict[str, Any]:
+def plot_title(start: dict[str, Any], summary: dict[str, Any], mission: str | None = None,
+               wind: str | None = None) -> str:
+    """The figure's title: mission, policy, wind and the summary's flight time. The daemon's log names neither
+    the mission (ArduPilot's mission has no name) nor the wind (a real vehicle's is not measured): the caller
+    says them when it knows them (the demo does)."""
+    policy = start.get("policy")
+    if isinstance(policy, dict) and policy.get("path"):
+        name = Path(str(policy["path"])).name
+    else:
+        name = "unnamed" if policy else "none (PID only)"
+    return (f"{mission or 'mission from the autopilot'} · policy {name} · wind {wind or 'unknown'} · "
+            f"flight time {summary['flight_time_s']:.1f} s (autopilot clock, take-off included)")
+
+
+def plot_flight(log_path: str | Path, output: str | Path, mission: str | None = None,
+                wind: str | None = None) -> dict[str, Any]:
     """Draw a flight log to an image file; returns the summary.
+
+    :param mission: the mission's name for the title, when known
+    :param wind: the wind for the title, when known (e.g. "5 N from 90°")
 
     :raises ValueError: the log has no planned legs (not a flight log, or preflight failed).
     """
@@ -120,6 +158,7 @@ def plot_flight(log_path: str | Path, output: str | Path) -> dict[str, Any]:
     ax.plot(t, np.where(phase != TAKEOFF, series["leg_line_xte_m"], np.nan), "C2-", lw=0.8, alpha=0.7,
             label="to the current leg's line (paper)")
     ax.set_xlabel("autopilot time since the flight's first record (s)")
+    ax.set_xlim(0.0, max(summary["flight_time_s"], 1e-3))
     ax.set_ylabel("distance (m)")
     mean, p95 = summary.get("path_deviation_mean_m"), summary.get("path_deviation_p95_m")
     ax.set_title("path deviation" + (f" (mean {mean:.2f} m, p95 {p95:.2f} m from the first waypoint)"
@@ -132,9 +171,11 @@ def plot_flight(log_path: str | Path, output: str | Path) -> dict[str, Any]:
             ax.step(series["offsets_t_s"], series["offsets_ned_m"][:, i], where="post", label=name)
         ax.legend(fontsize=8)
     ax.set_xlabel("autopilot time since the flight's first record (s)")
+    ax.set_xlim(0.0, max(summary["flight_time_s"], 1e-3))
     ax.set_ylabel("setpoint offset from leg target (m)")
     ax.set_title("policy offsets" if start.get("policy") else "offsets (no policy: zero)")
     ax.grid(True, alpha=0.3)
+    fig.suptitle(plot_title(start, summary, mission, wind), fontsize=11)
     fig.tight_layout()
     fig.savefig(output, dpi=110)
     plt.close(fig)

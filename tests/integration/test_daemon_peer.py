@@ -126,6 +126,8 @@ def test_bad_policy_files_are_refused_at_start(tmp_path, make, fragment):
     res = run_cli("run", "--config", str(cfg))
     assert res.returncode == 2
     assert "policy refused" in res.stderr and fragment in res.stderr, res.stderr
+    # one line, once: it was also logged on stdout, so a terminal showed it twice
+    assert (res.stdout + res.stderr).count(fragment) == 1 and len(res.stderr.splitlines()) == 1, res.stdout + res.stderr
 
 
 def test_wrong_contract_version_is_refused(tmp_path):

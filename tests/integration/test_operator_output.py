@@ -55,6 +55,16 @@ def test_fly_waits_for_preflight_and_takeoff_and_says_why_it_failed(tmp_path: Pa
                          for line in res.stdout.splitlines()}
             assert len(values_at) == 1, res.stdout  # one column of values
             assert json.loads(run_cli("status", "--socket", d.socket, "--json").stdout)["status"]["state"] == "idle"
+        lines = d.lines
+    loaded = next(line for line in lines if "policy " in line and " loaded: " in line)
+    # it listed all 58 gain names: the preflight check names those that differ on the autopilot
+    assert loaded.endswith("58 trained gains (compared at preflight)") and len(loaded) < 200, loaded
+    ended = [line for line in lines if " ended: " in line]
+    assert len(ended) == 3, lines
+    assert "{" not in ended[-1] and "'" not in ended[-1], ended[-1]
+    assert re.search(r"flight 3 ended: completed; legs flown 5, legs 5, setpoints \d+, latency p50 \d+\.\d\d ms, "
+                     r"latency p99 \d+\.\d\d ms, completed yes, path deviation mean \d\.\d\d m, ", ended[-1]), ended[-1]
+    assert "latency p50" not in ended[0] and "flight 1 ended: preflight_failed; legs flown 0" in ended[0], ended[0]
 
 
 def test_fly_without_a_daemon_and_a_bad_timeout_are_one_line(tmp_path: Path) -> None:

@@ -139,7 +139,28 @@ def test_plot_command_prints_the_judged_flight(tmp_path, capsys):
 
     path = _write_flight(tmp_path)
     assert main(["plot", str(path), "-o", str(tmp_path / "f.png")]) == 0
-    out = capsys.readouterr().out
-    assert "completed: waypoints reached 2/2, path deviation 0.000 m mean" in out
+    lines = capsys.readouterr().out.splitlines()
+    # aligned `name: value unit` lines with centimetres, not one long sentence (nor a dict)
+    assert lines[0] == f"wrote {tmp_path / 'f.png'}"
+    words = [" ".join(line.split()) for line in lines]
+    assert {"outcome: completed", "waypoints reached: 2/2", "path deviation mean: 0.00 m",
+            "flight time: 10.0 s"} <= set(words), lines
     # 11 samples 0.3 m off leg 0 and 10 on leg 1: 3.3 / 21 m
-    assert "approach 0.273 m mean; the paper's leg-line XTE 0.157 m mean" in out
+    assert {"approach deviation mean: 0.27 m", "leg line xte mean: 0.16 m"} <= set(words), lines
+    widths = {line.index(":") + len(line[line.index(":") + 1:]) - len(line[line.index(":") + 1:].lstrip())
+              for line in lines[1:]}
+    assert len(widths) == 1, lines  # the values start in one column
+
+
+def test_the_plot_title_names_policy_wind_mission_and_the_summarys_flight_time(tmp_path):
+    from supervisor.plot import plot_title
+
+    records = read_log(_write_flight(tmp_path))
+    start, summary = records[0], summarize(records)
+    untold = plot_title({**start, "policy": {"path": "supervisor/policies/td3.npz"}}, summary)
+    assert untold == ("mission from the autopilot · policy td3.npz · wind unknown · flight time 10.0 s "
+                      "(autopilot clock, take-off included)")
+    told = plot_title({**start, "policy": None}, summary, mission="square", wind="5 N from 90°")
+    assert told.startswith("square · policy none (PID only) · wind 5 N from 90° · flight time 10.0 s")
+    # the time panels count from where the flight time starts: their axis spans the same 10 s
+    assert time_series(records)["offsets_t_s"][-1] == pytest.approx(summary["flight_time_s"])
