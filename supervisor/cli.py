@@ -152,7 +152,12 @@ def cmd_control(args: argparse.Namespace) -> int:
                 print(reply.get("message", "ok"), flush=True)
             timeout_s = args.timeout if args.timeout is not None else (
                 cfg.flight["preflight_timeout_s"] + cfg.flight["takeoff_timeout_s"] + FLY_MARGIN_S)
-            flying, what = _wait_for_takeoff(path, flights_before, timeout_s)
+            try:
+                flying, what = _wait_for_takeoff(path, flights_before, timeout_s)
+            except KeyboardInterrupt:  # only the waiting stops: the flight is the daemon's
+                print("supervisor fly: stopped waiting; the flight goes on (`supervisor status` shows it, "
+                      "`supervisor abort` stops it)", file=sys.stderr)
+                return 130
             if args.json:
                 print(json.dumps({**reply, "ok": flying, "flying" if flying else "error": what}, indent=2,
                                  sort_keys=True))

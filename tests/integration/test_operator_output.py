@@ -9,7 +9,7 @@ import re
 from pathlib import Path
 
 from tests.daemonproc import DaemonProc, mission_upload, run_cli
-from tests.simproc import SimBridge
+from tests.simproc import SimBridge, free_port
 
 REPO = Path(__file__).resolve().parents[2]
 SQUARE = REPO / "mission" / "examples" / "square.yaml"
@@ -73,3 +73,15 @@ def test_fly_without_a_daemon_and_a_bad_timeout_are_one_line(tmp_path: Path) -> 
     assert "no control socket" in res.stderr, res.stderr
     res = run_cli("fly", "--socket", str(tmp_path / "none.sock"), "--timeout", "soon")
     assert res.returncode == 2 and "--timeout: expected a number of seconds > 0, got 'soon'" in res.stderr, res.stderr
+
+
+def test_fly_gives_up_waiting_at_its_deadline_and_says_the_flight_goes_on(tmp_path: Path) -> None:
+    """No autopilot on the link: preflight waits up to flight.preflight_timeout_s for a HEARTBEAT; `fly
+    --timeout` stops waiting first, exit 1, and says how to see and stop the flight it leaves running."""
+    with DaemonProc({"link": {"url": f"udpout:127.0.0.1:{free_port('udp')}"},
+                     "flight": {"preflight_timeout_s": 30.0}}, args=["--no-policy"], workdir=tmp_path) as d:
+        res = run_cli("fly", "--socket", d.socket, "--timeout", "0.5")
+        assert res.returncode == 1, res.stdout + res.stderr
+        assert res.stderr.strip() == ("supervisor fly: not flying after 0.5 s (state preflight); the flight goes on: "
+                                      "`supervisor status` shows it, `supervisor abort` stops it"), res.stderr
+        assert d.status()["state"] == "preflight"
