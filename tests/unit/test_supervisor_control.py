@@ -133,7 +133,7 @@ def test_plain_status_names_a_refused_message_rate(tmp_path, capsys):
         assert main(["status", "--socket", str(path)]) == 0
     finally:
         stop()
-    assert f"rate refused {refusal}" in capsys.readouterr().out.splitlines()
+    assert f"rate refused: {refusal}" in capsys.readouterr().out.splitlines()  # a `name: value` line
 
 
 # --- strict requests, bounded input, quiet idle clients (issue 17, defect 9) ------------------------------------
