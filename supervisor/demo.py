@@ -166,12 +166,18 @@ def fly_once(label: str, policy: Path | None, out_dir: Path, speedup: float, win
 
 
 def _print_summary(label: str, s: dict[str, Any]) -> None:
-    from supervisor.plot import describe
+    from supervisor.plot import describe_lines
+    from supervisor.report_format import aligned
 
     for text in s.get("reports", []):
         print(f"[{label}] daemon reported: {text[:300]}", flush=True)
-    print(f"[{label}] {describe(s)}, {s['wall_s']:.1f} s wall; plot {s['plot']}"
-          + (f"; error: {s['error']}" if s.get("error") else ""), flush=True)
+    # describe_lines has the error line when there is one; the widths of both blocks agree by padding to one
+    lines = describe_lines(s).splitlines() + aligned([("wall time", f"{s['wall_s']:.1f} s"),
+                                                      ("plot", str(s["plot"]))]).splitlines()
+    width = max(line.index(":") for line in lines)
+    for line in lines:
+        name, value = line.split(":", 1)
+        print(f"[{label}]   {name + ':':<{width + 1}} {value.strip()}", flush=True)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -32,6 +32,8 @@ def quantity(key: str, value: Any) -> tuple[str, str]:
     if isinstance(value, float):
         if not math.isfinite(value):
             return name, "-"
+        if decimals is None:  # no unit (a ratio, a reward): hundredths, or 3 digits when smaller than that
+            decimals = 2 if value == 0 or abs(value) >= 0.01 else None
         text = f"{value * factor:.{decimals}f}" if decimals is not None else f"{value:.3g}"
         return name, f"{text}{' ' + unit if unit else ''}"
     return name, str(value)
