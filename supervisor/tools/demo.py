@@ -127,7 +127,8 @@ def fly_once(label: str, policy: Path | None, out_dir: Path, speedup: float, win
             if time.monotonic() > deadline:
                 raise DemoError(f"no telemetry at the daemon within 30 s: {st}")
             time.sleep(0.2)
-        print(f"[{label}] {_cli('-m', 'supervisor.cli', 'fly', '--socket', sock).strip()}", flush=True)
+        # --no-wait: this loop follows the flight itself, leg by leg
+        print(f"[{label}] {_cli('-m', 'supervisor.cli', 'fly', '--socket', sock, '--no-wait').strip()}", flush=True)
         t0 = time.monotonic()
         last_leg = -1
         while True:
@@ -147,7 +148,9 @@ def fly_once(label: str, policy: Path | None, out_dir: Path, speedup: float, win
         summary["wall_s"] = time.monotonic() - t0
         out_dir.mkdir(parents=True, exist_ok=True)
         png = out_dir / f"flight-{label}.png"
-        _cli("-m", "supervisor.cli", "plot", str(logs[-1]), "-o", str(png))
+        force, _, heading = wind.partition("@")
+        _cli("-m", "supervisor.cli", "plot", str(logs[-1]), "-o", str(png), "--mission", SQUARE.stem,
+             "--wind", f"{force} N from {heading or 0}° (sim-bridge)")
         log_copy = out_dir / f"flight-{label}.jsonl"
         log_copy.write_bytes(logs[-1].read_bytes())
         summary["plot"] = str(png)
@@ -163,12 +166,18 @@ def fly_once(label: str, policy: Path | None, out_dir: Path, speedup: float, win
 
 
 def _print_summary(label: str, s: dict[str, Any]) -> None:
-    from supervisor.plot import describe
+    from supervisor.plot import describe_lines
+    from supervisor.report_format import aligned
 
     for text in s.get("reports", []):
         print(f"[{label}] daemon reported: {text[:300]}", flush=True)
-    print(f"[{label}] {describe(s)}, {s['wall_s']:.1f} s wall; plot {s['plot']}"
-          + (f"; error: {s['error']}" if s.get("error") else ""), flush=True)
+    # describe_lines has the error line when there is one; the widths of both blocks agree by padding to one
+    lines = describe_lines(s).splitlines() + aligned([("wall time", f"{s['wall_s']:.1f} s"),
+                                                      ("plot", str(s["plot"]))]).splitlines()
+    width = max(line.index(":") for line in lines)
+    for line in lines:
+        name, value = line.split(":", 1)
+        print(f"[{label}]   {name + ':':<{width + 1}} {value.strip()}", flush=True)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -126,6 +126,8 @@ def test_bad_policy_files_are_refused_at_start(tmp_path, make, fragment):
     res = run_cli("run", "--config", str(cfg))
     assert res.returncode == 2
     assert "policy refused" in res.stderr and fragment in res.stderr, res.stderr
+    # one line, once: it was also logged on stdout, so a terminal showed it twice
+    assert (res.stdout + res.stderr).count(fragment) == 1 and len(res.stderr.splitlines()) == 1, res.stdout + res.stderr
 
 
 def test_wrong_contract_version_is_refused(tmp_path):
@@ -247,7 +249,8 @@ def test_control_cli_status_json_and_text(tmp_path):
             st = json.loads(res.stdout)["status"]
             assert st["state"] == "idle" and st["mode"] == "GUIDED"
             res = run_cli("status", "--socket", d.socket)
-            assert "state       idle" in res.stdout and "link age" in res.stdout
+            words = [" ".join(line.split()) for line in res.stdout.splitlines()]
+            assert "state: idle" in words and "link age:" in res.stdout, res.stdout  # `name: value` lines
             res = run_cli("abort", "--socket", d.socket)
             assert res.returncode == 0 and "aborted" in res.stdout
     res = run_cli("status", "--socket", str(tmp_path / "nothing.sock"))
