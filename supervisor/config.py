@@ -149,9 +149,105 @@ SCHEMA: dict[str, dict[str, Key]] = {
 }
 
 
+@dataclass(frozen=True)
+class LinkSettings:
+    """``link:``, typed (the keys, units and defaults are ``SCHEMA["link"]``'s)."""
+
+    url: str
+    sysid: int
+    target_system: int
+    target_component: int
+    heartbeat_timeout_s: float
+    reconnect_after_s: float
+    reconnect_max_backoff_s: float
+    signing_key_file: str | None
+    telemetry_rate_hz: float
+
+
+@dataclass(frozen=True)
+class PolicySettings:
+    """``policy:``, typed."""
+
+    path: str | None
+    bounding_box_m: float
+    scaling_factor: float
+    steps_u: int
+    gain_mismatch: str
+    gain_tolerance: float
+
+
+@dataclass(frozen=True)
+class FlightSettings:
+    """``flight:``, typed."""
+
+    takeoff: bool
+    takeoff_alt_m: float
+    end_action: str
+    on_link_return: str
+    abort_mode: str
+    on_corridor_breach: str
+    corridor_half_width_m: float | None
+    acceptance_radius_m: float | None
+    max_offset_rate_mps: float
+    telemetry_timeout_s: float
+    command_timeout_s: float
+    command_retries: int
+    preflight_timeout_s: float
+    takeoff_timeout_s: float
+    hold_yaw: bool
+    leg_timeout_s: float
+
+
+@dataclass(frozen=True)
+class ControlSettings:
+    """``control:``, typed."""
+
+    socket: str
+
+
+@dataclass(frozen=True)
+class LogSettings:
+    """``log:``, typed."""
+
+    flight_dir: str
+    level: str
+    telemetry_every: int
+    keep_flights: int
+
+
+@dataclass(frozen=True)
+class Settings:
+    """The whole configuration, typed: ``settings.flight.leg_timeout_s``."""
+
+    link: LinkSettings
+    policy: PolicySettings
+    flight: FlightSettings
+    control: ControlSettings
+    log: LogSettings
+
+
+#: the typed class of each section; its fields are the section's keys in ``SCHEMA``'s order (checked below)
+SECTION_TYPES: dict[str, type] = {"link": LinkSettings, "policy": PolicySettings, "flight": FlightSettings,
+                                  "control": ControlSettings, "log": LogSettings}
+
+
+def _check_section_types() -> None:
+    """``SCHEMA`` is the one source of the keys: a typed section that names other keys is a bug, found at import."""
+    from dataclasses import fields
+
+    for name, keys in SCHEMA.items():
+        names = [f.name for f in fields(SECTION_TYPES[name])]
+        if names != list(keys):
+            raise RuntimeError(f"supervisor.config: {SECTION_TYPES[name].__name__} fields {names} "
+                               f"differ from SCHEMA[{name!r}] keys {list(keys)}")
+
+
+_check_section_types()
+
+
 @dataclass
 class Config:
-    """The validated configuration: ``cfg.section[key]`` with every default filled in."""
+    """The validated configuration: ``cfg.section[key]`` with every default filled in; ``cfg.settings`` typed."""
 
     source: str = "<defaults>"
     sections: dict[str, dict[str, Any]] = field(default_factory=dict)
@@ -186,6 +282,12 @@ class Config:
     @property
     def log(self) -> dict[str, Any]:
         return self.sections["log"]
+
+    @property
+    def settings(self) -> Settings:
+        """The sections as frozen dataclasses, made from the dicts as they are now (the CLI edits them after
+        loading: take this once the configuration is final)."""
+        return Settings(**{name: SECTION_TYPES[name](**self.sections[name]) for name in SCHEMA})
 
     def to_dict(self) -> dict[str, dict[str, Any]]:
         return {k: dict(v) for k, v in self.sections.items()}

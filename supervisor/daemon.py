@@ -18,7 +18,7 @@ from typing import Any
 
 from supervisor.config import Config
 from supervisor.control import ControlError, ControlServer
-from supervisor.executor import Executor, load_policy
+from supervisor.flight import Executor, load_policy
 from supervisor.link import LinkError, MavLink, load_signing_key
 from supervisor.notify import Notifier
 from supervisor.policy import NumpyPolicy

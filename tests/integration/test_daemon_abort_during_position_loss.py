@@ -3,7 +3,7 @@ BRAKE itself, so the ground station must not also hear 'RL supervisor off (...):
 
 from __future__ import annotations
 
-from supervisor.executor import ORPHAN_TEXT
+from supervisor.flight.machine import ORPHAN_TEXT
 from tests.daemonproc import DaemonProc, square_mission_items
 from tests.simproc import wait_for
 from tests.unit.supervisor_peer import BRAKE, AutopilotPeer

@@ -7,7 +7,7 @@ import time
 
 import numpy as np
 
-from supervisor.executor import ORPHAN_TEXT
+from supervisor.flight.machine import ORPHAN_TEXT
 from supervisor.flightlog import read_log
 from tests.daemonproc import DaemonProc, square_mission_items
 from tests.simproc import wait_for

@@ -13,7 +13,7 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from mission.legs import plan_legs
-from supervisor.executor import leg_plan_observation
+from supervisor.flight.setpoint import leg_plan_observation
 from supervisor.learning.batch import EpisodeConfig, LegBatch
 from supervisor.learning.evaluate import mission_path_ned_m, path_runs
 from supervisor.learning.fly import LegSpec, RunSpec, _next_end, fly

@@ -4,13 +4,10 @@ autopilot's RC input shows no throttle held mid-stick."""
 
 from __future__ import annotations
 
-import logging
-from types import SimpleNamespace
-
 import pytest
 
 from supervisor.config import validate
-from supervisor.executor import THROTTLE_HOLD_MIN_PWM, Executor
+from supervisor.flight.preflight import THROTTLE_HOLD_MIN_PWM, check_sticks
 from supervisor.link import mavlink2
 from supervisor.telemetry import Telemetry
 
@@ -21,13 +18,12 @@ def _rc(chancount: int, throttle_pwm: int):
     return mavlink2.MAVLink(None).parse_buffer(msg.pack(codec))[0]
 
 
-def _executor(flight: dict, rc=None) -> Executor:
-    cfg = validate({"flight": flight})
+def _sticks_warning(flight: dict, rc=None) -> str:
+    """Preflight's LOITER check for this flight configuration and RC_CHANNELS ('' = no warning)."""
     telemetry = Telemetry()
     if rc is not None:
         assert telemetry.update(rc, 5.0)
-    vehicle = SimpleNamespace(telemetry=telemetry, add_listener=lambda _fn: None)
-    return Executor(cfg, vehicle, None, cfg.contract())
+    return check_sticks(validate({"flight": flight}).settings.flight, telemetry)
 
 
 def test_rc_channels_are_kept_from_the_autopilot_only():
@@ -46,13 +42,11 @@ def test_rc_channels_are_kept_from_the_autopilot_only():
     ({"end_action": "loiter"}, _rc(16, 1000), "RC3 (throttle) reads 1000 µs, below the mid-stick deadband"),
     ({"abort_mode": "loiter", "on_link_return": "loiter"}, _rc(16, THROTTLE_HOLD_MIN_PWM - 1), "below the"),
 ])  # fmt: skip
-def test_loiter_without_a_throttle_held_mid_is_warned(caplog, flight, rc, said):
-    ex = _executor(flight, rc)
-    with caplog.at_level(logging.WARNING, logger="supervisor.executor"):
-        ex._check_sticks()
-    assert len(ex.events) == 1 and ex.events[0].startswith("preflight warning: flight."), ex.events
-    assert said in ex.events[0] and "descends at PILOT_SPEED_DN" in ex.events[0]
-    assert all(f"flight.{k}" in ex.events[0] for k in flight)
+def test_loiter_without_a_throttle_held_mid_is_warned(flight, rc, said):
+    warning = _sticks_warning(flight, rc)
+    assert warning.startswith("preflight warning: flight."), warning
+    assert said in warning and "descends at PILOT_SPEED_DN" in warning
+    assert all(f"flight.{k}" in warning for k in flight)
 
 
 @pytest.mark.parametrize("flight, rc", [
@@ -62,6 +56,4 @@ def test_loiter_without_a_throttle_held_mid_is_warned(caplog, flight, rc, said):
     ({"end_action": "loiter"}, _rc(16, THROTTLE_HOLD_MIN_PWM)),
 ])  # fmt: skip
 def test_no_warning_without_loiter_or_with_the_throttle_mid(flight, rc):
-    ex = _executor(flight, rc)
-    ex._check_sticks()
-    assert ex.events == []
+    assert _sticks_warning(flight, rc) == ""

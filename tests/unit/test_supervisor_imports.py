@@ -19,7 +19,7 @@ FORBIDDEN = ("supervisor.learning", "torch", "stable_baselines3", "gymnasium", "
 SCRIPT = """
 import json, sys
 import supervisor.cli as cli
-import supervisor.daemon, supervisor.executor, supervisor.link, supervisor.vehicle, supervisor.telemetry
+import supervisor.daemon, supervisor.flight, supervisor.link, supervisor.vehicle, supervisor.telemetry
 import supervisor.guard, supervisor.control, supervisor.notify, supervisor.flightlog, supervisor.config
 import mission.transfer, mission.legs, mission.model
 parser = cli.build_parser()
@@ -104,7 +104,7 @@ def test_a_whole_daemon_flight_imports_nothing_heavy(tmp_path):
             st = d.wait_status(lambda s: s["state"] == "idle" and s["flights"] >= 1, 60, "the flight to end")
             assert st["last_outcome"] == "completed", st
     loaded = json.loads(dump.read_text())
-    assert "supervisor.executor" in loaded and "supervisor.policy" in loaded
+    assert "supervisor.flight.machine" in loaded and "supervisor.policy" in loaded
     assert not forbidden(loaded), f"the daemon imported {forbidden(loaded)}"
 
 

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from supervisor.config import validate
-from supervisor.executor import contract_mismatch, load_policy
+from supervisor.flight.preflight import contract_mismatch, load_policy
 from supervisor.policy import (
     Contract,
     ContractError,
