@@ -1,7 +1,7 @@
 """The vehicle API over a MavLink, in asyncio: commands with checked COMMAND_ACKs, parameters, message
 rates, our HEARTBEAT, setpoints, and a thread-side connection for the mission package's transfer client.
 
-Transport lives in link.py; state in telemetry.py; what to fly in executor.py.
+Transport lives in link.py; state in telemetry.py; what to fly in flight/.
 """
 
 from __future__ import annotations

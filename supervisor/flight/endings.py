@@ -45,11 +45,11 @@ async def end_action(run: FlightRun) -> None:
     if mode == "HOLD":
         hold_last_waypoint(run)
         return
-    ex.expected_modes.add(COPTER_MODES[mode])
+    ex.modes.expected.add(COPTER_MODES[mode])
     try:
-        await ex.set_mode_checked(mode)
+        await ex.modes.checked(mode)
     finally:
-        ex.expected_modes.discard(COPTER_MODES[mode])
+        ex.modes.expected.discard(COPTER_MODES[mode])
     run.reports.event("end_action", mode=mode)
 
 
@@ -130,7 +130,7 @@ async def after_link_loss(run: FlightRun) -> None:
         ex.last_error += "; another controller's GUIDED target: left alone"
         return
     mode = ex.link_return_mode or run.settings.flight.on_link_return.upper()
-    error = await ex.set_mode_logged(mode, why="link back after loss")
+    error = await ex.modes.logged(mode, why="link back after loss")
     ex.last_error += f"; link back, asked for {mode}" + (f", refused: {error}" if error else "")
 
 
@@ -143,7 +143,7 @@ def tell_the_pilot(run: FlightRun, outcome: str) -> None:
     # an operator's abort/land that cancelled the flight while it was handling another end (a lost link, a
     # corridor breach) asks for its mode itself, right after this: the outcome names the other end
     operator = ex.stop_reason is not None and ex.stop_reason.kind == "abort"
-    if (not run.commanded or outcome in ("completed", "override", "disarmed", "abort") or ex.mode_set_at_end
+    if (not run.commanded or outcome in ("completed", "override", "disarmed", "abort") or ex.modes.accepted
             or operator or not t.armed or t.mode != GUIDED):
         return
     text = f"RL supervisor off ({outcome}): GUIDED holds"

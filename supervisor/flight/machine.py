@@ -23,6 +23,7 @@ from typing import Any
 from mission.legs import Leg
 from mission.model import Mission
 from supervisor.config import Config
+from supervisor.flight.modes import ModeRequests
 from supervisor.flight.reports import Reports, log
 from supervisor.flight.run import FlightRun
 from supervisor.flight.stops import (
@@ -36,7 +37,7 @@ from supervisor.flight.stops import (
 )
 from supervisor.flightlog import FlightLog
 from supervisor.policy import Contract, NumpyPolicy
-from supervisor.telemetry import COPTER_MODES, Telemetry, mode_name
+from supervisor.telemetry import Telemetry, mode_name
 from supervisor.vehicle import CommandError, Vehicle
 
 # STATUSTEXT for a vehicle found armed in GUIDED that nobody here commands (50 characters at most)
@@ -71,18 +72,17 @@ class Executor:
         self.last_outcome = ""
         self.flights = 0
         self.reports = Reports(self.telemetry)
+        self.modes = ModeRequests(vehicle, self.reports, self.settings.link.heartbeat_timeout_s)
         self.use_policy = policy is not None
         self.run: FlightRun | None = None  # the flight under way, else the last one
         # commands go out: cleared, by anything, the moment commanding must stop (checked before every send)
         self.commanding = False
-        self.expected_modes: set[int] = set()  # modes asked for here: a HEARTBEAT showing one is no override
         self.stop_reason: FlightStop | None = None  # why the flight task was cancelled
         self.position_event = asyncio.Event()  # a usable LOCAL_POSITION_NED arrived
         self.heartbeat_event = asyncio.Event()
         self.link_return_mode = ""  # set by an abort during a lost link: the mode to ask for when it returns
         self.link_return_asked_at = 0.0
         self.lost_at = 0.0  # when the current link loss was declared
-        self.mode_set_at_end = False  # a mode asked for after commanding stopped was accepted (this flight)
         self.left_holding = False  # the last flight ended with "RL supervisor off (...): GUIDED holds"
         # the autopilot, when first heard (at start, or again after a silence) while idle, was armed in GUIDED:
         # a flight nobody here commands (this daemon restarted mid-flight?); until it leaves armed GUIDED
@@ -129,7 +129,7 @@ class Executor:
                 self._check_orphan(heard_anew)
                 return
             mode = self.telemetry.mode
-            if mode != GUIDED and mode not in self.expected_modes:
+            if mode != GUIDED and mode not in self.modes.expected:
                 # never fight the pilot: stop before anything else runs on this loop
                 self.commanding = False
                 self.stop(PilotOverride(f"pilot override: mode changed to {mode_name(mode)} "
@@ -232,7 +232,7 @@ class Executor:
         self.flights += 1
         self.last_error, self.last_outcome = "", ""
         self.link_return_mode = ""
-        self.mode_set_at_end = False
+        self.modes.accepted = False
         self.run = FlightRun(self)
         await self.run.fly()
 
@@ -253,7 +253,7 @@ class Executor:
         # idle, but the last flight left the vehicle holding in GUIDED and told the ground station so: the
         # operator's abort is what that message invites, and it must not be a no-op
         if self.telemetry.mode == GUIDED and (was != State.IDLE or self.left_holding or self.orphan_guided):
-            error = await self.set_mode_logged(mode, why=reason)
+            error = await self.modes.logged(mode, why=reason)
             if error:
                 raise CommandError(f"aborted ({reason}): commanding stopped, but {mode} was refused: {error}; "
                                    f"the vehicle is in {mode_name(self.telemetry.mode)}")
@@ -281,7 +281,7 @@ class Executor:
             if self._link_down():
                 return self._ask_when_link_returns("LAND", "operator requested LAND")
             await self._end_flight(FlightStop("operator requested LAND", kind="abort"))
-            error = await self.set_mode_logged("LAND", why="operator requested LAND")
+            error = await self.modes.logged("LAND", why="operator requested LAND")
         if error:
             raise CommandError(f"LAND refused: {error}; the vehicle is in {mode_name(self.telemetry.mode)}")
         return "LAND accepted"
@@ -329,36 +329,3 @@ class Executor:
 
     def report(self, text: str, level: int = logging.WARNING) -> None:
         self.reports.report(text, level)
-
-    # -- modes -----------------------------------------------------------------------------------------------
-    async def set_mode_checked(self, mode: str) -> None:
-        """DO_SET_MODE with its ACK checked, then wait for a HEARTBEAT that shows the new mode (the ACK
-        comes first; until the heartbeat agrees, the old mode would read as a pilot's override)."""
-        number = COPTER_MODES[mode]
-        self.expected_modes.add(number)
-        try:
-            try:
-                await self.vehicle.set_mode(mode)
-            except CommandError as exc:  # the ACK names the command, not the mode asked for
-                raise CommandError(f"asking for {mode}: {exc}; the vehicle is in {mode_name(self.telemetry.mode)}") \
-                    from None
-            deadline = time.monotonic() + self.settings.link.heartbeat_timeout_s
-            while self.telemetry.mode != number:
-                if time.monotonic() > deadline:
-                    raise FlightStop(f"{mode} acknowledged but the autopilot's HEARTBEAT still shows "
-                                     f"{mode_name(self.telemetry.mode)}", kind="command_failed")
-                await asyncio.sleep(0.01)
-        finally:
-            self.expected_modes.discard(number)
-        self.reports.event("mode_set", mode=mode)
-
-    async def set_mode_logged(self, mode: str, why: str) -> str:
-        """DO_SET_MODE with its ACK checked, reported either way. Returns '' when accepted, else the error."""
-        try:
-            await self.vehicle.set_mode(mode)
-        except CommandError as exc:
-            self.report(f"{why}: asking for {mode} failed: {exc}", logging.ERROR)
-            return str(exc)
-        self.mode_set_at_end = True
-        self.report(f"{why}: asked for {mode} (accepted)", logging.INFO)
-        return ""

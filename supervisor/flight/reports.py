@@ -8,12 +8,18 @@ from __future__ import annotations
 import logging
 import re
 import time
-from typing import Any
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from mission.legs import Leg
 from supervisor.flightlog import FlightLog
 from supervisor.telemetry import Telemetry, mode_name
+
+if TYPE_CHECKING:
+    from supervisor.config import Config
+    from supervisor.policy import Contract, NumpyPolicy
 
 # the name the daemon's log lines carry (journald filters and the process tests read it): the flight core's
 # one logger, kept from when it was one module
@@ -79,6 +85,19 @@ class Reports:
         self.flight_log.write("telemetry", t.position_boot_ms / 1000.0, leg=leg_index,
                               position_ned_m=t.position_ned_m, velocity_ned_mps=t.velocity_ned_mps,
                               euler_rad=t.euler_rad, rates_body_radps=t.rates_body_radps, mode=mode_name(t.mode))
+
+
+def write_start(flight_log: FlightLog, t: Telemetry, policy: NumpyPolicy | None, contract: Contract, config: Config,
+                legs: Sequence[Leg], home_ned_m: np.ndarray) -> None:
+    """The flight log's start record: what flies (policy file and hash, contract, configuration) and the
+    legs as planned from where the legs begin."""
+    flight_log.write("start", t.boot_ms / 1000.0, policy=policy.identity() if policy is not None else None,
+                     monotonic_t0=flight_log.monotonic_t0, contract=contract.to_dict(), config=config.to_dict(),
+                     legs=[{"index": lg.index, "start_ned_m": lg.start_ned_m, "target_ned_m": lg.target_ned_m,
+                            "item_seq": lg.item_seq, "is_item_end": lg.is_item_end,
+                            "corridor_half_width_m": lg.corridor_half_width_m,
+                            "acceptance_radius_m": lg.acceptance_radius_m} for lg in legs],
+                     position_ned_m=t.position_ned_m, home_ned_m=home_ned_m)
 
 
 def flight_summary(flight_log: FlightLog | None, flight: int, outcome: str, legs: int, leg_index: int,

@@ -15,9 +15,9 @@ import numpy as np
 
 from mission.legs import Leg
 from mission.model import Mission
-from supervisor.flight import endings
+from supervisor.flight import endings, takeoff
 from supervisor.flight.preflight import Home, MissionSeen, Preflight, plan_legs, take_home
-from supervisor.flight.reports import flight_summary, log
+from supervisor.flight.reports import flight_summary, log, write_start
 from supervisor.flight.setpoint import guard_limits, step, yaw_to_hold
 from supervisor.flight.stops import (
     GUIDED,
@@ -96,13 +96,13 @@ class FlightRun:
                 if not flight.takeoff:
                     raise PreflightError("vehicle is on the ground and flight.takeoff is false")
                 ex.set_state(State.TAKEOFF, f"{flight.takeoff_alt_m:.1f} m")
-                await self._takeoff()
-                await self._home_since(self.armed_at)
+                await takeoff.take_off(self)
+                await takeoff.home_since(self, self.armed_at)
             else:
                 # asked for even when the last HEARTBEAT said GUIDED: that may be older than a mode change just
                 # made (our own BRAKE after an abort; ArduPilot sends HEARTBEAT at 1 Hz), and ArduCopter's
                 # set_mode returns at once, without re-initialising the mode, when it is in GUIDED already
-                await ex.set_mode_checked("GUIDED")
+                await ex.modes.checked("GUIDED")
             # the first leg starts where the vehicle is now: after a take-off that is up at the take-off
             # altitude, not on the ground where preflight planned (and checked) the mission
             # (and from the latest home: ArduPilot sets home again when it arms)
@@ -116,7 +116,8 @@ class FlightRun:
                 self.yaw_hold_rad, said = yaw_to_hold(t, self.legs)
                 if said:
                     ex.report(said)
-            self._write_start()
+            if self.reports.flight_log is not None:
+                write_start(self.reports.flight_log, t, self.policy, ex.contract, ex.config, self.legs, self.home.ned_m)
             ex.set_state(State.FLYING, f"{len(self.legs)} legs, policy {'on' if self.policy is not None else 'off'}")
             await self._fly_legs()
             ex.commanding = False
@@ -131,7 +132,7 @@ class FlightRun:
             ex.report(stop.reason)
             if isinstance(stop, MissionChanged) and self.commanded and t.mode == GUIDED:
                 mode = flight.abort_mode.upper()
-                error = await ex.set_mode_logged(mode, why="mission changed")
+                error = await ex.modes.logged(mode, why="mission changed")
                 ex.last_error += f"; asked for {mode}" + (f", refused: {error}" if error else "")
         except LinkLost as exc:
             ex.commanding = False
@@ -145,7 +146,7 @@ class FlightRun:
             ex.last_error = exc.reason
             ex.report(exc.reason)
             if isinstance(exc, CorridorBreach) and t.mode == GUIDED:
-                await ex.set_mode_logged(flight.on_corridor_breach.upper(), why="corridor breach")
+                await ex.modes.logged(flight.on_corridor_breach.upper(), why="corridor breach")
         except CommandError as exc:
             ex.commanding = False
             outcome = "command_failed"
@@ -174,68 +175,7 @@ class FlightRun:
         return flight_summary(self.reports.flight_log, self.ex.flights, self.ex.last_outcome, len(self.legs),
                               self.leg_index, self.latencies_us)
 
-    def _write_start(self) -> None:
-        """The flight log's start record: what flies (policy file and hash, contract, configuration) and the
-        legs as planned from where the legs begin."""
-        flight_log = self.reports.flight_log
-        if flight_log is None:
-            return
-        t = self.telemetry
-        assert self.home is not None
-        policy = self.policy.identity() if self.policy is not None else None
-        flight_log.write("start", t.boot_ms / 1000.0, policy=policy, monotonic_t0=flight_log.monotonic_t0,
-                         contract=self.ex.contract.to_dict(), config=self.ex.config.to_dict(),
-                         legs=[{"index": lg.index, "start_ned_m": lg.start_ned_m,
-                                "target_ned_m": lg.target_ned_m, "item_seq": lg.item_seq,
-                                "is_item_end": lg.is_item_end,
-                                "corridor_half_width_m": lg.corridor_half_width_m,
-                                "acceptance_radius_m": lg.acceptance_radius_m} for lg in self.legs],
-                         position_ned_m=t.position_ned_m, home_ned_m=self.home.ned_m)
-
-    # -- take-off ------------------------------------------------------------------------------------------
-    async def _takeoff(self) -> None:
-        ex, t = self.ex, self.telemetry
-        alt = self.settings.flight.takeoff_alt_m
-        timeout_s = self.settings.flight.takeoff_timeout_s
-        await ex.set_mode_checked("GUIDED")
-        ex.commanding = self.commanded = True  # from here a pilot's mode change is an override
-        ex.left_holding = ex.orphan_guided = False  # commanded by this flight now
-        await self.vehicle.arm()  # resending ARM is safe: an armed vehicle accepts it again
-        self.armed_at = time.monotonic()
-        try:
-            await self.vehicle.takeoff(alt)
-        except CommandError as exc:
-            if "no COMMAND_ACK" not in str(exc):
-                raise
-            ex.report(f"{exc}; watching the altitude instead")
-        start_boot = t.position_boot_ms
-        home_z = float(t.home_ned_m[2]) if t.home_ned_m is not None else 0.0
-        while True:
-            await self._next_position()
-            if -(t.position_ned_m[2] - home_z) >= 0.95 * alt:
-                self.reports.event("takeoff_done", altitude_m=-(t.position_ned_m[2] - home_z))
-                return
-            if t.position_boot_ms - start_boot > timeout_s * 1000:
-                raise FlightStop(f"take-off did not reach {alt:.1f} m within {timeout_s:.0f} s",
-                                 kind="takeoff_timeout")
-
-    async def _home_since(self, since: float) -> None:
-        """Make sure HOME_POSITION was heard after ``since`` (ArduPilot sets home again at arming): usually the
-        stream has brought it during the climb; else ask for it (REQUEST_MESSAGE) and wait a moment."""
-        t = self.telemetry
-        if t.home_rx > since:
-            return
-        try:
-            await self.vehicle.request_message("HOME_POSITION")
-            async with asyncio.timeout(2 * self.vehicle.command_timeout_s):
-                while t.home_rx <= since:
-                    await asyncio.sleep(0.01)
-        except (CommandError, TimeoutError) as exc:
-            self.ex.report(f"HOME_POSITION not heard since arming ({exc or 'no answer'}): legs planned from the "
-                           "home reported before arming")
-
-    # -- legs ------------------------------------------------------------------------------------------------
-    async def _next_position(self) -> None:
+    async def next_position(self) -> None:
         """Wait for a fresh LOCAL_POSITION_NED; stale telemetry (wall clock) is a lost link."""
         ex = self.ex
         if self._position_seen:
@@ -283,7 +223,7 @@ class FlightRun:
             first = True
             while True:
                 if not first:
-                    await self._next_position()
+                    await self.next_position()
                 first = False
                 boot = t.position_boot_ms
                 if last_sp_boot is not None and last_sp_boot - REORDER_TOLERANCE_MS <= boot < last_sp_boot:

@@ -85,3 +85,38 @@ def test_keep_flights_is_a_non_negative_integer():
     assert validate({"log": {"keep_flights": 0}}).log["keep_flights"] == 0
     with pytest.raises(ConfigError, match="log.keep_flights: expected an integer >= 0"):
         validate({"log": {"keep_flights": -1}})
+
+
+def test_typed_sections_carry_every_key_with_its_type():
+    """``cfg.settings`` (frozen dataclasses, what the flight core reads) holds exactly SCHEMA's keys, each value
+    of its annotated type, and the value the YAML gave."""
+    import dataclasses
+    import typing
+
+    from supervisor.config import SECTION_TYPES
+
+    cfg = validate({"flight": {"leg_timeout_s": 30, "end_action": "land"}, "link": {"sysid": 7}})
+    settings = cfg.settings
+    assert settings.flight.leg_timeout_s == 30.0 and settings.flight.end_action == "land"
+    assert settings.link.sysid == 7 and settings.policy.path is None
+    for name, keys in SCHEMA.items():
+        section = getattr(settings, name)
+        assert type(section) is SECTION_TYPES[name]
+        assert [f.name for f in dataclasses.fields(section)] == list(keys)
+        hints = typing.get_type_hints(type(section))
+        for key in keys:
+            value = getattr(section, key)
+            assert value == cfg.sections[name][key]
+            allowed = typing.get_args(hints[key]) or (hints[key],)
+            assert isinstance(value, allowed), f"{name}.{key}: {value!r} is not {hints[key]}"
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        settings.flight.leg_timeout_s = 1.0  # type: ignore[misc]
+
+
+def test_a_typed_section_unlike_the_schema_is_refused_at_import(monkeypatch):
+    import supervisor.config as config
+
+    extra = {**config.SCHEMA["control"], "extra_s": config.SCHEMA["log"]["level"]}
+    monkeypatch.setitem(config.SCHEMA, "control", extra)
+    with pytest.raises(RuntimeError, match=r"ControlSettings fields \['socket'\] differ from SCHEMA\['control'\]"):
+        config._check_section_types()
