@@ -86,7 +86,8 @@ class Preflight:
         self.reports = reports
         self.mission_seen = mission_seen
         self.deadline = time.monotonic() + settings.flight.preflight_timeout_s
-        # the legs as planned, once planned: a flight that fails later in preflight still reports them
+        # the legs as planned, filled in place once planned: the run holds this list from the start, so status
+        # shows them at once, and a flight that fails later in preflight still reports them
         self.legs: list[Leg] = []
 
     async def run(self) -> PreflightResult:
@@ -123,7 +124,8 @@ class Preflight:
         mission = await self._download()
         home = take_home(t)
         # refuses an unusable mission before anything is armed
-        legs = self.legs = plan_legs(mission, self.contract, flight, home, t.position_ned_m)
+        legs = plan_legs(mission, self.contract, flight, home, t.position_ned_m)
+        self.legs.extend(legs)
         seqs = mavlink_seqs(mission)
         with_speed = [seqs[n] for n, item in enumerate(mission.items) if item.speed_mps is not None]
         if with_speed:

@@ -86,10 +86,8 @@ class FlightRun:
             ex.set_state(State.PREFLIGHT)
             preflight = Preflight(ex.config, self.settings, self.vehicle, self.policy, ex.contract,
                                   ex.mission_loader, self.reports, self.mission_seen)
-            try:
-                found = await preflight.run()
-            finally:
-                self.legs = preflight.legs
+            self.legs = preflight.legs  # filled as preflight plans them
+            found = await preflight.run()
             self.mission = found.mission
             self.watch.usable = found.target_check
             if t.landed:
