@@ -1,7 +1,7 @@
 """The daemon's flight core: flies the autopilot's mission leg by leg in GUIDED, one room per role.
 
 ``machine`` (the Executor: states, operator requests, link inputs), ``run`` (one flight and its leg loop),
-``preflight``, ``target_watch``, ``setpoint``, ``endings``, ``reports``, ``stops``; see docs/architecture.md.
+``preflight``, ``takeoff``, ``setpoint``, ``target_watch``, ``endings``, ``modes``, ``reports``, ``stops``.
 """
 
 from supervisor.flight.machine import Executor

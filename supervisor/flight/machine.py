@@ -1,11 +1,10 @@
-"""The flight executor: an explicit state machine that flies the autopilot's mission leg by leg in GUIDED.
+"""The flight executor: the state machine, the operator's requests (fly, abort, land, shutdown, status) and
+what the link tells between setpoints (a pilot's mode change, a disarm, a changed mission, a foreign target).
 
     IDLE → PREFLIGHT → [TAKEOFF, if configured and landed] → FLYING (legs) → ENDING (hold/BRAKE/LOITER/LAND/RTL) → IDLE
     any state → abort → IDLE;   FLYING with stale telemetry → LINK_LOST → (link back: BRAKE/LOITER) → IDLE
 
-This room holds the states, the operator's requests (fly, abort, land, shutdown, status) and what the link
-tells between setpoints (a pilot's mode change, a disarm, a changed mission, another controller's target);
-one flight runs in run.py. Setpoints are paced by the autopilot's clock (``time_boot_ms`` of
+One flight runs in run.py. Setpoints are paced by the autopilot's clock (``time_boot_ms`` of
 LOCAL_POSITION_NED), so a simulator at a speed-up is flown correctly, while staleness is judged on the wall
 clock. Every setpoint passes ``guard.guard_setpoint``. The executor never fights the pilot: a mode change
 away from GUIDED that it did not ask for stops all commanding at once, and nothing resumes on its own.

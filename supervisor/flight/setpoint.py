@@ -1,4 +1,4 @@
-"""One setpoint: observation → policy → guard → the position target to send, as one pure-ish function.
+"""One setpoint: observation → policy → guard → the position target to send, as one function.
 
 ``step`` returns what to send and what to report; sending and logging it is the leg loop's (run.py).
 """
