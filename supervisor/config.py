@@ -296,8 +296,8 @@ class Config:
         """The policy contract this configuration expects (a loaded policy must carry the same)."""
         from supervisor.policy import Contract
 
-        p = self.policy
-        return Contract.with_box(p["bounding_box_m"], scaling_factor=p["scaling_factor"], steps_u=p["steps_u"])
+        p = self.settings.policy
+        return Contract.with_box(p.bounding_box_m, scaling_factor=p.scaling_factor, steps_u=p.steps_u)
 
 
 MIN_SAMPLES_PER_DEADLINE = 3
