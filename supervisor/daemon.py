@@ -52,7 +52,6 @@ class Daemon:
 
     def __init__(self, config: Config, no_policy: bool = False, notifier: Notifier | None = None) -> None:
         self.config = config
-        self.settings = config.settings  # typed, as the configuration stands now (the CLI has applied its flags)
         self.no_policy = no_policy
         self.notifier = notifier or Notifier()
         self.policy: NumpyPolicy | None = None
@@ -69,7 +68,7 @@ class Daemon:
         """Policy and signing key: problems here stop the daemon before it touches the link."""
         from supervisor.policy import ContractError
 
-        path = self.settings.policy.path
+        path = self.config.policy["path"]
         if path and not self.no_policy:
             try:
                 self.policy = load_policy(path, self.config)
@@ -84,7 +83,7 @@ class Daemon:
         else:
             log.info("no policy configured: flying the plain legs (PID-only baseline)")
         self.signing_key = None
-        key_file = self.settings.link.signing_key_file
+        key_file = self.config.link["signing_key_file"]
         if key_file:
             try:
                 self.signing_key = load_signing_key(key_file)
@@ -97,28 +96,28 @@ class Daemon:
         # the I/O thread hands each datagram to this loop; a short GIL switch interval bounds that hand-over
         sys.setswitchinterval(0.0005)
         loop = asyncio.get_running_loop()
-        lcfg = self.settings.link
-        self.telemetry = Telemetry(target_system=lcfg.target_system, target_component=lcfg.target_component)
+        lcfg = self.config.link
+        self.telemetry = Telemetry(target_system=lcfg["target_system"], target_component=lcfg["target_component"])
         try:
-            self.link = MavLink(lcfg.url, source_system=lcfg.sysid, signing_key=self.signing_key,
-                                reconnect_after_s=lcfg.reconnect_after_s,
-                                max_backoff_s=lcfg.reconnect_max_backoff_s,
-                                autopilot=(lcfg.target_system, lcfg.target_component))
+            self.link = MavLink(lcfg["url"], source_system=lcfg["sysid"], signing_key=self.signing_key,
+                                reconnect_after_s=lcfg["reconnect_after_s"],
+                                max_backoff_s=lcfg["reconnect_max_backoff_s"],
+                                autopilot=(lcfg["target_system"], lcfg["target_component"]))
         except LinkError as exc:
             raise StartupError(f"link refused: {exc}") from None
-        fcfg = self.settings.flight
-        self.vehicle = Vehicle(self.link, self.telemetry, command_timeout_s=fcfg.command_timeout_s,
-                               command_retries=fcfg.command_retries)
+        fcfg = self.config.flight
+        self.vehicle = Vehicle(self.link, self.telemetry, command_timeout_s=fcfg["command_timeout_s"],
+                               command_retries=fcfg["command_retries"])
         self.executor = Executor(self.config, self.vehicle, None if self.no_policy else self.policy, self.contract,
                                  mission_loader=self.download_mission, on_state=self.notifier.status)
         self.vehicle.add_listener(self._log_statustext)
-        self.control = ControlServer(self.settings.control.socket, self.handle_request)
+        self.control = ControlServer(self.config.control["socket"], self.handle_request)
         try:
             await self.control.start()
         except ControlError as exc:  # names the socket itself
             raise StartupError(f"control socket {exc}") from None
         except (OSError, RuntimeError) as exc:
-            raise StartupError(f"control socket {self.settings.control.socket}: {exc}") from None
+            raise StartupError(f"control socket {self.config.control['socket']}: {exc}") from None
         for sig in (signal.SIGTERM, signal.SIGINT):
             loop.add_signal_handler(sig, self.request_stop, sig.name)
         # SIGHUP's default would kill the daemon mid-flight without stopping cleanly (and systemd would not
@@ -126,9 +125,9 @@ class Daemon:
         loop.add_signal_handler(signal.SIGHUP, lambda: log.warning(
             "SIGHUP ignored: the configuration is read at start; restart the service (on the ground) to reload"))
         self.link.start(self.vehicle.dispatch, loop)
-        log.info("supervisor running: link %s (sysid %d, compid %d%s), control %s", lcfg.url, lcfg.sysid,
+        log.info("supervisor running: link %s (sysid %d, compid %d%s), control %s", lcfg["url"], lcfg["sysid"],
                  self.link.source_component, ", signed" if self.signing_key else "",
-                 self.settings.control.socket)
+                 self.config.control["socket"])
         self._tasks = [loop.create_task(self._heartbeat_loop(), name="heartbeat"),
                        loop.create_task(self._streams_loop(), name="streams"),
                        loop.create_task(self._watchdog_loop(), name="watchdog")]
@@ -181,8 +180,8 @@ class Daemon:
         asked, is named in the log once (not at every retry), and is asked again after ``STREAM_RETRY_S`` (a
         command that went unanswered after ``STREAM_RETRY_UNANSWERED_S``)."""
         t = self.telemetry
-        rate = self.settings.link.telemetry_rate_hz
-        hb_timeout = self.settings.link.heartbeat_timeout_s
+        rate = self.config.link["telemetry_rate_hz"]
+        hb_timeout = self.config.link["heartbeat_timeout_s"]
         # MISSION_CURRENT's total tells the executor when the mission on the autopilot is cleared or replaced,
         # POSITION_TARGET_LOCAL_NED (sent in GUIDED only) when another controller changed the GUIDED target:
         # at the telemetry rate, so its report comes before our next setpoint would overwrite it
@@ -225,7 +224,7 @@ class Daemon:
 
     async def _watchdog_loop(self) -> None:
         interval = self.notifier.watchdog_interval_s or 5.0
-        hb_timeout_s = self.settings.link.heartbeat_timeout_s
+        hb_timeout_s = self.config.link["heartbeat_timeout_s"]
         last_status = ""
         while True:
             # the loop itself answering is what the watchdog proves; a hung loop stops these pings
@@ -289,8 +288,8 @@ class Daemon:
 
 def run(config: Config, no_policy: bool = False) -> int:
     """Run the daemon until SIGTERM/SIGINT. Returns the process exit code."""
-    setup_logging(config.settings.log.level)
-    Path(config.settings.log.flight_dir).mkdir(parents=True, exist_ok=True)
+    setup_logging(config.log["level"])
+    Path(config.log["flight_dir"]).mkdir(parents=True, exist_ok=True)
     daemon = Daemon(config, no_policy=no_policy)
     try:
         return asyncio.run(daemon.run())
