@@ -205,7 +205,7 @@ def _telemetry_from(position, velocity, euler, rates, t_ms, packed):
 @pytest.mark.parametrize("seed", [0, 1])
 def test_simulator_and_daemon_build_the_same_v2_vector(seed):
     """Each leg of a planned path flown by LegBatch (as fly() begins it) and the same state through the daemon's
-    telemetry and leg plan (leg_plan_observation, what Executor._command calls) give the same vector."""
+    telemetry and leg plan (leg_plan_observation, what the flight core's setpoint.step calls) give the same vector."""
     rng = np.random.default_rng(seed)
     path = np.array([[0.0, 0.0, -10.0], [30.0, 0.0, -10.0], [30.0, 10.0, -14.0], [20.0, 20.0, -14.0]])
     plan = plan_legs(path, 20.0, None)
