@@ -14,7 +14,7 @@ MAX_CLASS_LINES = 300
 SOURCES = sorted(p for package in ("supervisor", "sim_bridge", "mission") for p in (REPO / package).rglob("*.py"))
 #: files not yet split by role (issue 18 lists them); the list only shrinks
 NOT_YET_SPLIT = frozenset({
-    "supervisor/executor.py", "supervisor/link.py", "sim_bridge/core.py", "sim_bridge/autopilot.py",
+    "supervisor/link.py", "sim_bridge/core.py", "sim_bridge/autopilot.py",
     "mission/cli.py", "mission/model.py", "mission/yaml_format.py", "mission/transfer.py",
 })
 
