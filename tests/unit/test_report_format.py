@@ -31,7 +31,7 @@ def test_lines_are_aligned_and_the_log_line_is_one_line() -> None:
 
 
 def test_the_demo_prints_each_run_as_aligned_lines(capsys) -> None:
-    from supervisor.demo import _print_summary
+    from supervisor.tools.demo import _print_summary
 
     s = {"outcome": "leg_timeout", "waypoints_reached": 3, "waypoints": 5, "path_deviation_mean_m": 0.1234,
          "flight_time_s": 24.35, "error": "leg 4: not reached within 120 s", "wall_s": 2.54, "plot": "/x/f.png"}
