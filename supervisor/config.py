@@ -44,6 +44,10 @@ def _int_range(lo: int, hi: int) -> Callable[[Any], bool]:
     return lambda v: isinstance(v, int) and not isinstance(v, bool) and lo <= v <= hi
 
 
+def _finite(v: Any) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+
+
 def _one_of(*choices: str) -> Callable[[Any], bool]:
     return lambda v: v in choices
 
@@ -110,6 +114,28 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "abort_mode": Key("brake", _one_of("brake", "loiter"), "'brake' or 'loiter'", "mode asked for on abort"),
         "on_corridor_breach": Key("brake", _one_of("brake", "loiter"), "'brake' or 'loiter'",
                                   "mode asked for when the vehicle leaves the corridor around its leg"),
+        # LAND by default: past ANGLE_MAX every mode that holds a horizontal position (BRAKE, LOITER, GUIDED's hold)
+        # leans at the limit and drifts downwind until the battery fails it safe, further away; RTL climbs to
+        # RTL_ALT and flies home, which is upwind of a vehicle the wind has pushed away, so it cannot get there
+        # either. LAND descends where the vehicle is: the drift goes on, but for the descent only, and it ends
+        # on the ground (ArduPilot's LAND holds no altitude and needs no pilot; DESIGN.md section 5)
+        "on_authority_lost": Key("land", _one_of("land", "brake", "rtl", "hold"), "'land', 'brake', 'rtl' or 'hold'",
+                                 "what the vehicle does when the wind needs more lean than ANGLE_MAX leaves (see "
+                                 "authority_*): land (descend where it is: the drift lasts the descent only), brake "
+                                 "or hold (GUIDED at the current position; both lean at the limit and drift "
+                                 "downwind), rtl (flies home, usually upwind: may not get there)"),
+        "authority_lean_fraction": Key(0.9, lambda v: _positive(v) and v <= 1.0, "a number in (0, 1]",
+                                       "the share of the autopilot's ANGLE_MAX (read at preflight) at which the lean "
+                                       "counts as at the limit"),
+        "authority_window_s": Key(3.0, _positive, "a number > 0",
+                                  "autopilot seconds the lean must stay at the limit with no progress and no "
+                                  "recovery before the flight stops as beyond authority"),
+        "authority_min_progress_mps": Key(0.1, _finite, "a number (m/s)",
+                                          "mean speed toward the leg's target (m/s) at or below which the vehicle "
+                                          "makes no progress"),
+        "authority_min_recovery_mpss": Key(0.05, _finite, "a number (m/s^2)",
+                                           "trend of that speed (m/s^2) at or below which the vehicle is not "
+                                           "recovering (an overshoot with authority left slows and comes back)"),
         "corridor_half_width_m": Key(None, _opt_positive, "null or a number > 0",
                                      "override of the legs' corridor half width"),
         "acceptance_radius_m": Key(None, _opt_positive, "null or a number > 0",

@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from supervisor.authority import AuthorityLimits, AuthorityMonitor, angle_max_rad
 from supervisor.config import Config
 from supervisor.flightlog import FlightLog, prune
 from supervisor.guard import GuardLimits, guard_setpoint
@@ -108,6 +109,10 @@ class Disarmed(FlightStop):
     pass
 
 
+class AuthorityLost(FlightStop):
+    """The wind needs more lean than ANGLE_MAX leaves (supervisor.authority): no leg can be flown."""
+
+
 class MissionChanged(FlightStop):
     pass
 
@@ -169,6 +174,7 @@ class Executor:
         self._target_synced = 0
         self._setpoints_at_start = 0
         self._target_check = False  # preflight found POSITION_TARGET_LOCAL_NED usable for it (GUID_OPTIONS)
+        self._authority: AuthorityMonitor | None = None  # from the ANGLE_MAX read at preflight; None = unwatched
         self.latencies_us: list[float] = []
         self._repeats: dict[str, list[Any]] = {}  # report kind -> [texts not logged since, when last logged]
         self.inference_us: list[float] = []
@@ -540,6 +546,8 @@ class Executor:
             self._report(exc.reason)
             if isinstance(exc, CorridorBreach) and self.telemetry.mode == GUIDED:
                 await self._set_mode_logged(self.flight_cfg["on_corridor_breach"].upper(), why="corridor breach")
+            elif isinstance(exc, AuthorityLost) and self.telemetry.mode == GUIDED:
+                await self._on_authority_lost()
         except CommandError as exc:
             self._commanding = False
             outcome = "command_failed"
@@ -691,7 +699,45 @@ class Executor:
                 raise PreflightError(f"preflight: policy contract does not match the configuration: {mismatch}")
             await self._check_gains(deadline)
         self._check_sticks()
+        self._authority = await self._authority_monitor(deadline)
         self._target_check = await self._target_check_usable(deadline)
+
+    async def _authority_monitor(self, deadline: float) -> AuthorityMonitor | None:
+        """The beyond-authority watch (supervisor.authority) for the autopilot's own ANGLE_MAX (cdeg), read within
+        the preflight deadline; unread or out of range, the flight goes unwatched, said so."""
+        cfg = self.flight_cfg
+        off = "the beyond-authority check (wind needing more lean than ANGLE_MAX) is off"
+        try:
+            remaining_s = deadline - time.monotonic()
+            if remaining_s <= 0.05:
+                raise CommandError("no time left within flight.preflight_timeout_s")
+            cdeg = await self.vehicle.read_param("ANGLE_MAX", timeout_s=min(self.vehicle.command_timeout_s,
+                                                                             remaining_s / 3), retries=1)
+            limits = AuthorityLimits(angle_max_rad(cdeg), lean_fraction=cfg["authority_lean_fraction"],
+                                     window_s=cfg["authority_window_s"],
+                                     min_progress_mps=cfg["authority_min_progress_mps"],
+                                     min_recovery_mpss=cfg["authority_min_recovery_mpss"])
+        except (CommandError, ValueError) as exc:
+            self._report(f"preflight warning: ANGLE_MAX not usable ({exc}): {off}")
+            return None
+        return AuthorityMonitor(limits)
+
+    async def _on_authority_lost(self) -> None:
+        """Beyond authority: ask for ``flight.on_authority_lost`` (ACK checked; "hold" keeps GUIDED at the current
+        position) and tell the ground station why, since the vehicle is about to do something nobody asked for."""
+        choice = self.flight_cfg["on_authority_lost"]
+        if choice == "hold":
+            here = np.asarray(self.telemetry.position_ned_m, float)
+            self.vehicle.send_position_target(here, self._yaw_hold_rad, self.telemetry.position_boot_ms)
+            self._event("authority_lost", mode="GUIDED", hold_ned_m=here)
+            self.last_error += "; holding in GUIDED where it is"
+            return  # _tell_the_pilot says "RL supervisor off (authority_lost): GUIDED holds"
+        mode = choice.upper()
+        error = await self._set_mode_logged(mode, why="beyond authority")
+        self._event("authority_lost", mode=mode, error=error)
+        self.last_error += f"; asked for {mode}" + (f", refused: {error}" if error else " (accepted)")
+        if not error:  # refused: _tell_the_pilot says GUIDED holds
+            self.vehicle.send_statustext(MAV_SEVERITY_WARNING, f"RL sup: wind beyond ANGLE_MAX, {mode}")
 
     def _check_sticks(self) -> None:
         """LOITER follows the pilot's throttle stick: with no RC input, or the stick below its deadband, ArduPilot
@@ -952,6 +998,10 @@ class Executor:
                     self._event("leg_reached", leg=leg.index, position_ned_m=pos)
                 if reached_boot is not None and boot - reached_boot >= leg.hold_s * 1000.0:
                     break
+                why = self._authority.update(boot / 1000.0, *t.euler_rad[:2], t.velocity_ned_mps, pos,
+                                             leg.target_ned_m) if self._authority is not None else None
+                if why:
+                    raise AuthorityLost(f"{why}, during {self._where()}: legs stopped", kind="authority_lost")
                 if boot - leg_start_boot > self.flight_cfg["leg_timeout_s"] * 1000.0:
                     raise FlightStop(f"leg {leg.index + 1}/{len(self.legs)} not reached within "
                                      f"{self.flight_cfg['leg_timeout_s']:.0f} s (autopilot time)", kind="leg_timeout")

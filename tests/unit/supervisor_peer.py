@@ -61,6 +61,7 @@ class AutopilotPeer:
         # every ArduCopter has GUID_OPTIONS; the daemon reads it in preflight (a peer silent about it costs
         # each flight the read's timeout)
         self.params.setdefault("GUID_OPTIONS", 0.0)
+        self.params.setdefault("ANGLE_MAX", 3000.0)  # Copter's default (cdeg), read by the beyond-authority watch
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))
         self.sock.settimeout(0.005)
