@@ -13,10 +13,12 @@ the current leg's target) and says so once all of these held over the last ``win
   ``lean_fraction`` of ANGLE_MAX;
 - the vehicle made no progress toward the leg's target: its mean closing speed (ground velocity along the
   horizontal direction to the target) was at most ``min_progress_mps``;
-- and it was not recovering: the closing speed's trend (least-squares slope over the window) was at most
-  ``min_recovery_mpss``. This tells a vehicle beyond authority (steady drift, slope ~0) from one that overshot a
-  waypoint downwind with a little authority left (it is still moving away, but slowing: 0.13-0.18 m/s² measured at
-  90 % of ANGLE_MAX), which comes back by itself.
+- and it was not recovering: its acceleration toward the target (the least-squares trend of the ground velocity
+  over the window, along the direction to the target) was at most ``min_recovery_mpss``. This tells a vehicle
+  beyond authority (a steady drift: no acceleration) from one that overshot a waypoint downwind with a little
+  authority left: still moving away, but braking toward the target at ~0.2-0.3 m/s² at 90 % of ANGLE_MAX, and it
+  comes back by itself. (Not the trend of the closing speed itself: passing beside the target, the geometry
+  makes that fall while the vehicle brakes.)
 
 A brief gust at the limit does not last the window; a saturated lean while the vehicle still closes on its
 target (the first second of a leg, a leg downwind) makes progress. Pure and numpy-only: the daemon imports it.
@@ -57,7 +59,7 @@ class AuthorityLimits:
     :param lean_fraction: the share of ANGLE_MAX counted as "at the limit", in (0, 1].
     :param window_s: how long (autopilot s) every condition must hold, > 0.
     :param min_progress_mps: a mean closing speed toward the target at most this is no progress.
-    :param min_recovery_mpss: a closing-speed trend at most this is no recovery."""
+    :param min_recovery_mpss: an acceleration toward the target at most this is no recovery."""
 
     angle_max_rad: float
     lean_fraction: float = 0.9
@@ -83,7 +85,7 @@ class AuthorityMonitor:
     def __init__(self, limits: AuthorityLimits) -> None:
         self.limits = limits
         self._target: tuple[float, float] | None = None
-        self._samples: deque[tuple[float, float, float]] = deque()  # (t_s, lean_rad, closing_mps)
+        self._samples: deque[tuple[float, float, float, float, float]] = deque()  # t_s, lean, closing, v_n, v_e
         self._lean_since_s: float | None = None  # start of the current run of samples at the limit
 
     def reset(self) -> None:
@@ -106,12 +108,13 @@ class AuthorityMonitor:
         lean = lean_rad(roll_rad, pitch_rad)
         dn, de = target[0] - float(position_ned_m[0]), target[1] - float(position_ned_m[1])
         dist = math.hypot(dn, de)
-        closing = (float(velocity_ned_mps[0]) * dn + float(velocity_ned_mps[1]) * de) / dist if dist > 1e-6 else 0.0
+        vn, ve = float(velocity_ned_mps[0]), float(velocity_ned_mps[1])
+        closing = (vn * dn + ve * de) / dist if dist > 1e-6 else 0.0
         if lean < lim.lean_fraction * lim.angle_max_rad:
             self._lean_since_s = None
         elif self._lean_since_s is None:
             self._lean_since_s = t_s
-        self._samples.append((t_s, lean, closing))
+        self._samples.append((t_s, lean, closing, vn, ve))
         while self._samples and self._samples[0][0] < t_s - lim.window_s:
             self._samples.popleft()
         if self._lean_since_s is None or t_s - self._lean_since_s < lim.window_s:
@@ -119,11 +122,14 @@ class AuthorityMonitor:
         window = [s for s in self._samples if s[0] >= self._lean_since_s]
         if len(window) < 3:
             return None
-        ts = np.array([s[0] for s in window])
-        vs = np.array([s[2] for s in window])
-        mean_closing = float(vs.mean())
-        slope = float(np.polyfit(ts - ts[0], vs, 1)[0]) if ts[-1] > ts[0] else 0.0
-        if mean_closing > lim.min_progress_mps or slope > lim.min_recovery_mpss:
+        rows = np.array(window)
+        mean_closing = float(rows[:, 2].mean())
+        if mean_closing > lim.min_progress_mps:
+            return None
+        ts = rows[:, 0] - rows[0, 0]
+        accel_ne = np.polyfit(ts, rows[:, 3:5], 1)[0] if ts[-1] > 0.0 else np.zeros(2)
+        recovery = float(accel_ne[0] * dn + accel_ne[1] * de) / dist if dist > 1e-6 else 0.0
+        if recovery > lim.min_recovery_mpss:
             return None
         lean_min = min(s[1] for s in window)
         motion = (f"losing {-mean_closing:.2f} m/s" if mean_closing < 0 else f"closing only {mean_closing:.2f} m/s")

@@ -134,8 +134,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
                                           "mean speed toward the leg's target (m/s) at or below which the vehicle "
                                           "makes no progress"),
         "authority_min_recovery_mpss": Key(0.05, _finite, "a number (m/s^2)",
-                                           "trend of that speed (m/s^2) at or below which the vehicle is not "
-                                           "recovering (an overshoot with authority left slows and comes back)"),
+                                           "acceleration toward the target (m/s^2, the velocity's trend over the "
+                                           "window) at or below which the vehicle is not recovering (an overshoot "
+                                           "with authority left brakes and comes back)"),
         "corridor_half_width_m": Key(None, _opt_positive, "null or a number > 0",
                                      "override of the legs' corridor half width"),
         "acceptance_radius_m": Key(None, _opt_positive, "null or a number > 0",
