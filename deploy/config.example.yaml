@@ -33,6 +33,11 @@ flight:
   on_link_return: brake             # brake | loiter: asked for when a lost link returns; never resumes
   abort_mode: brake                 # brake | loiter
   on_corridor_breach: brake         # brake | loiter
+  on_authority_lost: land           # land | brake | hold | rtl: the wind needs more lean than ANGLE_MAX leaves
+  authority_lean_fraction: 0.9      # of the autopilot's ANGLE_MAX: the lean counted as at the limit
+  authority_window_s: 3.0           # autopilot s at the limit, without progress or recovery, before stopping
+  authority_min_progress_mps: 0.1   # mean speed toward the leg's target below which there is no progress
+  authority_recover_s: 5.0          # longer than this to accelerate back to that speed = not recovering
   corridor_half_width_m: null       # null = the legs' own (half the bounding box)
   acceptance_radius_m: null         # null = the mission's (0.635 m by default)
   max_offset_rate_mps: 30.0         # guard: fastest change of the policy offset (30 never binds at f_RL 3.2 Hz)

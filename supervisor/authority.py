@@ -13,12 +13,14 @@ the current leg's target) and says so once all of these held over the last ``win
   ``lean_fraction`` of ANGLE_MAX;
 - the vehicle made no progress toward the leg's target: its mean closing speed (ground velocity along the
   horizontal direction to the target) was at most ``min_progress_mps``;
-- and it was not recovering: its acceleration toward the target (the least-squares trend of the ground velocity
-  over the window, along the direction to the target) was at most ``min_recovery_mpss``. This tells a vehicle
-  beyond authority (a steady drift: no acceleration) from one that overshot a waypoint downwind with a little
-  authority left: still moving away, but braking toward the target at ~0.2-0.3 m/s² at 90 % of ANGLE_MAX, and it
-  comes back by itself. (Not the trend of the closing speed itself: passing beside the target, the geometry
-  makes that fall while the vehicle brakes.)
+- and it was not recovering soon enough: at its acceleration toward the target (the least-squares trend of the
+  ground velocity over the window, along the direction to the target) it would take more than ``recover_s`` to
+  get back to ``min_progress_mps`` (never, when it does not accelerate toward the target). This tells a vehicle
+  beyond authority (a steady drift, or an overshoot downwind slowed by drag alone: at 100 % of ANGLE_MAX a T-18
+  passing a waypoint at 3 m/s brakes at ~0.1 m/s² and would need ~60 m to stop) from one that overshot with a
+  little authority left (braking at ~0.2-0.3 m/s² at 90 %, back within ~3 s), which comes back by itself. (Not
+  the trend of the closing speed itself: passing beside the target, the geometry makes that fall while the
+  vehicle brakes.)
 
 A brief gust at the limit does not last the window; a saturated lean while the vehicle still closes on its
 target (the first second of a leg, a leg downwind) makes progress. Pure and numpy-only: the daemon imports it.
@@ -59,13 +61,14 @@ class AuthorityLimits:
     :param lean_fraction: the share of ANGLE_MAX counted as "at the limit", in (0, 1].
     :param window_s: how long (autopilot s) every condition must hold, > 0.
     :param min_progress_mps: a mean closing speed toward the target at most this is no progress.
-    :param min_recovery_mpss: an acceleration toward the target at most this is no recovery."""
+    :param recover_s: a vehicle whose acceleration toward the target would take longer than this to bring its
+        closing speed back to ``min_progress_mps`` is not recovering, > 0."""
 
     angle_max_rad: float
     lean_fraction: float = 0.9
     window_s: float = 3.0
     min_progress_mps: float = 0.1
-    min_recovery_mpss: float = 0.05
+    recover_s: float = 5.0
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.angle_max_rad) and 0.0 < self.angle_max_rad < math.pi / 2):
@@ -74,9 +77,10 @@ class AuthorityLimits:
             raise ValueError(f"lean_fraction must be in (0, 1], got {self.lean_fraction!r}")
         if not (math.isfinite(self.window_s) and self.window_s > 0.0):
             raise ValueError(f"window_s must be > 0, got {self.window_s!r}")
-        if not (math.isfinite(self.min_progress_mps) and math.isfinite(self.min_recovery_mpss)):
-            raise ValueError(f"min_progress_mps and min_recovery_mpss must be finite, got "
-                             f"{self.min_progress_mps!r}, {self.min_recovery_mpss!r}")
+        if not math.isfinite(self.min_progress_mps):
+            raise ValueError(f"min_progress_mps must be finite, got {self.min_progress_mps!r}")
+        if not (math.isfinite(self.recover_s) and self.recover_s > 0.0):
+            raise ValueError(f"recover_s must be > 0, got {self.recover_s!r}")
 
 
 class AuthorityMonitor:
@@ -129,7 +133,7 @@ class AuthorityMonitor:
         ts = rows[:, 0] - rows[0, 0]
         accel_ne = np.polyfit(ts, rows[:, 3:5], 1)[0] if ts[-1] > 0.0 else np.zeros(2)
         recovery = float(accel_ne[0] * dn + accel_ne[1] * de) / dist if dist > 1e-6 else 0.0
-        if recovery > lim.min_recovery_mpss:
+        if recovery > 0.0 and (lim.min_progress_mps - mean_closing) / recovery <= lim.recover_s:
             return None
         lean_min = min(s[1] for s in window)
         motion = (f"losing {-mean_closing:.2f} m/s" if mean_closing < 0 else f"closing only {mean_closing:.2f} m/s")

@@ -133,10 +133,11 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "authority_min_progress_mps": Key(0.1, _finite, "a number (m/s)",
                                           "mean speed toward the leg's target (m/s) at or below which the vehicle "
                                           "makes no progress"),
-        "authority_min_recovery_mpss": Key(0.05, _finite, "a number (m/s^2)",
-                                           "acceleration toward the target (m/s^2, the velocity's trend over the "
-                                           "window) at or below which the vehicle is not recovering (an overshoot "
-                                           "with authority left brakes and comes back)"),
+        "authority_recover_s": Key(5.0, _positive, "a number > 0",
+                                   "a vehicle at the lean limit whose acceleration toward the target (the "
+                                   "velocity's trend over the window) would take longer than this to bring it back "
+                                   "to authority_min_progress_mps is not recovering (an overshoot with authority "
+                                   "left brakes and comes back sooner)"),
         "corridor_half_width_m": Key(None, _opt_positive, "null or a number > 0",
                                      "override of the legs' corridor half width"),
         "acceptance_radius_m": Key(None, _opt_positive, "null or a number > 0",

@@ -716,7 +716,7 @@ class Executor:
             limits = AuthorityLimits(angle_max_rad(cdeg), lean_fraction=cfg["authority_lean_fraction"],
                                      window_s=cfg["authority_window_s"],
                                      min_progress_mps=cfg["authority_min_progress_mps"],
-                                     min_recovery_mpss=cfg["authority_min_recovery_mpss"])
+                                     recover_s=cfg["authority_recover_s"])
         except (CommandError, ValueError) as exc:
             self._report(f"preflight warning: ANGLE_MAX not usable ({exc}): {off}")
             return None

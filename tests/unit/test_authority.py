@@ -61,10 +61,17 @@ def test_saturated_lean_while_making_progress_does_not_fire():
 
 
 def test_recovering_overshoot_does_not_fire():
-    """A waypoint overshot downwind at 90 % of ANGLE_MAX: still moving away, but slowing (0.15 m/s² measured),
-    and it comes back by itself."""
-    why, _ = _fly(_monitor(), 8.0, lambda t: 15.0, lambda t: -1.0 + 0.15 * t)
+    """A waypoint overshot downwind at 90 % of ANGLE_MAX: still moving away, but braking (~0.25 m/s² measured),
+    and it comes back by itself within a few seconds."""
+    why, _ = _fly(_monitor(), 8.0, lambda t: 15.0, lambda t: -1.0 + 0.25 * t)
     assert why is None, why
+
+
+def test_overshoot_slowed_by_drag_alone_fires():
+    """At 100 % of ANGLE_MAX a waypoint passed downwind at 2.5 m/s is braked by drag alone (~0.1 m/s²): tens of
+    metres before it would stop, so not a recovery."""
+    why, at = _fly(_monitor(), 8.0, lambda t: 15.0, lambda t: -2.5 + 0.1 * t)
+    assert why is not None and at < 3.2, (why, at)
 
 
 def test_calm_air_does_not_fire():
@@ -106,6 +113,8 @@ def test_bad_limits_are_refused():
         AuthorityLimits(ANGLE_MAX, lean_fraction=1.5)
     with pytest.raises(ValueError, match="angle_max_rad"):
         AuthorityLimits(math.nan)
+    with pytest.raises(ValueError, match="recover_s"):
+        AuthorityLimits(ANGLE_MAX, recover_s=0.0)
 
 
 def test_config_keys():
