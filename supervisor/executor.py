@@ -703,16 +703,20 @@ class Executor:
         self._target_check = await self._target_check_usable(deadline)
 
     async def _authority_monitor(self, deadline: float) -> AuthorityMonitor | None:
-        """The beyond-authority watch (supervisor.authority) for the autopilot's own ANGLE_MAX (cdeg), read within
-        the preflight deadline; unread or out of range, the flight goes unwatched, said so."""
+        """The beyond-authority watch (supervisor.authority) for the autopilot's own ANGLE_MAX (cdeg; ATC_ANGLE_MAX,
+        deg, where that is its name), read within the preflight deadline; unread or out of range, the flight goes
+        unwatched, said so. (PSC_ANGLE_MAX, 0 by default, is not read: set, it caps GUIDED's lean below ANGLE_MAX.)"""
         cfg = self.flight_cfg
         off = "the beyond-authority check (wind needing more lean than ANGLE_MAX) is off"
         try:
             remaining_s = deadline - time.monotonic()
             if remaining_s <= 0.05:
                 raise CommandError("no time left within flight.preflight_timeout_s")
-            cdeg = await self.vehicle.read_param("ANGLE_MAX", timeout_s=min(self.vehicle.command_timeout_s,
-                                                                             remaining_s / 3), retries=1)
+            timeout_s = min(self.vehicle.command_timeout_s, remaining_s / 5)
+            try:
+                cdeg = await self.vehicle.read_param("ANGLE_MAX", timeout_s=timeout_s, retries=1)
+            except CommandError:  # ArduPilot after 4.6 renamed it ATC_ANGLE_MAX, in degrees
+                cdeg = 100.0 * await self.vehicle.read_param("ATC_ANGLE_MAX", timeout_s=timeout_s, retries=1)
             limits = AuthorityLimits(angle_max_rad(cdeg), lean_fraction=cfg["authority_lean_fraction"],
                                      window_s=cfg["authority_window_s"],
                                      min_progress_mps=cfg["authority_min_progress_mps"],
