@@ -715,7 +715,7 @@ class Executor:
             timeout_s = min(self.vehicle.command_timeout_s, remaining_s / 5)
             try:
                 cdeg = await self.vehicle.read_param("ANGLE_MAX", timeout_s=timeout_s, retries=1)
-            except CommandError:  # ArduPilot after 4.6 renamed it ATC_ANGLE_MAX, in degrees
+            except CommandError:  # ArduPilot after 4.6 (master) names it ATC_ANGLE_MAX, in degrees
                 cdeg = 100.0 * await self.vehicle.read_param("ATC_ANGLE_MAX", timeout_s=timeout_s, retries=1)
             limits = AuthorityLimits(angle_max_rad(cdeg), lean_fraction=cfg["authority_lean_fraction"],
                                      window_s=cfg["authority_window_s"],
@@ -740,8 +740,9 @@ class Executor:
         error = await self._set_mode_logged(mode, why="beyond authority")
         self._event("authority_lost", mode=mode, error=error)
         self.last_error += f"; asked for {mode}" + (f", refused: {error}" if error else " (accepted)")
-        if not error:  # refused: _tell_the_pilot says GUIDED holds
-            self.vehicle.send_statustext(MAV_SEVERITY_WARNING, f"RL sup: wind beyond ANGLE_MAX, {mode}")
+        if error:  # GUIDED holds, and _tell_the_pilot says so
+            return
+        self.vehicle.send_statustext(MAV_SEVERITY_WARNING, f"RL sup: wind beyond ANGLE_MAX, {mode}")
 
     def _check_sticks(self) -> None:
         """LOITER follows the pilot's throttle stick: with no RC input, or the stick below its deadband, ArduPilot
