@@ -65,6 +65,26 @@ def hold_last_waypoint(run: FlightRun) -> None:
     run.reports.event("end_action", mode="GUIDED", hold_ned_m=target)
 
 
+async def on_authority_lost(run: FlightRun) -> None:
+    """Beyond authority: ask for ``flight.on_authority_lost`` (ACK checked; "hold" keeps GUIDED at the current
+    position) and tell the ground station why, since the vehicle is about to do something nobody asked for."""
+    ex, t = run.ex, run.telemetry
+    choice = run.settings.flight.on_authority_lost
+    if choice == "hold":
+        here = np.asarray(t.position_ned_m, float)
+        run.vehicle.send_position_target(here, run.yaw_hold_rad, t.position_boot_ms)
+        run.reports.event("authority_lost", mode="GUIDED", hold_ned_m=here)
+        ex.last_error += "; holding in GUIDED where it is"
+        return  # tell_the_pilot says "RL supervisor off (authority_lost): GUIDED holds"
+    mode = choice.upper()
+    error = await ex.modes.logged(mode, why="beyond authority")
+    run.reports.event("authority_lost", mode=mode, error=error)
+    ex.last_error += f"; asked for {mode}" + (f", refused: {error}" if error else " (accepted)")
+    if error:  # GUIDED holds, and tell_the_pilot says so
+        return
+    run.vehicle.send_statustext(MAV_SEVERITY_WARNING, f"RL sup: wind beyond ANGLE_MAX, {mode}")
+
+
 async def after_link_loss(run: FlightRun) -> None:
     """Wait for the link to come back, then ask for BRAKE/LOITER — unless the pilot already took over."""
     ex, t = run.ex, run.telemetry

@@ -19,6 +19,7 @@ import numpy as np
 
 from mission.legs import Leg
 from mission.model import Mission, Origin
+from supervisor.authority import AuthorityLimits, AuthorityMonitor, angle_max_rad
 from supervisor.config import Config, FlightSettings, Settings
 from supervisor.flight.reports import Reports, log
 from supervisor.flight.stops import FlightStop, PreflightError
@@ -68,6 +69,7 @@ class PreflightResult:
     legs: list[Leg]
     home: Home
     target_check: bool
+    authority: AuthorityMonitor | None  # the beyond-authority watch for the autopilot's ANGLE_MAX; None = unwatched
 
 
 class Preflight:
@@ -145,7 +147,33 @@ class Preflight:
         warning = check_sticks(flight, t)
         if warning:
             self.reports.report(warning)
-        return PreflightResult(mission=mission, legs=legs, home=home, target_check=await self._target_check_usable())
+        authority = await self._authority_monitor()
+        return PreflightResult(mission=mission, legs=legs, home=home, target_check=await self._target_check_usable(),
+                               authority=authority)
+
+    async def _authority_monitor(self) -> AuthorityMonitor | None:
+        """The beyond-authority watch (supervisor.authority) for the autopilot's own ANGLE_MAX (cdeg; ATC_ANGLE_MAX,
+        deg, where that is its name), read within the preflight deadline; unread or out of range, the flight goes
+        unwatched, said so. (PSC_ANGLE_MAX, 0 by default, is not read: set, it caps GUIDED's lean below ANGLE_MAX.)"""
+        flight = self.settings.flight
+        off = "the beyond-authority check (wind needing more lean than ANGLE_MAX) is off"
+        try:
+            remaining_s = self.deadline - time.monotonic()
+            if remaining_s <= 0.05:
+                raise CommandError("no time left within flight.preflight_timeout_s")
+            timeout_s = min(self.vehicle.command_timeout_s, remaining_s / 5)
+            try:
+                cdeg = await self.vehicle.read_param("ANGLE_MAX", timeout_s=timeout_s, retries=1)
+            except CommandError:  # ArduPilot after 4.6 (master) names it ATC_ANGLE_MAX, in degrees
+                cdeg = 100.0 * await self.vehicle.read_param("ATC_ANGLE_MAX", timeout_s=timeout_s, retries=1)
+            limits = AuthorityLimits(angle_max_rad(cdeg), lean_fraction=flight.authority_lean_fraction,
+                                     window_s=flight.authority_window_s,
+                                     min_progress_mps=flight.authority_min_progress_mps,
+                                     recover_s=flight.authority_recover_s)
+        except (CommandError, ValueError) as exc:
+            self.reports.report(f"preflight warning: ANGLE_MAX not usable ({exc}): {off}")
+            return None
+        return AuthorityMonitor(limits)
 
     async def _wait_until(self, predicate: Callable[[], bool], what: str, messages: tuple[str, ...] = ()) -> None:
         """Wait for ``predicate``; at the deadline, say what was missing and why the autopilot refused to

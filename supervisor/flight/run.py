@@ -15,12 +15,14 @@ import numpy as np
 
 from mission.legs import Leg
 from mission.model import Mission
+from supervisor.authority import AuthorityMonitor
 from supervisor.flight import endings, takeoff
 from supervisor.flight.preflight import Home, MissionSeen, Preflight, plan_legs, take_home
 from supervisor.flight.reports import flight_summary, log, write_start
 from supervisor.flight.setpoint import guard_limits, step, yaw_to_hold
 from supervisor.flight.stops import (
     GUIDED,
+    AuthorityLost,
     CorridorBreach,
     FlightStop,
     LinkLost,
@@ -65,6 +67,7 @@ class FlightRun:
         self.commanded = False  # this flight commanded the vehicle (take-off or setpoints)
         self.armed_at = 0.0
         self.yaw_hold_rad: float | None = None
+        self.authority: AuthorityMonitor | None = None  # from the ANGLE_MAX read at preflight; None = unwatched
         self.previous_action = np.zeros(ACTION_SIZE)  # the policy's last action this flight (contract v2 sees it)
         self.latencies_us: list[float] = []
         self.inference_us: list[float] = []
@@ -91,6 +94,7 @@ class FlightRun:
             found = await preflight.run()
             self.mission = found.mission
             self.watch.usable = found.target_check
+            self.authority = found.authority
             if t.landed:
                 if not flight.takeoff:
                     raise PreflightError("vehicle is on the ground and flight.takeoff is false")
@@ -146,6 +150,8 @@ class FlightRun:
             ex.report(exc.reason)
             if isinstance(exc, CorridorBreach) and t.mode == GUIDED:
                 await ex.modes.logged(flight.on_corridor_breach.upper(), why="corridor breach")
+            elif isinstance(exc, AuthorityLost) and t.mode == GUIDED:
+                await endings.on_authority_lost(self)
         except CommandError as exc:
             ex.commanding = False
             outcome = "command_failed"
@@ -236,6 +242,10 @@ class FlightRun:
                     self.reports.event("leg_reached", leg=leg.index, position_ned_m=pos)
                 if reached_boot is not None and boot - reached_boot >= leg.hold_s * 1000.0:
                     break
+                why = self.authority.update(boot / 1000.0, *t.euler_rad[:2], t.velocity_ned_mps, pos,
+                                            leg.target_ned_m) if self.authority is not None else None
+                if why:
+                    raise AuthorityLost(f"{why}, during {ex.where()}: legs stopped", kind="authority_lost")
                 if boot - leg_start_boot > leg_timeout_s * 1000.0:
                     raise FlightStop(f"leg {leg.index + 1}/{len(self.legs)} not reached within "
                                      f"{leg_timeout_s:.0f} s (autopilot time)", kind="leg_timeout")

@@ -58,3 +58,7 @@ class Disarmed(FlightStop):
 
 class MissionChanged(FlightStop):
     pass
+
+
+class AuthorityLost(FlightStop):
+    """The wind needs more lean than ANGLE_MAX leaves (supervisor.authority): no leg can be flown."""
