@@ -62,15 +62,6 @@ def reboot(srv: Server, by_sysid: int) -> None:
     srv.reboot_done_s = srv.sim.time_s + REBOOT_SILENT_S
 
 
-def finish_reboot(srv: Server, now_s: float) -> None:
-    srv.reboot_done_s = None
-    srv.next_tick_s = now_s
-    srv.next_heartbeat_s = now_s
-    srv.next_timesync_s = now_s + timeloop.TIMESYNC_PERIOD_S
-    log.info("reboot complete: autopilot clock at %.1f s", srv.vehicle.time_s)
-    boot.boot_messages(srv.vehicle)
-
-
 def cmd_lockstep(srv: Server, ls: LinkState, msg: Any, cmd: Command) -> None:
     seconds = cmd.p[0]
     if not srv.lockstep:

@@ -10,7 +10,7 @@ import math
 import time
 from typing import TYPE_CHECKING, Any
 
-from sim_bridge.endpoint import lockstep_reboot, param_protocol, telemetry
+from sim_bridge.endpoint import boot, param_protocol, telemetry
 from sim_bridge.endpoint.transport import UdpOutEndpoint
 
 if TYPE_CHECKING:
@@ -59,7 +59,7 @@ def service_events(srv: Server, now_s: float) -> None:
     if srv.reboot_done_s is not None:
         if now_s + eps < srv.reboot_done_s:
             return
-        lockstep_reboot.finish_reboot(srv, now_s)
+        finish_reboot(srv, now_s)
     v = srv.vehicle
     if now_s + eps >= srv.next_tick_s:
         v.update()
@@ -136,3 +136,13 @@ def run(srv: Server) -> None:
         if now - last_housekeeping > 1.0:
             last_housekeeping = now
             srv.housekeeping()
+
+
+def finish_reboot(srv: Server, now_s: float) -> None:
+    """The reboot's silence is over: the loop's timers start again from now and the vehicle boots."""
+    srv.reboot_done_s = None
+    srv.next_tick_s = now_s
+    srv.next_heartbeat_s = now_s
+    srv.next_timesync_s = now_s + TIMESYNC_PERIOD_S
+    log.info("reboot complete: autopilot clock at %.1f s", srv.vehicle.time_s)
+    boot.boot_messages(srv.vehicle)
