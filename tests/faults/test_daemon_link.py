@@ -1,6 +1,6 @@
 """The real `supervisor run` process against the scripted autopilot peer (tests/unit/supervisor_peer.py) under
 attacks on its MAVLink link (issue 17, defects 1 and 4): a forged signed frame, a STATUSTEXT injected from
-another port, a flood of 1-byte datagrams at a udpin link. The rules are in supervisor/link.py's docstring."""
+another port, a flood of 1-byte datagrams at a udpin link. The rules are in supervisor/link/__init__.py's docstring."""
 
 from __future__ import annotations
 

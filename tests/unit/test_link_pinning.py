@@ -1,4 +1,4 @@
-"""Which UDP sender the link takes as the autopilot (supervisor/link.py module docstring), over real loopback
+"""Which UDP sender the link takes as the autopilot (supervisor/link/__init__.py module docstring), over real loopback
 sockets: udpout takes only the address it sends to; udpin pins the sender of the autopilot's first HEARTBEAT,
 drops everyone else, and re-pins only after the pinned address went silent and the link reopened."""
 

@@ -1,4 +1,4 @@
-"""MAVLink 2 signing rules of the daemon's link (supervisor/link.py, on mission.signing), frame by frame, and
+"""MAVLink 2 signing rules of the daemon's link (supervisor/link/, on mission.signing), frame by frame, and
 over a real loopback socket across a reconnect.
 
 The spec (mavlink.io/en/guide/message_signing.html): a frame's timestamp is checked and stored per
@@ -34,7 +34,7 @@ def frame(timestamp: int, key: bytes = KEY, link_id: int = 7, sysid: int = 1, co
 
 
 def accepted(link: MavLink, data: bytes) -> bool:
-    msgs = link._rx.parse_buffer(data) or []
+    msgs = link.receiver.parser.parse_buffer(data) or []
     return any(m.get_type() == "HEARTBEAT" for m in msgs)
 
 
@@ -68,14 +68,14 @@ def test_a_replayed_or_older_timestamp_is_refused():
     assert not accepted(link, frame(t - 1))
     assert accepted(link, frame(t + 5))
     assert not accepted(link, frame(t + 3))
-    assert "old timestamp" in link._rx.signing.last_refusal
+    assert "old timestamp" in link.receiver.parser.signing.last_refusal
 
 
 def test_a_new_stream_may_be_at_most_a_minute_behind_the_links_clock():
     link = MavLink("udpout:127.0.0.1:9", signing_key=KEY)
     t = now_ts()
     assert not accepted(link, frame(t - NEW_STREAM_MAX_LAG - 200_000, link_id=1))
-    assert "60 s behind" in link._rx.signing.last_refusal
+    assert "60 s behind" in link.receiver.parser.signing.last_refusal
     assert accepted(link, frame(t - NEW_STREAM_MAX_LAG + 200_000, link_id=2))
 
 
@@ -85,7 +85,7 @@ def test_a_verified_frame_advances_its_stream_and_the_links_clock():
     link = MavLink("udpout:127.0.0.1:9", signing_key=KEY)
     ahead = now_ts() + 3600 * 100_000  # an hour ahead
     assert accepted(link, frame(ahead))
-    assert link._rx.signing.stream_timestamps[(7, 1, 1)] == ahead
+    assert link.receiver.parser.signing.stream_timestamps[(7, 1, 1)] == ahead
     assert not accepted(link, frame(ahead))  # the stream moved: the same timestamp is now old
     sent: list[bytes] = []
     sink = type("Sink", (), {"write": lambda _self, b: sent.append(bytes(b))})()

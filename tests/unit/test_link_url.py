@@ -8,6 +8,7 @@ import pytest
 import mission.link as mission_link
 import sim_bridge.endpoint.transport as sim_transport
 import supervisor.link as daemon_link
+import supervisor.link.transport as daemon_transport
 from mission.link_url import LinkUrl, LinkUrlError, parse_link_url
 
 
@@ -100,7 +101,7 @@ def test_the_mission_cli_refuses_before_opening_anything(url: str, why: str) -> 
 
 
 def test_no_caller_keeps_a_parser_of_its_own() -> None:
-    for module in (daemon_link, sim_transport, mission_link):
+    for module in (daemon_transport, sim_transport, mission_link):
         source = open(module.__file__, encoding="utf-8").read()
         assert "parse_link_url(" in source, module.__name__
         for own in ("rpartition(", ".split(\":\")", "_SCHEMES", "def serial_device"):

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -49,18 +50,18 @@ class DaemonSide:
         self.link.mav.file = type("File", (), {"write": lambda _self, b: self.sent.append(bytes(b))})()
 
     def feed(self, data: bytes) -> tuple[bool, str]:
-        msgs = self.link._rx.parse_buffer(data) or []
-        return any(m.get_type() == "HEARTBEAT" for m in msgs), self.link._rx.signing.last_refusal
+        msgs = self.link.receiver.parser.parse_buffer(data) or []
+        return any(m.get_type() == "HEARTBEAT" for m in msgs), self.link.receiver.parser.signing.last_refusal
 
     def send_timestamp(self) -> int:
         self.link.mav.heartbeat_send(18, 8, 0, 0, 4, 3)
         return int.from_bytes(self.sent[-1][-12:-6], "little")
 
     def reconnect(self) -> None:
-        self.link._fresh_parser()
+        self.link.receiver.fresh_parser()
 
     def check(self) -> Any:
-        return self.link._rx.check_signature
+        return self.link.receiver.parser.check_signature
 
 
 class SimSide:
@@ -170,9 +171,10 @@ def test_one_check_function_one_key_reader() -> None:
     install_signing(probe, KEY, link_id=0)
     assert checks == {probe.check_signature.__code__}
     assert mission.signing.__file__ == probe.check_signature.__code__.co_filename
-    source = open(supervisor.link.__file__, encoding="utf-8").read()
-    for own in ("def check_signature", "hashlib", "hmac", "read_bytes", "stream_timestamps"):
-        assert own not in source, f"supervisor/link.py has its own signing code ({own})"
+    for path in sorted(Path(supervisor.link.__file__).parent.glob("*.py")):
+        source = path.read_text(encoding="utf-8")
+        for own in ("def check_signature", "hashlib", "hmac", "read_bytes", "stream_timestamps"):
+            assert own not in source, f"supervisor/link/{path.name} has its own signing code ({own})"
 
 
 def test_the_clock_is_the_wall_clock_until_a_verified_frame_is_ahead() -> None:

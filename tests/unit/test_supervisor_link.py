@@ -302,7 +302,7 @@ def test_serial_link_without_pyserial_is_refused_at_construction(monkeypatch):
 @contextlib.contextmanager
 def _small_buffer_tcp_pair():
     """A connected TcpTransport and the server's socket, both with 4 KiB buffers, so a burst fills them."""
-    from supervisor.link import Endpoint, TcpTransport
+    from supervisor.link.transport import Endpoint, TcpTransport
 
     server = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
     server.bind(("127.0.0.1", 0))
