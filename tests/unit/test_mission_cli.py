@@ -176,10 +176,10 @@ def test_upload_progress_shows_the_final_count_once(tty: bool, monkeypatch: pyte
                                                     capsys: pytest.CaptureFixture[str]) -> None:
     import argparse
 
-    from mission.cli import _progress_printer
+    from mission.cli_report import progress_printer
 
     monkeypatch.setattr(sys.stderr, "isatty", lambda: tty)
-    report = _progress_printer(argparse.Namespace(json=False, quiet=False))
+    report = progress_printer(argparse.Namespace(json=False, quiet=False))
     for done in range(1, 7):  # what MissionClient.upload_items reports: every request, then the ACK
         report("upload", done, 6)
     report("upload", 6, 6)
@@ -190,12 +190,12 @@ def test_upload_progress_shows_the_final_count_once(tty: bool, monkeypatch: pyte
 
 def test_download_to_an_unwritable_format_fails_before_connecting(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
                                                                   capsys: pytest.CaptureFixture[str]) -> None:
-    import mission.cli as cli
+    import mission.cli_commands as cli_commands
 
     def no_vehicle(args: object) -> None:
         raise AssertionError("connected to the vehicle before checking the output format")
 
-    monkeypatch.setattr(cli, "_client", no_vehicle)
+    monkeypatch.setattr(cli_commands, "_client", no_vehicle)
     code, _, err = run(capsys, "download", "--connect", "tcp:127.0.0.1:9", "-o", str(tmp_path / "x.plan"))
     assert code == 1 and "x.plan: writing plan files is not supported; write .yaml or .waypoints" in err
 

@@ -48,7 +48,7 @@ def test_convert_local_without_a_home_names_the_file_the_item_and_the_remedy(
 
 def test_download_local_from_a_vehicle_without_home_says_so(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
                                                            capsys: pytest.CaptureFixture[str]) -> None:
-    import mission.cli as cli
+    import mission.cli_commands as cli_commands
     from mission.gcs_formats import loads_waypoints
     from mission.link import VehicleLink
     from mission.mavlink_items import mission_to_mavlink
@@ -60,7 +60,7 @@ def test_download_local_from_a_vehicle_without_home_says_so(tmp_path: Path, monk
             return items
 
     link = VehicleLink(None, 1, 1)
-    monkeypatch.setattr(cli, "_client", lambda args: (link, Client()))
+    monkeypatch.setattr(cli_commands, "_client", lambda args: (link, Client()))
     out = tmp_path / "v.yaml"
     assert main(["download", "--local", "--connect", "tcp:127.0.0.1:9", "-o", str(out)]) == 1
     err = capsys.readouterr().err
@@ -104,12 +104,12 @@ def test_link_options_out_of_range_are_usage_errors_before_connecting(
         capsys: pytest.CaptureFixture[str]) -> None:
     """--retries -1 waited for the vehicle and then failed 'internal error (ValueError)'; --source-system 300 gave
     'internal error (error): ubyte format requires 0 <= number <= 255'."""
-    import mission.cli as cli
+    import mission.cli_commands as cli_commands
 
     def no_vehicle(args: object) -> None:
         raise AssertionError("connected to the vehicle with a bad option")
 
-    monkeypatch.setattr(cli, "_client", no_vehicle)
+    monkeypatch.setattr(cli_commands, "_client", no_vehicle)
     with pytest.raises(SystemExit) as exit_info:
         main(["clear", "--connect", "udpout:127.0.0.1:9", flag, value])
     assert exit_info.value.code == 2 and f"mission clear: error: {message}" in capsys.readouterr().err
@@ -119,13 +119,13 @@ def test_link_options_out_of_range_are_usage_errors_before_connecting(
 def test_download_into_a_directory_that_is_not_there_fails_before_connecting(
         where: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
     """It downloaded the whole mission first and only then failed to write it."""
-    import mission.cli as cli
+    import mission.cli_commands as cli_commands
 
     def no_vehicle(args: object) -> None:
         raise AssertionError("connected to the vehicle although the output cannot be written")
 
     (tmp_path / "file.txt").write_text("x")
-    monkeypatch.setattr(cli, "_client", no_vehicle)
+    monkeypatch.setattr(cli_commands, "_client", no_vehicle)
     out = tmp_path / where
     assert main(["download", "--connect", "tcp:127.0.0.1:9", "-o", str(out)]) == 1
     err = capsys.readouterr().err

@@ -39,10 +39,11 @@ def test_a_vehicle_without_a_mission_downloads_as_an_empty_mission() -> None:
 def test_cli_download_from_a_vehicle_without_a_mission_says_so_and_writes_nothing(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
     import mission.cli as cli
+    import mission.cli_commands as cli_commands
     from mission.link import VehicleLink
 
     vehicle = EmptyArduPilot46()
-    monkeypatch.setattr(cli, "_client", lambda args: (VehicleLink(vehicle, 1, 1),
+    monkeypatch.setattr(cli_commands, "_client", lambda args: (VehicleLink(vehicle, 1, 1),
                                                       MissionClient(vehicle, item_timeout_s=0.05, retries=1)))
     out = tmp_path / "vehicle.waypoints"
     code = cli.main(["--json", "download", "--connect", "tcp:127.0.0.1:9", "-o", str(out)])
