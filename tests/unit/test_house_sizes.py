@@ -33,7 +33,32 @@ def test_link_files_and_classes_are_house_sized():
     import ast
 
     too_big = []
-    for path in sorted((REPO / "supervisor" / "link").rglob("*.py")):
+    paths = sorted((REPO / "supervisor" / "link").rglob("*.py"))
+    assert paths, "supervisor/link/ is not a package of rooms"
+    for path in paths:
+        text = path.read_text()
+        name = path.relative_to(REPO)
+        if len(text.splitlines()) > 500:
+            too_big.append(f"{name}: {len(text.splitlines())} lines (> 500)")
+        tree = ast.parse(text)
+        if not ast.get_docstring(tree):
+            too_big.append(f"{name}: no module docstring")
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ClassDef) and node.end_lineno - node.lineno + 1 > 300:
+                too_big.append(f"{name}:{node.lineno} class {node.name}: {node.end_lineno - node.lineno + 1} lines "
+                               "(> 300)")
+    assert not too_big, "\n".join(too_big)
+
+
+def test_mission_files_and_classes_are_house_sized():
+    """mission: every module <= 500 lines and every class <= 300 (measured with ast), and every module says in its
+    docstring what it is for."""
+    import ast
+
+    too_big = []
+    paths = sorted((REPO / "mission").rglob("*.py"))
+    assert len(paths) > 20, "mission/ not found"
+    for path in paths:
         text = path.read_text()
         name = path.relative_to(REPO)
         if len(text.splitlines()) > 500:
