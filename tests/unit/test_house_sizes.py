@@ -71,3 +71,25 @@ def test_mission_files_and_classes_are_house_sized():
                 too_big.append(f"{name}:{node.lineno} class {node.name}: {node.end_lineno - node.lineno + 1} lines "
                                "(> 300)")
     assert not too_big, "\n".join(too_big)
+
+
+def test_sim_core_and_autopilot_files_and_classes_are_house_sized():
+    """sim_bridge's batch simulator and cascade (core, batch_state, kernel, autopilot, attitude, shaping): every
+    module <= 500 lines and every class <= 300 (measured with ast), and every module says what it is for."""
+    import ast
+
+    too_big = []
+    for stem in ("core", "batch_state", "kernel", "autopilot", "attitude", "shaping"):
+        path = REPO / "sim_bridge" / f"{stem}.py"
+        text = path.read_text()
+        name = path.relative_to(REPO)
+        if len(text.splitlines()) > 500:
+            too_big.append(f"{name}: {len(text.splitlines())} lines (> 500)")
+        tree = ast.parse(text)
+        if not ast.get_docstring(tree):
+            too_big.append(f"{name}: no module docstring")
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ClassDef) and node.end_lineno - node.lineno + 1 > 300:
+                too_big.append(f"{name}:{node.lineno} class {node.name}: {node.end_lineno - node.lineno + 1} lines "
+                               "(> 300)")
+    assert not too_big, "\n".join(too_big)

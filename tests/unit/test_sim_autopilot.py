@@ -1,4 +1,4 @@
-"""ArduPilot's shaping maths (AP_Math/control.cpp), stateless, each against a value computed by hand."""
+"""ArduPilot's shaping maths (AP_Math/control.cpp; sim_bridge.shaping), stateless, each against a hand value."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from sim_bridge.autopilot import (
+from sim_bridge.shaping import (
     accel_to_lean_angles,
     inv_sqrt_controller,
     limit_accel_xy,

@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
+import importlib
 import math
 
 import numpy as np
 import pytest
 
-import sim_bridge.autopilot as autopilot
-import sim_bridge.core as core
+import sim_bridge.kernel as kernel
 from sim_bridge.core import BatchSim
 
 
@@ -208,13 +208,59 @@ def test_set_params_keeps_state_and_changes_behaviour() -> None:
         sim.set_params({"PSC_NOPE": 1.0})
 
 
+def _kernel_modules() -> dict[str, set[str]]:
+    """Every sim_bridge module holding numba-cached functions that compile in other sim_bridge modules: its name
+    and the files of the package it depends on (its sim_bridge imports, transitively)."""
+    import ast
+    from pathlib import Path
+
+    package = Path(kernel.__file__).parent
+
+    def imports(name: str) -> set[str]:
+        tree = ast.parse((package / f"{name}.py").read_text(encoding="utf-8"))
+        found = set()
+        for node in tree.body:
+            if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("sim_bridge."):
+                found.add(node.module.split(".")[1])
+            elif isinstance(node, ast.ImportFrom) and node.module == "sim_bridge":
+                found.update(alias.name for alias in node.names)
+        return {n for n in found if (package / f"{n}.py").exists()}
+
+    out = {}
+    for path in sorted(package.glob("*.py")):
+        if "njit(cache=True" not in path.read_text(encoding="utf-8"):
+            continue
+        seen: set[str] = set()
+        todo = list(imports(path.stem))
+        while todo:
+            name = todo.pop()
+            if name not in seen:
+                seen.add(name)
+                todo.extend(imports(name))
+        if seen:
+            out[path.stem] = {f"{n}.py" for n in seen}
+    return out
+
+
+def test_every_kernel_lists_the_files_it_compiles_in() -> None:
+    # a jitted function that calls (or bakes in constants of) another module must list that module's file
+    modules = _kernel_modules()
+    assert {"kernel", "autopilot", "attitude"} <= set(modules)
+    for name, needs in modules.items():
+        module = importlib.import_module(f"sim_bridge.{name}")
+        listed = set(getattr(module, "KERNEL_SOURCE_FILES", ()))
+        assert needs <= listed, f"sim_bridge/{name}.py: KERNEL_SOURCE_FILES lacks {sorted(needs - listed)}"
+
+
 def test_kernel_source_digests_are_current() -> None:
-    # numba caches a compiled function by its own file; the digests make dependency edits invalidate it
+    # numba caches a compiled function by its own file; the digests make dependency edits invalidate it.
+    # Checked in dependency order (fewest files first), so each digest fixed leaves only later ones to fix.
     msg = "update KERNEL_SOURCES_SHA256 in sim_bridge/{} to {} (the cached compiled kernel would be stale)"
-    want = core.sources_digest(autopilot.KERNEL_SOURCE_FILES)
-    assert autopilot.KERNEL_SOURCES_SHA256 == want, msg.format("autopilot.py", want)
-    want = core.sources_digest(core.KERNEL_SOURCE_FILES)
-    assert core.KERNEL_SOURCES_SHA256 == want, msg.format("core.py", want)
+    modules = sorted(_kernel_modules().items(), key=lambda item: (len(item[1]), item[0]))
+    for name, _ in modules:
+        module = importlib.import_module(f"sim_bridge.{name}")
+        want = kernel.sources_digest(module.KERNEL_SOURCE_FILES)
+        assert module.KERNEL_SOURCES_SHA256 == want, msg.format(f"{name}.py", want)
 
 
 def test_position_with_velocity_feed_forward_moves_the_target() -> None:
