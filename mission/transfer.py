@@ -48,6 +48,7 @@ from mission.transfer_exchange import (
     MissionExchange,
     MissionTransferError,
     ProgressCallback,
+    Steps,
     mission_result_name,
 )
 
@@ -119,6 +120,14 @@ class MissionClient(MissionExchange):
         :param progress: progress callback for this transfer
         :raises MissionTransferError: refused (result named), timed out or not verifiable
         """
+        self._run(self._upload_steps(items, progress))
+
+    async def upload_items_async(self, items: Sequence[MissionItemInt],
+                                 progress: ProgressCallback | None = None) -> None:
+        """:meth:`upload_items` on an asyncio connection (see :mod:`mission.transfer_exchange`)."""
+        await self._run_async(self._upload_steps(items, progress))
+
+    def _upload_steps(self, items: Sequence[MissionItemInt], progress: ProgressCallback | None) -> Steps[None]:
         items = list(items)
         for index, item in enumerate(items):
             if item.seq != index:
@@ -128,14 +137,15 @@ class MissionClient(MissionExchange):
         sent = [-1]  # the highest seq the vehicle asked for (so it has received MISSION_COUNT and truncated)
         self.last_upload_verified_by_download = False
         try:
-            self._upload_exchange(items, report, sent)
+            yield from self._upload_exchange(items, report, sent)
         except MissionTransferError as exc:
             raise MissionTransferError(f"{exc}{_incomplete_note(sent[0], count, exc.result)}", exc.result) from None
         except KeyboardInterrupt:
             raise UploadInterrupted(f"upload interrupted after {sent[0] + 1}/{count} items"
                                     f"{_incomplete_note(sent[0], count, None)}") from None
 
-    def _upload_exchange(self, items: list[MissionItemInt], report: ProgressCallback | None, sent: list[int]) -> None:
+    def _upload_exchange(self, items: list[MissionItemInt], report: ProgressCallback | None,
+                         sent: list[int]) -> Steps[None]:
         """The upload's message exchange; ``sent[0]`` tracks the highest seq the vehicle asked for."""
         count = len(items)
         deadline = self._deadline(count)
@@ -157,18 +167,18 @@ class MissionClient(MissionExchange):
         highest = -1
         misses = 0
         while True:
-            msg = self._recv(["MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK"], deadline)
+            msg = yield from self._recv(["MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK"], deadline)
             if msg is None:
                 if time.monotonic() >= deadline:
                     if sent_final:
-                        return self._verify_or_fail(items, report, "the overall deadline passed waiting for the "
-                                                    "final MISSION_ACK")
+                        return (yield from self._verify_or_fail(items, report, "the overall deadline passed waiting "
+                                                                "for the final MISSION_ACK"))
                     raise MissionTransferError(f"upload failed: overall deadline of {self._deadline_s(count):.1f} s "
                                                f"passed after {highest + 1}/{count} items ({self._deadline_note()})")
                 misses += 1
                 if misses >= rate.allowed_misses():
                     if sent_final:
-                        return self._verify_or_fail(items, report, "no MISSION_ACK after the last item")
+                        return (yield from self._verify_or_fail(items, report, "no MISSION_ACK after the last item"))
                     what = "MISSION_COUNT" if highest < 0 else f"item {highest}"
                     raise MissionTransferError(f"upload failed: no answer from the vehicle after {what}: silent for "
                                                f"{misses} tries of {self.item_timeout_s:g} s ({rate.describe()})")
@@ -189,8 +199,8 @@ class MissionClient(MissionExchange):
                     logger.debug("upload: vehicle answered a duplicate item with INVALID_SEQUENCE")
                     continue
                 if result == MAV_MISSION_ERROR and sent_final and highest == count - 1:
-                    return self._verify_or_fail(items, report, "the vehicle answered the repeated last item with "
-                                                "MAV_MISSION_ERROR (its ACK was probably lost)")
+                    return (yield from self._verify_or_fail(items, report, "the vehicle answered the repeated last "
+                                                            "item with MAV_MISSION_ERROR (its ACK was probably lost)"))
                 raise MissionTransferError(f"upload refused by the vehicle: {mission_result_name(result)} "
                                            f"after {highest + 1}/{count} items", result)
             seq = int(msg.seq)
@@ -217,7 +227,15 @@ class MissionClient(MissionExchange):
         :raises mission.model.MissionError: the vehicle holds items this model does not support, or items that
             change the path in a way the supervisor cannot fly (named by seq and command)
         """
-        mission = mavlink_to_mission(self.download_items(progress=progress), settings=settings)
+        return self._downloaded(self.download_items(progress=progress), settings)
+
+    async def download_async(self, progress: ProgressCallback | None = None,
+                             settings: MissionSettings | None = None) -> Mission:
+        """:meth:`download` on an asyncio connection (see :mod:`mission.transfer_exchange`)."""
+        return self._downloaded(await self.download_items_async(progress=progress), settings)
+
+    def _downloaded(self, items: list[MissionItemInt], settings: MissionSettings | None) -> Mission:
+        mission = mavlink_to_mission(items, settings=settings)
         report = unexecuted_report(mission)
         if report:  # logged for whoever flies it (the daemon's journal); the CLI prints it as a note itself
             logger.info("download: %s", report)
@@ -230,6 +248,14 @@ class MissionClient(MissionExchange):
         :param phase: the phase name given to the progress callback
         :raises MissionTransferError: refused (result named) or timed out
         """
+        return self._run(self._download_steps(progress, phase))
+
+    async def download_items_async(self, progress: ProgressCallback | None = None,
+                                   phase: str = "download") -> list[MissionItemInt]:
+        """:meth:`download_items` on an asyncio connection (see :mod:`mission.transfer_exchange`)."""
+        return await self._run_async(self._download_steps(progress, phase))
+
+    def _download_steps(self, progress: ProgressCallback | None, phase: str) -> Steps[list[MissionItemInt]]:
         report = progress or self.progress
         mav = self.conn.mav
         deadline = self._deadline(0)
@@ -241,7 +267,7 @@ class MissionClient(MissionExchange):
             self._send(mav.mission_request_list_encode(self.target_system, self.target_component))
 
         send_list()
-        count = self._await(["MISSION_COUNT"], deadline, send_list, "MISSION_COUNT", lambda m: True).count
+        count = (yield from self._await(["MISSION_COUNT"], deadline, send_list, "MISSION_COUNT", lambda m: True)).count
         deadline = max(deadline, time.monotonic() + self._deadline_s(count))
         rate.exchanges = count + 1
         items: list[MissionItemInt] = []
@@ -251,8 +277,8 @@ class MissionClient(MissionExchange):
                 self._send(mav.mission_request_int_encode(self.target_system, self.target_component, seq))
 
             send_request()
-            msg = self._await(["MISSION_ITEM_INT", "MISSION_ITEM"], deadline, send_request, f"item {seq}/{count}",
-                              lambda m, seq=seq: int(m.seq) == seq)
+            msg = yield from self._await(["MISSION_ITEM_INT", "MISSION_ITEM"], deadline, send_request,
+                                         f"item {seq}/{count}", lambda m, seq=seq: int(m.seq) == seq)
             items.append(MissionItemInt.from_message(msg))
             if report:
                 report(phase, seq + 1, count)
@@ -266,6 +292,13 @@ class MissionClient(MissionExchange):
 
         :raises MissionTransferError: refused (result named) or timed out
         """
+        self._run(self._clear_steps(progress))
+
+    async def clear_async(self, progress: ProgressCallback | None = None) -> None:
+        """:meth:`clear` on an asyncio connection (see :mod:`mission.transfer_exchange`)."""
+        await self._run_async(self._clear_steps(progress))
+
+    def _clear_steps(self, progress: ProgressCallback | None) -> Steps[None]:
         report = progress or self.progress
         mav = self.conn.mav
         rate = self._rate
@@ -276,8 +309,8 @@ class MissionClient(MissionExchange):
             self._send(mav.mission_clear_all_encode(self.target_system, self.target_component))
 
         send_clear()
-        ack = self._await(["MISSION_ACK"], self._deadline(0), send_clear, "MISSION_ACK to MISSION_CLEAR_ALL",
-                          lambda m: True, acks_are_errors=False)
+        ack = yield from self._await(["MISSION_ACK"], self._deadline(0), send_clear,
+                                     "MISSION_ACK to MISSION_CLEAR_ALL", lambda m: True, acks_are_errors=False)
         if int(ack.type) != MAV_MISSION_ACCEPTED:
             why = ""
             if int(ack.type) == MAV_MISSION_ERROR:  # MissionItemProtocol::handle_mission_clear_all
@@ -289,10 +322,11 @@ class MissionClient(MissionExchange):
         if report:
             report("clear", 1, 1)
 
-    def _verify_or_fail(self, sent: Sequence[MissionItemInt], report: ProgressCallback | None, why: str) -> None:
+    def _verify_or_fail(self, sent: Sequence[MissionItemInt], report: ProgressCallback | None,
+                        why: str) -> Steps[None]:
         logger.info("upload: %s; verifying by download", why)
         try:
-            got = self.download_items(progress=report, phase="verify")
+            got = yield from self._download_steps(report, "verify")
         except MissionTransferError as exc:
             raise MissionTransferError(f"upload not confirmed: {why}, and the verifying download failed: {exc}",
                                        exc.result) from None

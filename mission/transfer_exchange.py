@@ -1,17 +1,24 @@
 """The mission protocol's retry and deadline engine: one mission message exchange with a vehicle (send, wait one
 item timeout, send again while the silence is explained by losses, all within a deadline), and its errors.
 
-The connection is anything with pymavlink's ``mav`` encoder (``conn.mav.send(msg)``, ``conn.mav.srcSystem``) and
-``recv_match(type=[...], blocking=True, timeout=s)``, e.g. ``mavutil.mavlink_connection(...)``. The client must be
-the only reader of that connection while it runs (use it from a worker thread with its own connection, or pass an
-adapter that feeds it the mission messages).
+A transfer is written once, as steps (a generator) that send and then yield what they wait for, ``(types,
+timeout_s)``, and are sent back the message or None; a driver does the waiting on one of two connections:
+
+* blocking (``_run``): pymavlink's ``mav`` encoder (``conn.mav.send(msg)``, ``conn.mav.srcSystem``) and
+  ``recv_match(type=[...], blocking=True, timeout=s)``, e.g. ``mavutil.mavlink_connection(...)``;
+* asyncio (``_run_async``): the same ``mav`` and ``async recv(types, timeout_s)`` returning the next message of
+  those types or None (the daemon's ``supervisor.vehicle.MissionConnection``): no thread, and cancelling the
+  awaiting task ends the transfer at once.
+
+The client must be the only reader of that connection's mission messages while it runs.
 """
 
 from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Generator
+from typing import Any, TypeVar
 
 #: progress(phase, done, total): phase is "upload", "download", "verify" or "clear"
 ProgressCallback = Callable[[str, int, int], None]
@@ -23,6 +30,12 @@ DEFAULT_DEADLINE_S = 60.0
 #: Chance (per transfer) of giving up on a vehicle that still answers, only because its answers were lost in a row
 #: at the rate seen so far: what AnswerRate.allowed_misses sizes the tolerated silence by.
 FALSE_GIVE_UP_P = 0.01
+
+#: What a transfer's steps wait for: (message types, at most this many seconds); they are sent the message or None.
+Wait = tuple[list[str], float]
+_T = TypeVar("_T")
+#: A transfer written as steps (see the module docstring), returning ``_T``.
+Steps = Generator[Wait, Any, _T]
 
 MAV_MISSION_ACCEPTED = 0
 MAV_MISSION_ERROR = 1
@@ -189,17 +202,14 @@ class MissionExchange:
             return False
         return int(getattr(msg, "mission_type", MAV_MISSION_TYPE_MISSION)) == MAV_MISSION_TYPE_MISSION
 
-    def _recv(self, types: list[str], deadline: float) -> object | None:
+    def _recv(self, types: list[str], deadline: float) -> Steps[Any]:
         """The next mission message of these types from the vehicle within one item timeout, or None."""
         wait_until = min(deadline, time.monotonic() + self.item_timeout_s)
         while True:
             remaining = wait_until - time.monotonic()
             if remaining <= 0:
                 return None
-            try:
-                msg = self.conn.recv_match(type=types, blocking=True, timeout=remaining)
-            except OSError as exc:  # the socket or serial port went away under us
-                raise MissionTransferError(f"link lost: {exc.strerror or exc}") from None
+            msg = yield types, remaining
             if msg is None:
                 continue
             if self._is_for_us(msg):
@@ -207,13 +217,13 @@ class MissionExchange:
                 return msg
 
     def _await(self, types: list[str], deadline: float, resend: Callable[[], None], what: str,
-               accept: Callable[[object], bool], acks_are_errors: bool = True) -> object:
+               accept: Callable[[object], bool], acks_are_errors: bool = True) -> Steps[Any]:
         """Wait for a matching message, sending again on each item timeout; raise on errors and timeouts."""
         misses = 0
         wanted = list(types) + (["MISSION_ACK"] if acks_are_errors and "MISSION_ACK" not in types else [])
         rate = self._rate
         while True:
-            msg = self._recv(wanted, deadline)
+            msg = yield from self._recv(wanted, deadline)
             if msg is None:
                 if time.monotonic() >= deadline:
                     raise MissionTransferError(f"timed out waiting for {what}: the overall deadline passed "
@@ -232,3 +242,45 @@ class MissionExchange:
                                            f"for {what}", result)
             if accept(msg):
                 return msg
+
+    # --- drivers: where the steps' waits happen -----------------------------------------------------------------
+
+    def _run(self, steps: Steps[_T]) -> _T:
+        """Run a transfer's steps on a blocking connection (``recv_match``). What interrupts a wait (Ctrl-C, a lost
+        link) is raised where the steps wait, so they can say what the vehicle holds."""
+        try:
+            wait = next(steps)
+            while True:
+                thrown: BaseException | None = None
+                try:
+                    msg = self.conn.recv_match(type=wait[0], blocking=True, timeout=wait[1])
+                except OSError as exc:  # the socket or serial port went away under us
+                    thrown = _link_lost(exc)
+                except BaseException as exc:  # noqa: B036 - KeyboardInterrupt: raised inside the steps
+                    thrown = exc
+                wait = steps.send(msg) if thrown is None else steps.throw(thrown)
+        except StopIteration as done:
+            return done.value
+
+    async def _run_async(self, steps: Steps[_T]) -> _T:
+        """Run a transfer's steps on an asyncio connection (``await conn.recv(types, timeout_s)``); cancelling the
+        awaiting task raises CancelledError where the steps wait, and nothing more is sent."""
+        try:
+            wait = next(steps)
+            while True:
+                thrown: BaseException | None = None
+                try:
+                    msg = await self.conn.recv(wait[0], wait[1])
+                except OSError as exc:
+                    thrown = _link_lost(exc)
+                except BaseException as exc:  # noqa: B036 - CancelledError: raised inside the steps
+                    thrown = exc
+                wait = steps.send(msg) if thrown is None else steps.throw(thrown)
+        except StopIteration as done:
+            return done.value
+
+
+def _link_lost(exc: OSError) -> MissionTransferError:
+    error = MissionTransferError(f"link lost: {exc.strerror or exc}")
+    error.__suppress_context__ = True
+    return error

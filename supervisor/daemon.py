@@ -240,19 +240,9 @@ class Daemon:
 
     # -- mission --------------------------------------------------------------------------------------------
     async def download_mission(self, timeout_s: float) -> Any:
-        """The autopilot's mission via the mission package's transfer client, run in a worker thread that gives
-        up after ``timeout_s`` by itself (a thread cannot be cancelled from the event loop)."""
-        from mission.transfer import MissionClient
-
-        conn = self.vehicle.mission_connection()
-        try:
-            client = MissionClient(conn, target_system=self.telemetry.target_system,
-                                   target_component=self.telemetry.target_component, item_timeout_s=0.5,
-                                   retries=5, deadline_s=timeout_s)
-            mission = await asyncio.to_thread(client.download)
-        finally:  # also when cancelled (SIGTERM, abort): the thread ends at its next read, not at its deadline
-            conn.close()
-            self.vehicle.drop_mission_connection(conn)
+        """The autopilot's mission (``Vehicle.download_mission``: on the event loop, no thread; cancelling this
+        ends the transfer at once), giving up after ``timeout_s``."""
+        mission = await self.vehicle.download_mission(timeout_s)
         log.info("mission downloaded: %d items", len(mission.items))
         return mission
 

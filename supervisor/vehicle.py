@@ -1,5 +1,5 @@
 """The vehicle API over a MavLink, in asyncio: commands with checked COMMAND_ACKs, parameters, message
-rates, our HEARTBEAT, setpoints, and a thread-side connection for the mission package's transfer client.
+rates, our HEARTBEAT, setpoints, and the mission download (the mission package's client on the event loop).
 
 Transport lives in link.py; state in telemetry.py; what to fly in executor.py.
 """
@@ -11,7 +11,6 @@ import collections
 import dataclasses
 import logging
 import math
-import queue
 import time
 from collections.abc import Callable
 from typing import Any
@@ -57,10 +56,10 @@ class CommandError(RuntimeError):
     """A command the autopilot refused or never acknowledged (the message names command and result)."""
 
 
-class ThreadConnection:
-    """Looks enough like a pymavlink mavutil connection for ``mission.transfer.MissionClient``, used from a
-    worker thread: ``.mav`` encodes with its own sequence numbers/signing link id and queues on the link;
-    ``recv_match`` reads the mission-protocol messages the event loop forwards."""
+class MissionConnection:
+    """The daemon's end of a mission transfer: the asyncio connection of ``mission.transfer.MissionClient`` (see
+    ``mission.transfer_exchange``). ``.mav`` encodes with its own sequence numbers and signing link id and queues
+    on the link; ``recv`` awaits the mission-protocol messages ``Vehicle.dispatch`` feeds it, on the event loop."""
 
     def __init__(self, link: MavLink, target_system: int, target_component: int) -> None:
         self.mav = link.make_encoder()
@@ -68,56 +67,22 @@ class ThreadConnection:
         self.target_component = target_component
         self.source_system = link.source_system
         self.source_component = link.source_component
-        self._queue: queue.Queue[Any] = queue.Queue()
-        self._closed = False
+        self._queue: asyncio.Queue[Any] = asyncio.Queue()
 
     def feed(self, msg: Any) -> None:
-        self._queue.put(msg)
+        self._queue.put_nowait(msg)
 
-    def close(self) -> None:
-        """End the transfer using this connection: its next (or current, blocked) ``recv_match`` raises. A thread
-        cannot be cancelled from the event loop: one left running after its flight was aborted went on asking
-        the autopilot for the mission until the transfer's own deadline, beside the next flight's download."""
-        self._closed = True
-        self._queue.put(None)  # wakes a blocked get
-
-    def recv_match(self, condition: Any = None, type: Any = None, blocking: bool = False,  # noqa: A002
-                   timeout: float | None = None) -> Any:
-        types = {type} if isinstance(type, str) else set(type) if type else None
-        deadline = None if timeout is None else time.monotonic() + timeout
-        while True:
-            if self._closed:
-                raise ConnectionAbortedError("mission transfer cancelled (the flight ended, or the daemon stops)")
-            if blocking:
-                remaining = None if deadline is None else deadline - time.monotonic()
-                if remaining is not None and remaining <= 0:
-                    return None
-                try:
-                    msg = self._queue.get(timeout=remaining)
-                except queue.Empty:
-                    return None
-            else:
-                try:
-                    msg = self._queue.get_nowait()
-                except queue.Empty:
-                    return None
-            if msg is None:  # close()'s wake-up
-                continue
-            if types is not None and msg.get_type() not in types:
-                continue
-            if condition is not None and not mavlink_condition(condition, msg):
-                continue
-            return msg
-
-    def recv_msg(self) -> Any:
-        return self.recv_match(blocking=False)
-
-
-def mavlink_condition(condition: str, msg: Any) -> bool:
-    """pymavlink-style string conditions ('MISSION_ACK.type==0') are not supported; callables are."""
-    if callable(condition):
-        return bool(condition(msg))
-    raise ValueError(f"unsupported recv_match condition {condition!r}")
+    async def recv(self, types: list[str], timeout_s: float) -> Any | None:
+        """The next fed message of these types within ``timeout_s``, or None (others are dropped)."""
+        wanted = set(types)
+        try:
+            async with asyncio.timeout(timeout_s):
+                while True:
+                    msg = await self._queue.get()
+                    if msg.get_type() in wanted:
+                        return msg
+        except TimeoutError:
+            return None
 
 
 class Vehicle:
@@ -142,7 +107,7 @@ class Vehicle:
         self._ack_waiters: dict[int, list[asyncio.Queue[Any]]] = {}
         self._param_waiters: dict[str, list[asyncio.Future[float]]] = {}
         self._listeners: list[Callable[[Any, float], None]] = []
-        self._mission_conns: list[ThreadConnection] = []
+        self._mission_conns: list[MissionConnection] = []
         self.setpoints_sent = 0
         # the latest position setpoints sent (256: over 2 s even at one setpoint per 100 Hz sample), and the
         # TIMESYNC probes (ts1) sent behind them, by ts1, with the autopilot time of the last one sent
@@ -323,11 +288,31 @@ class Vehicle:
                 break
             sent.processed_ms = autopilot_ms
 
-    def mission_connection(self) -> ThreadConnection:
-        conn = ThreadConnection(self.link, self.target_system, self.target_component)
+    # mission ---------------------------------------------------------------------------------------------
+    async def download_mission(self, timeout_s: float, item_timeout_s: float = 0.5, retries: int = 5) -> Any:
+        """The autopilot's mission (a ``mission.model.Mission``) by the mission package's transfer client, run on
+        the event loop: it gives up after ``timeout_s`` by itself, and cancelling the awaiting task (abort,
+        SIGTERM) ends the transfer at once, with nothing more sent.
+
+        :raises mission.transfer.MissionTransferError: refused or unanswered; ``MissionError``: not flyable
+        """
+        from mission.transfer import MissionClient
+
+        conn = self.mission_connection()
+        try:
+            client = MissionClient(conn, target_system=self.telemetry.target_system,
+                                   target_component=self.telemetry.target_component, item_timeout_s=item_timeout_s,
+                                   retries=retries, deadline_s=timeout_s)
+            return await client.download_async()
+        finally:
+            self.drop_mission_connection(conn)
+
+    def mission_connection(self) -> MissionConnection:
+        """A connection for one mission transfer, fed every mission-protocol message until dropped."""
+        conn = MissionConnection(self.link, self.target_system, self.target_component)
         self._mission_conns.append(conn)
         return conn
 
-    def drop_mission_connection(self, conn: ThreadConnection) -> None:
+    def drop_mission_connection(self, conn: MissionConnection) -> None:
         if conn in self._mission_conns:
             self._mission_conns.remove(conn)

@@ -466,8 +466,8 @@ def test_unexecuted_items_are_reported_and_a_final_loiter_unlim_holds_there(tmp_
 
 
 def test_a_mission_download_that_goes_unanswered_ends_with_preflight(tmp_path):
-    """The transfer runs in a worker thread, which the event loop cannot cancel: it must give up by the
-    preflight deadline itself, not keep asking the autopilot after the flight was refused."""
+    """The transfer (on the event loop since issue 18; in a worker thread the loop could not cancel before) must
+    end with the preflight deadline, not keep asking the autopilot after the flight was refused."""
     with AutopilotPeer(mission_items=square_mission_items(), answers_mission=False) as peer:
         with DaemonProc(config(peer, flight={"preflight_timeout_s": 2.0}), args=["--no-policy"],
                         workdir=tmp_path) as d:
@@ -484,8 +484,8 @@ def test_a_mission_download_that_goes_unanswered_ends_with_preflight(tmp_path):
 def test_an_abort_during_an_unanswered_mission_download_ends_the_transfer(tmp_path):
     """`abort` while the preflight download waits on a silent autopilot: the flight ended, but the transfer's
     worker thread (which the event loop cannot cancel) went on asking the autopilot for its mission until its
-    own deadline, `preflight_timeout_s` (here 60 s), beside the next flight's download. Cancelling the download
-    now closes the thread's connection."""
+    own deadline, `preflight_timeout_s` (here 60 s), beside the next flight's download. The transfer now runs on
+    the event loop, and cancelling the download ends it where it waits."""
     with AutopilotPeer(mission_items=square_mission_items(), answers_mission=False) as peer:
         with DaemonProc(config(peer, flight={"preflight_timeout_s": 60.0}), args=["--no-policy"],
                         workdir=tmp_path) as d:

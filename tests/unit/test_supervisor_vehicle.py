@@ -132,3 +132,48 @@ def test_setpoints_are_followed_by_a_timesync_and_only_its_answer_times_them():
             assert [(s.number, s.boot_ms) for s in v.recent_setpoints] == [(1, 1000), (2, 1100), (3, 1150),
                                                                            (4, 1200)]
         run_with_vehicle(peer, body)
+
+
+def test_the_mission_downloads_on_the_event_loop_without_a_thread(monkeypatch: pytest.MonkeyPatch):
+    """The download used to hop asyncio -> a worker thread -> the blocking client on a fake pymavlink connection
+    (issue 18). The mission package's client now runs on the event loop itself: no thread is started, and the
+    mission comes down whole (the UDP link is read by the loop, so nothing else starts one either)."""
+    import threading
+
+    from tests.daemonproc import square_mission_items
+
+    def no_thread(self: threading.Thread) -> None:
+        raise AssertionError(f"a thread was started for the mission download: {self.name}")
+
+    items = square_mission_items(side_m=6.0)
+    with AutopilotPeer(mission_items=items) as peer:
+        async def body(v):
+            monkeypatch.setattr(threading.Thread, "start", no_thread)
+            mission = await v.download_mission(timeout_s=5.0)
+            monkeypatch.undo()
+            return mission
+        mission = run_with_vehicle(peer, body)
+    assert len(mission.items) == len(items) - 1 and mission.origin is not None
+    assert len(peer.of_type("MISSION_REQUEST_INT")) == len(items)
+
+
+def test_cancelling_a_mission_download_ends_it_at_once():
+    """Cancelling the awaiting task (an abort, SIGTERM) ends the transfer where it waits: nothing more is sent,
+    and the transfer's connection is no longer fed (a thread could not be cancelled and asked on until its own
+    deadline)."""
+    with AutopilotPeer(answers_mission=False) as peer:
+        async def body(v):
+            task = asyncio.ensure_future(v.download_mission(timeout_s=30.0, item_timeout_s=0.1, retries=50))
+            for _ in range(200):
+                if peer.of_type("MISSION_REQUEST_LIST"):
+                    break
+                await asyncio.sleep(0.005)
+            else:
+                raise AssertionError("the download never asked for the mission")
+            task.cancel()
+            with pytest.raises(asyncio.CancelledError):
+                await task
+            asked = len(peer.of_type("MISSION_REQUEST_LIST"))
+            await asyncio.sleep(0.4)  # four item timeouts: a running transfer would have asked again
+            assert len(peer.of_type("MISSION_REQUEST_LIST")) == asked and not v._mission_conns
+        run_with_vehicle(peer, body)
