@@ -2,11 +2,12 @@
 
 A subclass answers each message the client sends in ``on_message``, through ``self.vehicle`` (a MAVLink
 encoder speaking as system 1, component 1); ``recv_match`` hands the client what it answered, as pymavlink's
-connection would.
+connection would, and ``recv`` the same to the client's asyncio driver.
 """
 
 from __future__ import annotations
 
+import asyncio
 from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -44,6 +45,10 @@ class InMemoryVehicle:
             if msg.get_type() in type:
                 return msg
         return None
+
+    async def recv(self, types: list[str], timeout_s: float) -> object | None:
+        await asyncio.sleep(0)  # a real wait hands the loop over
+        return self.recv_match(type=types, blocking=True, timeout=timeout_s)
 
     def close(self) -> None:
         pass

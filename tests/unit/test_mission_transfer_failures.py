@@ -91,3 +91,50 @@ def test_a_complete_upload_still_succeeds() -> None:
     vehicle = FakeVehicle()
     _client(vehicle).upload(MISSION)
     assert vehicle.items_received == 6
+
+
+@pytest.mark.parametrize("scenario", ["midway", "refused", "silent", "interrupted", "complete", "download", "clear"])
+def test_the_asyncio_driver_runs_the_same_transfer(scenario: str) -> None:
+    """One protocol, two drivers (issue 18): on an asyncio connection (``await conn.recv``) every outcome, error
+    text included, is the blocking driver's."""
+    import asyncio
+
+    class Silent(FakeVehicle):
+        def write(self, data: bytes) -> None:
+            pass
+
+    class Downloads(FakeVehicle):
+        def on_message(self, msg: object) -> None:
+            from mission.mavlink_items import mission_to_mavlink
+
+            items = mission_to_mavlink(MISSION)
+            kind = msg.get_type()
+            if kind == "MISSION_REQUEST_LIST":
+                self.vehicle.mission_count_send(255, 190, len(items))
+            elif kind == "MISSION_REQUEST_INT":
+                self.vehicle.send(items[msg.seq].to_message(self.vehicle, 255, 190))
+            elif kind == "MISSION_CLEAR_ALL":
+                self.vehicle.mission_ack_send(255, 190, 0)
+
+    def make() -> FakeVehicle:
+        return {"midway": lambda: FakeVehicle(silent_after=3), "refused": lambda: FakeVehicle(refuse=4),
+                "silent": Silent, "interrupted": lambda: FakeVehicle(interrupt_after=2), "complete": FakeVehicle,
+                "download": Downloads, "clear": Downloads}[scenario]()
+
+    def outcome(vehicle: FakeVehicle, run_async: bool) -> object:
+        client = _client(vehicle)
+        try:
+            if scenario == "download":
+                return client.download() if not run_async else asyncio.run(client.download_async())
+            if scenario == "clear":
+                return client.clear() if not run_async else asyncio.run(client.clear_async())
+            from mission.mavlink_items import mission_to_mavlink
+
+            items = mission_to_mavlink(MISSION)
+            return client.upload_items(items) if not run_async else asyncio.run(client.upload_items_async(items))
+        except (MissionTransferError, KeyboardInterrupt) as exc:
+            return type(exc), str(exc), getattr(exc, "result", None)
+
+    blocking, asynchronous = make(), make()
+    assert outcome(blocking, False) == outcome(asynchronous, True)
+    assert blocking.items_received == asynchronous.items_received
