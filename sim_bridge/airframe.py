@@ -1,64 +1,169 @@
-"""Tarot T-18 octorotor: every physical constant the simulator uses, one plain dict, unit and source on every line.
+"""Airframes: every physical constant the simulator uses, read from an airframe file.
 
-Sources:
-  [mr]  multirotor 0.5.0 (PyPI, hazrmard/multirotor) ``multirotor/models/tarott18.py`` — the paper's simulator.
-  [g]   a guess, stated as such, for what that model lacks (motor lag, body drag, ground contact); each of these
-        is switchable through ``sim_bridge.core.SimOptions``.
+An airframe file (``sim_bridge/airframes/*.yaml``) is one flat YAML mapping, the unit in every field's name and
+the source on every line (RotorPy's params habit): mass, inertia, rotor geometry, thrust/torque coefficients,
+rotor speed limit, motor lag, drag. ``load_airframe`` checks every field on load; a bad file is refused with one
+line naming the file and the field. Shipped: the paper's Tarot T-18 (the default) and a generic 3 kg octocopter
+matching ArduPilot SITL's ``octa`` model (with Copter's default gains in ``octa_3kg.parm`` beside it).
 
-Frames: body FRD (x forward, y right, z down). [mr] uses a z-up body and world; its arm angles are measured
-from x towards its +y (= our -y), so an arm at [mr] angle a sits at our FRD angle -a, and its yaw-torque sign
-flips with the z axis. The rotors below are [mr]'s rotors, in [mr]'s order, expressed in FRD.
+Frames: body FRD (x forward, y right, z down); arm angles from body x towards body y (right), ArduPilot's
+convention; yaw_torque_sign is the sign of a rotor's reaction torque about body +z (ArduPilot's yaw factor:
+clockwise -1, counter-clockwise +1).
 """
 
 from __future__ import annotations
 
+import math
+import os
+from collections.abc import Mapping
+from pathlib import Path
+
 import numpy as np
 
-_MR_ARM_ANGLES_RAD = np.linspace(0.0, -2.0 * np.pi, num=8, endpoint=False) + 0.375 * np.pi  # [mr], z-up frame
-_MR_CLOCKWISE = np.array([-1, 1, -1, 1, -1, 1, -1, 1], dtype=np.float64)  # [mr] "clockwise" flags
+AIRFRAMES_DIR = Path(__file__).with_name("airframes")
+TAROT_T18_PATH = AIRFRAMES_DIR / "tarot_t18.yaml"
+OCTA_3KG_PATH = AIRFRAMES_DIR / "octa_3kg.yaml"
 
-TAROT_T18: dict[str, object] = {
-    "name": "Tarot T-18 octorotor (flat X8)",
-    "mass_kg": 10.66,  # [mr] VehicleParams.mass
-    "inertia_diag_kgm2": (0.2206, 0.2206, 0.4238),  # [mr] inertia_matrix (diagonal; products of inertia 0)
-    "gravity_mpss": 9.81,  # [mr] SimulationParams.g
-    "n_rotors": 8,  # [mr] eight 18-inch propellers
-    "arm_length_m": 0.635,  # [mr] distances
-    # FRD arm angles from body x towards body y (right): 67.5, 22.5, -22.5, ... deg in [mr]'s z-up frame, mirrored.
-    "arm_angle_frd_rad": tuple(float(a) for a in -_MR_ARM_ANGLES_RAD),  # [mr] angles, mirrored into FRD
-    # yaw reaction torque about body +z (down) per rotor = yaw_sign * k_drag * omega^2; [mr] applies
-    # +clockwise * k_drag * omega^2 about its +z (up), i.e. the opposite sign about our +z.
-    "yaw_torque_sign": tuple(float(-c) for c in _MR_CLOCKWISE),  # [mr] clockwise flags, sign flipped for FRD
-    "k_thrust_ns2": 9.8419e-5,  # [mr] PropellerParams.k_thrust, N/(rad/s)^2: thrust = k * omega^2 (18-inch prop)
-    "k_drag_nms2": 1.8503e-6,  # [mr] PropellerParams.k_drag, N*m/(rad/s)^2: reaction torque = k * omega^2
-    "rotor_speed_max_radps": 700.0,  # issue 2 / [mr] get_vehicle_ability range 0..700 rad/s
-    "motor_time_constant_s": 0.05,  # [g] first-order rotor-speed lag of an 18-inch prop on a ~100 kV motor
-    # Body drag against the air, in body axes: F = -(lin * v_rel + quad * |v_rel| * v_rel) per axis.
-    "drag_linear_ns_per_m": (0.5, 0.5, 1.0),  # [g] N/(m/s): induced/rotor drag, roughly 0.05 * m per axis
-    "drag_quadratic_ns2_per_m2": (0.0, 0.0, 0.0),  # [g] off by default; ~0.18 (½·1.225·C_d 1.0·A 0.3 m²) to enable
-    "angular_drag_nms_per_rad": 0.0,  # [g] rotational damping, off (the paper's model has none)
-    "ground_friction_speed_mps": 0.0,  # [g] on the ground horizontal speed is zeroed (static friction)
+N_ROTORS = 8  # the compiled kernels' rotor count (physics.N_ROTORS)
+# the hover throttle must lie in MOT_THST_HOVER's accepted range (sim_bridge.params)
+HOVER_THROTTLE_RANGE = (0.125, 0.6875)
+
+# field -> (kind, length or 0 for a scalar, smallest accepted value, the smallest is allowed)
+_FIELDS: dict[str, tuple[str, int, float, bool]] = {
+    "name": ("str", 0, 0.0, True),
+    "mass_kg": ("float", 0, 0.0, False),
+    "inertia_diag_kgm2": ("float", 3, 0.0, False),
+    "gravity_mpss": ("float", 0, 0.0, False),
+    "n_rotors": ("int", 0, 1, True),
+    "arm_length_m": ("float", 0, 0.0, False),
+    "arm_angle_frd_rad": ("float", N_ROTORS, -math.inf, False),
+    "yaw_torque_sign": ("float", N_ROTORS, -1.0, True),
+    "k_thrust_ns2": ("float", 0, 0.0, False),
+    "k_drag_nms2": ("float", 0, 0.0, False),
+    "rotor_speed_max_radps": ("float", 0, 0.0, False),
+    "motor_time_constant_s": ("float", 0, 0.0, False),
+    "drag_linear_ns_per_m": ("float", 3, 0.0, True),
+    "drag_quadratic_ns2_per_m2": ("float", 3, 0.0, True),
+    "angular_drag_nms_per_rad": ("float", 0, 0.0, True),
+    "ground_friction_speed_mps": ("float", 0, 0.0, True),
 }
+AIRFRAME_FIELDS: tuple[str, ...] = tuple(_FIELDS)
 
 
-def hover_rotor_speed_radps(airframe: dict[str, object] = TAROT_T18) -> float:
-    """Rotor speed at which eight rotors carry the weight: sqrt(m*g / (n*k_T))."""
+def _number(value: object, kind: str) -> float | None:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        return None
+    if kind == "int" and float(value) != int(value):
+        return None
+    return float(value) if kind == "float" else int(value)
+
+
+def _check_field(name: str, value: object) -> object:
+    """One field's value, typed (floats, tuples of floats); :raises ValueError: the problem, naming the field."""
+    kind, length, low, low_ok = _FIELDS[name]
+    if kind == "str":
+        if not isinstance(value, str) or not value.strip():
+            raise ValueError(f"field {name!r}: expected a non-empty text, got {value!r}")
+        return value
+    items = value if length else [value]
+    if length and (not isinstance(value, list | tuple) or len(value) != length):
+        raise ValueError(f"field {name!r}: expected a list of {length} numbers, got {value!r}")
+    out = []
+    for item in items:
+        v = _number(item, kind)
+        if v is None or not math.isfinite(v):
+            raise ValueError(f"field {name!r}: {item!r} is not a finite {'integer' if kind == 'int' else 'number'}")
+        if v < low or (v == low and not low_ok):
+            raise ValueError(f"field {name!r}: {v:g} must be {'>=' if low_ok else '>'} {low:g}")
+        out.append(v)
+    if name == "n_rotors" and out[0] != N_ROTORS:
+        raise ValueError(f"field 'n_rotors': {out[0]} rotors; the simulator's kernels fly exactly {N_ROTORS}")
+    if name == "yaw_torque_sign":
+        if any(abs(v) != 1.0 for v in out):
+            raise ValueError(f"field 'yaw_torque_sign': each sign must be +1 or -1, got {value!r}")
+        if sum(out) != 0.0:
+            raise ValueError(f"field 'yaw_torque_sign': {out.count(1.0)} rotors turn one way and "
+                             f"{out.count(-1.0)} the other; yaw needs as many of each")
+    return tuple(out) if length else out[0]
+
+
+def validate_airframe(airframe: Mapping[str, object], source: str = "<airframe>") -> dict[str, object]:
+    """Every field present, known, typed and in range; the airframe can hover within ArduPilot's range.
+
+    :returns: the airframe with lists as tuples of floats
+    :raises ValueError: one line naming ``source`` and the first bad field
+    """
+    if not isinstance(airframe, Mapping):
+        raise ValueError(f"{source}: expected a mapping of airframe fields, got {type(airframe).__name__}")
+    unknown = [k for k in airframe if k not in _FIELDS]
+    if unknown:
+        raise ValueError(f"{source}: unknown airframe field {unknown[0]!r} (known: {', '.join(AIRFRAME_FIELDS)})")
+    missing = [k for k in _FIELDS if k not in airframe]
+    if missing:
+        raise ValueError(f"{source}: missing airframe field {missing[0]!r}")
+    out: dict[str, object] = {}
+    for name in AIRFRAME_FIELDS:
+        try:
+            out[name] = _check_field(name, airframe[name])
+        except ValueError as exc:
+            raise ValueError(f"{source}: {exc}") from None
+    hover = (out["mass_kg"] * out["gravity_mpss"]  # type: ignore[operator]
+             / (out["n_rotors"] * out["k_thrust_ns2"] * out["rotor_speed_max_radps"] ** 2))  # type: ignore[operator]
+    lo, hi = HOVER_THROTTLE_RANGE
+    if not lo <= hover <= hi:
+        raise ValueError(f"{source}: fields 'mass_kg', 'k_thrust_ns2', 'rotor_speed_max_radps' give a hover "
+                         f"throttle of {hover:.3f}, outside ArduPilot's MOT_THST_HOVER range [{lo}, {hi}]")
+    return out
+
+
+def load_airframe(path: str | os.PathLike[str]) -> dict[str, object]:
+    """Read and check an airframe file. :raises ValueError: naming the file (and the field) on any problem"""
+    import yaml
+
+    p = Path(path)
+    try:
+        text = p.read_text()
+    except OSError as exc:
+        raise ValueError(f"airframe file {p}: {exc.strerror or exc}") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f":{mark.line + 1}" if mark is not None else ""
+        raise ValueError(f"{p}{where}: not valid YAML ({getattr(exc, 'problem', None) or exc})") from None
+    return validate_airframe(data, str(p))
+
+
+def resolve_airframe(airframe: Mapping[str, object] | str | os.PathLike[str] | None) -> dict[str, object]:
+    """An airframe given as None (the T-18), a file path or a mapping of fields, checked."""
+    if airframe is None:
+        return dict(TAROT_T18)
+    if isinstance(airframe, Mapping):
+        return validate_airframe(airframe)
+    return load_airframe(airframe)
+
+
+TAROT_T18: dict[str, object] = load_airframe(TAROT_T18_PATH)
+
+
+def hover_rotor_speed_radps(airframe: Mapping[str, object] = TAROT_T18) -> float:
+    """Rotor speed at which all rotors together carry the weight: sqrt(m*g / (n*k_T))."""
     weight_n = float(airframe["mass_kg"]) * float(airframe["gravity_mpss"])
     return float(np.sqrt(weight_n / (int(airframe["n_rotors"]) * float(airframe["k_thrust_ns2"]))))
 
 
-def max_thrust_n(airframe: dict[str, object] = TAROT_T18) -> float:
+def max_thrust_n(airframe: Mapping[str, object] = TAROT_T18) -> float:
     """Total thrust with every rotor at its maximum speed."""
     w = float(airframe["rotor_speed_max_radps"])
     return int(airframe["n_rotors"]) * float(airframe["k_thrust_ns2"]) * w * w
 
 
-def hover_throttle(airframe: dict[str, object] = TAROT_T18) -> float:
+def hover_throttle(airframe: Mapping[str, object] = TAROT_T18) -> float:
     """Hover thrust as a fraction of the maximum thrust (ArduPilot's MOT_THST_HOVER for this airframe)."""
     return float(airframe["mass_kg"]) * float(airframe["gravity_mpss"]) / max_thrust_n(airframe)
 
 
-def airframe_vector(airframe: dict[str, object] = TAROT_T18) -> np.ndarray:
+def airframe_vector(airframe: Mapping[str, object] = TAROT_T18) -> np.ndarray:
     """The scalar constants packed in the order the compiled kernels read them (see physics.AF_*)."""
     ixx, iyy, izz = airframe["inertia_diag_kgm2"]
     dl = airframe["drag_linear_ns_per_m"]
@@ -71,7 +176,7 @@ def airframe_vector(airframe: dict[str, object] = TAROT_T18) -> np.ndarray:
     ], dtype=np.float64)
 
 
-def rotor_geometry(airframe: dict[str, object] = TAROT_T18) -> np.ndarray:
+def rotor_geometry(airframe: Mapping[str, object] = TAROT_T18) -> np.ndarray:
     """(8, 3): rotor x, y (m, FRD) and yaw-torque sign, in the rotor order of the kernels."""
     ang = np.asarray(airframe["arm_angle_frd_rad"], dtype=np.float64)
     arm = float(airframe["arm_length_m"])

@@ -13,6 +13,7 @@ selected vehicles (shape (3,) applies to all of them, (k, 3) one row each).
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Mapping
 from dataclasses import dataclass
 
@@ -226,6 +227,8 @@ class BatchSim:
     :param options: physics switches.
     :param stream_offset: vehicle i's turbulence stream is derived from (seed, stream_offset + i), so a batch
         can be split into smaller batches (or single runs) that reproduce it bit for bit.
+    :param airframe: an airframe file (sim_bridge/airframes/*.yaml) or a mapping of its fields; None: the
+        Tarot T-18. Checked on load (sim_bridge.airframe.load_airframe).
 
     Every vehicle starts disarmed, landed at the origin, yaw 0, controller state zero.
     """
@@ -234,7 +237,8 @@ class BatchSim:
     dt_s: float
 
     def __init__(self, n: int = 1, params: Mapping[str, float] | None = None, *, seed: int = 0,
-                 options: SimOptions | None = None, stream_offset: int = 0) -> None:
+                 options: SimOptions | None = None, stream_offset: int = 0,
+                 airframe: Mapping[str, object] | str | os.PathLike[str] | None = None) -> None:
         if not isinstance(n, int | np.integer) or n < 1:
             raise ValueError(f"n must be an integer >= 1, got {n!r}")
         self.options = options if options is not None else SimOptions()
@@ -249,7 +253,7 @@ class BatchSim:
         _params.check_consistency(self._values, self.dt_s)
         self._speed_overrides: dict[str, float] = {}
         self._update_p()
-        af = _airframe.TAROT_T18
+        af = self.airframe = _airframe.resolve_airframe(airframe)
         self._af = _airframe.airframe_vector(af)
         self._geom = np.ascontiguousarray(_airframe.rotor_geometry(af))
         self._mix = mixer_matrix(self._geom, self._af[AF_KT], self._af[6])
@@ -382,7 +386,7 @@ class BatchSim:
         if not airborne:
             pos[:, 2] = 0.0
             vel = np.zeros((k, 3))
-        w_hover = _airframe.hover_rotor_speed_radps()
+        w_hover = _airframe.hover_rotor_speed_radps(self.airframe)
         hover = float(self._p[P_MOT_THST_HOVER])
         shift = pos - self._x[sel, X_POS:X_POS + 3]
         self._x[sel] = 0.0

@@ -255,9 +255,7 @@ def servo_output_raw(v: Vehicle) -> Any:
     """SERVO_OUTPUT_RAW (port 0): servo1..8 are the eight motors in the simulator's rotor order (not
     ArduPilot's OCTA motor numbering), PWM linear in the commanded rotor speed (1000 µs stopped, 2000 µs at
     the maximum speed); servo9..16 are not outputs here (0, as ArduPilot reports unused channels)."""
-    from sim_bridge.airframe import TAROT_T18
-
-    w_max = float(TAROT_T18["rotor_speed_max_radps"])
+    w_max = float(v.sim.airframe["rotor_speed_max_radps"])
     cmd = v.sim.rotor_command_radps[0]
     pwm = [int(round(PWM_MIN_US + (PWM_MAX_US - PWM_MIN_US) * min(max(float(w) / w_max, 0.0), 1.0)))
            for w in cmd[:8]]
