@@ -1,7 +1,7 @@
 """Command line of `sim-bridge`: the bundled Tarot T-18 simulator speaking MAVLink like ArduPilot Copter.
 
     sim-bridge --listen tcp:127.0.0.1:5760 [--listen udpout:127.0.0.1:14550 ...] [--wind 5@90] [--gusts 0.5]
-               [--speedup 10 | --lockstep] [--seed 1] [--params my.parm] [--home LAT,LON,ALT] [--sysid 1]
+               [--speedup 10 | --lockstep] [--seed 1] [--params my.parm] [--airframe my.yaml] [--home LAT,LON,ALT] [--sysid 1]
                [--signing-key FILE]
     sim-bridge plot-step ...      (the simulator's step-response plot, see `sim-bridge plot-step --help`)
 
@@ -74,6 +74,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="seed of the gust generator, >= 0 (default 0)")
     p.add_argument("--params", metavar="FILE.parm",
                    help="ArduPilot .parm file (NAME,VALUE lines) applied at start: gains, limits, SIM_WIND_*, ...")
+    p.add_argument("--airframe", metavar="FILE.yaml",
+                   help="airframe file (mass, inertia, rotors, drag; see sim_bridge/airframes/) (default: the "
+                        "Tarot T-18); pair it with the autopilot's own --params")
     p.add_argument("--home", type=lat_lon_alt, metavar="LAT,LON,ALT",
                    help="start location in degrees and metres AMSL, negative values allowed as they are "
                         "(default ArduPilot SITL's -35.363262,149.165237,584)")
@@ -148,7 +151,13 @@ def main(argv: list[str] | None = None) -> int:
             print(f"sim-bridge: --signing-key: {exc}", file=sys.stderr)
             return 2
 
-    sim = BatchSim(1, seed=args.seed)
+    try:
+        sim = BatchSim(1, seed=args.seed, airframe=args.airframe)
+    except ValueError as exc:  # names the airframe file and the field
+        print(f"sim-bridge: --airframe: {exc}", file=sys.stderr)
+        return 2
+    if args.airframe:
+        logger.info("airframe %s (%s)", sim.airframe["name"], args.airframe)
     formatter.sim = sim
     try:
         server = Server(sim, args.listen or [DEFAULT_LISTEN], speedup=args.speedup, lockstep=args.lockstep,
