@@ -1,8 +1,8 @@
 """Command line of `sim-bridge`: the bundled Tarot T-18 simulator speaking MAVLink like ArduPilot Copter.
 
     sim-bridge --listen tcp:127.0.0.1:5760 [--listen udpout:127.0.0.1:14550 ...] [--wind 5@90] [--gusts 0.5]
-               [--speedup 10 | --lockstep] [--seed 1] [--params my.parm] [--airframe my.yaml] [--home LAT,LON,ALT] [--sysid 1]
-               [--signing-key FILE]
+               [--speedup 10 | --lockstep] [--seed 1] [--params my.parm] [--airframe my.yaml] [--home LAT,LON,ALT]
+               [--sysid 1] [--signing-key FILE]
     sim-bridge plot-step ...      (the simulator's step-response plot, see `sim-bridge plot-step --help`)
 
 Prints ``sim-bridge ready <urls>`` on stderr once every socket is bound; exits 0 on SIGINT/SIGTERM, 2 on bad
