@@ -71,6 +71,7 @@ class EpisodeConfig:
         by up to max_turn_deg, without ending the episode, so arriving fast pays for the next leg's overshoot.
     :param max_turn_deg: corner and chain starts: the largest turn between the previous leg and the new one
     :param chain_legs: legs per episode with start="chain" (4: the square's)
+    :param airframe: the simulated vehicle's airframe file (sim_bridge/airframes/*.yaml); None: the T-18
     """
 
     contract: Contract = field(default_factory=Contract)
@@ -84,6 +85,7 @@ class EpisodeConfig:
     start: str = "box"
     max_turn_deg: float = 180.0
     chain_legs: int = 4
+    airframe: str | None = None
 
     def __post_init__(self) -> None:
         if self.chain_legs < 1:
@@ -164,9 +166,15 @@ class LegBatch:
             raise ValueError(f"n={n}: need at least one vehicle")
         self.n = n
         self.config = config
-        self.sim = sim if sim is not None else BatchSim(n, params=dict(config.params), seed=seed)
+        self.sim = sim if sim is not None else BatchSim(n, params=dict(config.params), seed=seed,
+                                                                airframe=config.airframe)
         if self.sim.n != n:
             raise ValueError(f"simulator holds {self.sim.n} vehicles, expected {n}")
+        # the paper tips at 1.5 x its 15 deg ANGLE_MAX; an autopilot allowed to lean further (Copter's 30 deg)
+        # is not tipped at a lean it is allowed: the limit follows the simulator's own ANGLE_MAX
+        tip_limit_rad = 1.5 * math.radians(self.sim.params["ANGLE_MAX"] / 100.0)
+        if tip_limit_rad > config.reward.tip_limit_rad + 1e-9:
+            self.config = config = config.with_(reward=replace(config.reward, tip_limit_rad=tip_limit_rad))
         self.dt_s = float(self.sim.dt_s)
         if not math.isclose(self.dt_s, config.contract.dt_s):
             raise ValueError(f"simulator dt {self.dt_s} s differs from the contract's {config.contract.dt_s} s")

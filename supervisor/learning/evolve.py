@@ -82,7 +82,7 @@ class EvolveSettings(PathSettings):
 
     def episode_config(self) -> EpisodeConfig:
         return EpisodeConfig(contract=self.contract(), reward=RewardConfig(bounding_box_m=self.bounding_box_m),
-                             wind=self.wind_spec(), params=dict(self.params))
+                             wind=self.wind_spec(), params=dict(self.params), airframe=self.airframe)
 
     def paths(self, rng: np.random.Generator, n: int) -> list[RunSpec]:
         """n random paths of this run's kind (common.paths.random_paths), each in its own wind."""

@@ -77,7 +77,7 @@ def max_export_error(model: Any, policy: NumpyPolicy, n_samples: int = 2000, see
 
 # what evolve and td3 record of a run beside train's keys, carried into the policy file
 RUN_RECORD_KEYS = ("algorithm", "selected_timesteps", "validation", "fitness_history", "interrupted",
-                   "checkpoint", "iterations_done")
+                   "checkpoint", "iterations_done", "airframe")
 
 
 def export(model_path: str | Path, output: str | Path) -> tuple[NumpyPolicy, float]:

@@ -146,7 +146,8 @@ class TD3Settings(PathSettings):
         """Training episodes: chained legs, the autopilot kept; the reward's xte term is read per second."""
         return EpisodeConfig(contract=self.contract(),
                              reward=RewardConfig(bounding_box_m=self.bounding_box_m, xte_weight=1.0),
-                             wind=self.wind_spec(), params=dict(self.params), keep_autopilot_state=True,
+                             wind=self.wind_spec(), params=dict(self.params), airframe=self.airframe,
+                             keep_autopilot_state=True,
                              start="chain", max_turn_deg=self.max_turn_deg, chain_legs=self.chain_legs)
 
     def validation_runs(self) -> list[RunSpec]:
@@ -323,7 +324,7 @@ def td3(settings: TD3Settings, output: str | Path, *, command: str = "", checkpo
     env = PathRewardVecEnv(settings.n_envs, settings, settings.seed)
     model = build_td3(settings, env)
     validation_runs = settings.validation_runs()
-    validation_config = EpisodeConfig(contract=contract, params=dict(settings.params))
+    validation_config = EpisodeConfig(contract=contract, params=dict(settings.params), airframe=settings.airframe)
     rows: list[dict[str, float]] = []
     actors: list[NumpyPolicy] = []  # the actor of each row
 

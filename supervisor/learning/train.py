@@ -105,7 +105,7 @@ class TrainSettings(RunSettings):
         reward = RewardConfig(bounding_box_m=self.bounding_box_m, cross_weight=self.cross_weight,
                               xte_weight=self.xte_weight)
         return EpisodeConfig(contract=self.contract(), reward=reward,
-                             wind=self.wind_spec(), params=dict(self.params),
+                             wind=self.wind_spec(), params=dict(self.params), airframe=self.airframe,
                              start_speed_mps=self.start_speed_mps, keep_autopilot_state=self.keep_autopilot_state,
                              start=self.start)
 

@@ -40,10 +40,13 @@ def add_contract_args(p: argparse.ArgumentParser) -> None:
 
 
 def add_autopilot_args(p: argparse.ArgumentParser) -> None:
-    """--param / --params-file (read back by autopilot_params)."""
+    """--param / --params-file (read back by autopilot_params) and --airframe."""
     p.add_argument("--param", action="append", metavar="NAME=VALUE",
                    help="autopilot parameter override (ArduPilot name and units), repeatable")
     p.add_argument("--params-file", help="autopilot parameters from an ArduPilot .parm file")
+    p.add_argument("--airframe", metavar="FILE.yaml",
+                   help="the vehicle's airframe file (sim_bridge/airframes/*.yaml; default: the Tarot T-18); pair "
+                        "it with its autopilot's --params-file")
 
 
 def autopilot_params(args: argparse.Namespace) -> dict[str, float]:

@@ -6,7 +6,14 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from supervisor.learning.cli.common import check_directory_writable, check_writable, command_line, guarded
+from supervisor.learning.cli.common import (
+    add_autopilot_args,
+    autopilot_params,
+    check_directory_writable,
+    check_writable,
+    command_line,
+    guarded,
+)
 from supervisor.learning.reference import REFERENCES  # numpy only: cheap at CLI start-up
 
 
@@ -22,16 +29,25 @@ def _cmd_export(args: argparse.Namespace) -> int:
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
+    from sim_bridge.airframe import load_airframe
     from supervisor.learning import evaluate as ev
     from supervisor.learning.wind import WindSpec
     from supervisor.policy import Contract
 
+    if args.airframe:
+        load_airframe(args.airframe)  # a bad file is refused before anything is flown
+    # the vehicle's own autopilot parameters, when given, replace those each policy was trained with
+    gains = autopilot_params(args) if (args.params_file or args.param) else None
     controllers = [ev.controller_from_policy(p) for p in args.policy or []]
+    if gains is not None:
+        controllers = [replace(c, params={**c.params, **gains}) for c in controllers]
     if args.baseline == "pid":
         if controllers:
             base = ev.pid_controller(controllers[0].contract, controllers[0].params)
         else:
-            base = ev.pid_controller(Contract(), {})
+            base = ev.pid_controller(Contract(), gains or {})
         controllers.insert(0, base)
         for k, speed in enumerate(args.slow_baseline or [], start=1):
             controllers.insert(k, ev.pid_controller(base.contract, base.params, speed))
@@ -44,7 +60,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         raise ValueError("--figures DIR and --no-figures contradict each other")
     for name in args.reference or []:
         box = controllers[0].contract.bounding_box_m if controllers else Contract().bounding_box_m
-        params = controllers[0].params if controllers else {}
+        params = controllers[0].params if controllers else gains or {}
         controllers.append(ev.reference_named(name, box, params, args.reference_scaling))
     if not controllers:
         raise SystemExit("supervisor evaluate: nothing to evaluate (give --policy, --reference and/or --baseline pid)")
@@ -78,7 +94,8 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
                                 rotated_starts=args.rotated_starts)
     out = Path(args.output)
     try:
-        result = ev.evaluate(controllers, conds, seed=args.seed, progress=lambda s: print(s, flush=True))
+        result = ev.evaluate(controllers, conds, seed=args.seed, progress=lambda s: print(s, flush=True),
+                             airframe=args.airframe)
     except ev.EvaluationInterrupted as exc:
         # keep the scenarios flown, beside (never over) the requested report, without figures (they would
         # replace the full report's)
@@ -146,4 +163,5 @@ def add_evaluate(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--no-figures", action="store_true")
     p.add_argument("--notes", metavar="MD", help="markdown appended to the report (e.g. the analysis of the "
                    "numbers; supervisor/learning/results_notes.md for the shipped results)")
+    add_autopilot_args(p)
     p.set_defaults(func=guarded(_cmd_evaluate))

@@ -25,7 +25,8 @@ def _cmd_evolve(args: argparse.Namespace) -> int:
     settings = EvolveSettings(iterations=args.iterations, population=args.population, sigma=args.sigma,
                               learning_rate=args.learning_rate, paths_per_candidate=args.paths, seed=args.seed,
                               wind=args.wind, bounding_box_m=args.box, scaling_factor=args.scaling_factor,
-                              steps_u=args.steps_u, params=params, max_turn_deg=args.max_turn,
+                              steps_u=args.steps_u, params=params, airframe=args.airframe,
+                              max_turn_deg=args.max_turn,
                               xte_weight=args.xte_weight, time_weight=args.time_weight)
     check_writable(args.output, "-o", ".zip")
     check_writable(args.export, "--export", ".npz")
@@ -51,7 +52,8 @@ def _cmd_td3(args: argparse.Namespace) -> int:
             from None
     settings = TD3Settings(timesteps=args.timesteps, seed=args.seed, init=args.init, n_envs=args.n_envs,
                            wind=args.wind, bounding_box_m=args.box, scaling_factor=args.scaling_factor,
-                           steps_u=args.steps_u, params=autopilot_params(args), chain_legs=args.chain_legs,
+                           steps_u=args.steps_u, params=autopilot_params(args), airframe=args.airframe,
+                           chain_legs=args.chain_legs,
                            max_turn_deg=args.max_turn, gamma=args.gamma, actor_learning_rate=args.actor_learning_rate,
                            critic_learning_rate=args.critic_learning_rate, actor_warmup=args.actor_warmup,
                            policy_delay=args.policy_delay, gradient_steps=args.gradient_steps,

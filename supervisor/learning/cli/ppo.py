@@ -65,6 +65,7 @@ def train_settings(args: argparse.Namespace, timesteps: int) -> TrainSettings:
                          learning_rate=args.learning_rate, n_epochs=args.epochs, gamma=args.gamma,
                          ent_coef=args.ent_coef, log_std_init=args.log_std_init, bounding_box_m=args.box,
                          scaling_factor=args.scaling_factor, steps_u=args.steps_u, params=params,
+                         airframe=args.airframe,
                          start_speed_mps=args.start_speed, keep_autopilot_state=args.keep_autopilot_state,
                          start=args.start, cross_weight=args.cross_weight, xte_weight=args.xte_weight,
                          contract_version=getattr(args, "contract_version", 1))

@@ -22,6 +22,7 @@ class RunSettings:
     :param steps_u: physics steps per action (dt = 0.01 s)
     :param net_width: hidden width of the actor, two tanh layers (paper: 128)
     :param params: ArduPilot-named autopilot parameters overriding the simulator defaults
+    :param airframe: the airframe file trained for (sim_bridge/airframes/*.yaml); None: the Tarot T-18
     """
 
     seed: int = 0
@@ -31,6 +32,7 @@ class RunSettings:
     steps_u: int = 31
     net_width: int = 128
     params: dict[str, float] = field(default_factory=dict)
+    airframe: str | None = None
 
     def _problems(self) -> list[str]:
         """What is wrong with the shared settings."""
@@ -38,7 +40,22 @@ class RunSettings:
                     if int(getattr(self, name)) < 1]
         if int(self.seed) < 0:  # numpy's and SB3's seeding take none
             problems.append(f"seed={self.seed!r} (expected >= 0)")
+        if self.airframe is not None:
+            from sim_bridge.airframe import load_airframe
+
+            try:
+                load_airframe(self.airframe)
+            except ValueError as exc:
+                problems.append(f"airframe: {exc}")
         return problems
+
+    def airframe_record(self) -> dict[str, Any]:
+        """The airframe a model is trained for, as its file records it: the file (None: the built-in T-18)
+        and every field."""
+        from sim_bridge.airframe import resolve_airframe
+
+        fields = resolve_airframe(self.airframe)
+        return {"file": self.airframe, **{k: list(v) if isinstance(v, tuple) else v for k, v in fields.items()}}
 
     def wind_spec(self) -> WindSpec:
         return WindSpec.parse(self.wind)  # raises on a bad spec
@@ -54,5 +71,6 @@ def run_metadata(settings: RunSettings, gains: dict[str, float], command: str, *
     the command and seed, and ``run``'s figures (wall time, steps, histories)."""
     head = {} if algorithm is None else {"algorithm": algorithm}
     return {**head, "settings": asdict(settings), "contract": settings.contract().to_dict(),
-            "gains": {k: float(v) for k, v in gains.items()}, "wind": settings.wind_spec().to_dict(),
+            "gains": {k: float(v) for k, v in gains.items()}, "airframe": settings.airframe_record(),
+            "wind": settings.wind_spec().to_dict(),
             "command": command, "seed": settings.seed, **run}

@@ -38,8 +38,10 @@ class EvaluationInterrupted(KeyboardInterrupt):
 
 
 def evaluate(controllers: Sequence[NamedController], conditions: Sequence[Condition], seed: int = 0,
-             progress: Callable[[str], None] | None = None) -> Evaluation:
+             progress: Callable[[str], None] | None = None, airframe: str | None = None) -> Evaluation:
     """Fly every condition with every controller; all runs of one (scenario, controller) in one batch.
+
+    :param airframe: the simulated vehicle's airframe file (sim_bridge/airframes/*.yaml); None: the T-18
 
     :raises EvaluationInterrupted: on Ctrl-C / SIGTERM, with the scenarios completed so far
     """
@@ -70,7 +72,7 @@ def evaluate(controllers: Sequence[NamedController], conditions: Sequence[Condit
         for scenario, idxs in by_scenario.items():
             runs = [r for i in idxs for r in conditions[i].runs]
             for ctl in controllers:
-                cfg = EpisodeConfig(contract=ctl.contract, reward=reward, params=dict(ctl.params))
+                cfg = EpisodeConfig(contract=ctl.contract, reward=reward, params=dict(ctl.params), airframe=airframe)
                 t1 = time.perf_counter()
                 flown = fly(runs, ctl.act, cfg, seed=seed, v_max_mps=v_max, a_max_mpss=a_max,
                             capture_transient_m=CAPTURE_TRANSIENT_M)

@@ -1,0 +1,85 @@
+"""Training and evaluating for another airframe: `--airframe FILE --params-file FILE.parm` reach the simulator
+the learner flies, and the airframe goes into the model and the exported policy's metadata."""
+
+from __future__ import annotations
+
+import pytest
+
+from sim_bridge.airframe import AIRFRAMES_DIR, OCTA_3KG_PATH
+from supervisor.learning import cli
+from supervisor.learning.batch import EpisodeConfig, LegBatch
+from supervisor.learning.evolve import EvolveSettings
+from supervisor.policy import NumpyPolicy
+
+OCTA_PARM = AIRFRAMES_DIR / "octa_3kg.parm"
+
+
+def test_episode_config_airframe_builds_that_vehicle() -> None:
+    assert LegBatch(2, EpisodeConfig()).sim.airframe["mass_kg"] == 10.66
+    octa = LegBatch(2, EpisodeConfig(airframe=str(OCTA_3KG_PATH))).sim
+    assert octa.airframe["mass_kg"] == 3.0 and octa.airframe["arm_length_m"] == 0.35
+    assert LegBatch(1, EvolveSettings(airframe=str(OCTA_3KG_PATH)).episode_config()).sim.airframe["mass_kg"] == 3.0
+
+
+def test_tip_limit_follows_angle_max() -> None:
+    """Copter's ANGLE_MAX 30 deg: a 25 deg lean is allowed, not a tip-over (the paper's limit is 1.5 x 15 deg)."""
+    import math
+
+    assert LegBatch(1, EpisodeConfig()).config.reward.tip_limit_rad == 1.5 * math.pi / 12
+    wide = LegBatch(1, EpisodeConfig(params={"ANGLE_MAX": 3000.0})).config.reward.tip_limit_rad
+    assert wide == pytest.approx(math.radians(45.0))
+
+
+def test_evolve_for_the_octa_records_airframe_and_gains_in_the_policy(tmp_path) -> None:
+    npz = tmp_path / "octa.npz"
+    rc = cli.main(["evolve", "--iterations", "1", "--population", "2", "--paths", "1", "--seed", "1",
+                   "--airframe", str(OCTA_3KG_PATH), "--params-file", str(OCTA_PARM),
+                   "-o", str(tmp_path / "octa.zip"), "--export", str(npz), "--no-progress"])
+    assert rc == 0
+    meta = NumpyPolicy.load(npz).metadata
+    airframe = meta.extra["airframe"]
+    assert airframe["file"] == str(OCTA_3KG_PATH) and airframe["mass_kg"] == 3.0
+    assert airframe["name"].startswith("Generic 3 kg octocopter")
+    assert meta.gains["ANGLE_MAX"] == 3000.0 and meta.gains["PSC_VELXY_P"] == 2.0
+    assert meta.extra["settings"]["airframe"] == str(OCTA_3KG_PATH)
+
+
+def test_default_training_records_the_t18(tmp_path) -> None:
+    rc = cli.main(["evolve", "--iterations", "1", "--population", "2", "--paths", "1", "-o", str(tmp_path / "t.zip"),
+                   "--export", str(tmp_path / "t.npz"), "--no-progress"])
+    assert rc == 0
+    airframe = NumpyPolicy.load(tmp_path / "t.npz").metadata.extra["airframe"]
+    assert airframe["file"] is None and airframe["name"] == "Tarot T-18 octorotor (flat X8)"
+
+
+def test_bad_airframe_is_refused_before_training(tmp_path, capsys) -> None:
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(OCTA_3KG_PATH.read_text().replace("arm_length_m: 0.35", "arm_length_m: 0"))
+    for argv in (["evolve", "--iterations", "1", "--population", "2", "--paths", "1", "-o", str(tmp_path / "x.zip")],
+                 ["evaluate", "--scenario", "square", "--square-starts", "1", "-o", str(tmp_path / "r.md"),
+                  "--no-figures"]):
+        assert cli.main([*argv, "--airframe", str(bad), "--no-progress"] if argv[0] == "evolve"
+                        else [*argv, "--airframe", str(bad)]) == 1
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "bad.yaml" in err[0] and "'arm_length_m'" in err[0], err
+        assert not (tmp_path / "x.zip").exists()
+
+
+def test_evaluate_flies_the_airframe_asked_for(tmp_path) -> None:
+    from sim_bridge.params import read_parm
+    from supervisor.learning import evaluate as ev
+    from supervisor.policy import Contract
+
+    conds = ev.build_conditions(["square"], 20.0, 0, square_starts=1)[:1]  # calm air, one start
+    pid = ev.pid_controller(Contract(), read_parm(OCTA_PARM))
+    t18 = ev.evaluate([pid], conds).results[(0, pid.name)][0]
+    octa = ev.evaluate([pid], conds, airframe=str(OCTA_3KG_PATH)).results[(0, pid.name)][0]
+    again = ev.evaluate([pid], conds, airframe=str(OCTA_3KG_PATH)).results[(0, pid.name)][0]
+    assert octa.completed and t18.completed
+    assert (octa.track_ned_m == again.track_ned_m).all()
+    assert octa.track_ned_m.shape != t18.track_ned_m.shape or not (octa.track_ned_m == t18.track_ned_m).all()
+    # and from the command line
+    out = tmp_path / "r.md"
+    assert cli.main(["evaluate", "--scenario", "square", "--square-starts", "1", "-o", str(out), "--no-figures",
+                     "--airframe", str(OCTA_3KG_PATH), "--params-file", str(OCTA_PARM)]) == 0
+    assert "square" in out.read_text()
