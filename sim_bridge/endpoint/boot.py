@@ -62,10 +62,12 @@ def boot_messages(vehicle: Vehicle) -> None:
     vehicle.say(SEV_INFO, "ArduPilot Ready")
 
 
-def banner() -> list[tuple[int, str]]:
+def banner(airframe_name: str = "Tarot T-18") -> list[tuple[int, str]]:
     """GCS_MAVLINK::send_banner's (severity, text) lines, which ArduPilot sends when a GCS asks for the
-    parameter list: on that GCS's link only (GCS_MAVLINK::send_text sends to ``1 << chan``)."""
-    return [(SEV_INFO, "ArduCopter V4.6.0-dev (sim-bridge)"), (SEV_INFO, "Frame: OCTA/X (Tarot T-18, simulated)")]
+    parameter list: on that GCS's link only (GCS_MAVLINK::send_text sends to ``1 << chan``). The frame line
+    names the simulated airframe (sim-bridge --airframe) without its parenthesis, within STATUSTEXT's 50."""
+    frame = f"Frame: OCTA ({airframe_name.split(' (')[0]}, simulated)"
+    return [(SEV_INFO, "ArduCopter V4.6.0-dev (sim-bridge)"), (SEV_INFO, frame[:50])]
 
 
 def update(vehicle: Vehicle) -> None:

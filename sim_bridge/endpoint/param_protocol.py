@@ -74,7 +74,7 @@ def on_param_request_list(srv: Server, ls: LinkState, msg: Any) -> None:
         log.info("parameter list requested by sysid %d (%d parameters)", msg.get_srcSystem(), len(srv.params))
         # ArduPilot sends the banner on every request; a repeat while the list is still going out gets
         # none here, so a flood of requests cannot turn into a flood of STATUSTEXTs
-        for severity, text in boot.banner():
+        for severity, text in boot.banner(str(srv.sim.airframe["name"])):
             srv.statustext(severity, text, link=ls)
     ls.param_next = 0  # GCS_MAVLINK::handle_param_request_list starts the queue again
 

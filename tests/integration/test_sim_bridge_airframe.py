@@ -27,6 +27,9 @@ def test_octa_answers_copter_defaults_and_flies_a_guided_hop() -> None:
         assert _param(conn, "ANGLE_MAX") == 3000.0
         assert _param(conn, "WPNAV_SPEED") == 1000.0
         assert _param(conn, "PSC_VELXY_P") == 2.0  # Copter's, not the T-18's tuned 3.0
+        conn.mav.param_request_list_send(conn.target_system, 1)  # ArduPilot answers with its banner first
+        frame = recv_match_deadline(conn, "STATUSTEXT", 5.0, condition=lambda m: m.text.startswith("Frame:"))
+        assert frame.text == "Frame: OCTA (Generic 3 kg octocopter, simulated)"
         for msg_id, hz in ((LOCAL_POSITION_NED, 10), (SERVO_OUTPUT_RAW, 10)):
             assert command_long(conn, 511, [msg_id, 1e6 / hz]).result == 0
         assert command_long(conn, 176, [1, GUIDED]).result == 0
