@@ -83,3 +83,32 @@ def test_evaluate_flies_the_airframe_asked_for(tmp_path) -> None:
     assert cli.main(["evaluate", "--scenario", "square", "--square-starts", "1", "-o", str(out), "--no-figures",
                      "--airframe", str(OCTA_3KG_PATH), "--params-file", str(OCTA_PARM)]) == 0
     assert "square" in out.read_text()
+
+
+def test_octa_flies_the_square_pid_only_with_copter_defaults() -> None:
+    """The square from 8 wind headings in 1.465 N: the drag of SITL's octa model at 1.6 m/s (0.745 * 1.6 +
+    0.1068 * 1.6^2), the same push per kg as 5 N on the T-18. Every run completes; the figures are printed to
+    compare with ArduPilot SITL's own AUTO flights of this airframe (DESIGN.md section 5)."""
+    import numpy as np
+
+    from sim_bridge.params import default_params, read_parm
+    from supervisor.learning.evaluate.runner import CAPTURE_TRANSIENT_M
+    from supervisor.learning.evaluate.scenarios import EXAMPLES_DIR, mission_path_ned_m, path_runs
+    from supervisor.learning.fly import fly, pid_only
+    from supervisor.policy import Contract
+
+    params = read_parm(OCTA_PARM)
+    limits = {**default_params(), **params}
+    square = mission_path_ned_m(EXAMPLES_DIR / "square.yaml")
+    runs = path_runs(square, 20.0, [(1.465, h) for h in range(0, 360, 45)], 1, np.random.default_rng(0), "sq")
+    results = fly(runs, pid_only, EpisodeConfig(contract=Contract(), params=params, airframe=str(OCTA_3KG_PATH)),
+                  seed=0, v_max_mps=limits["WPNAV_SPEED"] / 100, a_max_mpss=limits["WPNAV_ACCEL"] / 100,
+                  capture_transient_m=CAPTURE_TRANSIENT_M)
+    metrics = [r.metrics for r in results]
+    assert all(m.completed for m in metrics), [m.outcome for m in metrics]
+    mean_m = float(np.mean([m.path_deviation.mean_m for m in metrics]))
+    max_m = float(np.max([m.path_deviation.max_m for m in metrics]))
+    time_ratio = float(np.mean([m.path_time_s / m.path_kinematic_min_s for m in metrics]))
+    print(f"\nocta PID-only, square, 1.465 N x 8 headings: path deviation mean {mean_m:.3f} m, max {max_m:.3f} m, "
+          f"time {time_ratio:.3f} x kinematic minimum")
+    assert mean_m < 0.4 and max_m < 1.0 and time_ratio < 1.2
