@@ -156,9 +156,9 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as exc:  # names the airframe file and the field
         print(f"sim-bridge: --airframe: {exc}", file=sys.stderr)
         return 2
+    formatter.sim = sim
     if args.airframe:
         logger.info("airframe %s (%s)", sim.airframe["name"], args.airframe)
-    formatter.sim = sim
     try:
         server = Server(sim, args.listen or [DEFAULT_LISTEN], speedup=args.speedup, lockstep=args.lockstep,
                         home=home, param_overrides=overrides, signing_key=signing_key)
@@ -169,6 +169,12 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as exc:
         print(f"sim-bridge: {exc}", file=sys.stderr)
         return 2
+    from sim_bridge.airframe import hover_throttle
+
+    hover, set_hover = hover_throttle(sim.airframe), sim.params["MOT_THST_HOVER"]
+    if abs(set_hover - hover) > 0.1 * hover:  # ArduPilot would learn it; this autopilot trims with its integrator
+        logger.warning("MOT_THST_HOVER %.3f but %s hovers at %.3f: give the airframe's own --params",
+                       set_hover, sim.airframe["name"], hover)
     try:
         urls = server.open()
     except ValueError as exc:

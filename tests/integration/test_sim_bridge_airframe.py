@@ -57,3 +57,13 @@ def test_bad_airframe_file_is_refused_in_one_line(tmp_path) -> None:
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and "heavy.yaml" in lines[0] and "'mass_kg'" in lines[0], proc.stderr
+
+
+def test_airframe_without_its_parm_is_warned_about() -> None:
+    with SimBridge("--airframe", str(OCTA_3KG_PATH), lockstep=True) as sim:
+        sim.connect(send_heartbeat=False)
+        assert "MOT_THST_HOVER 0.271 but Generic 3 kg octocopter" in sim.log_text()
+    with SimBridge("--airframe", str(OCTA_3KG_PATH), "--params", str(AIRFRAMES_DIR / "octa_3kg.parm"),
+                   lockstep=True) as sim:
+        sim.connect(send_heartbeat=False)
+        assert "MOT_THST_HOVER" not in sim.log_text()
