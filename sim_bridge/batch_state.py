@@ -7,6 +7,7 @@ Commands that change the state (arm, targets, wind, step) are ``sim_bridge.core.
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Mapping
 from dataclasses import dataclass
 
@@ -60,7 +61,8 @@ class BatchState:
     dt_s: float
 
     def __init__(self, n: int = 1, params: Mapping[str, float] | None = None, *, seed: int = 0,
-                 options: SimOptions | None = None, stream_offset: int = 0) -> None:
+                 options: SimOptions | None = None, stream_offset: int = 0,
+                 airframe: Mapping[str, object] | str | os.PathLike[str] | None = None) -> None:
         if not isinstance(n, int | np.integer) or n < 1:
             raise ValueError(f"n must be an integer >= 1, got {n!r}")
         self.options = options if options is not None else SimOptions()
@@ -75,7 +77,7 @@ class BatchState:
         _params.check_consistency(self._values, self.dt_s)
         self._speed_overrides: dict[str, float] = {}
         self._update_p()
-        af = _airframe.TAROT_T18
+        af = self.airframe = _airframe.resolve_airframe(airframe)
         self._af = _airframe.airframe_vector(af)
         self._geom = np.ascontiguousarray(_airframe.rotor_geometry(af))
         self._mix = mixer_matrix(self._geom, self._af[AF_KT], self._af[6])

@@ -70,6 +70,8 @@ class BatchSim(BatchState):
     :param options: physics switches.
     :param stream_offset: vehicle i's turbulence stream is derived from (seed, stream_offset + i), so a batch
         can be split into smaller batches (or single runs) that reproduce it bit for bit.
+    :param airframe: an airframe file (sim_bridge/airframes/*.yaml) or a mapping of its fields; None: the
+        Tarot T-18. Checked on load (sim_bridge.airframe.load_airframe).
 
     Every vehicle starts disarmed, landed at the origin, yaw 0, controller state zero.
     """
@@ -99,7 +101,7 @@ class BatchSim(BatchState):
         if not airborne:
             pos[:, 2] = 0.0
             vel = np.zeros((k, 3))
-        w_hover = _airframe.hover_rotor_speed_radps()
+        w_hover = _airframe.hover_rotor_speed_radps(self.airframe)
         hover = float(self._p[P_MOT_THST_HOVER])
         shift = pos - self._x[sel, X_POS:X_POS + 3]
         self._x[sel] = 0.0
