@@ -2,7 +2,9 @@
 
 Objective: the mean total reward over held-out evaluation legs (>= 10; starts drawn from a seed no training
 run uses, winds from the training spec), measured after each quarter of a trial's training so the median
-pruner can stop poor trials early. Any Optuna RDB storage URL works, so several machines can share a study.
+pruner can stop poor trials early. Any Optuna RDB storage URL works (sqlite for one machine, PostgreSQL through
+psycopg for several), and ``--workers N`` runs N processes on the study, so several machines and cores share one
+search.
 Writes the best settings as YAML and the best autopilot gains as an ArduPilot .parm, and prints the
 parameter importances (the paper's Fig. 4).
 """
@@ -11,6 +13,10 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
+import socket
+import sys
+import time
 from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
@@ -153,12 +159,45 @@ def trial_seeded_sampler(seed: int) -> Any:
     return TrialSeededTPESampler(seed=seed)
 
 
+HEARTBEAT_S = 30.0  # a running trial's process records that it lives this often ...
+GRACE_S = 120.0  # ... and a trial silent this long (its process or machine died) is failed and retried once
+
+
+def rdb_storage(url: str) -> Any:
+    """The Optuna storage of a --storage URL, shared safely by several processes and machines.
+
+    ``postgresql://`` means psycopg (3), the driver the train extra installs (SQLAlchemy's default for it is
+    psycopg2); connections are checked before use (a server restart or a dropped idle connection is not a failed
+    trial); sqlite writers wait for each other rather than fail with "database is locked"; a trial whose worker
+    died without a word (SIGKILL, a lost machine) is failed by the heartbeat and run again by another worker.
+    """
+    import warnings
+
+    import optuna
+
+    scheme, sep, rest = url.partition("://")
+    if sep and scheme in ("postgresql", "postgres"):
+        url = f"postgresql+psycopg://{rest}"
+    engine_kwargs: dict[str, Any] = {"pool_pre_ping": True}
+    if scheme.startswith("sqlite"):
+        engine_kwargs["connect_args"] = {"timeout": 60}
+    # Optuna >= 4.9 renamed the retry callback and its argument (the old names warn there, the new ones are absent
+    # before)
+    retry = getattr(optuna.storages, "RetryHeartbeatStaleTrialCallback", None)
+    on_stale = ({"heartbeat_stale_trial_callback": retry(max_retry=1)} if retry is not None
+                else {"failed_trial_callback": optuna.storages.RetryFailedTrialCallback(max_retry=1)})
+    with warnings.catch_warnings():  # the heartbeat is "experimental" in Optuna: not worth a warning per run
+        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+        return optuna.storages.RDBStorage(url, engine_kwargs=engine_kwargs, heartbeat_interval=int(HEARTBEAT_S),
+                                          grace_period=int(GRACE_S), **on_stale)
+
+
 def open_study(args: argparse.Namespace, base: TrainSettings) -> Any:
     """Create or continue the study ``args.study`` in ``args.storage`` (refused if run with another base)."""
     import optuna
 
     try:
-        study = optuna.create_study(study_name=args.study, storage=args.storage, load_if_exists=True,
+        study = optuna.create_study(study_name=args.study, storage=rdb_storage(args.storage), load_if_exists=True,
                                     direction="maximize", sampler=trial_seeded_sampler(base.seed),
                                     pruner=optuna.pruners.MedianPruner(n_startup_trials=3, n_warmup_steps=1))
     except Exception as exc:  # SQLAlchemy URL/driver/connection errors, a missing database driver
@@ -174,18 +213,125 @@ def open_study(args: argparse.Namespace, base: TrainSettings) -> Any:
     return study
 
 
+def _objective(base: TrainSettings, args: argparse.Namespace, worker: int) -> Any:
+    """The trial function; each trial records which worker (index, process, machine) ran it."""
+    host, pid = socket.gethostname(), os.getpid()
+
+    def objective(trial: Any) -> float:
+        trial.set_user_attr("worker", worker)
+        trial.set_user_attr("worker_pid", pid)
+        trial.set_user_attr("host", host)
+        return run_trial(trial, base, args.tune_gains, args.eval_episodes)
+
+    return objective
+
+
+def worker_shares(trials: int, workers: int) -> list[int]:
+    """--trials split over --workers as evenly as whole trials allow (the first workers take one more).
+
+    :raises ValueError: fewer trials than workers (a worker would have nothing to do)
+    """
+    if workers < 1:
+        raise ValueError(f"--workers {workers}: expected >= 1")
+    if trials < workers:
+        raise ValueError(f"--trials {trials} with --workers {workers}: every worker needs at least one trial")
+    return [trials // workers + (i < trials % workers) for i in range(workers)]
+
+
+def _worker_main(args: argparse.Namespace, base: TrainSettings, worker: int, n_trials: int) -> None:
+    """One worker process of ``tune --workers N``: its share of the trials on the shared study.
+
+    Stopped by its parent only (SIGTERM, handled as Ctrl-C so that the running trial is recorded as failed, not
+    left running): a terminal's Ctrl-C reaches the whole process group, and is ignored here so that the parent
+    stops every worker the same way, once.
+    """
+    import signal
+
+    from supervisor.learning import interrupt
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    with interrupt.sigterm_as_interrupt():
+        try:
+            study = open_study(args, base)
+            study.optimize(_objective(base, args, worker), n_trials=n_trials, show_progress_bar=False)
+        except KeyboardInterrupt:
+            sys.exit(143)
+        except ValueError as exc:
+            print(f"supervisor tune: worker {worker}: {exc}", file=sys.stderr)
+            sys.exit(1)
+
+
+STOP_WAIT_S = 60.0  # a stopped worker records its running trial as failed within this, or is killed
+
+
+def _stop_workers(procs: list[Any]) -> None:
+    for p in procs:
+        if p.is_alive():
+            p.terminate()  # SIGTERM: the worker's KeyboardInterrupt
+    end = time.monotonic() + STOP_WAIT_S
+    for p in procs:
+        if p.pid is None:  # never started
+            continue
+        p.join(max(end - time.monotonic(), 0.0))
+        if p.is_alive():
+            print(f"supervisor tune: worker pid {p.pid} did not stop within {STOP_WAIT_S:.0f} s; killed",
+                  file=sys.stderr)
+            p.kill()
+            p.join()
+
+
+def _run_workers(args: argparse.Namespace, base: TrainSettings, shares: list[int]) -> None:
+    """Run the shares in as many spawned processes (fork is unsafe with torch's and numba's threads) and wait.
+
+    :raises KeyboardInterrupt: Ctrl-C or SIGTERM here: every worker is stopped first
+    :raises ValueError: a worker failed (its error is printed above); the others are stopped
+    """
+    import multiprocessing
+    from multiprocessing.connection import wait
+
+    ctx = multiprocessing.get_context("spawn")
+    plain = argparse.Namespace(**{k: v for k, v in vars(args).items() if not callable(v)})  # picklable: no func
+    procs = [ctx.Process(target=_worker_main, args=(plain, base, i, n), name=f"tune-worker-{i}", daemon=True)
+             for i, n in enumerate(shares)]
+    failed: list[tuple[int, Any]] = []
+    try:
+        for p in procs:
+            p.start()
+        while not failed and any(p.exitcode is None for p in procs):
+            wait([p.sentinel for p in procs if p.exitcode is None])
+            for p in procs:
+                p.join(0)  # reaps the ended ones (their exitcode set)
+            failed = [(i, p) for i, p in enumerate(procs) if p.exitcode not in (None, 0)]
+    except KeyboardInterrupt:
+        _stop_workers(procs)
+        raise
+    if failed:
+        _stop_workers(procs)
+        i, p = failed[0]
+        raise ValueError(f"worker {i} (pid {p.pid}) failed with exit code {p.exitcode} (its error is above); the other "
+                         "workers were stopped; the trials completed are in the storage")
+
+
 def tune(args: argparse.Namespace, base: TrainSettings, command: str = "") -> int:
-    """Run (or continue) the study named ``args.study`` in ``args.storage``; writes best.yaml and best.parm."""
+    """Run (or continue) the study named ``args.study`` in ``args.storage``; writes best.yaml and best.parm.
+
+    With ``args.workers`` > 1 the trials run in that many processes on the same study (each drawing its own
+    settings: the sampler's draws for trial k come from (seed, k)); the results are written here, once, after all.
+    """
     import optuna
 
     if args.eval_episodes < 10:
         raise ValueError(f"--eval-episodes {args.eval_episodes}: the objective needs at least 10 held-out legs")
     if args.trials < 1:
         raise ValueError(f"--trials {args.trials}: expected >= 1")
-    study = open_study(args, base)
+    workers = getattr(args, "workers", 1)
+    shares = worker_shares(args.trials, workers)
+    study = open_study(args, base)  # created and its base checked once, before any worker starts
     try:
-        study.optimize(lambda t: run_trial(t, base, args.tune_gains, args.eval_episodes), n_trials=args.trials,
-                       show_progress_bar=False)
+        if workers == 1:
+            study.optimize(_objective(base, args, 0), n_trials=args.trials, show_progress_bar=False)
+        else:
+            _run_workers(args, base, shares)
     except KeyboardInterrupt:
         # Ctrl-C: the trials done are in the storage already; write the best of them, as a finished run would
         complete = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]

@@ -138,7 +138,10 @@ def add_tune(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--trials", type=int, default=20, help="(default %(default)s)")
     p.add_argument("--timesteps", type=int, default=60_000, help="RL steps per trial (default %(default)s)")
     p.add_argument("--storage", default="sqlite:///tune.db", help="Optuna RDB storage URL, e.g. sqlite:///tune.db "
-                   "or postgresql://user@127.0.0.1/db (default %(default)s)")
+                   "or, for several machines on one study, postgresql://user:password@host/db (through psycopg) "
+                   "(default %(default)s)")
+    p.add_argument("--workers", type=int, default=1, help="processes running trials on the study at once on this "
+                   "machine, the --trials shared among them (default %(default)s)")
     p.add_argument("--study", default="rl-supervisor", help="study name (default %(default)s)")
     p.add_argument("--eval-episodes", type=int, default=10, help="held-out legs per evaluation, >= 10 "
                    "(default %(default)s)")
