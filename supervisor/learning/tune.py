@@ -184,10 +184,10 @@ def rdb_storage(url: str) -> Any:
     # Optuna >= 4.9 renamed the retry callback and its argument (the old names warn there, the new ones are absent
     # before)
     retry = getattr(optuna.storages, "RetryHeartbeatStaleTrialCallback", None)
-    on_stale = ({"heartbeat_stale_trial_callback": retry(max_retry=1)} if retry is not None
-                else {"failed_trial_callback": optuna.storages.RetryFailedTrialCallback(max_retry=1)})
     with warnings.catch_warnings():  # the heartbeat is "experimental" in Optuna: not worth a warning per run
         warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+        on_stale = ({"heartbeat_stale_trial_callback": retry(max_retry=1)} if retry is not None
+                    else {"failed_trial_callback": optuna.storages.RetryFailedTrialCallback(max_retry=1)})
         return optuna.storages.RDBStorage(url, engine_kwargs=engine_kwargs, heartbeat_interval=int(HEARTBEAT_S),
                                           grace_period=int(GRACE_S), **on_stale)
 
