@@ -2,6 +2,8 @@
 
 import argparse
 
+import pytest
+
 from supervisor.learning import cli, tune
 from supervisor.learning.cli.ppo import train_settings
 
@@ -117,3 +119,39 @@ def test_a_trial_that_diverges_is_pruned_and_the_study_goes_on(tmp_path, capsys)
     assert "tensor(" not in err  # (Optuna's own log line of the pruning goes wherever its handler was set up)
     (trial,) = optuna.load_study(study_name="nan", storage=storage).trials
     assert trial.state == optuna.trial.TrialState.PRUNED and trial.user_attrs["diverged_after_steps"] > 0
+
+
+def test_workers_share_the_trials_and_each_needs_one(tmp_path, capsys):
+    assert tune.worker_shares(7, 3) == [3, 2, 2] and tune.worker_shares(2, 1) == [2]
+    db = tmp_path / "study.db"
+    for argv, why in ((["--trials", "2", "--workers", "3"], "--trials 2 with --workers 3: every worker needs at "
+                       "least one trial"), (["--workers", "0"], "--workers 0: expected >= 1")):
+        assert cli.main(["tune", *argv, "--storage", f"sqlite:///{db}", "--out-dir", str(tmp_path / "o")]) == 1
+        assert capsys.readouterr().err.startswith(f"supervisor tune: {why}")
+    assert not db.exists()  # refused before the study is made
+
+
+@pytest.mark.filterwarnings("ignore::optuna.exceptions.ExperimentalWarning")
+def test_a_trial_whose_worker_died_is_failed_and_run_again(tmp_path, monkeypatch):
+    """A worker killed outright (SIGKILL, a lost machine) left its trial RUNNING in the shared study for ever.
+    The storage's heartbeat fails it once it is silent for the grace period, and the next trial re-runs its
+    settings."""
+    import time
+
+    import optuna
+
+    monkeypatch.setattr(tune, "GRACE_S", 1.0)
+    args, base = _tune_args("--storage", f"sqlite:///{tmp_path / 'study.db'}", "--study", "dead")
+    study = tune.open_study(args, base)
+    dead = study.ask()
+    settings = tune.sample_settings(dead, base, False)
+    study._storage.record_heartbeat(dead._trial_id)  # what a worker's running trial does, then it died
+    end = time.monotonic() + 10
+    while study.trials[0].state == optuna.trial.TrialState.RUNNING:
+        assert time.monotonic() < end, "the dead worker's trial was never failed"
+        time.sleep(0.1)
+        optuna.storages.fail_stale_trials(study)  # as every worker does before its next trial
+    study.optimize(lambda t: tune.sample_settings(t, base, False).learning_rate, n_trials=1)
+    first, retry = study.trials
+    assert first.state == optuna.trial.TrialState.FAIL and retry.state == optuna.trial.TrialState.COMPLETE
+    assert retry.params == first.params and retry.value == settings.learning_rate
