@@ -298,7 +298,7 @@ def _run_workers(args: argparse.Namespace, base: TrainSettings, shares: list[int
         for p in procs:
             p.start()
         while not failed and any(p.exitcode is None for p in procs):
-            wait([p.sentinel for p in procs if p.exitcode is None])
+            wait([p.sentinel for p in procs if p.exitcode is None], timeout=1.0)  # and poll, in case one is missed
             for p in procs:
                 p.join(0)  # reaps the ended ones (their exitcode set)
             failed = [(i, p) for i, p in enumerate(procs) if p.exitcode not in (None, 0)]
