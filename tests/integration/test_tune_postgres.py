@@ -31,8 +31,9 @@ def postgres_url(tmp_path_factory):
 
 def _tune(*args, cwd):
     env = {**os.environ, "PYTHONPATH": str(REPO), "PYTHONDONTWRITEBYTECODE": "1"}
+    # its own process group, as a command typed in a terminal: Ctrl-C goes to the whole group
     return subprocess.Popen([sys.executable, "-m", "supervisor.cli", "tune", *map(str, args)], cwd=cwd, env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
 
 
 def _finish(proc, timeout_s=240):
@@ -92,13 +93,15 @@ def test_two_workers_share_a_study_in_postgresql_and_a_second_run_continues_it(p
     assert second[2].user_attrs["worker_pid"] == proc.pid
 
 
-def test_sigterm_stops_every_worker_and_leaves_no_trial_running(postgres_url, tmp_path):
-    """SIGTERM (or Ctrl-C) to `tune --workers 2` stops both workers; their running trials are recorded as failed,
-    not left running for ever in the shared study."""
+@pytest.mark.parametrize("how", ["sigterm", "ctrl-c"])
+def test_a_stop_ends_every_worker_and_leaves_no_trial_running(postgres_url, tmp_path, how):
+    """SIGTERM to `tune --workers 2`, or a terminal's Ctrl-C (SIGINT to its whole process group), stops both
+    workers; their running trials are recorded as failed, not left running for ever in the shared study."""
     import optuna
 
+    study = f"stop-{how}"
     proc = _tune("--trials", "8", "--workers", "2", "--timesteps", "1000000", "--n-envs", "4", "--storage",
-                 postgres_url, "--study", "stop", "--out-dir", tmp_path / "best", cwd=tmp_path)
+                 postgres_url, "--study", study, "--out-dir", tmp_path / "best", cwd=tmp_path)
     try:
         end = time.monotonic() + 120
         running = []
@@ -107,18 +110,22 @@ def test_sigterm_stops_every_worker_and_leaves_no_trial_running(postgres_url, tm
             assert time.monotonic() < end, "timed out waiting for both workers' first trials"
             time.sleep(0.2)
             try:
-                trials = _trials(postgres_url, "stop")
+                trials = _trials(postgres_url, study)
             except KeyError:  # the study is not created yet
                 continue
             running = [t for t in trials if t.state == optuna.trial.TrialState.RUNNING and "worker_pid" in t.user_attrs]
-        proc.send_signal(signal.SIGTERM)
+        if how == "sigterm":
+            proc.send_signal(signal.SIGTERM)
+        else:
+            os.killpg(proc.pid, signal.SIGINT)
         out, err = _finish(proc, timeout_s=90)
     finally:
         if proc.poll() is None:
             proc.kill()
-    assert proc.returncode == 143, err
-    assert "terminated (SIGTERM) before any trial completed; nothing written" in err, err
+    assert proc.returncode == (143 if how == "sigterm" else 130), err
+    said = "terminated (SIGTERM)" if how == "sigterm" else "interrupted"
+    assert f"supervisor tune: {said} before any trial completed; nothing written" in err, err
     assert not any(_alive(t.user_attrs["worker_pid"]) for t in running)
-    states = [t.state for t in _trials(postgres_url, "stop")]
+    states = [t.state for t in _trials(postgres_url, study)]
     assert states == [optuna.trial.TrialState.FAIL] * 2, states
     assert not (tmp_path / "best" / "best.yaml").exists()
