@@ -153,7 +153,7 @@ def _client(args: argparse.Namespace) -> tuple[Any, Any]:
 
 
 def cmd_upload(args: argparse.Namespace) -> int:
-    from mission.mavlink_items import mission_to_mavlink
+    from mission.mavlink_items import mission_to_wire
 
     mission = _load(args.file, args.format)
     if amsl_without_origin(mission) is None:  # (AMSL lat/lon items need no home on the vehicle: frame 5)
@@ -177,7 +177,7 @@ def cmd_upload(args: argparse.Namespace) -> int:
                 raise CliError("the vehicle reports no home (HOME_POSITION) or EKF origin (GPS_GLOBAL_ORIGIN) yet, "
                                "so this local mission cannot be placed; wait for a GPS fix or pass --origin")
             anchor = "vehicle home"
-        items = mission_to_mavlink(mission, home=home)
+        items = mission_to_wire(mission, home=home)
         client.upload_items(items)
     finally:
         link.close()
@@ -202,7 +202,7 @@ def cmd_download(args: argparse.Namespace) -> int:
                        f"{'is not a directory' if os.path.exists(directory) else 'does not exist'}")
     elif not os.access(directory, os.W_OK):
         raise CliError(f"{args.output}: cannot write: directory {directory} is not writable")
-    from mission.mavlink_items import mavlink_to_mission
+    from mission.mavlink_items import wire_to_mission
 
     link, client = _client(args)
     try:
@@ -210,7 +210,7 @@ def cmd_download(args: argparse.Namespace) -> int:
     finally:
         link.close()
     try:
-        mission = mavlink_to_mission(items)
+        mission = wire_to_mission(items)
     except MissionError as exc:  # an ArduPilot mission the supervisor cannot fly (a DO_JUMP loop, a spline, ...)
         return _download_as_held(args, link.target_system, items, out_format, str(exc))
     print_notes(mission, f"system {link.target_system}", from_file=False)
@@ -233,14 +233,11 @@ def _download_as_held(args: argparse.Namespace, system: int, items: list[Any], o
     ``wp save`` would: nothing of the vehicle's mission is lost), refused for a format that holds only the model."""
     from mission.formats import write_text_atomic
     from mission.gcs_formats import dumps_waypoint_items
-    from mission.mavlink_items import WireItem, xy_to_float
 
     if out_format != "waypoints" or args.local:
         raise CliError(f"system {system}: {why}; `mission download -o FILE.waypoints` (without --local) writes this "
                        "mission as the vehicle holds it")
-    wire = [WireItem(i.seq, i.frame, i.command, i.current, i.autocontinue, i.param1, i.param2, i.param3, i.param4,
-                     *xy_to_float(i.command, i.x, i.y), float(i.z)) for i in items]
-    write_text_atomic(args.output, dumps_waypoint_items(wire))
+    write_text_atomic(args.output, dumps_waypoint_items(items))
     add_note(f"system {system}", f"written as the vehicle holds it, but the supervisor cannot fly it ({why}); "
           "`mission upload` refuses the file too: load it back with a ground station (QGC, Mission Planner, "
           "MAVProxy `wp load`)")

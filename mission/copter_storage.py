@@ -8,7 +8,7 @@ import dataclasses
 import math
 from collections.abc import Sequence
 
-from mission.mavlink_items import MissionItemInt, WireItem, mission_to_mavlink
+from mission.mavlink_items import WireItem, mission_to_wire, xy_to_float
 from mission.mavlink_vocab import (
     MAV_CMD_DO_CHANGE_SPEED,
     MAV_CMD_NAV_DELAY,
@@ -69,7 +69,7 @@ def _f32(value: float) -> float:
     return struct.unpack("<f", struct.pack("<f", value))[0] if math.isfinite(value) else 0.0
 
 
-def copter_stored(item: MissionItemInt) -> MissionItemInt:
+def copter_stored(item: WireItem) -> WireItem:
     """The item as ArduCopter 4.6 serves it back after storing it: what a download returns.
 
     AP_Mission converts an uploaded MISSION_ITEM_INT into its 15-byte Mission_Command
@@ -78,7 +78,8 @@ def copter_stored(item: MissionItemInt) -> MissionItemInt:
     LOITER_TIME keeps only the direction of its radius (param3 = -1 / 1); a LAND answers param4 = 1 (-1 for a
     negative yaw direction); a command without a location (:data:`STORED_IN_LOCATION`: RTL, DO_CHANGE_SPEED,
     NAV_DELAY, the camera and servo items) comes back in frame 0 with x = y = z = 0 (except the fields the
-    camera and gimbal commands keep in x/y/z); altitudes are whole centimetres; the ``*_INT`` frames answer as
+    camera and gimbal commands keep in x/y/z); x/y are int32 (degE7 for a lat/lon); altitudes are whole
+    centimetres; the ``*_INT`` frames answer as
     0 / 3 / 10 (MISSION, 2, as 0). Other commands come back with their params as float32 (the integer fields
     they are stored in hold what ground stations send).
 
@@ -86,6 +87,7 @@ def copter_stored(item: MissionItemInt) -> MissionItemInt:
     """
     if item.seq == 0:
         return item
+    xi, yi = item.xy_int()  # Location::lat/lng and the x/y fields AP_Mission keeps are int32
     command = int(item.command)
     p = [float(item.param1), float(item.param2), float(item.param3), float(item.param4)]
     out = [0.0, 0.0, 0.0, 0.0]
@@ -123,13 +125,14 @@ def copter_stored(item: MissionItemInt) -> MissionItemInt:
     if command in STORED_IN_LOCATION:
         frame = STORED_FRAME.get(int(item.frame), int(item.frame))  # MISSION (2) is stored as absolute
         # Location::alt is whole cm: ``packet.z * 100.0f`` truncated, served back as ``alt * 0.01f``
-        x, y, z = int(item.x), int(item.y), _f32(int(_f32(_f32(float(item.z)) * 100.0)) * 0.01)
+        z = _f32(int(_f32(_f32(float(item.z)) * 100.0)) * 0.01)
     else:
         kept = _KEPT_XYZ.get(command, "")
         frame = 0
-        x = int(item.x) if "x" in kept else 0
-        y = int(item.y) if "y" in kept else 0
+        xi = xi if "x" in kept else 0
+        yi = yi if "y" in kept else 0
         z = _f32(float(item.z)) if "z" in kept else 0.0
+    x, y = xy_to_float(command, xi, yi)
     return dataclasses.replace(item, frame=frame, current=0, autocontinue=1, param1=out[0], param2=out[1],
                                param3=out[2], param4=out[3], x=x, y=y, z=z)
 
@@ -181,7 +184,7 @@ def copter_losses(mission: Mission) -> str | None:
     """
     # the params do not depend on where the local frame is anchored, so any anchor will do
     try:
-        items = mission_to_mavlink(mission, home=mission.origin or Origin(0.0, 0.0, 0.0))
+        items = mission_to_wire(mission, home=mission.origin or Origin(0.0, 0.0, 0.0))
     except MissionError:
         return None  # not uploadable at all (too many items): the upload says why; this note has nothing to add
     found = []

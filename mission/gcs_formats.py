@@ -246,7 +246,7 @@ def dumps_waypoints(mission: Mission) -> str:
     if mission.origin is None and mission.has_local_items:
         raise MissionError("a .waypoints file holds lat/lon: give the local mission an origin first "
                            "(e.g. mission convert --origin LAT,LON,ALT_AMSL)")
-    return dumps_waypoint_items(mission_to_wire(mission, int_frames=False))
+    return dumps_waypoint_items(mission_to_wire(mission, upload=False))
 
 
 def dumps_waypoint_items(wire: Sequence[WireItem]) -> str:

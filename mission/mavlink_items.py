@@ -83,50 +83,11 @@ KIND_TO_COMMAND = {
 COMMAND_TO_KIND = {command: kind for kind, command in KIND_TO_COMMAND.items()}
 
 @dataclass
-class MissionItemInt:
-    """Exactly the fields of MAVLink's MISSION_ITEM_INT (x, y = lat, lon in degE7 for global frames)."""
-
-    seq: int
-    frame: int
-    command: int
-    current: int
-    autocontinue: int
-    param1: float
-    param2: float
-    param3: float
-    param4: float
-    x: int
-    y: int
-    z: float
-    mission_type: int = MAV_MISSION_TYPE_MISSION
-
-    @classmethod
-    def from_message(cls, msg: object) -> MissionItemInt:
-        """From a pymavlink MISSION_ITEM_INT (or MISSION_ITEM, whose float lat/lon are scaled) message."""
-        x, y = msg.x, msg.y
-        if msg.get_type() == "MISSION_ITEM":
-            x, y = xy_to_int(msg.command, x, y)
-        return cls(seq=msg.seq, frame=msg.frame, command=msg.command, current=msg.current,
-                   autocontinue=msg.autocontinue, param1=msg.param1, param2=msg.param2, param3=msg.param3,
-                   param4=msg.param4, x=int(x), y=int(y), z=msg.z,
-                   mission_type=getattr(msg, "mission_type", MAV_MISSION_TYPE_MISSION))
-
-    def to_message(self, mav: object, target_system: int, target_component: int) -> object:
-        """A pymavlink MISSION_ITEM_INT message ready for ``mav.send``.
-
-        :param mav: a pymavlink ``MAVLink`` encoder (``connection.mav``)
-        :raises ValueError: a mission_type other than 0 (flight missions only)
-        """
-        if self.mission_type != MAV_MISSION_TYPE_MISSION:
-            raise ValueError(f"seq {self.seq}: only flight missions (mission_type 0) are sent, got {self.mission_type}")
-        return mav.mission_item_int_encode(target_system, target_component, self.seq, self.frame, self.command,
-                                           self.current, self.autocontinue, self.param1, self.param2,
-                                           self.param3, self.param4, self.x, self.y, self.z)
-
-
-@dataclass
 class WireItem:
-    """A MAVLink mission item with x/y as float degrees: what ``.plan`` and ``.waypoints`` files hold."""
+    """One MAVLink mission item, the fields of MISSION_ITEM (+ mission_type): x/y are floats, degrees for the
+    commands with a lat/lon and plain numbers for :data:`XY_NOT_LAT_LON`, as ``.plan`` and ``.waypoints`` files
+    hold them. MISSION_ITEM_INT's int32 degE7 lives only at the MAVLink edge (:meth:`from_message`,
+    :meth:`to_message`, :meth:`xy_int`); degE7 -> degrees -> degE7 is exact over all of int32."""
 
     seq: int
     frame: int
@@ -140,6 +101,42 @@ class WireItem:
     x: float
     y: float
     z: float
+    mission_type: int = MAV_MISSION_TYPE_MISSION
+
+    @classmethod
+    def from_int(cls, seq: int, frame: int, command: int, current: int, autocontinue: int, param1: float,
+                 param2: float, param3: float, param4: float, x: int, y: int, z: float,
+                 mission_type: int = MAV_MISSION_TYPE_MISSION) -> WireItem:
+        """From MISSION_ITEM_INT's fields (x, y as int32: degE7, or plain for XY_NOT_LAT_LON)."""
+        return cls(seq, frame, command, current, autocontinue, param1, param2, param3, param4,
+                   *xy_to_float(command, x, y), z, mission_type)
+
+    @classmethod
+    def from_message(cls, msg: object) -> WireItem:
+        """From a pymavlink MISSION_ITEM_INT or MISSION_ITEM message; a MISSION_ITEM's float lat/lon are taken to
+        the degE7 grid, as AP_Mission::convert_MISSION_ITEM_to_MISSION_ITEM_INT stores them."""
+        x, y = msg.x, msg.y
+        if msg.get_type() == "MISSION_ITEM":
+            x, y = xy_to_int(msg.command, x, y)
+        return cls.from_int(msg.seq, msg.frame, msg.command, msg.current, msg.autocontinue, msg.param1, msg.param2,
+                            msg.param3, msg.param4, int(x), int(y), msg.z,
+                            getattr(msg, "mission_type", MAV_MISSION_TYPE_MISSION))
+
+    def xy_int(self) -> tuple[int, int]:
+        """x, y as MISSION_ITEM_INT carries them (and AP_Mission stores them): degE7 rounded, or plain numbers."""
+        return xy_to_int(self.command, self.x, self.y)
+
+    def to_message(self, mav: object, target_system: int, target_component: int) -> object:
+        """A pymavlink MISSION_ITEM_INT message ready for ``mav.send``.
+
+        :param mav: a pymavlink ``MAVLink`` encoder (``connection.mav``)
+        :raises ValueError: a mission_type other than 0 (flight missions only)
+        """
+        if self.mission_type != MAV_MISSION_TYPE_MISSION:
+            raise ValueError(f"seq {self.seq}: only flight missions (mission_type 0) are sent, got {self.mission_type}")
+        return mav.mission_item_int_encode(target_system, target_component, self.seq, self.frame, self.command,
+                                           self.current, self.autocontinue, self.param1, self.param2,
+                                           self.param3, self.param4, *self.xy_int(), float(self.z))
 
 
 def degrees_to_e7(value_deg: float) -> int:
@@ -154,12 +151,15 @@ def e7_to_degrees(value_e7: int) -> float:
 
 # --- model -> wire ---------------------------------------------------------------------------------------
 
-def mission_to_wire(mission: Mission, home: Origin | None = None, int_frames: bool = True) -> list[WireItem]:
-    """The mission as MAVLink items with float degrees, seq 0 = home.
+def mission_to_wire(mission: Mission, home: Origin | None = None, upload: bool = True) -> list[WireItem]:
+    """The mission as MAVLink items, seq 0 = home, as ArduPilot expects.
 
-    :param mission: the mission
-    :param home: the vehicle's home; anchors local items when the mission has no origin, and fills seq 0
-    :param int_frames: use the *_INT frames (5, 6) as MISSION_ITEM_INT wants; False gives 0, 3 (files)
+    :param mission: the mission (validated here)
+    :param home: the vehicle's home; anchors local items when the mission has no origin, and fills seq 0;
+        required when the mission has local items and no origin
+    :param upload: for an upload: the *_INT frames (5, 6) as MISSION_ITEM_INT wants, and at most MAX_ITEMS + 1
+        items; False gives frames 0, 3 and no limit (files)
+    :raises MissionError: the mission cannot be expressed (no anchor for local items, too long to upload)
     """
     mission.validate()
     anchor = mission.origin or home
@@ -170,8 +170,8 @@ def mission_to_wire(mission: Mission, home: Origin | None = None, int_frames: bo
         if mission.has_local_items:
             raise MissionError("this local mission needs the vehicle's home (or a mission origin) to become lat/lon")
         home_item = Origin(0.0, 0.0, 0.0)
-    relative = MAV_FRAME_GLOBAL_RELATIVE_ALT_INT if int_frames else MAV_FRAME_GLOBAL_RELATIVE_ALT
-    absolute = MAV_FRAME_GLOBAL_INT if int_frames else MAV_FRAME_GLOBAL
+    relative = MAV_FRAME_GLOBAL_RELATIVE_ALT_INT if upload else MAV_FRAME_GLOBAL_RELATIVE_ALT
+    absolute = MAV_FRAME_GLOBAL_INT if upload else MAV_FRAME_GLOBAL
     out = [WireItem(0, MAV_FRAME_GLOBAL, MAV_CMD_NAV_WAYPOINT, 0, 1, 0.0, 0.0, 0.0, 0.0,
                     home_item.lat_deg, home_item.lon_deg, home_item.alt_amsl_m)]
     for item in mission.items:
@@ -210,25 +210,13 @@ def mission_to_wire(mission: Mission, home: Origin | None = None, int_frames: bo
             frame, lat, lon, alt = relative, 0.0, 0.0, 0.0
         out.append(WireItem(len(out), frame, KIND_TO_COMMAND[kind], 0, 1, float(p1), float(p2), float(p3), 0.0,
                             float(lat), float(lon), float(alt)))
+    if upload and len(out) > MAX_ITEMS + 1:
+        raise MissionError(f"the mission needs {len(out)} MAVLink items; at most {MAX_ITEMS + 1} are supported")
     if len(out) > 1:
         out[1].current = 1
     else:
         out[0].current = 1
     return out
-
-
-def mission_to_mavlink(mission: Mission, home: Origin | None = None) -> list[MissionItemInt]:
-    """The mission as MISSION_ITEM_INT items for upload; seq 0 is home, as ArduPilot expects.
-
-    :param mission: the mission (validated here)
-    :param home: the vehicle's home; required when the mission has local items and no origin
-    :raises MissionError: the mission cannot be expressed (no anchor for local items, too long)
-    """
-    wire = mission_to_wire(mission, home=home, int_frames=True)
-    if len(wire) > MAX_ITEMS + 1:
-        raise MissionError(f"the mission needs {len(wire)} MAVLink items; at most {MAX_ITEMS + 1} are supported")
-    return [MissionItemInt(w.seq, w.frame, w.command, w.current, w.autocontinue, w.param1, w.param2, w.param3,
-                           w.param4, *xy_to_int(w.command, w.x, w.y), float(w.z)) for w in wire]
 
 
 def xy_to_int(command: int, x: float, y: float) -> tuple[int, int]:
@@ -251,16 +239,18 @@ def xy_to_float(command: int, x: int, y: int) -> tuple[float, float]:
 
 def wire_to_mission(items: Sequence[WireItem], settings: MissionSettings | None = None,
                     name: str | None = None, where: str = "seq") -> Mission:
-    """A mission from MAVLink-shaped items (float degrees); item seq 0 is home.
+    """A mission from MAVLink items, as downloaded or read from a file; item seq 0 is home (the origin).
 
-    :param items: the items in seq order, starting with home
+    :param items: the items in seq order, starting with home; none at all is a mission without items or origin
+        (ArduPilot 4.6 with no mission answers MISSION_COUNT 0, not even home), as a home alone is
     :param settings: mission settings to attach (defaults otherwise)
     :param name: label for the mission
     :param where: how to name an item's position in error messages ("seq", "line", "item")
-    :raises MissionError: unsupported commands or frames, seq gaps, bad values; the message names the item
+    :raises MissionError: unsupported commands or frames, seq gaps, bad values, a mission_type other than 0;
+        the message names the item
     """
     if not items:
-        raise MissionError("no mission items (not even home)")
+        return Mission(items=[], settings=settings or MissionSettings(), name=name)
     if len(items) > MAX_ITEMS + 1:
         raise MissionError(f"{len(items)} mission items; at most {MAX_ITEMS + 1} are supported")
     for index, item in enumerate(items):
@@ -333,6 +323,8 @@ def _check_wire_fields(item: WireItem, label: str) -> None:
     if not 0 <= int(item.command) <= 65535:
         raise MissionError(f"{label}: command {short_repr(item.command)} is not a MAV_CMD number (MAVLink's uint16, "
                            "0..65535)")
+    if int(item.mission_type) != MAV_MISSION_TYPE_MISSION:
+        raise MissionError(f"{label}: mission_type {item.mission_type} is not a flight mission")
     if not 0 <= int(item.frame) <= 255:
         raise MissionError(f"{label}: frame {short_repr(item.frame)} is not a MAV_FRAME number (MAVLink's uint8, "
                            "0..255)")
@@ -430,25 +422,6 @@ def unexecuted_report(mission: Mission) -> str | None:
     listed = "; ".join(f"seq {seq} {command_name(command)}: {what}" for seq, command, what in items)
     return (f"{len(items)} mission item{'s are' if len(items) > 1 else ' is'} not executed by the supervisor "
             f"(it flies the path in GUIDED; these act only when the autopilot flies the mission in AUTO): {listed}")
-
-
-def mavlink_to_mission(items: Sequence[MissionItemInt], settings: MissionSettings | None = None) -> Mission:
-    """A mission from MISSION_ITEM_INT items as downloaded (seq 0 = home becomes the origin).
-
-    :param items: the items, seq 0..n-1; none at all is a mission without items or origin (ArduPilot 4.6 with no
-        mission answers MISSION_COUNT 0, not even home), as a home alone is
-    :param settings: mission settings to attach (defaults otherwise)
-    :raises MissionError: unsupported commands or frames, seq gaps; the message names the seq
-    """
-    if not items:
-        return Mission(items=[], settings=settings or MissionSettings())
-    for item in items:
-        if int(getattr(item, "mission_type", 0)) != MAV_MISSION_TYPE_MISSION:
-            raise MissionError(f"seq {item.seq}: mission_type {item.mission_type} is not a flight mission")
-    wire = [WireItem(i.seq, i.frame, i.command, i.current, i.autocontinue, i.param1, i.param2, i.param3, i.param4,
-                     *((float(i.x), float(i.y)) if int(i.command) in XY_NOT_LAT_LON
-                       else (e7_to_degrees(i.x), e7_to_degrees(i.y))), i.z) for i in items]
-    return wire_to_mission(wire, settings=settings)
 
 
 def _finite(value: object) -> bool:

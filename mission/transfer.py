@@ -30,12 +30,7 @@ import time
 from collections.abc import Callable, Sequence
 
 from mission.copter_storage import STORED_FRAME, copter_stored
-from mission.mavlink_items import (
-    MissionItemInt,
-    mavlink_to_mission,
-    mission_to_mavlink,
-    unexecuted_report,
-)
+from mission.mavlink_items import WireItem, mission_to_wire, unexecuted_report, wire_to_mission
 from mission.model import Mission, MissionSettings, Origin
 from mission.transfer_exchange import (
     DEFAULT_DEADLINE_S,
@@ -111,9 +106,9 @@ class MissionClient(MissionExchange):
         :raises MissionTransferError: refused (result named), timed out or not verifiable
         :raises mission.model.MissionError: the mission cannot be expressed as MAVLink items
         """
-        self.upload_items(mission_to_mavlink(mission, home=home), progress=progress)
+        self.upload_items(mission_to_wire(mission, home=home), progress=progress)
 
-    def upload_items(self, items: Sequence[MissionItemInt], progress: ProgressCallback | None = None) -> None:
+    def upload_items(self, items: Sequence[WireItem], progress: ProgressCallback | None = None) -> None:
         """Upload MAVLink items as they are (seq 0..n-1, seq 0 home).
 
         :param items: the items
@@ -122,12 +117,12 @@ class MissionClient(MissionExchange):
         """
         self._run(self._upload_steps(items, progress))
 
-    async def upload_items_async(self, items: Sequence[MissionItemInt],
+    async def upload_items_async(self, items: Sequence[WireItem],
                                  progress: ProgressCallback | None = None) -> None:
         """:meth:`upload_items` on an asyncio connection (see :mod:`mission.transfer_exchange`)."""
         await self._run_async(self._upload_steps(items, progress))
 
-    def _upload_steps(self, items: Sequence[MissionItemInt], progress: ProgressCallback | None) -> Steps[None]:
+    def _upload_steps(self, items: Sequence[WireItem], progress: ProgressCallback | None) -> Steps[None]:
         items = list(items)
         for index, item in enumerate(items):
             if item.seq != index:
@@ -144,7 +139,7 @@ class MissionClient(MissionExchange):
             raise UploadInterrupted(f"upload interrupted after {sent[0] + 1}/{count} items"
                                     f"{_incomplete_note(sent[0], count, None)}") from None
 
-    def _upload_exchange(self, items: list[MissionItemInt], report: ProgressCallback | None,
+    def _upload_exchange(self, items: list[WireItem], report: ProgressCallback | None,
                          sent: list[int]) -> Steps[None]:
         """The upload's message exchange; ``sent[0]`` tracks the highest seq the vehicle asked for."""
         count = len(items)
@@ -234,14 +229,14 @@ class MissionClient(MissionExchange):
         """:meth:`download` on an asyncio connection (see :mod:`mission.transfer_exchange`)."""
         return self._downloaded(await self.download_items_async(progress=progress), settings)
 
-    def _downloaded(self, items: list[MissionItemInt], settings: MissionSettings | None) -> Mission:
-        mission = mavlink_to_mission(items, settings=settings)
+    def _downloaded(self, items: list[WireItem], settings: MissionSettings | None) -> Mission:
+        mission = wire_to_mission(items, settings=settings)
         report = unexecuted_report(mission)
         if report:  # logged for whoever flies it (the daemon's journal); the CLI prints it as a note itself
             logger.info("download: %s", report)
         return mission
 
-    def download_items(self, progress: ProgressCallback | None = None, phase: str = "download") -> list[MissionItemInt]:
+    def download_items(self, progress: ProgressCallback | None = None, phase: str = "download") -> list[WireItem]:
         """Download the vehicle's mission items as they are (seq 0 = home).
 
         :param progress: progress callback for this transfer
@@ -251,11 +246,11 @@ class MissionClient(MissionExchange):
         return self._run(self._download_steps(progress, phase))
 
     async def download_items_async(self, progress: ProgressCallback | None = None,
-                                   phase: str = "download") -> list[MissionItemInt]:
+                                   phase: str = "download") -> list[WireItem]:
         """:meth:`download_items` on an asyncio connection (see :mod:`mission.transfer_exchange`)."""
         return await self._run_async(self._download_steps(progress, phase))
 
-    def _download_steps(self, progress: ProgressCallback | None, phase: str) -> Steps[list[MissionItemInt]]:
+    def _download_steps(self, progress: ProgressCallback | None, phase: str) -> Steps[list[WireItem]]:
         report = progress or self.progress
         mav = self.conn.mav
         deadline = self._deadline(0)
@@ -270,7 +265,7 @@ class MissionClient(MissionExchange):
         count = (yield from self._await(["MISSION_COUNT"], deadline, send_list, "MISSION_COUNT", lambda m: True)).count
         deadline = max(deadline, time.monotonic() + self._deadline_s(count))
         rate.exchanges = count + 1
-        items: list[MissionItemInt] = []
+        items: list[WireItem] = []
         for seq in range(count):
             def send_request(seq: int = seq) -> None:
                 rate.sent()
@@ -279,7 +274,7 @@ class MissionClient(MissionExchange):
             send_request()
             msg = yield from self._await(["MISSION_ITEM_INT", "MISSION_ITEM"], deadline, send_request,
                                          f"item {seq}/{count}", lambda m, seq=seq: int(m.seq) == seq)
-            items.append(MissionItemInt.from_message(msg))
+            items.append(WireItem.from_message(msg))
             if report:
                 report(phase, seq + 1, count)
         self._send(mav.mission_ack_encode(self.target_system, self.target_component, MAV_MISSION_ACCEPTED))
@@ -322,7 +317,7 @@ class MissionClient(MissionExchange):
         if report:
             report("clear", 1, 1)
 
-    def _verify_or_fail(self, sent: Sequence[MissionItemInt], report: ProgressCallback | None,
+    def _verify_or_fail(self, sent: Sequence[WireItem], report: ProgressCallback | None,
                         why: str) -> Steps[None]:
         logger.info("upload: %s; verifying by download", why)
         try:
@@ -337,7 +332,7 @@ class MissionClient(MissionExchange):
         logger.info("upload: confirmed by download (%d items)", len(got))
 
 
-def compare_uploaded(sent: Sequence[MissionItemInt], got: Sequence[MissionItemInt]) -> str | None:
+def compare_uploaded(sent: Sequence[WireItem], got: Sequence[WireItem]) -> str | None:
     """Why a downloaded mission is not the uploaded one, or None if it is (home and yaw NaN/0 aside).
 
     An item matches when it comes back as sent or as ArduCopter stores it (:func:`copter_stored`: a waypoint
@@ -355,10 +350,10 @@ def compare_uploaded(sent: Sequence[MissionItemInt], got: Sequence[MissionItemIn
     return None
 
 
-def _item_difference(a: MissionItemInt, b: MissionItemInt) -> str | None:
+def _item_difference(a: WireItem, b: WireItem) -> str | None:
     if a.command != b.command or STORED_FRAME.get(a.frame, a.frame) != STORED_FRAME.get(b.frame, b.frame):
         return f"seq {a.seq}: command/frame {b.command}/{b.frame} on the vehicle, {a.command}/{a.frame} sent"
-    if a.x != b.x or a.y != b.y or not _close(a.z, b.z):
+    if a.xy_int() != b.xy_int() or not _close(a.z, b.z):  # compared as sent and stored: int32
         return f"seq {a.seq}: position differs"
     for name in ("param1", "param2", "param3", "param4"):
         if not _close(getattr(a, name), getattr(b, name)):

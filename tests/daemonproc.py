@@ -22,14 +22,14 @@ READY_PREFIX = "supervisor ready"
 def square_mission_items(side_m: float = 10.0, alt_m: float = 10.0, home: tuple[float, float, float] | None = None,
                          takeoff: bool = False) -> list[Any]:
     """The paper's square as MISSION_ITEM_INT items (seq 0 = home), built with the mission package."""
-    from mission.mavlink_items import mission_to_mavlink
+    from mission.mavlink_items import mission_to_wire
     from mission.model import ItemKind, Mission, MissionItem, Origin
 
     origin = Origin(*(home or (47.397742, 8.545594, 488.0)))
     items = [MissionItem(ItemKind.TAKEOFF, alt_m=alt_m)] if takeoff else []
     for n, e in ((side_m, 0.0), (side_m, side_m), (0.0, side_m), (0.0, 0.0)):
         items.append(MissionItem(ItemKind.WAYPOINT, ned_m=(n, e, -alt_m)))
-    return mission_to_mavlink(Mission(items=items, origin=origin), home=origin)
+    return mission_to_wire(Mission(items=items, origin=origin), home=origin)
 
 
 class DaemonProc:

@@ -125,10 +125,10 @@ def bench_loss(drops: tuple[float, ...] = (0.0, 0.2, 0.3, 0.4), trials: int = 5,
     """
     os.environ.setdefault("MAVLINK20", "1")
     from mission.formats import load_mission
-    from mission.mavlink_items import mission_to_mavlink
+    from mission.mavlink_items import mission_to_wire
 
     home = Origin(-35.363262, 149.165237, 584.0)  # sim-bridge's default home
-    items = mission_to_mavlink(load_mission(Path(__file__).parents[1] / "examples" / "square.yaml"), home=home)
+    items = mission_to_wire(load_mission(Path(__file__).parents[1] / "examples" / "square.yaml"), home=home)
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
         probe.bind(("127.0.0.1", 0))
         port = probe.getsockname()[1]

@@ -31,7 +31,7 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from mission.copter_storage import STORED_IN_LOCATION, copter_stored
-from mission.mavlink_items import MissionItemInt, xy_to_float, xy_to_int
+from mission.mavlink_items import WireItem, wire_to_mission, xy_to_int
 from sim_bridge.endpoint import navigation
 from sim_bridge.endpoint.copter import SEV_INFO, SEV_WARNING
 from sim_bridge.endpoint.geo import check_latlng
@@ -71,7 +71,7 @@ class MissionServer:
         self.clock = clock
         # AP_Mission's storage, one entry per stored command (len = MIS_TOTAL); seq 0 holds what the client
         # sent but reads back as the live home
-        self.items: list[MissionItemInt] = []
+        self.items: list[WireItem] = []
         self.upload: Upload | None = None
         self.others = {t: GeoItemProtocol(t, send, statustext, clock)
                        for t in (MAV_MISSION_TYPE_FENCE, MAV_MISSION_TYPE_RALLY)}
@@ -95,20 +95,20 @@ class MissionServer:
         up = self.upload
         return up is not None and (msg.get_srcSystem() != up.sysid or msg.get_srcComponent() != up.compid)
 
-    def home_item(self) -> MissionItemInt:
+    def home_item(self) -> WireItem:
         v = self.vehicle
         if v.home is not None:
             lat, lon, alt = v.home.lat_e7, v.home.lon_e7, v.home.alt_amsl_m
         else:
             lat, lon, alt = 0, 0, 0.0
-        return MissionItemInt(seq=0, frame=mavlink.MAV_FRAME_GLOBAL, command=mavlink.MAV_CMD_NAV_WAYPOINT,
-                              current=0, autocontinue=1, param1=0.0, param2=0.0, param3=0.0, param4=0.0,
-                              x=lat, y=lon, z=alt, mission_type=0)
+        return WireItem.from_int(seq=0, frame=mavlink.MAV_FRAME_GLOBAL, command=mavlink.MAV_CMD_NAV_WAYPOINT,
+                                 current=0, autocontinue=1, param1=0.0, param2=0.0, param3=0.0, param4=0.0,
+                                 x=lat, y=lon, z=alt, mission_type=0)
 
     def item_count(self) -> int:
         return max(len(self.items), 1)
 
-    def stored_item(self, seq: int) -> MissionItemInt:
+    def stored_item(self, seq: int) -> WireItem:
         if seq == 0:
             return self.home_item()
         return self.items[seq]
@@ -202,7 +202,7 @@ class MissionServer:
             log.info("altitude change request (mission item current=3) accepted; Copter ignores it")
         self._ack(channel, msg, result)
 
-    def _store(self, item: MissionItemInt, up: Upload) -> int:
+    def _store(self, item: WireItem, up: Upload) -> int:
         """MissionItemProtocol_Waypoints::replace_item / append_item, with their DO_JUMP check."""
         if item.command == mavlink.MAV_CMD_DO_JUMP:
             target = int(item.param1) if 0 <= item.param1 < 65536 else 0
@@ -287,14 +287,14 @@ class MissionServer:
         if is_int:
             self.send(channel, mavlink.MAVLink_mission_item_int_message(
                 tgt_sys, tgt_comp, item.seq, item.frame, item.command, current, 1, item.param1,
-                item.param2, item.param3, item.param4, item.x, item.y, item.z, 0))
+                item.param2, item.param3, item.param4, *item.xy_int(), item.z, 0))
         else:
             if not self._warned_request:
                 self._warned_request = True
                 self.statustext(SEV_WARNING, "got MISSION_REQUEST; use MISSION_REQUEST_INT!")
             self.send(channel, mavlink.MAVLink_mission_item_message(
                 tgt_sys, tgt_comp, item.seq, item.frame, item.command, current, 1, item.param1,
-                item.param2, item.param3, item.param4, *xy_to_float(item.command, item.x, item.y), item.z, 0))
+                item.param2, item.param3, item.param4, item.x, item.y, item.z, 0))
 
     def handle_set_current(self, channel: Any, msg: Any) -> None:
         if not self.vehicle.mission.set_current(int(msg.seq)):
@@ -330,7 +330,7 @@ class MissionServer:
             self.upload = None
 
 
-def convert_item(msg: Any, is_int: bool) -> tuple[MissionItemInt | None, int]:
+def convert_item(msg: Any, is_int: bool) -> tuple[WireItem | None, int]:
     """AP_Mission::mavlink_int_to_mission_cmd (after convert_MISSION_ITEM_to_MISSION_ITEM_INT for a
     MISSION_ITEM), kept as ArduCopter serves it back (mission.copter_storage.copter_stored): frame, position
     and altitude are checked only for commands stored with a location, as ArduPilot checks them."""
@@ -350,19 +350,17 @@ def convert_item(msg: Any, is_int: bool) -> tuple[MissionItemInt | None, int]:
                           else mavlink.MAV_MISSION_INVALID_PARAM6_Y)
         if not (math.isfinite(z) and abs(z) < LOCATION_ALT_MAX_M):
             return None, mavlink.MAV_MISSION_INVALID_PARAM7
-    sent = MissionItemInt(seq=int(msg.seq), frame=int(msg.frame), command=command, current=0,
-                          autocontinue=int(msg.autocontinue), param1=float(msg.param1), param2=float(msg.param2),
-                          param3=float(msg.param3), param4=float(msg.param4), x=x, y=y,
-                          z=z if math.isfinite(z) else 0.0, mission_type=0)
+    sent = WireItem.from_int(seq=int(msg.seq), frame=int(msg.frame), command=command, current=0,
+                             autocontinue=int(msg.autocontinue), param1=float(msg.param1), param2=float(msg.param2),
+                             param3=float(msg.param3), param4=float(msg.param4), x=x, y=y,
+                             z=z if math.isfinite(z) else 0.0, mission_type=0)
     return copter_stored(sent), mavlink.MAV_MISSION_ACCEPTED
 
 
-def log_summary(items: list[MissionItemInt]) -> None:
+def log_summary(items: list[WireItem]) -> None:
     """Read the mission back through the mission model, so an operator sees what AUTO will fly."""
     try:
-        from mission.mavlink_items import mavlink_to_mission
-
-        parsed = mavlink_to_mission(items)
+        parsed = wire_to_mission(items)
         log.info("mission: %d items in the mission model", len(parsed.items))
     except Exception as exc:  # noqa: BLE001 - the model is stricter than ArduPilot; report, keep the items
         log.warning("mission stored as uploaded, but the mission model does not accept it: %s", exc)

@@ -174,12 +174,11 @@ def guided_request(vehicle: Vehicle, item: Any) -> bool:
         log.info("guided request (mission item current=2) refused: not in GUIDED")
         return False
     if item.command == CMD_WAYPOINT:
-        target = vehicle.ned_from_global(item.x, item.y, item.z, item.frame)
+        target = vehicle.ned_from_global(*item.xy_int(), item.z, item.frame)  # degE7, as Location stores it
         if target is None:
             return False
         guided.set_target(vehicle, GuidedSubmode.POS, position=target)
-        log.info("guided request: fly to %.7f, %.7f, %.1f m (frame %d)", item.x * 1e-7, item.y * 1e-7, item.z,
-                 item.frame)
+        log.info("guided request: fly to %.7f, %.7f, %.1f m (frame %d)", item.x, item.y, item.z, item.frame)
         return True
     if item.command == CMD_CONDITION_YAW:
         condition_yaw(vehicle, item.param1, item.param2, item.param3, item.param4)

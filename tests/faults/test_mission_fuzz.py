@@ -71,7 +71,7 @@ def _yaml_mutants(rng: random.Random) -> list[tuple[str, str]]:
 
 
 def _plan_of(mission) -> dict:
-    wire = mission_to_wire(mission, int_frames=False)
+    wire = mission_to_wire(mission, upload=False)
     return {"fileType": "Plan", "version": 1, "groundStation": "QGroundControl", "mission": {
         "version": 2, "plannedHomePosition": [wire[0].x, wire[0].y, wire[0].z], "hoverSpeed": 3,
         "cruiseSpeed": 15, "firmwareType": 3, "vehicleType": 2,

@@ -412,13 +412,13 @@ def test_a_late_position_sample_is_skipped_but_an_autopilot_reboot_stops_command
 def test_a_land_in_the_middle_ends_the_flight_with_land(tmp_path):
     """The path ends at the first LAND: the flight must end by landing there, not loiter because a later
     item is a plain waypoint."""
-    from mission.mavlink_items import mission_to_mavlink
+    from mission.mavlink_items import mission_to_wire
     from mission.model import ItemKind, Mission, MissionItem, Origin
 
     home = Origin(47.397742, 8.545594, 488.0)
     items = [MissionItem(ItemKind.WAYPOINT, ned_m=(4.0, 0.0, -10.0)), MissionItem(ItemKind.LAND),
              MissionItem(ItemKind.WAYPOINT, ned_m=(30.0, 0.0, -10.0))]
-    with AutopilotPeer(mission_items=mission_to_mavlink(Mission(items=items, origin=home), home=home),
+    with AutopilotPeer(mission_items=mission_to_wire(Mission(items=items, origin=home), home=home),
                        speed_mps=6.0) as peer:
         with DaemonProc(config(peer), args=["--no-policy"], workdir=tmp_path) as d:
             fly(d)
@@ -428,13 +428,13 @@ def test_a_land_in_the_middle_ends_the_flight_with_land(tmp_path):
 
 
 def test_mission_speed_changes_are_reported_as_not_flown(tmp_path):
-    from mission.mavlink_items import mission_to_mavlink
+    from mission.mavlink_items import mission_to_wire
     from mission.model import ItemKind, Mission, MissionItem, Origin
 
     home = Origin(47.397742, 8.545594, 488.0)
     items = [MissionItem(ItemKind.WAYPOINT, ned_m=(4.0, 0.0, -10.0)),
              MissionItem(ItemKind.WAYPOINT, ned_m=(4.0, 4.0, -10.0), speed_mps=1.5)]
-    wire = mission_to_mavlink(Mission(items=items, origin=home), home=home)
+    wire = mission_to_wire(Mission(items=items, origin=home), home=home)
     assert [m.command for m in wire] == [16, 16, 178, 16]  # home, wp, DO_CHANGE_SPEED, wp
     with AutopilotPeer(mission_items=wire, speed_mps=6.0) as peer:
         with DaemonProc(config(peer), args=["--no-policy"], workdir=tmp_path) as d:
@@ -448,14 +448,14 @@ def test_unexecuted_items_are_reported_and_a_final_loiter_unlim_holds_there(tmp_
     """A camera item is named at preflight (AUTO would run it; the supervisor flies GUIDED and does not), and a
     mission ending in NAV_LOITER_UNLIM holds there without sticks as ArduCopter's AUTO would (in GUIDED, not in
     LOITER mode, which follows the throttle stick), whatever flight.end_action says."""
-    from mission.mavlink_items import mission_to_mavlink
+    from mission.mavlink_items import mission_to_wire
     from mission.model import ItemKind, Mission, MissionItem, Origin
 
     home = Origin(47.397742, 8.545594, 488.0)
     items = [MissionItem(ItemKind.WAYPOINT, ned_m=(4.0, 0.0, -10.0)),
              MissionItem(ItemKind.COMMAND, command=203, params=(0, 0, 0, 0, 1, 0, 0)),
              MissionItem(ItemKind.LOITER_UNLIM, ned_m=(4.0, 4.0, -10.0))]
-    wire = mission_to_mavlink(Mission(items=items, origin=home), home=home)
+    wire = mission_to_wire(Mission(items=items, origin=home), home=home)
     with AutopilotPeer(mission_items=wire, speed_mps=6.0) as peer:
         with DaemonProc(config(peer, flight={"end_action": "land"}), args=["--no-policy"], workdir=tmp_path) as d:
             fly(d)

@@ -7,7 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from mission.mavlink_items import MissionItemInt, degrees_to_e7
+from mission.mavlink_items import WireItem, degrees_to_e7
 from mission.transfer import MissionClient
 from tests.simproc import SimBridge
 
@@ -20,9 +20,9 @@ def _cli(*args: str) -> subprocess.CompletedProcess[str]:
                            "--quiet"], capture_output=True, text=True, timeout=90, cwd=REPO)
 
 
-def _wp(seq: int, north_deg: float) -> MissionItemInt:
-    return MissionItemInt(seq, 6, 16, 0, 1, 0.0, 0.0, 0.0, 0.0, degrees_to_e7(HOME[0] + north_deg),
-                          degrees_to_e7(HOME[1]), 10.0)
+def _wp(seq: int, north_deg: float) -> WireItem:
+    return WireItem.from_int(seq, 6, 16, 0, 1, 0.0, 0.0, 0.0, 0.0, degrees_to_e7(HOME[0] + north_deg),
+                             degrees_to_e7(HOME[1]), 10.0)
 
 
 def test_a_mission_with_a_loop_downloads_to_waypoints_as_the_vehicle_holds_it(tmp_path: Path) -> None:
@@ -30,11 +30,11 @@ def test_a_mission_with_a_loop_downloads_to_waypoints_as_the_vehicle_holds_it(tm
     `mission download -o backup.waypoints` refused to write it ('seq 3: MAV_CMD_DO_JUMP (177) cannot be flown by
     the supervisor'), so the vehicle's mission could not be saved at all. It is now written item for item, as
     MAVProxy's `wp save` does, with a note that the supervisor cannot fly it; a .yaml target is still refused."""
-    items = [MissionItemInt(0, 0, 16, 0, 1, 0.0, 0.0, 0.0, 0.0, degrees_to_e7(HOME[0]), degrees_to_e7(HOME[1]),
-                            HOME[2]),
+    items = [WireItem.from_int(0, 0, 16, 0, 1, 0.0, 0.0, 0.0, 0.0, degrees_to_e7(HOME[0]), degrees_to_e7(HOME[1]),
+                               HOME[2]),
              _wp(1, 0.0001), _wp(2, 0.0002),
-             MissionItemInt(3, 2, 177, 0, 1, 1.0, 2.0, 0.0, 0.0, 0, 0, 0.0),  # DO_JUMP to seq 1, twice
-             MissionItemInt(4, 2, 20, 0, 1, 0.0, 0.0, 0.0, 0.0, 0, 0, 0.0)]
+             WireItem.from_int(3, 2, 177, 0, 1, 1.0, 2.0, 0.0, 0.0, 0, 0, 0.0),  # DO_JUMP to seq 1, twice
+             WireItem.from_int(4, 2, 20, 0, 1, 0.0, 0.0, 0.0, 0.0, 0, 0, 0.0)]
     items[1].current = 1
     with SimBridge(speedup=5.0, seed=21) as sim:
         conn = sim.connect(timeout_s=30.0)
@@ -73,9 +73,9 @@ def test_clear_refused_while_flying_the_mission_in_auto_says_why() -> None:
         drv.request_standard_streams()
         drv.run_until(lambda: drv.last("HOME_POSITION") and drv.position(), 90.0, "home and the position estimate")
         home = drv.last("HOME_POSITION")
-        items = [MissionItemInt(0, 0, 16, 0, 1, 0.0, 0.0, 0.0, 0.0, home.latitude, home.longitude, 0.0),
-                 MissionItemInt(1, 6, 22, 1, 1, 0.0, 0.0, 0.0, 0.0, 0, 0, 5.0),
-                 MissionItemInt(2, 6, 16, 0, 1, 0.0, 0.0, 0.0, 0.0, home.latitude + 3000, home.longitude, 5.0)]
+        items = [WireItem.from_int(0, 0, 16, 0, 1, 0.0, 0.0, 0.0, 0.0, home.latitude, home.longitude, 0.0),
+                 WireItem.from_int(1, 6, 22, 1, 1, 0.0, 0.0, 0.0, 0.0, 0, 0, 5.0),
+                 WireItem.from_int(2, 6, 16, 0, 1, 0.0, 0.0, 0.0, 0.0, home.latitude + 3000, home.longitude, 5.0)]
         client = MissionClient(drv.conn, item_timeout_s=1.0, retries=5, deadline_s=30)
         client.upload_items(items)
         assert drv.set_mode(GUIDED).result == MAV_RESULT_ACCEPTED

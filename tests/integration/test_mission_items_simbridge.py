@@ -13,7 +13,7 @@ from mission.copter_storage import STORED_IN_LOCATION
 from mission.formats import load_mission
 from mission.legs import mission_legs
 from mission.link import VehicleLink
-from mission.mavlink_items import mavlink_to_mission, unexecuted_items
+from mission.mavlink_items import unexecuted_items, wire_to_mission
 from mission.model import ItemKind
 from mission.transfer import MissionClient
 from tests.simproc import SimBridge
@@ -61,9 +61,9 @@ def test_payload_items_go_up_and_come_back_and_are_named_as_not_executed(tmp_pat
         assert home is not None
         items = MissionClient(conn, item_timeout_s=1.0, retries=10, deadline_s=60).download_items()
         assert [(i.seq, i.command) for i in items] == [(n, int(row.split("\t")[3])) for n, row in enumerate(ROWS)]
-        assert (items[3].x, items[3].y) == (1, 0)  # the camera's "shoot", not scaled as a latitude
-        assert (items[5].x, items[5].y) == (-353632000, 1491654000)  # the ROI's location, degE7
-        back = mavlink_to_mission(items)
+        assert items[3].xy_int() == (1, 0)  # the camera's "shoot", not scaled as a latitude
+        assert items[5].xy_int() == (-353632000, 1491654000)  # the ROI's location, degE7
+        back = wire_to_mission(items)
         # what ArduCopter keeps (mission.copter_storage.copter_stored): the same items, the DO items (stored without
         # a location) served in frame 0; seq 0 is the vehicle's own home, as on ArduPilot
         kept = [dataclasses.replace(item, frame=0)
@@ -101,19 +101,19 @@ def test_a_loop_is_refused_before_the_vehicle_is_touched(tmp_path: Path) -> None
 def test_sim_bridge_keeps_of_an_item_what_arducopter_keeps() -> None:
     """AP_Mission's round trip, as a real ArduCopter downloads it: a waypoint keeps its hold in whole seconds and no
     acceptance radius or yaw, an RTL comes back in frame 0 with no position, a LOITER_TIME only its direction."""
-    from mission.mavlink_items import MissionItemInt
+    from mission.mavlink_items import WireItem
 
-    home = MissionItemInt(0, 0, 16, 0, 1, 0, 0, 0, 0, -353632621, 1491652374, 584.09)
+    home = WireItem.from_int(0, 0, 16, 0, 1, 0, 0, 0, 0, -353632621, 1491652374, 584.09)
     sent = [home,
-            MissionItemInt(1, 6, 16, 1, 1, 2.9, 1.5, 0.0, 90.0, -353631620, 1491652374, 10.0),
-            MissionItemInt(2, 6, 19, 0, 1, 4.0, 0.0, -6.0, 0.0, -353631620, 1491653374, 10.0),
-            MissionItemInt(3, 6, 20, 0, 1, 0.0, 0.0, 0.0, 0.0, 0, 0, 0.0)]
+            WireItem.from_int(1, 6, 16, 1, 1, 2.9, 1.5, 0.0, 90.0, -353631620, 1491652374, 10.0),
+            WireItem.from_int(2, 6, 19, 0, 1, 4.0, 0.0, -6.0, 0.0, -353631620, 1491653374, 10.0),
+            WireItem.from_int(3, 6, 20, 0, 1, 0.0, 0.0, 0.0, 0.0, 0, 0, 0.0)]
     with SimBridge(speedup=5.0, seed=3) as sim:
         client = MissionClient(sim.connect(timeout_s=30.0), item_timeout_s=1.0, retries=10, deadline_s=60)
         client.upload_items(sent)
         got = client.download_items()
-    fields = [(i.frame, i.param1, i.param2, i.param3, i.param4, i.x, i.y, round(i.z, 3)) for i in got[1:]]
+    fields = [(i.frame, i.param1, i.param2, i.param3, i.param4, *i.xy_int(), round(i.z, 3)) for i in got[1:]]
     assert fields == [(3, 2.0, 0.0, 0.0, 0.0, -353631620, 1491652374, 10.0),
                       (3, 4.0, 0.0, -1.0, 0.0, -353631620, 1491653374, 10.0),
                       (0, 0.0, 0.0, 0.0, 0.0, 0, 0, 0.0)]
-    assert mavlink_to_mission(got).items[0].acceptance_radius_m is None  # so the daemon flies its configured one
+    assert wire_to_mission(got).items[0].acceptance_radius_m is None  # so the daemon flies its configured one

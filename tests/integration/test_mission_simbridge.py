@@ -13,7 +13,7 @@ import pytest
 
 from mission.formats import load_mission
 from mission.link import VehicleLink, open_link
-from mission.mavlink_items import mission_to_mavlink
+from mission.mavlink_items import mission_to_wire
 from mission.transfer import MissionClient, compare_uploaded
 from tests.integration.test_mission_transfer import LossyRelay
 from tests.simproc import SimBridge
@@ -38,7 +38,7 @@ def test_client_round_trip_against_sim_bridge() -> None:
         mission = load_mission(EXAMPLES / "langley.yaml")
         progress: list[tuple[str, int, int]] = []
         client.upload(mission, home=home, progress=lambda *p: progress.append(p))
-        sent = mission_to_mavlink(mission, home=home)
+        sent = mission_to_wire(mission, home=home)
         assert progress[-1] == ("upload", len(sent), len(sent))
         got = client.download_items()
         assert compare_uploaded(sent, got) is None
@@ -101,7 +101,7 @@ def test_round_trip_through_lossy_relay_against_sim_bridge() -> None:
                                        retries=10, deadline_s=60)
                 mission = load_mission(EXAMPLES / "square.yaml")  # 6 items: the loss, not the length, is the test
                 client.upload(mission, home=home)
-                sent = mission_to_mavlink(mission, home=home)
+                sent = mission_to_wire(mission, home=home)
                 assert compare_uploaded(sent, client.download_items()) is None
                 client.clear()
                 assert len(client.download_items()) == 1

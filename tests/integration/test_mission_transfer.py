@@ -21,7 +21,7 @@ from pathlib import Path
 import pytest
 from pymavlink import mavutil
 
-from mission.mavlink_items import MissionItemInt, mission_to_mavlink
+from mission.mavlink_items import WireItem, mission_to_wire
 from mission.model import ItemKind, Mission, MissionItem, Origin
 from mission.tools.lossy_relay import LossyRelay
 from mission.transfer import MissionClient, MissionTransferError
@@ -61,9 +61,9 @@ class ScriptedVehicle(threading.Thread):
         self.mute_after = mute_after  # stop answering mission messages after this many (a link that dies)
         self.mission_messages = 0
         self.request_int = request_int  # ask with MISSION_REQUEST_INT (PX4, newer firmware) instead of ArduPilot's
-        self.stored: list[MissionItemInt] = [self._home()]
+        self.stored: list[WireItem] = [self._home()]
         self.receiving = False
-        self.buffer: list[MissionItemInt] = []
+        self.buffer: list[WireItem] = []
         self.request_i = 0
         self.count = 0
         self.last_request = 0.0
@@ -73,9 +73,9 @@ class ScriptedVehicle(threading.Thread):
         self.acks_sent: list[int] = []
 
     @staticmethod
-    def _home() -> MissionItemInt:
-        return MissionItemInt(0, 0, 16, 0, 1, 0.0, 0.0, 0.0, 0.0, round(HOME.lat_deg * 1e7),
-                              round(HOME.lon_deg * 1e7), HOME.alt_amsl_m)
+    def _home() -> WireItem:
+        return WireItem.from_int(0, 0, 16, 0, 1, 0.0, 0.0, 0.0, 0.0, round(HOME.lat_deg * 1e7),
+                                 round(HOME.lon_deg * 1e7), HOME.alt_amsl_m)
 
     def _ack(self, msg: object, result: int) -> None:
         self.acks_sent.append(result)
@@ -141,7 +141,7 @@ class ScriptedVehicle(threading.Thread):
                 self.receiving = False
                 self._ack(msg, 3)  # UNSUPPORTED
                 return
-            self.buffer.append(MissionItemInt.from_message(msg))
+            self.buffer.append(WireItem.from_message(msg))
             self.last_receive = time.monotonic()
             self.request_i += 1
             if self.request_i >= self.count:
@@ -169,7 +169,7 @@ class ScriptedVehicle(threading.Thread):
             p4 = 0.0 if math.isnan(item.param4) else item.param4
             self.conn.mav.mission_item_int_send(msg.get_srcSystem(), msg.get_srcComponent(), item.seq, frame,
                                                 item.command, 0, item.autocontinue, item.param1, item.param2,
-                                                item.param3, p4, item.x, item.y, item.z)
+                                                item.param3, p4, *item.xy_int(), item.z)
         elif kind == "MISSION_CLEAR_ALL":
             ok = not self.receiving
             if ok:
@@ -204,10 +204,10 @@ def _square() -> Mission:
     return Mission(items=items)
 
 
-def _same_items(sent: list[MissionItemInt], got: list[MissionItemInt]) -> None:
+def _same_items(sent: list[WireItem], got: list[WireItem]) -> None:
     assert len(sent) == len(got)
     for a, b in zip(sent[1:], got[1:], strict=True):
-        assert (a.command, a.x, a.y) == (b.command, b.x, b.y)
+        assert (a.command, *a.xy_int()) == (b.command, *b.xy_int())
         assert {5: 0, 6: 3}.get(a.frame, a.frame) == {5: 0, 6: 3}.get(b.frame, b.frame)
         assert a.z == pytest.approx(b.z)
         assert (a.param1, a.param2, a.param3) == pytest.approx((b.param1, b.param2, b.param3))
@@ -220,7 +220,7 @@ def test_upload_download_round_trip(vehicle: ScriptedVehicle) -> None:
         progress: list[tuple[str, int, int]] = []
         mission = _square()
         client.upload(mission, home=HOME, progress=lambda *p: progress.append(p))
-        sent = mission_to_mavlink(mission, home=HOME)
+        sent = mission_to_wire(mission, home=HOME)
         assert progress[-1] == ("upload", len(sent), len(sent))
         got_items = client.download_items()
         _same_items(sent, got_items)
@@ -297,7 +297,7 @@ def test_round_trip_through_lossy_relay() -> None:
         mission = _square()
         start = time.monotonic()
         client.upload(mission, home=HOME)
-        sent = mission_to_mavlink(mission, home=HOME)
+        sent = mission_to_wire(mission, home=HOME)
         _same_items(sent, peer.stored)  # what the vehicle stored, not what the client believes
         _same_items(sent, client.download_items())
         client.clear()
@@ -424,5 +424,5 @@ def test_legacy_mission_item_answers_are_scaled() -> None:
     from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
     msg = mavlink.MAVLink_mission_item_message(255, 190, 3, 3, 16, 0, 1, 2.0, 1.0, 0, 0, -35.3632621, 149.1652374, 10)
-    item = MissionItemInt.from_message(msg)
-    assert (item.x, item.y, item.z, item.param1) == (-353632621, 1491652374, 10.0, 2.0)
+    item = WireItem.from_message(msg)
+    assert (*item.xy_int(), item.z, item.param1) == (-353632621, 1491652374, 10.0, 2.0)

@@ -13,7 +13,7 @@ import time
 
 import pytest
 
-from mission.mavlink_items import mission_to_mavlink
+from mission.mavlink_items import mission_to_wire
 from mission.model import ItemKind, Mission, MissionItem
 from mission.transfer import AnswerRate, MissionClient, MissionTransferError
 from tests.integration.test_mission_transfer import (
@@ -50,7 +50,7 @@ def _transfer(drop: float, seed: int, deadline_s: float = 60.0,
         try:
             client.upload(mission, home=HOME)
             phases.append(time.monotonic() - start)
-            sent = mission_to_mavlink(mission, home=HOME)
+            sent = mission_to_wire(mission, home=HOME)
             _same_items(sent, peer.stored)  # what the vehicle stored, not what the client believes
             got = client.download_items()
             phases.append(time.monotonic() - start - phases[0])

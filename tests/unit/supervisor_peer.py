@@ -33,7 +33,7 @@ class Received:
 
 @dataclass
 class AutopilotPeer:
-    """:param mission_items: MissionItemInt list served on download (seq 0 = home).
+    """:param mission_items: WireItem list served on download (seq 0 = home).
     :param signing_key: when set, sign what we send and drop unsigned input.
     :param speed_mps: how fast the point flies to its target."""
 

@@ -136,9 +136,9 @@ def test_amsl_items_without_an_origin_are_not_planned_as_heights_above_home(
         assert code == 1 and out == ""
         assert "cannot plan legs: item 1 (waypoint): its altitude is AMSL and the mission has no origin" in err
     # an all-global mission needs no home on the vehicle, whatever its altitude frame
-    from mission.mavlink_items import mission_to_mavlink
+    from mission.mavlink_items import mission_to_wire
 
-    items = mission_to_mavlink(load_mission(path))
+    items = mission_to_wire(load_mission(path))
     assert [(i.frame, i.z) for i in items[1:]] == [(6, 30.0), (5, 600.0)] and (items[0].x, items[0].y) == (0, 0)
     # with an origin the heights are right: 600 m AMSL over a 584.09 m home is 15.91 m up
     path.write_text(path.read_text().replace("items:", "origin: {lat_deg: -35.3632621, lon_deg: 149.1652374, "

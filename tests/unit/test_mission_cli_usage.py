@@ -51,9 +51,9 @@ def test_download_local_from_a_vehicle_without_home_says_so(tmp_path: Path, monk
     import mission.cli_commands as cli_commands
     from mission.gcs_formats import loads_waypoints
     from mission.link import VehicleLink
-    from mission.mavlink_items import mission_to_mavlink
+    from mission.mavlink_items import mission_to_wire
 
-    items = mission_to_mavlink(loads_waypoints(_NO_HOME))  # seq 0 zeros: ArduPilot before it has a home
+    items = mission_to_wire(loads_waypoints(_NO_HOME))  # seq 0 zeros: ArduPilot before it has a home
 
     class Client:
         def download_items(self) -> list:

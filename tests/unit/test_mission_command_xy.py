@@ -7,7 +7,7 @@ from __future__ import annotations
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from mission.mavlink_items import mission_to_mavlink
+from mission.mavlink_items import mission_to_wire
 from mission.model import Mission, MissionError, MissionItem, Origin
 
 
@@ -22,5 +22,5 @@ def test_command_item_xy_in_range_still_packs(command, x):
     item = MissionItem(kind="command", command=command, params=(0, 0, 0, 0, x, 0, 0))
     mission = Mission(items=[MissionItem(kind="waypoint", ned_m=(1.0, 0.0, -5.0)), item], origin=Origin(47, 8, 400))
     mav = mavlink.MAVLink(None)
-    for wire in mission_to_mavlink(mission):
+    for wire in mission_to_wire(mission):
         wire.to_message(mav, 1, 1).pack(mav)

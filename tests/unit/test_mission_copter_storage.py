@@ -10,19 +10,19 @@ import pytest
 
 from mission.copter_storage import copter_losses, copter_stored
 from mission.formats import load_mission
-from mission.mavlink_items import MissionItemInt, mission_to_mavlink
+from mission.mavlink_items import WireItem, mission_to_wire
 from mission.transfer import compare_uploaded
 
 
 def item(command: int, *params: float, frame: int = 6, x: int = -353631620, y: int = 1491652374,
-         z: float = 10.0, seq: int = 1) -> MissionItemInt:
+         z: float = 10.0, seq: int = 1) -> WireItem:
     p = (*params, 0.0, 0.0, 0.0, 0.0)[:4]
-    return MissionItemInt(seq, frame, command, 0, 1, *p, x, y, z)
+    return WireItem.from_int(seq, frame, command, 0, 1, *p, x, y, z)
 
 
-def stored(it: MissionItemInt) -> tuple:
+def stored(it: WireItem) -> tuple:
     s = copter_stored(it)
-    return s.frame, s.param1, s.param2, s.param3, s.param4, s.x, s.y, round(s.z, 4)
+    return s.frame, s.param1, s.param2, s.param3, s.param4, *s.xy_int(), round(s.z, 4)
 
 
 # (item as uploaded, what mission_cmd_to_mavlink_int serves back), each from AP_Mission's two conversions
@@ -52,7 +52,7 @@ CASES = [
 
 
 @pytest.mark.parametrize(("sent", "served"), CASES)
-def test_copter_stored_is_ap_missions_round_trip(sent: MissionItemInt, served: tuple) -> None:
+def test_copter_stored_is_ap_missions_round_trip(sent: WireItem, served: tuple) -> None:
     assert stored(sent) == pytest.approx(served)
 
 
@@ -67,7 +67,7 @@ def test_an_upload_verified_by_download_accepts_what_arducopter_keeps() -> None:
     assert compare_uploaded(sent, got) is None
     # ... and still catches what storage does not explain
     moved = list(got)
-    moved[1] = dataclasses.replace(got[1], x=got[1].x + 10)
+    moved[1] = dataclasses.replace(got[1], x=got[1].x + 10e-7)  # 10 degE7
     assert compare_uploaded(sent, moved) == "seq 1: position differs"
     other_hold = list(got)
     other_hold[1] = dataclasses.replace(got[1], param1=7.0)
@@ -97,7 +97,7 @@ def test_the_shipped_examples_lose_nothing() -> None:
     for name in ("square.yaml", "langley.yaml"):
         mission = load_mission(repo / "mission" / "examples" / name)
         assert copter_losses(mission) is None
-        sent = mission_to_mavlink(mission, home=None) if mission.origin else None
+        sent = mission_to_wire(mission, home=None) if mission.origin else None
         if sent:
             assert compare_uploaded(sent, [copter_stored(it) for it in sent]) is None
 

@@ -13,15 +13,14 @@ import pytest
 from mission.formats import dumps_mission, load_mission, loads_mission, save_mission
 from mission.geodesy import meridian_radius_m
 from mission.mavlink_items import (
-    MissionItemInt,
     WireItem,
     mavlink_seqs,
-    mavlink_to_mission,
-    mission_to_mavlink,
+    mission_to_wire,
     wire_to_mission,
 )
 from mission.mavlink_vocab import CARRIED_COMMANDS, XY_NOT_LAT_LON
 from mission.model import AltFrame, ItemKind, Mission, MissionError, MissionItem, MissionSettings, Origin
+from tests.unit.mavlink_wire import over_mavlink
 
 DATA = Path(__file__).parent / "data" / "mission"
 EXAMPLES = Path(__file__).resolve().parents[2] / "mission" / "examples"
@@ -54,10 +53,10 @@ def full_mission() -> Mission:
 
 def test_mission_to_mavlink_follows_ardupilot() -> None:
     mission = full_mission()
-    items = mission_to_mavlink(mission)
+    items = mission_to_wire(mission)
     assert [i.seq for i in items] == list(range(len(items)))
     home = items[0]
-    assert (home.frame, home.command, home.x, home.y, home.z) == (0, 16, -353632621, 1491652374, 584.09)
+    assert (home.frame, home.command, *home.xy_int(), home.z) == (0, 16, -353632621, 1491652374, 584.09)
     assert sum(i.current for i in items) == 1 and items[1].current == 1
     by_command = {i.command for i in items}
     assert {16, 17, 18, 19, 20, 21, 22, 178} == by_command
@@ -72,7 +71,7 @@ def test_mission_to_mavlink_follows_ardupilot() -> None:
 
 def test_mavlink_round_trip_keeps_the_model_within_degE7() -> None:
     mission = full_mission()
-    back = mavlink_to_mission(mission_to_mavlink(mission))
+    back = wire_to_mission(over_mavlink(mission_to_wire(mission)))
     local = mission.to_local_ned()
     back_local = back.to_local_ned()
     for a, b in zip(local.items, back_local.items, strict=True):
@@ -86,21 +85,20 @@ def test_mavlink_round_trip_keeps_the_model_within_degE7() -> None:
 def test_local_mission_needs_a_home_to_upload() -> None:
     mission = Mission(items=[MissionItem.from_local_ned(ItemKind.WAYPOINT, (10, 0, -10))])
     with pytest.raises(MissionError, match="needs the vehicle's home"):
-        mission_to_mavlink(mission)
-    items = mission_to_mavlink(mission, home=HOME)
+        mission_to_wire(mission)
+    items = mission_to_wire(mission, home=HOME)
     assert items[1].frame == 6 and items[1].z == 10.0
     north_deg = math.degrees(10.0 / meridian_radius_m(math.radians(HOME.lat_deg)))
-    assert items[1].x == round((HOME.lat_deg + north_deg) * 1e7)
-    assert items[1].y == round(HOME.lon_deg * 1e7)
+    assert items[1].xy_int() == (round((HOME.lat_deg + north_deg) * 1e7), round(HOME.lon_deg * 1e7))
 
 
 def test_ardupilot_sitl_download_reads_back() -> None:
     """The items a real ArduPilot SITL sent in the reference session (frames 0 and 3, home AMSL)."""
     lines = [json.loads(line) for line in (DATA / "ardupilot_sitl_mission_session.jsonl").read_text().splitlines()]
     downloaded = [m["msg"] for m in lines if m["dir"] == "in" and m["msg"]["mavpackettype"] == "MISSION_ITEM_INT"]
-    items = [MissionItemInt(**{k: v for k, v in m.items() if k not in ("mavpackettype", "target_system",
+    items = [WireItem.from_int(**{k: v for k, v in m.items() if k not in ("mavpackettype", "target_system",
                                                                       "target_component")}) for m in downloaded]
-    mission = mavlink_to_mission(items)
+    mission = wire_to_mission(items)
     assert (mission.origin.lat_deg, mission.origin.lon_deg) == (-35.3632621, 149.1652374)
     assert mission.origin.alt_amsl_m == pytest.approx(584.08, abs=1e-3)
     assert [i.kind for i in mission.items] == [ItemKind.WAYPOINT] * 4
@@ -110,9 +108,9 @@ def test_ardupilot_sitl_download_reads_back() -> None:
     assert local[0, 0] == pytest.approx(11.09, abs=0.02)
     assert local[1, 1] == pytest.approx(9.08, abs=0.02)
     uploaded = [m["msg"] for m in lines if m["dir"] == "out" and m["msg"]["mavpackettype"] == "MISSION_ITEM_INT"]
-    ours = mission_to_mavlink(mission)
+    ours = mission_to_wire(mission)
     for mine, theirs in zip(ours[1:], uploaded[1:], strict=True):  # what a GCS sent: frame 6, same x/y/z
-        assert (mine.frame, mine.command, mine.x, mine.y, mine.z) == (theirs["frame"], theirs["command"],
+        assert (mine.frame, mine.command, *mine.xy_int(), mine.z) == (theirs["frame"], theirs["command"],
                                                                       theirs["x"], theirs["y"], theirs["z"])
 
 
@@ -284,12 +282,12 @@ def test_pymavlink_mavwp_reads_what_we_write(tmp_path: Path) -> None:
     path = tmp_path / "ours.waypoints"
     save_mission(mission, path)
     loader = mavwp.MAVWPLoader()
-    assert loader.load(str(path)) == len(mission_to_mavlink(mission))
-    ours = [w for w in mission_to_mavlink(mission)]
+    assert loader.load(str(path)) == len(mission_to_wire(mission))
+    ours = [w for w in mission_to_wire(mission)]
     for mine, theirs in zip(ours, (loader.wp(i) for i in range(loader.count())), strict=True):
         assert (theirs.seq, theirs.command) == (mine.seq, mine.command)
         assert {5: 0, 6: 3}.get(mine.frame, mine.frame) == theirs.frame
-        assert theirs.x == pytest.approx(mine.x / 1e7, abs=1e-7) and theirs.y == pytest.approx(mine.y / 1e7, abs=1e-7)
+        assert theirs.x == pytest.approx(mine.x, abs=1e-7) and theirs.y == pytest.approx(mine.y, abs=1e-7)
         assert theirs.z == pytest.approx(mine.z)
 
 
@@ -406,7 +404,7 @@ def test_loiter_direction_survives_every_format(tmp_path: Path) -> None:
     assert dumps_waypoints(mission) == text.replace("\t1\t0\t16", "\t1\t0\t16")  # the same numbers back
     assert loads_yaml(dumps_yaml(mission), "ccw.yaml") == mission
     assert "loiter_radius_m: -5" in dumps_yaml(mission)
-    assert [w.param3 for w in mission_to_mavlink(mission)[1:]] == [-5.0, -7.5, 6.0]
+    assert [w.param3 for w in mission_to_wire(mission)[1:]] == [-5.0, -7.5, 6.0]
     with pytest.raises(MissionError, match=r"items\[0\].loiter_radius_m: expected a non-zero number"):
         loads_yaml("version: 1\nitems:\n  - {type: loiter_unlim, loiter_radius_m: 0}\n", "z.yaml")
 

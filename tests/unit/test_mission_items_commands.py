@@ -13,10 +13,7 @@ from mission.formats import loads_mission
 from mission.gcs_formats import dumps_waypoints, loads_waypoints
 from mission.legs import mission_legs
 from mission.mavlink_items import (
-    MissionItemInt,
     WireItem,
-    mavlink_to_mission,
-    mission_to_mavlink,
     mission_to_wire,
     unexecuted_items,
     unexecuted_report,
@@ -25,6 +22,7 @@ from mission.mavlink_items import (
 from mission.mavlink_vocab import CARRIED_COMMANDS, REFUSED_COMMANDS
 from mission.model import ItemKind, MissionError, MissionItem
 from mission.yaml_format import dumps_yaml, loads_yaml
+from tests.unit.mavlink_wire import over_mavlink
 
 HOME = (-35.3632621, 149.1652374, 584.09)
 WP1 = (-35.3630, 149.1652374, 10.0)  # ~29 m north of home
@@ -86,11 +84,11 @@ def test_a_payload_item_is_kept_reported_and_leaves_the_path_alone(case: tuple) 
     path = [leg[1:] for leg in _legs(wire)]
     assert path == [leg[1:] for leg in _legs(_mission())]  # the same path (targets, holds, speeds) as without it
     # it goes up to the autopilot and comes back exactly as it was: wire, MISSION_ITEM_INT, YAML, .waypoints
-    back = mission_to_wire(mission, int_frames=False)[3]
+    back = mission_to_wire(mission, upload=False)[3]
     assert (back.command, back.frame, back.param1, back.param2, back.param3, back.param4) == \
         (case[0], case[1], *map(float, case[2]))
     assert (back.x, back.y, back.z) == tuple(map(float, case[3]))
-    assert mavlink_to_mission(mission_to_mavlink(mission)) == mission
+    assert wire_to_mission(over_mavlink(mission_to_wire(mission))) == mission
     assert loads_yaml(dumps_yaml(mission)) == mission
     assert loads_waypoints(dumps_waypoints(mission)) == mission
 
@@ -99,9 +97,9 @@ def test_x_y_that_are_not_a_location_go_unscaled_as_arducopter_reads_them() -> N
     # AP_Mission::convert_MISSION_ITEM_to_MISSION_ITEM_INT passes DIGICAM/GIMBAL x, y through; ROI x/y are degE7
     mission = wire_to_mission(_mission((203, 2, (0, 0, 0, 0), (1, 0, 0)),
                                        (201, 3, (0, 0, 0, 0), (-35.3631, 149.1653, 2))))
-    ints = mission_to_mavlink(mission)
-    assert (ints[3].command, ints[3].x, ints[3].y) == (203, 1, 0)
-    assert (ints[4].command, ints[4].x, ints[4].y) == (201, -353631000, 1491653000)
+    ints = mission_to_wire(mission)
+    assert (ints[3].command, *ints[3].xy_int()) == (203, 1, 0)
+    assert (ints[4].command, *ints[4].xy_int()) == (201, -353631000, 1491653000)
 
 
 def test_a_speed_change_before_a_camera_item_applies_to_the_next_leg_and_keeps_every_seq() -> None:
@@ -174,7 +172,7 @@ def test_nav_delay_seconds_is_a_hold_at_the_point_reached() -> None:
     legs = _legs(wire)
     wp1_target = [t for seq, t, _, _ in legs if seq == 2][-1]
     assert [(t, hold) for seq, t, hold, _ in legs if seq == 3] == [(wp1_target, 4.5)]  # zero-length, held 4.5 s
-    assert mavlink_to_mission(mission_to_mavlink(mission)) == mission
+    assert wire_to_mission(over_mavlink(mission_to_wire(mission))) == mission
     assert loads_yaml(dumps_yaml(mission)) == mission
     assert loads_waypoints(dumps_waypoints(mission)) == mission
 
@@ -224,7 +222,7 @@ def test_a_mission_item_message_of_a_camera_shot_keeps_x_unscaled() -> None:
     from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
     msg = mavlink.MAVLink_mission_item_message(1, 1, 3, 2, 203, 0, 1, 0, 0, 0, 0, 1.0, 0.0, 0.0)
-    assert (MissionItemInt.from_message(msg).x, MissionItemInt.from_message(msg).y) == (1, 0)
+    assert (WireItem.from_message(msg).x, WireItem.from_message(msg).y) == (1, 0)
 
 
 # --- ground-station files as operators really have them -----------------------------------------------------
@@ -299,7 +297,7 @@ def test_a_waypoint_hold_is_flown_in_whole_seconds_as_ardupilot_stores_it() -> N
     assert mission.items[1].hold_s == 2.9  # the file's value is kept ...
     holds = {seq: hold for seq, _, hold, _ in _legs(wire) if hold}
     assert holds == {2: 2.0, 3: 7.0}  # ... and the legs hold what ArduCopter holds
-    assert mavlink_to_mission(mission_to_mavlink(mission)).items[1].hold_s == 2.9
+    assert wire_to_mission(over_mavlink(mission_to_wire(mission))).items[1].hold_s == 2.9
 
 
 def test_a_hold_beyond_ardupilots_16_bit_field_is_refused() -> None:
@@ -314,7 +312,7 @@ def test_a_speed_change_of_minus_one_means_no_change_and_is_kept() -> None:
     mission = wire_to_mission(wire)
     assert (mission.items[2].kind, mission.items[2].command) == (ItemKind.COMMAND, 178)
     assert {speed for _, _, _, speed in _legs(wire)} == {3.0}
-    assert mavlink_to_mission(mission_to_mavlink(mission)) == mission
+    assert wire_to_mission(over_mavlink(mission_to_wire(mission))) == mission
 
 
 def test_the_cli_names_what_a_plan_holds_besides_the_flown_path(tmp_path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -249,17 +249,17 @@ def test_a_waypoint_at_altitude_zero_flies_at_the_current_height_as_in_arducopte
 def test_a_waypoint_here_at_altitude_zero_holds_the_current_height():
     """lat/lon 0/0 and altitude 0 on the wire (a GCS's "here" left at 0): the current place and height, never a
     descent to the ground (the legs once flew it to home's height)."""
-    from mission.mavlink_items import MissionItemInt, mavlink_to_mission
+    from mission.mavlink_items import WireItem, wire_to_mission
 
     def item(seq, frame, command, x, y, z, p1=0.0):
-        return MissionItemInt(seq=seq, frame=frame, command=command, current=0, autocontinue=1, param1=p1, param2=0.0,
-                              param3=0.0, param4=0.0, x=x, y=y, z=z)
+        return WireItem.from_int(seq=seq, frame=frame, command=command, current=0, autocontinue=1, param1=p1,
+                                 param2=0.0, param3=0.0, param4=0.0, x=x, y=y, z=z)
 
     home = (473977420, 85455940)
     north = 473977420 + int(20.0 / 111_320.0 * 1e7)
     wire = [item(0, 0, 16, *home, 488.0), item(1, 3, 22, 0, 0, 15.0), item(2, 3, 16, north, home[1], 15.0),
             item(3, 3, 16, 0, 0, 0.0, p1=5.0), item(4, 3, 16, *home, 15.0)]
-    legs = mission_legs(mavlink_to_mission(wire), box_m=50.0, start_ned_m=[0.0, 0.0, 0.0])
+    legs = mission_legs(wire_to_mission(wire), box_m=50.0, start_ned_m=[0.0, 0.0, 0.0])
     held = [leg for leg in legs if leg.hold_s == 5.0]
     assert len(held) == 1 and held[0].length_m == 0.0
     assert held[0].target_ned_m[2] == pytest.approx(-15.0) and held[0].target_ned_m[0] == pytest.approx(20.0, abs=0.1)

@@ -105,9 +105,9 @@ def test_the_asyncio_driver_runs_the_same_transfer(scenario: str) -> None:
 
     class Downloads(FakeVehicle):
         def on_message(self, msg: object) -> None:
-            from mission.mavlink_items import mission_to_mavlink
+            from mission.mavlink_items import mission_to_wire
 
-            items = mission_to_mavlink(MISSION)
+            items = mission_to_wire(MISSION)
             kind = msg.get_type()
             if kind == "MISSION_REQUEST_LIST":
                 self.vehicle.mission_count_send(255, 190, len(items))
@@ -128,9 +128,9 @@ def test_the_asyncio_driver_runs_the_same_transfer(scenario: str) -> None:
                 return client.download() if not run_async else asyncio.run(client.download_async())
             if scenario == "clear":
                 return client.clear() if not run_async else asyncio.run(client.clear_async())
-            from mission.mavlink_items import mission_to_mavlink
+            from mission.mavlink_items import mission_to_wire
 
-            items = mission_to_mavlink(MISSION)
+            items = mission_to_wire(MISSION)
             return client.upload_items(items) if not run_async else asyncio.run(client.upload_items_async(items))
         except (MissionTransferError, KeyboardInterrupt) as exc:
             return type(exc), str(exc), getattr(exc, "result", None)

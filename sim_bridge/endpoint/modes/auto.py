@@ -120,7 +120,7 @@ class MissionRunner:
         for item in self.items[max(self.current_seq, 1):]:
             if item.command <= NAV_LAST or item.command == CMD_NAV_SET_YAW_SPEED:
                 out.append((item.command, item.frame, item.param1, item.param2, item.param3, item.param4,
-                            item.x, item.y, item.z))
+                            *item.xy_int(), item.z))
                 if len(out) == 3:
                     break
         return out
@@ -185,7 +185,7 @@ class MissionRunner:
         if item.x == 0 and item.y == 0:
             north, east = pos[0], pos[1]
         else:
-            ned = v.ned_from_global(item.x, item.y, item.z, item.frame)
+            ned = v.ned_from_global(*item.xy_int(), item.z, item.frame)  # degE7, as Location stores it
             if ned is None:
                 return None
             north, east = ned[0], ned[1]
