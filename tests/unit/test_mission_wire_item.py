@@ -21,7 +21,8 @@ MISSION = Path(__file__).resolve().parents[2] / "mission"
 
 @given(x_e7=INT32, y_e7=INT32, command=st.sampled_from([16, 201, *sorted(XY_NOT_LAT_LON)]))
 def test_int32_x_y_go_through_the_record_exactly(x_e7: int, y_e7: int, command: int) -> None:
-    # |x| < 2^31: x/1e7 is within 2^-53 * 214.75 of the true quotient, ~1e-13 of a degE7 unit after *1e7
+    # |x| < 2^31: the division and the product each err by <= 2^-53 * 2^31 ~ 2.4e-7 degE7 units, far below the
+    # 0.5 that would round to a neighbour
     item = WireItem.from_int(1, 6, command, 0, 1, 0.0, 0.0, 0.0, 0.0, x_e7, y_e7, 10.0)
     assert item.xy_int() == (x_e7, y_e7)
     msg = item.to_message(mavlink.MAVLink(None), 1, 1)
