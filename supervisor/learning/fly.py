@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from sim_bridge.core import BatchSim
 from supervisor.learning import interrupt
 from supervisor.learning.batch import EpisodeConfig, LegBatch
 from supervisor.learning.reward import Outcome, cross_track_error_m
@@ -60,6 +61,7 @@ class RunSpec:
     from_heading_rad: float = 0.0
     wind_changes: Sequence[WindChange] = ()
     label: str = ""
+    gusts_rms_n: float = 0.0  # the simulator's seeded Dryden-type gusts on top of the mean wind (rms force, N)
 
 
 @dataclass
@@ -107,7 +109,8 @@ def _next_end(legs: Sequence[LegSpec], k: int) -> np.ndarray:
 def fly(runs: Sequence[RunSpec], controller: Controller, config: EpisodeConfig, *, seed: int = 0,
         v_max_mps: float | None = None, a_max_mpss: float | None = None, track_every: int = 10,
         max_time_s: float | None = None, settle_s: float = 8.0,
-        capture_transient_m: float = 1.0) -> list[RunResult]:
+        capture_transient_m: float = 1.0, prepare_sim: Callable[[BatchSim], None] | None = None
+        ) -> list[RunResult]:
     """Fly every run at once on one BatchSim; returns one result per run (same order).
 
     :param runs: the flights
@@ -129,6 +132,8 @@ def fly(runs: Sequence[RunSpec], controller: Controller, config: EpisodeConfig, 
         cross-track error sampled there is also reported apart (``capture_xte_m``). The vehicle switches legs
         on entering the capture radius, i.e. up to that radius off the new leg's line on a 90 deg turn, and no
         supervisor that sees only the current leg can start the turn earlier.
+    :param prepare_sim: called with the simulator before the runs begin (e.g. a model mismatch: the evaluation
+        flies a heavier vehicle than the policy was trained on)
     """
     n = len(runs)
     batch = LegBatch(n, config, seed=seed)
@@ -140,6 +145,9 @@ def fly(runs: Sequence[RunSpec], controller: Controller, config: EpisodeConfig, 
     start_pos = np.array([r.position_ned_m for r in runs], float)
     sim.set_wind(None, force_n=np.array([r.force_n for r in runs], float),
                  from_heading_rad=np.array([r.from_heading_rad for r in runs], float))
+    sim.set_turbulence(None, intensity=np.array([r.gusts_rms_n for r in runs], float))
+    if prepare_sim is not None:
+        prepare_sim(sim)
     if settle_s > 0:
         sim.reset(None, position_ned_m=start_pos, velocity_ned_mps=np.zeros((n, 3)), yaw_rad=0.0, airborne=True,
                   reset_controller=True)

@@ -4,10 +4,15 @@ policies beside PID-only and the references on the paper's scenarios, written as
 from __future__ import annotations
 
 import argparse
+import math
+import sys
 from pathlib import Path
 
 from supervisor.learning.cli.common import check_directory_writable, check_writable, command_line, guarded
 from supervisor.learning.reference import REFERENCES  # numpy only: cheap at CLI start-up
+
+# supervisor.learning.evaluate.SCENARIOS, spelt out here so that --help does not import the simulator
+SCENARIO_NAMES = ("single", "square", "sweep", "langley", "rotated", "random", "tilt", "mismatch", "mission")
 
 
 def _cmd_export(args: argparse.Namespace) -> int:
@@ -21,10 +26,92 @@ def _cmd_export(args: argparse.Namespace) -> int:
     return 0
 
 
+class FlagError(ValueError):
+    """A flag's value or combination is wrong: one line, exit 2 (as argparse's own refusals)."""
+
+
+def parse_wind(text: str, flag: str = "--wind") -> tuple[float, float]:
+    """'F@DEG' -> (force_n, from_heading_deg): a steady force of F newtons coming from DEG deg (clockwise from
+    north, where the wind comes FROM, as SIM_WIND_DIR)."""
+    force, sep, heading = text.partition("@")
+    try:
+        f, h = float(force), float(heading)
+    except ValueError:
+        f = h = float("nan")
+    if not sep or not (math.isfinite(f) and f >= 0 and math.isfinite(h)):
+        raise FlagError(f"{flag} {text!r}: expected F@DEG, a force >= 0 N from a heading in degrees (e.g. 5@90)")
+    return f, h % 360.0
+
+
+def parse_wind_change(text: str) -> tuple[float, float, float]:
+    """'T:F@DEG' -> (time_s, force_n, from_heading_deg): the wind becomes F@DEG T s after the run began."""
+    when, sep, wind = text.partition(":")
+    try:
+        t = float(when)
+    except ValueError:
+        t = float("nan")
+    if not sep or not (math.isfinite(t) and t >= 0):
+        raise FlagError(f"--wind-change {text!r}: expected T:F@DEG, a time >= 0 s then a wind (e.g. 20:5@90)")
+    return (t, *parse_wind(wind, f"--wind-change {text!r}: the wind"))
+
+
+def parse_gusts(text: str) -> float:
+    try:
+        g = float(text)
+    except ValueError:
+        g = float("nan")
+    if not (math.isfinite(g) and g >= 0):
+        raise FlagError(f"--gusts {text!r}: expected an rms gust force >= 0 N")
+    return g
+
+
 def _cmd_evaluate(args: argparse.Namespace) -> int:
+    try:
+        return _evaluate(args)
+    except FlagError as exc:
+        print(f"supervisor evaluate: {exc}", file=sys.stderr)
+        return 2
+
+
+def _mission_spec(args: argparse.Namespace) -> object:
+    """The user's mission and winds from --mission/--wind/--gusts/--wind-change, or None; refuses flags that
+    would do nothing."""
+    from supervisor.learning.evaluate.scenarios import UserMission
+
+    winds = [parse_wind(w) for w in args.wind or []]
+    gusts = parse_gusts(args.gusts) if args.gusts is not None else 0.0
+    changes = tuple(sorted(parse_wind_change(c) for c in args.wind_change or []))
+    if args.mission_starts < 1:
+        raise FlagError(f"--mission-starts {args.mission_starts}: expected >= 1")
+    if args.mission is None:
+        if args.gusts is not None or changes:
+            raise FlagError("--gusts and --wind-change apply to --mission FILE: give the mission")
+        if len(winds) > 1:
+            raise FlagError("several --wind need --mission FILE (without it --wind is the single legs' one wind)")
+        return None
+    path = Path(args.mission)
+    if not path.is_file():
+        raise FlagError(f"--mission {args.mission}: no such file")
+    from mission.formats import load_mission
+
+    try:
+        load_mission(path)
+    except Exception as exc:  # the loader's own one-line reason (a MissionError, YAML error, ...)
+        raise FlagError(f"--mission {args.mission}: {str(exc).splitlines()[0] if str(exc) else exc!r}") from None
+    return UserMission(path, tuple(winds) or ((0.0, 0.0), (5.0, 90.0)), gusts, changes, args.mission_starts)
+
+
+def _evaluate(args: argparse.Namespace) -> int:
     from supervisor.learning import evaluate as ev
-    from supervisor.learning.wind import WindSpec
     from supervisor.policy import Contract
+
+    mission = _mission_spec(args)
+    for flag in ("random_paths", "tilt_starts", "mismatch_starts"):
+        if getattr(args, flag) < 1:
+            raise FlagError(f"--{flag.replace('_', '-')} {getattr(args, flag)}: expected >= 1")
+    for m in args.line_lookahead or []:
+        if not (math.isfinite(m) and m > 0):
+            raise FlagError(f"--line-lookahead {m!r}: expected a lookahead > 0 m")
 
     controllers = [ev.controller_from_policy(p) for p in args.policy or []]
     if args.baseline == "pid":
@@ -42,10 +129,12 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         raise ValueError("--reference-scaling sets the references' contract: it needs --reference carrot|line")
     if args.figures and args.no_figures:
         raise ValueError("--figures DIR and --no-figures contradict each other")
+    box = controllers[0].contract.bounding_box_m if controllers else Contract().bounding_box_m
+    params = controllers[0].params if controllers else {}
     for name in args.reference or []:
-        box = controllers[0].contract.bounding_box_m if controllers else Contract().bounding_box_m
-        params = controllers[0].params if controllers else {}
         controllers.append(ev.reference_named(name, box, params, args.reference_scaling))
+    for lookahead in args.line_lookahead or []:  # ref-line's time-deviation curve
+        controllers.append(ev.reference_named("line", box, params, args.reference_scaling, lookahead))
     if not controllers:
         raise SystemExit("supervisor evaluate: nothing to evaluate (give --policy, --reference and/or --baseline pid)")
     # everything the report needs is checked before the flights: a missing notes file or an unwritable output
@@ -67,15 +156,21 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         check_directory_writable(Path(args.figures), f"--figures {args.figures}")
     elif not args.no_figures:
         check_directory_writable(Path(args.output).parent / "figures", f"-o {args.output} (its figures/ beside it)")
-    scenarios = args.scenario or list(ev.SCENARIOS)
-    wind = WindSpec.parse(args.wind)
-    if not wind.is_fixed:
-        raise SystemExit(f"supervisor evaluate: --wind {args.wind!r} must be one fixed F@HEADING")
-    alt = wind.alternatives[0]
+    if args.scenario:
+        scenarios = [s for s in args.scenario if s != "mission"]
+        if "mission" in args.scenario and mission is None:
+            raise FlagError("--scenario mission needs --mission FILE")
+    else:
+        scenarios = [] if mission is not None else list(ev.DEFAULT_SCENARIOS)  # a mission alone: just it
+    single_wind = parse_wind(args.wind[0]) if args.wind else (5.0, 90.0)
+    from sim_bridge.params import default_params
+
     conds = ev.build_conditions(scenarios, controllers[0].contract.bounding_box_m, args.seed,
-                                wind=(alt.force_n[0], alt.from_heading_deg[0]), single_n=args.single_legs,
+                                wind=single_wind, single_n=args.single_legs,
                                 square_starts=args.square_starts, sweep_starts=args.sweep_starts,
-                                rotated_starts=args.rotated_starts)
+                                rotated_starts=args.rotated_starts, random_paths=args.random_paths,
+                                tilt_starts=args.tilt_starts, mismatch_starts=args.mismatch_starts,
+                                angle_max_cdeg={**default_params(), **params}["ANGLE_MAX"], mission=mission)
     out = Path(args.output)
     try:
         result = ev.evaluate(controllers, conds, seed=args.seed, progress=lambda s: print(s, flush=True))
@@ -97,16 +192,32 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         import os
 
         figures = ev.write_figures(result, fig_dir, os.path.relpath(fig_dir, out.parent))
-    text = ev.markdown_report(result, command_line(args), figures)
-    if notes:
-        text += "\n" + notes
+    text = ev.markdown_report(result, command_line(args), figures, _provenance(), notes)
     from mission.atomicfile import write_text_atomic
 
     out.parent.mkdir(parents=True, exist_ok=True)
     write_text_atomic(out, text)  # an interrupted or failed write keeps the previous report whole
-    print("\n".join(ev.headline(result)))
+    print("\n".join(ev.equal_time_headline(result) + ev.goals(result)))
     print(f"wrote {out} ({result.wall_s:.1f} s)")
     return 0
+
+
+def _provenance() -> str:
+    """Where and when: the machine (host, CPU, cores) and the UTC date, for the results page."""
+    import datetime
+    import os
+    import platform
+
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    when = datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC")
+    return f"on {cpu}, {os.cpu_count()} cores (Python {platform.python_version()}), {when}"
 
 
 def add_export(subparsers: argparse._SubParsersAction) -> None:
@@ -131,10 +242,29 @@ def add_evaluate(subparsers: argparse._SubParsersAction) -> None:
                    "(sees only the policy's observation) or line (also knows the leg's line); repeatable")
     p.add_argument("--reference-scaling", type=float, metavar="F",
                    help="the references' contract scaling factor (default the paper's 0.12)")
-    p.add_argument("--scenario", action="append", choices=["single", "square", "sweep", "langley", "rotated"],
-                   help="repeatable; default all")
-    p.add_argument("--wind", default="5@90", help="wind of the single-leg scenario, F@HEADING_DEG "
+    p.add_argument("--line-lookahead", action="append", type=float, metavar="M",
+                   help="also fly ref-line with this lookahead (repeatable, named ref-line@M): its time-deviation "
+                   "curve, beside PID-only's speed sweep (--slow-baseline)")
+    p.add_argument("--scenario", action="append", choices=list(SCENARIO_NAMES),
+                   help="repeatable; default all but mission (with --mission FILE and no --scenario: only it)")
+    p.add_argument("--mission", metavar="FILE", help="also judge on this mission file (YAML, QGC .plan or "
+                   "waypoints), flown as the legs the daemon would plan, once per --wind (scenario 'mission')")
+    p.add_argument("--wind", action="append", metavar="F@DEG",
+                   help="a steady wind of F N from DEG deg (repeatable: one condition of --mission per wind; default "
+                   "calm and 5@90); without --mission, the single legs' wind (default 5@90)")
+    p.add_argument("--gusts", metavar="RMS_N", help="gusts on --mission's winds: rms force (N), the simulator's "
+                   "Dryden-type turbulence")
+    p.add_argument("--wind-change", action="append", metavar="T:F@DEG",
+                   help="on --mission: the wind becomes F@DEG at T s into the flight (repeatable)")
+    p.add_argument("--mission-starts", type=int, default=5, help="random starts per --mission wind "
                    "(default %(default)s)")
+    p.add_argument("--random-paths", type=int, default=24,
+                   help="random multi-leg paths in random gusty winds (held-out seeds); the results page flies 200 "
+                   "(default %(default)s)")
+    p.add_argument("--tilt-starts", type=int, default=3,
+                   help="random starts per heading of the tilt-limit square (default %(default)s)")
+    p.add_argument("--mismatch-starts", type=int, default=3,
+                   help="random starts per heading of the model-mismatch square (default %(default)s)")
     p.add_argument("--seed", type=int, default=0, help="(default %(default)s)")
     p.add_argument("--single-legs", type=int, default=30, help="(default %(default)s)")
     p.add_argument("--square-starts", type=int, default=10, help="random starts per heading (default %(default)s)")
@@ -144,6 +274,6 @@ def add_evaluate(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("-o", "--output", default="docs/results.md", help="markdown report (default %(default)s)")
     p.add_argument("--figures", help="directory for PNGs (default: figures/ beside the report)")
     p.add_argument("--no-figures", action="store_true")
-    p.add_argument("--notes", metavar="MD", help="markdown appended to the report (e.g. the analysis of the "
-                   "numbers; supervisor/learning/results_notes.md for the shipped results)")
+    p.add_argument("--notes", metavar="MD", help="markdown appended to the report as its appendix (the shipped "
+                   "page: docs/results_appendix.md)")
     p.set_defaults(func=guarded(_cmd_evaluate))

@@ -4,7 +4,7 @@ and the hand-written references; baselines are compared with, not judged by the 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from sim_bridge.params import validate
@@ -50,11 +50,20 @@ def pid_controller(contract: Contract, params: dict[str, float], speed_mps: floa
 
 
 def reference_named(name: str, box_m: float, params: dict[str, float],
-                    scaling_factor: float | None = None) -> NamedController:
+                    scaling_factor: float | None = None, lookahead_m: float | None = None) -> NamedController:
     """A hand-written reference supervisor (supervisor.learning.reference) with the paper's contract
-    (scaling factor 0.12 unless given) for the box, on the given autopilot gains; named ``ref-NAME``."""
+    (scaling factor 0.12 unless given) for the box, on the given autopilot gains; named ``ref-NAME``, or
+    ``ref-NAME@L`` with a lookahead of L m instead of its default (a point of the reference's time-deviation
+    curve: a longer lookahead flies faster and farther from the path)."""
     from supervisor.learning.reference import reference_controller
 
+    if lookahead_m is not None and not (math.isfinite(lookahead_m) and lookahead_m > 0):
+        raise ValueError(f"reference lookahead {lookahead_m!r} m (expected > 0)")
     kw = {} if scaling_factor is None else {"scaling_factor": scaling_factor}
     contract = Contract.with_box(box_m, **kw)
-    return NamedController(f"{REFERENCE_PREFIX}{name}", reference_controller(name, contract), contract, dict(params))
+    ctl = reference_controller(name, contract)
+    label = f"{REFERENCE_PREFIX}{name}"
+    if lookahead_m is not None:
+        ctl = replace(ctl, lookahead_m=float(lookahead_m))
+        label += f"@{lookahead_m:g}"
+    return NamedController(label, ctl, contract, dict(params))

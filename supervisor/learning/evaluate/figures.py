@@ -7,8 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
-from supervisor.learning.evaluate.controllers import SLOW_PID_PREFIX
-from supervisor.learning.evaluate.report import tradeoff
+from supervisor.learning.evaluate.equal_time import curve, in_line_family, in_pid_family
+from supervisor.learning.evaluate.report import EQUAL_TIME_SCENARIOS, time_deviation_points
 from supervisor.learning.evaluate.runner import Evaluation
 from supervisor.learning.evaluate.scenarios import ROTATED_SQUARE_DEG, SWEEP_HEADINGS_DEG
 
@@ -53,24 +53,40 @@ def write_figures(ev: Evaluation, out_dir: str | Path, rel_prefix: str = "figure
             ax.legend()
         save(fig, f"tracks_{scenario}.png",
              f"{title[0].upper() + title[1:]} tracks (first start) under 5 N from 0 and 90 deg; x = leg targets")
-    panels = [(sc, tradeoff(ev, sc)) for sc in ("square", "rotated")]
-    panels = [(sc, pts) for sc, pts in panels if pts]
+    flown = [sc for sc in (*EQUAL_TIME_SCENARIOS, "tilt") if any(c.scenario == sc for c in ev.conditions)]
+    panels = [(sc, time_deviation_points(ev, sc, in_pid_family)) for sc in flown]
+    panels = [(sc, pid) for sc, pid in panels if pid]
     if panels:
-        fig, axes = plt.subplots(1, len(panels), figsize=(5.5 * len(panels), 4.5), squeeze=False)
-        for ax, (scenario, pts) in zip(axes[0], panels, strict=True):
-            # PID-only at its own and at lowered speeds: what slowing down alone buys
-            pid_line = sorted(v for n, v in pts.items() if n == "pid" or n.startswith(SLOW_PID_PREFIX))
-            ax.plot(*zip(*pid_line, strict=True), "k--", lw=1, zorder=1, label="PID-only, slowed")
-            for name, (t, x) in pts.items():
-                ax.plot(t, x, "o", color=colours[name], ms=7, zorder=2)
-                ax.annotate(name, (t, x), textcoords="offset points", xytext=(5, 4), fontsize=8)
-            ax.axhline(0.5, color="C3", lw=1, ls=":", label="goal: 0.5 x PID-only")
+        cols = min(3, len(panels))
+        rows = -(-len(panels) // cols)
+        fig, axes = plt.subplots(rows, cols, figsize=(5.2 * cols, 4.3 * rows), squeeze=False)
+        for ax in axes.flat[len(panels):]:
+            ax.set_visible(False)
+        for ax, (scenario, pid_pts) in zip(axes.flat, panels, strict=False):
+            # PID-only's speed sweep and ref-line's lookahead sweep: what slowing down alone (or a hand-written
+            # line follower) buys; each other controller is judged against them at its own time
+            pc = curve(list(pid_pts.values()))
+            ax.plot(pc[:, 0], pc[:, 1], "k--o", lw=1, ms=3, zorder=1, label="PID-only speed sweep")
+            ax.plot(pc[:, 0], 0.4 * pc[:, 1], color="C3", lw=1, ls=":", label="goal: 0.4 x PID-only")
+            line_pts = time_deviation_points(ev, scenario, in_line_family)
+            if line_pts:
+                lc = curve(list(line_pts.values()))
+                ax.plot(lc[:, 0], lc[:, 1], "-s", color="0.55", lw=1, ms=3, zorder=1, label="ref-line lookahead sweep")
+            for name in ev.controllers:
+                if in_pid_family(name) or in_line_family(name):
+                    continue
+                pts = time_deviation_points(ev, scenario, lambda n, name=name: n == name)
+                for t, d in pts.values():
+                    ax.plot(t, d, "o", color=colours[name], ms=7, zorder=2)
+                    ax.annotate(name, (t, d), textcoords="offset points", xytext=(5, 4), fontsize=8)
             ax.set_xlabel("flight time / kinematic minimum")
-            ax.set_ylabel("mean XTE / PID-only's")
-            ax.set_title(f"{scenario}, 5 N from 8 headings", fontsize=10)
-            ax.legend(fontsize=8, loc="upper right")
-        save(fig, "tradeoff.png", "Error for time: mean cross-track error (relative to PID-only) against flight "
-                                  "time, square paths in wind; the dashed line is PID-only flown slower")
+            ax.set_ylabel("mean path deviation (m)")
+            ax.set_title(scenario, fontsize=10)
+            ax.set_ylim(bottom=0)
+            ax.legend(fontsize=7, loc="upper right")
+        save(fig, "tradeoff.png", "Deviation for time: mean path deviation against flight time by scenario; the "
+                                  "dashed line is PID-only flown slower, the grey one ref-line with other "
+                                  "lookaheads, the dots the learned policies")
     lg = [(i, c) for i, c in enumerate(ev.conditions) if c.scenario == "langley"]
     if lg:
         fig, axes = plt.subplots(1, len(lg), figsize=(5.5 * len(lg), 5.5))
