@@ -106,6 +106,12 @@ def _evaluate(args: argparse.Namespace) -> int:
     from supervisor.policy import Contract
 
     mission = _mission_spec(args)
+    if args.scenario:
+        scenarios = [s for s in args.scenario if s != "mission"]
+        if "mission" in args.scenario and mission is None:
+            raise FlagError("--scenario mission needs --mission FILE")
+    else:
+        scenarios = [] if mission is not None else list(ev.DEFAULT_SCENARIOS)  # a mission alone: just it
     for flag in ("random_paths", "tilt_starts", "mismatch_starts"):
         if getattr(args, flag) < 1:
             raise FlagError(f"--{flag.replace('_', '-')} {getattr(args, flag)}: expected >= 1")
@@ -156,12 +162,6 @@ def _evaluate(args: argparse.Namespace) -> int:
         check_directory_writable(Path(args.figures), f"--figures {args.figures}")
     elif not args.no_figures:
         check_directory_writable(Path(args.output).parent / "figures", f"-o {args.output} (its figures/ beside it)")
-    if args.scenario:
-        scenarios = [s for s in args.scenario if s != "mission"]
-        if "mission" in args.scenario and mission is None:
-            raise FlagError("--scenario mission needs --mission FILE")
-    else:
-        scenarios = [] if mission is not None else list(ev.DEFAULT_SCENARIOS)  # a mission alone: just it
     single_wind = parse_wind(args.wind[0]) if args.wind else (5.0, 90.0)
     from sim_bridge.params import default_params
 
