@@ -98,7 +98,9 @@ def test_evaluate_command_flies_references(tmp_path):
                    "--no-figures", "-o", str(out)])
     assert rc == 0
     text = out.read_text()
-    assert "| no wind | ref-carrot |" in text and "Hand-written reference" in text
+    # the page says what a reference is in its list of controllers (the per-controller XTE verdict that also
+    # said it left the page for the equal-time headline, issue 19)
+    assert "| no wind | ref-carrot |" in text and "are hand-written reference supervisors" in text
     assert "`ref-carrot` (scaling factor 0.12)" in text
 
 

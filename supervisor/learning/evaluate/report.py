@@ -307,6 +307,10 @@ def equal_time_readings(ev: Evaluation, scenario: str) -> list[EqualTime]:
     return out
 
 
+def _ratio(x: float) -> str:
+    return f"{x:.2f}" if np.isfinite(x) else "n/a"
+
+
 def _fmt_reading(r: equal_time.Reading) -> str:
     return "n/a (no curve)" if not np.isfinite(r.value) else f"{r.value:.3f}" + (f" ({r.note})" if r.note else "")
 
@@ -327,8 +331,8 @@ def equal_time_table(ev: Evaluation, scenario: str) -> list[str]:
         lines.append(f"| {name} (curve point) | {t:.3f} | {d:.3f} | | | | | |")
     for r in equal_time_readings(ev, scenario):
         lines.append(f"| **{r.name}** | {r.summary.time_ratio:.3f} | {r.summary.path_dev_mean_m:.3f} "
-                     f"| {_fmt_reading(r.pid)} | **{r.ratio:.2f}** | {_fmt_reading(r.line)} | {r.line_ratio:.2f} "
-                     f"| {r.time_vs_pid:.3f} |")
+                     f"| {_fmt_reading(r.pid)} | **{_ratio(r.ratio)}** | {_fmt_reading(r.line)} "
+                     f"| {_ratio(r.line_ratio)} | {r.time_vs_pid:.3f} |")
     return lines + [""]
 
 
