@@ -185,6 +185,7 @@ def test_evaluate_command_judges_a_users_mission_in_their_winds(tmp_path, capsys
     assert "## Your mission" in text and "## Square path" not in text  # a mission alone: only it
     assert "| 4 N from 270 deg, gusts 0.5 N rms, then 6 N from 180 deg at t = 10 s | pid |" in text
     assert "| 0 N from 0 deg, gusts 0.5 N rms, then 6 N from 180 deg at t = 10 s | pid@2.5 |" in text
+    assert "| **all conditions** | pid@2.5 |" in text and "| pid@2.5 (curve point) |" in text
 
 
 @pytest.mark.parametrize("text, expected", [("5@90", (5.0, 90.0)), ("0@0", (0.0, 0.0)), ("2.5@-90", (2.5, 270.0)),

@@ -81,6 +81,11 @@ SCENARIO_TITLES = {
 }
 
 
+SWEEP_ROWS_HIDDEN = 4
+POOLED_LABEL = {"square": "all 8 headings", "rotated": "all 8 headings", "tilt": "all 8 headings",
+                "mismatch": "all 8 headings", "single": "in wind", "sweep": "all conditions"}
+
+
 def markdown_report(ev: Evaluation, command: str, figures: dict[str, str], provenance: str = "",
                     appendix: str = "") -> str:
     """The results page: the command, the headline at equal time, the goals, a plain verdict, one table per
@@ -116,13 +121,25 @@ def markdown_report(ev: Evaluation, command: str, figures: dict[str, str], prove
         idxs = [i for i, c in enumerate(ev.conditions) if c.scenario == scenario]
         if not idxs:
             continue
-        lines += [f"## {SCENARIO_TITLES[scenario]}", "", TABLE_HEAD]
+        lines += [f"## {SCENARIO_TITLES[scenario]}", ""]
+        pooled_row = len(idxs) > 1 and scenario != "langley"
+        # with whole sweeps flown (SWEEP_ROWS_HIDDEN points or more) their points (pid@V, ref-line@L) are listed in
+        # the pooled rows and the equal-time table, not condition by condition: a page of 13 controllers stays
+        # readable
+        sweep_points = [n for n in ev.controllers if n not in ("pid", equal_time.LINE_REFERENCE)
+                        and (equal_time.in_pid_family(n) or equal_time.in_line_family(n))]
+        hide = pooled_row and len(sweep_points) >= SWEEP_ROWS_HIDDEN
+        shown = [n for n in ev.controllers if not (hide and n in sweep_points)]
+        if len(shown) < len(ev.controllers):
+            lines += [f"Condition by condition: {', '.join(f'`{n}`' for n in shown)}; every controller in the "
+                      f"pooled rows (**{POOLED_LABEL.get(scenario, 'all conditions')}**).", ""]
+        lines.append(TABLE_HEAD)
         for i in idxs:
-            for name in ev.controllers:
+            for name in shown:
                 lines.append(_row(name, ev.conditions[i].label, summarise(ev.results[(i, name)])))
-        if scenario in ("square", "rotated", "tilt", "mismatch") and len(idxs) > 1:
+        if pooled_row:
             for name in ev.controllers:
-                lines.append(_row(name, "**all 8 headings**",
+                lines.append(_row(name, f"**{POOLED_LABEL.get(scenario, 'all conditions')}**",
                                   summarise(pooled(ev, scenario, name, equal_time.judged(scenario)))))
         lines.append("")
         lines += equal_time_table(ev, scenario)
