@@ -234,3 +234,18 @@ def test_bad_evaluate_flags_are_refused_in_one_line_with_exit_2(tmp_path, capsys
     assert err.startswith("supervisor evaluate: ") and fill(message) in err, err
     assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
     assert not out.parent.exists()  # refused before any flight or file
+
+
+def test_whole_sweeps_are_listed_in_the_pooled_rows_not_condition_by_condition():
+    path = np.array([p for _, p in load_mission(EXAMPLES_DIR / "square.yaml").path_ned_m()], dtype=float)
+    rng = np.random.default_rng(2)
+    conds = [Condition("square", f"5 N from {h} deg", path_runs(path, 20.0, [(5.0, h)], 1, rng, "sq"), 5.0, h)
+             for h in (0, 90)]
+    base = pid_controller(Contract(), {})
+    ctls = [base, pid_controller(base.contract, base.params, 2.5), pid_controller(base.contract, base.params, 2.0),
+            reference_named("line", 20.0, {}), reference_named("line", 20.0, {}, lookahead_m=3.0),
+            reference_named("line", 20.0, {}, lookahead_m=4.0)]
+    report = markdown_report(evaluate(ctls, conds, seed=0), "test", {})
+    assert "| 5 N from 90 deg | pid |" in report and "| 5 N from 90 deg | ref-line |" in report
+    assert "| 5 N from 90 deg | pid@2 |" not in report and "| **all 8 headings** | pid@2 |" in report
+    assert "| pid@2 (curve point) |" in report
