@@ -83,16 +83,8 @@ def _incomplete_note(highest: int, count: int, result: int | None) -> str:
 class MissionClient(MissionExchange):
     """Upload, download and clear the flight mission of one vehicle over a pymavlink connection.
 
-    :param conn: a pymavlink connection (see the module docstring for what it must offer)
-    :param target_system: the vehicle's system id
-    :param target_component: the autopilot's component id (1 for ArduPilot)
-    :param item_timeout_s: how long (s) to wait for each answer before sending again; > 0
-    :param retries: how many times in a row a message is at least sent again before the vehicle counts as silent;
-        more while it still answers some tries (:class:`AnswerRate`); >= 0
-    :param deadline_s: overall limit (s) for one transfer; None = DEFAULT_DEADLINE_S (60 s) + 1 s per item
-    :param progress: default progress callback for every transfer
-    :param adaptive: False gives up after ``retries`` + 1 unanswered tries in a row whatever the link has shown
-        (the client before issue 17; kept as the baseline of ``mission.tools.bench --loss``)
+    The parameters are :class:`mission.transfer_exchange.MissionExchange`'s (connection, ids, item timeout,
+    retries, deadline, progress, adaptive), which carries the exchange itself.
     """
 
     # --- public API ---------------------------------------------------------------------------------
