@@ -186,7 +186,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--speedup", type=float, default=10.0, help="simulator speed-up (default %(default)s)")
     parser.add_argument("--wind", default="5@90", help="wind FORCE_N@FROM_HEADING_DEG (default %(default)s)")
     parser.add_argument("--policy", default=str(POLICY),
-                        help="policy file, flown with the contract it holds (default the shipped td3.npz, the best on docs/results.md)")
+                        help="policy file, flown with the contract it holds (default the shipped td3.npz)")
     args = parser.parse_args(argv)
     out = Path(args.output)
     started = time.monotonic()
