@@ -131,7 +131,8 @@ def test_the_first_flight_by_hand_runs_as_written(tmp_path: Path) -> None:
     bin_dir = str(Path(sys.executable).parent)
 
     def local(text: str) -> str:
-        text = text.replace(".venv/bin/", f"{bin_dir}/").replace("/tmp/", f"{tmp_path}/")
+        # /tmp/ first: the clone (and so bin_dir) may itself live under /tmp (CI's clean clone does)
+        text = text.replace("/tmp/", f"{tmp_path}/").replace(".venv/bin/", f"{bin_dir}/")
         return text.replace("127.0.0.1:14550", f"127.0.0.1:{udp}").replace("127.0.0.1:5760", f"127.0.0.1:{tcp}")
 
     env = dict(os.environ, PYTHONPATH=str(REPO), PYTHONUNBUFFERED="1")
