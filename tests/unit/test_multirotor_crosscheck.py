@@ -15,11 +15,16 @@ bound on the small ones.
 
 from __future__ import annotations
 
+import multirotor.coords
+import multirotor.helpers
+import multirotor.physics
+import multirotor.simulation
 import numpy as np
 import pytest
 from multirotor.models.tarott18 import SP, VP  # multirotor==0.5.0, a dev dependency: no silent skip
 from multirotor.simulation import Multirotor
 from multirotor.vehicle import SimulationParams
+from numba.core.dispatcher import Dispatcher
 from scipy.integrate import odeint
 
 from sim_bridge.airframe import hover_rotor_speed_radps
@@ -73,7 +78,17 @@ def _multirotor_exact(speeds: np.ndarray) -> np.ndarray:
 @pytest.fixture(scope="module")
 def runs() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     s = _speeds()
-    return _ours(s), _multirotor_stock(s), _multirotor_exact(s)
+    # multirotor's @njit functions carry no cache=True, so every process compiled them anew (~10-30 s, most of
+    # this file's time); its own Python functions compute the same numbers bit for bit in 100 steps and 1 s
+    mp = pytest.MonkeyPatch()
+    for mod in (multirotor.coords, multirotor.physics, multirotor.simulation, multirotor.helpers):
+        for name, value in list(vars(mod).items()):
+            if isinstance(value, Dispatcher):
+                mp.setattr(mod, name, value.py_func)
+    try:
+        return _ours(s), _multirotor_stock(s), _multirotor_exact(s)
+    finally:
+        mp.undo()
 
 
 def test_motion_is_large_enough_to_compare(runs) -> None:
