@@ -31,11 +31,14 @@ $(DEMO_STAMP): pyproject.toml
 lint: venv
 	$(BIN)/ruff check .
 
-# one pytest worker per core (pytest-xdist), each test file kept on one worker (module fixtures); most
-# tests wait on simulated flights and links rather than compute, so two workers halve the time on two cores
+# two pytest workers per core (pytest-xdist), each test file kept on one worker (module fixtures): most tests wait
+# on simulated flights, links and real-time peers rather than compute (the suite uses ~1 core-second in 4), so
+# four workers on two cores take ~2/3 of the time two do; files in the order tests/conftest.py gives (long first)
+TEST_WORKERS ?= $(shell echo $$(( 2 * $$(nproc 2>/dev/null || echo 1) )))
+
 test: venv
 	$(BIN)/ruff check .
-	$(BIN)/python -m pytest tests -q -n auto --dist loadfile
+	$(BIN)/python -m pytest tests -q -n $(TEST_WORKERS) --dist loadfile --no-loadscope-reorder
 
 demo: $(DEMO_STAMP)
 	$(BIN)/python -m supervisor.demo

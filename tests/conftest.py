@@ -17,6 +17,20 @@ settings.register_profile("deterministic", derandomize=True, database=None)
 settings.load_profile("deterministic")
 
 
+# `make test` runs files on xdist workers (--dist loadfile --no-loadscope-reorder) in this order: the directories whose
+# files fly real processes for a minute or more first, the many short unit files last, so that they fill the end of
+# the run instead of one worker finishing a long flight file alone
+_DIRECTORY_ORDER = ("integration", "faults", "interop", "unit")
+
+
+def pytest_collection_modifyitems(items) -> None:
+    def rank(item) -> int:
+        parts = item.path.parts
+        return next((i for i, name in enumerate(_DIRECTORY_ORDER) if name in parts), len(_DIRECTORY_ORDER))
+
+    items.sort(key=rank)  # stable: the order inside each directory stays
+
+
 def pytest_sessionstart(session) -> None:  # noqa: ARG001 - pytest hook signature
     started = time.monotonic()
     from sim_bridge.core import BatchSim
