@@ -9,7 +9,6 @@ the aircraft kept flying legs nobody wanted any more, and nothing said so.
 from __future__ import annotations
 
 import time
-from pathlib import Path
 
 import pytest
 
@@ -17,8 +16,17 @@ from supervisor.flightlog import read_log
 from tests.daemonproc import DaemonProc, UdpRelay, mission_upload, start_flight
 from tests.simproc import SimBridge, recv_match_deadline, wait_for
 
-REPO = Path(__file__).resolve().parents[2]
-SQUARE = REPO / "mission" / "examples" / "square.yaml"
+# the paper's square (five items) with 30 m sides: legs 2-4 last ~4 wall seconds at 10x, time enough for the
+# change (a `mission upload` process, slow on a loaded machine) to land mid-flight rather than after its end
+SQUARE_30M = """version: 1
+settings: {bounding_box_m: 60.0, speed_mps: 3.0}
+items:
+  - {type: takeoff, alt_m: 10}
+  - {type: waypoint, north_m: 30, east_m: 0, alt_m: 10}
+  - {type: waypoint, north_m: 30, east_m: 30, alt_m: 10}
+  - {type: waypoint, north_m: 0, east_m: 30, alt_m: 10}
+  - {type: waypoint, north_m: 0, east_m: 0, alt_m: 10}
+"""
 GUIDED, BRAKE = 4, 17
 MAV_CMD_DO_SET_MODE = 176
 
@@ -46,7 +54,9 @@ def test_a_mission_cleared_or_replaced_mid_leg_stops_commanding_and_brakes(tmp_p
         with UdpRelay(_port(sim.client_url(0))) as relay:
             cfg["link"]["url"] = relay.url_for_daemon
             with DaemonProc(cfg, args=["--no-policy"], workdir=tmp_path) as d:
-                start_flight(sim, SQUARE, d, until_leg=2)
+                square = tmp_path / "square_30m.yaml"
+                square.write_text(SQUARE_30M)
+                start_flight(sim, square, d, until_leg=2)
                 changed = time.monotonic()
                 if change == "clear":
                     gcs = sim.connect(1)
