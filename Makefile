@@ -34,11 +34,14 @@ lint: venv
 # two pytest workers per core (pytest-xdist), each test file kept on one worker (module fixtures): most tests wait
 # on simulated flights, links and real-time peers rather than compute (the suite uses ~1 core-second in 4), so
 # four workers on two cores take ~2/3 of the time two do; files in the order tests/conftest.py gives (long first)
+# The suite starts some 500 Python processes (simulators, daemons, CLIs) and every worker collects (and
+# assertion-rewrites) all test files: with bytecode caching on (an empty PYTHONDONTWRITEBYTECODE, should the
+# environment set it) collecting takes half the CPU and each process imports the project from .pyc.
 TEST_WORKERS ?= $(shell echo $$(( 2 * $$(nproc 2>/dev/null || echo 1) )))
 
 test: venv
 	$(BIN)/ruff check .
-	$(BIN)/python -m pytest tests -q -n $(TEST_WORKERS) --dist loadfile --no-loadscope-reorder
+	PYTHONDONTWRITEBYTECODE= $(BIN)/python -m pytest tests -q -n $(TEST_WORKERS) --dist loadfile --no-loadscope-reorder
 
 demo: $(DEMO_STAMP)
 	$(BIN)/python -m supervisor.demo
