@@ -21,21 +21,14 @@ settings.load_profile("deterministic")
 # files fly real processes for a minute or more first, the many short unit files last, so that they fill the end of
 # the run instead of one worker finishing a long flight file alone
 _DIRECTORY_ORDER = ("integration", "faults", "interop", "unit")
-# the files that take a minute or more on a loaded 2-core machine (2026-12-24), longest first: handed out before
-# everything else (longest-first scheduling); a file missing here only costs time, never a result
-_LONGEST_FILES = ("test_pymavlink_behaviour.py", "test_daemon_sim.py", "test_daemon_foreign_target.py",
-                  "test_daemon_peer.py", "test_evolve.py", "test_nan_telemetry.py", "test_training.py",
-                  "test_research_commands.py")
 
 
 def pytest_collection_modifyitems(items) -> None:
-    def rank(item) -> tuple[int, int]:
-        if item.path.name in _LONGEST_FILES:
-            return (0, _LONGEST_FILES.index(item.path.name))
+    def rank(item) -> int:
         parts = item.path.parts
-        return (1, next((i for i, name in enumerate(_DIRECTORY_ORDER) if name in parts), len(_DIRECTORY_ORDER)))
+        return next((i for i, name in enumerate(_DIRECTORY_ORDER) if name in parts), len(_DIRECTORY_ORDER))
 
-    items.sort(key=rank)  # stable: the order inside each file and directory stays
+    items.sort(key=rank)  # stable: the order inside each directory stays
 
 
 def pytest_sessionstart(session) -> None:  # noqa: ARG001 - pytest hook signature
