@@ -64,6 +64,30 @@ non_negative = number(ge=0)
 mavlink_id = whole_number(ge=1, le=255, name="an id", why="MAVLink ids are one byte")
 
 
+WIND_EXPECTED = "expected F@DEG, a force >= 0 N from a heading in degrees (e.g. 5@90)"
+
+
+def parse_force_from_heading(text: str) -> tuple[float, float]:
+    """'F@DEG' -> (force_n, from_heading_deg in [0, 360)): a steady wind force of F newtons coming FROM DEG degrees
+    clockwise from north (as SIM_WIND_DIR). :raises ValueError: with :data:`WIND_EXPECTED`"""
+    force, sep, heading = text.partition("@")
+    try:
+        f, h = float(force), float(heading)
+    except ValueError:
+        f = h = float("nan")
+    if not sep or not (math.isfinite(f) and f >= 0 and math.isfinite(h)):
+        raise ValueError(WIND_EXPECTED)
+    return f, h % 360.0
+
+
+def wind(text: str) -> tuple[float, float]:
+    """argparse type of :func:`parse_force_from_heading`."""
+    try:
+        return parse_force_from_heading(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"{text!r}: {exc}") from None
+
+
 def lat_lon_alt(text: str) -> tuple[float, float, float]:
     """``LAT_DEG,LON_DEG,ALT_AMSL_M`` (a home or an origin): latitude within ±90°, longitude within ±180°."""
     try:
@@ -92,5 +116,5 @@ def join_negative_coordinates(argv: list[str], option: str) -> list[str]:
     return out
 
 
-__all__ = ["join_negative_coordinates", "lat_lon_alt", "mavlink_id", "non_negative", "number", "positive",
-           "whole_number"]
+__all__ = ["WIND_EXPECTED", "join_negative_coordinates", "lat_lon_alt", "mavlink_id", "non_negative", "number",
+           "parse_force_from_heading", "positive", "whole_number", "wind"]

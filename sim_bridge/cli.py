@@ -13,11 +13,10 @@ from __future__ import annotations
 
 import argparse
 import logging
-import math
 import signal
 import sys
 
-from mission.cliargs import join_negative_coordinates, lat_lon_alt, non_negative, positive, whole_number
+from mission.cliargs import join_negative_coordinates, lat_lon_alt, non_negative, positive, whole_number, wind
 
 DEFAULT_LISTEN = "tcp:127.0.0.1:5760"
 
@@ -38,17 +37,6 @@ class _SimTimeFormatter(logging.Formatter):
         return text
 
 
-def _wind(text: str) -> tuple[float, float]:
-    force, sep, heading = text.partition("@")
-    try:
-        f, h = float(force), float(heading) if sep else 0.0
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--wind {text!r}: expected FORCE_N@FROM_HEADING_DEG, e.g. 5@90") from None
-    if not (math.isfinite(f) and math.isfinite(h)) or f < 0:
-        raise argparse.ArgumentTypeError(f"--wind {text!r}: force must be >= 0 N and the heading finite")
-    return f, h
-
-
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="sim-bridge",
@@ -59,7 +47,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"endpoint as MAVProxy spells it: tcp:HOST:PORT (server, clients may reconnect), "
                         f"udpin:HOST:PORT (listen), udpout:HOST:PORT (send there); repeatable, all endpoints see "
                         f"the same vehicle (default {DEFAULT_LISTEN})")
-    p.add_argument("--wind", type=_wind, metavar="F@HEADING_DEG",
+    p.add_argument("--wind", type=wind, metavar="F@HEADING_DEG",
                    help="constant wind force in newtons coming FROM a heading in degrees clockwise from north, "
                         "e.g. 5@90 (sets SIM_WIND_FORCE and SIM_WIND_DIR)")
     p.add_argument("--gusts", type=non_negative, metavar="RMS_N",

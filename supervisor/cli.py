@@ -18,6 +18,8 @@ import os
 import sys
 from typing import Any
 
+from mission.cliargs import positive
+
 DEFAULT_CONFIG = "/etc/rl-supervisor/config.yaml"
 
 
@@ -229,16 +231,6 @@ def _run_research(argv: list[str]) -> int:
         return 2
 
 
-def _seconds(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        value = float("nan")
-    if not value > 0 or value == float("inf"):
-        raise argparse.ArgumentTypeError(f"expected a number of seconds > 0, got {text!r}")
-    return value
-
-
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="supervisor", description="the companion-computer daemon and its tools")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
@@ -269,7 +261,7 @@ def build_parser() -> argparse.ArgumentParser:
             p.add_argument("--no-policy", action="store_true", help="this flight without the policy")
             p.add_argument("--no-wait", action="store_true",
                            help="return once the daemon took the request, without waiting for preflight and take-off")
-            p.add_argument("--timeout", type=_seconds, metavar="S",
+            p.add_argument("--timeout", type=positive, metavar="S",
                            help="give up waiting after S seconds (default: flight.preflight_timeout_s + "
                                 f"flight.takeoff_timeout_s + {FLY_MARGIN_S:g} s)")
         p.set_defaults(func=cmd_control)

@@ -72,7 +72,7 @@ def test_fly_without_a_daemon_and_a_bad_timeout_are_one_line(tmp_path: Path) -> 
     assert res.returncode == 2 and res.stderr.count("\n") == 1, res.stderr
     assert "no control socket" in res.stderr, res.stderr
     res = run_cli("fly", "--socket", str(tmp_path / "none.sock"), "--timeout", "soon")
-    assert res.returncode == 2 and "--timeout: expected a number of seconds > 0, got 'soon'" in res.stderr, res.stderr
+    assert res.returncode == 2 and "--timeout: expected a number, got 'soon'" in res.stderr, res.stderr
 
 
 def test_fly_gives_up_waiting_at_its_deadline_and_says_the_flight_goes_on(tmp_path: Path) -> None:

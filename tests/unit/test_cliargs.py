@@ -33,3 +33,16 @@ def test_good_values_parse():
     assert cliargs.lat_lon_alt("-35.36,149.16,584") == (-35.36, 149.16, 584.0)
     assert cliargs.join_negative_coordinates(["--home", "-35,149,5", "--x", "-1"], "--home") == [
         "--home=-35,149,5", "--x", "-1"]
+
+
+def test_one_wind_spelling_for_every_command():
+    """sim-bridge --wind and supervisor evaluate --wind read F@DEG through the same parser."""
+    assert cliargs.parse_force_from_heading("5@450") == (5.0, 90.0)
+    for bad in ("5", "-1@90", "nan@0", "5@x"):
+        with pytest.raises(argparse.ArgumentTypeError, match="expected F@DEG"):
+            cliargs.wind(bad)
+    import sim_bridge.cli
+    import supervisor.learning.cli.evaluate as evaluate_cli
+
+    assert not hasattr(sim_bridge.cli, "_wind")
+    assert evaluate_cli.parse_wind("2@-90") == (2.0, 270.0)

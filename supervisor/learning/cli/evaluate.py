@@ -40,14 +40,12 @@ class FlagError(ValueError):
 def parse_wind(text: str, flag: str = "--wind") -> tuple[float, float]:
     """'F@DEG' -> (force_n, from_heading_deg): a steady force of F newtons coming from DEG deg (clockwise from
     north, where the wind comes FROM, as SIM_WIND_DIR)."""
-    force, sep, heading = text.partition("@")
+    from mission.cliargs import parse_force_from_heading
+
     try:
-        f, h = float(force), float(heading)
-    except ValueError:
-        f = h = float("nan")
-    if not sep or not (math.isfinite(f) and f >= 0 and math.isfinite(h)):
-        raise FlagError(f"{flag} {text!r}: expected F@DEG, a force >= 0 N from a heading in degrees (e.g. 5@90)")
-    return f, h % 360.0
+        return parse_force_from_heading(text)
+    except ValueError as exc:
+        raise FlagError(f"{flag} {text!r}: {exc}") from None
 
 
 def parse_wind_change(text: str) -> tuple[float, float, float]:
