@@ -159,16 +159,73 @@ def report(fig: dict[str, float]) -> str:
     return "\n".join(lines)
 
 
+MARKDOWN_INTRO = """Speed of `BatchSim` with the full cascade (position/velocity 10 Hz, attitude/rate 100 Hz, RK4, motor lag, drag,
+ground contact, 5 N wind, flying a long leg), against the paper's simulator (`multirotor` 0.5.0, its cascade +
+allocation + physics loop as the paper's env drives it) measured in the same process as the baseline. CPU time of
+one core (`time.process_time`), best of the repetitions, so other jobs on a shared machine cost less than in wall
+time."""
+
+MARKDOWN_NOTES = """The `step(1)` line shows the cost of one Python call per physics step (a few µs): drive the simulator with
+`step(n)` where you can. A cold start (no numba cache) compiles the kernels first (several seconds of CPU); with the
+cache the import and first step take about a second (the warm-up row). The square-path table is the paper's
+tracking task flown with the shipped gains (see [simulator.md](simulator.md)); ArduPilot SITL on the same task:
+mean cross-track 0.20 m, max 0.55 m, 0.98× the kinematic minimum, peak 3.0 m/s."""
+
+
+def markdown(fig: dict[str, float], run, square: str | None = None, reps: int = 5, quick: bool = False) -> str:
+    """The bench as one markdown section: the figures of :func:`report` in a table, with the baseline and ratio."""
+    from mission.tools.benchreport import ratio, section, table
+
+    mr_c = fig["multirotor_cascade"]
+
+    def met(v: float, target: float) -> str:
+        return f"{target:,.0f}: " + ("met" if v >= target else "NOT met")
+
+    rows = [
+        ["one `step(10000)` call, 1 vehicle", f"{fig['single_one_call']:,.0f} steps/s", ratio(fig["single_one_call"], mr_c, 0),
+         met(fig["single_one_call"], SINGLE_TARGET)],
+        ["10000 `step(1)` calls (a Python call per step)", f"{fig['single_step1']:,.0f} steps/s",
+         ratio(fig["single_step1"], mr_c, 0), ""],
+    ]
+    for n in (1, 64, 1024):
+        v = fig[f"batch_{n}"]
+        rows.append([f"batched, N = {n}, one `step(k)` call", f"{v:,.0f} vehicle-steps/s", ratio(v, mr_c, 0),
+                     met(v, BATCH_TARGET) if n == 1024 else ""])
+    rows += [
+        ["**baseline**: multirotor 0.5.0 cascade + allocation + physics loop", f"{mr_c:,.0f} steps/s", "1×", ""],
+        ["multirotor 0.5.0 `step_speeds` loop (physics alone)", f"{fig['multirotor_physics']:,.0f} steps/s",
+         ratio(fig["multirotor_physics"], mr_c), ""],
+        ["warm-up (numba compile or cache load), wall", f"{fig['warmup_s']:.1f} s", "", ""],
+    ]
+    settings = f"Best of {reps} repetitions" + (" (`--quick`: ten times fewer steps)" if quick else "") + "."
+    parts = [MARKDOWN_INTRO + " " + settings,
+             table(["measurement", "figure", "vs multirotor cascade", "target"], rows)]
+    if square:
+        parts.append("Square-path tracking, shipped gains:\n\n```\n" + square + "\n```")
+    parts.append(MARKDOWN_NOTES)
+    return section("Simulator core (`python -m sim_bridge.tools.bench`)", run, *parts)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m sim_bridge.tools.bench", description=__doc__.split("\n\n")[0])
     ap.add_argument("--reps", type=int, default=5, help="repetitions per figure, best kept (default 5)")
     ap.add_argument("--quick", action="store_true", help="ten times fewer steps (a smoke run)")
     ap.add_argument("--no-square", action="store_true", help="skip the square-path tracking figures")
+    ap.add_argument("--markdown", action="store_true", help="print one markdown section (docs/benchmarks.md)")
     args = ap.parse_args(argv)
     if args.reps < 1:
         print("python -m sim_bridge.tools.bench: --reps must be >= 1", file=sys.stderr)
         return 2
-    print(report(measure(args.reps, args.quick)), flush=True)
+    from mission.tools.benchreport import RunInfo
+
+    run = RunInfo.now()
+    fig = measure(args.reps, args.quick)
+    if args.markdown:
+        from sim_bridge.plots import square_report
+
+        print(markdown(fig, run, None if args.no_square else square_report(), args.reps, args.quick), end="")
+        return 0
+    print(report(fig), flush=True)
     if not args.no_square:
         from sim_bridge.plots import square_report
 

@@ -193,27 +193,73 @@ def free_running_rtf(wall_s: float, telemetry_hz: float, setpoint_hz: float) -> 
         proc.stop()
 
 
+MARKDOWN_INTRO = """A real `sim-bridge` process and one pymavlink client over loopback TCP, hovering in GUIDED: the client sends
+SET_POSITION_TARGET_LOCAL_NED at the setpoint rate and receives ATTITUDE, LOCAL_POSITION_NED and
+GLOBAL_POSITION_INT at the telemetry rate (simulated rates). Two modes: lock-step (the client advances one setpoint
+period per MAV_CMD_USER_1 and waits for each ACK: the round trip is in the figure) and free-running (`--speedup`
+far beyond the machine, so the endpoint runs as fast as it can while the client keeps sending). The baseline is the
+bare `BatchSim(1)` stepping in the benchmark process. Figures are real-time factors (simulated s per wall s)."""
+
+MARKDOWN_NOTES = """The lock-step figure includes the client's round trip per setpoint period and depends most on the machine's
+load. The endpoint runs at a few % of the bare physics rate: per simulated second it encodes and sends ~150
+telemetry messages, runs the mode logic at 20 Hz and polls its sockets; in lock-step the client/server ping-pong
+(one wake-up each way per period) adds to that. Output leaves in one send per physics chunk (lock-step: per 16 KB
+or per advance) and the vehicle state is read once per simulated instant (with one send per message the lock-step
+figure was about a quarter lower)."""
+
+
+def markdown(fig: dict[str, float], run, args: argparse.Namespace) -> str:
+    """The bench as one markdown section: real-time factors against the bare-BatchSim baseline."""
+    from mission.tools.benchreport import ratio, section, table
+
+    base1 = fig["base1"]
+    rows = [
+        ["**baseline**: bare BatchSim(1), 1 step per call", f"{base1:,.0f}×", "1", ""],
+        ["bare BatchSim(1), 10 steps per call", f"{fig['base10']:,.0f}×", ratio(fig["base10"], base1, 2), ""],
+        [f"endpoint, lock-step, {args.sim_s:g} s simulated ({fig['lockstep_msgs']} telemetry messages)",
+         f"{fig['lockstep']:,.1f}×", ratio(fig["lockstep"], base1, 3),
+         "met" if fig["lockstep"] >= GOAL_RTF else "NOT met"],
+        [f"endpoint, free-running, {args.wall_s:g} s wall ({fig['free_msgs']} ATTITUDE received)",
+         f"{fig['free']:,.1f}×", ratio(fig["free"], base1, 3), "met" if fig["free"] >= GOAL_RTF else "NOT met"],
+    ]
+    settings = (f"Setpoints at {args.setpoint_hz:g} Hz, telemetry at {args.telemetry_hz:g} Hz per message "
+                f"(simulated).")
+    return section("MAVLink endpoint (`python -m sim_bridge.tools.endpoint_bench`)", run,
+                   MARKDOWN_INTRO + " " + settings,
+                   table(["run", "real-time factor", "vs 1-step baseline", f"goal ≥ {GOAL_RTF:g}×"], rows),
+                   MARKDOWN_NOTES)
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m sim_bridge.tools.endpoint_bench", description=__doc__.split("\n\n")[0])
     p.add_argument("--sim-s", type=float, default=60.0, help="simulated seconds per lock-step run (default 60)")
     p.add_argument("--wall-s", type=float, default=5.0, help="wall seconds of the free-running run (default 5)")
     p.add_argument("--telemetry-hz", type=float, default=50.0, help="simulated telemetry rate (default 50)")
     p.add_argument("--setpoint-hz", type=float, default=10.0, help="simulated setpoint rate (default 10)")
+    p.add_argument("--markdown", action="store_true", help="print one markdown section (docs/benchmarks.md)")
     args = p.parse_args(argv)
-    print(f"sim-bridge endpoint benchmark: one client, setpoints at {args.setpoint_hz:g} Hz, ATTITUDE + "
-          f"LOCAL_POSITION_NED + GLOBAL_POSITION_INT at {args.telemetry_hz:g} Hz (simulated), hover in GUIDED")
+    from mission.tools.benchreport import RunInfo
+
+    run = RunInfo.now()
+    say = (lambda *a, **k: None) if args.markdown else print
+    say(f"sim-bridge endpoint benchmark: one client, setpoints at {args.setpoint_hz:g} Hz, ATTITUDE + "
+        f"LOCAL_POSITION_NED + GLOBAL_POSITION_INT at {args.telemetry_hz:g} Hz (simulated), hover in GUIDED")
     base1 = baseline_rtf(min(args.sim_s, 30.0), 1)
     base10 = baseline_rtf(min(args.sim_s, 30.0), 10)
-    print(f"  baseline  bare BatchSim(1), 1 step per call : {base1:9.1f} x real time")
-    print(f"  baseline  bare BatchSim(1), 10 steps per call: {base10:9.1f} x real time")
+    say(f"  baseline  bare BatchSim(1), 1 step per call : {base1:9.1f} x real time")
+    say(f"  baseline  bare BatchSim(1), 10 steps per call: {base10:9.1f} x real time")
     ls, ls_msgs = lockstep_rtf(args.sim_s, args.telemetry_hz, args.setpoint_hz)
-    print(f"  endpoint  lock-step ({args.sim_s:g} s simulated)     : {ls:9.1f} x real time  "
-          f"({ls / base1:.2f} of the 1-step baseline; {ls_msgs} telemetry messages)")
+    say(f"  endpoint  lock-step ({args.sim_s:g} s simulated)     : {ls:9.1f} x real time  "
+        f"({ls / base1:.2f} of the 1-step baseline; {ls_msgs} telemetry messages)")
     fr, fr_msgs = free_running_rtf(args.wall_s, args.telemetry_hz, args.setpoint_hz)
-    print(f"  endpoint  free-running ({args.wall_s:g} s wall)        : {fr:9.1f} x real time  "
-          f"({fr / base1:.2f} of the 1-step baseline; {fr_msgs} ATTITUDE received)")
+    say(f"  endpoint  free-running ({args.wall_s:g} s wall)        : {fr:9.1f} x real time  "
+        f"({fr / base1:.2f} of the 1-step baseline; {fr_msgs} ATTITUDE received)")
     best = max(ls, fr)
-    print(f"  goal >= {GOAL_RTF:g}x: {'met' if best >= GOAL_RTF else 'NOT met'} (best {best:.1f}x)")
+    say(f"  goal >= {GOAL_RTF:g}x: {'met' if best >= GOAL_RTF else 'NOT met'} (best {best:.1f}x)")
+    if args.markdown:
+        fig = {"base1": base1, "base10": base10, "lockstep": ls, "lockstep_msgs": ls_msgs, "free": fr,
+               "free_msgs": fr_msgs}
+        print(markdown(fig, run, args), end="")
     return 0
 
 

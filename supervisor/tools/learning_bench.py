@@ -96,31 +96,80 @@ def bench_td3(timesteps: int) -> tuple[float, float]:
     return learn, rate * settings.n_envs
 
 
+MARKDOWN_INTRO = """Throughput of the learning stack in one process: the single gymnasium env (`WaypointEnv`, the
+baseline of the ratios), the batched VecEnv, and PPO's and `supervisor td3`'s TD3's `learn` against their
+environment stepped alone in the same process (the difference is the share of the learner's own updates).
+`--train-wind` re-runs the shipped wind policy's training command and times it (goal ≤ 5 min)."""
+
+MARKDOWN_NOTES = """- The single env pays a Python termination check (reached / tipped / out of bounds) after every 10 ms physics
+  step, `steps_u` of them per RL step; a cheap pre-check skips the full classification when no leg can end.
+  Batching amortises the rest over N vehicles, so training uses the VecEnv.
+- Training is deterministic for a seed (see [research.md](research.md) on reproducing the shipped weights); the
+  shipped policies' training and evolution wall times are recorded in their policy files
+  (`supervisor/policies/*.npz`, metadata `train_wall_s`)."""
+
+
+def markdown(fig: dict, run, quick: bool = False) -> str:
+    """The bench as one markdown section; ``fig`` as :func:`measure` returns it."""
+    from mission.tools.benchreport import ratio, section, table
+
+    single, steps_u = fig["single"], fig["steps_u"]
+    rows = [["**baseline**: single gymnasium env (`WaypointEnv`)", f"{single:,.0f}", f"{single * steps_u:,.0f}", "1×"]]
+    for n, rate in fig["batched"].items():
+        rows.append([f"batched VecEnv, N = {n}", f"{rate:,.0f}", f"{rate * steps_u:,.0f}", ratio(rate, single)])
+    env16, ppo = fig["env16"], fig["ppo"]
+    rows.append(["PPO `learn`, N = 16 (paper settings)", f"{ppo:,.0f}", "—",
+                 f"{ratio(ppo, single)}; env alone {env16:,.0f}/s: PPO's updates take {100 * (1 - ppo / env16):.0f} %"])
+    td3, td3_env = fig["td3"], fig["td3_env"]
+    rows.append(["TD3 `learn`, N = 32 (`supervisor td3` defaults)", f"{td3:,.0f}", "—",
+                 f"{ratio(td3, single)}; env alone (with the critic's extra state) {td3_env:,.0f}/s: the 16 gradient "
+                 f"steps of batch 512 per 32 transitions take {100 * (1 - td3 / td3_env):.0f} %"])
+    parts = [MARKDOWN_INTRO + f" `steps_u` = {steps_u} physics steps of 10 ms per RL step"
+             + ("; `--quick` (shorter, noisier measurements)." if quick else "."),
+             table(["measurement", "RL steps/s", "physics steps/s", "vs single env"], rows)]
+    wind = fig.get("wind")
+    if wind:
+        line = (f"Shipped wind policy (`{wind['command']}`): trained {wind['timesteps']} RL steps in "
+                f"{wind['wall_s']:.0f} s wall ({wind['wall_s'] / 60:.1f} min, recorded in its policy file; goal ≤ 5 min)")
+        if fig.get("retrained_s") is not None:
+            line += f"; re-trained in this run in **{fig['retrained_s']:.0f} s wall**"
+        parts.append(line + ".")
+    parts.append(MARKDOWN_NOTES)
+    return section("Training (`python -m supervisor.tools.learning_bench`)", run, *parts)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m supervisor.tools.learning_bench", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--quick", action="store_true", help="shorter measurements (noisier)")
     parser.add_argument("--train-wind", action="store_true",
                         help="re-run the shipped wind policy's training command and time it (minutes)")
+    parser.add_argument("--markdown", action="store_true", help="print one markdown section (docs/benchmarks.md)")
     args = parser.parse_args(argv)
+    from mission.tools.benchreport import RunInfo
+
+    run = RunInfo.now()
+    say = (lambda *a, **k: None) if args.markdown else print
+    fig: dict = {"batched": {}}
     min_s = 1.0 if args.quick else 3.0
     from supervisor.policy import Contract
 
-    steps_u = Contract().steps_u
-    print(f"learning benchmark (steps_u = {steps_u} physics steps of 10 ms per RL step; 1 process)")
-    single = bench_single(min_s)
-    print(f"  single gymnasium env      : {single:9.0f} RL steps/s  {single * steps_u:11.0f} physics steps/s   1.0x")
+    steps_u = fig["steps_u"] = Contract().steps_u
+    say(f"learning benchmark (steps_u = {steps_u} physics steps of 10 ms per RL step; 1 process)")
+    single = fig["single"] = bench_single(min_s)
+    say(f"  single gymnasium env      : {single:9.0f} RL steps/s  {single * steps_u:11.0f} physics steps/s   1.0x")
     for n in (16, 64, 256):
-        rate = bench_batched(n, min_s)
-        print(f"  batched VecEnv N = {n:<4d}   : {rate:9.0f} RL steps/s  {rate * steps_u:11.0f} physics steps/s "
-              f"{rate / single:5.1f}x")
-    env16 = bench_batched(16, min_s)
-    ppo = bench_ppo(8_000 if args.quick else 25_000, 16)
-    print(f"  PPO learn, N = 16         : {ppo:9.0f} RL steps/s  (env alone {env16:.0f}/s: PPO updates take "
-          f"{100 * (1 - ppo / env16):.0f} % of training time)")
+        rate = fig["batched"][n] = bench_batched(n, min_s)
+        say(f"  batched VecEnv N = {n:<4d}   : {rate:9.0f} RL steps/s  {rate * steps_u:11.0f} physics steps/s "
+            f"{rate / single:5.1f}x")
+    env16 = fig["env16"] = bench_batched(16, min_s)
+    ppo = fig["ppo"] = bench_ppo(8_000 if args.quick else 25_000, 16)
+    say(f"  PPO learn, N = 16         : {ppo:9.0f} RL steps/s  (env alone {env16:.0f}/s: PPO updates take "
+        f"{100 * (1 - ppo / env16):.0f} % of training time)")
     td3, td3_env = bench_td3(1_600 if args.quick else 4_800)
-    print(f"  TD3 learn, N = 32         : {td3:9.0f} steps/s     (env alone {td3_env:.0f}/s: TD3's 16 gradient "
-          f"steps per 32 transitions take {100 * (1 - td3 / td3_env):.0f} % of training time)")
+    fig.update(td3=td3, td3_env=td3_env)
+    say(f"  TD3 learn, N = 32         : {td3:9.0f} steps/s     (env alone {td3_env:.0f}/s: TD3's 16 gradient "
+        f"steps per 32 transitions take {100 * (1 - td3 / td3_env):.0f} % of training time)")
     wind = POLICY_DIR / "wind_5n_90.npz"
     if wind.is_file():
         from supervisor.policy import NumpyPolicy
@@ -129,8 +178,9 @@ def main(argv: list[str] | None = None) -> int:
         wall = meta.extra.get("train_wall_s")
         steps = meta.extra.get("train_timesteps")
         if wall:
-            print(f"  shipped wind policy       : trained {steps} RL steps in {wall:.0f} s wall "
-                  f"({wall / 60:.1f} min; goal <= 5 min) by `{meta.command}`")
+            fig["wind"] = {"wall_s": float(wall), "timesteps": steps, "command": meta.command}
+            say(f"  shipped wind policy       : trained {steps} RL steps in {wall:.0f} s wall "
+                f"({wall / 60:.1f} min; goal <= 5 min) by `{meta.command}`")
         if args.train_wind:
             import shlex
             import tempfile
@@ -147,9 +197,12 @@ def main(argv: list[str] | None = None) -> int:
                 cmd.append("--no-progress")
                 t0 = time.perf_counter()
                 cli.main(cmd)
-                print(f"  re-trained now            : {time.perf_counter() - t0:.0f} s wall")
+                fig["retrained_s"] = time.perf_counter() - t0
+                say(f"  re-trained now            : {fig['retrained_s']:.0f} s wall")
     else:
-        print(f"  shipped wind policy       : {wind} not found")
+        say(f"  shipped wind policy       : {wind} not found")
+    if args.markdown:
+        print(markdown(fig, run, args.quick), end="")
     return 0
 
 
