@@ -40,12 +40,10 @@ test: venv
 demo: $(DEMO_STAMP)
 	$(BIN)/python -m supervisor.tools.demo
 
+# runs every benchmark with --markdown (the list and its settings: BENCHES in mission/tools/benchreport.py) and
+# rewrites docs/benchmarks.md with the latest run only; the git log keeps the earlier ones
 bench: venv
-	$(BIN)/python -m sim_bridge.tools.bench
-	$(BIN)/python -m sim_bridge.tools.endpoint_bench
-	$(BIN)/python -m supervisor.tools.learning_bench
-	$(BIN)/python -m supervisor.tools.bench
-	$(BIN)/python -m mission.tools.bench
+	$(BIN)/python -m mission.tools.benchreport --output docs/benchmarks.md
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache

@@ -114,7 +114,7 @@ def _timed_transfer(kind: str, port: int, items: list, adaptive: bool, item_time
 
 
 def bench_loss(drops: tuple[float, ...] = (0.0, 0.2, 0.3, 0.4), trials: int = 5, item_timeout_s: float = 1.5,
-               retries: int = 5, seed: int = 1) -> list[dict[str, object]]:
+               retries: int = 5, seed: int = 1, say: Callable[..., None] = print) -> list[dict[str, object]]:
     """Upload then download the square mission ``trials`` times per loss level and client; prints one row each.
 
     :param drops: fractions of datagrams dropped each way
@@ -122,6 +122,7 @@ def bench_loss(drops: tuple[float, ...] = (0.0, 0.2, 0.3, 0.4), trials: int = 5,
     :param item_timeout_s: the client's wait per try (the CLI's 1.5 s)
     :param retries: the client's ``retries`` (the CLI's 5)
     :param seed: seed of the relay's first level (each level and client get their own)
+    :param say: where the rows are printed as they come
     """
     os.environ.setdefault("MAVLINK20", "1")
     from mission.formats import load_mission
@@ -165,7 +166,7 @@ def bench_loss(drops: tuple[float, ...] = (0.0, 0.2, 0.3, 0.4), trials: int = 5,
                         parts[-1] += f" (e.g. {failures[0]})"
                 rows.append(row)
                 client_name = "adaptive" if adaptive else f"fixed {retries + 1} tries, 10 s + 1 s/item (before)"
-                print(f"loss {drop:.0%} each way, {client_name}: {'; '.join(parts)}", flush=True)
+                say(f"loss {drop:.0%} each way, {client_name}: {'; '.join(parts)}", flush=True)
     finally:
         sim.terminate()
         try:
@@ -175,26 +176,95 @@ def bench_loss(drops: tuple[float, ...] = (0.0, 0.2, 0.3, 0.4), trials: int = 5,
     return rows
 
 
+MARKDOWN_INTRO = """\
+Leg planning and file reading, each against a baseline run in the same process: `plan_legs` on the Langley path
+against a plain-Python version of the same loop that builds tuples instead of `Leg` objects (what a minimal
+implementation would cost); reading a 10 000-item YAML file (line marks, schema check, model) against libyaml merely
+parsing the same text (the price of validation and line numbers; the ratio is highest on a quiet machine, where
+libyaml's own parse is fastest); reading 10 000 items as `.waypoints` and QGC `.plan`; refusing a 100 000-item
+file. Best of several repetitions, wall time."""
+
+LOSS_INTRO = """\
+**Lossy links**: the square mission against a real `sim-bridge` through a seeded relay dropping the given share of
+datagrams each way, with the CLI's settings (1.5 s per try, 5 retries), each transfer a fresh client as a `mission
+upload` run is; "fixed count" is the same client giving up after 6 unanswered tries in a row within 10 s + 1 s per
+item (the client before issue 17)."""
+
+LOSS_NOTES = """\
+Before the vehicle has answered anything there is no answer rate to go on, so at MISSION_COUNT only `--retries` + 1
+tries are allowed (a vehicle that ignores the mission protocol fails as fast as before); raise `--retries` on a
+radio known to be bad."""
+
+
+def _outcome(rows: list[dict[str, object]], drop: object, adaptive: bool, kind: str, trials: int) -> str:
+    for row in rows:
+        if row["drop"] == drop and row["adaptive"] == adaptive:
+            mean = row[f"{kind}_mean_s"]
+            return f"{row[f'{kind}_ok']}/{trials}" + (f", {mean:.1f} s" if mean is not None else "")
+    return "—"
+
+
+def markdown(files: dict[str, float] | None, loss: list[dict[str, object]] | None, run, trials: int = 5) -> str:
+    """The bench as one markdown section; ``files`` from :func:`bench_files`, ``loss`` from :func:`bench_loss`."""
+    from mission.tools.benchreport import ratio, section, table
+
+    parts = [MARKDOWN_INTRO]
+    if files:
+        f = files
+        parts.append(table(["measurement", "this run", "baseline (same process)", "ratio"], [
+            [f"Langley path → {f['legs']:.0f} legs", f"{f['legs_s'] * 1e6:.0f} µs",
+             f"plain-Python loop {f['legs_base_s'] * 1e6:.0f} µs", ratio(f["legs_s"], f["legs_base_s"])],
+            [f"10 000-item YAML ({f['yaml_mb']:.2f} MB) read and validated", f"{f['yaml_s']:.2f} s",
+             f"libyaml parse only {f['yaml_base_s']:.2f} s", ratio(f["yaml_s"], f["yaml_base_s"])],
+            [f"10 000 items as `.waypoints` ({f['waypoints_mb']:.2f} MB)", f"{f['waypoints_s']:.2f} s",
+             f"libyaml parse of the YAML {f['yaml_base_s']:.2f} s", ratio(f["waypoints_s"], f["yaml_base_s"])],
+            [f"10 000 items as `.plan` ({f['plan_mb']:.2f} MB)", f"{f['plan_s']:.2f} s",
+             f"libyaml parse of the YAML {f['yaml_base_s']:.2f} s", ratio(f["plan_s"], f["yaml_base_s"])],
+            [f"100 000-item YAML ({f['huge_mb']:.1f} MB) refused", f"{f['refuse_s']:.2f} s", "", ""],
+        ]))
+    if loss:
+        drops = sorted({row["drop"] for row in loss})  # type: ignore[type-var]
+        parts.append(LOSS_INTRO + f" {trials} uploads and {trials} downloads per row; ok count, mean time of the ok.")
+        parts.append(table(["loss each way", "upload", "download", "fixed count: upload", "fixed count: download"],
+                           [[f"{d:.0%}", *(_outcome(loss, d, a, k, trials) for a in (True, False)
+                                           for k in ("upload", "download"))] for d in drops]))
+        parts.append(LOSS_NOTES)
+    return section("Missions (`python -m mission.tools.bench`)", run, *parts)
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(prog="python -m mission.tools.bench", description=__doc__.splitlines()[0])
     parser.add_argument("--loss", action="store_true", help="also time transfers at 0/20/30/40 %% loss (minutes)")
     parser.add_argument("--only", choices=["files", "loss"], help="run only the file/leg figures or the loss ones")
     parser.add_argument("--trials", type=int, default=5, help="transfers of each kind per loss level (default 5)")
+    parser.add_argument("--markdown", action="store_true", help="print one markdown section (docs/benchmarks.md)")
     args = parser.parse_args(argv)
+    if args.trials < 1:
+        parser.error("--trials must be >= 1")
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(1))  # so the sim-bridge child is stopped on the way out
+    from mission.tools.benchreport import RunInfo
+
+    run = RunInfo.now()
+    say = (lambda *a, **k: None) if args.markdown else print
+    files = loss = None
     if args.only != "loss":
-        bench_files()
+        files = bench_files(say)
     if args.loss or args.only == "loss":
-        bench_loss(trials=args.trials)
+        loss = bench_loss(trials=args.trials, say=say)
+    if args.markdown:
+        print(markdown(files, loss, run, args.trials), end="")
 
 
-def bench_files() -> None:
+def bench_files(say: Callable[..., None] = print) -> dict[str, float]:
+    """The leg and file figures (seconds, MB); printed through ``say`` as they come."""
+    fig: dict[str, float] = {}
     pts = np.array(LANGLEY_NED_M, dtype=float)
     n_legs = len(plan_legs(pts, 20.0))
     ours = _best_of(lambda: [plan_legs(pts, 20.0) for _ in range(50)], 5) / 50
     base = _best_of(lambda: [_plain_python_legs(LANGLEY_NED_M, 20.0) for _ in range(50)], 5) / 50
-    print(f"legs: Langley path -> {n_legs} legs in {ours * 1e6:.0f} us ({n_legs / ours:,.0f} legs/s); "
-          f"plain-Python baseline {base * 1e6:.0f} us; ratio {ours / base:.1f}x")
+    fig.update(legs=n_legs, legs_s=ours, legs_base_s=base)
+    say(f"legs: Langley path -> {n_legs} legs in {ours * 1e6:.0f} us ({n_legs / ours:,.0f} legs/s); "
+        f"plain-Python baseline {base * 1e6:.0f} us; ratio {ours / base:.1f}x")
 
     items = [MissionItem.from_local_ned(ItemKind.WAYPOINT, (float(i % 100), float(i // 100), -10.0))
              for i in range(10_000)]
@@ -202,18 +272,21 @@ def bench_files() -> None:
     text = dumps_mission(mission, "yaml")
     ours = _best_of(lambda: loads_mission(text, "bench.yaml"), 3)
     base = _best_of(lambda: yaml.load(text, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader)), 3)
-    print(f"yaml: 10 000 items ({len(text) / 1e6:.2f} MB) read and validated in {ours:.2f} s; "
-          f"libyaml parse only {base:.2f} s; ratio {ours / base:.1f}x")
+    fig.update(yaml_mb=len(text) / 1e6, yaml_s=ours, yaml_base_s=base)
+    say(f"yaml: 10 000 items ({len(text) / 1e6:.2f} MB) read and validated in {ours:.2f} s; "
+        f"libyaml parse only {base:.2f} s; ratio {ours / base:.1f}x")
 
     wpl = dumps_mission(mission, "waypoints")
     t = _best_of(lambda: loads_mission(wpl, "bench.waypoints"), 3)
-    print(f"waypoints: 10 000 items ({len(wpl) / 1e6:.2f} MB) read in {t:.2f} s")
+    fig.update(waypoints_mb=len(wpl) / 1e6, waypoints_s=t)
+    say(f"waypoints: 10 000 items ({len(wpl) / 1e6:.2f} MB) read in {t:.2f} s")
     plan = json.dumps({"fileType": "Plan", "version": 1, "mission": {
         "version": 2, "plannedHomePosition": [-35.3632621, 149.1652374, 584.09],
         "items": [{"type": "SimpleItem", "command": 16, "frame": 3, "autoContinue": True,
                    "params": [0, 0, 0, None, -35.3632621 + i * 1e-6, 149.1652374, 10]} for i in range(10_000)]}})
     t = _best_of(lambda: loads_mission(plan, "bench.plan"), 3)
-    print(f"plan: 10 000 items ({len(plan) / 1e6:.2f} MB) read in {t:.2f} s")
+    fig.update(plan_mb=len(plan) / 1e6, plan_s=t)
+    say(f"plan: 10 000 items ({len(plan) / 1e6:.2f} MB) read in {t:.2f} s")
 
     huge = "version: 1\nitems:\n" + "  - {type: waypoint, north_m: 1, east_m: 2, alt_m: 10}\n" * 100_000
 
@@ -225,8 +298,10 @@ def bench_files() -> None:
         raise AssertionError("a 100 000-item mission was accepted")
 
     t = _best_of(refuse, 3)
-    print(f"refusal: 100 000-item YAML ({len(huge) / 1e6:.1f} MB) refused in {t:.2f} s "
-          f"(after reading the first 10 000 items)")
+    fig.update(huge_mb=len(huge) / 1e6, refuse_s=t)
+    say(f"refusal: 100 000-item YAML ({len(huge) / 1e6:.1f} MB) refused in {t:.2f} s "
+        f"(after reading the first 10 000 items)")
+    return fig
 
 
 if __name__ == "__main__":

@@ -340,50 +340,124 @@ def bare_rss_mb() -> float:
     return int(out.stdout.strip()) / 1024
 
 
+MARKDOWN_INTRO = """\
+Real processes over loopback: sim-bridge, a timing relay (one thread, `select()` over both sockets) and
+`supervisor run` with a 12-64-64-3 tanh policy (the shape of SB3's default actor). Latency is measured at the
+relay, from handing the daemon a LOCAL_POSITION_NED to receiving the SET_POSITION_TARGET_LOCAL_NED that answers it
+(50 Hz telemetry, a setpoint on each), and inside the daemon from its flight log. Run as root, the latency run is
+repeated with the systemd unit's `Nice=-10`. The simulator and the relay share the machine's cores with the
+daemon."""
+
+MARKDOWN_NOTES = """\
+The pieces of the setpoint path timed one by one in a hot loop take about 0.05 ms; in the daemon, which sleeps
+between telemetry messages, the same code takes several times that (cold caches after each wake-up), and the tails
+are waits for a core: under load from other jobs the p99 at the relay rises to several ms. On a companion
+computer, keep the daemon's `Nice=-10` and do not run heavy jobs beside it. UDP links are read by the event loop
+itself (no thread hand-over on this path), the setpoint is sent straight from the loop, and the flight log is
+written after the send; the target check's TIMESYNC probe goes out after the setpoint, so it is not in the
+latency."""
+
+
+def _ms(us: float) -> str:
+    return f"{us / 1000:.2f}"
+
+
+def markdown(fig: dict, run) -> str:
+    """The bench as one markdown section; ``fig`` as :func:`measure` returns it."""
+    from mission.tools.benchreport import ratio, section, table
+
+    inf, start, lat = fig["inference"], fig["start"], fig["latency"]
+    echo = f"the relay's bare UDP echo round trip {_ms(lat['e50'])} / {_ms(lat['e99'])} ms"
+    rows = [
+        ["policy inference (`act`)", f"{inf['act_us']:.1f} µs; observation + act {inf['obs_plus_act_us']:.1f} µs",
+         f"one 64×12 numpy matmul {inf['baseline_matmul_us']:.2f} µs",
+         ratio(inf["act_us"], inf["baseline_matmul_us"]), "≤ 50 µs: " + ("met" if inf["act_us"] <= 50 else "NOT met")],
+        ["cold start to `READY=1` (real NOTIFY_SOCKET)",
+         f"median {start['ready_s']:.2f} s, max {start['ready_max_s']:.2f} s",
+         f"`python -c pass` {start['python_pass_s']:.3f} s", ratio(start["ready_s"], start["python_pass_s"]),
+         "≤ 1.5 s: " + ("met" if start["ready_max_s"] <= 1.5 else "NOT met")],
+    ]
+    niced = fig.get("niced")
+    if niced:
+        rows.append(["telemetry → setpoint at the relay, p50 / p99, `Nice=-10` (as the unit runs it)",
+                     f"{_ms(niced['p50'])} / {_ms(niced['p99'])} ms", echo, ratio(niced["p99"], lat["e99"]),
+                     "p99 ≤ 2 ms: " + ("met" if niced["p99"] <= 2000 else "NOT met")])
+    rows.append([f"telemetry → setpoint at the relay, p50 / p99, nice 0 (n = {lat['n']})",
+                 f"{_ms(lat['p50'])} / {_ms(lat['p99'])} ms", echo, ratio(lat["p99"], lat["e99"]),
+                 "p99 ≤ 2 ms: " + ("met" if lat["p99"] <= 2000 else "NOT met")])
+    if lat.get("i50") is not None:
+        rows += [["… inside the daemon: socket read → send, p50 / p99", f"{_ms(lat['i50'])} / {_ms(lat['i99'])} ms",
+                  "", "", ""],
+                 ["… of which observation + policy + guard + encode + `sendto`",
+                  f"{_ms(lat['c50'])} / {_ms(lat['c99'])} ms", "", "", ""]]
+    cpu = fig["cpu"]
+    rows += [
+        [f"CPU flying at {cpu['setpoint_rate_hz']:.0f} Hz setpoints (20 Hz telemetry, real time)",
+         f"{cpu['cpu_flying'] * 100:.1f} % of one core", f"the same daemon idle {cpu['cpu_idle'] * 100:.1f} %",
+         ratio(cpu["cpu_flying"], cpu["cpu_idle"]), ""],
+        ["RSS of the flying daemon", f"{cpu['rss_mb']:.1f} MB", f"bare python + numpy {fig['bare_rss_mb']:.1f} MB",
+         ratio(cpu["rss_mb"], fig["bare_rss_mb"]), "≤ 80 MB: " + ("met" if cpu["rss_mb"] <= 80 else "NOT met")],
+    ]
+    return section("The daemon (`python -m supervisor.tools.bench`)", run, MARKDOWN_INTRO,
+                   table(["figure", "this run", "baseline (same process)", "ratio", "goal"], rows), MARKDOWN_NOTES)
+
+
 def main(argv: list[str] | None = None) -> int:
-    argparse.ArgumentParser(prog="python -m supervisor.tools.bench", description=__doc__,
-                            formatter_class=argparse.RawDescriptionHelpFormatter).parse_args(argv)
-    print("supervisor.tools.bench — daemon figures (each with a baseline from this process)\n", flush=True)
-    inf = bench_inference()
-    print(f"policy inference (12-64-64-3 tanh MLP, numpy): act {inf['act_us']:.1f} us, observation "
-          f"{inf['observation_us']:.1f} us, both {inf['obs_plus_act_us']:.1f} us per setpoint; baseline one "
-          f"64x12 matmul {inf['baseline_matmul_us']:.2f} us (ratio {inf['act_us'] / inf['baseline_matmul_us']:.1f}x)"
-          f"   goal <= 50 us: {'met' if inf['act_us'] <= 50 else 'NOT met'}", flush=True)
-    start = bench_cold_start()
-    print(f"cold start to READY=1: median {start['ready_s']:.3f} s (max {start['ready_max_s']:.3f} s); baseline "
-          f"`python -c pass` {start['python_pass_s']:.3f} s   goal <= 1.5 s: "
-          f"{'met' if start['ready_max_s'] <= 1.5 else 'NOT met'}", flush=True)
+    ap = argparse.ArgumentParser(prog="python -m supervisor.tools.bench", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--markdown", action="store_true", help="print one markdown section (docs/benchmarks.md)")
+    args = ap.parse_args(argv)
+    from mission.tools.benchreport import RunInfo
+
+    run = RunInfo.now()
+    say = (lambda *a, **k: None) if args.markdown else print
+    fig: dict[str, Any] = {}
+    say("supervisor.tools.bench — daemon figures (each with a baseline from this process)\n", flush=True)
+    inf = fig["inference"] = bench_inference()
+    say(f"policy inference (12-64-64-3 tanh MLP, numpy): act {inf['act_us']:.1f} us, observation "
+        f"{inf['observation_us']:.1f} us, both {inf['obs_plus_act_us']:.1f} us per setpoint; baseline one "
+        f"64x12 matmul {inf['baseline_matmul_us']:.2f} us (ratio {inf['act_us'] / inf['baseline_matmul_us']:.1f}x)"
+        f"   goal <= 50 us: {'met' if inf['act_us'] <= 50 else 'NOT met'}", flush=True)
+    start = fig["start"] = bench_cold_start()
+    say(f"cold start to READY=1: median {start['ready_s']:.3f} s (max {start['ready_max_s']:.3f} s); baseline "
+        f"`python -c pass` {start['python_pass_s']:.3f} s   goal <= 1.5 s: "
+        f"{'met' if start['ready_max_s'] <= 1.5 else 'NOT met'}", flush=True)
     sys.setswitchinterval(0.0005)
     lat = fly_and_measure(speedup=1.0, steps_u=1, window_s=10.0, label="latency", telemetry_hz=50.0)
     sample = np.array(lat["latencies_us"])
     echo = np.array(lat["echo_us"])
     p50, p99 = np.percentile(sample, [50, 99]) if len(sample) else (np.nan, np.nan)
     e50, e99 = np.percentile(echo, [50, 99])
-    print(f"telemetry -> setpoint latency (LOCAL_POSITION_NED out of the relay to SET_POSITION_TARGET back, "
-          f"n={len(sample)}, {lat['setpoint_rate_hz']:.0f} setpoints/s): p50 {p50 / 1000:.3f} ms, p99 "
-          f"{p99 / 1000:.3f} ms (50 Hz telemetry, a setpoint on each); baseline bare UDP echo round trip "
-          f"p50 {e50 / 1000:.3f} ms, p99 {e99 / 1000:.3f} ms"
-          f"   goal p99 <= 2 ms: {'met' if p99 <= 2000 else 'NOT met'}", flush=True)
+    fig["latency"] = {"n": len(sample), "p50": float(p50), "p99": float(p99), "e50": float(e50), "e99": float(e99)}
+    say(f"telemetry -> setpoint latency (LOCAL_POSITION_NED out of the relay to SET_POSITION_TARGET back, "
+        f"n={len(sample)}, {lat['setpoint_rate_hz']:.0f} setpoints/s): p50 {p50 / 1000:.3f} ms, p99 "
+        f"{p99 / 1000:.3f} ms (50 Hz telemetry, a setpoint on each); baseline bare UDP echo round trip "
+        f"p50 {e50 / 1000:.3f} ms, p99 {e99 / 1000:.3f} ms"
+        f"   goal p99 <= 2 ms: {'met' if p99 <= 2000 else 'NOT met'}", flush=True)
     if os.geteuid() == 0:  # the systemd unit runs the daemon at Nice=-10; measure that too when we may
         niced = fly_and_measure(speedup=1.0, steps_u=1, window_s=10.0, label="latency", telemetry_hz=50.0, nice=-10)
         n50, n99 = np.percentile(np.array(niced["latencies_us"]), [50, 99])
-        print(f"  with the unit's Nice=-10: p50 {n50 / 1000:.3f} ms, p99 {n99 / 1000:.3f} ms   goal p99 <= 2 ms: "
-              f"{'met' if n99 <= 2000 else 'NOT met'}", flush=True)
+        fig["niced"] = {"p50": float(n50), "p99": float(n99)}
+        say(f"  with the unit's Nice=-10: p50 {n50 / 1000:.3f} ms, p99 {n99 / 1000:.3f} ms   goal p99 <= 2 ms: "
+            f"{'met' if n99 <= 2000 else 'NOT met'}", flush=True)
     inside = np.array(lat["inside_us"])
     if len(inside):
         i50, i99 = np.percentile(inside, [50, 99])
         c50, c99 = np.percentile(np.array(lat["compute_us"]), [50, 99])
-        print(f"  inside the daemon (from its flight log, n={len(inside)}): socket read to send p50 "
-              f"{i50 / 1000:.3f} ms, p99 {i99 / 1000:.3f} ms; of which observation+policy+guard+encode+sendto p50 "
-              f"{c50 / 1000:.3f} ms, p99 {c99 / 1000:.3f} ms", flush=True)
-    cpu = fly_and_measure(speedup=1.0, steps_u=10, window_s=10.0, label="cpu")
-    print(f"CPU while flying at {cpu['setpoint_rate_hz']:.1f} Hz setpoints (20 Hz telemetry, real time): "
-          f"{cpu['cpu_flying'] * 100:.1f} % of one core; baseline the same daemon idle {cpu['cpu_idle'] * 100:.1f} %",
-          flush=True)
-    bare = bare_rss_mb()
-    print(f"RSS of the flying daemon: {cpu['rss_mb']:.1f} MB; baseline bare python + numpy {bare:.1f} MB "
-          f"(daemon adds {cpu['rss_mb'] - bare:.1f} MB)   goal <= 80 MB: "
-          f"{'met' if cpu['rss_mb'] <= 80 else 'NOT met'}", flush=True)
+        fig["latency"].update(i50=float(i50), i99=float(i99), c50=float(c50), c99=float(c99))
+        say(f"  inside the daemon (from its flight log, n={len(inside)}): socket read to send p50 "
+            f"{i50 / 1000:.3f} ms, p99 {i99 / 1000:.3f} ms; of which observation+policy+guard+encode+sendto p50 "
+            f"{c50 / 1000:.3f} ms, p99 {c99 / 1000:.3f} ms", flush=True)
+    cpu = fig["cpu"] = fly_and_measure(speedup=1.0, steps_u=10, window_s=10.0, label="cpu")
+    say(f"CPU while flying at {cpu['setpoint_rate_hz']:.1f} Hz setpoints (20 Hz telemetry, real time): "
+        f"{cpu['cpu_flying'] * 100:.1f} % of one core; baseline the same daemon idle {cpu['cpu_idle'] * 100:.1f} %",
+        flush=True)
+    bare = fig["bare_rss_mb"] = bare_rss_mb()
+    say(f"RSS of the flying daemon: {cpu['rss_mb']:.1f} MB; baseline bare python + numpy {bare:.1f} MB "
+        f"(daemon adds {cpu['rss_mb'] - bare:.1f} MB)   goal <= 80 MB: "
+        f"{'met' if cpu['rss_mb'] <= 80 else 'NOT met'}", flush=True)
+    if args.markdown:
+        print(markdown(fig, run), end="")
     return 0
 
 
