@@ -224,7 +224,7 @@ def markdown(files: dict[str, float] | None, loss: list[dict[str, object]] | Non
         ]))
     if loss:
         drops = sorted({row["drop"] for row in loss})  # type: ignore[type-var]
-        parts.append(LOSS_INTRO + f" {trials} uploads and {trials} downloads per row; ok count, mean time of the ok.")
+        parts.append(LOSS_INTRO + f" Uploads and downloads ok of {trials} each per row, and their mean time.")
         parts.append(table(["loss each way", "upload", "download", "fixed count: upload", "fixed count: download"],
                            [[f"{d:.0%}", *(_outcome(loss, d, a, k, trials) for a in (True, False)
                                            for k in ("upload", "download"))] for d in drops]))

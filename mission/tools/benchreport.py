@@ -24,7 +24,8 @@ BENCHES: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("sim_bridge.tools.endpoint_bench", ()),
     ("supervisor.tools.learning_bench", ()),
     ("supervisor.tools.bench", ()),
-    ("mission.tools.bench", ("--loss", "--trials", "2")),
+    # one transfer of each kind per loss level and client: about 3 min of waiting on timeouts (5 trials: ~15 min)
+    ("mission.tools.bench", ("--loss", "--trials", "1")),
 )
 
 INTRO = """# Benchmarks
@@ -62,7 +63,7 @@ class RunInfo:
     @classmethod
     def now(cls) -> RunInfo:
         return cls(_cpu_model(), os.cpu_count() or 1, platform.python_version(),
-                   dt.datetime.now(dt.timezone.utc), os.getloadavg()[0])
+                   dt.datetime.now(dt.UTC), os.getloadavg()[0])
 
     def line(self) -> str:
         return (f"run on {self.cpu}, {self.cores} cores, Python {self.python}, "
