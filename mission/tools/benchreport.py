@@ -117,7 +117,7 @@ def main(argv: list[str] | None = None) -> int:
     from mission.atomicfile import write_text_atomic
 
     try:
-        sections = run_benches()
+        sections = run_benches(BENCHES)
     except RuntimeError as exc:
         print(f"python -m mission.tools.benchreport: {exc}; {args.output} left as it was", file=sys.stderr)
         return 1

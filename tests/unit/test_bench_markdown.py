@@ -133,3 +133,18 @@ def test_docs_benchmarks_has_no_dated_prose_outside_the_run_lines():
     assert not DATE.search(INTRO)
     runs = [ln for ln in lines if ln.startswith("run on ")]
     assert len(runs) == 5 and all(RUN_LINE.match(ln) for ln in runs), runs
+
+
+def test_benchreport_writes_the_document_and_keeps_the_old_one_when_a_bench_fails(tmp_path, monkeypatch, capsys):
+    from mission.tools import benchreport
+
+    out = tmp_path / "benchmarks.md"
+    monkeypatch.setattr(benchreport, "BENCHES", (("mission.tools.bench", ("--only", "files")),))
+    assert benchreport.main(["--output", str(out)]) == 0
+    text = out.read_text()
+    assert text.startswith(INTRO) and "\n## Missions (`python -m mission.tools.bench`)\n" in text
+    assert len(RUN_LINE.findall(text)) == 1 and "| Langley path → 66 legs |" in text
+    monkeypatch.setattr(benchreport, "BENCHES", (("mission.tools.bench", ("--trials", "0")),))
+    assert benchreport.main(["--output", str(out)]) == 1
+    assert out.read_text() == text and "left as it was" in capsys.readouterr().err
+    assert [p.name for p in tmp_path.iterdir()] == ["benchmarks.md"]
