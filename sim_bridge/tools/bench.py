@@ -159,13 +159,15 @@ def report(fig: dict[str, float]) -> str:
     return "\n".join(lines)
 
 
-MARKDOWN_INTRO = """Speed of `BatchSim` with the full cascade (position/velocity 10 Hz, attitude/rate 100 Hz, RK4, motor lag, drag,
+MARKDOWN_INTRO = """\
+Speed of `BatchSim` with the full cascade (position/velocity 10 Hz, attitude/rate 100 Hz, RK4, motor lag, drag,
 ground contact, 5 N wind, flying a long leg), against the paper's simulator (`multirotor` 0.5.0, its cascade +
 allocation + physics loop as the paper's env drives it) measured in the same process as the baseline. CPU time of
 one core (`time.process_time`), best of the repetitions, so other jobs on a shared machine cost less than in wall
 time."""
 
-MARKDOWN_NOTES = """The `step(1)` line shows the cost of one Python call per physics step (a few µs): drive the simulator with
+MARKDOWN_NOTES = """\
+The `step(1)` line shows the cost of one Python call per physics step (a few µs): drive the simulator with
 `step(n)` where you can. A cold start (no numba cache) compiles the kernels first (several seconds of CPU); with the
 cache the import and first step take about a second (the warm-up row). The square-path table is the paper's
 tracking task flown with the shipped gains (see [simulator.md](simulator.md)); ArduPilot SITL on the same task:
@@ -182,7 +184,8 @@ def markdown(fig: dict[str, float], run, square: str | None = None, reps: int = 
         return f"{target:,.0f}: " + ("met" if v >= target else "NOT met")
 
     rows = [
-        ["one `step(10000)` call, 1 vehicle", f"{fig['single_one_call']:,.0f} steps/s", ratio(fig["single_one_call"], mr_c, 0),
+        ["one `step(10000)` call, 1 vehicle", f"{fig['single_one_call']:,.0f} steps/s",
+         ratio(fig["single_one_call"], mr_c, 0),
          met(fig["single_one_call"], SINGLE_TARGET)],
         ["10000 `step(1)` calls (a Python call per step)", f"{fig['single_step1']:,.0f} steps/s",
          ratio(fig["single_step1"], mr_c, 0), ""],

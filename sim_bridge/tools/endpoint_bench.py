@@ -193,14 +193,16 @@ def free_running_rtf(wall_s: float, telemetry_hz: float, setpoint_hz: float) -> 
         proc.stop()
 
 
-MARKDOWN_INTRO = """A real `sim-bridge` process and one pymavlink client over loopback TCP, hovering in GUIDED: the client sends
+MARKDOWN_INTRO = """\
+A real `sim-bridge` process and one pymavlink client over loopback TCP, hovering in GUIDED: the client sends
 SET_POSITION_TARGET_LOCAL_NED at the setpoint rate and receives ATTITUDE, LOCAL_POSITION_NED and
 GLOBAL_POSITION_INT at the telemetry rate (simulated rates). Two modes: lock-step (the client advances one setpoint
 period per MAV_CMD_USER_1 and waits for each ACK: the round trip is in the figure) and free-running (`--speedup`
 far beyond the machine, so the endpoint runs as fast as it can while the client keeps sending). The baseline is the
 bare `BatchSim(1)` stepping in the benchmark process. Figures are real-time factors (simulated s per wall s)."""
 
-MARKDOWN_NOTES = """The lock-step figure includes the client's round trip per setpoint period and depends most on the machine's
+MARKDOWN_NOTES = """\
+The lock-step figure includes the client's round trip per setpoint period and depends most on the machine's
 load. The endpoint runs at a few % of the bare physics rate: per simulated second it encodes and sends ~150
 telemetry messages, runs the mode logic at 20 Hz and polls its sockets; in lock-step the client/server ping-pong
 (one wake-up each way per period) adds to that. Output leaves in one send per physics chunk (lock-step: per 16 KB

@@ -96,12 +96,14 @@ def bench_td3(timesteps: int) -> tuple[float, float]:
     return learn, rate * settings.n_envs
 
 
-MARKDOWN_INTRO = """Throughput of the learning stack in one process: the single gymnasium env (`WaypointEnv`, the
+MARKDOWN_INTRO = """\
+Throughput of the learning stack in one process: the single gymnasium env (`WaypointEnv`, the
 baseline of the ratios), the batched VecEnv, and PPO's and `supervisor td3`'s TD3's `learn` against their
 environment stepped alone in the same process (the difference is the share of the learner's own updates).
 `--train-wind` re-runs the shipped wind policy's training command and times it (goal ≤ 5 min)."""
 
-MARKDOWN_NOTES = """- The single env pays a Python termination check (reached / tipped / out of bounds) after every 10 ms physics
+MARKDOWN_NOTES = """\
+- The single env pays a Python termination check (reached / tipped / out of bounds) after every 10 ms physics
   step, `steps_u` of them per RL step; a cheap pre-check skips the full classification when no leg can end.
   Batching amortises the rest over N vehicles, so training uses the VecEnv.
 - Training is deterministic for a seed (see [research.md](research.md) on reproducing the shipped weights); the
@@ -130,7 +132,8 @@ def markdown(fig: dict, run, quick: bool = False) -> str:
     wind = fig.get("wind")
     if wind:
         line = (f"Shipped wind policy (`{wind['command']}`): trained {wind['timesteps']} RL steps in "
-                f"{wind['wall_s']:.0f} s wall ({wind['wall_s'] / 60:.1f} min, recorded in its policy file; goal ≤ 5 min)")
+                f"{wind['wall_s']:.0f} s wall ({wind['wall_s'] / 60:.1f} min, recorded in its policy file; "
+                "goal ≤ 5 min)")
         if fig.get("retrained_s") is not None:
             line += f"; re-trained in this run in **{fig['retrained_s']:.0f} s wall**"
         parts.append(line + ".")
