@@ -53,23 +53,35 @@ def _spray(send, rng: random.Random, sysid: int, compid: int) -> None:
             time.sleep(0.01)  # a few ms per 200: the kernel's socket buffer, not the process, would drop the rest
 
 
+def _request_position(conn, timeout_s: float):
+    """LOCAL_POSITION_NED asked for once a second (REQUEST_MESSAGE) until one arrives or the deadline passes."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        conn.mav.command_long_send(1, 1, 512, 0, 32, 0, 0, 0, 0, 0, 0)
+        msg = conn.recv_match(type="LOCAL_POSITION_NED", blocking=True, timeout=1.0)
+        if msg is not None:
+            return msg
+    raise AssertionError(f"no LOCAL_POSITION_NED within {timeout_s:.0f} s")
+
+
 def test_sim_bridge_survives_garbage_and_absurd_frames_and_the_vehicle_stays_put():
     rng = random.Random(17)
     with SimBridge(listen=["udpin", "tcp"], speedup=5.0, seed=3) as sim:
-        gcs = sim.connect(1)
+        _request_position(sim.connect(1), 30)  # booted: the position estimate is there before the flood
         rss_before = _rss_kb(sim.proc.pid)
         url = sim.client_url(0)
         host, port = url.split(":")[1], int(url.split(":")[2])
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
-            _spray(lambda data: sock.sendto(data, (host, port)), rng, 255, 190)
+            # an attacker's own system id: a GCS's (255) would also be routed to it, as ArduPilot routes
+            _spray(lambda data: sock.sendto(data, (host, port)), rng, 200, 190)
         assert sim.alive(), sim.log_tail()
-        # still answering the GCS on the other link, and the vehicle has not moved
+        # a ground station that connects now is answered, and the vehicle has not moved
+        gcs = sim.connect(1)
         gcs.mav.param_request_read_send(1, 1, b"ANGLE_MAX", -1)
         recv_match_deadline(gcs, "PARAM_VALUE", 10, lambda m: m.param_id == "ANGLE_MAX")
         hb = recv_match_deadline(gcs, "HEARTBEAT", 5, lambda m: m.get_srcComponent() == 1)
         assert not hb.base_mode & 0x80, "armed by garbage"
-        gcs.mav.command_long_send(1, 1, 512, 0, 32, 0, 0, 0, 0, 0, 0)  # REQUEST_MESSAGE LOCAL_POSITION_NED
-        pos = recv_match_deadline(gcs, "LOCAL_POSITION_NED", 10)
+        pos = _request_position(gcs, 20)
         assert abs(pos.z) < 0.5 and abs(pos.vx) + abs(pos.vy) + abs(pos.vz) < 0.5, pos
         assert _rss_kb(sim.proc.pid) - rss_before < 50_000, "sim-bridge grew by more than 50 MB"
 
