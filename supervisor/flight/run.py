@@ -133,10 +133,13 @@ class FlightRun:
             outcome = stop.kind
             ex.last_error = stop.reason
             ex.report(stop.reason)
-            if isinstance(stop, MissionChanged) and self.commanded and t.mode == GUIDED:
-                mode = flight.abort_mode.upper()
-                error = await ex.modes.logged(mode, why="mission changed")
-                ex.last_error += f"; asked for {mode}" + (f", refused: {error}" if error else "")
+            if isinstance(stop, MissionChanged) and self.commanded:
+                if t.mode == GUIDED:
+                    mode = flight.abort_mode.upper()
+                    error = await ex.modes.logged(mode, why="mission changed")
+                    ex.last_error += f"; asked for {mode}" + (f", refused: {error}" if error else "")
+                else:  # a pilot or a failsafe has it already: say so rather than nothing
+                    ex.last_error += f"; the vehicle is in {mode_name(t.mode)}: no mode asked for"
         except LinkLost as exc:
             ex.commanding = False
             outcome = exc.kind  # link_lost, or position_lost (HEARTBEATs on, no usable position)

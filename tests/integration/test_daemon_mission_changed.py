@@ -78,7 +78,10 @@ def test_a_mission_cleared_or_replaced_mid_leg_stops_commanding_and_brakes(tmp_p
                 assert "mission changed on the autopilot during leg " in st["last_error"], st
                 assert ("(5 items when downloaded, cleared)" if change == "clear"
                         else "(5 items when downloaded, 3 now)") in st["last_error"], st
-                assert "asked for BRAKE" in st["last_error"], st
+                modes_heard = [int(m.custom_mode) for _, m in relay.to_daemon
+                               if m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 1]
+                assert "asked for BRAKE" in st["last_error"], (st, f"HEARTBEAT modes to the daemon: {modes_heard}",
+                                                               sim.log_tail())
                 # commanding stopped as the new total arrived: two autopilot seconds later, no setpoint since
                 wait_for(lambda: relay.autopilot_s_to_daemon(seen) >= 2.0, 5, "2 s of telemetry after the change")
                 late = relay.sent_to_sim("SET_POSITION_TARGET_LOCAL_NED", after=seen + 0.05)
