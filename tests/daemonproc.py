@@ -17,6 +17,10 @@ import yaml
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 READY_PREFIX = "supervisor ready"
+# the telemetry deadline (flight.telemetry_timeout_s, wall seconds) of test flights whose subject is not a lost
+# link: on a loaded 2-core CI machine, four workers beside a sim-bridge at 10x, a process can be starved for over
+# a second, which a 1 s deadline calls a lost link. Tests about a lost link keep a short deadline and a longer cut.
+CALM_TIMEOUT_S = 3.0
 
 
 def square_mission_items(side_m: float = 10.0, alt_m: float = 10.0, home: tuple[float, float, float] | None = None,

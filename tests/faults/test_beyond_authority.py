@@ -19,7 +19,7 @@ from sim_bridge.airframe import TAROT_T18
 from sim_bridge.params import default_params
 from supervisor.flightlog import read_log
 from supervisor.guard import distance_to_segment_m
-from tests.daemonproc import DaemonProc, UdpRelay, square_mission_items, start_flight
+from tests.daemonproc import CALM_TIMEOUT_S, DaemonProc, UdpRelay, square_mission_items, start_flight
 from tests.integration.test_daemon_peer import config as peer_config
 from tests.integration.test_daemon_peer import fly as peer_fly
 from tests.simproc import SimBridge, wait_for
@@ -48,7 +48,7 @@ def _fly_square(tmp_path: Path, fraction: float, from_deg: float, seed: int,
     with SimBridge(listen=["udpin", "tcp"], speedup=10.0, wind=wind, seed=seed) as sim:
         with UdpRelay(_port(sim.client_url(0))) as relay:
             cfg = {"link": {"url": relay.url_for_daemon},
-                   "flight": {"takeoff": True, "telemetry_timeout_s": 1.0, "leg_timeout_s": 60.0, **flight}}
+                   "flight": {"takeoff": True, "telemetry_timeout_s": CALM_TIMEOUT_S, "leg_timeout_s": 60.0, **flight}}
             with DaemonProc(cfg, args=["--no-policy"], workdir=tmp_path) as d:
                 start_flight(sim, SQUARE, d)
                 st = d.wait_status(lambda s: s["state"] == "idle" and s["flights"] >= 1, 120, "the flight to end")

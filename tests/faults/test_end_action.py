@@ -13,7 +13,7 @@ import time
 from pathlib import Path
 
 from supervisor.flightlog import read_log
-from tests.daemonproc import DaemonProc, square_mission_items, start_flight
+from tests.daemonproc import CALM_TIMEOUT_S, DaemonProc, square_mission_items, start_flight
 from tests.integration.test_daemon_peer import config as peer_config
 from tests.integration.test_daemon_peer import fly, make_policy
 from tests.interop.mavdriver import GUIDED, LOITER, MAV_RESULT_ACCEPTED, MAV_RESULT_FAILED, Driver
@@ -31,7 +31,7 @@ items:
 
 
 def _daemon_config(url: str, **flight) -> dict:
-    return {"link": {"url": url}, "flight": {"takeoff": True, "telemetry_timeout_s": 1.0, **flight}}
+    return {"link": {"url": url}, "flight": {"takeoff": True, "telemetry_timeout_s": CALM_TIMEOUT_S, **flight}}
 
 
 def _fly_short_hop(sim: SimBridge, d: DaemonProc, tmp_path: Path) -> dict:

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from supervisor.flightlog import read_log
-from tests.daemonproc import DaemonProc, UdpRelay, square_mission_items, start_flight
+from tests.daemonproc import CALM_TIMEOUT_S, DaemonProc, UdpRelay, square_mission_items, start_flight
 from tests.integration.test_daemon_peer import config, fly, make_policy, mode_requests, setpoints_after, wait_for
 from tests.unit.supervisor_peer import BRAKE, AutopilotPeer
 
@@ -178,7 +178,8 @@ def test_sim_bridge_a_yaw_nan_from_the_start_flies_the_square_with_a_finite_yaw(
     with SimBridge(listen=["udpin", "tcp"], speedup=10.0, seed=51) as sim:
         with NanFieldRelay(int(sim.client_url(0).rsplit(":", 1)[1])) as relay:
             relay.nan = frozenset({"yaw"})
-            cfg = {"link": {"url": relay.url_for_daemon}, "flight": {"takeoff": True, "telemetry_timeout_s": 1.0}}
+            cfg = {"link": {"url": relay.url_for_daemon},
+                   "flight": {"takeoff": True, "telemetry_timeout_s": CALM_TIMEOUT_S}}
             with DaemonProc(cfg, args=["--no-policy"], workdir=tmp_path) as d:
                 start_flight(sim, SQUARE, d)
                 st = d.wait_status(lambda s: s["state"] == "idle" and s["flights"] == 1, 60, "the flight to end")

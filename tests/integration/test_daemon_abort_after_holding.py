@@ -11,7 +11,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from tests.daemonproc import DaemonProc, UdpRelay, run_cli, start_flight
+from tests.daemonproc import CALM_TIMEOUT_S, DaemonProc, UdpRelay, run_cli, start_flight
 from tests.simproc import SimBridge, wait_for
 
 REPO = Path(__file__).resolve().parents[2]
@@ -21,7 +21,8 @@ GUIDED, BRAKE = 4, 17
 
 def test_abort_after_a_flight_left_guided_holding_asks_for_brake_once(tmp_path):
     with SimBridge(listen=["udpin", "tcp"], speedup=10.0, seed=29) as sim:
-        cfg = {"link": {"url": ""}, "flight": {"takeoff": True, "telemetry_timeout_s": 1.0, "leg_timeout_s": 2.0}}
+        cfg = {"link": {"url": ""},
+               "flight": {"takeoff": True, "telemetry_timeout_s": CALM_TIMEOUT_S, "leg_timeout_s": 2.0}}
         with UdpRelay(int(sim.client_url(0).rsplit(":", 1)[1])) as relay:
             cfg["link"]["url"] = relay.url_for_daemon
             with DaemonProc(cfg, args=["--no-policy"], workdir=tmp_path) as d:

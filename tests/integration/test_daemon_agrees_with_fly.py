@@ -40,7 +40,7 @@ import pytest
 from mission.legs import polyline_distance_m
 from supervisor.flightlog import read_log
 from supervisor.metrics import PATH, PlannedPath, judge_flight_log
-from tests.daemonproc import DaemonProc, start_flight
+from tests.daemonproc import CALM_TIMEOUT_S, DaemonProc, start_flight
 from tests.simproc import SimBridge
 
 REPO = Path(__file__).resolve().parents[2]
@@ -59,7 +59,7 @@ CLIMB_END_S = 1.0  # the take-off climb's end, flown in the legs' first second (
 
 def _daemon_flight(tmp_path: Path) -> list[dict]:
     cfg = {"link": {"url": "", "telemetry_rate_hz": RATE_HZ}, "policy": {"path": str(POLICY)},
-           "flight": {"takeoff": True, "telemetry_timeout_s": 1.0}}
+           "flight": {"takeoff": True, "telemetry_timeout_s": CALM_TIMEOUT_S}}
     with SimBridge(listen=["udpin", "tcp"], speedup=SPEEDUP, wind=f"{WIND_N:g}@{WIND_FROM_DEG:g}", seed=1) as sim:
         cfg["link"]["url"] = sim.client_url(0)
         with DaemonProc(cfg, workdir=tmp_path) as d:

@@ -9,7 +9,7 @@ import numpy as np
 
 from supervisor.flightlog import read_log
 from supervisor.policy import Contract, NumpyPolicy, PolicyMetadata
-from tests.daemonproc import DaemonProc, start_flight
+from tests.daemonproc import CALM_TIMEOUT_S, DaemonProc, start_flight
 from tests.simproc import SimBridge
 
 REPO = Path(__file__).resolve().parents[2]
@@ -23,7 +23,8 @@ def test_the_daemon_flies_a_v2_policy_with_the_leg_plan_in_its_observation(tmp_p
                          "tanh", PolicyMetadata(contract=contract, command="test", seed=0))
     path = tmp_path / "v2.npz"
     policy.save(path)
-    cfg = {"link": {"url": ""}, "flight": {"takeoff": True, "telemetry_timeout_s": 1.0}, "policy": {"path": str(path)}}
+    cfg = {"link": {"url": ""}, "flight": {"takeoff": True, "telemetry_timeout_s": CALM_TIMEOUT_S},
+           "policy": {"path": str(path)}}
     with SimBridge(listen=["udpin", "tcp"], speedup=10.0, wind="3@45", seed=1) as sim:
         cfg["link"]["url"] = sim.client_url(0)
         with DaemonProc(cfg, workdir=tmp_path) as d:

@@ -15,7 +15,7 @@ import threading
 import time
 from pathlib import Path
 
-from tests.daemonproc import DaemonProc, UdpRelay, mission_upload, start_flight
+from tests.daemonproc import CALM_TIMEOUT_S, DaemonProc, UdpRelay, mission_upload, start_flight
 from tests.simproc import SimBridge, wait_for
 
 REPO = Path(__file__).resolve().parents[2]
@@ -26,7 +26,7 @@ MAV_FRAME_LOCAL_NED, TYPE_MASK_POSITION = 1, 0x0DF8
 
 
 def _config(url: str) -> dict:
-    return {"link": {"url": url}, "flight": {"takeoff": True, "telemetry_timeout_s": 1.0}}
+    return {"link": {"url": url}, "flight": {"takeoff": True, "telemetry_timeout_s": CALM_TIMEOUT_S}}
 
 
 def _wait_synced(relay: UdpRelay) -> None:

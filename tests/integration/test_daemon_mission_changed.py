@@ -13,7 +13,7 @@ import time
 import pytest
 
 from supervisor.flightlog import read_log
-from tests.daemonproc import DaemonProc, UdpRelay, mission_upload, start_flight
+from tests.daemonproc import CALM_TIMEOUT_S, DaemonProc, UdpRelay, mission_upload, start_flight
 from tests.simproc import SimBridge, recv_match_deadline, wait_for
 
 # the paper's square (five items) with 30 m sides: legs 2-4 last ~4 wall seconds at 10x, time enough for the
@@ -50,7 +50,7 @@ def _mode_requests(relay: UdpRelay, after: float = 0.0) -> list[int]:
 @pytest.mark.parametrize("change", ["clear", "replace"])
 def test_a_mission_cleared_or_replaced_mid_leg_stops_commanding_and_brakes(tmp_path, change):
     with SimBridge(listen=["udpin", "tcp"], speedup=10.0, seed=21) as sim:
-        cfg = {"link": {"url": ""}, "flight": {"takeoff": True, "telemetry_timeout_s": 1.0}}
+        cfg = {"link": {"url": ""}, "flight": {"takeoff": True, "telemetry_timeout_s": CALM_TIMEOUT_S}}
         with UdpRelay(_port(sim.client_url(0))) as relay:
             cfg["link"]["url"] = relay.url_for_daemon
             with DaemonProc(cfg, args=["--no-policy"], workdir=tmp_path) as d:

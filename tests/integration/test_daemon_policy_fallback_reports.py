@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 from supervisor.flightlog import read_log
-from tests.daemonproc import DaemonProc, UdpRelay, start_flight
+from tests.daemonproc import CALM_TIMEOUT_S, DaemonProc, UdpRelay, start_flight
 
 REPO = Path(__file__).resolve().parents[2]
 SQUARE = REPO / "mission" / "examples" / "square.yaml"
@@ -48,7 +48,7 @@ def test_a_policy_failing_at_every_setpoint_is_logged_once_and_counted(tmp_path)
     with SimBridge(listen=["udpin", "tcp"], speedup=10.0, seed=28) as sim:
         with NanAttitudeRelay(int(sim.client_url(0).rsplit(":", 1)[1])) as relay:
             cfg = {"link": {"url": relay.url_for_daemon}, "policy": {"path": str(POLICY)},
-                   "flight": {"takeoff": True, "telemetry_timeout_s": 1.0}}
+                   "flight": {"takeoff": True, "telemetry_timeout_s": CALM_TIMEOUT_S}}
             with DaemonProc(cfg, workdir=tmp_path) as d:
                 start_flight(sim, SQUARE, d)
                 began = time.monotonic()

@@ -10,7 +10,7 @@ import pytest
 
 from supervisor.flightlog import read_log
 from supervisor.plot import summarize
-from tests.daemonproc import DaemonProc, UdpRelay, start_flight
+from tests.daemonproc import CALM_TIMEOUT_S, DaemonProc, UdpRelay, start_flight
 from tests.simproc import SimBridge, command_long, wait_for
 
 REPO = Path(__file__).resolve().parents[2]
@@ -33,8 +33,8 @@ def flight_summary(d: DaemonProc) -> dict:
 
 
 def daemon_config(url: str, **flight) -> dict:
-    # 1 s of silence = lost link, so a busy CI machine does not fake one; the blackout test uses 0.5 s
-    return {"link": {"url": url}, "flight": {"takeoff": True, "telemetry_timeout_s": 1.0, **flight}}
+    # a calm deadline, so a busy CI machine does not fake a lost link; the blackout test uses 0.5 s
+    return {"link": {"url": url}, "flight": {"takeoff": True, "telemetry_timeout_s": CALM_TIMEOUT_S, **flight}}
 
 
 @pytest.mark.parametrize("policy", ["none", "shipped"])

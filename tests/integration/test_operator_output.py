@@ -8,7 +8,7 @@ import json
 import re
 from pathlib import Path
 
-from tests.daemonproc import DaemonProc, mission_upload, run_cli
+from tests.daemonproc import CALM_TIMEOUT_S, DaemonProc, mission_upload, run_cli
 from tests.simproc import SimBridge, free_port
 
 REPO = Path(__file__).resolve().parents[2]
@@ -22,7 +22,7 @@ def _words(text: str) -> list[str]:
 
 def test_fly_waits_for_preflight_and_takeoff_and_says_why_it_failed(tmp_path: Path) -> None:
     cfg = {"link": {"url": ""}, "policy": {"path": str(POLICY)},
-           "flight": {"takeoff": True, "telemetry_timeout_s": 1.0}}
+           "flight": {"takeoff": True, "telemetry_timeout_s": CALM_TIMEOUT_S}}
     with SimBridge(listen=["udpin", "tcp"], speedup=10.0, wind="5@90", seed=1) as sim:
         cfg["link"]["url"] = sim.client_url(0)
         with DaemonProc(cfg, workdir=tmp_path) as d:
