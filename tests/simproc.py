@@ -15,6 +15,7 @@ sim-bridge stderr log, so a failing test says why.
 
 from __future__ import annotations
 
+import gc
 import os
 import signal
 import socket
@@ -31,6 +32,115 @@ LOOPBACK = "127.0.0.1"
 READY_PREFIX = "sim-bridge ready"
 MAV_CMD_USER_1 = 31010  # lock-step: param1 = simulated seconds to advance
 _LOG_TAIL_CHARS = 4000
+
+
+class _ForkedSimBridge:
+    """A Popen look-alike (pid, poll, wait, send_signal, kill, returncode) for a sim-bridge forked from this
+    test process, which has imported sim_bridge and loaded its compiled kernels once.
+
+    Why: a sim-bridge started by exec spends ~1 s of CPU importing numba and loading its kernels before it
+    simulates anything, and the suite starts it ~300 times on a 2-core machine. The forked child runs the very
+    `sim_bridge.cli.main` the console script runs, in its own process with its own sockets and signals; only
+    the interpreter start and the imports are shared. ``SIM_BRIDGE_TESTS_EXEC=1`` (or ``SimBridge(exec=True)``)
+    starts it by exec instead, as the README's command does.
+    """
+
+    _warm = False
+
+    def __init__(self, argv: list[str], log_fd: int) -> None:
+        self.args = argv
+        self.returncode: int | None = None
+        self._warm_up()
+        gc.freeze()  # the child's collector then leaves the parent's objects (and their shared pages) alone
+        try:
+            self.pid = os.fork()
+        finally:
+            if os.getpid() == self._parent:
+                gc.unfreeze()
+        if self.pid == 0:
+            self._child(argv, log_fd)  # never returns
+
+    @classmethod
+    def _warm_up(cls) -> None:
+        cls._parent = os.getpid()
+        if cls._warm:
+            return
+        import sim_bridge.cli  # noqa: F401
+        import sim_bridge.endpoint.server  # noqa: F401
+        from sim_bridge.core import BatchSim
+
+        sim = BatchSim(1)  # loads every kernel a starting sim-bridge loads (from numba's on-disk cache)
+        sim.reset(airborne=True)
+        sim.step(2)
+        cls._warm = True
+
+    @staticmethod
+    def _child(argv: list[str], log_fd: int) -> None:
+        code = 1
+        try:
+            devnull = os.open(os.devnull, os.O_RDWR)
+            os.dup2(devnull, 0)
+            os.dup2(log_fd, 1)
+            os.dup2(log_fd, 2)
+            # the test process's sockets and pipes are not the simulator's: point each inherited descriptor at
+            # /dev/null, so a connection the test closes is closed (no copy held here) and a stale Python
+            # object finalised here closes nothing the simulator opened
+            for name in os.listdir("/proc/self/fd"):
+                fd = int(name)
+                if fd > 2 and fd != devnull:
+                    try:
+                        os.dup2(devnull, fd)
+                    except OSError:
+                        pass
+            for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGALRM, signal.SIGUSR1):
+                signal.signal(sig, signal.SIG_DFL)
+            import faulthandler
+            import io
+            import logging
+
+            faulthandler.disable()
+            sys.stdin = open(0, closefd=False)
+            sys.stdout = io.TextIOWrapper(open(1, "wb", buffering=0, closefd=False), write_through=True)
+            sys.stderr = io.TextIOWrapper(open(2, "wb", buffering=0, closefd=False), write_through=True)
+            logging.root.handlers.clear()
+            sys.argv = ["sim-bridge", *argv]
+            from sim_bridge.cli import main
+
+            code = int(main(argv) or 0)
+        except SystemExit as exc:
+            code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+        except BaseException:  # noqa: BLE001 - print it into the log, as an exec'd process would
+            import traceback
+
+            traceback.print_exc()
+        finally:
+            try:
+                sys.stdout.flush()
+                sys.stderr.flush()
+            finally:
+                os._exit(code)
+
+    def poll(self) -> int | None:
+        if self.returncode is None:
+            pid, status = os.waitpid(self.pid, os.WNOHANG)
+            if pid:
+                self.returncode = os.waitstatus_to_exitcode(status)
+        return self.returncode
+
+    def wait(self, timeout: float | None = None) -> int:
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while self.poll() is None:
+            if deadline is not None and time.monotonic() >= deadline:
+                raise subprocess.TimeoutExpired(["sim-bridge", *self.args], timeout)
+            time.sleep(0.005)
+        return self.returncode
+
+    def send_signal(self, sig: int) -> None:
+        if self.poll() is None:
+            os.kill(self.pid, sig)
+
+    def kill(self) -> None:
+        self.send_signal(signal.SIGKILL)
 
 
 class SimBridgeError(AssertionError):
@@ -155,6 +265,8 @@ class SimBridge:
         then refuses unsigned messages; connect with ``connect(signing_key=...)``).
     :param ready_timeout_s: deadline for the ``sim-bridge ready`` line.
     :param stop_timeout_s: deadline for a clean exit 0 after SIGTERM.
+    :param exec: start the process by exec (``python -m sim_bridge.cli``) rather than forked from this warm test
+        process (see _ForkedSimBridge).
     """
 
     def __init__(
@@ -168,6 +280,7 @@ class SimBridge:
         signing_key: bytes | None = None,
         ready_timeout_s: float = 30.0,
         stop_timeout_s: float = 20.0,
+        exec: bool = False,
     ) -> None:
         if speedup is not None and lockstep:
             raise ValueError("choose speedup or lockstep, not both")
@@ -184,6 +297,7 @@ class SimBridge:
         self._key_dir: Any = None
         self.ready_timeout_s = ready_timeout_s
         self.stop_timeout_s = stop_timeout_s
+        self.exec = exec
         self.proc: subprocess.Popen[bytes] | None = None
         self.ready_line: str | None = None
         self.returncode: int | None = None
@@ -227,14 +341,17 @@ class SimBridge:
         env = dict(os.environ)
         env["PYTHONUNBUFFERED"] = "1"
         env["PYTHONPATH"] = str(REPO_ROOT) + os.pathsep + env.get("PYTHONPATH", "")
-        self.proc = subprocess.Popen(
-            self.command(),
-            cwd=REPO_ROOT,
-            env=env,
-            stdin=subprocess.DEVNULL,
-            stdout=self._log_file,
-            stderr=self._log_file,
-        )
+        if self.exec or os.environ.get("SIM_BRIDGE_TESTS_EXEC") == "1":
+            self.proc = subprocess.Popen(
+                self.command(),
+                cwd=REPO_ROOT,
+                env=env,
+                stdin=subprocess.DEVNULL,
+                stdout=self._log_file,
+                stderr=self._log_file,
+            )
+        else:
+            self.proc = _ForkedSimBridge(self.command()[3:], self._log_file.fileno())  # type: ignore[assignment]
         deadline = time.monotonic() + self.ready_timeout_s
         while True:
             line = self._find_ready_line()

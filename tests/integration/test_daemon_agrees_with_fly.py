@@ -1,7 +1,7 @@
 """The daemon path agrees with `fly()` (issue 19, acceptance): the same policy from the same start.
 
 (a) sim-bridge (5 N from 90 deg, seed 1) + `supervisor run` with `td3.npz` fly the square mission with take-off,
-    as the demo does, at 4x, LOCAL_POSITION_NED at 50 Hz (the daemon paces its setpoints on the autopilot
+    as the demo does, at 2x, LOCAL_POSITION_NED at 50 Hz (the daemon paces its setpoints on the autopilot
     clock, 0.31 s apart at any speed-up, test_daemon_sim checks it; it sends one when a sample arrives);
 (b) `fly()` flies the legs the daemon planned (its flight log's `start` record, NED relative to home) from where
     the vehicle was when the legs began (the `start` record's position, the first logged velocity), with the
@@ -50,9 +50,9 @@ WIND_N, WIND_FROM_DEG = 5.0, 90.0
 # LOCAL_POSITION_NED at 50 Hz (the default is 20): the daemon can only send a setpoint when a sample arrives, so at
 # 20 Hz its actions go out up to 50 ms after they are due (gaps of 0.30/0.35 s), which fly() does not do
 RATE_HZ = 50.0
-# 4x: a millisecond of loopback and scheduling latency is 4 ms of autopilot time (at 10x the daemon's figures
-# spread more from run to run)
-SPEEDUP = 4.0
+# 2x: a millisecond of loopback and scheduling latency is 2 ms of autopilot time (at 10x the daemon's figures
+# spread more from run to run; at 4x a loaded machine put its deviation 6 % below fly()'s once)
+SPEEDUP = 2.0
 TOLERANCE = 0.05  # relative, the issue's
 CLIMB_END_S = 1.0  # the take-off climb's end, flown in the legs' first second (see the module docstring)
 
