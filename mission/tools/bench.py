@@ -237,10 +237,14 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--loss", action="store_true", help="also time transfers at 0/20/30/40 %% loss (minutes)")
     parser.add_argument("--only", choices=["files", "loss"], help="run only the file/leg figures or the loss ones")
     parser.add_argument("--trials", type=int, default=5, help="transfers of each kind per loss level (default 5)")
+    parser.add_argument("--repeats", type=int, help="file figures: the best of this many runs (default 5 for the "
+                        "legs, 3 for the files; 1 checks the bench quickly)")
     parser.add_argument("--markdown", action="store_true", help="print one markdown section (docs/benchmarks.md)")
     args = parser.parse_args(argv)
     if args.trials < 1:
         parser.error("--trials must be >= 1")
+    if args.repeats is not None and args.repeats < 1:
+        parser.error("--repeats must be >= 1")
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(1))  # so the sim-bridge child is stopped on the way out
     from mission.tools.benchreport import RunInfo
 
@@ -248,20 +252,22 @@ def main(argv: list[str] | None = None) -> None:
     say = (lambda *a, **k: None) if args.markdown else print
     files = loss = None
     if args.only != "loss":
-        files = bench_files(say)
+        files = bench_files(say, args.repeats)
     if args.loss or args.only == "loss":
         loss = bench_loss(trials=args.trials, say=say)
     if args.markdown:
         print(markdown(files, loss, run, args.trials), end="")
 
 
-def bench_files(say: Callable[..., None] = print) -> dict[str, float]:
-    """The leg and file figures (seconds, MB); printed through ``say`` as they come."""
+def bench_files(say: Callable[..., None] = print, repeats: int | None = None) -> dict[str, float]:
+    """The leg and file figures (seconds, MB); printed through ``say`` as they come. Each is the best of
+    ``repeats`` runs (default: 5 for the legs, 3 for the files; 1 for a quick check of the bench itself)."""
     fig: dict[str, float] = {}
+    leg_repeats, file_repeats = (5, 3) if repeats is None else (repeats, repeats)
     pts = np.array(LANGLEY_NED_M, dtype=float)
     n_legs = len(plan_legs(pts, 20.0))
-    ours = _best_of(lambda: [plan_legs(pts, 20.0) for _ in range(50)], 5) / 50
-    base = _best_of(lambda: [_plain_python_legs(LANGLEY_NED_M, 20.0) for _ in range(50)], 5) / 50
+    ours = _best_of(lambda: [plan_legs(pts, 20.0) for _ in range(50)], leg_repeats) / 50
+    base = _best_of(lambda: [_plain_python_legs(LANGLEY_NED_M, 20.0) for _ in range(50)], leg_repeats) / 50
     fig.update(legs=n_legs, legs_s=ours, legs_base_s=base)
     say(f"legs: Langley path -> {n_legs} legs in {ours * 1e6:.0f} us ({n_legs / ours:,.0f} legs/s); "
         f"plain-Python baseline {base * 1e6:.0f} us; ratio {ours / base:.1f}x")
@@ -270,21 +276,21 @@ def bench_files(say: Callable[..., None] = print) -> dict[str, float]:
              for i in range(10_000)]
     mission = Mission(items=items, origin=Origin(-35.3632621, 149.1652374, 584.09))
     text = dumps_mission(mission, "yaml")
-    ours = _best_of(lambda: loads_mission(text, "bench.yaml"), 3)
-    base = _best_of(lambda: yaml.load(text, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader)), 3)
+    ours = _best_of(lambda: loads_mission(text, "bench.yaml"), file_repeats)
+    base = _best_of(lambda: yaml.load(text, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader)), file_repeats)
     fig.update(yaml_mb=len(text) / 1e6, yaml_s=ours, yaml_base_s=base)
     say(f"yaml: 10 000 items ({len(text) / 1e6:.2f} MB) read and validated in {ours:.2f} s; "
         f"libyaml parse only {base:.2f} s; ratio {ours / base:.1f}x")
 
     wpl = dumps_mission(mission, "waypoints")
-    t = _best_of(lambda: loads_mission(wpl, "bench.waypoints"), 3)
+    t = _best_of(lambda: loads_mission(wpl, "bench.waypoints"), file_repeats)
     fig.update(waypoints_mb=len(wpl) / 1e6, waypoints_s=t)
     say(f"waypoints: 10 000 items ({len(wpl) / 1e6:.2f} MB) read in {t:.2f} s")
     plan = json.dumps({"fileType": "Plan", "version": 1, "mission": {
         "version": 2, "plannedHomePosition": [-35.3632621, 149.1652374, 584.09],
         "items": [{"type": "SimpleItem", "command": 16, "frame": 3, "autoContinue": True,
                    "params": [0, 0, 0, None, -35.3632621 + i * 1e-6, 149.1652374, 10]} for i in range(10_000)]}})
-    t = _best_of(lambda: loads_mission(plan, "bench.plan"), 3)
+    t = _best_of(lambda: loads_mission(plan, "bench.plan"), file_repeats)
     fig.update(plan_mb=len(plan) / 1e6, plan_s=t)
     say(f"plan: 10 000 items ({len(plan) / 1e6:.2f} MB) read in {t:.2f} s")
 
@@ -297,7 +303,7 @@ def bench_files(say: Callable[..., None] = print) -> dict[str, float]:
             return
         raise AssertionError("a 100 000-item mission was accepted")
 
-    t = _best_of(refuse, 3)
+    t = _best_of(refuse, file_repeats)
     fig.update(huge_mb=len(huge) / 1e6, refuse_s=t)
     say(f"refusal: 100 000-item YAML ({len(huge) / 1e6:.1f} MB) refused in {t:.2f} s "
         f"(after reading the first 10 000 items)")

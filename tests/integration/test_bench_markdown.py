@@ -110,7 +110,7 @@ def test_daemon_bench_markdown():
 
 
 def test_mission_bench_markdown_from_a_real_file_run():
-    files = mission_bench.bench_files(say=lambda *a, **k: None)
+    files = mission_bench.bench_files(say=lambda *a, **k: None, repeats=1)
     loss = [{"drop": d, "adaptive": a, "upload_ok": 2, "upload_mean_s": 4.0, "download_ok": 1 if d else 2,
              "download_mean_s": None if a and d == 0.4 else 8.25} for d in (0.0, 0.4) for a in (True, False)]
     md = mission_bench.markdown(files, loss, RUN, trials=2)
@@ -139,7 +139,7 @@ def test_benchreport_writes_the_document_and_keeps_the_old_one_when_a_bench_fail
     from mission.tools import benchreport
 
     out = tmp_path / "benchmarks.md"
-    monkeypatch.setattr(benchreport, "BENCHES", (("mission.tools.bench", ("--only", "files")),))
+    monkeypatch.setattr(benchreport, "BENCHES", (("mission.tools.bench", ("--only", "files", "--repeats", "1")),))
     assert benchreport.main(["--output", str(out)]) == 0
     text = out.read_text()
     assert text.startswith(INTRO) and "\n## Missions (`python -m mission.tools.bench`)\n" in text
