@@ -40,6 +40,7 @@ LEARNED_PARAMS = frozenset({"MOT_THST_HOVER"})
 THROTTLE_HOLD_MIN_PWM = 1403
 # the flight settings that may ask for a mode, and so for LOITER
 LOITER_KEYS = ("end_action", "abort_mode", "on_link_return", "on_corridor_breach")
+RC_CHANNELS_WAIT_S = 3.0  # RC_CHANNELS is asked for at 2 Hz: this long without one is no RC input (wall s)
 
 
 @dataclass(frozen=True)
@@ -144,6 +145,13 @@ class Preflight:
             if mismatch:
                 raise PreflightError(f"preflight: policy contract does not match the configuration: {mismatch}")
             await self._check_gains()
+        if any(getattr(flight, k) == "loiter" for k in LOITER_KEYS) and not t.rc_rx:
+            # RC_CHANNELS is asked for at 2 Hz as the link comes up: a flight started at once must not read
+            # "no RC_CHANNELS" into a receiver that simply has not been heard yet
+            now = time.monotonic()
+            until = now + min(RC_CHANNELS_WAIT_S, max(self.deadline - now, 0.0) / 3)  # time left for the rest
+            while not t.rc_rx and time.monotonic() < until:
+                await asyncio.sleep(0.02)
         warning = check_sticks(flight, t)
         if warning:
             self.reports.report(warning)
