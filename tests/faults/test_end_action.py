@@ -9,6 +9,7 @@ trained gain. Everything runs over loopback sockets with real processes.
 
 from __future__ import annotations
 
+import math
 import time
 from pathlib import Path
 
@@ -70,12 +71,15 @@ def test_default_end_action_holds_altitude_without_rc(tmp_path):
     z0 = positions[0].z
     assert max(abs(p.z - z0) for p in positions) < 0.3, [round(p.z, 2) for p in positions[::10]]
     assert st["mode"] == "GUIDED", st
-    assert abs(positions[-1].x - positions[0].x) < 0.3  # held over the waypoint
     beats = [m for m in seen if m.get_type() == "HEARTBEAT"]
     assert beats and all(m.custom_mode == GUIDED and m.base_mode & 0x80 for m in beats)
     ends = [r for r in records if r["kind"] == "event" and r.get("event") == "end_action"]
     assert len(ends) == 1 and ends[0]["mode"] == "GUIDED", ends
-    assert abs(ends[0]["hold_ned_m"][0] - positions[-1].x) < 0.3
+    # held over the waypoint once the arrival (inside the 0.635 m capture radius, still moving) has settled
+    hold_n, hold_e = ends[0]["hold_ned_m"][:2]
+    settled = [p for p in positions if p.time_boot_ms - positions[0].time_boot_ms >= 4000]
+    off = [math.hypot(p.x - hold_n, p.y - hold_e) for p in settled]
+    assert len(settled) > 50 and max(off) < 0.3, [round(v, 2) for v in off[::10]]
 
 
 def test_loiter_end_action_without_rc_is_warned_and_comes_down(tmp_path):
