@@ -15,8 +15,11 @@ from typing import Any
 
 import yaml
 
+from tests.forkproc import ForkedMain, exec_wanted, run_main
+
 REPO_ROOT = Path(__file__).resolve().parent.parent
 READY_PREFIX = "supervisor ready"
+DEFAULT_COMMAND = (sys.executable, "-m", "supervisor.cli")
 # the telemetry deadline (flight.telemetry_timeout_s, wall seconds) of test flights whose subject is not a lost
 # link: on a loaded 2-core CI machine, four workers beside a sim-bridge at 10x, a process can be starved for over
 # a second, which a 1 s deadline calls a lost link. Tests about a lost link keep a short deadline and a longer cut.
@@ -60,13 +63,22 @@ class DaemonProc:
         self.lines: list[str] = []
         self.proc: subprocess.Popen[str] | None = None
         self.returncode: int | None = None
-        self.command = [sys.executable, "-m", "supervisor.cli"]  # what runs `run --config ...` (a test may wrap it)
+        self.command = list(DEFAULT_COMMAND)  # what runs `run --config ...` (a test may wrap it: then by exec)
 
     def start(self) -> DaemonProc:
-        env = dict(os.environ, PYTHONUNBUFFERED="1")
-        self.proc = subprocess.Popen(
-            [*self.command, "run", "--config", str(self.config_path), *self.args],
-            cwd=REPO_ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
+        argv = ["run", "--config", str(self.config_path), *self.args]
+        if tuple(self.command) == DEFAULT_COMMAND and not exec_wanted():  # forked from this warm process: forkproc.py
+            read_fd, write_fd = os.pipe()
+            try:
+                self.proc = ForkedMain("supervisor.cli:main", argv, stdout_fd=write_fd,  # type: ignore[assignment]
+                                       program="supervisor")
+            finally:
+                os.close(write_fd)
+            self.proc.stdout = open(read_fd, errors="replace")  # type: ignore[union-attr]  # noqa: SIM115
+        else:
+            env = dict(os.environ, PYTHONUNBUFFERED="1")
+            self.proc = subprocess.Popen([*self.command, *argv], cwd=REPO_ROOT, stdout=subprocess.PIPE,
+                                         stderr=subprocess.STDOUT, text=True, env=env)
         self._ready = threading.Event()
         threading.Thread(target=self._pump, daemon=True).start()
         if not self._ready.wait(self.ready_timeout_s):
@@ -138,9 +150,9 @@ class DaemonProc:
 
 
 def run_cli(*args: str, timeout_s: float = 30.0) -> subprocess.CompletedProcess[str]:
-    """`python -m supervisor.cli ARGS` to completion."""
-    return subprocess.run([sys.executable, "-m", "supervisor.cli", *args], cwd=REPO_ROOT, capture_output=True,
-                          text=True, timeout=timeout_s)
+    """`supervisor ARGS` to completion (forked from this warm process: tests/forkproc.py)."""
+    return run_main("supervisor.cli:main", args, timeout_s=timeout_s, program="supervisor",
+                    exec_command=DEFAULT_COMMAND)
 
 
 class UdpRelay:
@@ -253,8 +265,8 @@ class UdpRelay:
 
 def mission_upload(path: str | Path, url: str, timeout_s: float = 60.0) -> subprocess.CompletedProcess[str]:
     """The real `mission upload FILE --connect URL` CLI."""
-    return subprocess.run([sys.executable, "-m", "mission.cli", "upload", str(path), "--connect", url],
-                          cwd=REPO_ROOT, capture_output=True, text=True, timeout=timeout_s)
+    return run_main("mission.cli:main", ["upload", str(path), "--connect", url], timeout_s=timeout_s,
+                    program="mission", exec_command=[sys.executable, "-m", "mission.cli"])
 
 
 def start_flight(sim: Any, mission: str | Path, d: DaemonProc, *fly_args: str, until_leg: int | None = None) -> None:

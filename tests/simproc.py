@@ -15,7 +15,6 @@ sim-bridge stderr log, so a failing test says why.
 
 from __future__ import annotations
 
-import gc
 import os
 import signal
 import socket
@@ -27,6 +26,8 @@ from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
+from tests.forkproc import ForkedMain, exec_wanted
+
 REPO_ROOT = Path(__file__).resolve().parent.parent
 LOOPBACK = "127.0.0.1"
 READY_PREFIX = "sim-bridge ready"
@@ -34,113 +35,14 @@ MAV_CMD_USER_1 = 31010  # lock-step: param1 = simulated seconds to advance
 _LOG_TAIL_CHARS = 4000
 
 
-class _ForkedSimBridge:
-    """A Popen look-alike (pid, poll, wait, send_signal, kill, returncode) for a sim-bridge forked from this
-    test process, which has imported sim_bridge and loaded its compiled kernels once.
+def _warm_sim_bridge() -> None:
+    """Load every kernel a starting sim-bridge loads (from numba's on-disk cache), once per test process."""
+    import sim_bridge.endpoint.server  # noqa: F401
+    from sim_bridge.core import BatchSim
 
-    Why: a sim-bridge started by exec spends ~1 s of CPU importing numba and loading its kernels before it
-    simulates anything, and the suite starts it ~300 times on a 2-core machine. The forked child runs the very
-    `sim_bridge.cli.main` the console script runs, in its own process with its own sockets and signals; only
-    the interpreter start and the imports are shared. ``SIM_BRIDGE_TESTS_EXEC=1`` (or ``SimBridge(exec=True)``)
-    starts it by exec instead, as the README's command does.
-    """
-
-    _warm = False
-
-    def __init__(self, argv: list[str], log_fd: int) -> None:
-        self.args = argv
-        self.returncode: int | None = None
-        self._warm_up()
-        gc.freeze()  # the child's collector then leaves the parent's objects (and their shared pages) alone
-        try:
-            self.pid = os.fork()
-        finally:
-            if os.getpid() == self._parent:
-                gc.unfreeze()
-        if self.pid == 0:
-            self._child(argv, log_fd)  # never returns
-
-    @classmethod
-    def _warm_up(cls) -> None:
-        cls._parent = os.getpid()
-        if cls._warm:
-            return
-        import sim_bridge.cli  # noqa: F401
-        import sim_bridge.endpoint.server  # noqa: F401
-        from sim_bridge.core import BatchSim
-
-        sim = BatchSim(1)  # loads every kernel a starting sim-bridge loads (from numba's on-disk cache)
-        sim.reset(airborne=True)
-        sim.step(2)
-        cls._warm = True
-
-    @staticmethod
-    def _child(argv: list[str], log_fd: int) -> None:
-        code = 1
-        try:
-            devnull = os.open(os.devnull, os.O_RDWR)
-            os.dup2(devnull, 0)
-            os.dup2(log_fd, 1)
-            os.dup2(log_fd, 2)
-            # the test process's sockets and pipes are not the simulator's: point each inherited descriptor at
-            # /dev/null, so a connection the test closes is closed (no copy held here) and a stale Python
-            # object finalised here closes nothing the simulator opened
-            for name in os.listdir("/proc/self/fd"):
-                fd = int(name)
-                if fd > 2 and fd != devnull:
-                    try:
-                        os.dup2(devnull, fd)
-                    except OSError:
-                        pass
-            for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGALRM, signal.SIGUSR1):
-                signal.signal(sig, signal.SIG_DFL)
-            import faulthandler
-            import io
-            import logging
-
-            faulthandler.disable()
-            sys.stdin = open(0, closefd=False)
-            sys.stdout = io.TextIOWrapper(open(1, "wb", buffering=0, closefd=False), write_through=True)
-            sys.stderr = io.TextIOWrapper(open(2, "wb", buffering=0, closefd=False), write_through=True)
-            logging.root.handlers.clear()
-            sys.argv = ["sim-bridge", *argv]
-            from sim_bridge.cli import main
-
-            code = int(main(argv) or 0)
-        except SystemExit as exc:
-            code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
-        except BaseException:  # noqa: BLE001 - print it into the log, as an exec'd process would
-            import traceback
-
-            traceback.print_exc()
-        finally:
-            try:
-                sys.stdout.flush()
-                sys.stderr.flush()
-            finally:
-                os._exit(code)
-
-    def poll(self) -> int | None:
-        if self.returncode is None:
-            pid, status = os.waitpid(self.pid, os.WNOHANG)
-            if pid:
-                self.returncode = os.waitstatus_to_exitcode(status)
-        return self.returncode
-
-    def wait(self, timeout: float | None = None) -> int:
-        deadline = None if timeout is None else time.monotonic() + timeout
-        while self.poll() is None:
-            if deadline is not None and time.monotonic() >= deadline:
-                raise subprocess.TimeoutExpired(["sim-bridge", *self.args], timeout)
-            time.sleep(0.005)
-        return self.returncode
-
-    def send_signal(self, sig: int) -> None:
-        if self.poll() is None:
-            os.kill(self.pid, sig)
-
-    def kill(self) -> None:
-        self.send_signal(signal.SIGKILL)
+    sim = BatchSim(1)
+    sim.reset(airborne=True)
+    sim.step(2)
 
 
 class SimBridgeError(AssertionError):
@@ -266,7 +168,7 @@ class SimBridge:
     :param ready_timeout_s: deadline for the ``sim-bridge ready`` line.
     :param stop_timeout_s: deadline for a clean exit 0 after SIGTERM.
     :param exec: start the process by exec (``python -m sim_bridge.cli``) rather than forked from this warm test
-        process (see _ForkedSimBridge).
+        process (tests/forkproc.py).
     """
 
     def __init__(
@@ -341,7 +243,7 @@ class SimBridge:
         env = dict(os.environ)
         env["PYTHONUNBUFFERED"] = "1"
         env["PYTHONPATH"] = str(REPO_ROOT) + os.pathsep + env.get("PYTHONPATH", "")
-        if self.exec or os.environ.get("SIM_BRIDGE_TESTS_EXEC") == "1":
+        if self.exec or exec_wanted():
             self.proc = subprocess.Popen(
                 self.command(),
                 cwd=REPO_ROOT,
@@ -351,7 +253,8 @@ class SimBridge:
                 stderr=self._log_file,
             )
         else:
-            self.proc = _ForkedSimBridge(self.command()[3:], self._log_file.fileno())  # type: ignore[assignment]
+            self.proc = ForkedMain("sim_bridge.cli:main", self.command()[3:],  # type: ignore[assignment]
+                                   stdout_fd=self._log_file.fileno(), warm=_warm_sim_bridge, program="sim-bridge")
         deadline = time.monotonic() + self.ready_timeout_s
         while True:
             line = self._find_ready_line()
