@@ -249,3 +249,21 @@ def test_whole_sweeps_are_listed_in_the_pooled_rows_not_condition_by_condition()
     assert "| 5 N from 90 deg | pid |" in report and "| 5 N from 90 deg | ref-line |" in report
     assert "| 5 N from 90 deg | pid@2 |" not in report and "| **all 8 headings** | pid@2 |" in report
     assert "| pid@2 (curve point) |" in report
+
+
+def test_without_a_speed_sweep_the_goals_say_what_is_missing_not_nan():
+    """An evaluation of a policy beside PID-only alone (no --slow-baseline) has no curve to read at equal time:
+    the goals said "nanx PID-only's nan m ... not met"; they now say which flags would give the curves."""
+    from supervisor.learning.evaluate import controller_from_policy
+
+    square = load_mission(EXAMPLES_DIR / "square.yaml")
+    path = np.array([p for _, p in square.path_ned_m()], dtype=float)
+    conds = [Condition("square", "5 N from 90 deg", path_runs(path, 20.0, [(5.0, 90.0)], 1,
+                                                              np.random.default_rng(1), "sq"), 5.0, 90.0)]
+    policy = controller_from_policy(EXAMPLES_DIR.parents[1] / "supervisor" / "policies" / "td3.npz")
+    ev = evaluate([pid_controller(policy.contract, policy.params), policy], conds, seed=0)
+    text = "\n".join(goals(ev))
+    assert "nan" not in text, text
+    assert "not judged at equal time: PID-only's speed sweep has fewer than two points (add --slow-baseline" in text
+    assert "below ref-line's curve: not judged (add --reference line and --line-lookahead M" in text
+    assert "nan" not in "\n".join(markdown_report(ev, "test", {}).splitlines()[:40])

@@ -353,6 +353,12 @@ def equal_time_table(ev: Evaluation, scenario: str) -> list[str]:
     return lines + [""]
 
 
+# an equal-time reading needs a curve: two or more points of a sweep
+NO_PID_SWEEP = ("not judged at equal time: PID-only's speed sweep has fewer than two points (add --slow-baseline "
+                "M/S, repeated, e.g. 2.5 2.0 1.5)")
+NO_LINE_SWEEP = "not judged (add --reference line and --line-lookahead M, repeated)"
+
+
 def _met(ok: bool) -> str:
     return "**met**" if ok else "**not met**"
 
@@ -382,8 +388,13 @@ def goals(ev: Evaluation) -> list[str]:
             time_goal = "" if scenario == "mismatch" else (
                 f"; time {r.time_vs_pid:.3f}x PID-only's (goal <= {EQUAL_TIME_MAX_TIME}): {_met(ok_time)}")
             line_goal = "" if scenario == "mismatch" else (
+                f"; below ref-line's curve: {NO_LINE_SWEEP}" if not np.isfinite(r.line.value) else
                 f"; below ref-line's curve ({r.line_ratio:.2f}x it{', ' + r.line.note if r.line.note else ''}): "
                 f"{_met(ok_line)}")
+            if not np.isfinite(r.pid.value):
+                out.append(f"- {what}: {r.summary.path_dev_mean_m:.3f} m at time {r.summary.time_ratio:.3f}, "
+                           f"{NO_PID_SWEEP}{time_goal}{line_goal}.")
+                continue
             out.append(f"- {what}: {r.summary.path_dev_mean_m:.3f} m = **{r.ratio:.2f}x** PID-only's "
                        f"{r.pid.value:.3f} m at time {r.summary.time_ratio:.3f}"
                        f"{' (' + r.pid.note + ')' if r.pid.note else ''} (goal <= {goal}): {_met(ok_ratio)}"
@@ -432,7 +443,7 @@ def equal_time_headline(ev: Evaluation) -> list[str]:
         cells = []
         for s in scen:
             r = rows[s].get(n)
-            cells.append("" if r is None else f"{r.ratio:.2f}{'*' if not r.pid.inside else ''} "
-                         f"(t {r.time_vs_pid:.2f}x)")
+            star = "*" if r is not None and not r.pid.inside and np.isfinite(r.ratio) else ""
+            cells.append("" if r is None else f"{_ratio(r.ratio)}{star} (t {r.time_vs_pid:.2f}x)")
         lines.append(f"| `{n}` | " + " | ".join(cells) + " |")
     return lines + [""]
