@@ -104,26 +104,17 @@ def set_position_target_local(vehicle: Vehicle, frame: int, type_mask: int,
 
     position = velocity = accel = None
     if not pos_ignore:
-        p = np.array(position_ned_m, dtype=float)
-        if not np.all(np.isfinite(p)) or np.any(np.abs(p) > ABSURD_POSITION_M):
-            stop(vehicle, f"position {position_ned_m} not usable")
+        p = usable_vector(vehicle, position_ned_m, ABSURD_POSITION_M, "position")
+        if p is None:
             return
         p = rotate(p)
         if frame != MAV_FRAME_LOCAL_NED:
             p = p + vehicle.position_ned_m
         position = p
-    if not vel_ignore:
-        v = np.array(velocity_ned_mps, dtype=float)
-        if not np.all(np.isfinite(v)) or np.any(np.abs(v) > ABSURD_LIMIT):
-            stop(vehicle, f"velocity {velocity_ned_mps} not usable")
-            return
-        velocity = rotate(v)
-    if not acc_ignore:
-        a = np.array(accel_ned_mpss, dtype=float)
-        if not np.all(np.isfinite(a)) or np.any(np.abs(a) > ABSURD_LIMIT):
-            stop(vehicle, f"acceleration {accel_ned_mpss} not usable")
-            return
-        accel = rotate(a)
+    moving = usable_motion(vehicle, velocity_ned_mps, accel_ned_mpss, vel_ignore, acc_ignore)
+    if moving is None:
+        return
+    velocity, accel = (None if v is None else rotate(v) for v in moving)
     yaw_target = decode_yaw(vehicle, type_mask, yaw_rad, yaw_rate_radps, relative=body)
     if yaw_target is None:
         return
@@ -158,22 +149,41 @@ def set_position_target_global(vehicle: Vehicle, frame: int, type_mask: int, lat
         if not vel_ignore and frame in (MAV_FRAME_GLOBAL_TERRAIN_ALT, MAV_FRAME_GLOBAL_TERRAIN_ALT_INT):
             stop(vehicle, "position+velocity above terrain unsupported")
             return
-    if not vel_ignore:
-        v = np.array(velocity_ned_mps, dtype=float)
-        if not np.all(np.isfinite(v)) or np.any(np.abs(v) > ABSURD_LIMIT):
-            stop(vehicle, f"velocity {velocity_ned_mps} not usable")
-            return
-        velocity = v
-    if not acc_ignore:
-        a = np.array(accel_ned_mpss, dtype=float)
-        if not np.all(np.isfinite(a)) or np.any(np.abs(a) > ABSURD_LIMIT):
-            stop(vehicle, f"acceleration {accel_ned_mpss} not usable")
-            return
-        accel = a
+    moving = usable_motion(vehicle, velocity_ned_mps, accel_ned_mpss, vel_ignore, acc_ignore)
+    if moving is None:
+        return
+    velocity, accel = moving
     yaw_target = decode_yaw(vehicle, type_mask, yaw_rad, yaw_rate_radps, relative=False)
     if yaw_target is None:
         return
     dispatch(vehicle, type_mask, position, velocity, accel, *yaw_target)
+
+
+def usable_vector(vehicle: Vehicle, values: tuple[float, float, float], bound: float,
+                  what: str) -> np.ndarray | None:
+    """``values`` as a vector when finite and within ``bound`` per axis; else the target is refused (stop)."""
+    v = np.array(values, dtype=float)
+    if not np.all(np.isfinite(v)) or np.any(np.abs(v) > bound):
+        stop(vehicle, f"{what} {values} not usable")
+        return None
+    return v
+
+
+def usable_motion(vehicle: Vehicle, velocity_ned_mps: tuple[float, float, float],
+                  accel_ned_mpss: tuple[float, float, float], vel_ignore: bool,
+                  acc_ignore: bool) -> tuple[np.ndarray | None, np.ndarray | None] | None:
+    """The velocity and acceleration targets the type_mask selects (None each when ignored), as ArduPilot's
+    sane_vel_or_acc_vector checks them; None after a stop."""
+    velocity = accel = None
+    if not vel_ignore:
+        velocity = usable_vector(vehicle, velocity_ned_mps, ABSURD_LIMIT, "velocity")
+        if velocity is None:
+            return None
+    if not acc_ignore:
+        accel = usable_vector(vehicle, accel_ned_mpss, ABSURD_LIMIT, "acceleration")
+        if accel is None:
+            return None
+    return velocity, accel
 
 
 def decode_yaw(vehicle: Vehicle, type_mask: int, yaw_rad: float, yaw_rate_radps: float,
