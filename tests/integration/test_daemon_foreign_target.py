@@ -270,8 +270,16 @@ def test_telemetry_read_late_at_a_speedup_is_no_reason_to_stop(tmp_path):
             start_flight(sim, SQUARE, d)
             st = d.wait_status(lambda s: s["state"] == "idle" and s["flights"] == 1, 60, "the flight to end")
             assert st["last_outcome"] == "completed", st
-            answers = [m for _, m in relay.to_daemon if m.get_type() == "TIMESYNC" and m.tc1 != 0]
-            assert len(answers) >= st["setpoints_sent"] - 1, (len(answers), st)
+            def answers() -> int:
+                with relay._lock:
+                    return sum(1 for _, m in relay.to_daemon if m.get_type() == "TIMESYNC" and m.tc1 != 0)
+
+            # the last setpoints' answers may still be on their way when the flight's end is read (a loaded
+            # machine): wait for them, with a deadline
+            try:
+                wait_for(lambda: answers() >= st["setpoints_sent"] - 1, 5, "a TIMESYNC answer behind each setpoint")
+            except AssertionError:
+                raise AssertionError((answers(), st)) from None
 
 
 def test_with_guid_options_wpnav_the_target_check_is_off_and_the_mission_flown(tmp_path):
