@@ -158,12 +158,16 @@ def test_the_daemons_v1_observation_is_what_it_was():
                        c.obs_low, c.obs_high))
 
 
-def test_the_shipped_policies_are_v1_and_load():
+def test_the_shipped_policies_load_with_their_versions_layout():
     assert POLICIES, "supervisor/policies/*.npz"
+    versions = set()
     for path in POLICIES:
         policy = NumpyPolicy.load(path)
-        assert policy.contract.version == 1 and policy.contract.history == 0
-        assert policy.contract.observation_size == 12 and policy.contract.observation_names == V1_NAMES
+        names = {1: V1_NAMES, 2: V2_NAMES}[policy.contract.version]
+        assert policy.contract.history == 0, path.name
+        assert policy.contract.observation_names == names and policy.contract.observation_size == len(names)
+        versions.add(policy.contract.version)
+    assert versions == {1, 2}  # the paper's contract (td3, evolved, wind_5n_90 ...) and v2 (ppo_v2 ...)
 
 
 @pytest.mark.parametrize("name", sorted(RECORDED_V1_FLIGHTS))
