@@ -5,7 +5,8 @@ than separates a good path follower from action 0 (results notes). TD3 (Fujimoto
 implementation) trains a deterministic actor through a learned critic instead, from a replay buffer.
 
 What makes it work here (the notes' runs A-H):
-- an asymmetric critic: the actor sees the 12 contract observations (it is exported and flown by the daemon),
+- an asymmetric critic: the actor sees the contract's observations (12, or v2's 26; it is exported and flown by
+  the daemon),
   the critic also sees what decides the penalised error but the observation lacks — the leg's line, the wind,
   the autopilot's internal state, the chain's progress (``CRITIC_EXTRA`` values; Pinto et al. 2017). A critic
   that sees only the 12 values wrecks the actor within a few thousand updates;
@@ -39,7 +40,7 @@ from typing import Any
 import numpy as np
 
 from supervisor.learning.batch import EpisodeConfig
-from supervisor.learning.common.actor import policy_weights, set_actor_weights
+from supervisor.learning.common.actor import policy_weights, set_actor_weights, widened
 from supervisor.learning.common.model_file import interrupted_path, model_output, save_with_metadata
 from supervisor.learning.common.paths import PathFitness, PathSettings, random_paths
 from supervisor.learning.common.settings import run_metadata
@@ -49,7 +50,7 @@ from supervisor.learning.vec_env import BatchedWaypointVecEnv
 from supervisor.policy import Contract, NumpyPolicy, PolicyMetadata
 
 SHIPPED_EVOLVED = Path(__file__).resolve().parents[1] / "policies" / "evolved.npz"
-CRITIC_EXTRA = 30  # values the critic sees beyond the 12 contract observations (PathRewardVecEnv.critic_state)
+CRITIC_EXTRA = 30  # values the critic sees beyond the contract's observations (PathRewardVecEnv.critic_state)
 # the validation paths: fixed, never the evaluation's; `evolve`'s kind of path (5 legs of 0.25-1 box, turns up
 # to 150 deg) in 0-7 N from any heading, judged by its default path fitness
 VALIDATION_SEED = (777, 3)
@@ -158,8 +159,8 @@ class TD3Settings(PathSettings):
 
 
 class PathRewardVecEnv(BatchedWaypointVecEnv):
-    """The batched training legs with the path-following reward (module docstring); observations are the 12
-    contract values followed by CRITIC_EXTRA values only the critic uses."""
+    """The batched training legs with the path-following reward (module docstring); observations are the
+    contract's values (12 for v1, 26 for v2) followed by CRITIC_EXTRA values only the critic uses."""
 
     def __init__(self, n_envs: int, settings: TD3Settings, seed: int) -> None:
         import gymnasium as gym
@@ -167,7 +168,8 @@ class PathRewardVecEnv(BatchedWaypointVecEnv):
         super().__init__(n_envs, settings.episode_config(), seed)
         self.xte_weight, self.time_cost, self.fail_penalty = (settings.xte_weight, settings.time_cost,
                                                               settings.fail_penalty)
-        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (12 + CRITIC_EXTRA,), np.float32)
+        n_obs = settings.contract().observation_size
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (n_obs + CRITIC_EXTRA,), np.float32)
 
     def _reward(self, result: Any) -> np.ndarray:
         # result.terms.xte = -xte_end * dt (RewardConfig.xte_weight 1), result.terms.time = -dt
@@ -199,10 +201,10 @@ class PathRewardVecEnv(BatchedWaypointVecEnv):
         return np.nan_to_num(np.concatenate(parts, axis=1)).astype(np.float32)
 
 
-def _actor_mlp(width: int) -> Any:
+def _actor_mlp(width: int, n_obs: int) -> Any:
     import torch
 
-    return torch.nn.Sequential(torch.nn.Linear(12, width), torch.nn.Tanh(), torch.nn.Linear(width, width),
+    return torch.nn.Sequential(torch.nn.Linear(n_obs, width), torch.nn.Tanh(), torch.nn.Linear(width, width),
                                torch.nn.Tanh(), torch.nn.Linear(width, 3), torch.nn.Hardtanh())
 
 
@@ -221,7 +223,8 @@ def actor_policy(model: Any, contract: Contract, extra: dict[str, Any] | None = 
 
 
 def _initial_actor(settings: TD3Settings) -> NumpyPolicy | None:
-    """The policy the actor starts from (None = "zero"), checked against the run's contract and width."""
+    """The policy the actor starts from (None = "zero"), checked against the run's contract and width; a v1
+    policy starting a v2 run is widened (`widened`: zero weights on the new inputs, so it acts as before)."""
     if settings.init == "zero":
         return None
     path = SHIPPED_EVOLVED if settings.init == "evolved" else Path(settings.init)
@@ -232,16 +235,24 @@ def _initial_actor(settings: TD3Settings) -> NumpyPolicy | None:
         raise ValueError(f"--init {path}: its contract (box {theirs.bounding_box_m} m, scaling "
                          f"{theirs.scaling_factor}, steps_u {theirs.steps_u}) is not this run's (box "
                          f"{mine.bounding_box_m} m, scaling {mine.scaling_factor}, steps_u {mine.steps_u})")
+    if theirs.version != mine.version:
+        if theirs.version != 1:
+            raise ValueError(f"--init {path}: a contract v{theirs.version} policy cannot start a contract "
+                             f"v{mine.version} run (only a v1 one can, widened)")
+        try:
+            policy = widened(policy, mine)
+        except ValueError as exc:
+            raise ValueError(f"--init {path}: {exc}") from None
     shapes = [w.shape for w in policy.weights]
-    width = settings.net_width
-    if shapes != [(width, 12), (width, width), (3, width)] or policy.activation != "tanh":
-        raise ValueError(f"--init {path}: a {policy.activation} MLP of layers {shapes}, not the 12-{width}-{width}-3 "
-                         "tanh actor")
+    width, n_obs = settings.net_width, mine.observation_size
+    if shapes != [(width, n_obs), (width, width), (3, width)] or policy.activation != "tanh":
+        raise ValueError(f"--init {path}: a {policy.activation} MLP of layers {shapes}, not the "
+                         f"{n_obs}-{width}-{width}-3 tanh actor")
     return policy
 
 
 def build_td3(settings: TD3Settings, env: PathRewardVecEnv) -> Any:
-    """SB3's TD3 with the contract's actor (seeing the first 12 observations) and a critic seeing them all."""
+    """SB3's TD3 with the contract's actor (seeing the contract's observations) and a critic seeing them all."""
     import torch
 
     from supervisor.learning.sb3compat import hide_legacy_gym
@@ -250,11 +261,13 @@ def build_td3(settings: TD3Settings, env: PathRewardVecEnv) -> Any:
     from stable_baselines3 import TD3
     from stable_baselines3.common.noise import NormalActionNoise
 
+    n_obs = settings.contract().observation_size
+
     class FirstObservations(torch.nn.Module):
-        """The actor's features: the 12 contract observations, not the critic's extra state."""
+        """The actor's features: the contract's observations, not the critic's extra state."""
 
         def forward(self, obs: Any) -> Any:
-            return obs[:, :12]
+            return obs[:, :n_obs]
 
     class WarmTD3(TD3):
         """TD3 whose actor learning rate is 0 for the first ``actor_warmup`` gradient steps (the critic learns the
@@ -278,7 +291,7 @@ def build_td3(settings: TD3Settings, env: PathRewardVecEnv) -> Any:
         seed=settings.seed, device="cpu", verbose=0)
     # replace SB3's ReLU actor by the contract's MLP (the order of these draws is part of the seed's result)
     torch.manual_seed(settings.seed)
-    model.actor.mu = _actor_mlp(settings.net_width)
+    model.actor.mu = _actor_mlp(settings.net_width, n_obs)
     start = _initial_actor(settings)
     layers = _linears(model.actor.mu)
     with torch.no_grad():
@@ -291,7 +304,7 @@ def build_td3(settings: TD3Settings, env: PathRewardVecEnv) -> Any:
                 m.bias.copy_(torch.as_tensor(b, dtype=torch.float32))
     model.actor.features_extractor = FirstObservations()
     model.actor_target.features_extractor = FirstObservations()
-    model.actor_target.mu = _actor_mlp(settings.net_width)
+    model.actor_target.mu = _actor_mlp(settings.net_width, n_obs)
     model.actor_target.load_state_dict(model.actor.state_dict())
     model.actor.optimizer = torch.optim.Adam(model.actor.parameters(), lr=settings.actor_learning_rate)
     model.actor_batch_norm_stats, model.actor_batch_norm_stats_target = [], []

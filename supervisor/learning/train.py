@@ -22,7 +22,6 @@ from supervisor.learning.common.model_file import build_ppo, interrupted_path, m
 from supervisor.learning.common.settings import RunSettings, run_metadata
 from supervisor.learning.reward import RewardConfig
 from supervisor.learning.wind import WindSpec
-from supervisor.policy import Contract
 
 
 @dataclass
@@ -46,8 +45,6 @@ class TrainSettings(RunSettings):
     :param start: episode start distribution, "box" (the paper), "corner", "mixed" or "chain"; see EpisodeConfig
     :param cross_weight: factor on the reward's cross-track term (1: the paper's)
     :param xte_weight: weight of the cross-track offset penalty (0: off, the paper's); see RewardConfig
-    :param contract_version: the observation contract the policy is trained on (1: the paper's 12 values; 2: plus
-        the leg frame, the next leg's preview and the previous action, DESIGN.md section 2)
     """
 
     gusts_rms_n: float = 0.0
@@ -66,7 +63,6 @@ class TrainSettings(RunSettings):
     start: str = "box"
     cross_weight: float = 1.0
     xte_weight: float = 0.0
-    contract_version: int = 1
 
     def __post_init__(self) -> None:
         problems = self._problems()
@@ -96,10 +92,6 @@ class TrainSettings(RunSettings):
 
     def wind_spec(self) -> WindSpec:
         return WindSpec.parse(self.wind, self.gusts_rms_n)
-
-    def contract(self) -> Contract:
-        return Contract.with_box(self.bounding_box_m, scaling_factor=self.scaling_factor, steps_u=self.steps_u,
-                                 version=self.contract_version)
 
     def episode_config(self) -> EpisodeConfig:
         reward = RewardConfig(bounding_box_m=self.bounding_box_m, cross_weight=self.cross_weight,

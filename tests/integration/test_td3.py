@@ -163,3 +163,60 @@ def test_ctrl_c_keeps_the_actor_beside_the_output(tmp_path):
     policy, err = export(tmp_path / "run_interrupted.zip", tmp_path / "run.npz")
     assert err <= 1e-6 and policy.metadata.extra["algorithm"] == "td3"
     assert policy.metadata.extra["train_timesteps"] == 128 and len(policy.metadata.extra["validation"]) == 2
+
+
+def test_a_v1_actor_widened_to_v2_acts_exactly_as_before():
+    """--contract-version 2 --init v1.npz: the v2 actor copies the v1 weights for the 12 shared inputs and has
+    zeros on the 14 new ones, so it gives the v1 policy's action on the same 12 values whatever the rest; in
+    numpy, in the torch actor TD3 trains, and in flight (the same paths flown alike)."""
+    from supervisor.learning.batch import EpisodeConfig
+    from supervisor.learning.common.actor import widened
+    from supervisor.learning.common.paths import random_paths
+    from supervisor.learning.fly import fly
+
+    v1 = NumpyPolicy.load(POLICIES / "td3.npz")
+    settings = TD3Settings(**dict(TINY, contract_version=2, init=str(POLICIES / "td3.npz")))
+    contract = settings.contract()
+    assert contract.version == 2 and contract.observation_size == 26
+    v2 = widened(v1, contract)
+    assert v2.contract.version == 2 and v2.weights[0].shape == (v1.weights[0].shape[0], 26)
+    rng = np.random.default_rng(3)
+    obs = rng.uniform(-1, 1, (500, 26 + CRITIC_EXTRA)).astype(np.float32)
+    # equal up to the matmul's summation order (the zero columns add exact zeros, not always in the same order)
+    np.testing.assert_allclose(v2.act(obs[:, :26]), v1.act(obs[:, :12]), rtol=0, atol=1e-12)
+    model = build_td3(settings, PathRewardVecEnv(settings.n_envs, settings, settings.seed))
+    with torch.no_grad():
+        torch_action = model.actor(torch.as_tensor(obs)).numpy()
+    np.testing.assert_allclose(torch_action, v1.act(obs[:, :12]), atol=1e-6)
+    np.testing.assert_array_equal(actor_policy(model, contract).weights[0][:, 12:], 0.0)
+    runs = random_paths(np.random.default_rng(5), 4, box_m=20.0, wind="0-7@0-360", legs_per_path=3,
+                        max_turn_deg=150.0)
+    flown = [fly(runs, p.act, EpisodeConfig(contract=p.contract), seed=0) for p in (v1, v2)]
+    for a, b in zip(*flown, strict=True):
+        assert a.mean_xte_m == pytest.approx(b.mean_xte_m, abs=1e-6) and a.time_s == pytest.approx(b.time_s, abs=0.02)
+
+
+def test_td3_trains_and_exports_a_contract_v2_policy(tmp_path):
+    """A short real v2 run: the actor sees the 26 v2 values (the critic 26 + CRITIC_EXTRA), the exported file
+    is a loadable v2 policy that records the contract version and flies."""
+    model, npz = tmp_path / "v2.zip", tmp_path / "v2.npz"
+    args = ["td3", "--contract-version", "2", "--init", str(POLICIES / "td3.npz"), "--timesteps", "256",
+            "--n-envs", "8", "--gradient-steps", "2", "--batch-size", "32", "--actor-warmup", "4",
+            "--validate-every", "128", "--validation-paths", "2", "--seed", "1"]
+    assert cli.main(args + ["-o", str(model), "--export", str(npz), "--no-progress"]) == 0
+    policy = NumpyPolicy.load(npz)
+    assert policy.contract.version == 2 and policy.weights[0].shape[1] == 26
+    assert policy.metadata.extra["settings"]["contract_version"] == 2
+    assert policy.metadata.command.startswith("supervisor td3 --contract-version 2")
+    env = PathRewardVecEnv(4, TD3Settings(**dict(TINY, contract_version=2)), seed=0)
+    assert env.reset().shape == (4, 26 + CRITIC_EXTRA)
+    assert np.all(np.isfinite(policy.act(env.reset()[:, :26])))
+
+
+def test_init_refuses_a_v2_policy_for_a_v1_run(tmp_path):
+    v2 = tmp_path / "v2.npz"
+    from supervisor.learning.common.actor import widened
+
+    widened(NumpyPolicy.load(POLICIES / "td3.npz"), TD3Settings(contract_version=2).contract()).save(v2)
+    with pytest.raises(ValueError, match="contract v2 policy cannot start a contract v1 run"):
+        build_td3(TD3Settings(init=str(v2), **TINY), PathRewardVecEnv(8, TD3Settings(**TINY), 0))

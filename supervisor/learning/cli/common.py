@@ -39,6 +39,13 @@ def add_contract_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--steps-u", type=int, default=31, help="physics steps (10 ms) per action " + d)
 
 
+def add_contract_version_arg(p: argparse.ArgumentParser) -> None:
+    """--contract-version: the observation contract a command trains (RunSettings.contract_version)."""
+    p.add_argument("--contract-version", type=int, choices=(1, 2), default=1,
+                   help="observation contract (DESIGN.md section 2): 1 the paper's 12 values, 2 plus the leg frame, "
+                   "the next leg's preview and the previous action (default %(default)s)")
+
+
 def add_autopilot_args(p: argparse.ArgumentParser) -> None:
     """--param / --params-file (read back by autopilot_params) and --airframe."""
     p.add_argument("--param", action="append", metavar="NAME=VALUE",

@@ -9,6 +9,7 @@ from pathlib import Path
 from supervisor.learning.cli.common import (
     add_autopilot_args,
     add_contract_args,
+    add_contract_version_arg,
     autopilot_params,
     check_directory_writable,
     check_writable,
@@ -26,7 +27,7 @@ def _cmd_evolve(args: argparse.Namespace) -> int:
                               learning_rate=args.learning_rate, paths_per_candidate=args.paths, seed=args.seed,
                               wind=args.wind, bounding_box_m=args.box, scaling_factor=args.scaling_factor,
                               steps_u=args.steps_u, params=params, airframe=args.airframe,
-                              max_turn_deg=args.max_turn,
+                              max_turn_deg=args.max_turn, contract_version=args.contract_version,
                               xte_weight=args.xte_weight, time_weight=args.time_weight)
     check_writable(args.output, "-o", ".zip")
     check_writable(args.export, "--export", ".npz")
@@ -53,7 +54,7 @@ def _cmd_td3(args: argparse.Namespace) -> int:
     settings = TD3Settings(timesteps=args.timesteps, seed=args.seed, init=args.init, n_envs=args.n_envs,
                            wind=args.wind, bounding_box_m=args.box, scaling_factor=args.scaling_factor,
                            steps_u=args.steps_u, params=autopilot_params(args), airframe=args.airframe,
-                           chain_legs=args.chain_legs,
+                           chain_legs=args.chain_legs, contract_version=args.contract_version,
                            max_turn_deg=args.max_turn, gamma=args.gamma, actor_learning_rate=args.actor_learning_rate,
                            critic_learning_rate=args.critic_learning_rate, actor_warmup=args.actor_warmup,
                            policy_delay=args.policy_delay, gradient_steps=args.gradient_steps,
@@ -97,6 +98,7 @@ def add_evolve(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0, help=d)
     p.add_argument("--wind", default="0-7@0-360", help="wind spec per path " + d)
     add_contract_args(p)
+    add_contract_version_arg(p)
     p.add_argument("--max-turn", type=float, default=150.0, help="largest turn between legs, deg " + d)
     p.add_argument("--xte-weight", type=float, default=100.0, help="fitness per metre of mean XTE " + d)
     p.add_argument("--time-weight", type=float, default=20.0, help="fitness per unit of time / kinematic min " + d)
@@ -120,10 +122,12 @@ def add_td3(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--timesteps", type=int, default=150_000, help="environment transitions " + d)
     p.add_argument("--seed", type=int, default=0, help=d)
     p.add_argument("--init", default="evolved", metavar="evolved|zero|NPZ",
-                   help="initial actor: the shipped evolved policy, zero (PID-only) or a policy file " + d)
+                   help="initial actor: the shipped evolved policy, zero (PID-only) or a policy file; a v1 policy "
+                   "starts a --contract-version 2 run widened (zero weights on the new inputs) " + d)
     p.add_argument("--n-envs", type=int, default=32, help="legs flown in parallel " + d)
     p.add_argument("--wind", default="0-7@0-360", help="wind spec per episode " + d)
     add_contract_args(p)
+    add_contract_version_arg(p)
     p.add_argument("--chain-legs", type=int, default=10, help="legs per episode " + d)
     p.add_argument("--max-turn", type=float, default=150.0, help="largest turn between legs, deg " + d)
     p.add_argument("--gamma", type=float, default=0.9, help=d)

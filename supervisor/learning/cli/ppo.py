@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING
 from supervisor.learning.cli.common import (
     add_autopilot_args,
     add_contract_args,
+    add_contract_version_arg,
     autopilot_params,
     check_directory_writable,
     check_writable,
@@ -113,9 +114,7 @@ def add_train(subparsers: argparse._SubParsersAction) -> None:
                               description="Train PPO (2x128 tanh) on the paper's waypoint task; defaults are the "
                               "paper's best 5 N @ 90 deg settings.")
     add_ppo_args(p)
-    p.add_argument("--contract-version", type=int, choices=(1, 2), default=1,
-                   help="observation contract (DESIGN.md section 2): 1 the paper's 12 values, 2 plus the leg frame, "
-                   "the next leg's preview (seen with --start chain) and the previous action (default %(default)s)")
+    add_contract_version_arg(p)  # v2's next-leg preview is seen with --start chain
     p.add_argument("--timesteps", type=int, default=200_000, help="RL steps in total (default %(default)s)")
     p.add_argument("-o", "--output", required=True, help="model file (.zip)")
     p.add_argument("--export", metavar="NPZ", help="also export the policy to this .npz")

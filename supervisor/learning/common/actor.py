@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from supervisor.policy import NumpyPolicy
+from supervisor.policy import Contract, NumpyPolicy, PolicyMetadata
 
 
 def unpack(flat: np.ndarray, shapes: list[tuple[int, int]]) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -52,3 +52,27 @@ def set_actor_weights(model: Any, flat: np.ndarray) -> None:
         with torch.no_grad():
             m.weight.copy_(torch.as_tensor(w[0], dtype=m.weight.dtype))
             m.bias.copy_(torch.as_tensor(b[0], dtype=m.bias.dtype))
+
+
+def widened(policy: NumpyPolicy, contract: Contract) -> NumpyPolicy:
+    """``policy`` (a contract v1 actor) as an actor of ``contract`` (a later version, whose observation starts with
+    v1's 12 values, scaled alike): its first layer's columns for the 12 shared inputs copied, zeros for the new
+    ones, so the widened actor's action is the v1 actor's whatever the new inputs are.
+
+    :raises ValueError: the policy is not v1, or the shared inputs are scaled differently (a different box)
+    """
+    mine = policy.contract
+    if mine.version != 1 or contract.version < 2:
+        raise ValueError(f"widening a contract v{mine.version} actor to v{contract.version}: only v1 -> v2+ is defined")
+    n_shared = mine.observation_size
+    if contract.observation_names[:n_shared] != mine.observation_names:
+        raise ValueError(f"contract v{contract.version}'s observation does not start with v1's")
+    if not (np.allclose(contract.obs_low[:n_shared], mine.obs_low) and np.allclose(contract.obs_high[:n_shared],
+                                                                                   mine.obs_high)):
+        raise ValueError("the v1 actor's observation bounds differ from the new contract's first "
+                         f"{n_shared}: its inputs would be scaled differently")
+    first = np.zeros((policy.weights[0].shape[0], contract.observation_size))
+    first[:, :n_shared] = policy.weights[0]
+    extra = {"widened_from": {"version": mine.version, "sha256": policy.sha256, "source": policy.source}}
+    return NumpyPolicy([first, *policy.weights[1:]], list(policy.biases), policy.activation,
+                       PolicyMetadata(contract=contract, gains=dict(policy.metadata.gains), extra=extra))

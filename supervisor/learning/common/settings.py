@@ -23,6 +23,8 @@ class RunSettings:
     :param net_width: hidden width of the actor, two tanh layers (paper: 128)
     :param params: ArduPilot-named autopilot parameters overriding the simulator defaults
     :param airframe: the airframe file trained for (sim_bridge/airframes/*.yaml); None: the Tarot T-18
+    :param contract_version: the observation contract the policy is trained on (1: the paper's 12 values; 2: plus
+        the leg frame, the next leg's preview and the previous action, DESIGN.md section 2)
     """
 
     seed: int = 0
@@ -33,11 +35,17 @@ class RunSettings:
     net_width: int = 128
     params: dict[str, float] = field(default_factory=dict)
     airframe: str | None = None
+    contract_version: int = 1
 
     def _problems(self) -> list[str]:
         """What is wrong with the shared settings."""
         problems = [f"{name}={getattr(self, name)!r} (expected >= 1)" for name in ("steps_u", "net_width")
                     if int(getattr(self, name)) < 1]
+        from supervisor.observation import CONTRACT_VERSIONS
+
+        if self.contract_version not in CONTRACT_VERSIONS or isinstance(self.contract_version, bool):
+            problems.append(f"contract_version={self.contract_version!r} (expected one of "
+                            f"{', '.join(map(str, CONTRACT_VERSIONS))})")
         if int(self.seed) < 0:  # numpy's and SB3's seeding take none
             problems.append(f"seed={self.seed!r} (expected >= 0)")
         if self.airframe is not None:
@@ -61,7 +69,8 @@ class RunSettings:
         return WindSpec.parse(self.wind)  # raises on a bad spec
 
     def contract(self) -> Contract:
-        return Contract.with_box(self.bounding_box_m, scaling_factor=self.scaling_factor, steps_u=self.steps_u)
+        return Contract.with_box(self.bounding_box_m, scaling_factor=self.scaling_factor, steps_u=self.steps_u,
+                                 version=self.contract_version)
 
 
 def run_metadata(settings: RunSettings, gains: dict[str, float], command: str, *, algorithm: str | None = None,
