@@ -146,6 +146,21 @@ def resolve_airframe(airframe: Mapping[str, object] | str | os.PathLike[str] | N
 TAROT_T18: dict[str, object] = load_airframe(TAROT_T18_PATH)
 
 
+def scaled_airframe(airframe: Mapping[str, object] | str | os.PathLike[str] | None, *, mass_scale: float = 1.0,
+                    motor_lag_scale: float = 1.0) -> dict[str, object]:
+    """An airframe (as resolve_airframe takes it) heavier or lighter by ``mass_scale`` and with motors slower or
+    faster by ``motor_lag_scale`` (its motor time constant times it), everything else (inertia, thrust) kept: a
+    payload, or a motor, unlike the airframe's file; what BatchSim(airframe=...) takes. Checked as a file is."""
+    fields = resolve_airframe(airframe)
+    for name, scale in (("mass_scale", mass_scale), ("motor_lag_scale", motor_lag_scale)):
+        if not (math.isfinite(scale) and scale > 0):
+            raise ValueError(f"scaled_airframe: {name}={scale!r} (expected a finite number > 0)")
+    fields["mass_kg"] = float(fields["mass_kg"]) * mass_scale
+    fields["motor_time_constant_s"] = float(fields["motor_time_constant_s"]) * motor_lag_scale
+    return validate_airframe(fields, f"{fields.get('name', 'airframe')} (mass x{mass_scale:g}, motor lag "
+                                     f"x{motor_lag_scale:g})")
+
+
 def hover_rotor_speed_radps(airframe: Mapping[str, object] = TAROT_T18) -> float:
     """Rotor speed at which all rotors together carry the weight: sqrt(m*g / (n*k_T))."""
     weight_n = float(airframe["mass_kg"]) * float(airframe["gravity_mpss"])

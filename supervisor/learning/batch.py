@@ -71,7 +71,8 @@ class EpisodeConfig:
         by up to max_turn_deg, without ending the episode, so arriving fast pays for the next leg's overshoot.
     :param max_turn_deg: corner and chain starts: the largest turn between the previous leg and the new one
     :param chain_legs: legs per episode with start="chain" (4: the square's)
-    :param airframe: the simulated vehicle's airframe file (sim_bridge/airframes/*.yaml); None: the T-18
+    :param airframe: the simulated vehicle's airframe file (sim_bridge/airframes/*.yaml) or a mapping of its fields
+        (sim_bridge.airframe.scaled_airframe: a heavier vehicle, slower motors); None: the T-18
     """
 
     contract: Contract = field(default_factory=Contract)
@@ -85,7 +86,7 @@ class EpisodeConfig:
     start: str = "box"
     max_turn_deg: float = 180.0
     chain_legs: int = 4
-    airframe: str | None = None
+    airframe: str | Mapping[str, object] | None = None
 
     def __post_init__(self) -> None:
         if self.chain_legs < 1:

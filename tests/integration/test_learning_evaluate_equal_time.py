@@ -30,7 +30,7 @@ from supervisor.learning.evaluate.equal_time import read
 from supervisor.learning.evaluate.scenarios import (
     MISMATCH_MASS_SCALE,
     MISMATCH_MOTOR_LAG_SCALE,
-    model_mismatch,
+    mismatched_airframe,
     tilt_limit_force_n,
 )
 from supervisor.policy import Contract
@@ -97,20 +97,40 @@ def test_the_tilt_limit_wind_needs_90_percent_of_angle_max():
 
 
 def test_model_mismatch_makes_the_vehicle_heavier_and_its_motors_slower():
+    from sim_bridge.airframe import TAROT_T18, hover_rotor_speed_radps
     from sim_bridge.core import BatchSim
-    from sim_bridge.physics import AF_INV_MASS, AF_MASS, AF_MOTOR_TC
 
-    sim = BatchSim(1)
-    mass, lag = sim._af[AF_MASS], sim._af[AF_MOTOR_TC]
-    model_mismatch(MISMATCH_MASS_SCALE, MISMATCH_MOTOR_LAG_SCALE)(sim)
-    assert sim._af[AF_MASS] == pytest.approx(1.2 * mass) and sim._af[AF_INV_MASS] == pytest.approx(1 / (1.2 * mass))
-    assert sim._af[AF_MOTOR_TC] == pytest.approx(2 * lag)
+    sim = BatchSim(1, airframe=mismatched_airframe(None, MISMATCH_MASS_SCALE, MISMATCH_MOTOR_LAG_SCALE))
+    assert sim.airframe["mass_kg"] == pytest.approx(1.2 * TAROT_T18["mass_kg"])
+    assert sim.airframe["motor_time_constant_s"] == pytest.approx(2 * TAROT_T18["motor_time_constant_s"])
+    assert sim.airframe["inertia_diag_kgm2"] == TAROT_T18["inertia_diag_kgm2"]  # a payload: nothing else changes
+    assert hover_rotor_speed_radps(sim.airframe) == pytest.approx(1.2 ** 0.5 * hover_rotor_speed_radps(TAROT_T18))
     conds = build_conditions(["mismatch"], 20.0, seed=0, mismatch_starts=1)[:1]
     nominal = [Condition("square", c.label, c.runs, c.force_n, c.heading_deg) for c in conds]
     base = pid_controller(Contract(), {})
     heavy = evaluate([base], conds, seed=0).results[(0, "pid")][0]
     light = evaluate([base], nominal, seed=0).results[(0, "pid")][0]
     assert heavy.completed and light.completed and heavy.path_deviation_mean_m != light.path_deviation_mean_m
+
+
+# PID-only (scaling 0.12) on the mismatch scenario, seed 0, one start per heading, with main at 25615fd (which
+# rescaled BatchSim._af after construction): (mean path deviation m, time s) per heading
+MISMATCH_BEFORE = [(0.12264623771381175, 21.09), (0.11802113167105302, 20.34), (0.12713676951315614, 21.19),
+                   (0.14111995305524458, 22.15), (0.1321455660468313, 21.45), (0.14712473900970913, 21.6),
+                   (0.14239842073521278, 21.27), (0.12288015269954289, 21.06)]
+
+
+def test_the_mismatch_scenario_flies_as_it_did_when_it_rescaled_the_simulators_private_airframe():
+    """The scenario's vehicle is now BatchSim's public airframe mapping, not a poke into BatchSim._af after
+    construction. Not bit for bit the same: an airborne reset now spins the rotors up to the heavy vehicle's own
+    hover speed (the poke left them at the T-18's, so it sagged for a moment at each reset). Every time is the
+    same to the 10 ms step and the deviations agree to 2e-4 m but on one heading (1 cm)."""
+    conds = build_conditions(["mismatch"], 20.0, seed=0, mismatch_starts=1)
+    ev = evaluate([pid_controller(Contract(scaling_factor=0.12), {})], conds, seed=0)
+    flown = [(r.path_deviation_mean_m, r.time_s) for i in range(len(conds)) for r in ev.results[(i, "pid")]]
+    assert [t for _, t in flown] == pytest.approx([t for _, t in MISMATCH_BEFORE], abs=1e-9)
+    diff = sorted(abs(d - d0) for (d, _), (d0, _) in zip(flown, MISMATCH_BEFORE, strict=True))
+    assert diff[-2] < 2e-4 and diff[-1] < 0.015
 
 
 def test_new_scenarios_are_deterministic_for_a_seed_and_random_paths_vary_with_it(tmp_path):

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 from sim_bridge.params import default_params
 from supervisor.learning.batch import EpisodeConfig
 from supervisor.learning.evaluate.controllers import NamedController
-from supervisor.learning.evaluate.scenarios import Condition, model_mismatch
+from supervisor.learning.evaluate.scenarios import Condition, mismatched_airframe
 from supervisor.learning.fly import RunResult, fly
 from supervisor.learning.reward import RewardConfig
 
@@ -75,12 +75,12 @@ def evaluate(controllers: Sequence[NamedController], conditions: Sequence[Condit
             if len(mismatches) > 1:  # one simulator per (scenario, controller): one vehicle model
                 raise ValueError(f"scenario {scenario}: its conditions fly different vehicle models")
             mismatch = mismatches.pop()
-            prepare = model_mismatch(*mismatch) if mismatch else None
+            vehicle = mismatched_airframe(airframe, *mismatch) if mismatch else airframe
             for ctl in controllers:
-                cfg = EpisodeConfig(contract=ctl.contract, reward=reward, params=dict(ctl.params), airframe=airframe)
+                cfg = EpisodeConfig(contract=ctl.contract, reward=reward, params=dict(ctl.params), airframe=vehicle)
                 t1 = time.perf_counter()
                 flown = fly(runs, ctl.act, cfg, seed=seed, v_max_mps=v_max, a_max_mpss=a_max,
-                            capture_transient_m=CAPTURE_TRANSIENT_M, prepare_sim=prepare)
+                            capture_transient_m=CAPTURE_TRANSIENT_M)
                 k = 0
                 for i in idxs:
                     results[(i, ctl.name)] = flown[k:k + len(conditions[i].runs)]

@@ -6,7 +6,7 @@ by a vehicle unlike the one trained for (model mismatch) and a user's own missio
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -46,21 +46,13 @@ def tilt_limit_force_n(angle_max_cdeg: float, fraction: float = TILT_FRACTION) -
     return mass_kg * g_mpss * math.tan(fraction * math.radians(angle_max_cdeg / 100.0))
 
 
-def model_mismatch(mass_scale: float, motor_lag_scale: float) -> Callable[[object], None]:
-    """A fly() ``prepare_sim`` that makes the simulated vehicle heavier and its motors slower than the airframe.
+def mismatched_airframe(airframe: str | None, mass_scale: float, motor_lag_scale: float) -> dict[str, object]:
+    """The vehicle the model-mismatch scenario flies: ``airframe`` (None: the T-18) heavier by ``mass_scale`` and
+    with motors slower by ``motor_lag_scale``; inertia, thrust and the autopilot's hover throttle stay the
+    airframe's, as a payload the autopilot was not told about would leave them. Given to BatchSim as its airframe."""
+    from sim_bridge.airframe import scaled_airframe
 
-    BatchSim takes no airframe (it always builds the T-18), so this rescales the airframe vector its kernels read
-    (mass, 1/mass, motor time constant); inertia, thrust and the autopilot's hover throttle stay the T-18's, as a
-    payload the autopilot was not told about would leave them."""
-    from sim_bridge.physics import AF_INV_MASS, AF_MASS, AF_MOTOR_TC
-
-    def prepare(sim: object) -> None:
-        af = sim._af  # no public airframe argument yet (see the docstring)
-        af[AF_MASS] *= mass_scale
-        af[AF_INV_MASS] = 1.0 / af[AF_MASS]
-        af[AF_MOTOR_TC] *= motor_lag_scale
-
-    return prepare
+    return scaled_airframe(airframe, mass_scale=mass_scale, motor_lag_scale=motor_lag_scale)
 
 
 def mission_path_ned_m(path: str | Path) -> np.ndarray:
