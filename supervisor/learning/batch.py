@@ -71,6 +71,13 @@ class EpisodeConfig:
         by up to max_turn_deg, without ending the episode, so arriving fast pays for the next leg's overshoot.
     :param max_turn_deg: corner and chain starts: the largest turn between the previous leg and the new one
     :param chain_legs: legs per episode with start="chain" (4: the square's)
+    :param leg_length_m: corner and chain starts: each leg's length uniform in (lo, hi) m; None: 0.25-0.6 box
+        (CORNER_LENGTH_FRACTION). The flight task (`supervisor td3 --task flight`): 2 m to a whole box
+    :param gusts_rms_n_range: gusts (rms N, the simulator's turbulence) uniform in (lo, hi) per episode; None: the
+        wind spec's fixed gusts_rms_n
+    :param wind_change_s: the wind of an episode changes once, to a new draw from ``wind``, at a time uniform in
+        (lo, hi) s of the episode's flight (BatchedWaypointVecEnv; an episode ending first keeps its wind); None:
+        one wind per episode
     :param airframe: the simulated vehicle's airframe file (sim_bridge/airframes/*.yaml) or a mapping of its fields
         (sim_bridge.airframe.scaled_airframe: a heavier vehicle, slower motors); None: the T-18
     """
@@ -87,8 +94,20 @@ class EpisodeConfig:
     max_turn_deg: float = 180.0
     chain_legs: int = 4
     airframe: str | Mapping[str, object] | None = None
+    leg_length_m: tuple[float, float] | None = None
+    gusts_rms_n_range: tuple[float, float] | None = None
+    wind_change_s: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
+        for name, lowest in (("leg_length_m", 0.0), ("gusts_rms_n_range", 0.0), ("wind_change_s", 0.0)):
+            value = getattr(self, name)
+            if value is None:
+                continue
+            lo, hi = (float(v) for v in value)
+            if not (math.isfinite(lo) and math.isfinite(hi) and lowest <= lo <= hi) or (name == "leg_length_m"
+                                                                                        and lo <= 0):
+                raise ValueError(f"{name}={value!r}: expected (lo, hi) with {lowest:g} <= lo <= hi, finite"
+                                 + (" and lo > 0" if name == "leg_length_m" else ""))
         if self.chain_legs < 1:
             raise ValueError(f"chain_legs={self.chain_legs!r}: expected >= 1")
         if self.start not in START_KINDS:
@@ -113,12 +132,22 @@ def _horizontal(bearing_rad: np.ndarray) -> np.ndarray:
     return np.stack([np.cos(bearing_rad), np.sin(bearing_rad), np.zeros_like(bearing_rad)], axis=-1)
 
 
+def leg_lengths_m(rng: np.random.Generator, k: int, box_m: float,
+                  leg_length_m: tuple[float, float] | None = None) -> np.ndarray:
+    """k leg lengths of corner and chain starts: uniform in ``leg_length_m`` (m), or in CORNER_LENGTH_FRACTION
+    of the box when None."""
+    if leg_length_m is None:
+        return box_m * rng.uniform(*CORNER_LENGTH_FRACTION, size=k)
+    return rng.uniform(*leg_length_m, size=k)
+
+
 def corner_starts(rng: np.random.Generator, k: int, box_m: float, start_speed_mps: float,
-                  max_turn_deg: float = 180.0, reach_radius_m: float = 0.635) -> tuple[np.ndarray, ...]:
+                  max_turn_deg: float = 180.0, reach_radius_m: float = 0.635,
+                  leg_length_m: tuple[float, float] | None = None) -> tuple[np.ndarray, ...]:
     """k "corner" starts (EpisodeConfig.start) for legs to TRAINING_TARGET_NED_M: the leg's start (the
     previous waypoint), the vehicle's position (just captured it) and velocity (along the previous leg),
     each (k, 3). Horizontal: no vertical offset or velocity."""
-    length = box_m * rng.uniform(*CORNER_LENGTH_FRACTION, size=k)
+    length = leg_lengths_m(rng, k, box_m, leg_length_m)
     bearing = rng.uniform(-math.pi, math.pi, size=k)  # direction of the new leg
     turn = np.radians(rng.uniform(-max_turn_deg, max_turn_deg, size=k))
     prev = bearing - turn  # direction the vehicle was flying on the previous leg
@@ -244,13 +273,16 @@ class LegBatch:
         if cfg.start != "box":
             corner = rng.random(k) < 0.5 if cfg.start == "mixed" else np.ones(k, dtype=bool)
             leg_start[corner], position[corner], velocity[corner] = corner_starts(
-                rng, int(corner.sum()), cfg.contract.bounding_box_m, cfg.start_speed_mps, cfg.max_turn_deg)
+                rng, int(corner.sum()), cfg.contract.bounding_box_m, cfg.start_speed_mps, cfg.max_turn_deg,
+                leg_length_m=cfg.leg_length_m)
         self.sim.reset(where, position_ned_m=position, velocity_ned_mps=velocity, yaw_rad=yaw, airborne=True,
                        reset_controller=not (cfg.keep_autopilot_state and self._spawned[where].all()))
         self._spawned[where] = True
         self.sim.set_wind(where, force_n=force_n, from_heading_rad=heading_rad)
         self.last_action[mask] = 0.0  # a new episode: no previous action (contract v2 observes it)
-        if cfg.wind.gusts_rms_n > 0:
+        if cfg.gusts_rms_n_range is not None:
+            self.sim.set_turbulence(where, intensity=rng.uniform(*cfg.gusts_rms_n_range, size=k))
+        elif cfg.wind.gusts_rms_n > 0:
             self.sim.set_turbulence(where, intensity=cfg.wind.gusts_rms_n)
         self.begin(mask, leg_start, np.broadcast_to(TRAINING_TARGET_NED_M, (k, 3)))
         self.chain_left[mask] = cfg.chain_legs - 1 if cfg.start == "chain" else 0
@@ -265,14 +297,14 @@ class LegBatch:
 
     def _draw_next_ends(self, mask: np.ndarray, rng: np.random.Generator) -> None:
         """The end of the leg after the current one for the selected vehicles: from the current target, turned
-        by up to max_turn_deg from the current leg, 0.25-0.6 box long, horizontal."""
+        by up to max_turn_deg from the current leg, leg_length_m long (0.25-0.6 box), horizontal."""
         k = int(mask.sum())
         if k == 0:
             return
         cfg = self.config
         prev = np.arctan2(self.u_hat[mask, 1], self.u_hat[mask, 0])
         bearing = prev + np.radians(rng.uniform(-cfg.max_turn_deg, cfg.max_turn_deg, size=k))
-        length = cfg.contract.bounding_box_m * rng.uniform(*CORNER_LENGTH_FRACTION, size=k)
+        length = leg_lengths_m(rng, k, cfg.contract.bounding_box_m, cfg.leg_length_m)
         self.next_end_ned_m[mask] = self.target_ned_m[mask] + length[:, None] * _horizontal(bearing)
 
     def continue_chain(self, ended: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -292,7 +324,7 @@ class LegBatch:
         cfg = self.config
         prev = np.arctan2(self.u_hat[go, 1], self.u_hat[go, 0])
         bearing = prev + np.radians(rng.uniform(-cfg.max_turn_deg, cfg.max_turn_deg, size=k))
-        length = cfg.contract.bounding_box_m * rng.uniform(*CORNER_LENGTH_FRACTION, size=k)
+        length = leg_lengths_m(rng, k, cfg.contract.bounding_box_m, cfg.leg_length_m)
         target = start + length[:, None] * _horizontal(bearing)
         self.begin(go, start, target)
         self.chain_left[go] -= 1

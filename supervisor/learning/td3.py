@@ -19,7 +19,13 @@ What makes it work here (the notes' runs A-H):
   sets where on the time / error trade-off the optimum lies.
 
 Episodes are ``chain_legs`` legs of a random flat path (5-12 m, turns up to ``max_turn_deg``) in one wind per
-episode, the autopilot kept between legs and episodes, as on a mission. Every ``validate_every`` steps the
+episode, the autopilot kept between legs and episodes, as on a mission. ``task="flight"`` (issue 19's flight
+task, `--task flight`) makes them harder and varied: legs of 2 m to a whole box (bounded by a corridor around the
+leg, as flights are, not the box around its target), turns up to 180 deg, winds 0-20 N from any heading (FLIGHT_*)
+with gusts (the simulator's turbulence, 0-3 N rms per episode, the evaluation's random paths' range) and one wind
+change at a random time of the episode, on a vehicle redrawn every ``randomise_every`` transitions (vec_env's
+DomainRandomisation: mass +-20 %, motor lag x0.75-2, PSC_POSXY_P and PSC_VELXY_P +-20 %); validated on such
+paths in such winds (nominal vehicle). Every ``validate_every`` steps the
 actor flies fixed random validation paths (never the evaluation's) deterministically; the run's output is the
 final actor or, with ``select="best"``, the validated one with the best path fitness.
 
@@ -46,7 +52,7 @@ from supervisor.learning.common.paths import PathFitness, PathSettings, random_p
 from supervisor.learning.common.settings import run_metadata
 from supervisor.learning.fly import RunSpec, fly
 from supervisor.learning.reward import Outcome, RewardConfig
-from supervisor.learning.vec_env import BatchedWaypointVecEnv
+from supervisor.learning.vec_env import BatchedWaypointVecEnv, DomainRandomisation, VehicleGroups
 from supervisor.policy import Contract, NumpyPolicy, PolicyMetadata
 
 SHIPPED_EVOLVED = Path(__file__).resolve().parents[1] / "policies" / "evolved.npz"
@@ -58,6 +64,13 @@ VALIDATION_WIND = "0-7@0-360"
 VALIDATION_LEGS = 4  # after the first (start -> first waypoint) leg
 VALIDATION_MAX_TURN_DEG = 150.0
 VALIDATION_FITNESS = PathFitness()
+TASKS = ("legs", "flight")  # TD3Settings.task
+# the flight task (issue 19): its winds, turns, legs, gusts and wind change; the validation flies such paths
+FLIGHT_WIND = "0-20@0-360"
+FLIGHT_MAX_TURN_DEG = 180.0
+FLIGHT_MIN_LEG_M = 2.0  # .. a whole box
+FLIGHT_GUSTS_RMS_N = (0.0, 3.0)
+FLIGHT_WIND_CHANGE_S = (5.0, 40.0)  # seconds into the episode (an episode of 10 legs flies ~40-60 s)
 
 
 @dataclass
@@ -88,6 +101,11 @@ class TD3Settings(PathSettings):
     :param validate_every: environment transitions between validations (and checkpoints)
     :param validation_paths: random 5-leg paths of each validation
     :param select: "final" (the actor when training ends) or "best" (the best validated actor)
+    :param task: "legs" (5-12 m legs, one wind per episode, the nominal vehicle) or "flight" (module docstring)
+    :param randomise_every: task "flight": transitions of a group between two of its vehicles
+        (DomainRandomisation.every)
+    :param vehicle_groups: task "flight": the envs split into this many batches (VehicleGroups), each flying its
+        own randomised vehicle
     """
 
     timesteps: int = 150_000
@@ -113,11 +131,15 @@ class TD3Settings(PathSettings):
     validate_every: int = 25_000
     validation_paths: int = 48
     select: str = "final"
+    task: str = "legs"
+    randomise_every: int = 4096
+    vehicle_groups: int = 4
 
     def __post_init__(self) -> None:
         problems = self._problems()
         for name in ("timesteps", "n_envs", "chain_legs", "policy_delay", "gradient_steps", "batch_size",
-                     "buffer_size", "validate_every", "validation_paths"):
+                     "buffer_size", "validate_every", "validation_paths", "randomise_every",
+                     "vehicle_groups"):
             if int(getattr(self, name)) < 1:
                 problems.append(f"{name}={getattr(self, name)!r} (expected >= 1)")
         if self.actor_warmup < 0:
@@ -138,6 +160,13 @@ class TD3Settings(PathSettings):
             problems.append(f"critic_width={self.critic_width!r} (expected widths >= 1)")
         if self.select not in ("final", "best"):
             problems.append(f"select={self.select!r} (expected 'final' or 'best')")
+        if self.task == "flight" and self.vehicle_groups > self.n_envs:
+            problems.append(f"vehicle_groups={self.vehicle_groups!r} (expected <= n_envs={self.n_envs})")
+        if self.task not in TASKS:
+            problems.append(f"task={self.task!r} (expected one of {', '.join(TASKS)})")
+        elif self.task == "flight" and self.bounding_box_m < FLIGHT_MIN_LEG_M:
+            problems.append(f"task flight: a {self.bounding_box_m} m box is shorter than the {FLIGHT_MIN_LEG_M} m "
+                            "shortest leg")
         if problems:
             raise ValueError("invalid td3 settings: " + "; ".join(problems))
         self.critic_width = tuple(int(w) for w in self.critic_width)
@@ -145,15 +174,29 @@ class TD3Settings(PathSettings):
 
     def episode_config(self) -> EpisodeConfig:
         """Training episodes: chained legs, the autopilot kept; the reward's xte term is read per second."""
+        flight = {} if self.task != "flight" else dict(
+            leg_length_m=(FLIGHT_MIN_LEG_M, self.bounding_box_m), gusts_rms_n_range=FLIGHT_GUSTS_RMS_N,
+            wind_change_s=FLIGHT_WIND_CHANGE_S)
         return EpisodeConfig(contract=self.contract(),
                              reward=RewardConfig(bounding_box_m=self.bounding_box_m, xte_weight=1.0),
                              wind=self.wind_spec(), params=dict(self.params), airframe=self.airframe,
                              keep_autopilot_state=True,
-                             start="chain", max_turn_deg=self.max_turn_deg, chain_legs=self.chain_legs)
+                             start="chain", max_turn_deg=self.max_turn_deg, chain_legs=self.chain_legs, **flight)
+
+    def randomisation(self) -> DomainRandomisation | None:
+        """The flight task's vehicle and gain randomisation (None for the legs task)."""
+        return DomainRandomisation(every=self.randomise_every) if self.task == "flight" else None
 
     def validation_runs(self) -> list[RunSpec]:
-        """The fixed validation paths of this box (VALIDATION_*)."""
-        return random_paths(np.random.default_rng(VALIDATION_SEED), self.validation_paths, box_m=self.bounding_box_m,
+        """The fixed validation paths of this box (VALIDATION_*; the flight task's: FLIGHT_* legs, turns, winds
+        and gusts)."""
+        rng = np.random.default_rng(VALIDATION_SEED)
+        if self.task == "flight":
+            return random_paths(rng, self.validation_paths, box_m=self.bounding_box_m, wind=FLIGHT_WIND,
+                                legs_per_path=VALIDATION_LEGS, max_turn_deg=FLIGHT_MAX_TURN_DEG,
+                                leg_length_m=(FLIGHT_MIN_LEG_M, self.bounding_box_m),
+                                gusts_rms_n=FLIGHT_GUSTS_RMS_N)
+        return random_paths(rng, self.validation_paths, box_m=self.bounding_box_m,
                             wind=VALIDATION_WIND, legs_per_path=VALIDATION_LEGS,
                             max_turn_deg=VALIDATION_MAX_TURN_DEG)
 
@@ -165,7 +208,9 @@ class PathRewardVecEnv(BatchedWaypointVecEnv):
     def __init__(self, n_envs: int, settings: TD3Settings, seed: int) -> None:
         import gymnasium as gym
 
-        super().__init__(n_envs, settings.episode_config(), seed)
+        super().__init__(n_envs, settings.episode_config(), seed, randomisation=settings.randomisation())
+        # the flight task's legs are up to a box long: bound the corridor around the leg, not the box at its end
+        self.legs.corridor_bounds = settings.task == "flight"
         self.xte_weight, self.time_cost, self.fail_penalty = (settings.xte_weight, settings.time_cost,
                                                               settings.fail_penalty)
         n_obs = settings.contract().observation_size
@@ -251,7 +296,15 @@ def _initial_actor(settings: TD3Settings) -> NumpyPolicy | None:
     return policy
 
 
-def build_td3(settings: TD3Settings, env: PathRewardVecEnv) -> Any:
+def training_env(settings: TD3Settings) -> PathRewardVecEnv | VehicleGroups:
+    """The run's envs: one batch (task "legs"), or ``vehicle_groups`` batches of randomised vehicles ("flight")."""
+    if settings.task != "flight":
+        return PathRewardVecEnv(settings.n_envs, settings, settings.seed)
+    sizes = [len(a) for a in np.array_split(np.arange(settings.n_envs), settings.vehicle_groups)]
+    return VehicleGroups([PathRewardVecEnv(n, settings, settings.seed + 100_003 * k) for k, n in enumerate(sizes)])
+
+
+def build_td3(settings: TD3Settings, env: PathRewardVecEnv | VehicleGroups) -> Any:
     """SB3's TD3 with the contract's actor (seeing the contract's observations) and a critic seeing them all."""
     import torch
 
@@ -334,7 +387,7 @@ def td3(settings: TD3Settings, output: str | Path, *, command: str = "", checkpo
         checkpoint_dir = Path(checkpoint_dir)
         checkpoint_dir.mkdir(parents=True, exist_ok=True)
     contract = settings.contract()
-    env = PathRewardVecEnv(settings.n_envs, settings, settings.seed)
+    env = training_env(settings)
     model = build_td3(settings, env)
     validation_runs = settings.validation_runs()
     validation_config = EpisodeConfig(contract=contract, params=dict(settings.params), airframe=settings.airframe)
@@ -391,10 +444,12 @@ def td3(settings: TD3Settings, output: str | Path, *, command: str = "", checkpo
     return TD3Result(output, wall, int(model.num_timesteps), rows, int(chosen["t"]))
 
 
-def _save_actor(output: Path, policy: NumpyPolicy, settings: TD3Settings, env: PathRewardVecEnv, command: str,
-                run: dict[str, Any]) -> None:
+def _save_actor(output: Path, policy: NumpyPolicy, settings: TD3Settings, env: PathRewardVecEnv | VehicleGroups,
+                command: str, run: dict[str, Any]) -> None:
     """Write ``policy``'s weights as an SB3 PPO file (its value net unused), the format `supervisor export`
     reads, with the run's metadata."""
     ppo = settings.ppo_model(BatchedWaypointVecEnv(1, settings.episode_config()))
     set_actor_weights(ppo, policy_weights(policy))
-    save_with_metadata(ppo, output, run_metadata(settings, env.legs.sim.params, command, algorithm="td3", **run))
+    vehicles = {"vehicles": env.draws} if env.randomisation is not None else {}  # the drawn vehicles, in order
+    save_with_metadata(ppo, output, run_metadata(settings, env.base_params, command, algorithm="td3", **run,
+                                                 **vehicles))

@@ -51,11 +51,18 @@ def _cmd_td3(args: argparse.Namespace) -> int:
     except ValueError:
         raise ValueError(f"--critic-width {args.critic_width!r}: expected comma-separated integers, e.g. 256,256") \
             from None
+    from supervisor.learning.td3 import FLIGHT_MAX_TURN_DEG, FLIGHT_WIND
+
+    flight = args.task == "flight"
+    wind = args.wind if args.wind is not None else (FLIGHT_WIND if flight else "0-7@0-360")
+    max_turn = args.max_turn if args.max_turn is not None else (FLIGHT_MAX_TURN_DEG if flight else 150.0)
     settings = TD3Settings(timesteps=args.timesteps, seed=args.seed, init=args.init, n_envs=args.n_envs,
-                           wind=args.wind, bounding_box_m=args.box, scaling_factor=args.scaling_factor,
+                           wind=wind, task=args.task, randomise_every=args.randomise_every,
+                           vehicle_groups=args.vehicle_groups,
+                           bounding_box_m=args.box, scaling_factor=args.scaling_factor,
                            steps_u=args.steps_u, params=autopilot_params(args), airframe=args.airframe,
                            chain_legs=args.chain_legs, contract_version=args.contract_version,
-                           max_turn_deg=args.max_turn, gamma=args.gamma, actor_learning_rate=args.actor_learning_rate,
+                           max_turn_deg=max_turn, gamma=args.gamma, actor_learning_rate=args.actor_learning_rate,
                            critic_learning_rate=args.critic_learning_rate, actor_warmup=args.actor_warmup,
                            policy_delay=args.policy_delay, gradient_steps=args.gradient_steps,
                            batch_size=args.batch_size, buffer_size=args.buffer_size, tau=args.tau,
@@ -125,11 +132,20 @@ def add_td3(subparsers: argparse._SubParsersAction) -> None:
                    help="initial actor: the shipped evolved policy, zero (PID-only) or a policy file; a v1 policy "
                    "starts a --contract-version 2 run widened (zero weights on the new inputs) " + d)
     p.add_argument("--n-envs", type=int, default=32, help="legs flown in parallel " + d)
-    p.add_argument("--wind", default="0-7@0-360", help="wind spec per episode " + d)
+    p.add_argument("--task", choices=["legs", "flight"], default="legs",
+                   help="legs: 5-12 m legs, one wind per episode, the nominal vehicle; flight (issue 19): legs of 2 m "
+                   "to a box, turns to 180 deg, winds 0-20 N with gusts and a change mid-episode, the vehicle's mass, "
+                   "motor lag and PSC_POSXY_P/PSC_VELXY_P redrawn every --randomise-every steps " + d)
+    p.add_argument("--wind", default=None, help="wind spec per episode (default 0-7@0-360; --task flight 0-20@0-360)")
     add_contract_args(p)
     add_contract_version_arg(p)
     p.add_argument("--chain-legs", type=int, default=10, help="legs per episode " + d)
-    p.add_argument("--max-turn", type=float, default=150.0, help="largest turn between legs, deg " + d)
+    p.add_argument("--max-turn", type=float, default=None, help="largest turn between legs, deg (default 150; "
+                   "--task flight 180)")
+    p.add_argument("--randomise-every", type=int, default=4096, help="--task flight: transitions of a vehicle group "
+                   "between two of its randomised vehicles " + d)
+    p.add_argument("--vehicle-groups", type=int, default=4, help="--task flight: batches of envs, each flying its "
+                   "own randomised vehicle " + d)
     p.add_argument("--gamma", type=float, default=0.9, help=d)
     p.add_argument("--actor-learning-rate", type=float, default=1e-5, help=d)
     p.add_argument("--critic-learning-rate", type=float, default=3e-4, help=d)

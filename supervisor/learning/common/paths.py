@@ -45,23 +45,28 @@ class PathSettings(RunSettings):
 
 
 def random_paths(rng: np.random.Generator, n: int, *, box_m: float, wind: str, legs_per_path: int,
-                 max_turn_deg: float) -> list[RunSpec]:
+                 max_turn_deg: float, leg_length_m: tuple[float, float] | None = None,
+                 gusts_rms_n: tuple[float, float] | None = None) -> list[RunSpec]:
     """n random flights, each in its own wind drawn from ``wind``: ``legs_per_path`` horizontal legs of 0.25-1
-    box at random bearings (turns up to ``max_turn_deg``) after a first leg from a random start (+-3 m, +-1 m
-    high, a random velocity) to the first waypoint."""
+    box (or uniform in ``leg_length_m``) at random bearings (turns up to ``max_turn_deg``) after a first leg from
+    a random start (+-3 m, +-1 m high, a random velocity) to the first waypoint; gusts uniform in ``gusts_rms_n``
+    (rms N) per flight when given, else none."""
     force, heading = WindSpec.parse(wind).sample(rng, n)
     runs = []
     for k in range(n):
         bearing = rng.uniform(-math.pi, math.pi)
         points = [np.array([0.0, 0.0, PATH_ALTITUDE_NED_M])]
         for _ in range(legs_per_path):
-            step = rng.uniform(0.25, 1.0) * box_m * np.array([math.cos(bearing), math.sin(bearing), 0.0])
+            length = rng.uniform(0.25, 1.0) * box_m if leg_length_m is None else rng.uniform(*leg_length_m)
+            step = length * np.array([math.cos(bearing), math.sin(bearing), 0.0])
             points.append(points[-1] + step)
             bearing += math.radians(rng.uniform(-max_turn_deg, max_turn_deg))
         start = points[0] + np.array([*rng.uniform(-3.0, 3.0, 2), rng.uniform(-1.0, 1.0)])
         velocity = rng.uniform(-1.5, 1.5, 3) * np.array([1.0, 1.0, 0.3])
         legs = [LegSpec(start, points[0])] + [LegSpec(points[j], points[j + 1]) for j in range(len(points) - 1)]
-        runs.append(RunSpec(legs, start, velocity, float(force[k]), float(heading[k]), label=f"path #{k}"))
+        gusts = 0.0 if gusts_rms_n is None else float(rng.uniform(*gusts_rms_n))
+        runs.append(RunSpec(legs, start, velocity, float(force[k]), float(heading[k]), label=f"path #{k}",
+                            gusts_rms_n=gusts))
     return runs
 
 
