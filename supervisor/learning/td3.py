@@ -101,6 +101,9 @@ class TD3Settings(PathSettings):
     :param validate_every: environment transitions between validations (and checkpoints)
     :param validation_paths: random 5-leg paths of each validation
     :param select: "final" (the actor when training ends) or "best" (the best validated actor)
+    :param anchor_weight: 0 (off), or the weight of a penalty on the actor's distance from its initial actor, in
+        units of the critics' mean |Q| per mean squared action difference (TD3+BC's form, Fujimoto & Gu 2021:
+        0.4 is its alpha 2.5): fine-tuning a good actor without first drifting away from it on critic errors
     :param task: "legs" (5-12 m legs, one wind per episode, the nominal vehicle) or "flight" (module docstring)
     :param randomise_every: task "flight": transitions of a group between two of its vehicles
         (DomainRandomisation.every)
@@ -131,6 +134,7 @@ class TD3Settings(PathSettings):
     validate_every: int = 25_000
     validation_paths: int = 48
     select: str = "final"
+    anchor_weight: float = 0.0
     task: str = "legs"
     randomise_every: int = 4096
     vehicle_groups: int = 4
@@ -151,7 +155,8 @@ class TD3Settings(PathSettings):
         for name in ("actor_learning_rate", "critic_learning_rate"):
             if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
                 problems.append(f"{name}={getattr(self, name)!r} (expected > 0)")
-        for name in ("action_noise", "target_noise", "target_noise_clip", "xte_weight", "fail_penalty"):
+        for name in ("action_noise", "target_noise", "target_noise_clip", "xte_weight", "fail_penalty",
+                     "anchor_weight"):
             if not (math.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
                 problems.append(f"{name}={getattr(self, name)!r} (expected a finite number >= 0)")
         if not math.isfinite(self.time_cost):  # may be negative: then slower flight pays while the error is low
@@ -361,7 +366,30 @@ def build_td3(settings: TD3Settings, env: PathRewardVecEnv | VehicleGroups) -> A
     model.actor_target.load_state_dict(model.actor.state_dict())
     model.actor.optimizer = torch.optim.Adam(model.actor.parameters(), lr=settings.actor_learning_rate)
     model.actor_batch_norm_stats, model.actor_batch_norm_stats_target = [], []
+    if settings.anchor_weight > 0:
+        _anchor_actor(model, settings.anchor_weight, n_obs)
     return model
+
+
+def _anchor_actor(model: Any, weight: float, n_obs: int) -> None:
+    """TD3's actor loss is -Q1(s, actor(s)) through ``critic.q1_forward``, which nothing else calls: wrap it so
+    that it also charges ``weight`` * mean |Q1| * mean over the action of (a - a0(s))^2, a0 a frozen copy of the
+    initial actor (TD3+BC's regulariser with that actor in place of the data's actions)."""
+    import copy
+
+    import torch
+
+    anchor = copy.deepcopy(model.actor.mu).requires_grad_(False)
+    q1 = model.critic.q1_forward
+
+    def anchored_q1(obs: Any, actions: Any) -> Any:
+        q = q1(obs, actions)
+        with torch.no_grad():
+            a0 = anchor(obs[:, :n_obs])
+        gap = torch.mean((actions - a0) ** 2, dim=1, keepdim=True)
+        return q - weight * q.abs().mean().detach() * gap
+
+    model.critic.q1_forward = anchored_q1
 
 
 @dataclass

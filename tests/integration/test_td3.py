@@ -220,3 +220,21 @@ def test_init_refuses_a_v2_policy_for_a_v1_run(tmp_path):
     widened(NumpyPolicy.load(POLICIES / "td3.npz"), TD3Settings(contract_version=2).contract()).save(v2)
     with pytest.raises(ValueError, match="contract v2 policy cannot start a contract v1 run"):
         build_td3(TD3Settings(init=str(v2), **TINY), PathRewardVecEnv(8, TD3Settings(**TINY), 0))
+
+
+def test_the_anchor_charges_the_actors_distance_from_its_initial_actor():
+    """--anchor-weight: the actor's objective Q1 (critic.q1_forward, which only the actor loss calls) is the
+    critic's own at the initial actor's action and lower by weight * mean|Q| * mean (a - a0)^2 elsewhere; the
+    critics' loss (critic(...)) is untouched."""
+    plain = build_td3(TD3Settings(**TINY), PathRewardVecEnv(8, TD3Settings(**TINY), 0))
+    anchored = build_td3(TD3Settings(**dict(TINY, anchor_weight=2.0)), PathRewardVecEnv(8, TD3Settings(**TINY), 0))
+    obs = torch.as_tensor(np.random.default_rng(0).uniform(-1, 1, (64, 12 + CRITIC_EXTRA)).astype(np.float32))
+    with torch.no_grad():
+        a0 = anchored.actor(obs)
+        np.testing.assert_allclose(anchored.critic.q1_forward(obs, a0).numpy(),
+                                   plain.critic.q1_forward(obs, a0).numpy(), atol=1e-6)
+        shifted = (a0 + 0.3).clamp(-1, 1)
+        q = plain.critic.q1_forward(obs, shifted)
+        expected = q - 2.0 * q.abs().mean() * torch.mean((shifted - a0) ** 2, dim=1, keepdim=True)
+        np.testing.assert_allclose(anchored.critic.q1_forward(obs, shifted).numpy(), expected.numpy(), atol=1e-6)
+        np.testing.assert_allclose(anchored.critic(obs, shifted)[0].numpy(), q.numpy(), atol=1e-6)
