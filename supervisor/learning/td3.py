@@ -57,6 +57,7 @@ from supervisor.policy import Contract, NumpyPolicy, PolicyMetadata
 
 SHIPPED_EVOLVED = Path(__file__).resolve().parents[1] / "policies" / "evolved.npz"
 CRITIC_EXTRA = 30  # values the critic sees beyond the contract's observations (PathRewardVecEnv.critic_state)
+CRITIC_VEHICLE = 4  # task "flight": and the randomised vehicle's factors (mass, motor lag, the two gains) - 1
 # the validation paths: fixed, never the evaluation's; `evolve`'s kind of path (5 legs of 0.25-1 box, turns up
 # to 150 deg) in 0-7 N from any heading, judged by its default path fitness
 VALIDATION_SEED = (777, 3)
@@ -208,7 +209,8 @@ class TD3Settings(PathSettings):
 
 class PathRewardVecEnv(BatchedWaypointVecEnv):
     """The batched training legs with the path-following reward (module docstring); observations are the
-    contract's values (12 for v1, 26 for v2) followed by CRITIC_EXTRA values only the critic uses."""
+    contract's values (12 for v1, 26 for v2) followed by CRITIC_EXTRA values only the critic uses (and, task
+    "flight", CRITIC_VEHICLE more)."""
 
     def __init__(self, n_envs: int, settings: TD3Settings, seed: int) -> None:
         import gymnasium as gym
@@ -219,7 +221,8 @@ class PathRewardVecEnv(BatchedWaypointVecEnv):
         self.xte_weight, self.time_cost, self.fail_penalty = (settings.xte_weight, settings.time_cost,
                                                               settings.fail_penalty)
         n_obs = settings.contract().observation_size
-        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (n_obs + CRITIC_EXTRA,), np.float32)
+        extra = CRITIC_EXTRA + (CRITIC_VEHICLE if self.randomisation is not None else 0)
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (n_obs + extra,), np.float32)
 
     def _reward(self, result: Any) -> np.ndarray:
         # result.terms.xte = -xte_end * dt (RewardConfig.xte_weight 1), result.terms.time = -dt
@@ -248,6 +251,10 @@ class PathRewardVecEnv(BatchedWaypointVecEnv):
                  np.clip((ctrl[:, 0:3] - pos) / 5.0, -3, 3), ctrl[:, 3:6] / 3.0, ctrl[:, 6:9] / 3.0,
                  ctrl[:, 9:12] / 3.0, ctrl[:, 12:15] / 3.0, ctrl[:, 15:17], (legs.chain_left / 10.0)[:, None],
                  (legs.elapsed_s / 20.0)[:, None]]
+        if self.randomisation is not None:  # the vehicle flying now: what decides its error beside the wind
+            factors = np.array(list(self.draws[-1].values()), float) - 1.0
+            assert factors.shape == (CRITIC_VEHICLE,)
+            parts.append(np.broadcast_to(factors, (self.num_envs, CRITIC_VEHICLE)))
         return np.nan_to_num(np.concatenate(parts, axis=1)).astype(np.float32)
 
 

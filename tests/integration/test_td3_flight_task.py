@@ -9,7 +9,7 @@ from sim_bridge.airframe import TAROT_T18, scaled_airframe
 from sim_bridge.core import BatchSim
 from supervisor.learning.batch import EpisodeConfig, LegBatch
 from supervisor.learning.reward import Outcome
-from supervisor.learning.td3 import CRITIC_EXTRA, TD3Settings, training_env
+from supervisor.learning.td3 import CRITIC_EXTRA, CRITIC_VEHICLE, TD3Settings, training_env
 from supervisor.learning.vec_env import BatchedWaypointVecEnv, DomainRandomisation, VehicleGroups
 from supervisor.learning.wind import WindSpec
 
@@ -92,7 +92,7 @@ def test_the_vehicle_and_gains_are_redrawn_per_group_and_the_episodes_cut_as_tru
     env = training_env(settings)
     assert isinstance(env, VehicleGroups) and len(env.groups) == 4 and env.num_envs == 16
     obs = env.reset()
-    assert obs.shape == (16, 26 + CRITIC_EXTRA)
+    assert obs.shape == (16, 26 + CRITIC_EXTRA + CRITIC_VEHICLE)
     masses = {g.legs.sim.airframe["mass_kg"] for g in env.groups}
     assert len(masses) == 4  # a vehicle per group
     nominal_mass = TAROT_T18["mass_kg"]
@@ -119,3 +119,12 @@ def test_flight_validation_paths_are_the_flight_tasks():
     assert min(lengths) >= 2.0 and max(lengths) <= 20.0
     assert max(r.force_n for r in runs) > 7.0 and all(0 <= r.gusts_rms_n <= 3 for r in runs)
     assert any(r.gusts_rms_n > 0 for r in runs)
+
+
+def test_the_critic_sees_the_vehicle_flying_now():
+    env = training_env(TD3Settings(**FLIGHT))
+    obs = env.reset()
+    for k, g in enumerate(env.groups):
+        rows = obs[4 * k:4 * k + 4, -CRITIC_VEHICLE:]
+        np.testing.assert_allclose(rows, np.broadcast_to(np.array(list(g.draws[-1].values())) - 1.0, rows.shape),
+                                   atol=1e-6)
