@@ -29,7 +29,13 @@ from typing import Any
 import numpy as np
 
 from supervisor.learning.batch import EpisodeConfig
-from supervisor.learning.common.actor import get_actor_weights, set_actor_weights, unpack
+from supervisor.learning.common.actor import (
+    get_actor_weights,
+    policy_weights,
+    set_actor_weights,
+    starting_policy,
+    unpack,
+)
 from supervisor.learning.common.model_file import interrupted_path, model_output, save_with_metadata
 from supervisor.learning.common.paths import PathFitness, PathSettings, random_paths
 from supervisor.learning.common.settings import run_metadata
@@ -50,6 +56,8 @@ class EvolveSettings(PathSettings):
     :param paths_per_candidate: paths every candidate flies per iteration (the same ones for all)
     :param legs_per_path: legs after the first (start -> first waypoint) leg
     :param xte_weight, time_weight, miss_penalty: the path fitness's weights (PathFitness)
+    :param init: "ppo" (PPO's initial actor for this seed and width) or the path of an .npz policy of this
+        contract (a v1 one widened for a v2 run: it starts exactly as the v1 policy flies)
     """
 
     iterations: int = 150
@@ -62,6 +70,7 @@ class EvolveSettings(PathSettings):
     xte_weight: float = PathFitness.xte_weight
     time_weight: float = PathFitness.time_weight
     miss_penalty: float = PathFitness.miss_penalty
+    init: str = "ppo"
 
     def __post_init__(self) -> None:
         problems = self._problems()
@@ -192,6 +201,8 @@ def evolve(settings: EvolveSettings, output: str | Path, *, command: str = "",
     # the same initial actor as PPO's with this seed and width (SB3's orthogonal init, output gain 0.01)
     model = settings.ppo_model(env)
     theta, shapes = get_actor_weights(model)
+    if settings.init != "ppo":
+        theta = policy_weights(starting_policy(settings.init, config.contract, settings.net_width))
     rng = np.random.default_rng([settings.seed, 1])
     adam = Adam(settings.learning_rate, settings.weight_decay)
     half = settings.population // 2

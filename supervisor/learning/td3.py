@@ -46,7 +46,7 @@ from typing import Any
 import numpy as np
 
 from supervisor.learning.batch import EpisodeConfig
-from supervisor.learning.common.actor import policy_weights, set_actor_weights, widened
+from supervisor.learning.common.actor import policy_weights, set_actor_weights, starting_policy
 from supervisor.learning.common.model_file import interrupted_path, model_output, save_with_metadata
 from supervisor.learning.common.paths import PathFitness, PathSettings, random_paths
 from supervisor.learning.common.settings import run_metadata
@@ -285,27 +285,7 @@ def _initial_actor(settings: TD3Settings) -> NumpyPolicy | None:
     if settings.init == "zero":
         return None
     path = SHIPPED_EVOLVED if settings.init == "evolved" else Path(settings.init)
-    policy = NumpyPolicy.load(path)
-    mine, theirs = settings.contract(), policy.contract
-    if (mine.bounding_box_m, mine.scaling_factor, mine.steps_u) != (theirs.bounding_box_m, theirs.scaling_factor,
-                                                                   theirs.steps_u):
-        raise ValueError(f"--init {path}: its contract (box {theirs.bounding_box_m} m, scaling "
-                         f"{theirs.scaling_factor}, steps_u {theirs.steps_u}) is not this run's (box "
-                         f"{mine.bounding_box_m} m, scaling {mine.scaling_factor}, steps_u {mine.steps_u})")
-    if theirs.version != mine.version:
-        if theirs.version != 1:
-            raise ValueError(f"--init {path}: a contract v{theirs.version} policy cannot start a contract "
-                             f"v{mine.version} run (only a v1 one can, widened)")
-        try:
-            policy = widened(policy, mine)
-        except ValueError as exc:
-            raise ValueError(f"--init {path}: {exc}") from None
-    shapes = [w.shape for w in policy.weights]
-    width, n_obs = settings.net_width, mine.observation_size
-    if shapes != [(width, n_obs), (width, width), (3, width)] or policy.activation != "tanh":
-        raise ValueError(f"--init {path}: a {policy.activation} MLP of layers {shapes}, not the "
-                         f"{n_obs}-{width}-{width}-3 tanh actor")
-    return policy
+    return starting_policy(path, settings.contract(), settings.net_width)
 
 
 def training_env(settings: TD3Settings) -> PathRewardVecEnv | VehicleGroups:

@@ -155,3 +155,23 @@ def test_evolve_flies_the_autopilot_gains_it_is_given(tmp_path):
     assert gains["PSC_VELXY_P"] == 2.5 and gains["PSC_POSXY_P"] == 1.5  # --param overrides the file
     with pytest.raises(SystemExit, match="NAME=VALUE"):
         cli.main(["evolve", "--param", "PSC_POSXY_P", "-o", str(tmp_path / "h.zip")])
+
+
+def test_evolve_starts_a_v2_actor_from_a_v1_policy_widened(tmp_path):
+    """--contract-version 2 --init v1.npz: ES searches around the widened v1 actor (its 12 inputs' weights, zeros
+    on the new ones) and writes a v2 policy; one small step away from it."""
+    from supervisor.learning.common.actor import widened
+    from supervisor.learning.evolve import EvolveSettings
+
+    model, npz = tmp_path / "e.zip", tmp_path / "e.npz"
+    rc = cli.main(["evolve", "--contract-version", "2", "--init", str(POLICIES / "td3.npz"), "--iterations", "1",
+                   "--population", "2", "--paths", "2", "--seed", "3", "-o", str(model), "--export", str(npz),
+                   "--no-progress"])
+    assert rc == 0
+    policy = NumpyPolicy.load(npz)
+    start = widened(NumpyPolicy.load(POLICIES / "td3.npz"), EvolveSettings(contract_version=2).contract())
+    assert policy.contract.version == 2 and policy.metadata.extra["settings"]["init"].endswith("td3.npz")
+    for w, v in zip(policy.weights, start.weights, strict=True):
+        assert np.abs(w - v).max() < 0.02  # one Adam step of 0.005 (and its weight decay)
+    assert cli.main(["evolve", "--init", str(POLICIES / "nominal.npz"), "--iterations", "1", "-o",
+                     str(tmp_path / "n.zip")]) == 1  # another contract's policy: refused with a reason

@@ -28,7 +28,7 @@ def _cmd_evolve(args: argparse.Namespace) -> int:
                               wind=args.wind, bounding_box_m=args.box, scaling_factor=args.scaling_factor,
                               steps_u=args.steps_u, params=params, airframe=args.airframe,
                               max_turn_deg=args.max_turn, contract_version=args.contract_version,
-                              xte_weight=args.xte_weight, time_weight=args.time_weight)
+                              xte_weight=args.xte_weight, time_weight=args.time_weight, init=args.init)
     check_writable(args.output, "-o", ".zip")
     check_writable(args.export, "--export", ".npz")
 
@@ -102,6 +102,8 @@ def add_evolve(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--sigma", type=float, default=0.01, help="weight perturbation std " + d)
     p.add_argument("--learning-rate", type=float, default=0.005, help="Adam step on the weights " + d)
     p.add_argument("--paths", type=int, default=32, help="paths every candidate flies per iteration " + d)
+    p.add_argument("--init", default="ppo", metavar="ppo|NPZ", help="initial actor: PPO's for this seed, or a "
+                   "policy file (a v1 one starts a --contract-version 2 run widened) " + d)
     p.add_argument("--seed", type=int, default=0, help=d)
     p.add_argument("--wind", default="0-7@0-360", help="wind spec per path " + d)
     add_contract_args(p)

@@ -3,6 +3,7 @@ from a numpy policy; how evolve searches the weights and how td3 hands its actor
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -76,3 +77,33 @@ def widened(policy: NumpyPolicy, contract: Contract) -> NumpyPolicy:
     extra = {"widened_from": {"version": mine.version, "sha256": policy.sha256, "source": policy.source}}
     return NumpyPolicy([first, *policy.weights[1:]], list(policy.biases), policy.activation,
                        PolicyMetadata(contract=contract, gains=dict(policy.metadata.gains), extra=extra))
+
+
+def starting_policy(path: str | Path, contract: Contract, width: int) -> NumpyPolicy:
+    """The policy file a run (`td3 --init`, `evolve --init`) starts its actor from, checked against the run's
+    contract (box, scaling factor, steps_u) and its tanh actor's width; a v1 policy starting a v2 run is widened
+    (zero weights on the new inputs, so it acts as before).
+
+    :raises ValueError: naming the file and what does not match
+    """
+    policy = NumpyPolicy.load(path)
+    mine, theirs = contract, policy.contract
+    if (mine.bounding_box_m, mine.scaling_factor, mine.steps_u) != (theirs.bounding_box_m, theirs.scaling_factor,
+                                                                   theirs.steps_u):
+        raise ValueError(f"--init {path}: its contract (box {theirs.bounding_box_m} m, scaling "
+                         f"{theirs.scaling_factor}, steps_u {theirs.steps_u}) is not this run's (box "
+                         f"{mine.bounding_box_m} m, scaling {mine.scaling_factor}, steps_u {mine.steps_u})")
+    if theirs.version != mine.version:
+        if theirs.version != 1:
+            raise ValueError(f"--init {path}: a contract v{theirs.version} policy cannot start a contract "
+                             f"v{mine.version} run (only a v1 one can, widened)")
+        try:
+            policy = widened(policy, mine)
+        except ValueError as exc:
+            raise ValueError(f"--init {path}: {exc}") from None
+    shapes = [w.shape for w in policy.weights]
+    n_obs = mine.observation_size
+    if shapes != [(width, n_obs), (width, width), (3, width)] or policy.activation != "tanh":
+        raise ValueError(f"--init {path}: a {policy.activation} MLP of layers {shapes}, not the "
+                         f"{n_obs}-{width}-{width}-3 tanh actor")
+    return policy
