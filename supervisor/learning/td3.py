@@ -5,7 +5,8 @@ than separates a good path follower from action 0 (results notes). TD3 (Fujimoto
 implementation) trains a deterministic actor through a learned critic instead, from a replay buffer.
 
 What makes it work here (the notes' runs A-H):
-- an asymmetric critic: the actor sees the 12 contract observations (it is exported and flown by the daemon),
+- an asymmetric critic: the actor sees the contract's observations (12, or v2's 26; it is exported and flown by
+  the daemon),
   the critic also sees what decides the penalised error but the observation lacks — the leg's line, the wind,
   the autopilot's internal state, the chain's progress (``CRITIC_EXTRA`` values; Pinto et al. 2017). A critic
   that sees only the 12 values wrecks the actor within a few thousand updates;
@@ -18,7 +19,13 @@ What makes it work here (the notes' runs A-H):
   sets where on the time / error trade-off the optimum lies.
 
 Episodes are ``chain_legs`` legs of a random flat path (5-12 m, turns up to ``max_turn_deg``) in one wind per
-episode, the autopilot kept between legs and episodes, as on a mission. Every ``validate_every`` steps the
+episode, the autopilot kept between legs and episodes, as on a mission. ``task="flight"`` (issue 19's flight
+task, `--task flight`) makes them harder and varied: legs of 2 m to a whole box (bounded by a corridor around the
+leg, as flights are, not the box around its target), turns up to 180 deg, winds 0-20 N from any heading (FLIGHT_*)
+with gusts (the simulator's turbulence, 0-3 N rms per episode, the evaluation's random paths' range) and one wind
+change at a random time of the episode, on a vehicle redrawn every ``randomise_every`` transitions (vec_env's
+DomainRandomisation: mass +-20 %, motor lag x0.75-2, PSC_POSXY_P and PSC_VELXY_P +-20 %); validated on such
+paths in such winds (nominal vehicle). Every ``validate_every`` steps the
 actor flies fixed random validation paths (never the evaluation's) deterministically; the run's output is the
 final actor or, with ``select="best"``, the validated one with the best path fitness.
 
@@ -39,17 +46,18 @@ from typing import Any
 import numpy as np
 
 from supervisor.learning.batch import EpisodeConfig
-from supervisor.learning.common.actor import policy_weights, set_actor_weights
+from supervisor.learning.common.actor import policy_weights, set_actor_weights, starting_policy
 from supervisor.learning.common.model_file import interrupted_path, model_output, save_with_metadata
 from supervisor.learning.common.paths import PathFitness, PathSettings, random_paths
 from supervisor.learning.common.settings import run_metadata
 from supervisor.learning.fly import RunSpec, fly
 from supervisor.learning.reward import Outcome, RewardConfig
-from supervisor.learning.vec_env import BatchedWaypointVecEnv
+from supervisor.learning.vec_env import BatchedWaypointVecEnv, DomainRandomisation, VehicleGroups
 from supervisor.policy import Contract, NumpyPolicy, PolicyMetadata
 
 SHIPPED_EVOLVED = Path(__file__).resolve().parents[1] / "policies" / "evolved.npz"
-CRITIC_EXTRA = 30  # values the critic sees beyond the 12 contract observations (PathRewardVecEnv.critic_state)
+CRITIC_EXTRA = 30  # values the critic sees beyond the contract's observations (PathRewardVecEnv.critic_state)
+CRITIC_VEHICLE = 4  # task "flight": and the randomised vehicle's factors (mass, motor lag, the two gains) - 1
 # the validation paths: fixed, never the evaluation's; `evolve`'s kind of path (5 legs of 0.25-1 box, turns up
 # to 150 deg) in 0-7 N from any heading, judged by its default path fitness
 VALIDATION_SEED = (777, 3)
@@ -57,6 +65,13 @@ VALIDATION_WIND = "0-7@0-360"
 VALIDATION_LEGS = 4  # after the first (start -> first waypoint) leg
 VALIDATION_MAX_TURN_DEG = 150.0
 VALIDATION_FITNESS = PathFitness()
+TASKS = ("legs", "flight")  # TD3Settings.task
+# the flight task (issue 19): its winds, turns, legs, gusts and wind change; the validation flies such paths
+FLIGHT_WIND = "0-20@0-360"
+FLIGHT_MAX_TURN_DEG = 180.0
+FLIGHT_MIN_LEG_M = 2.0  # .. a whole box
+FLIGHT_GUSTS_RMS_N = (0.0, 3.0)
+FLIGHT_WIND_CHANGE_S = (5.0, 40.0)  # seconds into the episode (an episode of 10 legs flies ~40-60 s)
 
 
 @dataclass
@@ -87,6 +102,14 @@ class TD3Settings(PathSettings):
     :param validate_every: environment transitions between validations (and checkpoints)
     :param validation_paths: random 5-leg paths of each validation
     :param select: "final" (the actor when training ends) or "best" (the best validated actor)
+    :param anchor_weight: 0 (off), or the weight of a penalty on the actor's distance from its initial actor, in
+        units of the critics' mean |Q| per mean squared action difference (TD3+BC's form, Fujimoto & Gu 2021:
+        0.4 is its alpha 2.5): fine-tuning a good actor without first drifting away from it on critic errors
+    :param task: "legs" (5-12 m legs, one wind per episode, the nominal vehicle) or "flight" (module docstring)
+    :param randomise_every: task "flight": transitions of a group between two of its vehicles
+        (DomainRandomisation.every)
+    :param vehicle_groups: task "flight": the envs split into this many batches (VehicleGroups), each flying its
+        own randomised vehicle
     """
 
     timesteps: int = 150_000
@@ -112,11 +135,16 @@ class TD3Settings(PathSettings):
     validate_every: int = 25_000
     validation_paths: int = 48
     select: str = "final"
+    anchor_weight: float = 0.0
+    task: str = "legs"
+    randomise_every: int = 4096
+    vehicle_groups: int = 4
 
     def __post_init__(self) -> None:
         problems = self._problems()
         for name in ("timesteps", "n_envs", "chain_legs", "policy_delay", "gradient_steps", "batch_size",
-                     "buffer_size", "validate_every", "validation_paths"):
+                     "buffer_size", "validate_every", "validation_paths", "randomise_every",
+                     "vehicle_groups"):
             if int(getattr(self, name)) < 1:
                 problems.append(f"{name}={getattr(self, name)!r} (expected >= 1)")
         if self.actor_warmup < 0:
@@ -128,7 +156,8 @@ class TD3Settings(PathSettings):
         for name in ("actor_learning_rate", "critic_learning_rate"):
             if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
                 problems.append(f"{name}={getattr(self, name)!r} (expected > 0)")
-        for name in ("action_noise", "target_noise", "target_noise_clip", "xte_weight", "fail_penalty"):
+        for name in ("action_noise", "target_noise", "target_noise_clip", "xte_weight", "fail_penalty",
+                     "anchor_weight"):
             if not (math.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
                 problems.append(f"{name}={getattr(self, name)!r} (expected a finite number >= 0)")
         if not math.isfinite(self.time_cost):  # may be negative: then slower flight pays while the error is low
@@ -137,6 +166,13 @@ class TD3Settings(PathSettings):
             problems.append(f"critic_width={self.critic_width!r} (expected widths >= 1)")
         if self.select not in ("final", "best"):
             problems.append(f"select={self.select!r} (expected 'final' or 'best')")
+        if self.task == "flight" and self.vehicle_groups > self.n_envs:
+            problems.append(f"vehicle_groups={self.vehicle_groups!r} (expected <= n_envs={self.n_envs})")
+        if self.task not in TASKS:
+            problems.append(f"task={self.task!r} (expected one of {', '.join(TASKS)})")
+        elif self.task == "flight" and self.bounding_box_m < FLIGHT_MIN_LEG_M:
+            problems.append(f"task flight: a {self.bounding_box_m} m box is shorter than the {FLIGHT_MIN_LEG_M} m "
+                            "shortest leg")
         if problems:
             raise ValueError("invalid td3 settings: " + "; ".join(problems))
         self.critic_width = tuple(int(w) for w in self.critic_width)
@@ -144,30 +180,49 @@ class TD3Settings(PathSettings):
 
     def episode_config(self) -> EpisodeConfig:
         """Training episodes: chained legs, the autopilot kept; the reward's xte term is read per second."""
+        flight = {} if self.task != "flight" else dict(
+            leg_length_m=(FLIGHT_MIN_LEG_M, self.bounding_box_m), gusts_rms_n_range=FLIGHT_GUSTS_RMS_N,
+            wind_change_s=FLIGHT_WIND_CHANGE_S)
         return EpisodeConfig(contract=self.contract(),
                              reward=RewardConfig(bounding_box_m=self.bounding_box_m, xte_weight=1.0),
                              wind=self.wind_spec(), params=dict(self.params), airframe=self.airframe,
                              keep_autopilot_state=True,
-                             start="chain", max_turn_deg=self.max_turn_deg, chain_legs=self.chain_legs)
+                             start="chain", max_turn_deg=self.max_turn_deg, chain_legs=self.chain_legs, **flight)
+
+    def randomisation(self) -> DomainRandomisation | None:
+        """The flight task's vehicle and gain randomisation (None for the legs task)."""
+        return DomainRandomisation(every=self.randomise_every) if self.task == "flight" else None
 
     def validation_runs(self) -> list[RunSpec]:
-        """The fixed validation paths of this box (VALIDATION_*)."""
-        return random_paths(np.random.default_rng(VALIDATION_SEED), self.validation_paths, box_m=self.bounding_box_m,
+        """The fixed validation paths of this box (VALIDATION_*; the flight task's: FLIGHT_* legs, turns, winds
+        and gusts)."""
+        rng = np.random.default_rng(VALIDATION_SEED)
+        if self.task == "flight":
+            return random_paths(rng, self.validation_paths, box_m=self.bounding_box_m, wind=FLIGHT_WIND,
+                                legs_per_path=VALIDATION_LEGS, max_turn_deg=FLIGHT_MAX_TURN_DEG,
+                                leg_length_m=(FLIGHT_MIN_LEG_M, self.bounding_box_m),
+                                gusts_rms_n=FLIGHT_GUSTS_RMS_N)
+        return random_paths(rng, self.validation_paths, box_m=self.bounding_box_m,
                             wind=VALIDATION_WIND, legs_per_path=VALIDATION_LEGS,
                             max_turn_deg=VALIDATION_MAX_TURN_DEG)
 
 
 class PathRewardVecEnv(BatchedWaypointVecEnv):
-    """The batched training legs with the path-following reward (module docstring); observations are the 12
-    contract values followed by CRITIC_EXTRA values only the critic uses."""
+    """The batched training legs with the path-following reward (module docstring); observations are the
+    contract's values (12 for v1, 26 for v2) followed by CRITIC_EXTRA values only the critic uses (and, task
+    "flight", CRITIC_VEHICLE more)."""
 
     def __init__(self, n_envs: int, settings: TD3Settings, seed: int) -> None:
         import gymnasium as gym
 
-        super().__init__(n_envs, settings.episode_config(), seed)
+        super().__init__(n_envs, settings.episode_config(), seed, randomisation=settings.randomisation())
+        # the flight task's legs are up to a box long: bound the corridor around the leg, not the box at its end
+        self.legs.corridor_bounds = settings.task == "flight"
         self.xte_weight, self.time_cost, self.fail_penalty = (settings.xte_weight, settings.time_cost,
                                                               settings.fail_penalty)
-        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (12 + CRITIC_EXTRA,), np.float32)
+        n_obs = settings.contract().observation_size
+        extra = CRITIC_EXTRA + (CRITIC_VEHICLE if self.randomisation is not None else 0)
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (n_obs + extra,), np.float32)
 
     def _reward(self, result: Any) -> np.ndarray:
         # result.terms.xte = -xte_end * dt (RewardConfig.xte_weight 1), result.terms.time = -dt
@@ -196,13 +251,17 @@ class PathRewardVecEnv(BatchedWaypointVecEnv):
                  np.clip((ctrl[:, 0:3] - pos) / 5.0, -3, 3), ctrl[:, 3:6] / 3.0, ctrl[:, 6:9] / 3.0,
                  ctrl[:, 9:12] / 3.0, ctrl[:, 12:15] / 3.0, ctrl[:, 15:17], (legs.chain_left / 10.0)[:, None],
                  (legs.elapsed_s / 20.0)[:, None]]
+        if self.randomisation is not None:  # the vehicle flying now: what decides its error beside the wind
+            factors = np.array(list(self.draws[-1].values()), float) - 1.0
+            assert factors.shape == (CRITIC_VEHICLE,)
+            parts.append(np.broadcast_to(factors, (self.num_envs, CRITIC_VEHICLE)))
         return np.nan_to_num(np.concatenate(parts, axis=1)).astype(np.float32)
 
 
-def _actor_mlp(width: int) -> Any:
+def _actor_mlp(width: int, n_obs: int) -> Any:
     import torch
 
-    return torch.nn.Sequential(torch.nn.Linear(12, width), torch.nn.Tanh(), torch.nn.Linear(width, width),
+    return torch.nn.Sequential(torch.nn.Linear(n_obs, width), torch.nn.Tanh(), torch.nn.Linear(width, width),
                                torch.nn.Tanh(), torch.nn.Linear(width, 3), torch.nn.Hardtanh())
 
 
@@ -221,27 +280,24 @@ def actor_policy(model: Any, contract: Contract, extra: dict[str, Any] | None = 
 
 
 def _initial_actor(settings: TD3Settings) -> NumpyPolicy | None:
-    """The policy the actor starts from (None = "zero"), checked against the run's contract and width."""
+    """The policy the actor starts from (None = "zero"), checked against the run's contract and width; a v1
+    policy starting a v2 run is widened (`widened`: zero weights on the new inputs, so it acts as before)."""
     if settings.init == "zero":
         return None
     path = SHIPPED_EVOLVED if settings.init == "evolved" else Path(settings.init)
-    policy = NumpyPolicy.load(path)
-    mine, theirs = settings.contract(), policy.contract
-    if (mine.bounding_box_m, mine.scaling_factor, mine.steps_u) != (theirs.bounding_box_m, theirs.scaling_factor,
-                                                                   theirs.steps_u):
-        raise ValueError(f"--init {path}: its contract (box {theirs.bounding_box_m} m, scaling "
-                         f"{theirs.scaling_factor}, steps_u {theirs.steps_u}) is not this run's (box "
-                         f"{mine.bounding_box_m} m, scaling {mine.scaling_factor}, steps_u {mine.steps_u})")
-    shapes = [w.shape for w in policy.weights]
-    width = settings.net_width
-    if shapes != [(width, 12), (width, width), (3, width)] or policy.activation != "tanh":
-        raise ValueError(f"--init {path}: a {policy.activation} MLP of layers {shapes}, not the 12-{width}-{width}-3 "
-                         "tanh actor")
-    return policy
+    return starting_policy(path, settings.contract(), settings.net_width)
 
 
-def build_td3(settings: TD3Settings, env: PathRewardVecEnv) -> Any:
-    """SB3's TD3 with the contract's actor (seeing the first 12 observations) and a critic seeing them all."""
+def training_env(settings: TD3Settings) -> PathRewardVecEnv | VehicleGroups:
+    """The run's envs: one batch (task "legs"), or ``vehicle_groups`` batches of randomised vehicles ("flight")."""
+    if settings.task != "flight":
+        return PathRewardVecEnv(settings.n_envs, settings, settings.seed)
+    sizes = [len(a) for a in np.array_split(np.arange(settings.n_envs), settings.vehicle_groups)]
+    return VehicleGroups([PathRewardVecEnv(n, settings, settings.seed + 100_003 * k) for k, n in enumerate(sizes)])
+
+
+def build_td3(settings: TD3Settings, env: PathRewardVecEnv | VehicleGroups) -> Any:
+    """SB3's TD3 with the contract's actor (seeing the contract's observations) and a critic seeing them all."""
     import torch
 
     from supervisor.learning.sb3compat import hide_legacy_gym
@@ -250,11 +306,13 @@ def build_td3(settings: TD3Settings, env: PathRewardVecEnv) -> Any:
     from stable_baselines3 import TD3
     from stable_baselines3.common.noise import NormalActionNoise
 
+    n_obs = settings.contract().observation_size
+
     class FirstObservations(torch.nn.Module):
-        """The actor's features: the 12 contract observations, not the critic's extra state."""
+        """The actor's features: the contract's observations, not the critic's extra state."""
 
         def forward(self, obs: Any) -> Any:
-            return obs[:, :12]
+            return obs[:, :n_obs]
 
     class WarmTD3(TD3):
         """TD3 whose actor learning rate is 0 for the first ``actor_warmup`` gradient steps (the critic learns the
@@ -278,7 +336,7 @@ def build_td3(settings: TD3Settings, env: PathRewardVecEnv) -> Any:
         seed=settings.seed, device="cpu", verbose=0)
     # replace SB3's ReLU actor by the contract's MLP (the order of these draws is part of the seed's result)
     torch.manual_seed(settings.seed)
-    model.actor.mu = _actor_mlp(settings.net_width)
+    model.actor.mu = _actor_mlp(settings.net_width, n_obs)
     start = _initial_actor(settings)
     layers = _linears(model.actor.mu)
     with torch.no_grad():
@@ -291,11 +349,34 @@ def build_td3(settings: TD3Settings, env: PathRewardVecEnv) -> Any:
                 m.bias.copy_(torch.as_tensor(b, dtype=torch.float32))
     model.actor.features_extractor = FirstObservations()
     model.actor_target.features_extractor = FirstObservations()
-    model.actor_target.mu = _actor_mlp(settings.net_width)
+    model.actor_target.mu = _actor_mlp(settings.net_width, n_obs)
     model.actor_target.load_state_dict(model.actor.state_dict())
     model.actor.optimizer = torch.optim.Adam(model.actor.parameters(), lr=settings.actor_learning_rate)
     model.actor_batch_norm_stats, model.actor_batch_norm_stats_target = [], []
+    if settings.anchor_weight > 0:
+        _anchor_actor(model, settings.anchor_weight, n_obs)
     return model
+
+
+def _anchor_actor(model: Any, weight: float, n_obs: int) -> None:
+    """TD3's actor loss is -Q1(s, actor(s)) through ``critic.q1_forward``, which nothing else calls: wrap it so
+    that it also charges ``weight`` * mean |Q1| * mean over the action of (a - a0(s))^2, a0 a frozen copy of the
+    initial actor (TD3+BC's regulariser with that actor in place of the data's actions)."""
+    import copy
+
+    import torch
+
+    anchor = copy.deepcopy(model.actor.mu).requires_grad_(False)
+    q1 = model.critic.q1_forward
+
+    def anchored_q1(obs: Any, actions: Any) -> Any:
+        q = q1(obs, actions)
+        with torch.no_grad():
+            a0 = anchor(obs[:, :n_obs])
+        gap = torch.mean((actions - a0) ** 2, dim=1, keepdim=True)
+        return q - weight * q.abs().mean().detach() * gap
+
+    model.critic.q1_forward = anchored_q1
 
 
 @dataclass
@@ -321,7 +402,7 @@ def td3(settings: TD3Settings, output: str | Path, *, command: str = "", checkpo
         checkpoint_dir = Path(checkpoint_dir)
         checkpoint_dir.mkdir(parents=True, exist_ok=True)
     contract = settings.contract()
-    env = PathRewardVecEnv(settings.n_envs, settings, settings.seed)
+    env = training_env(settings)
     model = build_td3(settings, env)
     validation_runs = settings.validation_runs()
     validation_config = EpisodeConfig(contract=contract, params=dict(settings.params), airframe=settings.airframe)
@@ -378,10 +459,12 @@ def td3(settings: TD3Settings, output: str | Path, *, command: str = "", checkpo
     return TD3Result(output, wall, int(model.num_timesteps), rows, int(chosen["t"]))
 
 
-def _save_actor(output: Path, policy: NumpyPolicy, settings: TD3Settings, env: PathRewardVecEnv, command: str,
-                run: dict[str, Any]) -> None:
+def _save_actor(output: Path, policy: NumpyPolicy, settings: TD3Settings, env: PathRewardVecEnv | VehicleGroups,
+                command: str, run: dict[str, Any]) -> None:
     """Write ``policy``'s weights as an SB3 PPO file (its value net unused), the format `supervisor export`
     reads, with the run's metadata."""
     ppo = settings.ppo_model(BatchedWaypointVecEnv(1, settings.episode_config()))
     set_actor_weights(ppo, policy_weights(policy))
-    save_with_metadata(ppo, output, run_metadata(settings, env.legs.sim.params, command, algorithm="td3", **run))
+    vehicles = {"vehicles": env.draws} if env.randomisation is not None else {}  # the drawn vehicles, in order
+    save_with_metadata(ppo, output, run_metadata(settings, env.base_params, command, algorithm="td3", **run,
+                                                 **vehicles))

@@ -3,11 +3,12 @@ from a numpy policy; how evolve searches the weights and how td3 hands its actor
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from supervisor.policy import NumpyPolicy
+from supervisor.policy import Contract, NumpyPolicy, PolicyMetadata
 
 
 def unpack(flat: np.ndarray, shapes: list[tuple[int, int]]) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -52,3 +53,57 @@ def set_actor_weights(model: Any, flat: np.ndarray) -> None:
         with torch.no_grad():
             m.weight.copy_(torch.as_tensor(w[0], dtype=m.weight.dtype))
             m.bias.copy_(torch.as_tensor(b[0], dtype=m.bias.dtype))
+
+
+def widened(policy: NumpyPolicy, contract: Contract) -> NumpyPolicy:
+    """``policy`` (a contract v1 actor) as an actor of ``contract`` (a later version, whose observation starts with
+    v1's 12 values, scaled alike): its first layer's columns for the 12 shared inputs copied, zeros for the new
+    ones, so the widened actor's action is the v1 actor's whatever the new inputs are.
+
+    :raises ValueError: the policy is not v1, or the shared inputs are scaled differently (a different box)
+    """
+    mine = policy.contract
+    if mine.version != 1 or contract.version < 2:
+        raise ValueError(f"widening a contract v{mine.version} actor to v{contract.version}: only v1 -> v2+ is defined")
+    n_shared = mine.observation_size
+    if contract.observation_names[:n_shared] != mine.observation_names:
+        raise ValueError(f"contract v{contract.version}'s observation does not start with v1's")
+    if not (np.allclose(contract.obs_low[:n_shared], mine.obs_low) and np.allclose(contract.obs_high[:n_shared],
+                                                                                   mine.obs_high)):
+        raise ValueError("the v1 actor's observation bounds differ from the new contract's first "
+                         f"{n_shared}: its inputs would be scaled differently")
+    first = np.zeros((policy.weights[0].shape[0], contract.observation_size))
+    first[:, :n_shared] = policy.weights[0]
+    extra = {"widened_from": {"version": mine.version, "sha256": policy.sha256, "source": policy.source}}
+    return NumpyPolicy([first, *policy.weights[1:]], list(policy.biases), policy.activation,
+                       PolicyMetadata(contract=contract, gains=dict(policy.metadata.gains), extra=extra))
+
+
+def starting_policy(path: str | Path, contract: Contract, width: int) -> NumpyPolicy:
+    """The policy file a run (`td3 --init`, `evolve --init`) starts its actor from, checked against the run's
+    contract (box, scaling factor, steps_u) and its tanh actor's width; a v1 policy starting a v2 run is widened
+    (zero weights on the new inputs, so it acts as before).
+
+    :raises ValueError: naming the file and what does not match
+    """
+    policy = NumpyPolicy.load(path)
+    mine, theirs = contract, policy.contract
+    if (mine.bounding_box_m, mine.scaling_factor, mine.steps_u) != (theirs.bounding_box_m, theirs.scaling_factor,
+                                                                   theirs.steps_u):
+        raise ValueError(f"--init {path}: its contract (box {theirs.bounding_box_m} m, scaling "
+                         f"{theirs.scaling_factor}, steps_u {theirs.steps_u}) is not this run's (box "
+                         f"{mine.bounding_box_m} m, scaling {mine.scaling_factor}, steps_u {mine.steps_u})")
+    if theirs.version != mine.version:
+        if theirs.version != 1:
+            raise ValueError(f"--init {path}: a contract v{theirs.version} policy cannot start a contract "
+                             f"v{mine.version} run (only a v1 one can, widened)")
+        try:
+            policy = widened(policy, mine)
+        except ValueError as exc:
+            raise ValueError(f"--init {path}: {exc}") from None
+    shapes = [w.shape for w in policy.weights]
+    n_obs = mine.observation_size
+    if shapes != [(width, n_obs), (width, width), (3, width)] or policy.activation != "tanh":
+        raise ValueError(f"--init {path}: a {policy.activation} MLP of layers {shapes}, not the "
+                         f"{n_obs}-{width}-{width}-3 tanh actor")
+    return policy
