@@ -9,6 +9,7 @@ full endpoint's slot only from a peer silent for UDPIN_PEER_STALE_S. The log sta
 
 from __future__ import annotations
 
+import contextlib
 import random
 import re
 import selectors
@@ -33,8 +34,11 @@ def _valid_frame(sysid: int) -> bytes:
 def _spray(port: int, count: int, rng: random.Random, valid_every: int = 2) -> None:
     """``count`` datagrams to 127.0.0.1:``port``, each from a new source port: 8 random bytes, and every
     ``valid_every``-th a valid frame instead."""
-    for i in range(count):
-        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+    # every socket stays open until the last datagram is sent: a closed one's port may be handed out again, and a
+    # datagram from a port already given a slot is a known peer's, not a newcomer's (a CI run counted 88 of 89)
+    with contextlib.ExitStack() as sockets:
+        for i in range(count):
+            s = sockets.enter_context(socket.socket(socket.AF_INET, socket.SOCK_DGRAM))
             s.bind(("127.0.0.1", 0))
             data = _valid_frame(100 + i % 100) if valid_every and i % valid_every == 0 else rng.randbytes(8)
             s.sendto(data, ("127.0.0.1", port))
