@@ -31,13 +31,12 @@ $(DEMO_STAMP): pyproject.toml
 lint: venv
 	$(BIN)/ruff check .
 
-# two pytest workers per core (pytest-xdist), each test file kept on one worker (module fixtures): most tests wait
-# on simulated flights, links and real-time peers rather than compute (the suite uses ~1 core-second in 4), so
-# four workers on two cores take ~2/3 of the time two do; files in the order tests/conftest.py gives (long first)
-# The suite starts some 500 Python processes (simulators, daemons, CLIs) and every worker collects (and
-# assertion-rewrites) all test files: with bytecode caching on (an empty PYTHONDONTWRITEBYTECODE, should the
-# environment set it) collecting takes half the CPU and each process imports the project from .pyc.
-TEST_WORKERS ?= $(shell echo $$(( 2 * $$(nproc 2>/dev/null || echo 1) )))
+# three pytest workers per core (pytest-xdist), each test file kept on one worker (module fixtures): many tests
+# wait on simulated flights, links and real-time peers rather than compute (sim-bridge, the daemon and the CLIs are
+# forked from the warm workers, tests/forkproc.py, so a start costs no import), and with two per core the cores
+# idled ~40 % of the run; files in the order tests/conftest.py gives (long first). With bytecode caching on (an
+# empty PYTHONDONTWRITEBYTECODE, should the environment set it) collecting takes half the CPU.
+TEST_WORKERS ?= $(shell echo $$(( 3 * $$(nproc 2>/dev/null || echo 1) )))
 
 test: venv
 	$(BIN)/ruff check .
