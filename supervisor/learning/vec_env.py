@@ -65,7 +65,31 @@ class DomainRandomisation:
                 raise ValueError(f"randomisation {name}={getattr(self, name)!r}: expected 0 < lo <= hi")
 
 
-class BatchedWaypointVecEnv(VecEnv):
+class OneObjectVecEnv(VecEnv):
+    """SB3's VecEnv plumbing where one object holds every env, so attribute access goes to it."""
+
+    def _indices(self, indices: VecEnvIndices) -> list[int]:
+        if indices is None:
+            return list(range(self.num_envs))
+        if isinstance(indices, int):
+            return [indices]
+        return list(indices)
+
+    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
+        return [getattr(self, attr_name) for _ in self._indices(indices)]
+
+    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
+        setattr(self, attr_name, value)
+
+    def env_method(self, method_name: str, *method_args: Any, indices: VecEnvIndices = None,
+                   **method_kwargs: Any) -> list[Any]:
+        return [getattr(self, method_name)(*method_args, **method_kwargs) for _ in self._indices(indices)]
+
+    def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
+        return [False for _ in self._indices(indices)]
+
+
+class BatchedWaypointVecEnv(OneObjectVecEnv):
     """N training legs on one batched simulator.
 
     :param n_envs: number of parallel legs (vehicles)
@@ -219,29 +243,9 @@ class BatchedWaypointVecEnv(VecEnv):
     def close(self) -> None:
         pass
 
-    # -- SB3 plumbing: one object holds every env, so attribute access goes to it --------------------------
-    def _indices(self, indices: VecEnvIndices) -> list[int]:
-        if indices is None:
-            return list(range(self.num_envs))
-        if isinstance(indices, int):
-            return [indices]
-        return list(indices)
-
-    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
-        return [getattr(self, attr_name) for _ in self._indices(indices)]
-
-    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
-        setattr(self, attr_name, value)
-
-    def env_method(self, method_name: str, *method_args: Any, indices: VecEnvIndices = None,
-                   **method_kwargs: Any) -> list[Any]:
-        return [getattr(self, method_name)(*method_args, **method_kwargs) for _ in self._indices(indices)]
-
-    def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
-        return [False for _ in self._indices(indices)]
 
 
-class VehicleGroups(VecEnv):
+class VehicleGroups(OneObjectVecEnv):
     """Several BatchedWaypointVecEnv side by side as one VecEnv (their envs in order): with DomainRandomisation,
     one vehicle per group at a time instead of one for every env, each group redrawing its own on its own count.
     A group is a whole numpy batch, so the physics costs a few batches instead of one; cheap beside TD3's gradient
@@ -300,23 +304,3 @@ class VehicleGroups(VecEnv):
     def close(self) -> None:
         for g in self.groups:
             g.close()
-
-    def _indices(self, indices: VecEnvIndices) -> list[int]:
-        if indices is None:
-            return list(range(self.num_envs))
-        if isinstance(indices, int):
-            return [indices]
-        return list(indices)
-
-    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
-        return [getattr(self, attr_name) for _ in self._indices(indices)]
-
-    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
-        setattr(self, attr_name, value)
-
-    def env_method(self, method_name: str, *method_args: Any, indices: VecEnvIndices = None,
-                   **method_kwargs: Any) -> list[Any]:
-        return [getattr(self, method_name)(*method_args, **method_kwargs) for _ in self._indices(indices)]
-
-    def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
-        return [False for _ in self._indices(indices)]
