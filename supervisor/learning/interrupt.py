@@ -29,11 +29,12 @@ def check() -> None:
 
 
 @contextmanager
-def sigterm_as_interrupt() -> Iterator[None]:
+def sigterm_as_interrupt(raise_at_once: bool = True) -> Iterator[None]:
     """Within the block, SIGTERM raises KeyboardInterrupt (once: a repeated SIGTERM while the partial result is
     saved does not abort that save) and sets the flag ``check`` reads; the flag is cleared on leaving, so that
     later calls in the same process (a library user's) are not stopped. Outside the main thread the signal is
-    left alone."""
+    left alone. ``raise_at_once=False`` only sets the flag: the run stops at its next safe point, never inside
+    a database write (a tune worker interrupted inside one left its trial RUNNING in the shared study)."""
     _requested.clear()
     if threading.current_thread() is not threading.main_thread():
         try:
@@ -46,7 +47,8 @@ def sigterm_as_interrupt() -> Iterator[None]:
         if _requested.is_set():
             return
         _requested.set()
-        raise KeyboardInterrupt
+        if raise_at_once:
+            raise KeyboardInterrupt
 
     previous = signal.signal(signal.SIGTERM, on_sigterm)
     try:

@@ -250,7 +250,9 @@ def _worker_main(args: argparse.Namespace, base: TrainSettings, worker: int, n_t
     from supervisor.learning import interrupt
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    with interrupt.sigterm_as_interrupt():
+    # the stop lands at the training's next safe point (interrupt.check), inside the trial, never inside one of
+    # Optuna's database writes: interrupted there, the trial could not be recorded as failed and stayed RUNNING
+    with interrupt.sigterm_as_interrupt(raise_at_once=False):
         try:
             study = open_study(args, base)
             study.optimize(_objective(base, args, worker), n_trials=n_trials, show_progress_bar=False)
