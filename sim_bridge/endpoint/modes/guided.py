@@ -89,12 +89,10 @@ def set_position_target_local(vehicle: Vehicle, frame: int, type_mask: int,
                      MAV_FRAME_BODY_OFFSET_NED):
         stop(vehicle, f"unsupported frame {frame}")
         return
-    pos_ignore = bool(type_mask & MASK_POS)
-    vel_ignore = bool(type_mask & MASK_VEL)
-    acc_ignore = bool(type_mask & MASK_ACC)
-    if type_mask & MASK_FORCE and not acc_ignore:
-        stop(vehicle, f"force targets unsupported (type_mask 0x{type_mask:04X})")
+    ignored = ignored_fields(vehicle, type_mask)
+    if ignored is None:
         return
+    pos_ignore, vel_ignore, acc_ignore = ignored
     body = frame in (MAV_FRAME_BODY_NED, MAV_FRAME_BODY_OFFSET_NED)
     yaw_now = vehicle.yaw_rad
     c, s = math.cos(yaw_now), math.sin(yaw_now)
@@ -128,12 +126,10 @@ def set_position_target_global(vehicle: Vehicle, frame: int, type_mask: int, lat
     """SET_POSITION_TARGET_GLOBAL_INT, decoded as ArduCopter's handler decodes it."""
     if vehicle.mode != Mode.GUIDED:
         return
-    pos_ignore = bool(type_mask & MASK_POS)
-    vel_ignore = bool(type_mask & MASK_VEL)
-    acc_ignore = bool(type_mask & MASK_ACC)
-    if type_mask & MASK_FORCE and not acc_ignore:
-        stop(vehicle, f"force targets unsupported (type_mask 0x{type_mask:04X})")
+    ignored = ignored_fields(vehicle, type_mask)
+    if ignored is None:
         return
+    pos_ignore, vel_ignore, acc_ignore = ignored
     position = velocity = accel = None
     if not pos_ignore:
         if not check_latlng(lat_e7, lon_e7):
@@ -157,6 +153,16 @@ def set_position_target_global(vehicle: Vehicle, frame: int, type_mask: int, lat
     if yaw_target is None:
         return
     dispatch(vehicle, type_mask, position, velocity, accel, *yaw_target)
+
+
+def ignored_fields(vehicle: Vehicle, type_mask: int) -> tuple[bool, bool, bool] | None:
+    """Whether the type_mask ignores the position, the velocity and the acceleration; None after a stop (a force
+    target, which ArduCopter does not take)."""
+    acc_ignore = bool(type_mask & MASK_ACC)
+    if type_mask & MASK_FORCE and not acc_ignore:
+        stop(vehicle, f"force targets unsupported (type_mask 0x{type_mask:04X})")
+        return None
+    return bool(type_mask & MASK_POS), bool(type_mask & MASK_VEL), acc_ignore
 
 
 def usable_vector(vehicle: Vehicle, values: tuple[float, float, float], bound: float,
