@@ -145,7 +145,7 @@ class Preflight:
             if mismatch:
                 raise PreflightError(f"preflight: policy contract does not match the configuration: {mismatch}")
             await self._check_gains()
-        if any(getattr(flight, k) == "loiter" for k in LOITER_KEYS) and not t.rc_rx:
+        if loiter_keys(flight) and not t.rc_rx:
             # RC_CHANNELS is asked for at 2 Hz as the link comes up: a flight started at once must not read
             # "no RC_CHANNELS" into a receiver that simply has not been heard yet
             now = time.monotonic()
@@ -297,11 +297,16 @@ class Preflight:
             self.reports.report("preflight warning: " + text)
 
 
+def loiter_keys(settings: FlightSettings) -> list[str]:
+    """The flight settings that ask for LOITER (which follows the pilot's throttle stick)."""
+    return [k for k in LOITER_KEYS if getattr(settings, k) == "loiter"]
+
+
 def check_sticks(settings: FlightSettings, t: Telemetry) -> str:
     """The preflight warning ('' for none) when the configuration may ask for LOITER and RC_CHANNELS does not
     show a throttle held in the deadband: LOITER follows the pilot's throttle stick, and with no RC input, or
     the stick below its deadband, ArduPilot descends at PILOT_SPEED_DN until it hits the ground."""
-    keys = [k for k in LOITER_KEYS if getattr(settings, k) == "loiter"]
+    keys = loiter_keys(settings)
     if not keys:
         return ""
     if not t.rc_rx:
