@@ -74,7 +74,7 @@ class DaemonProc:
                                        program="supervisor")
             finally:
                 os.close(write_fd)
-            self.proc.stdout = open(read_fd, errors="replace")  # type: ignore[union-attr]  # noqa: SIM115
+            self.proc.stdout = open(read_fd, errors="replace")  # noqa: SIM115 - read by _pump until EOF
         else:
             env = dict(os.environ, PYTHONUNBUFFERED="1")
             self.proc = subprocess.Popen([*self.command, *argv], cwd=REPO_ROOT, stdout=subprocess.PIPE,
@@ -253,6 +253,10 @@ class UdpRelay:
     def first_to_daemon(self, predicate: Any, after: float = 0.0) -> float | None:
         with self._lock:
             return next((t for t, m in self.to_daemon if t > after and predicate(m)), None)
+
+    def count_to_daemon(self, predicate: Any, after: float = 0.0) -> int:
+        with self._lock:
+            return sum(1 for t, m in self.to_daemon if t > after and predicate(m))
 
     def autopilot_s_to_daemon(self, after: float) -> float:
         """Autopilot seconds of telemetry forwarded to the daemon since the wall time ``after``: the span of

@@ -26,6 +26,7 @@ import tempfile
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 _warmed: set[str] = set()
@@ -49,6 +50,7 @@ class ForkedMain:
                  warm: Callable[[], None] | None = None, program: str = "") -> None:
         self.args = [program or entry, *argv]
         self.returncode: int | None = None
+        self.stdout: Any = None  # as Popen's: the caller may attach the read end of the child's output pipe
         module_name, function_name = entry.split(":")
         if entry not in _warmed:
             importlib.import_module(module_name)

@@ -271,8 +271,7 @@ def test_telemetry_read_late_at_a_speedup_is_no_reason_to_stop(tmp_path):
             st = d.wait_status(lambda s: s["state"] == "idle" and s["flights"] == 1, 60, "the flight to end")
             assert st["last_outcome"] == "completed", st
             def answers() -> int:
-                with relay._lock:
-                    return sum(1 for _, m in relay.to_daemon if m.get_type() == "TIMESYNC" and m.tc1 != 0)
+                return relay.count_to_daemon(lambda m: m.get_type() == "TIMESYNC" and m.tc1 != 0)
 
             # the last setpoints' answers may still be on their way when the flight's end is read (a loaded
             # machine): wait for them, with a deadline
