@@ -12,12 +12,19 @@ venv: $(STAMP)
 
 # torch is installed first at the pin the CPU wheel on these machines carries,
 # so that the [train] extra's loose range is already satisfied and pip fetches nothing big.
+# pip would compile all ~12,000 installed modules (~27 s, most of them never imported: MAVProxy's vtk and opencv,
+# sympy); instead the stack is imported once, which compiles and caches the ~2,200 modules it loads, and anything
+# imported later is compiled on its first import.
+STACK_IMPORTS := import torch, stable_baselines3, gymnasium, optuna, numba, scipy.linalg, matplotlib.pyplot, \
+	mavsdk, pymavlink.mavutil, MAVProxy.mavproxy, hypothesis, pytest, xdist, psycopg, pgserver, tensorboard, \
+	supervisor.cli, supervisor.learning.cli, sim_bridge.cli, mission.cli
 $(STAMP): pyproject.toml
 	@command -v $(PYTHON) >/dev/null || { echo "need $(PYTHON) on PATH (or: make PYTHON=python3 ...)"; exit 1; }
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet torch==2.13.0
-	$(BIN)/python -m pip install --quiet -e '.[train,dev]'
+	$(BIN)/python -m pip install --quiet --no-compile torch==2.13.0
+	$(BIN)/python -m pip install --quiet --no-compile -e '.[train,dev]'
+	PYTHONDONTWRITEBYTECODE= $(BIN)/python -W ignore -c '$(STACK_IMPORTS)'
 	touch $(STAMP)
 
 # the demo's light install: what flying and the simulator need (the [sim] extra: numba), no torch
