@@ -94,7 +94,11 @@ def test_a_second_supervisor_flying_the_same_vehicle_stands_one_of_them_down(tmp
                 DaemonProc(_config(relay.url_for_daemon), args=["--no-policy"], workdir=tmp_path / "a") as first:
             with DaemonProc(_config(sim.client_url(2)), args=["--no-policy"], workdir=tmp_path / "b") as second:
                 second.wait_status(lambda s: s["position_age_s"] is not None, 20, "telemetry at the second daemon")
-                start_flight(sim, LANGLEY, first, until_leg=2)
+                # until the first flies Langley's second level leg (status legs count from 1), well past the first
+                # waypoint, where the second's plan starts: started during the climb or at the waypoint, the
+                # second's first target was the first's own, and two daemons commanding the same target cannot
+                # tell each other apart (nor do they disagree): they flew the same plan to the end
+                start_flight(sim, LANGLEY, first, until_leg=4)
                 _wait_synced(relay)
                 assert second.control("fly")["ok"]
 
