@@ -98,7 +98,20 @@ class DaemonProc:
         return "\n".join(self.lines[-n:])
 
     def has_line(self, text: str) -> bool:
+        """Whether a line holding ``text`` has been read so far (for a line that must not be there)."""
         return any(text in line for line in self.lines)
+
+    def wait_line(self, text: str, timeout_s: float = 5.0) -> None:
+        """Until a line holding ``text`` is read. A status answer can come before the log line the daemon
+        writes with it: the status is set first, and the line still has the pipe and the reading thread to pass.
+
+        :raises AssertionError: with the log's tail, when no such line comes within ``timeout_s``
+        """
+        deadline = time.monotonic() + timeout_s
+        while not self.has_line(text):
+            if time.monotonic() >= deadline:
+                raise AssertionError(f"no log line holding {text!r} within {timeout_s} s:\n{self.log_tail()}")
+            time.sleep(0.02)
 
     def control(self, cmd: str, **fields: Any) -> dict[str, Any]:
         from supervisor.control import request

@@ -140,4 +140,4 @@ def test_angle_max_read_at_preflight(tmp_path, params, warning):
     if warning is None:
         assert not d.has_line("ANGLE_MAX not usable"), d.log_tail()
     else:
-        assert d.has_line(warning), d.log_tail()
+        d.wait_line(warning)

@@ -99,7 +99,7 @@ def test_a_one_byte_flood_at_a_udpin_link_diverts_no_setpoint(tmp_path):
         flooder.settimeout(0.01)
         with DaemonProc(_config(peer), args=["--no-policy"], workdir=tmp_path) as d:
             _fly(d)
-            assert d.has_line(f"autopilot pinned at 127.0.0.1:{peer.port}"), d.log_tail()
+            d.wait_line(f"autopilot pinned at 127.0.0.1:{peer.port}")
             started = time.monotonic()
             stop = threading.Event()
             diverted: list[bytes] = []

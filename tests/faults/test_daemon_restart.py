@@ -44,7 +44,7 @@ def test_a_restarted_daemon_reports_the_vehicle_it_left_flying_and_abort_brakes_
                 assert st["state"] == "idle" and st["mode"] == "GUIDED" and st["armed"], st
                 assert st["last_outcome"] == "orphan_guided", st
                 assert "armed in GUIDED and this daemon is not commanding it" in st["last_error"], st
-                assert d.has_line("WARNING supervisor.executor: the vehicle is armed in GUIDED")
+                d.wait_line("WARNING supervisor.executor: the vehicle is armed in GUIDED")
                 told = wait_for(lambda: [m.text for _, m in relay.sent_to_sim("STATUSTEXT", after=killed)
                                          if m.get_srcComponent() == 191], 3, "the daemon's STATUSTEXT")
                 assert told == [ORPHAN_TEXT], told
@@ -86,7 +86,7 @@ def test_the_vehicle_heard_again_armed_in_guided_while_idle_is_reported_and_only
             assert [r.msg.text for r in peer.of_type("STATUSTEXT")] == [ORPHAN_TEXT]
             peer.set_mode(LOITER)  # the pilot took it: nothing to report any more, and abort leaves it alone
             st = d.wait_status(lambda s: not s["orphan_guided"], 3, "the report cleared")
-            assert d.has_line("the vehicle left armed GUIDED (now LOITER)")
+            d.wait_line("the vehicle left armed GUIDED (now LOITER)")
             reply = d.control("abort")
             assert reply["ok"] and "mode left as LOITER" in reply["message"], reply
             assert not [r for r in peer.of_type("COMMAND_LONG") if r.msg.command == 176]

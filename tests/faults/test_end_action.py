@@ -90,8 +90,7 @@ def test_loiter_end_action_without_rc_is_warned_and_comes_down(tmp_path):
         with DaemonProc(_daemon_config(sim.client_url(0), end_action="loiter"), args=["--no-policy"],
                         workdir=tmp_path) as d:
             st = _fly_short_hop(sim, d, tmp_path)
-            assert d.has_line("preflight warning: flight.end_action asks for LOITER, but RC3 (throttle) reads 1000"), \
-                d.log_tail()
+            d.wait_line("preflight warning: flight.end_action asks for LOITER, but RC3 (throttle) reads 1000")
             assert st["mode"] == "LOITER", st
             seen = _watch(sim, 18.0)
     positions = [m for m in seen if m.get_type() == "LOCAL_POSITION_NED"]

@@ -82,8 +82,8 @@ def test_a_nan_observation_input_flies_the_plain_legs_naming_the_field_and_sends
             records = read_log(d.flight_logs()[0])
         message = "ATTITUDE" if field in ("roll", "pitch", "yaw", "rollspeed", "pitchspeed", "yawspeed") \
             else "LOCAL_POSITION_NED"
-        assert d.has_line(f"non-finite observation input {message} {field}"), d.log_tail()
-        assert d.has_line("flying the plain leg target")
+        d.wait_line(f"non-finite observation input {message} {field}")
+        d.wait_line("flying the plain leg target")
         sent = peer.of_type("SET_POSITION_TARGET_LOCAL_NED")
         assert sent and not _non_finite_setpoints(peer), _non_finite_setpoints(peer)[:3]
         assert all(r.msg.type_mask == TYPE_MASK_POSITION_YAW for r in sent)  # the yaw is held, not given up
@@ -106,7 +106,7 @@ def test_a_yaw_gone_nan_before_the_flight_holds_the_latest_finite_yaw(tmp_path):
             fly(d)
             st = d.wait_status(lambda s: s["state"] == "idle" and s["flights"] == 1, 40, "flight end")
             assert st["last_outcome"] == "completed", st
-        assert d.has_line("ATTITUDE yaw is nan as the legs begin: holding yaw 0.700 rad, the latest finite yaw")
+        d.wait_line("ATTITUDE yaw is nan as the legs begin: holding yaw 0.700 rad, the latest finite yaw")
         sent = peer.of_type("SET_POSITION_TARGET_LOCAL_NED")
         assert sent and all(abs(r.msg.yaw - 0.7) < 1e-6 for r in sent)
 
@@ -186,7 +186,7 @@ def test_sim_bridge_a_yaw_nan_from_the_start_flies_the_square_with_a_finite_yaw(
                 assert st["last_outcome"] == "completed", st
             sent = relay.sent_to_sim("SET_POSITION_TARGET_LOCAL_NED")
             assert len(sent) > 10 and not _sim_non_finite(relay), _sim_non_finite(relay)[:3]
-    assert d.has_line("ATTITUDE yaw is nan as the legs begin: holding yaw")
+    d.wait_line("ATTITUDE yaw is nan as the legs begin: holding yaw")
 
 
 def test_sim_bridge_a_position_nan_for_3_s_is_a_lost_position_braked_when_it_returns_and_not_resumed(tmp_path):

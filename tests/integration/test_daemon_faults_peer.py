@@ -192,12 +192,12 @@ def test_a_policy_file_replaced_on_disk_is_reported_and_the_loaded_one_flown(tmp
             assert d.control("fly")["ok"]
             st = d.wait_status(lambda s: s["state"] == "idle" and s["flights"] == 1, 30, "flight end")
             assert st["last_outcome"] == "completed", st
-            assert d.has_line(f"policy file {path} changed on disk since the daemon started")
+            d.wait_line(f"policy file {path} changed on disk since the daemon started")
             path.unlink()  # and gone: still flown from memory, still said
             assert d.control("fly")["ok"]
             st = d.wait_status(lambda s: s["state"] == "idle" and s["flights"] == 2, 30, "flight end")
             assert st["last_outcome"] == "completed", st
-            assert d.has_line("(now unreadable (No such file or directory), loaded"), d.log_tail(8)
+            d.wait_line("(now unreadable (No such file or directory), loaded")
             records = read_log(d.flight_logs()[0])
     start = next(r for r in records if r["kind"] == "start")
     assert start["policy"]["sha256"] == loaded  # the log names what flew, not what is on disk

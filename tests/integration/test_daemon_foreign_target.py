@@ -296,5 +296,5 @@ def test_with_guid_options_wpnav_the_target_check_is_off_and_the_mission_flown(t
             start_flight(sim, SQUARE, d)
             st = d.wait_status(lambda s: s["state"] == "idle" and s["flights"] == 1, 60, "the flight to end")
             assert st["last_outcome"] == "completed", st
-            assert d.has_line("preflight: GUID_OPTIONS 64 has bit 6 (WPNav for position control), so the autopilot "
-                              "does not report the setpoints as its target: the GUIDED target check"), d.log_tail()
+            d.wait_line("preflight: GUID_OPTIONS 64 has bit 6 (WPNav for position control), so the autopilot "
+                        "does not report the setpoints as its target: the GUIDED target check")

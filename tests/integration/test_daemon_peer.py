@@ -78,7 +78,8 @@ def test_square_with_policy_completes_and_logs_everything(tmp_path):
             st = d.wait_status(lambda s: s["state"] == "idle" and s["flights"] == 1, 40, "flight end")
             assert st["last_outcome"] == "completed", st
             assert st["legs"] == 4 and st["leg"] == 4
-            assert d.has_line("gains differ") and d.has_line("PSC_POSXY_P=1.5 (trained 1)")
+            d.wait_line("gains differ")
+            d.wait_line("PSC_POSXY_P=1.5 (trained 1)")
             logs = d.flight_logs()
         sps = peer.of_type("SET_POSITION_TARGET_LOCAL_NED")
         assert sps and all(r.msg.coordinate_frame == 1 and r.msg.type_mask == 0x09F8 for r in sps)
@@ -218,7 +219,8 @@ def test_nan_observation_falls_back_to_plain_targets_and_garbage_is_survived(tmp
             st = d.wait_status(lambda s: s["state"] == "idle" and s["flights"] == 1, 40, "flight end")
             assert st["last_outcome"] == "completed", st
             assert st["link"]["rx_bad"] > 0
-            assert d.has_line("policy failed") and d.has_line("flying the plain leg target")
+            d.wait_line("policy failed")
+            d.wait_line("flying the plain leg target")
             records = read_log(d.flight_logs()[0])
     targets = [(r["setpoint_ned_m"], r["target_ned_m"]) for r in records if r["kind"] == "setpoint"]
     assert targets and all(np.allclose(a, b) for a, b in targets)
@@ -370,8 +372,8 @@ def test_gains_check_skips_simulator_only_settings_and_keeps_to_the_preflight_de
             fly(d)
             st = d.wait_status(lambda s: s["state"] == "idle" and s["flights"] == 1, 40, "flight end")
             assert st["last_outcome"] == "completed", st  # a real ArduPilot has no SIM_*: not a mismatch
-            assert d.has_line("simulator-only settings not on this autopilot (not compared): "
-                              "SIM_ATT_RATE_HZ, SIM_POS_RATE_HZ")
+            d.wait_line("simulator-only settings not on this autopilot (not compared): "
+                        "SIM_ATT_RATE_HZ, SIM_POS_RATE_HZ")
     # forty gains the autopilot never answers cannot take 40 x 1.5 s: the preflight deadline bounds them
     unknown = {f"XX_GAIN_{k:02d}": 1.0 for k in range(40)}
     policy = make_policy(tmp_path / "q.npz", gains=unknown)
@@ -441,7 +443,7 @@ def test_mission_speed_changes_are_reported_as_not_flown(tmp_path):
             fly(d)
             st = d.wait_status(lambda s: s["state"] == "idle" and s["flights"] == 1, 20, "flight end")
             assert st["last_outcome"] == "completed", st
-            assert d.has_line("the mission's speed changes (before item 3) are not flown")
+            d.wait_line("the mission's speed changes (before item 3) are not flown")
 
 
 def test_unexecuted_items_are_reported_and_a_final_loiter_unlim_holds_there(tmp_path):
@@ -461,8 +463,8 @@ def test_unexecuted_items_are_reported_and_a_final_loiter_unlim_holds_there(tmp_
             fly(d)
             st = d.wait_status(lambda s: s["state"] == "idle" and s["flights"] == 1, 20, "flight end")
             assert st["last_outcome"] == "completed" and st["legs"] == 2, st
-            assert d.has_line("preflight: 1 mission item is not executed by the supervisor")
-            assert d.has_line("seq 2 MAV_CMD_DO_DIGICAM_CONTROL (203): camera")
+            d.wait_line("preflight: 1 mission item is not executed by the supervisor")
+            d.wait_line("seq 2 MAV_CMD_DO_DIGICAM_CONTROL (203): camera")
         assert mode_requests(peer)[-1] == GUIDED  # held in GUIDED, not the configured LAND
         last = peer.of_type("SET_POSITION_TARGET_LOCAL_NED")[-1].msg
         assert (last.x, last.y) == pytest.approx((4.0, 4.0), abs=0.05)  # at the NAV_LOITER_UNLIM's position

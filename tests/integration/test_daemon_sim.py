@@ -181,7 +181,7 @@ def test_sigterm_mid_flight(tmp_path):
             # ... once commanding has stopped: no setpoint follows it
             assert relay.sent_to_sim("SET_POSITION_TARGET_LOCAL_NED", after=told[0][0]) == []
             assert [m.param2 for _, m in relay.sent_to_sim("COMMAND_LONG") if m.command == 176] == [GUIDED]
-    assert d.has_line("SIGTERM: stopping")
+    d.wait_line("SIGTERM: stopping")
     assert read_log(d.flight_logs()[-1])[-1]["outcome"] == "shutdown"
 
 
