@@ -300,7 +300,7 @@ def build_td3(settings: TD3Settings, env: PathRewardVecEnv | VehicleGroups) -> A
     """SB3's TD3 with the contract's actor (seeing the contract's observations) and a critic seeing them all."""
     import torch
 
-    from supervisor.learning.sb3compat import hide_legacy_gym
+    from supervisor.learning.sb3compat import folderless_logger, hide_legacy_gym
 
     hide_legacy_gym()
     from stable_baselines3 import TD3
@@ -334,6 +334,7 @@ def build_td3(settings: TD3Settings, env: PathRewardVecEnv | VehicleGroups) -> A
         policy_kwargs=dict(net_arch=dict(pi=[settings.net_width] * 2, qf=list(settings.critic_width)),
                            activation_fn=torch.nn.ReLU),
         seed=settings.seed, device="cpu", verbose=0)
+    folderless_logger(model, 0)
     # replace SB3's ReLU actor by the contract's MLP (the order of these draws is part of the seed's result)
     torch.manual_seed(settings.seed)
     model.actor.mu = _actor_mlp(settings.net_width, n_obs)

@@ -264,6 +264,25 @@ def test_train_says_when_no_episode_has_ended(tmp_path, capsys):
     assert "(0 episodes)" in out and "no episode ended yet" in out and "nan" not in out, out
 
 
+def test_training_leaves_no_sb3_folder_in_the_temp_dir(tmp_path, monkeypatch):
+    """Without --tensorboard, SB3 made a new empty /tmp/SB3-<date-time> folder at every learn(): one per
+    training run and tune trial (1,665 of them on this machine after a day of test runs)."""
+    import tempfile
+
+    from supervisor.learning import cli
+
+    temp = tmp_path / "tmp"
+    temp.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(temp))
+    assert cli.main(["train", "--timesteps", "32", "--n-envs", "1", "--n-steps", "32", "--no-progress", "-o",
+                     str(tmp_path / "ppo.zip")]) == 0
+    assert cli.main(["td3", "--timesteps", "16", "--n-envs", "2", "--batch-size", "8", "--actor-warmup", "2",
+                     "--validate-every", "16", "--validation-paths", "1", "--no-progress", "-o",
+                     str(tmp_path / "td3.zip")]) == 0
+    # torch's own per-user cache folder (torchinductor_<user>) is made once and reused, not one per run
+    assert [p.name for p in temp.iterdir() if p.name.startswith("SB3-")] == []
+
+
 def test_a_diverged_training_run_says_so_in_one_line(tmp_path, capsys):
     """PPO whose weights went NaN (a learning rate far too high) ended in torch's multi-line tensor dump
     ('Expected parameter loc ... found invalid values: tensor([[nan, ...') naming no cause; now one line that says

@@ -20,7 +20,7 @@ def build_ppo(env: Any, *, net_width: int, seed: int, log_std_init: float = 0.0,
     change the initial weights, so evolve and td3 start from the actor train would start from)."""
     import torch
 
-    from supervisor.learning.sb3compat import hide_legacy_gym
+    from supervisor.learning.sb3compat import folderless_logger, hide_legacy_gym
 
     hide_legacy_gym()
     from stable_baselines3 import PPO
@@ -30,8 +30,11 @@ def build_ppo(env: Any, *, net_width: int, seed: int, log_std_init: float = 0.0,
     with warnings.catch_warnings():
         # a rollout that is not a multiple of the minibatch only makes the last minibatch smaller
         warnings.filterwarnings("ignore", message=".*mini-batch size.*")
-        return PPO("MlpPolicy", env, policy_kwargs=policy_kwargs, seed=seed, device="cpu",
-                   tensorboard_log=tensorboard_log, verbose=verbose, **hyper)
+        model = PPO("MlpPolicy", env, policy_kwargs=policy_kwargs, seed=seed, device="cpu",
+                    tensorboard_log=tensorboard_log, verbose=verbose, **hyper)
+    if tensorboard_log is None:  # with one, SB3's own logger writes the run's folder under it
+        folderless_logger(model, verbose)
+    return model
 
 
 def model_output(output: str | Path) -> Path:
