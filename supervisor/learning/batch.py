@@ -80,6 +80,9 @@ class EpisodeConfig:
         one wind per episode
     :param airframe: the simulated vehicle's airframe file (sim_bridge/airframes/*.yaml) or a mapping of its fields
         (sim_bridge.airframe.scaled_airframe: a heavier vehicle, slower motors); None: the T-18
+    :param max_grade: chain starts: each leg after the first climbs or descends by a grade (rise over run)
+        uniform in +-this, the way a mission's waypoints change altitude (Langley's 15 m over 315 m is 0.048);
+        0: flat legs (and the draws of a seed exactly as before this setting)
     """
 
     contract: Contract = field(default_factory=Contract)
@@ -97,6 +100,7 @@ class EpisodeConfig:
     leg_length_m: tuple[float, float] | None = None
     gusts_rms_n_range: tuple[float, float] | None = None
     wind_change_s: tuple[float, float] | None = None
+    max_grade: float = 0.0
 
     def __post_init__(self) -> None:
         for name, lowest in (("leg_length_m", 0.0), ("gusts_rms_n_range", 0.0), ("wind_change_s", 0.0)):
@@ -114,6 +118,8 @@ class EpisodeConfig:
             raise ValueError(f"start={self.start!r}: expected one of {', '.join(START_KINDS)}")
         if not (math.isfinite(self.max_turn_deg) and 0 <= self.max_turn_deg <= 180):
             raise ValueError(f"max_turn_deg={self.max_turn_deg!r}: expected 0..180")
+        if not (math.isfinite(self.max_grade) and 0 <= self.max_grade <= 1):
+            raise ValueError(f"max_grade={self.max_grade!r}: expected 0..1 (rise over run)")
         if not math.isclose(self.reward.bounding_box_m, self.contract.bounding_box_m):
             raise ValueError(
                 f"reward box {self.reward.bounding_box_m} m != contract box {self.contract.bounding_box_m} m"
@@ -130,6 +136,22 @@ class EpisodeConfig:
 def _horizontal(bearing_rad: np.ndarray) -> np.ndarray:
     """Unit vectors (k, 3) in the horizontal plane, bearing measured from north towards east."""
     return np.stack([np.cos(bearing_rad), np.sin(bearing_rad), np.zeros_like(bearing_rad)], axis=-1)
+
+
+CHAIN_ALTITUDE_BAND_M = 20.0  # sloped chains stay within this of TRAINING_TARGET_NED_M's altitude
+
+
+def chain_steps(rng: np.random.Generator, start_ned_m: np.ndarray, bearing_rad: np.ndarray, length_m: np.ndarray,
+                max_grade: float) -> np.ndarray:
+    """The (k, 3) steps from ``start_ned_m`` to the next chain targets: ``length_m`` along ``bearing_rad``
+    horizontally and, with ``max_grade`` > 0, a climb or descent of a grade uniform in +-max_grade (turned
+    back towards TRAINING_TARGET_NED_M's altitude where it would leave CHAIN_ALTITUDE_BAND_M of it)."""
+    step = length_m[:, None] * _horizontal(bearing_rad)
+    if max_grade > 0:  # drawn only then: flat chains keep the draws they had
+        rise = length_m * rng.uniform(-max_grade, max_grade, size=len(length_m))
+        leaves = np.abs(start_ned_m[:, 2] + rise - TRAINING_TARGET_NED_M[2]) > CHAIN_ALTITUDE_BAND_M
+        step[:, 2] = np.where(leaves, -rise, rise)
+    return step
 
 
 def leg_lengths_m(rng: np.random.Generator, k: int, box_m: float,
@@ -297,7 +319,7 @@ class LegBatch:
 
     def _draw_next_ends(self, mask: np.ndarray, rng: np.random.Generator) -> None:
         """The end of the leg after the current one for the selected vehicles: from the current target, turned
-        by up to max_turn_deg from the current leg, leg_length_m long (0.25-0.6 box), horizontal."""
+        by up to max_turn_deg from the current leg, leg_length_m long (0.25-0.6 box), sloped by up to max_grade."""
         k = int(mask.sum())
         if k == 0:
             return
@@ -305,11 +327,13 @@ class LegBatch:
         prev = np.arctan2(self.u_hat[mask, 1], self.u_hat[mask, 0])
         bearing = prev + np.radians(rng.uniform(-cfg.max_turn_deg, cfg.max_turn_deg, size=k))
         length = leg_lengths_m(rng, k, cfg.contract.bounding_box_m, cfg.leg_length_m)
-        self.next_end_ned_m[mask] = self.target_ned_m[mask] + length[:, None] * _horizontal(bearing)
+        start = self.target_ned_m[mask]
+        self.next_end_ned_m[mask] = start + chain_steps(rng, start, bearing, length, cfg.max_grade)
 
     def continue_chain(self, ended: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """start="chain": of the vehicles whose leg just ``ended``, those that reached it with legs to come begin
-        the next one (from the reached target, turned by up to max_turn_deg, 0.25-0.6 box long, horizontal)
+        the next one (from the reached target, turned by up to max_turn_deg, 0.25-0.6 box long, sloped by up to
+        max_grade)
         with the vehicle as it is. Returns the mask of vehicles that continued (their episode goes on)."""
         go = np.asarray(ended, bool) & (self.outcome == Outcome.REACHED) & (self.chain_left > 0)
         k = int(go.sum())
@@ -325,7 +349,7 @@ class LegBatch:
         prev = np.arctan2(self.u_hat[go, 1], self.u_hat[go, 0])
         bearing = prev + np.radians(rng.uniform(-cfg.max_turn_deg, cfg.max_turn_deg, size=k))
         length = leg_lengths_m(rng, k, cfg.contract.bounding_box_m, cfg.leg_length_m)
-        target = start + length[:, None] * _horizontal(bearing)
+        target = start + chain_steps(rng, start, bearing, length, cfg.max_grade)
         self.begin(go, start, target)
         self.chain_left[go] -= 1
         return go

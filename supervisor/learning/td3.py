@@ -110,6 +110,8 @@ class TD3Settings(PathSettings):
         (DomainRandomisation.every)
     :param vehicle_groups: task "flight": the envs split into this many batches (VehicleGroups), each flying its
         own randomised vehicle
+    :param max_grade: task "flight": legs climb or descend by a grade (rise over run) uniform in +-this, in training
+        and validation (EpisodeConfig.max_grade); 0: flat, as every path was before
     """
 
     timesteps: int = 150_000
@@ -137,6 +139,7 @@ class TD3Settings(PathSettings):
     select: str = "final"
     anchor_weight: float = 0.0
     task: str = "legs"
+    max_grade: float = 0.0
     randomise_every: int = 4096
     vehicle_groups: int = 4
 
@@ -168,6 +171,10 @@ class TD3Settings(PathSettings):
             problems.append(f"select={self.select!r} (expected 'final' or 'best')")
         if self.task == "flight" and self.vehicle_groups > self.n_envs:
             problems.append(f"vehicle_groups={self.vehicle_groups!r} (expected <= n_envs={self.n_envs})")
+        if not (math.isfinite(self.max_grade) and 0 <= self.max_grade <= 1):
+            problems.append(f"max_grade={self.max_grade!r} (expected 0..1, rise over run)")
+        elif self.max_grade > 0 and self.task != "flight":
+            problems.append(f"max_grade={self.max_grade!r}: sloped legs are the flight task's (task flight)")
         if self.task not in TASKS:
             problems.append(f"task={self.task!r} (expected one of {', '.join(TASKS)})")
         elif self.task == "flight" and self.bounding_box_m < FLIGHT_MIN_LEG_M:
@@ -182,7 +189,7 @@ class TD3Settings(PathSettings):
         """Training episodes: chained legs, the autopilot kept; the reward's xte term is read per second."""
         flight = {} if self.task != "flight" else dict(
             leg_length_m=(FLIGHT_MIN_LEG_M, self.bounding_box_m), gusts_rms_n_range=FLIGHT_GUSTS_RMS_N,
-            wind_change_s=FLIGHT_WIND_CHANGE_S)
+            wind_change_s=FLIGHT_WIND_CHANGE_S, max_grade=self.max_grade)
         return EpisodeConfig(contract=self.contract(),
                              reward=RewardConfig(bounding_box_m=self.bounding_box_m, xte_weight=1.0),
                              wind=self.wind_spec(), params=dict(self.params), airframe=self.airframe,
@@ -201,7 +208,7 @@ class TD3Settings(PathSettings):
             return random_paths(rng, self.validation_paths, box_m=self.bounding_box_m, wind=FLIGHT_WIND,
                                 legs_per_path=VALIDATION_LEGS, max_turn_deg=FLIGHT_MAX_TURN_DEG,
                                 leg_length_m=(FLIGHT_MIN_LEG_M, self.bounding_box_m),
-                                gusts_rms_n=FLIGHT_GUSTS_RMS_N)
+                                gusts_rms_n=FLIGHT_GUSTS_RMS_N, max_grade=self.max_grade)
         return random_paths(rng, self.validation_paths, box_m=self.bounding_box_m,
                             wind=VALIDATION_WIND, legs_per_path=VALIDATION_LEGS,
                             max_turn_deg=VALIDATION_MAX_TURN_DEG)

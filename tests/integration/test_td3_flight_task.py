@@ -128,3 +128,54 @@ def test_the_critic_sees_the_vehicle_flying_now():
         rows = obs[4 * k:4 * k + 4, -CRITIC_VEHICLE:]
         np.testing.assert_allclose(rows, np.broadcast_to(np.array(list(g.draws[-1].values())) - 1.0, rows.shape),
                                    atol=1e-6)
+
+
+def _chain_legs(cfg: EpisodeConfig, n: int, legs: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Every leg of n chains (start, target), as spawn_training and continue_chain draw them."""
+    rng = np.random.default_rng(seed)
+    batch = LegBatch(n, cfg, seed=0)
+    batch.spawn_training(None, rng)
+    starts, targets = [batch.start_ned_m.copy()], [batch.target_ned_m.copy()]
+    for _ in range(legs - 1):
+        batch.outcome[:] = Outcome.REACHED
+        batch.continue_chain(np.ones(n, bool), rng)
+        starts.append(batch.start_ned_m.copy())
+        targets.append(batch.target_ned_m.copy())
+    return np.stack(starts, 1), np.stack(targets, 1)
+
+
+@pytest.mark.parametrize("version", [1, 2])
+def test_sloped_flight_legs_climb_and_descend_within_the_grade_and_a_band(version):
+    """--max-grade: the legs after the first climb or descend by up to the grade (Langley's legs climb 15 m over
+    315 m; every training path was flat, and the Langley path's deviation is 93 % vertical), both ways, the
+    altitude held within CHAIN_ALTITUDE_BAND_M of the training altitude however long the chain."""
+    from supervisor.learning.batch import CHAIN_ALTITUDE_BAND_M, TRAINING_TARGET_NED_M
+
+    cfg = TD3Settings(**dict(FLIGHT, contract_version=version), max_grade=0.5, chain_legs=40).episode_config()
+    assert cfg.max_grade == 0.5
+    start, target = _chain_legs(cfg, 32, 40)
+    step = target[:, 1:] - start[:, 1:]  # the first leg is the corner start's: flat
+    run = np.linalg.norm(step[..., :2], axis=-1)
+    grade = -step[..., 2] / run  # NED: a climb is negative z
+    assert np.all(np.abs(grade) <= 0.5 + 1e-9)
+    assert (grade > 0.2).any() and (grade < -0.2).any()
+    assert np.all(np.abs(target[..., 2] - TRAINING_TARGET_NED_M[2]) <= CHAIN_ALTITUDE_BAND_M + 1e-9)
+    np.testing.assert_allclose(start[:, 1:], target[:, :-1])  # still one chained path
+    flat_start, flat_target = _chain_legs(TD3Settings(**dict(FLIGHT, contract_version=version), chain_legs=40)
+                                          .episode_config(), 32, 40)
+    assert np.all(flat_target[..., 2] == TRAINING_TARGET_NED_M[2])
+
+
+def test_sloped_validation_paths_and_bad_grades():
+    s = TD3Settings(**FLIGHT, max_grade=0.1)
+    runs = s.validation_runs()
+    rises = [leg.target_ned_m[2] - leg.start_ned_m[2] for run in runs for leg in run.legs[1:]]
+    assert max(rises) > 0.05 and min(rises) < -0.05
+    assert all(leg.target_ned_m[2] == runs[0].legs[1].start_ned_m[2] for leg in TD3Settings(**FLIGHT)
+               .validation_runs()[0].legs[1:])
+    with pytest.raises(ValueError, match="max_grade"):
+        TD3Settings(max_grade=0.1)  # the legs task stays flat
+    with pytest.raises(ValueError, match="max_grade"):
+        TD3Settings(**FLIGHT, max_grade=-0.1)
+    with pytest.raises(ValueError, match="max_grade"):
+        EpisodeConfig(max_grade=float("nan"))

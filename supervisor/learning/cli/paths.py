@@ -69,7 +69,7 @@ def _cmd_td3(args: argparse.Namespace) -> int:
                            action_noise=args.action_noise, critic_width=widths, xte_weight=args.xte_weight,
                            time_cost=args.time_cost, fail_penalty=args.fail_penalty,
                            validate_every=args.validate_every, validation_paths=args.validation_paths,
-                           select=args.select, anchor_weight=args.anchor_weight)
+                           select=args.select, anchor_weight=args.anchor_weight, max_grade=args.max_grade)
     check_writable(args.output, "-o", ".zip")
     check_writable(args.export, "--export", ".npz")
     if args.checkpoint_dir:
@@ -166,6 +166,8 @@ def add_td3(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--validation-paths", type=int, default=48, help=d)
     p.add_argument("--anchor-weight", type=float, default=0.0, help="penalty on the actor's distance from its "
                    "initial actor, per mean |Q| (TD3+BC's form; 0 = off) " + d)
+    p.add_argument("--max-grade", type=float, default=0.0, help="--task flight: legs climb or descend by a grade "
+                   "(rise over run) uniform in +-this (0: flat) " + d)
     p.add_argument("--select", choices=["final", "best"], default="final",
                    help="write the final actor or the best validated one " + d)
     p.add_argument("--checkpoint-dir", metavar="DIR", help="also save every validated actor here as .npz")

@@ -46,11 +46,12 @@ class PathSettings(RunSettings):
 
 def random_paths(rng: np.random.Generator, n: int, *, box_m: float, wind: str, legs_per_path: int,
                  max_turn_deg: float, leg_length_m: tuple[float, float] | None = None,
-                 gusts_rms_n: tuple[float, float] | None = None) -> list[RunSpec]:
-    """n random flights, each in its own wind drawn from ``wind``: ``legs_per_path`` horizontal legs of 0.25-1
-    box (or uniform in ``leg_length_m``) at random bearings (turns up to ``max_turn_deg``) after a first leg from
-    a random start (+-3 m, +-1 m high, a random velocity) to the first waypoint; gusts uniform in ``gusts_rms_n``
-    (rms N) per flight when given, else none."""
+                 gusts_rms_n: tuple[float, float] | None = None, max_grade: float = 0.0) -> list[RunSpec]:
+    """n random flights, each in its own wind drawn from ``wind``: ``legs_per_path`` legs of 0.25-1 box (or
+    uniform in ``leg_length_m``) at random bearings (turns up to ``max_turn_deg``), horizontal or, with
+    ``max_grade``, climbing or descending by a grade uniform in +-max_grade, after a first leg from a random start
+    (+-3 m, +-1 m high, a random velocity) to the first waypoint; gusts uniform in ``gusts_rms_n`` (rms N) per
+    flight when given, else none."""
     force, heading = WindSpec.parse(wind).sample(rng, n)
     runs = []
     for k in range(n):
@@ -58,7 +59,8 @@ def random_paths(rng: np.random.Generator, n: int, *, box_m: float, wind: str, l
         points = [np.array([0.0, 0.0, PATH_ALTITUDE_NED_M])]
         for _ in range(legs_per_path):
             length = rng.uniform(0.25, 1.0) * box_m if leg_length_m is None else rng.uniform(*leg_length_m)
-            step = length * np.array([math.cos(bearing), math.sin(bearing), 0.0])
+            rise = length * rng.uniform(-max_grade, max_grade) if max_grade > 0 else 0.0  # flat: draws as before
+            step = np.array([length * math.cos(bearing), length * math.sin(bearing), rise])
             points.append(points[-1] + step)
             bearing += math.radians(rng.uniform(-max_turn_deg, max_turn_deg))
         start = points[0] + np.array([*rng.uniform(-3.0, 3.0, 2), rng.uniform(-1.0, 1.0)])
