@@ -3,7 +3,7 @@
     supervisor run [--config FILE] [--no-policy]      the daemon (systemd runs this)
     supervisor status|fly|abort|land [--json]          talk to a running daemon over its control socket
     supervisor plot LOG -o flight.png                  draw a flight log
-    supervisor train|evolve|td3|tune|export|evaluate ... research tools (supervisor.learning; need torch)
+    supervisor train|evolve|td3|clone|tune|export|evaluate ... research tools (supervisor.learning; need torch)
 
 Each handler imports what it needs when it runs, and the research commands are stubs until one runs, so
 `supervisor status` stays light and `supervisor run` never imports supervisor.learning, torch,
@@ -203,6 +203,7 @@ RESEARCH_COMMANDS = {
     "train": "train a supervisory policy with PPO on the batched simulator",
     "evolve": "train a policy by evolution strategies on random multi-leg paths (deterministic)",
     "td3": "train the deterministic actor with TD3 (off-policy) on chained random legs",
+    "clone": "teach a contract v2 actor a v1 policy plus the slope feed-forward (behaviour cloning)",
     "tune": "Optuna search over PPO settings, scaling factor, steps_u and gains",
     "export": "export a trained .zip to the numpy .npz policy the daemon flies",
     "evaluate": "the paper's experiments: RL beside PID-only on identical seeds",
@@ -210,7 +211,7 @@ RESEARCH_COMMANDS = {
 
 
 def _run_research(argv: list[str]) -> int:
-    """`supervisor train|evolve|td3|tune|export|evaluate ...`: parsed by supervisor.learning.cli, imported now."""
+    """`supervisor train|evolve|td3|clone|tune|export|evaluate ...`: parsed by supervisor.learning.cli, imported now."""
     try:
         from supervisor.learning.cli import register
     except ImportError as exc:

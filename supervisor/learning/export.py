@@ -78,7 +78,7 @@ def max_export_error(model: Any, policy: NumpyPolicy, n_samples: int = 2000, see
 # what evolve and td3 record of a run beside train's keys (td3 --task flight: its randomised vehicles), carried
 # into the policy file
 RUN_RECORD_KEYS = ("algorithm", "selected_timesteps", "validation", "fitness_history", "interrupted",
-                   "checkpoint", "iterations_done", "airframe", "vehicles")
+                   "checkpoint", "iterations_done", "airframe", "vehicles", "rounds")
 
 
 def export(model_path: str | Path, output: str | Path) -> tuple[NumpyPolicy, float]:

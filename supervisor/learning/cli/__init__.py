@@ -1,4 +1,4 @@
-"""`supervisor train | evolve | td3 | tune | export | evaluate`: registered into the `supervisor` command, one
+"""`supervisor train | evolve | td3 | clone | tune | export | evaluate`: registered into the `supervisor` command, one
 module per command family (ppo, paths, evaluate) beside what they share (common).
 
 Only argparse is imported at module level, so `supervisor run` never pays for (or depends on) torch, SB3,
@@ -11,13 +11,13 @@ from __future__ import annotations
 import argparse
 
 from supervisor.learning.cli.evaluate import add_evaluate, add_export
-from supervisor.learning.cli.paths import add_evolve, add_td3
+from supervisor.learning.cli.paths import add_clone, add_evolve, add_td3
 from supervisor.learning.cli.ppo import add_train, add_tune
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    """Add train, evolve, td3, tune, export and evaluate to the `supervisor` command's subparsers."""
-    for add in (add_train, add_evolve, add_td3, add_tune, add_export, add_evaluate):
+    """Add train, evolve, td3, clone, tune, export and evaluate to the `supervisor` command's subparsers."""
+    for add in (add_train, add_evolve, add_td3, add_clone, add_tune, add_export, add_evaluate):
         add(subparsers)
 
 

@@ -1,5 +1,6 @@
-"""`supervisor evolve` and `supervisor td3`: the deterministic actor trained on random multi-leg paths, by
-evolution strategies or by TD3; both write the PPO-format .zip that `export` reads."""
+"""`supervisor evolve`, `supervisor td3` and `supervisor clone`: the deterministic actor trained on random
+multi-leg paths, by evolution strategies, by TD3 or by cloning a teacher; all write the PPO-format .zip that
+`export` reads."""
 
 from __future__ import annotations
 
@@ -87,6 +88,60 @@ def _cmd_td3(args: argparse.Namespace) -> int:
           f"{result.selected_timesteps} ({settings.select}) to {result.model_path}")
     export_if_asked(result.model_path, args.export)
     return 0
+
+
+def _cmd_clone(args: argparse.Namespace) -> int:
+    from supervisor.learning.clone import CloneSettings, clone
+
+    settings = CloneSettings(teacher=args.teacher, slope_lookahead_m=args.slope_lookahead, rounds=args.rounds,
+                             paths_per_round=args.paths, epochs=args.epochs, learning_rate=args.learning_rate,
+                             batch_size=args.batch_size, max_grade=args.max_grade, seed=args.seed, wind=args.wind,
+                             bounding_box_m=args.box, scaling_factor=args.scaling_factor, steps_u=args.steps_u,
+                             params=autopilot_params(args), airframe=args.airframe)
+    check_writable(args.output, "-o", ".zip")
+    check_writable(args.export, "--export", ".npz")
+
+    def progress(row: dict) -> None:
+        if not args.no_progress:
+            print(f"round {row['round'] + 1}/{settings.rounds} ({row['wall_s']:.0f} s): flew the {row['flown']}, "
+                  f"path deviation {row['flown_path_deviation_m']:.3f} m; {row['samples']:.0f} labelled "
+                  f"observations, fitted to {row['fit_mse']:.2e} mean squared action error", flush=True)
+
+    result = clone(settings, args.output, command=command_line(args), progress=progress)
+    print(f"cloned in {len(result.rounds)} rounds, {result.wall_s:.1f} s; saved {result.model_path}")
+    export_if_asked(result.model_path, args.export)
+    return 0
+
+
+def add_clone(subparsers: argparse._SubParsersAction) -> None:
+    """Add `clone` (behaviour cloning with DAgger)."""
+    p = subparsers.add_parser(
+        "clone", help="teach a contract v2 actor a v1 policy plus the slope feed-forward (behaviour cloning)",
+        description="DAgger: a contract v2 actor (started as --teacher widened) is fitted to the teacher's actions "
+        "on the observations it and then the student fly: the teacher is a v1 policy plus a vertical feed-forward "
+        "that holds the setpoint at the leg line's height --slope-lookahead beyond the vehicle (zero on a flat "
+        "leg), on the flight task's paths with sloped legs. Writes an SB3 .zip like `train` (export it the same "
+        "way).")
+    d = "(default %(default)s)"
+    p.add_argument("--teacher", default="supervisor/policies/td3.npz", metavar="NPZ",
+                   help="the v1 policy taught (and the student's start, widened) " + d)
+    p.add_argument("--slope-lookahead", type=float, default=1.0, metavar="M", help="the feed-forward's lookahead "
+                   "along the leg, m " + d)
+    p.add_argument("--rounds", type=int, default=4, help="DAgger rounds (the first flies the teacher) " + d)
+    p.add_argument("--paths", type=int, default=128, help="random flights per round " + d)
+    p.add_argument("--epochs", type=int, default=20, help="passes over the labelled observations per round " + d)
+    p.add_argument("--learning-rate", type=float, default=3e-4, help="Adam step " + d)
+    p.add_argument("--batch-size", type=int, default=1024, help=d)
+    p.add_argument("--max-grade", type=float, default=0.1, help="the legs climb or descend by a grade (rise over "
+                   "run) uniform in +-this " + d)
+    p.add_argument("--seed", type=int, default=0, help=d)
+    p.add_argument("--wind", default="0-20@0-360", help="wind spec per path " + d)
+    add_contract_args(p)
+    add_autopilot_args(p)
+    p.add_argument("-o", "--output", required=True, help="model file (.zip)")
+    p.add_argument("--export", metavar="NPZ", help="also export the policy to this .npz")
+    p.add_argument("--no-progress", action="store_true", help="no progress lines")
+    p.set_defaults(func=guarded(_cmd_clone))
 
 
 def add_evolve(subparsers: argparse._SubParsersAction) -> None:

@@ -1,0 +1,232 @@
+"""`supervisor clone`: a contract v2 actor taught by a teacher it can see the reason for (behaviour cloning with
+DAgger, Ross et al. 2011): the teacher is a v1 policy plus the slope feed-forward only the leg's line tells.
+
+Why: every training path was flat, and the Langley path's deviation is 93 % vertical. On a sloped leg ArduPilot
+shapes the vertical and the horizontal move to the leg's end separately; the vertical, the shorter and the
+faster, is done first, so the vehicle flies above a climbing leg's line (below a descending one's) by up to
+0.75 m. A v1 policy cannot tell (it sees only the target); a v2 one sees the leg's direction and the distance to
+go. The slope feed-forward sets the setpoint's height to the line's ``slope_lookahead_m`` beyond the vehicle's
+projection onto the leg (zero on a flat leg, so the teacher flies flat paths exactly as its policy does).
+
+DAgger: round 0 flies the teacher, every later round the student of the round before; every observation flown is
+labelled with the teacher's action and kept; the student (initialised as the v1 policy widened: the teacher
+without the feed-forward) is fitted to all of them by Adam on the squared action error.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from supervisor.learning.batch import EpisodeConfig
+from supervisor.learning.common.actor import policy_weights, set_actor_weights, starting_policy
+from supervisor.learning.common.model_file import model_output, save_with_metadata
+from supervisor.learning.common.paths import PathSettings, random_paths
+from supervisor.learning.common.settings import run_metadata
+from supervisor.learning.fly import fly
+from supervisor.learning.reward import RewardConfig
+from supervisor.policy import Contract, NumpyPolicy
+
+CLONE_WIND = "0-20@0-360"  # the flight task's (supervisor.learning.td3.FLIGHT_WIND)
+CLONE_GUSTS_RMS_N = (0.0, 3.0)
+CLONE_MIN_LEG_M = 2.0
+
+
+class SlopedTeacher:
+    """A v1 policy's action plus the slope feed-forward on its vertical axis (module docstring), for ``fly``.
+
+    :param policy: the v1 policy (sees the first 12 values of the v2 observation, the paper's, scaled alike)
+    :param contract: the v2 contract flown (its max offset scales the feed-forward into action units)
+    :param slope_lookahead_m: the setpoint's height is the line's this far beyond the vehicle's projection
+    """
+
+    needs_leg = True  # fly() passes start, target, position and velocity (NED)
+
+    def __init__(self, policy: NumpyPolicy, contract: Contract, slope_lookahead_m: float) -> None:
+        self.policy = policy
+        self.max_offset_m = contract.max_offset_m
+        self.lookahead_m = slope_lookahead_m
+        self.n_shared = policy.contract.observation_size
+
+    def __call__(self, observation: np.ndarray, start_ned_m: np.ndarray, target_ned_m: np.ndarray,
+                 position_ned_m: np.ndarray, velocity_ned_mps: np.ndarray) -> np.ndarray:  # noqa: ARG002
+        action = np.array(self.policy.act(np.asarray(observation)[:, :self.n_shared]), dtype=float)
+        leg = target_ned_m - start_ned_m
+        length = np.linalg.norm(leg, axis=-1)
+        unit_z = leg[:, 2] / np.maximum(length, 1e-9)
+        along = np.sum((position_ned_m - start_ned_m) * leg, axis=-1) / np.maximum(length, 1e-9)
+        to_go = np.maximum(length - along - self.lookahead_m, 0.0)
+        action[:, 2] = np.clip(action[:, 2] - to_go * unit_z / self.max_offset_m, -1.0, 1.0)
+        return action
+
+
+class _Recorder:
+    """Flies ``flown`` (the teacher, or the student's MLP) and keeps every observation with the teacher's label."""
+
+    needs_leg = True
+
+    def __init__(self, teacher: SlopedTeacher, student: NumpyPolicy | None) -> None:
+        self.teacher, self.student = teacher, student
+        self.observations: list[np.ndarray] = []
+        self.labels: list[np.ndarray] = []
+
+    def __call__(self, observation: np.ndarray, *leg: np.ndarray) -> np.ndarray:
+        label = self.teacher(observation, *leg)
+        self.observations.append(np.array(observation, dtype=np.float32))
+        self.labels.append(label.astype(np.float32))
+        return label if self.student is None else self.student.act(observation)
+
+
+@dataclass
+class CloneSettings(PathSettings):
+    """`supervisor clone` (module docstring); the paths are the flight task's, sloped.
+
+    :param teacher: the v1 policy file whose actions (plus the slope feed-forward) are cloned; it also starts the
+        student, widened
+    :param slope_lookahead_m: the feed-forward's lookahead (SlopedTeacher)
+    :param rounds: DAgger rounds (round 0 flies the teacher)
+    :param paths_per_round: random flights per round (6 legs of 2 m to a box, turns to 180 deg, winds 0-20 N
+        from any heading with 0-3 N rms gusts, grades up to max_grade)
+    :param epochs: passes over the aggregated data after each round
+    :param learning_rate: Adam's step
+    :param batch_size: observations per gradient step
+    :param max_grade: the paths' legs climb or descend by a grade (rise over run) uniform in +-this
+    """
+
+    contract_version: int = 2
+    wind: str = CLONE_WIND
+    max_turn_deg: float = 180.0
+    teacher: str = "supervisor/policies/td3.npz"
+    slope_lookahead_m: float = 1.0
+    rounds: int = 4
+    paths_per_round: int = 128
+    epochs: int = 20
+    learning_rate: float = 3e-4
+    batch_size: int = 1024
+    max_grade: float = 0.1
+
+    def __post_init__(self) -> None:
+        problems = self._problems()
+        if self.contract_version < 2:
+            problems.append(f"contract_version={self.contract_version!r} (the student sees the leg: 2 or later)")
+        for name in ("rounds", "paths_per_round", "epochs", "batch_size"):
+            if int(getattr(self, name)) < 1:
+                problems.append(f"{name}={getattr(self, name)!r} (expected >= 1)")
+        for name, lowest in (("slope_lookahead_m", 0.0), ("learning_rate", 1e-12)):
+            if not (math.isfinite(getattr(self, name)) and getattr(self, name) >= lowest):
+                problems.append(f"{name}={getattr(self, name)!r} (expected a finite number >= {lowest:g})")
+        if not (math.isfinite(self.max_grade) and 0 <= self.max_grade <= 1):
+            problems.append(f"max_grade={self.max_grade!r} (expected 0..1, rise over run)")
+        if problems:
+            raise ValueError("invalid clone settings: " + "; ".join(problems))
+        self._check_wind_and_contract()
+
+    def episode_config(self) -> EpisodeConfig:
+        return EpisodeConfig(contract=self.contract(), reward=RewardConfig(bounding_box_m=self.bounding_box_m),
+                             wind=self.wind_spec(), params=dict(self.params), airframe=self.airframe)
+
+    def paths(self, rng: np.random.Generator) -> list[Any]:
+        return random_paths(rng, self.paths_per_round, box_m=self.bounding_box_m, wind=self.wind, legs_per_path=6,
+                            max_turn_deg=self.max_turn_deg, leg_length_m=(CLONE_MIN_LEG_M, self.bounding_box_m),
+                            gusts_rms_n=CLONE_GUSTS_RMS_N, max_grade=self.max_grade)
+
+
+@dataclass
+class CloneResult:
+    model_path: Path
+    wall_s: float
+    rounds: list[dict[str, float]]  # per round: samples kept, the student's fitted error, its flown deviation
+
+
+def _fit(net: Any, observations: np.ndarray, labels: np.ndarray, settings: CloneSettings,
+         rng: np.random.Generator) -> float:
+    """Adam on the squared error of the clipped action for ``epochs`` passes; returns the final mean error."""
+    import torch
+
+    x, y = torch.as_tensor(observations), torch.as_tensor(labels)
+    optimiser = torch.optim.Adam(net.parameters(), lr=settings.learning_rate)
+    for _ in range(settings.epochs):
+        order = torch.as_tensor(rng.permutation(len(x)))
+        for k in range(0, len(x), settings.batch_size):
+            idx = order[k:k + settings.batch_size]
+            loss = torch.mean((torch.clamp(net(x[idx]), -1.0, 1.0) - y[idx]) ** 2)
+            optimiser.zero_grad()
+            loss.backward()
+            optimiser.step()
+    with torch.no_grad():
+        return float(torch.mean((torch.clamp(net(x), -1.0, 1.0) - y) ** 2))
+
+
+def _net_from(policy: NumpyPolicy) -> Any:
+    import torch
+
+    layers: list[Any] = []
+    for i, (w, b) in enumerate(zip(policy.weights, policy.biases, strict=True)):
+        linear = torch.nn.Linear(w.shape[1], w.shape[0])
+        with torch.no_grad():
+            linear.weight.copy_(torch.as_tensor(w, dtype=torch.float32))
+            linear.bias.copy_(torch.as_tensor(b, dtype=torch.float32))
+        layers.append(linear)
+        if i < len(policy.weights) - 1:
+            layers.append(torch.nn.Tanh())
+    return torch.nn.Sequential(*layers)
+
+
+def _policy_from(net: Any, like: NumpyPolicy) -> NumpyPolicy:
+    import torch
+
+    linears = [m for m in net if isinstance(m, torch.nn.Linear)]
+    return NumpyPolicy([m.weight.detach().double().numpy() for m in linears],
+                       [m.bias.detach().double().numpy() for m in linears], like.activation, like.metadata)
+
+
+def clone(settings: CloneSettings, output: str | Path, *, command: str = "",
+          progress: Callable[[dict[str, float]], None] | None = None) -> CloneResult:
+    """Run DAgger and save ``output`` (.zip, an SB3 PPO model holding the student actor and the metadata)."""
+    import torch
+
+    from supervisor.learning import interrupt
+    from supervisor.learning.vec_env import BatchedWaypointVecEnv
+
+    torch.set_num_threads(1)
+    torch.manual_seed(settings.seed)
+    output = model_output(output)
+    config = settings.episode_config()
+    contract = config.contract
+    start = starting_policy(settings.teacher, contract, settings.net_width)
+    teacher = SlopedTeacher(NumpyPolicy.load(settings.teacher), contract, settings.slope_lookahead_m)
+    net = _net_from(start)
+    rng = np.random.default_rng([settings.seed, 3])
+    observations: list[np.ndarray] = []
+    labels: list[np.ndarray] = []
+    rows: list[dict[str, float]] = []
+    student: NumpyPolicy | None = None
+    t0 = time.perf_counter()
+    for r in range(settings.rounds):
+        interrupt.check()
+        recorder = _Recorder(teacher, student)
+        flown = fly(settings.paths(np.random.default_rng([settings.seed, 4, r])), recorder, config, seed=settings.seed)
+        observations += recorder.observations
+        labels += recorder.labels
+        error = _fit(net, np.concatenate(observations), np.concatenate(labels), settings, rng)
+        student = _policy_from(net, start)
+        rows.append({"round": r, "samples": float(sum(len(o) for o in observations)), "fit_mse": error,
+                     "flown": "teacher" if r == 0 else "student",  # type: ignore[dict-item]
+                     "flown_path_deviation_m": float(np.mean([f.path_deviation_mean_m for f in flown])),
+                     "wall_s": time.perf_counter() - t0})
+        if progress:
+            progress(rows[-1])
+    assert student is not None
+    env = BatchedWaypointVecEnv(1, config, seed=settings.seed)
+    model = settings.ppo_model(env)
+    set_actor_weights(model, policy_weights(student))
+    wall = time.perf_counter() - t0
+    save_with_metadata(model, output, run_metadata(settings, env.legs.sim.params, command, algorithm="clone",
+                                                   train_wall_s=wall, train_timesteps=None, rounds=rows))
+    return CloneResult(output, wall, rows)

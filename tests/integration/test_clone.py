@@ -1,0 +1,61 @@
+"""`supervisor clone`: a contract v2 actor taught a v1 policy plus the slope feed-forward (DAgger), end to end on
+the real batched simulator; the teacher's feed-forward checked on hand-made legs."""
+
+import numpy as np
+import pytest
+
+from supervisor.learning import cli
+from supervisor.learning.clone import CloneSettings, SlopedTeacher
+from supervisor.policy import Contract, NumpyPolicy
+
+TD3 = "supervisor/policies/td3.npz"
+
+
+def _leg_inputs(z_target: float) -> tuple[np.ndarray, ...]:
+    """One vehicle 5 m along an 18 m northbound leg from 30 m high, to z_target (NED)."""
+    start = np.array([[0.0, 0.0, -30.0]])
+    target = np.array([[18.0, 0.0, z_target]])
+    position = np.array([[5.0, 0.0, -30.0]])
+    return start, target, position, np.array([[3.0, 0.0, 0.0]])
+
+
+def test_the_teacher_is_its_policy_on_a_flat_leg_and_holds_the_lines_height_on_a_sloped_one():
+    policy = NumpyPolicy.load(TD3)
+    contract = Contract.with_box(20.0, scaling_factor=0.12, version=2)
+    teacher = SlopedTeacher(policy, contract, slope_lookahead_m=1.0)
+    obs = np.random.default_rng(0).uniform(-1, 1, size=(1, contract.observation_size))
+    flat = teacher(obs, *_leg_inputs(-30.0))
+    np.testing.assert_array_equal(flat, policy.act(obs[:, :12]))
+    climb = teacher(obs, *_leg_inputs(-31.8))  # 1.8 m up over 18 m: the line is 1.3 m below the target 1 m ahead
+    leg = np.array([18.0, 0.0, -1.8])
+    to_go = 18.0 * np.linalg.norm(leg) / 18.0 - 5.0 * np.linalg.norm(leg) / 18.0 - 1.0
+    expected = flat[0, 2] + to_go * (1.8 / np.linalg.norm(leg)) / contract.max_offset_m
+    assert climb[0, 2] == pytest.approx(min(expected, 1.0))
+    assert climb[0, 2] > flat[0, 2]  # NED: the setpoint is put down towards the line, below the leg's end
+    np.testing.assert_array_equal(climb[:, :2], flat[:, :2])
+
+
+def test_clone_writes_a_v2_policy_that_repeats_with_its_seed(tmp_path, capsys):
+    args = ["clone", "--rounds", "2", "--paths", "6", "--epochs", "2", "--seed", "1", "--no-progress"]
+    assert cli.main(args + ["-o", str(tmp_path / "a.zip"), "--export", str(tmp_path / "a.npz")]) == 0
+    assert cli.main(args + ["-o", str(tmp_path / "b.zip"), "--export", str(tmp_path / "b.npz")]) == 0
+    assert "cloned in 2 rounds" in capsys.readouterr().out
+    a, b = NumpyPolicy.load(tmp_path / "a.npz"), NumpyPolicy.load(tmp_path / "b.npz")
+    assert a.contract.version == 2 and a.contract.scaling_factor == 0.12
+    meta = a.metadata
+    assert meta.command.startswith("supervisor clone --rounds 2") and meta.seed == 1
+    assert meta.extra["algorithm"] == "clone" and [r["flown"] for r in meta.extra["rounds"]] == ["teacher", "student"]
+    assert meta.extra["rounds"][1]["samples"] > meta.extra["rounds"][0]["samples"]  # DAgger keeps every round's
+    for w, v in zip(a.weights, b.weights, strict=True):
+        np.testing.assert_array_equal(w, v)
+    # it learnt: the student's actions moved from the widened teacher's (the feed-forward it was taught)
+    start = NumpyPolicy.load(TD3)
+    assert not np.allclose(a.weights[0][:, :12], start.weights[0])
+
+
+@pytest.mark.parametrize("bad, match", [(dict(contract_version=1), "contract_version"), (dict(rounds=0), "rounds"),
+                                        (dict(slope_lookahead_m=float("nan")), "slope_lookahead_m"),
+                                        (dict(max_grade=2.0), "max_grade")])
+def test_bad_clone_settings_are_named(bad, match):
+    with pytest.raises(ValueError, match=match):
+        CloneSettings(**bad)
