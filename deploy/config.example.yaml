@@ -18,10 +18,10 @@ link:
   telemetry_rate_hz: 20.0           # LOCAL_POSITION_NED, ATTITUDE, POSITION_TARGET_LOCAL_NED (SET_MESSAGE_INTERVAL)
 
 policy:
-  path: null                        # e.g. /usr/share/rl-supervisor/policies/td3.npz, the best shipped (install.sh puts them there)
+  path: null                        # e.g. /usr/share/rl-supervisor/policies/td3_v2.npz, the best shipped (install.sh puts them there)
   # the contract comes from the policy file; a key set here pins it (a file that differs is refused, naming it)
   # bounding_box_m: 20.0            # longest leg (m) the policy was trained for
-  # scaling_factor: 0.015           # the shipped PPO policies' (max offset 0.3 m); evolved.npz, td3.npz and the paper's: 0.12
+  # scaling_factor: 0.015           # the shipped PPO policies' (max offset 0.3 m); evolved.npz, td3.npz, td3_v2.npz and the paper's: 0.12
   # steps_u: 31                     # setpoint period = steps_u * 0.01 s (3.2 Hz)
   gain_mismatch: warn               # warn | refuse, when autopilot gains differ from the trained ones
   gain_tolerance: 0.01              # relative

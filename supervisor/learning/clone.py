@@ -104,9 +104,9 @@ class CloneSettings(PathSettings):
     max_turn_deg: float = 180.0
     teacher: str = "supervisor/policies/td3.npz"
     slope_lookahead_m: float = 1.0
-    rounds: int = 4
-    paths_per_round: int = 128
-    epochs: int = 20
+    rounds: int = 8
+    paths_per_round: int = 256
+    epochs: int = 40
     learning_rate: float = 3e-4
     batch_size: int = 1024
     max_grade: float = 0.1

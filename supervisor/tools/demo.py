@@ -23,7 +23,7 @@ from typing import Any
 
 REPO = Path(__file__).resolve().parents[2]
 SQUARE = REPO / "mission" / "examples" / "square.yaml"
-POLICY = Path(__file__).resolve().parents[1] / "policies" / "td3.npz"  # the best shipped (docs/results.md)
+POLICY = Path(__file__).resolve().parents[1] / "policies" / "td3_v2.npz"  # the best shipped (docs/results.md)
 LOOPBACK = "127.0.0.1"
 
 
@@ -186,7 +186,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--speedup", type=float, default=10.0, help="simulator speed-up (default %(default)s)")
     parser.add_argument("--wind", default="5@90", help="wind FORCE_N@FROM_HEADING_DEG (default %(default)s)")
     parser.add_argument("--policy", default=str(POLICY),
-                        help="policy file, flown with the contract it holds (default the shipped td3.npz)")
+                        help="policy file, flown with the contract it holds (default the shipped td3_v2.npz)")
     args = parser.parse_args(argv)
     out = Path(args.output)
     started = time.monotonic()

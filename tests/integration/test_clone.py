@@ -59,3 +59,19 @@ def test_clone_writes_a_v2_policy_that_repeats_with_its_seed(tmp_path, capsys):
 def test_bad_clone_settings_are_named(bad, match):
     with pytest.raises(ValueError, match=match):
         CloneSettings(**bad)
+
+
+def test_the_shipped_td3_v2_holds_langleys_sloped_legs_on_the_line():
+    """The Langley path in calm air (its legs climb 15 m over 315 m and descend back): PID-only and td3 fly up to
+    0.75 m above a climbing leg's line; td3_v2 (cloned with the slope feed-forward) keeps to it, at td3's time."""
+    from supervisor.learning.evaluate import build_conditions, controller_from_policy, evaluate, pid_controller
+
+    v2 = controller_from_policy("supervisor/policies/td3_v2.npz")
+    v1 = controller_from_policy(TD3)
+    calm = [c for c in build_conditions(["langley"], 20.0, seed=0) if c.force_n == 0]
+    ev = evaluate([pid_controller(v1.contract, v1.params), v1, v2], calm, seed=0)
+    pid, td3, cloned = (ev.results[(0, name)][0] for name in ("pid", "td3", "td3_v2"))
+    assert cloned.completed and cloned.path_deviation_mean_m < 0.25 * pid.path_deviation_mean_m, \
+        (cloned.path_deviation_mean_m, pid.path_deviation_mean_m)
+    assert td3.path_deviation_mean_m > 0.9 * pid.path_deviation_mean_m  # the v1 policy cannot see the slope
+    assert cloned.time_s < 1.01 * td3.time_s

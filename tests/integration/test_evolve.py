@@ -123,12 +123,12 @@ def test_every_shipped_policy_names_the_command_and_seed_that_made_it():
     assert {f.stem for f in files} >= {"nominal", "wind_5n_90", "evolved"}
     for f in files:
         meta = NumpyPolicy.load(f).metadata
-        assert meta.command.startswith(("supervisor train ", "supervisor evolve ", "supervisor td3 ")), (f.name,
-                                                                                                   meta.command)
+        assert meta.command.startswith(("supervisor train ", "supervisor evolve ", "supervisor td3 ",
+                                        "supervisor clone ")), (f.name, meta.command)
         assert f"--seed {meta.seed}" in meta.command, f.name
 
 
-@pytest.mark.parametrize("name", ["evolved", "td3"])
+@pytest.mark.parametrize("name", ["evolved", "td3", "td3_v2"])
 def test_shipped_path_trained_policy_beats_pid_only_off_the_axes(name):
     """The square turned by 30 deg in 5 N (paths `evolve` and `td3` never flew): every waypoint, less
     cross-track error."""

@@ -127,9 +127,9 @@ def add_clone(subparsers: argparse._SubParsersAction) -> None:
                    help="the v1 policy taught (and the student's start, widened) " + d)
     p.add_argument("--slope-lookahead", type=float, default=1.0, metavar="M", help="the feed-forward's lookahead "
                    "along the leg, m " + d)
-    p.add_argument("--rounds", type=int, default=4, help="DAgger rounds (the first flies the teacher) " + d)
-    p.add_argument("--paths", type=int, default=128, help="random flights per round " + d)
-    p.add_argument("--epochs", type=int, default=20, help="passes over the labelled observations per round " + d)
+    p.add_argument("--rounds", type=int, default=8, help="DAgger rounds (the first flies the teacher) " + d)
+    p.add_argument("--paths", type=int, default=256, help="random flights per round " + d)
+    p.add_argument("--epochs", type=int, default=40, help="passes over the labelled observations per round " + d)
     p.add_argument("--learning-rate", type=float, default=3e-4, help="Adam step " + d)
     p.add_argument("--batch-size", type=int, default=1024, help=d)
     p.add_argument("--max-grade", type=float, default=0.1, help="the legs climb or descend by a grade (rise over "
