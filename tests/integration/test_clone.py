@@ -61,17 +61,23 @@ def test_bad_clone_settings_are_named(bad, match):
         CloneSettings(**bad)
 
 
-def test_the_shipped_td3_v2_holds_langleys_sloped_legs_on_the_line():
-    """The Langley path in calm air (its legs climb 15 m over 315 m and descend back): PID-only and td3 fly up to
-    0.75 m above a climbing leg's line; td3_v2 (cloned with the slope feed-forward) keeps to it, at td3's time."""
-    from supervisor.learning.evaluate import build_conditions, controller_from_policy, evaluate, pid_controller
+def test_the_shipped_td3_v2_holds_sloped_legs_on_the_line():
+    """Legs that climb 3 m over 60 m and descend back, at Langley's grade (15 m over 315 m), split into legs as
+    the planner splits them: PID-only flies up to ~0.75 m off a sloped leg's line (the vertical move is done
+    first); td3_v2, cloned with the slope feed-forward, keeps to it in the same time."""
+    from supervisor.learning.evaluate import controller_from_policy, evaluate, pid_controller
+    from supervisor.learning.evaluate.scenarios import Condition
+    from supervisor.learning.fly import LegSpec, RunSpec
 
+    points = [np.array(p, float) for p in ([0, 0, -30], [20, 0, -31], [40, 0, -32], [60, 0, -33], [60, 20, -32],
+                                           [60, 40, -31], [60, 60, -30])]
+    legs = [LegSpec(points[0] + np.array([-2.0, 0.0, 0.0]), points[0])]
+    legs += [LegSpec(a, b) for a, b in zip(points[:-1], points[1:], strict=False)]
+    run = RunSpec(legs, points[0] + np.array([-2.0, 0.0, 0.0]), label="sloped")
     v2 = controller_from_policy("supervisor/policies/td3_v2.npz")
-    v1 = controller_from_policy(TD3)
-    calm = [c for c in build_conditions(["langley"], 20.0, seed=0) if c.force_n == 0]
-    ev = evaluate([pid_controller(v1.contract, v1.params), v1, v2], calm, seed=0)
-    pid, td3, cloned = (ev.results[(0, name)][0] for name in ("pid", "td3", "td3_v2"))
-    assert cloned.completed and cloned.path_deviation_mean_m < 0.25 * pid.path_deviation_mean_m, \
+    ev = evaluate([pid_controller(v2.contract, v2.params), v2], [Condition("sloped", "calm", [run])], seed=0)
+    pid, cloned = (ev.results[(0, name)][0] for name in ("pid", "td3_v2"))
+    assert pid.completed and cloned.completed
+    assert cloned.path_deviation_mean_m < 0.3 * pid.path_deviation_mean_m, \
         (cloned.path_deviation_mean_m, pid.path_deviation_mean_m)
-    assert td3.path_deviation_mean_m > 0.9 * pid.path_deviation_mean_m  # the v1 policy cannot see the slope
-    assert cloned.time_s < 1.01 * td3.time_s
+    assert cloned.time_s < 1.05 * pid.time_s

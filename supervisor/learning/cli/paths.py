@@ -121,7 +121,7 @@ def add_clone(subparsers: argparse._SubParsersAction) -> None:
         "on the observations it and then the student fly: the teacher is a v1 policy plus a vertical feed-forward "
         "that holds the setpoint at the leg line's height --slope-lookahead beyond the vehicle (zero on a flat "
         "leg), on the flight task's paths with sloped legs. Writes an SB3 .zip like `train` (export it the same "
-        "way).")
+        "way). Defaults are the shipped td3_v2's.")
     d = "(default %(default)s)"
     p.add_argument("--teacher", default="supervisor/policies/td3.npz", metavar="NPZ",
                    help="the v1 policy taught (and the student's start, widened) " + d)
