@@ -317,27 +317,28 @@ class LegBatch:
         draws it on arrival, as before v2, so v1 episodes stay what they were for a seed)."""
         return self.config.start == "chain" and self.config.contract.version >= 2
 
-    def _draw_next_ends(self, mask: np.ndarray, rng: np.random.Generator) -> None:
-        """The end of the leg after the current one for the selected vehicles: from the current target, turned
-        by up to max_turn_deg from the current leg, leg_length_m long (0.25-0.6 box), sloped by up to max_grade."""
-        k = int(mask.sum())
-        if k == 0:
-            return
+    def _chain_targets(self, mask: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """The end of the leg after the current one for the selected vehicles (k, 3): from the current target,
+        turned by up to max_turn_deg from the current leg, leg_length_m long (0.25-0.6 box), sloped by up to
+        max_grade."""
         cfg = self.config
         prev = np.arctan2(self.u_hat[mask, 1], self.u_hat[mask, 0])
-        bearing = prev + np.radians(rng.uniform(-cfg.max_turn_deg, cfg.max_turn_deg, size=k))
-        length = leg_lengths_m(rng, k, cfg.contract.bounding_box_m, cfg.leg_length_m)
+        bearing = prev + np.radians(rng.uniform(-cfg.max_turn_deg, cfg.max_turn_deg, size=int(mask.sum())))
+        length = leg_lengths_m(rng, len(bearing), cfg.contract.bounding_box_m, cfg.leg_length_m)
         start = self.target_ned_m[mask]
-        self.next_end_ned_m[mask] = start + chain_steps(rng, start, bearing, length, cfg.max_grade)
+        return start + chain_steps(rng, start, bearing, length, cfg.max_grade)
+
+    def _draw_next_ends(self, mask: np.ndarray, rng: np.random.Generator) -> None:
+        """Contract v2's preview: the selected vehicles' next leg ends, drawn a leg ahead (_chain_targets)."""
+        if mask.any():
+            self.next_end_ned_m[mask] = self._chain_targets(mask, rng)
 
     def continue_chain(self, ended: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """start="chain": of the vehicles whose leg just ``ended``, those that reached it with legs to come begin
-        the next one (from the reached target, turned by up to max_turn_deg, 0.25-0.6 box long, sloped by up to
-        max_grade)
-        with the vehicle as it is. Returns the mask of vehicles that continued (their episode goes on)."""
+        the next one (_chain_targets) with the vehicle as it is. Returns the mask of vehicles that continued
+        (their episode goes on)."""
         go = np.asarray(ended, bool) & (self.outcome == Outcome.REACHED) & (self.chain_left > 0)
-        k = int(go.sum())
-        if k == 0:
+        if not go.any():
             return go
         start = self.target_ned_m[go].copy()
         if self._previews_chain:  # drawn a leg ahead (and the one after it now)
@@ -345,12 +346,7 @@ class LegBatch:
             self.chain_left[go] -= 1
             self._draw_next_ends(go & (self.chain_left > 0), rng)
             return go
-        cfg = self.config
-        prev = np.arctan2(self.u_hat[go, 1], self.u_hat[go, 0])
-        bearing = prev + np.radians(rng.uniform(-cfg.max_turn_deg, cfg.max_turn_deg, size=k))
-        length = leg_lengths_m(rng, k, cfg.contract.bounding_box_m, cfg.leg_length_m)
-        target = start + chain_steps(rng, start, bearing, length, cfg.max_grade)
-        self.begin(go, start, target)
+        self.begin(go, start, self._chain_targets(go, rng))
         self.chain_left[go] -= 1
         return go
 
