@@ -30,6 +30,7 @@ from supervisor.learning.common.model_file import model_output, save_with_metada
 from supervisor.learning.common.paths import PathSettings, random_paths
 from supervisor.learning.common.settings import run_metadata
 from supervisor.learning.fly import fly
+from supervisor.learning.reference import line_lead_offset_m
 from supervisor.learning.reward import RewardConfig
 from supervisor.policy import Contract, NumpyPolicy
 
@@ -57,12 +58,9 @@ class SlopedTeacher:
     def __call__(self, observation: np.ndarray, start_ned_m: np.ndarray, target_ned_m: np.ndarray,
                  position_ned_m: np.ndarray, velocity_ned_mps: np.ndarray) -> np.ndarray:  # noqa: ARG002
         action = np.array(self.policy.act(np.asarray(observation)[:, :self.n_shared]), dtype=float)
-        leg = target_ned_m - start_ned_m
-        length = np.linalg.norm(leg, axis=-1)
-        unit_z = leg[:, 2] / np.maximum(length, 1e-9)
-        along = np.sum((position_ned_m - start_ned_m) * leg, axis=-1) / np.maximum(length, 1e-9)
-        to_go = np.maximum(length - along - self.lookahead_m, 0.0)
-        action[:, 2] = np.clip(action[:, 2] - to_go * unit_z / self.max_offset_m, -1.0, 1.0)
+        # only the vertical part of ref-line's lead along the line: zero on a level leg
+        lead, _ = line_lead_offset_m(start_ned_m, target_ned_m, position_ned_m, self.lookahead_m)
+        action[:, 2] = np.clip(action[:, 2] + lead[:, 2] / self.max_offset_m, -1.0, 1.0)
         return action
 
 

@@ -42,6 +42,17 @@ def _across(v: np.ndarray, unit: np.ndarray) -> np.ndarray:
     return v - np.sum(v * unit, axis=-1, keepdims=True) * unit
 
 
+def line_lead_offset_m(start_ned_m: np.ndarray, target_ned_m: np.ndarray, position_ned_m: np.ndarray,
+                       lookahead_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """The setpoint offset (k, 3) from the leg's target back along its line to ``lookahead_m`` beyond the
+    vehicle's projection on it (never beyond the target), and the leg's unit vectors (k, 3)."""
+    leg = target_ned_m - start_ned_m
+    length = np.linalg.norm(leg, axis=-1, keepdims=True)
+    unit = leg / np.maximum(length, 1e-9)
+    along = np.sum((position_ned_m - start_ned_m) * unit, axis=-1, keepdims=True)
+    return -np.maximum(length - along - lookahead_m, 0.0) * unit, unit
+
+
 def _to_action(offset_m: np.ndarray, contract: Contract) -> np.ndarray:
     """Offsets (k, 3) in m -> actions in the cube [-1, 1]^3, shortened as vectors so their direction holds."""
     a = offset_m / contract.max_offset_m
@@ -81,15 +92,11 @@ class LineOracle:
 
     def __call__(self, observation: np.ndarray, start_ned_m: np.ndarray, target_ned_m: np.ndarray,
                  position_ned_m: np.ndarray, velocity_ned_mps: np.ndarray) -> np.ndarray:
-        leg = target_ned_m - start_ned_m
-        length = np.linalg.norm(leg, axis=-1, keepdims=True)
-        unit = leg / np.maximum(length, 1e-9)
-        from_start = position_ned_m - start_ned_m
-        along = np.sum(from_start * unit, axis=-1, keepdims=True)
         # setpoint on the line lookahead_m beyond the vehicle's projection (never beyond the target) ...
-        offset = -np.maximum(length - along - self.lookahead_m, 0.0) * unit
+        offset, unit = line_lead_offset_m(start_ned_m, target_ned_m, position_ned_m, self.lookahead_m)
         # ... pulled across the line against the vehicle's offset and its velocity across it
-        offset -= self.cross_gain * _across(from_start, unit) + self.damping_s * _across(velocity_ned_mps, unit)
+        offset -= (self.cross_gain * _across(position_ned_m - start_ned_m, unit)
+                   + self.damping_s * _across(velocity_ned_mps, unit))
         return _to_action(offset, self.contract)
 
 
