@@ -25,7 +25,14 @@ from typing import Any
 import numpy as np
 
 from supervisor.learning.batch import EpisodeConfig
-from supervisor.learning.common.actor import policy_weights, set_actor_weights, starting_policy
+from supervisor.learning.common.actor import (
+    actor_mlp,
+    load_actor,
+    mlp_policy,
+    policy_weights,
+    set_actor_weights,
+    starting_policy,
+)
 from supervisor.learning.common.model_file import model_output, save_with_metadata
 from supervisor.learning.common.paths import PathSettings, random_paths
 from supervisor.learning.common.settings import run_metadata
@@ -161,29 +168,6 @@ def _fit(net: Any, observations: np.ndarray, labels: np.ndarray, settings: Clone
         return float(torch.mean((torch.clamp(net(x), -1.0, 1.0) - y) ** 2))
 
 
-def _net_from(policy: NumpyPolicy) -> Any:
-    import torch
-
-    layers: list[Any] = []
-    for i, (w, b) in enumerate(zip(policy.weights, policy.biases, strict=True)):
-        linear = torch.nn.Linear(w.shape[1], w.shape[0])
-        with torch.no_grad():
-            linear.weight.copy_(torch.as_tensor(w, dtype=torch.float32))
-            linear.bias.copy_(torch.as_tensor(b, dtype=torch.float32))
-        layers.append(linear)
-        if i < len(policy.weights) - 1:
-            layers.append(torch.nn.Tanh())
-    return torch.nn.Sequential(*layers)
-
-
-def _policy_from(net: Any, like: NumpyPolicy) -> NumpyPolicy:
-    import torch
-
-    linears = [m for m in net if isinstance(m, torch.nn.Linear)]
-    return NumpyPolicy([m.weight.detach().double().numpy() for m in linears],
-                       [m.bias.detach().double().numpy() for m in linears], like.activation, like.metadata)
-
-
 def clone(settings: CloneSettings, output: str | Path, *, command: str = "",
           progress: Callable[[dict[str, float]], None] | None = None) -> CloneResult:
     """Run DAgger and save ``output`` (.zip, an SB3 PPO model holding the student actor and the metadata)."""
@@ -199,7 +183,8 @@ def clone(settings: CloneSettings, output: str | Path, *, command: str = "",
     contract = config.contract
     start = starting_policy(settings.teacher, contract, settings.net_width)
     teacher = SlopedTeacher(NumpyPolicy.load(settings.teacher), contract, settings.slope_lookahead_m)
-    net = _net_from(start)
+    net = actor_mlp(settings.net_width, contract.observation_size)[:-1]  # unclipped: _fit clips in its loss
+    load_actor(net, start)
     rng = np.random.default_rng([settings.seed, 3])
     observations: list[np.ndarray] = []
     labels: list[np.ndarray] = []
@@ -213,7 +198,7 @@ def clone(settings: CloneSettings, output: str | Path, *, command: str = "",
         observations += recorder.observations
         labels += recorder.labels
         error = _fit(net, np.concatenate(observations), np.concatenate(labels), settings, rng)
-        student = _policy_from(net, start)
+        student = mlp_policy(net, start.metadata)
         rows.append({"round": r, "samples": float(sum(len(o) for o in observations)), "fit_mse": error,
                      "flown": "teacher" if r == 0 else "student",  # type: ignore[dict-item]
                      "flown_path_deviation_m": float(np.mean([f.path_deviation_mean_m for f in flown])),

@@ -46,7 +46,15 @@ from typing import Any
 import numpy as np
 
 from supervisor.learning.batch import EpisodeConfig
-from supervisor.learning.common.actor import policy_weights, set_actor_weights, starting_policy
+from supervisor.learning.common.actor import (
+    actor_mlp,
+    load_actor,
+    mlp_linears,
+    mlp_policy,
+    policy_weights,
+    set_actor_weights,
+    starting_policy,
+)
 from supervisor.learning.common.model_file import interrupted_path, model_output, save_with_metadata
 from supervisor.learning.common.paths import PathFitness, PathSettings, random_paths
 from supervisor.learning.common.settings import run_metadata
@@ -265,25 +273,9 @@ class PathRewardVecEnv(BatchedWaypointVecEnv):
         return np.nan_to_num(np.concatenate(parts, axis=1)).astype(np.float32)
 
 
-def _actor_mlp(width: int, n_obs: int) -> Any:
-    import torch
-
-    return torch.nn.Sequential(torch.nn.Linear(n_obs, width), torch.nn.Tanh(), torch.nn.Linear(width, width),
-                               torch.nn.Tanh(), torch.nn.Linear(width, 3), torch.nn.Hardtanh())
-
-
-def _linears(mlp: Any) -> list[Any]:
-    import torch
-
-    return [m for m in mlp if isinstance(m, torch.nn.Linear)]
-
-
 def actor_policy(model: Any, contract: Contract, extra: dict[str, Any] | None = None) -> NumpyPolicy:
     """The TD3 actor as the numpy policy the daemon flies (float64 copies of its weights)."""
-    layers = _linears(model.actor.mu)
-    return NumpyPolicy([m.weight.detach().double().numpy().copy() for m in layers],
-                       [m.bias.detach().double().numpy().copy() for m in layers], "tanh",
-                       PolicyMetadata(contract=contract, extra=extra or {}))
+    return mlp_policy(model.actor.mu, PolicyMetadata(contract=contract, extra=extra or {}))
 
 
 def _initial_actor(settings: TD3Settings) -> NumpyPolicy | None:
@@ -344,20 +336,18 @@ def build_td3(settings: TD3Settings, env: PathRewardVecEnv | VehicleGroups) -> A
     folderless_logger(model, 0)
     # replace SB3's ReLU actor by the contract's MLP (the order of these draws is part of the seed's result)
     torch.manual_seed(settings.seed)
-    model.actor.mu = _actor_mlp(settings.net_width, n_obs)
+    model.actor.mu = actor_mlp(settings.net_width, n_obs)
     start = _initial_actor(settings)
-    layers = _linears(model.actor.mu)
-    with torch.no_grad():
-        if start is None:
-            layers[-1].weight.mul_(0.01)  # a small output layer, as SB3's PPO initialises it: action ~ 0
-            layers[-1].bias.zero_()
-        else:
-            for m, w, b in zip(layers, start.weights, start.biases, strict=True):
-                m.weight.copy_(torch.as_tensor(w, dtype=torch.float32))
-                m.bias.copy_(torch.as_tensor(b, dtype=torch.float32))
+    if start is None:
+        with torch.no_grad():
+            last = mlp_linears(model.actor.mu)[-1]
+            last.weight.mul_(0.01)  # a small output layer, as SB3's PPO initialises it: action ~ 0
+            last.bias.zero_()
+    else:
+        load_actor(model.actor.mu, start)
     model.actor.features_extractor = FirstObservations()
     model.actor_target.features_extractor = FirstObservations()
-    model.actor_target.mu = _actor_mlp(settings.net_width, n_obs)
+    model.actor_target.mu = actor_mlp(settings.net_width, n_obs)
     model.actor_target.load_state_dict(model.actor.state_dict())
     model.actor.optimizer = torch.optim.Adam(model.actor.parameters(), lr=settings.actor_learning_rate)
     model.actor_batch_norm_stats, model.actor_batch_norm_stats_target = [], []

@@ -1,5 +1,6 @@
 """The actor MLP as one flat weight vector: read from and written into a PPO model, split per layer, taken
-from a numpy policy; how evolve searches the weights and how td3 hands its actor to the model file."""
+from a numpy policy; how evolve searches the weights and how td3 hands its actor to the model file. And the actor
+as a torch module (td3's, clone's student), to and from a numpy policy."""
 
 from __future__ import annotations
 
@@ -53,6 +54,38 @@ def set_actor_weights(model: Any, flat: np.ndarray) -> None:
         with torch.no_grad():
             m.weight.copy_(torch.as_tensor(w[0], dtype=m.weight.dtype))
             m.bias.copy_(torch.as_tensor(b[0], dtype=m.bias.dtype))
+
+
+def actor_mlp(width: int, n_obs: int) -> Any:
+    """The contract's actor in torch: two tanh layers of ``width``, the output clipped to +-1 as the daemon clips it
+    (its last module; a caller that clips in its own loss takes ``actor_mlp(...)[:-1]``)."""
+    import torch
+
+    return torch.nn.Sequential(torch.nn.Linear(n_obs, width), torch.nn.Tanh(), torch.nn.Linear(width, width),
+                               torch.nn.Tanh(), torch.nn.Linear(width, 3), torch.nn.Hardtanh())
+
+
+def mlp_linears(mlp: Any) -> list[Any]:
+    import torch
+
+    return [m for m in mlp if isinstance(m, torch.nn.Linear)]
+
+
+def load_actor(mlp: Any, policy: NumpyPolicy) -> None:
+    """Copy ``policy``'s weights into the torch actor ``mlp`` (float32)."""
+    import torch
+
+    with torch.no_grad():
+        for m, w, b in zip(mlp_linears(mlp), policy.weights, policy.biases, strict=True):
+            m.weight.copy_(torch.as_tensor(w, dtype=torch.float32))
+            m.bias.copy_(torch.as_tensor(b, dtype=torch.float32))
+
+
+def mlp_policy(mlp: Any, metadata: PolicyMetadata) -> NumpyPolicy:
+    """The torch actor ``mlp`` as the numpy policy the daemon flies (float64 copies of its weights)."""
+    layers = mlp_linears(mlp)
+    return NumpyPolicy([m.weight.detach().double().numpy().copy() for m in layers],
+                       [m.bias.detach().double().numpy().copy() for m in layers], "tanh", metadata)
 
 
 def widened(policy: NumpyPolicy, contract: Contract) -> NumpyPolicy:
