@@ -24,7 +24,6 @@ from typing import Any
 
 import numpy as np
 
-from supervisor.learning.batch import EpisodeConfig
 from supervisor.learning.common.actor import (
     actor_mlp,
     load_actor,
@@ -38,7 +37,6 @@ from supervisor.learning.common.paths import PathSettings, random_paths
 from supervisor.learning.common.settings import run_metadata
 from supervisor.learning.fly import fly
 from supervisor.learning.reference import line_lead_offset_m
-from supervisor.learning.reward import RewardConfig
 from supervisor.policy import Contract, NumpyPolicy
 
 CLONE_WIND = "0-20@0-360"  # the flight task's (supervisor.learning.td3.FLIGHT_WIND)
@@ -131,10 +129,6 @@ class CloneSettings(PathSettings):
         if problems:
             raise ValueError("invalid clone settings: " + "; ".join(problems))
         self._check_wind_and_contract()
-
-    def episode_config(self) -> EpisodeConfig:
-        return EpisodeConfig(contract=self.contract(), reward=RewardConfig(bounding_box_m=self.bounding_box_m),
-                             wind=self.wind_spec(), params=dict(self.params), airframe=self.airframe)
 
     def paths(self, rng: np.random.Generator) -> list[Any]:
         return random_paths(rng, self.paths_per_round, box_m=self.bounding_box_m, wind=self.wind, legs_per_path=6,

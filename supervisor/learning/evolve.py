@@ -40,7 +40,6 @@ from supervisor.learning.common.model_file import interrupted_path, model_output
 from supervisor.learning.common.paths import PathFitness, PathSettings, random_paths
 from supervisor.learning.common.settings import run_metadata
 from supervisor.learning.fly import RunSpec, fly
-from supervisor.learning.reward import RewardConfig
 from supervisor.policy import ACTION_SIZE, Contract, NumpyPolicy, PolicyMetadata
 
 
@@ -88,10 +87,6 @@ class EvolveSettings(PathSettings):
         if problems:
             raise ValueError("invalid evolve settings: " + "; ".join(problems))
         self._check_wind_and_contract()
-
-    def episode_config(self) -> EpisodeConfig:
-        return EpisodeConfig(contract=self.contract(), reward=RewardConfig(bounding_box_m=self.bounding_box_m),
-                             wind=self.wind_spec(), params=dict(self.params), airframe=self.airframe)
 
     def paths(self, rng: np.random.Generator, n: int) -> list[RunSpec]:
         """n random paths of this run's kind (common.paths.random_paths), each in its own wind."""

@@ -9,9 +9,11 @@ from typing import Any
 
 import numpy as np
 
+from supervisor.learning.batch import EpisodeConfig
 from supervisor.learning.common.model_file import build_ppo
 from supervisor.learning.common.settings import RunSettings
 from supervisor.learning.fly import LegSpec, RunResult, RunSpec
+from supervisor.learning.reward import RewardConfig
 from supervisor.learning.wind import WindSpec
 
 PATH_ALTITUDE_NED_M = -30.0  # paths fly this high: clear of the ground with the corridor's margin
@@ -37,6 +39,12 @@ class PathSettings(RunSettings):
     def _check_wind_and_contract(self) -> None:
         self.wind_spec()  # raises on a bad spec
         self.contract()  # raises ContractError on a bad box / scaling / steps_u
+
+    def episode_config(self) -> EpisodeConfig:
+        """How the paths are flown (fly()): the contract, the reward's box, the wind, the gains and the airframe
+        (td3 adds its training episodes' settings)."""
+        return EpisodeConfig(contract=self.contract(), reward=RewardConfig(bounding_box_m=self.bounding_box_m),
+                             wind=self.wind_spec(), params=dict(self.params), airframe=self.airframe)
 
     def ppo_model(self, env: Any) -> Any:
         """A fresh SB3 PPO of this actor width on ``env``, initialised as `train` would with this seed: the
