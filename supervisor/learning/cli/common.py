@@ -86,6 +86,20 @@ def check_writable(path: str | None, what: str, suffix: str | None = None) -> No
     check_directory_writable(out.parent, f"{what} {path}")
 
 
+
+
+def check_model_outputs(args: argparse.Namespace) -> None:
+    """-o (the model .zip) and --export (the policy .npz) of a training command, checked before its run."""
+    check_writable(args.output, "-o", ".zip")
+    check_writable(args.export, "--export", ".npz")
+
+
+def add_model_output_args(p: argparse.ArgumentParser) -> None:
+    """-o, --export and --no-progress of the path learners (evolve, td3, clone)."""
+    p.add_argument("-o", "--output", required=True, help="model file (.zip)")
+    p.add_argument("--export", metavar="NPZ", help="also export the policy to this .npz")
+    p.add_argument("--no-progress", action="store_true", help="no progress lines")
+
 def check_directory_writable(directory: Path, what: str) -> None:
     """Make ``directory`` (as the command would) and write a file in it: os.access says yes to root even on
     /proc, a real probe does not. :raises ValueError: naming ``what``"""

@@ -11,9 +11,10 @@ from supervisor.learning.cli.common import (
     add_autopilot_args,
     add_contract_args,
     add_contract_version_arg,
+    add_model_output_args,
     autopilot_params,
     check_directory_writable,
-    check_writable,
+    check_model_outputs,
     command_line,
     export_if_asked,
     guarded,
@@ -30,8 +31,7 @@ def _cmd_evolve(args: argparse.Namespace) -> int:
                               steps_u=args.steps_u, params=params, airframe=args.airframe,
                               max_turn_deg=args.max_turn, contract_version=args.contract_version,
                               xte_weight=args.xte_weight, time_weight=args.time_weight, init=args.init)
-    check_writable(args.output, "-o", ".zip")
-    check_writable(args.export, "--export", ".npz")
+    check_model_outputs(args)
 
     def progress(it: int, fitness: float, xte: float) -> None:
         if not args.no_progress and (it == 1 or it % 10 == 0 or it == settings.iterations):
@@ -71,8 +71,7 @@ def _cmd_td3(args: argparse.Namespace) -> int:
                            time_cost=args.time_cost, fail_penalty=args.fail_penalty,
                            validate_every=args.validate_every, validation_paths=args.validation_paths,
                            select=args.select, anchor_weight=args.anchor_weight, max_grade=args.max_grade)
-    check_writable(args.output, "-o", ".zip")
-    check_writable(args.export, "--export", ".npz")
+    check_model_outputs(args)
     if args.checkpoint_dir:
         check_directory_writable(Path(args.checkpoint_dir), f"--checkpoint-dir {args.checkpoint_dir}")
 
@@ -98,8 +97,7 @@ def _cmd_clone(args: argparse.Namespace) -> int:
                              batch_size=args.batch_size, max_grade=args.max_grade, seed=args.seed, wind=args.wind,
                              bounding_box_m=args.box, scaling_factor=args.scaling_factor, steps_u=args.steps_u,
                              params=autopilot_params(args), airframe=args.airframe)
-    check_writable(args.output, "-o", ".zip")
-    check_writable(args.export, "--export", ".npz")
+    check_model_outputs(args)
 
     def progress(row: dict) -> None:
         if not args.no_progress:
@@ -138,9 +136,7 @@ def add_clone(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--wind", default="0-20@0-360", help="wind spec per path " + d)
     add_contract_args(p)
     add_autopilot_args(p)
-    p.add_argument("-o", "--output", required=True, help="model file (.zip)")
-    p.add_argument("--export", metavar="NPZ", help="also export the policy to this .npz")
-    p.add_argument("--no-progress", action="store_true", help="no progress lines")
+    add_model_output_args(p)
     p.set_defaults(func=guarded(_cmd_clone))
 
 
@@ -167,9 +163,7 @@ def add_evolve(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--xte-weight", type=float, default=100.0, help="fitness per metre of mean XTE " + d)
     p.add_argument("--time-weight", type=float, default=20.0, help="fitness per unit of time / kinematic min " + d)
     add_autopilot_args(p)
-    p.add_argument("-o", "--output", required=True, help="model file (.zip)")
-    p.add_argument("--export", metavar="NPZ", help="also export the policy to this .npz")
-    p.add_argument("--no-progress", action="store_true", help="no progress lines")
+    add_model_output_args(p)
     p.set_defaults(func=guarded(_cmd_evolve))
 
 
@@ -227,7 +221,5 @@ def add_td3(subparsers: argparse._SubParsersAction) -> None:
                    help="write the final actor or the best validated one " + d)
     p.add_argument("--checkpoint-dir", metavar="DIR", help="also save every validated actor here as .npz")
     add_autopilot_args(p)
-    p.add_argument("-o", "--output", required=True, help="model file (.zip)")
-    p.add_argument("--export", metavar="NPZ", help="also export the policy to this .npz")
-    p.add_argument("--no-progress", action="store_true", help="no progress lines")
+    add_model_output_args(p)
     p.set_defaults(func=guarded(_cmd_td3))

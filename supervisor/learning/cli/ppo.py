@@ -13,7 +13,7 @@ from supervisor.learning.cli.common import (
     add_contract_version_arg,
     autopilot_params,
     check_directory_writable,
-    check_writable,
+    check_model_outputs,
     command_line,
     export_if_asked,
     guarded,
@@ -76,8 +76,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
     from supervisor.learning.train import train
 
     settings = train_settings(args, args.timesteps)
-    check_writable(args.output, "-o", ".zip")
-    check_writable(args.export, "--export", ".npz")
+    check_model_outputs(args)
     if args.checkpoint_every < 0:
         raise ValueError(f"--checkpoint-every {args.checkpoint_every}: expected >= 0 RL steps (0 = never)")
     if args.checkpoint_every > 0:  # the first checkpoint would fail there, and end the run unsaved
