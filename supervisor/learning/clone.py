@@ -37,11 +37,8 @@ from supervisor.learning.common.paths import PathSettings, random_paths
 from supervisor.learning.common.settings import run_metadata
 from supervisor.learning.fly import fly
 from supervisor.learning.reference import line_lead_offset_m
+from supervisor.learning.td3 import FLIGHT_GUSTS_RMS_N, FLIGHT_MAX_TURN_DEG, FLIGHT_MIN_LEG_M, FLIGHT_WIND
 from supervisor.policy import Contract, NumpyPolicy
-
-CLONE_WIND = "0-20@0-360"  # the flight task's (supervisor.learning.td3.FLIGHT_WIND)
-CLONE_GUSTS_RMS_N = (0.0, 3.0)
-CLONE_MIN_LEG_M = 2.0
 
 
 class SlopedTeacher:
@@ -70,7 +67,7 @@ class SlopedTeacher:
 
 
 class _Recorder:
-    """Flies ``flown`` (the teacher, or the student's MLP) and keeps every observation with the teacher's label."""
+    """Flies the teacher (no student yet) or the student, and keeps every observation with the teacher's label."""
 
     needs_leg = True
 
@@ -103,8 +100,8 @@ class CloneSettings(PathSettings):
     """
 
     contract_version: int = 2
-    wind: str = CLONE_WIND
-    max_turn_deg: float = 180.0
+    wind: str = FLIGHT_WIND
+    max_turn_deg: float = FLIGHT_MAX_TURN_DEG
     teacher: str = "supervisor/policies/td3.npz"
     slope_lookahead_m: float = 1.0
     rounds: int = 8
@@ -132,8 +129,8 @@ class CloneSettings(PathSettings):
 
     def paths(self, rng: np.random.Generator) -> list[Any]:
         return random_paths(rng, self.paths_per_round, box_m=self.bounding_box_m, wind=self.wind, legs_per_path=6,
-                            max_turn_deg=self.max_turn_deg, leg_length_m=(CLONE_MIN_LEG_M, self.bounding_box_m),
-                            gusts_rms_n=CLONE_GUSTS_RMS_N, max_grade=self.max_grade)
+                            max_turn_deg=self.max_turn_deg, leg_length_m=(FLIGHT_MIN_LEG_M, self.bounding_box_m),
+                            gusts_rms_n=FLIGHT_GUSTS_RMS_N, max_grade=self.max_grade)
 
 
 @dataclass
