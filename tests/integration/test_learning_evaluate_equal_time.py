@@ -32,6 +32,7 @@ from supervisor.learning.evaluate.scenarios import (
     MISMATCH_MOTOR_LAG_SCALE,
     mismatched_airframe,
     tilt_limit_force_n,
+    weight_scale,
 )
 from supervisor.policy import Contract
 
@@ -94,6 +95,30 @@ def test_the_tilt_limit_wind_needs_90_percent_of_angle_max():
     assert force == pytest.approx(10.66 * 9.80665 * math.tan(math.radians(13.5)), rel=1e-3)
     conds = build_conditions(["tilt"], 20.0, seed=0, tilt_starts=1)
     assert len(conds) == 8 and all(c.force_n == pytest.approx(force) for c in conds)
+
+def test_another_airframe_is_asked_the_same_lean_as_the_t18():
+    # the octa weighs 3 kg against the T-18's 10.66 kg: every scenario wind is scaled to its weight, the tilt
+    # limit's by its own mass (it was the T-18's: 28 N, beyond what the octa can hold at ANGLE_MAX 30 deg)
+    octa = "sim_bridge/airframes/octa_3kg.yaml"
+    scale = weight_scale(octa)
+    assert scale == pytest.approx(3.0 / 10.66, rel=1e-3)  # weights: the files differ in g in the 4th digit
+    assert tilt_limit_force_n(3000.0, airframe=octa) == pytest.approx(3.0 * 9.80665 * math.tan(math.radians(27)),
+                                                                  rel=1e-3)
+    names = ["square", "langley", "random", "tilt", "mismatch"]
+    t18 = build_conditions(names, 20.0, seed=0, square_starts=1, random_paths=4, tilt_starts=1, mismatch_starts=1,
+                           angle_max_cdeg=3000.0)
+    light = build_conditions(names, 20.0, seed=0, square_starts=1, random_paths=4, tilt_starts=1,
+                             mismatch_starts=1, angle_max_cdeg=3000.0, airframe=octa)
+    assert [c.scenario for c in light] == [c.scenario for c in t18]
+    for heavy, lean in zip(t18, light, strict=True):
+        assert lean.force_n == pytest.approx(scale * heavy.force_n)
+        for a, b in zip(heavy.runs, lean.runs, strict=True):  # the same draws, the winds scaled
+            assert b.force_n == pytest.approx(scale * a.force_n) and b.gusts_rms_n == pytest.approx(
+                scale * a.gusts_rms_n)
+            assert np.array_equal(a.position_ned_m, b.position_ned_m)
+    assert "1.41 N from 0 deg" in [c.label for c in light]
+    assert build_conditions(["square"], 20.0, seed=0, square_starts=1, airframe=None)[1].label == "5 N from 0 deg"
+
 
 
 def test_model_mismatch_makes_the_vehicle_heavier_and_its_motors_slower():

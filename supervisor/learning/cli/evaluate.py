@@ -185,7 +185,8 @@ def _evaluate(args: argparse.Namespace) -> int:
                                 square_starts=args.square_starts, sweep_starts=args.sweep_starts,
                                 rotated_starts=args.rotated_starts, random_paths=args.random_paths,
                                 tilt_starts=args.tilt_starts, mismatch_starts=args.mismatch_starts,
-                                angle_max_cdeg={**default_params(), **params}["ANGLE_MAX"], mission=mission)
+                                angle_max_cdeg={**default_params(), **params}["ANGLE_MAX"], mission=mission,
+                                airframe=args.airframe)
     out = Path(args.output)
     try:
         result = ev.evaluate(controllers, conds, seed=args.seed, progress=lambda s: print(s, flush=True),
@@ -208,7 +209,7 @@ def _evaluate(args: argparse.Namespace) -> int:
         import os
 
         figures = ev.write_figures(result, fig_dir, os.path.relpath(fig_dir, out.parent))
-    text = ev.markdown_report(result, command_line(args), figures, _provenance(), notes)
+    text = ev.markdown_report(result, command_line(args), figures, _provenance(), notes, _vehicle(args.airframe))
     from mission.atomicfile import write_text_atomic
 
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -216,6 +217,21 @@ def _evaluate(args: argparse.Namespace) -> int:
     print("\n".join(ev.equal_time_headline(result) + ev.goals(result)))
     print(f"wrote {out} ({result.wall_s:.1f} s)")
     return 0
+
+
+def _vehicle(airframe: str | None) -> str:
+    """The results page's paragraph on another airframe than the T-18: its weight and the scenarios' scaled winds."""
+    if not airframe:
+        return ""
+    from sim_bridge.airframe import load_airframe
+
+    fields = load_airframe(airframe)
+    from supervisor.learning.evaluate import weight_scale
+
+    scale = weight_scale(airframe)
+    return (f"**Vehicle**: `{airframe}` ({float(fields['mass_kg']):g} kg). The scenarios' wind forces are the "
+            f"T-18's times its weight over the T-18's (x{scale:.3f}), so it is asked the same lean: "
+            f"\"5 N\" below is {5 * scale:.3g} N, the random winds 0-{20 * scale:.3g} N.")
 
 
 def _provenance() -> str:

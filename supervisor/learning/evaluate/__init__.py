@@ -17,6 +17,8 @@ Scenarios (``--scenario``, several allowed, default all):
 * ``mismatch``- the square in 5 N from 8 headings, flown by a vehicle 20 % heavier with motors twice as slow.
 * ``mission`` - a user's mission file (``--mission``), once per ``--wind``, with ``--gusts``/``--wind-change``.
 
+The forces are the T-18's: another airframe flies them times its weight over the T-18's (weight_scale).
+
 Equal time (equal_time.py): a controller is judged against PID-only's speed sweep and ref-line's lookahead
 sweep read at its own flight time; the headline is its path deviation / PID-only's there.
 
@@ -72,6 +74,7 @@ from supervisor.learning.evaluate.scenarios import (
     random_path_runs,
     rotated_about_first,
     single_leg_runs,
+    weight_scale,
 )
 
 __all__ = [
@@ -81,5 +84,6 @@ __all__ = [
     "SQUARE_HEADINGS_DEG", "SWEEP_FORCES_N", "SWEEP_HEADINGS_DEG", "Condition", "Evaluation", "EvaluationInterrupted",
     "NamedController", "Summary", "build_conditions", "capture_table", "controller_from_policy", "evaluate",
     "headline", "is_baseline", "markdown_report", "mission_path_ned_m", "path_runs", "pid_controller", "pooled",
-    "reference_named", "rotated_about_first", "single_leg_runs", "summarise", "tradeoff", "write_figures",
+    "reference_named", "rotated_about_first", "single_leg_runs", "summarise", "tradeoff", "weight_scale",
+    "write_figures",
 ]

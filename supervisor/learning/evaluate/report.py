@@ -87,12 +87,14 @@ POOLED_LABEL = {"square": "all 8 headings", "rotated": "all 8 headings", "tilt":
 
 
 def markdown_report(ev: Evaluation, command: str, figures: dict[str, str], provenance: str = "",
-                    appendix: str = "") -> str:
+                    appendix: str = "", vehicle: str = "") -> str:
     """The results page: the command, the headline at equal time, the goals, a plain verdict, one table per
-    scenario (with its equal-time reading), the figures, then ``appendix``."""
+    scenario (with its equal-time reading), the figures, then ``appendix``. ``vehicle``: a paragraph on the
+    flown airframe when it is not the T-18."""
     lines = ["# Results: learned supervisor vs PID-only", "",
              f"Every table and figure below was made by one command (seed {ev.seed}; {ev.wall_s:.0f} s wall for "
              f"every run){', ' + provenance if provenance else ''}:", "", "```", command, "```", "",
+             *([vehicle, ""] if vehicle else []),
              "PID-only is the same autopilot with action 0 (setpoint = leg target); every controller flies the "
              "same starts and winds. **Path deviation** (the primary metric) = distance to the planned path (the "
              "polyline of the legs) from the first waypoint reached, per run its mean and 95th percentile "

@@ -6,7 +6,7 @@ by a vehicle unlike the one trained for (model mismatch) and a user's own missio
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -38,12 +38,26 @@ MISMATCH_MASS_SCALE = 1.2  # model mismatch: the vehicle is 20 % heavier ...
 MISMATCH_MOTOR_LAG_SCALE = 2.0  # ... and its motors twice as slow as the airframe the policy was trained on
 
 
-def tilt_limit_force_n(angle_max_cdeg: float, fraction: float = TILT_FRACTION) -> float:
-    """The steady wind force (N) the T-18 must lean ``fraction`` of ANGLE_MAX into to hold: m g tan(f * ANGLE_MAX)."""
-    from sim_bridge.airframe import TAROT_T18
+def tilt_limit_force_n(angle_max_cdeg: float, fraction: float = TILT_FRACTION,
+                       airframe: Mapping[str, object] | str | None = None) -> float:
+    """The steady wind force (N) the vehicle (``airframe``; None: the T-18) must lean ``fraction`` of ANGLE_MAX
+    into to hold: m g tan(f * ANGLE_MAX)."""
+    from sim_bridge.airframe import resolve_airframe
 
-    mass_kg, g_mpss = float(TAROT_T18["mass_kg"]), float(TAROT_T18["gravity_mpss"])
+    fields = resolve_airframe(airframe)
+    mass_kg, g_mpss = float(fields["mass_kg"]), float(fields["gravity_mpss"])
     return mass_kg * g_mpss * math.tan(fraction * math.radians(angle_max_cdeg / 100.0))
+
+
+def weight_scale(airframe: Mapping[str, object] | str | None) -> float:
+    """The flown vehicle's weight over the T-18's. The scenarios' wind forces are the T-18's; another airframe
+    flies them times this, so every vehicle is asked the same lean (5 N on the T-18 is 1.4 N on the 3 kg octa:
+    the 1.6 m/s wind of the SITL comparison)."""
+    from sim_bridge.airframe import TAROT_T18, resolve_airframe
+
+    fields = resolve_airframe(airframe)
+    return (float(fields["mass_kg"]) * float(fields["gravity_mpss"])
+            / (float(TAROT_T18["mass_kg"]) * float(TAROT_T18["gravity_mpss"])))
 
 
 def mismatched_airframe(airframe: str | None, mass_scale: float, motor_lag_scale: float) -> dict[str, object]:
@@ -110,10 +124,10 @@ class Condition:
     mismatch: tuple[float, float] | None = None  # (mass scale, motor lag scale) of the flown vehicle
 
 
-def random_path_runs(n: int, box_m: float, rng: np.random.Generator) -> list[RunSpec]:
+def random_path_runs(n: int, box_m: float, rng: np.random.Generator, force_scale: float = 1.0) -> list[RunSpec]:
     """n random multi-leg flights: 2-6 legs of 2 m .. box at turns uniform in 0..180 deg either way, split by the
-    mission package's leg planner, each in its own wind (0..20 N from any heading) with gusts (0..3 N rms),
-    from a random start near the first point (as path_runs)."""
+    mission package's leg planner, each in its own wind (0..20 N from any heading) with gusts (0..3 N rms), both
+    times ``force_scale`` (weight_scale), from a random start near the first point (as path_runs)."""
     from supervisor.learning.common.paths import PATH_ALTITUDE_NED_M
 
     runs = []
@@ -127,9 +141,9 @@ def random_path_runs(n: int, box_m: float, rng: np.random.Generator) -> list[Run
         path = np.array(points)
         start = path[0] + rng.uniform(-box_m / 4, box_m / 4, 3)
         velocity = rng.uniform(-1.5, 1.5, 3)
-        force = rng.uniform(0.0, RANDOM_MAX_FORCE_N)
+        force = rng.uniform(0.0, RANDOM_MAX_FORCE_N) * force_scale
         heading_deg = rng.uniform(0.0, 360.0)
-        gusts = rng.uniform(0.0, RANDOM_MAX_GUSTS_N)
+        gusts = rng.uniform(0.0, RANDOM_MAX_GUSTS_N) * force_scale
         runs.append(RunSpec(_legs(path, box_m, start), start, velocity, force, math.radians(heading_deg),
                             label=f"random #{k} {force:.1f}N@{heading_deg:.0f} gusts {gusts:.1f}N",
                             gusts_rms_n=gusts))
@@ -183,13 +197,18 @@ def build_conditions(scenarios: Sequence[str], box_m: float, seed: int, wind: tu
                      single_n: int = 30, square_starts: int = 10, sweep_starts: int = 5, rotated_starts: int = 5,
                      sweep_forces_n: Sequence[float] = SWEEP_FORCES_N, random_paths: int = 24,
                      tilt_starts: int = 3, mismatch_starts: int = 3, angle_max_cdeg: float | None = None,
-                     mission: UserMission | None = None) -> list[Condition]:
+                     mission: UserMission | None = None,
+                     airframe: Mapping[str, object] | str | None = None) -> list[Condition]:
     """Every condition of the chosen scenarios, with their random starts drawn from ``seed``. Each scenario
     draws from its own stream, so a subset (``--scenario square``) flies exactly the runs of the full set.
 
     :param angle_max_cdeg: ANGLE_MAX the tilt-limit wind is computed for (default sim_bridge.params' default)
     :param mission: the user's mission and winds, flown as the scenario "mission"
+    :param airframe: the flown vehicle (None: the T-18): the scenarios' winds (not ``wind`` nor the mission's,
+        which are the user's) are scaled to its weight (weight_scale)
     """
+    scale = weight_scale(airframe)
+    five_n = 5.0 * scale  # the square's, Langley's and the mismatch's wind
 
     def stream(name: str) -> np.random.Generator:
         if name == "random":
@@ -212,13 +231,13 @@ def build_conditions(scenarios: Sequence[str], box_m: float, seed: int, wind: tu
         path = rotated_about_first(square, math.radians(turn_deg))
         conds.append(Condition(name, "no wind", path_runs(path, box_m, [(0.0, 0.0)], starts, rng, tag)))
         for h in SQUARE_HEADINGS_DEG:
-            conds.append(Condition(name, f"5 N from {h} deg", path_runs(path, box_m, [(5.0, h)], starts, rng, tag),
-                                   5.0, h))
+            conds.append(Condition(name, f"{five_n:.3g} N from {h} deg",
+                                   path_runs(path, box_m, [(five_n, h)], starts, rng, tag), five_n, h))
     if "sweep" in scenarios:
         rng = stream("sweep")
         for h in SWEEP_HEADINGS_DEG:
-            for f in sweep_forces_n:
-                conds.append(Condition("sweep", f"{f:g} N from {h} deg",
+            for f in (f_t18 * scale for f_t18 in sweep_forces_n):
+                conds.append(Condition("sweep", f"{f:.3g} N from {h} deg",
                                        path_runs(square, box_m, [(f, h)], sweep_starts, rng, "sweep"), f, h))
     if "langley" in scenarios:
         rng = stream("langley")
@@ -227,22 +246,23 @@ def build_conditions(scenarios: Sequence[str], box_m: float, seed: int, wind: tu
         switch_s = 0.5 * total_len / 3.0
         for label, force, heading, changes in (
                 ("no wind", 0.0, 0.0, None),
-                ("5 N from 0 deg", 5.0, 0.0, None),
-                (f"5 N from 0 deg from t = {switch_s:.0f} s", 0.0, 0.0, [[WindChange(switch_s, 5.0, 0.0)]])):
+                (f"{five_n:.3g} N from 0 deg", five_n, 0.0, None),
+                (f"{five_n:.3g} N from 0 deg from t = {switch_s:.0f} s", 0.0, 0.0,
+                 [[WindChange(switch_s, five_n, 0.0)]])):
             conds.append(Condition("langley", label,
                                    path_runs(path, box_m, [(force, heading)], 1, rng, "langley", changes, 0.5),
-                                   5.0 if changes else force, heading))
+                                   five_n if changes else force, heading))
     if "random" in scenarios:
         rng = stream("random")
-        conds.append(Condition("random", f"{random_paths} paths, 0-{RANDOM_MAX_FORCE_N:g} N, gusts "
-                               f"0-{RANDOM_MAX_GUSTS_N:g} N rms", random_path_runs(random_paths, box_m, rng),
-                               RANDOM_MAX_FORCE_N / 2))
+        conds.append(Condition("random", f"{random_paths} paths, 0-{RANDOM_MAX_FORCE_N * scale:.3g} N, gusts "
+                               f"0-{RANDOM_MAX_GUSTS_N * scale:.3g} N rms",
+                               random_path_runs(random_paths, box_m, rng, scale), RANDOM_MAX_FORCE_N * scale / 2))
     if "tilt" in scenarios:
         from sim_bridge.params import default_params
 
         rng = stream("tilt")
         angle = default_params()["ANGLE_MAX"] if angle_max_cdeg is None else angle_max_cdeg
-        force = tilt_limit_force_n(angle)
+        force = tilt_limit_force_n(angle, airframe=airframe)
         for h in SQUARE_HEADINGS_DEG:
             conds.append(Condition("tilt", f"{force:.1f} N from {h} deg",
                                    path_runs(square, box_m, [(force, h)], tilt_starts, rng, "tilt"), force, h))
@@ -250,8 +270,9 @@ def build_conditions(scenarios: Sequence[str], box_m: float, seed: int, wind: tu
         rng = stream("mismatch")
         mm = (MISMATCH_MASS_SCALE, MISMATCH_MOTOR_LAG_SCALE)
         for h in SQUARE_HEADINGS_DEG:
-            conds.append(Condition("mismatch", f"5 N from {h} deg",
-                                   path_runs(square, box_m, [(5.0, h)], mismatch_starts, rng, "mm"), 5.0, h, mm))
+            conds.append(Condition("mismatch", f"{five_n:.3g} N from {h} deg",
+                                   path_runs(square, box_m, [(five_n, h)], mismatch_starts, rng, "mm"), five_n, h,
+                                   mm))
     if mission is not None:
         rng = stream("mission")
         changes = [WindChange(t, f, math.radians(h)) for t, f, h in mission.changes]
