@@ -47,14 +47,18 @@ class SlopedTeacher:
     :param policy: the v1 policy (sees the first 12 values of the v2 observation, the paper's, scaled alike)
     :param contract: the v2 contract flown (its max offset scales the feed-forward into action units)
     :param slope_lookahead_m: the setpoint's height is the line's this far beyond the vehicle's projection
+    :param max_grade: no feed-forward on a leg steeper than this (rise over run): a climb or descent to a
+        waypoint's height (the approach from wherever the vehicle is), not a path's slope to hold
     """
 
     needs_leg = True  # fly() passes start, target, position and velocity (NED)
 
-    def __init__(self, policy: NumpyPolicy, contract: Contract, slope_lookahead_m: float) -> None:
+    def __init__(self, policy: NumpyPolicy, contract: Contract, slope_lookahead_m: float,
+                 max_grade: float = math.inf) -> None:
         self.policy = policy
         self.max_offset_m = contract.max_offset_m
         self.lookahead_m = slope_lookahead_m
+        self.max_grade = max_grade
         self.n_shared = policy.contract.observation_size
 
     def __call__(self, observation: np.ndarray, start_ned_m: np.ndarray, target_ned_m: np.ndarray,
@@ -62,7 +66,9 @@ class SlopedTeacher:
         action = np.array(self.policy.act(np.asarray(observation)[:, :self.n_shared]), dtype=float)
         # only the vertical part of ref-line's lead along the line: zero on a level leg
         lead, _ = line_lead_offset_m(start_ned_m, target_ned_m, position_ned_m, self.lookahead_m)
-        action[:, 2] = np.clip(action[:, 2] + lead[:, 2] / self.max_offset_m, -1.0, 1.0)
+        leg = np.asarray(target_ned_m, float) - np.asarray(start_ned_m, float)
+        on_slope = np.abs(leg[:, 2]) <= self.max_grade * np.linalg.norm(leg[:, :2], axis=-1)
+        action[:, 2] = np.clip(action[:, 2] + np.where(on_slope, lead[:, 2], 0.0) / self.max_offset_m, -1.0, 1.0)
         return action
 
 
@@ -90,6 +96,7 @@ class CloneSettings(PathSettings):
     :param teacher: the v1 policy file whose actions (plus the slope feed-forward) are cloned; it also starts the
         student, widened
     :param slope_lookahead_m: the feed-forward's lookahead (SlopedTeacher)
+    :param slope_max_grade: no feed-forward on legs steeper than this (SlopedTeacher's max_grade)
     :param rounds: DAgger rounds (round 0 flies the teacher)
     :param paths_per_round: random flights per round (6 legs of 2 m to a box, turns to 180 deg, winds 0-20 N
         from any heading with 0-3 N rms gusts, grades up to max_grade)
@@ -104,6 +111,7 @@ class CloneSettings(PathSettings):
     max_turn_deg: float = FLIGHT_MAX_TURN_DEG
     teacher: str = "supervisor/policies/td3.npz"
     slope_lookahead_m: float = 1.0
+    slope_max_grade: float = 0.2
     rounds: int = 8
     paths_per_round: int = 256
     epochs: int = 40
@@ -121,6 +129,8 @@ class CloneSettings(PathSettings):
         for name, lowest in (("slope_lookahead_m", 0.0), ("learning_rate", 1e-12)):
             if not (math.isfinite(getattr(self, name)) and getattr(self, name) >= lowest):
                 problems.append(f"{name}={getattr(self, name)!r} (expected a finite number >= {lowest:g})")
+        if not (self.slope_max_grade >= 0):  # inf (no limit) allowed, NaN not
+            problems.append(f"slope_max_grade={self.slope_max_grade!r} (expected a number >= 0, or inf)")
         if not (math.isfinite(self.max_grade) and 0 <= self.max_grade <= 1):
             problems.append(f"max_grade={self.max_grade!r} (expected 0..1, rise over run)")
         if problems:
@@ -173,7 +183,8 @@ def clone(settings: CloneSettings, output: str | Path, *, command: str = "",
     config = settings.episode_config()
     contract = config.contract
     start = starting_policy(settings.teacher, contract, settings.net_width)
-    teacher = SlopedTeacher(NumpyPolicy.load(settings.teacher), contract, settings.slope_lookahead_m)
+    teacher = SlopedTeacher(NumpyPolicy.load(settings.teacher), contract, settings.slope_lookahead_m,
+                            settings.slope_max_grade)
     net = actor_mlp(settings.net_width, contract.observation_size)[:-1]  # unclipped: _fit clips in its loss
     load_actor(net, start)
     rng = np.random.default_rng([settings.seed, 3])

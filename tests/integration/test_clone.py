@@ -35,6 +35,20 @@ def test_the_teacher_is_its_policy_on_a_flat_leg_and_holds_the_lines_height_on_a
     np.testing.assert_array_equal(climb[:, :2], flat[:, :2])
 
 
+def test_the_teachers_feed_forward_leaves_legs_steeper_than_its_grade_limit_alone():
+    policy = NumpyPolicy.load(TD3)
+    contract = Contract.with_box(20.0, scaling_factor=0.12, version=2)
+    obs = np.random.default_rng(0).uniform(-1, 1, size=(2, contract.observation_size))
+    start, target, position, velocity = (np.repeat(a, 2, axis=0) for a in _leg_inputs(-31.8))  # grade 0.1
+    target[1, 2] = -36.0  # 6 m up over 18 m: grade 0.33, a climb to the waypoint's height
+    gated = SlopedTeacher(policy, contract, slope_lookahead_m=1.0, max_grade=0.2)(obs, start, target, position,
+                                                                                 velocity)
+    ungated = SlopedTeacher(policy, contract, slope_lookahead_m=1.0)(obs, start, target, position, velocity)
+    assert gated[0, 2] == ungated[0, 2] != policy.act(obs[:1, :12])[0, 2]  # within the limit: fed forward
+    np.testing.assert_allclose(gated[1], policy.act(obs[1:, :12])[0], rtol=1e-12)  # steeper: the policy's own
+    assert ungated[1, 2] != gated[1, 2]
+
+
 def test_clone_writes_a_v2_policy_that_repeats_with_its_seed(tmp_path, capsys):
     args = ["clone", "--rounds", "2", "--paths", "6", "--epochs", "2", "--seed", "1", "--no-progress"]
     assert cli.main(args + ["-o", str(tmp_path / "a.zip"), "--export", str(tmp_path / "a.npz")]) == 0
@@ -55,7 +69,9 @@ def test_clone_writes_a_v2_policy_that_repeats_with_its_seed(tmp_path, capsys):
 
 @pytest.mark.parametrize("bad, match", [(dict(contract_version=1), "contract_version"), (dict(rounds=0), "rounds"),
                                         (dict(slope_lookahead_m=float("nan")), "slope_lookahead_m"),
-                                        (dict(max_grade=2.0), "max_grade")])
+                                        (dict(max_grade=2.0), "max_grade"),
+                                        (dict(slope_max_grade=float("nan")), "slope_max_grade"),
+                                        (dict(slope_max_grade=-0.1), "slope_max_grade")])
 def test_bad_clone_settings_are_named(bad, match):
     with pytest.raises(ValueError, match=match):
         CloneSettings(**bad)
