@@ -38,7 +38,10 @@ from supervisor.learning.common.settings import run_metadata
 from supervisor.learning.fly import fly
 from supervisor.learning.reference import line_lead_offset_m
 from supervisor.learning.td3 import FLIGHT_GUSTS_RMS_N, FLIGHT_MAX_TURN_DEG, FLIGHT_MIN_LEG_M, FLIGHT_WIND
+from supervisor.observation import observation_names, unscale_observation
 from supervisor.policy import Contract, NumpyPolicy
+
+PASS_SHARPNESS = 16  # SlopedTeacher's pass-through: cos(turn)^16 is 1 straight on, 0.5 at 17 deg, 0.1 at 30 deg
 
 
 class SlopedTeacher:
@@ -49,17 +52,26 @@ class SlopedTeacher:
     :param slope_lookahead_m: the setpoint's height is the line's this far beyond the vehicle's projection
     :param max_grade: no feed-forward on a leg steeper than this (rise over run): a climb or descent to a
         waypoint's height (the approach from wherever the vehicle is), not a path's slope to hold
+    :param pass_through: the setpoint is put this far (in action units, along the leg) ahead when the next leg
+        goes on in the leg's direction, times cos(turn)^PASS_SHARPNESS: where the planner split a long line
+        into legs, the autopilot would otherwise slow down towards every leg's end (the v1 policy, which sees
+        only its target, slows down more); nothing at a turn
     """
 
     needs_leg = True  # fly() passes start, target, position and velocity (NED)
 
     def __init__(self, policy: NumpyPolicy, contract: Contract, slope_lookahead_m: float,
-                 max_grade: float = math.inf) -> None:
+                 max_grade: float = math.inf, pass_through: float = 0.0) -> None:
         self.policy = policy
         self.max_offset_m = contract.max_offset_m
         self.lookahead_m = slope_lookahead_m
         self.max_grade = max_grade
+        self.pass_through = pass_through
         self.n_shared = policy.contract.observation_size
+        names = observation_names(contract.version)
+        self._leg_dir = [names.index(f"leg_dir_{a}") for a in "ned"]
+        self._next_dir = [names.index(f"next_dir_{a}") for a in "ned"]
+        self.contract = contract
 
     def __call__(self, observation: np.ndarray, start_ned_m: np.ndarray, target_ned_m: np.ndarray,
                  position_ned_m: np.ndarray, velocity_ned_mps: np.ndarray) -> np.ndarray:  # noqa: ARG002
@@ -69,6 +81,11 @@ class SlopedTeacher:
         leg = np.asarray(target_ned_m, float) - np.asarray(start_ned_m, float)
         on_slope = np.abs(leg[:, 2]) <= self.max_grade * np.linalg.norm(leg[:, :2], axis=-1)
         action[:, 2] = np.clip(action[:, 2] + np.where(on_slope, lead[:, 2], 0.0) / self.max_offset_m, -1.0, 1.0)
+        if self.pass_through > 0:
+            raw = unscale_observation(observation, self.contract)
+            unit, following = raw[:, self._leg_dir], raw[:, self._next_dir]  # zeros after the last leg
+            straight = np.clip(np.sum(unit * following, axis=-1, keepdims=True), 0.0, 1.0) ** PASS_SHARPNESS
+            action = np.clip(action + self.pass_through * straight * unit, -1.0, 1.0)
         return action
 
 
@@ -97,6 +114,7 @@ class CloneSettings(PathSettings):
         student, widened
     :param slope_lookahead_m: the feed-forward's lookahead (SlopedTeacher)
     :param slope_max_grade: no feed-forward on legs steeper than this (SlopedTeacher's max_grade)
+    :param pass_through: the teacher's setpoint lead where the next leg goes straight on (SlopedTeacher)
     :param rounds: DAgger rounds (round 0 flies the teacher)
     :param paths_per_round: random flights per round (6 legs of 2 m to a box, turns to 180 deg, winds 0-20 N
         from any heading with 0-3 N rms gusts, grades up to max_grade)
@@ -112,6 +130,7 @@ class CloneSettings(PathSettings):
     teacher: str = "supervisor/policies/td3.npz"
     slope_lookahead_m: float = 1.0
     slope_max_grade: float = 0.2
+    pass_through: float = 0.5
     rounds: int = 8
     paths_per_round: int = 256
     epochs: int = 40
@@ -131,6 +150,8 @@ class CloneSettings(PathSettings):
                 problems.append(f"{name}={getattr(self, name)!r} (expected a finite number >= {lowest:g})")
         if not (self.slope_max_grade >= 0):  # inf (no limit) allowed, NaN not
             problems.append(f"slope_max_grade={self.slope_max_grade!r} (expected a number >= 0, or inf)")
+        if not (math.isfinite(self.pass_through) and 0 <= self.pass_through <= 1):
+            problems.append(f"pass_through={self.pass_through!r} (expected 0..1, action units)")
         if not (math.isfinite(self.max_grade) and 0 <= self.max_grade <= 1):
             problems.append(f"max_grade={self.max_grade!r} (expected 0..1, rise over run)")
         if problems:
@@ -184,7 +205,7 @@ def clone(settings: CloneSettings, output: str | Path, *, command: str = "",
     contract = config.contract
     start = starting_policy(settings.teacher, contract, settings.net_width)
     teacher = SlopedTeacher(NumpyPolicy.load(settings.teacher), contract, settings.slope_lookahead_m,
-                            settings.slope_max_grade)
+                            settings.slope_max_grade, settings.pass_through)
     net = actor_mlp(settings.net_width, contract.observation_size)[:-1]  # unclipped: _fit clips in its loss
     load_actor(net, start)
     rng = np.random.default_rng([settings.seed, 3])

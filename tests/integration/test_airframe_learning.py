@@ -112,3 +112,27 @@ def test_octa_flies_the_square_pid_only_with_copter_defaults() -> None:
     print(f"\nocta PID-only, square, 1.465 N x 8 headings: path deviation mean {mean_m:.3f} m, max {max_m:.3f} m, "
           f"time {time_ratio:.3f} x kinematic minimum")
     assert mean_m < 0.4 and max_m < 1.0 and time_ratio < 1.2
+
+
+def test_the_shipped_octa_policy_is_the_octas_and_keeps_closer_to_the_path_than_pid_only() -> None:
+    """td3_v2_octa (contract v2, cloned from td3_octa, both trained on the octa with Copter's default gains)
+    carries its airframe and gains, and on the octa's square in its weight-scaled wind keeps to the path
+    better than PID-only (the results page: docs/results_octa.md)."""
+    import numpy as np
+
+    from sim_bridge.params import read_parm
+    from supervisor.learning import evaluate as ev
+
+    policy = NumpyPolicy.load("supervisor/policies/td3_v2_octa.npz")
+    settings = policy.metadata.extra["settings"]
+    assert policy.contract.version == 2 and settings["airframe"] == "sim_bridge/airframes/octa_3kg.yaml"
+    assert policy.metadata.command.startswith("supervisor clone --teacher supervisor/policies/td3_octa.npz")
+    teacher = NumpyPolicy.load("supervisor/policies/td3_octa.npz").metadata.extra["settings"]
+    assert teacher["airframe"] == settings["airframe"] and teacher["params"] == settings["params"]
+    assert settings["params"] == read_parm(OCTA_PARM)
+    octa = ev.controller_from_policy("supervisor/policies/td3_v2_octa.npz")
+    conds = ev.build_conditions(["square"], 20.0, 0, square_starts=1, airframe=str(OCTA_3KG_PATH))[1:3]
+    flown = ev.evaluate([ev.pid_controller(octa.contract, octa.params), octa], conds, airframe=str(OCTA_3KG_PATH))
+    pid, learned = ([r for i in range(2) for r in flown.results[(i, name)]] for name in ("pid", octa.name))
+    assert all(r.completed for r in pid + learned)
+    assert np.mean([r.path_deviation_mean_m for r in learned]) < 0.6 * np.mean([r.path_deviation_mean_m for r in pid])

@@ -49,6 +49,30 @@ def test_the_teachers_feed_forward_leaves_legs_steeper_than_its_grade_limit_alon
     assert ungated[1, 2] != gated[1, 2]
 
 
+def test_the_teachers_pass_through_leads_along_a_straight_continuation_only():
+    from supervisor.observation import contract_observation
+
+    policy = NumpyPolicy.load(TD3)
+    contract = Contract.with_box(20.0, scaling_factor=0.12, version=2)
+    start, target, position, velocity = _leg_inputs(-30.0)  # a level leg north
+    rng = np.random.default_rng(1)
+    euler, rates = rng.uniform(-0.1, 0.1, (1, 3)), rng.uniform(-0.1, 0.1, (1, 3))
+
+    def observe(next_end):
+        return contract_observation(contract, position, velocity, euler, rates, start, target,
+                                    np.asarray(next_end, float), np.zeros((1, 3)))
+
+    teacher = SlopedTeacher(policy, contract, slope_lookahead_m=1.0, pass_through=0.5)
+    plain = SlopedTeacher(policy, contract, slope_lookahead_m=1.0)
+    straight = observe([[38.0, 0.0, -30.0]])  # the next leg goes on north
+    led, own = teacher(straight, start, target, position, velocity), plain(straight, start, target, position, velocity)
+    np.testing.assert_allclose(led - own, [[min(0.5, 1.0 - own[0, 0]), 0.0, 0.0]], atol=1e-6)  # 0.5 north, clipped
+    for next_end in ([[18.0, 20.0, -30.0]], [[0.0, 0.0, -30.0]], [[np.nan] * 3]):  # a turn, back, the last leg
+        obs = observe(next_end)
+        np.testing.assert_array_equal(teacher(obs, start, target, position, velocity),
+                                      plain(obs, start, target, position, velocity))
+
+
 def test_clone_writes_a_v2_policy_that_repeats_with_its_seed(tmp_path, capsys):
     args = ["clone", "--rounds", "2", "--paths", "6", "--epochs", "2", "--seed", "1", "--no-progress"]
     assert cli.main(args + ["-o", str(tmp_path / "a.zip"), "--export", str(tmp_path / "a.npz")]) == 0
@@ -71,7 +95,8 @@ def test_clone_writes_a_v2_policy_that_repeats_with_its_seed(tmp_path, capsys):
                                         (dict(slope_lookahead_m=float("nan")), "slope_lookahead_m"),
                                         (dict(max_grade=2.0), "max_grade"),
                                         (dict(slope_max_grade=float("nan")), "slope_max_grade"),
-                                        (dict(slope_max_grade=-0.1), "slope_max_grade")])
+                                        (dict(slope_max_grade=-0.1), "slope_max_grade"),
+                                        (dict(pass_through=1.5), "pass_through")])
 def test_bad_clone_settings_are_named(bad, match):
     with pytest.raises(ValueError, match=match):
         CloneSettings(**bad)
