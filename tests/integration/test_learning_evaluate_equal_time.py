@@ -104,11 +104,10 @@ def test_another_airframe_is_asked_the_same_lean_as_the_t18():
     assert scale == pytest.approx(3.0 / 10.66, rel=1e-3)  # weights: the files differ in g in the 4th digit
     assert tilt_limit_force_n(3000.0, airframe=octa) == pytest.approx(3.0 * 9.80665 * math.tan(math.radians(27)),
                                                                   rel=1e-3)
-    names = ["square", "langley", "random", "tilt", "mismatch"]
-    t18 = build_conditions(names, 20.0, seed=0, square_starts=1, random_paths=4, tilt_starts=1, mismatch_starts=1,
-                           angle_max_cdeg=3000.0)
-    light = build_conditions(names, 20.0, seed=0, square_starts=1, random_paths=4, tilt_starts=1,
-                             mismatch_starts=1, angle_max_cdeg=3000.0, airframe=octa)
+    names = ["single", "square", "langley", "random", "tilt", "mismatch"]
+    sizes = dict(single_n=2, square_starts=1, random_paths=4, tilt_starts=1, mismatch_starts=1)
+    t18 = build_conditions(names, 20.0, seed=0, angle_max_cdeg=3000.0, **sizes)
+    light = build_conditions(names, 20.0, seed=0, angle_max_cdeg=3000.0, airframe=octa, **sizes)
     assert [c.scenario for c in light] == [c.scenario for c in t18]
     for heavy, lean in zip(t18, light, strict=True):
         assert lean.force_n == pytest.approx(scale * heavy.force_n)
@@ -116,8 +115,10 @@ def test_another_airframe_is_asked_the_same_lean_as_the_t18():
             assert b.force_n == pytest.approx(scale * a.force_n) and b.gusts_rms_n == pytest.approx(
                 scale * a.gusts_rms_n)
             assert np.array_equal(a.position_ned_m, b.position_ned_m)
-    assert "1.41 N from 0 deg" in [c.label for c in light]
+    assert "1.41 N from 0 deg" in [c.label for c in light] and "1.41 N from 90 deg" in [c.label for c in light]
     assert build_conditions(["square"], 20.0, seed=0, square_starts=1, airframe=None)[1].label == "5 N from 0 deg"
+    given = build_conditions(["single"], 20.0, seed=0, single_n=1, wind=(5.0, 90.0), airframe=octa)
+    assert given[1].label == "5 N from 90 deg"  # a wind the user gives is theirs, never scaled
 
 
 

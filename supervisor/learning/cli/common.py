@@ -46,14 +46,15 @@ def add_contract_version_arg(p: argparse.ArgumentParser) -> None:
                    "the next leg's preview and the previous action (default %(default)s)")
 
 
-def add_autopilot_args(p: argparse.ArgumentParser) -> None:
-    """--param / --params-file (read back by autopilot_params) and --airframe."""
+def add_autopilot_args(p: argparse.ArgumentParser, airframe_note: str = "") -> None:
+    """--param / --params-file (read back by autopilot_params) and --airframe (its help ending in
+    ``airframe_note``)."""
     p.add_argument("--param", action="append", metavar="NAME=VALUE",
                    help="autopilot parameter override (ArduPilot name and units), repeatable")
     p.add_argument("--params-file", help="autopilot parameters from an ArduPilot .parm file")
     p.add_argument("--airframe", metavar="FILE.yaml",
                    help="the vehicle's airframe file (sim_bridge/airframes/*.yaml; default: the Tarot T-18); pair "
-                        "it with its autopilot's --params-file")
+                        "it with its autopilot's --params-file" + airframe_note)
 
 
 def autopilot_params(args: argparse.Namespace) -> dict[str, float]:

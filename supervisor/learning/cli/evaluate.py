@@ -177,7 +177,7 @@ def _evaluate(args: argparse.Namespace) -> int:
         check_directory_writable(Path(args.figures), f"--figures {args.figures}")
     elif not args.no_figures:
         check_directory_writable(Path(args.output).parent / "figures", f"-o {args.output} (its figures/ beside it)")
-    single_wind = parse_wind(args.wind[0]) if args.wind else (5.0, 90.0)
+    single_wind = parse_wind(args.wind[0]) if args.wind else None  # None: 5 N from 90 deg, weight-scaled
     from sim_bridge.params import default_params
 
     conds = ev.build_conditions(scenarios, controllers[0].contract.bounding_box_m, args.seed,
@@ -308,5 +308,6 @@ def add_evaluate(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--no-figures", action="store_true")
     p.add_argument("--notes", metavar="MD", help="markdown appended to the report as its appendix (the shipped "
                    "page: docs/results_appendix.md)")
-    add_autopilot_args(p)
+    add_autopilot_args(p, "; the scenarios' winds (not --wind's) are flown times its weight over the "
+                          "T-18's, the tilt limit's from its mass")
     p.set_defaults(func=guarded(_cmd_evaluate))

@@ -193,7 +193,7 @@ def rotated_about_first(path_ned_m: np.ndarray, angle_rad: float) -> np.ndarray:
     return path_ned_m[0] + (path_ned_m - path_ned_m[0]) @ rot.T
 
 
-def build_conditions(scenarios: Sequence[str], box_m: float, seed: int, wind: tuple[float, float] = (5.0, 90.0),
+def build_conditions(scenarios: Sequence[str], box_m: float, seed: int, wind: tuple[float, float] | None = None,
                      single_n: int = 30, square_starts: int = 10, sweep_starts: int = 5, rotated_starts: int = 5,
                      sweep_forces_n: Sequence[float] = SWEEP_FORCES_N, random_paths: int = 24,
                      tilt_starts: int = 3, mismatch_starts: int = 3, angle_max_cdeg: float | None = None,
@@ -204,11 +204,14 @@ def build_conditions(scenarios: Sequence[str], box_m: float, seed: int, wind: tu
 
     :param angle_max_cdeg: ANGLE_MAX the tilt-limit wind is computed for (default sim_bridge.params' default)
     :param mission: the user's mission and winds, flown as the scenario "mission"
-    :param airframe: the flown vehicle (None: the T-18): the scenarios' winds (not ``wind`` nor the mission's,
-        which are the user's) are scaled to its weight (weight_scale)
+    :param wind: the single legs' wind (force N, from deg), as given (default 5 N from 90 deg, scaled)
+    :param airframe: the flown vehicle (None: the T-18): the scenarios' winds (not a given ``wind`` nor the
+        mission's, which are the user's) are scaled to its weight (weight_scale)
     """
     scale = weight_scale(airframe)
-    five_n = 5.0 * scale  # the square's, Langley's and the mismatch's wind
+    five_n = 5.0 * scale  # the square's, Langley's and the mismatch's wind, the single legs' by default
+    if wind is None:
+        wind = (five_n, 90.0)
 
     def stream(name: str) -> np.random.Generator:
         if name == "random":
@@ -219,7 +222,7 @@ def build_conditions(scenarios: Sequence[str], box_m: float, seed: int, wind: tu
     if "single" in scenarios:
         rng = stream("single")
         conds.append(Condition("single", "no wind", single_leg_runs(single_n, box_m, 0.0, 0.0, rng)))
-        conds.append(Condition("single", f"{wind[0]:g} N from {wind[1]:g} deg",
+        conds.append(Condition("single", f"{wind[0]:.3g} N from {wind[1]:g} deg",
                                single_leg_runs(single_n, box_m, wind[0], wind[1], rng), *wind))
     if {"square", "sweep", "rotated", "tilt", "mismatch"} & set(scenarios):
         square = mission_path_ned_m(EXAMPLES_DIR / "square.yaml")
