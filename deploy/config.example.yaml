@@ -19,6 +19,7 @@ link:
 
 policy:
   path: null                        # e.g. /usr/share/rl-supervisor/policies/td3_v2.npz, the best shipped (install.sh puts them there)
+                                    # td3_v2_octa.npz: trained for Copter's default gains (SITL's 3 kg octa)
   # the contract comes from the policy file; a key set here pins it (a file that differs is refused, naming it)
   # bounding_box_m: 20.0            # longest leg (m) the policy was trained for
   # scaling_factor: 0.015           # the shipped PPO policies' (max offset 0.3 m); evolved.npz, td3.npz, td3_v2.npz and the paper's: 0.12

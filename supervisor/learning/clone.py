@@ -56,17 +56,21 @@ class SlopedTeacher:
         goes on in the leg's direction, times cos(turn)^PASS_SHARPNESS: where the planner split a long line
         into legs, the autopilot would otherwise slow down towards every leg's end (the v1 policy, which sees
         only its target, slows down more); nothing at a turn
+    :param policy_vertical: keep the v1 policy's own vertical action under the feed-forward. Off by default: the
+        v1 policies learnt their vertical action on flat single legs, and without it the teacher keeps closer
+        to the path on every scenario (the results notes)
     """
 
     needs_leg = True  # fly() passes start, target, position and velocity (NED)
 
     def __init__(self, policy: NumpyPolicy, contract: Contract, slope_lookahead_m: float,
-                 max_grade: float = math.inf, pass_through: float = 0.0) -> None:
+                 max_grade: float = math.inf, pass_through: float = 0.0, policy_vertical: bool = False) -> None:
         self.policy = policy
         self.max_offset_m = contract.max_offset_m
         self.lookahead_m = slope_lookahead_m
         self.max_grade = max_grade
         self.pass_through = pass_through
+        self.policy_vertical = policy_vertical
         self.n_shared = policy.contract.observation_size
         names = observation_names(contract.version)
         self._leg_dir = [names.index(f"leg_dir_{a}") for a in "ned"]
@@ -80,7 +84,8 @@ class SlopedTeacher:
         lead, _ = line_lead_offset_m(start_ned_m, target_ned_m, position_ned_m, self.lookahead_m)
         leg = np.asarray(target_ned_m, float) - np.asarray(start_ned_m, float)
         on_slope = np.abs(leg[:, 2]) <= self.max_grade * np.linalg.norm(leg[:, :2], axis=-1)
-        action[:, 2] = np.clip(action[:, 2] + np.where(on_slope, lead[:, 2], 0.0) / self.max_offset_m, -1.0, 1.0)
+        own = action[:, 2] if self.policy_vertical else 0.0
+        action[:, 2] = np.clip(own + np.where(on_slope, lead[:, 2], 0.0) / self.max_offset_m, -1.0, 1.0)
         if self.pass_through > 0:
             raw = unscale_observation(observation, self.contract)
             unit, following = raw[:, self._leg_dir], raw[:, self._next_dir]  # zeros after the last leg
@@ -115,6 +120,7 @@ class CloneSettings(PathSettings):
     :param slope_lookahead_m: the feed-forward's lookahead (SlopedTeacher)
     :param slope_max_grade: no feed-forward on legs steeper than this (SlopedTeacher's max_grade)
     :param pass_through: the teacher's setpoint lead where the next leg goes straight on (SlopedTeacher)
+    :param policy_vertical: the teacher keeps its v1 policy's vertical action (SlopedTeacher)
     :param rounds: DAgger rounds (round 0 flies the teacher)
     :param paths_per_round: random flights per round (6 legs of 2 m to a box, turns to 180 deg, winds 0-20 N
         from any heading with 0-3 N rms gusts, grades up to max_grade)
@@ -131,6 +137,7 @@ class CloneSettings(PathSettings):
     slope_lookahead_m: float = 1.0
     slope_max_grade: float = 0.2
     pass_through: float = 0.5
+    policy_vertical: bool = False
     rounds: int = 8
     paths_per_round: int = 256
     epochs: int = 40
@@ -205,7 +212,7 @@ def clone(settings: CloneSettings, output: str | Path, *, command: str = "",
     contract = config.contract
     start = starting_policy(settings.teacher, contract, settings.net_width)
     teacher = SlopedTeacher(NumpyPolicy.load(settings.teacher), contract, settings.slope_lookahead_m,
-                            settings.slope_max_grade, settings.pass_through)
+                            settings.slope_max_grade, settings.pass_through, settings.policy_vertical)
     net = actor_mlp(settings.net_width, contract.observation_size)[:-1]  # unclipped: _fit clips in its loss
     load_actor(net, start)
     rng = np.random.default_rng([settings.seed, 3])

@@ -22,10 +22,13 @@ def _leg_inputs(z_target: float) -> tuple[np.ndarray, ...]:
 def test_the_teacher_is_its_policy_on_a_flat_leg_and_holds_the_lines_height_on_a_sloped_one():
     policy = NumpyPolicy.load(TD3)
     contract = Contract.with_box(20.0, scaling_factor=0.12, version=2)
-    teacher = SlopedTeacher(policy, contract, slope_lookahead_m=1.0)
+    teacher = SlopedTeacher(policy, contract, slope_lookahead_m=1.0, policy_vertical=True)
     obs = np.random.default_rng(0).uniform(-1, 1, size=(1, contract.observation_size))
     flat = teacher(obs, *_leg_inputs(-30.0))
     np.testing.assert_array_equal(flat, policy.act(obs[:, :12]))
+    # by default the vertical is the feed-forward alone: zero on a flat leg, the policy's horizontal kept
+    default = SlopedTeacher(policy, contract, slope_lookahead_m=1.0)(obs, *_leg_inputs(-30.0))
+    np.testing.assert_array_equal(default, [[flat[0, 0], flat[0, 1], 0.0]])
     climb = teacher(obs, *_leg_inputs(-31.8))  # 1.8 m up over 18 m: the line is 1.3 m below the target 1 m ahead
     leg = np.array([18.0, 0.0, -1.8])
     to_go = 18.0 * np.linalg.norm(leg) / 18.0 - 5.0 * np.linalg.norm(leg) / 18.0 - 1.0
@@ -44,8 +47,9 @@ def test_the_teachers_feed_forward_leaves_legs_steeper_than_its_grade_limit_alon
     gated = SlopedTeacher(policy, contract, slope_lookahead_m=1.0, max_grade=0.2)(obs, start, target, position,
                                                                                  velocity)
     ungated = SlopedTeacher(policy, contract, slope_lookahead_m=1.0)(obs, start, target, position, velocity)
-    assert gated[0, 2] == ungated[0, 2] != policy.act(obs[:1, :12])[0, 2]  # within the limit: fed forward
-    np.testing.assert_allclose(gated[1], policy.act(obs[1:, :12])[0], rtol=1e-12)  # steeper: the policy's own
+    assert gated[0, 2] == ungated[0, 2] != 0.0  # within the limit: fed forward
+    own = policy.act(obs[1:, :12])[0]
+    np.testing.assert_allclose(gated[1], [own[0], own[1], 0.0], rtol=1e-12)  # steeper: nothing fed forward
     assert ungated[1, 2] != gated[1, 2]
 
 

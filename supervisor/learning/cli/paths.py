@@ -94,6 +94,7 @@ def _cmd_clone(args: argparse.Namespace) -> int:
 
     settings = CloneSettings(teacher=args.teacher, slope_lookahead_m=args.slope_lookahead,
                              slope_max_grade=args.slope_max_grade, pass_through=args.pass_through,
+                             policy_vertical=args.policy_vertical,
                              rounds=args.rounds,
                              paths_per_round=args.paths, epochs=args.epochs, learning_rate=args.learning_rate,
                              batch_size=args.batch_size, max_grade=args.max_grade, seed=args.seed, wind=args.wind,
@@ -133,6 +134,9 @@ def add_clone(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--pass-through", type=float, default=0.5, metavar="K",
                    help="the teacher leads the setpoint K action units along the leg where the next leg goes "
                    "straight on (a long line split into legs), nothing at a turn " + d)
+    p.add_argument("--policy-vertical", action="store_true",
+                   help="keep the teacher policy's own vertical action under the feed-forward (by default the "
+                   "teacher's vertical is the feed-forward alone)")
     p.add_argument("--rounds", type=int, default=8, help="DAgger rounds (the first flies the teacher) " + d)
     p.add_argument("--paths", type=int, default=256, help="random flights per round " + d)
     p.add_argument("--epochs", type=int, default=40, help="passes over the labelled observations per round " + d)
