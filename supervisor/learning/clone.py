@@ -56,6 +56,11 @@ class SlopedTeacher:
         goes on in the leg's direction, times cos(turn)^PASS_SHARPNESS: where the planner split a long line
         into legs, the autopilot would otherwise slow down towards every leg's end (the v1 policy, which sees
         only its target, slows down more); nothing at a turn
+    :param corner_lead: over the last ``corner_distance_m`` of a leg that ends in a turn, the setpoint leads up to
+        this far (action units) along the next leg, ramped in with the distance to go and weighted by the turn
+        (1 - 2 cos(turn), clipped to 0..1: all from 90 deg, nothing up to 60 deg): the turn begins before the
+        capture sphere, as ArduPilot's own corner blending does, instead of braking to the waypoint
+    :param corner_distance_m: where the corner lead begins, m before the leg's end
     :param policy_vertical: keep the v1 policy's own vertical action under the feed-forward. Off by default: the
         v1 policies learnt their vertical action on flat single legs, and without it the teacher keeps closer
         to the path on every scenario (the results notes)
@@ -64,17 +69,20 @@ class SlopedTeacher:
     needs_leg = True  # fly() passes start, target, position and velocity (NED)
 
     def __init__(self, policy: NumpyPolicy, contract: Contract, slope_lookahead_m: float,
-                 max_grade: float = math.inf, pass_through: float = 0.0, policy_vertical: bool = False) -> None:
+                 max_grade: float = math.inf, pass_through: float = 0.0, corner_lead: float = 0.0,
+                 corner_distance_m: float = 2.0, policy_vertical: bool = False) -> None:
         self.policy = policy
         self.max_offset_m = contract.max_offset_m
         self.lookahead_m = slope_lookahead_m
         self.max_grade = max_grade
         self.pass_through = pass_through
+        self.corner_lead, self.corner_distance_m = corner_lead, corner_distance_m
         self.policy_vertical = policy_vertical
         self.n_shared = policy.contract.observation_size
         names = observation_names(contract.version)
         self._leg_dir = [names.index(f"leg_dir_{a}") for a in "ned"]
         self._next_dir = [names.index(f"next_dir_{a}") for a in "ned"]
+        self._to_go = names.index("along_to_go_m")
         self.contract = contract
 
     def __call__(self, observation: np.ndarray, start_ned_m: np.ndarray, target_ned_m: np.ndarray,
@@ -86,11 +94,15 @@ class SlopedTeacher:
         on_slope = np.abs(leg[:, 2]) <= self.max_grade * np.linalg.norm(leg[:, :2], axis=-1)
         own = action[:, 2] if self.policy_vertical else 0.0
         action[:, 2] = np.clip(own + np.where(on_slope, lead[:, 2], 0.0) / self.max_offset_m, -1.0, 1.0)
-        if self.pass_through > 0:
+        if self.pass_through > 0 or self.corner_lead > 0:
             raw = unscale_observation(observation, self.contract)
             unit, following = raw[:, self._leg_dir], raw[:, self._next_dir]  # zeros after the last leg
-            straight = np.clip(np.sum(unit * following, axis=-1, keepdims=True), 0.0, 1.0) ** PASS_SHARPNESS
-            action = np.clip(action + self.pass_through * straight * unit, -1.0, 1.0)
+            cos_turn = np.sum(unit * following, axis=-1, keepdims=True)
+            straight = np.clip(cos_turn, 0.0, 1.0) ** PASS_SHARPNESS
+            turning = np.clip(1.0 - 2.0 * cos_turn, 0.0, 1.0) * np.any(following != 0.0, axis=-1, keepdims=True)
+            near_end = np.clip(1.0 - raw[:, [self._to_go]] / self.corner_distance_m, 0.0, 1.0)
+            lead = self.pass_through * straight * unit + self.corner_lead * turning * near_end * following
+            action = np.clip(action + lead, -1.0, 1.0)
         return action
 
 
@@ -120,6 +132,8 @@ class CloneSettings(PathSettings):
     :param slope_lookahead_m: the feed-forward's lookahead (SlopedTeacher)
     :param slope_max_grade: no feed-forward on legs steeper than this (SlopedTeacher's max_grade)
     :param pass_through: the teacher's setpoint lead where the next leg goes straight on (SlopedTeacher)
+    :param corner_lead: the teacher's setpoint lead along the next leg before a turn (SlopedTeacher)
+    :param corner_distance_m: where that lead begins, m before the leg's end
     :param policy_vertical: the teacher keeps its v1 policy's vertical action (SlopedTeacher)
     :param rounds: DAgger rounds (round 0 flies the teacher)
     :param paths_per_round: random flights per round (6 legs of 2 m to a box, turns to 180 deg, winds 0-20 N
@@ -137,6 +151,8 @@ class CloneSettings(PathSettings):
     slope_lookahead_m: float = 1.0
     slope_max_grade: float = 0.2
     pass_through: float = 0.5
+    corner_lead: float = 0.2
+    corner_distance_m: float = 2.0
     policy_vertical: bool = False
     rounds: int = 8
     paths_per_round: int = 256
@@ -157,8 +173,11 @@ class CloneSettings(PathSettings):
                 problems.append(f"{name}={getattr(self, name)!r} (expected a finite number >= {lowest:g})")
         if not (self.slope_max_grade >= 0):  # inf (no limit) allowed, NaN not
             problems.append(f"slope_max_grade={self.slope_max_grade!r} (expected a number >= 0, or inf)")
-        if not (math.isfinite(self.pass_through) and 0 <= self.pass_through <= 1):
-            problems.append(f"pass_through={self.pass_through!r} (expected 0..1, action units)")
+        for name in ("pass_through", "corner_lead"):
+            if not (math.isfinite(getattr(self, name)) and 0 <= getattr(self, name) <= 1):
+                problems.append(f"{name}={getattr(self, name)!r} (expected 0..1, action units)")
+        if not (math.isfinite(self.corner_distance_m) and self.corner_distance_m > 0):
+            problems.append(f"corner_distance_m={self.corner_distance_m!r} (expected a finite number > 0)")
         if not (math.isfinite(self.max_grade) and 0 <= self.max_grade <= 1):
             problems.append(f"max_grade={self.max_grade!r} (expected 0..1, rise over run)")
         if problems:
@@ -212,7 +231,8 @@ def clone(settings: CloneSettings, output: str | Path, *, command: str = "",
     contract = config.contract
     start = starting_policy(settings.teacher, contract, settings.net_width)
     teacher = SlopedTeacher(NumpyPolicy.load(settings.teacher), contract, settings.slope_lookahead_m,
-                            settings.slope_max_grade, settings.pass_through, settings.policy_vertical)
+                            settings.slope_max_grade, settings.pass_through, settings.corner_lead,
+                            settings.corner_distance_m, settings.policy_vertical)
     net = actor_mlp(settings.net_width, contract.observation_size)[:-1]  # unclipped: _fit clips in its loss
     load_actor(net, start)
     rng = np.random.default_rng([settings.seed, 3])

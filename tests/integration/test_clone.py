@@ -77,6 +77,30 @@ def test_the_teachers_pass_through_leads_along_a_straight_continuation_only():
                                       plain(obs, start, target, position, velocity))
 
 
+def test_the_teachers_corner_lead_turns_early_into_the_next_leg_only_near_a_turn():
+    from supervisor.observation import contract_observation
+
+    policy = NumpyPolicy.load(TD3)
+    contract = Contract.with_box(20.0, scaling_factor=0.12, version=2)
+    start, target = np.array([[0.0, 0.0, -30.0]]), np.array([[18.0, 0.0, -30.0]])  # a level leg north
+    velocity, euler, rates = np.array([[2.0, 0.0, 0.0]]), np.zeros((1, 3)), np.zeros((1, 3))
+
+    def both(north_m, next_end):
+        position = np.array([[north_m, 0.0, -30.0]])
+        obs = contract_observation(contract, position, velocity, euler, rates, start, target,
+                                   np.asarray(next_end, float), np.zeros((1, 3)))
+        lead = SlopedTeacher(policy, contract, 1.0, corner_lead=0.2, corner_distance_m=2.0)
+        plain = SlopedTeacher(policy, contract, 1.0)
+        return (t(obs, start, target, position, velocity) for t in (lead, plain))
+
+    east = [[18.0, 10.0, -30.0]]  # a 90 deg turn to the east
+    led, own = both(17.0, east)  # 1 m to go: half the ramp
+    np.testing.assert_allclose(led - own, [[0.0, 0.1, 0.0]], atol=1e-6)
+    for north_m, next_end in ((10.0, east), (17.0, [[28.0, 0.0, -30.0]]), (17.0, [[np.nan] * 3])):
+        led, own = both(north_m, next_end)  # 8 m to go; straight on (no pass-through here); the last leg
+        np.testing.assert_array_equal(led, own)
+
+
 def test_clone_writes_a_v2_policy_that_repeats_with_its_seed(tmp_path, capsys):
     args = ["clone", "--rounds", "2", "--paths", "6", "--epochs", "2", "--seed", "1", "--no-progress"]
     assert cli.main(args + ["-o", str(tmp_path / "a.zip"), "--export", str(tmp_path / "a.npz")]) == 0
@@ -100,7 +124,9 @@ def test_clone_writes_a_v2_policy_that_repeats_with_its_seed(tmp_path, capsys):
                                         (dict(max_grade=2.0), "max_grade"),
                                         (dict(slope_max_grade=float("nan")), "slope_max_grade"),
                                         (dict(slope_max_grade=-0.1), "slope_max_grade"),
-                                        (dict(pass_through=1.5), "pass_through")])
+                                        (dict(pass_through=1.5), "pass_through"),
+                                        (dict(corner_lead=-0.1), "corner_lead"),
+                                        (dict(corner_distance_m=0.0), "corner_distance_m")])
 def test_bad_clone_settings_are_named(bad, match):
     with pytest.raises(ValueError, match=match):
         CloneSettings(**bad)

@@ -94,6 +94,7 @@ def _cmd_clone(args: argparse.Namespace) -> int:
 
     settings = CloneSettings(teacher=args.teacher, slope_lookahead_m=args.slope_lookahead,
                              slope_max_grade=args.slope_max_grade, pass_through=args.pass_through,
+                             corner_lead=args.corner_lead, corner_distance_m=args.corner_distance,
                              policy_vertical=args.policy_vertical,
                              rounds=args.rounds,
                              paths_per_round=args.paths, epochs=args.epochs, learning_rate=args.learning_rate,
@@ -134,6 +135,11 @@ def add_clone(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--pass-through", type=float, default=0.5, metavar="K",
                    help="the teacher leads the setpoint K action units along the leg where the next leg goes "
                    "straight on (a long line split into legs), nothing at a turn " + d)
+    p.add_argument("--corner-lead", type=float, default=0.2, metavar="K",
+                   help="before a turn the teacher leads the setpoint up to K action units along the next leg, "
+                   "ramped in over the last --corner-distance " + d)
+    p.add_argument("--corner-distance", type=float, default=2.0, metavar="M",
+                   help="where the corner lead begins, m before the leg's end " + d)
     p.add_argument("--policy-vertical", action="store_true",
                    help="keep the teacher policy's own vertical action under the feed-forward (by default the "
                    "teacher's vertical is the feed-forward alone)")
