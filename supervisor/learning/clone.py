@@ -61,6 +61,8 @@ class SlopedTeacher:
         (1 - 2 cos(turn), clipped to 0..1: all from 90 deg, nothing up to 60 deg): the turn begins before the
         capture sphere, as ArduPilot's own corner blending does, instead of braking to the waypoint
     :param corner_distance_m: where the corner lead begins, m before the leg's end
+    :param cross_track_gain: the horizontal setpoint is also shifted back across the leg's line by this times the
+        vehicle's horizontal cross-track offset (m per m): the line only a v2 policy sees
     :param policy_vertical: keep the v1 policy's own vertical action under the feed-forward. Off by default: the
         v1 policies learnt their vertical action on flat single legs, and without it the teacher keeps closer
         to the path on every scenario (the results notes)
@@ -70,19 +72,22 @@ class SlopedTeacher:
 
     def __init__(self, policy: NumpyPolicy, contract: Contract, slope_lookahead_m: float,
                  max_grade: float = math.inf, pass_through: float = 0.0, corner_lead: float = 0.0,
-                 corner_distance_m: float = 2.0, policy_vertical: bool = False) -> None:
+                 corner_distance_m: float = 2.0, cross_track_gain: float = 0.0,
+                 policy_vertical: bool = False) -> None:
         self.policy = policy
         self.max_offset_m = contract.max_offset_m
         self.lookahead_m = slope_lookahead_m
         self.max_grade = max_grade
         self.pass_through = pass_through
         self.corner_lead, self.corner_distance_m = corner_lead, corner_distance_m
+        self.cross_track_gain = cross_track_gain
         self.policy_vertical = policy_vertical
         self.n_shared = policy.contract.observation_size
         names = observation_names(contract.version)
         self._leg_dir = [names.index(f"leg_dir_{a}") for a in "ned"]
         self._next_dir = [names.index(f"next_dir_{a}") for a in "ned"]
         self._to_go = names.index("along_to_go_m")
+        self._cross_track = [names.index(f"cross_track_{a}_m") for a in "ne"]
         self.contract = contract
 
     def __call__(self, observation: np.ndarray, start_ned_m: np.ndarray, target_ned_m: np.ndarray,
@@ -94,7 +99,7 @@ class SlopedTeacher:
         on_slope = np.abs(leg[:, 2]) <= self.max_grade * np.linalg.norm(leg[:, :2], axis=-1)
         own = action[:, 2] if self.policy_vertical else 0.0
         action[:, 2] = np.clip(own + np.where(on_slope, lead[:, 2], 0.0) / self.max_offset_m, -1.0, 1.0)
-        if self.pass_through > 0 or self.corner_lead > 0:
+        if self.pass_through > 0 or self.corner_lead > 0 or self.cross_track_gain > 0:
             raw = unscale_observation(observation, self.contract)
             unit, following = raw[:, self._leg_dir], raw[:, self._next_dir]  # zeros after the last leg
             cos_turn = np.sum(unit * following, axis=-1, keepdims=True)
@@ -102,6 +107,7 @@ class SlopedTeacher:
             turning = np.clip(1.0 - 2.0 * cos_turn, 0.0, 1.0) * np.any(following != 0.0, axis=-1, keepdims=True)
             near_end = np.clip(1.0 - raw[:, [self._to_go]] / self.corner_distance_m, 0.0, 1.0)
             lead = self.pass_through * straight * unit + self.corner_lead * turning * near_end * following
+            lead[:, :2] -= self.cross_track_gain * raw[:, self._cross_track] / self.max_offset_m
             action = np.clip(action + lead, -1.0, 1.0)
         return action
 
@@ -134,6 +140,7 @@ class CloneSettings(PathSettings):
     :param pass_through: the teacher's setpoint lead where the next leg goes straight on (SlopedTeacher)
     :param corner_lead: the teacher's setpoint lead along the next leg before a turn (SlopedTeacher)
     :param corner_distance_m: where that lead begins, m before the leg's end
+    :param cross_track_gain: the teacher's setpoint shift back across the line per m off it (SlopedTeacher)
     :param policy_vertical: the teacher keeps its v1 policy's vertical action (SlopedTeacher)
     :param rounds: DAgger rounds (round 0 flies the teacher)
     :param paths_per_round: random flights per round (6 legs of 2 m to a box, turns to 180 deg, winds 0-20 N
@@ -153,6 +160,7 @@ class CloneSettings(PathSettings):
     pass_through: float = 0.5
     corner_lead: float = 0.2
     corner_distance_m: float = 2.0
+    cross_track_gain: float = 0.5
     policy_vertical: bool = False
     rounds: int = 8
     paths_per_round: int = 256
@@ -176,6 +184,8 @@ class CloneSettings(PathSettings):
         for name in ("pass_through", "corner_lead"):
             if not (math.isfinite(getattr(self, name)) and 0 <= getattr(self, name) <= 1):
                 problems.append(f"{name}={getattr(self, name)!r} (expected 0..1, action units)")
+        if not (math.isfinite(self.cross_track_gain) and 0 <= self.cross_track_gain <= 5):
+            problems.append(f"cross_track_gain={self.cross_track_gain!r} (expected 0..5, m per m)")
         if not (math.isfinite(self.corner_distance_m) and self.corner_distance_m > 0):
             problems.append(f"corner_distance_m={self.corner_distance_m!r} (expected a finite number > 0)")
         if not (math.isfinite(self.max_grade) and 0 <= self.max_grade <= 1):
@@ -232,7 +242,7 @@ def clone(settings: CloneSettings, output: str | Path, *, command: str = "",
     start = starting_policy(settings.teacher, contract, settings.net_width)
     teacher = SlopedTeacher(NumpyPolicy.load(settings.teacher), contract, settings.slope_lookahead_m,
                             settings.slope_max_grade, settings.pass_through, settings.corner_lead,
-                            settings.corner_distance_m, settings.policy_vertical)
+                            settings.corner_distance_m, settings.cross_track_gain, settings.policy_vertical)
     net = actor_mlp(settings.net_width, contract.observation_size)[:-1]  # unclipped: _fit clips in its loss
     load_actor(net, start)
     rng = np.random.default_rng([settings.seed, 3])

@@ -101,6 +101,20 @@ def test_the_teachers_corner_lead_turns_early_into_the_next_leg_only_near_a_turn
         np.testing.assert_array_equal(led, own)
 
 
+def test_the_teachers_cross_track_gain_shifts_the_setpoint_back_across_the_line():
+    from supervisor.observation import contract_observation
+
+    policy = NumpyPolicy.load(TD3)
+    contract = Contract.with_box(20.0, scaling_factor=0.12, version=2)
+    start, target = np.array([[0.0, 0.0, -30.0]]), np.array([[18.0, 0.0, -30.0]])  # a level leg north
+    position, velocity = np.array([[5.0, 0.5, -30.4]]), np.zeros((1, 3))  # 0.5 m east of it (and 0.4 m high)
+    obs = contract_observation(contract, position, velocity, np.zeros((1, 3)), np.zeros((1, 3)), start, target,
+                               np.full((1, 3), np.nan), np.zeros((1, 3)))
+    gained = SlopedTeacher(policy, contract, 1.0, cross_track_gain=0.5)(obs, start, target, position, velocity)
+    plain = SlopedTeacher(policy, contract, 1.0)(obs, start, target, position, velocity)
+    np.testing.assert_allclose((gained - plain) * contract.max_offset_m, [[0.0, -0.25, 0.0]], atol=1e-6)
+
+
 def test_clone_writes_a_v2_policy_that_repeats_with_its_seed(tmp_path, capsys):
     args = ["clone", "--rounds", "2", "--paths", "6", "--epochs", "2", "--seed", "1", "--no-progress"]
     assert cli.main(args + ["-o", str(tmp_path / "a.zip"), "--export", str(tmp_path / "a.npz")]) == 0
@@ -126,7 +140,8 @@ def test_clone_writes_a_v2_policy_that_repeats_with_its_seed(tmp_path, capsys):
                                         (dict(slope_max_grade=-0.1), "slope_max_grade"),
                                         (dict(pass_through=1.5), "pass_through"),
                                         (dict(corner_lead=-0.1), "corner_lead"),
-                                        (dict(corner_distance_m=0.0), "corner_distance_m")])
+                                        (dict(corner_distance_m=0.0), "corner_distance_m"),
+                                        (dict(cross_track_gain=float("inf")), "cross_track_gain")])
 def test_bad_clone_settings_are_named(bad, match):
     with pytest.raises(ValueError, match=match):
         CloneSettings(**bad)

@@ -95,6 +95,7 @@ def _cmd_clone(args: argparse.Namespace) -> int:
     settings = CloneSettings(teacher=args.teacher, slope_lookahead_m=args.slope_lookahead,
                              slope_max_grade=args.slope_max_grade, pass_through=args.pass_through,
                              corner_lead=args.corner_lead, corner_distance_m=args.corner_distance,
+                             cross_track_gain=args.cross_track_gain,
                              policy_vertical=args.policy_vertical,
                              rounds=args.rounds,
                              paths_per_round=args.paths, epochs=args.epochs, learning_rate=args.learning_rate,
@@ -140,6 +141,9 @@ def add_clone(subparsers: argparse._SubParsersAction) -> None:
                    "ramped in over the last --corner-distance " + d)
     p.add_argument("--corner-distance", type=float, default=2.0, metavar="M",
                    help="where the corner lead begins, m before the leg's end " + d)
+    p.add_argument("--cross-track-gain", type=float, default=0.5, metavar="K",
+                   help="the teacher also shifts the setpoint back across the leg's line by K times the "
+                   "vehicle's horizontal offset from it (m per m) " + d)
     p.add_argument("--policy-vertical", action="store_true",
                    help="keep the teacher policy's own vertical action under the feed-forward (by default the "
                    "teacher's vertical is the feed-forward alone)")
