@@ -203,7 +203,7 @@ RESEARCH_COMMANDS = {
     "train": "train a supervisory policy with PPO on the batched simulator",
     "evolve": "train a policy by evolution strategies on random multi-leg paths (deterministic)",
     "td3": "train the deterministic actor with TD3 (off-policy) on chained random legs",
-    "clone": "teach a contract v2 actor a v1 policy plus the slope feed-forward (behaviour cloning)",
+    "clone": "teach a contract v2 actor a v1 policy plus what the leg's line tells (behaviour cloning)",
     "tune": "Optuna search over PPO settings, scaling factor, steps_u and gains",
     "export": "export a trained .zip to the numpy .npz policy the daemon flies",
     "evaluate": "the paper's experiments: RL beside PID-only on identical seeds",

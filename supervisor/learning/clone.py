@@ -1,16 +1,17 @@
 """`supervisor clone`: a contract v2 actor taught by a teacher it can see the reason for (behaviour cloning with
-DAgger, Ross et al. 2011): the teacher is a v1 policy plus the slope feed-forward only the leg's line tells.
+DAgger, Ross et al. 2011): the teacher is a v1 policy's horizontal action plus what only the leg's line and the
+next leg tell (SlopedTeacher: the slope feed-forward, the pass-through, the corner lead, cross-track feedback).
 
 Why: every training path was flat, and the Langley path's deviation is 93 % vertical. On a sloped leg ArduPilot
 shapes the vertical and the horizontal move to the leg's end separately; the vertical, the shorter and the
 faster, is done first, so the vehicle flies above a climbing leg's line (below a descending one's) by up to
 0.75 m. A v1 policy cannot tell (it sees only the target); a v2 one sees the leg's direction and the distance to
 go. The slope feed-forward sets the setpoint's height to the line's ``slope_lookahead_m`` beyond the vehicle's
-projection onto the leg (zero on a flat leg, so the teacher flies flat paths exactly as its policy does).
+projection onto the leg (zero on a flat leg and on the steep climb of an approach).
 
 DAgger: round 0 flies the teacher, every later round the student of the round before; every observation flown is
-labelled with the teacher's action and kept; the student (initialised as the v1 policy widened: the teacher
-without the feed-forward) is fitted to all of them by Adam on the squared action error.
+labelled with the teacher's action and kept; the student (initialised as the v1 policy widened) is fitted to all
+of them by Adam on the squared action error.
 """
 
 from __future__ import annotations
@@ -45,10 +46,10 @@ PASS_SHARPNESS = 16  # SlopedTeacher's pass-through: cos(turn)^16 is 1 straight 
 
 
 class SlopedTeacher:
-    """A v1 policy's action plus the slope feed-forward on its vertical axis (module docstring), for ``fly``.
+    """A v1 policy's horizontal action plus the line's and the next leg's corrections (module docstring), for ``fly``.
 
     :param policy: the v1 policy (sees the first 12 values of the v2 observation, the paper's, scaled alike)
-    :param contract: the v2 contract flown (its max offset scales the feed-forward into action units)
+    :param contract: the v2 contract flown (its max offset scales the offsets in m into action units)
     :param slope_lookahead_m: the setpoint's height is the line's this far beyond the vehicle's projection
     :param max_grade: no feed-forward on a leg steeper than this (rise over run): a climb or descent to a
         waypoint's height (the approach from wherever the vehicle is), not a path's slope to hold
@@ -75,7 +76,7 @@ class SlopedTeacher:
                  corner_distance_m: float = 2.0, cross_track_gain: float = 0.0,
                  policy_vertical: bool = False) -> None:
         self.policy = policy
-        self.max_offset_m = contract.max_offset_m
+        self.contract = contract
         self.lookahead_m = slope_lookahead_m
         self.max_grade = max_grade
         self.pass_through = pass_through
@@ -88,7 +89,6 @@ class SlopedTeacher:
         self._next_dir = [names.index(f"next_dir_{a}") for a in "ned"]
         self._to_go = names.index("along_to_go_m")
         self._cross_track = [names.index(f"cross_track_{a}_m") for a in "ne"]
-        self.contract = contract
 
     def __call__(self, observation: np.ndarray, start_ned_m: np.ndarray, target_ned_m: np.ndarray,
                  position_ned_m: np.ndarray, velocity_ned_mps: np.ndarray) -> np.ndarray:  # noqa: ARG002
@@ -98,7 +98,7 @@ class SlopedTeacher:
         leg = np.asarray(target_ned_m, float) - np.asarray(start_ned_m, float)
         on_slope = np.abs(leg[:, 2]) <= self.max_grade * np.linalg.norm(leg[:, :2], axis=-1)
         own = action[:, 2] if self.policy_vertical else 0.0
-        action[:, 2] = np.clip(own + np.where(on_slope, lead[:, 2], 0.0) / self.max_offset_m, -1.0, 1.0)
+        action[:, 2] = np.clip(own + np.where(on_slope, lead[:, 2], 0.0) / self.contract.max_offset_m, -1.0, 1.0)
         if self.pass_through > 0 or self.corner_lead > 0 or self.cross_track_gain > 0:
             raw = unscale_observation(observation, self.contract)
             unit, following = raw[:, self._leg_dir], raw[:, self._next_dir]  # zeros after the last leg
@@ -106,9 +106,9 @@ class SlopedTeacher:
             straight = np.clip(cos_turn, 0.0, 1.0) ** PASS_SHARPNESS
             turning = np.clip(1.0 - 2.0 * cos_turn, 0.0, 1.0) * np.any(following != 0.0, axis=-1, keepdims=True)
             near_end = np.clip(1.0 - raw[:, [self._to_go]] / self.corner_distance_m, 0.0, 1.0)
-            lead = self.pass_through * straight * unit + self.corner_lead * turning * near_end * following
-            lead[:, :2] -= self.cross_track_gain * raw[:, self._cross_track] / self.max_offset_m
-            action = np.clip(action + lead, -1.0, 1.0)
+            shift = self.pass_through * straight * unit + self.corner_lead * turning * near_end * following
+            shift[:, :2] -= self.cross_track_gain * raw[:, self._cross_track] / self.contract.max_offset_m
+            action = np.clip(action + shift, -1.0, 1.0)
         return action
 
 
@@ -133,8 +133,8 @@ class _Recorder:
 class CloneSettings(PathSettings):
     """`supervisor clone` (module docstring); the paths are the flight task's, sloped.
 
-    :param teacher: the v1 policy file whose actions (plus the slope feed-forward) are cloned; it also starts the
-        student, widened
+    :param teacher: the v1 policy file whose horizontal actions (plus SlopedTeacher's corrections) are cloned; it
+        also starts the student, widened
     :param slope_lookahead_m: the feed-forward's lookahead (SlopedTeacher)
     :param slope_max_grade: no feed-forward on legs steeper than this (SlopedTeacher's max_grade)
     :param pass_through: the teacher's setpoint lead where the next leg goes straight on (SlopedTeacher)

@@ -119,12 +119,14 @@ def _cmd_clone(args: argparse.Namespace) -> int:
 def add_clone(subparsers: argparse._SubParsersAction) -> None:
     """Add `clone` (behaviour cloning with DAgger)."""
     p = subparsers.add_parser(
-        "clone", help="teach a contract v2 actor a v1 policy plus the slope feed-forward (behaviour cloning)",
+        "clone", help="teach a contract v2 actor a v1 policy plus what the leg's line tells (behaviour cloning)",
         description="DAgger: a contract v2 actor (started as --teacher widened) is fitted to the teacher's actions "
-        "on the observations it and then the student fly: the teacher is a v1 policy plus a vertical feed-forward "
-        "that holds the setpoint at the leg line's height --slope-lookahead beyond the vehicle (zero on a flat "
-        "leg), on the flight task's paths with sloped legs. Writes an SB3 .zip like `train` (export it the same "
-        "way). Defaults are the shipped td3_v2's.")
+        "on the observations it and then the student fly, on the flight task's paths with sloped legs. The "
+        "teacher is a v1 policy's horizontal action plus what only the leg's line and the next leg tell: a "
+        "vertical feed-forward that holds the setpoint at the line's height --slope-lookahead beyond the vehicle, "
+        "a lead along the leg where the next one goes straight on, a lead into the next leg before a turn, and a "
+        "shift back across the line. Writes an SB3 .zip like `train` (export it the same way). Defaults are the "
+        "shipped td3_v2's.")
     d = "(default %(default)s)"
     p.add_argument("--teacher", default="supervisor/policies/td3.npz", metavar="NPZ",
                    help="the v1 policy taught (and the student's start, widened) " + d)
