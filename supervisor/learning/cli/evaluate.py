@@ -224,14 +224,14 @@ def _vehicle(airframe: str | None) -> str:
     if not airframe:
         return ""
     from sim_bridge.airframe import load_airframe
+    from supervisor.learning.evaluate.scenarios import PATH_WIND_N, RANDOM_MAX_FORCE_N, weight_scale
 
     fields = load_airframe(airframe)
-    from supervisor.learning.evaluate import weight_scale
-
-    scale = weight_scale(airframe)
+    scale = weight_scale(fields)
     return (f"**Vehicle**: `{airframe}` ({float(fields['mass_kg']):g} kg). The scenarios' wind forces are the "
             f"T-18's times its weight over the T-18's (x{scale:.3f}), so it is asked the same lean: "
-            f"\"5 N\" below is {5 * scale:.3g} N, the random winds 0-{20 * scale:.3g} N.")
+            f"\"{PATH_WIND_N:g} N\" below is {PATH_WIND_N * scale:.3g} N, the random winds "
+            f"0-{RANDOM_MAX_FORCE_N * scale:.3g} N.")
 
 
 def _provenance() -> str:

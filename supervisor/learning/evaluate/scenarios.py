@@ -20,6 +20,7 @@ SCENARIOS = ("single", "square", "sweep", "langley", "rotated", "random", "tilt"
 DEFAULT_SCENARIOS = SCENARIOS[:-1]
 EXAMPLES_DIR = Path(__file__).resolve().parents[3] / "mission" / "examples"
 SQUARE_HEADINGS_DEG = tuple(range(0, 360, 45))
+PATH_WIND_N = 5.0  # the square's, Langley's and the mismatch's steady wind (the T-18's; weight_scale for others)
 # the "rotated" scenario: the square turned about its first corner, so that no leg runs along a N/E axis or a
 # diagonal (the paper's square does, which hides anything that depends on the bearing, e.g. per-axis clipping)
 ROTATED_SQUARE_DEG = 30.0
@@ -209,7 +210,7 @@ def build_conditions(scenarios: Sequence[str], box_m: float, seed: int, wind: tu
         mission's, which are the user's) are scaled to its weight (weight_scale)
     """
     scale = weight_scale(airframe)
-    five_n = 5.0 * scale  # the square's, Langley's and the mismatch's wind, the single legs' by default
+    five_n = PATH_WIND_N * scale  # the single legs' too by default
     if wind is None:
         wind = (five_n, 90.0)
 
