@@ -254,7 +254,10 @@ class MissionClient(MissionExchange):
             self._send(mav.mission_request_list_encode(self.target_system, self.target_component))
 
         send_list()
-        count = (yield from self._await(["MISSION_COUNT"], deadline, send_list, "MISSION_COUNT", lambda m: True)).count
+        # ArduPilot answers MISSION_REQUEST_LIST with MISSION_COUNT or DENIED (an upload in progress), never ERROR:
+        # an ERROR here answers an item repeated by an upload whose final ACK was lost (its verifying download)
+        count = (yield from self._await(["MISSION_COUNT"], deadline, send_list, "MISSION_COUNT", lambda m: True,
+                                        stale_results=frozenset({MAV_MISSION_ERROR}))).count
         deadline = max(deadline, time.monotonic() + self._deadline_s(count))
         rate.exchanges = count + 1
         items: list[WireItem] = []

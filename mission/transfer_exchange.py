@@ -15,10 +15,13 @@ The client must be the only reader of that connection's mission messages while i
 
 from __future__ import annotations
 
+import logging
 import math
 import time
 from collections.abc import Callable, Generator
 from typing import Any, TypeVar
+
+logger = logging.getLogger("mission.transfer")
 
 #: progress(phase, done, total): phase is "upload", "download", "verify" or "clear"
 ProgressCallback = Callable[[str, int, int], None]
@@ -217,8 +220,12 @@ class MissionExchange:
                 return msg
 
     def _await(self, types: list[str], deadline: float, resend: Callable[[], None], what: str,
-               accept: Callable[[object], bool], acks_are_errors: bool = True) -> Steps[Any]:
-        """Wait for a matching message, sending again on each item timeout; raise on errors and timeouts."""
+               accept: Callable[[object], bool], acks_are_errors: bool = True,
+               stale_results: frozenset[int] = frozenset()) -> Steps[Any]:
+        """Wait for a matching message, sending again on each item timeout; raise on errors and timeouts.
+
+        :param stale_results: MISSION_ACK results that cannot answer what was sent, skipped like a stale ACCEPTED
+        """
         misses = 0
         wanted = list(types) + (["MISSION_ACK"] if acks_are_errors and "MISSION_ACK" not in types else [])
         rate = self._rate
@@ -236,8 +243,9 @@ class MissionExchange:
                 continue
             if msg.get_type() == "MISSION_ACK" and "MISSION_ACK" not in types:
                 result = int(msg.type)
-                if result == MAV_MISSION_ACCEPTED:
-                    continue  # a stale ack of an earlier transfer
+                if result == MAV_MISSION_ACCEPTED or result in stale_results:
+                    logger.debug("ignoring a stale %s while waiting for %s", mission_result_name(result), what)
+                    continue  # an ack of an earlier transfer
                 raise MissionTransferError(f"the vehicle refused ({mission_result_name(result)}) while we waited "
                                            f"for {what}", result)
             if accept(msg):

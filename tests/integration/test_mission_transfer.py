@@ -356,6 +356,35 @@ def test_lost_final_ack_is_settled_by_download(corrupt: bool) -> None:
         peer.close()
 
 
+class _StaleErrorBeforeCount(ScriptedVehicle):
+    """Answers the first MISSION_REQUEST_LIST with a MAV_MISSION_ERROR first, then the count: the ERROR to an item
+    the client repeated just before, crossing on the link (an upload whose final ACK was lost)."""
+
+    stale_sent = False
+
+    def handle(self, msg: object) -> None:
+        if msg.get_type() == "MISSION_REQUEST_LIST" and not self.stale_sent:
+            self.stale_sent = True
+            self._ack(msg, 1)
+        super().handle(msg)
+
+
+def test_a_stale_error_ack_does_not_fail_a_download() -> None:
+    """ArduPilot answers MISSION_REQUEST_LIST with MISSION_COUNT (or DENIED while an upload runs), never ERROR."""
+    peer = _StaleErrorBeforeCount(free_udp_port())
+    peer.start()
+    conn = _client_connection(peer.conn.port.getsockname()[1])
+    try:
+        client = MissionClient(conn, item_timeout_s=0.3, retries=3, deadline_s=15)
+        client.upload(_square(), home=HOME)
+        sent = mission_to_wire(_square(), home=HOME)
+        _same_items(sent, client.download_items())
+        assert peer.stale_sent and 1 in peer.acks_sent
+    finally:
+        conn.close()
+        peer.close()
+
+
 def _run_cli(*args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run([sys.executable, "-m", "mission.cli", *args], capture_output=True, text=True, timeout=60,
                           cwd=Path(__file__).resolve().parents[2])
