@@ -43,6 +43,7 @@ from supervisor.observation import observation_names, unscale_observation
 from supervisor.policy import Contract, NumpyPolicy
 
 PASS_SHARPNESS = 16  # SlopedTeacher's pass-through: cos(turn)^16 is 1 straight on, 0.5 at 17 deg, 0.1 at 30 deg
+CORNER_RAMP_RAD = (math.radians(20.0), math.radians(80.0))  # SlopedTeacher's corner lead: none below, all above
 
 
 class SlopedTeacher:
@@ -59,11 +60,14 @@ class SlopedTeacher:
         only its target, slows down more); nothing at a turn
     :param corner_lead: over the last ``corner_distance_m`` of a leg that ends in a turn, the setpoint leads up to
         this far (action units) along the next leg, ramped in with the distance to go and weighted by the turn
-        (1 - 2 cos(turn), clipped to 0..1: all from 90 deg, nothing up to 60 deg): the turn begins before the
-        capture sphere, as ArduPilot's own corner blending does, instead of braking to the waypoint
+        (linear in its angle over CORNER_RAMP_RAD: nothing up to 20 deg, all from 80 deg): the turn begins before
+        the capture sphere, as ArduPilot's own corner blending does, instead of braking to the waypoint
     :param corner_distance_m: where the corner lead begins, m before the leg's end
     :param cross_track_gain: the horizontal setpoint is also shifted back across the leg's line by this times the
-        vehicle's horizontal cross-track offset (m per m): the line only a v2 policy sees
+        vehicle's horizontal cross-track offset c (m per m) near the line: the line only a v2 policy sees
+    :param cross_track_limit_m: ... saturating at this shift: K c / (1 + K |c| / limit). Stiff on the few
+        centimetres a steady wind leaves, gentle on the capture sphere's 0.6 m at a leg's start, where a linear gain
+        as stiff cuts the corner (inf: linear)
     :param policy_vertical: keep the v1 policy's own vertical action under the feed-forward. Off by default: the
         v1 policies learnt their vertical action on flat single legs, and without it the teacher keeps closer
         to the path on every scenario (the results notes)
@@ -74,14 +78,14 @@ class SlopedTeacher:
     def __init__(self, policy: NumpyPolicy, contract: Contract, slope_lookahead_m: float,
                  max_grade: float = math.inf, pass_through: float = 0.0, corner_lead: float = 0.0,
                  corner_distance_m: float = 2.0, cross_track_gain: float = 0.0,
-                 policy_vertical: bool = False) -> None:
+                 cross_track_limit_m: float = math.inf, policy_vertical: bool = False) -> None:
         self.policy = policy
         self.contract = contract
         self.lookahead_m = slope_lookahead_m
         self.max_grade = max_grade
         self.pass_through = pass_through
         self.corner_lead, self.corner_distance_m = corner_lead, corner_distance_m
-        self.cross_track_gain = cross_track_gain
+        self.cross_track_gain, self.cross_track_limit_m = cross_track_gain, cross_track_limit_m
         self.policy_vertical = policy_vertical
         self.n_shared = policy.contract.observation_size
         names = observation_names(contract.version)
@@ -104,10 +108,15 @@ class SlopedTeacher:
             unit, following = raw[:, self._leg_dir], raw[:, self._next_dir]  # zeros after the last leg
             cos_turn = np.sum(unit * following, axis=-1, keepdims=True)
             straight = np.clip(cos_turn, 0.0, 1.0) ** PASS_SHARPNESS
-            turning = np.clip(1.0 - 2.0 * cos_turn, 0.0, 1.0) * np.any(following != 0.0, axis=-1, keepdims=True)
+            low, high = CORNER_RAMP_RAD
+            turn = np.arccos(np.clip(cos_turn, -1.0, 1.0))
+            turning = np.clip((turn - low) / (high - low), 0.0, 1.0) * np.any(following != 0.0, axis=-1, keepdims=True)
             near_end = np.clip(1.0 - raw[:, [self._to_go]] / self.corner_distance_m, 0.0, 1.0)
             shift = self.pass_through * straight * unit + self.corner_lead * turning * near_end * following
-            shift[:, :2] -= self.cross_track_gain * raw[:, self._cross_track] / self.contract.max_offset_m
+            off_line = raw[:, self._cross_track]
+            stiffness = 1.0 + self.cross_track_gain * np.linalg.norm(off_line, axis=-1, keepdims=True) \
+                / self.cross_track_limit_m
+            shift[:, :2] -= self.cross_track_gain * off_line / stiffness / self.contract.max_offset_m
             action = np.clip(action + shift, -1.0, 1.0)
         return action
 
@@ -140,7 +149,8 @@ class CloneSettings(PathSettings):
     :param pass_through: the teacher's setpoint lead where the next leg goes straight on (SlopedTeacher)
     :param corner_lead: the teacher's setpoint lead along the next leg before a turn (SlopedTeacher)
     :param corner_distance_m: where that lead begins, m before the leg's end
-    :param cross_track_gain: the teacher's setpoint shift back across the line per m off it (SlopedTeacher)
+    :param cross_track_gain: the teacher's setpoint shift back across the line per m off it, near it (SlopedTeacher)
+    :param cross_track_limit_m: the largest such shift (SlopedTeacher)
     :param policy_vertical: the teacher keeps its v1 policy's vertical action (SlopedTeacher)
     :param rounds: DAgger rounds (round 0 flies the teacher)
     :param paths_per_round: random flights per round (6 legs of 2 m to a box, turns to 180 deg, winds 0-20 N
@@ -160,12 +170,13 @@ class CloneSettings(PathSettings):
     pass_through: float = 0.5
     corner_lead: float = 0.2
     corner_distance_m: float = 2.0
-    cross_track_gain: float = 0.5
+    cross_track_gain: float = 3.0
+    cross_track_limit_m: float = 0.3
     policy_vertical: bool = False
     rounds: int = 8
     paths_per_round: int = 256
     epochs: int = 40
-    learning_rate: float = 3e-4
+    learning_rate: float = 1e-3
     batch_size: int = 1024
     max_grade: float = 0.1
 
@@ -184,8 +195,10 @@ class CloneSettings(PathSettings):
         for name in ("pass_through", "corner_lead"):
             if not (math.isfinite(getattr(self, name)) and 0 <= getattr(self, name) <= 1):
                 problems.append(f"{name}={getattr(self, name)!r} (expected 0..1, action units)")
-        if not (math.isfinite(self.cross_track_gain) and 0 <= self.cross_track_gain <= 5):
-            problems.append(f"cross_track_gain={self.cross_track_gain!r} (expected 0..5, m per m)")
+        if not (math.isfinite(self.cross_track_gain) and 0 <= self.cross_track_gain <= 10):
+            problems.append(f"cross_track_gain={self.cross_track_gain!r} (expected 0..10, m per m)")
+        if not (self.cross_track_limit_m > 0):  # inf (linear) allowed, NaN not
+            problems.append(f"cross_track_limit_m={self.cross_track_limit_m!r} (expected a number > 0, or inf)")
         if not (math.isfinite(self.corner_distance_m) and self.corner_distance_m > 0):
             problems.append(f"corner_distance_m={self.corner_distance_m!r} (expected a finite number > 0)")
         if not (math.isfinite(self.max_grade) and 0 <= self.max_grade <= 1):
@@ -242,7 +255,8 @@ def clone(settings: CloneSettings, output: str | Path, *, command: str = "",
     start = starting_policy(settings.teacher, contract, settings.net_width)
     teacher = SlopedTeacher(NumpyPolicy.load(settings.teacher), contract, settings.slope_lookahead_m,
                             settings.slope_max_grade, settings.pass_through, settings.corner_lead,
-                            settings.corner_distance_m, settings.cross_track_gain, settings.policy_vertical)
+                            settings.corner_distance_m, settings.cross_track_gain, settings.cross_track_limit_m,
+                            settings.policy_vertical)
     net = actor_mlp(settings.net_width, contract.observation_size)[:-1]  # unclipped: _fit clips in its loss
     load_actor(net, start)
     rng = np.random.default_rng([settings.seed, 3])

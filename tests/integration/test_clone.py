@@ -96,6 +96,10 @@ def test_the_teachers_corner_lead_turns_early_into_the_next_leg_only_near_a_turn
     east = [[18.0, 10.0, -30.0]]  # a 90 deg turn to the east
     led, own = both(17.0, east)  # 1 m to go: half the ramp
     np.testing.assert_allclose(led - own, [[0.0, 0.1, 0.0]], atol=1e-6)
+    led, own = both(17.0, [[28.0, 10.0, -30.0]])  # a 45 deg turn: (45 - 20) / (80 - 20) of the lead
+    np.testing.assert_allclose(led - own, 0.1 * 25 / 60 * np.array([[1.0, 1.0, 0.0]]) / np.sqrt(2), atol=1e-6)
+    led, own = both(17.0, [[28.0, 2.0, -30.0]])  # an 11 deg turn: none
+    np.testing.assert_array_equal(led, own)
     for north_m, next_end in ((10.0, east), (17.0, [[28.0, 0.0, -30.0]]), (17.0, [[np.nan] * 3])):
         led, own = both(north_m, next_end)  # 8 m to go; straight on (no pass-through here); the last leg
         np.testing.assert_array_equal(led, own)
@@ -113,6 +117,16 @@ def test_the_teachers_cross_track_gain_shifts_the_setpoint_back_across_the_line(
     gained = SlopedTeacher(policy, contract, 1.0, cross_track_gain=0.5)(obs, start, target, position, velocity)
     plain = SlopedTeacher(policy, contract, 1.0)(obs, start, target, position, velocity)
     np.testing.assert_allclose((gained - plain) * contract.max_offset_m, [[0.0, -0.25, 0.0]], atol=1e-6)
+    # saturating: 3 m per m near the line, never more than 0.3 m: 3 * 0.5 / (1 + 3 * 0.5 / 0.3) = 0.25 m at 0.5 m
+    stiff = SlopedTeacher(policy, contract, 1.0, cross_track_gain=3.0, cross_track_limit_m=0.3)
+    np.testing.assert_allclose((stiff(obs, start, target, position, velocity) - plain) * contract.max_offset_m,
+                               [[0.0, -0.25, 0.0]], atol=1e-6)
+    near = np.array([[5.0, 0.02, -30.0]])  # 2 cm off: 3 * 0.02 / (1 + 0.2) = 0.05 m, nearly the full gain
+    obs = contract_observation(contract, near, velocity, np.zeros((1, 3)), np.zeros((1, 3)), start, target,
+                               np.full((1, 3), np.nan), np.zeros((1, 3)))
+    shifted = stiff(obs, start, target, near, velocity) - SlopedTeacher(policy, contract, 1.0)(obs, start, target,
+                                                                                             near, velocity)
+    np.testing.assert_allclose(shifted * contract.max_offset_m, [[0.0, -0.05, 0.0]], atol=1e-6)
 
 
 def test_clone_writes_a_v2_policy_that_repeats_with_its_seed(tmp_path, capsys):
@@ -141,7 +155,9 @@ def test_clone_writes_a_v2_policy_that_repeats_with_its_seed(tmp_path, capsys):
                                         (dict(pass_through=1.5), "pass_through"),
                                         (dict(corner_lead=-0.1), "corner_lead"),
                                         (dict(corner_distance_m=0.0), "corner_distance_m"),
-                                        (dict(cross_track_gain=float("inf")), "cross_track_gain")])
+                                        (dict(cross_track_gain=float("inf")), "cross_track_gain"),
+                                        (dict(cross_track_limit_m=float("nan")), "cross_track_limit_m"),
+                                        (dict(cross_track_limit_m=0.0), "cross_track_limit_m")])
 def test_bad_clone_settings_are_named(bad, match):
     with pytest.raises(ValueError, match=match):
         CloneSettings(**bad)

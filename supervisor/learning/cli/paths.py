@@ -95,7 +95,7 @@ def _cmd_clone(args: argparse.Namespace) -> int:
     settings = CloneSettings(teacher=args.teacher, slope_lookahead_m=args.slope_lookahead,
                              slope_max_grade=args.slope_max_grade, pass_through=args.pass_through,
                              corner_lead=args.corner_lead, corner_distance_m=args.corner_distance,
-                             cross_track_gain=args.cross_track_gain,
+                             cross_track_gain=args.cross_track_gain, cross_track_limit_m=args.cross_track_limit,
                              policy_vertical=args.policy_vertical,
                              rounds=args.rounds,
                              paths_per_round=args.paths, epochs=args.epochs, learning_rate=args.learning_rate,
@@ -143,16 +143,18 @@ def add_clone(subparsers: argparse._SubParsersAction) -> None:
                    "ramped in over the last --corner-distance " + d)
     p.add_argument("--corner-distance", type=float, default=2.0, metavar="M",
                    help="where the corner lead begins, m before the leg's end " + d)
-    p.add_argument("--cross-track-gain", type=float, default=0.5, metavar="K",
+    p.add_argument("--cross-track-gain", type=float, default=3.0, metavar="K",
                    help="the teacher also shifts the setpoint back across the leg's line by K times the "
-                   "vehicle's horizontal offset from it (m per m) " + d)
+                   "vehicle's horizontal offset from it near the line (m per m) " + d)
+    p.add_argument("--cross-track-limit", type=float, default=0.3, metavar="M",
+                   help="... saturating at this shift, m (inf: linear) " + d)
     p.add_argument("--policy-vertical", action="store_true",
                    help="keep the teacher policy's own vertical action under the feed-forward (by default the "
                    "teacher's vertical is the feed-forward alone)")
     p.add_argument("--rounds", type=int, default=8, help="DAgger rounds (the first flies the teacher) " + d)
     p.add_argument("--paths", type=int, default=256, help="random flights per round " + d)
     p.add_argument("--epochs", type=int, default=40, help="passes over the labelled observations per round " + d)
-    p.add_argument("--learning-rate", type=float, default=3e-4, help="Adam step " + d)
+    p.add_argument("--learning-rate", type=float, default=1e-3, help="Adam step " + d)
     p.add_argument("--batch-size", type=int, default=1024, help=d)
     p.add_argument("--max-grade", type=float, default=0.1, help="the legs climb or descend by a grade (rise over "
                    "run) uniform in +-this " + d)
