@@ -38,12 +38,22 @@ def _tune(*args, cwd):
 
 def _finish(proc, timeout_s=240):
     try:
-        out, err = proc.communicate(timeout=timeout_s)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate()
-    return out, err
+        return proc.communicate(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        _kill_group(proc)
+        raise
+
+
+def _kill_group(proc):
+    """SIGKILL to tune's whole process group: its workers too, which would otherwise train on, orphaned, and hold
+    the pipes that communicate() reads open."""
+    running = proc.poll() is None
+    try:
+        os.killpg(proc.pid, signal.SIGKILL)
+    except ProcessLookupError:  # nothing of it left
+        pass
+    if running:
+        proc.communicate(timeout=30)
 
 
 def _trials(url, study):
@@ -119,13 +129,13 @@ def test_a_stop_ends_every_worker_and_leaves_no_trial_running(postgres_url, tmp_
         else:
             os.killpg(proc.pid, signal.SIGINT)
         out, err = _finish(proc, timeout_s=90)
+        left_alive = [t.user_attrs["worker_pid"] for t in running if _alive(t.user_attrs["worker_pid"])]
     finally:
-        if proc.poll() is None:
-            proc.kill()
+        _kill_group(proc)  # whatever is left of it, so that no worker trains on after the test
     assert proc.returncode == (143 if how == "sigterm" else 130), err
     said = "terminated (SIGTERM)" if how == "sigterm" else "interrupted"
     assert f"supervisor tune: {said} before any trial completed; nothing written" in err, err
-    assert not any(_alive(t.user_attrs["worker_pid"]) for t in running)
+    assert not left_alive
     states = [t.state for t in _trials(postgres_url, study)]
     assert states == [optuna.trial.TrialState.FAIL] * 2, states
     assert not (tmp_path / "best" / "best.yaml").exists()
