@@ -65,7 +65,7 @@ class SlopedTeacher:
     :param corner_distance_m: where the corner lead begins, m before the leg's end
     :param cross_track_gain: the horizontal setpoint is also shifted back across the leg's line by this times the
         vehicle's horizontal cross-track offset c (m per m) near the line: the line only a v2 policy sees
-    :param cross_track_limit_m: ... saturating at this shift: K c / (1 + K |c| / limit). Stiff on the few
+    :param cross_track_limit_m: the largest such shift, m: K c / (1 + K |c| / limit) for gain K. Stiff on the few
         centimetres a steady wind leaves, gentle on the capture sphere's 0.6 m at a leg's start, where a linear gain
         as stiff cuts the corner (inf: linear)
     :param policy_vertical: keep the v1 policy's own vertical action under the feed-forward. Off by default: the

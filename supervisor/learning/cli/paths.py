@@ -147,7 +147,7 @@ def add_clone(subparsers: argparse._SubParsersAction) -> None:
                    help="the teacher also shifts the setpoint back across the leg's line by K times the "
                    "vehicle's horizontal offset from it near the line (m per m) " + d)
     p.add_argument("--cross-track-limit", type=float, default=0.3, metavar="M",
-                   help="... saturating at this shift, m (inf: linear) " + d)
+                   help="the largest such shift, m: K c / (1 + K |c| / M) for an offset c (inf: linear) " + d)
     p.add_argument("--policy-vertical", action="store_true",
                    help="keep the teacher policy's own vertical action under the feed-forward (by default the "
                    "teacher's vertical is the feed-forward alone)")
