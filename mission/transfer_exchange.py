@@ -21,7 +21,7 @@ import time
 from collections.abc import Callable, Generator
 from typing import Any, TypeVar
 
-logger = logging.getLogger("mission.transfer")
+logger = logging.getLogger("mission.transfer")  # the client's logger (MissionClient lives there): one to configure
 
 #: progress(phase, done, total): phase is "upload", "download", "verify" or "clear"
 ProgressCallback = Callable[[str, int, int], None]
