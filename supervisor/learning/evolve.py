@@ -212,7 +212,7 @@ def evolve(settings: EvolveSettings, output: str | Path, *, command: str = "",
     t0 = time.perf_counter()
     try:
         for it in range(1, settings.iterations + 1):
-            interrupt.check()  # a SIGTERM whose own KeyboardInterrupt was swallowed
+            interrupt.check()  # a stop (Ctrl-C, SIGTERM) whose own KeyboardInterrupt was swallowed
             eps = rng.standard_normal((half, theta.size))
             candidates = np.concatenate([theta + settings.sigma * eps, theta - settings.sigma * eps, theta[None]])
             runs = settings.paths(np.random.default_rng([settings.seed, 2, it]), settings.paths_per_candidate)

@@ -182,7 +182,7 @@ def fly(runs: Sequence[RunSpec], controller: Controller, config: EpisodeConfig, 
     leg_aware = bool(getattr(controller, "needs_leg", False))  # a reference oracle (supervisor.learning.reference)
     index_aware = bool(getattr(controller, "needs_index", False))  # many candidates at once (learning.evolve)
     while active.any():
-        interrupt.check()  # evaluate/validation flights stop at a SIGTERM even if its own exception was swallowed
+        interrupt.check()  # evaluate/validation flights stop even if the signal's own exception was swallowed
         need = active & batch.running & (batch.hold_left <= 0)
         if need.any():
             open_step = need & batch.step_open()

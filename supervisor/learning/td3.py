@@ -428,7 +428,7 @@ def td3(settings: TD3Settings, output: str | Path, *, command: str = "", checkpo
             self.next = 0
 
         def _on_step(self) -> bool:
-            interrupt.check()  # a SIGTERM whose own KeyboardInterrupt was swallowed
+            interrupt.check()  # a stop (Ctrl-C, SIGTERM) whose own KeyboardInterrupt was swallowed
             if self.num_timesteps >= self.next:
                 validate(int(self.num_timesteps))
                 self.next += settings.validate_every

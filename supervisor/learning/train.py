@@ -182,18 +182,18 @@ def train(settings: TrainSettings, output: str | Path, *, command: str = "", pro
 
 
 def stop_callback() -> Any:
-    """An SB3 callback that ends learn() with KeyboardInterrupt once a SIGTERM has arrived (supervisor.learning.
-    interrupt): the signal's own exception may have been swallowed where it landed."""
+    """An SB3 callback that ends learn() with KeyboardInterrupt once a stop (Ctrl-C, SIGTERM) has arrived
+    (supervisor.learning.interrupt): the signal's own exception may have been swallowed where it landed."""
     from stable_baselines3.common.callbacks import BaseCallback
 
     from supervisor.learning import interrupt
 
-    class StopOnSigterm(BaseCallback):
+    class StopOnSignal(BaseCallback):
         def _on_step(self) -> bool:
             interrupt.check()
             return True
 
-    return StopOnSigterm()
+    return StopOnSignal()
 
 
 def weights_finite(model: Any) -> bool:

@@ -252,7 +252,7 @@ def _worker_main(args: argparse.Namespace, base: TrainSettings, worker: int, n_t
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     # the stop lands at the training's next safe point (interrupt.check), inside the trial, never inside one of
     # Optuna's database writes: interrupted there, the trial could not be recorded as failed and stayed RUNNING
-    with interrupt.sigterm_as_interrupt(raise_at_once=False):
+    with interrupt.stops_as_interrupt([signal.SIGTERM], raise_at_once=False):
         try:
             study = open_study(args, base)
             study.optimize(_objective(base, args, worker), n_trials=n_trials, show_progress_bar=False)
@@ -289,44 +289,30 @@ def _run_workers(args: argparse.Namespace, base: TrainSettings, shares: list[int
     :raises ValueError: a worker failed (its error is printed above); the others are stopped
     """
     import multiprocessing
-    import signal
-    import threading
     from multiprocessing.connection import wait
 
     from supervisor.learning import interrupt
 
-    # a stop is also kept in a flag the wait loop reads: the KeyboardInterrupt a signal raises can be swallowed
-    # where it lands (interrupt's docstring), and a stop lost here leaves every worker training on, orphaned
-    ctrl_c = threading.Event()
-
-    def on_sigint(signum: int, frame: object) -> None:
-        if not ctrl_c.is_set():  # once: a second Ctrl-C does not abort stopping the workers
-            ctrl_c.set()
-            raise KeyboardInterrupt
-
-    in_main = threading.current_thread() is threading.main_thread()
-    previous = signal.signal(signal.SIGINT, on_sigint) if in_main else None
     ctx = multiprocessing.get_context("spawn")
     plain = argparse.Namespace(**{k: v for k, v in vars(args).items() if not callable(v)})  # picklable: no func
     procs = [ctx.Process(target=_worker_main, args=(plain, base, i, n), name=f"tune-worker-{i}", daemon=True)
              for i, n in enumerate(shares)]
     failed: list[tuple[int, Any]] = []
-    try:
-        for p in procs:
-            p.start()
-        while not failed and any(p.exitcode is None for p in procs):
-            wait([p.sentinel for p in procs if p.exitcode is None], timeout=1.0)  # and poll, in case one is missed
-            if ctrl_c.is_set() or interrupt.requested():
-                raise KeyboardInterrupt
+    # the stop is also read from interrupt's flag each second: the KeyboardInterrupt a signal raises can be
+    # swallowed where it lands (interrupt's docstring), and a stop lost here leaves every worker training on
+    with interrupt.stops_as_interrupt():
+        try:
             for p in procs:
-                p.join(0)  # reaps the ended ones (their exitcode set)
-            failed = [(i, p) for i, p in enumerate(procs) if p.exitcode not in (None, 0)]
-    except KeyboardInterrupt:
-        _stop_workers(procs)
-        raise
-    finally:
-        if previous is not None:
-            signal.signal(signal.SIGINT, previous)
+                p.start()
+            while not failed and any(p.exitcode is None for p in procs):
+                wait([p.sentinel for p in procs if p.exitcode is None], timeout=1.0)  # and poll, in case one is missed
+                interrupt.check()
+                for p in procs:
+                    p.join(0)  # reaps the ended ones (their exitcode set)
+                failed = [(i, p) for i, p in enumerate(procs) if p.exitcode not in (None, 0)]
+        except KeyboardInterrupt:
+            _stop_workers(procs)
+            raise
     if failed:
         _stop_workers(procs)
         i, p = failed[0]

@@ -79,7 +79,7 @@ def test_a_sigterm_stops_only_the_command_it_arrived_in():
     from supervisor.learning.batch import EpisodeConfig
     from supervisor.learning.fly import LegSpec, RunSpec, fly, pid_only
 
-    with pytest.raises(KeyboardInterrupt), interrupt.sigterm_as_interrupt():
+    with pytest.raises(KeyboardInterrupt), interrupt.stops_as_interrupt():
         os.kill(os.getpid(), signal.SIGTERM)
         for _ in range(1000):  # the handler runs at the next bytecode boundary
             interrupt.check()
@@ -87,6 +87,35 @@ def test_a_sigterm_stops_only_the_command_it_arrived_in():
     start = np.array([0.0, 0.0, -30.0])
     run = RunSpec([LegSpec(start, start + np.array([5.0, 0.0, 0.0]))], start)
     assert fly([run], pid_only, EpisodeConfig(), settle_s=0.0)[0].completed
+
+
+def test_a_ctrl_c_is_one_stop_with_sigterm_and_a_nested_context_keeps_it():
+    """Ctrl-C sets the same flag as SIGTERM (a KeyboardInterrupt swallowed where it landed still stops the loops)
+    and remembers which signal it was (the command's exit 130, not 143); a second one, while the partial
+    result is saved, is not raised again; a context nested in the command's (tune's wait loop) neither
+    installs its own handlers nor clears the stop on leaving."""
+    import os
+    import signal
+
+    from supervisor.learning import interrupt
+
+    with interrupt.stops_as_interrupt():
+        with interrupt.stops_as_interrupt(raise_at_once=False):
+            try:
+                os.kill(os.getpid(), signal.SIGINT)
+                for _ in range(1000):
+                    pass
+            except KeyboardInterrupt:
+                pass
+            else:
+                raise AssertionError("the outer context's handler did not raise")
+        assert interrupt.requested() and interrupt.received_signal() == signal.SIGINT
+        os.kill(os.getpid(), signal.SIGTERM)  # the second stop, while saving: no exception, the first is kept
+        for _ in range(1000):
+            pass
+        assert interrupt.received_signal() == signal.SIGINT
+    assert not interrupt.requested() and interrupt.received_signal() is None
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
 
 
 def test_a_study_that_minimises_is_refused(tmp_path):

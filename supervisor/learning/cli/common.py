@@ -139,16 +139,17 @@ def guarded(handler):  # type: ignore[no-untyped-def]
         from supervisor.learning import interrupt
 
         name = handler.__name__.removeprefix("_cmd_")
-        with interrupt.sigterm_as_interrupt():
+        with interrupt.stops_as_interrupt():
             try:
                 return int(handler(args) or 0)
             except (ValueError, OSError) as exc:  # ContractError is a ValueError
                 print(f"supervisor {name}: {exc}", file=sys.stderr)
                 return 1
             except KeyboardInterrupt as exc:
-                how = "terminated (SIGTERM)" if interrupt.requested() else "interrupted"
+                terminated = interrupt.received_signal() == signal.SIGTERM
+                how = "terminated (SIGTERM)" if terminated else "interrupted"
                 print(f"supervisor {name}: {how}" + (f" {exc}" if str(exc) else ""), file=sys.stderr)
-                return 128 + signal.SIGTERM if interrupt.requested() else 130
+                return 128 + signal.SIGTERM if terminated else 130
 
     run.__name__ = handler.__name__
     return run
