@@ -99,6 +99,7 @@ def test_a_ctrl_c_is_one_stop_with_sigterm_and_a_nested_context_keeps_it():
 
     from supervisor.learning import interrupt
 
+    before = signal.getsignal(signal.SIGINT)  # pytest's own, or a test runner's
     with interrupt.stops_as_interrupt():
         with interrupt.stops_as_interrupt(raise_at_once=False):
             try:
@@ -115,7 +116,7 @@ def test_a_ctrl_c_is_one_stop_with_sigterm_and_a_nested_context_keeps_it():
             pass
         assert interrupt.received_signal() == signal.SIGINT
     assert not interrupt.requested() and interrupt.received_signal() is None
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert signal.getsignal(signal.SIGINT) is before
 
 
 def test_a_study_that_minimises_is_refused(tmp_path):
