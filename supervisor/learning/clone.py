@@ -65,9 +65,12 @@ class SlopedTeacher:
     :param corner_distance_m: where the corner lead begins, m before the leg's end
     :param cross_track_gain: the horizontal setpoint is also shifted back across the leg's line by this times the
         vehicle's horizontal cross-track offset c (m per m) near the line: the line only a v2 policy sees
-    :param cross_track_limit_m: the largest such shift, m: K c / (1 + K |c| / limit) for gain K. Stiff on the few
+    :param cross_track_limit_m: the largest such shift, m: K e / (1 + K |e| / limit) for gain K. Stiff on the few
         centimetres a steady wind leaves, gentle on the capture sphere's 0.6 m at a leg's start, where a linear gain
         as stiff cuts the corner (inf: linear)
+    :param cross_track_damping_s: the offset fed back is e = c + D dc/dt, the horizontal cross-track offset c plus
+        this times its rate (the vehicle's velocity across the line): the shift leans against the vehicle's
+        drift across the new leg's line after a turn before the offset has grown, instead of after
     :param policy_vertical: keep the v1 policy's own vertical action under the feed-forward. Off by default: the
         v1 policies learnt their vertical action on flat single legs, and without it the teacher keeps closer
         to the path on every scenario (the results notes)
@@ -78,7 +81,8 @@ class SlopedTeacher:
     def __init__(self, policy: NumpyPolicy, contract: Contract, slope_lookahead_m: float,
                  max_grade: float = math.inf, pass_through: float = 0.0, corner_lead: float = 0.0,
                  corner_distance_m: float = 2.0, cross_track_gain: float = 0.0,
-                 cross_track_limit_m: float = math.inf, policy_vertical: bool = False) -> None:
+                 cross_track_limit_m: float = math.inf, cross_track_damping_s: float = 0.0,
+                 policy_vertical: bool = False) -> None:
         self.policy = policy
         self.contract = contract
         self.lookahead_m = slope_lookahead_m
@@ -86,6 +90,7 @@ class SlopedTeacher:
         self.pass_through = pass_through
         self.corner_lead, self.corner_distance_m = corner_lead, corner_distance_m
         self.cross_track_gain, self.cross_track_limit_m = cross_track_gain, cross_track_limit_m
+        self.cross_track_damping_s = cross_track_damping_s
         self.policy_vertical = policy_vertical
         self.n_shared = policy.contract.observation_size
         names = observation_names(contract.version)
@@ -95,7 +100,7 @@ class SlopedTeacher:
         self._cross_track = [names.index(f"cross_track_{a}_m") for a in "ne"]
 
     def __call__(self, observation: np.ndarray, start_ned_m: np.ndarray, target_ned_m: np.ndarray,
-                 position_ned_m: np.ndarray, velocity_ned_mps: np.ndarray) -> np.ndarray:  # noqa: ARG002
+                 position_ned_m: np.ndarray, velocity_ned_mps: np.ndarray) -> np.ndarray:
         action = np.array(self.policy.act(np.asarray(observation)[:, :self.n_shared]), dtype=float)
         # only the vertical part of ref-line's lead along the line: zero on a level leg
         lead, _ = line_lead_offset_m(start_ned_m, target_ned_m, position_ned_m, self.lookahead_m)
@@ -113,7 +118,9 @@ class SlopedTeacher:
             turning = np.clip((turn - low) / (high - low), 0.0, 1.0) * np.any(following != 0.0, axis=-1, keepdims=True)
             near_end = np.clip(1.0 - raw[:, [self._to_go]] / self.corner_distance_m, 0.0, 1.0)
             shift = self.pass_through * straight * unit + self.corner_lead * turning * near_end * following
-            off_line = raw[:, self._cross_track]
+            velocity = np.asarray(velocity_ned_mps, float)
+            across = velocity - np.sum(velocity * unit, axis=-1, keepdims=True) * unit  # dc/dt for the leg's line
+            off_line = raw[:, self._cross_track] + self.cross_track_damping_s * across[:, :2]
             stiffness = 1.0 + self.cross_track_gain * np.linalg.norm(off_line, axis=-1, keepdims=True) \
                 / self.cross_track_limit_m
             shift[:, :2] -= self.cross_track_gain * off_line / stiffness / self.contract.max_offset_m
@@ -151,6 +158,7 @@ class CloneSettings(PathSettings):
     :param corner_distance_m: where that lead begins, m before the leg's end
     :param cross_track_gain: the teacher's setpoint shift back across the line per m off it, near it (SlopedTeacher)
     :param cross_track_limit_m: the largest such shift (SlopedTeacher)
+    :param cross_track_damping_s: the offset fed back leads by this times its rate (SlopedTeacher)
     :param policy_vertical: the teacher keeps its v1 policy's vertical action (SlopedTeacher)
     :param rounds: DAgger rounds (round 0 flies the teacher)
     :param paths_per_round: random flights per round (6 legs of 2 m to a box, turns to 180 deg, winds 0-20 N
@@ -167,11 +175,12 @@ class CloneSettings(PathSettings):
     teacher: str = "supervisor/policies/td3.npz"
     slope_lookahead_m: float = 1.0
     slope_max_grade: float = 0.2
-    pass_through: float = 0.5
-    corner_lead: float = 0.2
-    corner_distance_m: float = 2.0
-    cross_track_gain: float = 3.0
-    cross_track_limit_m: float = 0.3
+    pass_through: float = 0.7
+    corner_lead: float = 0.5
+    corner_distance_m: float = 1.25
+    cross_track_gain: float = 4.5
+    cross_track_limit_m: float = 0.5
+    cross_track_damping_s: float = 0.5
     policy_vertical: bool = False
     rounds: int = 8
     paths_per_round: int = 256
@@ -197,6 +206,8 @@ class CloneSettings(PathSettings):
                 problems.append(f"{name}={getattr(self, name)!r} (expected 0..1, action units)")
         if not (math.isfinite(self.cross_track_gain) and 0 <= self.cross_track_gain <= 10):
             problems.append(f"cross_track_gain={self.cross_track_gain!r} (expected 0..10, m per m)")
+        if not (math.isfinite(self.cross_track_damping_s) and 0 <= self.cross_track_damping_s <= 5):
+            problems.append(f"cross_track_damping_s={self.cross_track_damping_s!r} (expected 0..5, s)")
         if not (self.cross_track_limit_m > 0):  # inf (linear) allowed, NaN not
             problems.append(f"cross_track_limit_m={self.cross_track_limit_m!r} (expected a number > 0, or inf)")
         if not (math.isfinite(self.corner_distance_m) and self.corner_distance_m > 0):
@@ -256,7 +267,7 @@ def clone(settings: CloneSettings, output: str | Path, *, command: str = "",
     teacher = SlopedTeacher(NumpyPolicy.load(settings.teacher), contract, settings.slope_lookahead_m,
                             settings.slope_max_grade, settings.pass_through, settings.corner_lead,
                             settings.corner_distance_m, settings.cross_track_gain, settings.cross_track_limit_m,
-                            settings.policy_vertical)
+                            settings.cross_track_damping_s, settings.policy_vertical)
     net = actor_mlp(settings.net_width, contract.observation_size)[:-1]  # unclipped: _fit clips in its loss
     load_actor(net, start)
     rng = np.random.default_rng([settings.seed, 3])

@@ -129,6 +129,30 @@ def test_the_teachers_cross_track_gain_shifts_the_setpoint_back_across_the_line(
     np.testing.assert_allclose(shifted * contract.max_offset_m, [[0.0, -0.05, 0.0]], atol=1e-6)
 
 
+def test_the_teachers_cross_track_damping_leans_against_the_drift_across_the_line():
+    """On the line (c = 0) but drifting east at 0.4 m/s across a north leg, with D = 0.5 s the offset fed back is
+    e = 0.2 m: 3 * 0.2 / (1 + 3 * 0.2 / 0.3) = 0.2 m west; moving along the leg, or with D = 0, nothing."""
+    from supervisor.observation import contract_observation
+
+    policy = NumpyPolicy.load(TD3)
+    contract = Contract.with_box(20.0, scaling_factor=0.12, version=2)
+    start, target = np.array([[0.0, 0.0, -30.0]]), np.array([[18.0, 0.0, -30.0]])  # a level leg north
+    position = np.array([[5.0, 0.0, -30.0]])
+    plain = SlopedTeacher(policy, contract, 1.0, cross_track_gain=3.0, cross_track_limit_m=0.3)
+    damped = SlopedTeacher(policy, contract, 1.0, cross_track_gain=3.0, cross_track_limit_m=0.3,
+                           cross_track_damping_s=0.5)
+
+    def shift(velocity):
+        velocity = np.array([velocity], float)
+        obs = contract_observation(contract, position, velocity, np.zeros((1, 3)), np.zeros((1, 3)), start, target,
+                                   np.full((1, 3), np.nan), np.zeros((1, 3)))
+        return (damped(obs, start, target, position, velocity) - plain(obs, start, target, position, velocity)) \
+            * contract.max_offset_m
+
+    np.testing.assert_allclose(shift([0.0, 0.4, 0.0]), [[0.0, -0.2, 0.0]], atol=1e-6)
+    np.testing.assert_allclose(shift([2.0, 0.0, 0.3]), [[0.0, 0.0, 0.0]], atol=1e-9)  # along the leg, and climbing
+
+
 def test_clone_writes_a_v2_policy_that_repeats_with_its_seed(tmp_path, capsys):
     args = ["clone", "--rounds", "2", "--paths", "6", "--epochs", "2", "--seed", "1", "--no-progress"]
     assert cli.main(args + ["-o", str(tmp_path / "a.zip"), "--export", str(tmp_path / "a.npz")]) == 0
@@ -157,7 +181,9 @@ def test_clone_writes_a_v2_policy_that_repeats_with_its_seed(tmp_path, capsys):
                                         (dict(corner_distance_m=0.0), "corner_distance_m"),
                                         (dict(cross_track_gain=float("inf")), "cross_track_gain"),
                                         (dict(cross_track_limit_m=float("nan")), "cross_track_limit_m"),
-                                        (dict(cross_track_limit_m=0.0), "cross_track_limit_m")])
+                                        (dict(cross_track_limit_m=0.0), "cross_track_limit_m"),
+                                        (dict(cross_track_damping_s=-0.1), "cross_track_damping_s"),
+                                        (dict(cross_track_damping_s=float("nan")), "cross_track_damping_s")])
 def test_bad_clone_settings_are_named(bad, match):
     with pytest.raises(ValueError, match=match):
         CloneSettings(**bad)

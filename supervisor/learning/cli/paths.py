@@ -96,6 +96,7 @@ def _cmd_clone(args: argparse.Namespace) -> int:
                              slope_max_grade=args.slope_max_grade, pass_through=args.pass_through,
                              corner_lead=args.corner_lead, corner_distance_m=args.corner_distance,
                              cross_track_gain=args.cross_track_gain, cross_track_limit_m=args.cross_track_limit,
+                             cross_track_damping_s=args.cross_track_damping,
                              policy_vertical=args.policy_vertical,
                              rounds=args.rounds,
                              paths_per_round=args.paths, epochs=args.epochs, learning_rate=args.learning_rate,
@@ -135,19 +136,22 @@ def add_clone(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--slope-max-grade", type=float, default=0.2, metavar="G",
                    help="no feed-forward on legs steeper than this rise over run (climbs to a waypoint's height, "
                    "such as the approach) " + d)
-    p.add_argument("--pass-through", type=float, default=0.5, metavar="K",
+    p.add_argument("--pass-through", type=float, default=0.7, metavar="K",
                    help="the teacher leads the setpoint K action units along the leg where the next leg goes "
                    "straight on (a long line split into legs), nothing at a turn " + d)
-    p.add_argument("--corner-lead", type=float, default=0.2, metavar="K",
+    p.add_argument("--corner-lead", type=float, default=0.5, metavar="K",
                    help="before a turn the teacher leads the setpoint up to K action units along the next leg, "
                    "ramped in over the last --corner-distance " + d)
-    p.add_argument("--corner-distance", type=float, default=2.0, metavar="M",
+    p.add_argument("--corner-distance", type=float, default=1.25, metavar="M",
                    help="where the corner lead begins, m before the leg's end " + d)
-    p.add_argument("--cross-track-gain", type=float, default=3.0, metavar="K",
+    p.add_argument("--cross-track-gain", type=float, default=4.5, metavar="K",
                    help="the teacher also shifts the setpoint back across the leg's line by K times the "
                    "vehicle's horizontal offset from it near the line (m per m) " + d)
-    p.add_argument("--cross-track-limit", type=float, default=0.3, metavar="M",
-                   help="the largest such shift, m: K c / (1 + K |c| / M) for an offset c (inf: linear) " + d)
+    p.add_argument("--cross-track-limit", type=float, default=0.5, metavar="M",
+                   help="the largest such shift, m: K e / (1 + K |e| / M) for an offset e (inf: linear) " + d)
+    p.add_argument("--cross-track-damping", type=float, default=0.5, metavar="S",
+                   help="the offset fed back is e = c + S dc/dt, the offset c from the line plus S times the "
+                   "vehicle's velocity across it (s) " + d)
     p.add_argument("--policy-vertical", action="store_true",
                    help="keep the teacher policy's own vertical action under the feed-forward (by default the "
                    "teacher's vertical is the feed-forward alone)")
