@@ -115,9 +115,10 @@ def test_octa_flies_the_square_pid_only_with_copter_defaults() -> None:
 
 
 def test_the_shipped_octa_policy_is_the_octas_and_keeps_closer_to_the_path_than_pid_only() -> None:
-    """td3_v2_octa (contract v2, cloned from td3_octa, both trained on the octa with Copter's default gains)
-    carries its airframe and gains, and on the octa's square in its weight-scaled wind keeps to the path
-    better than PID-only (the results page: docs/results_octa.md)."""
+    """td3_v2_octa (contract v2, cloned on the octa with Copter's default gains from the T-18's td3, whose
+    horizontal flight is faster there than the octa's own td3_octa: the results notes) carries its airframe and
+    gains, and on the octa's square in its weight-scaled wind keeps to the path better than PID-only (the results
+    page: docs/results_octa.md)."""
     import numpy as np
 
     from sim_bridge.params import read_parm
@@ -126,10 +127,12 @@ def test_the_shipped_octa_policy_is_the_octas_and_keeps_closer_to_the_path_than_
     policy = NumpyPolicy.load("supervisor/policies/td3_v2_octa.npz")
     settings = policy.metadata.extra["settings"]
     assert policy.contract.version == 2 and settings["airframe"] == "sim_bridge/airframes/octa_3kg.yaml"
-    assert policy.metadata.command.startswith("supervisor clone --teacher supervisor/policies/td3_octa.npz")
-    teacher = NumpyPolicy.load("supervisor/policies/td3_octa.npz").metadata.extra["settings"]
-    assert teacher["airframe"] == settings["airframe"] and teacher["params"] == settings["params"]
+    assert policy.metadata.command.startswith("supervisor clone --teacher supervisor/policies/td3.npz --airframe "
+                                              "sim_bridge/airframes/octa_3kg.yaml --params-file "
+                                              "sim_bridge/airframes/octa_3kg.parm")
     assert settings["params"] == read_parm(OCTA_PARM)
+    v1 = NumpyPolicy.load("supervisor/policies/td3_octa.npz").metadata.extra["settings"]  # the octa's v1, shipped
+    assert v1["airframe"] == settings["airframe"] and v1["params"] == settings["params"]
     octa = ev.controller_from_policy("supervisor/policies/td3_v2_octa.npz")
     conds = ev.build_conditions(["square"], 20.0, 0, square_starts=1, airframe=str(OCTA_3KG_PATH))[1:3]
     flown = ev.evaluate([ev.pid_controller(octa.contract, octa.params), octa], conds, airframe=str(OCTA_3KG_PATH))
