@@ -71,6 +71,14 @@ class SlopedTeacher:
     :param cross_track_damping_s: the offset fed back is e = c + D dc/dt, the horizontal cross-track offset c plus
         this times its rate (the vehicle's velocity across the line): the shift leans against the vehicle's
         drift across the new leg's line after a turn before the offset has grown, instead of after
+    :param corner_brake: in strong wind, before a turn, the setpoint is pulled back along the leg by up to this
+        (action units), over the last ``corner_brake_distance_m`` in a hump that is zero at both ends (never short
+        of the capture sphere: the vehicle always reaches the waypoint), weighted by the turn as the corner lead
+        and by the wind load: a vehicle leaning more than ``corner_brake_lean`` of ANGLE_MAX (its steady lean is
+        the wind's) has little tilt left to turn with and slows down for the corner instead of overshooting it
+    :param corner_brake_distance_m: where the brake begins, m before the leg's end
+    :param corner_brake_lean: the fraction of ANGLE_MAX's tangent above which the brake comes in, fully at 1
+    :param angle_max_rad: the autopilot's ANGLE_MAX (the wind load's scale)
     :param policy_vertical: keep the v1 policy's own vertical action under the feed-forward. Off by default: the
         v1 policies learnt their vertical action on flat single legs, and without it the teacher keeps closer
         to the path on every scenario (the results notes)
@@ -82,7 +90,8 @@ class SlopedTeacher:
                  max_grade: float = math.inf, pass_through: float = 0.0, corner_lead: float = 0.0,
                  corner_distance_m: float = 2.0, cross_track_gain: float = 0.0,
                  cross_track_limit_m: float = math.inf, cross_track_damping_s: float = 0.0,
-                 policy_vertical: bool = False) -> None:
+                 corner_brake: float = 0.0, corner_brake_distance_m: float = 4.0, corner_brake_lean: float = 0.8,
+                 angle_max_rad: float = math.radians(15.0), policy_vertical: bool = False) -> None:
         self.policy = policy
         self.contract = contract
         self.lookahead_m = slope_lookahead_m
@@ -91,6 +100,8 @@ class SlopedTeacher:
         self.corner_lead, self.corner_distance_m = corner_lead, corner_distance_m
         self.cross_track_gain, self.cross_track_limit_m = cross_track_gain, cross_track_limit_m
         self.cross_track_damping_s = cross_track_damping_s
+        self.corner_brake, self.corner_brake_distance_m = corner_brake, corner_brake_distance_m
+        self.corner_brake_lean, self.tan_angle_max = corner_brake_lean, math.tan(angle_max_rad)
         self.policy_vertical = policy_vertical
         self.n_shared = policy.contract.observation_size
         names = observation_names(contract.version)
@@ -98,6 +109,7 @@ class SlopedTeacher:
         self._next_dir = [names.index(f"next_dir_{a}") for a in "ned"]
         self._to_go = names.index("along_to_go_m")
         self._cross_track = [names.index(f"cross_track_{a}_m") for a in "ne"]
+        self._roll, self._pitch = names.index("roll_rad"), names.index("pitch_rad")
 
     def __call__(self, observation: np.ndarray, start_ned_m: np.ndarray, target_ned_m: np.ndarray,
                  position_ned_m: np.ndarray, velocity_ned_mps: np.ndarray) -> np.ndarray:
@@ -108,7 +120,7 @@ class SlopedTeacher:
         on_slope = np.abs(leg[:, 2]) <= self.max_grade * np.linalg.norm(leg[:, :2], axis=-1)
         own = action[:, 2] if self.policy_vertical else 0.0
         action[:, 2] = np.clip(own + np.where(on_slope, lead[:, 2], 0.0) / self.contract.max_offset_m, -1.0, 1.0)
-        if self.pass_through > 0 or self.corner_lead > 0 or self.cross_track_gain > 0:
+        if self.pass_through > 0 or self.corner_lead > 0 or self.cross_track_gain > 0 or self.corner_brake > 0:
             raw = unscale_observation(observation, self.contract)
             unit, following = raw[:, self._leg_dir], raw[:, self._next_dir]  # zeros after the last leg
             cos_turn = np.sum(unit * following, axis=-1, keepdims=True)
@@ -118,6 +130,12 @@ class SlopedTeacher:
             turning = np.clip((turn - low) / (high - low), 0.0, 1.0) * np.any(following != 0.0, axis=-1, keepdims=True)
             near_end = np.clip(1.0 - raw[:, [self._to_go]] / self.corner_distance_m, 0.0, 1.0)
             shift = self.pass_through * straight * unit + self.corner_lead * turning * near_end * following
+            if self.corner_brake > 0:
+                near_brake = np.clip(1.0 - raw[:, [self._to_go]] / self.corner_brake_distance_m, 0.0, 1.0)
+                tan_lean = np.hypot(np.tan(raw[:, [self._roll]]), np.tan(raw[:, [self._pitch]]))
+                load = np.clip((tan_lean / self.tan_angle_max - self.corner_brake_lean)
+                               / (1.0 - self.corner_brake_lean), 0.0, 1.0)
+                shift -= self.corner_brake * turning * 4.0 * near_brake * (1.0 - near_brake) * load * unit
             velocity = np.asarray(velocity_ned_mps, float)
             across = velocity - np.sum(velocity * unit, axis=-1, keepdims=True) * unit  # dc/dt for the leg's line
             off_line = raw[:, self._cross_track] + self.cross_track_damping_s * across[:, :2]
@@ -159,6 +177,9 @@ class CloneSettings(PathSettings):
     :param cross_track_gain: the teacher's setpoint shift back across the line per m off it, near it (SlopedTeacher)
     :param cross_track_limit_m: the largest such shift (SlopedTeacher)
     :param cross_track_damping_s: the offset fed back leads by this times its rate (SlopedTeacher)
+    :param corner_brake: the teacher's pull back along the leg before a turn in strong wind (SlopedTeacher)
+    :param corner_brake_distance_m: where that brake begins, m before the leg's end
+    :param corner_brake_lean: the fraction of ANGLE_MAX's tangent above which it comes in (SlopedTeacher)
     :param policy_vertical: the teacher keeps its v1 policy's vertical action (SlopedTeacher)
     :param rounds: DAgger rounds (round 0 flies the teacher)
     :param paths_per_round: random flights per round (6 legs of 2 m to a box, turns to 180 deg, winds 0-20 N
@@ -181,6 +202,9 @@ class CloneSettings(PathSettings):
     cross_track_gain: float = 4.5
     cross_track_limit_m: float = 0.5
     cross_track_damping_s: float = 0.5
+    corner_brake: float = 0.0
+    corner_brake_distance_m: float = 4.0
+    corner_brake_lean: float = 0.8
     policy_vertical: bool = False
     rounds: int = 8
     paths_per_round: int = 256
@@ -208,6 +232,12 @@ class CloneSettings(PathSettings):
             problems.append(f"cross_track_gain={self.cross_track_gain!r} (expected 0..10, m per m)")
         if not (math.isfinite(self.cross_track_damping_s) and 0 <= self.cross_track_damping_s <= 5):
             problems.append(f"cross_track_damping_s={self.cross_track_damping_s!r} (expected 0..5, s)")
+        if not (math.isfinite(self.corner_brake) and 0 <= self.corner_brake <= 1):
+            problems.append(f"corner_brake={self.corner_brake!r} (expected 0..1, action units)")
+        if not (math.isfinite(self.corner_brake_distance_m) and self.corner_brake_distance_m > 0):
+            problems.append(f"corner_brake_distance_m={self.corner_brake_distance_m!r} (expected a finite number > 0)")
+        if not (0 <= self.corner_brake_lean < 1):
+            problems.append(f"corner_brake_lean={self.corner_brake_lean!r} (expected 0 <= lean < 1, of ANGLE_MAX)")
         if not (self.cross_track_limit_m > 0):  # inf (linear) allowed, NaN not
             problems.append(f"cross_track_limit_m={self.cross_track_limit_m!r} (expected a number > 0, or inf)")
         if not (math.isfinite(self.corner_distance_m) and self.corner_distance_m > 0):
@@ -250,6 +280,12 @@ def _fit(net: Any, observations: np.ndarray, labels: np.ndarray, settings: Clone
         return float(torch.mean((torch.clamp(net(x), -1.0, 1.0) - y) ** 2))
 
 
+def _angle_max_rad(params: dict[str, float]) -> float:
+    from sim_bridge.params import default_params
+
+    return math.radians(float(params.get("ANGLE_MAX", default_params()["ANGLE_MAX"])) / 100.0)
+
+
 def clone(settings: CloneSettings, output: str | Path, *, command: str = "",
           progress: Callable[[dict[str, float]], None] | None = None) -> CloneResult:
     """Run DAgger and save ``output`` (.zip, an SB3 PPO model holding the student actor and the metadata)."""
@@ -267,7 +303,8 @@ def clone(settings: CloneSettings, output: str | Path, *, command: str = "",
     teacher = SlopedTeacher(NumpyPolicy.load(settings.teacher), contract, settings.slope_lookahead_m,
                             settings.slope_max_grade, settings.pass_through, settings.corner_lead,
                             settings.corner_distance_m, settings.cross_track_gain, settings.cross_track_limit_m,
-                            settings.cross_track_damping_s, settings.policy_vertical)
+                            settings.cross_track_damping_s, settings.corner_brake, settings.corner_brake_distance_m,
+                            settings.corner_brake_lean, _angle_max_rad(config.params), settings.policy_vertical)
     net = actor_mlp(settings.net_width, contract.observation_size)[:-1]  # unclipped: _fit clips in its loss
     load_actor(net, start)
     rng = np.random.default_rng([settings.seed, 3])

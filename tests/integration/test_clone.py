@@ -153,6 +153,36 @@ def test_the_teachers_cross_track_damping_leans_against_the_drift_across_the_lin
     np.testing.assert_allclose(shift([2.0, 0.0, 0.3]), [[0.0, 0.0, 0.0]], atol=1e-9)  # along the leg, and climbing
 
 
+def test_the_teachers_corner_brake_slows_for_a_turn_only_when_leaning_hard():
+    """2 m before a 90 deg turn with a 4 m brake distance the hump is 4 * 0.5 * 0.5 = 1; rolled so that
+    tan(roll) = 0.9 tan(ANGLE_MAX), the load is (0.9 - 0.8) / 0.2 = 0.5: the setpoint is pulled back along the
+    leg by 0.7 * 0.5 = 0.35 action units. Upright, straight on, or at the waypoint itself: nothing."""
+    import math
+
+    from supervisor.observation import contract_observation
+
+    policy = NumpyPolicy.load(TD3)
+    contract = Contract.with_box(20.0, scaling_factor=0.12, version=2)
+    start, target = np.array([[0.0, 0.0, -30.0]]), np.array([[18.0, 0.0, -30.0]])  # a level leg north
+    velocity, rates = np.array([[2.0, 0.0, 0.0]]), np.zeros((1, 3))
+    hard_roll = math.atan(0.9 * math.tan(math.radians(15.0)))
+
+    def brake_shift(north_m, next_end, roll_rad):
+        position = np.array([[north_m, 0.0, -30.0]])
+        obs = contract_observation(contract, position, velocity, np.array([[roll_rad, 0.0, 0.0]]), rates, start,
+                                   target, np.asarray(next_end, float), np.zeros((1, 3)))
+        braked = SlopedTeacher(policy, contract, 1.0, corner_brake=0.7, corner_brake_distance_m=4.0,
+                               corner_brake_lean=0.8, angle_max_rad=math.radians(15.0))
+        plain = SlopedTeacher(policy, contract, 1.0)
+        return braked(obs, start, target, position, velocity) - plain(obs, start, target, position, velocity)
+
+    east = [[18.0, 10.0, -30.0]]
+    np.testing.assert_allclose(brake_shift(16.0, east, hard_roll), [[-0.35, 0.0, 0.0]], atol=1e-5)
+    for north_m, next_end, roll in ((16.0, east, 0.0), (16.0, [[28.0, 0.0, -30.0]], hard_roll),
+                                    (18.0, east, hard_roll), (12.0, east, hard_roll)):
+        np.testing.assert_allclose(brake_shift(north_m, next_end, roll), 0.0, atol=1e-9)
+
+
 def test_clone_writes_a_v2_policy_that_repeats_with_its_seed(tmp_path, capsys):
     args = ["clone", "--rounds", "2", "--paths", "6", "--epochs", "2", "--seed", "1", "--no-progress"]
     assert cli.main(args + ["-o", str(tmp_path / "a.zip"), "--export", str(tmp_path / "a.npz")]) == 0
@@ -183,7 +213,10 @@ def test_clone_writes_a_v2_policy_that_repeats_with_its_seed(tmp_path, capsys):
                                         (dict(cross_track_limit_m=float("nan")), "cross_track_limit_m"),
                                         (dict(cross_track_limit_m=0.0), "cross_track_limit_m"),
                                         (dict(cross_track_damping_s=-0.1), "cross_track_damping_s"),
-                                        (dict(cross_track_damping_s=float("nan")), "cross_track_damping_s")])
+                                        (dict(cross_track_damping_s=float("nan")), "cross_track_damping_s"),
+                                        (dict(corner_brake=1.5), "corner_brake"),
+                                        (dict(corner_brake_distance_m=0.0), "corner_brake_distance_m"),
+                                        (dict(corner_brake_lean=1.0), "corner_brake_lean")])
 def test_bad_clone_settings_are_named(bad, match):
     with pytest.raises(ValueError, match=match):
         CloneSettings(**bad)

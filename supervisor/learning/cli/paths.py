@@ -96,7 +96,9 @@ def _cmd_clone(args: argparse.Namespace) -> int:
                              slope_max_grade=args.slope_max_grade, pass_through=args.pass_through,
                              corner_lead=args.corner_lead, corner_distance_m=args.corner_distance,
                              cross_track_gain=args.cross_track_gain, cross_track_limit_m=args.cross_track_limit,
-                             cross_track_damping_s=args.cross_track_damping,
+                             cross_track_damping_s=args.cross_track_damping, corner_brake=args.corner_brake,
+                             corner_brake_distance_m=args.corner_brake_distance,
+                             corner_brake_lean=args.corner_brake_lean,
                              policy_vertical=args.policy_vertical,
                              rounds=args.rounds,
                              paths_per_round=args.paths, epochs=args.epochs, learning_rate=args.learning_rate,
@@ -152,6 +154,15 @@ def add_clone(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--cross-track-damping", type=float, default=0.5, metavar="S",
                    help="the offset fed back is e = c + S dc/dt, the offset c from the line plus S times the "
                    "vehicle's velocity across it (s) " + d)
+    p.add_argument("--corner-brake", type=float, default=0.0, metavar="K",
+                   help="in strong wind the teacher pulls the setpoint back along the leg by up to K action units "
+                   "before a turn, in a hump over the last --corner-brake-distance (zero at the waypoint); off by "
+                   "default: its student did not learn it (the results notes) " + d)
+    p.add_argument("--corner-brake-distance", type=float, default=4.0, metavar="M",
+                   help="where the brake begins, m before the leg's end " + d)
+    p.add_argument("--corner-brake-lean", type=float, default=0.8, metavar="F",
+                   help="the brake comes in above a lean of F of ANGLE_MAX (tangents; the steady lean is the "
+                   "wind's), fully at ANGLE_MAX " + d)
     p.add_argument("--policy-vertical", action="store_true",
                    help="keep the teacher policy's own vertical action under the feed-forward (by default the "
                    "teacher's vertical is the feed-forward alone)")
