@@ -183,6 +183,29 @@ def test_the_teachers_corner_brake_slows_for_a_turn_only_when_leaning_hard():
         np.testing.assert_allclose(brake_shift(north_m, next_end, roll), 0.0, atol=1e-9)
 
 
+def test_the_clone_commands_defaults_are_the_settings_defaults():
+    """The defaults live twice (CloneSettings for library users, the parser for `supervisor clone`, which imports
+    no research code until it runs); the shipped td3_v2 is `supervisor clone --seed 0`, so they must agree."""
+    import argparse
+    import dataclasses
+
+    from supervisor.learning.cli.paths import add_clone
+    from supervisor.learning.clone import CloneSettings
+
+    parser = argparse.ArgumentParser()
+    add_clone(parser.add_subparsers())
+    args = vars(parser.parse_args(["clone", "-o", "student.zip"]))
+    renamed = {"slope_lookahead_m": "slope_lookahead", "corner_distance_m": "corner_distance",
+               "cross_track_limit_m": "cross_track_limit", "cross_track_damping_s": "cross_track_damping",
+               "corner_brake_distance_m": "corner_brake_distance", "paths_per_round": "paths"}
+    teacher = ("teacher", "slope_lookahead_m", "slope_max_grade", "pass_through", "corner_lead", "corner_distance_m",
+               "cross_track_gain", "cross_track_limit_m", "cross_track_damping_s", "corner_brake",
+               "corner_brake_distance_m", "corner_brake_lean", "policy_vertical", "rounds", "paths_per_round",
+               "epochs", "learning_rate", "batch_size", "max_grade", "wind")
+    defaults = {f.name: f.default for f in dataclasses.fields(CloneSettings)}
+    assert {name: args[renamed.get(name, name)] for name in teacher} == {name: defaults[name] for name in teacher}
+
+
 def test_clone_writes_a_v2_policy_that_repeats_with_its_seed(tmp_path, capsys):
     args = ["clone", "--rounds", "2", "--paths", "6", "--epochs", "2", "--seed", "1", "--no-progress"]
     assert cli.main(args + ["-o", str(tmp_path / "a.zip"), "--export", str(tmp_path / "a.npz")]) == 0
