@@ -128,10 +128,14 @@ class SlopedTeacher:
             low, high = CORNER_RAMP_RAD
             turn = np.arccos(np.clip(cos_turn, -1.0, 1.0))
             turning = np.clip((turn - low) / (high - low), 0.0, 1.0) * np.any(following != 0.0, axis=-1, keepdims=True)
-            near_end = np.clip(1.0 - raw[:, [self._to_go]] / self.corner_distance_m, 0.0, 1.0)
-            shift = self.pass_through * straight * unit + self.corner_lead * turning * near_end * following
+
+            def ramp_in(distance_m: float) -> np.ndarray:  # 0 at distance_m before the leg's end, 1 at it
+                return np.clip(1.0 - raw[:, [self._to_go]] / distance_m, 0.0, 1.0)
+
+            shift = self.pass_through * straight * unit \
+                + self.corner_lead * turning * ramp_in(self.corner_distance_m) * following
             if self.corner_brake > 0:
-                near_brake = np.clip(1.0 - raw[:, [self._to_go]] / self.corner_brake_distance_m, 0.0, 1.0)
+                near_brake = ramp_in(self.corner_brake_distance_m)
                 tan_lean = np.hypot(np.tan(raw[:, [self._roll]]), np.tan(raw[:, [self._pitch]]))
                 load = np.clip((tan_lean / self.tan_angle_max - self.corner_brake_lean)
                                / (1.0 - self.corner_brake_lean), 0.0, 1.0)
@@ -225,23 +229,20 @@ class CloneSettings(PathSettings):
                 problems.append(f"{name}={getattr(self, name)!r} (expected a finite number >= {lowest:g})")
         if not (self.slope_max_grade >= 0):  # inf (no limit) allowed, NaN not
             problems.append(f"slope_max_grade={self.slope_max_grade!r} (expected a number >= 0, or inf)")
-        for name in ("pass_through", "corner_lead"):
+        for name in ("pass_through", "corner_lead", "corner_brake"):
             if not (math.isfinite(getattr(self, name)) and 0 <= getattr(self, name) <= 1):
                 problems.append(f"{name}={getattr(self, name)!r} (expected 0..1, action units)")
         if not (math.isfinite(self.cross_track_gain) and 0 <= self.cross_track_gain <= 10):
             problems.append(f"cross_track_gain={self.cross_track_gain!r} (expected 0..10, m per m)")
         if not (math.isfinite(self.cross_track_damping_s) and 0 <= self.cross_track_damping_s <= 5):
             problems.append(f"cross_track_damping_s={self.cross_track_damping_s!r} (expected 0..5, s)")
-        if not (math.isfinite(self.corner_brake) and 0 <= self.corner_brake <= 1):
-            problems.append(f"corner_brake={self.corner_brake!r} (expected 0..1, action units)")
-        if not (math.isfinite(self.corner_brake_distance_m) and self.corner_brake_distance_m > 0):
-            problems.append(f"corner_brake_distance_m={self.corner_brake_distance_m!r} (expected a finite number > 0)")
         if not (0 <= self.corner_brake_lean < 1):
             problems.append(f"corner_brake_lean={self.corner_brake_lean!r} (expected 0 <= lean < 1, of ANGLE_MAX)")
         if not (self.cross_track_limit_m > 0):  # inf (linear) allowed, NaN not
             problems.append(f"cross_track_limit_m={self.cross_track_limit_m!r} (expected a number > 0, or inf)")
-        if not (math.isfinite(self.corner_distance_m) and self.corner_distance_m > 0):
-            problems.append(f"corner_distance_m={self.corner_distance_m!r} (expected a finite number > 0)")
+        for name in ("corner_distance_m", "corner_brake_distance_m"):
+            if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
+                problems.append(f"{name}={getattr(self, name)!r} (expected a finite number > 0)")
         if not (math.isfinite(self.max_grade) and 0 <= self.max_grade <= 1):
             problems.append(f"max_grade={self.max_grade!r} (expected 0..1, rise over run)")
         if problems:
@@ -280,17 +281,13 @@ def _fit(net: Any, observations: np.ndarray, labels: np.ndarray, settings: Clone
         return float(torch.mean((torch.clamp(net(x), -1.0, 1.0) - y) ** 2))
 
 
-def _angle_max_rad(params: dict[str, float]) -> float:
-    from sim_bridge.params import default_params
-
-    return math.radians(float(params.get("ANGLE_MAX", default_params()["ANGLE_MAX"])) / 100.0)
-
-
 def clone(settings: CloneSettings, output: str | Path, *, command: str = "",
           progress: Callable[[dict[str, float]], None] | None = None) -> CloneResult:
     """Run DAgger and save ``output`` (.zip, an SB3 PPO model holding the student actor and the metadata)."""
     import torch
 
+    from sim_bridge.params import default_params
+    from supervisor.authority import angle_max_rad
     from supervisor.learning import interrupt
     from supervisor.learning.vec_env import BatchedWaypointVecEnv
 
@@ -300,11 +297,12 @@ def clone(settings: CloneSettings, output: str | Path, *, command: str = "",
     config = settings.episode_config()
     contract = config.contract
     start = starting_policy(settings.teacher, contract, settings.net_width)
+    angle_max = angle_max_rad({**default_params(), **config.params}["ANGLE_MAX"])  # the brake's wind-load scale
     teacher = SlopedTeacher(NumpyPolicy.load(settings.teacher), contract, settings.slope_lookahead_m,
                             settings.slope_max_grade, settings.pass_through, settings.corner_lead,
                             settings.corner_distance_m, settings.cross_track_gain, settings.cross_track_limit_m,
                             settings.cross_track_damping_s, settings.corner_brake, settings.corner_brake_distance_m,
-                            settings.corner_brake_lean, _angle_max_rad(config.params), settings.policy_vertical)
+                            settings.corner_brake_lean, angle_max, settings.policy_vertical)
     net = actor_mlp(settings.net_width, contract.observation_size)[:-1]  # unclipped: _fit clips in its loss
     load_actor(net, start)
     rng = np.random.default_rng([settings.seed, 3])
