@@ -16,14 +16,13 @@ from contextlib import contextmanager
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
-_requested = threading.Event()
-_signal: list[int] = []  # the signal that asked for the stop (one at most)
+_signal: list[int] = []  # the signal that asked for the stop, once one has (one at most): the flag
 _depth = 0  # active contexts: a nested one (tune's wait loop inside its command's) keeps the outer's stop
 
 
 def requested() -> bool:
     """A stop (Ctrl-C or SIGTERM) has arrived during the current command."""
-    return _requested.is_set()
+    return bool(_signal)
 
 
 def received_signal() -> int | None:
@@ -33,13 +32,8 @@ def received_signal() -> int | None:
 
 def check() -> None:
     """Raise KeyboardInterrupt when a stop has arrived (the loops' safe points)."""
-    if _requested.is_set():
+    if _signal:
         raise KeyboardInterrupt
-
-
-def _clear() -> None:
-    _requested.clear()
-    _signal.clear()
 
 
 @contextmanager
@@ -56,14 +50,13 @@ def stops_as_interrupt(signals: Sequence[int] = STOP_SIGNALS, raise_at_once: boo
         return
 
     def on_stop(signum: int, frame: object) -> None:
-        if _requested.is_set():
+        if _signal:
             return
         _signal.append(signum)
-        _requested.set()
         if raise_at_once:
             raise KeyboardInterrupt
 
-    _clear()
+    _signal.clear()
     previous = {s: signal.signal(s, on_stop) for s in signals}
     _depth += 1
     try:
@@ -72,4 +65,4 @@ def stops_as_interrupt(signals: Sequence[int] = STOP_SIGNALS, raise_at_once: boo
         _depth -= 1
         for s, handler in previous.items():
             signal.signal(s, handler)
-        _clear()
+        _signal.clear()
