@@ -55,14 +55,23 @@ def observation_names(version: int) -> tuple[str, ...]:
                             f"{', '.join(map(str, CONTRACT_VERSIONS))})") from None
 
 
-def default_observation_bounds(bounding_box_m: float = 20.0, version: int = 1) -> tuple[np.ndarray, np.ndarray]:
+def default_observation_bounds(bounding_box_m: float = 20.0, version: int = 1,
+                               angle_max_rad: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Bounds for min-max scaling. v1: position / box, velocity / 3 m/s, roll and pitch / (pi/12) as in the
     paper's code; yaw over its full range; body rates / (pi/2) rad/s (beyond what the cascade commands).
     v2 adds: cross-track, distance to go and the next leg's length / box (a planned leg is at most a box
-    long); unit directions and the previous action / 1."""
+    long); unit directions and the previous action / 1. With ``angle_max_rad`` (the autopilot's ANGLE_MAX), a
+    v2 contract bounds roll and pitch by it where it exceeds pi/12: a vehicle allowed 30 deg leans past 15 deg
+    near its tilt limit, and a policy whose lean input clips at 15 deg cannot see how close to the limit it is."""
     names = observation_names(version)
     b = bounding_box_m
-    half = [b, b, b, 3.0, 3.0, 3.0, math.pi / 12, math.pi / 12, math.pi, math.pi / 2, math.pi / 2, math.pi / 2]
+    lean = math.pi / 12
+    if version >= 2 and angle_max_rad is not None:
+        if not (math.isfinite(angle_max_rad) and 0 < angle_max_rad < math.pi / 2):
+            raise ValueError(f"angle_max_rad={angle_max_rad!r} (expected 0 < ANGLE_MAX < pi/2)")
+        if angle_max_rad > lean * (1.0 + 1e-9):  # ANGLE_MAX 1500 cdeg keeps the paper's pi/12 to the bit
+            lean = angle_max_rad
+    half = [b, b, b, 3.0, 3.0, 3.0, lean, lean, math.pi, math.pi / 2, math.pi / 2, math.pi / 2]
     if version >= 2:
         half += [b, b, b, b, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, b, 1.0, 1.0, 1.0]
     h = np.array(half, dtype=np.float64)

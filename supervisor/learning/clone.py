@@ -39,7 +39,7 @@ from supervisor.learning.common.settings import run_metadata
 from supervisor.learning.fly import fly
 from supervisor.learning.reference import line_lead_offset_m
 from supervisor.learning.td3 import FLIGHT_GUSTS_RMS_N, FLIGHT_MAX_TURN_DEG, FLIGHT_MIN_LEG_M, FLIGHT_WIND
-from supervisor.observation import observation_names, unscale_observation
+from supervisor.observation import observation_names, scale_observation, unscale_observation
 from supervisor.policy import Contract, NumpyPolicy
 
 PASS_SHARPNESS = 16  # SlopedTeacher's pass-through: cos(turn)^16 is 1 straight on, 0.5 at 17 deg, 0.1 at 30 deg
@@ -104,6 +104,8 @@ class SlopedTeacher:
         self.corner_brake_lean, self.tan_angle_max = corner_brake_lean, math.tan(angle_max_rad)
         self.policy_vertical = policy_vertical
         self.n_shared = policy.contract.observation_size
+        self._rescale = not (np.array_equal(contract.obs_low[:self.n_shared], policy.contract.obs_low)
+                             and np.array_equal(contract.obs_high[:self.n_shared], policy.contract.obs_high))
         names = observation_names(contract.version)
         self._leg_dir = [names.index(f"leg_dir_{a}") for a in "ned"]
         self._next_dir = [names.index(f"next_dir_{a}") for a in "ned"]
@@ -113,7 +115,11 @@ class SlopedTeacher:
 
     def __call__(self, observation: np.ndarray, start_ned_m: np.ndarray, target_ned_m: np.ndarray,
                  position_ned_m: np.ndarray, velocity_ned_mps: np.ndarray) -> np.ndarray:
-        action = np.array(self.policy.act(np.asarray(observation)[:, :self.n_shared]), dtype=float)
+        shared = np.asarray(observation)[:, :self.n_shared]
+        if self._rescale:  # the v1 policy sees its inputs scaled as it was trained
+            shared = scale_observation(unscale_observation(observation, contract=self.contract)[:, :self.n_shared],
+                                       self.policy.contract)
+        action = np.array(self.policy.act(shared), dtype=float)
         # only the vertical part of ref-line's lead along the line: zero on a level leg
         lead, _ = line_lead_offset_m(start_ned_m, target_ned_m, position_ned_m, self.lookahead_m)
         leg = np.asarray(target_ned_m, float) - np.asarray(start_ned_m, float)
@@ -315,13 +321,17 @@ def clone(settings: CloneSettings, output: str | Path, *, command: str = "",
         interrupt.check()
         recorder = _Recorder(teacher, student)
         flown = fly(settings.paths(np.random.default_rng([settings.seed, 4, r])), recorder, config, seed=settings.seed)
+        deviation = np.array([f.path_deviation_mean_m for f in flown])
+        # a flight that never reached its first waypoint has no path deviation: counted apart
+        mean_deviation = float(np.nanmean(deviation)) if np.isfinite(deviation).any() else math.nan
         observations += recorder.observations
         labels += recorder.labels
         error = _fit(net, np.concatenate(observations), np.concatenate(labels), settings, rng)
         student = mlp_policy(net, start.metadata)
         rows.append({"round": r, "samples": float(sum(len(o) for o in observations)), "fit_mse": error,
                      "flown": "teacher" if r == 0 else "student",  # type: ignore[dict-item]
-                     "flown_path_deviation_m": float(np.mean([f.path_deviation_mean_m for f in flown])),
+                     "flown_path_deviation_m": mean_deviation,
+                     "flown_incomplete": float(sum(not f.completed for f in flown)),
                      "wall_s": time.perf_counter() - t0})
         if progress:
             progress(rows[-1])

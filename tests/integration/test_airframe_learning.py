@@ -3,6 +3,8 @@ the learner flies, and the airframe goes into the model and the exported policy'
 
 from __future__ import annotations
 
+import math
+
 import pytest
 
 from sim_bridge.airframe import AIRFRAMES_DIR, OCTA_3KG_PATH
@@ -131,6 +133,8 @@ def test_the_shipped_octa_policy_is_the_octas_and_keeps_closer_to_the_path_than_
                                               "sim_bridge/airframes/octa_3kg.yaml --params-file "
                                               "sim_bridge/airframes/octa_3kg.parm")
     assert settings["params"] == read_parm(OCTA_PARM)
+    lean = policy.contract.observation_names.index("roll_rad")  # its lean scaled by the octa's 30 deg ANGLE_MAX
+    assert policy.contract.obs_high[lean] == pytest.approx(math.radians(read_parm(OCTA_PARM)["ANGLE_MAX"] / 100))
     v1 = NumpyPolicy.load("supervisor/policies/td3_octa.npz").metadata.extra["settings"]  # the octa's v1, shipped
     assert v1["airframe"] == settings["airframe"] and v1["params"] == settings["params"]
     octa = ev.controller_from_policy("supervisor/policies/td3_v2_octa.npz")

@@ -183,6 +183,27 @@ def test_the_teachers_corner_brake_slows_for_a_turn_only_when_leaning_hard():
         np.testing.assert_allclose(brake_shift(north_m, next_end, roll), 0.0, atol=1e-9)
 
 
+def test_the_teacher_shows_its_policy_the_lean_scaled_as_that_policy_was_trained():
+    """On the octa the student's lean is scaled by its 30 deg ANGLE_MAX, the T-18's td3 was trained on 15 deg:
+    the teacher hands td3 its own scaling, so on a lean inside 15 deg it acts as td3 does on the paper's
+    contract, and beyond it td3 sees its clip."""
+    import math
+
+    from supervisor.learning.common.settings import RunSettings
+    from supervisor.observation import scale_observation, unscale_observation
+
+    policy = NumpyPolicy.load(TD3)
+    paper = Contract.with_box(20.0, scaling_factor=0.12, version=2)
+    wide = RunSettings(contract_version=2, params={"ANGLE_MAX": 3000.0}).contract()
+    rng = np.random.default_rng(7)
+    raw = unscale_observation(rng.uniform(-1.0, 1.0, (200, paper.observation_size)), paper)
+    raw[:, 7] = rng.uniform(-math.radians(25.0), math.radians(25.0), 200)  # pitch past 15 deg on some rows
+    legs = tuple(np.repeat(a, 200, axis=0) for a in _leg_inputs(-30.0))
+    on_paper = SlopedTeacher(policy, paper, 1.0)(scale_observation(raw, paper), *legs)
+    on_wide = SlopedTeacher(policy, wide, 1.0)(scale_observation(raw, wide), *legs)
+    np.testing.assert_allclose(on_wide, on_paper, atol=1e-6)
+
+
 def test_the_clone_commands_defaults_are_the_settings_defaults():
     """The defaults live twice (CloneSettings for library users, the parser for `supervisor clone`, which imports
     no research code until it runs); the shipped td3_v2 is `supervisor clone --seed 0`, so they must agree."""
@@ -197,11 +218,11 @@ def test_the_clone_commands_defaults_are_the_settings_defaults():
     args = vars(parser.parse_args(["clone", "-o", "student.zip"]))
     renamed = {"slope_lookahead_m": "slope_lookahead", "corner_distance_m": "corner_distance",
                "cross_track_limit_m": "cross_track_limit", "cross_track_damping_s": "cross_track_damping",
-               "corner_brake_distance_m": "corner_brake_distance", "paths_per_round": "paths"}
+               "corner_brake_distance_m": "corner_brake_distance", "paths_per_round": "paths", "net_width": "width"}
     teacher = ("teacher", "slope_lookahead_m", "slope_max_grade", "pass_through", "corner_lead", "corner_distance_m",
                "cross_track_gain", "cross_track_limit_m", "cross_track_damping_s", "corner_brake",
                "corner_brake_distance_m", "corner_brake_lean", "policy_vertical", "rounds", "paths_per_round",
-               "epochs", "learning_rate", "batch_size", "max_grade", "wind")
+               "epochs", "learning_rate", "batch_size", "max_grade", "wind", "net_width")
     defaults = {f.name: f.default for f in dataclasses.fields(CloneSettings)}
     assert {name: args[renamed.get(name, name)] for name in teacher} == {name: defaults[name] for name in teacher}
 

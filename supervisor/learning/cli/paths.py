@@ -99,7 +99,7 @@ def _cmd_clone(args: argparse.Namespace) -> int:
                              cross_track_damping_s=args.cross_track_damping, corner_brake=args.corner_brake,
                              corner_brake_distance_m=args.corner_brake_distance,
                              corner_brake_lean=args.corner_brake_lean,
-                             policy_vertical=args.policy_vertical,
+                             policy_vertical=args.policy_vertical, net_width=args.width,
                              rounds=args.rounds,
                              paths_per_round=args.paths, epochs=args.epochs, learning_rate=args.learning_rate,
                              batch_size=args.batch_size, max_grade=args.max_grade, seed=args.seed, wind=args.wind,
@@ -110,7 +110,8 @@ def _cmd_clone(args: argparse.Namespace) -> int:
     def progress(row: dict) -> None:
         if not args.no_progress:
             print(f"round {row['round'] + 1}/{settings.rounds} ({row['wall_s']:.0f} s): flew the {row['flown']}, "
-                  f"path deviation {row['flown_path_deviation_m']:.3f} m; {row['samples']:.0f} labelled "
+                  f"path deviation {row['flown_path_deviation_m']:.3f} m, {row['flown_incomplete']:.0f} of "
+                  f"{settings.paths_per_round} incomplete; {row['samples']:.0f} labelled "
                   f"observations, fitted to {row['fit_mse']:.2e} mean squared action error", flush=True)
 
     result = clone(settings, args.output, command=command_line(args), progress=progress)
@@ -166,6 +167,9 @@ def add_clone(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--policy-vertical", action="store_true",
                    help="keep the teacher policy's own vertical action under the feed-forward (by default the "
                    "teacher's vertical is the feed-forward alone)")
+    p.add_argument("--width", type=int, default=128, metavar="N",
+                   help="the student's hidden units per layer; a teacher policy narrower than this is broadened "
+                   "(its own units kept, the new ones feeding nothing at the start) " + d)
     p.add_argument("--rounds", type=int, default=8, help="DAgger rounds (the first flies the teacher) " + d)
     p.add_argument("--paths", type=int, default=256, help="random flights per round " + d)
     p.add_argument("--epochs", type=int, default=40, help="passes over the labelled observations per round " + d)

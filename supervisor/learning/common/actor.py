@@ -90,10 +90,13 @@ def mlp_policy(mlp: Any, metadata: PolicyMetadata) -> NumpyPolicy:
 
 def widened(policy: NumpyPolicy, contract: Contract) -> NumpyPolicy:
     """``policy`` (a contract v1 actor) as an actor of ``contract`` (a later version, whose observation starts with
-    v1's 12 values, scaled alike): its first layer's columns for the 12 shared inputs copied, zeros for the new
-    ones, so the widened actor's action is the v1 actor's whatever the new inputs are.
+    v1's 12 values): its first layer's columns for the 12 shared inputs copied, zeros for the new ones, so the
+    widened actor's action is the v1 actor's whatever the new inputs are. A shared input the new contract bounds
+    more widely (the lean of a vehicle allowed more than the paper's 15 deg) has its column and the bias rescaled,
+    so within the v1 bounds the action is the v1 actor's; beyond them the widened actor sees on where the v1
+    actor saw its clip.
 
-    :raises ValueError: the policy is not v1, or the shared inputs are scaled differently (a different box)
+    :raises ValueError: the policy is not v1, or a shared input is bounded more narrowly (a smaller box)
     """
     mine = policy.contract
     if mine.version != 1 or contract.version < 2:
@@ -101,14 +104,21 @@ def widened(policy: NumpyPolicy, contract: Contract) -> NumpyPolicy:
     n_shared = mine.observation_size
     if contract.observation_names[:n_shared] != mine.observation_names:
         raise ValueError(f"contract v{contract.version}'s observation does not start with v1's")
-    if not (np.allclose(contract.obs_low[:n_shared], mine.obs_low) and np.allclose(contract.obs_high[:n_shared],
-                                                                                   mine.obs_high)):
-        raise ValueError("the v1 actor's observation bounds differ from the new contract's first "
-                         f"{n_shared}: its inputs would be scaled differently")
+    old_lo, old_hi = np.asarray(mine.obs_low, float), np.asarray(mine.obs_high, float)
+    new_lo, new_hi = np.asarray(contract.obs_low[:n_shared], float), np.asarray(contract.obs_high[:n_shared], float)
+    narrower = [name for name, a, b, c, d in zip(mine.observation_names, old_lo, old_hi, new_lo, new_hi, strict=True)
+                if c > a + 1e-12 * abs(a) or d < b - 1e-12 * abs(b)]
+    if narrower:
+        raise ValueError(f"the new contract bounds {', '.join(narrower)} more narrowly than the v1 actor's: "
+                         "it would lose inputs it was trained on")
+    # scaled x = 2 (raw - lo) / (hi - lo) - 1 in each contract: x_v1 = gain * x_new + shift, exactly
+    gain = (new_hi - new_lo) / (old_hi - old_lo)
+    shift = (new_lo + new_hi - old_lo - old_hi) / (old_hi - old_lo)
     first = np.zeros((policy.weights[0].shape[0], contract.observation_size))
-    first[:, :n_shared] = policy.weights[0]
+    first[:, :n_shared] = policy.weights[0] * gain
+    biases = [policy.biases[0] + policy.weights[0] @ shift, *policy.biases[1:]]
     extra = {"widened_from": {"version": mine.version, "sha256": policy.sha256, "source": policy.source}}
-    return NumpyPolicy([first, *policy.weights[1:]], list(policy.biases), policy.activation,
+    return NumpyPolicy([first, *policy.weights[1:]], biases, policy.activation,
                        PolicyMetadata(contract=contract, gains=dict(policy.metadata.gains), extra=extra))
 
 
@@ -134,9 +144,42 @@ def starting_policy(path: str | Path, contract: Contract, width: int) -> NumpyPo
             policy = widened(policy, mine)
         except ValueError as exc:
             raise ValueError(f"--init {path}: {exc}") from None
-    shapes = [w.shape for w in policy.weights]
     n_obs = mine.observation_size
+    hidden = policy.weights[0].shape[0]
+    if policy.activation == "tanh" and hidden < width and [w.shape for w in policy.weights] == [
+            (hidden, n_obs), (hidden, hidden), (3, hidden)]:
+        policy = broadened(policy, width)
+    shapes = [w.shape for w in policy.weights]
     if shapes != [(width, n_obs), (width, width), (3, width)] or policy.activation != "tanh":
         raise ValueError(f"--init {path}: a {policy.activation} MLP of layers {shapes}, not the "
                          f"{n_obs}-{width}-{width}-3 tanh actor")
     return policy
+
+
+def broadened(policy: NumpyPolicy, width: int, seed: int = 0) -> NumpyPolicy:
+    """``policy`` (a two-hidden-layer MLP) with ``width`` units in each hidden layer: its own units kept, the new
+    ones fed by small random weights (PyTorch's default range, seeded) and feeding nothing yet (zero outgoing
+    weights), so the broadened actor acts exactly as ``policy`` does and a fit can use the new units at once.
+
+    :raises ValueError: ``width`` is below the policy's hidden width
+    """
+    (w1, w2, w3), (b1, b2, b3) = policy.weights, policy.biases
+    old, n_obs = w1.shape
+    if width < old:
+        raise ValueError(f"broadening a {old}-unit actor to {width} units: only more units are defined")
+    rng = np.random.default_rng([seed, width])
+
+    def fan_in(shape: tuple[int, int], n_in: int) -> np.ndarray:
+        return rng.uniform(-1.0, 1.0, shape) / np.sqrt(n_in)
+
+    first = np.vstack([w1, fan_in((width - old, n_obs), n_obs)])
+    second = np.zeros((width, width))
+    second[:old, :old] = w2
+    second[old:, :] = fan_in((width - old, width), width)
+    out = np.zeros((3, width))
+    out[:, :old] = w3
+    biases = [np.concatenate([b1, fan_in((width - old,), n_obs)]),
+              np.concatenate([b2, fan_in((width - old,), width)]), np.array(b3, float)]
+    extra = {**policy.metadata.extra, "broadened_from": {"width": old, "sha256": policy.sha256}}
+    return NumpyPolicy([first, second, out], biases, policy.activation,
+                       PolicyMetadata(contract=policy.contract, gains=dict(policy.metadata.gains), extra=extra))
