@@ -206,17 +206,21 @@ def _telemetry_from(position, velocity, euler, rates, t_ms, packed):
     return t
 
 
+@pytest.mark.parametrize("bounds", ["paper", "octa"])
 @pytest.mark.parametrize("seed", [0, 1])
-def test_simulator_and_daemon_build_the_same_v2_vector(seed):
+def test_simulator_and_daemon_build_the_same_v2_vector(seed, bounds):
     """Each leg of a planned path flown by LegBatch (as fly() begins it) and the same state through the daemon's
-    telemetry and leg plan (leg_plan_observation, what the flight core's setpoint.step calls) give the same vector."""
+    telemetry and leg plan (leg_plan_observation, what the flight core's setpoint.step calls) give the same vector;
+    also with the shipped octa policy's bounds (its lean scaled by its 30 deg ANGLE_MAX, from its file)."""
+    contract = V2 if bounds == "paper" else NumpyPolicy.load(REPO / "supervisor/policies/td3_v2_octa.npz").contract
+    assert (contract.obs_high[6] > V2.obs_high[6]) == (bounds == "octa")
     rng = np.random.default_rng(seed)
     path = np.array([[0.0, 0.0, -10.0], [30.0, 0.0, -10.0], [30.0, 10.0, -14.0], [20.0, 20.0, -14.0]])
     plan = plan_legs(path, 20.0, None)
     specs = [LegSpec(leg.start_ned_m, leg.target_ned_m, leg.is_item_end) for leg in plan]
     assert len(plan) == 4  # the 30 m side is split in two: the first leg previews the second, collinear
     n = len(plan)
-    cfg = EpisodeConfig(contract=V2, reward=RewardConfig(bounding_box_m=20.0), wind=WindSpec.parse("0-5@0-360"))
+    cfg = EpisodeConfig(contract=contract, reward=RewardConfig(bounding_box_m=20.0), wind=WindSpec.parse("0-5@0-360"))
     batch = LegBatch(n, cfg, seed=seed)
     batch.corridor_bounds = True
     # vehicle k a few metres from leg k's start, flying, in its own wind
@@ -235,7 +239,7 @@ def test_simulator_and_daemon_build_the_same_v2_vector(seed):
     assert obs_sim.shape == (n, 26)
     for k in range(n):
         state = (s.position_ned_m[k], s.velocity_ned_mps[k], s.euler_rad[k], s.rates_body_radps[k])
-        exact = leg_plan_observation(V2, _telemetry_from(*state, 1000, packed=False), plan, plan[k],
+        exact = leg_plan_observation(contract, _telemetry_from(*state, 1000, packed=False), plan, plan[k],
                                      batch.last_action[k])
         np.testing.assert_allclose(exact, obs_sim[k], rtol=0, atol=1e-9)
         raw_sim = raw_contract_observation(2, *state, batch.start_ned_m[k], batch.target_ned_m[k],
@@ -245,7 +249,7 @@ def test_simulator_and_daemon_build_the_same_v2_vector(seed):
                                               t.rates_body_radps, plan[k].start_ned_m, plan[k].target_ned_m,
                                               plan[k + 1].target_ned_m if k + 1 < n else None, batch.last_action[k])
         np.testing.assert_allclose(raw_daemon, raw_sim, rtol=0, atol=1e-9)
-        wire = leg_plan_observation(V2, _telemetry_from(*state, 1000, packed=True), plan, plan[k],
+        wire = leg_plan_observation(contract, _telemetry_from(*state, 1000, packed=True), plan, plan[k],
                                     batch.last_action[k])
         # float32 on the wire: ~7 digits of 30 m -> ~4e-6 m, / 20 m -> ~2e-7
         np.testing.assert_allclose(wire, obs_sim[k], rtol=0, atol=2e-6)
