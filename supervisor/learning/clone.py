@@ -115,10 +115,12 @@ class SlopedTeacher:
 
     def __call__(self, observation: np.ndarray, start_ned_m: np.ndarray, target_ned_m: np.ndarray,
                  position_ned_m: np.ndarray, velocity_ned_mps: np.ndarray) -> np.ndarray:
+        corrected = self.pass_through > 0 or self.corner_lead > 0 or self.cross_track_gain > 0 \
+            or self.corner_brake > 0
+        raw = unscale_observation(observation, self.contract) if corrected or self._rescale else None
         shared = np.asarray(observation)[:, :self.n_shared]
         if self._rescale:  # the v1 policy sees its inputs scaled as it was trained
-            shared = scale_observation(unscale_observation(observation, contract=self.contract)[:, :self.n_shared],
-                                       self.policy.contract)
+            shared = scale_observation(raw[:, :self.n_shared], self.policy.contract)
         action = np.array(self.policy.act(shared), dtype=float)
         # only the vertical part of ref-line's lead along the line: zero on a level leg
         lead, _ = line_lead_offset_m(start_ned_m, target_ned_m, position_ned_m, self.lookahead_m)
@@ -126,8 +128,7 @@ class SlopedTeacher:
         on_slope = np.abs(leg[:, 2]) <= self.max_grade * np.linalg.norm(leg[:, :2], axis=-1)
         own = action[:, 2] if self.policy_vertical else 0.0
         action[:, 2] = np.clip(own + np.where(on_slope, lead[:, 2], 0.0) / self.contract.max_offset_m, -1.0, 1.0)
-        if self.pass_through > 0 or self.corner_lead > 0 or self.cross_track_gain > 0 or self.corner_brake > 0:
-            raw = unscale_observation(observation, self.contract)
+        if corrected:
             unit, following = raw[:, self._leg_dir], raw[:, self._next_dir]  # zeros after the last leg
             cos_turn = np.sum(unit * following, axis=-1, keepdims=True)
             straight = np.clip(cos_turn, 0.0, 1.0) ** PASS_SHARPNESS
@@ -292,8 +293,6 @@ def clone(settings: CloneSettings, output: str | Path, *, command: str = "",
     """Run DAgger and save ``output`` (.zip, an SB3 PPO model holding the student actor and the metadata)."""
     import torch
 
-    from sim_bridge.params import default_params
-    from supervisor.authority import angle_max_rad
     from supervisor.learning import interrupt
     from supervisor.learning.vec_env import BatchedWaypointVecEnv
 
@@ -303,12 +302,11 @@ def clone(settings: CloneSettings, output: str | Path, *, command: str = "",
     config = settings.episode_config()
     contract = config.contract
     start = starting_policy(settings.teacher, contract, settings.net_width)
-    angle_max = angle_max_rad({**default_params(), **config.params}["ANGLE_MAX"])  # the brake's wind-load scale
     teacher = SlopedTeacher(NumpyPolicy.load(settings.teacher), contract, settings.slope_lookahead_m,
                             settings.slope_max_grade, settings.pass_through, settings.corner_lead,
                             settings.corner_distance_m, settings.cross_track_gain, settings.cross_track_limit_m,
                             settings.cross_track_damping_s, settings.corner_brake, settings.corner_brake_distance_m,
-                            settings.corner_brake_lean, angle_max, settings.policy_vertical)
+                            settings.corner_brake_lean, settings.angle_max_rad(), settings.policy_vertical)
     net = actor_mlp(settings.net_width, contract.observation_size)[:-1]  # unclipped: _fit clips in its loss
     load_actor(net, start)
     rng = np.random.default_rng([settings.seed, 3])

@@ -68,15 +68,19 @@ class RunSettings:
     def wind_spec(self) -> WindSpec:
         return WindSpec.parse(self.wind)  # raises on a bad spec
 
-    def contract(self) -> Contract:
-        """The contract trained on; from v2 on, its lean bounds cover the autopilot's ANGLE_MAX (the gains'
-        or the simulator's default; supervisor.observation.default_observation_bounds)."""
+    def angle_max_rad(self) -> float:
+        """The autopilot's ANGLE_MAX flown, rad: the gains', else the simulator's default."""
         from sim_bridge.params import default_params
         from supervisor.authority import angle_max_rad
+
+        return angle_max_rad({**default_params(), **self.params}["ANGLE_MAX"])
+
+    def contract(self) -> Contract:
+        """The contract trained on; from v2 on, its lean bounds cover the autopilot's ANGLE_MAX
+        (supervisor.observation.default_observation_bounds)."""
         from supervisor.observation import default_observation_bounds
 
-        angle_max = angle_max_rad({**default_params(), **self.params}["ANGLE_MAX"])
-        low, high = default_observation_bounds(self.bounding_box_m, self.contract_version, angle_max)
+        low, high = default_observation_bounds(self.bounding_box_m, self.contract_version, self.angle_max_rad())
         return Contract(bounding_box_m=self.bounding_box_m, scaling_factor=self.scaling_factor, steps_u=self.steps_u,
                         version=self.contract_version, obs_low=tuple(low), obs_high=tuple(high))
 
