@@ -281,8 +281,9 @@ def test_telemetry_read_late_at_a_speedup_is_no_reason_to_stop(tmp_path):
             # machine): wait for them, with a deadline
             try:
                 wait_for(lambda: answers() >= st["setpoints_sent"] - 1, 5, "a TIMESYNC answer behind each setpoint")
-            except AssertionError:
-                raise AssertionError((answers(), st)) from None
+            except TimeoutError:  # wait_for's: say how many answers came for how many setpoints
+                raise AssertionError(f"{answers()} TIMESYNC answers for {st['setpoints_sent']} setpoints: {st}") \
+                    from None
 
 
 def test_with_guid_options_wpnav_the_target_check_is_off_and_the_mission_flown(tmp_path):
