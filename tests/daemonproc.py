@@ -189,6 +189,9 @@ class UdpRelay:
         self.up = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.up.bind(("127.0.0.1", 0))
         self.up.settimeout(0.05)
+        for sock in (self.down, self.up):  # a test counts what passes: a loaded machine that stalls a pump for
+            # a moment must not lose datagrams here (the default ~200 KB holds ~0.1 s of telemetry at 10x)
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
         self.upstream = ("127.0.0.1", upstream_port)
         self.daemon_addr: tuple[str, int] | None = None
         self.drop_until = 0.0

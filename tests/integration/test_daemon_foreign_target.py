@@ -274,16 +274,22 @@ def test_telemetry_read_late_at_a_speedup_is_no_reason_to_stop(tmp_path):
             start_flight(sim, SQUARE, d)
             st = d.wait_status(lambda s: s["state"] == "idle" and s["flights"] == 1, 60, "the flight to end")
             assert st["last_outcome"] == "completed", st
+            # a TIMESYNC request behind each setpoint but those sent within PROBE_PERIOD_MS of autopilot time
+            # after the one before, whose probe's answer bounds them too: at most a leg's first setpoint (sent at
+            # once, whatever the last leg's phase) and the end's hold. Which ones depends on how the late samples
+            # fall, so a loaded machine skips others than an idle one
+            requests = len([m for _, m in relay.sent_to_sim("TIMESYNC") if m.tc1 == 0])
+            assert requests >= st["setpoints_sent"] - st["legs"], (requests, st)
+
             def answers() -> int:
                 return relay.count_to_daemon(lambda m: m.get_type() == "TIMESYNC" and m.tc1 != 0)
 
             # the last setpoints' answers may still be on their way when the flight's end is read (a loaded
             # machine): wait for them, with a deadline
             try:
-                wait_for(lambda: answers() >= st["setpoints_sent"] - 1, 5, "a TIMESYNC answer behind each setpoint")
-            except TimeoutError:  # wait_for's: say how many answers came for how many setpoints
-                raise AssertionError(f"{answers()} TIMESYNC answers for {st['setpoints_sent']} setpoints: {st}") \
-                    from None
+                wait_for(lambda: answers() >= requests, 5, "the autopilot's answer to each TIMESYNC request")
+            except TimeoutError:  # wait_for's: say how many answers came for how many requests
+                raise AssertionError(f"{answers()} TIMESYNC answers for {requests} requests: {st}") from None
 
 
 def test_with_guid_options_wpnav_the_target_check_is_off_and_the_mission_flown(tmp_path):
