@@ -27,6 +27,7 @@ from supervisor.learning.reward import (
     StepTerms,
     classify,
     cross_track_error_m,
+    path_distance_m,
     segment_distance_m,
     step_terms,
     terminal_reward,
@@ -233,6 +234,7 @@ class LegBatch:
         self.start_ned_m = np.zeros((n, 3))
         self.target_ned_m = np.zeros((n, 3))
         self.next_end_ned_m = np.full((n, 3), np.nan)  # contract v2's preview: the next leg's end (NaN: last leg)
+        self.previous_start_ned_m = np.full((n, 3), np.nan)  # a chained leg's previous leg's start (NaN: none)
         self.u_hat = np.zeros((n, 3))
         self.elapsed_s = np.zeros(n)
         self.hold_left = np.zeros(n, dtype=np.int64)
@@ -250,6 +252,7 @@ class LegBatch:
         self.corridor_bounds = False
         self._spawned = np.zeros(n, dtype=bool)  # a vehicle's first spawn always starts from a zeroed autopilot
         self.chain_left = np.zeros(n, dtype=np.int64)  # start="chain": legs still to come in the episode
+        self.wind_scale = 1.0  # every wind force drawn is scaled by this (a training run's wind curriculum)
 
     # -- legs ----------------------------------------------------------------------------------------------
     @property
@@ -265,6 +268,7 @@ class LegBatch:
         self.start_ned_m[mask] = start_ned_m
         self.target_ned_m[mask] = target_ned_m
         self.next_end_ned_m[mask] = np.nan if next_end_ned_m is None else next_end_ned_m
+        self.previous_start_ned_m[mask] = np.nan  # continue_chain sets it
         self.u_hat[mask] = unit_vectors(self.start_ned_m[mask], self.target_ned_m[mask])
         self.elapsed_s[mask] = 0.0
         self.hold_left[mask] = 0
@@ -289,6 +293,7 @@ class LegBatch:
         velocity = rng.uniform(-cfg.start_speed_mps, cfg.start_speed_mps, size=(k, 3))
         yaw = rng.uniform(-cfg.start_yaw_rad, cfg.start_yaw_rad, size=k) if cfg.start_yaw_rad > 0 else np.zeros(k)
         force_n, heading_rad = cfg.wind.sample(rng, k)
+        force_n = force_n * self.wind_scale
         where = np.flatnonzero(mask)
         leg_start = TRAINING_TARGET_NED_M + offset
         position = leg_start.copy()
@@ -341,12 +346,13 @@ class LegBatch:
         if not go.any():
             return go
         start = self.target_ned_m[go].copy()
+        previous = self.start_ned_m[go].copy()
         if self._previews_chain:  # drawn a leg ahead (and the one after it now)
             self.begin(go, start, self.next_end_ned_m[go].copy())
-            self.chain_left[go] -= 1
-            self._draw_next_ends(go & (self.chain_left > 0), rng)
-            return go
-        self.begin(go, start, self._chain_targets(go, rng))
+            self._draw_next_ends(go & (self.chain_left > 1), rng)
+        else:
+            self.begin(go, start, self._chain_targets(go, rng))
+        self.previous_start_ned_m[go] = previous
         self.chain_left[go] -= 1
         return go
 
@@ -428,7 +434,11 @@ class LegBatch:
         terms = step_terms(self._boundary_pos[mask], pos1, self._boundary_yaw[mask], yaw1, self.u_hat[mask],
                            step_time, self.config.reward.motion_scale, self.config.reward.cross_weight)
         if self.config.reward.xte_weight > 0:
-            xte = cross_track_error_m(pos1, self.start_ned_m[mask], self.target_ned_m[mask])
+            start, target = self.start_ned_m[mask], self.target_ned_m[mask]
+            if self.config.reward.xte_to == "path":
+                xte = path_distance_m(pos1, start, target, self.previous_start_ned_m[mask])
+            else:
+                xte = cross_track_error_m(pos1, start, target)
             terms = replace(terms, xte=-self.config.reward.xte_weight * xte * step_time)
         outcome = self.outcome[mask]
         distance = np.linalg.norm(pos1 - self.target_ned_m[mask], axis=-1)

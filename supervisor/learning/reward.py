@@ -46,6 +46,9 @@ class Outcome(IntEnum):
     TIMEOUT = 4
 
 
+XTE_TO = ("line", "path")  # RewardConfig.xte_to
+
+
 @dataclass(frozen=True)
 class RewardConfig:
     """Episode-ending conditions and terminal rewards.
@@ -60,6 +63,9 @@ class RewardConfig:
     :param xte_weight: not in the paper (0 = off): a per-step penalty of xte_weight x (distance from the
         leg's start-target line at the step's end, m) x (seconds of the step), so holding a parallel line
         costs reward (the paper's cross term only charges motion across the line, not the offset)
+    :param xte_to: what that penalty measures the distance to: "line" (the leg's start-target line, as above) or
+        "path" (the planned path, as the product judges a flight: the nearer of the leg's segment and, on a leg
+        of a chain, the previous leg's, so the capture transient after a turn, which is on the path, costs nothing)
     """
 
     bounding_box_m: float = 20.0
@@ -70,8 +76,11 @@ class RewardConfig:
     motion_scale: float = MOTION_SCALE
     cross_weight: float = 1.0
     xte_weight: float = 0.0
+    xte_to: str = "line"
 
     def __post_init__(self) -> None:
+        if self.xte_to not in XTE_TO:
+            raise ValueError(f"RewardConfig.xte_to={self.xte_to!r}: expected one of {', '.join(XTE_TO)}")
         if not (math.isfinite(self.xte_weight) and self.xte_weight >= 0):
             raise ValueError(f"RewardConfig.xte_weight={self.xte_weight!r}: expected a finite value >= 0")
         if not (math.isfinite(self.cross_weight) and self.cross_weight >= 0):
@@ -104,6 +113,20 @@ class StepTerms:
     @property
     def total(self) -> np.ndarray:
         return self.time + self.turn + self.advance + self.cross + self.xte
+
+
+def path_distance_m(position_ned_m: np.ndarray, start_ned_m: np.ndarray, target_ned_m: np.ndarray,
+                    previous_start_ned_m: np.ndarray) -> np.ndarray:
+    """(n,) distance from each position to the planned path around its leg: the nearer of the leg's segment and
+    the previous leg's (previous start to this start); a NaN previous start (a first leg) leaves the leg's alone.
+    RewardConfig.xte_to "path": on a chain it is supervisor.metrics' path deviation, whose nearest leg near a
+    turn is one of these two."""
+    distance = segment_distance_m(position_ned_m, start_ned_m, target_ned_m)
+    chained = np.isfinite(previous_start_ned_m).all(axis=-1)
+    if chained.any():
+        distance[chained] = np.minimum(distance[chained], segment_distance_m(
+            position_ned_m[chained], previous_start_ned_m[chained], start_ned_m[chained]))
+    return distance
 
 
 def unit_vectors(start_ned_m: np.ndarray, target_ned_m: np.ndarray) -> np.ndarray:

@@ -39,7 +39,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -59,7 +59,7 @@ from supervisor.learning.common.model_file import interrupted_path, model_output
 from supervisor.learning.common.paths import PathFitness, PathSettings, random_paths
 from supervisor.learning.common.settings import run_metadata
 from supervisor.learning.fly import RunSpec, fly
-from supervisor.learning.reward import Outcome, RewardConfig
+from supervisor.learning.reward import XTE_TO, Outcome, RewardConfig
 from supervisor.learning.vec_env import BatchedWaypointVecEnv, DomainRandomisation, VehicleGroups
 from supervisor.policy import Contract, NumpyPolicy, PolicyMetadata
 
@@ -73,6 +73,7 @@ VALIDATION_WIND = "0-7@0-360"
 VALIDATION_LEGS = 4  # after the first (start -> first waypoint) leg
 VALIDATION_MAX_TURN_DEG = 150.0
 VALIDATION_FITNESS = PathFitness()
+WIND_CURRICULUM_START = 0.3  # TD3Settings.wind_curriculum: the share of each drawn wind force flown at first
 TASKS = ("legs", "flight")  # TD3Settings.task
 # the flight task (issue 19): its winds, turns, legs, gusts and wind change; the validation flies such paths
 FLIGHT_WIND = "0-20@0-360"
@@ -120,6 +121,12 @@ class TD3Settings(PathSettings):
         own randomised vehicle
     :param max_grade: task "flight": legs climb or descend by a grade (rise over run) uniform in +-this, in training
         and validation (EpisodeConfig.max_grade); 0: flat, as every path was before
+    :param xte_to: the reward's and the validation's error: "line" (the distance to the leg's line, the paper's
+        XTE) or "path" (the distance to the planned path, the product's metric: the capture transient after a
+        turn, on the path, costs nothing; RewardConfig.xte_to, PathFitness.deviation)
+    :param wind_curriculum: 0 (off), or the fraction of the run over which every drawn wind force is scaled up
+        from WIND_CURRICULUM_START of itself to all of it (a curriculum over wind strength); validation flies the
+        full winds throughout
     """
 
     timesteps: int = 150_000
@@ -150,6 +157,8 @@ class TD3Settings(PathSettings):
     max_grade: float = 0.0
     randomise_every: int = 4096
     vehicle_groups: int = 4
+    xte_to: str = "line"
+    wind_curriculum: float = 0.0
 
     def __post_init__(self) -> None:
         problems = self._problems()
@@ -188,6 +197,10 @@ class TD3Settings(PathSettings):
         elif self.task == "flight" and self.bounding_box_m < FLIGHT_MIN_LEG_M:
             problems.append(f"task flight: a {self.bounding_box_m} m box is shorter than the {FLIGHT_MIN_LEG_M} m "
                             "shortest leg")
+        if self.xte_to not in XTE_TO:
+            problems.append(f"xte_to={self.xte_to!r} (expected one of {', '.join(XTE_TO)})")
+        if not (math.isfinite(self.wind_curriculum) and 0 <= self.wind_curriculum <= 1):
+            problems.append(f"wind_curriculum={self.wind_curriculum!r} (expected 0..1, a fraction of the run)")
         if problems:
             raise ValueError("invalid td3 settings: " + "; ".join(problems))
         self.critic_width = tuple(int(w) for w in self.critic_width)
@@ -199,7 +212,8 @@ class TD3Settings(PathSettings):
             leg_length_m=(FLIGHT_MIN_LEG_M, self.bounding_box_m), gusts_rms_n_range=FLIGHT_GUSTS_RMS_N,
             wind_change_s=FLIGHT_WIND_CHANGE_S, max_grade=self.max_grade)
         return EpisodeConfig(contract=self.contract(),
-                             reward=RewardConfig(bounding_box_m=self.bounding_box_m, xte_weight=1.0),
+                             reward=RewardConfig(bounding_box_m=self.bounding_box_m, xte_weight=1.0,
+                                                 xte_to=self.xte_to),
                              wind=self.wind_spec(), params=dict(self.params), airframe=self.airframe,
                              keep_autopilot_state=True,
                              start="chain", max_turn_deg=self.max_turn_deg, chain_legs=self.chain_legs, **flight)
@@ -235,9 +249,21 @@ class PathRewardVecEnv(BatchedWaypointVecEnv):
         self.legs.corridor_bounds = settings.task == "flight"
         self.xte_weight, self.time_cost, self.fail_penalty = (settings.xte_weight, settings.time_cost,
                                                               settings.fail_penalty)
+        # the wind curriculum, counted in this env's own transitions (its share of the run's)
+        self._curriculum_transitions = settings.wind_curriculum * settings.timesteps * n_envs / settings.n_envs
+        self._transitions = 0
+        if self._curriculum_transitions > 0:  # the first episodes' winds, drawn at reset
+            self.legs.wind_scale = WIND_CURRICULUM_START
         n_obs = settings.contract().observation_size
         extra = CRITIC_EXTRA + (CRITIC_VEHICLE if self.randomisation is not None else 0)
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (n_obs + extra,), np.float32)
+
+    def step_wait(self) -> Any:
+        if self._curriculum_transitions > 0:  # the winds drawn in this step (new episodes, wind changes)
+            done = min(1.0, self._transitions / self._curriculum_transitions)
+            self.legs.wind_scale = WIND_CURRICULUM_START + (1.0 - WIND_CURRICULUM_START) * done
+        self._transitions += self.num_envs
+        return super().step_wait()
 
     def _reward(self, result: Any) -> np.ndarray:
         # result.terms.xte = -xte_end * dt (RewardConfig.xte_weight 1), result.terms.time = -dt
@@ -410,8 +436,10 @@ def td3(settings: TD3Settings, output: str | Path, *, command: str = "", checkpo
     def validate(timesteps: int) -> None:
         policy = actor_policy(model, contract)
         results = fly(validation_runs, policy.act, validation_config, seed=0)
-        row = {"t": timesteps, "fitness": float(np.mean([VALIDATION_FITNESS(r) for r in results])),
+        fitness = replace(VALIDATION_FITNESS, deviation=settings.xte_to)
+        row = {"t": timesteps, "fitness": float(np.mean([fitness(r) for r in results])),
                "xte_m": float(np.mean([r.mean_xte_m for r in results])),
+               "path_m": float(np.nanmean([r.path_deviation_mean_m for r in results])),
                "time_ratio": float(np.mean([r.time_ratio for r in results])),
                "completed": float(np.mean([r.completed for r in results])),
                "wall_s": time.perf_counter() - t0}

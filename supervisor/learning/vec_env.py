@@ -156,6 +156,7 @@ class BatchedWaypointVecEnv(OneObjectVecEnv):
         due = running & (self._time + self.legs.elapsed_s >= self._wind_change_at)
         if due.any():
             force_n, heading_rad = self.config.wind.sample(self._rng, int(due.sum()))
+            force_n = force_n * self.legs.wind_scale
             self.legs.sim.set_wind(np.flatnonzero(due), force_n=force_n, from_heading_rad=heading_rad)
             self._wind_change_at[due] = np.inf
 

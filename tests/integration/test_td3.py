@@ -238,3 +238,94 @@ def test_the_anchor_charges_the_actors_distance_from_its_initial_actor():
         expected = q - 2.0 * q.abs().mean() * torch.mean((shifted - a0) ** 2, dim=1, keepdim=True)
         np.testing.assert_allclose(anchored.critic.q1_forward(obs, shifted).numpy(), expected.numpy(), atol=1e-6)
         np.testing.assert_allclose(anchored.critic(obs, shifted)[0].numpy(), q.numpy(), atol=1e-6)
+
+
+def _segment_distance(p, a, b):
+    d = b - a
+    t = np.clip(np.sum((p - a) * d, axis=1) / np.sum(d * d, axis=1), 0, 1)
+    return np.linalg.norm(p - a - t[:, None] * d, axis=1)
+
+
+def test_xte_to_path_charges_the_distance_to_the_planned_path_on_a_chain():
+    """--xte-to path: each step costs -k (d + c) dt with d the distance to the nearer of the leg's segment and the
+    previous leg's, computed here from the legs the test saw begin; after a turn that is less than the distance
+    to the new leg's line, which the default charges."""
+    settings = TD3Settings(xte_weight=10.0, time_cost=0.2, xte_to="path")
+    env = PathRewardVecEnv(8, settings, seed=3)
+    env.reset()
+    previous = np.full((8, 3), np.nan)
+    cheaper = 0
+    for _ in range(60):
+        legs = env.legs
+        start, target = legs.start_ned_m.copy(), legs.target_ned_m.copy()
+        env.step_async(np.zeros((8, 3)))
+        obs, reward, dones, _ = env.step_wait()
+        pos = env.legs.sim.position_ned_m
+        same_leg = ~dones & np.all(env.legs.start_ned_m == start, axis=1)
+
+        d = _segment_distance(pos, start, target)
+        chained = np.isfinite(previous[:, 0])
+        d[chained] = np.minimum(d[chained], _segment_distance(pos, np.nan_to_num(previous), start)[chained])
+        dt = settings.steps_u * 0.01
+        np.testing.assert_allclose(reward[same_leg], (-10 * (d + 0.2) * dt)[same_leg], rtol=1e-5, atol=1e-5)
+        u = (target - start) / np.linalg.norm(target - start, axis=1, keepdims=True)
+        rel = pos - start
+        line = np.linalg.norm(rel - np.sum(rel * u, axis=1, keepdims=True) * u, axis=1)
+        cheaper += int(np.sum(same_leg & chained & (d < line - 0.05)))
+        # a leg that went on in its chain: its start was the last target, its previous leg the last leg
+        went_on = ~dones & ~np.all(env.legs.start_ned_m == start, axis=1)
+        np.testing.assert_array_equal(env.legs.start_ned_m[went_on], target[went_on])
+        np.testing.assert_array_equal(env.legs.previous_start_ned_m[went_on], start[went_on])
+        previous[went_on] = start[went_on]
+        previous[dones] = np.nan  # a new episode: a first leg
+    assert cheaper > 0  # capture transients happened, and the path charged them less than the line would
+
+
+def test_the_wind_curriculum_scales_the_drawn_winds_up_to_all_of_them():
+    """--wind-curriculum F: every wind drawn is scaled from 0.3 of itself to 1 over the first F of the run (this
+    env's share of its transitions); off, nothing is scaled. Same draws either way: only their force differs."""
+    plain = PathRewardVecEnv(8, TD3Settings(n_envs=8, timesteps=1000), seed=5)
+    ramped = PathRewardVecEnv(8, TD3Settings(n_envs=8, timesteps=1000, wind_curriculum=0.5), seed=5)
+    plain.reset()
+    ramped.reset()
+    assert plain.legs.wind_scale == 1.0 and ramped.legs.wind_scale == pytest.approx(0.3)
+    np.testing.assert_allclose(ramped.legs.sim._wind, 0.3 * plain.legs.sim._wind)  # the mean wind (read only)
+    scales = []
+    for _ in range(70):  # 560 transitions: past the ramp's 500
+        for env in (plain, ramped):
+            env.step_async(np.zeros((8, 3)))
+            env.step_wait()
+        scales.append(ramped.legs.wind_scale)
+    assert plain.legs.wind_scale == 1.0
+    np.testing.assert_allclose(scales[:3], [0.3, 0.3 + 0.7 * 8 / 500, 0.3 + 0.7 * 16 / 500])
+    assert scales[-1] == 1.0 and np.all(np.diff(scales) >= 0)
+    with pytest.raises(ValueError, match="wind_curriculum"):
+        TD3Settings(wind_curriculum=1.5)
+    with pytest.raises(ValueError, match="xte_to"):
+        TD3Settings(xte_to="polyline")
+
+
+def test_validation_fitness_judges_the_error_the_reward_charges():
+    from supervisor.learning.common.paths import PathFitness
+
+    run = SimpleNamespace(time_ratio=1.1, completed=True, n_legs=5, legs_reached=5, mean_xte_m=0.2,
+                          path_deviation_mean_m=0.05)
+    assert PathFitness()(run) == pytest.approx(-100 * 0.2 - 20 * 0.1)
+    assert PathFitness(deviation="path")(run) == pytest.approx(-100 * 0.05 - 20 * 0.1)
+    never_reached = SimpleNamespace(**{**vars(run), "path_deviation_mean_m": float("nan"), "completed": False,
+                                       "legs_reached": 0})
+    assert PathFitness(deviation="path")(never_reached) == pytest.approx(-100 * 0.2 - 20 - 50 * 5)
+
+
+def test_the_td3_commands_new_options_default_to_the_settings_defaults():
+    import argparse
+
+    from supervisor.learning.cli.paths import add_td3
+
+    parser = argparse.ArgumentParser()
+    add_td3(parser.add_subparsers())
+    args = parser.parse_args(["td3", "-o", "actor.zip"])
+    defaults = TD3Settings()
+    assert (args.xte_to, args.wind_curriculum) == (defaults.xte_to, defaults.wind_curriculum) == ("line", 0.0)
+    args = parser.parse_args(["td3", "-o", "actor.zip", "--xte-to", "path", "--wind-curriculum", "0.5"])
+    assert (args.xte_to, args.wind_curriculum) == ("path", 0.5)

@@ -142,3 +142,23 @@ def test_cross_weight_scales_only_the_cross_term():
     np.testing.assert_allclose([t2.time, t2.advance, t2.turn], [t1.time, t1.advance, t1.turn])
     with pytest.raises(ValueError):
         RewardConfig(cross_weight=-1.0)
+
+
+def test_path_distance_is_the_nearer_of_the_leg_and_the_previous_leg():
+    """The planned path at a turn (hand-computed): a leg (0,0)->(10,0) after one from (0,-10) to (0,0)."""
+    from supervisor.learning.reward import path_distance_m
+
+    start, target = np.zeros((3, 3)), np.tile([10.0, 0, 0], (3, 1))
+    previous = np.array([[0.0, -10.0, 0], [0.0, -10.0, 0], [np.nan] * 3])
+    # just captured the corner, still on the previous leg: 0.4 m off the new leg's line, 0 off the path
+    # beside the new leg: 2 m off it, 3.6 m from the previous leg's end
+    # the first point with no previous leg (a first leg): the leg's segment alone
+    here = np.array([[0.0, -0.4, 0], [3.0, 2.0, 0], [0.0, -0.4, 0]])
+    np.testing.assert_allclose(path_distance_m(here, start, target, previous), [0.0, 2.0, 0.4])
+    np.testing.assert_allclose(cross_track_error_m(here, start[0], target[0]), [0.4, 2.0, 0.4])
+
+
+def test_reward_config_measures_to_the_line_or_the_path_only():
+    assert RewardConfig().xte_to == "line"
+    with pytest.raises(ValueError, match="xte_to"):
+        RewardConfig(xte_to="polyline")

@@ -70,7 +70,8 @@ def _cmd_td3(args: argparse.Namespace) -> int:
                            action_noise=args.action_noise, critic_width=widths, xte_weight=args.xte_weight,
                            time_cost=args.time_cost, fail_penalty=args.fail_penalty,
                            validate_every=args.validate_every, validation_paths=args.validation_paths,
-                           select=args.select, anchor_weight=args.anchor_weight, max_grade=args.max_grade)
+                           select=args.select, anchor_weight=args.anchor_weight, max_grade=args.max_grade,
+                           xte_to=args.xte_to, wind_curriculum=args.wind_curriculum)
     check_model_outputs(args)
     if args.checkpoint_dir:
         check_directory_writable(Path(args.checkpoint_dir), f"--checkpoint-dir {args.checkpoint_dir}")
@@ -78,8 +79,8 @@ def _cmd_td3(args: argparse.Namespace) -> int:
     def progress(row: dict[str, float]) -> None:
         if not args.no_progress:
             print(f"{row['t']}/{settings.timesteps} steps ({row['wall_s']:.0f} s): validation fitness "
-                  f"{row['fitness']:.3f}, mean XTE {row['xte_m']:.4f} m, time {row['time_ratio']:.3f} x minimum, "
-                  f"legs reached {100 * row['completed']:.0f} %", flush=True)
+                  f"{row['fitness']:.3f}, mean XTE {row['xte_m']:.4f} m, path deviation {row['path_m']:.4f} m, "
+                  f"time {row['time_ratio']:.3f} x minimum, legs reached {100 * row['completed']:.0f} %", flush=True)
 
     result = td3(settings, args.output, command=command_line(args), checkpoint_dir=args.checkpoint_dir,
                  progress=progress)
@@ -262,6 +263,11 @@ def add_td3(subparsers: argparse._SubParsersAction) -> None:
                    "initial actor, per mean |Q| (TD3+BC's form; 0 = off) " + d)
     p.add_argument("--max-grade", type=float, default=0.0, help="--task flight: legs climb or descend by a grade "
                    "(rise over run) uniform in +-this (0: flat) " + d)
+    p.add_argument("--xte-to", choices=["line", "path"], default="line", help="the reward's and the validation's "
+                   "error: distance to the leg's line (the paper's XTE) or to the planned path " + d)
+    p.add_argument("--wind-curriculum", type=float, default=0.0, metavar="FRACTION",
+                   help="scale every drawn wind from 0.3 of itself to all of it over this fraction of the run "
+                   "(0 = off) " + d)
     p.add_argument("--select", choices=["final", "best"], default="final",
                    help="write the final actor or the best validated one " + d)
     p.add_argument("--checkpoint-dir", metavar="DIR", help="also save every validated actor here as .npz")

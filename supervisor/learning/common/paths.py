@@ -89,13 +89,19 @@ class PathFitness:
     :param xte_weight: fitness points lost per metre of mean cross-track error
     :param time_weight: fitness points lost per unit of (flight time / kinematic minimum - 1)
     :param miss_penalty: fitness points lost per leg not reached
+    :param deviation: the error judged: "line" (the paper's leg-line XTE) or "path" (the mean distance to the
+        planned path from the first waypoint, supervisor.metrics'; a run that never reached it: its leg-line XTE)
     """
 
     xte_weight: float = 100.0
     time_weight: float = 20.0
     miss_penalty: float = 50.0
+    deviation: str = "line"
 
     def __call__(self, result: RunResult) -> float:
         over_time = result.time_ratio - 1.0 if result.completed else 1.0
         missed = result.n_legs - result.legs_reached
-        return -self.xte_weight * result.mean_xte_m - self.time_weight * over_time - self.miss_penalty * missed
+        error = result.mean_xte_m
+        if self.deviation == "path" and math.isfinite(result.path_deviation_mean_m):
+            error = result.path_deviation_mean_m
+        return -self.xte_weight * error - self.time_weight * over_time - self.miss_penalty * missed
