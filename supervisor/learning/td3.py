@@ -124,7 +124,7 @@ class TD3Settings(PathSettings):
     :param xte_to: the reward's and the validation's error: "line" (the distance to the leg's line, the paper's
         XTE) or "path" (the distance to the planned path, the product's metric: the capture transient after a
         turn, on the path, costs nothing; RewardConfig.xte_to, PathFitness.deviation)
-    :param wind_curriculum: 0 (off), or the fraction of the run over which every drawn wind force is scaled up
+    :param wind_curriculum: 0 (off), or the fraction of the run over which every drawn mean wind force is scaled up
         from WIND_CURRICULUM_START of itself to all of it (a curriculum over wind strength); validation flies the
         full winds throughout
     """

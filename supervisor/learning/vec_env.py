@@ -134,12 +134,12 @@ class BatchedWaypointVecEnv(OneObjectVecEnv):
         mass, lag = self._rng.uniform(*r.mass_scale), self._rng.uniform(*r.motor_lag_scale)
         gains = {g: float(self._rng.uniform(*r.gain_scale)) for g in r.gains}
         params = {**self.config.params, **{g: self.base_params[g] * f for g, f in gains.items()}}
-        corridor = self.legs.corridor_bounds
+        corridor, wind_scale = self.legs.corridor_bounds, self.legs.wind_scale
         self.config = self.config.with_(airframe=scaled_airframe(self._base_airframe, mass_scale=mass,
                                                                  motor_lag_scale=lag), params=params)
         # each vehicle its own turbulence streams
         self.legs = LegBatch(self.num_envs, self.config, seed=self._seed + 7919 * (len(self.draws) + 1))
-        self.legs.corridor_bounds = corridor
+        self.legs.corridor_bounds, self.legs.wind_scale = corridor, wind_scale  # the run's, not the vehicle's
         self.draws.append({"mass_scale": float(mass), "motor_lag_scale": float(lag), **gains})
         self._since_draw = 0
 

@@ -289,7 +289,7 @@ def test_the_wind_curriculum_scales_the_drawn_winds_up_to_all_of_them():
     plain.reset()
     ramped.reset()
     assert plain.legs.wind_scale == 1.0 and ramped.legs.wind_scale == pytest.approx(0.3)
-    np.testing.assert_allclose(ramped.legs.sim._wind, 0.3 * plain.legs.sim._wind)  # the mean wind (read only)
+    np.testing.assert_allclose(ramped.legs.sim._wind[:, :3], 0.3 * plain.legs.sim._wind[:, :3])  # mean force
     scales = []
     for _ in range(70):  # 560 transitions: past the ramp's 500
         for env in (plain, ramped):
@@ -329,3 +329,21 @@ def test_the_td3_commands_new_options_default_to_the_settings_defaults():
     assert (args.xte_to, args.wind_curriculum) == (defaults.xte_to, defaults.wind_curriculum) == ("line", 0.0)
     args = parser.parse_args(["td3", "-o", "actor.zip", "--xte-to", "path", "--wind-curriculum", "0.5"])
     assert (args.xte_to, args.wind_curriculum) == ("path", 0.5)
+
+
+def test_the_wind_curriculum_holds_across_a_new_vehicle():
+    """The flight task draws a new vehicle (a new simulator batch) every --randomise-every transitions and spawns
+    every episode again: those winds are the curriculum's too, not full strength."""
+    flight = dict(task="flight", contract_version=2, n_envs=8, vehicle_groups=1, randomise_every=8, timesteps=1000)
+    plain = PathRewardVecEnv(8, TD3Settings(**flight), seed=5)
+    ramped = PathRewardVecEnv(8, TD3Settings(**flight, wind_curriculum=0.5), seed=5)
+    for env in (plain, ramped):
+        env.reset()
+        env.step_async(np.zeros((8, 3)))
+        env.step_wait()  # 8 transitions: a new vehicle, every episode spawned again
+    from sim_bridge.wind import W_FORCE, W_TURB
+
+    assert len(ramped.draws) == 2 and ramped.legs.wind_scale == pytest.approx(0.3)
+    mean = slice(W_FORCE, W_FORCE + 3)  # the mean wind (no public getter; read only); the gusts are not scaled
+    np.testing.assert_allclose(ramped.legs.sim._wind[:, mean], 0.3 * plain.legs.sim._wind[:, mean])
+    np.testing.assert_allclose(ramped.legs.sim._wind[:, W_TURB], plain.legs.sim._wind[:, W_TURB])
