@@ -266,7 +266,7 @@ def add_td3(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--xte-to", choices=["line", "path"], default="line", help="the reward's and the validation's "
                    "error: distance to the leg's line (the paper's XTE) or to the planned path " + d)
     p.add_argument("--wind-curriculum", type=float, default=0.0, metavar="FRACTION",
-                   help="scale every drawn wind from 0.3 of itself to all of it over this fraction of the run "
+                   help="scale every drawn mean wind from 0.3 of itself to all of it over this fraction of the run "
                    "(0 = off) " + d)
     p.add_argument("--select", choices=["final", "best"], default="final",
                    help="write the final actor or the best validated one " + d)
