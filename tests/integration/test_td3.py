@@ -315,6 +315,8 @@ def test_validation_fitness_judges_the_error_the_reward_charges():
     never_reached = SimpleNamespace(**{**vars(run), "path_deviation_mean_m": float("nan"), "completed": False,
                                        "legs_reached": 0})
     assert PathFitness(deviation="path")(never_reached) == pytest.approx(-100 * 0.2 - 20 - 50 * 5)
+    with pytest.raises(ValueError, match="deviation"):
+        PathFitness(deviation="polyline")
 
 
 def test_the_td3_commands_new_options_default_to_the_settings_defaults():

@@ -13,7 +13,7 @@ from supervisor.learning.batch import EpisodeConfig
 from supervisor.learning.common.model_file import build_ppo
 from supervisor.learning.common.settings import RunSettings
 from supervisor.learning.fly import LegSpec, RunResult, RunSpec
-from supervisor.learning.reward import RewardConfig
+from supervisor.learning.reward import XTE_TO, RewardConfig
 from supervisor.learning.wind import WindSpec
 
 PATH_ALTITUDE_NED_M = -30.0  # paths fly this high: clear of the ground with the corridor's margin
@@ -97,6 +97,10 @@ class PathFitness:
     time_weight: float = 20.0
     miss_penalty: float = 50.0
     deviation: str = "line"
+
+    def __post_init__(self) -> None:
+        if self.deviation not in XTE_TO:
+            raise ValueError(f"PathFitness.deviation={self.deviation!r}: expected one of {', '.join(XTE_TO)}")
 
     def __call__(self, result: RunResult) -> float:
         over_time = result.time_ratio - 1.0 if result.completed else 1.0
