@@ -30,7 +30,10 @@ import numpy as np
 # the geometry lives with the legs (mission.legs), the yardstick with the flight metrics (supervisor.metrics);
 # the paper's names are kept here for the reward and the tests that reproduce it
 from mission.legs import line_distance_m as cross_track_error_m  # noqa: F401 - the paper's XTE, re-exported
-from mission.legs import segment_distance_m  # noqa: F401 - re-exported
+from mission.legs import (
+    polyline_distance_m,
+    segment_distance_m,  # noqa: F401 - re-exported
+)
 from supervisor.metrics import kinematic_minimum_time_s  # noqa: F401 - re-exported
 
 MOTION_SCALE = 10.0  # metres -> decimetres for the advance and cross terms (the paper's scale)
@@ -119,14 +122,11 @@ def path_distance_m(position_ned_m: np.ndarray, start_ned_m: np.ndarray, target_
                     previous_start_ned_m: np.ndarray) -> np.ndarray:
     """(n,) distance from each position to the planned path around its leg: the nearer of the leg's segment and
     the previous leg's (previous start to this start); a NaN previous start (a first leg) leaves the leg's alone.
-    RewardConfig.xte_to "path": on a chain it is supervisor.metrics' path deviation, whose nearest leg near a
-    turn is one of these two."""
-    distance = segment_distance_m(position_ned_m, start_ned_m, target_ned_m)
-    chained = np.isfinite(previous_start_ned_m).all(axis=-1)
-    if chained.any():
-        distance[chained] = np.minimum(distance[chained], segment_distance_m(
-            position_ned_m[chained], previous_start_ned_m[chained], start_ned_m[chained]))
-    return distance
+    RewardConfig.xte_to "path": on a chain it is supervisor.metrics' path deviation (the same polyline_distance_m),
+    whose nearest leg near a turn is one of these two."""
+    chained = np.isfinite(previous_start_ned_m).all(axis=-1, keepdims=True)
+    first = np.where(chained, previous_start_ned_m, start_ned_m)  # a first leg: a zero-length segment, no distance
+    return polyline_distance_m(position_ned_m, np.stack([first, start_ned_m, target_ned_m], axis=-2))
 
 
 def unit_vectors(start_ned_m: np.ndarray, target_ned_m: np.ndarray) -> np.ndarray:
