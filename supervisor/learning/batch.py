@@ -292,8 +292,7 @@ class LegBatch:
         offset = rng.uniform(-half_box, half_box, size=(k, 3))
         velocity = rng.uniform(-cfg.start_speed_mps, cfg.start_speed_mps, size=(k, 3))
         yaw = rng.uniform(-cfg.start_yaw_rad, cfg.start_yaw_rad, size=k) if cfg.start_yaw_rad > 0 else np.zeros(k)
-        force_n, heading_rad = cfg.wind.sample(rng, k)
-        force_n = force_n * self.wind_scale
+        force_n, heading_rad = self.draw_winds(rng, k)
         where = np.flatnonzero(mask)
         leg_start = TRAINING_TARGET_NED_M + offset
         position = leg_start.copy()
@@ -315,6 +314,11 @@ class LegBatch:
         self.chain_left[mask] = cfg.chain_legs - 1 if cfg.start == "chain" else 0
         if self._previews_chain:
             self._draw_next_ends(mask & (self.chain_left > 0), rng)
+
+    def draw_winds(self, rng: np.random.Generator, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """k winds of the config's spec (force N, from heading rad), their force scaled by ``wind_scale``."""
+        force_n, heading_rad = self.config.wind.sample(rng, k)
+        return force_n * self.wind_scale, heading_rad
 
     @property
     def _previews_chain(self) -> bool:

@@ -155,8 +155,7 @@ class BatchedWaypointVecEnv(OneObjectVecEnv):
         """The wind change of the running episodes that have flown past its time (once per episode)."""
         due = running & (self._time + self.legs.elapsed_s >= self._wind_change_at)
         if due.any():
-            force_n, heading_rad = self.config.wind.sample(self._rng, int(due.sum()))
-            force_n = force_n * self.legs.wind_scale
+            force_n, heading_rad = self.legs.draw_winds(self._rng, int(due.sum()))
             self.legs.sim.set_wind(np.flatnonzero(due), force_n=force_n, from_heading_rad=heading_rad)
             self._wind_change_at[due] = np.inf
 
