@@ -22,7 +22,6 @@ saved as plain arrays. Deterministic for its arguments within one venv.
 
 from __future__ import annotations
 
-import copy
 import math
 import sys
 
@@ -161,16 +160,9 @@ def patch_memory(s: td3_module.TD3Settings) -> None:
 
             net.features_extractor = FirstInputs()
         model.actor.optimizer = torch.optim.Adam(model.actor.parameters(), lr=settings.actor_learning_rate)
-        anchor = copy.deepcopy(model.actor.mu).requires_grad_(False)
-        q1 = type(model.critic).q1_forward.__get__(model.critic)
-
-        def anchored(obs, actions):  # noqa: ANN001, ANN202 - td3's anchor, on the stacked actor
-            q = q1(obs, actions)
-            with torch.no_grad():
-                a0 = anchor(obs[:, :n_in])
-            return q - settings.anchor_weight * q.abs().mean().detach() * torch.mean((actions - a0) ** 2, 1, True)
-
-        model.critic.q1_forward = anchored
+        # td3's anchor again, on the stacked actor: the plain critic's q1 back first (build's reads 26 inputs)
+        model.critic.q1_forward = type(model.critic).q1_forward.__get__(model.critic)
+        td3_module._anchor_actor(model, settings.anchor_weight, n_in)
         return model
 
     env_class.__init__, env_class.reset, env_class.step_wait = new_init, new_reset, new_step_wait
